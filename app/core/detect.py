@@ -1,0 +1,670 @@
+"""Marker detection in one grey frame (SPEC §4).
+
+Input: a grey image ``(H, W)`` uint8.  Output: a :class:`Detections` holding
+``(N,)`` arrays of sub-pixel marker centres ``u`` (column), ``v`` (row) in
+pixels (the centre of the top-left pixel is ``(0, 0)``), area in pixels,
+roundness (0..1) and peak/mean grey level.  A pixel is *white* when its grey
+level is ``>= threshold``.
+
+Two methods:
+
+* ``"thesis"`` (:func:`detect_thesis`): the 1987 procedure - coarse scan every
+  ``scan_step`` pixels for seeds, a ``window`` x ``window`` box around each
+  seed, white runs per row, the run centroid of SPEC §4 step 5, merging of
+  detections closer than ``merge_px`` and the ``min_area`` noise limit.
+* ``"modern"`` (:func:`detect_modern`, default): connected components with
+  an intensity-weighted sub-pixel centroid (weights = grey - threshold),
+  area and roundness limits, an optional mask, and - when the tracker passes
+  predicted positions - a search restricted to windows around them, which is
+  what makes it much cheaper than a full-frame pass.
+
+:func:`detect` dispatches and applies the reference-marker correction
+(SPEC §4 step 7): the shift of the reference marker from its original
+position is subtracted from every detection.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+
+import cv2
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+from scipy.spatial.distance import pdist
+
+from .errors import ArmcapError
+
+METHODS = ("modern", "thesis")
+
+
+# --------------------------------------------------------------------------- settings
+@dataclass
+class DetectSettings:
+    """Operator-chosen detection settings (saved with the trial via :meth:`to_dict`).
+
+    ``mask`` is an optional ``(H, W)`` bool array, True where markers may be
+    found.  ``reference_uv`` is the original ``(u, v)`` of the reference marker
+    in pixels; ``reference_radius`` (px) is how far from it the marker is
+    searched for.  ``window`` (px) is the thesis window and, in the modern
+    method, the size of the search window around each predicted position.
+    """
+
+    method: str = "modern"
+    threshold: int = 128
+    min_area: float = 20.0
+    max_area: float = 2000.0
+    min_roundness: float = 0.5
+    window: int = 24
+    scan_step: int = 5
+    merge_px: float = 3.5
+    mask: np.ndarray | None = None
+    use_reference: bool = False
+    reference_uv: tuple[float, float] | None = None
+    reference_radius: float = 24.0
+
+    def __post_init__(self):
+        self.validate()
+
+    def validate(self) -> None:
+        """Raise :class:`ArmcapError` naming the first bad setting."""
+        def bad(name, why):
+            raise ArmcapError(f"detection setting '{name}': {why} (got {getattr(self, name)!r})")
+
+        if self.method not in METHODS:
+            bad("method", f"must be one of {', '.join(METHODS)}")
+        _num(self, "threshold", bad, integer=True, lo=0, hi=255)
+        _num(self, "min_area", bad, lo=0)
+        _num(self, "max_area", bad, lo=0)
+        if self.max_area < self.min_area:
+            bad("max_area", f"must be >= min_area ({self.min_area})")
+        _num(self, "min_roundness", bad, lo=0, hi=1)
+        _num(self, "window", bad, integer=True, lo=3)
+        _num(self, "scan_step", bad, integer=True, lo=1)
+        _num(self, "merge_px", bad, lo=0)
+        _num(self, "reference_radius", bad, lo=1e-9)
+        if self.mask is not None:
+            m = np.asarray(self.mask)
+            if m.ndim != 2 or m.dtype != bool:
+                bad("mask", "must be None or a 2-D bool array")
+            self.mask = m
+        if self.reference_uv is not None:
+            try:
+                ref = tuple(float(x) for x in self.reference_uv)
+            except (TypeError, ValueError):
+                bad("reference_uv", "must be None or (u, v) in pixels")
+            if len(ref) != 2 or not all(math.isfinite(x) for x in ref):
+                bad("reference_uv", "must be None or two finite numbers (u, v)")
+            self.reference_uv = ref
+        if not isinstance(self.use_reference, (bool, np.bool_)):
+            bad("use_reference", "must be true or false")
+        self.use_reference = bool(self.use_reference)
+        if self.use_reference and self.reference_uv is None:
+            bad("reference_uv", "is needed when use_reference is set")
+
+    def to_dict(self) -> dict:
+        """JSON-able dict; the mask is run-length encoded (see :func:`mask_to_rle`)."""
+        d = {f.name: getattr(self, f.name) for f in fields(self)}
+        d["mask"] = None if self.mask is None else mask_to_rle(self.mask)
+        d["reference_uv"] = None if self.reference_uv is None else list(self.reference_uv)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "DetectSettings":
+        """Inverse of :meth:`to_dict`; unknown keys and bad values raise ArmcapError."""
+        if not isinstance(d, dict):
+            raise ArmcapError("detection settings must be a mapping")
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ArmcapError(f"unknown detection setting(s): {', '.join(unknown)}")
+        d = dict(d)
+        if d.get("mask") is not None:
+            d["mask"] = rle_to_mask(d["mask"])
+        return cls(**d)
+
+
+def _num(obj, name, bad, integer=False, lo=None, hi=None):
+    x = getattr(obj, name)
+    if isinstance(x, (bool, np.bool_)) or not isinstance(x, (int, float, np.integer, np.floating)):
+        bad(name, "must be a number")
+    if not math.isfinite(float(x)):
+        bad(name, "must be finite")
+    if integer:
+        if float(x) != int(x):
+            bad(name, "must be a whole number")
+        x = int(x)
+    else:
+        x = float(x)
+    if lo is not None and x < lo:
+        bad(name, f"must be >= {lo}")
+    if hi is not None and x > hi:
+        bad(name, f"must be <= {hi}")
+    setattr(obj, name, x)
+
+
+def mask_to_rle(mask: np.ndarray) -> dict:
+    """``{"shape": [H, W], "runs": [...]}``: lengths of alternating False/True runs (C order, False first)."""
+    flat = np.asarray(mask, bool).ravel()
+    change = np.flatnonzero(np.diff(flat.astype(np.int8))) + 1
+    bounds = np.concatenate([[0], change, [flat.size]])
+    runs = np.diff(bounds).tolist()
+    if flat.size and flat[0]:
+        runs = [0] + runs
+    return {"shape": list(mask.shape), "runs": runs}
+
+
+def rle_to_mask(rle: dict) -> np.ndarray:
+    try:
+        shape = tuple(int(s) for s in rle["shape"])
+        runs = np.asarray(rle["runs"], dtype=np.int64)
+    except (KeyError, TypeError, ValueError):
+        raise ArmcapError("detection setting 'mask': expected {'shape': [H, W], 'runs': [...]}") from None
+    if len(shape) != 2 or runs.sum() != shape[0] * shape[1] or (runs < 0).any():
+        raise ArmcapError("detection setting 'mask': run lengths do not add up to the mask shape")
+    vals = np.arange(runs.size) % 2 == 1
+    return np.repeat(vals, runs).reshape(shape)
+
+
+# --------------------------------------------------------------------------- result
+@dataclass
+class Detections:
+    """Markers found in one frame; every array is ``(N,)``.
+
+    ``u``, ``v``: centre in pixels (float64), already corrected by
+    ``reference_shift`` when the reference correction was used.
+    ``area``: white pixels; ``roundness``: minor/major axis ratio from second
+    moments (1 = round); ``peak``/``mean``: grey levels over the blob;
+    ``at_border``: the blob touches the image edge (its centre is biased).
+    ``reference_shift``: ``(du, dv)`` subtracted (0, 0 when not used; NaN when
+    the reference marker was not found - then nothing was subtracted).
+    ``rejected``: counts of blobs dropped, by reason.
+    """
+
+    u: np.ndarray
+    v: np.ndarray
+    area: np.ndarray
+    roundness: np.ndarray
+    peak: np.ndarray
+    mean: np.ndarray
+    at_border: np.ndarray
+    method: str = "modern"
+    reference_shift: tuple[float, float] = (0.0, 0.0)
+    rejected: dict = field(default_factory=dict)
+
+    _ARRAYS = ("u", "v", "area", "roundness", "peak", "mean", "at_border")
+
+    @classmethod
+    def empty(cls, method="modern", rejected=None) -> "Detections":
+        z = np.zeros(0)
+        return cls(z, z.copy(), z.copy(), z.copy(), z.copy(), z.copy(), np.zeros(0, bool),
+                   method=method, rejected=dict(rejected or {}))
+
+    @classmethod
+    def from_rows(cls, rows, method, rejected=None) -> "Detections":
+        if len(rows) == 0:
+            return cls.empty(method, rejected)
+        a = np.asarray(rows, dtype=float).reshape(-1, 7)
+        return cls(*(a[:, i].copy() for i in range(6)), a[:, 6].astype(bool),
+                   method=method, rejected=dict(rejected or {}))
+
+    def __len__(self) -> int:
+        return int(self.u.size)
+
+    def as_uv(self) -> np.ndarray:
+        """``(N, 2)`` float64 array of ``(u, v)`` pixels."""
+        return np.column_stack([self.u, self.v]).astype(float).reshape(-1, 2)
+
+    def subset(self, keep) -> "Detections":
+        out = Detections(*(getattr(self, a)[keep] for a in self._ARRAYS), method=self.method,
+                         reference_shift=self.reference_shift, rejected=dict(self.rejected))
+        return out
+
+    def sorted_by_row(self) -> "Detections":
+        """Ordered by ``v`` then ``u`` (the thesis's order)."""
+        return self.subset(np.lexsort((self.u, self.v)))
+
+
+def _reject(rej: dict, reason: str, n: int = 1):
+    if n:
+        rej[reason] = rej.get(reason, 0) + int(n)
+
+
+def _check_image(image) -> np.ndarray:
+    img = np.asarray(image)
+    if img.ndim != 2:
+        raise ArmcapError(f"marker detection needs a grey (H, W) image, got shape {img.shape}")
+    if img.dtype != np.uint8:
+        raise ArmcapError(f"marker detection needs a uint8 image, got {img.dtype}")
+    return np.ascontiguousarray(img)
+
+
+def _check_mask(settings: DetectSettings, shape) -> np.ndarray | None:
+    if settings.mask is None:
+        return None
+    if settings.mask.shape != tuple(shape):
+        raise ArmcapError(f"detection setting 'mask': shape {settings.mask.shape} does not match "
+                          f"the frame {tuple(shape)}")
+    return settings.mask
+
+
+def _binary(img, settings, mask) -> np.ndarray:
+    b = (img >= settings.threshold).view(np.uint8)
+    if mask is not None:
+        b = b & mask.view(np.uint8)
+    return b
+
+
+def _axis_ratio(cxx, cyy, cxy):
+    """Minor/major axis ratio (0..1) from the pixel-coordinate covariance (arrays ok).
+
+    1/12 px² is added for each pixel's own extent, so a one-pixel-wide line of
+    length L has ratio 1/L and a single pixel has ratio 1.
+    """
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cxx, cyy = cxx + 1 / 12, cyy + 1 / 12
+        tr, det = cxx + cyy, cxx * cyy - cxy * cxy
+        disc = np.sqrt(np.maximum(tr * tr / 4 - det, 0))
+        return np.sqrt(np.maximum(tr / 2 - disc, 0) / (tr / 2 + disc))
+
+
+# --------------------------------------------------------------------------- merging
+def _clusters(uv: np.ndarray, radius: float) -> np.ndarray:
+    """Label (N,) of single-linkage clusters of points closer than ``radius``."""
+    n = len(uv)
+    if n < 2 or radius <= 0:
+        return np.arange(n)
+    if n <= 64 and pdist(uv).min() >= radius:    # small and nothing to merge (the usual case)
+        return np.arange(n)
+    pairs = cKDTree(uv).query_pairs(radius, output_type="ndarray")
+    pairs = pairs[np.hypot(*(uv[pairs[:, 0]] - uv[pairs[:, 1]]).T) < radius]
+    if len(pairs) == 0:
+        return np.arange(n)
+    g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    return connected_components(g, directed=False)[1]
+
+
+# --------------------------------------------------------------------------- thesis
+def detect_thesis(image, settings: DetectSettings | None = None) -> Detections:
+    """The thesis procedure (SPEC §4 steps 1-6, 8) on a ``(H, W)`` uint8 frame.
+
+    Seeds are the white pixels of a coarse scan at rows/columns
+    ``0, k, 2k, ...`` (``k = scan_step``).  Around each seed ``(u, v)`` the
+    window is columns ``u - w//2 .. u - w//2 + w - 1`` and likewise for rows
+    (clipped to the frame; the 1987 program required markers >= 24 px from the
+    edges).  Each row of the window is split into white runs; a run of
+    ``delta`` pixels whose last white pixel is column ``e`` has its right edge
+    at ``x_end = e + 0.5`` (pixel ``j`` covers ``[j - 0.5, j + 0.5]``), so
+    ``x_end - delta/2`` is the run's centre and a blob symmetric about column
+    ``c`` gives ``Xc = c`` exactly::
+
+        Xc = sum((x_end_k - delta_k / 2) * delta_k) / sum(delta_k)
+        Yc = sum(y_k * delta_k) / sum(delta_k)
+
+    Windows with fewer than ``min_area`` (or more than ``max_area``) white
+    pixels are dropped, as is a window that is white throughout (it cannot be
+    a marker smaller than the window, e.g. an over-exposed frame).  Of the
+    detections closer than ``merge_px`` to each other (single linkage) the one
+    with most white pixels is kept (the 1987 program kept the last one).
+    No roundness limit (the thesis had none).
+    """
+    s = settings or DetectSettings(method="thesis")
+    img = _check_image(image)
+    mask = _check_mask(s, img.shape)
+    b = _binary(img, s, mask)
+    H, W = b.shape
+    k, win = s.scan_step, s.window
+    rej: dict = {}
+    sv, su = np.nonzero(b[::k, ::k])
+    if sv.size == 0:
+        return Detections.empty("thesis", rej)
+    sv, su = sv * k, su * k
+    h = win // 2
+    # Zero padding makes out-of-frame parts of a window black (= clipped window).
+    bp = np.pad(b, ((h, win), (h, win)))
+    gp = np.pad(img, ((h, win), (h, win)))
+    parts = [_thesis_windows(bp, gp, sv[i:i + 2048], su[i:i + 2048], win, h)
+             for i in range(0, len(sv), 2048)]
+    n, xc, yc, rnd, peak, meang = (np.concatenate(a) for a in zip(*parts))
+    x0, y0 = su - h, sv - h
+    border = (x0 <= 0) | (y0 <= 0) | (x0 + win >= W) | (y0 + win >= H)
+    inside = ((np.minimum(x0 + win, W) - np.maximum(x0, 0))
+              * (np.minimum(y0 + win, H) - np.maximum(y0, 0)))
+    full = n >= inside
+    small, big = n < max(s.min_area, 1), n > s.max_area
+    _reject(rej, "window_full", full.sum())
+    _reject(rej, "too_small", (small & ~full).sum())
+    _reject(rej, "too_large", (big & ~full).sum())
+    ok = ~(full | small | big)
+    if not ok.any():
+        return Detections.empty("thesis", rej)
+    idx = np.flatnonzero(ok)
+    # A window touching the frame edge only says the blob is cut if a white pixel lies on the edge.
+    on_edge = border[idx] & _touches_edge(b, xc[idx], yc[idx], win)
+    rows = np.column_stack([xc[idx], yc[idx], n[idx], rnd[idx], peak[idx], meang[idx], on_edge])
+    lab = _clusters(rows[:, :2], s.merge_px)
+    keep = []
+    for c in np.unique(lab):
+        members = np.flatnonzero(lab == c)
+        keep.append(members[np.argmax(rows[members, 2])])   # argmax: first of ties (scan order)
+    _reject(rej, "merged", len(rows) - len(keep))
+    keep = np.sort(np.asarray(keep))
+    return Detections.from_rows(rows[keep], "thesis", rej)
+
+
+def _thesis_windows(bp, gp, sv, su, win, h):
+    """Run centroids of the windows at seeds (sv, su) of the padded binary/grey frames."""
+    stack = np.lib.stride_tricks.sliding_window_view(bp, (win, win))[sv, su]   # (S, win, win)
+    grey = np.lib.stride_tricks.sliding_window_view(gp, (win, win))[sv, su]
+    x0 = (su - h).astype(float)          # column of the window's first pixel
+    y0 = (sv - h).astype(float)          # row of the window's first pixel
+    # Runs per row: diff is +1 at a run's first pixel and -1 one past its last pixel.
+    d = np.diff(np.pad(stack.astype(np.int8), ((0, 0), (0, 0), (1, 1))), axis=2)
+    _, sr, sc = np.nonzero(d == 1)
+    ei, er, ec = np.nonzero(d == -1)     # same (row-major) order as the starts
+    delta = (ec - sc).astype(float)
+    x_end = x0[ei] + (ec - 1) + 0.5      # right edge of the run's last white pixel
+    y_k = y0[ei] + er
+    S = len(sv)
+    n = np.bincount(ei, delta, S)
+    sum_x = np.bincount(ei, (x_end - delta / 2) * delta, S)
+    sum_y = np.bincount(ei, y_k * delta, S)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        xc, yc = sum_x / n, sum_y / n
+        # Shape and grey statistics of the window's white pixels (reported, not used by the thesis).
+        jj = np.arange(win, dtype=float)
+        wr = stack.sum(axis=2, dtype=float)            # white pixels per window row
+        wc = stack.sum(axis=1, dtype=float)            # ... per window column
+        ax, ay = x0[:, None] + jj, y0[:, None] + jj
+        sxx = (wc * ax * ax).sum(1)
+        syy = (wr * ay * ay).sum(1)
+        sxy = (np.einsum("sij,sj->si", stack, ax) * ay).sum(1)
+        rnd = _axis_ratio(sxx / n - xc * xc, syy / n - yc * yc, sxy / n - xc * yc)
+        white_grey = np.where(stack, grey, 0)
+        peak = white_grey.max(axis=(1, 2)).astype(float)
+        meang = white_grey.sum(axis=(1, 2), dtype=float) / n
+    return n, xc, yc, rnd, peak, meang
+
+
+def _touches_edge(b, xc, yc, win):
+    H, W = b.shape
+    h = win // 2
+    out = np.zeros(len(xc), bool)
+    for i, (x, y) in enumerate(zip(xc, yc)):
+        c0, c1 = max(int(x) - h, 0), min(int(x) + h + 1, W)
+        r0, r1 = max(int(y) - h, 0), min(int(y) + h + 1, H)
+        sub = b[r0:r1, c0:c1]
+        out[i] = ((r0 == 0 and sub[0].any()) or (r1 == H and sub[-1].any())
+                  or (c0 == 0 and sub[:, 0].any()) or (c1 == W and sub[:, -1].any()))
+    return out
+
+
+# --------------------------------------------------------------------------- modern
+# A detection table is (K, 8) float: u, v, area, roundness, peak, mean, at_border, weight sum.
+
+def _label_table(lab, stats, grey, dx, dy, s, shape, rej) -> np.ndarray:
+    """Gated detection table of the components ``1..`` of the label image ``lab``.
+
+    ``grey`` is the grey image matching ``lab``; ``dx``/``dy`` (per label, index
+    0 unused) map a component's ``lab`` coordinates to frame pixels.
+    """
+    area = stats[:, 4]
+    amin = max(s.min_area, 1)
+    small, big = area < amin, area > s.max_area
+    small[0] = big[0] = False
+    _reject(rej, "too_small", small.sum())
+    _reject(rej, "too_large", big.sum())
+    ok = ~(small | big)
+    ok[0] = False
+    labs = np.flatnonzero(ok)
+    if labs.size == 0:
+        return np.zeros((0, 8))
+    if labs.size <= 64 and lab.size > 20000:
+        # Large frame, few blobs: gather each blob's pixels from its bounding box.
+        parts = []
+        for i in labs:
+            x0, y0, w, h = stats[i, :4]
+            r, c = np.nonzero(lab[y0:y0 + h, x0:x0 + w] == i)
+            parts.append((r + y0, c + x0))
+        rr = np.concatenate([p[0] for p in parts])
+        cc = np.concatenate([p[1] for p in parts])
+        L = np.repeat(labs, area[labs])
+    else:
+        flat = lab.ravel()
+        idx = np.flatnonzero(flat)
+        L = flat[idx]
+        sel = ok[L]
+        idx, L = idx[sel], L[sel]
+        order = np.argsort(L, kind="stable")
+        idx, L = idx[order], L[order]
+        rr, cc = np.divmod(idx, lab.shape[1])
+    g = grey[rr, cc].astype(float)
+    rr, cc = rr.astype(float), cc.astype(float)
+    wt = g - s.threshold
+    starts = np.concatenate([[0], np.cumsum(area[labs])[:-1]])
+    S = np.add.reduceat(np.column_stack([cc, rr, cc * cc, rr * rr, cc * rr, wt, wt * cc, wt * rr, g]),
+                        starts, axis=0)
+    n = area[labs].astype(float)
+    mx, my = S[:, 0] / n, S[:, 1] / n
+    rnd = _axis_ratio(S[:, 2] / n - mx * mx, S[:, 3] / n - my * my, S[:, 4] / n - mx * my)
+    sw = S[:, 5]
+    flat_blob = sw <= 0                 # exactly at threshold: plain centroid
+    sw = np.where(flat_blob, n, sw)
+    u = np.where(flat_blob, mx, S[:, 6] / sw) + dx[labs]
+    v = np.where(flat_blob, my, S[:, 7] / sw) + dy[labs]
+    H, W = shape
+    gx0, gy0 = stats[labs, 0] + dx[labs], stats[labs, 1] + dy[labs]
+    at_border = (gx0 == 0) | (gy0 == 0) | (gx0 + stats[labs, 2] == W) | (gy0 + stats[labs, 3] == H)
+    table = np.column_stack([u, v, n, rnd, np.maximum.reduceat(g, starts), S[:, 8] / n,
+                             at_border, sw])
+    round_ok = rnd >= s.min_roundness
+    _reject(rej, "not_round", (~round_ok).sum())
+    return table[round_ok]
+
+
+def _windowed_table(img, s, mask, rects, grow, rej) -> np.ndarray:
+    """Detection table from the crops ``rects`` ([x0, y0, x1, y1), disjoint).
+
+    All crops are stacked into one mosaic (one black row between crops) so a
+    single connected-components call labels them all.  A crop whose inner
+    edge (not a frame edge) is touched by a white component is grown by
+    ``grow`` px on that side and the crops are merged again, until every blob
+    lies whole inside one crop - then each blob is seen exactly once.
+    """
+    H, W = img.shape
+    for it in range(33):
+        if not rects:
+            return np.zeros((0, 8))
+        R = np.asarray(rects)
+        ws, hs = R[:, 2] - R[:, 0], R[:, 3] - R[:, 1]
+        row0 = np.concatenate([[0], np.cumsum(hs + 1)[:-1]])
+        gm = np.zeros((int(row0[-1] + hs[-1]), int(ws.max())), np.uint8)
+        bm = np.zeros_like(gm)
+        t = s.threshold
+        for (x0, y0, x1, y1), r0 in zip(rects.tolist() if isinstance(rects, np.ndarray) else rects,
+                                        row0.tolist()):
+            sub = img[y0:y1, x0:x1]
+            gm[r0:r0 + y1 - y0, :x1 - x0] = sub
+            if mask is None:
+                bm[r0:r0 + y1 - y0, :x1 - x0] = sub >= t
+            else:
+                bm[r0:r0 + y1 - y0, :x1 - x0] = (sub >= t) & mask[y0:y1, x0:x1]
+        n_lab, lab, stats, _ = cv2.connectedComponentsWithStats(bm, connectivity=8, ltype=cv2.CV_32S)
+        k = np.searchsorted(row0, stats[1:, 1], side="right") - 1     # crop of each component
+        top = stats[1:, 1] - row0[k]
+        touch = np.column_stack([
+            (stats[1:, 0] == 0) & (R[k, 0] > 0),
+            (top == 0) & (R[k, 1] > 0),
+            (stats[1:, 0] + stats[1:, 2] == ws[k]) & (R[k, 2] < W),
+            (top + stats[1:, 3] == hs[k]) & (R[k, 3] < H)])
+        if touch.any() and it < 32:
+            side = np.zeros((len(rects), 4), bool)
+            np.logical_or.at(side, k, touch)
+            grown = R + grow * side * np.array([-1, -1, 1, 1])
+            grown = np.clip(grown, 0, [W, H, W, H])
+            rects = _merge_rects(grown.tolist())
+            continue
+        dx = np.concatenate([[0], R[k, 0]])
+        dy = np.concatenate([[0], R[k, 1] - row0[k]])
+        return _label_table(lab, stats, gm, dx, dy, s, (H, W), rej)
+
+
+def _merge_rects(rects):
+    """Merge overlapping or touching [x0, y0, x1, y1) rectangles until all are apart."""
+    rects = [list(r) for r in rects]
+    merged = True
+    while merged:
+        merged = False
+        out = []
+        while rects:
+            a = rects.pop()
+            i = 0
+            while i < len(rects):
+                r = rects[i]
+                if a[0] <= r[2] and r[0] <= a[2] and a[1] <= r[3] and r[1] <= a[3]:
+                    a = [min(a[0], r[0]), min(a[1], r[1]), max(a[2], r[2]), max(a[3], r[3])]
+                    rects.pop(i)
+                    merged = True
+                else:
+                    i += 1
+            out.append(a)
+        rects = out
+    return rects
+
+
+def _combine(table, merge_px):
+    """Merge detections closer than ``merge_px``: weighted centre, summed area."""
+    if len(table) < 2 or merge_px <= 0:
+        return table
+    lab = _clusters(table[:, :2], merge_px)
+    if lab.max() + 1 == len(table):
+        return table
+    out = []
+    for c in np.unique(lab):
+        g = table[lab == c]
+        w = g[:, 7] / g[:, 7].sum()
+        out.append([w @ g[:, 0], w @ g[:, 1], g[:, 2].sum(), g[:, 3].min(), g[:, 4].max(),
+                    g[:, 5] @ g[:, 2] / g[:, 2].sum(), g[:, 6].any(), g[:, 7].sum()])
+    return np.asarray(out)
+
+
+def detect_modern(image, settings: DetectSettings | None = None, predictions=None,
+                  window: int | None = None) -> Detections:
+    """Connected-component detection with intensity-weighted sub-pixel centres.
+
+    ``image``: ``(H, W)`` uint8.  ``predictions``: optional ``(M, 2)`` pixel
+    ``(u, v)`` positions (NaN rows ignored); when given, only ``window`` x
+    ``window`` boxes around them are searched (default ``settings.window``).
+    Overlapping boxes are merged into one crop, and a crop is grown while a
+    white component touches one of its inner edges, so every blob is found
+    whole and once - the same answer as a full-frame pass for blobs that reach
+    into a window.  With predictions given but none finite, nothing is found.
+
+    Centre = sum(w * x) / sum(w) over the component's pixels with
+    ``w = grey - threshold``.  Components outside ``[min_area, max_area]`` or
+    with roundness (minor/major axis ratio) below ``min_roundness`` are
+    dropped; components whose centres are closer than ``merge_px`` are merged.
+    """
+    s = settings or DetectSettings()
+    img = _check_image(image)
+    mask = _check_mask(s, img.shape)
+    H, W = img.shape
+    rej: dict = {}
+    if predictions is None:
+        n_lab, lab, stats, _ = cv2.connectedComponentsWithStats(
+            _binary(img, s, mask), connectivity=8, ltype=cv2.CV_32S)
+        z = np.zeros(n_lab, int)
+        table = _label_table(lab, stats, img, z, z, s, (H, W), rej)
+    else:
+        p = np.asarray(predictions, float).reshape(-1, 2)
+        p = p[np.isfinite(p).all(axis=1)]
+        win = int(window or s.window)
+        h = win // 2
+        c = np.round(p).astype(int) - h
+        R = np.clip(np.column_stack([c, c + win]), 0, [W, H, W, H])
+        R = R[(R[:, 0] < R[:, 2]) & (R[:, 1] < R[:, 3])]
+        table = _windowed_table(img, s, mask, _merge_rects(R.tolist()), h, rej)
+    n0 = len(table)
+    table = _combine(table, s.merge_px)
+    _reject(rej, "merged", n0 - len(table))
+    table = table[np.lexsort((table[:, 0], table[:, 1]))]
+    return Detections.from_rows(table[:, :7], "modern", rej)
+
+
+# --------------------------------------------------------------------------- reference & dispatch
+def _find_reference(img, s: DetectSettings):
+    """Measured ``(u, v)`` of the reference marker nearest ``reference_uv``, or None."""
+    if s.reference_uv is None:
+        raise ArmcapError("detection setting 'reference_uv': no original reference-marker position set")
+    ru, rv = s.reference_uv
+    H, W = img.shape
+    rad = s.reference_radius
+    pad = rad + s.window
+    x0, x1 = max(int(math.floor(ru - pad)), 0), min(int(math.ceil(ru + pad)) + 1, W)
+    y0, y1 = max(int(math.floor(rv - pad)), 0), min(int(math.ceil(rv + pad)) + 1, H)
+    if x0 >= x1 or y0 >= y1:
+        return None
+    sub_s = DetectSettings(**{**{f.name: getattr(s, f.name) for f in fields(s)},
+                              "mask": None, "use_reference": False})
+    crop = np.ascontiguousarray(img[y0:y1, x0:x1])
+    found = detect_thesis(crop, sub_s) if s.method == "thesis" else detect_modern(crop, sub_s)
+    if len(found) == 0:
+        return None
+    uv = found.as_uv() + (x0, y0)
+    d = np.hypot(uv[:, 0] - ru, uv[:, 1] - rv)
+    i = int(np.argmin(d))
+    return (float(uv[i, 0]), float(uv[i, 1])) if d[i] <= rad else None
+
+
+def reference_shift(image, settings: DetectSettings) -> tuple[float, float]:
+    """``(du, dv)`` pixels: measured minus original position of the reference marker.
+
+    The marker is the blob (found with ``settings.method``, ignoring the mask)
+    nearest ``settings.reference_uv`` within ``settings.reference_radius``;
+    ``(nan, nan)`` when there is none.
+    """
+    img = _check_image(image)
+    found = _find_reference(img, settings)
+    if found is None:
+        return (math.nan, math.nan)
+    return (found[0] - settings.reference_uv[0], found[1] - settings.reference_uv[1])
+
+
+def detect(image, settings: DetectSettings | None = None, predictions=None) -> Detections:
+    """Detect markers with ``settings.method`` (predictions: modern method only, ``(M, 2)`` px).
+
+    With ``use_reference`` the reference marker's shift (SPEC §4 step 7) is
+    subtracted from every detection, the reference blob itself is removed
+    from the list, and the shift is reported in ``reference_shift``.
+    ``predictions`` are in corrected coordinates; the windows are placed at
+    ``prediction + shift`` in the raw frame.  When the reference marker is
+    not found the shift is ``(nan, nan)`` and nothing is subtracted.
+    """
+    s = settings or DetectSettings()
+    s.validate()
+    img = _check_image(image)
+    shift, ref_pos = (0.0, 0.0), None
+    if s.use_reference:
+        ref_pos = _find_reference(img, s)
+        if ref_pos is None:
+            shift = (math.nan, math.nan)
+        else:
+            shift = (ref_pos[0] - s.reference_uv[0], ref_pos[1] - s.reference_uv[1])
+    if s.method == "thesis":
+        res = detect_thesis(img, s)
+    else:
+        p = None
+        if predictions is not None:
+            p = np.asarray(predictions, float).reshape(-1, 2)
+            if ref_pos is not None:
+                p = p + shift
+        res = detect_modern(img, s, p)
+    if ref_pos is not None:
+        if len(res):
+            d = np.hypot(res.u - ref_pos[0], res.v - ref_pos[1])
+            res = res.subset(d > 0.5)
+        res.u = res.u - shift[0]
+        res.v = res.v - shift[1]
+    res.reference_shift = shift
+    return res
