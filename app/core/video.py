@@ -89,9 +89,10 @@ def _ffmpeg_errors():
     """Capture FFmpeg's log lines of this thread; yields the live list of ``(level, name, text)``."""
     with _log_lock:
         if _log_state["users"] == 0:
-            _log_state["saved"] = av.logging.get_level()
-            if _log_state["saved"] is None:  # PyAV keeps FFmpeg's log off by default
+            _log_state["saved"] = av.logging.get_level(), av.logging.get_skip_repeated()
+            if _log_state["saved"][0] is None:  # PyAV keeps FFmpeg's log off by default
                 av.logging.set_level(av.logging.ERROR)
+            av.logging.set_skip_repeated(False)  # the same reason may be due again
         _log_state["users"] += 1
     try:
         with av.logging.Capture() as logs:
@@ -100,7 +101,8 @@ def _ffmpeg_errors():
         with _log_lock:
             _log_state["users"] -= 1
             if _log_state["users"] == 0:
-                av.logging.set_level(_log_state["saved"])
+                av.logging.set_level(_log_state["saved"][0])
+                av.logging.set_skip_repeated(_log_state["saved"][1])
 
 
 def _reason(err: Exception, logs=()) -> str:
@@ -231,7 +233,10 @@ class PyAVSource(VideoSource):
             try:
                 self._container = av.open(str(self.path))
             except (av.FFmpegError, OSError) as err:
-                raise VideoError(f"{self.path}: cannot open as a video: {_reason(err, lines)}") from err
+                hint = ""
+                if self.path.suffix.lower() in {".mp4", ".mov", ".m4v"}:
+                    hint = "; an MP4/MOV cut short lacks its index (moov atom), written when recording ends"
+                raise VideoError(f"{self.path}: cannot open as a video: {_reason(err, lines)}{hint}") from err
         try:
             streams = self._container.streams.video
             if not streams:
@@ -284,7 +289,7 @@ class PyAVSource(VideoSource):
 
     def _index_by_decoding(self):
         """Packets without pts: decode everything; frames are then counted, not timed."""
-        self._container.seek(0)
+        self._rewind()
         pts, key, synthetic = [], [], False
         for f in self._decoded():
             synthetic = synthetic or f.pts is None
@@ -297,13 +302,24 @@ class PyAVSource(VideoSource):
         self._pos = None
         return pts, key, synthetic
 
+    def _rewind(self) -> None:
+        """Back to the first packet; raw streams that cannot seek are opened afresh."""
+        try:
+            self._container.seek(0)
+        except av.FFmpegError:
+            self._container.close()
+            self._container = av.open(str(self.path))
+            self._stream = self._container.streams.video[0]
+
     def _nominal_fps(self) -> float:
+        """The container's rate if the timestamps agree with it, else the median frame step's."""
+        if self._synthetic:
+            return float(1 / self._tick_s)
         d = np.diff(self._pts)
         step = float(np.median(d[d > 0])) if np.any(d > 0) else None
         for rate in (self._stream.base_rate, self._stream.guessed_rate, self._stream.average_rate):
-            if rate:
-                if step is None or abs(1 / (rate * self._tick_s) - step) <= max(1.0, 0.02 * step):
-                    return float(rate)
+            if rate and (step is None or abs(1 / (rate * self._tick_s) - step) <= min(max(1.0, 0.02 * step), 0.25 * step)):
+                return float(rate)
         return 1.0 / (step * float(self._tick_s)) if step else 0.0
 
     def _decoded(self):
@@ -343,7 +359,7 @@ class PyAVSource(VideoSource):
 
     def _load(self, i: int) -> np.ndarray:
         pos = self._pos
-        if pos is not None and pos < i and (i - pos <= 8 or self._keyframe_at_or_before(i) <= pos):
+        if pos is not None and pos < i and (self._synthetic or i - pos <= 8 or self._keyframe_at_or_before(i) <= pos):
             # continue the running decoder: no seek
             return self._decode_to(i, keep_from=max(pos + 1, i - self.cache_size // 2))
         backward = pos is not None and i < pos
@@ -356,7 +372,7 @@ class PyAVSource(VideoSource):
         k = self._keyframe_at_or_before(i)
         for attempt in range(4):
             if self._synthetic or attempt == 3:
-                self._container.seek(0)  # last resort: decode from the start
+                self._rewind()  # no timestamps, or the last resort: decode from the start
             else:
                 ts = self._pts[k] - (1 if k > 0 and self._pts[k - 1] == self._pts[k] else 0)
                 self._container.seek(ts, stream=self._stream, backward=True, any_frame=False)
