@@ -77,7 +77,8 @@ class JointAngles:
     """Angles (F, K) in degrees with their names, convention and per-frame flags.
 
     gimbal (F, 3) shoulder/elbow/wrist; degenerate (F, 4) per segment;
-    missing (F,) a marker needed was absent (angles NaN); filled (F,) a
+    missing (F,) a marker was absent — the rotations that need it are NaN,
+    the others are kept (wrist angles survive a missing trunk marker); filled (F,) a
     gap-filled marker was used.  ``offset`` (K,) is the initial deviation
     already subtracted (None for raw angles).
     """

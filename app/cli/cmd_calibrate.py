@@ -1,0 +1,58 @@
+"""armcap calibrate — solve one camera's DLT from control points."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from app.core.calibration import calibrate
+from app.core.distortion import parse_terms
+from app.core.io.tables import match_names, read_control_points, read_pixels
+
+
+def register(sub) -> None:
+    p = sub.add_parser("calibrate", help="solve a camera's 11-parameter DLT (optionally with lens distortion)",
+                       description="Solve one camera from control points: prints every point's residual, "
+                       "the RMS, the leave-one-out figures and the recovered camera pose.")
+    p.add_argument("--points", required=True, help="control points CSV: name,X,Y,Z (or X_mm,Y_mm,Z_mm)")
+    p.add_argument("--pixels", help="pixel coordinates CSV: name,u_px,v_px")
+    p.add_argument("--units", choices=["mm", "cm", "m"], default=None,
+                   help="units of X,Y,Z when the header does not say (default mm)")
+    p.add_argument("--model", choices=["dlt11", "distortion"], default="dlt11")
+    p.add_argument("--terms", default=None, help="distortion terms, e.g. k1,k2,p1,p2 (default all: k1,k2,k3,p1,p2)")
+    p.add_argument("--image-size", default=None, help="WIDTHxHEIGHT of the calibration image, e.g. 640x480")
+    p.add_argument("--image", default=None, help="calibration image: find the control markers in it")
+    p.add_argument("--guess", default=None, help="with --image: approximate pixels name,u_px,v_px")
+    p.add_argument("--threshold", type=int, default=None, help="with --image: grey threshold 0-255")
+    p.add_argument("--name", default="", help="camera name stored in the file")
+    p.add_argument("--out", required=True, help="calibration JSON to write")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from app.core.errors import ArmcapError
+    names, xyz, src_units = read_control_points(args.points, args.units)
+    image_size = None
+    if args.image_size:
+        try:
+            w, h = (int(x) for x in args.image_size.lower().split("x"))
+            image_size = (w, h)
+        except ValueError:
+            raise ArmcapError(f"--image-size '{args.image_size}' is not WIDTHxHEIGHT (e.g. 640x480)") from None
+    if args.image:
+        if not args.guess:
+            raise ArmcapError("--image needs --guess GUESS.csv (approximate pixel position of each control point)")
+        from app.core.calib_image import find_control_markers
+        px_names, uv, image_size = find_control_markers(args.image, args.guess, threshold=args.threshold)
+    elif args.pixels:
+        px_names, uv = read_pixels(args.pixels)
+    else:
+        raise ArmcapError("give --pixels PX.csv, or --image CALIB.png with --guess GUESS.csv")
+    order = match_names(names, px_names, args.points, args.pixels or args.guess)
+    uv = uv[order]
+    terms = parse_terms(args.terms) if args.model == "distortion" else ()
+    cal = calibrate(names, xyz, uv, model=args.model, terms=terms, image_size=image_size, units="mm",
+                    camera_name=args.name or Path(args.out).stem)
+    cal.save(args.out)
+    print(f"control points: {args.points} (read as {src_units}, stored in mm)")
+    print(cal.report())
+    print(f"written: {args.out}")
+    return 0

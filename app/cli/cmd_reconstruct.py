@@ -1,0 +1,49 @@
+"""armcap reconstruct — 3-D points from two or more calibrated cameras."""
+from __future__ import annotations
+
+import numpy as np
+
+from app.core.calibration import Calibration
+from app.core.errors import ArmcapError
+from app.core.io.results import write_points3d
+from app.core.io.tables import read_points2d
+from app.core.triangulate import reconstruct
+
+
+def register(sub) -> None:
+    p = sub.add_parser("reconstruct", help="3-D marker positions from 2-D points of N >= 2 cameras",
+                       description="Least-squares 3-D reconstruction (SPEC §3). Each 2-D file has "
+                       "frame,marker,u_px,v_px; frames are matched by number.")
+    p.add_argument("--calibration", nargs="+", required=True, help="one calibration JSON per camera")
+    p.add_argument("--points2d", nargs="+", required=True, help="one 2-D CSV per camera, same order")
+    p.add_argument("--markers", type=int, default=7, help="number of markers (default 7)")
+    p.add_argument("--out", required=True, help="points3d.csv to write")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    if len(args.calibration) != len(args.points2d):
+        raise ArmcapError(f"{len(args.calibration)} calibrations but {len(args.points2d)} 2-D files: "
+                          "give one of each per camera, in the same order")
+    if len(args.calibration) < 2:
+        raise ArmcapError("reconstruction needs at least two cameras")
+    cals = [Calibration.load(p) for p in args.calibration]
+    units = {c.units for c in cals}
+    if len(units) > 1:
+        raise ArmcapError(f"calibrations use different units ({', '.join(sorted(units))})")
+    data = [read_points2d(p, args.markers) for p in args.points2d]
+    frames = np.array(sorted(set().union(*[set(f.tolist()) for f, _ in data])), dtype=np.int64)
+    C = len(cals)
+    uv = np.full((C, len(frames), args.markers, 2), np.nan)
+    pos = {f: i for i, f in enumerate(frames)}
+    for c, (f, u) in enumerate(data):
+        idx = np.array([pos[x] for x in f], dtype=int)
+        uv[c, idx] = u
+    rec = reconstruct(cals, uv)
+    write_points3d(args.out, frames, rec, units=cals[0].units,
+                   extra_comments=[f"calibrations: {', '.join(args.calibration)}"])
+    ok = np.isfinite(rec.xyz[..., 0])
+    print(f"{len(frames)} frames × {args.markers} markers: {int(ok.sum())} points reconstructed, "
+          f"{int((~ok).sum())} gaps; median residual {np.nanmedian(rec.residual_px) if ok.any() else float('nan'):.3f} px")
+    print(f"written: {args.out}")
+    return 0
