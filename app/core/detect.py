@@ -37,6 +37,11 @@ from scipy.spatial.distance import pdist
 from .errors import ArmcapError
 
 METHODS = ("modern", "thesis")
+#: numeric settings: (whole number?, lowest, highest)
+_LIMITS = {"threshold": (True, 0, 255), "min_area": (False, 0, math.inf),
+           "max_area": (False, 0, math.inf), "min_roundness": (False, 0, 1),
+           "window": (True, 3, 4096), "scan_step": (True, 1, 4096), "merge_px": (False, 0, math.inf),
+           "reference_radius": (False, 1e-9, math.inf)}
 
 
 # --------------------------------------------------------------------------- settings
@@ -68,34 +73,36 @@ class DetectSettings:
         self.validate()
 
     def validate(self) -> None:
-        """Raise :class:`ArmcapError` naming the first bad setting."""
+        """Check and normalise every value; raise :class:`ArmcapError` naming the first bad one."""
         def bad(name, why):
             raise ArmcapError(f"detection setting '{name}': {why} (got {getattr(self, name)!r})")
 
         if self.method not in METHODS:
             bad("method", f"must be one of {', '.join(METHODS)}")
-        _num(self, "threshold", bad, integer=True, lo=0, hi=255)
-        _num(self, "min_area", bad, lo=0)
-        _num(self, "max_area", bad, lo=0)
+        for name, (integer, lo, hi) in _LIMITS.items():
+            x = getattr(self, name)
+            if isinstance(x, (bool, np.bool_)) or not isinstance(x, (int, float, np.number)) \
+                    or not math.isfinite(x):
+                bad(name, "must be a finite number")
+            if integer and float(x) != int(x):
+                bad(name, "must be a whole number")
+            setattr(self, name, int(x) if integer else float(x))
+            if not lo <= getattr(self, name) <= hi:
+                bad(name, f"must be between {lo} and {hi}")
         if self.max_area < self.min_area:
             bad("max_area", f"must be >= min_area ({self.min_area})")
-        _num(self, "min_roundness", bad, lo=0, hi=1)
-        _num(self, "window", bad, integer=True, lo=3)
-        _num(self, "scan_step", bad, integer=True, lo=1)
-        _num(self, "merge_px", bad, lo=0)
-        _num(self, "reference_radius", bad, lo=1e-9)
         if self.mask is not None:
-            m = np.asarray(self.mask)
-            if m.ndim != 2 or m.dtype != bool:
+            self.mask = np.asarray(self.mask)
+            if self.mask.ndim != 2 or self.mask.dtype != bool:
                 bad("mask", "must be None or a 2-D bool array")
-            self.mask = m
         if self.reference_uv is not None:
+            ref = np.asarray(self.reference_uv, dtype=object).ravel()
             try:
-                ref = tuple(float(x) for x in self.reference_uv)
+                ref = tuple(float(x) for x in ref)
             except (TypeError, ValueError):
-                bad("reference_uv", "must be None or (u, v) in pixels")
+                ref = ()
             if len(ref) != 2 or not all(math.isfinite(x) for x in ref):
-                bad("reference_uv", "must be None or two finite numbers (u, v)")
+                bad("reference_uv", "must be None or two finite numbers (u, v) in pixels")
             self.reference_uv = ref
         if not isinstance(self.use_reference, (bool, np.bool_)):
             bad("use_reference", "must be true or false")
@@ -123,25 +130,6 @@ class DetectSettings:
         if d.get("mask") is not None:
             d["mask"] = rle_to_mask(d["mask"])
         return cls(**d)
-
-
-def _num(obj, name, bad, integer=False, lo=None, hi=None):
-    x = getattr(obj, name)
-    if isinstance(x, (bool, np.bool_)) or not isinstance(x, (int, float, np.integer, np.floating)):
-        bad(name, "must be a number")
-    if not math.isfinite(float(x)):
-        bad(name, "must be finite")
-    if integer:
-        if float(x) != int(x):
-            bad(name, "must be a whole number")
-        x = int(x)
-    else:
-        x = float(x)
-    if lo is not None and x < lo:
-        bad(name, f"must be >= {lo}")
-    if hi is not None and x > hi:
-        bad(name, f"must be <= {hi}")
-    setattr(obj, name, x)
 
 
 def mask_to_rle(mask: np.ndarray) -> dict:
@@ -324,11 +312,10 @@ def detect_thesis(image, settings: DetectSettings | None = None) -> Detections:
     # Zero padding makes out-of-frame parts of a window black (= clipped window).
     bp = np.pad(b, ((h, win), (h, win)))
     gp = np.pad(img, ((h, win), (h, win)))
-    parts = [_thesis_windows(bp, gp, sv[i:i + 2048], su[i:i + 2048], win, h)
+    parts = [_thesis_windows(bp, gp, sv[i:i + 2048], su[i:i + 2048], win, h, (H, W))
              for i in range(0, len(sv), 2048)]
-    n, xc, yc, rnd, peak, meang = (np.concatenate(a) for a in zip(*parts))
+    n, xc, yc, rnd, peak, meang, on_edge = (np.concatenate(a) for a in zip(*parts))
     x0, y0 = su - h, sv - h
-    border = (x0 <= 0) | (y0 <= 0) | (x0 + win >= W) | (y0 + win >= H)
     inside = ((np.minimum(x0 + win, W) - np.maximum(x0, 0))
               * (np.minimum(y0 + win, H) - np.maximum(y0, 0)))
     full = n >= inside
@@ -340,9 +327,7 @@ def detect_thesis(image, settings: DetectSettings | None = None) -> Detections:
     if not ok.any():
         return Detections.empty("thesis", rej)
     idx = np.flatnonzero(ok)
-    # A window touching the frame edge only says the blob is cut if a white pixel lies on the edge.
-    on_edge = border[idx] & _touches_edge(b, xc[idx], yc[idx], win)
-    rows = np.column_stack([xc[idx], yc[idx], n[idx], rnd[idx], peak[idx], meang[idx], on_edge])
+    rows = np.column_stack([xc[idx], yc[idx], n[idx], rnd[idx], peak[idx], meang[idx], on_edge[idx]])
     lab = _clusters(rows[:, :2], s.merge_px)
     keep = []
     for c in np.unique(lab):
@@ -353,8 +338,8 @@ def detect_thesis(image, settings: DetectSettings | None = None) -> Detections:
     return Detections.from_rows(rows[keep], "thesis", rej)
 
 
-def _thesis_windows(bp, gp, sv, su, win, h):
-    """Run centroids of the windows at seeds (sv, su) of the padded binary/grey frames."""
+def _thesis_windows(bp, gp, sv, su, win, h, shape):
+    """Run centroids (and statistics) of the windows at seeds (sv, su) of the padded frames."""
     stack = np.lib.stride_tricks.sliding_window_view(bp, (win, win))[sv, su]   # (S, win, win)
     grey = np.lib.stride_tricks.sliding_window_view(gp, (win, win))[sv, su]
     x0 = (su - h).astype(float)          # column of the window's first pixel
@@ -384,20 +369,10 @@ def _thesis_windows(bp, gp, sv, su, win, h):
         white_grey = np.where(stack, grey, 0)
         peak = white_grey.max(axis=(1, 2)).astype(float)
         meang = white_grey.sum(axis=(1, 2), dtype=float) / n
-    return n, xc, yc, rnd, peak, meang
-
-
-def _touches_edge(b, xc, yc, win):
-    H, W = b.shape
-    h = win // 2
-    out = np.zeros(len(xc), bool)
-    for i, (x, y) in enumerate(zip(xc, yc)):
-        c0, c1 = max(int(x) - h, 0), min(int(x) + h + 1, W)
-        r0, r1 = max(int(y) - h, 0), min(int(y) + h + 1, H)
-        sub = b[r0:r1, c0:c1]
-        out[i] = ((r0 == 0 and sub[0].any()) or (r1 == H and sub[-1].any())
-                  or (c0 == 0 and sub[:, 0].any()) or (c1 == W and sub[:, -1].any()))
-    return out
+    H, W = shape
+    on_edge = (((wc * ((ax == 0) | (ax == W - 1))).sum(1) > 0)
+               | ((wr * ((ay == 0) | (ay == H - 1))).sum(1) > 0))
+    return n, xc, yc, rnd, peak, meang, on_edge
 
 
 # --------------------------------------------------------------------------- modern
@@ -482,8 +457,7 @@ def _windowed_table(img, s, mask, rects, grow, rej) -> np.ndarray:
         gm = np.zeros((int(row0[-1] + hs[-1]), int(ws.max())), np.uint8)
         bm = np.zeros_like(gm)
         t = s.threshold
-        for (x0, y0, x1, y1), r0 in zip(rects.tolist() if isinstance(rects, np.ndarray) else rects,
-                                        row0.tolist()):
+        for (x0, y0, x1, y1), r0 in zip(rects, row0.tolist()):
             sub = img[y0:y1, x0:x1]
             gm[r0:r0 + y1 - y0, :x1 - x0] = sub
             if mask is None:
@@ -512,25 +486,20 @@ def _windowed_table(img, s, mask, rects, grow, rej) -> np.ndarray:
 
 def _merge_rects(rects):
     """Merge overlapping or touching [x0, y0, x1, y1) rectangles until all are apart."""
-    rects = [list(r) for r in rects]
-    merged = True
-    while merged:
-        merged = False
-        out = []
-        while rects:
-            a = rects.pop()
-            i = 0
-            while i < len(rects):
-                r = rects[i]
-                if a[0] <= r[2] and r[0] <= a[2] and a[1] <= r[3] and r[1] <= a[3]:
-                    a = [min(a[0], r[0]), min(a[1], r[1]), max(a[2], r[2]), max(a[3], r[3])]
-                    rects.pop(i)
-                    merged = True
-                else:
-                    i += 1
-            out.append(a)
-        rects = out
-    return rects
+    out = []
+    for r in rects:
+        r = list(r)
+        i = 0
+        while i < len(out):                      # absorb every rectangle r meets, then recheck
+            a = out[i]
+            if a[0] <= r[2] and r[0] <= a[2] and a[1] <= r[3] and r[1] <= a[3]:
+                r = [min(a[0], r[0]), min(a[1], r[1]), max(a[2], r[2]), max(a[3], r[3])]
+                out.pop(i)
+                i = 0
+            else:
+                i += 1
+        out.append(r)
+    return out
 
 
 def _combine(table, merge_px):
