@@ -23,6 +23,7 @@ import bisect
 import collections
 import contextlib
 import fractions
+import itertools
 import re
 import threading
 from pathlib import Path
@@ -147,9 +148,9 @@ class VideoSource:
     def close(self) -> None:
         self._cache.clear()
 
-    def reopen(self) -> "VideoSource":
+    def reopen(self) -> "VideoSource":  # pragma: no cover - subclasses
         """A fresh, independent instance of the same source (for another thread)."""
-        return type(self)(self.path, cache_size=self.cache_size)
+        raise NotImplementedError
 
     def _check(self, index) -> int:
         i = int(index)
@@ -199,8 +200,6 @@ class VideoSource:
                 break
             try:
                 self.frame(i)
-            except FrameIndexError:
-                raise
             except VideoError:
                 bad.append(i)
             if progress is not None and (i % 50 == 0 or i == self.n_frames - 1):
@@ -248,6 +247,7 @@ class PyAVSource(VideoSource):
             self.metadata_frames = int(s.frames or 0)
             self._pts, self._key, self._synthetic = _index or self._build_index()
             self.n_frames = len(self._pts)
+            self._keys = [0] + [i for i, k in enumerate(self._key) if k and i]  # keyframe numbers
             if self.n_frames == 0:
                 raise VideoError(f"{self.path}: the video stream has no frames")
             self.fps = self._nominal_fps()
@@ -271,7 +271,7 @@ class PyAVSource(VideoSource):
         with _ffmpeg_errors() as lines:
             try:
                 for p in self._container.demux(self._stream):
-                    if p.size:
+                    if p.size and not p.is_discard:  # discard: before an edit list's start
                         pts.append(p.pts)
                         key.append(p.is_keyframe)
                         corrupt = p.is_corrupt
@@ -343,19 +343,17 @@ class PyAVSource(VideoSource):
 
     def _number(self, f) -> int | None:
         """Frame number of decoded frame ``f``, or None if it is not in the index."""
-        if self._synthetic or f.pts is None:
-            return 0 if self._pos is None else self._pos + 1
-        j = None if self._pos is None else self._pos + 1
-        if j is None or j >= self.n_frames or self._pts[j] != f.pts:
+        if self._synthetic or f.pts is None:  # counted, not timed (None right after a seek)
+            return (0 if self._synthetic else None) if self._pos is None else self._pos + 1
+        j = -1 if self._pos is None else self._pos + 1
+        if j < 0 or j >= self.n_frames or self._pts[j] != f.pts:
             j = bisect.bisect_left(self._pts, f.pts)  # after a seek, or frames were skipped
         if j >= self.n_frames or self._pts[j] != f.pts or (self._pos is not None and j <= self._pos):
             return None
         return j
 
     def _keyframe_at_or_before(self, i: int) -> int:
-        while i > 0 and not self._key[i]:
-            i -= 1
-        return i
+        return self._keys[bisect.bisect_right(self._keys, i) - 1]
 
     def _load(self, i: int) -> np.ndarray:
         pos = self._pos
@@ -386,7 +384,7 @@ class PyAVSource(VideoSource):
             else:
                 j = None
             if j is not None and j <= i:
-                self._iter = _chain_first(f, gen)
+                self._iter = itertools.chain((f,), gen)
                 return
             if self._pts[i] in self._errors:
                 raise VideoError(f"{self.path}: frame {i} cannot be decoded: {self._errors[self._pts[i]]}")
@@ -416,11 +414,6 @@ class PyAVSource(VideoSource):
             self._iter = iter(())
         why = self._errors.get(self._pts[i]) or self._errors.get(-1) or "the decoder produced no picture for it"
         raise VideoError(f"{self.path}: frame {i} cannot be decoded: {why}")
-
-
-def _chain_first(first, rest):
-    yield first
-    yield from rest
 
 
 class ImageSequenceSource(VideoSource):

@@ -236,6 +236,24 @@ def test_corrupt_frame_in_the_middle_does_not_stop_stepping(tmp_path):
     assert probe(path, decode=True)["undecodable"] == [30]
 
 
+def test_corrupt_h264_frames_are_named(clips, tmp_path):
+    with av.open(str(clips["h264"])) as c:
+        where = {p.pts: (p.pos, p.size) for p in c.demux(video=0) if p.size}
+        tick = 1 / (c.streams.video[0].time_base * 25)
+    data = bytearray(clips["h264"].read_bytes())
+    rng = np.random.default_rng(3)
+    for i in (150, 151):  # overwrite two frames' bytes inside the file with noise
+        pos, size = where[int(i * tick)]
+        data[pos:pos + size] = rng.integers(0, 256, size, dtype=np.uint8).tobytes()
+    path = tmp_path / "corrupt.mp4"
+    path.write_bytes(bytes(data))
+    with open_video(path) as src:
+        assert src.scan() == [150, 151]
+        assert read_stamp(src.frame(152)) == 152 and read_stamp(src.frame(149)) == 149
+        with pytest.raises(VideoError, match=r"corrupt\.mp4: frame 151 cannot be decoded"):
+            src.frame(151)
+
+
 def test_write_video_without_the_encoder(tmp_path, monkeypatch):
     monkeypatch.setattr(video.av, "codecs_available", {"mjpeg"})
     with pytest.raises(VideoError, match="no 'libx264' encoder"):
