@@ -24,6 +24,7 @@ import collections
 import contextlib
 import fractions
 import itertools
+import operator
 import re
 import threading
 from pathlib import Path
@@ -153,7 +154,7 @@ class VideoSource:
         raise NotImplementedError
 
     def _check(self, index) -> int:
-        i = int(index)
+        i = operator.index(index)  # ints and numpy integers; a float is a programming error
         if not 0 <= i < self.n_frames:
             raise FrameIndexError(f"{self.path}: frame {i} is outside 0..{self.n_frames - 1}")
         return i
@@ -475,7 +476,8 @@ def open_video(path, cache_size: int = 32, fps: float | None = None) -> VideoSou
 def probe(path, decode: bool = False) -> dict:
     """JSON-able facts about a source: counts are from demuxing (or decoding), never metadata.
 
-    With ``decode=True`` every frame is decoded and ``undecodable`` lists failures.
+    With ``decode=True`` every frame is decoded: ``decoded`` counts the good
+    ones and ``undecodable`` lists the others by frame number.
     """
     with open_video(path) as src:
         info = {"path": str(src.path), "source": src.kind, "frames": src.n_frames, "fps": round(src.fps, 6),
@@ -486,6 +488,7 @@ def probe(path, decode: bool = False) -> dict:
             info["metadata_frames"] = src.metadata_frames
         if decode:
             info["undecodable"] = src.scan()
+            info["decoded"] = src.n_frames - len(info["undecodable"])
         return info
 
 

@@ -6,6 +6,8 @@ pixels (see ``conftest_video``), so each read is checked against the truth.
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 import threading
 from fractions import Fraction
 
@@ -233,7 +235,13 @@ def test_corrupt_frame_in_the_middle_does_not_stop_stepping(tmp_path):
         with pytest.raises(VideoError, match="frame 30"):
             src.frame(30)  # by seeking, too
         assert read_stamp(src.frame(29)) == 29 and read_stamp(src.frame(31)) == 31
-    assert probe(path, decode=True)["undecodable"] == [30]
+    info = probe(path, decode=True)
+    assert info["undecodable"] == [30] and info["decoded"] == 59
+    with open_video(path) as src:
+        ticks = []
+        assert src.scan(progress=lambda done, total: ticks.append((done, total))) == [30]
+        assert ticks[-1] == (60, 60)
+        assert src.scan(should_stop=lambda: True) == []
 
 
 def test_corrupt_h264_frames_are_named(clips, tmp_path):
@@ -300,3 +308,9 @@ def test_cli_probe_and_frame(clips, tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "frame 300 is outside 0..299" in err
     assert cli.main(["frame", str(clips["mjpg"]), "1", "--out", str(tmp_path / "f.bmp")]) == 2
+
+
+def test_video_module_imports_no_qt():
+    code = ("import sys, app.core.video, app.cli.cmd_probe, app.cli.cmd_frame; "
+            "sys.exit(any(m.split('.')[0] in ('PySide6', 'PyQt5', 'PyQt6', 'shiboken6') for m in sys.modules))")
+    assert subprocess.run([sys.executable, "-c", code]).returncode == 0
