@@ -1,0 +1,465 @@
+"""Marker identification across frames (SPEC §5).
+
+Input: per sample, the unordered detections as ``(N_i, 2)`` pixel arrays
+``(u, v)`` (or :class:`~app.core.detect.Detections`); the frame numbers of
+the samples ``(F,)``; and seeds - the positions of the ``M`` markers in the
+first one or two samples, ``(S, M, 2)`` with ``S`` = 1 or 2 (NaN = not
+seeded).  Output: a :class:`TrackResult` with ``uv (F, M, 2)`` pixels (NaN
+in gaps), a status code per point, a confidence in 0..1 and the prediction
+each point was matched against.  Markers are indexed 0..M-1 (marker 1 is 0).
+
+Methods (:class:`TrackSettings`):
+
+* ``"thesis"``: the 1987 rule - predict each marker (:func:`predict_thesis`),
+  then, in marker order, each takes the nearest unclaimed detection, however
+  far away.
+* ``"assign"`` (default): the same kind of prediction made from the last
+  *observed* positions against their frame numbers (so gaps are bridged),
+  then a one-to-one assignment minimising the summed squared distances
+  (:func:`scipy.optimize.linear_sum_assignment`) with a gate: a marker with
+  no detection within the gate is a gap (NaN, MISSING), and is picked up again
+  when a detection reappears near its prediction.  The gate widens with the
+  length of the gap.
+
+The tracker is 2-D only; :func:`segment_length_outliers` and
+:func:`swap_candidates` are checks a 3-D pipeline can run afterwards to find
+the frames to fix and re-track (:func:`retrack`).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields, replace
+from enum import IntEnum
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from .errors import ArmcapError
+
+
+class PointStatus(IntEnum):
+    """Why a tracked point has its value; ``label`` is the CSV spelling."""
+
+    MISSING = 0    # no value (NaN): not seeded, not found, or lost
+    SEEDED = 1     # given by the operator in the first samples
+    TRACKED = 2    # assigned by the tracker
+    EDITED = 3     # placed or corrected by the operator
+    FILLED = 4     # interpolated later by gap filling
+
+    @property
+    def label(self) -> str:
+        return self.name.lower()
+
+    @classmethod
+    def from_label(cls, text: str) -> "PointStatus":
+        try:
+            return cls[str(text).strip().upper()]
+        except KeyError:
+            raise ArmcapError(f"unknown point status '{text}' (expected one of "
+                              f"{', '.join(s.label for s in cls)})") from None
+
+
+STATUS_LABELS = tuple(s.label for s in PointStatus)   # index = code
+
+
+def status_labels(status) -> np.ndarray:
+    """``(F, M)`` status codes -> array of strings (``"tracked"`` ...)."""
+    return np.asarray(STATUS_LABELS, dtype=object)[np.asarray(status, int)]
+
+
+@dataclass
+class TrackSettings:
+    """Tracking settings.
+
+    ``gate_px``: largest distance (px) from the prediction a detection may
+    have to be taken (``"assign"`` only).  During a gap the gate grows by
+    ``gate_growth * gate_px`` per missed sample, up to ``max_gate_px``.
+    ``max_gap``: after this many missed samples a marker is no longer picked
+    up automatically (``None`` = never give up).  ``predictor``: ``"thesis"``
+    (least-squares line through the last three observed positions) or
+    ``"velocity"`` (constant velocity from the last two); the ``"thesis"``
+    method always uses the thesis predictor.  ``edit_snap_px``: during
+    :func:`retrack`, a detection this close to a kept operator edit is
+    taken to be that marker.
+    """
+
+    method: str = "assign"
+    predictor: str = "thesis"
+    gate_px: float = 15.0
+    gate_growth: float = 0.5
+    max_gate_px: float = 45.0
+    max_gap: int | None = 10
+    edit_snap_px: float = 3.0
+
+    def __post_init__(self):
+        def bad(name, why):
+            raise ArmcapError(f"tracking setting '{name}': {why} (got {getattr(self, name)!r})")
+
+        if self.method not in ("assign", "thesis"):
+            bad("method", "must be 'assign' or 'thesis'")
+        if self.predictor not in ("thesis", "velocity"):
+            bad("predictor", "must be 'thesis' or 'velocity'")
+        for name in ("gate_px", "gate_growth", "max_gate_px", "edit_snap_px"):
+            x = getattr(self, name)
+            if isinstance(x, bool) or not isinstance(x, (int, float, np.number)) or not x >= 0 \
+                    or not math.isfinite(x):
+                bad(name, "must be a finite number >= 0")
+            setattr(self, name, float(x))
+        if self.gate_px <= 0:
+            bad("gate_px", "must be > 0")
+        if self.max_gate_px < self.gate_px:
+            bad("max_gate_px", f"must be >= gate_px ({self.gate_px})")
+        if self.max_gap is not None:
+            if isinstance(self.max_gap, bool) or not isinstance(self.max_gap, (int, np.integer)) \
+                    or self.max_gap < 0:
+                bad("max_gap", "must be a whole number >= 0 or None")
+            self.max_gap = int(self.max_gap)
+
+    def to_dict(self) -> dict:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "TrackSettings":
+        unknown = sorted(set(d) - {f.name for f in fields(cls)})
+        if unknown:
+            raise ArmcapError(f"unknown tracking setting(s): {', '.join(unknown)}")
+        return cls(**d)
+
+
+@dataclass
+class TrackResult:
+    """Tracked markers over ``F`` samples and ``M`` markers.
+
+    ``uv (F, M, 2)`` float pixels, NaN in gaps; ``status (F, M)`` int8
+    :class:`PointStatus` codes; ``confidence (F, M)`` in 0..1 (1 for seeds
+    and edits, 0 for gaps; for tracked points ``(1 - d/gate) * (1 - d/d_alt)``
+    with ``d`` the distance to the prediction and ``d_alt`` the nearest
+    competing distance - another detection for this marker, or another
+    marker's prediction for this detection); ``predicted (F, M, 2)`` the
+    prediction each sample was matched against (NaN where none was made);
+    ``det_index (F, M)`` the index of the detection taken (-1 = none);
+    ``frames (F,)`` the frame numbers.
+    """
+
+    uv: np.ndarray
+    status: np.ndarray
+    confidence: np.ndarray
+    predicted: np.ndarray
+    det_index: np.ndarray
+    frames: np.ndarray
+    settings: TrackSettings
+
+    @property
+    def n_samples(self) -> int:
+        return int(self.uv.shape[0])
+
+    @property
+    def n_markers(self) -> int:
+        return int(self.uv.shape[1])
+
+    def copy(self) -> "TrackResult":
+        return replace(self, **{k: getattr(self, k).copy() for k in
+                                ("uv", "status", "confidence", "predicted", "det_index", "frames")})
+
+    def status_labels(self) -> np.ndarray:
+        """``(F, M)`` strings for CSV: seeded, tracked, missing, edited, filled."""
+        return status_labels(self.status)
+
+    def with_point(self, index: int, marker: int, uv) -> "TrackResult":
+        """A copy with marker ``marker`` at sample ``index`` set by the operator.
+
+        ``uv`` = ``(u, v)`` pixels -> status EDITED; ``None``/NaN deletes the
+        point (status MISSING).  The input is not changed (keep it for undo).
+        """
+        out = self.copy()
+        p = np.full(2, np.nan) if uv is None else np.asarray(uv, float).reshape(2)
+        ok = bool(np.isfinite(p).all())
+        out.uv[index, marker] = p if ok else np.nan
+        out.status[index, marker] = PointStatus.EDITED if ok else PointStatus.MISSING
+        out.confidence[index, marker] = 1.0 if ok else 0.0
+        out.det_index[index, marker] = -1
+        return out
+
+    def with_swap(self, index: int, a: int, b: int) -> "TrackResult":
+        """A copy with the labels of markers ``a`` and ``b`` exchanged at sample ``index`` (both EDITED)."""
+        pa, pb = self.uv[index, a].copy(), self.uv[index, b].copy()
+        return self.with_point(index, a, pb).with_point(index, b, pa) if a != b else self.copy()
+
+
+# --------------------------------------------------------------------------- prediction
+def predict_thesis(history) -> np.ndarray:
+    """The thesis's one-sample-ahead prediction from the last samples.
+
+    ``history (K, ..., 2)``: positions in consecutive samples, oldest first
+    (e.g. ``(K, M, 2)``).  K = 1: the last position.  K = 2 (frame 3):
+    ``p3 = p1 + 2 (p2 - p1)``.  K >= 3: least-squares line through the last
+    three positions ``x_a, x_b, x_c`` against sample number 1, 2, 3, evaluated
+    at 4: ``a = (x_c - x_a)/2``, ``b = (x_a + x_b + x_c - 6a)/3``, ``4a + b``.
+    Returns ``(..., 2)``; NaN in the history propagates.
+    """
+    h = np.asarray(history, float)
+    if h.ndim < 1 or h.shape[0] == 0:
+        raise ArmcapError("predict_thesis needs at least one past position")
+    if h.shape[0] == 1:
+        return h[0].copy()
+    if h.shape[0] == 2:
+        p1, p2 = h
+        return p1 + 2 * (p2 - p1)
+    xa, xb, xc = h[-3:]
+    a = (xc - xa) / 2
+    b = (xa + xb + xc - 6 * a) / 3
+    return 4 * a + b
+
+
+def _predict_observed(obs, t, predictor) -> np.ndarray:
+    """Predict at frame ``t`` from ``obs`` = list of ``(frame, (u, v))``, oldest first.
+
+    The thesis predictor generalised to uneven frame numbers (a gap, a
+    backward run): least-squares line through the last three observations
+    against frame number; the velocity predictor uses the last two.  With
+    consecutive samples this equals :func:`predict_thesis` (given frame
+    numbers 1, 2, 3 -> 4).
+    """
+    if not obs:
+        return np.full(2, np.nan)
+    if len(obs) == 1:
+        return np.asarray(obs[-1][1], float)
+    use = obs[-3:] if predictor == "thesis" else obs[-2:]
+    ts = np.array([o[0] for o in use], float)
+    ps = np.array([o[1] for o in use], float)
+    tm, pm = ts.mean(), ps.mean(axis=0)
+    den = ((ts - tm) ** 2).sum()
+    slope = ((ts - tm)[:, None] * (ps - pm)).sum(axis=0) / den if den > 0 else np.zeros(2)
+    return pm + slope * (t - tm)
+
+
+# --------------------------------------------------------------------------- tracking
+def _as_points(d) -> np.ndarray:
+    a = d.as_uv() if hasattr(d, "as_uv") else d
+    a = np.asarray(a, float)
+    if a.size == 0:
+        return np.zeros((0, 2))
+    if a.ndim != 2 or a.shape[1] != 2:
+        raise ArmcapError(f"detections must be (N, 2) pixel arrays, got shape {a.shape}")
+    return a
+
+
+def _check_inputs(detections, frames):
+    dets = [_as_points(d) for d in detections]
+    F = len(dets)
+    frames = np.arange(F) if frames is None else np.asarray(frames).reshape(-1)
+    if len(frames) != F:
+        raise ArmcapError(f"{F} detection sets but {len(frames)} frame numbers")
+    if F > 1 and len(np.unique(frames)) != F:
+        raise ArmcapError("frame numbers of the samples must be distinct")
+    return dets, frames
+
+
+def _empty_result(F, M, frames, settings) -> TrackResult:
+    return TrackResult(np.full((F, M, 2), np.nan), np.zeros((F, M), np.int8), np.zeros((F, M)),
+                       np.full((F, M, 2), np.nan), np.full((F, M), -1, np.int64),
+                       np.asarray(frames).copy(), settings)
+
+
+def track(detections, seeds, settings: TrackSettings | None = None, frames=None) -> TrackResult:
+    """Label the detections of every sample with marker numbers.
+
+    ``detections``: sequence of ``F`` arrays ``(N_i, 2)`` pixels (or
+    Detections), any order, any ``N_i`` (0 included).  ``seeds``: ``(S, M, 2)``
+    pixel positions of the ``M`` markers in samples 0..S-1 (S = 1 or 2; NaN =
+    not seeded).  ``frames``: ``(F,)`` frame numbers of the samples (default
+    0..F-1); predictions use them, so unevenly spaced samples are handled.
+    """
+    s = settings or TrackSettings()
+    dets, frames = _check_inputs(detections, frames)
+    seeds = np.asarray(seeds, float)
+    if seeds.ndim == 2:
+        seeds = seeds[None]
+    if seeds.ndim != 3 or seeds.shape[2] != 2 or seeds.shape[0] not in (1, 2):
+        raise ArmcapError(f"seeds must be (2, M, 2) pixel positions, got shape {seeds.shape}")
+    F, M = len(dets), seeds.shape[1]
+    res = _empty_result(F, M, frames, s)
+    n_seed = min(seeds.shape[0], F)
+    for i in range(n_seed):
+        ok = np.isfinite(seeds[i]).all(axis=1)
+        res.uv[i, ok] = seeds[i, ok]
+        res.status[i, ok] = PointStatus.SEEDED
+        res.confidence[i, ok] = 1.0
+    _run(dets, res, n_seed, s, keep_edits=False)
+    return res
+
+
+def retrack(result: TrackResult, detections, from_index: int, direction: int = +1,
+            settings: TrackSettings | None = None, keep_edits: bool = True) -> TrackResult:
+    """Re-track after an operator edit; returns a new result, the input is untouched.
+
+    Forward (``direction=+1``): samples ``0..from_index`` are kept as they are
+    and their positions (the one at ``from_index`` and the observed ones
+    before it) seed the tracking of ``from_index+1..F-1``.  Backward
+    (``-1``): the mirror image - samples ``from_index..F-1`` are kept and
+    ``0..from_index-1`` re-tracked (tracking the reversed sequence).  With
+    ``keep_edits``, EDITED points in the re-tracked part stay as they are.
+    """
+    s = settings or result.settings
+    dets, frames = _check_inputs(detections, result.frames)
+    F = result.n_samples
+    if len(dets) != F:
+        raise ArmcapError(f"{len(dets)} detection sets for a track of {F} samples")
+    if not 0 <= from_index < F:
+        raise ArmcapError(f"re-track start {from_index} is outside the samples 0..{F - 1}")
+    if direction not in (1, -1):
+        raise ArmcapError("re-track direction must be +1 (forward) or -1 (backward)")
+    out = result.copy()
+    out.settings = s
+    if direction == -1:
+        rev = _reversed(out)
+        _run(dets[::-1], rev, F - from_index, s, keep_edits)
+        out = _reversed(rev)
+    else:
+        _run(dets, out, from_index + 1, s, keep_edits)
+    return out
+
+
+def _reversed(r: TrackResult) -> TrackResult:
+    return replace(r, **{k: getattr(r, k)[::-1].copy() for k in
+                         ("uv", "status", "confidence", "predicted", "det_index", "frames")})
+
+
+def _run(dets, res: TrackResult, start: int, s: TrackSettings, keep_edits: bool) -> None:
+    """Track samples ``start..F-1`` in place, with samples before ``start`` as history."""
+    F, M = res.status.shape
+    frames = res.frames.astype(float)
+    # History per marker: last three observed (frame, uv) and samples missed since.
+    obs = [[] for _ in range(M)]
+    missed = np.zeros(M, int)
+    for m in range(M):
+        seen = np.flatnonzero(np.isfinite(res.uv[:start, m]).all(axis=1)
+                              & (res.status[:start, m] != PointStatus.MISSING))
+        obs[m] = [(frames[i], res.uv[i, m].copy()) for i in seen[-3:]]
+        missed[m] = (start - 1 - seen[-1]) if seen.size else start
+    predictor = "thesis" if s.method == "thesis" else s.predictor
+    for i in range(start, F):
+        fixed = keep_edits & (res.status[i] == PointStatus.EDITED) & np.isfinite(res.uv[i]).all(axis=1)
+        res.uv[i, ~fixed] = np.nan
+        res.status[i, ~fixed] = PointStatus.MISSING
+        res.confidence[i, ~fixed] = 0.0
+        res.det_index[i] = -1
+        pts = dets[i]
+        free = np.isfinite(pts).all(axis=1) if len(pts) else np.zeros(0, bool)
+        for m in np.flatnonzero(fixed):          # an edit claims the detection under it
+            if free.any():
+                d = np.hypot(*(pts - res.uv[i, m]).T)
+                d[~free] = np.inf
+                j = int(np.argmin(d))
+                if d[j] <= s.edit_snap_px:
+                    free[j] = False
+                    res.det_index[i, m] = j
+        pred = np.array([_predict_observed(obs[m], frames[i], predictor) for m in range(M)])
+        res.predicted[i] = pred
+        gate = np.minimum(s.gate_px * (1 + s.gate_growth * missed), s.max_gate_px)
+        active = ~fixed & np.isfinite(pred).all(axis=1)
+        if s.method == "assign" and s.max_gap is not None:
+            active &= missed <= s.max_gap
+        cand = np.flatnonzero(free)
+        act = np.flatnonzero(active)
+        if len(cand) and len(act):
+            D = np.hypot(pred[act, None, 0] - pts[None, cand, 0], pred[act, None, 1] - pts[None, cand, 1])
+            pairs = _thesis_pairs(D) if s.method == "thesis" else _gated_pairs(D, gate[act])
+            for r, c in pairs:
+                m, j = act[r], cand[c]
+                res.uv[i, m] = pts[j]
+                res.status[i, m] = PointStatus.TRACKED
+                res.det_index[i, m] = j
+                res.confidence[i, m] = _confidence(D, r, c, gate[m])
+        for m in range(M):
+            if np.isfinite(res.uv[i, m]).all():
+                obs[m] = obs[m][-2:] + [(frames[i], res.uv[i, m].copy())]
+                missed[m] = 0
+            else:
+                missed[m] += 1
+
+
+def _thesis_pairs(D):
+    """Rows in order, each taking the nearest unclaimed column (no gate)."""
+    D = D.copy()
+    pairs = []
+    for r in range(D.shape[0]):
+        if not np.isfinite(D[r]).any():
+            break
+        c = int(np.argmin(D[r]))
+        pairs.append((r, c))
+        D[:, c] = np.inf
+    return pairs
+
+
+def _gated_pairs(D, gate):
+    """One-to-one pairs minimising summed squared distance; leaving a row unmatched costs gate²."""
+    A, N = D.shape
+    big = 1e12
+    cost = np.where(D <= gate[:, None], D ** 2, big)
+    miss = np.full((A, A), big)
+    np.fill_diagonal(miss, gate ** 2)
+    rows, cols = linear_sum_assignment(np.hstack([cost, miss]))
+    return [(r, c) for r, c in zip(rows, cols) if c < N and D[r, c] <= gate[r]]
+
+
+def _confidence(D, r, c, gate) -> float:
+    d = D[r, c]
+    others = np.concatenate([np.delete(D[r], c), np.delete(D[:, c], r)])
+    alt = others.min() if others.size else np.inf
+    amb = 1.0 if not np.isfinite(alt) else (max(0.0, 1 - d / alt) if alt > 0 else 0.0)
+    return float(max(0.0, 1 - d / gate) * amb)
+
+
+# --------------------------------------------------------------------------- consistency checks
+def segment_length_outliers(points3d, pairs, tol_frac: float = 0.1) -> np.ndarray:
+    """Frames where a distance that should be rigid departs from its median.
+
+    ``points3d (F, M, 3)`` (any length unit); ``pairs``: sequence of
+    ``(i, j)`` 0-based marker indices whose distance should stay constant
+    (e.g. ``(4, 5)``, the wrist markers 5-6).  Returns bool ``(F, len(pairs))``:
+    True where ``|d - median(d)| > tol_frac * median(d)``; False where a
+    point is missing.  Such frames point at a swapped or misplaced marker.
+    """
+    P = np.asarray(points3d, float)
+    if P.ndim != 3 or P.shape[2] != 3:
+        raise ArmcapError(f"points3d must be (F, M, 3), got shape {P.shape}")
+    pairs = np.asarray(pairs, int).reshape(-1, 2)
+    if pairs.size and (pairs.min() < 0 or pairs.max() >= P.shape[1]):
+        raise ArmcapError(f"marker pair index outside 0..{P.shape[1] - 1}")
+    d = np.linalg.norm(P[:, pairs[:, 0]] - P[:, pairs[:, 1]], axis=2)    # (F, npairs)
+    out = np.zeros(d.shape, bool)
+    for k in range(d.shape[1]):
+        ok = np.isfinite(d[:, k])
+        if ok.any():
+            med = np.median(d[ok, k])
+            out[ok, k] = np.abs(d[ok, k] - med) > tol_frac * med
+    return out
+
+
+def swap_candidates(residual_px, threshold: float) -> list[tuple[int, tuple[int, int]]]:
+    """Samples where a label swap between two markers probably starts.
+
+    ``residual_px (F, M)``: a per-point 2-D consistency residual in pixels,
+    e.g. the reprojection error of the 3-D point reconstructed from all
+    cameras (NaN = no point).  A swap in one camera makes *two* markers
+    inconsistent at once, and it persists until fixed.  Returned: a list of
+    ``(sample_index, (m1, m2))`` - each sample where two or more markers
+    exceed ``threshold`` and at least one of them did not in the previous
+    sample; ``m1, m2`` are the two largest residuals there.  These are the
+    places to fix a label and :func:`retrack`.
+    """
+    R = np.asarray(residual_px, float)
+    if R.ndim != 2:
+        raise ArmcapError(f"residual_px must be (F, M), got shape {R.shape}")
+    over = np.where(np.isfinite(R), R, -np.inf) > threshold
+    out = []
+    for f in range(R.shape[0]):
+        if over[f].sum() < 2:
+            continue
+        if f > 0 and not (over[f] & ~over[f - 1]).any():
+            continue
+        idx = np.flatnonzero(over[f])
+        top = idx[np.argsort(-R[f, idx])[:2]]
+        out.append((f, (int(min(top)), int(max(top)))))
+    return out
