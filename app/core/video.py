@@ -233,10 +233,10 @@ class PyAVSource(VideoSource):
             try:
                 self._container = av.open(str(self.path))
             except (av.FFmpegError, OSError) as err:
-                hint = ""
-                if self.path.suffix.lower() in {".mp4", ".mov", ".m4v"}:
-                    hint = "; an MP4/MOV cut short lacks its index (moov atom), written when recording ends"
-                raise VideoError(f"{self.path}: cannot open as a video: {_reason(err, lines)}{hint}") from err
+                why = _reason(err, lines)
+                if "moov atom" in why or (isinstance(err, EOFError) and self.path.suffix.lower() in {".mp4", ".mov"}):
+                    why += "; if this is an MP4/MOV recording cut short, its index (moov atom, written last) is missing"
+                raise VideoError(f"{self.path}: cannot open as a video: {why}") from err
         try:
             streams = self._container.streams.video
             if not streams:
@@ -246,7 +246,8 @@ class PyAVSource(VideoSource):
             self.codec = s.codec_context.name
             self.width, self.height = s.codec_context.width, s.codec_context.height
             self.metadata_frames = int(s.frames or 0)
-            self._pts, self._key, self._synthetic = _index or self._build_index()
+            self._pts, self._key, self._synthetic = _index[:3] if _index else self._build_index()
+            self._tick_s = _index[3] if _index else self._tick_s
             self.n_frames = len(self._pts)
             self._keys = [0] + [i for i, k in enumerate(self._key) if k and i]  # keyframe numbers
             if self.n_frames == 0:
@@ -259,7 +260,7 @@ class PyAVSource(VideoSource):
             raise
 
     def reopen(self) -> "PyAVSource":
-        return PyAVSource(self.path, self.cache_size, _index=(self._pts, self._key, self._synthetic))
+        return PyAVSource(self.path, self.cache_size, _index=(self._pts, self._key, self._synthetic, self._tick_s))
 
     def close(self) -> None:
         super().close()

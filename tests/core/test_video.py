@@ -128,10 +128,12 @@ def test_packets_without_pts_are_counted_by_decoding(clips, tmp_path):
             if p.size:
                 p.stream = ostream
                 out.mux(p)
-    with open_video(raw) as src:
-        assert len(src) == N and src.fps == 25.0
+    with open_video(raw) as src, src.reopen() as again:
+        assert len(src) == N and src.fps == 25.0 and src.time_s(25) == pytest.approx(1.0)
         for i in (299, 17, 18, 16, 250):
             assert read_stamp(src.frame(i)) == i
+        assert (len(again), again.fps, again.time_s(25)) == (N, 25.0, pytest.approx(1.0))
+        assert read_stamp(again.frame(123)) == 123
 
 
 def test_image_folder_source(tmp_path):
