@@ -125,14 +125,15 @@ def joint_angles(P: np.ndarray, m_ratio: float = markers.DEFAULT_M_RATIO, conven
         raise ArmcapError(f"unknown angle convention '{convention}'; choose {' or '.join(CONVENTIONS)}")
     P = np.asarray(P, dtype=float)
     seg = markers.segment_frames(P, m_ratio)
-    R = markers.joint_matrices(seg.T)                   # (F, 3, 3, 3)
     F = P.shape[0]
     if convention == "thesis":
-        ang, gim = euler.zxy_angles(R, gimbal_deg)     # (F, 3, 3), (F, 3)
-        values = np.column_stack([ang[:, 0, 0], ang[:, 0, 1], ang[:, 0, 2],
-                                  ang[:, 1, 0], ang[:, 1, 2],
-                                  ang[:, 2, 0], ang[:, 2, 1], ang[:, 2, 2]])
+        # only the five entries the z-x-y extraction needs, per joint: (3, F) each
+        e = markers.joint_entries(seg.axes, [(1, 2), (1, 0), (1, 1), (0, 2), (2, 2)])
+        phi, theta, psi, g = euler.zxy_from_entries(*e, gimbal_deg=gimbal_deg)
+        values = np.column_stack([phi[0], theta[0], psi[0], phi[1], psi[1], phi[2], theta[2], psi[2]])
+        gim = g.T
     else:
+        R = markers.joint_matrices(seg.T)               # (F, 3, 3, 3)
         Ra = np.swapaxes(R, -1, -2)                     # active rotations, distal relative to proximal
         sh, g0 = euler.active_euler(Ra[:, 0], "YXY", gimbal_deg)
         el, g1 = euler.active_euler(Ra[:, 1], "ZXY", gimbal_deg)

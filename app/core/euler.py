@@ -51,6 +51,15 @@ def zxy_angles(R: np.ndarray, gimbal_deg: float = GIMBAL_DEG):
     return np.stack([phi, theta, psi], axis=-1), gimbal
 
 
+def zxy_from_entries(r12, r10, r11, r02, r22, gimbal_deg: float = GIMBAL_DEG):
+    """As :func:`zxy_angles` from the five matrix entries it needs (0-based
+    R[1,2], R[1,0], R[1,1], R[0,2], R[2,2]); arrays of any shape."""
+    theta = np.degrees(np.arcsin(np.clip(r12, -1.0, 1.0)))
+    phi = np.degrees(np.arctan2(-r10, r11))
+    psi = np.degrees(np.arctan2(-r02, r22))
+    return phi, theta, psi, np.abs(theta) > (90.0 - gimbal_deg)
+
+
 def active_euler(R_active: np.ndarray, seq: str, gimbal_deg: float = GIMBAL_DEG):
     """Intrinsic Euler angles (degrees) of *active* rotation matrices for an
     ISB-style sequence ('YXY', 'ZXY', ...) via scipy; returns (angles, gimbal).
@@ -80,10 +89,17 @@ def active_euler(R_active: np.ndarray, seq: str, gimbal_deg: float = GIMBAL_DEG)
 
 def unwrap_deg(a: np.ndarray) -> np.ndarray:
     """Continuity unwrap of angles (degrees) along axis 0 of (F,) or (F, K),
-    skipping NaN gaps; the first valid sample keeps its value in (−180, 180]."""
+    skipping NaN gaps; the first valid sample keeps its value in (−180, 180].
+    Columns with no jump over 180° between neighbours are left as they are
+    (the common case, and the fast one)."""
     out = np.array(a, dtype=float, copy=True)
     cols = out.reshape(out.shape[0], -1) if out.ndim > 1 else out[:, None]
-    for j in range(cols.shape[1]):
+    if cols.shape[0] < 2:
+        return out
+    with np.errstate(invalid="ignore"):
+        jumps = np.abs(np.diff(cols, axis=0)) > 180.0
+    gappy = ~np.all(np.isfinite(cols), axis=0)
+    for j in np.flatnonzero(jumps.any(axis=0) | gappy):
         ok = np.isfinite(cols[:, j])
         if ok.sum() > 1:
             cols[ok, j] = np.degrees(np.unwrap(np.radians(cols[ok, j])))

@@ -44,90 +44,94 @@ def wrist_point(P: np.ndarray, m_ratio: float = DEFAULT_M_RATIO) -> np.ndarray:
     return (1.0 - m_ratio) * P[..., 4, :] + m_ratio * P[..., 5, :]
 
 
-def _unit(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    n = np.linalg.norm(v, axis=-1, keepdims=True)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        u = v / n
-    return np.where(n > 0, u, np.nan), n[..., 0]
+def _cross(a, b):
+    """Cross product of component-first vectors (3, N)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
-def _sin_between(a, b, cross_norm):
-    na = np.linalg.norm(a, axis=-1)
-    nb = np.linalg.norm(b, axis=-1)
+def _norm(a):
+    return np.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
+
+
+def _unit(a):
+    n = _norm(a)
     with np.errstate(invalid="ignore", divide="ignore"):
-        return cross_norm / (na * nb)
+        inv = np.where(n > 0, 1.0 / n, np.nan)
+    return a * inv, n
 
 
 @dataclass
 class SegmentFrames:
-    """T (F, 4, 3, 3): rows = unit x, y, z axes of trunk, upper arm, forearm, hand.
+    """Segment axes of trunk, upper arm, forearm, hand.
 
-    degenerate (F, 4) bool: the frame's defining cross product is (nearly) zero,
-    so its axes are ill-defined (e.g. elbow straight for the upper arm).
+    axes (4, 3, 3, F): segment, axis (x, y, z), component (X, Y, Z), frame —
+    component-first for speed; ``T`` is the (F, 4, 3, 3) view whose rows are
+    the unit axes in the fixed frame.
+    degenerate (F, 4) bool: the frame's defining cross product is (nearly)
+    zero, so its axes are ill-defined (e.g. elbow straight for the upper arm).
     M (F, 3): the wrist point used.
     """
-    T: np.ndarray
+    axes: np.ndarray
     degenerate: np.ndarray
     M: np.ndarray
+
+    @property
+    def T(self) -> np.ndarray:
+        return self.axes.transpose(3, 0, 1, 2)
 
 
 def segment_frames(P: np.ndarray, m_ratio: float = DEFAULT_M_RATIO) -> SegmentFrames:
     """Segment frames from markers P (F, 7, 3) (any units).  NaN markers give
     NaN frames; vectorised over frames."""
     P = np.asarray(P, dtype=float)
-    if P.shape[-2:] != (N_MARKERS, 3):
+    if P.ndim != 3 or P.shape[-2:] != (N_MARKERS, 3):
         raise ValueError(f"markers must be (F, 7, 3), got {P.shape}")
-    P1, P2, P3, P4, P5, P6, P7 = (P[..., k, :] for k in range(7))
     M = wrist_point(P, m_ratio)
-    frames = []
-    degen = []
+    Q = np.ascontiguousarray(P.transpose(1, 2, 0))        # (7, 3, F)
+    P1, P2, P3, P4, P5, P6, P7 = Q
+    Mc = np.ascontiguousarray(M.T)
+    F = P.shape[0]
+    axes = np.empty((4, 3, 3, F))
+    degen = np.empty((F, 4), bool)
 
-    # trunk
-    a, b = P1 - P2, P3 - P2
-    y0, _ = _unit(a)
-    c = np.cross(a, b)
-    x0, n0 = _unit(c)
-    z0 = np.cross(x0, y0)
-    frames.append((x0, y0, z0))
-    degen.append(_sin_between(a, b, n0) < DEGENERATE_SIN)
+    def put(k, a, b, along, normal_slot):
+        # along = the segment's y axis direction; the normal (a × b) is axis
+        # ``normal_slot`` (0 = x, 2 = z); the third axis completes the frame.
+        y, _ = _unit(along)
+        c = _cross(a, b)
+        nrm, nc = _unit(c)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            degen[:, k] = nc / (_norm(a) * _norm(b)) < DEGENERATE_SIN
+        axes[k, 1] = y
+        if normal_slot == 0:
+            axes[k, 0] = nrm
+            axes[k, 2] = _cross(nrm, y)          # z = x × y
+        else:
+            axes[k, 2] = nrm
+            axes[k, 0] = _cross(y, nrm)          # x = y × z
 
-    # upper arm
-    a, b = M - P4, P3 - P4
-    y1, _ = _unit(b)
-    c = np.cross(a, b)
-    z1, n1 = _unit(c)
-    x1 = np.cross(y1, z1)
-    frames.append((x1, y1, z1))
-    degen.append(_sin_between(a, b, n1) < DEGENERATE_SIN)
-
-    # forearm
-    a, b = P6 - P4, P5 - P4
-    y2, _ = _unit(P4 - M)
-    c = np.cross(a, b)
-    x2, n2 = _unit(c)
-    z2 = np.cross(x2, y2)
-    frames.append((x2, y2, z2))
-    degen.append(_sin_between(a, b, n2) < DEGENERATE_SIN)
-
-    # hand
-    a, b = P5 - P7, P6 - P7
-    y3, _ = _unit(M - P7)
-    c = np.cross(a, b)
-    x3, n3 = _unit(c)
-    z3 = np.cross(x3, y3)
-    frames.append((x3, y3, z3))
-    degen.append(_sin_between(a, b, n3) < DEGENERATE_SIN)
-
-    T = np.stack([np.stack(f, axis=-2) for f in frames], axis=-3)
-    return SegmentFrames(T=T, degenerate=np.stack(degen, axis=-1), M=M)
+    put(0, P1 - P2, P3 - P2, P1 - P2, 0)         # trunk
+    put(1, Mc - P4, P3 - P4, P3 - P4, 2)         # upper arm
+    put(2, P6 - P4, P5 - P4, P4 - Mc, 0)         # forearm
+    put(3, P5 - P7, P6 - P7, Mc - P7, 0)         # hand
+    return SegmentFrames(axes=axes, degenerate=degen, M=M)
 
 
 def joint_matrices(T: np.ndarray) -> np.ndarray:
     """Joint matrices R1 = T1 T0ᵀ (shoulder), R2 = T2 T1ᵀ (elbow), R3 = T3 T2ᵀ
     (wrist) from T (F, 4, 3, 3) -> (F, 3, 3, 3)."""
-    prox = T[..., :3, :, :]
-    dist = T[..., 1:, :, :]
-    return np.einsum("...ij,...kj->...ik", dist, prox)
+    return T[..., 1:, :, :] @ np.swapaxes(T[..., :3, :, :], -1, -2)
+
+
+def joint_entries(axes: np.ndarray, entries) -> np.ndarray:
+    """Selected entries R[i, j] of the three joint matrices straight from the
+    component-first axes (4, 3, 3, F): R_k[i, j] = T_{k+1}[i] · T_k[j].
+    Returns (len(entries), 3, F)."""
+    out = np.empty((len(entries), 3, axes.shape[-1]))
+    for n, (i, j) in enumerate(entries):
+        d, p = axes[1:, i], axes[:3, j]                  # (3 joints, 3 comps, F)
+        out[n] = d[:, 0] * p[:, 0] + d[:, 1] * p[:, 1] + d[:, 2] * p[:, 2]
+    return out
 
 
 def distance(P: np.ndarray, a: int, b: int) -> np.ndarray:

@@ -45,6 +45,9 @@ def _L_matrix(calibrations) -> np.ndarray:
     return np.stack([np.asarray(c.L if hasattr(c, "L") else c, dtype=float) for c in calibrations])
 
 
+CHUNK = 8192   # points per block: keeps the temporaries in cache (≈3× faster than one pass)
+
+
 def reconstruct(calibrations, uv: np.ndarray) -> Reconstruction:
     """Least-squares 3-D points from C cameras.
 
@@ -56,61 +59,82 @@ def reconstruct(calibrations, uv: np.ndarray) -> Reconstruction:
     uv = np.asarray(uv, dtype=float)
     if uv.ndim != 4 or uv.shape[-1] != 2:
         raise ValueError(f"uv must be (C, F, M, 2), got {uv.shape}")
-    C = uv.shape[0]
+    C, F, M = uv.shape[:3]
     if len(calibrations) != C:
         raise ValueError(f"{len(calibrations)} calibrations for {C} cameras")
-    # Distortion correction, camera by camera (vectorised over F, M).
-    corr = np.empty_like(uv)
-    for c, cal in enumerate(calibrations):
-        corr[c] = cal.correct(uv[c]) if hasattr(cal, "correct") else uv[c]
     L = _L_matrix(calibrations)                          # (C, 11)
-    u = corr[..., 0]
-    v = corr[..., 1]                                     # (C, F, M)
-    valid = np.isfinite(u) & np.isfinite(v)
-    w = valid.astype(float)
-    u0 = np.where(valid, u, 0.0)
-    v0 = np.where(valid, v, 0.0)
-    Lc = L[:, None, None, :]                             # broadcast over F, M
-    # Rows of the design matrix: (C, F, M, 3) for the u and v equations.
-    au = np.stack([Lc[..., 0] - Lc[..., 8] * u0, Lc[..., 1] - Lc[..., 9] * u0, Lc[..., 2] - Lc[..., 10] * u0], -1)
-    av = np.stack([Lc[..., 4] - Lc[..., 8] * v0, Lc[..., 5] - Lc[..., 9] * v0, Lc[..., 6] - Lc[..., 10] * v0], -1)
-    bu = (u0 - Lc[..., 3]) * w
-    bv = (v0 - Lc[..., 7]) * w
-    au *= w[..., None]
-    av *= w[..., None]
-    # Normal equations summed over cameras: (F, M, 3, 3) and (F, M, 3).
-    AtA = np.einsum("cfmi,cfmj->fmij", au, au) + np.einsum("cfmi,cfmj->fmij", av, av)
-    Atb = np.einsum("cfmi,cfm->fmi", au, bu) + np.einsum("cfmi,cfm->fmi", av, bv)
-    n_cam = valid.sum(axis=0)
-    xyz = _solve3(AtA, Atb)
+    N = F * M
+    flat = []
+    for c, cal in enumerate(calibrations):
+        pts = uv[c].reshape(N, 2)
+        if hasattr(cal, "correct") and getattr(cal, "distortion", None) is not None:
+            pts = cal.correct(pts)
+        flat.append((np.ascontiguousarray(pts[:, 0]), np.ascontiguousarray(pts[:, 1])))
+    X = np.empty(N); Y = np.empty(N); Z = np.empty(N)
+    resid = np.empty(N); n_cam = np.empty(N, np.int16); reason = np.empty(N, np.int8)
+    per_cam = np.empty((C, N))
+    for s0 in range(0, N, CHUNK):
+        sl = slice(s0, min(N, s0 + CHUNK))
+        X[sl], Y[sl], Z[sl], resid[sl], n_cam[sl], reason[sl], per_cam[:, sl] = _block(
+            L, [(u[sl], v[sl]) for u, v in flat])
+    xyz = np.stack([X, Y, Z], axis=-1).reshape(F, M, 3)
+    return Reconstruction(xyz=xyz, residual_px=resid.reshape(F, M), n_cameras=n_cam.reshape(F, M),
+                          reason=reason.reshape(F, M), per_camera_px=per_cam.reshape(C, F, M))
+
+
+def _block(L, pix):
+    """Reconstruct one block of points: ``pix`` = per camera (u (n,), v (n,))
+    already distortion-corrected.  Component-first arrays throughout."""
+    C = len(pix)
+    N = len(pix[0][0])
+    a00 = np.zeros(N); a01 = np.zeros(N); a02 = np.zeros(N)
+    a11 = np.zeros(N); a12 = np.zeros(N); a22 = np.zeros(N)
+    b0 = np.zeros(N); b1 = np.zeros(N); b2 = np.zeros(N)
+    n_cam = np.zeros(N, np.int16)
+    us, vs, oks = [], [], []
+    for c in range(C):
+        u, v = pix[c]
+        ok = np.isfinite(u) & np.isfinite(v)
+        u0 = np.where(ok, u, 0.0)
+        v0 = np.where(ok, v, 0.0)
+        l = L[c]
+        for coord, row0, t in ((u0, 0, 3), (v0, 4, 7)):
+            x = np.where(ok, l[row0] - l[8] * coord, 0.0)
+            y = np.where(ok, l[row0 + 1] - l[9] * coord, 0.0)
+            z = np.where(ok, l[row0 + 2] - l[10] * coord, 0.0)
+            b = np.where(ok, coord - l[t], 0.0)
+            a00 += x * x; a01 += x * y; a02 += x * z
+            a11 += y * y; a12 += y * z; a22 += z * z
+            b0 += x * b; b1 += y * b; b2 += z * b
+        n_cam += ok
+        us.append(u); vs.append(v); oks.append(ok)
+    X, Y, Z = _solve_sym3(a00, a01, a02, a11, a12, a22, b0, b1, b2)
     reason = np.where(n_cam < 2, REASON_FEW_CAMERAS, REASON_OK)
-    bad = ~np.all(np.isfinite(xyz), axis=-1) & (reason == REASON_OK)
+    bad = ~(np.isfinite(X) & np.isfinite(Y) & np.isfinite(Z)) & (reason == REASON_OK)
     reason = np.where(bad, REASON_SINGULAR, reason)
-    xyz[reason != REASON_OK] = np.nan
-    # Reprojection residuals in the (distortion-corrected) image of each camera.
-    X, Y, Z = xyz[..., 0], xyz[..., 1], xyz[..., 2]
-    den = L[:, 8, None, None] * X + L[:, 9, None, None] * Y + L[:, 10, None, None] * Z + 1.0
-    pu = (L[:, 0, None, None] * X + L[:, 1, None, None] * Y + L[:, 2, None, None] * Z + L[:, 3, None, None]) / den
-    pv = (L[:, 4, None, None] * X + L[:, 5, None, None] * Y + L[:, 6, None, None] * Z + L[:, 7, None, None]) / den
-    d2 = (pu - u) ** 2 + (pv - v) ** 2                   # NaN where the camera has no point
-    per_cam = np.sqrt(d2)
+    gone = reason != REASON_OK
+    X[gone] = np.nan; Y[gone] = np.nan; Z[gone] = np.nan
+    # Reprojection residuals in each camera's (distortion-corrected) image.
+    per_cam = np.empty((C, N))
+    ssum = np.zeros(N)
+    for c in range(C):
+        l = L[c]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            inv = 1.0 / (l[8] * X + l[9] * Y + l[10] * Z + 1.0)
+            du = (l[0] * X + l[1] * Y + l[2] * Z + l[3]) * inv - us[c]
+            dv = (l[4] * X + l[5] * Y + l[6] * Z + l[7]) * inv - vs[c]
+        d2 = du * du + dv * dv
+        per_cam[c] = np.sqrt(d2)
+        ssum += np.where(oks[c], d2, 0.0)
     with np.errstate(invalid="ignore", divide="ignore"):
-        resid = np.sqrt(np.nansum(np.where(valid, d2, 0.0), axis=0) / np.maximum(n_cam, 1))
-    resid[reason != REASON_OK] = np.nan
-    return Reconstruction(xyz=xyz, residual_px=resid, n_cameras=n_cam.astype(np.int16), reason=reason.astype(np.int8),
-                          per_camera_px=per_cam)
+        resid = np.sqrt(ssum / np.maximum(n_cam, 1))
+    resid[gone] = np.nan
+    return X, Y, Z, resid, n_cam, reason, per_cam
 
 
-def _solve3(A: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Batched 3 × 3 solve by the adjugate (fast, exact for well-posed rows).
-
-    A (..., 3, 3) symmetric positive semi-definite, b (..., 3).  Rows whose
-    determinant is negligible against the matrix scale return NaN.
-    """
-    a, b_, c = A[..., 0, 0], A[..., 0, 1], A[..., 0, 2]
-    e, f = A[..., 1, 1], A[..., 1, 2]
-    i = A[..., 2, 2]
-    # cofactors of the symmetric matrix [[a b c][b e f][c f i]]
+def _solve_sym3(a, b_, c, e, f, i, r0, r1, r2):
+    """Batched solve of the symmetric 3 × 3 systems [[a b c][b e f][c f i]] x = r
+    by the adjugate (flat arrays).  Rows with a negligible determinant give NaN."""
     C00 = e * i - f * f
     C01 = c * f - b_ * i
     C02 = b_ * f - c * e
@@ -118,11 +142,11 @@ def _solve3(A: np.ndarray, b: np.ndarray) -> np.ndarray:
     C12 = b_ * c - a * f
     C22 = a * e - b_ * b_
     det = a * C00 + b_ * C01 + c * C02
-    scale = (a + e + i) ** 3
-    ok = np.abs(det) > 1e-12 * np.abs(scale)
+    tr = a + e + i
+    ok = np.abs(det) > 1e-12 * tr * tr * tr
     with np.errstate(divide="ignore", invalid="ignore"):
-        inv = 1.0 / np.where(ok, det, np.nan)
-        x = (C00 * b[..., 0] + C01 * b[..., 1] + C02 * b[..., 2]) * inv
-        y = (C01 * b[..., 0] + C11 * b[..., 1] + C12 * b[..., 2]) * inv
-        z = (C02 * b[..., 0] + C12 * b[..., 1] + C22 * b[..., 2]) * inv
-    return np.stack([x, y, z], axis=-1)
+        inv = np.where(ok, 1.0 / det, np.nan)
+    x = (C00 * r0 + C01 * r1 + C02 * r2) * inv
+    y = (C01 * r0 + C11 * r1 + C12 * r2) * inv
+    z = (C02 * r0 + C12 * r1 + C22 * r2) * inv
+    return x, y, z
