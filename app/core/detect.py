@@ -1,26 +1,17 @@
 """Marker detection in one grey frame (SPEC §4).
 
-Input: a grey image ``(H, W)`` uint8.  Output: a :class:`Detections` holding
-``(N,)`` arrays of sub-pixel marker centres ``u`` (column), ``v`` (row) in
-pixels (the centre of the top-left pixel is ``(0, 0)``), area in pixels,
-roundness (0..1) and peak/mean grey level.  A pixel is *white* when its grey
-level is ``>= threshold``.
+Input: a grey ``(H, W)`` uint8 image; a pixel is *white* when its grey level
+is ``>= threshold``.  Output: :class:`Detections`, ``(N,)`` arrays of
+sub-pixel centres ``u`` (column) and ``v`` (row) in pixels (centre of the
+top-left pixel = ``(0, 0)``), area (px), roundness (0..1), peak/mean grey.
 
-Two methods:
+* ``"thesis"`` (:func:`detect_thesis`): the 1987 procedure - coarse scan,
+  windows around seeds, white runs per row, run centroid, merge, size limit.
+* ``"modern"`` (:func:`detect_modern`, default): connected components,
+  intensity-weighted centroid, area/roundness limits, mask, and a search
+  restricted to windows around predicted positions (much cheaper).
 
-* ``"thesis"`` (:func:`detect_thesis`): the 1987 procedure - coarse scan every
-  ``scan_step`` pixels for seeds, a ``window`` x ``window`` box around each
-  seed, white runs per row, the run centroid of SPEC §4 step 5, merging of
-  detections closer than ``merge_px`` and the ``min_area`` noise limit.
-* ``"modern"`` (:func:`detect_modern`, default): connected components with
-  an intensity-weighted sub-pixel centroid (weights = grey - threshold),
-  area and roundness limits, an optional mask, and - when the tracker passes
-  predicted positions - a search restricted to windows around them, which is
-  what makes it much cheaper than a full-frame pass.
-
-:func:`detect` dispatches and applies the reference-marker correction
-(SPEC §4 step 7): the shift of the reference marker from its original
-position is subtracted from every detection.
+:func:`detect` dispatches and subtracts the reference marker's shift (§4 step 7).
 """
 from __future__ import annotations
 
@@ -110,6 +101,9 @@ class DetectSettings:
         if self.use_reference and self.reference_uv is None:
             bad("reference_uv", "is needed when use_reference is set")
 
+    def __eq__(self, other):
+        return isinstance(other, DetectSettings) and self.to_dict() == other.to_dict()
+
     def to_dict(self) -> dict:
         """JSON-able dict; the mask is run-length encoded (see :func:`mask_to_rle`)."""
         d = {f.name: getattr(self, f.name) for f in fields(self)}
@@ -122,8 +116,7 @@ class DetectSettings:
         """Inverse of :meth:`to_dict`; unknown keys and bad values raise ArmcapError."""
         if not isinstance(d, dict):
             raise ArmcapError("detection settings must be a mapping")
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - known)
+        unknown = sorted(set(d) - {f.name for f in fields(cls)})
         if unknown:
             raise ArmcapError(f"unknown detection setting(s): {', '.join(unknown)}")
         d = dict(d)
@@ -134,13 +127,9 @@ class DetectSettings:
 
 def mask_to_rle(mask: np.ndarray) -> dict:
     """``{"shape": [H, W], "runs": [...]}``: lengths of alternating False/True runs (C order, False first)."""
-    flat = np.asarray(mask, bool).ravel()
-    change = np.flatnonzero(np.diff(flat.astype(np.int8))) + 1
-    bounds = np.concatenate([[0], change, [flat.size]])
-    runs = np.diff(bounds).tolist()
-    if flat.size and flat[0]:
-        runs = [0] + runs
-    return {"shape": list(mask.shape), "runs": runs}
+    flat = np.concatenate([[False], np.asarray(mask, bool).ravel()])   # so the first run is False
+    bounds = np.concatenate([np.flatnonzero(flat[1:] != flat[:-1]), [flat.size - 1]])
+    return {"shape": list(mask.shape), "runs": np.diff(bounds, prepend=0).tolist()}
 
 
 def rle_to_mask(rle: dict) -> np.ndarray:
@@ -185,14 +174,11 @@ class Detections:
 
     @classmethod
     def empty(cls, method="modern", rejected=None) -> "Detections":
-        z = np.zeros(0)
-        return cls(z, z.copy(), z.copy(), z.copy(), z.copy(), z.copy(), np.zeros(0, bool),
-                   method=method, rejected=dict(rejected or {}))
+        return cls.from_rows(np.zeros((0, 7)), method, rejected)
 
     @classmethod
     def from_rows(cls, rows, method, rejected=None) -> "Detections":
-        if len(rows) == 0:
-            return cls.empty(method, rejected)
+        """From ``(N, 7)`` rows of u, v, area, roundness, peak, mean, at_border."""
         a = np.asarray(rows, dtype=float).reshape(-1, 7)
         return cls(*(a[:, i].copy() for i in range(6)), a[:, 6].astype(bool),
                    method=method, rejected=dict(rejected or {}))
@@ -205,9 +191,8 @@ class Detections:
         return np.column_stack([self.u, self.v]).astype(float).reshape(-1, 2)
 
     def subset(self, keep) -> "Detections":
-        out = Detections(*(getattr(self, a)[keep] for a in self._ARRAYS), method=self.method,
-                         reference_shift=self.reference_shift, rejected=dict(self.rejected))
-        return out
+        return Detections(*(getattr(self, a)[keep] for a in self._ARRAYS), method=self.method,
+                          reference_shift=self.reference_shift, rejected=dict(self.rejected))
 
     def sorted_by_row(self) -> "Detections":
         """Ordered by ``v`` then ``u`` (the thesis's order)."""
@@ -229,9 +214,7 @@ def _check_image(image) -> np.ndarray:
 
 
 def _check_mask(settings: DetectSettings, shape) -> np.ndarray | None:
-    if settings.mask is None:
-        return None
-    if settings.mask.shape != tuple(shape):
+    if settings.mask is not None and settings.mask.shape != tuple(shape):
         raise ArmcapError(f"detection setting 'mask': shape {settings.mask.shape} does not match "
                           f"the frame {tuple(shape)}")
     return settings.mask

@@ -21,9 +21,10 @@ Methods (:class:`TrackSettings`):
   when a detection reappears near its prediction.  The gate widens with the
   length of the gap.
 
-The tracker is 2-D only; :func:`segment_length_outliers` and
-:func:`swap_candidates` are checks a 3-D pipeline can run afterwards to find
-the frames to fix and re-track (:func:`retrack`).
+:class:`Tracker` does the same one sample at a time, so its predictions can
+place the detection windows.  Tracking is 2-D only; :func:`segment_length_outliers`
+and :func:`swap_candidates` are checks a 3-D pipeline runs afterwards to find
+the samples to fix and :func:`retrack`.
 """
 from __future__ import annotations
 
@@ -126,6 +127,9 @@ class TrackSettings:
         return cls(**d)
 
 
+_ARRAYS = ("uv", "status", "confidence", "predicted", "det_index", "frames")
+
+
 @dataclass
 class TrackResult:
     """Tracked markers over ``F`` samples and ``M`` markers.
@@ -158,8 +162,7 @@ class TrackResult:
         return int(self.uv.shape[1])
 
     def copy(self) -> "TrackResult":
-        return replace(self, **{k: getattr(self, k).copy() for k in
-                                ("uv", "status", "confidence", "predicted", "det_index", "frames")})
+        return replace(self, **{k: getattr(self, k).copy() for k in _ARRAYS})
 
     def status_labels(self) -> np.ndarray:
         """``(F, M)`` strings for CSV: seeded, tracked, missing, edited, filled."""
@@ -255,12 +258,6 @@ def _check_inputs(detections, frames):
     return dets, frames
 
 
-def _empty_result(F, M, frames, settings) -> TrackResult:
-    return TrackResult(np.full((F, M, 2), np.nan), np.zeros((F, M), np.int8), np.zeros((F, M)),
-                       np.full((F, M, 2), np.nan), np.full((F, M), -1, np.int64),
-                       np.asarray(frames).copy(), settings)
-
-
 def track(detections, seeds, settings: TrackSettings | None = None, frames=None) -> TrackResult:
     """Label the detections of every sample with marker numbers.
 
@@ -278,7 +275,8 @@ def track(detections, seeds, settings: TrackSettings | None = None, frames=None)
     if seeds.ndim != 3 or seeds.shape[2] != 2 or seeds.shape[0] not in (1, 2):
         raise ArmcapError(f"seeds must be (2, M, 2) pixel positions, got shape {seeds.shape}")
     F, M = len(dets), seeds.shape[1]
-    res = _empty_result(F, M, frames, s)
+    res = TrackResult(np.full((F, M, 2), np.nan), np.zeros((F, M), np.int8), np.zeros((F, M)),
+                      np.full((F, M, 2), np.nan), np.full((F, M), -1, np.int64), frames.copy(), s)
     n_seed = min(seeds.shape[0], F)
     for i in range(n_seed):
         ok = np.isfinite(seeds[i]).all(axis=1)
@@ -321,74 +319,105 @@ def retrack(result: TrackResult, detections, from_index: int, direction: int = +
 
 
 def _reversed(r: TrackResult) -> TrackResult:
-    return replace(r, **{k: getattr(r, k)[::-1].copy() for k in
-                         ("uv", "status", "confidence", "predicted", "det_index", "frames")})
+    return replace(r, **{k: getattr(r, k)[::-1].copy() for k in _ARRAYS})
 
 
-def _run(dets, res: TrackResult, start: int, s: TrackSettings, keep_edits: bool) -> None:
-    """Track samples ``start..F-1`` in place, with samples before ``start`` as history."""
-    F, M = res.status.shape
-    frames = res.frames.astype(float)
-    # History per marker: last three observed (frame, uv) and samples missed since.
-    obs = [[] for _ in range(M)]
-    missed = np.zeros(M, int)
-    for m in range(M):
-        seen = np.flatnonzero(np.isfinite(res.uv[:start, m]).all(axis=1)
-                              & (res.status[:start, m] != PointStatus.MISSING))
-        obs[m] = [(frames[i], res.uv[i, m].copy()) for i in seen[-3:]]
-        missed[m] = (start - 1 - seen[-1]) if seen.size else start
-    predictor = "thesis" if s.method == "thesis" else s.predictor
-    for i in range(start, F):
-        fixed = keep_edits & (res.status[i] == PointStatus.EDITED) & np.isfinite(res.uv[i]).all(axis=1)
-        res.uv[i, ~fixed] = np.nan
-        res.status[i, ~fixed] = PointStatus.MISSING
-        res.confidence[i, ~fixed] = 0.0
-        res.det_index[i] = -1
-        pts = dets[i]
-        free = np.isfinite(pts).all(axis=1) if len(pts) else np.zeros(0, bool)
-        for m in np.flatnonzero(fixed):          # an edit claims the detection under it
-            if free.any():
-                d = np.hypot(*(pts - res.uv[i, m]).T)
-                d[~free] = np.inf
-                j = int(np.argmin(d))
-                if d[j] <= s.edit_snap_px:
-                    free[j] = False
-                    res.det_index[i, m] = j
-        pred = np.array([_predict_observed(obs[m], frames[i], predictor) for m in range(M)])
-        res.predicted[i] = pred
-        gate = np.minimum(s.gate_px * (1 + s.gate_growth * missed), s.max_gate_px)
-        active = ~fixed & np.isfinite(pred).all(axis=1)
+class Tracker:
+    """Sample-by-sample tracking, for a loop that detects in windows around predictions.
+
+    ``history_uv (K, M, 2)`` / ``history_status (K, M)`` / ``history_frames
+    (K,)``: the samples so far (e.g. the seeds).  Then per sample:
+    ``predict(frame)`` -> ``(M, 2)`` pixels (NaN where the marker has no
+    prediction or is lost) to pass to ``detect(..., predictions=...)``, and
+    ``step(points, frame)`` to label that sample's ``(N, 2)`` detections.
+    Use a detection window of at least ``2 * gate`` plus a marker diameter.
+    """
+
+    def __init__(self, history_uv, history_status, history_frames, settings: TrackSettings | None = None):
+        self.settings = s = settings or TrackSettings()
+        uv = np.asarray(history_uv, float)
+        st = np.asarray(history_status)
+        self.n_markers = M = uv.shape[1]
+        self._predictor = "thesis" if s.method == "thesis" else s.predictor
+        self._obs = [[] for _ in range(M)]     # per marker: last three observed (frame, uv)
+        self._missed = np.zeros(M, int)        # samples missed since the last observation
+        seen_any = np.isfinite(uv).all(axis=2) & (st != PointStatus.MISSING)
+        for m in range(M):
+            seen = np.flatnonzero(seen_any[:, m])
+            self._obs[m] = [(float(history_frames[i]), uv[i, m].copy()) for i in seen[-3:]]
+            self._missed[m] = (len(uv) - 1 - seen[-1]) if seen.size else len(uv)
+
+    def gate(self) -> np.ndarray:
+        """``(M,)`` current gate radii in pixels (wider after missed samples)."""
+        s = self.settings
+        return np.minimum(s.gate_px * (1 + s.gate_growth * self._missed), s.max_gate_px)
+
+    def predict(self, frame) -> np.ndarray:
+        """``(M, 2)`` predicted pixels at ``frame``; NaN if none or lost (> max_gap)."""
+        pred = np.array([_predict_observed(o, float(frame), self._predictor) for o in self._obs])
+        s = self.settings
         if s.method == "assign" and s.max_gap is not None:
-            active &= missed <= s.max_gap
+            pred[self._missed > s.max_gap] = np.nan
+        return pred.reshape(self.n_markers, 2)
+
+    def step(self, points, frame, fixed_uv=None):
+        """Label one sample; returns ``(uv, status, confidence, det_index, predicted)``.
+
+        ``points (N, 2)``: the sample's detections.  ``fixed_uv (M, 2)``:
+        operator positions to keep (NaN = free); a detection within
+        ``edit_snap_px`` of one is taken to be that marker.
+        """
+        s, M = self.settings, self.n_markers
+        pts = _as_points(points)
+        uv = np.full((M, 2), np.nan)
+        status = np.full(M, PointStatus.MISSING, np.int8)
+        conf = np.zeros(M)
+        didx = np.full(M, -1, np.int64)
+        fixed = np.zeros(M, bool) if fixed_uv is None else np.isfinite(fixed_uv).all(axis=1)
+        free = np.isfinite(pts).all(axis=1)
+        for m in np.flatnonzero(fixed):            # an edit claims the detection under it
+            uv[m], status[m], conf[m] = fixed_uv[m], PointStatus.EDITED, 1.0
+            d = np.where(free, np.hypot(*(pts - fixed_uv[m]).T), np.inf) if len(pts) else np.zeros(0)
+            if d.size and d.min() <= s.edit_snap_px:
+                didx[m] = int(np.argmin(d))
+                free[didx[m]] = False
+        pred = self.predict(frame)
+        gate = self.gate()
+        act = np.flatnonzero(~fixed & np.isfinite(pred).all(axis=1))
         cand = np.flatnonzero(free)
-        act = np.flatnonzero(active)
         if len(cand) and len(act):
             D = np.hypot(pred[act, None, 0] - pts[None, cand, 0], pred[act, None, 1] - pts[None, cand, 1])
             pairs = _thesis_pairs(D) if s.method == "thesis" else _gated_pairs(D, gate[act])
             for r, c in pairs:
-                m, j = act[r], cand[c]
-                res.uv[i, m] = pts[j]
-                res.status[i, m] = PointStatus.TRACKED
-                res.det_index[i, m] = j
-                res.confidence[i, m] = _confidence(D, r, c, gate[m])
+                m = act[r]
+                uv[m], status[m], didx[m] = pts[cand[c]], PointStatus.TRACKED, cand[c]
+                conf[m] = _confidence(D, r, c, gate[m])
         for m in range(M):
-            if np.isfinite(res.uv[i, m]).all():
-                obs[m] = obs[m][-2:] + [(frames[i], res.uv[i, m].copy())]
-                missed[m] = 0
+            if np.isfinite(uv[m]).all():
+                self._obs[m] = self._obs[m][-2:] + [(float(frame), uv[m].copy())]
+                self._missed[m] = 0
             else:
-                missed[m] += 1
+                self._missed[m] += 1
+        return uv, status, conf, didx, pred
+
+
+def _run(dets, res: TrackResult, start: int, s: TrackSettings, keep_edits: bool) -> None:
+    """Track samples ``start..F-1`` of ``res`` in place, with the samples before as history."""
+    trk = Tracker(res.uv[:start], res.status[:start], res.frames[:start], s)
+    for i in range(start, len(dets)):
+        fixed = None
+        if keep_edits:
+            fixed = np.where((res.status[i] == PointStatus.EDITED)[:, None], res.uv[i], np.nan)
+        (res.uv[i], res.status[i], res.confidence[i], res.det_index[i],
+         res.predicted[i]) = trk.step(dets[i], res.frames[i], fixed)
 
 
 def _thesis_pairs(D):
     """Rows in order, each taking the nearest unclaimed column (no gate)."""
-    D = D.copy()
-    pairs = []
-    for r in range(D.shape[0]):
-        if not np.isfinite(D[r]).any():
-            break
-        c = int(np.argmin(D[r]))
-        pairs.append((r, c))
-        D[:, c] = np.inf
+    D, pairs = D.copy(), []
+    for r in range(min(D.shape)):
+        pairs.append((r, int(np.argmin(D[r]))))
+        D[:, pairs[-1][1]] = np.inf
     return pairs
 
 

@@ -266,3 +266,23 @@ def test_swap_candidates_find_the_onset():
     R[33, 1] = np.nan
     assert swap_candidates(R, 3.0) == [(12, (2, 3)), (30, (5, 6))]
     assert swap_candidates(np.zeros((0, 7)), 1.0) == []
+
+
+# --------------------------------------------------------------------------- with windowed detection
+def test_incremental_tracker_drives_windowed_detection():
+    from app.core.detect import DetectSettings, detect
+    from app.core.track import Tracker
+    from tests.core.test_detect import render_blobs
+
+    P = trajectories(cross_gap=30, curved=False)[:14]
+    frames = [render_blobs(P[i], [5] * 7, seed=i) for i in range(len(P))]
+    ds = DetectSettings(window=40)
+    full = [detect(img, ds).as_uv() for img in frames]
+    batch = track(full, P[:2] + 0.3)
+    trk = Tracker(batch.uv[:2], batch.status[:2], [0, 1])
+    for i in range(2, len(P)):
+        pred = trk.predict(i)
+        assert np.allclose(pred, batch.predicted[i])
+        uv, status, conf, didx, _ = trk.step(detect(frames[i], ds, predictions=pred), i)
+        assert np.allclose(uv, batch.uv[i]) and (status == PointStatus.TRACKED).all()
+        assert np.abs(uv - P[i]).max() < 0.1
