@@ -210,6 +210,8 @@ def _check_image(image) -> np.ndarray:
         raise ArmcapError(f"marker detection needs a grey (H, W) image, got shape {img.shape}")
     if img.dtype != np.uint8:
         raise ArmcapError(f"marker detection needs a uint8 image, got {img.dtype}")
+    if img.size == 0:
+        raise ArmcapError(f"marker detection got an empty image (shape {img.shape})")
     return np.ascontiguousarray(img)
 
 
@@ -545,30 +547,6 @@ def detect_modern(image, settings: DetectSettings | None = None, predictions=Non
 
 
 # --------------------------------------------------------------------------- reference & dispatch
-def _find_reference(img, s: DetectSettings):
-    """Measured ``(u, v)`` of the reference marker nearest ``reference_uv``, or None."""
-    if s.reference_uv is None:
-        raise ArmcapError("detection setting 'reference_uv': no original reference-marker position set")
-    ru, rv = s.reference_uv
-    H, W = img.shape
-    rad = s.reference_radius
-    pad = rad + s.window
-    x0, x1 = max(int(math.floor(ru - pad)), 0), min(int(math.ceil(ru + pad)) + 1, W)
-    y0, y1 = max(int(math.floor(rv - pad)), 0), min(int(math.ceil(rv + pad)) + 1, H)
-    if x0 >= x1 or y0 >= y1:
-        return None
-    sub_s = DetectSettings(**{**{f.name: getattr(s, f.name) for f in fields(s)},
-                              "mask": None, "use_reference": False})
-    crop = np.ascontiguousarray(img[y0:y1, x0:x1])
-    found = detect_thesis(crop, sub_s) if s.method == "thesis" else detect_modern(crop, sub_s)
-    if len(found) == 0:
-        return None
-    uv = found.as_uv() + (x0, y0)
-    d = np.hypot(uv[:, 0] - ru, uv[:, 1] - rv)
-    i = int(np.argmin(d))
-    return (float(uv[i, 0]), float(uv[i, 1])) if d[i] <= rad else None
-
-
 def reference_shift(image, settings: DetectSettings) -> tuple[float, float]:
     """``(du, dv)`` pixels: measured minus original position of the reference marker.
 
@@ -576,11 +554,24 @@ def reference_shift(image, settings: DetectSettings) -> tuple[float, float]:
     nearest ``settings.reference_uv`` within ``settings.reference_radius``;
     ``(nan, nan)`` when there is none.
     """
-    img = _check_image(image)
-    found = _find_reference(img, settings)
-    if found is None:
+    img, s = _check_image(image), settings
+    if s.reference_uv is None:
+        raise ArmcapError("detection setting 'reference_uv': no original reference-marker position set")
+    ref = np.asarray(s.reference_uv)
+    pad = s.reference_radius + s.window
+    x0, y0 = np.maximum(np.floor(ref - pad).astype(int), 0)
+    x1, y1 = np.minimum(np.ceil(ref + pad).astype(int) + 1, img.shape[::-1])
+    sub = DetectSettings(**{**{f.name: getattr(s, f.name) for f in fields(s)},
+                            "mask": None, "use_reference": False})
+    crop = np.ascontiguousarray(img[y0:max(y1, y0), x0:max(x1, x0)])
+    if crop.size == 0:                           # reference position outside the frame
         return (math.nan, math.nan)
-    return (found[0] - settings.reference_uv[0], found[1] - settings.reference_uv[1])
+    found = (detect_thesis if s.method == "thesis" else detect_modern)(crop, sub).as_uv() + (x0, y0)
+    d = np.hypot(*(found - ref).T)
+    if not d.size or d.min() > s.reference_radius:
+        return (math.nan, math.nan)
+    du, dv = found[np.argmin(d)] - ref
+    return (float(du), float(dv))
 
 
 def detect(image, settings: DetectSettings | None = None, predictions=None) -> Detections:
@@ -596,27 +587,16 @@ def detect(image, settings: DetectSettings | None = None, predictions=None) -> D
     s = settings or DetectSettings()
     s.validate()
     img = _check_image(image)
-    shift, ref_pos = (0.0, 0.0), None
-    if s.use_reference:
-        ref_pos = _find_reference(img, s)
-        if ref_pos is None:
-            shift = (math.nan, math.nan)
-        else:
-            shift = (ref_pos[0] - s.reference_uv[0], ref_pos[1] - s.reference_uv[1])
+    shift = reference_shift(img, s) if s.use_reference else (0.0, 0.0)
+    found_ref = s.use_reference and math.isfinite(shift[0])
     if s.method == "thesis":
         res = detect_thesis(img, s)
     else:
-        p = None
-        if predictions is not None:
-            p = np.asarray(predictions, float).reshape(-1, 2)
-            if ref_pos is not None:
-                p = p + shift
-        res = detect_modern(img, s, p)
-    if ref_pos is not None:
-        if len(res):
-            d = np.hypot(res.u - ref_pos[0], res.v - ref_pos[1])
-            res = res.subset(d > 0.5)
-        res.u = res.u - shift[0]
-        res.v = res.v - shift[1]
+        p = None if predictions is None else np.asarray(predictions, float).reshape(-1, 2)
+        res = detect_modern(img, s, p + shift if found_ref and p is not None else p)
+    if found_ref:
+        ref_u, ref_v = np.add(s.reference_uv, shift)
+        res = res.subset(np.hypot(res.u - ref_u, res.v - ref_v) > 0.5)   # not a body marker
+        res.u, res.v = res.u - shift[0], res.v - shift[1]
     res.reference_shift = shift
     return res

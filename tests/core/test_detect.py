@@ -245,6 +245,10 @@ def test_bad_images_raise_clear_errors():
         detect(np.zeros((10, 10), np.float32))
     with pytest.raises(ArmcapError, match="grey"):
         detect(np.zeros((10, 10, 3), np.uint8))
+    with pytest.raises(ArmcapError, match="empty"):
+        detect(np.zeros((0, 5), np.uint8))
+    off_frame = DetectSettings(reference_uv=(5000.0, 5000.0))
+    assert np.isnan(reference_shift(np.zeros((50, 50), np.uint8), off_frame)).all()
 
 
 # --------------------------------------------------------------------------- settings
