@@ -1,0 +1,400 @@
+"""A whole take: video → detect → track → triangulate → angles, with progress and stop.
+
+The cameras are processed in lock-step on camera 1's sampling grid (every
+``every``-th frame from camera 1's first seed frame): for grid frame ``f``,
+camera ``c`` reads its own frame ``f + offsets[c]`` (outside its video → that
+camera has no data there, and the frame is reported unpaired), detects the
+markers in windows around the tracker's predictions (full frame where a
+marker is not found), assigns them, and the frame's 3-D points and angles are
+computed at once, so a caller sees results "live" through ``on_sample``.
+
+Afterwards, label swaps are looked for with the other camera: a frame whose
+reprojection residual is large for two markers is re-tried with those two
+labels swapped in each camera; a swap that brings the residuals down is kept
+and the camera is re-tracked from there.
+
+Nothing here knows about threads: ``progress(done, total)`` reports and
+``should_stop()`` is polled once per sample (a stop returns what was done,
+marked ``stopped``).
+"""
+from __future__ import annotations
+
+import datetime as _dt
+import json
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from app import __version__
+from app.core import track as trk
+from app.core.angles import JointAngles, apply_deviation, joint_angles
+from app.core.calibration import Calibration
+from app.core.detect import DetectSettings, detect
+from app.core.errors import ArmcapError, InputFileError
+from app.core.io.tables import parse_float, parse_int, read_table
+from app.core.markers import N_MARKERS
+from app.core.triangulate import Reconstruction, reconstruct
+
+SEED_SNAP_PX = 6.0          # a seed must lie this close to a detected blob
+SWAP_RESIDUAL_PX = 3.0      # residual above which a frame's labels are suspected
+
+
+@dataclass
+class CameraInput:
+    video: Path
+    calibration: Calibration
+    seeds: np.ndarray                  # (2, M, 2) px at the camera's own seed frames
+    seed_frames: tuple[int, int]       # that camera's own frame numbers
+    detect: DetectSettings = field(default_factory=DetectSettings)
+
+
+@dataclass
+class TrialSpec:
+    cameras: list[CameraInput]
+    offsets: list[int]                 # own frame of camera c = camera-1 frame + offsets[c]
+    every: int = 1
+    track: trk.TrackSettings = field(default_factory=trk.TrackSettings)
+    m_ratio: float = 1.0 / 3.0
+    ruler_mm: float | None = None
+    convention: str = "thesis"
+    end_frame: int | None = None       # last camera-1 frame to process
+    standard_offset_deg: np.ndarray | None = None
+    subject: str = ""
+    task: str = ""
+    trial: str = ""
+    sync: dict = field(default_factory=dict)
+
+
+@dataclass
+class TrialResult:
+    spec: TrialSpec
+    frames: np.ndarray                 # (S,) camera-1 frame numbers of the samples
+    fps: float
+    tracks: list[trk.TrackResult]      # per camera, on its own frames
+    own_frames: np.ndarray             # (C, S) each camera's own frame per sample, −1 = no frame
+    rec: Reconstruction
+    angles: JointAngles
+    corrected: JointAngles | None
+    swaps_fixed: list[dict]
+    unpaired: dict
+    stopped: bool = False
+
+    @property
+    def time_s(self) -> np.ndarray:
+        return (self.frames - self.frames[0]) / self.fps if len(self.frames) else np.zeros(0)
+
+
+# --------------------------------------------------------------------------- seeds
+def read_seeds(path, n_cameras: int, n_markers: int = N_MARKERS):
+    """Seeds CSV ``camera,frame,marker,u_px,v_px`` -> per camera (frames (2,), uv (2, M, 2)).
+
+    Each camera needs its two first sampled frames, every marker labelled."""
+    t = read_table(path, ["camera", "frame", "marker", "u_px", "v_px"], what="seeds")
+    per: dict[int, dict[int, dict[int, tuple]]] = {}
+    for cells, no in zip(t.rows, t.row_numbers):
+        c = parse_int(cells[0], path, no, "camera")
+        if not 1 <= c <= n_cameras:
+            raise InputFileError(f"camera {c} outside 1..{n_cameras}", path, row=no, column="camera")
+        f = parse_int(cells[1], path, no, "frame")
+        m = parse_int(cells[2], path, no, "marker")
+        if not 1 <= m <= n_markers:
+            raise InputFileError(f"marker {m} outside 1..{n_markers}", path, row=no, column="marker")
+        per.setdefault(c, {}).setdefault(f, {})[m] = (parse_float(cells[3], path, no, "u_px"),
+                                                     parse_float(cells[4], path, no, "v_px"))
+    out = []
+    for c in range(1, n_cameras + 1):
+        frames = sorted(per.get(c, {}))
+        if len(frames) != 2:
+            raise InputFileError(f"camera {c} has seeds in {len(frames)} frame(s); label markers 1-{n_markers} "
+                                 "in exactly the first two sampled frames", path)
+        uv = np.full((2, n_markers, 2), np.nan)
+        for i, f in enumerate(frames):
+            for m in range(1, n_markers + 1):
+                if m not in per[c][f]:
+                    raise InputFileError(f"camera {c} frame {f}: marker {m} is not labelled", path)
+                uv[i, m - 1] = per[c][f][m]
+        out.append((tuple(frames), uv))
+    return out
+
+
+def _snap_seeds(cam_no: int, frames, seeds, images, settings: DetectSettings):
+    """Move each seed onto the nearest detected blob; name any seed with none near."""
+    out = seeds.copy()
+    for i in range(2):
+        uv = detect(images[i], settings).as_uv()
+        for m in range(seeds.shape[1]):
+            d = np.hypot(*(uv - seeds[i, m]).T) if len(uv) else np.array([np.inf])
+            j = int(np.argmin(d))
+            if d[j] > SEED_SNAP_PX:
+                raise ArmcapError(f"seed of marker {m + 1} in camera {cam_no} frame {frames[i]} matches no "
+                                  f"detected marker (nearest blob {d[j]:.1f} px away; threshold "
+                                  f"{settings.threshold}); check the label or the detection settings")
+            out[i, m] = uv[j]
+    return out
+
+
+# --------------------------------------------------------------------------- the run
+def _open(video):
+    from app.core.video import open_video
+    return open_video(video)
+
+
+def process_trial(spec: TrialSpec, progress=None, should_stop=None, on_sample=None) -> TrialResult:
+    """Process one take.  ``on_sample(j, frame, xyz (M, 3), angles (K,))`` is
+    called after each sample (for live plots)."""
+    C = len(spec.cameras)
+    if C < 2:
+        raise ArmcapError("a take needs at least two cameras")
+    if len(spec.offsets) != C or spec.offsets[0] != 0:
+        raise ArmcapError("offsets: one per camera, camera 1's being 0")
+    sources = []
+    try:
+        for c, cam in enumerate(spec.cameras):
+            try:
+                src = _open(cam.video)
+            except ArmcapError as err:
+                raise ArmcapError(f"camera {c + 1} is unreadable: {err}") from None
+            size = cam.calibration.image_size
+            if size and tuple(size) != (src.width, src.height):
+                raise ArmcapError(f"camera {c + 1}: calibration image size {size[0]}×{size[1]} differs from the "
+                                  f"video's {src.width}×{src.height} ({cam.video}); recalibrate this camera")
+            sources.append(src)
+        fps = {round(s.fps, 3) for s in sources}
+        if len(fps) > 1:
+            raise ArmcapError(f"the cameras record at different frame rates ({', '.join(map(str, sorted(fps)))} "
+                              "fps); pairing them needs a stated ratio")
+        return _run(spec, sources, progress, should_stop, on_sample)
+    finally:
+        for s in sources:
+            s.close()
+
+
+def _grid(spec: TrialSpec, sources):
+    every = spec.every
+    f0 = spec.cameras[0].seed_frames[0]
+    for c, cam in enumerate(spec.cameras):
+        a, b = cam.seed_frames
+        if b - a != every:
+            raise ArmcapError(f"camera {c + 1}'s seeds are at frames {a} and {b}, {b - a} apart, but the sampling "
+                              f"step is {every}: label the first two sampled frames")
+        if a - spec.offsets[c] != f0:
+            raise ArmcapError(f"camera {c + 1}'s first seed frame {a} is not camera 1's frame {f0} shifted by the "
+                              f"offset {spec.offsets[c]} (expected {f0 + spec.offsets[c]})")
+    n1 = len(sources[0])
+    last = n1 - 1 if spec.end_frame is None else min(spec.end_frame, n1 - 1)
+    frames = np.arange(f0, last + 1, every)
+    own = np.array([frames + off for off in spec.offsets])
+    for c, s in enumerate(sources):
+        own[c][(own[c] < 0) | (own[c] >= len(s))] = -1
+    return frames, own
+
+
+def _run(spec, sources, progress, should_stop, on_sample) -> TrialResult:
+    C = len(sources)
+    frames, own = _grid(spec, sources)
+    S = len(frames)
+    M = spec.cameras[0].seeds.shape[1]
+    ts = spec.track
+    results = []
+    dets = [[np.zeros((0, 2))] * S for _ in range(C)]
+    for c, cam in enumerate(spec.cameras):
+        imgs = [sources[c].frame(f) for f in cam.seed_frames]
+        seeds = _snap_seeds(c + 1, cam.seed_frames, cam.seeds, imgs, cam.detect)
+        res = trk._empty_result(S, M, frames + spec.offsets[c], ts)
+        for i in range(min(2, S)):
+            res.uv[i] = seeds[i]
+            res.status[i] = trk.PointStatus.SEEDED
+            res.confidence[i] = 1.0
+            dets[c][i] = detect(imgs[i], cam.detect).as_uv()
+        results.append(res)
+    trackers = [trk.Tracker(r.uv[:2], r.status[:2], r.frames[:2], ts) for r in results]
+    xyz = np.full((S, M, 3), np.nan)
+    stopped = False
+    done = 0
+    for j in range(S):
+        if should_stop is not None and should_stop():
+            stopped = True
+            break
+        if j >= 2:
+            for c in range(C):
+                if own[c, j] < 0:
+                    continue
+                dets[c][j] = _track_step(sources[c], own[c, j], spec.cameras[c].detect, results[c], trackers[c], j)
+        uvj = np.stack([r.uv[j] for r in results])[:, None]      # (C, 1, M, 2)
+        rj = reconstruct([cam.calibration for cam in spec.cameras], uvj)
+        xyz[j] = rj.xyz[0]
+        done = j + 1
+        if on_sample is not None:
+            aj = joint_angles(xyz[j:j + 1], spec.m_ratio, spec.convention)
+            on_sample(j, int(frames[j]), xyz[j].copy(), aj.values[0].copy())
+        if progress is not None:
+            progress(done, S)
+    n = done
+    frames, own = frames[:n], own[:, :n]
+    for c in range(C):
+        results[c] = _cut(results[c], n)
+        dets[c] = dets[c][:n]
+    swaps = [] if stopped else _fix_swaps(spec, results, dets)
+    cals = [cam.calibration for cam in spec.cameras]
+    uv = np.stack([r.uv for r in results])
+    rec = reconstruct(cals, uv)
+    filled = np.stack([r.status == trk.PointStatus.FILLED for r in results]).any(axis=0) \
+        if hasattr(trk.PointStatus, "FILLED") else None
+    ang = joint_angles(rec.xyz, spec.m_ratio, spec.convention, filled=filled)
+    corr = apply_deviation(ang, spec.standard_offset_deg) if spec.standard_offset_deg is not None else None
+    unpaired = {f"camera{c + 1}": _unpaired(c, spec, sources, frames) for c in range(C)}
+    return TrialResult(spec, frames, float(sources[0].fps), results, own, rec, ang, corr, swaps, unpaired, stopped)
+
+
+def _unpaired(c, spec, sources, frames) -> list[int]:
+    """Own frames of camera c in its sampling grid that meet no frame of camera 1."""
+    if not len(frames):
+        return []
+    every, off = spec.every, spec.offsets[c]
+    start = spec.cameras[c].seed_frames[0]
+    own_grid = np.arange(start % every, len(sources[c]), every)
+    paired = set((frames + off).tolist())
+    n1 = len(sources[0])
+    return [int(f) for f in own_grid if f not in paired and not (0 <= f - off < n1 and f - off < frames[0])]
+
+
+def _cut(r: trk.TrackResult, n: int) -> trk.TrackResult:
+    return replace(r, **{k: getattr(r, k)[:n].copy() for k in
+                         ("uv", "status", "confidence", "predicted", "det_index", "frames")})
+
+
+def _track_step(src, own_frame, dsettings, res, tracker: trk.Tracker, j) -> np.ndarray:
+    """Detect in windows around the predictions and label sample j of ``res``;
+    the whole frame is searched when a predicted marker has no blob within its
+    gate (a fast move, a reappearing marker)."""
+    img = src.frame(int(own_frame))
+    frame = res.frames[j]
+    pred = tracker.predict(frame)
+    ok = np.isfinite(pred).all(axis=1)
+    uv = None
+    if dsettings.method == "modern" and ok.all():
+        ts = tracker.settings
+        window = max(dsettings.window, int(2 * (ts.max_gate_px + 8)))
+        ds = dsettings if window == dsettings.window else replace(dsettings, window=window)
+        uv = detect(img, ds, predictions=pred).as_uv()
+        gate = tracker.gate()
+        if len(uv):
+            near = np.hypot(pred[:, None, 0] - uv[None, :, 0], pred[:, None, 1] - uv[None, :, 1]).min(axis=1)
+            if not np.all(near <= gate):
+                uv = None
+        else:
+            uv = None
+    if uv is None:
+        uv = detect(img, dsettings).as_uv()
+    res.uv[j], res.status[j], res.confidence[j], res.det_index[j], res.predicted[j] = tracker.step(uv, frame)
+    return uv
+
+
+def _fix_swaps(spec: TrialSpec, results, dets, max_fixes: int = 20) -> list[dict]:
+    """Catch label swaps with the other camera(s) and re-track after each fix."""
+    cals = [cam.calibration for cam in spec.cameras]
+    fixes = []
+    for _ in range(max_fixes):
+        uv = np.stack([r.uv for r in results])
+        rec = reconstruct(cals, uv)
+        bad = np.nan_to_num(rec.residual_px, nan=0.0) > SWAP_RESIDUAL_PX
+        rows = np.flatnonzero(bad.sum(axis=1) >= 2)
+        if not len(rows):
+            break
+        j = int(rows[0])
+        ms = np.flatnonzero(bad[j])
+        best = None
+        base = np.nansum(rec.residual_px[j, ms])
+        for c in range(len(results)):
+            for a in ms:
+                for b in ms:
+                    if a >= b:
+                        continue
+                    trial = uv[:, j:j + 1].copy()
+                    trial[c, 0, [a, b]] = trial[c, 0, [b, a]]
+                    rr = reconstruct(cals, trial)
+                    score = np.nansum(rr.residual_px[0, ms])
+                    if score < 0.5 * base and (best is None or score < best[0]):
+                        best = (score, c, a, b)
+        if best is None:
+            break
+        _, c, a, b = best
+        r = results[c]
+        r.uv[j, [a, b]] = r.uv[j, [b, a]]
+        r.det_index[j, [a, b]] = r.det_index[j, [b, a]]
+        r.confidence[j, [a, b]] = 0.5
+        if j + 1 < r.n_samples:
+            new = trk.retrack(r, dets[c], j, +1, keep_edits=True)
+            results[c] = new
+        fixes.append({"camera": c + 1, "sample": j, "frame": int(results[c].frames[j]),
+                      "markers": [int(a) + 1, int(b) + 1], "residual_before_px": float(base),
+                      "residual_after_px": float(best[0])})
+    return fixes
+
+
+# --------------------------------------------------------------------------- files
+def write_trial(result: TrialResult, out_dir, extra: dict | None = None) -> Path:
+    """Write the processed-trial folder (docs/FORMATS.md)."""
+    from app.core.fileio import atomic_write_text
+    from app.core.io.results import write_angles, write_points3d, write_summary
+    from app.core.io.tables import write_csv
+    from app.core.study import trial_ranges
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    spec = result.spec
+    src = f"subject {spec.subject} task {spec.task} trial {spec.trial}".strip()
+    for c, r in enumerate(result.tracks):
+        rows = []
+        labels = trk.status_labels(r.status)
+        for i in range(r.n_samples):
+            if result.own_frames[c, i] < 0:
+                continue
+            for m in range(r.n_markers):
+                rows.append([int(result.own_frames[c, i]), m + 1, r.uv[i, m, 0], r.uv[i, m, 1], labels[i, m],
+                             r.confidence[i, m]])
+        write_csv(out / f"camera{c + 1}_tracks.csv", ["frame", "marker", "u_px", "v_px", "status", "confidence"],
+                  rows, [f"armcap {__version__} 2-D tracks of camera {c + 1} ({spec.cameras[c].video})",
+                         "units: pixels, u = column right, v = row down; frame = this camera's own index",
+                         "status: seeded / tracked / missing / edited / filled; confidence 0..1"], digits=3)
+        spec.cameras[c].calibration.save(out / f"calibration{c + 1}.json")
+    filled = np.stack([r.status == trk.PointStatus.FILLED for r in result.tracks]).any(axis=0)
+    write_points3d(out / "points3d.csv", result.frames, result.rec, filled=filled, extra_comments=[src])
+    write_angles(out / "angles.csv", result.frames, result.time_s, result.angles, [src])
+    if result.corrected is not None:
+        write_angles(out / "angles_corrected.csv", result.frames, result.time_s, result.corrected, [src])
+    write_summary(out / "summary.csv", trial_ranges(result.angles), result.angles.description, [src],
+                  corrected=trial_ranges(result.corrected) if result.corrected is not None else None)
+    sync = {"offsets": list(map(int, spec.offsets)), **(spec.sync or {"method": "manual"}),
+            "unpaired": result.unpaired}
+    atomic_write_text(out / "sync.json", json.dumps(sync, indent=1, default=_json_default) + "\n")
+    meta = {
+        "schema_version": 1, "kind": "armcap.trial", "subject": spec.subject, "task": spec.task,
+        "trial": spec.trial, "fps": result.fps, "every": spec.every, "frames": result.frames.tolist(),
+        "start_frame": int(result.frames[0]) if len(result.frames) else None,
+        "end_frame": int(result.frames[-1]) if len(result.frames) else None,
+        "m_ratio": spec.m_ratio, "ruler_mm": spec.ruler_mm, "units": "mm", "convention": spec.convention,
+        "videos": [str(c.video) for c in spec.cameras],
+        "calibrations": [f"calibration{c + 1}.json" for c in range(len(spec.cameras))],
+        "offsets": list(map(int, spec.offsets)),
+        "detect_settings": [c.detect.to_dict() for c in spec.cameras],
+        "track_settings": spec.track.to_dict(),
+        "swaps_fixed": result.swaps_fixed, "stopped": result.stopped,
+        "standard": None if spec.standard_offset_deg is None else {
+            "offset_deg": dict(zip(result.angles.columns, map(float, spec.standard_offset_deg)))},
+        "software": f"armcap {__version__}",
+        "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+    }
+    if extra:
+        meta.update(extra)
+    atomic_write_text(out / "trial.json", json.dumps(meta, indent=1, default=_json_default) + "\n")
+    return out
+
+
+def _json_default(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(type(o).__name__)

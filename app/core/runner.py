@@ -1,0 +1,84 @@
+"""From file names to a processed take: the glue the CLI, the demo and the
+workbench share (load calibrations and seeds, find the camera offset, build
+the :class:`~app.core.pipeline.TrialSpec`, run it)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from app.core.angles import initial_deviation
+from app.core.calibration import Calibration
+from app.core.detect import DetectSettings
+from app.core.errors import ArmcapError
+from app.core.pipeline import CameraInput, TrialSpec, process_trial, read_seeds
+from app.core.track import TrackSettings
+
+
+def find_offset(videos, max_lag: int = 30) -> tuple[int, dict]:
+    """Camera-2 offset from the start event (motion correlation), with evidence."""
+    from app.core import sync
+    from app.core.video import open_video
+
+    srcs = [open_video(v) for v in videos[:2]]
+    try:
+        n = min(len(srcs[0]), len(srcs[1]), 150)
+        e1 = sync.motion_energy(srcs[0], frames=range(min(len(srcs[0]), n + max_lag)))
+        e2 = sync.motion_energy(srcs[1], frames=range(min(len(srcs[1]), n + max_lag)))
+        res = sync.estimate_offset(e1, e2, max_lag=max_lag)
+    finally:
+        for s in srcs:
+            s.close()
+    d = res.to_dict()
+    d["method"] = "auto"
+    return int(res.offset), d
+
+
+def build_spec(calibrations, videos, seeds, offset="auto", every=None, threshold=None, detector="modern",
+               tracker="assign", m_ratio=1.0 / 3.0, ruler_mm=None, standard_offset=None,
+               detect_settings=None, **meta) -> TrialSpec:
+    cals = [c if isinstance(c, Calibration) else Calibration.load(c) for c in calibrations]
+    C = len(cals)
+    if len(videos) != C:
+        raise ArmcapError(f"{len(videos)} videos for {C} calibrations")
+    seed_data = read_seeds(seeds, C) if not isinstance(seeds, list) else seeds
+    if offset == "auto" or offset is None:
+        if C != 2:
+            raise ArmcapError("automatic offsets are for two cameras; give --offset for more")
+        off, evidence = find_offset(videos)
+        offsets = [0, off]
+    else:
+        try:
+            offs = [int(x) for x in str(offset).split(",")]
+        except ValueError:
+            raise ArmcapError(f"--offset '{offset}' is not 'auto' or whole numbers") from None
+        offsets = [0] + offs if len(offs) == C - 1 else offs
+        evidence = {"method": "manual"}
+    if len(offsets) != C:
+        raise ArmcapError(f"{len(offsets)} offsets for {C} cameras")
+    first = seed_data[0][0]
+    step = first[1] - first[0]
+    if every is not None and every != step:
+        raise ArmcapError(f"--every {every} but the seeds of camera 1 are {step} frames apart "
+                          f"(frames {first[0]} and {first[1]}): label the first two sampled frames")
+    cams = []
+    for c in range(C):
+        ds = detect_settings[c] if detect_settings else DetectSettings(method=detector)
+        if threshold is not None:
+            ds = DetectSettings(**{**ds.__dict__, "threshold": threshold})
+        frames, uv = seed_data[c]
+        cams.append(CameraInput(Path(videos[c]), cals[c], uv, frames, ds))
+    return TrialSpec(cameras=cams, offsets=offsets, every=step, track=TrackSettings(method=tracker),
+                     m_ratio=m_ratio, ruler_mm=ruler_mm, standard_offset_deg=standard_offset, sync=evidence,
+                     **meta)
+
+
+def run_take(calibrations, videos, seeds, progress=None, should_stop=None, on_sample=None, **kw):
+    spec = build_spec(calibrations, videos, seeds, **kw)
+    return process_trial(spec, progress=progress, should_stop=should_stop, on_sample=on_sample)
+
+
+def standard_deviation_offset(calibrations, videos, seeds, **kw) -> np.ndarray:
+    """Initial deviation (K,) from a processed standard-position take."""
+    res = run_take(calibrations, videos, seeds, **kw)
+    return initial_deviation(res.angles)
