@@ -15,6 +15,7 @@ top-left pixel = ``(0, 0)``), area (px), roundness (0..1), peak/mean grey.
 """
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass, field, fields
 
@@ -23,7 +24,6 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
-from scipy.spatial.distance import pdist
 
 from .errors import ArmcapError
 
@@ -248,8 +248,11 @@ def _clusters(uv: np.ndarray, radius: float) -> np.ndarray:
     n = len(uv)
     if n < 2 or radius <= 0:
         return np.arange(n)
-    if n <= 64 and pdist(uv).min() >= radius:    # small and nothing to merge (the usual case)
-        return np.arange(n)
+    if n <= 64:                                  # small: usually nothing to merge
+        d2 = ((uv[:, None, :] - uv[None, :, :]) ** 2).sum(-1)
+        d2[np.diag_indices(n)] = np.inf
+        if d2.min() >= radius * radius:
+            return np.arange(n)
     pairs = cKDTree(uv).query_pairs(radius, output_type="ndarray")
     pairs = pairs[np.hypot(*(uv[pairs[:, 0]] - uv[pairs[:, 1]]).T) < radius]
     if len(pairs) == 0:
@@ -387,40 +390,48 @@ def _label_table(lab, stats, grey, dx, dy, s, shape, rej) -> np.ndarray:
             x0, y0, w, h = stats[i, :4]
             r, c = np.nonzero(lab[y0:y0 + h, x0:x0 + w] == i)
             parts.append((r + y0, c + x0))
-        rr = np.concatenate([p[0] for p in parts])
-        cc = np.concatenate([p[1] for p in parts])
-        L = np.repeat(labs, area[labs])
+        rr_i = np.concatenate([p[0] for p in parts])
+        cc_i = np.concatenate([p[1] for p in parts])
     else:
         flat = lab.ravel()
         idx = np.flatnonzero(flat)
         L = flat[idx]
         sel = ok[L]
         idx, L = idx[sel], L[sel]
-        order = np.argsort(L, kind="stable")
-        idx, L = idx[order], L[order]
-        rr, cc = np.divmod(idx, lab.shape[1])
-    g = grey[rr, cc].astype(float)
-    rr, cc = rr.astype(float), cc.astype(float)
-    wt = g - s.threshold
-    starts = np.concatenate([[0], np.cumsum(area[labs])[:-1]])
-    S = np.add.reduceat(np.column_stack([cc, rr, cc * cc, rr * rr, cc * rr, wt, wt * cc, wt * rr, g]),
-                        starts, axis=0)
+        idx = idx[np.argsort(L, kind="stable")]
+        rr_i, cc_i = np.divmod(idx, lab.shape[1])
+    F = np.empty((len(rr_i), 9))                  # per-pixel terms, summed per blob below
+    cc, rr = F[:, 0], F[:, 1]
+    cc[:], rr[:] = cc_i, rr_i
+    g = F[:, 8]
+    g[:] = grey[rr_i, cc_i]
+    np.multiply(cc, cc, out=F[:, 2])
+    np.multiply(rr, rr, out=F[:, 3])
+    np.multiply(cc, rr, out=F[:, 4])
+    wt = F[:, 5]
+    np.subtract(g, s.threshold, out=wt)
+    np.multiply(wt, cc, out=F[:, 6])
+    np.multiply(wt, rr, out=F[:, 7])
     n = area[labs].astype(float)
+    starts = np.zeros(len(labs), int)
+    np.cumsum(area[labs][:-1], out=starts[1:])
+    S = np.add.reduceat(F, starts, axis=0)
+    T = np.empty((len(labs), 8))                # the detection table
     mx, my = S[:, 0] / n, S[:, 1] / n
-    rnd = _axis_ratio(S[:, 2] / n - mx * mx, S[:, 3] / n - my * my, S[:, 4] / n - mx * my)
-    sw = S[:, 5]
-    flat_blob = sw <= 0                 # exactly at threshold: plain centroid
-    sw = np.where(flat_blob, n, sw)
-    u = np.where(flat_blob, mx, S[:, 6] / sw) + dx[labs]
-    v = np.where(flat_blob, my, S[:, 7] / sw) + dy[labs]
+    T[:, 3] = rnd = _axis_ratio(S[:, 2] / n - mx * mx, S[:, 3] / n - my * my, S[:, 4] / n - mx * my)
+    flat_blob = S[:, 5] <= 0                    # exactly at threshold: plain centroid
+    T[:, 7] = sw = np.where(flat_blob, n, S[:, 5])
+    T[:, 0] = np.where(flat_blob, mx, S[:, 6] / sw) + dx[labs]
+    T[:, 1] = np.where(flat_blob, my, S[:, 7] / sw) + dy[labs]
+    T[:, 2] = n
+    T[:, 4] = np.maximum.reduceat(g, starts)
+    T[:, 5] = S[:, 8] / n
     H, W = shape
     gx0, gy0 = stats[labs, 0] + dx[labs], stats[labs, 1] + dy[labs]
-    at_border = (gx0 == 0) | (gy0 == 0) | (gx0 + stats[labs, 2] == W) | (gy0 + stats[labs, 3] == H)
-    table = np.column_stack([u, v, n, rnd, np.maximum.reduceat(g, starts), S[:, 8] / n,
-                             at_border, sw])
+    T[:, 6] = (gx0 == 0) | (gy0 == 0) | (gx0 + stats[labs, 2] == W) | (gy0 + stats[labs, 3] == H)
     round_ok = rnd >= s.min_roundness
     _reject(rej, "not_round", (~round_ok).sum())
-    return table[round_ok]
+    return T[round_ok]
 
 
 def _windowed_table(img, s, mask, rects, grow, rej) -> np.ndarray:
@@ -431,42 +442,45 @@ def _windowed_table(img, s, mask, rects, grow, rej) -> np.ndarray:
     edge (not a frame edge) is touched by a white component is grown by
     ``grow`` px on that side and the crops are merged again, until every blob
     lies whole inside one crop - then each blob is seen exactly once.
+    (Few crops and components: plain Python on lists is the fast way here.)
     """
     H, W = img.shape
+    t = s.threshold
     for it in range(33):
         if not rects:
             return np.zeros((0, 8))
-        R = np.asarray(rects)
-        ws, hs = R[:, 2] - R[:, 0], R[:, 3] - R[:, 1]
-        row0 = np.concatenate([[0], np.cumsum(hs + 1)[:-1]])
-        gm = np.zeros((int(row0[-1] + hs[-1]), int(ws.max())), np.uint8)
-        bm = np.zeros_like(gm)
-        t = s.threshold
-        for (x0, y0, x1, y1), r0 in zip(rects, row0.tolist()):
-            sub = img[y0:y1, x0:x1]
-            gm[r0:r0 + y1 - y0, :x1 - x0] = sub
-            if mask is None:
-                bm[r0:r0 + y1 - y0, :x1 - x0] = sub >= t
-            else:
-                bm[r0:r0 + y1 - y0, :x1 - x0] = (sub >= t) & mask[y0:y1, x0:x1]
-        n_lab, lab, stats, _ = cv2.connectedComponentsWithStats(bm, connectivity=8, ltype=cv2.CV_32S)
-        k = np.searchsorted(row0, stats[1:, 1], side="right") - 1     # crop of each component
-        top = stats[1:, 1] - row0[k]
-        touch = np.column_stack([
-            (stats[1:, 0] == 0) & (R[k, 0] > 0),
-            (top == 0) & (R[k, 1] > 0),
-            (stats[1:, 0] + stats[1:, 2] == ws[k]) & (R[k, 2] < W),
-            (top + stats[1:, 3] == hs[k]) & (R[k, 3] < H)])
-        if touch.any() and it < 32:
-            side = np.zeros((len(rects), 4), bool)
-            np.logical_or.at(side, k, touch)
-            grown = R + grow * side * np.array([-1, -1, 1, 1])
-            grown = np.clip(grown, 0, [W, H, W, H])
-            rects = _merge_rects(grown.tolist())
+        row0, y = [], 0
+        for r in rects:
+            row0.append(y)
+            y += r[3] - r[1] + 1
+        gm = np.zeros((y - 1, max(r[2] - r[0] for r in rects)), np.uint8)
+        valid = None if (mask is None and t > 0) else np.zeros(gm.shape, bool)   # padding is black
+        for (x0, y0, x1, y1), r0 in zip(rects, row0):
+            gm[r0:r0 + y1 - y0, :x1 - x0] = img[y0:y1, x0:x1]
+            if valid is not None:
+                valid[r0:r0 + y1 - y0, :x1 - x0] = True if mask is None else mask[y0:y1, x0:x1]
+        bm = gm >= t if valid is None else (gm >= t) & valid
+        n_lab, lab, stats, _ = cv2.connectedComponentsWithStats(bm.view(np.uint8), connectivity=8,
+                                                                ltype=cv2.CV_32S)
+        grown = [list(r) for r in rects]
+        dx, dy, touched = [0], [0], False
+        for c0, top, w, h, _a in stats[1:].tolist():
+            k = bisect.bisect_right(row0, top) - 1        # the crop holding this component
+            x0, y0, x1, y1 = rects[k]
+            top -= row0[k]
+            dx.append(x0)
+            dy.append(y0 - row0[k])
+            for side, hit, frame_edge in ((0, c0 == 0, x0 == 0), (1, top == 0, y0 == 0),
+                                          (2, c0 + w == x1 - x0, x1 == W), (3, top + h == y1 - y0, y1 == H)):
+                if hit and not frame_edge:
+                    touched = True
+                    lim = (W, H)[side % 2]
+                    g = grown[k]
+                    g[side] = max(g[side] - grow, 0) if side < 2 else min(g[side] + grow, lim)
+        if touched and it < 32:
+            rects = _merge_rects(grown)
             continue
-        dx = np.concatenate([[0], R[k, 0]])
-        dy = np.concatenate([[0], R[k, 1] - row0[k]])
-        return _label_table(lab, stats, gm, dx, dy, s, (H, W), rej)
+        return _label_table(lab, stats, gm, np.array(dx), np.array(dy), s, (H, W), rej)
 
 
 def _merge_rects(rects):
@@ -535,10 +549,12 @@ def detect_modern(image, settings: DetectSettings | None = None, predictions=Non
         p = p[np.isfinite(p).all(axis=1)]
         win = int(window or s.window)
         h = win // 2
-        c = np.round(p).astype(int) - h
-        R = np.clip(np.column_stack([c, c + win]), 0, [W, H, W, H])
-        R = R[(R[:, 0] < R[:, 2]) & (R[:, 1] < R[:, 3])]
-        table = _windowed_table(img, s, mask, _merge_rects(R.tolist()), h, rej)
+        rects = []
+        for cu, cv in (np.round(p).astype(int) - h).tolist():
+            r = [max(cu, 0), max(cv, 0), min(cu + win, W), min(cv + win, H)]
+            if r[0] < r[2] and r[1] < r[3]:
+                rects.append(r)
+        table = _windowed_table(img, s, mask, _merge_rects(rects), h, rej)
     n0 = len(table)
     table = _combine(table, s.merge_px)
     _reject(rej, "merged", n0 - len(table))
