@@ -326,7 +326,25 @@ def apply_patch(state: LabelState, patch: LabelPatch, forward: bool = True) -> L
     return LabelState(tr, h)
 
 
+def compose_patches(first: LabelPatch, second: LabelPatch) -> LabelPatch:
+    """One patch doing ``first`` then ``second`` (e.g. the steps of one drag merged into one undo step)."""
+    rows = np.union1d(first.rows, second.rows).astype(np.int64)
+
+    def pick(primary: LabelPatch, pv: dict, fallback: LabelPatch, fv: dict) -> dict:
+        out = {}
+        ip = {int(r): k for k, r in enumerate(primary.rows)}
+        jf = {int(r): k for k, r in enumerate(fallback.rows)}
+        for key in pv:
+            vals = [pv[key][ip[r]] if r in ip else fv[key][jf[r]] for r in rows.tolist()]
+            shape = pv[key].shape[1:]
+            out[key] = np.array(vals, dtype=pv[key].dtype).reshape((len(rows),) + shape)
+        return out
+
+    return LabelPatch(rows, pick(first, first.old, second, second.old), pick(second, second.new, first, first.new),
+                      first.old_settings, second.new_settings)
+
+
 __all__ = ["LabelState", "LabelPatch", "empty_labels", "place_marker", "move_marker", "delete_marker",
            "hide_marker", "swap_labels", "fill_gap", "retrack_labels", "snap", "marker_at", "next_to_label",
-           "seeds", "make_patch", "apply_patch", "marker_label", "SEED_SAMPLES"]
+           "seeds", "make_patch", "apply_patch", "compose_patches", "marker_label", "SEED_SAMPLES"]
 

@@ -104,6 +104,18 @@ def test_patch_roundtrip_restores_exactly():
     assert labels.make_patch(st, st.copy()).empty
 
 
+def test_composed_patches_act_as_one():
+    st = random_state(seed=4)
+    a = labels.place_marker(st, 3, 1, (1, 2))
+    b = labels.place_marker(a, 3, 1, (5, 6))
+    c = labels.delete_marker(b, 8, 2)
+    p = labels.compose_patches(labels.compose_patches(labels.make_patch(st, a), labels.make_patch(a, b)),
+                               labels.make_patch(b, c))
+    assert p.rows.tolist() == [3, 8]
+    assert_same(labels.apply_patch(st, p), c)
+    assert_same(labels.apply_patch(c, p, forward=False), st)
+
+
 def test_guided_labelling_order_and_seeds():
     st = labels.empty_labels(np.arange(5), 3)
     assert labels.next_to_label(st) == (0, 0)
