@@ -201,7 +201,9 @@ def _run(spec, sources, progress, should_stop, on_sample) -> TrialResult:
     for c, cam in enumerate(spec.cameras):
         imgs = [sources[c].frame(f) for f in cam.seed_frames]
         seeds = _snap_seeds(c + 1, cam.seed_frames, cam.seeds, imgs, cam.detect)
-        res = trk._empty_result(S, M, frames + spec.offsets[c], ts)
+        res = trk.TrackResult(np.full((S, M, 2), np.nan), np.zeros((S, M), np.int8), np.zeros((S, M)),
+                              np.full((S, M, 2), np.nan), np.full((S, M), -1, np.int64),
+                              (frames + spec.offsets[c]).astype(np.int64), ts)
         for i in range(min(2, S)):
             res.uv[i] = seeds[i]
             res.status[i] = trk.PointStatus.SEEDED
@@ -221,6 +223,7 @@ def _run(spec, sources, progress, should_stop, on_sample) -> TrialResult:
                 if own[c, j] < 0:
                     continue
                 dets[c][j] = _track_step(sources[c], own[c, j], spec.cameras[c].detect, results[c], trackers[c], j)
+            _recover_across(spec, results, trackers, dets, own, j)
         uvj = np.stack([r.uv[j] for r in results])[:, None]      # (C, 1, M, 2)
         rj = reconstruct([cam.calibration for cam in spec.cameras], uvj)
         xyz[j] = rj.xyz[0]
@@ -289,6 +292,58 @@ def _track_step(src, own_frame, dsettings, res, tracker: trk.Tracker, j) -> np.n
         uv = detect(img, dsettings).as_uv()
     res.uv[j], res.status[j], res.confidence[j], res.det_index[j], res.predicted[j] = tracker.step(uv, frame)
     return uv
+
+
+RECOVER_RESIDUAL_PX = 1.5
+
+
+def _recover_across(spec, results, trackers, dets, own, j) -> None:
+    """A marker lost by one camera but seen by another is looked for among the
+    lost camera's unclaimed blobs: the blob whose ray meets the other camera's
+    best (reprojection residual < RECOVER_RESIDUAL_PX, and clearly better than
+    the runner-up) is taken, status tracked with a reduced confidence."""
+    cals = [cam.calibration for cam in spec.cameras]
+    C = len(results)
+    M = results[0].uv.shape[1]
+    for b in range(C):
+        if own[b, j] < 0:
+            continue
+        lost = [m for m in range(M) if not np.isfinite(results[b].uv[j, m]).all()]
+        if not lost:
+            continue
+        pts = dets[b][j]
+        claimed = set(int(x) for x in results[b].det_index[j] if x >= 0)
+        free = [k for k in range(len(pts)) if k not in claimed]
+        if not free:
+            continue
+        for m in lost:
+            seen = [a for a in range(C) if a != b and np.isfinite(results[a].uv[j, m]).all()]
+            if not seen:
+                continue
+            pred = results[b].predicted[j, m]
+            if not np.isfinite(pred).all():
+                continue
+            near = [k for k in free if np.hypot(*(pts[k] - pred)) <= 3 * trackers[b].settings.max_gate_px]
+            if not near:
+                continue
+            cand = np.full((C, len(near), 1, 2), np.nan)
+            for a in seen:
+                cand[a, :, 0] = results[a].uv[j, m]
+            cand[b, :, 0] = pts[near]
+            rr = reconstruct(cals, cand).residual_px[:, 0]
+            order = np.argsort(rr)
+            best = rr[order[0]]
+            second = rr[order[1]] if len(order) > 1 else np.inf
+            if best < RECOVER_RESIDUAL_PX and second > 3 * best + 1.0:
+                k = near[int(order[0])]
+                results[b].uv[j, m] = pts[k]
+                results[b].status[j, m] = trk.PointStatus.TRACKED
+                results[b].det_index[j, m] = k
+                results[b].confidence[j, m] = 0.5
+                trackers[b].recover(m, results[b].frames[j], pts[k])
+                free.remove(k)
+                if not free:
+                    break
 
 
 def _fix_swaps(spec: TrialSpec, results, dets, max_fixes: int = 20) -> list[dict]:

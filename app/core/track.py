@@ -400,6 +400,12 @@ class Tracker:
                 self._missed[m] += 1
         return uv, status, conf, didx, pred
 
+    def recover(self, marker: int, frame, uv) -> None:
+        """Record a position found by other means for the sample just stepped
+        (e.g. re-acquired through another camera), so predictions go on from it."""
+        self._obs[marker] = self._obs[marker][-2:] + [(float(frame), np.asarray(uv, float).copy())]
+        self._missed[marker] = 0
+
 
 def _run(dets, res: TrackResult, start: int, s: TrackSettings, keep_edits: bool) -> None:
     """Track samples ``start..F-1`` of ``res`` in place, with the samples before as history."""
