@@ -68,7 +68,7 @@ def build_spec(calibrations, videos, seeds, offset="auto", every=None, threshold
             ds = DetectSettings(**{**ds.__dict__, "threshold": threshold})
         frames, uv = seed_data[c]
         cams.append(CameraInput(Path(videos[c]), cals[c], uv, frames, ds))
-    return TrialSpec(cameras=cams, offsets=offsets, every=step, track=TrackSettings(method=tracker),
+    return TrialSpec(cameras=cams, offsets=offsets, every=step, track=_track_settings(tracker),
                      m_ratio=m_ratio, ruler_mm=ruler_mm, standard_offset_deg=standard_offset, sync=evidence,
                      **meta)
 
@@ -82,3 +82,11 @@ def standard_deviation_offset(calibrations, videos, seeds, **kw) -> np.ndarray:
     """Initial deviation (K,) from a processed standard-position take."""
     res = run_take(calibrations, videos, seeds, **kw)
     return initial_deviation(res.angles)
+
+
+def _track_settings(method: str) -> TrackSettings:
+    """Gates for 30 fps video of a feeding task: the hand returns to the table at
+    up to ~1.5 m/s (~40 px/frame at the thesis geometry), so the gate grows to 60 px."""
+    if method == "thesis":
+        return TrackSettings(method="thesis")
+    return TrackSettings(method=method, gate_px=20.0, gate_growth=1.0, max_gate_px=60.0, max_gap=15)
