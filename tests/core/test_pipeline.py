@@ -1,0 +1,111 @@
+"""Whole takes of the generated demo: accuracy against the truth, sync, bad input."""
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from app.cli import main
+from app.core.calibration import Calibration
+from app.core.demo_study import calibrate_demo_cameras, process_demo, summarise_accuracy
+from app.core.synthetic.demo import generate_demo
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    root = tmp_path_factory.mktemp("demo")
+    generate_demo(root, n_subjects=1)
+    process_demo(root, root, compare_thesis=True)
+    return root
+
+
+def test_accuracy_bars_on_regular_takes(demo):
+    acc = json.loads((demo / "accuracy.json").read_text())
+    regular = {k: v for k, v in acc.items() if "/occlusion/" not in k}
+    s = summarise_accuracy(regular)
+    assert s["takes"] == 4
+    assert s["rms_3d_mm_worst"] <= 0.4
+    assert s["ruler_rms_pct_worst"] <= 0.3 and s["ruler_max_abs_pct_worst"] <= 1.0
+    assert all(v <= 0.4 for v in s["angle_rms_deg_worst"].values())
+    assert s["points_without_camera_frame"] == 0
+    assert s["offsets_right"] == 4                      # automatic sync found every offset
+    for k, a in regular.items():
+        t = a["thesis_method"]
+        assert a["rms_3d_mm"] <= t["rms_3d_mm"]          # the default is not worse than the thesis method
+        assert a["gaps"] <= t["gaps"] + 0
+
+
+def test_result_folder(demo):
+    study = json.loads((demo / "study.json").read_text())
+    assert study["kind"] == "armcap.study" and len(study["trials"]) == 5
+    tr = demo / study["trials"][1]["path"]
+    meta = json.loads((tr / "trial.json").read_text())
+    for f in ("camera1_tracks.csv", "camera2_tracks.csv", "points3d.csv", "angles.csv", "summary.csv",
+              "sync.json", "calibration1.json"):
+        assert (tr / f).exists(), f
+    sync = json.loads((tr / "sync.json").read_text())
+    take = json.loads((demo / "raw" / meta["source_take"] / "take.json").read_text())
+    assert sync["offsets"] == [0, take["offset"]] and sync["method"] == "auto"
+    # frames of camera 2 without a partner are reported, not dropped silently
+    assert sync["unpaired"]["camera2"]
+    if meta["task"] != "standard":
+        assert (tr / "angles_corrected.csv").exists() and meta["standard"]["offset_deg"]
+
+
+def _take(demo, task="drinking"):
+    man = json.loads((demo / "raw" / "demo.json").read_text())
+    return man, next(t for t in man["takes"] if t["task"] == task)
+
+
+def test_cli_process_and_bad_input(demo, tmp_path, capsys):
+    man, take = _take(demo)
+    raw = demo / "raw"
+    cals = [str(demo / "calibrations" / f"camera{c}.json") for c in (1, 2)]
+    vids = [str(raw / v) for v in take["videos"]]
+    out = tmp_path / "t"
+    assert main(["process", "--calibration", *cals, "--video", *vids, "--seeds", str(raw / take["seeds"]),
+                 "--out", str(out), "--offset", str(take["offset"])]) == 0
+    assert "3-D points" in capsys.readouterr().out and (out / "points3d.csv").exists()
+    # a seed that matches no detection names marker, camera and frame
+    seeds = (raw / take["seeds"]).read_text().splitlines()
+    i = next(k for k, l in enumerate(seeds) if l.startswith("2,") and l.split(",")[2] == "4")
+    p = seeds[i].split(",")
+    p[3] = str(float(p[3]) + 60)
+    seeds[i] = ",".join(p)
+    bad = tmp_path / "seeds.csv"
+    bad.write_text("\n".join(seeds) + "\n")
+    assert main(["process", "--calibration", *cals, "--video", *vids, "--seeds", str(bad), "--out",
+                 str(tmp_path / "x"), "--offset", str(take["offset"])]) == 2
+    err = capsys.readouterr().err
+    assert f"marker 4 in camera 2 frame {p[1]}" in err and "Traceback" not in err
+    # a corrupt video: that camera is reported unreadable
+    broken = tmp_path / "camera2.avi"
+    broken.write_bytes((raw / take["videos"][1]).read_bytes()[:2000])
+    assert main(["process", "--calibration", *cals, "--video", vids[0], str(broken), "--seeds",
+                 str(raw / take["seeds"]), "--out", str(tmp_path / "y"), "--offset", "3"]) == 2
+    assert "camera 2 is unreadable" in capsys.readouterr().err
+    # a calibration whose image size differs from the video's is refused
+    cal = Calibration.load(cals[1])
+    cal.image_size = (1280, 1024)
+    cal.save(tmp_path / "big.json")
+    assert main(["process", "--calibration", cals[0], str(tmp_path / "big.json"), "--video", *vids, "--seeds",
+                 str(raw / take["seeds"]), "--out", str(tmp_path / "z"), "--offset", "3"]) == 2
+    assert "1280×1024 differs" in capsys.readouterr().err
+    assert not (tmp_path / "z").exists()
+
+
+def test_calibrate_from_image(demo, tmp_path, capsys):
+    raw = demo / "raw"
+    out = tmp_path / "c1.json"
+    assert main(["calibrate", "--points", str(raw / "control_points.csv"), "--image",
+                 str(raw / "camera1" / "calibration.png"), "--guess", str(raw / "camera1" / "calibration_guess.csv"),
+                 "--out", str(out)]) == 0
+    cal = Calibration.load(out)
+    truth = json.loads((raw / "truth" / "cameras.json").read_text())
+    assert cal.rms_px < 0.05 and cal.image_size == (640, 480)
+    np.testing.assert_allclose(cal.pose.position, truth["cameras"][0]["position_mm"], atol=1.0)
+    man = json.loads((raw / "demo.json").read_text())
+    ref = calibrate_demo_cameras(raw, man)[0]
+    np.testing.assert_allclose(cal.L, ref.L, rtol=1e-12)
