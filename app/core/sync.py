@@ -55,8 +55,23 @@ def _frames_of(video_source, frames):
     return idx, get, close
 
 
-def motion_energy(video_source, frames=None, downsample: int = DOWNSAMPLE, progress=None,
-                  should_stop=None) -> np.ndarray:
+def _shifted(img: np.ndarray, dx: int, dy: int) -> np.ndarray:
+    """``img`` moved by whole pixels (content at (u, v) goes to (u + dx, v + dy)), edges replicated."""
+    M = np.float32([[1, 0, dx], [0, 1, dy]])
+    return cv2.warpAffine(img, M, (img.shape[1], img.shape[0]), flags=cv2.INTER_NEAREST,
+                          borderMode=cv2.BORDER_REPLICATE)
+
+
+def _bright(img: np.ndarray) -> np.ndarray:
+    """The bright structure of a frame (grey above mean + 3 SD, float32): what phase
+    correlation should align - the sensor noise of a dark frame would swamp it."""
+    f = img.astype(np.float32)
+    m, sd = cv2.meanStdDev(f)
+    return np.maximum(f - np.float32(m[0, 0] + 3 * sd[0, 0]), np.float32(0))
+
+
+def motion_energy(video_source, frames=None, downsample: int = DOWNSAMPLE, compensate_shifts: bool = True,
+                  progress=None, should_stop=None) -> np.ndarray:
     """Image change per frame: ``e[i]`` = mean |frame_i − frame_{i−1}| (grey levels) over a
     ``downsample``-times area-reduced copy; ``e[0]`` is NaN (no predecessor).
 
@@ -64,24 +79,42 @@ def motion_energy(video_source, frames=None, downsample: int = DOWNSAMPLE, progr
     sequence / (F, H, W) array of grey frames.  ``frames``: None (all), an int
     (the first ``frames``) or a sequence of frame numbers (the differences
     are then between successive entries; the result is aligned with it).
+
+    ``compensate_shifts``: a whole-image shift of the frame grabber (SPEC §4
+    step 7) is not motion of the subject.  The translation between the two
+    frames is measured by phase correlation of their bright parts (markers);
+    when it is a pixel or more, the
+    previous frame is moved by it (whole pixels) and the smaller of the two
+    differences is kept, so only change that no global shift explains counts.
     """
     idx, get, close = _frames_of(video_source, frames)
     try:
         out = np.full(len(idx), np.nan)
-        prev = None
+        prev = prev_full = prev_f = None
         for j, i in enumerate(idx):
             if should_stop is not None and should_stop():
                 break
-            img = np.asarray(get(i))
-            if img.ndim == 3:
-                img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+            full = np.asarray(get(i))
+            if full.ndim == 3:
+                full = cv2.cvtColor(full, cv2.COLOR_BGR2GRAY)
+            img = full
             if downsample > 1:
-                h, w = img.shape[0] // downsample, img.shape[1] // downsample
-                img = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
-            img = img.astype(np.int16)
+                h, w = full.shape[0] // downsample, full.shape[1] // downsample
+                img = cv2.resize(full, (w, h), interpolation=cv2.INTER_AREA)
+            cur = img.astype(np.int16)
+            cur_f = _bright(img) if compensate_shifts else None
             if prev is not None:
-                out[j] = float(cv2.absdiff(img, prev).mean())
-            prev = img
+                e = float(cv2.absdiff(cur, prev).mean())
+                if compensate_shifts:
+                    (dx, dy), _ = cv2.phaseCorrelate(prev_f, cur_f)
+                    sx, sy = int(round(dx * max(downsample, 1))), int(round(dy * max(downsample, 1)))
+                    if sx or sy:
+                        moved = _shifted(prev_full, sx, sy)
+                        if downsample > 1:
+                            moved = cv2.resize(moved, (img.shape[1], img.shape[0]), interpolation=cv2.INTER_AREA)
+                        e = min(e, float(cv2.absdiff(cur, moved.astype(np.int16)).mean()))
+                out[j] = e
+            prev, prev_full, prev_f = cur, full, cur_f
             if progress is not None and j % 16 == 0:
                 progress(j + 1, len(idx))
         return out
@@ -152,9 +185,12 @@ def _ncc(a: np.ndarray, b: np.ndarray) -> float:
     ok = np.isfinite(a) & np.isfinite(b)
     if ok.sum() < 3:
         return math.nan
-    a, b = a[ok] - a[ok].mean(), b[ok] - b[ok].mean()
-    den = math.sqrt(float(a @ a) * float(b @ b))
-    return float(a @ b) / den if den > 0 else math.nan
+    a, b = a[ok], b[ok]
+    sa, sb = float(a.std()), float(b.std())
+    tiny = 1e-9 * (1.0 + float(np.abs(a).mean()) + float(np.abs(b).mean()))
+    if sa <= tiny or sb <= tiny:
+        return math.nan                                  # a flat curve correlates with nothing
+    return float(((a - a.mean()) * (b - b.mean())).mean() / (sa * sb))
 
 
 def estimate_offset(energy1, energy2, max_lag: int = 30, window: int | None = 120, despike: int = 5,

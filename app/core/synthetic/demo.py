@@ -439,7 +439,8 @@ def _make_take(spec: _TakeSpec, cams, refs, fps: float, every: int, seed: int, f
 
 # ----------------------------------------------------------------------------- the study
 def generate_demo(out_dir, n_subjects: int = 3, trials_per_task: int = 1, seed: int = 0, fps: float = 30.0,
-                  progress=None, should_stop=None, *, every: int = 1, resume: bool = True) -> Path:
+                  progress=None, should_stop=None, *, every: int = 1, resume: bool = True,
+                  only=None) -> Path:
     """Write a synthetic study's raw material under ``out_dir/raw`` and return ``out_dir``.
 
     ``n_subjects`` subjects from ``make_subjects(n_subjects, seed)``, each with
@@ -451,6 +452,8 @@ def generate_demo(out_dir, n_subjects: int = 3, trials_per_task: int = 1, seed: 
     every take folder present is whole (written to a temporary folder and
     renamed), the manifest and the completion marker are not written.
     ``resume``: keep take folders already made with the same parameters.
+    ``only``: take ids (e.g. ``["S01/drinking/1"]``) to make just those (the
+    manifest then lists just those).
     """
     if n_subjects < 1 or trials_per_task < 1:
         raise ArmcapError("the demo needs at least one subject and one trial per task")
@@ -467,6 +470,12 @@ def generate_demo(out_dir, n_subjects: int = 3, trials_per_task: int = 1, seed: 
     cams = demo_cameras()
     refs = REFERENCE_XYZ
     takes = _plan(subjects, trials_per_task)
+    if only is not None:
+        wanted = set(only)
+        unknown = wanted - {t.id for t in takes}
+        if unknown:
+            raise ArmcapError(f"no such demo take: {', '.join(sorted(unknown))}")
+        takes = [t for t in takes if t.id in wanted]
     total = 1 + len(takes)
     if progress:
         progress(0, total)
