@@ -80,6 +80,13 @@ class _ClickCatcher(pg.GraphicsObject):
         self._overlay.click(p.x(), p.y(), free=_free_modifier(ev.modifiers()))
 
 
+class _PassiveScatter(pg.ScatterPlotItem):
+    """Drawn only: clicks go through to the click catcher below."""
+
+    def mouseClickEvent(self, ev):
+        ev.ignore()
+
+
 class _MarkerScatter(pg.ScatterPlotItem):
     """The labelled markers; a left drag on one moves it."""
 
@@ -147,7 +154,7 @@ class QtLabellingOverlay(QObject):
         self.swap_pending = False
         self.guided = True
         self._catcher = _ClickCatcher(self)
-        self._dets = pg.ScatterPlotItem(pxMode=True, symbol="+", size=9, pen=pg.mkPen("#bbbbbb", width=1),
+        self._dets = _PassiveScatter(pxMode=True, symbol="+", size=9, pen=pg.mkPen("#bbbbbb", width=1),
                                         brush=None)
         self._markers = _MarkerScatter(self)
         self._texts = [pg.TextItem(str(m + 1), color=marker_colour(m), anchor=(-0.3, 1.1))
