@@ -27,6 +27,7 @@ import cv2
 import numpy as np
 
 from app.core.synthetic.cameras import SyntheticCamera
+from app.core.detect import _merge_rects  # one rectangle-union routine for detector and renderer
 
 #: Radius (mm) of a body marker and of a calibration-frame (control) marker.
 MARKER_RADIUS_MM = 12.0
@@ -120,23 +121,6 @@ def _draw_sphere(canvas: np.ndarray, u0: float, v0: float, r: float, s: RenderSe
     patch *= 1.0 - cov
     patch += val
     return [x0, y0, x1, y1]
-
-
-def _merge_rects(rects):
-    out = []
-    for r in rects:
-        r = list(r)
-        i = 0
-        while i < len(out):
-            a = out[i]
-            if a[0] <= r[2] and r[0] <= a[2] and a[1] <= r[3] and r[1] <= a[3]:
-                r = [min(a[0], r[0]), min(a[1], r[1]), max(a[2], r[2]), max(a[3], r[3])]
-                out.pop(i)
-                i = 0
-            else:
-                i += 1
-        out.append(r)
-    return out
 
 
 def _blur_patches(canvas: np.ndarray, rects, sigma: float) -> None:
