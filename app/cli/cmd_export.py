@@ -1,0 +1,62 @@
+"""armcap export — a trial's or a study's data as CSV, C3D, OpenSim TRC/MOT or DLTdv8 files."""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from app.core.errors import ArmcapError
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "export", help="export 2-D, 3-D and angle data (csv, c3d, trc, dltdv)",
+        description="csv: armcap CSVs (2-D per camera, 3-D, angles, ranges; units and convention in the "
+        "header); c3d: markers 1..7 with gaps as invalid samples and gap-filled samples listed in ARMCAP:FILLED; "
+        "trc: OpenSim markers (.trc) and angles (.mot); dltdv: DLTdv8 xypts/xyzpts/xyzres/offsets CSVs and "
+        "DLT coefficients. For a study every trial goes to OUT/<subject>/<task>/<trial>/ (in parallel) and, "
+        "with csv, the study tables to OUT/tables/.")
+    p.add_argument("path", metavar="PROJECT|DIR", help="study folder / study.json, or a processed trial folder")
+    p.add_argument("--format", required=True, help="c3d, trc, csv or dltdv (several: comma-separated)")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--trial", default=None, help="only this trial of a study (id SUBJECT/TASK/TRIAL)")
+    p.add_argument("--angles", choices=["raw", "corrected", "both"], default="both",
+                   help="study tables (csv): without and/or with the initial deviation")
+    p.add_argument("--jobs", type=int, default=None, help="parallel trial jobs (default: all cores)")
+    p.add_argument("--force", action="store_true", help="replace existing files")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from app.cli.cmd_report import _progress, parse_formats
+    from app.core.batch import run_batch, summary_line
+    from app.core.io.export import FORMATS, export_trial, export_trial_job
+    from app.core.io.trial_io import open_input
+    fmts = parse_formats(args.format, FORMATS)
+    out = Path(args.out)
+    kind, data = open_input(args.path)
+    if kind == "trial":
+        if args.trial and args.trial != data.id:
+            raise ArmcapError(f"{args.path} is the trial {data.id}, not {args.trial}")
+        written = export_trial(data, out, fmts, overwrite=args.force)
+        print(f"trial {data.id}: {len(written)} files written to {out}")
+        return 0
+    study = data
+    refs = [study.ref(args.trial)] if args.trial else study.trials
+    jobs = [{"id": r.id, "path": str(r.path),
+             "outdir": str(out if args.trial else out / r.subject / r.task / r.trial),
+             "formats": fmts, "overwrite": args.force} for r in refs]
+    results = run_batch(export_trial_job, jobs, workers=args.jobs, progress=_progress)
+    print(summary_line(results))
+    failed = [r for r in results if r.error]
+    for r in failed:
+        print(f"armcap export: {r.item['id']}: {r.error}", file=sys.stderr)
+    if "csv" in fmts and not args.trial:
+        from app.core.report.report import build_study_report, load_study_trials
+        rep = build_study_report(study, load_study_trials(study), angles=args.angles, examples=False)
+        from app.core.io.export import check_targets
+        paths = [out / "tables" / f"{t.key}.csv" for t in rep.tables]
+        check_targets(paths, args.force)
+        for t, p in zip(rep.tables, paths):
+            t.write_csv(p, overwrite=True)
+        print(f"study tables: {len(paths)} CSV files in {out / 'tables'}")
+    return 1 if failed else 0

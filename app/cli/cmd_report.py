@@ -1,0 +1,80 @@
+"""armcap report — trial and study reports (PDF, HTML, figures, table CSVs)."""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from app.core.errors import ArmcapError
+
+REPORT_FORMATS = ("pdf", "html", "svg", "png")
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "report", help="reports of a processed trial or a whole study",
+        description="Writes a report (tables, stick diagrams, angle-time graphs, calibration and sync "
+        "summaries, settings) as PDF and/or self-contained HTML, the figures as SVG/PNG and every table as "
+        "CSV. PATH is a processed trial folder (trial.json) or a study folder (study.json); for a study "
+        "the study report is written to OUT and each trial's report to OUT/trials/<subject>/<task>/<trial>/, "
+        "the trials in parallel.")
+    p.add_argument("path", metavar="PROJECT|DIR", help="study folder / study.json, or a processed trial folder")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--trial", default=None, help="only this trial of a study (id SUBJECT/TASK/TRIAL)")
+    p.add_argument("--format", default="pdf,html",
+                   help="comma-separated: pdf, html, svg, png (svg/png: the figures as files); default pdf,html")
+    p.add_argument("--angles", choices=["raw", "corrected", "both"], default="both",
+                   help="study tables without (4.1) and/or with (4.2) the initial deviation; default both")
+    p.add_argument("--no-trials", action="store_true", help="study: only the study report, no per-trial reports")
+    p.add_argument("--jobs", type=int, default=None, help="parallel trial jobs (default: all cores)")
+    p.add_argument("--force", action="store_true", help="replace existing output files")
+    p.set_defaults(func=run)
+
+
+def parse_formats(text: str, allowed) -> list[str]:
+    fmts = [f.strip().lower() for f in (text or "").split(",") if f.strip()]
+    bad = [f for f in fmts if f not in allowed]
+    if bad or not fmts:
+        raise ArmcapError(f"--format {text!r}: choose from {', '.join(allowed)} (comma-separated)")
+    return list(dict.fromkeys(fmts))
+
+
+def _progress(done, total, r):
+    ident = r.item["id"] if isinstance(r.item, dict) else r.item
+    state = "cancelled" if r.cancelled else (f"error: {r.error}" if r.error else f"{len(r.value)} files")
+    print(f"[{done}/{total}] {ident}: {state}", flush=True)
+
+
+def run(args) -> int:
+    from app.core.batch import run_batch, summary_line
+    from app.core.io.trial_io import open_input
+    from app.core.report.report import build_study_report, build_trial_report, load_study_trials, trial_report_job
+    fmts = parse_formats(args.format, REPORT_FORMATS)
+    out = Path(args.out)
+    kind, data = open_input(args.path)
+    if kind == "trial":
+        if args.trial and args.trial != data.id:
+            raise ArmcapError(f"{args.path} is the trial {data.id}, not {args.trial}")
+        written = build_trial_report(data).write(out, fmts, overwrite=args.force)
+        print(f"trial {data.id}: {len(written)} files written to {out}")
+        return 0
+    study = data
+    if args.trial:
+        ref = study.ref(args.trial)
+        written = trial_report_job({"path": str(ref.path), "outdir": str(out), "formats": fmts,
+                                    "overwrite": args.force})
+        print(f"trial {ref.id}: {len(written)} files written to {out}")
+        return 0
+    trials = load_study_trials(study)
+    rep = build_study_report(study, trials, angles=args.angles)
+    written = rep.write(out, fmts, overwrite=args.force, stem="study_report")
+    print(f"study {study.name}: {len(written)} files written to {out}", flush=True)
+    if args.no_trials:
+        return 0
+    jobs = [{"id": r.id, "path": str(r.path), "outdir": str(out / "trials" / r.subject / r.task / r.trial),
+             "formats": fmts, "overwrite": args.force} for r in study.trials]
+    results = run_batch(trial_report_job, jobs, workers=args.jobs, progress=_progress)
+    print(summary_line(results))
+    failed = [r for r in results if r.error]
+    for r in failed:
+        print(f"armcap report: {r.item['id']}: {r.error}", file=sys.stderr)
+    return 1 if failed else 0

@@ -1,0 +1,604 @@
+"""Trial and study reports: one document model, written as self-contained
+HTML (figures inline as SVG, or base64 PNG) and as PDF (matplotlib
+PdfPages: text and tables drawn on A4 landscape pages, then the figures),
+plus the figures as PNG / SVG / PDF files and every table as CSV.
+
+A report holds the tables, the figures, the calibration summary (RMS,
+leave-one-out best removal) when calibration JSONs are in the folder, the
+sync offsets, the settings used and the software version.
+"""
+from __future__ import annotations
+
+import base64
+import datetime as _dt
+import html
+import json
+import textwrap
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import matplotlib
+import matplotlib.patches
+import numpy as np
+
+from app import __version__
+from app.core.errors import ArmcapError
+from app.core import study as S
+from app.core.fileio import atomic_target, atomic_write_text
+from app.core.report import figures as F
+from app.core.report import tables as T
+
+PAGE = F.A4_LANDSCAPE
+MARGIN = 0.55            # inches
+FLAG_COLOR = "#b03a2e"
+
+
+# --------------------------------------------------------------------------
+# the document model
+# --------------------------------------------------------------------------
+@dataclass
+class Block:
+    kind: str                                  # heading | text | pre | table | figure
+    text: str = ""
+    level: int = 2
+    table: T.ReportTable | None = None
+    figure: Callable | None = None             # () -> matplotlib Figure
+    key: str = ""
+    caption: str = ""
+
+
+@dataclass
+class Report:
+    title: str
+    subtitle: str = ""
+    blocks: list[Block] = field(default_factory=list)
+    csv_tables: list[T.ReportTable] = field(default_factory=list)     # CSV-only tables
+
+    def heading(self, text: str, level: int = 2) -> None:
+        self.blocks.append(Block("heading", text, level))
+
+    def text(self, text: str) -> None:
+        self.blocks.append(Block("text", text))
+
+    def pre(self, text: str) -> None:
+        self.blocks.append(Block("pre", text))
+
+    def table(self, t: T.ReportTable | None) -> None:
+        if t is None:
+            return
+        if t.in_document:
+            self.blocks.append(Block("table", table=t))
+        else:
+            self.csv_tables.append(t)
+
+    def figure(self, key: str, factory: Callable, caption: str = "") -> None:
+        self.blocks.append(Block("figure", key=key, figure=factory, caption=caption))
+
+    @property
+    def tables(self) -> list[T.ReportTable]:
+        return [b.table for b in self.blocks if b.kind == "table"] + list(self.csv_tables)
+
+    @property
+    def figure_keys(self) -> list[str]:
+        return [b.key for b in self.blocks if b.kind == "figure"]
+
+    # -- outputs -------------------------------------------------------------
+    def render_figures(self) -> dict:
+        """key -> Figure, each drawn once (a figure that fails becomes a note)."""
+        out = {}
+        for b in self.blocks:
+            if b.kind == "figure":
+                out[b.key] = b.figure()
+        return out
+
+    def write(self, outdir, formats=("pdf", "html"), overwrite: bool = False, stem: str = "report",
+              tables: bool = True) -> list[Path]:
+        """All requested outputs into ``outdir``: ``<stem>.pdf``, ``<stem>.html``,
+        ``figures/<key>.<png|svg>`` and ``tables/<key>.csv``."""
+        from app.core.io.export import check_targets
+        out = Path(outdir)
+        bad = [f for f in formats if f not in ("pdf", "html", "svg", "png")]
+        if bad:
+            raise ArmcapError(f"unknown report format(s) {', '.join(bad)}; choose pdf, html, svg, png")
+        planned = [out / f"{stem}.{f}" for f in ("pdf", "html") if f in formats]
+        planned += [out / "figures" / f"{k}.{f}" for k in self.figure_keys for f in ("svg", "png") if f in formats]
+        if tables:
+            planned += [out / "tables" / f"{t.key}.csv" for t in self.tables]
+        check_targets(planned, overwrite)
+        figs = self.render_figures()
+        written = []
+        try:
+            if "pdf" in formats:
+                self.write_pdf(out / f"{stem}.pdf", overwrite=True, figures=figs)
+                written.append(out / f"{stem}.pdf")
+            if "html" in formats:
+                self.write_html(out / f"{stem}.html", overwrite=True, figures=figs)
+                written.append(out / f"{stem}.html")
+            fmts = [f for f in ("svg", "png") if f in formats]
+            for k, fig in figs.items():
+                if fmts:
+                    written += F.save_figure(fig, out / "figures" / k, fmts, overwrite=True)
+            if tables:
+                for t in self.tables:
+                    written.append(t.write_csv(out / "tables" / f"{t.key}.csv", overwrite=True))
+        finally:
+            for fig in figs.values():
+                fig.clear()
+        return written
+
+    def write_html(self, path, overwrite: bool = False, embed: str = "svg", figures: dict | None = None) -> Path:
+        """Self-contained HTML: tables as HTML tables, figures inline (SVG or base64 PNG)."""
+        from app.core.io.export import check_targets
+        path = Path(path)
+        check_targets([path], overwrite)
+        figs = figures if figures is not None else self.render_figures()
+        h = ["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
+             f"<title>{html.escape(self.title)}</title>", f"<style>{_CSS}</style></head><body>",
+             f"<h1>{html.escape(self.title)}</h1>"]
+        if self.subtitle:
+            h.append(f'<p class="subtitle">{html.escape(self.subtitle)}</p>')
+        for b in self.blocks:
+            if b.kind == "heading":
+                lv = min(max(b.level, 2), 4)
+                h.append(f"<h{lv}>{html.escape(b.text)}</h{lv}>")
+            elif b.kind == "text":
+                h.append(f"<p>{html.escape(b.text)}</p>")
+            elif b.kind == "pre":
+                h.append(f"<pre>{html.escape(b.text)}</pre>")
+            elif b.kind == "table":
+                h.append(b.table.to_html())
+            elif b.kind == "figure":
+                fig = figs.get(b.key)
+                if fig is None:
+                    continue
+                if embed == "png":
+                    data = base64.b64encode(F.figure_png(fig)).decode("ascii")
+                    body = f'<img alt="{html.escape(b.caption or b.key)}" src="data:image/png;base64,{data}">'
+                else:
+                    body = F.figure_svg(fig)
+                h.append(f'<figure id="fig-{html.escape(b.key)}">{body}'
+                         f"<figcaption>{html.escape(b.caption)}</figcaption></figure>")
+        h.append(f'<p class="footer">armcap {html.escape(__version__)} — generated '
+                 f"{html.escape(_now())}</p></body></html>")
+        atomic_write_text(path, "\n".join(h) + "\n")
+        return path
+
+    def write_pdf(self, path, overwrite: bool = False, figures: dict | None = None) -> int:
+        """PDF via PdfPages; returns the number of pages."""
+        from matplotlib.backends.backend_pdf import PdfPages
+
+        from app.core.io.export import check_targets
+        path = Path(path)
+        check_targets([path], overwrite)
+        figs = figures if figures is not None else self.render_figures()
+        with matplotlib.rc_context(F.RC), atomic_target(path) as tmp:
+            with PdfPages(tmp, metadata={"Title": self.title, "Creator": f"armcap {__version__}"}) as pdf:
+                flow = _PdfFlow(pdf, self.title)
+                flow.heading(self.title, 1)
+                if self.subtitle:
+                    flow.paragraph(self.subtitle)
+                for b in self.blocks:
+                    if b.kind == "heading":
+                        flow.heading(b.text, b.level)
+                    elif b.kind == "text":
+                        flow.paragraph(b.text)
+                    elif b.kind == "pre":
+                        flow.paragraph(b.text, mono=True)
+                    elif b.kind == "table":
+                        flow.table(b.table)
+                    elif b.kind == "figure" and b.key in figs:
+                        flow.figure(figs[b.key], b.caption)
+                flow.close()
+                n = flow.pages
+        return n
+
+
+_CSS = """
+body{font-family:"DejaVu Sans",Arial,sans-serif;font-size:13px;margin:24px;max-width:1200px;color:#222}
+h1{font-size:22px}h2{font-size:18px;border-bottom:1px solid #bbb;margin-top:28px}h3{font-size:15px}
+table.data{border-collapse:collapse;margin:10px 0 4px 0;font-size:12px}
+table.data caption{text-align:left;font-weight:bold;padding:4px 0}
+table.data th,table.data td{border:1px solid #ccc;padding:2px 6px;white-space:nowrap}
+table.data th{background:#eef;vertical-align:bottom}.r{text-align:right}.l{text-align:left}
+td.flag{color:#b03a2e;font-weight:bold;background:#fdecea}
+p.notes{font-size:11px;color:#555;margin:0 0 12px 0}p.subtitle{color:#555}
+figure{margin:16px 0}figure svg,figure img{max-width:100%;height:auto}
+figcaption{font-size:12px;color:#444}pre{background:#f6f6f6;padding:6px;font-size:11px;overflow-x:auto}
+p.footer{font-size:11px;color:#777;margin-top:30px}
+"""
+
+
+def _now() -> str:
+    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+
+
+# --------------------------------------------------------------------------
+# PDF layout: text and tables flowed onto A4 landscape pages
+# --------------------------------------------------------------------------
+class _PdfFlow:
+    LINE = 1.45               # line height / font size
+
+    def __init__(self, pdf, title: str):
+        self.pdf = pdf
+        self.title = title
+        self.page = None
+        self.y = MARGIN       # inches from the top
+        self.pages = 0
+
+    # -- pages -----------------------------------------------------------
+    def _new(self):
+        self.flush()
+        self.page = F.new_figure(PAGE, 100)
+        self.y = MARGIN
+
+    def flush(self):
+        if self.page is not None:
+            self._footer(self.page)
+            self.pdf.savefig(self.page)
+            self.pages += 1
+            self.page.clear()
+            self.page = None
+
+    def _footer(self, fig):
+        fig.text(MARGIN / PAGE[0], 0.3 / PAGE[1], f"armcap {__version__} — {self.title}", fontsize=6.5,
+                 color="0.4")
+        fig.text(1 - MARGIN / PAGE[0], 0.3 / PAGE[1], f"page {self.pages + 1}", fontsize=6.5, color="0.4",
+                 ha="right")
+
+    def _room(self, h: float) -> None:
+        if self.page is None or self.y + h > PAGE[1] - MARGIN - 0.3:
+            self._new()
+
+    def _text(self, x_in: float, s: str, size: float, **kw):
+        self.page.text(x_in / PAGE[0], 1 - self.y / PAGE[1], s, fontsize=size, va="top", **kw)
+
+    # -- content -------------------------------------------------------------
+    def heading(self, s: str, level: int):
+        size = {1: 15.0, 2: 12.0, 3: 10.0}.get(level, 9.0)
+        need = size * 2.2 / 72 + 0.9      # keep a heading with what follows
+        self._room(need)
+        if self.y > MARGIN:
+            self.y += size * 0.6 / 72
+        self._text(MARGIN, s, size, weight="bold")
+        self.y += size * self.LINE / 72 + 0.04
+
+    def paragraph(self, s: str, size: float = 8.0, mono: bool = False, gap: float = 0.06):
+        width_chars = int((PAGE[0] - 2 * MARGIN) * 72 / (size * (0.6 if mono else 0.52)))
+        lines = []
+        for para in s.split("\n"):
+            lines += textwrap.wrap(para, width_chars) if not mono else [para[:width_chars]]
+            if not para:
+                lines.append("")
+        lh = size * self.LINE / 72
+        for ln in lines:
+            self._room(lh)
+            self._text(MARGIN, ln, size, family="monospace" if mono else None)
+            self.y += lh
+        self.y += gap
+
+    def table(self, t: T.ReportTable):
+        ncol = len(t.columns)
+        cells = [[t.cell(r, c) for c in range(ncol)] for r in range(len(t.rows))]
+        align = t.align
+        head = [c.split("\n") for c in t.columns]
+        avail = PAGE[0] - 2 * MARGIN
+        size = 7.5
+        # bold header text is ~12 % wider than body text
+        chars = [max([1.12 * max(len(x) for x in head[c])] + [len(row[c]) for row in cells]) for c in range(ncol)]
+        while size > 4.5 and sum(ch * size * 0.56 / 72 + 0.12 for ch in chars) > avail:
+            size -= 0.5
+        widths = [ch * size * 0.56 / 72 + 0.12 for ch in chars]
+        scale = min(1.0, avail / sum(widths))
+        widths = [w * scale for w in widths]
+        lh = size * 1.55 / 72
+        hl = max(len(h) for h in head) if head else 1
+        title_h = 9 * self.LINE / 72
+        self._room(title_h + (hl + 2) * lh)
+        self._text(MARGIN, t.title, 9.0, weight="bold")
+        self.y += title_h
+        self._header_row(head, widths, align, size, lh)
+        for r, row in enumerate(cells):
+            if self.y + lh > PAGE[1] - MARGIN - 0.3:
+                self._new()
+                self._text(MARGIN, t.title + " (continued)", 9.0, weight="bold")
+                self.y += title_h
+                self._header_row(head, widths, align, size, lh)
+            if r % 2:
+                self._band(sum(widths), lh, "0.95")
+            self._cells(row, widths, align, size, flags={c for c in range(ncol) if (r, c) in t.flags})
+            self.y += lh
+        notes = list(t.notes) + ([T.FLAG_NOTE] if t.flags else [])
+        if t.convention:
+            notes.append(f"Convention — {t.convention}")
+        self.y += 0.03
+        for n in notes:
+            self.paragraph(n, size=6.5, gap=0.0)
+        self.y += 0.1
+
+    def _band(self, width, height, color):
+        self.page.patches.append(matplotlib.patches.Rectangle(
+            (MARGIN / PAGE[0], 1 - (self.y + height - 0.02) / PAGE[1]), width / PAGE[0], height / PAGE[1],
+            transform=self.page.transFigure, color=color, zorder=0))
+
+    def _cells(self, row, widths, align, size, flags=(), bold=False):
+        x = MARGIN
+        for c, s in enumerate(row):
+            right = align[c] == "r"
+            flagged = c in flags
+            self.page.text((x + (widths[c] - 0.06 if right else 0.04)) / PAGE[0], 1 - self.y / PAGE[1], s,
+                           fontsize=size, va="top", ha="right" if right else "left",
+                           color=FLAG_COLOR if flagged else "black", weight="bold" if (flagged or bold) else "normal")
+            x += widths[c]
+
+    def _header_row(self, head, widths, align, size, lh):
+        hl = max(len(h) for h in head)
+        self._band(sum(widths), hl * lh, "#dde3f3")
+        for k in range(hl):
+            # bottom-aligned: a one-line header sits on the last line
+            self._cells([h[k - (hl - len(h))] if k >= hl - len(h) else "" for h in head], widths, align, size,
+                        bold=True)
+            self.y += lh
+
+    def figure(self, fig, caption: str = ""):
+        self.flush()
+        if caption:
+            fig.text(0.5, 0.002, caption, ha="center", va="bottom", fontsize=7, color="0.3")
+        self.pdf.savefig(fig)
+        self.pages += 1
+
+    def close(self):
+        self.flush()
+
+
+# --------------------------------------------------------------------------
+# content: a trial
+# --------------------------------------------------------------------------
+def _json_short(x) -> str:
+    return json.dumps(x, separators=(", ", ": "), default=str) if x not in (None, "", [], {}) else "—"
+
+
+def trial_settings_table(trial) -> T.ReportTable:
+    m = trial.meta
+    fr = trial.frames
+    rows = [
+        ["subject / task / trial", f"{trial.subject} / {T.task_label(trial.task)} / {trial.trial}"],
+        ["folder", str(trial.path)],
+        ["frame rate", f"{trial.fps:g} frames/s; every {trial.every} frame(s) processed "
+                       f"({trial.fps / trial.every:.3g} samples/s)"],
+        ["processed frames", f"{len(fr)} (camera-1 frames {int(fr[0])} … {int(fr[-1])})" if len(fr) else "0"],
+        ["task window", f"frames {m.get('start_frame', '—')} … {m.get('end_frame', '—')}; performance time "
+                        f"{trial.performance_s():.2f} s"],
+        ["wrist point M", f"M = (1 − r)·P5 + r·P6, r = {trial.m_ratio:.4f}"],
+        ["5–6 ruler", f"{trial.ruler_mm:g} mm" if trial.ruler_mm else "—"],
+        ["units", trial.units],
+        ["angle convention", trial.angles.description],
+        ["initial deviation", ", ".join(f"{c} {o:+.2f}" for c, o in zip(trial.angles_corrected.columns,
+                                                                       trial.angles_corrected.offset))
+         if trial.angles_corrected is not None and trial.angles_corrected.offset is not None else "none"],
+        ["videos", ", ".join(str(v) for v in m.get("videos") or []) or "—"],
+        ["calibrations", ", ".join(str(v) for v in m.get("calibrations") or []) or "—"],
+        ["camera offsets", ", ".join(str(o) for o in trial.offsets)],
+        ["detection settings", _json_short(m.get("detect_settings"))],
+        ["tracking settings", _json_short(m.get("track_settings"))],
+        ["processed by", f"{m.get('software', '—')} on {m.get('created', '—')}"],
+        ["report by", f"armcap {__version__} on {_now()}"],
+    ]
+    return T.ReportTable(key="settings", title="Settings used", columns=["setting", "value"], rows=rows,
+                         units="as stated")
+
+
+def _sync_text(trial) -> str:
+    s = trial.sync
+    if not s:
+        return f"No sync.json; offsets from trial.json: {', '.join(str(o) for o in trial.offsets)} frames."
+    unp = s.get("unpaired") or {}
+    parts = [f"offsets {', '.join(str(o) for o in s.get('offsets', trial.offsets))} frames "
+             f"(camera k's frame = camera-1 frame + offset k), method {s.get('method', '—')}"]
+    if s.get("evidence"):
+        parts.append(f"evidence: {_json_short(s['evidence'])}")
+    if isinstance(unp, dict):
+        parts.append("unpaired frames: " + ", ".join(f"{k} {len(v)}" for k, v in unp.items()))
+    return "; ".join(parts) + "."
+
+
+def build_trial_report(trial, stick_step: int = 1) -> Report:
+    """The report of one processed trial (:class:`~app.core.io.trial_io.TrialData`)."""
+    ts = T.summarise(trial)
+    conv = trial.angles.description
+    rep = Report(title=f"Trial report — {trial.subject}, {T.task_label(trial.task)}, trial {trial.trial}",
+                 subtitle=f"{len(trial.frames)} samples at {trial.fps / trial.every:.3g}/s; performance time "
+                          f"{ts.performance_s:.2f} s; {trial.angles.convention} convention; armcap {__version__}")
+    rep.heading("Settings")
+    rep.table(trial_settings_table(trial))
+    rep.heading("Calibration")
+    if trial.calibrations:
+        rep.table(T.calibration_table(trial.calibrations))
+        if len(trial.calibrations) >= 2 and all(len(c.point_names) for c in trial.calibrations):
+            rep.table(T.static_error_table(trial.calibrations))
+    else:
+        rep.text("No calibration files (calibration<k>.json) in the trial folder.")
+    rep.heading("Synchronisation")
+    rep.text(_sync_text(trial))
+    rep.heading("Range and arc")
+    rep.table(T.trial_range_table(ts, False, conv))
+    if ts.ranges_corrected is not None:
+        rep.table(T.trial_range_table(ts, True, trial.angles_corrected.description))
+    rep.table(T.ruler_trial_table(ts, trial.ruler_mm))
+    rep.table(T.quality_table(trial))
+    rep.heading("Figures")
+    rep.figure("stick_diagrams", lambda: F.stick_figure(trial, step=stick_step),
+               "Stick diagrams: arm 3 → 4 → M → 7 frame over frame; start and end bold.")
+    rep.figure("angles_raw", lambda: F.angle_figure(trial), "Angle–time graphs, raw angles.")
+    if trial.angles_corrected is not None:
+        rep.figure("angles_corrected", lambda: F.angle_figure(trial, corrected=True),
+                   "Angle–time graphs, initial deviation subtracted.")
+    return rep
+
+
+# --------------------------------------------------------------------------
+# content: a study
+# --------------------------------------------------------------------------
+def load_study_trials(study, progress=None) -> dict:
+    """id -> TrialData for every trial of a :class:`~app.core.io.trial_io.StudyData`."""
+    from app.core.io.trial_io import read_trial
+    out = {}
+    for k, ref in enumerate(study.trials):
+        out[ref.id] = read_trial(ref.path)
+        if progress:
+            progress(k + 1, len(study.trials), ref.id)
+    return out
+
+
+def _settings_summary(study, trials: dict) -> T.ReportTable:
+    def uniq(fn):
+        vals = []
+        for t in trials.values():
+            try:
+                v = fn(t)
+            except Exception:  # a missing setting shows as '—'
+                v = None
+            s = v if isinstance(v, str) else json.dumps(v, default=str)
+            if s not in vals:
+                vals.append(s)
+        return "; ".join(v for v in vals if v not in ("null", "None")) or "—"
+    n_task = len(study.task_trials())
+    rows = [
+        ["study", f"{study.name} ({study.path})"],
+        ["subjects", ", ".join(study.subjects)],
+        ["tasks", ", ".join(T.task_label(t) for t in study.tasks)],
+        ["trials", f"{n_task} task takes, {len(study.trials) - n_task} standard-position takes"],
+        ["frame rate (frames/s)", uniq(lambda t: t.fps)],
+        ["processed every k-th frame", uniq(lambda t: t.every)],
+        ["angle convention", uniq(lambda t: t.angles.convention)],
+        ["wrist ratio r", uniq(lambda t: round(t.m_ratio, 4))],
+        ["5–6 ruler (mm)", uniq(lambda t: t.ruler_mm)],
+        ["detection settings", uniq(lambda t: t.meta.get("detect_settings"))],
+        ["tracking settings", uniq(lambda t: t.meta.get("track_settings"))],
+        ["processed by", uniq(lambda t: t.meta.get("software"))],
+        ["report by", f"armcap {__version__} on {_now()}"],
+    ]
+    return T.ReportTable(key="study_settings", title="Study and settings used", columns=["setting", "value"],
+                         rows=rows, units="as stated")
+
+
+def _unique_calibrations(trials) -> list[tuple[list, list[str]]]:
+    """Distinct calibration sets (by their L) -> (calibrations, trial ids using them)."""
+    sets: list[tuple[list, list[str]]] = []
+    for t in trials:
+        if not t.calibrations:
+            continue
+        key = np.concatenate([c.L for c in t.calibrations])
+        for cals, ids in sets:
+            k2 = np.concatenate([c.L for c in cals])
+            if k2.shape == key.shape and np.allclose(k2, key, rtol=0, atol=0):
+                ids.append(t.id)
+                break
+        else:
+            sets.append((t.calibrations, [t.id]))
+    return sets
+
+
+def build_study_report(study, trials: dict | None = None, angles: str = "both", examples: bool = True) -> Report:
+    """The study report (:class:`~app.core.io.trial_io.StudyData`).
+
+    ``angles``: 'raw' (Table 4.1 layout only), 'corrected' (4.2 only) or
+    'both'; corrected tables need every task take to have a standard take.
+    ``examples``: add the figures of the first trial of each task."""
+    if angles not in ("raw", "corrected", "both"):
+        raise ArmcapError(f"angles must be raw, corrected or both, not '{angles}'")
+    trials = trials if trials is not None else load_study_trials(study)
+    task_refs = study.task_trials()
+    std_refs = [r for r in study.trials if r.task == "standard"]
+    task_trials = [trials[r.id] for r in task_refs if r.id in trials]
+    std_trials = [trials[r.id] for r in std_refs if r.id in trials]
+    if not task_trials:
+        raise ArmcapError(f"the study {study.path} has no task trials to report")
+    summaries = [T.summarise(t) for t in task_trials]
+    conv = T._convention(task_trials)
+    have_corr = all(s.ranges_corrected is not None for s in summaries)
+    modes = {"raw": [False], "corrected": [True], "both": [False, True]}[angles]
+    if True in modes and not have_corr:
+        if angles == "corrected":
+            missing = [f"{s.subject}/{s.task}/{s.trial}" for s in summaries if s.ranges_corrected is None]
+            raise ArmcapError("no initial deviation for trial(s) " + ", ".join(missing[:5])
+                              + (" …" if len(missing) > 5 else "") + " (no standard-position take)")
+        modes = [False]
+    rep = Report(title=f"Study report — {study.name}",
+                 subtitle=f"{len(study.subjects)} subjects, {len(study.tasks)} tasks, {len(task_trials)} task "
+                          f"takes; {conv.split(':')[0]} convention; armcap {__version__}")
+    rep.heading("Study and settings")
+    rep.table(_settings_summary(study, trials))
+    rep.heading("Reference: normal range of motion")
+    rep.table(T.normal_rom_table())
+    rep.heading("Range and arc per task")
+    for corr in modes:
+        rep.table(T.task_range_table(summaries, corr, conv))
+    rep.table(T.performance_table(summaries, task_trials))
+    for corr in modes:
+        rep.table(T.required_range_table(summaries, corr, conv))
+    tt = S.task_table(summaries, modes[-1])
+    rep.figure("range_chart", lambda: F.range_figure(
+        tt, title="Mean range per task (min … max over subjects, "
+                  + ("with initial deviation" if modes[-1] else "raw") + ") and the normal range of motion"),
+        "Mean ranges per task beside the normal range of motion (grey).")
+    rep.heading("Appendix C: per subject and task")
+    for corr in modes:
+        for t in T.subject_tables(summaries, corr, conv):
+            rep.table(t)
+        rep.table(T.all_trials_table(summaries, corr, conv))
+    rep.heading("Error analysis")
+    cal_sets = _unique_calibrations(list(trials.values()))
+    for k, (cals, ids) in enumerate(cal_sets):
+        if len(cals) >= 2 and all(len(c.point_names) for c in cals):
+            t = T.static_error_table(cals)
+            if len(cal_sets) > 1:
+                t.key += f"_{k + 1}"
+                t.title += f" — calibration set {k + 1} ({len(ids)} trials)"
+            rep.table(t)
+    ruler_std = [t for t in std_trials if t.ruler_mm]
+    if ruler_std:
+        rep.table(T.ruler_static_table(ruler_std))
+    if std_trials:
+        rep.table(T.spread_table(std_trials))
+    else:
+        rep.text("No standard-position takes: Tables 4.6 and 4.7 need a still take per subject.")
+    if any(s.ruler for s in summaries):
+        rep.table(T.ruler_dynamic_table(summaries))
+    rep.heading("Calibration")
+    if cal_sets:
+        for k, (cals, ids) in enumerate(cal_sets):
+            t = T.calibration_table(cals)
+            if len(cal_sets) > 1:
+                t.key += f"_{k + 1}"
+                t.title += f" — set {k + 1}, used by {len(ids)} trials ({ids[0]} …)"
+            rep.table(t)
+    else:
+        rep.text("No calibration files in the trial folders.")
+    rep.heading("Synchronisation")
+    rep.table(T.sync_table([trials[r.id] for r in study.trials if r.id in trials]))
+    if examples:
+        rep.heading("Example trials")
+        for task in study.tasks:
+            first = next((t for t in task_trials if t.task == task), None)
+            if first is None:
+                continue
+            key = first.id.replace("/", "_")
+            rep.figure(f"stick_{key}", lambda tr=first: F.stick_figure(tr),
+                       f"Stick diagrams of {first.id} ({T.task_label(task)}).")
+            use_corr = modes[-1] and first.angles_corrected is not None
+            rep.figure(f"angles_{key}", lambda tr=first, c=use_corr: F.angle_figure(tr, corrected=c),
+                       f"Angle–time graphs of {first.id}" + (" (initial deviation subtracted)." if use_corr else "."))
+    return rep
+
+
+# --------------------------------------------------------------------------
+# batch entry points (process-pool friendly: plain dict in, list of str out)
+# --------------------------------------------------------------------------
+def trial_report_job(job: dict) -> list[str]:
+    """{'path', 'outdir', 'formats', 'overwrite'} -> written paths."""
+    from app.core.io.trial_io import read_trial
+    trial = read_trial(job["path"])
+    rep = build_trial_report(trial)
+    return [str(p) for p in rep.write(job["outdir"], job.get("formats", ("pdf", "html")),
+                                      overwrite=job.get("overwrite", False))]
