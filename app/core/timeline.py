@@ -49,7 +49,7 @@ class Timeline:
     fps: float = 30.0
     every: int = 1
     sync_frame: int = 0
-    times_s: list | None = None
+    times_s: list | None = field(default=None, repr=False)
     labels: list[str] = field(default_factory=list)
 
     def __post_init__(self):

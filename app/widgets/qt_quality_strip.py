@@ -1,0 +1,93 @@
+"""Per-frame quality under the timeline: residuals, gaps and edited frames.
+
+x is the common frame (the scrubber's numbering).  The grey area is each
+processed sample's worst reprojection residual (px, right-hand scale up to
+``RESIDUAL_TOP_PX``); red ticks mark samples where some marker has no 3-D
+point (a gap), blue ticks samples with an operator edit or a gap fill; the
+orange line is the cursor and the green lines the start/end marks.
+Clicking seeks.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pyqtgraph as pg
+from PySide6.QtCore import Signal
+from PySide6.QtWidgets import QVBoxLayout, QWidget
+
+RESIDUAL_TOP_PX = 2.0
+
+
+class QualityStrip(QWidget):
+    seek = Signal(int)
+
+    def __init__(self, state, parent=None):
+        super().__init__(parent)
+        self.state = state
+        self.plot = pg.PlotWidget()
+        self.plot.setBackground("w")
+        self.plot.setMouseEnabled(x=False, y=False)
+        self.plot.hideButtons()
+        self.plot.setMenuEnabled(False)
+        self.plot.setFixedHeight(64)
+        pi = self.plot.plotItem
+        pi.setLabel("left", "px")
+        pi.getAxis("left").setWidth(34)
+        pi.getAxis("bottom").setHeight(16)
+        pi.setYRange(0, RESIDUAL_TOP_PX * 1.25, padding=0)
+        self.residual = pi.plot(pen=pg.mkPen("#555555", width=1), fillLevel=0, brush=(120, 120, 120, 90))
+        self.gaps = pg.ScatterPlotItem(symbol="s", size=6, pen=None, brush="#d62728")
+        self.edits = pg.ScatterPlotItem(symbol="s", size=6, pen=None, brush="#1f77b4")
+        pi.addItem(self.gaps)
+        pi.addItem(self.edits)
+        self.cursor = pg.InfiniteLine(angle=90, movable=False, pen=pg.mkPen("#ff7f0e", width=2))
+        self.mark_start = pg.InfiniteLine(angle=90, movable=False, pen=pg.mkPen("#2ca02c", width=2))
+        self.mark_end = pg.InfiniteLine(angle=90, movable=False, pen=pg.mkPen("#2ca02c", width=2))
+        for it in (self.cursor, self.mark_start, self.mark_end):
+            pi.addItem(it)
+        self.plot.scene().sigMouseClicked.connect(self._clicked)
+        self.setToolTip("worst reprojection residual per sample (grey, px); gaps (red); edited or filled (blue); "
+                        "marks (green); click to go there")
+        lay = QVBoxLayout(self)
+        lay.setContentsMargins(0, 0, 0, 0)
+        lay.addWidget(self.plot)
+        state.trialChanged.connect(lambda _t: self.refresh())
+        state.resultsChanged.connect(self.refresh)
+        state.frameChanged.connect(self.cursor.setValue)
+        state.marksChanged.connect(self._marks)
+
+    def refresh(self) -> None:
+        tl = self.state.timeline
+        res = self.state.results
+        if tl is not None:
+            self.plot.plotItem.setXRange(tl.first - 0.5, tl.last + 0.5, padding=0)
+        if res is None or not res.n_samples:
+            self.residual.setData([], [])
+            self.gaps.setData([], [])
+            self.edits.setData([], [])
+        else:
+            q = res.quality()
+            r = np.clip(np.nan_to_num(q["residual"], nan=0.0), 0, RESIDUAL_TOP_PX * 1.2)
+            self.residual.setData(q["frames"], r)
+            y = RESIDUAL_TOP_PX * 1.15
+            g = q["frames"][q["gap"]]
+            e = q["frames"][q["edited"]]
+            self.gaps.setData(g, np.full(len(g), y))
+            self.edits.setData(e, np.full(len(e), y * 0.9))
+        self.cursor.setValue(self.state.frame)
+        self._marks()
+
+    def _marks(self) -> None:
+        m = self.state.marks()
+        for line, key in ((self.mark_start, "start"), (self.mark_end, "end")):
+            if m.get(key) is None:
+                line.hide()
+            else:
+                line.setValue(m[key])
+                line.show()
+
+    def _clicked(self, ev) -> None:
+        tl = self.state.timeline
+        vb = self.plot.plotItem.vb
+        if tl is None or not vb.sceneBoundingRect().contains(ev.scenePos()):
+            return
+        self.seek.emit(tl.clamp(int(round(vb.mapSceneToView(ev.scenePos()).x()))))

@@ -1,0 +1,276 @@
+"""One camera's frame with zoom/pan, grey levels and toggleable overlays.
+
+The view shows the frame its :class:`~app.workbench.frame_loader.FrameLoader`
+delivers for the frame it last asked for (newest request wins: an older
+frame arriving late is ignored).  The header names the camera, its own
+frame number and time code — or says "no frame here" when the common frame
+lies outside this camera's video.  Overlays (:data:`OVERLAYS`): detected
+blobs, labelled markers (number and colour per marker, status shown by the
+symbol), predicted positions, the stick 3 → 4 → M → 7, and the 3-D points
+reprojected into this camera with their residual.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pyqtgraph as pg
+from PySide6.QtCore import Qt, Signal
+from PySide6.QtWidgets import QHBoxLayout, QLabel, QVBoxLayout, QWidget
+from superqt import QLabeledRangeSlider
+
+from app.core.timeline import time_code
+from app.core.track import PointStatus
+from app.workbench.overlays import EMPTY, Overlay
+
+pg.setConfigOptions(imageAxisOrder="row-major", antialias=True)
+
+#: overlay key -> menu text
+OVERLAYS = {
+    "blobs": "Detected blobs",
+    "markers": "Labelled markers",
+    "predicted": "Predicted positions",
+    "stick": "Stick 3-4-M-7",
+    "reprojection": "3-D reprojection + residual",
+}
+DEFAULT_ON = {"blobs": False, "markers": True, "predicted": False, "stick": True, "reprojection": True}
+#: marker colours (1..7), distinguishable on grey video
+MARKER_COLOURS = ["#e6194b", "#3cb44b", "#ffe119", "#4363d8", "#f58231", "#911eb4", "#42d4f4"]
+_STATUS_SYMBOL = {int(PointStatus.SEEDED): "s", int(PointStatus.TRACKED): "o", int(PointStatus.EDITED): "d",
+                  int(PointStatus.FILLED): "t"}
+
+
+class VideoView(QWidget):
+    """``frameShown(camera, own_frame)`` after a frame is put on screen; ``markerClicked(marker 1..7)``."""
+
+    frameShown = Signal(int, int)
+    markerClicked = Signal(int)
+
+    def __init__(self, camera: int, label: str | None = None, parent=None):
+        super().__init__(parent)
+        self.camera = camera
+        self.label = label or f"camera {camera + 1}"
+        self.loader = None
+        self.wanted: int | None = None          # own frame last asked for (None: outside)
+        self.shown: int | None = None           # own frame on screen
+        self._time = None
+        self._overlay: Overlay = EMPTY
+        self._blobs = None
+        self._selected = 0
+        self.overlays = dict(DEFAULT_ON)
+        self._build()
+
+    # -- layout -----------------------------------------------------------------
+    def _build(self) -> None:
+        self.header = QLabel(f"{self.label} · no video")
+        self.header.setObjectName("videoHeader")
+        self.header.setStyleSheet("QLabel#videoHeader { font-weight: bold; padding: 2px 4px; }")
+        self.graphics = pg.GraphicsLayoutWidget()
+        self.graphics.setBackground("#202020")
+        self.vb = self.graphics.addViewBox(lockAspect=True, invertY=True, enableMenu=True)
+        self.vb.setDefaultPadding(0.0)
+        self.image = pg.ImageItem()
+        self.vb.addItem(self.image)
+        self.blob_item = pg.ScatterPlotItem(size=16, pen=pg.mkPen("#ffff66", width=1.2), brush=None,
+                                            symbol="o", pxMode=True)
+        self.pred_item = pg.ScatterPlotItem(size=12, pen=pg.mkPen("#00e5ff", width=1.5), brush=None,
+                                            symbol="+", pxMode=True)
+        self.stick_item = pg.PlotCurveItem(pen=pg.mkPen("#ffffff", width=2.0), connect="finite")
+        self.reproj_lines = pg.PlotCurveItem(pen=pg.mkPen("#ff40ff", width=1.0), connect="pairs")
+        self.reproj_item = pg.ScatterPlotItem(size=11, pen=pg.mkPen("#ff40ff", width=1.5), brush=None,
+                                              symbol="x", pxMode=True)
+        self.marker_item = pg.ScatterPlotItem(size=11, pxMode=True)
+        self.marker_item.sigClicked.connect(self._clicked)
+        for it in (self.stick_item, self.blob_item, self.pred_item, self.reproj_lines, self.reproj_item,
+                   self.marker_item):
+            self.vb.addItem(it)
+        self.labels = []
+        for m in range(7):
+            t = pg.TextItem("", color=MARKER_COLOURS[m], anchor=(-0.15, 1.1))
+            t.setZValue(20)
+            self.vb.addItem(t)
+            self.labels.append(t)
+        self.nothing = pg.TextItem("no frame here", color="#ffb0b0", anchor=(0.5, 0.5))
+        self.nothing.setZValue(30)
+        self.vb.addItem(self.nothing)
+        self.nothing.hide()
+        self.levels = QLabeledRangeSlider(Qt.Orientation.Horizontal)
+        self.levels.setRange(0, 255)
+        self.levels.setValue((0, 255))
+        self.levels.setToolTip("grey levels: black and white points of the display (the data are not changed)")
+        self.levels.valueChanged.connect(self._levels_changed)
+        lev = QHBoxLayout()
+        lev.setContentsMargins(4, 0, 4, 0)
+        lev.addWidget(QLabel("grey"))
+        lev.addWidget(self.levels, 1)
+        lay = QVBoxLayout(self)
+        lay.setContentsMargins(0, 0, 0, 0)
+        lay.setSpacing(2)
+        lay.addWidget(self.header)
+        lay.addWidget(self.graphics, 1)
+        lay.addLayout(lev)
+
+    # -- source -----------------------------------------------------------------
+    def set_loader(self, loader) -> None:
+        if self.loader is not None:
+            try:
+                self.loader.frameReady.disconnect(self._ready)
+            except (RuntimeError, TypeError):
+                pass
+        self.loader = loader
+        self.wanted = self.shown = None
+        self.image.clear()
+        self._overlay = EMPTY
+        if loader is not None:
+            loader.frameReady.connect(self._ready)
+            self._fit_next = True
+            if self.overlays["blobs"]:
+                loader.set_detect(self._detect_settings())
+        else:
+            self.header.setText(f"{self.label} · no video")
+            self._draw_overlay()
+
+    _fit_next = False
+    detect_settings = None
+
+    def _detect_settings(self):
+        if self.detect_settings is None:
+            from app.core.detect import DetectSettings
+            self.detect_settings = DetectSettings()
+        return self.detect_settings
+
+    # -- showing frames -------------------------------------------------------------
+    def show_frame(self, own: int | None, time_s: float | None = None, overlay: Overlay = EMPTY) -> bool:
+        """Ask for own frame ``own`` (None: outside this video); True if it is on screen now."""
+        self.wanted = own
+        self._time = time_s
+        self._overlay = overlay
+        if own is None or self.loader is None:
+            self.shown = None
+            self.image.setOpacity(0.25)
+            self.header.setText(f"{self.label} · no frame here")
+            self.nothing.setText("no frame here" if self.loader is not None else "no video")
+            self.nothing.show()
+            self._centre_nothing()
+            self._blobs = None
+            self._draw_overlay(hide=True)
+            return True
+        got = self.loader.request(own)
+        if got is not None:
+            self._put(own, *got)
+            return True
+        return False
+
+    def _ready(self, own: int, image, blobs) -> None:
+        if own == self.wanted:                 # newest request wins
+            self._put(own, image, blobs)
+
+    def _put(self, own: int, image, blobs) -> None:
+        lo, hi = self.levels.value()
+        self.image.setImage(image, autoLevels=False, levels=(lo, max(hi, lo + 1)))
+        self.image.setOpacity(1.0)
+        self.nothing.hide()
+        if self._fit_next:
+            self._fit_next = False
+            self.vb.setRange(xRange=(0, image.shape[1]), yRange=(0, image.shape[0]), padding=0.0)
+        self.shown = own
+        self._blobs = blobs
+        self.header.setText(f"{self.label} · frame {own} · {time_code(self._time)}")
+        self._draw_overlay()
+        self.frameShown.emit(self.camera, own)
+
+    def _centre_nothing(self) -> None:
+        r = self.vb.viewRect()
+        self.nothing.setPos(r.center().x(), r.center().y())
+
+    # -- overlays -------------------------------------------------------------------
+    def set_overlay(self, key: str, on: bool) -> None:
+        self.overlays[key] = bool(on)
+        if key == "blobs" and self.loader is not None:
+            self.loader.set_detect(self._detect_settings() if on else None)
+            if on and self.wanted is not None:
+                self.show_frame(self.wanted, self._time, self._overlay)
+        self._draw_overlay()
+
+    def set_overlay_data(self, overlay: Overlay) -> None:
+        self._overlay = overlay
+        self._draw_overlay()
+
+    def set_selected(self, marker: int) -> None:
+        self._selected = int(marker)
+        self._draw_overlay()
+
+    def _draw_overlay(self, hide: bool = False) -> None:
+        ov = self._overlay
+        on = self.overlays
+        show = not hide and self.shown is not None
+        # blobs
+        b = self._blobs if show and on["blobs"] else None
+        self.blob_item.setData(pos=np.zeros((0, 2)) if b is None or not len(b) else b)
+        # markers + numbers
+        uv = ov.uv if show and on["markers"] else None
+        if uv is not None:
+            ok = np.isfinite(uv).all(axis=1)
+            spots = []
+            for m in np.flatnonzero(ok):
+                st = int(ov.status[m]) if ov.status is not None else int(PointStatus.TRACKED)
+                sel = (m + 1) == self._selected
+                spots.append({"pos": uv[m], "data": m + 1, "symbol": _STATUS_SYMBOL.get(st, "o"),
+                              "size": 15 if sel else 10,
+                              "pen": pg.mkPen("#ffffff" if sel else "#000000", width=2 if sel else 1),
+                              "brush": pg.mkBrush(MARKER_COLOURS[m])})
+            self.marker_item.setData(spots)
+        else:
+            self.marker_item.setData([])
+        res = ov.residual if show and on["reprojection"] else None
+        for m, t in enumerate(self.labels):
+            if uv is not None and np.isfinite(uv[m]).all():
+                text = str(m + 1)
+                if res is not None and np.isfinite(res[m]):
+                    text += f"  {res[m]:.2f} px"
+                t.setText(text)
+                t.setPos(float(uv[m, 0]), float(uv[m, 1]))
+                t.show()
+            else:
+                t.hide()
+        # predictions
+        p = ov.predicted if show and on["predicted"] else None
+        self.pred_item.setData(pos=np.zeros((0, 2)) if p is None else p[np.isfinite(p).all(axis=1)])
+        # stick
+        s = ov.stick if show and on["stick"] else None
+        if s is not None and np.isfinite(s).any():
+            self.stick_item.setData(s[:, 0], s[:, 1])
+            self.stick_item.show()
+        else:
+            self.stick_item.hide()
+        # reprojection
+        rp = ov.reprojected if show and on["reprojection"] else None
+        if rp is not None:
+            ok = np.isfinite(rp).all(axis=1)
+            self.reproj_item.setData(pos=rp[ok])
+            if ov.uv is not None:
+                both = ok & np.isfinite(ov.uv).all(axis=1)
+                seg = np.empty((2 * both.sum(), 2))
+                seg[0::2], seg[1::2] = ov.uv[both], rp[both]
+                if len(seg):
+                    self.reproj_lines.setData(seg[:, 0], seg[:, 1])
+                    self.reproj_lines.show()
+                else:
+                    self.reproj_lines.hide()
+            else:
+                self.reproj_lines.hide()
+        else:
+            self.reproj_item.setData(pos=np.zeros((0, 2)))
+            self.reproj_lines.hide()
+
+    def _clicked(self, _item, points, *_):
+        if len(points):
+            self.markerClicked.emit(int(points[0].data()))
+
+    # -- grey levels ------------------------------------------------------------------
+    def _levels_changed(self, value) -> None:
+        lo, hi = value
+        self.image.setLevels((lo, max(hi, lo + 1)))
+
+    def resizeEvent(self, ev):  # noqa: N802 - Qt name
+        super().resizeEvent(ev)
+        if self.nothing.isVisible():
+            self._centre_nothing()

@@ -1,0 +1,61 @@
+"""What each video view draws over a frame, computed from the trial's results (no Qt).
+
+For camera ``c`` at common frame ``f`` (own frame ``k = f + offsets[c]``):
+the labelled markers and their status from that camera's tracks; the
+thesis prediction for the frame from the three samples before it; the stick
+3 → 4 → M → 7 in the image (M = (1 − r)·P5 + r·P6 of the tracked pixels);
+and the 3-D points of frame ``f`` projected with the camera's calibration,
+with each point's reprojection residual (RMS over the cameras, px) from
+``points3d.csv``.  All positions are pixels ``(u, v)``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from app.core.markers import wrist_point
+
+
+@dataclass
+class Overlay:
+    uv: np.ndarray | None = None           # (M, 2) labelled markers, NaN where absent
+    status: np.ndarray | None = None       # (M,) PointStatus codes
+    predicted: np.ndarray | None = None    # (M, 2)
+    stick: np.ndarray | None = None        # (4, 2) 3 → 4 → M → 7
+    reprojected: np.ndarray | None = None  # (M, 2) 3-D points projected into this camera
+    residual: np.ndarray | None = None     # (M,) px
+    sample: int | None = None              # index of the results sample shown (None: frame not processed)
+
+
+EMPTY = Overlay()
+
+
+def overlay_for(trial, camera: int, frame: int) -> Overlay:
+    """The overlay of ``camera`` (0-based) at common frame ``frame``."""
+    if trial is None or trial.results is None:
+        return EMPTY
+    res = trial.results
+    own = trial.timeline.own_frame(camera, frame)
+    if own is None:
+        return EMPTY
+    out = Overlay()
+    tracks = res.tracks[camera] if camera < len(res.tracks) else None
+    if tracks is not None:
+        got = tracks.at(own)
+        if got is not None:
+            out.uv, out.status = got
+            out.stick = np.stack([out.uv[2], out.uv[3], wrist_point(out.uv, res.m_ratio), out.uv[6]])
+        out.predicted = tracks.predicted(own)
+    i = res.sample(frame)
+    out.sample = i
+    cal = trial.calibrations[camera] if camera < len(trial.calibrations) else None
+    if i is not None and cal is not None:
+        xyz = res.xyz[i]
+        ok = np.isfinite(xyz).all(axis=1)
+        rp = np.full((len(xyz), 2), np.nan)
+        if ok.any():
+            rp[ok] = cal.project(xyz[ok])
+        out.reprojected = rp
+        out.residual = res.residual[i]
+    return out

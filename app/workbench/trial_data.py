@@ -1,0 +1,353 @@
+"""What the workbench shows of one trial: videos, timeline, calibrations, results.
+
+No Qt.  :func:`load_trial` runs on a worker thread (it opens the videos and
+reads the CSVs); :class:`Results` is also filled sample by sample while a
+trial is processed ("live").
+
+Shapes: S processed samples (camera-1 frames), M = 7 markers, K angle
+columns; positions mm, pixels ``(u, v)`` = (column right, row down),
+angles in degrees as written (raw, the trial's convention).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from app.core.angles import CLINICAL, COLUMNS, FLAG_COLUMNS
+from app.core.calibration import Calibration
+from app.core.errors import ArmcapError, InputFileError
+from app.core.io.tables import read_table
+from app.core.markers import N_MARKERS, wrist_point
+from app.core.timeline import Timeline
+from app.core.track import PointStatus, predict_thesis
+from app.workbench.project import Project, TrialEntry
+
+
+# --------------------------------------------------------------------------- tracks and results
+@dataclass
+class Tracks:
+    """One camera's 2-D tracks on its own frames: frames (Fc,), uv (Fc, M, 2) px, status (Fc, M) PointStatus codes."""
+    frames: np.ndarray
+    uv: np.ndarray
+    status: np.ndarray
+    offset: int = 0             # own frame = camera-1 frame + offset
+    _index: dict = field(default_factory=dict, repr=False)
+
+    def __post_init__(self):
+        self._index = {int(f): i for i, f in enumerate(self.frames)}
+
+    def row(self, own_frame: int | None) -> int | None:
+        return None if own_frame is None else self._index.get(int(own_frame))
+
+    def at(self, own_frame: int | None):
+        """(uv (M, 2), status (M,)) at the camera's own frame, or None."""
+        i = self.row(own_frame)
+        return None if i is None else (self.uv[i], self.status[i])
+
+    def predicted(self, own_frame: int | None) -> np.ndarray | None:
+        """The thesis prediction (M, 2) px for this frame from the (up to) three samples before it."""
+        i = self.row(own_frame)
+        if i is None or i < 1:
+            return None
+        return predict_thesis(self.uv[max(0, i - 3):i])
+
+
+class Results:
+    """A trial's per-sample results; grows while a trial is processed live.
+
+    frames (S,) camera-1 frames; xyz (S, M, 3) mm; residual (S, M) px;
+    angles (S, K) degrees; time_s (S,) from the first sample; tracks: per
+    camera (own frames).  Thread use: filled by the GUI thread only (live
+    samples arrive through queued signals).
+    """
+
+    def __init__(self, columns: list[str], convention: str = "thesis", m_ratio: float = 1.0 / 3.0,
+                 fps: float = 30.0, n_markers: int = N_MARKERS):
+        self.columns = list(columns)
+        self.convention = convention
+        self.m_ratio = m_ratio
+        self.fps = fps
+        self.M = n_markers
+        self.frames = np.zeros(0, np.int64)
+        self.xyz = np.zeros((0, n_markers, 3))
+        self.residual = np.zeros((0, n_markers))
+        self.angles = np.zeros((0, len(columns)))
+        self.filled = np.zeros((0, n_markers), bool)
+        self.tracks: list[Tracks | None] = []
+        self.live = False
+        self._index: dict[int, int] = {}
+
+    # -- building -------------------------------------------------------------
+    def set_arrays(self, frames, xyz, residual, angles, filled=None):
+        self.frames = np.asarray(frames, np.int64)
+        self.xyz = np.asarray(xyz, float)
+        self.residual = np.asarray(residual, float)
+        self.angles = np.asarray(angles, float)
+        self.filled = np.zeros(self.xyz.shape[:2], bool) if filled is None else np.asarray(filled, bool)
+        self._index = {int(f): i for i, f in enumerate(self.frames)}
+
+    def append(self, frame: int, xyz, angles, residual=None) -> None:
+        """One live sample: xyz (M, 3), angles (K,)."""
+        self.frames = np.append(self.frames, np.int64(frame))
+        self.xyz = np.concatenate([self.xyz, np.asarray(xyz, float).reshape(1, self.M, 3)])
+        r = np.full((1, self.M), np.nan) if residual is None else np.asarray(residual, float).reshape(1, self.M)
+        self.residual = np.concatenate([self.residual, r])
+        self.angles = np.concatenate([self.angles, np.asarray(angles, float).reshape(1, -1)])
+        self.filled = np.concatenate([self.filled, np.zeros((1, self.M), bool)])
+        self._index[int(frame)] = len(self.frames) - 1
+
+    # -- queries --------------------------------------------------------------
+    @property
+    def n_samples(self) -> int:
+        return len(self.frames)
+
+    @property
+    def time_s(self) -> np.ndarray:
+        return (self.frames - self.frames[0]) / self.fps if len(self.frames) else np.zeros(0)
+
+    def sample(self, frame: int) -> int | None:
+        """Sample index of camera-1 frame ``frame`` (exact), or None."""
+        return self._index.get(int(frame))
+
+    def nearest_sample(self, frame: int) -> int | None:
+        """Index of the last sample at or before ``frame`` (the first if before all), None if empty."""
+        if not len(self.frames):
+            return None
+        i = int(np.searchsorted(self.frames, frame, side="right")) - 1
+        return max(i, 0)
+
+    def stick(self, i: int | slice) -> np.ndarray:
+        """The stick 3 → 4 → M → 7 (..., 4, 3) mm of sample(s) ``i``."""
+        P = self.xyz[i]
+        M = wrist_point(P, self.m_ratio)
+        return np.stack([P[..., 2, :], P[..., 3, :], M, P[..., 6, :]], axis=-2)
+
+    def clinical(self, column: str) -> tuple[np.ndarray, str]:
+        """Values of an angle column as reported clinically (angle − offset) and its label."""
+        k = self.columns.index(column)
+        pos, neg, off = CLINICAL.get(column, ("+", "−", 0.0))
+        return self.angles[:, k] - off, angle_label(column)
+
+    def quality(self) -> dict:
+        """Per-sample quality: residual (S,) worst px, gap (S,) bool any marker without a 3-D point,
+        edited (S,) bool an operator edit or a gap fill in any camera."""
+        S = self.n_samples
+        with np.errstate(all="ignore"):
+            worst = np.where(np.isfinite(self.residual).any(axis=1),
+                             np.nanmax(np.where(np.isfinite(self.residual), self.residual, -np.inf), axis=1),
+                             np.nan) if S else np.zeros(0)
+        gap = ~np.isfinite(self.xyz).all(axis=(1, 2)) if S else np.zeros(0, bool)
+        edited = self.filled.any(axis=1) if S else np.zeros(0, bool)
+        for t in self.tracks:
+            if t is None or not S:
+                continue
+            bad = np.isin(t.status, (PointStatus.EDITED, PointStatus.FILLED)).any(axis=1)
+            if bad.any():
+                edited |= np.isin(self.frames + t.offset, t.frames[bad])
+        return {"frames": self.frames, "residual": worst, "gap": gap, "edited": edited}
+
+
+def angle_label(column: str) -> str:
+    """Legend text with clinical meaning and sign, e.g. ``"φ: + flexion / − extension"``."""
+    pos, neg, off = CLINICAL.get(column, ("+", "−", 0.0))
+    sym = {"phi": "φ", "theta": "θ", "psi": "ψ"}.get(column.rsplit("_", 1)[-1], column.split("_", 1)[-1])
+    shift = f" − {off:g}°" if off else ""
+    return f"{sym}{shift}: + {pos} / − {neg}"
+
+
+JOINTS = ("shoulder", "elbow", "wrist")
+
+
+def joint_columns(columns: list[str]) -> dict[str, list[str]]:
+    return {j: [c for c in columns if c.startswith(j + "_")] for j in JOINTS}
+
+
+# --------------------------------------------------------------------------- reading the files
+def _floats(t, cols: list[int]) -> np.ndarray:
+    a = np.array([[r[k] for k in cols] for r in t.rows], dtype=object)
+    try:
+        return np.where(np.isin(a, ("", "NaN", "nan", "NA")), "nan", a).astype(float)
+    except ValueError as err:
+        raise InputFileError(f"a cell is not a number ({err})", t.path) from None
+
+
+def read_tracks(path, camera: int, n_markers: int = N_MARKERS) -> Tracks:
+    t = read_table(path, ["frame", "marker", "u_px", "v_px"], allow_extra=True, what="2-D tracks")
+    low = [h.lower() for h in t.header]
+    if not t.rows:
+        return Tracks(np.zeros(0, np.int64), np.zeros((0, n_markers, 2)), np.zeros((0, n_markers), np.int8))
+    num = _floats(t, [0, 1, 2, 3])
+    frames = np.unique(num[:, 0].astype(np.int64))
+    idx = np.searchsorted(frames, num[:, 0].astype(np.int64))
+    m = num[:, 1].astype(int) - 1
+    if m.min() < 0 or m.max() >= n_markers:
+        raise InputFileError(f"marker outside 1..{n_markers}", path)
+    uv = np.full((len(frames), n_markers, 2), np.nan)
+    uv[idx, m] = num[:, 2:4]
+    status = np.zeros((len(frames), n_markers), np.int8)
+    if "status" in low:
+        si = low.index("status")
+        codes = {s.label: int(s) for s in PointStatus}
+        status[idx, m] = [codes.get(r[si].strip().lower(), 0) for r in t.rows]
+    else:
+        status[idx, m] = np.where(np.isfinite(uv[idx, m, 0]), int(PointStatus.TRACKED), 0)
+    return Tracks(frames, uv, status)
+
+
+def read_results(folder, fps: float = 30.0, m_ratio: float = 1.0 / 3.0, n_cameras: int = 2) -> Results:
+    """A processed trial folder's points3d.csv, angles.csv and camera<k>_tracks.csv."""
+    folder = Path(folder)
+    a = read_table(folder / "angles.csv", ["frame", "time_s"], allow_extra=True, what="angles")
+    cols = [h for h in a.header[2:] if h not in FLAG_COLUMNS]
+    convention = next((k for k, v in COLUMNS.items() if v == cols), "thesis")
+    for c in a.comments:
+        if c.lower().startswith("convention:") and "isb" in c.lower().split(":", 2)[1]:
+            convention = "isb"
+    res = Results(cols, convention, m_ratio, fps)
+    if not a.rows:
+        raise InputFileError("no data rows (truncated?)", folder / "angles.csv")
+    an = _floats(a, list(range(2 + len(cols))))
+    a_frames = an[:, 0].astype(np.int64)
+    p = read_table(folder / "points3d.csv", ["frame", "marker", "X", "Y", "Z", "residual_px"], allow_extra=True,
+                   what="3-D points")
+    low = [h.lower() for h in p.header]
+    xyz = np.full((len(a_frames), N_MARKERS, 3), np.nan)
+    resid = np.full((len(a_frames), N_MARKERS), np.nan)
+    filled = np.zeros((len(a_frames), N_MARKERS), bool)
+    if p.rows:
+        pn = _floats(p, [0, 1, 2, 3, 4, 5] + ([low.index("filled")] if "filled" in low else []))
+        pos = {int(f): i for i, f in enumerate(a_frames)}
+        rows = np.array([pos.get(int(f), -1) for f in pn[:, 0]])
+        ok = rows >= 0
+        m = pn[ok, 1].astype(int) - 1
+        xyz[rows[ok], m] = pn[ok, 2:5]
+        resid[rows[ok], m] = pn[ok, 5]
+        if pn.shape[1] > 6:
+            filled[rows[ok], m] = pn[ok, 6] > 0
+    res.set_arrays(a_frames, xyz, resid, an[:, 2:], filled)
+    for k in range(1, n_cameras + 1):
+        tp = folder / f"camera{k}_tracks.csv"
+        res.tracks.append(read_tracks(tp, k) if tp.is_file() else None)
+    return res
+
+
+# --------------------------------------------------------------------------- a loaded trial
+@dataclass
+class LoadedTrial:
+    """Everything the views need of one trial.  ``sources`` are opened video
+    sources (metadata; each frame loader reopens its own)."""
+    project: Project
+    entry: TrialEntry
+    videos: list[Path]
+    sources: list
+    timeline: Timeline
+    calibrations: list[Calibration | None]
+    results: Results | None
+    problems: list[str] = field(default_factory=list)
+    frames_recorded: bool = False       # the project learnt a frame count (modified)
+
+    @property
+    def id(self) -> str:
+        return self.entry.id
+
+    def close(self) -> None:
+        for s in self.sources:
+            if s is not None:
+                s.close()
+
+
+def load_trial(project: Project, entry: TrialEntry, should_stop=None) -> LoadedTrial:
+    """Open a trial's videos, calibrations and results (worker thread)."""
+    from app.core.video import open_video
+
+    problems: list[str] = []
+    videos = [v.resolve(project.root) for v in entry.videos]
+    sources, counts, fps, times = [], [], 30.0, []
+    recorded = False
+    for c, p in enumerate(videos):
+        try:
+            src = open_video(p)
+        except ArmcapError as err:
+            problems.append(f"camera {c + 1}: {err}")
+            sources.append(None)
+            counts.append(entry.videos[c].frames or 0)
+            times.append(None)
+            continue
+        sources.append(src)
+        counts.append(src.n_frames)
+        times.append(src.times_s())
+        if c == 0 or fps <= 0:
+            fps = src.fps or fps
+        prob, changed = project.check_frames(entry, c, src.n_frames)
+        recorded |= changed
+        if prob is not None:
+            problems.append(str(prob))
+        if should_stop is not None and should_stop():
+            break
+    if not counts or max(counts) == 0:
+        for s in sources:
+            if s is not None:
+                s.close()
+        raise ArmcapError(f"trial {entry.id}: no video can be opened ({'; '.join(problems)})")
+    offsets = list(entry.offsets) + [0] * (len(counts) - len(entry.offsets))
+    tl = Timeline(counts, offsets[:len(counts)], fps=fps, every=entry.every,
+                  sync_frame=0, times_s=times)
+    cals: list[Calibration | None] = []
+    for c in range(len(videos)):
+        cp = project.path(entry.calibrations[c]) if c < len(entry.calibrations) else None
+        try:
+            cals.append(Calibration.load(cp) if cp is not None else None)
+        except ArmcapError as err:
+            problems.append(f"camera {c + 1}: {err}")
+            cals.append(None)
+    results = None
+    rdir = project.path(entry.results)
+    if rdir is not None and (rdir / "angles.csv").is_file():
+        try:
+            results = read_results(rdir, fps=fps, m_ratio=entry.m_ratio, n_cameras=len(videos))
+            for t, off in zip(results.tracks, offsets):
+                if t is not None:
+                    t.offset = int(off)
+        except ArmcapError as err:
+            problems.append(f"results: {err}")
+    return LoadedTrial(project, entry, videos, sources, tl, cals, results, problems, recorded)
+
+
+# --------------------------------------------------------------------------- processing input
+def trial_spec(project: Project, entry: TrialEntry):
+    """The :class:`~app.core.pipeline.TrialSpec` to process a trial (its videos,
+    calibrations, seeds, offsets and settings from the project)."""
+    from app.core.detect import DetectSettings
+    from app.core.runner import build_spec
+
+    if not entry.seeds:
+        raise ArmcapError(f"trial {entry.id}: no seeds (operator labels of the first two sampled frames) are "
+                          "known, so it cannot be tracked")
+    if len(entry.calibrations) < len(entry.videos):
+        raise ArmcapError(f"trial {entry.id}: {len(entry.calibrations)} calibration(s) for {len(entry.videos)} "
+                          "cameras; calibrate every camera first")
+    ds = None
+    if entry.detect_settings:
+        ds = [DetectSettings.from_dict({k: v for k, v in d.items() if k != "mask" or v is None})
+              for d in entry.detect_settings]
+    offset = ",".join(str(o) for o in entry.offsets[1:])
+    return build_spec([project.path(c) for c in entry.calibrations],
+                      [v.resolve(project.root) for v in entry.videos], str(project.path(entry.seeds)),
+                      offset=offset, m_ratio=entry.m_ratio, ruler_mm=entry.ruler_mm, detect_settings=ds,
+                      subject=entry.subject, task=entry.task, trial=entry.trial)
+
+
+def results_from_run(result, columns=None, fps: float = 30.0, m_ratio: float = 1.0 / 3.0) -> Results:
+    """:class:`Results` from a finished :class:`~app.core.pipeline.TrialResult`."""
+    ang = result.angles
+    res = Results(ang.columns, ang.convention, m_ratio, fps)
+    filled = np.zeros(result.rec.xyz.shape[:2], bool)
+    res.set_arrays(result.frames, result.rec.xyz, result.rec.residual_px, ang.values, filled)
+    for c, t in enumerate(result.tracks):
+        own = result.own_frames[c]
+        ok = own >= 0
+        res.tracks.append(Tracks(own[ok].astype(np.int64), t.uv[ok], t.status[ok], int(result.spec.offsets[c])))
+    return res
+
