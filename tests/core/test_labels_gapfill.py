@@ -275,3 +275,58 @@ def test_calibration_warnings_for_trial():
     assert "no creation date" in calibration_warnings_for_trial(_cal(created=""), None, "2024-05-01")[0]
     assert "does not record" in calibration_warnings_for_trial(_cal(size=None), (640, 480))[0]
     assert calibration_warnings_for_trial(cal) == []
+
+
+# --------------------------------------------------------------------------- a typed control set
+def _rows(n=8, coplanar=False):
+    from app.core.calib_check import ControlRow
+    from app.core.synthetic.cameras import thesis_cameras
+    cam = thesis_cameras()[0]
+    if coplanar:
+        box = np.array([[x, y, 0.0] for x in (100, 300, 500, 700) for y in (100, 580)], float)
+    else:
+        box = np.array([[x, y, z] for x in (100, 700) for y in (100, 580) for z in (0, 340)], float)
+    uv = cam.project(box)
+    return [ControlRow(f"P{i + 1}", *(f"{c:.1f}" for c in box[i]), uv=tuple(uv[i])) for i in range(n)], uv
+
+
+def test_check_control_set_accepts_a_good_set_and_converts_units():
+    from app.core.calib_check import check_control_set
+    rows, uv = _rows()
+    c = check_control_set(rows, "mm", frame_size=800, detections=uv + 0.5)
+    assert c.ok and c.issues == [] and c.status_line() == "8 of 8 points assigned"
+    np.testing.assert_array_equal(c.uv, uv + 0.5)              # the current centroids
+    assert check_control_set(rows, "cm").xyz_mm[1, 2] == 3400.0
+
+
+@pytest.mark.parametrize("edit,reason", [
+    (lambda r: r[:5], "5 control points"),
+    (lambda r: setattr(r[2], "X", "abc") or r, "row 3 ('P3'), X: 'abc' is not a number"),
+    (lambda r: setattr(r[2], "Y", "12,5") or r, "comma as decimal mark"),
+    (lambda r: setattr(r[0], "Z", "") or r, "empty cell"),
+    (lambda r: setattr(r[1], "uv", None) or r, "no marker assigned to P2"),
+    (lambda r: setattr(r[1], "uv", r[0].uv) or r, "P1 and P2 are assigned the same marker"),
+    (lambda r: setattr(r[1], "name", "P1") or r, "also used in row 1"),
+])
+def test_check_control_set_refusals(edit, reason):
+    from app.core.calib_check import check_control_set
+    rows, _ = _rows()
+    c = check_control_set(edit(rows), "mm")
+    assert not c.ok and reason in c.reason
+
+
+def test_check_control_set_coplanar_units_far_and_lost_markers():
+    from app.core.calib_check import check_control_set
+    rows, uv = _rows(coplanar=True)
+    assert "coplanar" in check_control_set(rows, "mm").reason
+    rows, uv = _rows()
+    assert "choose the units" in check_control_set(rows, None).reason
+    rows[4].X = "9000"
+    c = check_control_set(rows, "mm", frame_size=800)
+    assert c.ok and c.cell(4, "X").level == "warning" and "far outside" in c.cell(4, "X").message
+    c = check_control_set(rows, "mm", detections=uv[1:])
+    assert "no longer detected" in c.reason and c.cell(0, "uv").level == "error"
+    assert "distortion" not in check_control_set(rows[:7], "mm", model="distortion",
+                                                 terms=("k1", "k2", "k3", "p1", "p2")).reason
+    assert "8 non-coplanar" in check_control_set(rows[:7], "mm", model="distortion",
+                                                 terms=("k1", "k2", "k3", "p1", "p2")).reason
