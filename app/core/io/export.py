@@ -185,7 +185,8 @@ def export_c3d(trial, path, overwrite: bool = False) -> Path:
     rmax = float(finite_res.max()) if len(finite_res) else 0.0
     scale = next((s for s in _SCALES if 255 * s >= rmax), _SCALES[-1])
     r = np.where(np.isfinite(res), np.clip(res, 0, 255 * scale), scale)
-    r = np.maximum(np.round(r / scale) * scale, scale)          # measured: never 0
+    # a quarter step up: ezc3d stores int(residual / scale), so float error would truncate a step down
+    r = (np.maximum(np.round(r / scale), 1.0) + 0.25) * scale      # measured: never 0
     r = np.where(filled, 0.0, r)
     r = np.where(valid, r, -1.0)
     pts = np.zeros((4, M, G))

@@ -273,7 +273,8 @@ def range_figure(task_rows: list[dict], size=A4_LANDSCAPE, dpi: float = 100.0, t
     ax.set_xlabel("clinical angle (deg)")
     ax.set_title(title or "Mean range per task (min … max over subjects) and the normal range of motion")
     ax.grid(True, axis="x", lw=0.3, alpha=0.5)
-    ax.legend(loc="lower right")
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(loc="lower right")
     fig.subplots_adjust(left=0.2, right=0.97, bottom=0.08, top=0.93)
     return fig
 
