@@ -563,6 +563,81 @@ def detect_modern(image, settings: DetectSettings | None = None, predictions=Non
 
 
 # --------------------------------------------------------------------------- reference & dispatch
+def _crop_centroids(crop: np.ndarray, s: DetectSettings) -> np.ndarray:
+    """Intensity-weighted centres (K, 2) of the blobs in a small crop that pass
+    the area limits — the modern method's centroid without its bookkeeping,
+    for the reference marker, which is searched in every frame."""
+    binary = (crop >= s.threshold).astype(np.uint8)
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(binary, connectivity=8, ltype=cv2.CV_32S)
+    out = []
+    w_img = crop.astype(np.float64) - s.threshold
+    for k in range(1, n):
+        x, y, w, h, area = stats[k]
+        if not s.min_area <= area <= s.max_area:
+            continue
+        sl = (slice(y, y + h), slice(x, x + w))
+        wts = np.where(lab[sl] == k, np.maximum(w_img[sl], 0.0), 0.0)
+        tot = wts.sum()
+        if tot <= 0:
+            continue
+        out.append((x + (wts.sum(axis=0) @ np.arange(w)) / tot, y + (wts.sum(axis=1) @ np.arange(h)) / tot))
+    return np.array(out, float).reshape(-1, 2)
+
+
+def detect_windows_fast(image, settings: DetectSettings, predictions, window: int):
+    """Lean windowed detection for the tracking loop: (N, 2) centres, or None
+    when the answer might differ from :func:`detect_modern` (a blob touching a
+    window edge, a mask, the thesis method) and the caller should use it.
+
+    Same centroid (weights grey − threshold) and area limits as the modern
+    method; no roundness gate or merging, which matter only for clutter far
+    from the predictions.  Reference-marker correction as in :func:`detect`.
+    """
+    s = settings
+    if s.method != "modern" or s.mask is not None:
+        return None
+    img = image
+    H, W = img.shape
+    shift = (0.0, 0.0)
+    if s.use_reference:
+        shift = reference_shift(img, s)
+        if not math.isfinite(shift[0]):
+            return None
+    p = np.asarray(predictions, float).reshape(-1, 2) + shift
+    h = int(window) // 2
+    rects = []
+    for cu, cv in (np.round(p).astype(int) - h).tolist():
+        r = [max(cu, 0), max(cv, 0), min(cu + 2 * h, W), min(cv + 2 * h, H)]
+        if r[0] < r[2] and r[1] < r[3]:
+            rects.append(r)
+    out = []
+    for x0, y0, x1, y1 in _merge_rects(rects):
+        crop = img[y0:y1, x0:x1]
+        n, lab, stats, _ = cv2.connectedComponentsWithStats((crop >= s.threshold).view(np.uint8),
+                                                            connectivity=8, ltype=cv2.CV_32S)
+        w_img = None
+        for k in range(1, n):
+            x, y, w, hh, area = stats[k]
+            if (x == 0 and x0 > 0) or (y == 0 and y0 > 0) or (x + w == x1 - x0 and x1 < W) \
+                    or (y + hh == y1 - y0 and y1 < H):
+                return None                      # cut by the window: let the full method grow it
+            if not s.min_area <= area <= s.max_area:
+                continue
+            if w_img is None:
+                w_img = crop.astype(np.float64) - s.threshold
+            sl = (slice(y, y + hh), slice(x, x + w))
+            wts = np.where(lab[sl] == k, w_img[sl], 0.0)
+            tot = wts.sum()
+            if tot > 0:
+                out.append((x0 + x + (wts.sum(axis=0) @ np.arange(w)) / tot,
+                            y0 + y + (wts.sum(axis=1) @ np.arange(hh)) / tot))
+    uv = np.array(out, float).reshape(-1, 2)
+    if s.use_reference:
+        ref = np.add(s.reference_uv, shift)
+        uv = uv[np.hypot(uv[:, 0] - ref[0], uv[:, 1] - ref[1]) > 0.5] - shift
+    return uv
+
+
 def reference_shift(image, settings: DetectSettings) -> tuple[float, float]:
     """``(du, dv)`` pixels: measured minus original position of the reference marker.
 
@@ -577,12 +652,15 @@ def reference_shift(image, settings: DetectSettings) -> tuple[float, float]:
     pad = s.reference_radius + s.window
     x0, y0 = np.maximum(np.floor(ref - pad).astype(int), 0)
     x1, y1 = np.minimum(np.ceil(ref + pad).astype(int) + 1, img.shape[::-1])
-    sub = DetectSettings(**{**{f.name: getattr(s, f.name) for f in fields(s)},
-                            "mask": None, "use_reference": False})
     crop = np.ascontiguousarray(img[y0:max(y1, y0), x0:max(x1, x0)])
     if crop.size == 0:                           # reference position outside the frame
         return (math.nan, math.nan)
-    found = (detect_thesis if s.method == "thesis" else detect_modern)(crop, sub).as_uv() + (x0, y0)
+    if s.method == "thesis":
+        sub = DetectSettings(**{**{f.name: getattr(s, f.name) for f in fields(s)},
+                                "mask": None, "use_reference": False})
+        found = detect_thesis(crop, sub).as_uv() + (x0, y0)
+    else:
+        found = _crop_centroids(crop, s) + (x0, y0)
     d = np.hypot(*(found - ref).T)
     if not d.size or d.min() > s.reference_radius:
         return (math.nan, math.nan)

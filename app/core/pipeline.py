@@ -30,7 +30,7 @@ from app import __version__
 from app.core import track as trk
 from app.core.angles import JointAngles, apply_deviation, joint_angles
 from app.core.calibration import Calibration
-from app.core.detect import DetectSettings, detect
+from app.core.detect import DetectSettings, detect, detect_windows_fast
 from app.core.errors import ArmcapError, InputFileError
 from app.core.io.tables import parse_float, parse_int, read_table
 from app.core.markers import N_MARKERS
@@ -135,6 +135,57 @@ def _snap_seeds(cam_no: int, frames, seeds, images, settings: DetectSettings):
 
 
 # --------------------------------------------------------------------------- the run
+class _Prefetch:
+    """Decode a camera's frames, in the order they will be asked for, on a
+    background thread (PyAV and OpenCV release the GIL), so decoding overlaps
+    detection.  The thread owns the source while it runs; ``get(n)`` returns
+    frame n, which must be the next in the list."""
+
+    def __init__(self, source, frames, depth: int = 8):
+        import queue
+        import threading
+
+        self._q = queue.Queue(maxsize=depth)
+        self._frames = [int(f) for f in frames]
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._work, args=(source,), daemon=True)
+        self._thread.start()
+
+    def _work(self, source):
+        for f in self._frames:
+            if self._stop.is_set():
+                return
+            try:
+                item = (f, source.frame(f), None)
+            except Exception as err:               # handed to the reader, raised there
+                item = (f, None, err)
+            while not self._stop.is_set():
+                try:
+                    self._q.put(item, timeout=0.1)
+                    break
+                except Exception:
+                    continue
+            if item[2] is not None:
+                return
+
+    def get(self, frame: int):
+        f, img, err = self._q.get()
+        if err is not None:
+            raise err
+        if f != frame:
+            raise RuntimeError(f"prefetch order broken: wanted frame {frame}, got {f}")
+        return img
+
+    def close(self):
+        self._stop.set()
+        while not self._q.empty():
+            try:
+                self._q.get_nowait()
+            except Exception:
+                break
+        self._thread.join(timeout=2.0)
+
+
 def _open(video):
     from app.core.video import open_video
     return open_video(video)
@@ -214,6 +265,19 @@ def _run(spec, sources, progress, should_stop, on_sample) -> TrialResult:
     xyz = np.full((S, M, 3), np.nan)
     stopped = False
     done = 0
+    feeds = [_Prefetch(sources[c], [f for f in own[c, 2:] if f >= 0]) for c in range(C)]
+    try:
+        done, stopped = _loop(spec, feeds, results, trackers, dets, own, frames, xyz, progress, should_stop,
+                              on_sample)
+    finally:
+        for fd in feeds:
+            fd.close()
+    return _finish(spec, sources, frames, own, results, dets, done, stopped)
+
+
+def _loop(spec, feeds, results, trackers, dets, own, frames, xyz, progress, should_stop, on_sample):
+    C, S = len(feeds), len(frames)
+    done, stopped = 0, False
     for j in range(S):
         if should_stop is not None and should_stop():
             stopped = True
@@ -222,17 +286,22 @@ def _run(spec, sources, progress, should_stop, on_sample) -> TrialResult:
             for c in range(C):
                 if own[c, j] < 0:
                     continue
-                dets[c][j] = _track_step(sources[c], own[c, j], spec.cameras[c].detect, results[c], trackers[c], j)
+                dets[c][j] = _track_step(feeds[c].get(int(own[c, j])), spec.cameras[c].detect, results[c],
+                                         trackers[c], j)
             _recover_across(spec, results, trackers, dets, own, j)
-        uvj = np.stack([r.uv[j] for r in results])[:, None]      # (C, 1, M, 2)
-        rj = reconstruct([cam.calibration for cam in spec.cameras], uvj)
-        xyz[j] = rj.xyz[0]
         done = j + 1
-        if on_sample is not None:
+        if on_sample is not None:                                 # live: this sample's 3-D and angles
+            uvj = np.stack([r.uv[j] for r in results])[:, None]  # (C, 1, M, 2)
+            xyz[j] = reconstruct([cam.calibration for cam in spec.cameras], uvj).xyz[0]
             aj = joint_angles(xyz[j:j + 1], spec.m_ratio, spec.convention)
             on_sample(j, int(frames[j]), xyz[j].copy(), aj.values[0].copy())
         if progress is not None:
             progress(done, S)
+    return done, stopped
+
+
+def _finish(spec, sources, frames, own, results, dets, done, stopped) -> TrialResult:
+    C = len(results)
     n = done
     frames, own = frames[:n], own[:, :n]
     for c in range(C):
@@ -267,20 +336,21 @@ def _cut(r: trk.TrackResult, n: int) -> trk.TrackResult:
                          ("uv", "status", "confidence", "predicted", "det_index", "frames")})
 
 
-def _track_step(src, own_frame, dsettings, res, tracker: trk.Tracker, j) -> np.ndarray:
+def _track_step(img, dsettings, res, tracker: trk.Tracker, j) -> np.ndarray:
     """Detect in windows around the predictions and label sample j of ``res``;
     the whole frame is searched when a predicted marker has no blob within its
     gate (a fast move, a reappearing marker)."""
-    img = src.frame(int(own_frame))
     frame = res.frames[j]
     pred = tracker.predict(frame)
     ok = np.isfinite(pred).all(axis=1)
     uv = None
     if dsettings.method == "modern" and ok.all():
-        ts = tracker.settings
-        window = max(dsettings.window, int(2 * (ts.max_gate_px + 8)))
-        ds = dsettings if window == dsettings.window else replace(dsettings, window=window)
-        uv = detect(img, ds, predictions=pred).as_uv()
+        # windows as big as the widest current gate plus a marker's radius
+        window = max(dsettings.window, int(2 * (float(tracker.gate().max()) + 8)))
+        uv = detect_windows_fast(img, dsettings, pred, window)
+        if uv is None:
+            ds = dsettings if window == dsettings.window else replace(dsettings, window=window)
+            uv = detect(img, ds, predictions=pred).as_uv()
         gate = tracker.gate()
         if len(uv):
             near = np.hypot(pred[:, None, 0] - uv[None, :, 0], pred[:, None, 1] - uv[None, :, 1]).min(axis=1)

@@ -228,12 +228,21 @@ def _predict_observed(obs, t, predictor) -> np.ndarray:
     if len(obs) == 1:
         return np.asarray(obs[-1][1], float)
     use = obs[-3:] if predictor == "thesis" else obs[-2:]
-    ts = np.array([o[0] for o in use], float)
-    ps = np.array([o[1] for o in use], float)
-    tm, pm = ts.mean(), ps.mean(axis=0)
-    den = ((ts - tm) ** 2).sum()
-    slope = ((ts - tm)[:, None] * (ps - pm)).sum(axis=0) / den if den > 0 else np.zeros(2)
-    return pm + slope * (t - tm)
+    # least-squares line, written out for 2-3 points (this runs per marker per frame)
+    n = len(use)
+    ts = [float(o[0]) for o in use]
+    us = [float(o[1][0]) for o in use]
+    vs = [float(o[1][1]) for o in use]
+    tm = sum(ts) / n
+    um = sum(us) / n
+    vm = sum(vs) / n
+    den = sum((x - tm) ** 2 for x in ts)
+    if den > 0:
+        su = sum((x - tm) * (u - um) for x, u in zip(ts, us)) / den
+        sv = sum((x - tm) * (v - vm) for x, v in zip(ts, vs)) / den
+    else:
+        su = sv = 0.0
+    return np.array([um + su * (t - tm), vm + sv * (t - tm)])
 
 
 # --------------------------------------------------------------------------- tracking
@@ -354,11 +363,16 @@ class Tracker:
 
     def predict(self, frame) -> np.ndarray:
         """``(M, 2)`` predicted pixels at ``frame``; NaN if none or lost (> max_gap)."""
+        key = (float(frame), tuple(len(o) and o[-1][0] for o in self._obs), tuple(self._missed))
+        if getattr(self, "_pred_key", None) == key:       # step() asks again for the same frame
+            return self._pred_cache.copy()
         pred = np.array([_predict_observed(o, float(frame), self._predictor) for o in self._obs])
         s = self.settings
         if s.method == "assign" and s.max_gap is not None:
             pred[self._missed > s.max_gap] = np.nan
-        return pred.reshape(self.n_markers, 2)
+        pred = pred.reshape(self.n_markers, 2)
+        self._pred_key, self._pred_cache = key, pred.copy()
+        return pred
 
     def step(self, points, frame, fixed_uv=None):
         """Label one sample; returns ``(uv, status, confidence, det_index, predicted)``.
@@ -440,8 +454,11 @@ def _gated_pairs(D, gate):
 
 def _confidence(D, r, c, gate) -> float:
     d = D[r, c]
-    others = np.concatenate([np.delete(D[r], c), np.delete(D[:, c], r)])
-    alt = others.min() if others.size else np.inf
+    row = D[r].copy()
+    row[c] = np.inf
+    col = D[:, c].copy()
+    col[r] = np.inf
+    alt = min(row.min() if row.size else np.inf, col.min() if col.size else np.inf)
     amb = 1.0 if not np.isfinite(alt) else (max(0.0, 1 - d / alt) if alt > 0 else 0.0)
     return float(max(0.0, 1 - d / gate) * amb)
 
