@@ -8,10 +8,11 @@ the thesis cameras' projections of the synthetic arm plus pixel noise; the
 calibrations are solved from noisy control-point pixels, so reconstruction,
 angles and the error analysis carry realistic small errors.
 
-Gaps and fills, per task take: camera 1 loses marker 4 for two samples
-(no 3-D point there: NaN, n_cameras 1, the angles that need it NaN);
-camera 2 loses marker 7 for three samples, which are gap-filled in 2-D
-(status ``filled``) and flagged ``filled`` in 3-D and in the angles.
+Gaps and fills, per task take (see :func:`gap_samples`): camera 1 loses
+marker 4 for two samples (no 3-D point there: NaN, n_cameras 1, the angles
+that need it NaN); camera 2 loses marker 7 for two or three samples, which
+are gap-filled in 2-D (status ``filled``) and flagged ``filled`` in 3-D and
+in the angles.
 """
 from __future__ import annotations
 
@@ -38,8 +39,18 @@ CAMERA2_OFFSET = 3                   # camera 2's frame = camera 1's frame + 3
 CONTROL_XYZ = np.array([[0.0, 0.0, 0.0], [700.0, 0.0, 40.0], [700.0, 680.0, 0.0], [20.0, 700.0, 60.0],
                         [60.0, 40.0, 520.0], [650.0, 60.0, 560.0], [690.0, 640.0, 500.0], [40.0, 660.0, 540.0]])
 CONTROL_NAMES = [f"ball{i + 1}" for i in range(8)]
-GAP_MARKER4 = (20, 21)               # sample indices where camera 1 misses marker 4
+GAP_MARKER4 = (20, 21)               # sample indices where camera 1 misses marker 4 (F >= 40 samples)
 FILL_MARKER7 = (30, 31, 32)          # sample indices where camera 2's marker 7 is gap-filled
+
+
+def gap_samples(F: int) -> tuple[tuple[int, ...], tuple[int, ...]]:
+    """(marker-4 gap, marker-7 fill) sample indices of a take with F samples:
+    the constants above for F >= 40, else the same places scaled to F."""
+    if F >= 40:
+        return GAP_MARKER4, FILL_MARKER7
+    g = int(round(0.45 * F))
+    f = int(round(0.7 * F))
+    return (g, g + 1), (f, f + 1)
 
 
 @dataclass
@@ -53,6 +64,8 @@ class BuiltTrial:
     filled: np.ndarray          # (F, 7) bool
     start_sample: int
     end_sample: int
+    gap_samples: tuple = ()        # samples where marker 4 has no 3-D point
+    fill_samples: tuple = ()       # samples where marker 7 is gap-filled
 
 
 def make_calibrations(rng: np.random.Generator, noise_px: float = 0.3):
@@ -93,13 +106,14 @@ def write_trial(root: Path, subject, task: str, trial: str, motion, cams, cals, 
     status[:, 1] = "seeded"
     conf = np.clip(rng.normal(0.95, 0.02, (2, F, 7)), 0, 1)
     filled = np.zeros((F, 7), bool)
-    if gaps and F > max(FILL_MARKER7) + 1:
-        for i in GAP_MARKER4:
+    gap4, fill7 = gap_samples(F) if gaps and F >= 10 else ((), ())
+    if fill7:
+        for i in gap4:
             uv[0, i, 3] = np.nan
             status[0, i, 3] = "missing"
             conf[0, i, 3] = np.nan
-        a, b = FILL_MARKER7[0] - 1, FILL_MARKER7[-1] + 1
-        for i in FILL_MARKER7:       # 2-D linear gap fill between the neighbours
+        a, b = fill7[0] - 1, fill7[-1] + 1
+        for i in fill7:              # 2-D linear gap fill between the neighbours
             w = (i - a) / (b - a)
             uv[1, i, 6] = (1 - w) * uv[1, a, 6] + w * uv[1, b, 6]
             status[1, i, 6] = "filled"
@@ -147,7 +161,7 @@ def write_trial(root: Path, subject, task: str, trial: str, motion, cams, cals, 
                      if offset is not None else None),
     }
     (root / "trial.json").write_text(json.dumps(meta, indent=1))
-    return BuiltTrial(root, tid, frames, P_true, rec.xyz, filled, s_idx, e_idx)
+    return BuiltTrial(root, tid, frames, P_true, rec.xyz, filled, s_idx, e_idx, gap4, fill7)
 
 
 def build_trial(path: Path, seed: int = 0, task: str = "drinking", every: int = 2,

@@ -48,7 +48,8 @@ def test_read_trial_matches_the_source(study_dir, trial):
     assert np.array_equal(np.isnan(trial.points), np.isnan(b.P))
     np.testing.assert_allclose(trial.points, b.P, atol=CSV_TOL, equal_nan=True)
     assert np.array_equal(trial.filled, b.filled)
-    for i in GAP_MARKER4:                          # camera 1 lost marker 4: no 3-D point, one camera
+    assert b.gap_samples == GAP_MARKER4 and b.fill_samples == FILL_MARKER7
+    for i in b.gap_samples:                          # camera 1 lost marker 4: no 3-D point, one camera
         assert np.isnan(trial.points[i, 3]).all() and trial.n_cameras[i, 3] == 1
         assert trial.angles.missing[i] and np.isnan(trial.angles["elbow_phi"][i])
     assert trial.filled[list(FILL_MARKER7), 6].all() and trial.angles.filled[list(FILL_MARKER7)].all()

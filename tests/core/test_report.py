@@ -188,7 +188,7 @@ def test_error_tables_of_the_study(loaded):
     np.testing.assert_allclose(got, sd_direct)
     summaries = [T.summarise(trials[r.id]) for r in st.task_trials()]
     t48 = T.ruler_dynamic_table(summaries)
-    assert t48.columns[1] == "drinking from a cup\nmin %" and len(t48.rows) == 5
+    assert t48.columns[1] == "drinking\nmin %" and len(t48.rows) == 5
 
 
 # --------------------------------------------------------------------------
@@ -245,9 +245,10 @@ def test_angle_figure_gaps_and_fills(loaded):
     ok = np.isfinite(t.angles["elbow_psi"])
     np.testing.assert_allclose(np.asarray(psi.get_ydata())[ok], t.angles["elbow_psi"][ok] - 90.0)
     assert "pronation (+) / supination (−)" in psi.get_label()
-    f = lines["filled:elbow_phi"]
+    f = lines["filled:wrist_theta"]                      # marker 7 was gap-filled: the wrist used it
     assert f.get_marker() == F.FILLED_MARKER and f.get_linestyle() == "None"
-    np.testing.assert_allclose(f.get_xdata(), t.time_s[t.angles.filled & ok])
+    np.testing.assert_allclose(f.get_xdata(), t.time_s[t.filled[:, 6]])
+    assert "filled:elbow_phi" not in lines                # the elbow's angles do not use marker 7
     assert fig.axes[-1].get_xlabel() == "time (s)"
     labels = [ln.get_label() for ln in fig.axes[0].get_lines()]
     assert "φ flexion (+) / extension (−)" in labels and "θ adduction (+) / abduction (−)" in labels

@@ -169,6 +169,20 @@ def curve_label(col: str) -> str:
     return f"{sym} {pos} (+) / {neg} (−)"
 
 
+#: Markers (0-based) each joint's rotations depend on (segment frames, SPEC §6).
+JOINT_MARKERS = {"shoulder": (0, 1, 2, 3, 4, 5), "elbow": (2, 3, 4, 5), "wrist": (3, 4, 5, 6)}
+
+
+def joint_filled(trial, ang, joint: str) -> np.ndarray:
+    """(F,) samples whose ``joint`` angles used a gap-filled marker: from the
+    per-marker ``filled`` column of points3d.csv where the frames match, else
+    the angles' own per-frame flag."""
+    filled = getattr(trial, "filled", None)
+    if filled is None or not np.array_equal(trial.frames, trial.angle_frames) or joint not in JOINT_MARKERS:
+        return np.asarray(ang.filled, bool)
+    return np.asarray(filled, bool)[:, list(JOINT_MARKERS[joint])].any(axis=1)
+
+
 def _with_breaks(t: np.ndarray, y: np.ndarray, gap_factor: float = 1.5):
     """Insert NaN where the time step jumps (unprocessed frames): a gap stays a gap."""
     d = np.diff(t)
@@ -206,9 +220,10 @@ def angle_figure(trial, corrected: bool = False, size=A4_LANDSCAPE, dpi: float =
             y = ang[col] - CLINICAL.get(col, ("", "", 0.0))[2]
             tt, yy = _with_breaks(t, y)
             ax.plot(tt, yy, "-", color=colors[k % 3], lw=1.3, label=curve_label(col), gid=f"curve:{col}")
+        jf = joint_filled(trial, ang, joint)
         for k, col in enumerate(cols):
             y = ang[col] - CLINICAL.get(col, ("", "", 0.0))[2]
-            f = ang.filled & np.isfinite(y)
+            f = jf & np.isfinite(y)
             if f.any():
                 ax.plot(t[f], y[f], FILLED_MARKER, color=colors[k % 3], ms=6, mew=1.4, ls="none",
                         gid=f"filled:{col}", label="gap-filled sample" if k == 0 else None)

@@ -294,7 +294,11 @@ class _PdfFlow:
         lh = size * 1.55 / 72
         hl = max(len(h) for h in head) if head else 1
         title_h = 9 * self.LINE / 72
-        self._room(title_h + (hl + 2) * lh)
+        whole = title_h + (hl + len(cells)) * lh + 0.15
+        if whole <= PAGE[1] - 2 * MARGIN - 0.3:
+            self._room(whole)             # a table that fits on one page is never split
+        else:
+            self._room(title_h + (hl + 2) * lh)
         self._text(MARGIN, t.title, 9.0, weight="bold")
         self.y += title_h
         self._header_row(head, widths, align, size, lh)
@@ -341,9 +345,9 @@ class _PdfFlow:
             self.y += lh
 
     def figure(self, fig, caption: str = ""):
+        # the figure's own title says what it is; nothing is drawn onto it here, as the
+        # same Figure object is also written to HTML / PNG / SVG
         self.flush()
-        if caption:
-            fig.text(0.5, 0.002, caption, ha="center", va="bottom", fontsize=7, color="0.3")
         self.pdf.savefig(fig)
         self.pages += 1
 

@@ -289,7 +289,7 @@ def task_range_table(summaries, corrected: bool = False, convention: str | None 
     for r in tt:
         by_col.setdefault(r["rotation"], {})[r["task"]] = r
     rows, flags = _wide(by_col, tasks, lambda row, q: (row[f"{q}_mean"], row[f"{q}_sd"]))
-    cols = ["joint", "rotation", "+ / −"] + [f"{task_label(t)}\n{q}" for t in tasks for q in ("min", "max", "arc")]
+    cols = ["joint", "rotation", "+ / −"] + [f"{t}\n{q}" for t in tasks for q in ("min", "max", "arc")]
     cols.append("normal ROM")
     header = ["task", "rotation", "positive_means", "negative_means", "clinical_offset_deg", "n_subjects",
               "min_deg_mean", "min_deg_sd", "max_deg_mean", "max_deg_sd", "arc_deg_mean", "arc_deg_sd",
@@ -304,7 +304,7 @@ def task_range_table(summaries, corrected: bool = False, convention: str | None 
         title=(f"Table {num}. Arm joint rotations per task, mean (SD) over subjects"
                + (", initial deviation taken into account" if corrected else ", raw")),
         columns=cols, rows=rows, flags=flags, data_header=header, data_rows=data, convention=convention,
-        notes=["subjects: " + ", ".join(f"{task_label(t)} {n[t]}" for t in tasks),
+        notes=["subjects: " + ", ".join(f"{t} = {task_label(t)}: {n[t]}" for t in tasks),
                "each subject's value is the mean over that subject's trials; clinical values shown "
                "(forearm rotation = elbow ψ − 90°, pronation +)"])
 
@@ -323,18 +323,20 @@ def subject_tables(summaries, corrected: bool = False, convention: str | None = 
         for r in rs:
             by_col.setdefault(r["rotation"], {})[r["task"]] = r
         rows, flags = _wide(by_col, tasks, lambda row, q: (row[q], None))
-        cols = ["joint", "rotation", "+ / −"] + [f"{task_label(t)}\n{q}" for t in tasks
+        cols = ["joint", "rotation", "+ / −"] + [f"{t}\n{q}" for t in tasks
                                                  for q in ("min", "max", "arc")] + ["normal ROM"]
         data = [[r["subject"], r["task"], r["rotation"], CLINICAL[r["rotation"]][0], CLINICAL[r["rotation"]][1],
                  _off(r["rotation"]), r["n_trials"], r["min_deg"], r["max_deg"], r["arc_deg"],
                  r["outside_normal_rom"]] for r in rs]
-        ntr = ", ".join(f"{task_label(t)} {next(r['n_trials'] for r in rs if r['task'] == t)}" for t in tasks)
+        ntr = ", ".join(f"{t} = {task_label(t)}: {next(r['n_trials'] for r in rs if r['task'] == t)}"
+                        for t in tasks)
         out.append(ReportTable(
             key=f"appendix_c_{subj}_{'corrected' if corrected else 'raw'}",
             title=f"Appendix C. Subject {subj}: range and arc per task "
                   f"({'with initial deviation' if corrected else 'raw'})",
             columns=cols, rows=rows, flags=flags, data_header=header, data_rows=data, convention=convention,
-            notes=[f"trials: {ntr}; values are means over the subject's trials"]))
+            notes=[f"trials: {ntr}; values are means over the subject's trials; clinical values "
+                   "(forearm rotation = elbow ψ − 90°)"]))
     return out
 
 
@@ -530,13 +532,14 @@ def ruler_dynamic_table(summaries) -> ReportTable:
             data.append([f"{s.subject}/{s.task}/{s.trial}", s.subject, s.task, s.trial, s.ruler["n"],
                          s.ruler["min_pct"], s.ruler["max_pct"], s.ruler["rms_pct"]])
     rows += _mean_sd_rows(per)
-    cols = ["subject"] + [f"{task_label(t)}\n{q}" for t in tasks for q in ("min %", "max %")] + ["all tasks\nmin %",
+    cols = ["subject"] + [f"{t}\n{q}" for t in tasks for q in ("min %", "max %")] + ["all tasks\nmin %",
                                                                                                  "all tasks\nmax %"]
     return ReportTable(
         key="table_4_8_ruler_dynamic", title="Table 4.8. Dynamic error of the system (body markers 5–6)",
         columns=cols, rows=rows, units="percent of the 5–6 length",
         data_header=["trial_id", "subject", "task", "trial", "n_samples", "min_pct", "max_pct", "rms_pct"],
-        data_rows=data, notes=["over each trial's task window; subject values are means over trials"])
+        data_rows=data, notes=["over each trial's task window; subject values are means over trials; "
+                               + ", ".join(f"{t} = {task_label(t)}" for t in tasks)])
 
 
 # --------------------------------------------------------------------------
