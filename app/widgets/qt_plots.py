@@ -98,7 +98,8 @@ class StickViews(QWidget):
                 log.exception("3-D view unavailable; using the 2-D projection")
                 self.gl = None
         if self.gl is None:
-            pw = pg.PlotWidget(title="3-D (oblique projection; no OpenGL here)")
+            pw = pg.PlotWidget(title="3-D (oblique view)")
+            pw.setToolTip("a fixed oblique projection: OpenGL is not available here")
             pw.setBackground("w")
             pw.setAspectLocked(True)
             pw.hideAxis("left")
@@ -179,7 +180,9 @@ class StickViews(QWidget):
 
 
 class AngleGraphs(QWidget):
-    """Angle–time graphs of the current trial; ``seek(frame)`` when clicked."""
+    """Angle–time graphs of the current trial (shoulder | elbow | wrist side by side);
+    ``seek(frame)`` when clicked.  Each graph's header names its curves with
+    their clinical meaning and sign, in the curves' colours."""
 
     seek = Signal(int)
 
@@ -188,21 +191,28 @@ class AngleGraphs(QWidget):
         self.state = state
         lay = QVBoxLayout(self)
         lay.setContentsMargins(0, 0, 0, 0)
-        lay.setSpacing(2)
+        lay.setSpacing(1)
         self.convention = QLabel("")
         self.convention.setWordWrap(True)
-        self.convention.setStyleSheet("color: #555; font-size: 9pt;")
+        self.convention.setStyleSheet("color: #555; font-size: 8pt;")
         lay.addWidget(self.convention)
+        row = QGridLayout()
+        row.setSpacing(2)
+        lay.addLayout(row, 1)
         self.plots: dict[str, pg.PlotWidget] = {}
+        self.headers: dict[str, QLabel] = {}
         self.curves: dict[str, pg.PlotDataItem] = {}
         self.cursors: dict[str, pg.InfiniteLine] = {}
         first = None
-        for joint in ("shoulder", "elbow", "wrist"):
-            pw = pg.PlotWidget(title=joint)
+        for k, joint in enumerate(("shoulder", "elbow", "wrist")):
+            head = QLabel(f"<b>{joint}</b>")
+            head.setWordWrap(True)
+            head.setStyleSheet("font-size: 8pt;")
+            pw = pg.PlotWidget()
             pw.setBackground("w")
             pw.showGrid(x=True, y=True, alpha=0.25)
             pw.setLabel("left", "deg")
-            pw.addLegend(offset=(5, 5), labelTextSize="8pt", brush=pg.mkBrush(255, 255, 255, 190))
+            pw.setLabel("bottom", "t (s)")
             cur = pg.InfiniteLine(angle=90, movable=False, pen=pg.mkPen("#ff7f0e", width=2))
             pw.addItem(cur)
             pw.scene().sigMouseClicked.connect(lambda ev, p=pw: self._clicked(p, ev))
@@ -211,9 +221,11 @@ class AngleGraphs(QWidget):
             else:
                 pw.setXLink(first)
             self.plots[joint] = pw
+            self.headers[joint] = head
             self.cursors[joint] = cur
-            lay.addWidget(pw, 1)
-        self.plots["wrist"].setLabel("bottom", "time from the first sample (s)")
+            row.addWidget(head, 0, k)
+            row.addWidget(pw, 1, k)
+        row.setRowStretch(1, 1)
         self._columns: list[str] = []
         state.trialChanged.connect(lambda _t: self.rebuild())
         state.resultsChanged.connect(self.refresh)
@@ -223,20 +235,22 @@ class AngleGraphs(QWidget):
         for pw in self.plots.values():
             for c in list(pw.plotItem.listDataItems()):
                 pw.plotItem.removeItem(c)
-            leg = pw.plotItem.legend
-            if leg is not None:
-                leg.clear()
         self.curves.clear()
         res = self.state.results
         self._columns = [] if res is None else list(res.columns)
         if res is not None:
             self.convention.setText("convention: " + CONVENTION_TEXT.get(res.convention, res.convention))
             for joint, cols in joint_columns(res.columns).items():
+                parts = [f"<b>{joint}</b>"]
                 for k, col in enumerate(cols):
-                    self.curves[col] = self.plots[joint].plot(
-                        pen=pg.mkPen(CURVE_COLOURS[k % 3], width=1.6), name=angle_label(col))
+                    colour = CURVE_COLOURS[k % 3]
+                    self.curves[col] = self.plots[joint].plot(pen=pg.mkPen(colour, width=1.6))
+                    parts.append(f"<span style='color:{colour}'>━ {angle_label(col)}</span>")
+                self.headers[joint].setText("<br>".join(parts))
         else:
             self.convention.setText("")
+            for joint, head in self.headers.items():
+                head.setText(f"<b>{joint}</b>")
         self.refresh()
 
     def refresh(self) -> None:
@@ -250,6 +264,10 @@ class AngleGraphs(QWidget):
         for col, curve in self.curves.items():
             y, _ = res.clinical(col)
             curve.setData(t, y, connect="finite")
+        if len(t):
+            # the three graphs share x (linked views); set it explicitly, since linking turns off auto-range
+            span = max(float(t[-1]), 1.0 / max(res.fps, 1.0))
+            self.plots["shoulder"].setXRange(0.0, span, padding=0.02)
         self.set_frame(self.state.frame)
 
     def time_of(self, frame: int) -> float | None:

@@ -76,7 +76,6 @@ class Scrubber(QWidget):
         self.speed.setToolTip("playback speed")
         self.speed.currentIndexChanged.connect(self._speed_changed)
         self.frame_label = QLabel("—")
-        self.frame_label.setMinimumWidth(170)
         self.cam_labels: list[QLabel] = []
         self.marks_label = QLabel("")
         row = QHBoxLayout()
@@ -88,6 +87,7 @@ class Scrubber(QWidget):
         for w in (self.speed, self.b_sync, self.b_mstart, self.b_mend, self.b_set_start, self.b_set_end):
             row.addWidget(w)
         self.info = QHBoxLayout()
+        self.info.setSpacing(18)
         self.info.addWidget(self.frame_label)
         self.info.addStretch(1)
         self.info.addWidget(self.marks_label)
@@ -116,7 +116,6 @@ class Scrubber(QWidget):
         self.slider.blockSignals(False)
         for c in range(tl.n_cameras):
             lab = QLabel("")
-            lab.setMinimumWidth(200)
             self.info.insertWidget(1 + c, lab)
             self.cam_labels.append(lab)
         self._speed_changed()
@@ -134,13 +133,13 @@ class Scrubber(QWidget):
         if tl is None:
             return
         f = self.state.frame
-        self.frame_label.setText(f"frame {f} of {tl.first}..{tl.last} · t = {tl.common_time_s(f):+.3f} s")
+        self.frame_label.setText(f"<b>frame {f}</b> ({tl.first}..{tl.last}) · t = {tl.common_time_s(f):+.3f} s")
         for cf, lab in zip(tl.at(f), self.cam_labels):
             if cf.inside:
                 lab.setText(f"{tl.labels[cf.camera]}: {cf.frame} · {time_code(cf.time_s)}")
                 lab.setStyleSheet("")
             else:
-                lab.setText(f"{tl.labels[cf.camera]}: no frame here")
+                lab.setText(f"{tl.labels[cf.camera]}: <b>no frame here</b>")
                 lab.setStyleSheet("color: #c04040;")
         m = self.state.marks()
         self.marks_label.setText(f"marks [{_s(m.get('start'))} – {_s(m.get('end'))}]  step {tl.every}")

@@ -95,6 +95,8 @@ class VideoView(QWidget):
         self.levels = QLabeledRangeSlider(Qt.Orientation.Horizontal)
         self.levels.setRange(0, 255)
         self.levels.setValue((0, 255))
+        self.levels.setHandleLabelPosition(QLabeledRangeSlider.LabelPosition.NoLabel)
+        self.levels.setEdgeLabelMode(QLabeledRangeSlider.EdgeLabelMode.LabelIsValue)
         self.levels.setToolTip("grey levels: black and white points of the display (the data are not changed)")
         self.levels.valueChanged.connect(self._levels_changed)
         lev = QHBoxLayout()

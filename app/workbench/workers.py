@@ -142,3 +142,29 @@ class ProcessWorker(QThread):
                 log.exception("processing %s failed", tid)
                 self.failed.emit(tid, _describe(err), traceback.format_exc())
         self.finishedAll.emit(self._stop.is_set())
+
+
+class FunctionWorker(QThread):
+    """Run ``fn(progress=..., should_stop=...)`` on a thread: ``progress(done, total)``,
+    ``result(value)`` or ``failed(message, traceback)``."""
+
+    progress = Signal(int, int)
+    result = Signal(object)
+    failed = Signal(str, str)
+
+    def __init__(self, fn, name: str = "job", parent=None):
+        super().__init__(parent)
+        self.fn, self.name = fn, name
+        self._stop = threading.Event()
+
+    def cancel(self) -> None:
+        self._stop.set()
+
+    def run(self) -> None:
+        try:
+            value = self.fn(progress=lambda d, t: self.progress.emit(int(d), int(t)), should_stop=self._stop.is_set)
+        except Exception as err:  # noqa: BLE001 - reported, never lost
+            log.exception("%s failed", self.name)
+            self.failed.emit(_describe(err), traceback.format_exc())
+            return
+        self.result.emit(value)
