@@ -45,9 +45,8 @@ def run(args) -> int:
 
     study = process_demo(root, root, progress=progress, compare_thesis=args.compare_thesis, on_take=on_take)
     acc = json.loads((study / "accuracy.json").read_text())
-    normal = {k: v for k, v in acc.items() if "/occlusion/" not in k}
-    s = summarise_accuracy(normal)
-    print(f"worst over the {s['takes']} regular takes: 3-D RMS {s['rms_3d_mm_worst']:.3f} mm, 5-6 distance RMS "
+    s = summarise_accuracy(acc)
+    print(f"worst over the {s['takes']} takes: 3-D RMS {s['rms_3d_mm_worst']:.3f} mm, 5-6 distance RMS "
           f"{s['ruler_rms_pct_worst']:.3f}% (max {s['ruler_max_abs_pct_worst']:.3f}%), angle RMS "
           f"{max(s['angle_rms_deg_worst'].values()):.3f} deg; 3-D points in frames a camera did not record: "
           f"{s['points_without_camera_frame']}; offsets found: {s['offsets_right']}/{s['takes']}")

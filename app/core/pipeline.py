@@ -37,7 +37,7 @@ from app.core.markers import N_MARKERS
 from app.core.triangulate import Reconstruction, reconstruct
 
 SEED_SNAP_PX = 6.0          # a seed must lie this close to a detected blob
-SWAP_RESIDUAL_PX = 3.0      # residual above which a frame's labels are suspected
+SWAP_RESIDUAL_PX = 1.0      # residual above which a point is inconsistent between cameras (noise: ~0.05 px)
 
 
 @dataclass
@@ -289,6 +289,8 @@ def _loop(spec, feeds, results, trackers, dets, own, frames, xyz, progress, shou
                 dets[c][j] = _track_step(feeds[c].get(int(own[c, j])), spec.cameras[c].detect, results[c],
                                          trackers[c], j)
             _recover_across(spec, results, trackers, dets, own, j)
+            if _check_consistency(spec, results, trackers, dets, own, j):
+                _recover_across(spec, results, trackers, dets, own, j)
         done = j + 1
         if on_sample is not None:                                 # live: this sample's 3-D and angles
             uvj = np.stack([r.uv[j] for r in results])[:, None]  # (C, 1, M, 2)
@@ -414,6 +416,69 @@ def _recover_across(spec, results, trackers, dets, own, j) -> None:
                 free.remove(k)
                 if not free:
                     break
+
+
+def _check_consistency(spec, results, trackers, dets, own, j) -> bool:
+    """The other camera's view of each marker checks this sample's labels.
+
+    A marker whose 3-D point reprojects worse than SWAP_RESIDUAL_PX is looked
+    for among each camera's free blobs within its gate: if one makes it
+    consistent (residual < RECOVER_RESIDUAL_PX) it is taken; otherwise the
+    less confident camera's point becomes a gap (two markers merged into one
+    blob, say): an inconsistent point is never kept.  Returns True if
+    anything changed."""
+    cals = [cam.calibration for cam in spec.cameras]
+    C = len(results)
+    uv = np.stack([r.uv[j] for r in results])[:, None]           # (C, 1, M, 2)
+    res = reconstruct(cals, uv).residual_px[0]
+    changed = False
+    for m in np.flatnonzero(np.nan_to_num(res, nan=0.0) > SWAP_RESIDUAL_PX):
+        best = (np.inf, None, None)
+        for c in range(C):
+            pts = dets[c][j]
+            if own[c, j] < 0 or not len(pts):
+                continue
+            trial = np.repeat(uv[:, :, m:m + 1], len(pts), axis=1)     # (C, K, 1, 2)
+            trial[c, :, 0] = pts
+            rr = reconstruct(cals, trial).residual_px[:, 0]
+            # only blobs near this camera's own prediction: a blob elsewhere on
+            # the epipolar line is just as consistent, and wrong
+            # and not another marker's: taking blobs from others spreads an error
+            pred = results[c].predicted[j, m]
+            lim = trackers[c].gate()[m]
+            rr[~(np.hypot(pts[:, 0] - pred[0], pts[:, 1] - pred[1]) <= lim)] = np.nan
+            others = [int(x) for o, x in enumerate(results[c].det_index[j]) if o != m and x >= 0]
+            rr[others] = np.nan
+            k = int(np.nanargmin(rr)) if np.isfinite(rr).any() else -1
+            if k >= 0 and rr[k] < best[0]:
+                best = (float(rr[k]), c, k)
+        r_best, c, k = best
+        if c is not None and r_best < RECOVER_RESIDUAL_PX:
+            rc = results[c]
+            owner = [o for o in np.flatnonzero(rc.det_index[j] == k) if o != m]
+            for o in owner:                                      # the blob changes hands
+                rc.uv[j, o] = np.nan
+                rc.status[j, o] = trk.PointStatus.MISSING
+                rc.det_index[j, o] = -1
+                rc.confidence[j, o] = 0.0
+                trackers[c].forget(o, rc.frames[j])
+            rc.uv[j, m] = dets[c][j][k]
+            rc.status[j, m] = trk.PointStatus.TRACKED
+            rc.det_index[j, m] = k
+            rc.confidence[j, m] = 0.5
+            trackers[c].recover(m, rc.frames[j], dets[c][j][k])
+        else:
+            seen = [c for c in range(C) if np.isfinite(results[c].uv[j, m]).all()]
+            c = min(seen, key=lambda c: results[c].confidence[j, m])
+            rc = results[c]
+            rc.uv[j, m] = np.nan
+            rc.status[j, m] = trk.PointStatus.MISSING
+            rc.det_index[j, m] = -1
+            rc.confidence[j, m] = 0.0
+            trackers[c].forget(m, rc.frames[j])
+        uv = np.stack([r.uv[j] for r in results])[:, None]
+        changed = True
+    return changed
 
 
 def _fix_swaps(spec: TrialSpec, results, dets, max_fixes: int = 20) -> list[dict]:

@@ -414,10 +414,19 @@ class Tracker:
                 self._missed[m] += 1
         return uv, status, conf, didx, pred
 
+    def forget(self, marker: int, frame) -> None:
+        """Undo the observation of ``marker`` at ``frame`` (the sample just
+        stepped) — it was found inconsistent later; the marker counts as missed."""
+        obs = self._obs[marker]
+        if obs and obs[-1][0] == float(frame):
+            obs.pop()
+            self._missed[marker] += 1
+
     def recover(self, marker: int, frame, uv) -> None:
         """Record a position found by other means for the sample just stepped
         (e.g. re-acquired through another camera), so predictions go on from it."""
-        self._obs[marker] = self._obs[marker][-2:] + [(float(frame), np.asarray(uv, float).copy())]
+        obs = [o for o in self._obs[marker] if o[0] != float(frame)]
+        self._obs[marker] = obs[-2:] + [(float(frame), np.asarray(uv, float).copy())]
         self._missed[marker] = 0
 
 

@@ -21,20 +21,25 @@ def demo(tmp_path_factory):
     return root
 
 
-def test_accuracy_bars_on_regular_takes(demo):
+def test_accuracy_bars_on_every_take(demo):
+    """Including the occlusion take: marker 7 hidden in camera 1 for 6 frames,
+    markers 5 and 6 merging into one blob in camera 2."""
     acc = json.loads((demo / "accuracy.json").read_text())
-    regular = {k: v for k, v in acc.items() if "/occlusion/" not in k}
-    s = summarise_accuracy(regular)
-    assert s["takes"] == 4
+    s = summarise_accuracy(acc)
+    assert s["takes"] == 5
     assert s["rms_3d_mm_worst"] <= 0.4
     assert s["ruler_rms_pct_worst"] <= 0.3 and s["ruler_max_abs_pct_worst"] <= 1.0
     assert all(v <= 0.4 for v in s["angle_rms_deg_worst"].values())
     assert s["points_without_camera_frame"] == 0
-    assert s["offsets_right"] == 4                      # automatic sync found every offset
-    for k, a in regular.items():
+    assert s["offsets_right"] == 5                      # automatic sync found every offset
+    for k, a in acc.items():
         t = a["thesis_method"]
         assert a["rms_3d_mm"] <= t["rms_3d_mm"]          # the default is not worse than the thesis method
-        assert a["gaps"] <= t["gaps"] + 0
+        if "/occlusion/" not in k:
+            assert a["gaps"] <= t["gaps"]
+    occ = next(a for k, a in acc.items() if "/occlusion/" in k)
+    # the hidden and merged samples are gaps (the thesis method makes them up instead)
+    assert 0 < occ["gaps"] <= 20 and occ["max_3d_mm"] < 5.0
 
 
 def test_result_folder(demo):
