@@ -45,6 +45,7 @@ class SolvePage(QWizardPage):
         self.table.setHorizontalHeaderLabels(list(self.HEAD))
         self.table.horizontalHeader().setSectionResizeMode(QHeaderView.ResizeMode.Stretch)
         self.table.verticalHeader().setVisible(False)
+        self.table.verticalHeader().setDefaultSectionSize(20)
         self.table.setEditTriggers(QAbstractItemView.EditTrigger.NoEditTriggers)
         self.pose = make_label(name="solvePose")
         self.warnings = make_label(name="solveWarnings", style=WARN_STYLE)
@@ -54,6 +55,7 @@ class SolvePage(QWizardPage):
         self.proj = pg.ScatterPlotItem(pxMode=True, symbol="x", size=10, pen=pg.mkPen("#ff4040", width=2))
         self.worst = pg.ScatterPlotItem(pxMode=True, symbol="o", size=26, pen=pg.mkPen("#ffe119", width=3),
                                         brush=None)
+        self.names: list[pg.TextItem] = []
         self.vectors = pg.PlotCurveItem(pen=pg.mkPen("#ff4040", width=1.5), connect="pairs")
         for z, it in ((3, self.obs), (4, self.proj), (5, self.worst), (4, self.vectors)):
             it.setZValue(z)
@@ -77,6 +79,8 @@ class SolvePage(QWizardPage):
         grid.addWidget(self.top, 1, 1)
         grid.setColumnStretch(0, 3)
         grid.setColumnStretch(1, 2)
+        grid.setRowStretch(0, 3)
+        grid.setRowStretch(1, 2)
         lay = QVBoxLayout(self)
         lay.addLayout(ctl)
         lay.addWidget(self.reason)
@@ -154,6 +158,16 @@ class SolvePage(QWizardPage):
         seg[0::2] = cal.uv
         seg[1::2] = cal.uv + gain * (proj - cal.uv)
         self.vectors.setData(seg[:, 0], seg[:, 1])
+        for t in self.names:
+            self.view.viewbox.removeItem(t)
+        self.names = []
+        for name, q in zip(cal.point_names, cal.uv):
+            t = pg.TextItem(name, color="#ffe119" if worst is not None and name == cal.point_names[worst]
+                            else "#dddddd", anchor=(-0.3, 1.2))
+            t.setPos(float(q[0]), float(q[1]))
+            t.setZValue(6)
+            self.view.viewbox.addItem(t)
+            self.names.append(t)
         lo = ""
         if loo is not None:
             if loo.reason:
@@ -180,8 +194,17 @@ class SolvePage(QWizardPage):
         self.top.clear()
         xyz, p = cal.xyz, cal.pose
         self.top.plot(xyz[:, 0], xyz[:, 1], pen=None, symbol="o", symbolSize=7, symbolBrush="#42d4f4")
+        tol = 0.02 * max(float(np.ptp(xyz[:, 0])), float(np.ptp(xyz[:, 1])), 1e-9)
+        groups: list[tuple[np.ndarray, list[str]]] = []         # points above one another share a label
         for name, q in zip(cal.point_names, xyz):
-            t = pg.TextItem(name, color="#aaaaaa", anchor=(0, 1))
+            for g in groups:
+                if np.hypot(*(g[0] - q[:2])) <= tol:
+                    g[1].append(name)
+                    break
+            else:
+                groups.append((q[:2], [name]))
+        for q, names in groups:
+            t = pg.TextItem(", ".join(names), color="#aaaaaa", anchor=(0, 1))
             t.setPos(q[0], q[1])
             self.top.addItem(t)
         c = p.position

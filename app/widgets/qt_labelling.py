@@ -130,12 +130,14 @@ class QtLabellingOverlay(QObject):
     """Labels of camera ``camera`` drawn in ``viewbox``; gestures -> commands on ``stack``.
 
     Signals: ``guidanceChanged(str)`` - what to do next (guided first
-    labelling of the seed samples); ``message(str)`` - a refusal or a hint;
+    labelling of the seed samples); ``summaryChanged(str)`` - this frame's
+    hidden / missing / filled / operator-placed markers; ``message(str)`` - a refusal or a hint;
     ``selectionChanged(int)`` (-1 = none); ``currentMarkerChanged(int)``;
     ``cleanChanged(bool)`` - the stack's clean state (no unsaved changes).
     """
 
     guidanceChanged = Signal(str)
+    summaryChanged = Signal(str)
     message = Signal(str)
     selectionChanged = Signal(int)
     currentMarkerChanged = Signal(int)
@@ -327,15 +329,30 @@ class QtLabellingOverlay(QObject):
         nxt = L.next_to_label(self.state)
         frames = self.state.track.frames
         if nxt is None:
-            return "Seeds complete. Re-track forward (Ctrl+R) from the second sample to track the rest."
+            return "Seeds complete (re-track forward with Ctrl+R to track the rest)."
         i, m = nxt
         if self.sample != i:
             return f"Seeds: go to frame {int(frames[i])} and label marker {L.marker_label(m)}."
         return (f"Seeds, frame {int(frames[i])}: click marker {L.marker_label(m)} "
                 f"(H if it is hidden here).")
 
+    def frame_summary(self) -> str:
+        """This sample's markers that are hidden, missing, filled or placed by the operator."""
+        if self.sample is None:
+            return "this frame is not one of the tracked samples"
+        st, i = self.state, self.sample
+        status = st.track.status[i]
+        groups = (("hidden", st.hidden[i]),
+                  ("missing", (status == PointStatus.MISSING) & ~st.hidden[i]),
+                  ("filled", status == PointStatus.FILLED),
+                  ("operator", np.isin(status, [PointStatus.SEEDED, PointStatus.EDITED])))
+        parts = [f"{name} {', '.join(str(m + 1) for m in np.flatnonzero(mask))}" for name, mask in groups
+                 if mask.any()]
+        return f"frame {int(st.track.frames[i])}: " + (" · ".join(parts) if parts else "all markers tracked")
+
     def _update_guidance(self) -> None:
         self.guidanceChanged.emit(self.guidance())
+        self.summaryChanged.emit(self.frame_summary())
 
     # ------------------------------------------------------------------ drawing
     def _on_store_changed(self, camera: int) -> None:
@@ -412,6 +429,8 @@ class QtLabellingPanel(QWidget):
         self.guide = QLabel(objectName="labellingGuide", wordWrap=True)
         self.guide.setStyleSheet("font-weight: bold;")
         lay.addWidget(self.guide)
+        self.summary = QLabel(objectName="labellingSummary", wordWrap=True)
+        lay.addWidget(self.summary)
         grid = QGridLayout()
         self.marker_buttons = QButtonGroup(self)
         for m in range(overlay.state.n_markers):
@@ -470,6 +489,9 @@ class QtLabellingPanel(QWidget):
         lay.addWidget(help_)
         lay.addStretch(1)
         overlay.guidanceChanged.connect(self.guide.setText)
+        overlay.summaryChanged.connect(self.summary.setText)
+        self.summary.setText(overlay.frame_summary())
+        self.setMaximumWidth(340)
         overlay.message.connect(self.msg.setText)
         overlay.currentMarkerChanged.connect(self._check_marker)
         self._check_marker(overlay.current_marker)

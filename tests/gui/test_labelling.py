@@ -240,6 +240,7 @@ def test_keys_delete_hide_swap_and_clean_flag(view, tracked, qtbot):
     assert ov.current_marker == 2
     QTest.keyClick(view, Qt.Key.Key_H)
     assert store.labels(0).hidden[8, 2]
+    assert view.panel.summary.text() == "frame 8: hidden 3 · missing 5"
     ov.click(*P[8, 0])
     QTest.keyClick(view, Qt.Key.Key_S)
     ov.click(*P[8, 6])
