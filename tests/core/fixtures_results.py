@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from app import __version__
-from app.core.angles import CLINICAL, apply_deviation, initial_deviation, joint_angles
+from app.core.angles import apply_deviation, initial_deviation, joint_angles
 from app.core.calibration import calibrate
 from app.core.io.results import write_angles, write_points3d, write_summary
 from app.core.io.tables import write_csv
@@ -217,7 +217,3 @@ def build_study(path: Path, n_subjects: int = 2, tasks=("drinking", "fork"), n_t
              "subjects": [s.name for s in subjects], "tasks": list(tasks), "trials": entries}
     (path / "study.json").write_text(json.dumps(study, indent=1))
     return built
-
-
-def clinical_offset(column: str) -> float:
-    return CLINICAL[column][2]

@@ -17,7 +17,7 @@ from app.core import erroranalysis as ea
 from app.core import study
 from app.core.batch import StopFlag, run_batch
 from app.core.errors import ArmcapError
-from app.core.io.trial_io import read_study, read_trial
+from app.core.io.trial_io import read_study
 from app.core.report import figures as F
 from app.core.report import tables as T
 from app.core.report.report import Report, build_study_report, build_trial_report, load_study_trials
@@ -244,7 +244,7 @@ def test_angle_figure_gaps_and_fills(loaded):
     psi = lines["curve:elbow_psi"]
     ok = np.isfinite(t.angles["elbow_psi"])
     np.testing.assert_allclose(np.asarray(psi.get_ydata())[ok], t.angles["elbow_psi"][ok] - 90.0)
-    assert "pronation (+) / supination (−)" in psi.get_label()
+    assert "pronation (+) / supination (−)" in psi.get_label().replace("\n", " ")
     f = lines["filled:wrist_theta"]                      # marker 7 was gap-filled: the wrist used it
     assert f.get_marker() == F.FILLED_MARKER and f.get_linestyle() == "None"
     np.testing.assert_allclose(f.get_xdata(), t.time_s[t.filled[:, 6]])
@@ -327,7 +327,8 @@ def test_study_report_contents(loaded):
     for k in ("table_2_1_normal_rom", "table_4_1_task_ranges_raw", "table_4_2_task_ranges_corrected",
               "table_4_3_performance", "table_4_9_required_range_raw", "table_4_5_static_error",
               "table_4_6_ruler_static", "table_4_7_angle_spread", "table_4_8_ruler_dynamic",
-              "appendix_c_S01_raw", "trials_ranges_raw", "calibration_summary", "sync_offsets"):
+              "appendix_c_S01_raw", "trials_ranges_raw", "calibration_summary", "sync_offsets",
+              "sync_offsets_summary"):
         assert k in keys, k
     assert rep.figure_keys[0] == "range_chart" and len(rep.figure_keys) == 1 + 2 * 2
     raw_only = build_study_report(st, trials, angles="raw", examples=False)

@@ -19,6 +19,7 @@ the process-wide backend left alone).
 from __future__ import annotations
 
 import io
+import textwrap
 from pathlib import Path
 
 import matplotlib
@@ -162,11 +163,17 @@ def stick_figure(trial, step: int = 1, images: bool = True, size=A4_LANDSCAPE, d
 def curve_label(col: str) -> str:
     """'φ flexion (+) / extension (−)'; elbow ψ as forearm rotation ψ − 90°."""
     parts = col.split("_", 1)
-    sym = SYMBOL.get(parts[1], parts[1].replace("_", " ")) if len(parts) > 1 else col
+    rest = parts[1] if len(parts) > 1 else col
     pos, neg, off = CLINICAL.get(col, ("+", "−", 0.0))
-    if off:
-        return f"{sym} − {off:g}° forearm rotation: {pos} (+) / {neg} (−)"
-    return f"{sym} {pos} (+) / {neg} (−)"
+    if rest in SYMBOL:                                   # thesis: φ, θ, ψ
+        sym = SYMBOL[rest]
+        text = (f"{sym} − {off:g}° forearm rotation: {pos} (+) / {neg} (−)" if off
+                else f"{sym} {pos} (+) / {neg} (−)")
+    elif off:                                            # ISB forearm rotation
+        text = f"forearm rotation ({rest.replace('_', ' ')} − {off:g}°): {pos} (+) / {neg} (−)"
+    else:
+        text = f"{rest.replace('_', ' ')}: {pos} (+) / {neg} (−)"
+    return "\n".join(textwrap.wrap(text, 46))
 
 
 #: Markers (0-based) each joint's rotations depend on (segment frames, SPEC §6).

@@ -178,8 +178,11 @@ class Report:
                 flow.heading(self.title, 1)
                 if self.subtitle:
                     flow.paragraph(self.subtitle)
-                for b in self.blocks:
+                for i, b in enumerate(self.blocks):
+                    nxt = self.blocks[i + 1] if i + 1 < len(self.blocks) else None
                     if b.kind == "heading":
+                        if nxt is not None and nxt.kind == "figure":
+                            continue      # figure pages carry their own titles; no stranded heading
                         flow.heading(b.text, b.level)
                     elif b.kind == "text":
                         flow.paragraph(b.text)
@@ -580,7 +583,11 @@ def build_study_report(study, trials: dict | None = None, angles: str = "both", 
     else:
         rep.text("No calibration files in the trial folders.")
     rep.heading("Synchronisation")
-    rep.table(T.sync_table([trials[r.id] for r in study.trials if r.id in trials]))
+    all_trials = [trials[r.id] for r in study.trials if r.id in trials]
+    rep.table(T.sync_summary_table(all_trials))
+    full = T.sync_table(all_trials)
+    full.in_document = len(all_trials) <= 12
+    rep.table(full)
     if examples:
         rep.heading("Example trials")
         for task in study.tasks:

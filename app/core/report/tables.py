@@ -570,6 +570,26 @@ def calibration_table(calibrations, labels=None) -> ReportTable:
         notes=["best removal: the control point whose omission lowers the RMS most, and the RMS without it"])
 
 
+def sync_summary_table(trials) -> ReportTable:
+    """Trials grouped by identical offsets and method (the per-trial list is
+    :func:`sync_table`)."""
+    groups: dict = {}
+    for t in trials:
+        sync = t.sync or {}
+        key = (tuple(t.offsets), sync.get("method", "—"))
+        groups.setdefault(key, []).append(t.id)
+    rows, data = [], []
+    for (offs, method), ids in groups.items():
+        shown = ", ".join(ids[:4]) + (f" … ({len(ids)})" if len(ids) > 4 else "")
+        rows.append([", ".join(str(o) for o in offs), method, len(ids), shown])
+        data.append([";".join(str(o) for o in offs), method, len(ids), ";".join(ids)])
+    return ReportTable(key="sync_offsets_summary", title="Camera synchronisation offsets (trials grouped)",
+                       units="frames", columns=["offsets (frames)", "method", "trials", "which"], rows=rows,
+                       data_header=["offsets", "method", "n_trials", "trial_ids"], data_rows=data,
+                       notes=["camera k's frame = camera 1's frame + offset k; every trial's offsets: "
+                              "sync_offsets.csv"])
+
+
 def sync_table(trials) -> ReportTable:
     rows, data = [], []
     for t in trials:
