@@ -1,6 +1,7 @@
 """Whole-take throughput: decode + detect + track + reconstruct + angles of a
-two-camera 640 × 480 take, against just decoding the same two videos (the
-floor, measured in the same run).  Goal: ≥ 0.75× the decode-only throughput.
+two-camera take, against just decoding the same two videos (the floor,
+measured in the same run).  Goal at 640 × 480: ≥ 0.75× the decode-only
+throughput.  Also reported at 1280 × 1024, with frames per second.
 
 Run:  python benchmarks/bench_pipeline.py
 """
@@ -11,21 +12,64 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
+from app.core.calibration import calibrate
 from app.core.demo_study import _detect_settings, calibrate_demo_cameras
+from app.core.io.tables import write_csv
 from app.core.pipeline import process_trial
 from app.core.runner import build_spec
-from app.core.synthetic.demo import generate_demo
-from app.core.video import open_video
+from app.core.synthetic.arm import markers_from_angles
+from app.core.synthetic.demo import REFERENCE_XYZ, control_points, demo_cameras, generate_demo
+from app.core.synthetic.motions import make_subjects, task_motion
+from app.core.synthetic.render import Renderer
+from app.core.video import open_video, write_video
 
 
-def decode_only(videos, frames_per_cam) -> float:
+def decode_only(videos) -> tuple[float, int]:
     t0 = time.perf_counter()
-    for v, n in zip(videos, frames_per_cam):
+    n = 0
+    for v in videos:
         s = open_video(v)
-        for i in range(n):
+        for i in range(len(s)):
             s.frame(i)
+            n += 1
         s.close()
-    return time.perf_counter() - t0
+    return time.perf_counter() - t0, n
+
+
+def measure(spec, videos, label):
+    dec, n = min(decode_only(videos) for _ in range(3))
+    best = None
+    for _ in range(3):
+        t0 = time.perf_counter()
+        res = process_trial(spec)
+        t = time.perf_counter() - t0
+        best = t if best is None else min(best, t)
+    frames = 2 * len(res.frames)
+    print(f"{label}: {len(res.frames)} samples × 2 cameras; decode-only {n / dec:7.1f} frames/s; full processing "
+          f"{frames / best:7.1f} frames/s ({len(res.frames) / best:6.1f} samples/s); ratio "
+          f"{(frames / best) / (n / dec):.2f} (goal ≥ 0.75)")
+
+
+def big_take(folder: Path, width=1280, height=1024):
+    """A drinking take rendered at width × height with exact calibrations and seeds."""
+    cams = demo_cameras(width, height)
+    names, xyz = control_points()
+    cals = [calibrate(names, xyz, c.project(xyz), image_size=(width, height)) for c in cams]
+    subj = make_subjects(1)[0]
+    P = markers_from_angles(subj, task_motion("drinking", subj))
+    rows, vids = [], []
+    for c, cam in enumerate(cams):
+        r = Renderer(cam, reference_xyz=REFERENCE_XYZ[c])
+        rng = np.random.default_rng(c)
+        frames = [r.render(p, rng=rng) for p in P]
+        vids.append(folder / f"big{c + 1}.avi")
+        write_video(vids[-1], frames, 30.0, codec="mjpeg", options={"qmin": "1", "qmax": "3"})
+        uv = cam.project(P[:2])
+        rows += [[c + 1, f, m + 1, uv[f, m, 0], uv[f, m, 1]] for f in range(2) for m in range(7)]
+    write_csv(folder / "big_seeds.csv", ["camera", "frame", "marker", "u_px", "v_px"], rows, digits=4)
+    return cals, vids, folder / "big_seeds.csv"
 
 
 def main():
@@ -39,18 +83,10 @@ def main():
             vids = [raw / v for v in take["videos"]]
             spec = build_spec(cals, vids, str(raw / take["seeds"]), offset=str(take["offset"]),
                               detect_settings=_detect_settings(man))
-            n = len(open_video(vids[0]))
-            dec = min(decode_only(vids, [n, n]) for _ in range(3))
-            best = None
-            for _ in range(3):
-                t0 = time.perf_counter()
-                res = process_trial(spec)
-                t = time.perf_counter() - t0
-                best = t if best is None else min(best, t)
-            S = len(res.frames)
-            print(f"{take['id']}: {S} samples × 2 cameras; decode-only {2 * n / dec:7.1f} frames/s, "
-                  f"full processing {2 * S / best:7.1f} frames/s; ratio {(2 * S / best) / (2 * n / dec):.2f} "
-                  f"(goal ≥ 0.75)")
+            measure(spec, vids, f"{take['id']} 640×480")
+        bcals, bvids, bseeds = big_take(root)
+        spec = build_spec(bcals, bvids, str(bseeds), offset="0")
+        measure(spec, bvids, "drinking 1280×1024")
 
 
 if __name__ == "__main__":

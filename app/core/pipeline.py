@@ -119,10 +119,13 @@ def read_seeds(path, n_cameras: int, n_markers: int = N_MARKERS):
 
 
 def _snap_seeds(cam_no: int, frames, seeds, images, settings: DetectSettings):
-    """Move each seed onto the nearest detected blob; name any seed with none near."""
+    """Move each seed onto the nearest detected blob; name any seed with none near.
+    Returns (seeds (2, M, 2), the largest seeded blob's radius in px)."""
     out = seeds.copy()
+    radius = 0.0
     for i in range(2):
-        uv = detect(images[i], settings).as_uv()
+        found = detect(images[i], settings)
+        uv = found.as_uv()
         for m in range(seeds.shape[1]):
             d = np.hypot(*(uv - seeds[i, m]).T) if len(uv) else np.array([np.inf])
             j = int(np.argmin(d))
@@ -131,7 +134,8 @@ def _snap_seeds(cam_no: int, frames, seeds, images, settings: DetectSettings):
                                   f"detected marker (nearest blob {d[j]:.1f} px away; threshold "
                                   f"{settings.threshold}); check the label or the detection settings")
             out[i, m] = uv[j]
-    return out
+            radius = max(radius, float(np.sqrt(found.area[j] / np.pi)))
+    return out, radius
 
 
 # --------------------------------------------------------------------------- the run
@@ -247,11 +251,12 @@ def _run(spec, sources, progress, should_stop, on_sample) -> TrialResult:
     S = len(frames)
     M = spec.cameras[0].seeds.shape[1]
     ts = spec.track
-    results = []
+    results, radii = [], []
     dets = [[np.zeros((0, 2))] * S for _ in range(C)]
     for c, cam in enumerate(spec.cameras):
         imgs = [sources[c].frame(f) for f in cam.seed_frames]
-        seeds = _snap_seeds(c + 1, cam.seed_frames, cam.seeds, imgs, cam.detect)
+        seeds, radius = _snap_seeds(c + 1, cam.seed_frames, cam.seeds, imgs, cam.detect)
+        radii.append(radius)
         res = trk.TrackResult(np.full((S, M, 2), np.nan), np.zeros((S, M), np.int8), np.zeros((S, M)),
                               np.full((S, M, 2), np.nan), np.full((S, M), -1, np.int64),
                               (frames + spec.offsets[c]).astype(np.int64), ts)
@@ -262,6 +267,8 @@ def _run(spec, sources, progress, should_stop, on_sample) -> TrialResult:
             dets[c][i] = detect(imgs[i], cam.detect).as_uv()
         results.append(res)
     trackers = [trk.Tracker(r.uv[:2], r.status[:2], r.frames[:2], ts) for r in results]
+    for t, r in zip(trackers, radii):
+        t.marker_radius_px = r            # windows must hold a whole marker beyond the gate
     xyz = np.full((S, M, 3), np.nan)
     stopped = False
     done = 0
@@ -348,7 +355,8 @@ def _track_step(img, dsettings, res, tracker: trk.Tracker, j) -> np.ndarray:
     uv = None
     if dsettings.method == "modern" and ok.all():
         # windows as big as the widest current gate plus a marker's radius
-        window = max(dsettings.window, int(2 * (float(tracker.gate().max()) + 8)))
+        r = getattr(tracker, "marker_radius_px", 8.0)
+        window = max(dsettings.window, int(2 * (float(tracker.gate().max()) + 1.5 * r + 2)))
         uv = detect_windows_fast(img, dsettings, pred, window)
         if uv is None:
             ds = dsettings if window == dsettings.window else replace(dsettings, window=window)
