@@ -297,7 +297,8 @@ class _PdfFlow:
         lh = size * 1.55 / 72
         hl = max(len(h) for h in head) if head else 1
         title_h = 9 * self.LINE / 72
-        whole = title_h + (hl + len(cells)) * lh + 0.15
+        n_notes = len(t.notes) + bool(t.flags) + bool(t.convention)
+        whole = title_h + (hl + len(cells)) * lh + n_notes * 6.5 * self.LINE / 72 + 0.15
         if whole <= PAGE[1] - 2 * MARGIN - 0.3:
             self._room(whole)             # a table that fits on one page is never split
         else:
