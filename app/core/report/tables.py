@@ -72,8 +72,11 @@ def _f(x, digits: int = 1) -> str:
     if x is None or (isinstance(x, float) and not math.isfinite(x)):
         return "—"
     if isinstance(x, (int, np.integer)):
-        return str(int(x))
-    return f"{float(x):.{digits}f}".replace("-", "−")
+        return str(int(x)).replace("-", "−")
+    s = f"{float(x):.{digits}f}"
+    if float(s) == 0.0:
+        s = s.lstrip("-")                # no "−0.0"
+    return s.replace("-", "−")
 
 
 def _msd(m, sd, digits: int = 1) -> str:
