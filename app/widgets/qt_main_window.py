@@ -25,6 +25,7 @@ from PySide6.QtWidgets import (QApplication, QDockWidget, QFileDialog, QHBoxLayo
 
 from app.core.angles import COLUMNS
 from app.workbench.frame_loader import FrameLoader
+from app.workbench.logs import setup_logging
 from app.workbench.overlays import overlay_for
 from app.workbench.project import Project, ProjectError, open_project
 from app.workbench.state import WorkbenchState
@@ -82,6 +83,7 @@ class MainWindow(QMainWindow):
 
     def __init__(self, settings: QSettings | None = None, parent=None):
         super().__init__(parent)
+        self.log_file = setup_logging()
         self.settings = settings if settings is not None else default_settings()
         self.state = WorkbenchState(self)
         self.loaders: list[FrameLoader] = []
@@ -415,8 +417,9 @@ class MainWindow(QMainWindow):
             self.loaders.append(ld)
         for v, ld in zip(self.views, self.loaders + [None] * len(self.views)):
             v.set_loader(ld)
-        if trial.frames_recorded:
-            self.state.mark_dirty()
+        mp = trial.project.manifest_path
+        if trial.frames_recorded and mp is not None and mp.exists():
+            self.state.mark_dirty()             # the saved project learnt a frame count
         self.state.set_trial(trial, self._pending_frame)
         self._pending_frame = None
         self.browser.update_trial(trial.id)
@@ -618,6 +621,7 @@ class MainWindow(QMainWindow):
         self.loaders = []
         if self.state.trial is not None:
             self.state.trial.close()
+        self.state.undo.blockSignals(True)      # no undo signals to views being destroyed with the window
 
     def grab_png(self, path) -> Path:
         """Render the window to a PNG (``QWidget.grab``)."""

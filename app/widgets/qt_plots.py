@@ -170,6 +170,8 @@ class StickViews(QWidget):
         if i is None:
             return
         s = res.stick(i)                                       # (4, 3)
+        if not np.isfinite(s).any():
+            s = np.zeros((0, 3))                               # no 3-D point in this sample: draw nothing
         for (title, a, b, *_), cur in zip(PLANES, self.current):
             cur.setData(s[:, a], s[:, b], connect="finite")
         if self.gl is None:

@@ -33,7 +33,7 @@ class WorkbenchState(QObject):
         self._marker = 0
         self._extra_dirty = False
         self.undo = QUndoStack(self)
-        self.undo.cleanChanged.connect(lambda _clean: self.modifiedChanged.emit(self.modified))
+        self.undo.cleanChanged.connect(self._clean_changed)
 
     # -- project ----------------------------------------------------------------
     @property
@@ -47,6 +47,9 @@ class WorkbenchState(QObject):
         self._extra_dirty = dirty
         self.projectChanged.emit(project)
         self.modifiedChanged.emit(self.modified)
+
+    def _clean_changed(self, clean: bool) -> None:
+        self.modifiedChanged.emit(self._extra_dirty or not clean)   # (the stack may be mid-destruction)
 
     @property
     def modified(self) -> bool:

@@ -1,0 +1,115 @@
+"""The common timeline and the project manifest — no Qt needed."""
+from __future__ import annotations
+
+import json
+import shutil
+
+import pytest
+
+from app.core.timeline import Timeline, time_code
+from app.workbench.project import (MANIFEST, NewerSchemaError, Project, ProjectError, open_project)
+
+
+# --------------------------------------------------------------------------- timeline
+def test_timeline_maps_through_offsets_with_explicit_outside():
+    tl = Timeline([117, 115], [0, 3], fps=30.0, every=5)
+    assert (tl.first, tl.last, len(tl)) == (-3, 116, 120)
+    assert tl.own_frame(0, 10) == 10 and tl.own_frame(1, 10) == 13
+    assert tl.own_frame(0, -1) is None and tl.own_frame(1, -1) == 2       # camera 2 started 3 frames earlier
+    assert tl.own_frame(1, 112) is None and tl.own_frame(0, 112) == 112   # and stopped earlier
+    at = tl.at(-2)
+    assert not at[0].inside and at[0].time_s is None and at[1].frame == 1
+    assert tl.common_frame(1, 13) == 10
+    assert tl.clamp(-50) == -3 and tl.clamp(500) == 116
+    assert tl.paired(0) and not tl.paired(-1)
+
+
+def test_time_code():
+    assert time_code(None) == "—"
+    assert time_code(2.0) == "00:02.000"
+    assert time_code(75.5) == "01:15.500"
+    assert time_code(-0.1) == "-00:00.100"
+
+
+# --------------------------------------------------------------------------- project
+def test_study_becomes_a_project_and_round_trips(study):
+    p = open_project(study)
+    t = p.trial("S01/drinking/1")
+    assert [v.path for v in t.videos] == ["raw/S01/drinking/1/camera1.avi", "raw/S01/drinking/1/camera2.avi"]
+    assert t.offsets == [0, 3] and t.seeds == "raw/S01/drinking/1/seeds.csv"
+    assert t.state.calibrated and t.state.synced and t.state.tracked and t.state.reconstructed
+    assert all(v.size for v in t.videos)
+    t.marks["start"] = 30
+    path = p.save()
+    assert path == study / MANIFEST
+    q = Project.load(study)
+    assert q.to_dict() == p.to_dict()
+    assert open_project(study).to_dict() == p.to_dict()     # the manifest wins over study.json now
+
+
+def test_save_keeps_rotating_backups_and_is_atomic(study):
+    p = open_project(study)
+    for k in range(5):
+        p.name = f"v{k}"
+        p.save()
+    names = sorted(x.name for x in study.iterdir() if x.name.startswith(MANIFEST))
+    assert names == [MANIFEST, MANIFEST + ".bak1", MANIFEST + ".bak2", MANIFEST + ".bak3"]
+    assert json.loads((study / (MANIFEST + ".bak1")).read_text())["name"] == "v3"
+    assert not [x for x in study.iterdir() if x.name.endswith(".tmp")]
+
+
+def test_newer_schema_is_refused_and_never_overwritten(study):
+    p = open_project(study)
+    p.save()
+    d = json.loads((study / MANIFEST).read_text())
+    d["schema_version"] = 99
+    text = json.dumps(d)
+    (study / MANIFEST).write_text(text)
+    with pytest.raises(NewerSchemaError, match="newer armcap"):
+        Project.load(study)
+    with pytest.raises(NewerSchemaError, match="not overwritten"):
+        p.save()                                             # an older project object saving over it
+    assert (study / MANIFEST).read_text() == text
+
+
+def test_truncated_manifest_says_so(study):
+    p = open_project(study)
+    p.save()
+    p.save()
+    full = (study / MANIFEST).read_text()
+    (study / MANIFEST).write_text(full[: len(full) // 2])
+    with pytest.raises(ProjectError) as e:
+        Project.load(study)
+    msg = str(e.value)
+    assert "damaged" in msg and "truncated" in msg and "line" in msg and "bak1" in msg
+
+
+def test_moved_videos_are_relinked_once_and_sizes_checked(study, tmp_path):
+    p = open_project(study)
+    p.save()
+    moved = tmp_path / "elsewhere"
+    shutil.move(str(study / "raw"), str(moved))
+    asked = []
+
+    def relink(tid, cam, expected):
+        asked.append((tid, cam, expected.name))
+        return moved / "S01" / "drinking" / "1" / expected.name
+
+    q = Project.load(study)
+    problems, changed = q.check_videos(relink)
+    assert changed and not problems
+    assert asked == [("S01/drinking/1", 0, "camera1.avi")]     # camera 2 found through the same move
+    assert q.trials[0].videos[1].resolve(q.root) == moved / "S01" / "drinking" / "1" / "camera2.avi"
+    # a changed file is reported, not silently accepted
+    vid = moved / "S01" / "drinking" / "1" / "camera2.avi"
+    vid.write_bytes(vid.read_bytes() + b"\0")
+    problems, _ = q.check_videos()
+    assert [pr.reason for pr in problems] == ["size"]
+
+
+def test_save_as_rebases_relative_paths(study, tmp_path):
+    p = open_project(study)
+    p.save(tmp_path / "copy")
+    q = Project.load(tmp_path / "copy")
+    assert q.trials[0].videos[0].resolve(q.root).resolve() == (study / "raw/S01/drinking/1/camera1.avi").resolve()
+    assert q.path(q.trials[0].results).resolve() == (study / "results/S01/drinking/1").resolve()

@@ -1,0 +1,306 @@
+"""The workbench window, offscreen: frames on one timeline, scrubbing, processing, projects."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from PySide6.QtCore import QElapsedTimer, QPoint, Qt, QTimer
+
+from app.workbench.project import MANIFEST
+from tests.gui.conftest import open_and_wait
+
+pytestmark = pytest.mark.gui
+OFFSET = 3                        # camera 2 frame = camera 1 frame + 3 (the fixture's)
+
+
+def shown(win):
+    return [v.shown for v in win.views]
+
+
+def test_open_trial_shows_both_cameras_through_the_offset(qtbot, window, study_src):
+    win = open_and_wait(qtbot, window, study_src, frame=40)
+    tl = win.state.timeline
+    assert (tl.first, tl.last, tl.offsets) == (-OFFSET, 116, [0, OFFSET])
+    assert shown(win) == [40, 40 + OFFSET]
+    assert "frame 40 " in win.views[0].header.text() and "frame 43 " in win.views[1].header.text()
+    assert win.sticks.gl is None                       # offscreen: the 2-D fallback of the 3-D view
+    assert "S01/drinking/1" in win.windowTitle()
+    # the frame on screen is the frame asked for: the fixture draws marker 3 where the tracks say
+    img = win.views[1].image.image
+    uv = win.state.results.tracks[1].at(43)[0]
+    u, v = np.round(uv[2]).astype(int)
+    assert img[v, u] > 150 and img.mean() < 80
+
+
+def test_keys_step_frames_on_both_views(qtbot, window, study_src):
+    win = open_and_wait(qtbot, window, study_src, frame=10)
+    win.activateWindow()
+    win.views[0].setFocus()
+
+    def key(k, mod=Qt.KeyboardModifier.NoModifier, expect=None):
+        qtbot.keyClick(win, k, mod)
+        qtbot.waitUntil(win.frames_ready, timeout=5000)
+        if expect is not None:
+            assert win.state.frame == expect
+            own = [expect if 0 <= expect < 117 else None, expect + OFFSET if 0 <= expect + OFFSET < 115 else None]
+            assert [v.wanted for v in win.views] == own
+            assert [v.shown for v in win.views if v.wanted is not None] == [o for o in own if o is not None]
+
+    key(Qt.Key.Key_Right, expect=11)
+    key(Qt.Key.Key_F, expect=12)                                   # DLTdv alias
+    key(Qt.Key.Key_Left, expect=11)
+    key(Qt.Key.Key_B, expect=10)
+    win.state.trial.timeline.every = 5                             # a sampling step of 5
+    key(Qt.Key.Key_Right, Qt.KeyboardModifier.ShiftModifier, expect=15)
+    key(Qt.Key.Key_Left, Qt.KeyboardModifier.ShiftModifier, expect=10)
+    key(Qt.Key.Key_Home, expect=-OFFSET)                           # camera 1 has not started yet
+    assert win.views[0].wanted is None and "no frame here" in win.views[0].header.text()
+    assert "no frame here" in win.scrubber.cam_labels[0].text()
+    assert win.views[1].shown == 0
+    key(Qt.Key.Key_End, expect=116)                                # camera 2 has stopped
+    assert win.views[1].wanted is None and "no frame here" in win.views[1].header.text()
+    assert win.views[0].shown == 116
+    key(Qt.Key.Key_BracketLeft)
+    assert win.state.marks()["start"] == 116 and win.isWindowModified()
+    win.state.undo.undo()
+    assert win.state.marks()["start"] == 27 and not win.isWindowModified()
+    key(Qt.Key.Key_Space)                                          # play from the end starts again at the first
+    assert win.scrubber.playing
+    key(Qt.Key.Key_Space)
+    assert not win.scrubber.playing
+
+
+def test_playback_advances_and_pauses(qtbot, window, study_src):
+    win = open_and_wait(qtbot, window, study_src, frame=0)
+    win.scrubber.speed.setCurrentIndex(3)                          # 2x
+    win.scrubber.play()
+    qtbot.waitUntil(lambda: win.state.frame >= 10, timeout=5000)
+    win.scrubber.pause()
+    f = win.state.frame
+    qtbot.wait(100)
+    assert win.state.frame == f and not win.scrubber.playing
+
+
+def test_fast_scrubbing_ends_on_the_last_request(qtbot, window, study_src):
+    win = open_and_wait(qtbot, window, study_src, frame=0)
+    sl = win.scrubber.slider
+    rng = np.random.default_rng(3)
+    targets = [int(x) for x in rng.integers(-3, 117, 200)]
+    for k, t in enumerate(targets):
+        sl.setValue(t)
+        if k % 20 == 0:
+            qtbot.wait(1)                                          # now and then the event loop runs
+    last = 77
+    sl.setValue(last)
+    qtbot.waitUntil(lambda: win.state.frame == last and win.frames_ready(), timeout=5000)
+    assert shown(win) == [last, last + OFFSET]
+    qtbot.wait(100)                                                # late stale frames must not replace it
+    assert shown(win) == [last, last + OFFSET]
+    ld = win.loaders[0]
+    assert ld.decoded < len(targets)                               # stale requests were dropped, not decoded
+    assert f"frame {last} " in win.views[0].header.text()
+
+
+def test_cached_step_is_immediate(qtbot, window, study_src):
+    win = open_and_wait(qtbot, window, study_src, frame=20)
+    qtbot.waitUntil(lambda: all(ld.cached(21 + c * OFFSET) for c, ld in enumerate(win.loaders)), timeout=5000)
+    win.scrubber.step(1)                                           # served from the cache, no event loop needed
+    assert win.frames_ready() and shown(win) == [21, 21 + OFFSET]
+
+
+def test_plots_follow_the_cursor_and_clicks_seek(qtbot, window, study_src):
+    win = open_and_wait(qtbot, window, study_src, frame=30)
+    res = win.state.results
+    g = win.angles
+    assert set(g.curve_lengths().values()) == {res.n_samples}
+    assert len(g.curves) == 8
+    x30 = g.cursors["elbow"].value()
+    win.state.set_frame(60)
+    assert g.cursors["elbow"].value() == pytest.approx(x30 + 30 / res.fps)
+    cur = win.sticks.current[0]
+    i = res.nearest_sample(60)
+    assert np.allclose(cur.xData, res.stick(i)[:, 0], equal_nan=True)
+    # a click in the elbow graph seeks to the frame under the mouse
+    pw = g.plots["elbow"]
+    vb = pw.plotItem.vb
+    target_t = 1.0
+    scene_pt = vb.mapViewToScene(pg_point(target_t, float(np.nanmean(res.angles[:, 3]))))
+    pos = pw.mapFromScene(scene_pt)
+    qtbot.mouseClick(pw.viewport(), Qt.MouseButton.LeftButton, pos=QPoint(int(pos.x()), int(pos.y())))
+    qtbot.waitUntil(lambda: win.state.frame != 60, timeout=3000)
+    assert abs((win.state.frame - res.frames[0]) / res.fps - target_t) < 0.1
+
+
+def pg_point(x, y):
+    from PySide6.QtCore import QPointF
+    return QPointF(x, y)
+
+
+def test_processing_runs_live_and_cancels_within_a_frame(qtbot, window, study):
+    from app.core.pipeline import process_trial
+    win = open_and_wait(qtbot, window, study, frame=20)
+    delay = 0.03
+
+    def slow_process(spec, progress=None, should_stop=None, on_sample=None):
+        def sample(*a):
+            on_sample(*a)
+            time.sleep(delay)                                     # a slower machine
+        return process_trial(spec, progress=progress, should_stop=should_stop, on_sample=sample)
+
+    gaps, t = [], QElapsedTimer()
+    t.start()
+    tick = QTimer()
+    tick.setInterval(5)
+    tick.timeout.connect(lambda: (gaps.append(t.restart())))
+    tick.start()
+    lengths = []
+    win.state.resultsChanged.connect(lambda: lengths.append(win.state.results.n_samples))
+    w = win._start_processing([win.state.trial.entry], process=slow_process)
+    assert w is not None and win.progress.isVisible() and win.cancel_button.isVisible()
+    qtbot.waitUntil(lambda: len(lengths) >= 3 and lengths[-1] >= 10, timeout=20000)
+    assert lengths == sorted(lengths) and lengths[-1] > lengths[1]    # curves grow as samples arrive
+    assert win.angles.curve_lengths()["elbow_phi"] == lengths[-1]
+    done_at_cancel = win.progress.value()
+    with qtbot.waitSignal(win.processingFinished, timeout=5000) as sig:
+        t_cancel = time.perf_counter()
+        win.cancel_button.click()
+    assert sig.args == [True]
+    assert w.stopped_at is not None and w.stopped_at - t_cancel < 0.5     # the engine returned at once
+    res = win.state.results
+    assert res.n_samples <= done_at_cancel + 2                         # stopped within a frame
+    assert not win.progress.isVisible() and not win.cancel_button.isVisible()
+    tick.stop()
+    assert max(gaps) < 400, f"event loop stalled {max(gaps)} ms"       # the window stayed responsive
+    assert win.state.trial.entry.state.reconstructed                    # cancelled run wrote nothing new
+
+
+def test_processing_to_the_end_writes_results(qtbot, window, study):
+    win = open_and_wait(qtbot, window, study, frame=20)
+    folder = study / "results" / "S01" / "drinking" / "1"
+    before = (folder / "trial.json").stat().st_mtime_ns
+    with qtbot.waitSignal(win.processingFinished, timeout=60000) as sig:
+        win.process_current()
+    assert sig.args == [False]
+    assert (folder / "trial.json").stat().st_mtime_ns != before
+    meta = json.loads((folder / "trial.json").read_text())
+    assert win.state.results.n_samples == len(meta["frames"]) == 117 - 18 and not win.errors
+    assert meta["videos"] == ["raw/S01/drinking/1/camera1.avi", "raw/S01/drinking/1/camera2.avi"]
+    assert win.state.trial.entry.state.reconstructed
+
+
+def test_worker_errors_are_shown_and_logged(qtbot, window, study, _log_dir):
+    win = open_and_wait(qtbot, window, study, frame=20)
+    seen = []
+    win.report_error = lambda title, msg, details="": seen.append((title, msg, details))
+
+    def broken(spec, **kw):
+        raise RuntimeError("decoder exploded at frame 12")
+
+    with qtbot.waitSignal(win.processingFinished, timeout=5000):
+        win._start_processing([win.state.trial.entry], process=broken)
+    assert seen and "decoder exploded" in seen[0][1] and "Traceback" in seen[0][2]
+    assert "decoder exploded" in win.statusBar().currentMessage()
+    log = (_log_dir / "armcap.log").read_text()
+    assert "processing S01/drinking/1 failed" in log and "decoder exploded" in log and "Traceback" in log
+
+
+def test_save_and_reopen_gives_the_same_state(qtbot, window, study, settings, tmp_path):
+    from app.widgets.qt_main_window import MainWindow
+    win = open_and_wait(qtbot, window, study, frame=50)
+    win.state.set_mark("start", 33)
+    win.state.set_mark("end", 99)
+    assert win.isWindowModified() and "[*]" in win.windowTitle()
+    assert win.save_as(tmp_path / "proj")
+    assert not win.isWindowModified()
+    before = win.state.project.to_dict()
+    assert str((tmp_path / "proj").absolute()) == win.recent()[0]
+    win2 = MainWindow(settings)
+    qtbot.addWidget(win2)
+    win2.show()
+    try:
+        open_and_wait(qtbot, win2, tmp_path / "proj", frame=50)
+        assert win2.state.project.to_dict() == before
+        assert win2.state.marks() == {"start": 33, "end": 99}
+        assert shown(win2) == [50, 53] and not win2.isWindowModified()
+        assert win2.recent()[0] == str((tmp_path / "proj").absolute())
+    finally:
+        win2.shutdown()
+
+
+def test_unsaved_changes_are_asked_about_on_close(qtbot, window, study_src):
+    win = open_and_wait(qtbot, window, study_src, frame=50)
+    win.state.set_mark("end", 80)
+    asked = []
+    win.ask_save = lambda: (asked.append(1), "cancel")[1]
+    win.close()
+    assert asked and win.isVisible()                                 # cancel keeps the window
+    win.ask_save = lambda: "discard"
+    win.close()
+    assert not win.isVisible()
+
+
+def test_newer_or_truncated_manifest_is_refused_with_a_clear_message(qtbot, window, study):
+    from app.workbench.project import open_project
+    open_project(study).save()
+    path = study / MANIFEST
+    d = json.loads(path.read_text())
+    d["schema_version"] = 7
+    path.write_text(json.dumps(d))
+    text = path.read_text()
+    assert not window.open_path(study)
+    assert "newer armcap" in window.errors[-1][1] and path.read_text() == text
+    assert window.state.project is None
+    path.write_text(text[: len(text) // 3])
+    assert not window.open_path(study)
+    assert "damaged" in window.errors[-1][1] and "truncated" in window.errors[-1][1]
+
+
+def test_shortcuts_are_remappable_and_remembered(qtbot, window, study_src, settings):
+    from app.widgets.qt_main_window import MainWindow
+    win = open_and_wait(qtbot, window, study_src, frame=10)
+    win.apply_shortcut("step_fwd", "N; Right")
+    qtbot.keyClick(win, Qt.Key.Key_N)
+    assert win.state.frame == 11
+    win2 = MainWindow(settings)
+    qtbot.addWidget(win2)
+    try:
+        texts = [s.toString() for s in win2.actions_by_id["step_fwd"].shortcuts()]
+        assert texts == ["N", "Right"]
+    finally:
+        win2.shutdown()
+
+
+def test_overlays_toggle(qtbot, window, study_src):
+    win = open_and_wait(qtbot, window, study_src, frame=40)
+    v = win.views[0]
+    assert v.stick_item.isVisible() and v.labels[3].isVisible() and "px" in v.labels[3].toPlainText()
+    assert len(v.reproj_item.data) == 7
+    win.overlay_actions["stick"].setChecked(False)
+    win.overlay_actions["reprojection"].setChecked(False)
+    assert not v.stick_item.isVisible() and len(v.reproj_item.data) == 0
+    assert "px" not in v.labels[3].toPlainText()
+    win.overlay_actions["blobs"].setChecked(True)
+    win.state.set_frame(41)
+    qtbot.waitUntil(lambda: v.shown == 41 and v._blobs is not None, timeout=5000)
+    assert len(v.blob_item.data) == 7                               # the fixture's seven discs
+    win.overlay_actions["predicted"].setChecked(True)
+    assert len(v.pred_item.data) == 7
+
+
+def test_gui_screenshot_command(study_src, tmp_path):
+    out = tmp_path / "shot.png"
+    env = {**__import__("os").environ, "QT_QPA_PLATFORM": "offscreen", "ARMCAP_LOG_DIR": str(tmp_path)}
+    r = subprocess.run([sys.executable, "-m", "app", "gui", str(study_src), "--frame", "45", "--size", "1200x800",
+                        "--screenshot", str(out)], capture_output=True, text=True, env=env, timeout=120)
+    assert r.returncode == 0, r.stderr
+    from PySide6.QtGui import QImage
+    img = QImage(str(out))
+    assert (img.width(), img.height()) == (1200, 800)
+    assert "S01/drinking/1, frame 45" in r.stdout
+    # not a blank window: the dark video area and the white plot areas are both there
+    greys = {img.pixelColor(x, y).lightness() for x in range(0, 1200, 40) for y in range(0, 800, 40)}
+    assert min(greys) < 60 and max(greys) > 200
