@@ -23,6 +23,8 @@ def register(sub) -> None:
     p.add_argument("--tracker", choices=["assign", "thesis"], default="assign")
     p.add_argument("--m-ratio", type=float, default=1.0 / 3.0)
     p.add_argument("--ruler-mm", type=float, default=None, help="known 5-6 distance, mm")
+    p.add_argument("--task-start", type=int, default=None, help="camera-1 frame where the task starts")
+    p.add_argument("--task-end", type=int, default=None, help="camera-1 frame where the task ends")
     p.add_argument("--standard", nargs="*", default=None, help="standard-position videos, one per camera")
     p.add_argument("--standard-seeds", default=None)
     p.add_argument("--standard-offset", default=None, help="offset for the standard take (default: as --offset)")
@@ -53,7 +55,8 @@ def run(args) -> int:
 
     res = run_take(args.calibration, args.video, args.seeds, offset=args.offset, every=args.every,
                    threshold=args.threshold, detector=args.detector, tracker=args.tracker, m_ratio=args.m_ratio,
-                   ruler_mm=args.ruler_mm, standard_offset=offset_std, progress=progress)
+                   ruler_mm=args.ruler_mm, standard_offset=offset_std, progress=progress,
+                   task_start=args.task_start, task_end=args.task_end)
     out = write_trial(res, args.out)
     n = len(res.frames)
     ok = np.isfinite(res.rec.xyz[..., 0])

@@ -123,17 +123,15 @@ def process_demo(raw_root, out_dir=None, progress=None, should_stop=None, compar
                           detect_settings=_detect_settings(man),
                           m_ratio=take["m_ratio"], ruler_mm=take["ruler_mm"], standard_offset=std,
                           subject=take["subject"], task=take["task"], trial=str(take["trial"]),
-                          end_frame=take.get("end_frame"))
+                          end_frame=take.get("end_frame"), task_start=take["events"].get("start"),
+                          task_end=take["events"].get("end"))
         res = process_trial(spec, should_stop=should_stop)
         if res.stopped:
             break
         if take["task"] == "standard":
             offsets_by_subject[take["subject"]] = initial_deviation(res.angles)
         path = Path("results") / take["path"]
-        write_trial(res, out / path, extra={
-            "start_frame": take["events"].get("start", take.get("start_frame")),
-            "end_frame": take["events"].get("end", take.get("end_frame")),
-            "source_take": take["id"]})
+        write_trial(res, out / path, extra={"source_take": take["id"]})
         acc = take_accuracy(res, raw / take["truth"])
         acc["offset_found"] = int(spec.offsets[1])
         acc["offset_true"] = int(take["offset"])

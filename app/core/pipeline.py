@@ -59,6 +59,8 @@ class TrialSpec:
     ruler_mm: float | None = None
     convention: str = "thesis"
     end_frame: int | None = None       # last camera-1 frame to process
+    task_start: int | None = None      # camera-1 frame where the task starts (performance time, tables)
+    task_end: int | None = None        # ... and ends
     standard_offset_deg: np.ndarray | None = None
     subject: str = ""
     task: str = ""
@@ -562,16 +564,21 @@ def write_trial(result: TrialResult, out_dir, extra: dict | None = None) -> Path
     write_angles(out / "angles.csv", result.frames, result.time_s, result.angles, [src])
     if result.corrected is not None:
         write_angles(out / "angles_corrected.csv", result.frames, result.time_s, result.corrected, [src])
-    write_summary(out / "summary.csv", trial_ranges(result.angles), result.angles.description, [src],
-                  corrected=trial_ranges(result.corrected) if result.corrected is not None else None)
+    s0, s1 = task_window(result)
+    window = [f"ranges over camera-1 frames {int(result.frames[s0])}..{int(result.frames[s1])} (the task)"] \
+        if len(result.frames) else []
+    write_summary(out / "summary.csv", trial_ranges(result.angles, s0, s1), result.angles.description,
+                  [src, *window],
+                  corrected=trial_ranges(result.corrected, s0, s1) if result.corrected is not None else None)
     sync = {"offsets": list(map(int, spec.offsets)), **(spec.sync or {"method": "manual"}),
             "unpaired": result.unpaired}
     atomic_write_text(out / "sync.json", json.dumps(sync, indent=1, default=_json_default) + "\n")
     meta = {
         "schema_version": 1, "kind": "armcap.trial", "subject": spec.subject, "task": spec.task,
         "trial": spec.trial, "fps": result.fps, "every": spec.every, "frames": result.frames.tolist(),
-        "start_frame": int(result.frames[0]) if len(result.frames) else None,
-        "end_frame": int(result.frames[-1]) if len(result.frames) else None,
+        "start_frame": int(result.frames[task_window(result)[0]]) if len(result.frames) else None,
+        "end_frame": int(result.frames[task_window(result)[1]]) if len(result.frames) else None,
+        "first_sample_frame": int(result.frames[0]) if len(result.frames) else None,
         "m_ratio": spec.m_ratio, "ruler_mm": spec.ruler_mm, "units": "mm", "convention": spec.convention,
         "videos": [str(c.video) for c in spec.cameras],
         "calibrations": [f"calibration{c + 1}.json" for c in range(len(spec.cameras))],
@@ -588,6 +595,18 @@ def write_trial(result: TrialResult, out_dir, extra: dict | None = None) -> Path
         meta.update(extra)
     atomic_write_text(out / "trial.json", json.dumps(meta, indent=1, default=_json_default) + "\n")
     return out
+
+
+def task_window(result: TrialResult) -> tuple[int, int]:
+    """Sample indices (first, last) of the task marks (the whole take if unmarked)."""
+    fr = result.frames
+    if not len(fr):
+        return 0, -1
+    a = 0 if result.spec.task_start is None else int(np.searchsorted(fr, result.spec.task_start))
+    b = len(fr) - 1 if result.spec.task_end is None else int(np.searchsorted(fr, result.spec.task_end, "right")) - 1
+    a = min(max(a, 0), len(fr) - 1)
+    b = min(max(b, a), len(fr) - 1)
+    return a, b
 
 
 def _json_default(o):

@@ -110,12 +110,18 @@ class TrialSummary:
 
 def summarise_trial(subject: str, task: str, trial: str, angles: JointAngles, fps: float,
                     start: int | None = None, end: int | None = None,
-                    corrected: JointAngles | None = None, P=None, ruler_mm: float | None = None) -> TrialSummary:
-    """Ranges (raw and, if given, corrected), performance time
-    ((end − start) / fps; whole take if unmarked) and the ruler error."""
+                    corrected: JointAngles | None = None, P=None, ruler_mm: float | None = None,
+                    frames=None) -> TrialSummary:
+    """Ranges (raw and, if given, corrected), performance time and the ruler
+    error over samples ``start..end`` (sample indices; whole take if unmarked).
+
+    Performance time = (frame of ``end`` − frame of ``start``) / fps, with
+    ``frames`` (S,) the samples' video frame numbers (default: consecutive,
+    i.e. every frame processed)."""
     s = 0 if start is None else start
     e = angles.n_frames - 1 if end is None else end
-    ts = TrialSummary(subject, task, trial, trial_ranges(angles, start, end), (e - s) / fps,
+    fr = np.arange(angles.n_frames) if frames is None else np.asarray(frames)
+    ts = TrialSummary(subject, task, trial, trial_ranges(angles, start, end), float(fr[e] - fr[s]) / fps,
                       trial_ranges(corrected, start, end) if corrected is not None else None)
     if P is not None and ruler_mm:
         ts.ruler = ruler_summary(ruler_error_percent(np.asarray(P)[s:e + 1], ruler_mm))
