@@ -114,3 +114,24 @@ def test_calibrate_from_image(demo, tmp_path, capsys):
     man = json.loads((raw / "demo.json").read_text())
     ref = calibrate_demo_cameras(raw, man)[0]
     np.testing.assert_allclose(cal.L, ref.L, rtol=1e-12)
+
+
+def test_cli_process_with_standard_take(demo, tmp_path, capsys):
+    """--standard: the initial deviation from the standard-position take is subtracted."""
+    man, take = _take(demo)
+    _, std = _take(demo, "standard")
+    raw = demo / "raw"
+    cals = [str(demo / "calibrations" / f"camera{c}.json") for c in (1, 2)]
+    out = tmp_path / "t"
+    assert main(["process", "--calibration", *cals, "--video", *[str(raw / v) for v in take["videos"]],
+                 "--seeds", str(raw / take["seeds"]), "--out", str(out),
+                 "--standard", *[str(raw / v) for v in std["videos"]], "--standard-seeds", str(raw / std["seeds"]),
+                 "--task-start", str(take["events"]["start"]), "--task-end", str(take["events"]["end"])]) == 0
+    meta = json.loads((out / "trial.json").read_text())
+    off = meta["standard"]["offset_deg"]
+    subj = json.loads((raw / "truth" / "subjects.json").read_text())["subjects"][0]
+    # the subject held the elbow this far off 90° in the standard position (generator's truth)
+    assert off["elbow_phi"] == pytest.approx(subj["standard_bias_deg"]["elbow_phi"], abs=0.3)
+    assert (out / "angles_corrected.csv").exists()
+    assert meta["start_frame"] == take["events"]["start"] and meta["end_frame"] == take["events"]["end"]
+    assert "(the task)" in (out / "summary.csv").read_text()
