@@ -15,6 +15,7 @@ callables a test may replace.
 from __future__ import annotations
 
 import logging
+import sys
 import time
 from pathlib import Path
 
@@ -41,6 +42,9 @@ from app.widgets.qt_video_view import OVERLAYS, VideoView
 log = logging.getLogger(__name__)
 
 MAX_RECENT = 8
+#: The GUI thread takes the GIL back from a worker after at most this long (CPython's default 5 ms would let
+#: a busy worker hold Python-level painting up at every switch).
+GIL_SWITCH_S = 0.001
 LIVE_REFRESH_MS = 100           # plots redraw at most this often while samples arrive
 
 #: action id -> (menu text, default shortcuts)
@@ -83,6 +87,8 @@ class MainWindow(QMainWindow):
 
     def __init__(self, settings: QSettings | None = None, parent=None):
         super().__init__(parent)
+        if sys.getswitchinterval() > GIL_SWITCH_S:
+            sys.setswitchinterval(GIL_SWITCH_S)
         self.log_file = setup_logging()
         self.settings = settings if settings is not None else default_settings()
         self.state = WorkbenchState(self)
@@ -457,6 +463,7 @@ class MainWindow(QMainWindow):
 
     def _check_all_shown(self) -> None:
         if self.frames_ready():
+            self.state.frames_shown()
             self.framesShown.emit(self.state.frame)
 
     def frames_ready(self) -> bool:
@@ -468,8 +475,8 @@ class MainWindow(QMainWindow):
 
     def _refresh_overlays(self) -> None:
         trial = self.state.trial
-        if trial is None:
-            return
+        if trial is None or (trial.results is not None and trial.results.live):
+            return                                   # live samples have no 2-D tracks yet
         f = self.state.frame
         for c, v in enumerate(self.views[:trial.timeline.n_cameras]):
             v.set_overlay_data(overlay_for(trial, c, f))
@@ -542,6 +549,10 @@ class MainWindow(QMainWindow):
             conv = "thesis"
             res = Results(COLUMNS[conv], conv, trial.entry.m_ratio, trial.timeline.fps)
             res.live = True
+            seeds_f0 = trial.entry.marks.get("start") if trial.results is None or not trial.results.n_samples \
+                else int(trial.results.frames[0])
+            tl = trial.timeline
+            res.expected_s = (tl.n_frames[0] - 1 - (seeds_f0 or 0)) / max(tl.fps, 1.0)
             self.state.set_results(res)
 
     def _proc_progress(self, tid: str, done: int, total: int) -> None:

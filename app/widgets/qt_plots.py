@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import logging
 import os
+import time
 
 import numpy as np
 import pyqtgraph as pg
@@ -27,6 +28,7 @@ log = logging.getLogger(__name__)
 
 PLANES = [("top (XY)", 0, 1, "X", "Y"), ("front (XZ)", 0, 2, "X", "Z"), ("side (YZ)", 1, 2, "Y", "Z")]
 TRACE_STICKS = 80                      # at most this many sticks in the faint trace
+LIVE_TRACE_S = 1.0                     # while processing, the trace is redrawn at most this often
 CURVE_COLOURS = ["#1f77b4", "#d62728", "#2ca02c"]
 CURRENT_PEN = pg.mkPen("#d62728", width=3)
 TRACE_PEN = pg.mkPen((90, 90, 90, 70), width=1)
@@ -51,6 +53,20 @@ def _oblique(p: np.ndarray) -> np.ndarray:
     w = np.sin(az) * x + np.cos(az) * y
     v = np.cos(el) * z - np.sin(el) * w
     return np.stack([u, v], axis=-1)
+
+
+def _fit(pw, x, y, pad: float = 0.06) -> None:
+    """Show all finite (x, y) with a margin; the range stays put while the cursor moves
+    (auto-range would re-render the axes at every frame)."""
+    ok = np.isfinite(x) & np.isfinite(y)
+    if ok.any():
+        pw.setRange(xRange=(float(x[ok].min()), float(x[ok].max())),
+                    yRange=(float(y[ok].min()), float(y[ok].max())), padding=pad)
+
+
+def _nice_range(lo: float, hi: float, step: float = 10.0) -> tuple[float, float]:
+    lo, hi = step * np.floor(lo / step), step * np.ceil(hi / step)
+    return (lo, hi) if hi > lo else (lo - step, hi + step)
 
 
 def gl_available() -> bool:
@@ -84,8 +100,10 @@ class StickViews(QWidget):
             pw.setLabel("bottom", f"{la} (mm)")
             pw.setLabel("left", f"{lb} (mm)")
             pw.showGrid(x=True, y=True, alpha=0.2)
+            pw.disableAutoRange()                 # ranges are set from the whole take (see _fit)
             tr = pw.plot(pen=TRACE_PEN, connect="finite")
-            cur = pw.plot(pen=CURRENT_PEN, symbol="o", symbolSize=6, symbolBrush="#d62728", symbolPen=None)
+            cur = pw.plot(pen=CURRENT_PEN, symbol="o", symbolSize=6, symbolBrush="#d62728", symbolPen=None,
+                          antialias=True)
             self.plots.append(pw)
             self.traces.append(tr)
             self.current.append(cur)
@@ -104,15 +122,17 @@ class StickViews(QWidget):
             pw.setAspectLocked(True)
             pw.hideAxis("left")
             pw.hideAxis("bottom")
+            pw.disableAutoRange()
             self.view3d = pw
             self.trace3d = pw.plot(pen=TRACE_PEN, connect="finite")
             self.current3d = pw.plot(pen=CURRENT_PEN, symbol="o", symbolSize=6, symbolBrush="#d62728",
                                      symbolPen=None)
             self.axes3d = pw.plot(pen=pg.mkPen("#888888", width=1), connect="pairs")
         grid.addWidget(self.view3d, 1, 1)
+        self._trace_shown_at = 0.0
         state.trialChanged.connect(lambda _t: self.refresh())
         state.resultsChanged.connect(self.refresh)
-        state.frameChanged.connect(self.set_frame)
+        state.frameSettled.connect(self.set_frame)
 
     def _make_gl(self) -> None:
         import pyqtgraph.opengl as gl
@@ -141,14 +161,20 @@ class StickViews(QWidget):
                 self.trace3d.setData([], [])
                 self.current3d.setData([], [])
             return
+        if res.live and time.perf_counter() - self._trace_shown_at < LIVE_TRACE_S:
+            self.set_frame(self.state.frame)                  # live: the faint trace is redrawn now and then
+            return
+        self._trace_shown_at = time.perf_counter()
         sticks = res.stick(slice(None))                       # (S, 4, 3)
         pts = _trace(sticks)
-        for (title, a, b, *_), tr in zip(PLANES, self.traces):
+        for (title, a, b, *_), tr, pw in zip(PLANES, self.traces, self.plots):
             tr.setData(pts[:, a], pts[:, b], connect="finite")
+            _fit(pw, pts[:, a], pts[:, b])
         if self.gl is None:
             q = _oblique(pts)
             self.trace3d.setData(q[:, 0], q[:, 1], connect="finite")
             self._draw_axes(sticks)
+            _fit(self.view3d, q[:, 0], q[:, 1])
         else:
             self.gl_trace.setData(pos=np.nan_to_num(pts), mode="line_strip")
         self.set_frame(self.state.frame)
@@ -215,6 +241,7 @@ class AngleGraphs(QWidget):
             pw.showGrid(x=True, y=True, alpha=0.25)
             pw.setLabel("left", "deg")
             pw.setLabel("bottom", "t (s)")
+            pw.disableAutoRange()                 # ranges follow the data in steps (see refresh)
             cur = pg.InfiniteLine(angle=90, movable=False, pen=pg.mkPen("#ff7f0e", width=2))
             pw.addItem(cur)
             pw.scene().sigMouseClicked.connect(lambda ev, p=pw: self._clicked(p, ev))
@@ -231,9 +258,14 @@ class AngleGraphs(QWidget):
         self._columns: list[str] = []
         state.trialChanged.connect(lambda _t: self.rebuild())
         state.resultsChanged.connect(self.refresh)
-        state.frameChanged.connect(self.set_frame)
+        state.frameSettled.connect(self.set_frame)
+
+    _span = None
+    _yrange: dict = {}
 
     def rebuild(self) -> None:
+        self._span = None
+        self._yrange: dict[str, tuple] = {}
         for pw in self.plots.values():
             for c in list(pw.plotItem.listDataItems()):
                 pw.plotItem.removeItem(c)
@@ -246,7 +278,7 @@ class AngleGraphs(QWidget):
                 parts = [f"<b>{joint}</b>"]
                 for k, col in enumerate(cols):
                     colour = CURVE_COLOURS[k % 3]
-                    self.curves[col] = self.plots[joint].plot(pen=pg.mkPen(colour, width=1.6))
+                    self.curves[col] = self.plots[joint].plot(pen=pg.mkPen(colour, width=1.6), antialias=True)
                     parts.append(f"<span style='color:{colour}'>━ {angle_label(col)}</span>")
                 self.headers[joint].setText("<br>".join(parts))
         else:
@@ -263,13 +295,27 @@ class AngleGraphs(QWidget):
             self.rebuild()
             return
         t = res.time_s
+        lohi: dict[str, list] = {}
         for col, curve in self.curves.items():
             y, _ = res.clinical(col)
             curve.setData(t, y, connect="finite")
+            ok = np.isfinite(y)
+            if ok.any():
+                lohi.setdefault(col.split("_", 1)[0], []).extend([float(y[ok].min()), float(y[ok].max())])
+        for joint, v in lohi.items():
+            rng = _nice_range(min(v) - 2.0, max(v) + 2.0)
+            if self._yrange.get(joint) != rng:
+                self._yrange[joint] = rng
+                self.plots[joint].setYRange(*rng, padding=0)
         if len(t):
-            # the three graphs share x (linked views); set it explicitly, since linking turns off auto-range
+            # the three graphs share x (linked views); set it explicitly, since linking turns off auto-range.
+            # Live, the whole expected take is shown at once: a fixed range keeps the axes from re-rendering.
             span = max(float(t[-1]), 1.0 / max(res.fps, 1.0))
-            self.plots["shoulder"].setXRange(0.0, span, padding=0.02)
+            if res.live and res.expected_s:
+                span = max(span, res.expected_s)
+            if span != self._span:
+                self._span = span
+                self.plots["shoulder"].setXRange(0.0, span, padding=0.02)
         self.set_frame(self.state.frame)
 
     def time_of(self, frame: int) -> float | None:

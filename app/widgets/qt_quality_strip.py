@@ -52,12 +52,14 @@ class QualityStrip(QWidget):
         lay.addWidget(self.plot)
         state.trialChanged.connect(lambda _t: self.refresh())
         state.resultsChanged.connect(self.refresh)
-        state.frameChanged.connect(self.cursor.setValue)
+        state.frameSettled.connect(self.cursor.setValue)
         state.marksChanged.connect(self._marks)
 
     def refresh(self) -> None:
         tl = self.state.timeline
         res = self.state.results
+        if res is not None and res.live:
+            return                                  # drawn once the processed take is complete
         if tl is not None:
             self.plot.plotItem.setXRange(tl.first - 0.5, tl.last + 0.5, padding=0)
         if res is None or not res.n_samples:

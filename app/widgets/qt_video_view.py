@@ -21,7 +21,7 @@ from app.core.timeline import time_code
 from app.core.track import PointStatus
 from app.workbench.overlays import EMPTY, Overlay
 
-pg.setConfigOptions(imageAxisOrder="row-major", antialias=True)
+pg.setConfigOptions(imageAxisOrder="row-major")
 
 #: overlay key -> menu text
 OVERLAYS = {
@@ -36,6 +36,10 @@ DEFAULT_ON = {"blobs": False, "markers": True, "predicted": False, "stick": True
 MARKER_COLOURS = ["#e6194b", "#3cb44b", "#ffe119", "#4363d8", "#f58231", "#911eb4", "#42d4f4"]
 _STATUS_SYMBOL = {int(PointStatus.SEEDED): "s", int(PointStatus.TRACKED): "o", int(PointStatus.EDITED): "d",
                   int(PointStatus.FILLED): "t"}
+_BRUSHES = [pg.mkBrush(c) for c in MARKER_COLOURS]
+_PEN = pg.mkPen("#000000", width=1)
+_PEN_SELECTED = pg.mkPen("#ffffff", width=2)
+_NONE = np.zeros((0, 2))
 
 
 class VideoView(QWidget):
@@ -206,36 +210,37 @@ class VideoView(QWidget):
         show = not hide and self.shown is not None
         # blobs
         b = self._blobs if show and on["blobs"] else None
-        self.blob_item.setData(pos=np.zeros((0, 2)) if b is None or not len(b) else b)
+        if b is not None and len(b) or len(self.blob_item.data):
+            self.blob_item.setData(pos=_NONE if b is None or not len(b) else b)
         # markers + numbers
         uv = ov.uv if show and on["markers"] else None
         if uv is not None:
-            ok = np.isfinite(uv).all(axis=1)
-            spots = []
-            for m in np.flatnonzero(ok):
-                st = int(ov.status[m]) if ov.status is not None else int(PointStatus.TRACKED)
-                sel = (m + 1) == self._selected
-                spots.append({"pos": uv[m], "data": m + 1, "symbol": _STATUS_SYMBOL.get(st, "o"),
-                              "size": 15 if sel else 10,
-                              "pen": pg.mkPen("#ffffff" if sel else "#000000", width=2 if sel else 1),
-                              "brush": pg.mkBrush(MARKER_COLOURS[m])})
-            self.marker_item.setData(spots)
+            ids = np.flatnonzero(np.isfinite(uv).all(axis=1))
+            st = ov.status if ov.status is not None else np.full(len(uv), int(PointStatus.TRACKED))
+            sel = ids + 1 == self._selected
+            self.marker_item.setData(pos=uv[ids], data=ids + 1,
+                                     symbol=[_STATUS_SYMBOL.get(int(st[m]), "o") for m in ids],
+                                     size=np.where(sel, 15, 10), brush=[_BRUSHES[m] for m in ids],
+                                     pen=[_PEN_SELECTED if x else _PEN for x in sel])
         else:
-            self.marker_item.setData([])
+            self.marker_item.setData(pos=_NONE)
         res = ov.residual if show and on["reprojection"] else None
         for m, t in enumerate(self.labels):
             if uv is not None and np.isfinite(uv[m]).all():
                 text = str(m + 1)
                 if res is not None and np.isfinite(res[m]):
                     text += f"  {res[m]:.2f} px"
-                t.setText(text)
+                if text != getattr(t, "_text", None):
+                    t.setText(text)
+                    t._text = text
                 t.setPos(float(uv[m, 0]), float(uv[m, 1]))
-                t.show()
+                t.setVisible(True)
             else:
-                t.hide()
+                t.setVisible(False)
         # predictions
         p = ov.predicted if show and on["predicted"] else None
-        self.pred_item.setData(pos=np.zeros((0, 2)) if p is None else p[np.isfinite(p).all(axis=1)])
+        if p is not None or len(self.pred_item.data):
+            self.pred_item.setData(pos=_NONE if p is None else p[np.isfinite(p).all(axis=1)])
         # stick
         s = ov.stick if show and on["stick"] else None
         if s is not None and np.isfinite(s).any():
@@ -260,7 +265,8 @@ class VideoView(QWidget):
             else:
                 self.reproj_lines.hide()
         else:
-            self.reproj_item.setData(pos=np.zeros((0, 2)))
+            if len(self.reproj_item.data):
+                self.reproj_item.setData(pos=_NONE)
             self.reproj_lines.hide()
 
     def _clicked(self, _item, points, *_):

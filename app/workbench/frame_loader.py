@@ -24,6 +24,7 @@ import numpy as np
 from PySide6.QtCore import QObject, QThread, Signal
 
 log = logging.getLogger(__name__)
+PREFETCH_DELAY_S = 0.004
 
 
 class _Entry:
@@ -176,6 +177,9 @@ class _LoaderThread(QThread):
                     newest = ld._pending is None
                 if newest:                      # a newer request makes this one stale: not shown
                     ld.frameReady.emit(f, e.image, e.blobs)
+                    with ld._lock:              # let the GUI thread show it before prefetching competes for the GIL
+                        if ld._pending is None and not ld._stop:
+                            ld._wake.wait(PREFETCH_DELAY_S)
                 continue
             # prefetch around the cursor until a new request comes
             for g in ld._prefetch_order(cursor):

@@ -8,7 +8,7 @@ or the project learnt something on open (a relinked video, a frame count).
 """
 from __future__ import annotations
 
-from PySide6.QtCore import QObject, Signal
+from PySide6.QtCore import QObject, QTimer, Signal
 from PySide6.QtGui import QUndoCommand, QUndoStack
 
 from app.core.timeline import Timeline
@@ -16,10 +16,15 @@ from app.workbench.project import Project
 from app.workbench.trial_data import LoadedTrial, Results
 
 
+SETTLE_MS = 10
+SETTLE_FALLBACK_MS = 150
+
+
 class WorkbenchState(QObject):
     projectChanged = Signal(object)        # Project | None
     trialChanged = Signal(object)          # LoadedTrial | None
     frameChanged = Signal(int)             # common frame (camera-1 numbering)
+    frameSettled = Signal(int)             # the same, once the event loop caught up (plots: no work per key repeat)
     markerChanged = Signal(int)            # selected marker 1..7, 0 = none
     resultsChanged = Signal()              # the current trial's results changed (reload or live samples)
     marksChanged = Signal()                # start/end marks of the current trial
@@ -34,6 +39,13 @@ class WorkbenchState(QObject):
         self._extra_dirty = False
         self.undo = QUndoStack(self)
         self.undo.cleanChanged.connect(self._clean_changed)
+        # frameSettled comes SETTLE_MS after the videos showed the new frame (frames_shown), or at the latest
+        # SETTLE_FALLBACK_MS after the change: the videos of a step are painted before the plots redraw
+        self._settle = QTimer(self)
+        self._settle.setSingleShot(True)
+        self._settle.timeout.connect(self._emit_settled)
+        self._settle_pending = False
+        self.frameChanged.connect(self._schedule_settle)
 
     # -- project ----------------------------------------------------------------
     @property
@@ -47,6 +59,20 @@ class WorkbenchState(QObject):
         self._extra_dirty = dirty
         self.projectChanged.emit(project)
         self.modifiedChanged.emit(self.modified)
+
+    def _schedule_settle(self, _f=None) -> None:
+        if not self._settle_pending:
+            self._settle_pending = True
+            self._settle.start(SETTLE_FALLBACK_MS)
+
+    def frames_shown(self) -> None:
+        """The views show the cursor's frame: let the plots follow shortly."""
+        if self._settle_pending and self._settle.remainingTime() > SETTLE_MS:
+            self._settle.start(SETTLE_MS)
+
+    def _emit_settled(self) -> None:
+        self._settle_pending = False
+        self.frameSettled.emit(self._frame)
 
     def _clean_changed(self, clean: bool) -> None:
         self.modifiedChanged.emit(self._extra_dirty or not clean)   # (the stack may be mid-destruction)

@@ -77,6 +77,7 @@ class Results:
         self.filled = np.zeros((0, n_markers), bool)
         self.tracks: list[Tracks | None] = []
         self.live = False
+        self.expected_s: float | None = None     # live: the duration the finished take will have
         self._index: dict[int, int] = {}
 
     # -- building -------------------------------------------------------------

@@ -8,9 +8,10 @@ a widget.  Every exception is logged (with its traceback) and reported on a
 signal; none is lost.
 
 * :class:`TrialLoader` — open a trial's videos and read its results.
-* :class:`ProcessWorker` — process one or several trials; live samples are
-  batched (at most one signal every ``batch_s``) so a fast engine cannot
-  flood the event loop; Cancel is honoured at the next sample.
+* :class:`ProcessWorker` — process one or several trials, in a child process
+  by default (:mod:`app.workbench.processing`); live samples are batched (at
+  most one signal every ``batch_s``) so a fast engine cannot flood the event
+  loop; Cancel is honoured at the next sample.
 """
 from __future__ import annotations
 
@@ -21,14 +22,13 @@ import traceback
 
 from PySide6.QtCore import QThread, Signal
 
-from app.core.errors import ArmcapError
 
 log = logging.getLogger(__name__)
 
 
 def _describe(err: BaseException) -> str:
-    """The operator's message: ours as is, anything else with its type."""
-    return str(err) if isinstance(err, ArmcapError) else f"{type(err).__name__}: {err}"
+    from app.workbench.processing import describe
+    return describe(err)
 
 
 class TrialLoader(QThread):
@@ -62,6 +62,12 @@ class TrialLoader(QThread):
 class ProcessWorker(QThread):
     """Process trials one after the other (``jobs``: list of (project, entry)).
 
+    By default the engine runs in a child process (see
+    :mod:`app.workbench.processing` for why) and this thread relays its
+    messages; ``isolate=False`` runs it on this thread instead.  ``process``
+    replaces ``process_trial`` (tests; with ``isolate`` it must be picklable,
+    i.e. a module-level function).
+
     Signals: ``trialStarted(trial_id, index, count)``; ``progress(trial_id,
     done, total)``; ``samples(trial_id, batch)`` with batch = list of
     ``(j, frame, xyz (M, 3), angles (K,))``; ``trialDone(trial_id, result,
@@ -76,72 +82,104 @@ class ProcessWorker(QThread):
     failed = Signal(str, str, str)
     finishedAll = Signal(bool)
 
-    def __init__(self, jobs, write: bool = True, batch_s: float = 0.05, process=None, parent=None):
+    def __init__(self, jobs, write: bool = True, batch_s: float = 0.05, process=None, isolate: bool = True,
+                 parent=None):
         super().__init__(parent)
         self.jobs = list(jobs)
         self.write = write
         self.batch_s = batch_s
+        self.isolate = isolate
+        self._process = process
         self._stop = threading.Event()
-        self._process = process            # test hook: replaces process_trial
-        self.stopped_at: float | None = None   # perf_counter when the engine returned after a cancel
+        self._child_stop = None
+        self.stopped_at: float | None = None   # perf_counter when the engine's stop was reported
 
     def cancel(self) -> None:
         self._stop.set()
+        if self._child_stop is not None:
+            self._child_stop.set()
 
     @property
     def cancelled(self) -> bool:
         return self._stop.is_set()
 
+    def _relay(self, msg) -> None:
+        kind = msg[0]
+        if kind == "started":
+            self.trialStarted.emit(*msg[1:])
+        elif kind == "progress":
+            self.progress.emit(*msg[1:])
+        elif kind == "samples":
+            self.samples.emit(msg[1], msg[2])
+        elif kind == "done":
+            if msg[3] is None:
+                self.stopped_at = time.perf_counter()
+            self.trialDone.emit(msg[1], msg[2], None if msg[3] is None else str(msg[3]))
+        elif kind == "failed":
+            if self.isolate:     # the child logged it in its own process; say it here too
+                log.error("processing %s failed: %s\n%s", msg[1], msg[2], msg[3])
+            self.failed.emit(msg[1], msg[2], msg[3])
+
     def run(self) -> None:
-        from app.core.pipeline import process_trial, write_trial
-        from app.workbench.trial_data import trial_spec
+        from app.workbench.processing import run_jobs
+        if not self.isolate:
+            stopped = run_jobs(self.jobs, lambda m: m[0] != "finished" and self._relay(m), self._stop.is_set,
+                               self.batch_s, self.write, self._process)
+            self.finishedAll.emit(stopped)
+            return
+        self._run_child()
 
-        proc = self._process or process_trial
-        for n, (project, entry) in enumerate(self.jobs):
-            if self._stop.is_set():
-                break
-            tid = entry.id
-            self.trialStarted.emit(tid, n, len(self.jobs))
-            batch: list = []
-            last = [time.perf_counter()]
+    def _run_child(self) -> None:
+        import multiprocessing as mp
+        import queue as _queue
 
-            def on_sample(j, frame, xyz, angles, _tid=tid, _batch=batch):
-                _batch.append((int(j), int(frame), xyz, angles))
-                now = time.perf_counter()
-                if now - last[0] >= self.batch_s:
-                    self.samples.emit(_tid, list(_batch))
-                    _batch.clear()
-                    last[0] = now
+        from app.workbench.logs import log_dir
+        from app.workbench.processing import child_main
 
-            def progress(done, total, _tid=tid):
-                self.progress.emit(_tid, int(done), int(total))
-
+        ctx = mp.get_context("spawn")
+        q = ctx.Queue()
+        self._child_stop = ctx.Event()
+        if self._stop.is_set():
+            self._child_stop.set()
+        proc = ctx.Process(target=child_main, name="armcap-processing", daemon=True,
+                           args=(self.jobs, q, self._child_stop, self.batch_s, self.write, self._process,
+                                 str(log_dir())))
+        try:
+            proc.start()
+        except Exception as err:  # noqa: BLE001 - reported, never lost
+            log.exception("cannot start the processing process")
+            self.failed.emit("", f"cannot start the processing process: {_describe(err)}", traceback.format_exc())
+            self.finishedAll.emit(self._stop.is_set())
+            return
+        log.info("processing process %d started for %d trial(s)", proc.pid, len(self.jobs))
+        finished = None
+        while finished is None:
             try:
-                spec = trial_spec(project, entry)
-                log.info("processing %s (%d cameras, every %d)", tid, len(spec.cameras), spec.every)
-                res = proc(spec, progress=progress, should_stop=self._stop.is_set, on_sample=on_sample)
-                if batch:
-                    self.samples.emit(tid, list(batch))
-                    batch.clear()
-                if res.stopped:
-                    self.stopped_at = time.perf_counter()
-                    log.info("processing %s stopped by the operator after %d samples", tid, len(res.frames))
-                    self.trialDone.emit(tid, res, None)
+                msg = q.get(timeout=0.2)
+            except _queue.Empty:
+                if not proc.is_alive():
                     break
-                out = None
-                if self.write:
-                    out = project.path(entry.results) if entry.results else \
-                        (project.root / "results" / tid if project.root is not None else None)
-                    if out is not None:
-                        extra = {"videos": [v.path for v in entry.videos],
-                                 "start_frame": entry.marks.get("start"), "end_frame": entry.marks.get("end")}
-                        write_trial(res, out, extra=extra)      # the GUI side updates the entry
-                log.info("processed %s: %d samples -> %s", tid, len(res.frames), out)
-                self.trialDone.emit(tid, res, out)
-            except Exception as err:  # noqa: BLE001 - reported, never lost
-                log.exception("processing %s failed", tid)
-                self.failed.emit(tid, _describe(err), traceback.format_exc())
-        self.finishedAll.emit(self._stop.is_set())
+                continue
+            except Exception as err:  # noqa: BLE001 - a message that cannot be read
+                log.exception("reading from the processing process failed")
+                self.failed.emit("", f"lost the processing process's message: {_describe(err)}",
+                                 traceback.format_exc())
+                continue
+            if msg[0] == "finished":
+                finished = bool(msg[1])
+            else:
+                self._relay(msg)
+        proc.join(5.0)
+        if finished is None:
+            code = proc.exitcode
+            log.error("the processing process ended unexpectedly (exit code %s)", code)
+            self.failed.emit("", f"the processing process ended unexpectedly (exit code {code}); see the log",
+                             "")
+            finished = self._stop.is_set()
+        if proc.is_alive():
+            proc.terminate()
+        q.close()
+        self.finishedAll.emit(finished or self._stop.is_set())
 
 
 class FunctionWorker(QThread):

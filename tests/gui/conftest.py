@@ -42,8 +42,7 @@ def _log_dir(tmp_path_factory):
 @pytest.fixture(scope="session")
 def study_src(tmp_path_factory) -> Path:
     """The fixture study (two MJPG videos, offset 3, processed), built once."""
-    from tests.gui.make_trial import build_study, ensure_engine_compat
-    ensure_engine_compat()
+    from tests.gui.make_trial import build_study
     return build_study(tmp_path_factory.mktemp("study_src"))
 
 
@@ -78,5 +77,5 @@ def open_and_wait(qtbot, win, path, trial=None, frame=None, timeout=15000):
     """Open a folder and wait until both views show the cursor's frame."""
     with qtbot.waitSignal(win.trialOpened, timeout=timeout):
         assert win.open_path(path, trial, frame)
-    qtbot.waitUntil(win.frames_ready, timeout=timeout)
+    qtbot.waitUntil(lambda: win.frames_ready() and not win.state._settle_pending, timeout=timeout)
     return win

@@ -31,21 +31,6 @@ MARKER_RADIUS_MM = 10.0
 CAMERA_AZIMUTH_DEG = 25.0     # keeps every marker pair > 35 px apart in both views (no merging)
 
 
-def ensure_engine_compat() -> None:
-    """Work around a core mismatch at the time of writing: ``pipeline`` calls
-    ``track._empty_result``, which ``track`` no longer defines.  Test-only; a
-    no-op once the core is consistent again."""
-    from app.core import track as trk
-    if hasattr(trk, "_empty_result"):
-        return
-
-    def _empty_result(F, M, frames, settings):
-        return trk.TrackResult(np.full((F, M, 2), np.nan), np.zeros((F, M), np.int8), np.zeros((F, M)),
-                               np.full((F, M, 2), np.nan), np.full((F, M), -1, np.int64),
-                               np.asarray(frames).copy(), settings)
-    trk._empty_result = _empty_result
-
-
 def draw_frame(cam, P, rng, width=640, height=480) -> np.ndarray:
     """Grey frame: discs at the projections of markers P (7, 3) mm."""
     img = np.full((height, width), 35.0) + rng.normal(0.0, 3.0, (height, width))
@@ -106,7 +91,6 @@ def build_study(root, offset: int = 3, cam2_short: int = 5, every: int = 1, n_fr
     (raw / "take.json").write_text(json.dumps(take, indent=1))
     result_rel = "results/" + "/".join(tid)
     if process:
-        ensure_engine_compat()
         from app.core.pipeline import write_trial
         from app.core.runner import run_take
         res = run_take(cals, videos, str(raw / "seeds.csv"), offset=",".join(map(str, offsets[1:])),
@@ -126,6 +110,26 @@ def true_markers(n_frames: int | None = None) -> np.ndarray:
     subject = Subject()
     P = markers_from_angles(subject, task_motion("drinking", subject, rng=np.random.default_rng(0)))
     return P if n_frames is None else P[:n_frames]
+
+
+# --------------------------------------------------------------------------- processing hooks (picklable:
+# the workbench runs the engine in a child process, which imports them from here)
+SLOW_SAMPLE_S = 0.03
+
+
+def slow_process(spec, progress=None, should_stop=None, on_sample=None):
+    """``process_trial`` on a slower machine: each sample takes SLOW_SAMPLE_S longer."""
+    import time
+    from app.core.pipeline import process_trial
+
+    def sample(*a):
+        on_sample(*a)
+        time.sleep(SLOW_SAMPLE_S)
+    return process_trial(spec, progress=progress, should_stop=should_stop, on_sample=sample)
+
+
+def broken_process(spec, **kw):
+    raise RuntimeError("decoder exploded at frame 12")
 
 
 if __name__ == "__main__":  # pragma: no cover
