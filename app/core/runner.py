@@ -68,7 +68,7 @@ def build_spec(calibrations, videos, seeds, offset="auto", every=None, threshold
             ds = DetectSettings(**{**ds.__dict__, "threshold": threshold})
         frames, uv = seed_data[c]
         cams.append(CameraInput(Path(videos[c]), cals[c], uv, frames, ds))
-    return TrialSpec(cameras=cams, offsets=offsets, every=step, track=_track_settings(tracker),
+    return TrialSpec(cameras=cams, offsets=offsets, every=step, track=_track_settings(tracker, step),
                      m_ratio=m_ratio, ruler_mm=ruler_mm, standard_offset_deg=standard_offset, sync=evidence,
                      **meta)
 
@@ -84,9 +84,12 @@ def standard_deviation_offset(calibrations, videos, seeds, **kw) -> np.ndarray:
     return initial_deviation(res.angles)
 
 
-def _track_settings(method: str) -> TrackSettings:
+def _track_settings(method: str, every: int = 1) -> TrackSettings:
     """Gates for 30 fps video of a feeding task: the hand returns to the table at
-    up to ~1.5 m/s (~40 px/frame at the thesis geometry), so the gate grows to 60 px."""
+    up to ~1.5 m/s (~40 px/frame at the thesis geometry), so the gate grows to
+    60 px; sampling every k-th frame multiplies the motion between samples."""
     if method == "thesis":
         return TrackSettings(method="thesis")
-    return TrackSettings(method=method, gate_px=20.0, gate_growth=1.0, max_gate_px=60.0, max_gap=15)
+    k = max(1, int(every))
+    return TrackSettings(method=method, gate_px=min(20.0 * k, 150.0), gate_growth=1.0,
+                         max_gate_px=min(60.0 * k, 300.0), max_gap=max(3, 15 // k))

@@ -135,3 +135,32 @@ def test_cli_process_with_standard_take(demo, tmp_path, capsys):
     assert (out / "angles_corrected.csv").exists()
     assert meta["start_frame"] == take["events"]["start"] and meta["end_frame"] == take["events"]["end"]
     assert "(the task)" in (out / "summary.csv").read_text()
+
+
+def test_every_fifth_frame_like_the_thesis(demo, tmp_path):
+    """Sampling step 5 (the study's 6 samples/s): seeds in frames s and s + 5.
+
+    On the standard-position take; on the fast task takes the hand moves up
+    to ~60 px between samples 5 frames apart and 2-D tracking alone loses it
+    (a known limit, see the notes), as the thesis operator's did."""
+    from app.core.io.tables import write_csv
+    from app.core.demo_study import _detect_settings, take_accuracy
+    from app.core.pipeline import process_trial
+    from app.core.runner import build_spec
+
+    man, take = _take(demo, "standard")
+    raw = demo / "raw"
+    t = np.load(raw / take["truth"])
+    s, k = take["start_frame"], take["offset"]
+    rows = []
+    for cam, uvk, off in ((1, "uv1_px", 0), (2, "uv2_px", k)):
+        for f in (s + off, s + off + 5):
+            rows += [[cam, f, m + 1, *t[uvk][f, m]] for m in range(7)]
+    write_csv(tmp_path / "seeds5.csv", ["camera", "frame", "marker", "u_px", "v_px"], rows, digits=4)
+    cals = [Calibration.load(demo / "calibrations" / f"camera{c}.json") for c in (1, 2)]
+    spec = build_spec(cals, [raw / v for v in take["videos"]], str(tmp_path / "seeds5.csv"), offset=str(k),
+                      detect_settings=_detect_settings(man))
+    res = process_trial(spec)
+    assert spec.every == 5 and np.all(np.diff(res.frames) == 5) and res.frames[0] == s
+    acc = take_accuracy(res, raw / take["truth"])
+    assert acc["rms_3d_mm"] < 0.4 and acc["gaps"] == 0
