@@ -274,17 +274,18 @@ def _run(spec, sources, progress, should_stop, on_sample) -> TrialResult:
     xyz = np.full((S, M, 3), np.nan)
     stopped = False
     done = 0
+    rigid_ref = _rigid_reference(spec, results)
     feeds = [_Prefetch(sources[c], [f for f in own[c, 2:] if f >= 0]) for c in range(C)]
     try:
         done, stopped = _loop(spec, feeds, results, trackers, dets, own, frames, xyz, progress, should_stop,
-                              on_sample)
+                              on_sample, rigid_ref)
     finally:
         for fd in feeds:
             fd.close()
     return _finish(spec, sources, frames, own, results, dets, done, stopped)
 
 
-def _loop(spec, feeds, results, trackers, dets, own, frames, xyz, progress, should_stop, on_sample):
+def _loop(spec, feeds, results, trackers, dets, own, frames, xyz, progress, should_stop, on_sample, rigid_ref):
     C, S = len(feeds), len(frames)
     done, stopped = 0, False
     for j in range(S):
@@ -300,6 +301,8 @@ def _loop(spec, feeds, results, trackers, dets, own, frames, xyz, progress, shou
             _recover_across(spec, results, trackers, dets, own, j)
             if _check_consistency(spec, results, trackers, dets, own, j):
                 _recover_across(spec, results, trackers, dets, own, j)
+            _joint_search(spec, results, trackers, dets, own, frames, j)
+            _check_rigid(spec, results, trackers, rigid_ref, j)
         done = j + 1
         if on_sample is not None:                                 # live: this sample's 3-D and angles
             uvj = np.stack([r.uv[j] for r in results])[:, None]  # (C, 1, M, 2)
@@ -428,6 +431,129 @@ def _recover_across(spec, results, trackers, dets, own, j) -> None:
                     break
 
 
+#: Marker pairs on one rigid segment (1-based): their distance must stay as seeded.
+RIGID_PAIRS = ((1, 2), (1, 3), (2, 3), (3, 4), (4, 5), (4, 6), (5, 6), (5, 7), (6, 7))
+RIGID_TOL = 0.12            # relative change of a rigid distance that marks a label error
+
+
+def _rigid_reference(spec, results):
+    """Rigid distances (mm) from the seeded samples, per pair (NaN if unseeded)."""
+    cals = [cam.calibration for cam in spec.cameras]
+    uv = np.stack([r.uv[:2] for r in results])
+    P = np.nanmean(reconstruct(cals, uv).xyz, axis=0)
+    return np.array([np.linalg.norm(P[a - 1] - P[b - 1]) for a, b in RIGID_PAIRS])
+
+
+def _rigid_error(P, ref) -> np.ndarray:
+    d = np.array([np.linalg.norm(P[a - 1] - P[b - 1]) for a, b in RIGID_PAIRS])
+    return np.abs(d - ref) / ref
+
+
+def _check_rigid(spec, results, trackers, ref, j) -> None:
+    """Swaps the other camera cannot see (the same exchange in both views)
+    show in the segment lengths: if a rigid distance is off by more than
+    RIGID_TOL, the label permutation (the same in every camera) of the
+    markers involved, and the wrist and hand markers, that restores the
+    lengths is applied."""
+    import itertools
+
+    cals = [cam.calibration for cam in spec.cameras]
+    uv = np.stack([r.uv[j] for r in results])                 # (C, M, 2)
+    P = reconstruct(cals, uv[:, None]).xyz[0]
+    err = _rigid_error(P, ref)
+    bad = np.nan_to_num(err, nan=0.0) > RIGID_TOL
+    if not bad.any():
+        return
+    involved = {a - 1 for (a, b), x in zip(RIGID_PAIRS, bad) if x} | {b - 1 for (a, b), x in zip(RIGID_PAIRS, bad) if x}
+    PERMUTE = tuple(sorted(involved | {3, 4, 5, 6}))[:7]
+    best, best_perm = np.nansum(err), None
+    for perm in itertools.permutations(PERMUTE):
+        if perm == PERMUTE:
+            continue
+        Q = P.copy()
+        Q[list(PERMUTE)] = P[list(perm)]
+        e = _rigid_error(Q, ref)
+        if np.nanmax(np.nan_to_num(e, nan=1.0)) <= RIGID_TOL and np.nansum(e) < best:
+            best, best_perm = np.nansum(e), perm
+    if best_perm is None:
+        return
+    for c, r in enumerate(results):
+        old_uv, old_di = r.uv[j].copy(), r.det_index[j].copy()
+        r.uv[j, list(PERMUTE)] = old_uv[list(best_perm)]
+        r.det_index[j, list(PERMUTE)] = old_di[list(best_perm)]
+        for m in PERMUTE:
+            if np.isfinite(r.uv[j, m]).all():
+                r.confidence[j, m] = min(r.confidence[j, m], 0.5)
+                trackers[c].recover(m, r.frames[j], r.uv[j, m])
+
+
+JOINT_RADIUS_MM = 120.0     # how far a lost marker may be from its 3-D prediction, per sample step
+
+
+def _predict3d(results, cals, frames, j, m):
+    """3-D prediction of marker m at sample j from its last two 3-D points (or None)."""
+    pts, fr = [], []
+    for i in range(j - 1, max(-1, j - 8), -1):
+        uv = np.stack([r.uv[i, m] for r in results])[:, None, None]
+        if np.isfinite(uv[..., 0]).sum() < 2:
+            continue
+        p = reconstruct(cals, uv).xyz[0, 0]
+        if np.isfinite(p).all():
+            pts.append(p)
+            fr.append(frames[i])
+        if len(pts) == 2:
+            break
+    if not pts:
+        return None, 0
+    if len(pts) == 1:
+        return pts[0], int(frames[j] - fr[0])
+    v = (pts[0] - pts[1]) / (fr[0] - fr[1])
+    return pts[0] + v * (frames[j] - fr[0]), int(frames[j] - fr[0])
+
+
+def _joint_search(spec, results, trackers, dets, own, frames, j) -> None:
+    """Markers that no camera holds at sample j are looked for in 3-D: every
+    pair of free blobs (one per camera) that triangulates consistently
+    (residual < RECOVER_RESIDUAL_PX) near the marker's 3-D prediction; the
+    nearest pair is taken.  This bridges motions too fast for 2-D prediction
+    (sampling every k-th frame) without ever keeping an inconsistent point."""
+    if len(results) != 2 or own[0, j] < 0 or own[1, j] < 0:
+        return
+    cals = [cam.calibration for cam in spec.cameras]
+    M = results[0].uv.shape[1]
+    lost = [m for m in range(M) if not any(np.isfinite(r.uv[j, m]).all() for r in results)]
+    for m in lost:
+        free = []
+        for c in range(2):
+            used = {int(x) for x in results[c].det_index[j] if x >= 0}
+            free.append([k for k in range(len(dets[c][j])) if k not in used])
+        if not free[0] or not free[1]:
+            return
+        pred, steps = _predict3d(results, cals, frames, j, m)
+        if pred is None:
+            continue
+        a = np.array([dets[0][j][k] for k in free[0]])
+        b = np.array([dets[1][j][k] for k in free[1]])
+        uv = np.full((2, len(a), len(b), 2), np.nan)
+        uv[0] = a[:, None, :]
+        uv[1] = b[None, :, :]
+        rec = reconstruct(cals, uv)
+        d = np.linalg.norm(rec.xyz - pred, axis=-1)
+        d[~(rec.residual_px < RECOVER_RESIDUAL_PX)] = np.inf
+        if not np.isfinite(d).any():
+            continue
+        ia, ib = np.unravel_index(int(np.argmin(d)), d.shape)
+        if d[ia, ib] > JOINT_RADIUS_MM * max(1, steps) / max(1, spec.every) * spec.every:
+            continue
+        for c, idx in ((0, free[0][ia]), (1, free[1][ib])):
+            rc = results[c]
+            rc.uv[j, m] = dets[c][j][idx]
+            rc.status[j, m] = trk.PointStatus.TRACKED
+            rc.det_index[j, m] = idx
+            rc.confidence[j, m] = 0.4
+            trackers[c].recover(m, rc.frames[j], dets[c][j][idx])
+
+
 def _check_consistency(spec, results, trackers, dets, own, j) -> bool:
     """The other camera's view of each marker checks this sample's labels.
 
@@ -478,14 +604,15 @@ def _check_consistency(spec, results, trackers, dets, own, j) -> bool:
             rc.confidence[j, m] = 0.5
             trackers[c].recover(m, rc.frames[j], dets[c][j][k])
         else:
-            seen = [c for c in range(C) if np.isfinite(results[c].uv[j, m]).all()]
-            c = min(seen, key=lambda c: results[c].confidence[j, m])
-            rc = results[c]
-            rc.uv[j, m] = np.nan
-            rc.status[j, m] = trk.PointStatus.MISSING
-            rc.det_index[j, m] = -1
-            rc.confidence[j, m] = 0.0
-            trackers[c].forget(m, rc.frames[j])
+            # no blob makes it consistent: which camera is wrong cannot be told,
+            # so the marker is a gap in all of them (the 3-D search may still find it)
+            for c in [c for c in range(C) if np.isfinite(results[c].uv[j, m]).all()]:
+                rc = results[c]
+                rc.uv[j, m] = np.nan
+                rc.status[j, m] = trk.PointStatus.MISSING
+                rc.det_index[j, m] = -1
+                rc.confidence[j, m] = 0.0
+                trackers[c].forget(m, rc.frames[j])
         uv = np.stack([r.uv[j] for r in results])[:, None]
         changed = True
     return changed

@@ -140,15 +140,15 @@ def test_cli_process_with_standard_take(demo, tmp_path, capsys):
 def test_every_fifth_frame_like_the_thesis(demo, tmp_path):
     """Sampling step 5 (the study's 6 samples/s): seeds in frames s and s + 5.
 
-    On the standard-position take; on the fast task takes the hand moves up
-    to ~60 px between samples 5 frames apart and 2-D tracking alone loses it
-    (a known limit, see the notes), as the thesis operator's did."""
+    The hand moves up to ~60 px between samples 5 frames apart, more than
+    the spacing of markers 5, 6 and 7: 2-D prediction alone swaps them; the
+    3-D search and the segment-length check keep the labels."""
     from app.core.io.tables import write_csv
     from app.core.demo_study import _detect_settings, take_accuracy
     from app.core.pipeline import process_trial
     from app.core.runner import build_spec
 
-    man, take = _take(demo, "standard")
+    man, take = _take(demo, "fork")
     raw = demo / "raw"
     t = np.load(raw / take["truth"])
     s, k = take["start_frame"], take["offset"]
@@ -163,4 +163,6 @@ def test_every_fifth_frame_like_the_thesis(demo, tmp_path):
     res = process_trial(spec)
     assert spec.every == 5 and np.all(np.diff(res.frames) == 5) and res.frames[0] == s
     acc = take_accuracy(res, raw / take["truth"])
-    assert acc["rms_3d_mm"] < 0.4 and acc["gaps"] == 0
+    no_partner = int((res.own_frames.min(axis=0) < 0).sum())       # samples one camera did not record
+    assert acc["rms_3d_mm"] < 0.4 and acc["max_3d_mm"] < 1.0
+    assert acc["gaps"] == 7 * no_partner
