@@ -1,0 +1,305 @@
+"""Cross-checks that keep labels right using more than one camera (SPEC §5).
+
+Run by the pipeline after each sample is tracked in 2-D:
+
+* :func:`recover_across` — a marker lost by one camera but held by another
+  is looked for among the lost camera's free blobs (epipolar consistency);
+* :func:`check_consistency` — a marker whose 3-D point reprojects badly is
+  re-found or becomes a gap (never kept inconsistent);
+* :func:`joint_search` — a marker no camera holds is looked for in 3-D among
+  consistent blob pairs near its 3-D prediction;
+* :func:`check_rigid` — label exchanges that all cameras share are undone by
+  the segment lengths, which must stay as seeded;
+* :func:`fix_swaps` — after the run, pairwise swaps in one camera.
+
+All work in place on the per-camera :class:`~app.core.track.TrackResult`
+arrays and tell each camera's :class:`~app.core.track.Tracker` what changed.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from app.core import track as trk
+from app.core.triangulate import reconstruct
+
+SWAP_RESIDUAL_PX = 1.0      # residual above which a point is inconsistent between cameras (noise: ~0.05 px)
+
+RECOVER_RESIDUAL_PX = 1.5
+
+
+def recover_across(spec, results, trackers, dets, own, j) -> None:
+    """A marker lost by one camera but seen by another is looked for among the
+    lost camera's unclaimed blobs: the blob whose ray meets the other camera's
+    best (reprojection residual < RECOVER_RESIDUAL_PX, and clearly better than
+    the runner-up) is taken, status tracked with a reduced confidence."""
+    cals = [cam.calibration for cam in spec.cameras]
+    C = len(results)
+    M = results[0].uv.shape[1]
+    for b in range(C):
+        if own[b, j] < 0:
+            continue
+        lost = [m for m in range(M) if not np.isfinite(results[b].uv[j, m]).all()]
+        if not lost:
+            continue
+        pts = dets[b][j]
+        claimed = set(int(x) for x in results[b].det_index[j] if x >= 0)
+        free = [k for k in range(len(pts)) if k not in claimed]
+        if not free:
+            continue
+        for m in lost:
+            seen = [a for a in range(C) if a != b and np.isfinite(results[a].uv[j, m]).all()]
+            if not seen:
+                continue
+            pred = results[b].predicted[j, m]
+            if not np.isfinite(pred).all():
+                continue
+            near = [k for k in free if np.hypot(*(pts[k] - pred)) <= 3 * trackers[b].settings.max_gate_px]
+            if not near:
+                continue
+            cand = np.full((C, len(near), 1, 2), np.nan)
+            for a in seen:
+                cand[a, :, 0] = results[a].uv[j, m]
+            cand[b, :, 0] = pts[near]
+            rr = reconstruct(cals, cand).residual_px[:, 0]
+            order = np.argsort(rr)
+            best = rr[order[0]]
+            second = rr[order[1]] if len(order) > 1 else np.inf
+            if best < RECOVER_RESIDUAL_PX and second > 3 * best + 1.0:
+                k = near[int(order[0])]
+                results[b].uv[j, m] = pts[k]
+                results[b].status[j, m] = trk.PointStatus.TRACKED
+                results[b].det_index[j, m] = k
+                results[b].confidence[j, m] = 0.5
+                trackers[b].recover(m, results[b].frames[j], pts[k])
+                free.remove(k)
+                if not free:
+                    break
+
+
+#: Marker pairs on one rigid segment (1-based): their distance must stay as seeded.
+RIGID_PAIRS = ((1, 2), (1, 3), (2, 3), (3, 4), (4, 5), (4, 6), (5, 6), (5, 7), (6, 7))
+RIGID_TOL = 0.12            # relative change of a rigid distance that marks a label error
+
+
+def rigid_reference(spec, results):
+    """Rigid distances (mm) from the seeded samples, per pair (NaN if unseeded)."""
+    cals = [cam.calibration for cam in spec.cameras]
+    uv = np.stack([r.uv[:2] for r in results])
+    P = np.nanmean(reconstruct(cals, uv).xyz, axis=0)
+    return np.array([np.linalg.norm(P[a - 1] - P[b - 1]) for a, b in RIGID_PAIRS])
+
+
+def rigid_error(P, ref) -> np.ndarray:
+    d = np.array([np.linalg.norm(P[a - 1] - P[b - 1]) for a, b in RIGID_PAIRS])
+    return np.abs(d - ref) / ref
+
+
+def check_rigid(spec, results, trackers, ref, j) -> None:
+    """Swaps the other camera cannot see (the same exchange in both views)
+    show in the segment lengths: if a rigid distance is off by more than
+    RIGID_TOL, the label permutation (the same in every camera) of the
+    markers involved, and the wrist and hand markers, that restores the
+    lengths is applied."""
+    import itertools
+
+    cals = [cam.calibration for cam in spec.cameras]
+    uv = np.stack([r.uv[j] for r in results])                 # (C, M, 2)
+    P = reconstruct(cals, uv[:, None]).xyz[0]
+    err = rigid_error(P, ref)
+    bad = np.nan_to_num(err, nan=0.0) > RIGID_TOL
+    if not bad.any():
+        return
+    involved = {a - 1 for (a, b), x in zip(RIGID_PAIRS, bad) if x} | {b - 1 for (a, b), x in zip(RIGID_PAIRS, bad) if x}
+    PERMUTE = tuple(sorted(involved | {3, 4, 5, 6}))[:7]
+    best, best_perm = np.nansum(err), None
+    for perm in itertools.permutations(PERMUTE):
+        if perm == PERMUTE:
+            continue
+        Q = P.copy()
+        Q[list(PERMUTE)] = P[list(perm)]
+        e = rigid_error(Q, ref)
+        if np.nanmax(np.nan_to_num(e, nan=1.0)) <= RIGID_TOL and np.nansum(e) < best:
+            best, best_perm = np.nansum(e), perm
+    if best_perm is None:
+        return
+    for c, r in enumerate(results):
+        old_uv, old_di = r.uv[j].copy(), r.det_index[j].copy()
+        r.uv[j, list(PERMUTE)] = old_uv[list(best_perm)]
+        r.det_index[j, list(PERMUTE)] = old_di[list(best_perm)]
+        for m in PERMUTE:
+            if np.isfinite(r.uv[j, m]).all():
+                r.confidence[j, m] = min(r.confidence[j, m], 0.5)
+                trackers[c].recover(m, r.frames[j], r.uv[j, m])
+
+
+JOINT_RADIUS_MM = 120.0     # how far a lost marker may be from its 3-D prediction, per sample step
+
+
+def predict3d(results, cals, frames, j, m):
+    """3-D prediction of marker m at sample j from its last two 3-D points (or None)."""
+    pts, fr = [], []
+    for i in range(j - 1, max(-1, j - 8), -1):
+        uv = np.stack([r.uv[i, m] for r in results])[:, None, None]
+        if np.isfinite(uv[..., 0]).sum() < 2:
+            continue
+        p = reconstruct(cals, uv).xyz[0, 0]
+        if np.isfinite(p).all():
+            pts.append(p)
+            fr.append(frames[i])
+        if len(pts) == 2:
+            break
+    if not pts:
+        return None, 0
+    if len(pts) == 1:
+        return pts[0], int(frames[j] - fr[0])
+    v = (pts[0] - pts[1]) / (fr[0] - fr[1])
+    return pts[0] + v * (frames[j] - fr[0]), int(frames[j] - fr[0])
+
+
+def joint_search(spec, results, trackers, dets, own, frames, j) -> None:
+    """Markers that no camera holds at sample j are looked for in 3-D: every
+    pair of free blobs (one per camera) that triangulates consistently
+    (residual < RECOVER_RESIDUAL_PX) near the marker's 3-D prediction; the
+    nearest pair is taken.  This bridges motions too fast for 2-D prediction
+    (sampling every k-th frame) without ever keeping an inconsistent point."""
+    if len(results) != 2 or own[0, j] < 0 or own[1, j] < 0:
+        return
+    cals = [cam.calibration for cam in spec.cameras]
+    M = results[0].uv.shape[1]
+    lost = [m for m in range(M) if not any(np.isfinite(r.uv[j, m]).all() for r in results)]
+    for m in lost:
+        free = []
+        for c in range(2):
+            used = {int(x) for x in results[c].det_index[j] if x >= 0}
+            free.append([k for k in range(len(dets[c][j])) if k not in used])
+        if not free[0] or not free[1]:
+            return
+        pred, steps = predict3d(results, cals, frames, j, m)
+        if pred is None:
+            continue
+        a = np.array([dets[0][j][k] for k in free[0]])
+        b = np.array([dets[1][j][k] for k in free[1]])
+        uv = np.full((2, len(a), len(b), 2), np.nan)
+        uv[0] = a[:, None, :]
+        uv[1] = b[None, :, :]
+        rec = reconstruct(cals, uv)
+        d = np.linalg.norm(rec.xyz - pred, axis=-1)
+        d[~(rec.residual_px < RECOVER_RESIDUAL_PX)] = np.inf
+        if not np.isfinite(d).any():
+            continue
+        ia, ib = np.unravel_index(int(np.argmin(d)), d.shape)
+        if d[ia, ib] > JOINT_RADIUS_MM * max(1, steps) / max(1, spec.every) * spec.every:
+            continue
+        for c, idx in ((0, free[0][ia]), (1, free[1][ib])):
+            rc = results[c]
+            rc.uv[j, m] = dets[c][j][idx]
+            rc.status[j, m] = trk.PointStatus.TRACKED
+            rc.det_index[j, m] = idx
+            rc.confidence[j, m] = 0.4
+            trackers[c].recover(m, rc.frames[j], dets[c][j][idx])
+
+
+def check_consistency(spec, results, trackers, dets, own, j) -> bool:
+    """The other camera's view of each marker checks this sample's labels.
+
+    A marker whose 3-D point reprojects worse than SWAP_RESIDUAL_PX is looked
+    for among each camera's free blobs within its gate: if one makes it
+    consistent (residual < RECOVER_RESIDUAL_PX) it is taken; otherwise the
+    less confident camera's point becomes a gap (two markers merged into one
+    blob, say): an inconsistent point is never kept.  Returns True if
+    anything changed."""
+    cals = [cam.calibration for cam in spec.cameras]
+    C = len(results)
+    uv = np.stack([r.uv[j] for r in results])[:, None]           # (C, 1, M, 2)
+    res = reconstruct(cals, uv).residual_px[0]
+    changed = False
+    for m in np.flatnonzero(np.nan_to_num(res, nan=0.0) > SWAP_RESIDUAL_PX):
+        best = (np.inf, None, None)
+        for c in range(C):
+            pts = dets[c][j]
+            if own[c, j] < 0 or not len(pts):
+                continue
+            trial = np.repeat(uv[:, :, m:m + 1], len(pts), axis=1)     # (C, K, 1, 2)
+            trial[c, :, 0] = pts
+            rr = reconstruct(cals, trial).residual_px[:, 0]
+            # only blobs near this camera's own prediction: a blob elsewhere on
+            # the epipolar line is just as consistent, and wrong
+            # and not another marker's: taking blobs from others spreads an error
+            pred = results[c].predicted[j, m]
+            lim = trackers[c].gate()[m]
+            rr[~(np.hypot(pts[:, 0] - pred[0], pts[:, 1] - pred[1]) <= lim)] = np.nan
+            others = [int(x) for o, x in enumerate(results[c].det_index[j]) if o != m and x >= 0]
+            rr[others] = np.nan
+            k = int(np.nanargmin(rr)) if np.isfinite(rr).any() else -1
+            if k >= 0 and rr[k] < best[0]:
+                best = (float(rr[k]), c, k)
+        r_best, c, k = best
+        if c is not None and r_best < RECOVER_RESIDUAL_PX:
+            rc = results[c]
+            owner = [o for o in np.flatnonzero(rc.det_index[j] == k) if o != m]
+            for o in owner:                                      # the blob changes hands
+                rc.uv[j, o] = np.nan
+                rc.status[j, o] = trk.PointStatus.MISSING
+                rc.det_index[j, o] = -1
+                rc.confidence[j, o] = 0.0
+                trackers[c].forget(o, rc.frames[j])
+            rc.uv[j, m] = dets[c][j][k]
+            rc.status[j, m] = trk.PointStatus.TRACKED
+            rc.det_index[j, m] = k
+            rc.confidence[j, m] = 0.5
+            trackers[c].recover(m, rc.frames[j], dets[c][j][k])
+        else:
+            # no blob makes it consistent: which camera is wrong cannot be told,
+            # so the marker is a gap in all of them (the 3-D search may still find it)
+            for c in [c for c in range(C) if np.isfinite(results[c].uv[j, m]).all()]:
+                rc = results[c]
+                rc.uv[j, m] = np.nan
+                rc.status[j, m] = trk.PointStatus.MISSING
+                rc.det_index[j, m] = -1
+                rc.confidence[j, m] = 0.0
+                trackers[c].forget(m, rc.frames[j])
+        uv = np.stack([r.uv[j] for r in results])[:, None]
+        changed = True
+    return changed
+
+
+def fix_swaps(spec, results, dets, max_fixes: int = 20) -> list[dict]:
+    """Catch label swaps with the other camera(s) and re-track after each fix."""
+    cals = [cam.calibration for cam in spec.cameras]
+    fixes = []
+    for _ in range(max_fixes):
+        uv = np.stack([r.uv for r in results])
+        rec = reconstruct(cals, uv)
+        bad = np.nan_to_num(rec.residual_px, nan=0.0) > SWAP_RESIDUAL_PX
+        rows = np.flatnonzero(bad.sum(axis=1) >= 2)
+        if not len(rows):
+            break
+        j = int(rows[0])
+        ms = np.flatnonzero(bad[j])
+        best = None
+        base = np.nansum(rec.residual_px[j, ms])
+        for c in range(len(results)):
+            for a in ms:
+                for b in ms:
+                    if a >= b:
+                        continue
+                    trial = uv[:, j:j + 1].copy()
+                    trial[c, 0, [a, b]] = trial[c, 0, [b, a]]
+                    rr = reconstruct(cals, trial)
+                    score = np.nansum(rr.residual_px[0, ms])
+                    if score < 0.5 * base and (best is None or score < best[0]):
+                        best = (score, c, a, b)
+        if best is None:
+            break
+        _, c, a, b = best
+        r = results[c]
+        r.uv[j, [a, b]] = r.uv[j, [b, a]]
+        r.det_index[j, [a, b]] = r.det_index[j, [b, a]]
+        r.confidence[j, [a, b]] = 0.5
+        if j + 1 < r.n_samples:
+            new = trk.retrack(r, dets[c], j, +1, keep_edits=True)
+            results[c] = new
+        fixes.append({"camera": c + 1, "sample": j, "frame": int(results[c].frames[j]),
+                      "markers": [int(a) + 1, int(b) + 1], "residual_before_px": float(base),
+                      "residual_after_px": float(best[0])})
+    return fixes
