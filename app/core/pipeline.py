@@ -8,10 +8,11 @@ markers in windows around the tracker's predictions (full frame where a
 marker is not found), assigns them, and the frame's 3-D points and angles are
 computed at once, so a caller sees results "live" through ``on_sample``.
 
-Afterwards, label swaps are looked for with the other camera: a frame whose
-reprojection residual is large for two markers is re-tried with those two
-labels swapped in each camera; a swap that brings the residuals down is kept
-and the camera is re-tracked from there.
+After each sample's 2-D step the cameras check one another
+(:mod:`app.core.crosscheck`): lost markers are re-acquired through the other
+camera or in 3-D, points inconsistent between cameras become gaps, and label
+exchanges shared by both cameras are undone by the segment lengths.  After
+the run, pairwise swaps in one camera are fixed and that camera re-tracked.
 
 Nothing here knows about threads: ``progress(done, total)`` reports and
 ``should_stop()`` is polled once per sample (a stop returns what was done,
