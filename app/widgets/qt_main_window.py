@@ -45,7 +45,7 @@ MAX_RECENT = 8
 #: The GUI thread takes the GIL back from a worker after at most this long (CPython's default 5 ms would let
 #: a busy worker hold Python-level painting up at every switch).
 GIL_SWITCH_S = 0.001
-LIVE_REFRESH_MS = 100           # plots redraw at most this often while samples arrive
+LIVE_REFRESH_MS = 150           # plots redraw at most this often while samples arrive
 
 #: action id -> (menu text, default shortcuts)
 ACTIONS = {
@@ -320,7 +320,8 @@ class MainWindow(QMainWindow):
         if problems:
             self.show_error("Videos", f"{len(problems)} video problem(s):\n" + "\n".join(map(str, problems[:8])))
         if project.trials:
-            tid = trial_id or project.trials[0].id
+            tasks = [t for t in project.trials if t.task != "standard"]      # a task take shows more than a pose
+            tid = trial_id or (tasks or project.trials)[0].id
             try:
                 project.trial(tid)
             except ProjectError as err:

@@ -18,7 +18,7 @@ import time
 
 import numpy as np
 import pyqtgraph as pg
-from PySide6.QtCore import Signal
+from PySide6.QtCore import QTimer, Signal
 from PySide6.QtWidgets import QGridLayout, QLabel, QVBoxLayout, QWidget
 
 from app.core.angles import CONVENTION_TEXT
@@ -55,18 +55,22 @@ def _oblique(p: np.ndarray) -> np.ndarray:
     return np.stack([u, v], axis=-1)
 
 
-def _fit(pw, x, y, pad: float = 0.06) -> None:
-    """Show all finite (x, y) with a margin; the range stays put while the cursor moves
-    (auto-range would re-render the axes at every frame)."""
-    ok = np.isfinite(x) & np.isfinite(y)
-    if ok.any():
-        pw.setRange(xRange=(float(x[ok].min()), float(x[ok].max())),
-                    yRange=(float(y[ok].min()), float(y[ok].max())), padding=pad)
-
-
 def _nice_range(lo: float, hi: float, step: float = 10.0) -> tuple[float, float]:
     lo, hi = step * np.floor(lo / step), step * np.ceil(hi / step)
     return (lo, hi) if hi > lo else (lo - step, hi + step)
+
+
+def deferred(owner, fn, ms: int) -> QTimer:
+    """A single-shot timer running ``fn`` ``ms`` after its (first) start: views refresh in turn,
+    so one change never paints every plot in the same event-loop pass."""
+    t = QTimer(owner)
+    t.setSingleShot(True)
+    t.setInterval(ms)
+    t.timeout.connect(fn)
+    return t
+
+
+STICKS_DELAY_MS = 40                   # after new results the stick views redraw this much later
 
 
 def gl_available() -> bool:
@@ -90,7 +94,7 @@ class StickViews(QWidget):
         super().__init__(parent)
         self.state = state
         grid = QGridLayout(self)
-        grid.setContentsMargins(0, 0, 0, 0)
+        grid.setContentsMargins(0, 0, 6, 0)
         grid.setSpacing(2)
         self.plots, self.traces, self.current = [], [], []
         for k, (title, a, b, la, lb) in enumerate(PLANES):
@@ -100,10 +104,11 @@ class StickViews(QWidget):
             pw.setLabel("bottom", f"{la} (mm)")
             pw.setLabel("left", f"{lb} (mm)")
             pw.showGrid(x=True, y=True, alpha=0.2)
-            pw.disableAutoRange()                 # ranges are set from the whole take (see _fit)
             tr = pw.plot(pen=TRACE_PEN, connect="finite")
-            cur = pw.plot(pen=CURRENT_PEN, symbol="o", symbolSize=6, symbolBrush="#d62728", symbolPen=None,
-                          antialias=True)
+            # the current stick is left out of auto-range: moving the cursor never re-ranges (and re-renders) axes
+            cur = pg.PlotDataItem(pen=CURRENT_PEN, symbol="o", symbolSize=6, symbolBrush="#d62728", symbolPen=None,
+                                  antialias=True)
+            pw.plotItem.vb.addItem(cur, ignoreBounds=True)
             self.plots.append(pw)
             self.traces.append(tr)
             self.current.append(cur)
@@ -122,16 +127,18 @@ class StickViews(QWidget):
             pw.setAspectLocked(True)
             pw.hideAxis("left")
             pw.hideAxis("bottom")
-            pw.disableAutoRange()
             self.view3d = pw
             self.trace3d = pw.plot(pen=TRACE_PEN, connect="finite")
-            self.current3d = pw.plot(pen=CURRENT_PEN, symbol="o", symbolSize=6, symbolBrush="#d62728",
-                                     symbolPen=None)
+            self.current3d = pg.PlotDataItem(pen=CURRENT_PEN, symbol="o", symbolSize=6, symbolBrush="#d62728",
+                                             symbolPen=None, antialias=True)
+            pw.plotItem.vb.addItem(self.current3d, ignoreBounds=True)
             self.axes3d = pw.plot(pen=pg.mkPen("#888888", width=1), connect="pairs")
         grid.addWidget(self.view3d, 1, 1)
         self._trace_shown_at = 0.0
+        self._drawn = None                                    # (results, sample) of the current stick drawn
+        self._later = deferred(self, self.refresh, STICKS_DELAY_MS)
         state.trialChanged.connect(lambda _t: self.refresh())
-        state.resultsChanged.connect(self.refresh)
+        state.resultsChanged.connect(lambda: self._later.isActive() or self._later.start())
         state.frameSettled.connect(self.set_frame)
 
     def _make_gl(self) -> None:
@@ -153,6 +160,7 @@ class StickViews(QWidget):
     # -- data ---------------------------------------------------------------------------
     def refresh(self) -> None:
         res = self.state.results
+        self._drawn = None
         if res is None or not res.n_samples:
             for tr, cur in zip(self.traces, self.current):
                 tr.setData([], [])
@@ -162,19 +170,19 @@ class StickViews(QWidget):
                 self.current3d.setData([], [])
             return
         if res.live and time.perf_counter() - self._trace_shown_at < LIVE_TRACE_S:
-            self.set_frame(self.state.frame)                  # live: the faint trace is redrawn now and then
+            i = res.nearest_sample(self.state.frame)
+            if self._drawn != (id(res), i):                   # live: only a new current stick is drawn,
+                self.set_frame(self.state.frame)              # the faint trace now and then
             return
         self._trace_shown_at = time.perf_counter()
         sticks = res.stick(slice(None))                       # (S, 4, 3)
         pts = _trace(sticks)
-        for (title, a, b, *_), tr, pw in zip(PLANES, self.traces, self.plots):
+        for (title, a, b, *_), tr in zip(PLANES, self.traces):
             tr.setData(pts[:, a], pts[:, b], connect="finite")
-            _fit(pw, pts[:, a], pts[:, b])
         if self.gl is None:
             q = _oblique(pts)
             self.trace3d.setData(q[:, 0], q[:, 1], connect="finite")
             self._draw_axes(sticks)
-            _fit(self.view3d, q[:, 0], q[:, 1])
         else:
             self.gl_trace.setData(pos=np.nan_to_num(pts), mode="line_strip")
         self.set_frame(self.state.frame)
@@ -195,6 +203,7 @@ class StickViews(QWidget):
         i = None if res is None else res.nearest_sample(f)
         if i is None:
             return
+        self._drawn = (id(res), i)
         s = res.stick(i)                                       # (4, 3)
         if not np.isfinite(s).any():
             s = np.zeros((0, 3))                               # no 3-D point in this sample: draw nothing
@@ -243,7 +252,7 @@ class AngleGraphs(QWidget):
             pw.setLabel("bottom", "t (s)")
             pw.disableAutoRange()                 # ranges follow the data in steps (see refresh)
             cur = pg.InfiniteLine(angle=90, movable=False, pen=pg.mkPen("#ff7f0e", width=2))
-            pw.addItem(cur)
+            pw.addItem(cur, ignoreBounds=True)
             pw.scene().sigMouseClicked.connect(lambda ev, p=pw: self._clicked(p, ev))
             if first is None:
                 first = pw

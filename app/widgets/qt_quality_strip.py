@@ -11,10 +11,11 @@ from __future__ import annotations
 
 import numpy as np
 import pyqtgraph as pg
-from PySide6.QtCore import Signal
+from PySide6.QtCore import QTimer, Signal
 from PySide6.QtWidgets import QVBoxLayout, QWidget
 
-RESIDUAL_TOP_PX = 2.0
+DELAY_MS = 80
+RESIDUAL_TOP_PX = 0.5         # the scale's top is at least this (px), else 1.2 × the worst residual
 
 
 class QualityStrip(QWidget):
@@ -32,8 +33,10 @@ class QualityStrip(QWidget):
         pi = self.plot.plotItem
         pi.setLabel("left", "px")
         pi.getAxis("left").setWidth(34)
+        pi.getAxis("left").enableAutoSIPrefix(False)
         pi.getAxis("bottom").setHeight(16)
         pi.setYRange(0, RESIDUAL_TOP_PX * 1.25, padding=0)
+        pi.disableAutoRange()
         self.residual = pi.plot(pen=pg.mkPen("#555555", width=1), fillLevel=0, brush=(120, 120, 120, 90))
         self.gaps = pg.ScatterPlotItem(symbol="s", size=6, pen=None, brush="#d62728")
         self.edits = pg.ScatterPlotItem(symbol="s", size=6, pen=None, brush="#1f77b4")
@@ -43,15 +46,19 @@ class QualityStrip(QWidget):
         self.mark_start = pg.InfiniteLine(angle=90, movable=False, pen=pg.mkPen("#2ca02c", width=2))
         self.mark_end = pg.InfiniteLine(angle=90, movable=False, pen=pg.mkPen("#2ca02c", width=2))
         for it in (self.cursor, self.mark_start, self.mark_end):
-            pi.addItem(it)
+            pi.addItem(it, ignoreBounds=True)
         self.plot.scene().sigMouseClicked.connect(self._clicked)
         self.setToolTip("worst reprojection residual per sample (grey, px); gaps (red); edited or filled (blue); "
                         "marks (green); click to go there")
         lay = QVBoxLayout(self)
         lay.setContentsMargins(0, 0, 0, 0)
         lay.addWidget(self.plot)
+        self._later = QTimer(self)                  # after new results: redrawn after the plots (see qt_plots)
+        self._later.setSingleShot(True)
+        self._later.setInterval(DELAY_MS)
+        self._later.timeout.connect(self.refresh)
         state.trialChanged.connect(lambda _t: self.refresh())
-        state.resultsChanged.connect(self.refresh)
+        state.resultsChanged.connect(lambda: self._later.isActive() or self._later.start())
         state.frameSettled.connect(self.cursor.setValue)
         state.marksChanged.connect(self._marks)
 
@@ -68,9 +75,12 @@ class QualityStrip(QWidget):
             self.edits.setData([], [])
         else:
             q = res.quality()
-            r = np.clip(np.nan_to_num(q["residual"], nan=0.0), 0, RESIDUAL_TOP_PX * 1.2)
+            r = np.nan_to_num(q["residual"], nan=0.0)
+            top = max(RESIDUAL_TOP_PX, 1.2 * float(r.max()) if len(r) else 0.0)
             self.residual.setData(q["frames"], r)
-            y = RESIDUAL_TOP_PX * 1.15
+            self.plot.plotItem.setYRange(0, top * 1.25, padding=0)
+            self.plot.plotItem.getAxis("left").setTicks([[(0.0, "0"), (top, f"{top:.2g}")], []])
+            y = top * 1.15
             g = q["frames"][q["gap"]]
             e = q["frames"][q["edited"]]
             self.gaps.setData(g, np.full(len(g), y))

@@ -24,7 +24,7 @@ import numpy as np
 from PySide6.QtCore import QObject, QThread, Signal
 
 log = logging.getLogger(__name__)
-PREFETCH_DELAY_S = 0.004
+PREFETCH_DELAY_S = 0.012        # s; longer than painting both views, shorter than a key repeat
 
 
 class _Entry:

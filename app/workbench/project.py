@@ -10,7 +10,7 @@
                  "results": "results/S01/drinking/1" | null,
                  "offsets": [0, 3], "every": 1, "m_ratio": 0.333, "ruler_mm": 110.0 | null,
                  "detect_settings": [{...}, {...}] | null, "standard": "S01/standard/1" | null,
-                 "marks": {"start": 27 | null, "end": 108 | null},
+                 "sync_frame": 18 | null, "marks": {"start": 27 | null, "end": 108 | null},
                  "state": {"calibrated": true, "synced": true, "tracked": true, "reconstructed": true}}]}
 
 Paths are relative to the folder (POSIX separators) when the file lies
@@ -96,6 +96,7 @@ class TrialEntry:
     ruler_mm: float | None = None
     detect_settings: list | None = None
     standard: str | None = None
+    sync_frame: int | None = None       # camera-1 frame of the sync event (the take's frame 0)
     marks: dict = field(default_factory=lambda: {"start": None, "end": None})
     state: TrialState = field(default_factory=TrialState)
 
@@ -121,6 +122,7 @@ class TrialEntry:
                 every=int(d.get("every", 1) or 1), m_ratio=float(d.get("m_ratio", 1.0 / 3.0)),
                 ruler_mm=None if d.get("ruler_mm") is None else float(d["ruler_mm"]),
                 detect_settings=d.get("detect_settings"), standard=d.get("standard"),
+                sync_frame=None if d.get("sync_frame") is None else int(d["sync_frame"]),
                 marks={"start": marks.get("start"), "end": marks.get("end")},
                 state=TrialState(**{k: bool((d.get("state") or {}).get(k, False)) for k in STATE_KEYS}),
             )
@@ -427,11 +429,22 @@ def entry_from_trial_folder(project: Project, folder: Path, tid: str | None = No
         ruler_mm=meta.get("ruler_mm") or tk.get("ruler_mm"),
         detect_settings=meta.get("detect_settings"),
         standard=standard if standard is not None else tk.get("standard"),
+        sync_frame=_sync_frame(tk, meta),
         marks={"start": meta.get("start_frame", tk.get("start_frame")),
                "end": meta.get("end_frame", tk.get("end_frame"))},
     )
     project.refresh_state(entry)
     return entry
+
+
+def _sync_frame(take: dict, meta: dict) -> int | None:
+    """The sync event's camera-1 frame: the raw take's event, else the first processed frame
+    (processing starts at the seeds, given at the sync frame)."""
+    ev = (take.get("events") or {}).get("sync")
+    if ev is not None:
+        return int(ev)
+    frames = meta.get("frames")
+    return int(frames[0]) if isinstance(frames, list) and frames else None
 
 
 def project_from_study(folder) -> Project:

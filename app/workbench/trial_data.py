@@ -294,7 +294,7 @@ def load_trial(project: Project, entry: TrialEntry, should_stop=None) -> LoadedT
         raise ArmcapError(f"trial {entry.id}: no video can be opened ({'; '.join(problems)})")
     offsets = list(entry.offsets) + [0] * (len(counts) - len(entry.offsets))
     tl = Timeline(counts, offsets[:len(counts)], fps=fps, every=entry.every,
-                  sync_frame=0, times_s=times)
+                  sync_frame=entry.sync_frame or 0, times_s=times)
     cals: list[Calibration | None] = []
     for c in range(len(videos)):
         cp = project.path(entry.calibrations[c]) if c < len(entry.calibrations) else None

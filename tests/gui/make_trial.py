@@ -86,7 +86,8 @@ def build_study(root, offset: int = 3, cam2_short: int = 5, every: int = 1, n_fr
     take = {"schema_version": 1, "kind": "armcap.take", "subject": tid[0], "task": tid[1], "trial": tid[2],
             "videos": [v.name for v in videos], "calibrations": [f"../../../calibration/camera{c + 1}.json"
                                                                for c in range(2)],
-            "seeds": "seeds.csv", "offsets": offsets, "every": every, "fps": 30.0,
+            "seeds": "seeds.csv", "offset": offset, "every": every, "fps": 30.0,
+            "events": {k: int(v) for k, v in motion.events.items()},
             "start_frame": int(motion.events["start"]), "end_frame": int(motion.events["end"])}
     (raw / "take.json").write_text(json.dumps(take, indent=1))
     result_rel = "results/" + "/".join(tid)

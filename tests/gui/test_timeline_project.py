@@ -36,7 +36,7 @@ def test_study_becomes_a_project_and_round_trips(study):
     p = open_project(study)
     t = p.trial("S01/drinking/1")
     assert [v.path for v in t.videos] == ["raw/S01/drinking/1/camera1.avi", "raw/S01/drinking/1/camera2.avi"]
-    assert t.offsets == [0, 3] and t.seeds == "raw/S01/drinking/1/seeds.csv"
+    assert t.offsets == [0, 3] and t.seeds == "raw/S01/drinking/1/seeds.csv" and t.sync_frame == 18
     assert t.state.calibrated and t.state.synced and t.state.tracked and t.state.reconstructed
     assert all(v.size for v in t.videos)
     t.marks["start"] = 30

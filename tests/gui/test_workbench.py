@@ -57,6 +57,8 @@ def test_keys_step_frames_on_both_views(qtbot, window, study_src):
     win.state.trial.timeline.every = 5                             # a sampling step of 5
     key(Qt.Key.Key_Right, Qt.KeyboardModifier.ShiftModifier, expect=15)
     key(Qt.Key.Key_Left, Qt.KeyboardModifier.ShiftModifier, expect=10)
+    key(Qt.Key.Key_S, expect=18)                                   # the sync event (the take's frame 0)
+    assert "t = +0.000 s" in win.scrubber.frame_label.text()
     key(Qt.Key.Key_Home, expect=-OFFSET)                           # camera 1 has not started yet
     assert win.views[0].wanted is None and "no frame here" in win.views[0].header.text()
     assert "no frame here" in win.scrubber.cam_labels[0].text()
@@ -124,6 +126,7 @@ def test_plots_follow_the_cursor_and_clicks_seek(qtbot, window, study_src):
     assert g.cursors["elbow"].value() == pytest.approx(x30 + 30 / res.fps)
     cur = win.sticks.current[0]
     i = res.nearest_sample(60)
+    qtbot.waitUntil(lambda: win.sticks._drawn == (id(res), i), timeout=2000)
     assert np.allclose(cur.xData, res.stick(i)[:, 0], equal_nan=True)
     # a click in the elbow graph seeks to the frame under the mouse
     pw = g.plots["elbow"]
@@ -156,7 +159,7 @@ def test_processing_runs_live_and_cancels_within_a_frame(qtbot, window, study):
     assert w is not None and win.progress.isVisible() and win.cancel_button.isVisible()
     qtbot.waitUntil(lambda: len(lengths) >= 3 and lengths[-1] >= 10, timeout=30000)
     assert lengths == sorted(lengths) and lengths[-1] > lengths[1]    # curves grow as samples arrive
-    assert win.angles.curve_lengths()["elbow_phi"] == lengths[-1]
+    assert win.angles.curve_lengths()["elbow_phi"] == win.state.results.n_samples
     done_at_cancel = win.progress.value()
     with qtbot.waitSignal(win.processingFinished, timeout=10000) as sig:
         t_cancel = time.perf_counter()
