@@ -17,7 +17,8 @@
 
 Goals (issue): step p95 < 30 ms; stall < 50 ms.  ``--study`` defaults to a
 study built here with the GUI tests' fixture (one take, 117 + 115 frames);
-the demo study works too (``--study ~/.local/share/armcap/demo-v1-0-3``).
+the demo study works too (``--study ~/.local/share/armcap/demo-v1-0-3``; it is
+copied first, since processing writes results).
 """
 from __future__ import annotations
 
@@ -75,8 +76,10 @@ def main(argv=None) -> int:
 
     tmp = tempfile.TemporaryDirectory(prefix="bench_gui_")
     os.environ.setdefault("ARMCAP_LOG_DIR", tmp.name)
-    if args.study:
-        study = Path(args.study).expanduser()
+    if args.study:                                  # a copy: processing writes its results
+        import shutil
+        study = Path(tmp.name) / "study"
+        shutil.copytree(Path(args.study).expanduser(), study)
     else:
         from tests.gui.make_trial import build_study
         t = time.perf_counter()
