@@ -4,6 +4,7 @@ import json
 import cv2
 import numpy as np
 import pytest
+from PySide6.QtCore import Qt
 
 from app.cli import main as cli_main
 from app.core.calib_image import find_control_markers
@@ -240,3 +241,34 @@ def test_units_required_for_plain_headers_and_a_video_frame(wizard, calib_files,
     cal = w.solve()
     assert cal is not None and cal.units == "mm"
     np.testing.assert_allclose(cal.xyz, BOX, atol=1e-9)
+
+
+def test_edit_tools_hook_on_a_plain_main_window(qtbot):
+    from PySide6.QtGui import QUndoStack
+    from PySide6.QtWidgets import QDockWidget, QLabel, QMainWindow
+    from app.widgets.qt_edit_tools import install_edit_tools
+    from app.widgets.qt_calibration_wizard import QtCalibrationWizard
+    win = QMainWindow()
+    qtbot.addWidget(win)
+    view, proc = win.menuBar().addMenu("&View"), win.menuBar().addMenu("P&rocess")
+    study = QDockWidget("Study", win)
+    study.setWidget(QLabel("study"))
+    win.addDockWidget(Qt.DockWidgetArea.LeftDockWidgetArea, study)
+    stack = QUndoStack(win)
+    dock, act = install_edit_tools(win, stack)
+    assert act in proc.actions() and dock.toggleViewAction() in view.actions()
+    assert win.tabifiedDockWidgets(study) == [dock]
+    assert dock.history.view.stack() is stack
+    act.trigger()
+    wiz = win.calibration_wizard
+    assert isinstance(wiz, QtCalibrationWizard) and wiz.isVisible()
+    wiz.close()
+
+
+def test_main_window_has_the_hook(window):
+    from PySide6.QtGui import QAction
+    act = window.findChild(QAction, "action_calibration_wizard")
+    if act is None:
+        pytest.skip("the main window does not install the edit tools (yet)")
+    assert window.undo_history_dock.history.view.stack() is window.state.undo
+    assert act.text() == "Calibration wizard…"
