@@ -25,6 +25,7 @@ from PySide6.QtWidgets import (QApplication, QDockWidget, QFileDialog, QHBoxLayo
                                QMessageBox, QProgressBar, QPushButton, QSplitter, QToolBar, QVBoxLayout, QWidget)
 
 from app.core.angles import COLUMNS
+from app.workbench import gui_gc
 from app.workbench.frame_loader import FrameLoader
 from app.workbench.logs import setup_logging
 from app.workbench.overlays import overlay_for
@@ -33,7 +34,6 @@ from app.workbench.state import WorkbenchState
 from app.workbench.trial_data import Results, results_from_run
 from app.workbench.workers import ProcessWorker, TrialLoader
 from app.widgets import qt_shortcuts as shortcuts
-from app.widgets.qt_edit_tools import install_edit_tools
 from app.widgets.qt_plots import AngleGraphs, StickViews
 from app.widgets.qt_quality_strip import QualityStrip
 from app.widgets.qt_scrubber import Scrubber
@@ -91,6 +91,7 @@ class MainWindow(QMainWindow):
         if sys.getswitchinterval() > GIL_SWITCH_S:
             sys.setswitchinterval(GIL_SWITCH_S)
         self.log_file = setup_logging()
+        gui_gc.install()                        # cyclic garbage is collected in this thread only
         self.settings = settings if settings is not None else default_settings()
         self.state = WorkbenchState(self)
         self.loaders: list[FrameLoader] = []
@@ -231,7 +232,6 @@ class MainWindow(QMainWindow):
             m.addAction(A[aid])
         m = mb.addMenu("&Settings")
         m.addAction(A["shortcuts"])
-        install_edit_tools(self, self.state.undo)   # "Calibration wizard…" action, "Undo history" dock
         self._rebuild_recent()
 
     def _connect(self) -> None:
@@ -450,6 +450,7 @@ class MainWindow(QMainWindow):
                 ld.deleteLater()
         self.loaders = []
         self.state.set_trial(None)
+        gui_gc.collect_now()
 
     # ------------------------------------------------------------------ frames
     def _show_frame(self, f: int) -> None:
@@ -636,6 +637,7 @@ class MainWindow(QMainWindow):
         if self.state.trial is not None:
             self.state.trial.close()
         self.state.undo.blockSignals(True)      # no undo signals to views being destroyed with the window
+        gui_gc.collect_now()
 
     def grab_png(self, path) -> Path:
         """Render the window to a PNG (``QWidget.grab``)."""

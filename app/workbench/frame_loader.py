@@ -104,7 +104,13 @@ class FrameLoader(QObject):
         with self._lock:
             self._stop = True
             self._wake.notify()
-        self._thread.wait(wait_ms)
+        if self._thread is not None:
+            self._thread.wait(wait_ms)
+            if self._thread.isFinished():
+                self._thread.loader = self._thread.source = None     # no reference cycle left to collect
+                self._thread = None
+        with self._lock:
+            self._cache.clear()
 
     # -- loader thread ------------------------------------------------------------
     def _put(self, f: int, e: _Entry) -> None:
