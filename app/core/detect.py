@@ -20,6 +20,10 @@ import math
 from dataclasses import dataclass, field, fields
 
 import cv2
+
+# Marker windows are small images: OpenCV's worker threads cost more than they
+# give there (measured 3x slower connected components on a busy 2-core machine).
+cv2.setNumThreads(1)
 import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
@@ -563,25 +567,38 @@ def detect_modern(image, settings: DetectSettings | None = None, predictions=Non
 
 
 # --------------------------------------------------------------------------- reference & dispatch
-def _crop_centroids(crop: np.ndarray, s: DetectSettings) -> np.ndarray:
-    """Intensity-weighted centres (K, 2) of the blobs in a small crop that pass
-    the area limits — the modern method's centroid without its bookkeeping,
-    for the reference marker, which is searched in every frame."""
+def _contour_centroids(crop: np.ndarray, s: DetectSettings, inner_edges=(False,) * 4):
+    """Intensity-weighted centres [(u, v), ...] (crop pixels) of the white
+    8-connected blobs of a small crop that pass the area limits — the modern
+    method's centroid (weights grey − threshold) without its bookkeeping.
+
+    Blobs are found by their outer borders (cv2.findContours), several times
+    cheaper than labelling on small crops.  ``inner_edges`` = (left, top,
+    right, bottom) edges of the crop that lie inside the image: a blob
+    touching one of them is cut, and None is returned.
+    """
     binary = (crop >= s.threshold).astype(np.uint8)
-    n, lab, stats, _ = cv2.connectedComponentsWithStats(binary, connectivity=8, ltype=cv2.CV_32S)
+    contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    ch, cw = crop.shape
+    thr = float(s.threshold)
     out = []
-    w_img = crop.astype(np.float64) - s.threshold
-    for k in range(1, n):
-        x, y, w, h, area = stats[k]
+    for cnt in contours:
+        x, y, w, hh = cv2.boundingRect(cnt)
+        if (x == 0 and inner_edges[0]) or (y == 0 and inner_edges[1]) or (x + w == cw and inner_edges[2]) \
+                or (y + hh == ch and inner_edges[3]):
+            return None
+        inside = np.zeros((hh, w), np.uint8)
+        cv2.drawContours(inside, [cnt], 0, 1, thickness=-1, offset=(-x, -y))
+        sub = crop[y:y + hh, x:x + w]
+        blob = (inside > 0) & (sub >= s.threshold)
+        area = int(blob.sum())
         if not s.min_area <= area <= s.max_area:
             continue
-        sl = (slice(y, y + h), slice(x, x + w))
-        wts = np.where(lab[sl] == k, np.maximum(w_img[sl], 0.0), 0.0)
+        wts = np.where(blob, sub - thr, 0.0)
         tot = wts.sum()
-        if tot <= 0:
-            continue
-        out.append((x + (wts.sum(axis=0) @ np.arange(w)) / tot, y + (wts.sum(axis=1) @ np.arange(h)) / tot))
-    return np.array(out, float).reshape(-1, 2)
+        if tot > 0:
+            out.append((x + (wts.sum(axis=0) @ np.arange(w)) / tot, y + (wts.sum(axis=1) @ np.arange(hh)) / tot))
+    return out
 
 
 def detect_windows_fast(image, settings: DetectSettings, predictions, window: int):
@@ -612,25 +629,10 @@ def detect_windows_fast(image, settings: DetectSettings, predictions, window: in
             rects.append(r)
     out = []
     for x0, y0, x1, y1 in _merge_rects(rects):
-        crop = img[y0:y1, x0:x1]
-        n, lab, stats, _ = cv2.connectedComponentsWithStats((crop >= s.threshold).view(np.uint8),
-                                                            connectivity=8, ltype=cv2.CV_32S)
-        w_img = None
-        for k in range(1, n):
-            x, y, w, hh, area = stats[k]
-            if (x == 0 and x0 > 0) or (y == 0 and y0 > 0) or (x + w == x1 - x0 and x1 < W) \
-                    or (y + hh == y1 - y0 and y1 < H):
-                return None                      # cut by the window: let the full method grow it
-            if not s.min_area <= area <= s.max_area:
-                continue
-            if w_img is None:
-                w_img = crop.astype(np.float64) - s.threshold
-            sl = (slice(y, y + hh), slice(x, x + w))
-            wts = np.where(lab[sl] == k, w_img[sl], 0.0)
-            tot = wts.sum()
-            if tot > 0:
-                out.append((x0 + x + (wts.sum(axis=0) @ np.arange(w)) / tot,
-                            y0 + y + (wts.sum(axis=1) @ np.arange(hh)) / tot))
+        found = _contour_centroids(img[y0:y1, x0:x1], s, (x0 > 0, y0 > 0, x1 < W, y1 < H))
+        if found is None:
+            return None                          # a blob cut by the window: let the full method grow it
+        out.extend((x0 + u, y0 + v) for u, v in found)
     uv = np.array(out, float).reshape(-1, 2)
     if s.use_reference:
         ref = np.add(s.reference_uv, shift)
@@ -660,7 +662,7 @@ def reference_shift(image, settings: DetectSettings) -> tuple[float, float]:
                                 "mask": None, "use_reference": False})
         found = detect_thesis(crop, sub).as_uv() + (x0, y0)
     else:
-        found = _crop_centroids(crop, s) + (x0, y0)
+        found = np.array(_contour_centroids(crop, s), float).reshape(-1, 2) + (x0, y0)
     d = np.hypot(*(found - ref).T)
     if not d.size or d.min() > s.reference_radius:
         return (math.nan, math.nan)
