@@ -36,6 +36,7 @@ from app.workbench.workers import ProcessWorker, TrialLoader
 from app.widgets import qt_shortcuts as shortcuts
 from app.widgets.qt_plots import AngleGraphs, StickViews
 from app.widgets.qt_quality_strip import QualityStrip
+from app.widgets.qt_report_tools import install_results_tools
 from app.widgets.qt_scrubber import Scrubber
 from app.widgets.qt_study_browser import StudyBrowser
 from app.widgets.qt_video_view import OVERLAYS, VideoView
@@ -232,6 +233,7 @@ class MainWindow(QMainWindow):
             m.addAction(A[aid])
         m = mb.addMenu("&Settings")
         m.addAction(A["shortcuts"])
+        install_results_tools(self)                  # Results menu (figure, report, data exports), "Study results" dock
         self._rebuild_recent()
 
     def _connect(self) -> None:
