@@ -34,6 +34,7 @@ from app.workbench.state import WorkbenchState
 from app.workbench.trial_data import Results, results_from_run
 from app.workbench.workers import ProcessWorker, TrialLoader
 from app.widgets import qt_shortcuts as shortcuts
+from app.widgets.qt_edit_tools import install_edit_tools
 from app.widgets.qt_plots import AngleGraphs, StickViews
 from app.widgets.qt_quality_strip import QualityStrip
 from app.widgets.qt_report_tools import install_results_tools
@@ -233,6 +234,7 @@ class MainWindow(QMainWindow):
             m.addAction(A[aid])
         m = mb.addMenu("&Settings")
         m.addAction(A["shortcuts"])
+        install_edit_tools(self, self.state.undo)   # "Calibration wizard…" action, "Undo history" dock
         install_results_tools(self)                  # Results menu (figure, report, data exports), "Study results" dock
         self._rebuild_recent()
 

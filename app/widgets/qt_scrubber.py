@@ -10,11 +10,11 @@ always ending on the last position.
 from __future__ import annotations
 
 from PySide6.QtCore import Qt, QTimer, Signal
-from PySide6.QtWidgets import (QComboBox, QHBoxLayout, QLabel, QSlider, QStyle, QToolButton, QVBoxLayout,
-                               QWidget)
+from PySide6.QtWidgets import QComboBox, QHBoxLayout, QSlider, QStyle, QToolButton, QVBoxLayout, QWidget
 from superqt.utils import qthrottled
 
 from app.core.timeline import time_code
+from app.widgets.qt_fast_label import FastLabel
 
 THROTTLE_MS = 16
 SPEEDS = [("1/10×", 0.1), ("1/5×", 0.2), ("1×", 1.0), ("2×", 2.0)]
@@ -75,9 +75,9 @@ class Scrubber(QWidget):
         self.speed.setCurrentIndex(2)
         self.speed.setToolTip("playback speed")
         self.speed.currentIndexChanged.connect(self._speed_changed)
-        self.frame_label = QLabel("—")
+        self.frame_label = FastLabel("—", "frame 00000 (-0000..00000) · t = +000.000 s", bold=True)
         self.cam_labels: list[QLabel] = []
-        self.marks_label = QLabel("")
+        self.marks_label = FastLabel("", "marks [00000 – 00000]  step 00")
         row = QHBoxLayout()
         row.setSpacing(2)
         for w in (self.b_start, self.b_back_step, self.b_back, self.b_play, self.b_fwd, self.b_fwd_step,
@@ -115,7 +115,7 @@ class Scrubber(QWidget):
         self.slider.setValue(self.state.frame)
         self.slider.blockSignals(False)
         for c in range(tl.n_cameras):
-            lab = QLabel("")
+            lab = FastLabel("", "camera 0: no frame here ·")
             self.info.insertWidget(1 + c, lab)
             self.cam_labels.append(lab)
         self._speed_changed()
@@ -133,14 +133,12 @@ class Scrubber(QWidget):
         if tl is None:
             return
         f = self.state.frame
-        self.frame_label.setText(f"<b>frame {f}</b> ({tl.first}..{tl.last}) · t = {tl.common_time_s(f):+.3f} s")
+        self.frame_label.setText(f"frame {f} ({tl.first}..{tl.last}) · t = {tl.common_time_s(f):+.3f} s")
         for cf, lab in zip(tl.at(f), self.cam_labels):
             if cf.inside:
                 lab.setText(f"{tl.labels[cf.camera]}: {cf.frame} · {time_code(cf.time_s)}")
-                lab.setStyleSheet("")
             else:
-                lab.setText(f"{tl.labels[cf.camera]}: <b>no frame here</b>")
-                lab.setStyleSheet("color: #c04040;")
+                lab.setText(f"{tl.labels[cf.camera]}: no frame here", "#c04040")
         m = self.state.marks()
         self.marks_label.setText(f"marks [{_s(m.get('start'))} – {_s(m.get('end'))}]  step {tl.every}")
 

@@ -18,6 +18,7 @@ from PySide6.QtWidgets import QHBoxLayout, QLabel, QVBoxLayout, QWidget
 from superqt import QLabeledRangeSlider
 
 from app.core.timeline import time_code
+from app.widgets.qt_fast_label import FastLabel
 from app.core.track import PointStatus
 from app.workbench.overlays import EMPTY, Overlay
 
@@ -64,9 +65,7 @@ class VideoView(QWidget):
 
     # -- layout -----------------------------------------------------------------
     def _build(self) -> None:
-        self.header = QLabel(f"{self.label} · no video")
-        self.header.setObjectName("videoHeader")
-        self.header.setStyleSheet("QLabel#videoHeader { font-weight: bold; padding: 2px 4px; }")
+        self.header = FastLabel(f"{self.label} · no video", f"{self.label} · frame 00000 · 00:00.000", bold=True)
         self.graphics = pg.GraphicsLayoutWidget()
         self.graphics.setBackground("#202020")
         self.vb = self.graphics.addViewBox(lockAspect=True, invertY=True, enableMenu=True)

@@ -47,6 +47,8 @@ def install() -> GuiGarbageCollector | None:
         return None
     if _collector is None or _collector.parent() is not app:
         _collector = GuiGarbageCollector(app)
+        gc.collect()
+        gc.freeze()          # what exists now (modules, classes) is never scanned again: full passes stay short
     return _collector
 
 

@@ -8,6 +8,8 @@ or the project learnt something on open (a relinked video, a frame count).
 """
 from __future__ import annotations
 
+import time
+
 from PySide6.QtCore import QObject, QTimer, Signal
 from PySide6.QtGui import QUndoCommand, QUndoStack
 
@@ -17,6 +19,7 @@ from app.workbench.trial_data import LoadedTrial, Results
 
 
 SETTLE_MS = 10
+SETTLE_BUSY_MS = 60
 SETTLE_FALLBACK_MS = 150
 
 
@@ -66,13 +69,21 @@ class WorkbenchState(QObject):
             self._settle.start(SETTLE_FALLBACK_MS)
 
     def frames_shown(self) -> None:
-        """The views show the cursor's frame: let the plots follow shortly."""
-        if self._settle_pending and self._settle.remainingTime() > SETTLE_MS:
-            self._settle.start(SETTLE_MS)
+        """The views show the cursor's frame: let the plots follow shortly — at most every
+        SETTLE_BUSY_MS while the cursor keeps moving (a held key, playback), so the videos come first."""
+        if not self._settle_pending:
+            return
+        busy = time.perf_counter() - self._settled_at < SETTLE_BUSY_MS / 1000.0
+        delay = SETTLE_BUSY_MS if busy else SETTLE_MS
+        if self._settle.remainingTime() > delay:
+            self._settle.start(delay)
 
     def _emit_settled(self) -> None:
         self._settle_pending = False
+        self._settled_at = time.perf_counter()
         self.frameSettled.emit(self._frame)
+
+    _settled_at = 0.0
 
     def _clean_changed(self, clean: bool) -> None:
         self.modifiedChanged.emit(self._extra_dirty or not clean)   # (the stack may be mid-destruction)

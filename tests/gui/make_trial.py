@@ -119,14 +119,28 @@ SLOW_SAMPLE_S = 0.03
 
 
 def slow_process(spec, progress=None, should_stop=None, on_sample=None):
-    """``process_trial`` on a slower machine: each sample takes SLOW_SAMPLE_S longer."""
+    """``process_trial`` on a slower machine: each sample takes SLOW_SAMPLE_S longer.
+
+    The result also says how many samples were done after ``should_stop()``
+    first answered True (``samples_after_stop``; 0 = the stop took effect at
+    the next sample)."""
     import time
     from app.core.pipeline import process_trial
+    count = {"samples": 0, "at_stop": None}
 
     def sample(*a):
+        count["samples"] += 1
         on_sample(*a)
         time.sleep(SLOW_SAMPLE_S)
-    return process_trial(spec, progress=progress, should_stop=should_stop, on_sample=sample)
+
+    def stop():
+        s = should_stop()
+        if s and count["at_stop"] is None:
+            count["at_stop"] = count["samples"]
+        return s
+    res = process_trial(spec, progress=progress, should_stop=stop, on_sample=sample)
+    res.samples_after_stop = None if count["at_stop"] is None else count["samples"] - count["at_stop"]
+    return res
 
 
 def broken_process(spec, **kw):

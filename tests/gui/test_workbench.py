@@ -161,13 +161,18 @@ def test_processing_runs_live_and_cancels_within_a_frame(qtbot, window, study):
     assert lengths == sorted(lengths) and lengths[-1] > lengths[1]    # curves grow as samples arrive
     assert win.angles.curve_lengths()["elbow_phi"] == win.state.results.n_samples
     done_at_cancel = win.progress.value()
+    results = []
+    w.trialDone.connect(lambda tid, result, out: results.append((result, out)))
     with qtbot.waitSignal(win.processingFinished, timeout=10000) as sig:
         t_cancel = time.perf_counter()
         win.cancel_button.click()
     assert sig.args == [True]
     assert w.stopped_at is not None and w.stopped_at - t_cancel < 1.0     # the engine returned at once
+    (result, out), = results
+    assert result.stopped and out is None
+    assert result.samples_after_stop == 0                              # the stop took effect at the next sample
     res = win.state.results
-    assert res.n_samples <= done_at_cancel + 3                         # stopped within a frame or so
+    assert res.n_samples == len(result.frames) <= done_at_cancel + 10  # (messages in flight at the cancel)
     assert not win.progress.isVisible() and not win.cancel_button.isVisible()
     tick.stop()
     assert max(gaps) < 400, f"event loop stalled {max(gaps)} ms"       # the window stayed responsive
