@@ -436,6 +436,7 @@ class ResultsTools(QObject):
         self.progress_dialog: QProgressDialog | None = None
         self._compute = None                # the running results read
         self._stale = True
+        self._placed = False                # first shown floating, then where the operator leaves it
         self.batch_workers: int | None = None     # run_batch workers (None = every core)
         self.ask_figure_path = self._ask_figure_path
         self.ask_export = self._ask_export
@@ -735,6 +736,14 @@ class ResultsTools(QObject):
 
     # -- the results view -------------------------------------------------------------
     def show_results(self) -> None:
+        """Show the dock (the first time floating over the window, large enough for the
+        tables; the operator may dock it anywhere) and read the tables."""
+        if not self._placed:
+            self._placed = True
+            self.dock.setFloating(True)
+            g = self.window.geometry()
+            w, h = int(g.width() * 0.85), int(g.height() * 0.8)
+            self.dock.setGeometry(g.x() + (g.width() - w) // 2, g.y() + (g.height() - h) // 2, w, h)
         self.dock.show()
         self.dock.raise_()
         self.refresh_results()
@@ -775,7 +784,8 @@ class ResultsTools(QObject):
         self.view.set_results(res)
         trial = self.state.trial if self.state is not None else None
         self.view.set_current_trial(trial.id if trial is not None else None)
-        self.view.set_status(f"{len(res.trials)} trials read" + (f"; {len(res.problems)} left out"
+        n = len(res.trials)
+        self.view.set_status(f"{n} trial{'' if n == 1 else 's'} read" + (f"; {len(res.problems)} left out"
                                                                  if res.problems else ""))
         self.resultsReady.emit(res)
 

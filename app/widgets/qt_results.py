@@ -279,6 +279,10 @@ def _esc(s: str) -> str:
     return str(s).replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
 
 
+def _n(k: int, what: str) -> str:
+    return f"{k} {what}{'' if k == 1 else 's'}"
+
+
 def _rich(html: str) -> QLabel:
     """A word-wrapped label of (escaped) rich text."""
     lab = QLabel(html)
@@ -383,8 +387,8 @@ class QtResultsView(QWidget):
         split.addWidget(self.tabs)
         split.addWidget(side)
         split.setStretchFactor(0, 3)
-        split.setStretchFactor(1, 1)
-        split.setSizes([900, 420])
+        split.setStretchFactor(1, 2)
+        split.setSizes([880, 600])
         self.splitter = split
         lay = QVBoxLayout(self)
         lay.setContentsMargins(4, 4, 4, 4)
@@ -445,7 +449,7 @@ class QtResultsView(QWidget):
             return
         subj = len({t.split("/")[0] for t in res.trials})
         self.heading.setText(
-            f"<b>{_esc(res.name)}</b> — {res.n_task_trials} task takes, {subj} subjects; "
+            f"<b>{_esc(res.name)}</b> — {_n(res.n_task_trials, 'task take')}, {_n(subj, 'subject')}; "
             f"{'initial deviation taken into account (Table 4.2)' if c else 'raw angles (Table 4.1)'}<br>"
             f"<span style='color:#444'>Convention — {_esc(res.convention or 'unknown')}</span>")
         extra = [f"Left out: {p}" for p in res.problems]

@@ -17,7 +17,7 @@ from PySide6.QtGui import QColor
 from app.core.io.trial_io import read_study, read_trial
 from app.core.report import tables as T
 from app.core.report.report import build_study_report, load_study_trials
-from app.widgets.qt_report_tools import figure_job, install_results_tools
+from app.widgets.qt_report_tools import DATA_FORMATS, ExportDialog, figure_job, install_results_tools
 from app.widgets.qt_results import FLAG_COLOR, FLAG_ROLE, QtResultsView, study_results
 from tests.core.fixtures_results import build_study
 from tests.gui.conftest import open_and_wait
@@ -268,3 +268,11 @@ def test_data_exports_from_the_window(qtbot, window, study_src, tmp_path):
     assert not out.errors and (tmp_path / "study" / "S01" / "drinking" / "1" / "points3d.csv").exists()
     assert (tmp_path / "study" / "S01" / "drinking" / "1" / "S01_drinking_1.trc").exists()
     assert any(p.parent == tmp_path / "study" / "tables" for p in out.written)
+
+
+def test_export_dialog_answers(qtbot, tmp_path):
+    dlg = ExportDialog("Export study data…", tmp_path / "out", DATA_FORMATS, ("csv",), "an option")
+    qtbot.addWidget(dlg)
+    dlg.boxes["c3d"].setChecked(True)
+    dlg.option.setChecked(True)
+    assert dlg.request() == (tmp_path / "out", ["csv", "c3d"], True)
