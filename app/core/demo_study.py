@@ -182,15 +182,31 @@ def summarise_accuracy(accuracy: dict) -> dict:
     }
 
 
+def processing_stamp() -> str:
+    """Version and a digest of the engine code that makes the results, so a
+    cached demo is processed again after the engine changes."""
+    import hashlib
+    import app.core as core
+    h = hashlib.sha1()
+    base = Path(core.__file__).parent
+    for name in ("pipeline.py", "crosscheck.py", "detect.py", "track.py", "triangulate.py", "angles.py",
+                 "markers.py", "calibration.py", "dlt.py", "sync.py", "runner.py", "demo_study.py"):
+        f = base / name
+        if f.exists():
+            h.update(f.read_bytes())
+    return f"{__version__} {h.hexdigest()[:12]}"
+
+
 def ensure_processed_demo(n_subjects: int = 3, seed: int = 0, progress=None, should_stop=None) -> Path:
     """The processed demo study in the user data folder (generated and
-    processed once; reused while complete)."""
+    processed once; processed again when the engine code changed)."""
     from app.core.synthetic.demo import ensure_demo
     root = Path(ensure_demo(n_subjects=n_subjects, seed=seed, progress=progress, should_stop=should_stop))
     study = root / "study.json"
     stamp = root / ".processed"
-    if study.exists() and stamp.exists() and stamp.read_text().strip() == __version__:
+    want = processing_stamp()
+    if study.exists() and stamp.exists() and stamp.read_text().strip() == want:
         return root
     process_demo(root, root, progress=progress, should_stop=should_stop)
-    atomic_write_text(stamp, __version__ + "\n")
+    atomic_write_text(stamp, want + "\n")
     return root
