@@ -387,8 +387,8 @@ class QtResultsView(QWidget):
         split.addWidget(self.tabs)
         split.addWidget(side)
         split.setStretchFactor(0, 3)
-        split.setStretchFactor(1, 2)
-        split.setSizes([880, 600])
+        split.setStretchFactor(1, 1)
+        split.setSizes([960, 520])       # the study tables first; Table 2.1 scrolls if it must
         self.splitter = split
         lay = QVBoxLayout(self)
         lay.setContentsMargins(4, 4, 4, 4)
