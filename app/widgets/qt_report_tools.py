@@ -131,53 +131,11 @@ def figure_job(folder, kind: str, path, overwrite: bool = False, *, progress, sh
 
 
 def write_report(rep, outdir, formats, overwrite: bool, stem: str, steps: _Steps, should_stop, note) -> tuple:
-    """``rep.write`` (the same files) in steps, with a stop check between
-    figures and files; returns (written paths, cancelled)."""
-    from app.core.errors import ArmcapError
-    from app.core.io.export import check_targets
-    from app.core.report import figures as F
-    out = Path(outdir)
-    bad = [f for f in formats if f not in REPORT_FORMATS]
-    if bad:
-        raise ArmcapError(f"unknown report format(s) {', '.join(bad)}; choose {', '.join(REPORT_FORMATS)}")
-    fig_fmts = [f for f in ("svg", "png") if f in formats]
-    planned = [out / f"{stem}.{f}" for f in ("pdf", "html") if f in formats]
-    planned += [out / "figures" / f"{k}.{f}" for k in rep.figure_keys for f in fig_fmts]
-    planned += [out / "tables" / f"{t.key}.csv" for t in rep.tables]
-    check_targets(planned, overwrite)
-    blocks = [b for b in rep.blocks if b.kind == "figure"]
-    steps.add(len(blocks) * (1 + bool(fig_fmts)) + ("pdf" in formats) + ("html" in formats) + 1)
-    figs, written = {}, []
-    try:
-        for b in blocks:
-            if should_stop():
-                return written, True
-            note(f"drawing {b.key}")
-            figs[b.key] = b.figure()
-            steps.tick()
-        for f, writer in (("pdf", rep.write_pdf), ("html", rep.write_html)):
-            if f in formats:
-                if should_stop():
-                    return written, True
-                note(f"writing {stem}.{f}")
-                writer(out / f"{stem}.{f}", overwrite=True, figures=figs)
-                written.append(out / f"{stem}.{f}")
-                steps.tick()
-        if fig_fmts:
-            for k, fig in figs.items():
-                if should_stop():
-                    return written, True
-                written += F.save_figure(fig, out / "figures" / k, fig_fmts, overwrite=True)
-                steps.tick()
-        if should_stop():
-            return written, True
-        note("writing the tables")
-        written += [t.write_csv(out / "tables" / f"{t.key}.csv", overwrite=True) for t in rep.tables]
-        steps.tick()
-    finally:
-        for fig in figs.values():
-            fig.clear()
-    return written, False
+    """The core's stepwise report writer with this dialog's progress; returns
+    (written paths, cancelled)."""
+    from app.core.report.report import write_report_steps
+    return write_report_steps(rep, outdir, formats, overwrite, stem, tables=True, should_stop=should_stop,
+                              note=note, add_steps=steps.add, tick=steps.tick)
 
 
 def trial_report_job(folder, outdir, formats=("pdf", "html"), overwrite: bool = False, *, progress, should_stop,

@@ -96,35 +96,7 @@ class Report:
               tables: bool = True) -> list[Path]:
         """All requested outputs into ``outdir``: ``<stem>.pdf``, ``<stem>.html``,
         ``figures/<key>.<png|svg>`` and ``tables/<key>.csv``."""
-        from app.core.io.export import check_targets
-        out = Path(outdir)
-        bad = [f for f in formats if f not in ("pdf", "html", "svg", "png")]
-        if bad:
-            raise ArmcapError(f"unknown report format(s) {', '.join(bad)}; choose pdf, html, svg, png")
-        planned = [out / f"{stem}.{f}" for f in ("pdf", "html") if f in formats]
-        planned += [out / "figures" / f"{k}.{f}" for k in self.figure_keys for f in ("svg", "png") if f in formats]
-        if tables:
-            planned += [out / "tables" / f"{t.key}.csv" for t in self.tables]
-        check_targets(planned, overwrite)
-        figs = self.render_figures()
-        written = []
-        try:
-            if "pdf" in formats:
-                self.write_pdf(out / f"{stem}.pdf", overwrite=True, figures=figs)
-                written.append(out / f"{stem}.pdf")
-            if "html" in formats:
-                self.write_html(out / f"{stem}.html", overwrite=True, figures=figs)
-                written.append(out / f"{stem}.html")
-            fmts = [f for f in ("svg", "png") if f in formats]
-            for k, fig in figs.items():
-                if fmts:
-                    written += F.save_figure(fig, out / "figures" / k, fmts, overwrite=True)
-            if tables:
-                for t in self.tables:
-                    written.append(t.write_csv(out / "tables" / f"{t.key}.csv", overwrite=True))
-        finally:
-            for fig in figs.values():
-                fig.clear()
+        written, _ = write_report_steps(self, outdir, formats, overwrite, stem, tables=tables)
         return written
 
     def write_html(self, path, overwrite: bool = False, embed: str = "svg", figures: dict | None = None) -> Path:
@@ -614,3 +586,63 @@ def trial_report_job(job: dict) -> list[str]:
     rep = build_trial_report(trial)
     return [str(p) for p in rep.write(job["outdir"], job.get("formats", ("pdf", "html")),
                                       overwrite=job.get("overwrite", False))]
+
+
+def write_report_steps(rep: "Report", outdir, formats=("pdf", "html"), overwrite: bool = False,
+                       stem: str = "report", tables: bool = True, should_stop=None, note=None,
+                       add_steps=None, tick=None) -> tuple[list[Path], bool]:
+    """Write a report's files in steps (each figure drawn, each file written),
+    with a stop check between steps; returns (written paths, cancelled).
+
+    ``add_steps(n)`` announces the number of steps, ``tick()`` reports one
+    done, ``note(text)`` says what is being done — for a progress dialog.
+    Nothing is overwritten without ``overwrite`` (checked before any work)."""
+    from app.core.io.export import check_targets
+    stop = should_stop or (lambda: False)
+    note = note or (lambda _t: None)
+    tick = tick or (lambda: None)
+    out = Path(outdir)
+    bad = [f for f in formats if f not in ("pdf", "html", "svg", "png")]
+    if bad:
+        raise ArmcapError(f"unknown report format(s) {', '.join(bad)}; choose pdf, html, svg, png")
+    fig_fmts = [f for f in ("svg", "png") if f in formats]
+    planned = [out / f"{stem}.{f}" for f in ("pdf", "html") if f in formats]
+    planned += [out / "figures" / f"{k}.{f}" for k in rep.figure_keys for f in fig_fmts]
+    if tables:
+        planned += [out / "tables" / f"{t.key}.csv" for t in rep.tables]
+    check_targets(planned, overwrite)
+    blocks = [b for b in rep.blocks if b.kind == "figure"]
+    if add_steps:
+        add_steps(len(blocks) * (1 + bool(fig_fmts)) + ("pdf" in formats) + ("html" in formats) + bool(tables))
+    figs, written = {}, []
+    try:
+        for b in blocks:
+            if stop():
+                return written, True
+            note(f"drawing {b.key}")
+            figs[b.key] = b.figure()
+            tick()
+        for f, writer in (("pdf", rep.write_pdf), ("html", rep.write_html)):
+            if f in formats:
+                if stop():
+                    return written, True
+                note(f"writing {stem}.{f}")
+                writer(out / f"{stem}.{f}", overwrite=True, figures=figs)
+                written.append(out / f"{stem}.{f}")
+                tick()
+        if fig_fmts:
+            for k, fig in figs.items():
+                if stop():
+                    return written, True
+                written += F.save_figure(fig, out / "figures" / k, fig_fmts, overwrite=True)
+                tick()
+        if tables:
+            if stop():
+                return written, True
+            note("writing the tables")
+            written += [t.write_csv(out / "tables" / f"{t.key}.csv", overwrite=True) for t in rep.tables]
+            tick()
+    finally:
+        for fig in figs.values():
+            fig.clear()
+    return written, False
