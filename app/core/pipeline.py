@@ -384,8 +384,7 @@ def _track_step(img, dsettings, res, tracker: trk.Tracker, j) -> np.ndarray:
 def write_trial(result: TrialResult, out_dir, extra: dict | None = None) -> Path:
     """Write the processed-trial folder (docs/FORMATS.md)."""
     from app.core.fileio import atomic_write_text
-    from app.core.io.results import write_angles, write_points3d, write_summary
-    from app.core.io.tables import write_csv
+    from app.core.io.results import write_angles, write_points3d, write_summary, write_tracks
     from app.core.study import trial_ranges
 
     out = Path(out_dir)
@@ -393,18 +392,8 @@ def write_trial(result: TrialResult, out_dir, extra: dict | None = None) -> Path
     spec = result.spec
     src = f"subject {spec.subject} task {spec.task} trial {spec.trial}".strip()
     for c, r in enumerate(result.tracks):
-        rows = []
-        labels = trk.status_labels(r.status)
-        for i in range(r.n_samples):
-            if result.own_frames[c, i] < 0:
-                continue
-            for m in range(r.n_markers):
-                rows.append([int(result.own_frames[c, i]), m + 1, r.uv[i, m, 0], r.uv[i, m, 1], labels[i, m],
-                             r.confidence[i, m]])
-        write_csv(out / f"camera{c + 1}_tracks.csv", ["frame", "marker", "u_px", "v_px", "status", "confidence"],
-                  rows, [f"armcap {__version__} 2-D tracks of camera {c + 1} ({spec.cameras[c].video})",
-                         "units: pixels, u = column right, v = row down; frame = this camera's own index",
-                         "status: seeded / tracked / missing / edited / filled; confidence 0..1"], digits=3)
+        write_tracks(out / f"camera{c + 1}_tracks.csv", c + 1, result.own_frames[c], r.uv, r.status, r.confidence,
+                     spec.cameras[c].video, keep=result.own_frames[c] >= 0)
         spec.cameras[c].calibration.save(out / f"calibration{c + 1}.json")
     filled = np.stack([r.status == trk.PointStatus.FILLED for r in result.tracks]).any(axis=0)
     write_points3d(out / "points3d.csv", result.frames, result.rec, filled=filled, extra_comments=[src])

@@ -14,6 +14,28 @@ from app.core.study import RotationRange
 from app.core.triangulate import REASON_NAMES, Reconstruction
 
 POINTS3D_HEADER = ["frame", "marker", "X", "Y", "Z", "residual_px", "n_cameras"]
+TRACKS_HEADER = ["frame", "marker", "u_px", "v_px", "status", "confidence"]
+
+
+def write_tracks(path, camera: int, frames, uv, status, confidence=None, video="", keep=None) -> None:
+    """One camera's 2-D tracks: one row per sample x marker (``camera`` 1-based).
+
+    ``frames (F,)`` the camera's own frame indices; ``uv (F, M, 2)`` px, NaN in
+    gaps; ``status (F, M)`` :class:`~app.core.track.PointStatus` codes;
+    ``confidence (F, M)`` 0..1 (1 where None); ``keep (F,)`` bool: the samples
+    to write (default all - a sample outside the camera's video is left out).
+    """
+    from app.core.track import status_labels
+    uv = np.asarray(uv, float)
+    F, M = uv.shape[:2]
+    labels = status_labels(status)
+    conf = np.ones((F, M)) if confidence is None else np.asarray(confidence, float)
+    rows = [[int(frames[i]), m + 1, uv[i, m, 0], uv[i, m, 1], labels[i, m], conf[i, m]]
+            for i in range(F) if keep is None or keep[i] for m in range(M)]
+    write_csv(path, TRACKS_HEADER, rows,
+              [f"armcap {__version__} 2-D tracks of camera {camera} ({video})",
+               "units: pixels, u = column right, v = row down; frame = this camera's own index",
+               "status: seeded / tracked / missing / edited / filled; confidence 0..1"], digits=3)
 
 
 def write_points3d(path, frames: np.ndarray, rec: Reconstruction, units: str = "mm",
