@@ -207,5 +207,36 @@ class ChangeCalibrationPoint(QUndoCommand):
         self.model.set_point_value(self.row, self.field, self.old)
 
 
+class SetTrialCalibration(QUndoCommand):
+    """Camera ``camera``'s calibration of a trial becomes the file ``path`` (as the project stores it);
+    the trial's state ("calibrated") follows.  ``on_change(entry, camera)`` after each redo / undo."""
+
+    def __init__(self, project, entry, camera: int, path: str, on_change=None, parent=None):
+        from app.core.errors import ArmcapError
+        self.project, self.entry, self.camera = project, entry, int(camera)
+        self.old = list(entry.calibrations)
+        if not 0 <= self.camera <= len(self.old):
+            raise ArmcapError(f"camera {self.camera + 1} of {entry.id}, which has {len(self.old)} calibration(s): "
+                              "calibrate the cameras before it first")
+        self.new = self.old[:self.camera] + [str(path)] + self.old[self.camera + 1:]
+        self.on_change = on_change
+        super().__init__(f"Calibration of camera {self.camera + 1} of {entry.id}: {path}", parent)
+
+    def _set(self, cals: list) -> None:
+        self.entry.calibrations = list(cals)
+        self.project.refresh_state(self.entry)
+        if self.on_change is not None:
+            self.on_change(self.entry, self.camera)
+
+    def redo(self) -> None:
+        if self.new == self.old:
+            self.setObsolete(True)
+            return
+        self._set(self.new)
+
+    def undo(self) -> None:
+        self._set(self.old)
+
+
 __all__ = ["LabelStore", "LabelPatchCommand", "LabelMarker", "MoveMarker", "DeleteMarker", "SwapLabels",
-           "HideMarker", "Retrack", "FillGap", "ChangeCalibrationPoint"]
+           "HideMarker", "Retrack", "FillGap", "ChangeCalibrationPoint", "SetTrialCalibration"]

@@ -11,6 +11,7 @@
                  "offsets": [0, 3], "every": 1, "m_ratio": 0.333, "ruler_mm": 110.0 | null,
                  "detect_settings": [{...}, {...}] | null, "standard": "S01/standard/1" | null,
                  "sync_frame": 18 | null, "marks": {"start": 27 | null, "end": 108 | null},
+                 "recorded": "2024-05-02" | null,
                  "state": {"calibrated": true, "synced": true, "tracked": true, "reconstructed": true}}]}
 
 Paths are relative to the folder (POSIX separators) when the file lies
@@ -99,6 +100,7 @@ class TrialEntry:
     sync_frame: int | None = None       # camera-1 frame of the sync event (the take's frame 0)
     marks: dict = field(default_factory=lambda: {"start": None, "end": None})
     state: TrialState = field(default_factory=TrialState)
+    recorded: str | None = None         # ISO date the take was recorded (None: the first video's file date)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -125,6 +127,7 @@ class TrialEntry:
                 sync_frame=None if d.get("sync_frame") is None else int(d["sync_frame"]),
                 marks={"start": marks.get("start"), "end": marks.get("end")},
                 state=TrialState(**{k: bool((d.get("state") or {}).get(k, False)) for k in STATE_KEYS}),
+                recorded=None if d.get("recorded") in (None, "") else str(d["recorded"]),
             )
         except (KeyError, TypeError, ValueError) as err:
             raise ProjectError(f"{where} '{d.get('id')}': malformed entry ({type(err).__name__}: {err})") from None
@@ -207,6 +210,19 @@ class Project:
             reconstructed=res is not None and (res / "points3d.csv").is_file() and (res / "angles.csv").is_file(),
         )
         return entry.state
+
+    def recorded_date(self, entry: TrialEntry) -> str | None:
+        """The date a trial was recorded (ISO ``YYYY-MM-DD``): the entry's ``recorded``, else the
+        local date of its first video file's modification time, else None."""
+        if entry.recorded:
+            return entry.recorded
+        for v in entry.videos:
+            p = v.resolve(self.root)
+            try:
+                return _dt.date.fromtimestamp(p.stat().st_mtime).isoformat()
+            except OSError:
+                continue
+        return None
 
     # -- videos -----------------------------------------------------------------
     def check_videos(self, relink: RelinkHook | None = None, trials=None) -> tuple[list[VideoProblem], bool]:
@@ -432,6 +448,7 @@ def entry_from_trial_folder(project: Project, folder: Path, tid: str | None = No
         sync_frame=_sync_frame(tk, meta),
         marks={"start": meta.get("start_frame", tk.get("start_frame")),
                "end": meta.get("end_frame", tk.get("end_frame"))},
+        recorded=meta.get("recorded") or tk.get("recorded") or None,
     )
     project.refresh_state(entry)
     return entry

@@ -28,15 +28,19 @@ from app.workbench.project import Project, TrialEntry
 # --------------------------------------------------------------------------- tracks and results
 @dataclass
 class Tracks:
-    """One camera's 2-D tracks on its own frames: frames (Fc,), uv (Fc, M, 2) px, status (Fc, M) PointStatus codes."""
+    """One camera's 2-D tracks on its own frames: frames (Fc,), uv (Fc, M, 2) px, status (Fc, M) PointStatus
+    codes, confidence (Fc, M) 0..1 (1 where known and not given, 0 in gaps)."""
     frames: np.ndarray
     uv: np.ndarray
     status: np.ndarray
     offset: int = 0             # own frame = camera-1 frame + offset
+    confidence: np.ndarray | None = None
     _index: dict = field(default_factory=dict, repr=False)
 
     def __post_init__(self):
         self._index = {int(f): i for i, f in enumerate(self.frames)}
+        if self.confidence is None:
+            self.confidence = np.where(np.isfinite(self.uv).all(axis=-1), 1.0, 0.0)
 
     def row(self, own_frame: int | None) -> int | None:
         return None if own_frame is None else self._index.get(int(own_frame))
@@ -194,7 +198,12 @@ def read_tracks(path, camera: int, n_markers: int = N_MARKERS) -> Tracks:
         status[idx, m] = [codes.get(r[si].strip().lower(), 0) for r in t.rows]
     else:
         status[idx, m] = np.where(np.isfinite(uv[idx, m, 0]), int(PointStatus.TRACKED), 0)
-    return Tracks(frames, uv, status)
+    conf = None
+    if "confidence" in low:
+        conf = np.where(np.isfinite(uv).all(axis=-1), 1.0, 0.0)
+        c = _floats(t, [low.index("confidence")])[:, 0]
+        conf[idx, m] = np.where(np.isfinite(c), c, conf[idx, m])
+    return Tracks(frames, uv, status, confidence=conf)
 
 
 def read_results(folder, fps: float = 30.0, m_ratio: float = 1.0 / 3.0, n_cameras: int = 2) -> Results:
@@ -303,6 +312,7 @@ def load_trial(project: Project, entry: TrialEntry, should_stop=None) -> LoadedT
         except ArmcapError as err:
             problems.append(f"camera {c + 1}: {err}")
             cals.append(None)
+    problems += calibration_warnings(project, entry, cals, sources)
     results = None
     rdir = project.path(entry.results)
     if rdir is not None and (rdir / "angles.csv").is_file():
@@ -314,6 +324,22 @@ def load_trial(project: Project, entry: TrialEntry, should_stop=None) -> LoadedT
         except ArmcapError as err:
             problems.append(f"results: {err}")
     return LoadedTrial(project, entry, videos, sources, tl, cals, results, problems, recorded)
+
+
+def calibration_warnings(project: Project, entry: TrialEntry, calibrations, sources) -> list[str]:
+    """Per camera: a calibration made on another day than the trial was recorded, or from an image of
+    another size than the trial's video (:func:`app.core.calib_check.calibration_warnings_for_trial`)."""
+    from app.core.calib_check import calibration_warnings_for_trial
+
+    date = project.recorded_date(entry)
+    out = []
+    for c, cal in enumerate(calibrations):
+        if cal is None:
+            continue
+        src = sources[c] if c < len(sources) else None
+        size = (src.width, src.height) if src is not None else None
+        out += [f"camera {c + 1}: {w}" for w in calibration_warnings_for_trial(cal, size, date)]
+    return out
 
 
 # --------------------------------------------------------------------------- processing input
@@ -349,6 +375,7 @@ def results_from_run(result, columns=None, fps: float = 30.0, m_ratio: float = 1
     for c, t in enumerate(result.tracks):
         own = result.own_frames[c]
         ok = own >= 0
-        res.tracks.append(Tracks(own[ok].astype(np.int64), t.uv[ok], t.status[ok], int(result.spec.offsets[c])))
+        res.tracks.append(Tracks(own[ok].astype(np.int64), t.uv[ok], t.status[ok], int(result.spec.offsets[c]),
+                                 t.confidence[ok]))
     return res
 
