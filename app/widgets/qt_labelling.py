@@ -133,7 +133,12 @@ class QtLabellingOverlay(QObject):
     labelling of the seed samples); ``summaryChanged(str)`` - this frame's
     hidden / missing / filled / operator-placed markers; ``message(str)`` - a refusal or a hint;
     ``selectionChanged(int)`` (-1 = none); ``currentMarkerChanged(int)``;
-    ``cleanChanged(bool)`` - the stack's clean state (no unsaved changes).
+    ``cleanChanged(bool)`` - the stack's clean state (no unsaved changes);
+    ``activated()`` - the operator clicked or dragged in this view.
+
+    ``prepare_retrack(sample, direction, go)``, when set, is called instead of
+    pushing a Retrack at once: a host that must first detect the markers of
+    the samples to re-track calls ``go()`` when they are ready.
     """
 
     guidanceChanged = Signal(str)
@@ -142,6 +147,7 @@ class QtLabellingOverlay(QObject):
     selectionChanged = Signal(int)
     currentMarkerChanged = Signal(int)
     cleanChanged = Signal(bool)
+    activated = Signal()
 
     def __init__(self, viewbox: pg.ViewBox, store: C.LabelStore, camera: int, stack: QUndoStack,
                  snap_px: float = SNAP_PX, parent=None):
@@ -169,8 +175,21 @@ class QtLabellingOverlay(QObject):
             viewbox.addItem(t, ignoreBounds=True)
         store.changed.connect(self._on_store_changed)
         stack.cleanChanged.connect(self.cleanChanged)
+        self.prepare_retrack = None
         self.actions = self._make_actions()
         self.refresh()
+
+    def detach(self) -> None:
+        """Take the overlay's items out of the view and stop following the store (the view lives on)."""
+        self.cancel_drag()
+        for it in (self._catcher, self._dets, self._markers, *self._texts):
+            if it.scene() is not None:
+                self.viewbox.removeItem(it)
+        for sig, slot in ((self.store.changed, self._on_store_changed), (self.stack.cleanChanged, self.cleanChanged)):
+            try:
+                sig.disconnect(slot)
+            except (RuntimeError, TypeError):
+                pass
 
     # ------------------------------------------------------------------ state
     @property
@@ -220,6 +239,7 @@ class QtLabellingOverlay(QObject):
     def click(self, u: float, v: float, free: bool = False) -> None:
         """A click at ``(u, v)`` px: on a marker selects it (or completes a swap),
         near a blob labels it with the current number, anywhere with ``free`` places it."""
+        self.activated.emit()
         if self.sample is None:
             self.message.emit("this frame is not one of the tracked samples")
             return
@@ -240,6 +260,7 @@ class QtLabellingOverlay(QObject):
             self._advance_guided()
 
     def click_marker(self, m: int) -> None:
+        self.activated.emit()
         if self.swap_pending and self.selected is not None:
             self.swap_pending = False
             if m != self.selected:
@@ -249,6 +270,7 @@ class QtLabellingOverlay(QObject):
         self.set_current_marker(m)
 
     def begin_drag(self, m: int) -> None:
+        self.activated.emit()
         self.dragging = m
         self._drag_pos = self.state.track.uv[self.sample, m].copy() if self.sample is not None else None
         self.select(m)
@@ -306,9 +328,17 @@ class QtLabellingOverlay(QObject):
             self.push(lambda: C.SwapLabels(self.store, self.camera, self.sample, a, b))
 
     def retrack(self, direction: int = +1) -> None:
-        if self.sample is not None:
-            i = self.sample
-            self.push(lambda: C.Retrack(self.store, self.camera, i, direction))
+        if self.sample is None:
+            self.message.emit("this frame is not one of the tracked samples")
+            return
+        i = self.sample
+
+        def go():
+            return self.push(lambda: C.Retrack(self.store, self.camera, i, direction))
+        if self.prepare_retrack is not None:
+            self.prepare_retrack(i, direction, go)
+        else:
+            go()
 
     def fill_gap(self, marker: int, start: int, stop: int, method: str = "linear",
                  max_gap: int = DEFAULT_MAX_GAP) -> bool:

@@ -8,6 +8,12 @@ lies outside this camera's video.  Overlays (:data:`OVERLAYS`): detected
 blobs, labelled markers (number and colour per marker, status shown by the
 symbol), predicted positions, the stick 3 → 4 → M → 7, and the 3-D points
 reprojected into this camera with their residual.
+
+Pixels follow the engine's convention (u = column, v = row, the centre of
+the top-left pixel at (0, 0)): the image item sits at (-0.5, -0.5), so a
+point at a blob's centroid is drawn on the blob's centre pixel.  While the
+window edits labels (:meth:`VideoView.set_labelling`) the labelling overlay
+draws the markers and this view's own marker layer stands aside.
 """
 from __future__ import annotations
 
@@ -18,8 +24,9 @@ from PySide6.QtWidgets import QHBoxLayout, QLabel, QVBoxLayout, QWidget
 from superqt import QLabeledRangeSlider
 
 from app.core.timeline import time_code
-from app.widgets.qt_fast_label import FastLabel
 from app.core.track import PointStatus
+from app.widgets.qt_fast_label import FastLabel
+from app.widgets.qt_labelling import MARKER_COLOURS
 from app.workbench.overlays import EMPTY, Overlay
 
 pg.setConfigOptions(imageAxisOrder="row-major")
@@ -33,8 +40,8 @@ OVERLAYS = {
     "reprojection": "3-D reprojection + residual",
 }
 DEFAULT_ON = {"blobs": False, "markers": True, "predicted": False, "stick": True, "reprojection": True}
-#: marker colours (1..7), distinguishable on grey video
-MARKER_COLOURS = ["#e6194b", "#3cb44b", "#ffe119", "#4363d8", "#f58231", "#911eb4", "#42d4f4"]
+#: pixel (0, 0)'s centre is at view coordinates (0, 0): the image item's corner is half a pixel up-left
+IMAGE_ORIGIN = (-0.5, -0.5)
 _STATUS_SYMBOL = {int(PointStatus.SEEDED): "s", int(PointStatus.TRACKED): "o", int(PointStatus.EDITED): "d",
                   int(PointStatus.FILLED): "t"}
 _BRUSHES = [pg.mkBrush(c) for c in MARKER_COLOURS]
@@ -61,6 +68,7 @@ class VideoView(QWidget):
         self._blobs = None
         self._selected = 0
         self.overlays = dict(DEFAULT_ON)
+        self.labelling = False
         self._build()
 
     # -- layout -----------------------------------------------------------------
@@ -71,6 +79,7 @@ class VideoView(QWidget):
         self.vb = self.graphics.addViewBox(lockAspect=True, invertY=True, enableMenu=True)
         self.vb.setDefaultPadding(0.0)
         self.image = pg.ImageItem()
+        self.image.setPos(*IMAGE_ORIGIN)
         self.vb.addItem(self.image)
         self.blob_item = pg.ScatterPlotItem(size=16, pen=pg.mkPen("#ffff66", width=1.2), brush=None,
                                             symbol="o", pxMode=True)
@@ -127,8 +136,7 @@ class VideoView(QWidget):
         if loader is not None:
             loader.frameReady.connect(self._ready)
             self._fit_next = True
-            if self.overlays["blobs"]:
-                loader.set_detect(self._detect_settings())
+            self._update_detect()
         else:
             self.header.setText(f"{self.label} · no video")
             self._draw_overlay()
@@ -141,6 +149,30 @@ class VideoView(QWidget):
             from app.core.detect import DetectSettings
             self.detect_settings = DetectSettings()
         return self.detect_settings
+
+    def set_detect_settings(self, settings) -> None:
+        """The detection settings of the blobs (the trial's); None = the defaults."""
+        self.detect_settings = settings
+        self._update_detect()
+
+    def _update_detect(self) -> None:
+        """The loader detects blobs in every frame while the blob overlay or labelling needs them."""
+        if self.loader is not None:
+            self.loader.set_detect(self._detect_settings() if self.overlays["blobs"] or self.labelling else None)
+
+    def set_labelling(self, on: bool) -> None:
+        """Labelling mode: the labelling overlay draws the markers; the loader delivers blobs for snapping."""
+        self.labelling = bool(on)
+        self._update_detect()
+        if self.wanted is not None and self.loader is not None and self.shown == self.wanted \
+                and self.labelling and self._blobs is None:
+            self.show_frame(self.wanted, self._time, self._overlay)       # again, with its blobs
+        self._draw_overlay()
+
+    @property
+    def blobs(self):
+        """The detections ``(N, 2)`` px of the frame shown, when the loader made them (else None)."""
+        return self._blobs if self.shown is not None else None
 
     # -- showing frames -------------------------------------------------------------
     def show_frame(self, own: int | None, time_s: float | None = None, overlay: Overlay = EMPTY) -> bool:
@@ -175,7 +207,8 @@ class VideoView(QWidget):
         self.nothing.hide()
         if self._fit_next:
             self._fit_next = False
-            self.vb.setRange(xRange=(0, image.shape[1]), yRange=(0, image.shape[0]), padding=0.0)
+            x0, y0 = IMAGE_ORIGIN
+            self.vb.setRange(xRange=(x0, x0 + image.shape[1]), yRange=(y0, y0 + image.shape[0]), padding=0.0)
         self.shown = own
         self._blobs = blobs
         self.header.setText(f"{self.label} · frame {own} · {time_code(self._time)}")
@@ -190,7 +223,7 @@ class VideoView(QWidget):
     def set_overlay(self, key: str, on: bool) -> None:
         self.overlays[key] = bool(on)
         if key == "blobs" and self.loader is not None:
-            self.loader.set_detect(self._detect_settings() if on else None)
+            self._update_detect()
             if on and self.wanted is not None:
                 self.show_frame(self.wanted, self._time, self._overlay)
         self._draw_overlay()
@@ -211,8 +244,8 @@ class VideoView(QWidget):
         b = self._blobs if show and on["blobs"] else None
         if b is not None and len(b) or len(self.blob_item.data):
             self.blob_item.setData(pos=_NONE if b is None or not len(b) else b)
-        # markers + numbers
-        uv = ov.uv if show and on["markers"] else None
+        # markers + numbers (the labelling overlay draws them while labelling)
+        uv = ov.uv if show and on["markers"] and not self.labelling else None
         if uv is not None:
             ids = np.flatnonzero(np.isfinite(uv).all(axis=1))
             st = ov.status if ov.status is not None else np.full(len(uv), int(PointStatus.TRACKED))
