@@ -25,6 +25,7 @@ from PySide6.QtWidgets import (QApplication, QDockWidget, QFileDialog, QHBoxLayo
                                QMessageBox, QProgressBar, QPushButton, QSplitter, QToolBar, QVBoxLayout, QWidget)
 
 from app.core.angles import COLUMNS
+from app.core.errors import ArmcapError
 from app.workbench import gui_gc
 from app.workbench.frame_loader import FrameLoader
 from app.workbench.logs import setup_logging
@@ -35,6 +36,7 @@ from app.workbench.trial_data import Results, results_from_run
 from app.workbench.workers import ProcessWorker, TrialLoader
 from app.widgets import qt_shortcuts as shortcuts
 from app.widgets.qt_edit_tools import install_edit_tools
+from app.widgets.qt_labelling_tools import install_labelling_tools
 from app.widgets.qt_plots import AngleGraphs, StickViews
 from app.widgets.qt_quality_strip import QualityStrip
 from app.widgets.qt_report_tools import install_results_tools
@@ -235,6 +237,7 @@ class MainWindow(QMainWindow):
         m = mb.addMenu("&Settings")
         m.addAction(A["shortcuts"])
         install_edit_tools(self, self.state.undo)   # "Calibration wizard…" action, "Undo history" dock
+        install_labelling_tools(self)                # Edit ▸ Edit labels: labelling in the video views
         install_results_tools(self)                  # Results menu (figure, report, data exports), "Study results" dock
         self._rebuild_recent()
 
@@ -354,8 +357,9 @@ class MainWindow(QMainWindow):
     def _save_to(self, folder) -> bool:
         p = self.state.project
         try:
+            self.labelling.save_labels(folder if folder is not None else p.root)   # edited tracks / seeds
             path = p.save(folder)
-        except (ProjectError, OSError) as err:
+        except (ArmcapError, OSError) as err:
             self.show_error("Not saved", str(err))
             return False
         self.state.mark_saved()
@@ -522,6 +526,10 @@ class MainWindow(QMainWindow):
         if self._worker is not None:
             self.statusBar().showMessage("already processing; cancel first", 5000)
             return None
+        why = self.labelling.refuse_processing(entries)
+        if why:
+            self.show_error("Not processed", why)
+            return None
         p = self.state.project
         w = ProcessWorker([(p, e) for e in entries], process=process, parent=self)
         w.trialStarted.connect(self._proc_started)
@@ -590,6 +598,8 @@ class MainWindow(QMainWindow):
             res = results_from_run(result, fps=trial.timeline.fps, m_ratio=trial.entry.m_ratio)
             self._live_timer.stop()
             self.state.set_results(res)
+        if out is not None:
+            self.labelling.trial_processed(tid)         # the new tracks replace any label session
         state = "stopped" if out is None else f"written to {out}"
         self.statusBar().showMessage(f"{tid}: {len(result.frames)} samples, {state}", 10000)
 
@@ -632,6 +642,7 @@ class MainWindow(QMainWindow):
         if self._trial_loader is not None:
             self._trial_loader.cancel()
             self._trial_loader.wait(5000)
+        self.labelling.wait_for_jobs()
         for v in self.views:
             v.set_loader(None)
         for ld in self.loaders:
