@@ -1,13 +1,14 @@
 """armcap gui — the workbench window.
 
-``armcap gui [PROJECT] [--demo] [--trial ID] [--frame N] [--screenshot OUT.png]``
+``armcap gui [PROJECT] [--demo] [--trial ID] [--frame N] [--labels] [--screenshot OUT.png]``
 
 PROJECT is a project folder (armcap_project.json), a study folder
 (study.json) or a processed trial folder.  ``--demo`` opens the bundled demo
 study (generated and processed once, in the user data folder).  With
 ``--screenshot`` the window opens, shows that trial and frame, renders
 itself to the PNG and exits; it works without a display (Qt's offscreen
-platform is used when there is none).
+platform is used when there is none).  ``--labels`` starts in the labelling mode
+(Edit ▸ Edit labels).
 """
 from __future__ import annotations
 
@@ -27,6 +28,7 @@ def register(sub) -> None:
     p.add_argument("--demo", action="store_true", help="open the demo study (made on first use)")
     p.add_argument("--trial", metavar="ID", help="trial to show, e.g. S01/drinking/1 (default: the first)")
     p.add_argument("--frame", type=int, metavar="N", help="common frame (camera 1's numbering) to show")
+    p.add_argument("--labels", action="store_true", help="start in the labelling mode (Edit > Edit labels)")
     p.add_argument("--screenshot", metavar="OUT.png", help="render the window to OUT.png and exit")
     p.add_argument("--timeout", type=float, default=600.0,
                    help="--screenshot: seconds to wait for the trial to be shown (default 600)")
@@ -71,6 +73,8 @@ def run(args) -> int:
     log.info("workbench started; log file %s", log_file)
 
     def open_it(path):
+        if args.labels:
+            win.trialOpened.connect(lambda _tid: win.labelling.set_mode(True))
         win.open_path(path, args.trial, args.frame)
 
     job = None

@@ -513,10 +513,10 @@ class QtLabellingPanel(QWidget):
         lay.addWidget(box)
         self.msg = QLabel(objectName="labellingMessage", wordWrap=True)
         lay.addWidget(self.msg)
-        help_ = QLabel("1–7 number · click blob: label · drag: move (Alt/Shift free) · Del · H hide · "
-                       "S swap · Ctrl+R / Ctrl+Shift+R re-track", wordWrap=True)
-        help_.setStyleSheet("color: gray;")
-        lay.addWidget(help_)
+        self.help = QLabel("1–7 number · click blob: label · drag: move (Alt/Shift free) · Del · H hide · "
+                           "S swap · Ctrl+R / Ctrl+Shift+R re-track", wordWrap=True)
+        self.help.setStyleSheet("color: gray;")
+        lay.addWidget(self.help)
         lay.addStretch(1)
         overlay.guidanceChanged.connect(self.guide.setText)
         overlay.summaryChanged.connect(self.summary.setText)

@@ -46,6 +46,10 @@ from app.workbench.label_session import TrialLabels, trial_detect_settings
 from app.workbench.workers import FunctionWorker
 
 log = logging.getLogger(__name__)
+DOCK_WIDTH = 340            # px, the Labelling dock (the panels' widest)
+PANEL_GUIDE = "Click a marker to select it, drag it to move it; label a blob with its number (1–7)."
+HELP = ("1–7 number · click blob: label · drag: move (Alt/Shift free) · Del · H hide · W swap · "
+        "Ctrl+R / Ctrl+Shift+R re-track · Ctrl+E leave")
 
 #: action id -> (menu text, default shortcuts)
 LABEL_ACTIONS = {
@@ -117,13 +121,20 @@ class LabellingTools(QObject):
             for aid in LABEL_ACTIONS:
                 if aid != "edit_labels":
                     sub.addAction(A[aid])
-        w.overlay_bar.addSeparator()
-        w.overlay_bar.addAction(A["edit_labels"])
-        self.banner = FastLabel("", "M" * 70, bold=True)
+        bar = w.overlay_bar
+        first = bar.actions()[0] if bar.actions() else None
+        bar.insertAction(first, A["edit_labels"])          # first: never in the toolbar's overflow
+        bar.insertSeparator(first)
+        self.banner = FastLabel("", "M" * 40, bold=True)
         self.banner.setObjectName("labellingBanner")
+        self.banner.setAttribute(Qt.WidgetAttribute.WA_StyledBackground, True)
+        self.banner.setStyleSheet("background: #fff3c4; color: #202020;")
         self.banner.hide()
-        self.banner_action = w.overlay_bar.addWidget(self.banner)
-        self.banner_action.setVisible(False)
+        lay = bar.parentWidget().layout() if bar.parentWidget() is not None else None
+        if lay is not None and lay.indexOf(bar) >= 0:
+            lay.insertWidget(lay.indexOf(bar) + 1, self.banner)     # a line of its own above the videos
+        else:
+            bar.addWidget(self.banner)
         self.tabs = QTabWidget()
         self.tabs.setObjectName("labellingTabs")
         self.tabs.currentChanged.connect(self._tab_changed)
@@ -185,8 +196,9 @@ class LabellingTools(QObject):
             self._setup(self.state.trial)
         self._enable_keys(on and bool(self.overlays))
         self.dock.setVisible(on)
+        if on:
+            self.window.resizeDocks([self.dock], [DOCK_WIDTH], Qt.Orientation.Horizontal)
         self.banner.setVisible(on)
-        self.banner_action.setVisible(on)
         self.modeChanged.emit(on)
 
     def _setup(self, trial) -> None:
@@ -207,10 +219,10 @@ class LabellingTools(QObject):
             ov.activated.connect(lambda c=c: self.set_active(c))
             ov.message.connect(self._status)
             ov.selectionChanged.connect(lambda m: self.state.set_marker(m + 1 if m >= 0 else 0))
-            ov.guidanceChanged.connect(lambda _t: self._update_banner())
             self.overlays[c] = ov
             panel = QtLabellingPanel(ov)
-            panel.setMaximumWidth(16777215)
+            panel.help.setText(HELP)
+            ov.guidanceChanged.connect(lambda _t: self._update_banner())      # after the panel's own text
             self.panels[c] = panel
             self.tabs.addTab(panel, v.label)
             v.set_labelling(True)
@@ -408,7 +420,12 @@ class LabellingTools(QObject):
 
     def _update_banner(self) -> None:
         if self.on:
-            self.banner.setText(self.guidance())
+            text = self.guidance()
+            self.banner.setText(text)
+            guide = text if text.startswith("Seeds") else PANEL_GUIDE
+            for p in self.panels.values():           # (the panel's own text speaks of one camera's frames)
+                if p.guide.text() != guide:
+                    p.guide.setText(guide)
 
 
 def _menu(window, title: str):

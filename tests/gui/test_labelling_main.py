@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 import pyqtgraph as pg
 from PySide6.QtCore import QPointF, Qt
+from PySide6.QtTest import QTest
 
 from app.core import labels as L
 from app.core.track import PointStatus
@@ -56,6 +57,7 @@ def labelled(qtbot, win, path, trial=OCC, frame=None):
     open_and_wait(qtbot, win, path, trial, frame)
     win.labelling.set_mode(True)
     assert win.labelling.on and win.labelling.overlays
+    qtbot.wait(30)                                                      # the window lays out the Labelling dock
     return win.labelling
 
 
@@ -154,6 +156,22 @@ def test_a_drag_is_one_undo_step_and_snaps_to_a_centroid(qtbot, window, demo):
     assert "Not processed" not in [e[0] for e in window.errors]
     window.process_current()                                           # unsaved label edits are not replaced
     assert window.errors[-1][0] == "Not processed" and not window.processing
+    # a real mouse drag in the window's video view: one command when released (Alt: placed freely)
+    v = window.views[0]
+    n = stack.count()
+
+    def at(uv):
+        return v.graphics.mapFromScene(v.vb.mapViewToScene(pg.Point(*uv)))
+    q = ov.state.track.uv[i, 0].copy()
+    a, b = at(q), at(q + [60.0, 30.0])
+    vp = v.graphics.viewport()
+    QTest.mousePress(vp, Qt.MouseButton.LeftButton, Qt.KeyboardModifier.NoModifier, a)
+    for t in range(1, 9):
+        QTest.mouseMove(vp, a + (b - a) * (t / 8.0))
+        qtbot.wait(20)                                                 # (pyqtgraph drops faster moves)
+    QTest.mouseRelease(vp, Qt.MouseButton.LeftButton, Qt.KeyboardModifier.AltModifier, b)
+    assert stack.count() == n + 1 and "Move marker 1" in stack.text(n)
+    assert np.hypot(*(ov.state.track.uv[i, 0] - (q + [60.0, 30.0]))) < 3.0
 
 
 # --------------------------------------------------------------------------- the occlusion take
