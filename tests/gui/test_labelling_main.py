@@ -19,7 +19,6 @@ import pyqtgraph as pg
 from PySide6.QtCore import QPointF, Qt
 from PySide6.QtTest import QTest
 
-from app.core import labels as L
 from app.core.track import PointStatus
 from app.workbench import commands as C
 from tests.gui.conftest import open_and_wait
