@@ -196,18 +196,9 @@ class Calibration:
 
     @classmethod
     def load(cls, path) -> "Calibration":
+        from app.core.io.jsonio import read_json
         path = Path(path)
-        try:
-            text = path.read_text(encoding="utf-8")
-        except OSError as err:
-            raise InputFileError(f"cannot read calibration ({err.strerror})", path) from None
-        try:
-            d = json.loads(text)
-        except json.JSONDecodeError as err:
-            raise InputFileError(f"not valid JSON (truncated?): {err.msg} at line {err.lineno}", path) from None
-        if not isinstance(d, dict):
-            raise InputFileError("not an armcap calibration file", path)
-        return cls.from_dict(d, source=path)
+        return cls.from_dict(read_json(path, "calibration"), source=path)
 
 
 # --------------------------------------------------------------------------

@@ -34,6 +34,7 @@ from PySide6.QtGui import QAction
 from PySide6.QtWidgets import (QCheckBox, QDialog, QDialogButtonBox, QFileDialog, QFormLayout, QHBoxLayout,
                                QLineEdit, QMainWindow, QMenu, QMessageBox, QProgressDialog, QPushButton)
 
+from app.widgets.qt_edit_tools import _menu  # one menu lookup for the installed tools
 from app.widgets.qt_results import QtResultsDock, study_results
 
 log = logging.getLogger(__name__)
@@ -88,15 +89,6 @@ class ExportDialog(QDialog):
 # --------------------------------------------------------------------------
 # the window side
 # --------------------------------------------------------------------------
-def _menu(window: QMainWindow, *titles: str) -> QMenu | None:
-    want = {t.replace("&", "").lower() for t in titles}
-    for a in window.menuBar().actions():
-        m = a.menu()
-        if m is not None and a.text().replace("&", "").lower() in want:
-            return m
-    return None
-
-
 class ResultsTools(QObject):
     """The results dock, the export actions and their jobs for one window.
 

@@ -14,7 +14,6 @@ their convention read back from the ``# convention:`` header comment.
 """
 from __future__ import annotations
 
-import json
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,6 +22,7 @@ import numpy as np
 
 from app.core.angles import CONVENTIONS, FLAG_COLUMNS, JointAngles
 from app.core.errors import InputFileError
+from app.core.io.jsonio import read_json
 from app.core.io.tables import parse_float, parse_int, read_table
 from app.core.markers import DEFAULT_M_RATIO, N_MARKERS
 
@@ -219,27 +219,7 @@ class StudyData:
 # --------------------------------------------------------------------------
 # JSON
 # --------------------------------------------------------------------------
-def read_json(path, what: str, kind: str | None = None) -> dict:
-    """A JSON object from ``path`` with a clear error when missing, truncated
-    or of the wrong kind."""
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputFileError(f"{what} file not found", path) from None
-    except OSError as err:
-        raise InputFileError(f"cannot read {what} file ({err.strerror})", path) from None
-    try:
-        d = json.loads(text)
-    except json.JSONDecodeError as err:
-        raise InputFileError(f"not valid JSON (truncated?): {err.msg} at line {err.lineno}", path) from None
-    if not isinstance(d, dict):
-        raise InputFileError(f"not an armcap {what} file (expected a JSON object)", path)
-    if kind is not None and d.get("kind") not in (None, kind):
-        raise InputFileError(f"not an armcap {what} file (kind is '{d.get('kind')}', expected '{kind}')", path)
-    if int(d.get("schema_version", 1) or 1) > 1:
-        raise InputFileError(f"written by a newer armcap (schema {d.get('schema_version')}; this one reads 1)", path)
-    return d
+# read_json lives in app.core.io.jsonio (shared with calibrations); imported above.
 
 
 # --------------------------------------------------------------------------
