@@ -189,7 +189,7 @@ def processing_stamp() -> str:
     import app.core as core
     h = hashlib.sha1()
     base = Path(core.__file__).parent
-    for name in ("pipeline.py", "crosscheck.py", "detect.py", "track.py", "triangulate.py", "angles.py",
+    for name in ("pipeline.py", "crosscheck.py", "detect.py", "detect_types.py", "track.py", "triangulate.py", "angles.py",
                  "markers.py", "calibration.py", "dlt.py", "sync.py", "runner.py", "demo_study.py"):
         f = base / name
         if f.exists():
