@@ -38,7 +38,7 @@ def recover_across(spec, results, trackers, dets, own, j) -> None:
     for b in range(C):
         if own[b, j] < 0:
             continue
-        lost = [m for m in range(M) if not np.isfinite(results[b].uv[j, m]).all()]
+        lost = np.flatnonzero(~np.isfinite(results[b].uv[j]).all(axis=1)).tolist()
         if not lost:
             continue
         pts = dets[b][j]
@@ -79,6 +79,8 @@ def recover_across(spec, results, trackers, dets, own, j) -> None:
 #: Marker pairs on one rigid segment (1-based): their distance must stay as seeded.
 RIGID_PAIRS = ((1, 2), (1, 3), (2, 3), (3, 4), (4, 5), (4, 6), (5, 6), (5, 7), (6, 7))
 RIGID_TOL = 0.12            # relative change of a rigid distance that marks a label error
+_RA = np.array([a - 1 for a, _ in RIGID_PAIRS])
+_RB = np.array([b - 1 for _, b in RIGID_PAIRS])
 
 
 def rigid_reference(spec, results):
@@ -86,11 +88,12 @@ def rigid_reference(spec, results):
     cals = [cam.calibration for cam in spec.cameras]
     uv = np.stack([r.uv[:2] for r in results])
     P = np.nanmean(reconstruct(cals, uv).xyz, axis=0)
-    return np.array([np.linalg.norm(P[a - 1] - P[b - 1]) for a, b in RIGID_PAIRS])
+    return np.sqrt(((P[_RA] - P[_RB]) ** 2).sum(axis=1))
 
 
 def rigid_error(P, ref) -> np.ndarray:
-    d = np.array([np.linalg.norm(P[a - 1] - P[b - 1]) for a, b in RIGID_PAIRS])
+    """Relative change of each rigid distance of the points ``P (M, 3)`` from ``ref``."""
+    d = np.sqrt(((P[_RA] - P[_RB]) ** 2).sum(axis=1))
     return np.abs(d - ref) / ref
 
 
@@ -166,7 +169,10 @@ def joint_search(spec, results, trackers, dets, own, frames, j) -> None:
         return
     cals = [cam.calibration for cam in spec.cameras]
     M = results[0].uv.shape[1]
-    lost = [m for m in range(M) if not any(np.isfinite(r.uv[j, m]).all() for r in results)]
+    held = np.zeros(M, bool)
+    for r in results:
+        held |= np.isfinite(r.uv[j]).all(axis=1)
+    lost = np.flatnonzero(~held).tolist()
     for m in lost:
         free = []
         for c in range(2):

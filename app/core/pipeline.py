@@ -32,7 +32,8 @@ from app.core import crosscheck
 from app.core import track as trk
 from app.core.angles import JointAngles, apply_deviation, joint_angles
 from app.core.calibration import Calibration
-from app.core.detect import DetectSettings, detect, detect_windows_fast
+from app.core.detect import DetectSettings, detect
+from app.core.detect_fast import detect_windows_fast
 from app.core.errors import ArmcapError, InputFileError
 from app.core.io.tables import parse_float, parse_int, read_table
 from app.core.markers import N_MARKERS
@@ -123,64 +124,74 @@ def read_seeds(path, n_cameras: int, n_markers: int = N_MARKERS):
 
 def _snap_seeds(cam_no: int, frames, seeds, images, settings: DetectSettings):
     """Move each seed onto the nearest detected blob; name any seed with none near.
-    Returns (seeds (2, M, 2), the largest seeded blob's radius in px)."""
+
+    Blobs are looked for in windows around the seeds (grown until every blob
+    is whole).  Returns (seeds (2, M, 2), the largest seeded blob's radius in
+    px, the detections (N, 2) of each seed frame)."""
     out = seeds.copy()
     radius = 0.0
+    dets = []
     for i in range(2):
-        found = detect(images[i], settings)
+        found = detect(images[i], settings, predictions=seeds[i])
         uv = found.as_uv()
+        dets.append(uv)
         for m in range(seeds.shape[1]):
             d = np.hypot(*(uv - seeds[i, m]).T) if len(uv) else np.array([np.inf])
             j = int(np.argmin(d))
             if d[j] > SEED_SNAP_PX:
+                near = f"nearest blob {d[j]:.1f} px away" if np.isfinite(d[j]) else "no blob near it"
                 raise ArmcapError(f"seed of marker {m + 1} in camera {cam_no} frame {frames[i]} matches no "
-                                  f"detected marker (nearest blob {d[j]:.1f} px away; threshold "
-                                  f"{settings.threshold}); check the label or the detection settings")
+                                  f"detected marker ({near}; threshold {settings.threshold}); check the label "
+                                  "or the detection settings")
             out[i, m] = uv[j]
             radius = max(radius, float(np.sqrt(found.area[j] / np.pi)))
-    return out, radius
+    return out, radius, dets
 
 
 # --------------------------------------------------------------------------- the run
 class _Prefetch:
-    """Decode a camera's frames, in the order they will be asked for, on a
-    background thread (PyAV and OpenCV release the GIL), so decoding overlaps
-    detection.  The thread owns the source while it runs; ``get(n)`` returns
-    frame n, which must be the next in the list."""
+    """Decode the cameras' frames, in the order the loop asks for them (sample
+    by sample, camera by camera), on one background thread — PyAV and OpenCV
+    release the GIL, so decoding overlaps detection; one thread for all
+    cameras leaves the other core to the tracking.  The thread owns the
+    sources while it runs; ``get(c, n)`` returns camera c's frame n, which
+    must be the next in that order."""
 
-    def __init__(self, source, frames, depth: int = 8):
+    def __init__(self, sources, own, depth: int = 16):
         import queue
         import threading
 
         self._q = queue.Queue(maxsize=depth)
-        self._frames = [int(f) for f in frames]
+        self._order = [(c, int(own[c, j])) for j in range(own.shape[1]) for c in range(len(sources))
+                       if own[c, j] >= 0]
         self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._work, args=(source,), daemon=True)
+        self._thread = threading.Thread(target=self._work, args=(sources,), daemon=True)
         self._thread.start()
 
-    def _work(self, source):
-        for f in self._frames:
+    def _work(self, sources):
+        for c, f in self._order:
             if self._stop.is_set():
                 return
             try:
-                item = (f, source.frame(f), None)
+                item = (c, f, sources[c].frame(f), None)
             except Exception as err:               # handed to the reader, raised there
-                item = (f, None, err)
+                item = (c, f, None, err)
             while not self._stop.is_set():
                 try:
                     self._q.put(item, timeout=0.1)
                     break
                 except Exception:
                     continue
-            if item[2] is not None:
+            if item[3] is not None:
                 return
 
-    def get(self, frame: int):
-        f, img, err = self._q.get()
+    def get(self, camera: int, frame: int):
+        c, f, img, err = self._q.get()
         if err is not None:
             raise err
-        if f != frame:
-            raise RuntimeError(f"prefetch order broken: wanted frame {frame}, got {f}")
+        if (c, f) != (camera, frame):
+            raise RuntimeError(f"prefetch order broken: wanted camera {camera + 1} frame {frame}, "
+                               f"got camera {c + 1} frame {f}")
         return img
 
     def close(self):
@@ -258,7 +269,7 @@ def _run(spec, sources, progress, should_stop, on_sample) -> TrialResult:
     dets = [[np.zeros((0, 2))] * S for _ in range(C)]
     for c, cam in enumerate(spec.cameras):
         imgs = [sources[c].frame(f) for f in cam.seed_frames]
-        seeds, radius = _snap_seeds(c + 1, cam.seed_frames, cam.seeds, imgs, cam.detect)
+        seeds, radius, seed_dets = _snap_seeds(c + 1, cam.seed_frames, cam.seeds, imgs, cam.detect)
         radii.append(radius)
         res = trk.TrackResult(np.full((S, M, 2), np.nan), np.zeros((S, M), np.int8), np.zeros((S, M)),
                               np.full((S, M, 2), np.nan), np.full((S, M), -1, np.int64),
@@ -267,7 +278,7 @@ def _run(spec, sources, progress, should_stop, on_sample) -> TrialResult:
             res.uv[i] = seeds[i]
             res.status[i] = trk.PointStatus.SEEDED
             res.confidence[i] = 1.0
-            dets[c][i] = detect(imgs[i], cam.detect).as_uv()
+            dets[c][i] = seed_dets[i]
         results.append(res)
     trackers = [trk.Tracker(r.uv[:2], r.status[:2], r.frames[:2], ts) for r in results]
     for t, r in zip(trackers, radii):
@@ -276,18 +287,17 @@ def _run(spec, sources, progress, should_stop, on_sample) -> TrialResult:
     stopped = False
     done = 0
     rigid_ref = crosscheck.rigid_reference(spec, results)
-    feeds = [_Prefetch(sources[c], [f for f in own[c, 2:] if f >= 0]) for c in range(C)]
+    feed = _Prefetch(sources, own[:, 2:])
     try:
-        done, stopped = _loop(spec, feeds, results, trackers, dets, own, frames, xyz, progress, should_stop,
+        done, stopped = _loop(spec, feed, results, trackers, dets, own, frames, xyz, progress, should_stop,
                               on_sample, rigid_ref)
     finally:
-        for fd in feeds:
-            fd.close()
+        feed.close()
     return _finish(spec, sources, frames, own, results, dets, done, stopped)
 
 
-def _loop(spec, feeds, results, trackers, dets, own, frames, xyz, progress, should_stop, on_sample, rigid_ref):
-    C, S = len(feeds), len(frames)
+def _loop(spec, feed, results, trackers, dets, own, frames, xyz, progress, should_stop, on_sample, rigid_ref):
+    C, S = len(results), len(frames)
     done, stopped = 0, False
     for j in range(S):
         if should_stop is not None and should_stop():
@@ -297,7 +307,7 @@ def _loop(spec, feeds, results, trackers, dets, own, frames, xyz, progress, shou
             for c in range(C):
                 if own[c, j] < 0:
                     continue
-                dets[c][j] = _track_step(feeds[c].get(int(own[c, j])), spec.cameras[c].detect, results[c],
+                dets[c][j] = _track_step(feed.get(c, int(own[c, j])), spec.cameras[c].detect, results[c],
                                          trackers[c], j)
             crosscheck.recover_across(spec, results, trackers, dets, own, j)
             if crosscheck.check_consistency(spec, results, trackers, dets, own, j):
@@ -352,28 +362,36 @@ def _cut(r: trk.TrackResult, n: int) -> trk.TrackResult:
 
 
 def _track_step(img, dsettings, res, tracker: trk.Tracker, j) -> np.ndarray:
-    """Detect in windows around the predictions and label sample j of ``res``;
-    the whole frame is searched when a predicted marker has no blob within its
-    gate (a fast move, a reappearing marker)."""
+    """Detect in windows around the predictions and label sample j of ``res``.
+
+    A predicted marker with no blob within its gate is looked for again in a
+    wide window (three times the largest gate: what the cross-checks search,
+    a fast move, a reappearing marker); the whole frame is searched only when
+    no marker has a prediction, or with the thesis method."""
     frame = res.frames[j]
     pred = tracker.predict(frame)
-    ok = np.isfinite(pred).all(axis=1)
+    fin = np.isfinite(pred).all(axis=1)
     uv = None
-    if dsettings.method == "modern" and ok.all():
-        # windows as big as the widest current gate plus a marker's radius
+    if dsettings.method == "modern" and fin.any():
         r = getattr(tracker, "marker_radius_px", 8.0)
-        window = max(dsettings.window, int(2 * (float(tracker.gate().max()) + 1.5 * r + 2)))
-        uv = detect_windows_fast(img, dsettings, pred, window)
-        if uv is None:
-            ds = dsettings if window == dsettings.window else replace(dsettings, window=window)
-            uv = detect(img, ds, predictions=pred).as_uv()
-        gate = tracker.gate()
-        if len(uv):
-            near = np.hypot(pred[:, None, 0] - uv[None, :, 0], pred[:, None, 1] - uv[None, :, 1]).min(axis=1)
-            if not np.all(near <= gate):
-                uv = None
-        else:
-            uv = None
+        gate = tracker.gate()[fin]
+        P = pred[fin]
+        base = max(dsettings.window, int(2 * (float(gate.max()) + 1.5 * r + 2)))
+        wide = max(base, int(2 * (3 * tracker.settings.max_gate_px + 1.5 * r + 2)))
+        sizes = np.full(len(P), base)
+        for _attempt in range(2):
+            fast = detect_windows_fast(img, dsettings, P, sizes, getattr(tracker, "shift_hint", (0.0, 0.0)))
+            if fast is None:                     # a blob cut by a window: the full method grows it
+                ds = replace(dsettings, window=int(sizes.max()))
+                uv = detect(img, ds, predictions=P).as_uv()
+            else:
+                uv, tracker.shift_hint = fast
+            near = np.hypot(P[:, None, 0] - uv[None, :, 0], P[:, None, 1] - uv[None, :, 1]).min(axis=1) \
+                if len(uv) else np.full(len(P), np.inf)
+            miss = ~(near <= gate)
+            if not miss.any() or (sizes[miss] >= wide).all():
+                break
+            sizes = np.where(miss, wide, base)
     if uv is None:
         uv = detect(img, dsettings).as_uv()
     res.uv[j], res.status[j], res.confidence[j], res.det_index[j], res.predicted[j] = tracker.step(uv, frame)

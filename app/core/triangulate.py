@@ -45,9 +45,6 @@ def _L_matrix(calibrations) -> np.ndarray:
     return np.stack([np.asarray(c.L if hasattr(c, "L") else c, dtype=float) for c in calibrations])
 
 
-CHUNK = 8192   # points per block: keeps the temporaries in cache (≈3× faster than one pass)
-
-
 def reconstruct(calibrations, uv: np.ndarray) -> Reconstruction:
     """Least-squares 3-D points from C cameras.
 
@@ -70,83 +67,89 @@ def reconstruct(calibrations, uv: np.ndarray) -> Reconstruction:
         if hasattr(cal, "correct") and getattr(cal, "distortion", None) is not None:
             pts = cal.correct(pts)
         flat.append((np.ascontiguousarray(pts[:, 0]), np.ascontiguousarray(pts[:, 1])))
-    X = np.empty(N); Y = np.empty(N); Z = np.empty(N)
-    resid = np.empty(N); n_cam = np.empty(N, np.int16); reason = np.empty(N, np.int8)
-    per_cam = np.empty((C, N))
-    for s0 in range(0, N, CHUNK):
-        sl = slice(s0, min(N, s0 + CHUNK))
-        X[sl], Y[sl], Z[sl], resid[sl], n_cam[sl], reason[sl], per_cam[:, sl] = _block(
-            L, [(u[sl], v[sl]) for u, v in flat])
+    U = np.ascontiguousarray(np.stack([u for u, _ in flat])) if C else np.zeros((0, N))
+    V = np.ascontiguousarray(np.stack([v for _, v in flat])) if C else np.zeros((0, N))
+    X, Y, Z, resid, n_cam, reason, per_cam = _solve(np.ascontiguousarray(L), U, V)
     xyz = np.stack([X, Y, Z], axis=-1).reshape(F, M, 3)
     return Reconstruction(xyz=xyz, residual_px=resid.reshape(F, M), n_cameras=n_cam.reshape(F, M),
                           reason=reason.reshape(F, M), per_camera_px=per_cam.reshape(C, F, M))
 
 
-def _block(L, pix):
-    """Reconstruct one block of points: ``pix`` = per camera (u (n,), v (n,))
-    already distortion-corrected.  Component-first arrays throughout."""
-    C = len(pix)
-    N = len(pix[0][0])
-    a00 = np.zeros(N); a01 = np.zeros(N); a02 = np.zeros(N)
-    a11 = np.zeros(N); a12 = np.zeros(N); a22 = np.zeros(N)
-    b0 = np.zeros(N); b1 = np.zeros(N); b2 = np.zeros(N)
+def _solve_py(L, U, V):
+    """Every point's least-squares solve: ``U, V (C, N)`` distortion-corrected
+    pixels (NaN = not seen).  Per point the 3 × 3 normal equations of the
+    seeing cameras are accumulated and solved by the adjugate (a negligible
+    determinant: REASON_SINGULAR), then the reprojection distances.  A plain
+    loop compiled by numba (a few ns per point; the same code runs for one
+    sample in the tracking loop and for a whole study)."""
+    C, N = U.shape
+    X = np.full(N, np.nan)
+    Y = np.full(N, np.nan)
+    Z = np.full(N, np.nan)
+    resid = np.full(N, np.nan)
     n_cam = np.zeros(N, np.int16)
-    us, vs, oks = [], [], []
-    for c in range(C):
-        u, v = pix[c]
-        ok = np.isfinite(u) & np.isfinite(v)
-        u0 = np.where(ok, u, 0.0)
-        v0 = np.where(ok, v, 0.0)
-        l = L[c]
-        for coord, row0, t in ((u0, 0, 3), (v0, 4, 7)):
-            x = np.where(ok, l[row0] - l[8] * coord, 0.0)
-            y = np.where(ok, l[row0 + 1] - l[9] * coord, 0.0)
-            z = np.where(ok, l[row0 + 2] - l[10] * coord, 0.0)
-            b = np.where(ok, coord - l[t], 0.0)
-            a00 += x * x; a01 += x * y; a02 += x * z
-            a11 += y * y; a12 += y * z; a22 += z * z
-            b0 += x * b; b1 += y * b; b2 += z * b
-        n_cam += ok
-        us.append(u); vs.append(v); oks.append(ok)
-    X, Y, Z = _solve_sym3(a00, a01, a02, a11, a12, a22, b0, b1, b2)
-    reason = np.where(n_cam < 2, REASON_FEW_CAMERAS, REASON_OK)
-    bad = ~(np.isfinite(X) & np.isfinite(Y) & np.isfinite(Z)) & (reason == REASON_OK)
-    reason = np.where(bad, REASON_SINGULAR, reason)
-    gone = reason != REASON_OK
-    X[gone] = np.nan; Y[gone] = np.nan; Z[gone] = np.nan
-    # Reprojection residuals in each camera's (distortion-corrected) image.
-    per_cam = np.empty((C, N))
-    ssum = np.zeros(N)
-    for c in range(C):
-        l = L[c]
-        with np.errstate(invalid="ignore", divide="ignore"):
-            inv = 1.0 / (l[8] * X + l[9] * Y + l[10] * Z + 1.0)
-            du = (l[0] * X + l[1] * Y + l[2] * Z + l[3]) * inv - us[c]
-            dv = (l[4] * X + l[5] * Y + l[6] * Z + l[7]) * inv - vs[c]
-        d2 = du * du + dv * dv
-        per_cam[c] = np.sqrt(d2)
-        ssum += np.where(oks[c], d2, 0.0)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        resid = np.sqrt(ssum / np.maximum(n_cam, 1))
-    resid[gone] = np.nan
+    reason = np.zeros(N, np.int8)
+    per_cam = np.full((C, N), np.nan)
+    for i in range(N):
+        a00 = a01 = a02 = a11 = a12 = a22 = b0 = b1 = b2 = 0.0
+        n = 0
+        for c in range(C):
+            u, v = U[c, i], V[c, i]
+            if not (np.isfinite(u) and np.isfinite(v)):
+                continue
+            n += 1
+            for coord, r0, t in ((u, 0, 3), (v, 4, 7)):
+                x = L[c, r0] - L[c, 8] * coord
+                y = L[c, r0 + 1] - L[c, 9] * coord
+                z = L[c, r0 + 2] - L[c, 10] * coord
+                b = coord - L[c, t]
+                a00 += x * x
+                a01 += x * y
+                a02 += x * z
+                a11 += y * y
+                a12 += y * z
+                a22 += z * z
+                b0 += x * b
+                b1 += y * b
+                b2 += z * b
+        n_cam[i] = n
+        if n < 2:
+            reason[i] = REASON_FEW_CAMERAS
+            continue
+        c00 = a11 * a22 - a12 * a12
+        c01 = a02 * a12 - a01 * a22
+        c02 = a01 * a12 - a02 * a11
+        c11 = a00 * a22 - a02 * a02
+        c12 = a01 * a02 - a00 * a12
+        c22 = a00 * a11 - a01 * a01
+        det = a00 * c00 + a01 * c01 + a02 * c02
+        tr = a00 + a11 + a22
+        if not abs(det) > 1e-12 * tr * tr * tr:
+            reason[i] = REASON_SINGULAR
+            continue
+        inv = 1.0 / det
+        px = (c00 * b0 + c01 * b1 + c02 * b2) * inv
+        py = (c01 * b0 + c11 * b1 + c12 * b2) * inv
+        pz = (c02 * b0 + c12 * b1 + c22 * b2) * inv
+        if not (np.isfinite(px) and np.isfinite(py) and np.isfinite(pz)):
+            reason[i] = REASON_SINGULAR
+            continue
+        X[i], Y[i], Z[i] = px, py, pz
+        ssum = 0.0
+        for c in range(C):
+            w = 1.0 / (L[c, 8] * px + L[c, 9] * py + L[c, 10] * pz + 1.0)
+            du = (L[c, 0] * px + L[c, 1] * py + L[c, 2] * pz + L[c, 3]) * w - U[c, i]
+            dv = (L[c, 4] * px + L[c, 5] * py + L[c, 6] * pz + L[c, 7]) * w - V[c, i]
+            d2 = du * du + dv * dv
+            per_cam[c, i] = np.sqrt(d2)
+            if np.isfinite(d2):
+                ssum += d2
+        resid[i] = np.sqrt(ssum / n)
     return X, Y, Z, resid, n_cam, reason, per_cam
 
 
-def _solve_sym3(a, b_, c, e, f, i, r0, r1, r2):
-    """Batched solve of the symmetric 3 × 3 systems [[a b c][b e f][c f i]] x = r
-    by the adjugate (flat arrays).  Rows with a negligible determinant give NaN."""
-    C00 = e * i - f * f
-    C01 = c * f - b_ * i
-    C02 = b_ * f - c * e
-    C11 = a * i - c * c
-    C12 = b_ * c - a * f
-    C22 = a * e - b_ * b_
-    det = a * C00 + b_ * C01 + c * C02
-    tr = a + e + i
-    ok = np.abs(det) > 1e-12 * tr * tr * tr
-    with np.errstate(divide="ignore", invalid="ignore"):
-        inv = np.where(ok, 1.0 / det, np.nan)
-    x = (C00 * r0 + C01 * r1 + C02 * r2) * inv
-    y = (C01 * r0 + C11 * r1 + C12 * r2) * inv
-    z = (C02 * r0 + C12 * r1 + C22 * r2) * inv
-    return x, y, z
+try:
+    from numba import njit as _njit
+    _solve = _njit(cache=True, nogil=True)(_solve_py)
+except ImportError:                                  # pragma: no cover - numba is a dependency
+    _solve = _solve_py

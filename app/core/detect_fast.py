@@ -1,0 +1,240 @@
+"""Windowed marker detection for the tracking loop, one labelling pass per frame.
+
+The tracker knows where every marker should be, so a frame is searched only
+in windows around the predictions (and the reference marker's search
+area).  The windows are labelled by one compiled flood fill (numba) that also sums the
+intensity-weighted centres: per frame a fixed handful of Python operations
+whatever the number of markers — the per-window and per-blob Python work of
+a window-by-window search is what made tracking cost several times the
+decoding.
+
+The blobs are the modern detector's (:func:`app.core.detect.detect_modern`):
+the same centroid (weights grey − threshold, 8-connected blobs) and area
+limits, each blob found whole: a blob cut by a window edge gets a window of
+its own, widened until it holds the blob.  With no reference marker in view,
+a mask, or the thesis method, ``None`` is returned and the caller runs the
+full detector.
+"""
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+from app.core.detect_types import DetectSettings
+
+REHINT_PX = 1.0     # windows placed with a shift guess this far off are placed again
+GROW_STEPS = 8      # times a window over a cut blob is widened before the full detector decides
+
+
+def _rects_py(p, hx, hy, half, W, H):
+    """Windows [x0, y0, x1, y1) of side 2·half[i] around the points ``p + (hx, hy)``, clipped to the image."""
+    out = np.empty((p.shape[0], 4), np.int64)
+    n = 0
+    for i in range(p.shape[0]):
+        x0 = int(np.round(p[i, 0] + hx)) - half[i]
+        y0 = int(np.round(p[i, 1] + hy)) - half[i]
+        r0, r1, r2, r3 = max(x0, 0), max(y0, 0), min(x0 + 2 * half[i], W), min(y0 + 2 * half[i], H)
+        if r0 < r2 and r1 < r3:
+            out[n, 0], out[n, 1], out[n, 2], out[n, 3] = r0, r1, r2, r3
+            n += 1
+    return out[:n]
+
+
+def _select_py(t, n_body, min_area, max_area):
+    """Rows of the blob table ``t`` (see :func:`_tile_blobs_py`) that are body
+    detections: whole, size-passing blobs of the first ``n_body`` tiles, each
+    blob once (overlapping windows hold it twice).  Returns (those rows, the
+    rows of blobs cut by their window that no window holds whole: the caller
+    grows a window over each and looks again)."""
+    n = t.shape[0]
+    keep = np.zeros(n, np.bool_)
+    unheld = np.zeros(n, np.bool_)
+    for i in range(n):
+        if t[i, 3] >= n_body:
+            continue
+        if t[i, 8] > 0:
+            held = False
+            for j in range(n):
+                if t[j, 3] < n_body and t[j, 8] == 0 and t[j, 4] <= t[i, 4] and t[j, 5] <= t[i, 5] \
+                        and t[j, 6] >= t[i, 6] and t[j, 7] >= t[i, 7]:
+                    held = True
+                    break
+            unheld[i] = not held
+            continue
+        if not (min_area <= t[i, 2] <= max_area and t[i, 9] > 0):
+            continue
+        dup = False
+        for j in range(i):
+            if keep[j] and t[j, 2] == t[i, 2] and t[j, 4] == t[i, 4] and t[j, 5] == t[i, 5] \
+                    and t[j, 6] == t[i, 6] and t[j, 7] == t[i, 7]:
+                dup = True
+                break
+        keep[i] = not dup
+    return np.flatnonzero(keep), np.flatnonzero(unheld)
+
+
+def _tile_blobs_py(img, R, threshold, out):
+    """Label the white 8-connected blobs of each rectangle ``R[k]`` = [x0, y0,
+    x1, y1) of ``img`` separately (flood fill) and write one row per blob to
+    ``out`` (rows, 10): u, v (intensity-weighted centre, weights grey −
+    threshold, image px), area, tile, box x0, y0, x1, y1 (inclusive), cut (the
+    blob touches an edge of its rectangle that lies inside the image), sum of
+    weights.  Returns the number of rows (−1: ``out`` too small).  Compiled
+    with numba (this is the tracking loop's inner work)."""
+    H, W = img.shape
+    n = 0
+    for k in range(R.shape[0]):
+        x0, y0, x1, y1 = R[k, 0], R[k, 1], R[k, 2], R[k, 3]
+        h, w = y1 - y0, x1 - x0
+        seen = np.zeros((h, w), np.uint8)
+        stack = np.empty(h * w, np.int64)
+        for sy in range(h):
+            for sx in range(w):
+                if seen[sy, sx] or img[y0 + sy, x0 + sx] < threshold:
+                    continue
+                if n >= out.shape[0]:
+                    return -1
+                seen[sy, sx] = 1
+                stack[0] = sy * w + sx
+                top = 1
+                sw = 0.0
+                su = 0.0
+                sv = 0.0
+                area = 0
+                bx0, by0, bx1, by1 = sx, sy, sx, sy
+                cut = False
+                while top > 0:
+                    top -= 1
+                    q = stack[top]
+                    py = q // w
+                    px = q - py * w
+                    g = img[y0 + py, x0 + px] - threshold
+                    sw += g
+                    su += g * (x0 + px)
+                    sv += g * (y0 + py)
+                    area += 1
+                    bx0 = min(bx0, px)
+                    bx1 = max(bx1, px)
+                    by0 = min(by0, py)
+                    by1 = max(by1, py)
+                    if (px == 0 and x0 > 0) or (py == 0 and y0 > 0) or (px == w - 1 and x1 < W) \
+                            or (py == h - 1 and y1 < H):
+                        cut = True
+                    for dy in (-1, 0, 1):
+                        ny = py + dy
+                        if ny < 0 or ny >= h:
+                            continue
+                        for dx in (-1, 0, 1):
+                            nx = px + dx
+                            if nx < 0 or nx >= w or seen[ny, nx] or img[y0 + ny, x0 + nx] < threshold:
+                                continue
+                            seen[ny, nx] = 1
+                            stack[top] = ny * w + nx
+                            top += 1
+                out[n, 0] = su / sw if sw > 0 else np.nan
+                out[n, 1] = sv / sw if sw > 0 else np.nan
+                out[n, 2] = area
+                out[n, 3] = k
+                out[n, 4] = x0 + bx0
+                out[n, 5] = y0 + by0
+                out[n, 6] = x0 + bx1
+                out[n, 7] = y0 + by1
+                out[n, 8] = 1.0 if cut else 0.0
+                out[n, 9] = sw
+                n += 1
+    return n
+
+
+try:
+    from numba import njit as _njit
+except ImportError:                                  # pragma: no cover - numba is a dependency
+    def _njit(**_):
+        return lambda f: f
+_rects = _njit(cache=True, nogil=True)(_rects_py)
+_tile_blobs = _njit(cache=True, nogil=True)(_tile_blobs_py)
+_select = _njit(cache=True, nogil=True)(_select_py)
+
+
+def window_blobs(img: np.ndarray, rects, threshold: int) -> np.ndarray:
+    """The white blobs of the rectangles ``rects`` ([x0, y0, x1, y1) in
+    ``img``), each rectangle labelled on its own: the ``(n, 10)`` table of
+    :func:`_tile_blobs_py` (columns u, v, area, tile, box x0, y0, x1, y1, cut, weight)."""
+    R = np.ascontiguousarray(np.asarray(rects, np.int64).reshape(-1, 4))
+    img = np.ascontiguousarray(img)
+    size = 64
+    while True:
+        out = np.empty((size, 10))
+        n = _tile_blobs(img, R, int(threshold), out)
+        if n >= 0:
+            return out[:n]
+        size *= 4
+
+
+def detect_windows_fast(image, settings: DetectSettings, predictions, window, shift_hint=(0.0, 0.0)):
+    """Detections near the predictions, for the tracking loop.
+
+    ``predictions (M, 2)`` px in corrected coordinates (all finite);
+    ``window`` px square windows around them (one size, or one per prediction).  With ``use_reference`` the
+    reference marker is found in the same pass, the windows being placed at
+    ``prediction + shift_hint`` (the previous frame's shift; placed again
+    if the measured shift differs by more than REHINT_PX).  Returns
+    ``(uv (N, 2) corrected px, shift (du, dv))``, or None when the full
+    detector must decide (see the module docstring).
+    """
+    s = settings
+    if s.method != "modern" or s.mask is not None or s.threshold < 1:
+        return None
+    H, W = image.shape
+    p = np.ascontiguousarray(predictions, float).reshape(-1, 2)
+    half = np.ascontiguousarray(np.broadcast_to(np.asarray(window, np.int64) // 2, (len(p),)))
+    hx, hy = (float(shift_hint[0]), float(shift_hint[1])) if s.use_reference else (0.0, 0.0)
+    ref_rect = None
+    if s.use_reference:
+        ref = s.reference_uv
+        pad = s.reference_radius + s.window
+        ref_rect = np.array([[max(math.floor(ref[0] - pad), 0), max(math.floor(ref[1] - pad), 0),
+                              min(math.ceil(ref[0] + pad) + 1, W), min(math.ceil(ref[1] + pad) + 1, H)]], np.int64)
+        if ref_rect[0, 0] >= ref_rect[0, 2] or ref_rect[0, 1] >= ref_rect[0, 3]:
+            return None
+    du = dv = 0.0
+    for attempt in range(2):
+        rects = _rects(p, hx, hy, half, W, H)
+        n_body = len(rects)
+        if ref_rect is not None and attempt == 0:
+            rects = np.concatenate([rects, ref_rect])
+        t = window_blobs(image, rects, s.threshold)
+        if ref_rect is not None and attempt == 0:
+            r = t[(t[:, 3] == n_body) & (t[:, 2] >= s.min_area) & (t[:, 2] <= s.max_area) & (t[:, 9] > 0)]
+            d = np.hypot(r[:, 0] - ref[0], r[:, 1] - ref[1])
+            if not d.size or d.min() > s.reference_radius:
+                return None
+            k = int(np.argmin(d))
+            du, dv = float(r[k, 0] - ref[0]), float(r[k, 1] - ref[1])
+            if max(abs(du - hx), abs(dv - hy)) > REHINT_PX:
+                hx, hy = du, dv                      # the windows were placed for another shift
+                continue
+        keep, unheld = _select(t, n_body, float(s.min_area), float(s.max_area))
+        for _grow in range(GROW_STEPS):              # a blob cut by a window: a window over it
+            if not len(unheld):
+                break
+            rects = np.concatenate([rects[:n_body], _grown(t[unheld], W, H)])
+            n_body = len(rects)
+            t = window_blobs(image, rects, s.threshold)
+            keep, unheld = _select(t, n_body, float(s.min_area), float(s.max_area))
+        if len(unheld):
+            return None
+        uv = t[keep, :2]
+        if s.use_reference:
+            uv = uv[np.hypot(uv[:, 0] - (ref[0] + du), uv[:, 1] - (ref[1] + dv)) > 0.5] - (du, dv)
+        return uv, (du, dv)
+    return None  # pragma: no cover - the loop returns on its second pass
+
+
+def _grown(rows, W, H) -> np.ndarray:
+    """Windows over the cut blobs ``rows`` of a blob table: each blob's box
+    widened on every side by its larger side (at least 8 px)."""
+    g = np.maximum(np.maximum(rows[:, 6] - rows[:, 4], rows[:, 7] - rows[:, 5]) + 1, 8)
+    return np.stack([np.maximum(rows[:, 4] - g, 0), np.maximum(rows[:, 5] - g, 0),
+                     np.minimum(rows[:, 6] + 1 + g, W), np.minimum(rows[:, 7] + 1 + g, H)], axis=1).astype(np.int64)
