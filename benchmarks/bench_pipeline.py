@@ -38,18 +38,24 @@ def decode_only(videos) -> tuple[float, int]:
     return time.perf_counter() - t0, n
 
 
-def measure(spec, videos, label):
-    dec, n = min(decode_only(videos) for _ in range(3))
-    best = None
-    for _ in range(3):
+def measure(spec, videos, label, rounds: int = 5):
+    """Best of ``rounds`` for each, decode-only and processing alternating, so
+    that a busy moment of the machine weighs on both alike."""
+    dec = best = None
+    n = 0
+    for _ in range(rounds):
+        t, n = decode_only(videos)
+        dec = t if dec is None else min(dec, t)
         t0 = time.perf_counter()
         res = process_trial(spec)
         t = time.perf_counter() - t0
         best = t if best is None else min(best, t)
     frames = 2 * len(res.frames)
+    ratio = (frames / best) / (n / dec)
     print(f"{label}: {len(res.frames)} samples × 2 cameras; decode-only {n / dec:7.1f} frames/s; full processing "
           f"{frames / best:7.1f} frames/s ({len(res.frames) / best:6.1f} samples/s); ratio "
-          f"{(frames / best) / (n / dec):.2f} (goal ≥ 0.75)")
+          f"{ratio:.2f} (goal ≥ 0.75{'' if ratio >= 0.75 else ': NOT MET'})")
+    return ratio
 
 
 def big_take(folder: Path, width=1280, height=1024):

@@ -193,7 +193,7 @@ def detect_windows_fast(image, settings: DetectSettings, predictions, window, sh
     ref_rect = None
     if s.use_reference:
         ref = s.reference_uv
-        pad = s.reference_radius + s.window
+        pad = s.reference_radius + s.window // 2     # a reference blob cut by it: the full detector decides
         ref_rect = np.array([[max(math.floor(ref[0] - pad), 0), max(math.floor(ref[1] - pad), 0),
                               min(math.ceil(ref[0] + pad) + 1, W), min(math.ceil(ref[1] + pad) + 1, H)]], np.int64)
         if ref_rect[0, 0] >= ref_rect[0, 2] or ref_rect[0, 1] >= ref_rect[0, 3]:
@@ -211,6 +211,8 @@ def detect_windows_fast(image, settings: DetectSettings, predictions, window, sh
             if not d.size or d.min() > s.reference_radius:
                 return None
             k = int(np.argmin(d))
+            if r[k, 8] > 0:
+                return None
             du, dv = float(r[k, 0] - ref[0]), float(r[k, 1] - ref[1])
             if max(abs(du - hx), abs(dv - hy)) > REHINT_PX:
                 hx, hy = du, dv                      # the windows were placed for another shift

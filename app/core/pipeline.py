@@ -376,9 +376,10 @@ def _track_step(img, dsettings, res, tracker: trk.Tracker, j) -> np.ndarray:
         r = getattr(tracker, "marker_radius_px", 8.0)
         gate = tracker.gate()[fin]
         P = pred[fin]
-        base = max(dsettings.window, int(2 * (float(gate.max()) + 1.5 * r + 2)))
-        wide = max(base, int(2 * (3 * tracker.settings.max_gate_px + 1.5 * r + 2)))
-        sizes = np.full(len(P), base)
+        # a marker within its gate lies wholly in its window (a bigger blob is cut, and grown)
+        base = np.maximum(dsettings.window, (2 * (gate + r + 2)).astype(int))
+        wide = max(int(base.max()), int(2 * (3 * tracker.settings.max_gate_px + r + 2)))
+        sizes = base
         for _attempt in range(2):
             fast = detect_windows_fast(img, dsettings, P, sizes, getattr(tracker, "shift_hint", (0.0, 0.0)))
             if fast is None:                     # a blob cut by a window: the full method grows it
