@@ -286,3 +286,157 @@ def test_incremental_tracker_drives_windowed_detection():
         uv, status, conf, didx, _ = trk.step(detect(frames[i], ds, predictions=pred), i)
         assert np.allclose(uv, batch.uv[i]) and (status == PointStatus.TRACKED).all()
         assert np.abs(uv - P[i]).max() < 0.1
+
+
+# --------------------------------------------------------------------------- incremental tracker = reference
+class _ReferenceHistory:
+    """The Tracker's bookkeeping as it was first written: per marker a Python list
+    of the last three ``(frame, uv)`` observations, predicted one marker at a
+    time with ``_predict_observed``."""
+
+    def __init__(self, uv, status, frames, s):
+        from app.core.track import _predict_observed
+        self.s, self.predict_one = s, _predict_observed
+        self.predictor = "thesis" if s.method == "thesis" else s.predictor
+        seen = np.isfinite(uv).all(axis=2) & (status != PointStatus.MISSING)
+        self.obs, self.missed = [], []
+        for m in range(uv.shape[1]):
+            idx = np.flatnonzero(seen[:, m])
+            self.obs.append([(float(frames[i]), uv[i, m].copy()) for i in idx[-3:]])
+            self.missed.append(int(len(uv) - 1 - idx[-1]) if idx.size else len(uv))
+
+    def predict(self, frame):
+        pred = np.array([self.predict_one(o, float(frame), self.predictor) for o in self.obs]).reshape(-1, 2)
+        if self.s.method == "assign" and self.s.max_gap is not None:
+            pred[np.array(self.missed) > self.s.max_gap] = np.nan
+        return pred
+
+    def gate(self):
+        s = self.s
+        return np.minimum(s.gate_px * (1 + s.gate_growth * np.array(self.missed)), s.max_gate_px)
+
+    def stepped(self, uv, frame):
+        for m, p in enumerate(uv):
+            if np.isfinite(p).all():
+                self.obs[m] = self.obs[m][-2:] + [(float(frame), p.copy())]
+                self.missed[m] = 0
+            else:
+                self.missed[m] += 1
+
+    def forget(self, m, frame):
+        if self.obs[m] and self.obs[m][-1][0] == float(frame):
+            self.obs[m].pop()
+            self.missed[m] += 1
+
+    def recover(self, m, frame, uv):
+        obs = [o for o in self.obs[m] if o[0] != float(frame)]
+        self.obs[m] = obs[-2:] + [(float(frame), np.asarray(uv, float).copy())]
+        self.missed[m] = 0
+
+
+def _reference_pairs(D, gate, method):
+    """The pairing and confidences written out pair by pair (np.argmin / linear_sum_assignment)."""
+    from scipy.optimize import linear_sum_assignment
+
+    from app.core.track import _confidence
+    if method == "thesis":
+        E, pairs = D.copy(), []
+        for r in range(min(D.shape)):
+            pairs.append((r, int(np.argmin(E[r]))))
+            E[:, pairs[-1][1]] = np.inf
+    else:
+        A, N = D.shape
+        miss = np.full((A, A), 1e12)
+        np.fill_diagonal(miss, gate ** 2)
+        rows, cols = linear_sum_assignment(np.hstack([np.where(D <= gate[:, None], D ** 2, 1e12), miss]))
+        pairs = [(r, c) for r, c in zip(rows, cols) if c < N and D[r, c] <= gate[r]]
+    return {r: (c, _confidence(D, r, c, gate[r])) for r, c in pairs}
+
+
+@pytest.mark.parametrize("method,predictor", [("assign", "thesis"), ("assign", "velocity"),
+                                              ("thesis", "thesis")])
+def test_tracker_matches_the_per_marker_reference(method, predictor):
+    """Random steps with gaps, stray and NaN blobs, uneven / repeated / backward frames,
+    operator edits, recover() and forget(): predictions, gates, pairs and
+    confidences equal the per-marker reference."""
+    from app.core.track import Tracker
+    rng = np.random.default_rng({"assign": 0, "thesis": 1}[method] + 10 * (predictor == "velocity"))
+    n_checked = 0
+    for trial in range(25):
+        M = int(rng.integers(1, 9))
+        s = TrackSettings(method=method, predictor=predictor, max_gap=[None, 0, 2, 5][trial % 4],
+                          gate_px=float(rng.uniform(5, 30)), gate_growth=float(rng.uniform(0, 1)))
+        K = int(rng.integers(0, 4))
+        h_uv = rng.uniform(0, 500, (K, M, 2))
+        h_uv[rng.random((K, M)) < 0.2] = np.nan
+        h_st = rng.integers(0, 3, (K, M)).astype(np.int8)
+        h_fr = np.sort(rng.choice(100, K, replace=False)).astype(float)
+        trk, ref = Tracker(h_uv, h_st, h_fr, s), _ReferenceHistory(h_uv, h_st, h_fr, s)
+        pos, vel = rng.uniform(50, 450, (M, 2)), rng.normal(0, 3, (M, 2))
+        frame = 100.0
+        for i in range(60):
+            frame += float(rng.choice([1, 1, 1, 1, 2, 5, -1, 0.5, 0]))
+            pos += vel + rng.normal(0, 1, (M, 2))
+            seen = rng.random(M) > (0.5 if 20 <= i < 25 else 0.1)       # a stretch with many gaps
+            pts = np.vstack([pos[seen] + rng.normal(0, 0.5, (seen.sum(), 2)),
+                             rng.uniform(0, 500, (int(rng.integers(0, 3)), 2))])
+            if rng.random() < 0.05:
+                pts = np.vstack([pts, [[np.nan, 1.0]]])
+            pts = pts[rng.permutation(len(pts))]
+            fixed = None
+            if rng.random() < 0.1:
+                fixed = np.full((M, 2), np.nan)
+                fixed[rng.integers(M)] = pos[rng.integers(M)]
+            if rng.random() < 0.5:                    # the pipeline predicts before it steps
+                np.testing.assert_allclose(trk.predict(frame), ref.predict(frame), rtol=0, atol=1e-9)
+            want_pred, want_gate = ref.predict(frame), ref.gate()
+            np.testing.assert_allclose(trk.gate(), want_gate, rtol=0, atol=1e-12)
+            uv, status, conf, didx, pred = trk.step(pts, frame, fixed)
+            np.testing.assert_allclose(pred, want_pred, rtol=0, atol=1e-9)
+            # the pairs and confidences, worked out pair by pair from that prediction
+            fx = np.zeros(M, bool) if fixed is None else np.isfinite(fixed).all(axis=1)
+            act = np.flatnonzero(~fx & np.isfinite(want_pred).all(axis=1))
+            cand = np.flatnonzero(np.isfinite(pts).all(axis=1) & ~np.isin(np.arange(len(pts)), didx[fx]))
+            want = {}
+            if len(act) and len(cand):
+                D = np.hypot(want_pred[act, None, 0] - pts[None, cand, 0],
+                             want_pred[act, None, 1] - pts[None, cand, 1])
+                want = {int(act[r]): (int(cand[c]), cf)
+                        for r, (c, cf) in _reference_pairs(D, want_gate[act], method).items()}
+            tracked = np.flatnonzero(status == PointStatus.TRACKED)
+            assert set(tracked.tolist()) == set(want)
+            for m in tracked:
+                assert didx[m] == want[m][0] and np.array_equal(uv[m], pts[didx[m]])
+                assert conf[m] == pytest.approx(want[m][1], abs=1e-12)
+            assert (status[~fx & (status != PointStatus.TRACKED)] == PointStatus.MISSING).all()
+            ref.stepped(uv, frame)
+            n_checked += len(tracked)
+            for _ in range(int(rng.integers(0, 3))):  # as the cross-camera checks do
+                m = int(rng.integers(M))
+                if rng.random() < 0.4:
+                    trk.forget(m, frame)
+                    ref.forget(m, frame)
+                else:
+                    f = frame if rng.random() < 0.8 else frame - float(rng.integers(1, 4))
+                    p = pos[m] + rng.normal(0, 1, 2)
+                    trk.recover(m, f, p)
+                    ref.recover(m, f, p)
+            assert trk._missed.tolist() == ref.missed
+            for got, exp in zip(trk._obs, ref.obs):
+                assert [o[0] for o in got] == [o[0] for o in exp]
+                assert all(np.array_equal(a[1], b[1]) for a, b in zip(got, exp))
+    assert n_checked > 1000
+
+
+def test_tracker_prediction_follows_a_recover_at_an_observed_frame():
+    """recover() at a frame already observed replaces that observation; a
+    prediction cached before must not survive it (nor a forget())."""
+    from app.core.track import Tracker
+    uv = np.array([[[10.0, 10.0]], [[12.0, 10.0]]])
+    trk = Tracker(uv, np.ones((2, 1), np.int8), [0, 1], TrackSettings(predictor="velocity"))
+    assert trk.predict(2).tolist() == [[14.0, 10.0]]
+    trk.recover(0, 1, (12.0, 20.0))                     # frame 1 was somewhere else
+    assert trk.predict(2).tolist() == [[14.0, 30.0]]
+    trk.forget(0, 1)
+    assert trk.predict(2).tolist() == [[10.0, 10.0]]
+    assert trk.gate().tolist() == [15.0 * 1.5]
