@@ -34,7 +34,6 @@ def recover_across(spec, results, trackers, dets, own, j) -> None:
     the runner-up) is taken, status tracked with a reduced confidence."""
     cals = [cam.calibration for cam in spec.cameras]
     C = len(results)
-    M = results[0].uv.shape[1]
     for b in range(C):
         if own[b, j] < 0:
             continue
@@ -97,19 +96,43 @@ def rigid_error(P, ref) -> np.ndarray:
     return np.abs(d - ref) / ref
 
 
+def check_sample(spec, results, trackers, dets, own, frames, j, rigid_ref) -> None:
+    """All the per-sample checks, in order: :func:`recover_across`,
+    :func:`check_consistency` (and recover again if it changed anything),
+    :func:`joint_search`, :func:`check_rigid`.  When every camera holds every
+    marker consistently — the usual sample — the first three have nothing to
+    do, and the one reconstruction made to know that serves the rigid check."""
+    cals = [cam.calibration for cam in spec.cameras]
+    uv = np.stack([r.uv[j] for r in results])                 # (C, M, 2)
+    if np.isfinite(uv).all():
+        rec = reconstruct(cals, uv[:, None])
+        if not (rec.residual_px[0] > SWAP_RESIDUAL_PX).any():
+            _check_rigid_points(results, trackers, rigid_ref, j, rec.xyz[0])
+            return
+    recover_across(spec, results, trackers, dets, own, j)
+    if check_consistency(spec, results, trackers, dets, own, j):
+        recover_across(spec, results, trackers, dets, own, j)
+    joint_search(spec, results, trackers, dets, own, frames, j)
+    check_rigid(spec, results, trackers, rigid_ref, j)
+
+
 def check_rigid(spec, results, trackers, ref, j) -> None:
     """Swaps the other camera cannot see (the same exchange in both views)
     show in the segment lengths: if a rigid distance is off by more than
     RIGID_TOL, the label permutation (the same in every camera) of the
     markers involved, and the wrist and hand markers, that restores the
     lengths is applied."""
-    import itertools
-
     cals = [cam.calibration for cam in spec.cameras]
     uv = np.stack([r.uv[j] for r in results])                 # (C, M, 2)
-    P = reconstruct(cals, uv[:, None]).xyz[0]
+    _check_rigid_points(results, trackers, ref, j, reconstruct(cals, uv[:, None]).xyz[0])
+
+
+def _check_rigid_points(results, trackers, ref, j, P) -> None:
+    """:func:`check_rigid` on the sample's 3-D points ``P (M, 3)``."""
+    import itertools
+
     err = rigid_error(P, ref)
-    bad = np.nan_to_num(err, nan=0.0) > RIGID_TOL
+    bad = err > RIGID_TOL                                    # NaN (a gap): not bad
     if not bad.any():
         return
     involved = {a - 1 for (a, b), x in zip(RIGID_PAIRS, bad) if x} | {b - 1 for (a, b), x in zip(RIGID_PAIRS, bad) if x}

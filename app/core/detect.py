@@ -368,45 +368,6 @@ def _contour_centroids(crop: np.ndarray, s: DetectSettings, inner_edges=(False,)
     return out
 
 
-def detect_windows_fast(image, settings: DetectSettings, predictions, window: int):
-    """Lean windowed detection for the tracking loop: (N, 2) centres, or None
-    when the answer might differ from :func:`detect_modern` (a blob touching a
-    window edge, a mask, the thesis method) and the caller should use it.
-
-    Same centroid (weights grey − threshold) and area limits as the modern
-    method; no roundness gate or merging, which matter only for clutter far
-    from the predictions.  Reference-marker correction as in :func:`detect`.
-    """
-    s = settings
-    if s.method != "modern" or s.mask is not None:
-        return None
-    img = image
-    H, W = img.shape
-    shift = (0.0, 0.0)
-    if s.use_reference:
-        shift = reference_shift(img, s)
-        if not math.isfinite(shift[0]):
-            return None
-    p = np.asarray(predictions, float).reshape(-1, 2) + shift
-    h = int(window) // 2
-    rects = []
-    for cu, cv in (np.round(p).astype(int) - h).tolist():
-        r = [max(cu, 0), max(cv, 0), min(cu + 2 * h, W), min(cv + 2 * h, H)]
-        if r[0] < r[2] and r[1] < r[3]:
-            rects.append(r)
-    out = []
-    for x0, y0, x1, y1 in _merge_rects(rects):
-        found = _contour_centroids(img[y0:y1, x0:x1], s, (x0 > 0, y0 > 0, x1 < W, y1 < H))
-        if found is None:
-            return None                          # a blob cut by the window: let the full method grow it
-        out.extend((x0 + u, y0 + v) for u, v in found)
-    uv = np.array(out, float).reshape(-1, 2)
-    if s.use_reference:
-        ref = np.add(s.reference_uv, shift)
-        uv = uv[np.hypot(uv[:, 0] - ref[0], uv[:, 1] - ref[1]) > 0.5] - shift
-    return uv
-
-
 def reference_shift(image, settings: DetectSettings) -> tuple[float, float]:
     """``(du, dv)`` pixels: measured minus original position of the reference marker.
 

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import math
 
-import cv2
 import numpy as np
 
 from app.core.detect_types import DetectSettings
@@ -157,31 +156,120 @@ _tile_blobs = _njit(cache=True, nogil=True)(_tile_blobs_py)
 _select = _njit(cache=True, nogil=True)(_select_py)
 
 
+def _blob_table(img, R, threshold):
+    """The ``(n, 10)`` blob table of :func:`_tile_blobs_py` for the rectangles ``R``."""
+    size = 64
+    while True:
+        out = np.empty((size, 10))
+        n = _tile_blobs(img, R, threshold, out)
+        if n >= 0:
+            return out[:n]
+        size *= 4
+
+
+def _grown_py(rows, W, H):
+    """Windows over the cut blobs ``rows`` of a blob table: each blob's box
+    widened on every side by its larger side (at least 8 px)."""
+    out = np.empty((rows.shape[0], 4), np.int64)
+    for i in range(rows.shape[0]):
+        g = int(max(max(rows[i, 6] - rows[i, 4], rows[i, 7] - rows[i, 5]) + 1, 8))
+        out[i, 0] = max(int(rows[i, 4]) - g, 0)
+        out[i, 1] = max(int(rows[i, 5]) - g, 0)
+        out[i, 2] = min(int(rows[i, 6]) + 1 + g, W)
+        out[i, 3] = min(int(rows[i, 7]) + 1 + g, H)
+    return out
+
+
+def _detect_py(img, p, half, hx, hy, ref_rect, rx, ry, ref_radius, threshold, min_area, max_area):
+    """The whole windowed detection (see :func:`detect_windows_fast`) in one
+    compiled call.  ``ref_rect (4,)`` is the reference marker's search area
+    (x1 = 0: no reference).  Returns ``(uv (N, 2) raw px, du, dv, status)``
+    with status 0 = found, 1 = no usable reference blob, 2 = a cut blob that
+    growing did not make whole."""
+    H, W = img.shape
+    use_ref = ref_rect[2] > 0
+    du = 0.0
+    dv = 0.0
+    empty = np.zeros((0, 2))
+    for attempt in range(2):
+        body = _rects(p, hx, hy, half, W, H)
+        n_body = body.shape[0]
+        if use_ref and attempt == 0:
+            R = np.empty((n_body + 1, 4), np.int64)
+            R[:n_body] = body
+            R[n_body] = ref_rect
+        else:
+            R = body
+        t = _blob_table(img, R, threshold)
+        if use_ref and attempt == 0:
+            best = -1
+            bd = ref_radius
+            for i in range(t.shape[0]):
+                if t[i, 3] == n_body and min_area <= t[i, 2] <= max_area and t[i, 9] > 0:
+                    d = np.hypot(t[i, 0] - rx, t[i, 1] - ry)
+                    if d <= bd and (best < 0 or d < bd):
+                        best = i
+                        bd = d
+            if best < 0 or t[best, 8] > 0:
+                return empty, du, dv, 1
+            du = t[best, 0] - rx
+            dv = t[best, 1] - ry
+            if max(abs(du - hx), abs(dv - hy)) > REHINT_PX:
+                hx = du                                 # the windows were placed for another shift
+                hy = dv
+                continue
+        keep, unheld = _select(t, n_body, min_area, max_area)
+        for _grow in range(GROW_STEPS):                 # a blob cut by a window: a window over it
+            if unheld.shape[0] == 0:
+                break
+            grown = _grown(t[unheld], W, H)
+            R2 = np.empty((n_body + grown.shape[0], 4), np.int64)
+            R2[:n_body] = R[:n_body]
+            R2[n_body:] = grown
+            R = R2
+            n_body = R.shape[0]
+            t = _blob_table(img, R, threshold)
+            keep, unheld = _select(t, n_body, min_area, max_area)
+        if unheld.shape[0] > 0:
+            return empty, du, dv, 2
+        uv = np.empty((keep.shape[0], 2))
+        n = 0
+        for i in keep:
+            u = t[i, 0]
+            v = t[i, 1]
+            if use_ref and np.hypot(u - (rx + du), v - (ry + dv)) <= 0.5:
+                continue                                # the reference marker itself
+            uv[n, 0] = u - du
+            uv[n, 1] = v - dv
+            n += 1
+        return uv[:n], du, dv, 0
+    return empty, du, dv, 2
+
+
+_blob_table = _njit(cache=True, nogil=True)(_blob_table)
+_grown = _njit(cache=True, nogil=True)(_grown_py)
+_detect = _njit(cache=True, nogil=True)(_detect_py)
+
+
 def window_blobs(img: np.ndarray, rects, threshold: int) -> np.ndarray:
     """The white blobs of the rectangles ``rects`` ([x0, y0, x1, y1) in
     ``img``), each rectangle labelled on its own: the ``(n, 10)`` table of
     :func:`_tile_blobs_py` (columns u, v, area, tile, box x0, y0, x1, y1, cut, weight)."""
     R = np.ascontiguousarray(np.asarray(rects, np.int64).reshape(-1, 4))
-    img = np.ascontiguousarray(img)
-    size = 64
-    while True:
-        out = np.empty((size, 10))
-        n = _tile_blobs(img, R, int(threshold), out)
-        if n >= 0:
-            return out[:n]
-        size *= 4
+    return _blob_table(np.ascontiguousarray(img), R, int(threshold))
 
 
 def detect_windows_fast(image, settings: DetectSettings, predictions, window, shift_hint=(0.0, 0.0)):
     """Detections near the predictions, for the tracking loop.
 
     ``predictions (M, 2)`` px in corrected coordinates (all finite);
-    ``window`` px square windows around them (one size, or one per prediction).  With ``use_reference`` the
-    reference marker is found in the same pass, the windows being placed at
-    ``prediction + shift_hint`` (the previous frame's shift; placed again
-    if the measured shift differs by more than REHINT_PX).  Returns
-    ``(uv (N, 2) corrected px, shift (du, dv))``, or None when the full
-    detector must decide (see the module docstring).
+    ``window`` px square windows around them (one size, or one per
+    prediction).  With ``use_reference`` the reference marker is found in
+    the same pass, the windows being placed at ``prediction + shift_hint``
+    (the previous frame's shift; placed again if the measured shift differs
+    by more than REHINT_PX).  Returns ``(uv (N, 2) corrected px, shift (du,
+    dv))``, or None when the full detector must decide (see the module
+    docstring).
     """
     s = settings
     if s.method != "modern" or s.mask is not None or s.threshold < 1:
@@ -189,54 +277,21 @@ def detect_windows_fast(image, settings: DetectSettings, predictions, window, sh
     H, W = image.shape
     p = np.ascontiguousarray(predictions, float).reshape(-1, 2)
     half = np.ascontiguousarray(np.broadcast_to(np.asarray(window, np.int64) // 2, (len(p),)))
-    hx, hy = (float(shift_hint[0]), float(shift_hint[1])) if s.use_reference else (0.0, 0.0)
-    ref_rect = None
+    ref_rect = _NO_REF
+    rx = ry = 0.0
+    hx = hy = 0.0
     if s.use_reference:
-        ref = s.reference_uv
+        rx, ry = float(s.reference_uv[0]), float(s.reference_uv[1])
         pad = s.reference_radius + s.window // 2     # a reference blob cut by it: the full detector decides
-        ref_rect = np.array([[max(math.floor(ref[0] - pad), 0), max(math.floor(ref[1] - pad), 0),
-                              min(math.ceil(ref[0] + pad) + 1, W), min(math.ceil(ref[1] + pad) + 1, H)]], np.int64)
-        if ref_rect[0, 0] >= ref_rect[0, 2] or ref_rect[0, 1] >= ref_rect[0, 3]:
+        ref_rect = np.array([max(math.floor(rx - pad), 0), max(math.floor(ry - pad), 0),
+                             min(math.ceil(rx + pad) + 1, W), min(math.ceil(ry + pad) + 1, H)], np.int64)
+        if ref_rect[0] >= ref_rect[2] or ref_rect[1] >= ref_rect[3]:
             return None
-    du = dv = 0.0
-    for attempt in range(2):
-        rects = _rects(p, hx, hy, half, W, H)
-        n_body = len(rects)
-        if ref_rect is not None and attempt == 0:
-            rects = np.concatenate([rects, ref_rect])
-        t = window_blobs(image, rects, s.threshold)
-        if ref_rect is not None and attempt == 0:
-            r = t[(t[:, 3] == n_body) & (t[:, 2] >= s.min_area) & (t[:, 2] <= s.max_area) & (t[:, 9] > 0)]
-            d = np.hypot(r[:, 0] - ref[0], r[:, 1] - ref[1])
-            if not d.size or d.min() > s.reference_radius:
-                return None
-            k = int(np.argmin(d))
-            if r[k, 8] > 0:
-                return None
-            du, dv = float(r[k, 0] - ref[0]), float(r[k, 1] - ref[1])
-            if max(abs(du - hx), abs(dv - hy)) > REHINT_PX:
-                hx, hy = du, dv                      # the windows were placed for another shift
-                continue
-        keep, unheld = _select(t, n_body, float(s.min_area), float(s.max_area))
-        for _grow in range(GROW_STEPS):              # a blob cut by a window: a window over it
-            if not len(unheld):
-                break
-            rects = np.concatenate([rects[:n_body], _grown(t[unheld], W, H)])
-            n_body = len(rects)
-            t = window_blobs(image, rects, s.threshold)
-            keep, unheld = _select(t, n_body, float(s.min_area), float(s.max_area))
-        if len(unheld):
-            return None
-        uv = t[keep, :2]
-        if s.use_reference:
-            uv = uv[np.hypot(uv[:, 0] - (ref[0] + du), uv[:, 1] - (ref[1] + dv)) > 0.5] - (du, dv)
-        return uv, (du, dv)
-    return None  # pragma: no cover - the loop returns on its second pass
+        hx, hy = float(shift_hint[0]), float(shift_hint[1])
+    img = image if image.flags.c_contiguous else np.ascontiguousarray(image)
+    uv, du, dv, status = _detect(img, p, half, hx, hy, ref_rect, rx, ry, float(s.reference_radius),
+                                 int(s.threshold), float(s.min_area), float(s.max_area))
+    return (uv, (du, dv)) if status == 0 else None
 
 
-def _grown(rows, W, H) -> np.ndarray:
-    """Windows over the cut blobs ``rows`` of a blob table: each blob's box
-    widened on every side by its larger side (at least 8 px)."""
-    g = np.maximum(np.maximum(rows[:, 6] - rows[:, 4], rows[:, 7] - rows[:, 5]) + 1, 8)
-    return np.stack([np.maximum(rows[:, 4] - g, 0), np.maximum(rows[:, 5] - g, 0),
-                     np.minimum(rows[:, 6] + 1 + g, W), np.minimum(rows[:, 7] + 1 + g, H)], axis=1).astype(np.int64)
+_NO_REF = np.zeros(4, np.int64)

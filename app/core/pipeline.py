@@ -37,6 +37,7 @@ from app.core.detect_fast import detect_windows_fast
 from app.core.errors import ArmcapError, InputFileError
 from app.core.io.tables import parse_float, parse_int, read_table
 from app.core.markers import N_MARKERS
+from app.core.prefetch import open_prefetch
 from app.core.triangulate import Reconstruction, reconstruct
 
 SEED_SNAP_PX = 6.0          # a seed must lie this close to a detected blob
@@ -149,61 +150,6 @@ def _snap_seeds(cam_no: int, frames, seeds, images, settings: DetectSettings):
 
 
 # --------------------------------------------------------------------------- the run
-class _Prefetch:
-    """Decode the cameras' frames, in the order the loop asks for them (sample
-    by sample, camera by camera), on one background thread — PyAV and OpenCV
-    release the GIL, so decoding overlaps detection; one thread for all
-    cameras leaves the other core to the tracking.  The thread owns the
-    sources while it runs; ``get(c, n)`` returns camera c's frame n, which
-    must be the next in that order."""
-
-    def __init__(self, sources, own, depth: int = 16):
-        import queue
-        import threading
-
-        self._q = queue.Queue(maxsize=depth)
-        self._order = [(c, int(own[c, j])) for j in range(own.shape[1]) for c in range(len(sources))
-                       if own[c, j] >= 0]
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._work, args=(sources,), daemon=True)
-        self._thread.start()
-
-    def _work(self, sources):
-        for c, f in self._order:
-            if self._stop.is_set():
-                return
-            try:
-                item = (c, f, sources[c].frame(f), None)
-            except Exception as err:               # handed to the reader, raised there
-                item = (c, f, None, err)
-            while not self._stop.is_set():
-                try:
-                    self._q.put(item, timeout=0.1)
-                    break
-                except Exception:
-                    continue
-            if item[3] is not None:
-                return
-
-    def get(self, camera: int, frame: int):
-        c, f, img, err = self._q.get()
-        if err is not None:
-            raise err
-        if (c, f) != (camera, frame):
-            raise RuntimeError(f"prefetch order broken: wanted camera {camera + 1} frame {frame}, "
-                               f"got camera {c + 1} frame {f}")
-        return img
-
-    def close(self):
-        self._stop.set()
-        while not self._q.empty():
-            try:
-                self._q.get_nowait()
-            except Exception:
-                break
-        self._thread.join(timeout=2.0)
-
-
 def _open(video):
     from app.core.video import open_video
     return open_video(video)
@@ -260,13 +206,30 @@ def _grid(spec: TrialSpec, sources):
 
 
 def _run(spec, sources, progress, should_stop, on_sample) -> TrialResult:
-    C = len(sources)
     frames, own = _grid(spec, sources)
+    # the prefetcher decodes from sources of its own, so it can start while the seeds are read here
+    early = all(hasattr(s, "reopen") for s in sources)
+    feed = open_prefetch(sources, own[:, 2:]) if early else None
+    try:
+        results, trackers, dets, rigid_ref = _start(spec, sources, frames)
+        if feed is None:
+            feed = open_prefetch(sources, own[:, 2:])
+        xyz = np.full((len(frames), results[0].uv.shape[1], 3), np.nan)
+        done, stopped = _loop(spec, feed, results, trackers, dets, own, frames, xyz, progress, should_stop,
+                              on_sample, rigid_ref)
+    finally:
+        if feed is not None:
+            feed.close()
+    return _finish(spec, sources, frames, own, results, dets, done, stopped)
+
+
+def _start(spec, sources, frames):
+    """The seeded samples: per camera its track (seeds snapped to blobs), tracker, detections; the rigid distances."""
     S = len(frames)
     M = spec.cameras[0].seeds.shape[1]
     ts = spec.track
     results, radii = [], []
-    dets = [[np.zeros((0, 2))] * S for _ in range(C)]
+    dets = [[np.zeros((0, 2))] * S for _ in spec.cameras]
     for c, cam in enumerate(spec.cameras):
         imgs = [sources[c].frame(f) for f in cam.seed_frames]
         seeds, radius, seed_dets = _snap_seeds(c + 1, cam.seed_frames, cam.seeds, imgs, cam.detect)
@@ -283,17 +246,7 @@ def _run(spec, sources, progress, should_stop, on_sample) -> TrialResult:
     trackers = [trk.Tracker(r.uv[:2], r.status[:2], r.frames[:2], ts) for r in results]
     for t, r in zip(trackers, radii):
         t.marker_radius_px = r            # windows must hold a whole marker beyond the gate
-    xyz = np.full((S, M, 3), np.nan)
-    stopped = False
-    done = 0
-    rigid_ref = crosscheck.rigid_reference(spec, results)
-    feed = _Prefetch(sources, own[:, 2:])
-    try:
-        done, stopped = _loop(spec, feed, results, trackers, dets, own, frames, xyz, progress, should_stop,
-                              on_sample, rigid_ref)
-    finally:
-        feed.close()
-    return _finish(spec, sources, frames, own, results, dets, done, stopped)
+    return results, trackers, dets, crosscheck.rigid_reference(spec, results)
 
 
 def _loop(spec, feed, results, trackers, dets, own, frames, xyz, progress, should_stop, on_sample, rigid_ref):
@@ -309,11 +262,7 @@ def _loop(spec, feed, results, trackers, dets, own, frames, xyz, progress, shoul
                     continue
                 dets[c][j] = _track_step(feed.get(c, int(own[c, j])), spec.cameras[c].detect, results[c],
                                          trackers[c], j)
-            crosscheck.recover_across(spec, results, trackers, dets, own, j)
-            if crosscheck.check_consistency(spec, results, trackers, dets, own, j):
-                crosscheck.recover_across(spec, results, trackers, dets, own, j)
-            crosscheck.joint_search(spec, results, trackers, dets, own, frames, j)
-            crosscheck.check_rigid(spec, results, trackers, rigid_ref, j)
+            crosscheck.check_sample(spec, results, trackers, dets, own, frames, j, rigid_ref)
         done = j + 1
         if on_sample is not None:                                 # live: this sample's 3-D and angles
             uvj = np.stack([r.uv[j] for r in results])[:, None]  # (C, 1, M, 2)
