@@ -16,7 +16,10 @@ def register(sub) -> None:
     p.add_argument("--seeds", required=True, help="seeds CSV camera,frame,marker,u_px,v_px")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--offset", default="auto",
-                   help="camera 2 frame = camera 1 frame + OFFSET; 'auto' finds it from the start event")
+                   help="camera 2 frame = camera 1 frame × RATIO + OFFSET; 'auto' finds it from the start event")
+    p.add_argument("--ratio", default=None,
+                   help="cameras at different frame rates: camera-2 frames per camera-1 frame (e.g. 2 for 60 "
+                        "against 30 frames/s; comma-separated for more cameras); without it they are refused")
     p.add_argument("--every", type=int, default=None, help="process every k-th frame (default: the seeds' spacing)")
     p.add_argument("--threshold", type=int, default=None, help="detection grey threshold 0-255")
     p.add_argument("--detector", choices=["modern", "thesis"], default="modern")
@@ -44,7 +47,7 @@ def run(args) -> int:
             raise ArmcapError("--standard needs --standard-seeds")
         offset_std = standard_deviation_offset(args.calibration, args.standard, args.standard_seeds,
                                                offset=args.standard_offset or args.offset, every=None,
-                                               threshold=args.threshold, m_ratio=args.m_ratio)
+                                               threshold=args.threshold, m_ratio=args.m_ratio, ratio=args.ratio)
     last = [-1]
 
     def progress(done, total):
@@ -56,12 +59,13 @@ def run(args) -> int:
     res = run_take(args.calibration, args.video, args.seeds, offset=args.offset, every=args.every,
                    threshold=args.threshold, detector=args.detector, tracker=args.tracker, m_ratio=args.m_ratio,
                    ruler_mm=args.ruler_mm, standard_offset=offset_std, progress=progress,
-                   task_start=args.task_start, task_end=args.task_end)
+                   task_start=args.task_start, task_end=args.task_end, ratio=args.ratio)
     out = write_trial(res, args.out)
     n = len(res.frames)
     ok = np.isfinite(res.rec.xyz[..., 0])
+    ratios = f", frame ratios {res.spec.ratios}" if res.spec.ratios else ""
     print(f"{n} samples (camera-1 frames {res.frames[0]}..{res.frames[-1]}, every {res.spec.every}); offsets "
-          f"{res.spec.offsets} ({res.spec.sync.get('method', 'manual')})")
+          f"{res.spec.offsets} ({res.spec.sync.get('method', 'manual')}){ratios}")
     print(f"3-D points: {int(ok.sum())} of {ok.size}; median residual "
           f"{np.nanmedian(res.rec.residual_px):.3f} px; label swaps fixed: {len(res.swaps_fixed)}")
     for k, v in res.unpaired.items():

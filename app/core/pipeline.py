@@ -55,7 +55,7 @@ class CameraInput:
 @dataclass
 class TrialSpec:
     cameras: list[CameraInput]
-    offsets: list[int]                 # own frame of camera c = camera-1 frame + offsets[c]
+    offsets: list[int]                 # own frame of camera c = camera-1 frame × ratios[c] + offsets[c]
     every: int = 1
     track: trk.TrackSettings = field(default_factory=trk.TrackSettings)
     m_ratio: float = 1.0 / 3.0
@@ -69,6 +69,10 @@ class TrialSpec:
     task: str = ""
     trial: str = ""
     sync: dict = field(default_factory=dict)
+    ratios: list[float] | None = None  # camera-c frames per camera-1 frame (None: all 1, same frame rate)
+
+    def ratio(self, c: int) -> float:
+        return 1.0 if not self.ratios else float(self.ratios[c])
 
 
 @dataclass
@@ -175,14 +179,38 @@ def process_trial(spec: TrialSpec, progress=None, should_stop=None, on_sample=No
                 raise ArmcapError(f"camera {c + 1}: calibration image size {size[0]}×{size[1]} differs from the "
                                   f"video's {src.width}×{src.height} ({cam.video}); recalibrate this camera")
             sources.append(src)
-        fps = {round(s.fps, 3) for s in sources}
-        if len(fps) > 1:
-            raise ArmcapError(f"the cameras record at different frame rates ({', '.join(map(str, sorted(fps)))} "
-                              "fps); pairing them needs a stated ratio")
+        _check_rates(spec, sources)
         return _run(spec, sources, progress, should_stop, on_sample)
     finally:
         for s in sources:
             s.close()
+
+
+def _check_rates(spec: TrialSpec, sources) -> None:
+    """Cameras at different frame rates pair only with a stated ratio that agrees with the rates,
+    and one that puts every sample of every camera on a whole frame."""
+    from app.core.sync import check_rates
+
+    if spec.ratios is not None and (len(spec.ratios) != len(sources) or spec.ratio(0) != 1.0):
+        raise ArmcapError("pairing ratios: one per camera, camera 1's being 1")
+    for c in range(1, len(sources)):
+        r = spec.ratio(c)
+        if not r > 0:
+            raise ArmcapError(f"camera {c + 1}: the pairing ratio must be positive (got {r:g})")
+        try:
+            check_rates(sources[0].fps, sources[c].fps, None if spec.ratios is None else r)
+        except ArmcapError as err:
+            raise ArmcapError(f"camera {c + 1}: {err}") from None
+        step = spec.every * r
+        if abs(step - round(step)) > 1e-9:
+            raise ArmcapError(f"camera {c + 1} records {r:g} frames per camera-1 frame, so sampling every "
+                              f"{spec.every} camera-1 frames falls between its frames; choose a step that "
+                              f"makes every × {r:g} a whole number")
+
+
+def _own_frame(spec: TrialSpec, c: int, f):
+    """Camera c's own frame(s) for camera-1 frame(s) ``f``."""
+    return np.rint(np.asarray(f) * spec.ratio(c)).astype(np.int64) + spec.offsets[c]
 
 
 def _grid(spec: TrialSpec, sources):
@@ -190,16 +218,18 @@ def _grid(spec: TrialSpec, sources):
     f0 = spec.cameras[0].seed_frames[0]
     for c, cam in enumerate(spec.cameras):
         a, b = cam.seed_frames
-        if b - a != every:
+        step = int(round(every * spec.ratio(c)))
+        if b - a != step:
             raise ArmcapError(f"camera {c + 1}'s seeds are at frames {a} and {b}, {b - a} apart, but the sampling "
-                              f"step is {every}: label the first two sampled frames")
-        if a - spec.offsets[c] != f0:
-            raise ArmcapError(f"camera {c + 1}'s first seed frame {a} is not camera 1's frame {f0} shifted by the "
-                              f"offset {spec.offsets[c]} (expected {f0 + spec.offsets[c]})")
+                              f"step is {step} of its frames: label the first two sampled frames")
+        want = int(_own_frame(spec, c, f0))
+        if a != want or abs(f0 * spec.ratio(c) - round(f0 * spec.ratio(c))) > 1e-9:
+            raise ArmcapError(f"camera {c + 1}'s first seed frame {a} is not the frame that meets camera 1's "
+                              f"frame {f0} with the offset {spec.offsets[c]} (expected {want})")
     n1 = len(sources[0])
     last = n1 - 1 if spec.end_frame is None else min(spec.end_frame, n1 - 1)
     frames = np.arange(f0, last + 1, every)
-    own = np.array([frames + off for off in spec.offsets])
+    own = np.array([_own_frame(spec, c, frames) for c in range(len(spec.cameras))])
     for c, s in enumerate(sources):
         own[c][(own[c] < 0) | (own[c] >= len(s))] = -1
     return frames, own
@@ -236,7 +266,7 @@ def _start(spec, sources, frames):
         radii.append(radius)
         res = trk.TrackResult(np.full((S, M, 2), np.nan), np.zeros((S, M), np.int8), np.zeros((S, M)),
                               np.full((S, M, 2), np.nan), np.full((S, M), -1, np.int64),
-                              (frames + spec.offsets[c]).astype(np.int64), ts)
+                              _own_frame(spec, c, frames), ts)
         for i in range(min(2, S)):
             res.uv[i] = seeds[i]
             res.status[i] = trk.PointStatus.SEEDED
@@ -297,12 +327,15 @@ def _unpaired(c, spec, sources, frames) -> list[int]:
     """Own frames of camera c in its sampling grid that meet no frame of camera 1."""
     if not len(frames):
         return []
-    every, off = spec.every, spec.offsets[c]
+    r, off = spec.ratio(c), spec.offsets[c]
+    step = int(round(spec.every * r))
     start = spec.cameras[c].seed_frames[0]
-    own_grid = np.arange(start % every, len(sources[c]), every)
-    paired = set((frames + off).tolist())
+    own_grid = np.arange(start % step, len(sources[c]), step)
+    paired = set(_own_frame(spec, c, frames).tolist())
     n1 = len(sources[0])
-    return [int(f) for f in own_grid if f not in paired and not (0 <= f - off < n1 and f - off < frames[0])]
+    partner = (own_grid - off) / r                 # the camera-1 frame each would meet
+    return [int(f) for f, g in zip(own_grid, partner)
+            if f not in paired and not (0 <= g < n1 and g < frames[0])]
 
 
 def _cut(r: trk.TrackResult, n: int) -> trk.TrackResult:
@@ -375,7 +408,7 @@ def write_trial(result: TrialResult, out_dir, extra: dict | None = None) -> Path
                   [src, *window],
                   corrected=trial_ranges(result.corrected, s0, s1) if result.corrected is not None else None)
     sync = {"offsets": list(map(int, spec.offsets)), **(spec.sync or {"method": "manual"}),
-            "unpaired": result.unpaired}
+            "ratios": [spec.ratio(c) for c in range(len(spec.cameras))], "unpaired": result.unpaired}
     atomic_write_text(out / "sync.json", json.dumps(sync, indent=1, default=_json_default) + "\n")
     meta = {
         "schema_version": 1, "kind": "armcap.trial", "subject": spec.subject, "task": spec.task,
@@ -387,6 +420,7 @@ def write_trial(result: TrialResult, out_dir, extra: dict | None = None) -> Path
         "videos": [str(c.video) for c in spec.cameras],
         "calibrations": [f"calibration{c + 1}.json" for c in range(len(spec.cameras))],
         "offsets": list(map(int, spec.offsets)),
+        "ratios": [spec.ratio(c) for c in range(len(spec.cameras))],
         "detect_settings": [c.detect.to_dict() for c in spec.cameras],
         "track_settings": spec.track.to_dict(),
         "swaps_fixed": result.swaps_fixed, "stopped": result.stopped,

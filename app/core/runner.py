@@ -34,17 +34,39 @@ def find_offset(videos, max_lag: int = 30) -> tuple[int, dict]:
     return int(res.offset), d
 
 
+def _ratios(ratio, C: int) -> list[float] | None:
+    """``--ratio``: frames of cameras 2.. per camera-1 frame ("2", "2,0.5", a number or a list)."""
+    if ratio is None:
+        return None
+    try:
+        vals = [float(x) for x in (str(ratio).split(",") if not isinstance(ratio, (list, tuple)) else ratio)]
+    except ValueError:
+        raise ArmcapError(f"--ratio '{ratio}' is not a number of frames per camera-1 frame "
+                          "(e.g. 2 for a camera at twice camera 1's rate)") from None
+    vals = [1.0] + vals if len(vals) == C - 1 else vals
+    if len(vals) != C or vals[0] != 1.0 or not all(v > 0 for v in vals):
+        raise ArmcapError(f"--ratio '{ratio}': give one positive ratio for each camera after the first")
+    return vals
+
+
 def build_spec(calibrations, videos, seeds, offset="auto", every=None, threshold=None, detector="modern",
                tracker="assign", m_ratio=1.0 / 3.0, ruler_mm=None, standard_offset=None,
-               detect_settings=None, **meta) -> TrialSpec:
+               detect_settings=None, ratio=None, **meta) -> TrialSpec:
+    """A :class:`TrialSpec` from files.  ``ratio``: how cameras at other frame
+    rates pair with camera 1 (their frames per camera-1 frame); without it,
+    cameras at different rates are refused."""
     cals = [c if isinstance(c, Calibration) else Calibration.load(c) for c in calibrations]
     C = len(cals)
     if len(videos) != C:
         raise ArmcapError(f"{len(videos)} videos for {C} calibrations")
     seed_data = read_seeds(seeds, C) if not isinstance(seeds, list) else seeds
+    ratios = _ratios(ratio, C)
     if offset == "auto" or offset is None:
         if C != 2:
             raise ArmcapError("automatic offsets are for two cameras; give --offset for more")
+        if ratios is not None and ratios[1] != 1.0:
+            raise ArmcapError("the automatic offset compares the cameras frame by frame, so it needs the same "
+                              "frame rate; with --ratio give the offset by hand (--offset N, in camera-2 frames)")
         off, evidence = find_offset(videos)
         offsets = [0, off]
     else:
@@ -70,7 +92,7 @@ def build_spec(calibrations, videos, seeds, offset="auto", every=None, threshold
         cams.append(CameraInput(Path(videos[c]), cals[c], uv, frames, ds))
     return TrialSpec(cameras=cams, offsets=offsets, every=step, track=_track_settings(tracker, step),
                      m_ratio=m_ratio, ruler_mm=ruler_mm, standard_offset_deg=standard_offset, sync=evidence,
-                     **meta)
+                     ratios=ratios, **meta)
 
 
 def run_take(calibrations, videos, seeds, progress=None, should_stop=None, on_sample=None, **kw):

@@ -397,6 +397,12 @@ def entry_from_trial_folder(project: Project, folder: Path, tid: str | None = No
     its raw take (seeds, offsets); paths made relative to the project."""
     folder = Path(folder)
     meta = _read_json(folder / TRIAL_FILE, "trial file") if (folder / TRIAL_FILE).is_file() else {}
+    ratios = meta.get("ratios") or [1.0]
+    if any(float(r) != 1.0 for r in ratios):
+        raise ProjectError(f"{folder}: its cameras record at different frame rates (camera frames per camera-1 "
+                           f"frame: {', '.join(f'{float(r):g}' for r in ratios)}); the workbench pairs frames one "
+                           "to one, so it cannot show this trial without pairing wrong frames — use armcap "
+                           "report / armcap export on the folder")
     tk = take[1] if take else {}
     subj = str(meta.get("subject") or tk.get("subject") or "")
     task = str(meta.get("task") or tk.get("task") or "")

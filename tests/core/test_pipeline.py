@@ -191,3 +191,58 @@ def test_decoding_in_a_process_or_a_thread_gives_the_same_take(demo, monkeypatch
         out[mode] = (res.rec.xyz, np.stack([r.uv for r in res.tracks]), np.stack([r.status for r in res.tracks]))
     for a, b in zip(out["fork"], out["thread"]):
         assert np.array_equal(a, b, equal_nan=True)
+
+
+def test_cameras_at_different_frame_rates_pair_only_as_stated(demo, tmp_path):
+    """Camera 2 re-recorded at twice the rate (each frame twice) and paired with
+    ``ratio=2`` gives the take camera 2 gives at the same rate; without the
+    ratio, or with a wrong one, the take is refused."""
+    from app.core.demo_study import _detect_settings
+    from app.core.errors import ArmcapError
+    from app.core.pipeline import process_trial
+    from app.core.runner import build_spec
+    from app.core.video import open_video, write_video
+
+    man, take = _take(demo)
+    raw = demo / "raw"
+    cals = calibrate_demo_cameras(raw, man)
+    with open_video(raw / take["videos"][1]) as src:
+        frames = [src.frame(i) for i in range(len(src))]
+    same, fast = tmp_path / "same.avi", tmp_path / "fast.avi"
+    write_video(same, frames, 30.0, "mjpeg")                       # the same encoder for both: MJPEG is
+    write_video(fast, [f for f in frames for _ in (0, 1)], 60.0, "mjpeg")  # intra-only, frames stay equal
+    off = int(take["offset"])
+    lines = (raw / take["seeds"]).read_text().splitlines()
+    doubled = [line if not line.startswith("2,") else
+               ",".join([p[0], str(2 * int(p[1])), *p[2:]]) for line, p in ((x, x.split(",")) for x in lines)]
+    seeds2 = tmp_path / "seeds2.csv"
+    seeds2.write_text("\n".join(doubled) + "\n")
+    ds = _detect_settings(man)
+    v1 = raw / take["videos"][0]
+    ref = process_trial(build_spec(cals, [v1, same], str(raw / take["seeds"]), offset=str(off), detect_settings=ds))
+    res = process_trial(build_spec(cals, [v1, fast], str(seeds2), offset=str(2 * off), ratio="2",
+                                   detect_settings=ds))
+    assert np.array_equal(res.frames, ref.frames)
+    assert np.array_equal(res.own_frames[1], np.where(ref.own_frames[1] >= 0, 2 * ref.own_frames[1], -1))
+    assert np.allclose(res.rec.xyz, ref.rec.xyz, atol=1e-6, equal_nan=True)
+    assert np.array_equal(np.isnan(res.rec.xyz), np.isnan(ref.rec.xyz))
+    with pytest.raises(ArmcapError, match="different frame rates"):
+        process_trial(build_spec(cals, [v1, fast], str(seeds2), offset=str(2 * off), detect_settings=ds))
+    with pytest.raises(ArmcapError, match="ratio 3 does not match"):
+        process_trial(build_spec(cals, [v1, fast], str(seeds2), offset=str(2 * off), ratio="3",
+                                 detect_settings=ds))
+    with pytest.raises(ArmcapError, match="same frame rate"):
+        build_spec(cals, [v1, fast], str(seeds2), offset="auto", ratio="2")
+    with pytest.raises(ArmcapError, match="whole number"):
+        process_trial(build_spec(cals, [fast, v1], str(seeds2), offset="0", ratio="0.5", detect_settings=ds))
+    with pytest.raises(ArmcapError, match="not a number"):
+        build_spec(cals, [v1, fast], str(seeds2), offset="0", ratio="two")
+    # written with its ratios; the workbench (one-to-one pairing) refuses it rather than pair wrong frames
+    from app.core.pipeline import write_trial
+    from app.workbench.project import ProjectError, open_project
+
+    out = write_trial(res, tmp_path / "trial")
+    assert json.loads((out / "trial.json").read_text())["ratios"] == [1.0, 2.0]
+    assert json.loads((out / "sync.json").read_text())["ratios"] == [1.0, 2.0]
+    with pytest.raises(ProjectError, match="different frame rates"):
+        open_project(out)
