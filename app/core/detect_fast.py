@@ -91,7 +91,7 @@ def _tile_blobs_py(img, R, threshold, out):
         stack = np.empty(h * w, np.int64)
         for sy in range(h):
             for sx in range(w):
-                if seen[sy, sx] or img[y0 + sy, x0 + sx] < threshold:
+                if img[y0 + sy, x0 + sx] < threshold or seen[sy, sx]:
                     continue
                 if n >= out.shape[0]:
                     return -1

@@ -37,7 +37,7 @@ from app.core.detect_fast import detect_windows_fast
 from app.core.errors import ArmcapError, InputFileError
 from app.core.io.tables import parse_float, parse_int, read_table
 from app.core.markers import N_MARKERS
-from app.core.prefetch import open_prefetch
+from app.core import prefetch
 from app.core.triangulate import Reconstruction, reconstruct
 
 SEED_SNAP_PX = 6.0          # a seed must lie this close to a detected blob
@@ -237,23 +237,20 @@ def _grid(spec: TrialSpec, sources):
 
 def _run(spec, sources, progress, should_stop, on_sample) -> TrialResult:
     frames, own = _grid(spec, sources)
-    # the prefetcher decodes from sources of its own, so it can start while the seeds are read here
-    early = all(hasattr(s, "reopen") for s in sources)
-    feed = open_prefetch(sources, own[:, 2:]) if early else None
+    seeds = [(c, f) for c, cam in enumerate(spec.cameras) for f in cam.seed_frames]
+    feed = prefetch.open_prefetch(sources, prefetch.frame_order(own[:, 2:], first=seeds))
     try:
-        results, trackers, dets, rigid_ref = _start(spec, sources, frames)
-        if feed is None:
-            feed = open_prefetch(sources, own[:, 2:])
+        imgs = [[feed.get(c, f) for f in cam.seed_frames] for c, cam in enumerate(spec.cameras)]
+        results, trackers, dets, rigid_ref = _start(spec, frames, imgs)
         xyz = np.full((len(frames), results[0].uv.shape[1], 3), np.nan)
         done, stopped = _loop(spec, feed, results, trackers, dets, own, frames, xyz, progress, should_stop,
                               on_sample, rigid_ref)
     finally:
-        if feed is not None:
-            feed.close()
+        feed.close()
     return _finish(spec, sources, frames, own, results, dets, done, stopped)
 
 
-def _start(spec, sources, frames):
+def _start(spec, frames, seed_images):
     """The seeded samples: per camera its track (seeds snapped to blobs), tracker, detections; the rigid distances."""
     S = len(frames)
     M = spec.cameras[0].seeds.shape[1]
@@ -261,8 +258,7 @@ def _start(spec, sources, frames):
     results, radii = [], []
     dets = [[np.zeros((0, 2))] * S for _ in spec.cameras]
     for c, cam in enumerate(spec.cameras):
-        imgs = [sources[c].frame(f) for f in cam.seed_frames]
-        seeds, radius, seed_dets = _snap_seeds(c + 1, cam.seed_frames, cam.seeds, imgs, cam.detect)
+        seeds, radius, seed_dets = _snap_seeds(c + 1, cam.seed_frames, cam.seeds, seed_images[c], cam.detect)
         radii.append(radius)
         res = trk.TrackResult(np.full((S, M, 2), np.nan), np.zeros((S, M), np.int8), np.zeros((S, M)),
                               np.full((S, M, 2), np.nan), np.full((S, M), -1, np.int64),

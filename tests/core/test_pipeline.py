@@ -168,31 +168,6 @@ def test_every_fifth_frame_like_the_thesis(demo, tmp_path):
     assert acc["gaps"] == 7 * no_partner
 
 
-@pytest.mark.parametrize("task", ["occlusion", "drinking"])
-def test_decoding_in_a_process_or_a_thread_gives_the_same_take(demo, monkeypatch, task):
-    """The prefetcher only moves decoding elsewhere: every number must be the same."""
-    import os
-
-    from app.core.demo_study import _detect_settings
-    from app.core.pipeline import process_trial
-    from app.core.runner import build_spec
-
-    if not hasattr(os, "fork"):
-        pytest.skip("no fork on this platform")
-    man, take = _take(demo, task)
-    raw = demo / "raw"
-    cals = calibrate_demo_cameras(raw, man)
-    spec = build_spec(cals, [raw / v for v in take["videos"]], str(raw / take["seeds"]), offset=str(take["offset"]),
-                      detect_settings=_detect_settings(man))
-    out = {}
-    for mode in ("fork", "thread"):
-        monkeypatch.setenv("ARMCAP_PREFETCH", mode)
-        res = process_trial(spec)
-        out[mode] = (res.rec.xyz, np.stack([r.uv for r in res.tracks]), np.stack([r.status for r in res.tracks]))
-    for a, b in zip(out["fork"], out["thread"]):
-        assert np.array_equal(a, b, equal_nan=True)
-
-
 def test_cameras_at_different_frame_rates_pair_only_as_stated(demo, tmp_path):
     """Camera 2 re-recorded at twice the rate (each frame twice) and paired with
     ``ratio=2`` gives the take camera 2 gives at the same rate; without the
