@@ -3,6 +3,10 @@ two-camera take, against just decoding the same two videos (the floor,
 measured in the same run).  Goal at 640 × 480: ≥ 0.75× the decode-only
 throughput.  Also reported at 1280 × 1024, with frames per second.
 
+Decode-only decodes the two videos one after the other with the armcap
+reader; processing decodes them the same way, on one background thread, while
+the main thread detects, tracks, reconstructs and computes the angles.
+
 Run:  python benchmarks/bench_pipeline.py
 """
 from __future__ import annotations
@@ -38,23 +42,26 @@ def decode_only(videos) -> tuple[float, int]:
     return time.perf_counter() - t0, n
 
 
-def measure(spec, videos, label, rounds: int = 5):
-    """Best of ``rounds`` for each, decode-only and processing alternating, so
-    that a busy moment of the machine weighs on both alike."""
-    dec = best = None
+def measure(spec, videos, label, rounds: int = 7):
+    """Decode-only and processing alternate ``rounds`` times, so that a busy
+    moment of this (shared, 2-core) machine weighs on both alike; the ratio
+    of the best times is the figure, the ratio of the medians is shown beside it."""
+    import statistics
+
+    dec, proc = [], []
     n = 0
     for _ in range(rounds):
         t, n = decode_only(videos)
-        dec = t if dec is None else min(dec, t)
+        dec.append(t)
         t0 = time.perf_counter()
         res = process_trial(spec)
-        t = time.perf_counter() - t0
-        best = t if best is None else min(best, t)
+        proc.append(time.perf_counter() - t0)
     frames = 2 * len(res.frames)
-    ratio = (frames / best) / (n / dec)
-    print(f"{label}: {len(res.frames)} samples × 2 cameras; decode-only {n / dec:7.1f} frames/s; full processing "
-          f"{frames / best:7.1f} frames/s ({len(res.frames) / best:6.1f} samples/s); ratio "
-          f"{ratio:.2f} (goal ≥ 0.75{'' if ratio >= 0.75 else ': NOT MET'})")
+    ratio = (frames / min(proc)) / (n / min(dec))
+    median = (frames / statistics.median(proc)) / (n / statistics.median(dec))
+    print(f"{label}: {len(res.frames)} samples × 2 cameras; decode-only {n / min(dec):7.1f} frames/s; full "
+          f"processing {frames / min(proc):7.1f} frames/s ({len(res.frames) / min(proc):6.1f} samples/s); ratio "
+          f"{ratio:.3f} (median {median:.3f}; goal ≥ 0.75{'' if ratio >= 0.75 else ': NOT MET'})")
     return ratio
 
 

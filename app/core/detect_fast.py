@@ -76,73 +76,107 @@ def _select_py(t, n_body, min_area, max_area):
 
 def _tile_blobs_py(img, R, threshold, out):
     """Label the white 8-connected blobs of each rectangle ``R[k]`` = [x0, y0,
-    x1, y1) of ``img`` separately (flood fill) and write one row per blob to
-    ``out`` (rows, 10): u, v (intensity-weighted centre, weights grey −
-    threshold, image px), area, tile, box x0, y0, x1, y1 (inclusive), cut (the
-    blob touches an edge of its rectangle that lies inside the image), sum of
-    weights.  Returns the number of rows (−1: ``out`` too small).  Compiled
+    x1, y1) of ``img`` separately and write one row per blob to ``out``
+    (rows, 10): u, v (intensity-weighted centre, weights grey − threshold,
+    image px), area, tile, box x0, y0, x1, y1 (inclusive), cut (the blob
+    touches an edge of its rectangle that lies inside the image), sum of
+    weights.  Blobs come in the raster order of their first pixel.  Returns
+    the number of rows (−1: ``out`` too small).
+
+    Runs of white pixels per row, joined to the runs they touch in the row
+    above (union-find), carry the sums — one pass over the pixels.  Compiled
     with numba (this is the tracking loop's inner work)."""
     H, W = img.shape
     n = 0
     for k in range(R.shape[0]):
         x0, y0, x1, y1 = R[k, 0], R[k, 1], R[k, 2], R[k, 3]
         h, w = y1 - y0, x1 - x0
-        seen = np.zeros((h, w), np.uint8)
-        stack = np.empty(h * w, np.int64)
-        for sy in range(h):
-            for sx in range(w):
-                if img[y0 + sy, x0 + sx] < threshold or seen[sy, sx]:
+        cap = h * (w // 2 + 1)
+        rs = np.empty(cap, np.int64)         # run start (tile x)
+        re = np.empty(cap, np.int64)         # run end (inclusive)
+        ry = np.empty(cap, np.int64)         # run row
+        parent = np.empty(cap, np.int64)
+        sw = np.zeros(cap)
+        su = np.zeros(cap)
+        sv = np.zeros(cap)
+        nr = 0
+        prev0 = 0                             # runs of the row above: prev0 .. prev1 - 1
+        prev1 = 0
+        for yy in range(h):
+            row0 = nr
+            gy = y0 + yy
+            xx = 0
+            while xx < w:
+                if img[gy, x0 + xx] < threshold:
+                    xx += 1
                     continue
+                a = xx
+                s0 = 0.0
+                s1 = 0.0
+                while xx < w and img[gy, x0 + xx] >= threshold:
+                    g = img[gy, x0 + xx] - threshold
+                    s0 += g
+                    s1 += g * (x0 + xx)
+                    xx += 1
+                rs[nr] = a
+                re[nr] = xx - 1
+                ry[nr] = yy
+                parent[nr] = nr
+                sw[nr] = s0
+                su[nr] = s1
+                sv[nr] = s0 * gy
+                for p in range(prev0, prev1):          # 8-connected to a run above?
+                    if rs[p] <= xx and re[p] >= a - 1:
+                        ra = p
+                        while parent[ra] != ra:
+                            ra = parent[ra]
+                        rb = nr
+                        while parent[rb] != rb:
+                            rb = parent[rb]
+                        if ra != rb:                   # the older run is the root
+                            if ra < rb:
+                                parent[rb] = ra
+                            else:
+                                parent[ra] = rb
+                nr += 1
+            prev0, prev1 = row0, nr
+        # one row per blob, in the order of its first run
+        slot = np.full(nr, -1, np.int64)
+        for i in range(nr):
+            r = i
+            while parent[r] != r:
+                r = parent[r]
+            if slot[r] < 0:
                 if n >= out.shape[0]:
                     return -1
-                seen[sy, sx] = 1
-                stack[0] = sy * w + sx
-                top = 1
-                sw = 0.0
-                su = 0.0
-                sv = 0.0
-                area = 0
-                bx0, by0, bx1, by1 = sx, sy, sx, sy
-                cut = False
-                while top > 0:
-                    top -= 1
-                    q = stack[top]
-                    py = q // w
-                    px = q - py * w
-                    g = img[y0 + py, x0 + px] - threshold
-                    sw += g
-                    su += g * (x0 + px)
-                    sv += g * (y0 + py)
-                    area += 1
-                    bx0 = min(bx0, px)
-                    bx1 = max(bx1, px)
-                    by0 = min(by0, py)
-                    by1 = max(by1, py)
-                    if (px == 0 and x0 > 0) or (py == 0 and y0 > 0) or (px == w - 1 and x1 < W) \
-                            or (py == h - 1 and y1 < H):
-                        cut = True
-                    for dy in (-1, 0, 1):
-                        ny = py + dy
-                        if ny < 0 or ny >= h:
-                            continue
-                        for dx in (-1, 0, 1):
-                            nx = px + dx
-                            if nx < 0 or nx >= w or seen[ny, nx] or img[y0 + ny, x0 + nx] < threshold:
-                                continue
-                            seen[ny, nx] = 1
-                            stack[top] = ny * w + nx
-                            top += 1
-                out[n, 0] = su / sw if sw > 0 else np.nan
-                out[n, 1] = sv / sw if sw > 0 else np.nan
-                out[n, 2] = area
+                slot[r] = n
+                out[n, 0] = 0.0
+                out[n, 1] = 0.0
+                out[n, 2] = 0.0
                 out[n, 3] = k
-                out[n, 4] = x0 + bx0
-                out[n, 5] = y0 + by0
-                out[n, 6] = x0 + bx1
-                out[n, 7] = y0 + by1
-                out[n, 8] = 1.0 if cut else 0.0
-                out[n, 9] = sw
+                out[n, 4] = x0 + rs[i]
+                out[n, 5] = y0 + ry[i]
+                out[n, 6] = x0 + re[i]
+                out[n, 7] = y0 + ry[i]
+                out[n, 8] = 0.0
+                out[n, 9] = 0.0
                 n += 1
+            b = slot[r]
+            out[b, 0] += su[i]
+            out[b, 1] += sv[i]
+            out[b, 2] += re[i] - rs[i] + 1
+            out[b, 4] = min(out[b, 4], x0 + rs[i])
+            out[b, 6] = max(out[b, 6], x0 + re[i])
+            out[b, 7] = max(out[b, 7], y0 + ry[i])
+            out[b, 9] += sw[i]
+            if (rs[i] == 0 and x0 > 0) or (re[i] == w - 1 and x1 < W) or (ry[i] == 0 and y0 > 0) \
+                    or (ry[i] == h - 1 and y1 < H):
+                out[b, 8] = 1.0
+        for b in range(n):
+            if out[b, 3] == k:
+                s = out[b, 9]
+                out[b, 0] = out[b, 0] / s if s > 0 else np.nan
+                out[b, 1] = out[b, 1] / s if s > 0 else np.nan
     return n
 
 
