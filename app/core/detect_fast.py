@@ -17,6 +17,7 @@ full detector.
 """
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -316,10 +317,8 @@ def detect_windows_fast(image, settings: DetectSettings, predictions, window, sh
     hx = hy = 0.0
     if s.use_reference:
         rx, ry = float(s.reference_uv[0]), float(s.reference_uv[1])
-        pad = s.reference_radius + s.window // 2     # a reference blob cut by it: the full detector decides
-        ref_rect = np.array([max(math.floor(rx - pad), 0), max(math.floor(ry - pad), 0),
-                             min(math.ceil(rx + pad) + 1, W), min(math.ceil(ry + pad) + 1, H)], np.int64)
-        if ref_rect[0] >= ref_rect[2] or ref_rect[1] >= ref_rect[3]:
+        ref_rect = _ref_rect(rx, ry, float(s.reference_radius), int(s.window), W, H)
+        if ref_rect is None:
             return None
         hx, hy = float(shift_hint[0]), float(shift_hint[1])
     img = image if image.flags.c_contiguous else np.ascontiguousarray(image)
@@ -329,3 +328,36 @@ def detect_windows_fast(image, settings: DetectSettings, predictions, window, sh
 
 
 _NO_REF = np.zeros(4, np.int64)
+
+
+@functools.lru_cache(maxsize=64)
+def _ref_rect(rx: float, ry: float, radius: float, window: int, W: int, H: int):
+    """The reference marker's search area (None when it lies outside the image)."""
+    pad = radius + window // 2                   # a reference blob cut by it: the full detector decides
+    r = np.array([max(math.floor(rx - pad), 0), max(math.floor(ry - pad), 0),
+                  min(math.ceil(rx + pad) + 1, W), min(math.ceil(ry + pad) + 1, H)], np.int64)
+    r.flags.writeable = False
+    return None if r[0] >= r[2] or r[1] >= r[3] else r
+
+
+def _misses_py(p, uv, gate):
+    """For each prediction ``p (M, 2)``: no detection of ``uv (N, 2)`` within its ``gate (M,)``."""
+    out = np.ones(p.shape[0], np.bool_)
+    for i in range(p.shape[0]):
+        g2 = gate[i] * gate[i]
+        for k in range(uv.shape[0]):
+            du = p[i, 0] - uv[k, 0]
+            dv = p[i, 1] - uv[k, 1]
+            if du * du + dv * dv <= g2:
+                out[i] = False
+                break
+    return out
+
+
+_misses = _njit(cache=True, nogil=True)(_misses_py)
+
+
+def misses(predictions, uv, gate) -> np.ndarray:
+    """``(M,)`` True where a prediction has no detection within its gate."""
+    return _misses(np.ascontiguousarray(predictions, float), np.ascontiguousarray(uv, float).reshape(-1, 2),
+                   np.ascontiguousarray(gate, float))

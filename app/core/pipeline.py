@@ -33,7 +33,7 @@ from app.core import track as trk
 from app.core.angles import JointAngles, apply_deviation, joint_angles
 from app.core.calibration import Calibration
 from app.core.detect import DetectSettings, detect
-from app.core.detect_fast import detect_windows_fast
+from app.core.detect_fast import detect_windows_fast, misses
 from app.core.errors import ArmcapError, InputFileError
 from app.core.io.tables import parse_float, parse_int, read_table
 from app.core.markers import N_MARKERS
@@ -360,14 +360,12 @@ def _track_step(img, dsettings, res, tracker: trk.Tracker, j) -> np.ndarray:
         sizes = base
         for _attempt in range(2):
             fast = detect_windows_fast(img, dsettings, P, sizes, getattr(tracker, "shift_hint", (0.0, 0.0)))
-            if fast is None:                     # a blob cut by a window: the full method grows it
+            if fast is None:                     # no reference marker in view, or a blob not grown whole
                 ds = replace(dsettings, window=int(sizes.max()))
                 uv = detect(img, ds, predictions=P).as_uv()
             else:
                 uv, tracker.shift_hint = fast
-            near = np.hypot(P[:, None, 0] - uv[None, :, 0], P[:, None, 1] - uv[None, :, 1]).min(axis=1) \
-                if len(uv) else np.full(len(P), np.inf)
-            miss = ~(near <= gate)
+            miss = misses(P, uv, gate)
             if not miss.any() or (sizes[miss] >= wide).all():
                 break
             sizes = np.where(miss, wide, base)
