@@ -18,6 +18,7 @@ import cv2
 import numpy as np
 
 from app.core.detect import DetectSettings, detect_modern, detect_thesis
+from app.core.detect_fast import detect_windows_fast
 
 
 def render(centres, radii, shape=(480, 640), seed=0):
@@ -63,6 +64,7 @@ def main(argv=None) -> None:
     thesis = DetectSettings(method="thesis", window=32)
     assert len(detect_modern(img, modern)) == 8
     assert len(detect_modern(img, modern, predictions)) == 8
+    assert len(detect_windows_fast(img, modern, predictions, 46)[0]) == 8
 
     n = args.repeat
     t_copy = best_time(lambda: img.copy(), n * 10)
@@ -75,13 +77,16 @@ def main(argv=None) -> None:
         ("modern, full frame", best_time(lambda: detect_modern(img, modern), n)),
         ("modern, 8 windows of 24 px", best_time(lambda: detect_modern(img, modern, predictions), n)),
         ("thesis, full frame (k=5, 32 px windows)", best_time(lambda: detect_thesis(img, thesis), n)),
+        ("tracking loop: 8 windows of 46 px (compiled)",
+         best_time(lambda: detect_windows_fast(img, modern, predictions, 46), n * 10)),
     ]
     print(f"640 x 480 frame, 8 markers, best of 5 batches of {n} calls")
-    print(f"{'':42s} {'ms/frame':>9s} {'x floor':>8s}")
+    print(f"{'':46s} {'ms/frame':>9s} {'x floor':>8s}")
     for name, t in rows:
-        print(f"{name:42s} {t * 1e3:9.3f} {t / floor:8.1f}")
-    full, win = rows[3][1], rows[4][1]
-    print(f"windowed is {full / win:.1f}x cheaper than the full-frame pass")
+        print(f"{name:46s} {t * 1e3:9.3f} {t / floor:8.1f}")
+    full, win, fast = rows[3][1], rows[4][1], rows[6][1]
+    print(f"windowed is {full / win:.1f}x cheaper than the full-frame pass; the tracking loop's "
+          f"{full / fast:.1f}x")
 
 
 if __name__ == "__main__":
