@@ -191,6 +191,32 @@ def match_names(cp_names, px_names, cp_path, px_path):
     return np.array([px_names.index(n) for n in cp_names])
 
 
+def marker_rows(table, path, n_markers: int):
+    """``(frame, marker, cells, row number)`` of each row of a ``frame,marker,...``
+    table; a marker outside 1..n_markers or a (frame, marker) given twice names its row."""
+    seen = set()
+    for cells, no in zip(table.rows, table.row_numbers):
+        f = parse_int(cells[0], path, no, "frame")
+        m = parse_int(cells[1], path, no, "marker")
+        if not 1 <= m <= n_markers:
+            raise InputFileError(f"marker {m} outside 1..{n_markers}", path, row=no, column="marker")
+        if (f, m) in seen:
+            raise InputFileError(f"frame {f} marker {m} appears twice", path, row=no)
+        seen.add((f, m))
+        yield f, m, cells, no
+
+
+def rows_at(have_frames, values, want_frames) -> np.ndarray:
+    """``values`` (rows for ``have_frames``) re-ordered onto ``want_frames``; NaN rows where absent."""
+    out = np.full((len(want_frames),) + values.shape[1:], np.nan)
+    pos = {int(f): i for i, f in enumerate(have_frames)}
+    for i, f in enumerate(want_frames):
+        j = pos.get(int(f))
+        if j is not None:
+            out[i] = values[j]
+    return out
+
+
 def read_points2d(path, n_markers: int = 7):
     """2-D marker file ``frame,marker,u_px,v_px[,status,confidence]`` ->
     (frames (F,) sorted, uv (F, n_markers, 2) NaN where absent, extra dict).
@@ -199,13 +225,7 @@ def read_points2d(path, n_markers: int = 7):
     """
     t = read_table(path, ["frame", "marker", "u_px", "v_px"], allow_extra=True, what="2-D points")
     rec = {}
-    for cells, no in zip(t.rows, t.row_numbers):
-        f = parse_int(cells[0], path, no, "frame")
-        m = parse_int(cells[1], path, no, "marker")
-        if not 1 <= m <= n_markers:
-            raise InputFileError(f"marker {m} outside 1..{n_markers}", path, row=no, column="marker")
-        if (f, m) in rec:
-            raise InputFileError(f"frame {f} marker {m} appears twice", path, row=no)
+    for f, m, cells, no in marker_rows(t, path, n_markers):
         rec[(f, m)] = (parse_float(cells[2], path, no, "u_px", allow_missing=True),
                        parse_float(cells[3], path, no, "v_px", allow_missing=True))
     frames = np.array(sorted({f for f, _ in rec}), dtype=np.int64)

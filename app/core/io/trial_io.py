@@ -23,7 +23,7 @@ import numpy as np
 from app.core.angles import CONVENTIONS, FLAG_COLUMNS, JointAngles
 from app.core.errors import InputFileError
 from app.core.io.jsonio import read_json
-from app.core.io.tables import parse_float, parse_int, read_table
+from app.core.io.tables import marker_rows, parse_float, parse_int, read_table, rows_at
 from app.core.markers import DEFAULT_M_RATIO, N_MARKERS
 
 TRIAL_FILE = "trial.json"
@@ -53,13 +53,7 @@ class Tracks2D:
     def at_camera1_frames(self, frames1: np.ndarray, offset: int) -> np.ndarray:
         """uv (F, 7, 2) at camera-1 frames ``frames1`` (this camera's frame =
         camera-1 frame + ``offset``); NaN where this camera has no row."""
-        out = np.full((len(frames1), self.uv.shape[1], 2), np.nan)
-        pos = {int(f): i for i, f in enumerate(self.frames)}
-        for i, f in enumerate(np.asarray(frames1) + offset):
-            j = pos.get(int(f))
-            if j is not None:
-                out[i] = self.uv[j]
-        return out
+        return rows_at(self.frames, self.uv, np.asarray(frames1) + offset)
 
 
 @dataclass
@@ -162,13 +156,7 @@ class TrialData:
         """points (Fa, 7, 3) aligned to the angle rows (NaN where absent)."""
         if np.array_equal(self.frames, self.angle_frames):
             return self.points
-        out = np.full((len(self.angle_frames),) + self.points.shape[1:], np.nan)
-        pos = {int(f): i for i, f in enumerate(self.frames)}
-        for i, f in enumerate(self.angle_frames):
-            j = pos.get(int(f))
-            if j is not None:
-                out[i] = self.points[j]
-        return out
+        return rows_at(self.frames, self.points, self.angle_frames)
 
 
 @dataclass
@@ -236,13 +224,7 @@ def read_points3d(path, n_markers: int = N_MARKERS):
     if not t.rows:
         raise InputFileError("no data rows (truncated?)", path)
     rec = {}
-    for cells, no in zip(t.rows, t.row_numbers):
-        f = parse_int(cells[0], path, no, "frame")
-        m = parse_int(cells[1], path, no, "marker")
-        if not 1 <= m <= n_markers:
-            raise InputFileError(f"marker {m} outside 1..{n_markers}", path, row=no, column="marker")
-        if (f, m) in rec:
-            raise InputFileError(f"frame {f} marker {m} appears twice", path, row=no)
+    for f, m, cells, no in marker_rows(t, path, n_markers):
         xyz = [parse_float(cells[k], path, no, t.header[k], allow_missing=True) for k in (2, 3, 4)]
         res = parse_float(cells[5], path, no, "residual_px", allow_missing=True)
         nc = parse_int(cells[6], path, no, "n_cameras")
@@ -341,11 +323,7 @@ def read_tracks(path, camera: int, n_markers: int = N_MARKERS) -> Tracks2D:
     si = low.index("status") if "status" in low else None
     ci = low.index("confidence") if "confidence" in low else None
     rec = {}
-    for cells, no in zip(t.rows, t.row_numbers):
-        f = parse_int(cells[0], path, no, "frame")
-        m = parse_int(cells[1], path, no, "marker")
-        if not 1 <= m <= n_markers:
-            raise InputFileError(f"marker {m} outside 1..{n_markers}", path, row=no, column="marker")
+    for f, m, cells, no in marker_rows(t, path, n_markers):
         rec[(f, m)] = (parse_float(cells[2], path, no, "u_px", allow_missing=True),
                        parse_float(cells[3], path, no, "v_px", allow_missing=True),
                        cells[si] if si is not None else "",
