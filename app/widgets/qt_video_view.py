@@ -42,6 +42,7 @@ OVERLAYS = {
 DEFAULT_ON = {"blobs": False, "markers": True, "predicted": False, "stick": True, "reprojection": True}
 #: pixel (0, 0)'s centre is at view coordinates (0, 0): the image item's corner is half a pixel up-left
 IMAGE_ORIGIN = (-0.5, -0.5)
+STEADY_NOTE_PX = 0.5          # a frame steadied by at least this much says so in its header
 _STATUS_SYMBOL = {int(PointStatus.SEEDED): "s", int(PointStatus.TRACKED): "o", int(PointStatus.EDITED): "d",
                   int(PointStatus.FILLED): "t"}
 _BRUSHES = [pg.mkBrush(c) for c in MARKER_COLOURS]
@@ -143,6 +144,7 @@ class VideoView(QWidget):
 
     _fit_next = False
     detect_settings = None
+    shift = (0.0, 0.0)                           # the shown frame's reference-marker shift (px)
 
     def _detect_settings(self):
         if self.detect_settings is None:
@@ -156,9 +158,13 @@ class VideoView(QWidget):
         self._update_detect()
 
     def _update_detect(self) -> None:
-        """The loader detects blobs in every frame while the blob overlay or labelling needs them."""
+        """The loader detects blobs in every frame while the blob overlay or labelling needs them,
+        and measures each frame's reference-marker shift when the settings have a reference."""
         if self.loader is not None:
-            self.loader.set_detect(self._detect_settings() if self.overlays["blobs"] or self.labelling else None)
+            ds = self._detect_settings()
+            self.loader.set_detect(ds if self.overlays["blobs"] or self.labelling else None)
+            if hasattr(self.loader, "set_reference"):
+                self.loader.set_reference(ds)
 
     def set_labelling(self, on: bool) -> None:
         """Labelling mode: the labelling overlay draws the markers; the loader delivers blobs for snapping."""
@@ -196,13 +202,17 @@ class VideoView(QWidget):
             return True
         return False
 
-    def _ready(self, own: int, image, blobs) -> None:
+    def _ready(self, own: int, image, blobs, shift=(0.0, 0.0)) -> None:
         if own == self.wanted:                 # newest request wins
-            self._put(own, image, blobs)
+            self._put(own, image, blobs, shift)
 
-    def _put(self, own: int, image, blobs) -> None:
+    def _put(self, own: int, image, blobs, shift=(0.0, 0.0)) -> None:
         lo, hi = self.levels.value()
         self.image.setImage(image, autoLevels=False, levels=(lo, max(hi, lo + 1)))
+        # steadied: the image moves back by its reference-marker shift, so that the tracks,
+        # blobs and labels (all in corrected pixels) sit on what they mark
+        self.shift = (float(shift[0]), float(shift[1]))
+        self.image.setPos(IMAGE_ORIGIN[0] - self.shift[0], IMAGE_ORIGIN[1] - self.shift[1])
         self.image.setOpacity(1.0)
         self.nothing.hide()
         if self._fit_next:
@@ -211,7 +221,9 @@ class VideoView(QWidget):
             self.vb.setRange(xRange=(x0, x0 + image.shape[1]), yRange=(y0, y0 + image.shape[0]), padding=0.0)
         self.shown = own
         self._blobs = blobs
-        self.header.setText(f"{self.label} · frame {own} · {time_code(self._time)}")
+        steadied = f" · steadied {-self.shift[0]:+.1f}, {-self.shift[1]:+.1f} px" \
+            if max(abs(self.shift[0]), abs(self.shift[1])) >= STEADY_NOTE_PX else ""
+        self.header.setText(f"{self.label} · frame {own} · {time_code(self._time)}{steadied}")
         self._draw_overlay()
         self.frameShown.emit(self.camera, own)
 

@@ -28,21 +28,25 @@ PREFETCH_DELAY_S = 0.012        # s; longer than painting both views, shorter th
 
 
 class _Entry:
-    __slots__ = ("image", "blobs")
+    __slots__ = ("image", "blobs", "shift")
 
-    def __init__(self, image, blobs=None):
+    def __init__(self, image, blobs=None, shift=None):
         self.image = image
         self.blobs = blobs
+        self.shift = shift                       # (du, dv) reference-marker shift, None = not measured
 
 
 class FrameLoader(QObject):
     """Frames of one camera for the views; see the module docstring.
 
-    ``frameReady(own_frame, image (H, W) uint8, blobs (N, 2) px or None)``;
-    ``failed(own_frame, message)``.
+    ``frameReady(own_frame, image (H, W) uint8, blobs (N, 2) px or None,
+    shift (du, dv) px)``: with reference settings (``set_reference``) the
+    shift of the frame's reference marker from its place (the frame grabber's
+    whole-image jolt), which the views undo so that the corrected tracks sit
+    on their blobs; (0, 0) otherwise.  ``failed(own_frame, message)``.
     """
 
-    frameReady = Signal(int, object, object)
+    frameReady = Signal(int, object, object, object)
     failed = Signal(int, str)
 
     def __init__(self, source, cache_frames: int = 48, ahead: int = 8, behind: int = 3, parent=None):
@@ -57,6 +61,7 @@ class FrameLoader(QObject):
         self._cursor: int | None = None         # the frame prefetching is centred on
         self._generation = 0                    # bumped by every request: prefetch checks it
         self._detect = None                     # DetectSettings or None
+        self._reference = None                  # DetectSettings with use_reference, or None
         self._stop = False
         self.decoded = 0                        # frames decoded (tests, benchmarks)
         self.dropped = 0                        # requests replaced before being served
@@ -65,7 +70,7 @@ class FrameLoader(QObject):
 
     # -- GUI thread -------------------------------------------------------------
     def request(self, own_frame: int | None):
-        """Ask for a frame; returns ``(image, blobs)`` at once when cached, else None
+        """Ask for a frame; returns ``(image, blobs, shift)`` at once when cached, else None
         (the frame will come through ``frameReady`` unless a newer request replaces it)."""
         if own_frame is None:
             return None
@@ -74,11 +79,11 @@ class FrameLoader(QObject):
             self._cursor = f
             self._generation += 1
             e = self._cache.get(f)
-            if e is not None and (self._detect is None or e.blobs is not None):
+            if e is not None and self._complete(e):
                 self._cache.move_to_end(f)
                 self._pending = None
                 self._wake.notify()              # prefetch around the new cursor
-                return e.image, e.blobs
+                return e.image, e.blobs, e.shift or (0.0, 0.0)
             if self._pending is not None and self._pending != f:
                 self.dropped += 1
             self._pending = f
@@ -89,12 +94,26 @@ class FrameLoader(QObject):
         with self._lock:
             return int(own_frame) in self._cache
 
+    def _complete(self, e: _Entry) -> bool:
+        return (self._detect is None or e.blobs is not None) and (self._reference is None or e.shift is not None)
+
     def set_detect(self, settings) -> None:
         """Detection settings for the blob overlay (None = no detection)."""
         with self._lock:
             self._detect = settings
             for e in self._cache.values():
                 e.blobs = None
+
+    def set_reference(self, settings) -> None:
+        """Settings whose reference marker steadies the frames (None, or no
+        ``use_reference``: every shift is (0, 0))."""
+        ref = settings if settings is not None and getattr(settings, "use_reference", False) else None
+        with self._lock:
+            if ref is self._reference:
+                return
+            self._reference = ref
+            for e in self._cache.values():
+                e.shift = None
 
     def clear_cache(self) -> None:
         with self._lock:
@@ -146,18 +165,28 @@ class _LoaderThread(QThread):
         finally:
             src.close()
 
-    def _decode(self, ld: FrameLoader, src, f: int, detect):
+    def _decode(self, ld: FrameLoader, src, f: int, detect, reference=None):
         img = src.frame(f)
         ld.decoded += 1
-        blobs = None
+        blobs = shift = None
         if detect is not None:
             from app.core.detect import detect as run_detect
             try:
-                blobs = run_detect(img, detect).as_uv()
+                found = run_detect(img, detect)
+                blobs = found.as_uv()
+                shift = found.reference_shift
             except Exception:  # noqa: BLE001 - an overlay must not stop the loader
                 log.exception("blob detection failed on frame %d", f)
                 blobs = np.zeros((0, 2))
-        return _Entry(img, blobs)
+        if reference is not None and (shift is None or detect is not reference):
+            from app.core.detect import reference_shift
+            try:
+                shift = reference_shift(img, reference)
+            except Exception:  # noqa: BLE001 - steadying must not stop the loader
+                log.exception("reference marker search failed on frame %d", f)
+                shift = None
+        ok = shift is not None and np.isfinite(shift).all()
+        return _Entry(img, blobs, (float(shift[0]), float(shift[1])) if ok else (0.0, 0.0))
 
     def _loop(self, ld: FrameLoader, src) -> None:
         while True:
@@ -169,11 +198,12 @@ class _LoaderThread(QThread):
                 f = ld._pending
                 ld._pending = None
                 detect = ld._detect
+                reference = ld._reference
                 gen = ld._generation
                 cursor = ld._cursor
             if f is not None:
                 try:
-                    e = self._decode(ld, src, f, detect)
+                    e = self._decode(ld, src, f, detect, reference)
                 except Exception as err:  # noqa: BLE001
                     log.warning("frame %d of %s: %s", f, getattr(src, "path", "?"), err)
                     ld.failed.emit(f, str(err))
@@ -182,7 +212,7 @@ class _LoaderThread(QThread):
                     ld._put(f, e)
                     newest = ld._pending is None
                 if newest:                      # a newer request makes this one stale: not shown
-                    ld.frameReady.emit(f, e.image, e.blobs)
+                    ld.frameReady.emit(f, e.image, e.blobs, e.shift or (0.0, 0.0))
                     with ld._lock:              # let the GUI thread show it before prefetching competes for the GIL
                         if ld._pending is None and not ld._stop:
                             ld._wake.wait(PREFETCH_DELAY_S)
@@ -192,11 +222,11 @@ class _LoaderThread(QThread):
                 with ld._lock:
                     if ld._stop or ld._pending is not None or ld._generation != gen:
                         break
-                    have = g in ld._cache and (detect is None or ld._cache[g].blobs is not None)
+                    have = g in ld._cache and ld._complete(ld._cache[g])
                 if have:
                     continue
                 try:
-                    e = self._decode(ld, src, g, detect)
+                    e = self._decode(ld, src, g, detect, reference)
                 except Exception:  # noqa: BLE001 - a bad frame is reported when it is asked for
                     continue
                 with ld._lock:
