@@ -21,6 +21,7 @@ class PointStatus(IntEnum):
     TRACKED = 2    # assigned by the tracker
     EDITED = 3     # placed or corrected by the operator
     FILLED = 4     # interpolated later by gap filling
+    HIDDEN = 5     # marked hidden (occluded) here by the operator: no position, and re-tracking keeps it so
 
     @property
     def label(self) -> str:

@@ -22,8 +22,8 @@
   angles and summary back to the trial folder - or, for a trial labelled from
   scratch, its seeds CSV (then the trial can be processed).
 
-Hidden marks (:attr:`LabelState.hidden`) live only in the session: the
-track files have no status for them (a hidden point is written ``missing``).
+Hidden marks (:attr:`LabelState.hidden`) are saved as status ``hidden`` in
+the track files and come back as hidden marks when the trial is reopened.
 """
 from __future__ import annotations
 
@@ -142,7 +142,10 @@ class TrialLabels(QObject):
         if not self.from_scratch:
             for c, t in enumerate(trial.results.tracks):
                 if t is not None:
-                    states[c] = L.LabelState.of(self._track_result(t))
+                    tr = self._track_result(t)
+                    hidden = tr.status == PointStatus.HIDDEN         # saved hidden marks
+                    tr.status[hidden] = PointStatus.MISSING
+                    states[c] = L.LabelState.of(tr, hidden)
         else:
             seeds = self._old_seeds()
             first = min(seeds[0]) if seeds.get(0) else None
@@ -329,10 +332,11 @@ class TrialLabels(QObject):
 
     def _save_folder(self) -> Path:
         res = self.trial.results
-        tracks = [self.store.labels(c).track if c in self.cameras else None for c in range(self.n_cameras)]
+        tracks = [self._to_write(c) if c in self.cameras else None for c in range(self.n_cameras)]
         st = np.concatenate([t.status.ravel() for t in tracks if t is not None])
         note = {"edited_points": int(np.sum(st == PointStatus.EDITED)),
-                "filled_points": int(np.sum(st == PointStatus.FILLED))}
+                "filled_points": int(np.sum(st == PointStatus.FILLED)),
+                "hidden_points": int(np.sum(st == PointStatus.HIDDEN))}
         out = self.last if self.last is not None else self.recompute()
         vids = [str(v) for v in self.trial.videos]
         if out is None:                                   # no calibration: the 2-D tracks only
@@ -346,6 +350,13 @@ class TrialLabels(QObject):
         self.meta = _meta(self.folder)
         log.info("edited labels of %s written to %s (%s)", self.trial_id, path, note)
         return path
+
+    def _to_write(self, camera: int) -> TrackResult:
+        """Camera's track as it is written: its hidden marks with status ``hidden``."""
+        st = self.store.labels(camera)
+        tr = st.track.copy()
+        tr.status[st.hidden & ~np.isfinite(tr.uv).all(axis=2)] = PointStatus.HIDDEN
+        return tr
 
     def seeds(self) -> list[tuple[np.ndarray, np.ndarray]]:
         """Per camera ``(frames (2,), uv (2, M, 2))`` of the first two samples."""

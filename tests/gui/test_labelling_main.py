@@ -378,3 +378,31 @@ def test_wizard_calibration_goes_into_the_trial_with_warnings(qtbot, window, dem
     assert t2.entry.calibrations[1] == "calibrations/camera2_new.json"
     warn = [p for p in t2.problems if p.startswith("camera 2:")]
     assert any("320x240" in w for w in warn) and any("2020-01-02" in w for w in warn)
+
+
+def test_hidden_marks_are_saved_and_come_back(qtbot, window, demo_copy):
+    from app.core.io.trial_io import read_trial
+    lab = labelled(qtbot, window, demo_copy, frame=60)
+    s, stack = lab.session, window.state.undo
+    k = s.labels(1).sample_of(60)
+    stack.push(C.HideMarker(s.store, 1, k, 4))
+    assert s.labels(1).hidden[k, 4] and not np.isfinite(s.labels(1).track.uv[k, 4]).any()
+    assert window.save()
+    folder = demo_copy / "results" / OCC
+    data = read_trial(folder)
+    own = s.labels(1).track.frames[k]
+    assert data.tracks[1].status[data.tracks[1].frames.tolist().index(own), 4] == "hidden"
+    assert json.loads((folder / "trial.json").read_text())["edited"]["hidden_points"] == 1
+    # read back from the files by a new session: the mark is a hidden mark again, nothing is unsaved
+    from app.workbench.label_session import TrialLabels
+    from app.workbench.project import open_project
+    from app.workbench.trial_data import load_trial
+
+    project = open_project(demo_copy)
+    trial = load_trial(project, project.trial(OCC))
+    try:
+        s2 = TrialLabels(trial)
+        assert s2.labels(1).hidden[k, 4] and s2.labels(1).hidden.sum() == 1
+        assert s2.labels(1).track.status[k, 4] == PointStatus.MISSING and not s2.modified
+    finally:
+        trial.close()
