@@ -615,11 +615,19 @@ class MainWindow(QMainWindow):
         self.processingFinished.emit(cancelled)
 
     # ------------------------------------------------------------------ settings
-    def edit_shortcuts(self) -> None:
+    def edit_shortcuts(self):
+        """The shortcut table: the window's actions and, when installed, the labelling keys."""
         ids = [a for a in ACTIONS if a != "shortcuts"]
-        dlg = shortcuts.ShortcutDialog({a: self.actions_by_id[a] for a in ids},
-                                       {a: ACTIONS[a][1] for a in ids}, self.settings, self)
+        acts = {a: self.actions_by_id[a] for a in ids}
+        defaults = {a: ACTIONS[a][1] for a in ids}
+        lab = getattr(self, "labelling", None)
+        if lab is not None and getattr(lab, "actions", None):
+            from app.widgets.qt_labelling_tools import LABEL_ACTIONS
+            acts.update(lab.actions)
+            defaults.update({a: d for a, (_, d) in LABEL_ACTIONS.items()})
+        dlg = shortcuts.ShortcutDialog(acts, defaults, self.settings, self)
         dlg.open()
+        return dlg
 
     def apply_shortcut(self, action_id: str, text: str) -> None:
         """Remap one action (and remember it in the settings)."""

@@ -264,11 +264,23 @@ def test_shortcuts_are_remappable_and_remembered(qtbot, window, study_src, setti
     win.apply_shortcut("step_fwd", "N; Right")
     qtbot.keyClick(win, Qt.Key.Key_N)
     assert win.state.frame == 11
+    # the dialog lists the labelling keys too, and remaps them
+    dlg = win.edit_shortcuts()
+    rows = {dlg.table.item(r, 0).text(): r for r in range(dlg.table.rowCount())}
+    from app.widgets.qt_labelling_tools import LABEL_ACTIONS
+    from app.widgets.qt_main_window import ACTIONS
+    assert dlg.table.rowCount() == len(ACTIONS) - 1 + len(LABEL_ACTIONS)
+    r = rows["Hide / unhide the marker here"]
+    assert dlg.table.item(r, 1).text() == "H"
+    dlg.table.item(r, 1).setText("J")
+    dlg.accept()
+    assert [s.toString() for s in win.labelling.actions["label_hide"].shortcuts()] == ["J"]
     win2 = MainWindow(settings)
     qtbot.addWidget(win2)
     try:
         texts = [s.toString() for s in win2.actions_by_id["step_fwd"].shortcuts()]
         assert texts == ["N", "Right"]
+        assert [s.toString() for s in win2.labelling.actions["label_hide"].shortcuts()] == ["J"]
     finally:
         win2.shutdown()
 
