@@ -293,7 +293,8 @@ def check_rates(fps1: float | None, fps2: float | None, ratio: float | None = No
         if abs(actual - 1.0) > FPS_TOLERANCE:
             raise ArmcapError(f"the cameras run at different frame rates ({fps1:g} and {fps2:g} frames/s); "
                               "frames cannot be paired one to one - state the pairing ratio "
-                              f"(camera-2 frames per camera-1 frame, here {actual:g}) to pair them")
+                              f"(camera-2 frames per camera-1 frame, here {actual:g}; armcap process "
+                              f"--ratio {actual:g}) to pair them")
     elif abs(actual / ratio - 1.0) > 0.01:
         raise ArmcapError(f"the pairing ratio {ratio:g} does not match the frame rates "
                           f"({fps1:g} and {fps2:g} frames/s give {actual:g})")
