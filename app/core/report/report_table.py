@@ -1,0 +1,163 @@
+"""The table object of the study's reports, :class:`ReportTable` (display
+layout for HTML / PDF, long-form data layout for CSV, flagged cells), and the
+cell formatting every table builder shares: joint and rotation labels, task
+labels, clinical offsets (angle − offset), numbers with a real minus sign,
+mean (SD) cells and the normal-range-of-motion flag test.
+
+The builders are in :mod:`.tables` and :mod:`.tables_ranges`;
+:mod:`.tables` re-exports the public names defined here.
+"""
+from __future__ import annotations
+
+import html
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from app import __version__
+from app.core import study
+from app.core.angles import CLINICAL
+from app.core.io.tables import write_csv
+from app.core.synthetic.motions import TASK_LABELS
+
+JOINT_SYMBOL = {
+    "shoulder_phi": ("shoulder", "φ"), "shoulder_theta": ("shoulder", "θ"), "shoulder_psi": ("shoulder", "ψ"),
+    "elbow_phi": ("elbow", "φ"), "elbow_psi": ("elbow", "ψ − 90°"),
+    "wrist_phi": ("wrist", "φ"), "wrist_theta": ("wrist", "θ"), "wrist_psi": ("wrist", "ψ"),
+    "shoulder_plane_of_elevation": ("shoulder", "plane of elevation"), "shoulder_elevation": ("shoulder", "elevation"),
+    "shoulder_axial_rotation": ("shoulder", "axial rotation"), "elbow_flexion": ("elbow", "flexion"),
+    "elbow_carrying_angle": ("elbow", "carrying angle"), "elbow_pronation": ("elbow", "pronation − 90°"),
+    "wrist_flexion": ("wrist", "flexion"), "wrist_deviation": ("wrist", "deviation"),
+    "wrist_rotation": ("wrist", "rotation"),
+}
+
+_NUMERIC = re.compile(r"^[−+\-]?\d")
+FLAG_NOTE = ("* = beyond the normal range of motion (thesis Table 2.1, mean + 2 SD) — a hint of a "
+             "tracking error")
+
+
+def task_label(task: str) -> str:
+    return TASK_LABELS.get(task, task)
+
+
+def rotation_label(col: str) -> str:
+    """'shoulder φ: flexion (+) / extension (−)'."""
+    joint, sym = JOINT_SYMBOL.get(col, ("", col))
+    pos, neg, _ = CLINICAL.get(col, ("+", "−", 0.0))
+    return f"{joint} {sym}: {pos} (+) / {neg} (−)".strip()
+
+
+def _off(col: str) -> float:
+    return CLINICAL.get(col, ("", "", 0.0))[2]
+
+
+def _f(x, digits: int = 1) -> str:
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "—"
+    if isinstance(x, (int, np.integer)):
+        return str(int(x)).replace("-", "−")
+    s = f"{float(x):.{digits}f}"
+    if float(s) == 0.0:
+        s = s.lstrip("-")                # no "−0.0"
+    return s.replace("-", "−")
+
+
+def _msd(m, sd, digits: int = 1) -> str:
+    if m is None or not np.isfinite(m):
+        return "—"
+    return f"{_f(m, digits)} ({_f(sd, digits)})" if sd is not None and np.isfinite(sd) else _f(m, digits)
+
+
+def normal_text(col: str) -> str:
+    """Normal range of motion as 'ext 62.3 / flex 166.7' clinical limits '−62.3 … 166.7'."""
+    if col not in study.NORMAL_ROM:
+        return "—"
+    pos, _, neg, _ = study.NORMAL_ROM[col]
+    return f"{_f(-neg)} … {_f(pos)}"
+
+
+def _outside(col: str, lo_clin=None, hi_clin=None) -> tuple[bool, bool]:
+    lim = study.normal_limits(col)
+    if lim is None:
+        return False, False
+    return (lo_clin is not None and np.isfinite(lo_clin) and lo_clin < lim[0],
+            hi_clin is not None and np.isfinite(hi_clin) and hi_clin > lim[1])
+
+
+# --------------------------------------------------------------------------
+# the table object
+# --------------------------------------------------------------------------
+@dataclass
+class ReportTable:
+    key: str                              # file stem of its CSV
+    title: str
+    columns: list[str]
+    rows: list[list]                      # display cells (str or numbers)
+    units: str = "degrees"
+    notes: list[str] = field(default_factory=list)
+    flags: set = field(default_factory=set)          # {(row, col)} display cells flagged
+    data_header: list[str] | None = None  # long-form CSV layout (None = the display layout)
+    data_rows: list[list] | None = None
+    convention: str | None = None         # convention text, when angles
+    in_document: bool = True              # False: CSV only (too long for a page)
+    digits: int = 4
+
+    @property
+    def align(self) -> list[str]:
+        """'l' or 'r' per column: right for columns of numbers."""
+        out = []
+        for c in range(len(self.columns)):
+            vals = [self.cell(r, c) for r in range(len(self.rows))]
+            vals = [v for v in vals if v not in ("", "—")]
+            num = sum(1 for v in vals if _NUMERIC.match(v))
+            out.append("r" if vals and num >= 0.6 * len(vals) and c > 0 else "l")
+        return out
+
+    def cell(self, r: int, c: int) -> str:
+        v = self.rows[r][c]
+        s = v if isinstance(v, str) else _f(v)
+        return s + "*" if (r, c) in self.flags else s
+
+    def comments(self) -> list[str]:
+        out = [f"armcap {__version__}: {self.title}", f"units: {self.units}"]
+        if self.convention:
+            out.append(f"convention: {self.convention}")
+        out += list(self.notes)
+        if self.flags:
+            out.append(FLAG_NOTE.replace("* = ", "outside_normal_rom = 1: "))
+        return out
+
+    def write_csv(self, path, overwrite: bool = False) -> Path:
+        from app.core.io.export import check_targets
+        path = Path(path)
+        check_targets([path], overwrite)
+        if self.data_header is not None:
+            header, rows = self.data_header, self.data_rows or []
+        else:
+            header, rows = self.columns, [[self.cell(r, c) for c in range(len(self.columns))]
+                                          for r in range(len(self.rows))]
+        write_csv(path, header, rows, self.comments(), digits=self.digits)
+        return path
+
+    def to_html(self) -> str:
+        h = [f'<table class="data" id="{html.escape(self.key)}">',
+             f"<caption>{html.escape(self.title)}</caption><thead><tr>"]
+        al = self.align
+        h += [f'<th class="{a}">{html.escape(c).replace(chr(10), "<br>")}</th>' for c, a in zip(self.columns, al)]
+        h.append("</tr></thead><tbody>")
+        for r in range(len(self.rows)):
+            h.append("<tr>")
+            for c in range(len(self.columns)):
+                cls = f'{al[c]} flag' if (r, c) in self.flags else al[c]
+                h.append(f'<td class="{cls}">{html.escape(self.cell(r, c))}</td>')
+            h.append("</tr>")
+        h.append("</tbody></table>")
+        notes = list(self.notes) + ([FLAG_NOTE] if self.flags else [])
+        if self.convention:
+            notes.append(f"Convention — {self.convention}")
+        if notes:
+            h.append('<p class="notes">' + "<br>".join(html.escape(n) for n in notes) + "</p>")
+        return "".join(h)
