@@ -211,8 +211,10 @@ class VideoView(QWidget):
         self.image.setImage(image, autoLevels=False, levels=(lo, max(hi, lo + 1)))
         # steadied: the image moves back by its reference-marker shift, so that the tracks,
         # blobs and labels (all in corrected pixels) sit on what they mark
-        self.shift = (float(shift[0]), float(shift[1]))
-        self.image.setPos(IMAGE_ORIGIN[0] - self.shift[0], IMAGE_ORIGIN[1] - self.shift[1])
+        shift = (float(shift[0]), float(shift[1]))
+        if shift != self.shift:                  # moving an item costs the view a bounds update
+            self.shift = shift
+            self.image.setPos(IMAGE_ORIGIN[0] - shift[0], IMAGE_ORIGIN[1] - shift[1])
         self.image.setOpacity(1.0)
         self.nothing.hide()
         if self._fit_next:
