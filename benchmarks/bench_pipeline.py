@@ -42,26 +42,29 @@ def decode_only(videos) -> tuple[float, int]:
     return time.perf_counter() - t0, n
 
 
-def measure(spec, videos, label, rounds: int = 7):
-    """Decode-only and processing alternate ``rounds`` times, so that a busy
-    moment of this (shared, 2-core) machine weighs on both alike; the ratio
-    of the best times is the figure, the ratio of the medians is shown beside it."""
+def measure(spec, videos, label, rounds: int = 9):
+    """``rounds`` rounds of decode-only then processing; each round's ratio
+    compares the two runs made side by side, so that a busy moment of this
+    (shared, 2-core) machine weighs on both alike.  The figure is the median
+    of the rounds' ratios; the range of the rounds is shown beside it."""
     import statistics
 
-    dec, proc = [], []
+    ratios, dec, proc = [], [], []
     n = 0
     for _ in range(rounds):
         t, n = decode_only(videos)
-        dec.append(t)
         t0 = time.perf_counter()
         res = process_trial(spec)
-        proc.append(time.perf_counter() - t0)
+        p = time.perf_counter() - t0
+        dec.append(t)
+        proc.append(p)
+        ratios.append((2 * len(res.frames) / p) / (n / t))
     frames = 2 * len(res.frames)
-    ratio = (frames / min(proc)) / (n / min(dec))
-    median = (frames / statistics.median(proc)) / (n / statistics.median(dec))
-    print(f"{label}: {len(res.frames)} samples × 2 cameras; decode-only {n / min(dec):7.1f} frames/s; full "
-          f"processing {frames / min(proc):7.1f} frames/s ({len(res.frames) / min(proc):6.1f} samples/s); ratio "
-          f"{ratio:.3f} (median {median:.3f}; goal ≥ 0.75{'' if ratio >= 0.75 else ': NOT MET'})")
+    ratio = statistics.median(ratios)
+    print(f"{label}: {len(res.frames)} samples × 2 cameras; decode-only {n / statistics.median(dec):7.1f} "
+          f"frames/s; full processing {frames / statistics.median(proc):7.1f} frames/s "
+          f"({len(res.frames) / statistics.median(proc):6.1f} samples/s); ratio {ratio:.3f} "
+          f"(rounds {min(ratios):.2f}–{max(ratios):.2f}; goal ≥ 0.75{'' if ratio >= 0.75 else ': NOT MET'})")
     return ratio
 
 

@@ -21,6 +21,7 @@ marked ``stopped``).
 from __future__ import annotations
 
 import datetime as _dt
+import gc
 import json
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -180,7 +181,16 @@ def process_trial(spec: TrialSpec, progress=None, should_stop=None, on_sample=No
                                   f"video's {src.width}×{src.height} ({cam.video}); recalibrate this camera")
             sources.append(src)
         _check_rates(spec, sources)
-        return _run(spec, sources, progress, should_stop, on_sample)
+        # The loop makes no reference cycles, but its many small arrays trigger the cyclic
+        # collector, whose full passes over the heap (numpy, scipy, numba: ~10^5 objects)
+        # cost ~10 % of a take: it is paused for the take and resumed after.
+        paused = gc.isenabled()
+        gc.disable()
+        try:
+            return _run(spec, sources, progress, should_stop, on_sample)
+        finally:
+            if paused:
+                gc.enable()
     finally:
         for s in sources:
             s.close()
