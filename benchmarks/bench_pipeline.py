@@ -51,6 +51,8 @@ def measure(spec, videos, label, rounds: int = 9):
 
     ratios, dec, proc = [], [], []
     n = 0
+    decode_only(videos)                 # warm-up, not counted: file cache, compiled kernels loaded
+    process_trial(spec)
     for _ in range(rounds):
         t, n = decode_only(videos)
         t0 = time.perf_counter()
