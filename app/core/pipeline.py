@@ -2,11 +2,13 @@
 
 The cameras are processed in lock-step on camera 1's sampling grid (every
 ``every``-th frame from camera 1's first seed frame): for grid frame ``f``,
-camera ``c`` reads its own frame ``f + offsets[c]`` (outside its video → that
+camera ``c`` reads its own frame ``f × ratios[c] + offsets[c]`` (ratio 1
+unless the cameras record at different rates; outside its video → that
 camera has no data there, and the frame is reported unpaired), detects the
-markers in windows around the tracker's predictions (full frame where a
-marker is not found), assigns them, and the frame's 3-D points and angles are
-computed at once, so a caller sees results "live" through ``on_sample``.
+markers in windows around the tracker's predictions
+(:mod:`app.core.detect_fast`; a wide window where a marker has no blob in its
+gate), assigns them, and the frame's 3-D points and angles are computed at
+once, so a caller sees results "live" through ``on_sample``.
 
 After each sample's 2-D step the cameras check one another
 (:mod:`app.core.crosscheck`): lost markers are re-acquired through the other
@@ -14,9 +16,10 @@ camera or in 3-D, points inconsistent between cameras become gaps, and label
 exchanges shared by both cameras are undone by the segment lengths.  After
 the run, pairwise swaps in one camera are fixed and that camera re-tracked.
 
-Nothing here knows about threads: ``progress(done, total)`` reports and
-``should_stop()`` is polled once per sample (a stop returns what was done,
-marked ``stopped``).
+The frames are decoded ahead on a thread of :mod:`app.core.prefetch`; the
+caller's side knows nothing about threads: ``progress(done, total)`` reports
+and ``should_stop()`` is polled once per sample (a stop returns what was
+done, marked ``stopped``).
 """
 from __future__ import annotations
 
