@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from app.core.angles import JointAngles, apply_deviation, joint_angles
+from app.core.timeline import own_frames
 from app.core.track import PointStatus, TrackResult
 from app.core.triangulate import Reconstruction, reconstruct
 
@@ -42,9 +43,9 @@ class Recomputed:
     filled: np.ndarray
 
 
-def tracks_on_grid(frames1, track: TrackResult | None, offset: int, n_markers: int = 7):
+def tracks_on_grid(frames1, track: TrackResult | None, offset: int, n_markers: int = 7, ratio: float = 1.0):
     """``(uv (S, M, 2), status (S, M))`` of ``track`` at camera-1 frames ``frames1``
-    (the camera's own frame = camera-1 frame + ``offset``); NaN / MISSING where it has no row."""
+    (the camera's own frame = camera-1 frame × ``ratio`` + ``offset``); NaN / MISSING where it has no row."""
     frames1 = np.asarray(frames1, np.int64)
     S = len(frames1)
     M = track.n_markers if track is not None else n_markers
@@ -53,7 +54,7 @@ def tracks_on_grid(frames1, track: TrackResult | None, offset: int, n_markers: i
     if track is None or not S:
         return uv, status
     pos = {int(f): i for i, f in enumerate(track.frames)}
-    for j, f in enumerate(frames1 + int(offset)):
+    for j, f in enumerate(own_frames(frames1, ratio, offset)):
         i = pos.get(int(f))
         if i is not None:
             uv[j], status[j] = track.uv[i], track.status[i]
@@ -61,9 +62,11 @@ def tracks_on_grid(frames1, track: TrackResult | None, offset: int, n_markers: i
 
 
 def recompute(frames1, tracks, offsets, calibrations, m_ratio: float, convention: str = "thesis",
-              standard_offset=None) -> Recomputed:
-    """3-D points and angles of every sample from the cameras' ``tracks`` (TrackResult or None each)."""
-    grids = [tracks_on_grid(frames1, t, off) for t, off in zip(tracks, offsets)]
+              standard_offset=None, ratios=None) -> Recomputed:
+    """3-D points and angles of every sample from the cameras' ``tracks`` (TrackResult or None each);
+    ``ratios``: the cameras' frames per camera-1 frame (None: all 1)."""
+    rs = list(ratios) if ratios is not None else [1.0] * len(offsets)
+    grids = [tracks_on_grid(frames1, t, off, ratio=r) for t, off, r in zip(tracks, offsets, rs)]
     uv = np.stack([g[0] for g in grids])
     filled = np.stack([g[1] == PointStatus.FILLED for g in grids]).any(axis=0)
     rec = reconstruct(list(calibrations), uv)

@@ -439,6 +439,8 @@ class MainWindow(ProcessingMixin, QMainWindow):
         self._pending_frame = None
         self.browser.update_trial(trial.id)
         msg = f"{trial.id}: {len(trial.timeline)} frames, offsets {trial.timeline.offsets}"
+        if trial.timeline.ratios:
+            msg += f", frame ratios {trial.timeline.ratios}"
         if trial.results is None:
             msg += " — not processed yet (Process ▸ Process this trial)"
         if trial.problems:

@@ -38,6 +38,7 @@ from app.core import edited_trial as E
 from app.core import labels as L
 from app.core.detect import DetectSettings, detect
 from app.core.errors import ArmcapError
+from app.core.timeline import own_frames
 from app.core.track import PointStatus, TrackResult, TrackSettings
 from app.workbench.commands import LabelStore
 from app.workbench.trial_data import LoadedTrial, Tracks
@@ -105,15 +106,16 @@ def new_trial_grid(trial: LoadedTrial, first: int | None = None) -> list[np.ndar
     (else the sync frame, else the start mark, else the first frame every camera has) every ``every`` frames."""
     tl, entry = trial.timeline, trial.entry
     every = max(1, int(entry.every or 1))
-    lo = max([0] + [-o for o in tl.offsets])
-    hi = min(n - o for n, o in zip(tl.n_frames, tl.offsets))           # exclusive, camera-1 frames
+    spans = [tl.span(c) for c in range(tl.n_cameras)]
+    lo = max([0] + [a for a, _ in spans])
+    hi = min(b + 1 for _, b in spans)                                  # exclusive, camera-1 frames
     f0 = next((int(f) for f in (first, entry.sync_frame, entry.marks.get("start"))
                if f is not None and lo <= f < hi - every), lo)
     f1 = np.arange(f0, tl.n_frames[0], every)
     out = []
-    for n, off in zip(tl.n_frames, tl.offsets):
-        own = f1 + off
-        out.append(own[(own >= 0) & (own < n)].astype(np.int64))
+    for c, n in enumerate(tl.n_frames):
+        own = own_frames(f1, tl.ratio(c), tl.offsets[c], n)
+        out.append(own[own >= 0])
     return out
 
 
@@ -132,6 +134,7 @@ class TrialLabels(QObject):
         self.folder = self.project.path(self.entry.results) if trial.results is not None else None
         self.meta = _meta(self.folder)
         self.offsets = list(trial.timeline.offsets)
+        self.ratios = [trial.timeline.ratio(c) for c in range(trial.timeline.n_cameras)]
         self.n_cameras = trial.timeline.n_cameras
         self.detect_settings = trial_detect_settings(trial)
         self.track_settings = self._track_settings()
@@ -276,7 +279,7 @@ class TrialLabels(QObject):
         while len(res.tracks) <= camera:
             res.tracks.append(None)
         res.tracks[camera] = Tracks(tr.frames.copy(), tr.uv.copy(), tr.status.copy(), int(self.offsets[camera]),
-                                    tr.confidence.copy())
+                                    tr.confidence.copy(), ratio=self.ratios[camera])
 
     def _changed(self, camera: int) -> None:
         if self.trial.results is not None and not self.from_scratch:
@@ -310,7 +313,8 @@ class TrialLabels(QObject):
             return None
         tracks = [self.store.labels(c).track if c in self.cameras else None for c in range(self.n_cameras)]
         std = E.standard_offset(self.meta, res.columns)
-        out = E.recompute(res.frames, tracks, self.offsets, cals[:self.n_cameras], res.m_ratio, res.convention, std)
+        out = E.recompute(res.frames, tracks, self.offsets, cals[:self.n_cameras], res.m_ratio, res.convention, std,
+                          ratios=self.ratios)
         res.set_arrays(res.frames, out.rec.xyz, out.rec.residual_px, out.angles.values, out.filled)
         self.last = out
         self.recomputed.emit()

@@ -1,6 +1,6 @@
 """What each video view draws over a frame, computed from the trial's results (no Qt).
 
-For camera ``c`` at common frame ``f`` (own frame ``k = f + offsets[c]``):
+For camera ``c`` at common frame ``f`` (own frame ``k = f × ratios[c] + offsets[c]``, the timeline's):
 the labelled markers and their status from that camera's tracks; the
 thesis prediction for the frame from the three samples before it; the stick
 3 → 4 → M → 7 in the image (M = (1 − r)·P5 + r·P6 of the tracked pixels);

@@ -9,6 +9,7 @@
                  "seeds": "raw/S01/drinking/1/seeds.csv" | null,
                  "results": "results/S01/drinking/1" | null,
                  "offsets": [0, 3], "every": 1, "m_ratio": 0.333, "ruler_mm": 110.0 | null,
+                 ("ratios": [1.0, 2.0], only for cameras at different frame rates),
                  "detect_settings": [{...}, {...}] | null, "standard": "S01/standard/1" | null,
                  "sync_frame": 18 | null, "marks": {"start": 27 | null, "end": 108 | null},
                  "recorded": "2024-05-02" | null,
@@ -101,9 +102,16 @@ class TrialEntry:
     marks: dict = field(default_factory=lambda: {"start": None, "end": None})
     state: TrialState = field(default_factory=TrialState)
     recorded: str | None = None         # ISO date the take was recorded (None: the first video's file date)
+    ratios: list[float] | None = None   # camera-c frames per camera-1 frame (None: all 1, one-to-one)
+
+    def __post_init__(self):
+        self.ratios = normal_ratios(self.ratios)
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        d = asdict(self)
+        if d.get("ratios") is None:
+            del d["ratios"]                 # one-to-one: manifests stay as they were
+        return d
 
     @classmethod
     def from_dict(cls, d: dict, where: str = "trial") -> "TrialEntry":
@@ -128,9 +136,20 @@ class TrialEntry:
                 marks={"start": marks.get("start"), "end": marks.get("end")},
                 state=TrialState(**{k: bool((d.get("state") or {}).get(k, False)) for k in STATE_KEYS}),
                 recorded=None if d.get("recorded") in (None, "") else str(d["recorded"]),
+                ratios=d.get("ratios"),
             )
         except (KeyError, TypeError, ValueError) as err:
             raise ProjectError(f"{where} '{d.get('id')}': malformed entry ({type(err).__name__}: {err})") from None
+
+
+def normal_ratios(ratios) -> list[float] | None:
+    """Pairing ratios as floats, None when absent or all 1 (ValueError when not positive numbers)."""
+    if ratios is None:
+        return None
+    vals = [float(r) for r in ratios]
+    if not all(r > 0 for r in vals):
+        raise ValueError(f"pairing ratios {vals} must be positive")
+    return None if all(r == 1.0 for r in vals) else vals
 
 
 #: relink(trial_id, camera_index (0-based), expected_path) -> new Path, or None to leave it missing
@@ -397,12 +416,10 @@ def entry_from_trial_folder(project: Project, folder: Path, tid: str | None = No
     its raw take (seeds, offsets); paths made relative to the project."""
     folder = Path(folder)
     meta = _read_json(folder / TRIAL_FILE, "trial file") if (folder / TRIAL_FILE).is_file() else {}
-    ratios = meta.get("ratios") or [1.0]
-    if any(float(r) != 1.0 for r in ratios):
-        raise ProjectError(f"{folder}: its cameras record at different frame rates (camera frames per camera-1 "
-                           f"frame: {', '.join(f'{float(r):g}' for r in ratios)}); the workbench pairs frames one "
-                           "to one, so it cannot show this trial without pairing wrong frames — use armcap "
-                           "report / armcap export on the folder")
+    try:
+        ratios = normal_ratios(meta.get("ratios"))
+    except (TypeError, ValueError) as err:
+        raise ProjectError(f"{folder}: trial.json 'ratios' {meta.get('ratios')!r}: {err}") from None
     tk = take[1] if take else {}
     subj = str(meta.get("subject") or tk.get("subject") or "")
     task = str(meta.get("task") or tk.get("task") or "")
@@ -455,6 +472,7 @@ def entry_from_trial_folder(project: Project, folder: Path, tid: str | None = No
         marks={"start": meta.get("start_frame", tk.get("start_frame")),
                "end": meta.get("end_frame", tk.get("end_frame"))},
         recorded=meta.get("recorded") or tk.get("recorded") or None,
+        ratios=ratios,
     )
     project.refresh_state(entry)
     return entry

@@ -20,7 +20,7 @@ from app.core.calibration import Calibration
 from app.core.errors import ArmcapError, InputFileError
 from app.core.io.tables import read_table
 from app.core.markers import N_MARKERS, wrist_point
-from app.core.timeline import Timeline
+from app.core.timeline import Timeline, own_frames
 from app.core.track import PointStatus, predict_thesis
 from app.workbench.project import Project, TrialEntry
 
@@ -33,14 +33,19 @@ class Tracks:
     frames: np.ndarray
     uv: np.ndarray
     status: np.ndarray
-    offset: int = 0             # own frame = camera-1 frame + offset
+    offset: int = 0             # own frame = camera-1 frame × ratio + offset
     confidence: np.ndarray | None = None
+    ratio: float = 1.0          # this camera's frames per camera-1 frame
     _index: dict = field(default_factory=dict, repr=False)
 
     def __post_init__(self):
         self._index = {int(f): i for i, f in enumerate(self.frames)}
         if self.confidence is None:
             self.confidence = np.where(np.isfinite(self.uv).all(axis=-1), 1.0, 0.0)
+
+    def own(self, frames1) -> np.ndarray:
+        """This camera's own frames for camera-1 frames ``frames1`` (−1 where it has no frame)."""
+        return own_frames(frames1, self.ratio, self.offset)
 
     def row(self, own_frame: int | None) -> int | None:
         return None if own_frame is None else self._index.get(int(own_frame))
@@ -150,7 +155,7 @@ class Results:
                 continue
             bad = np.isin(t.status, (PointStatus.EDITED, PointStatus.FILLED)).any(axis=1)
             if bad.any():
-                edited |= np.isin(self.frames + t.offset, t.frames[bad])
+                edited |= np.isin(t.own(self.frames), t.frames[bad])
         return {"frames": self.frames, "residual": worst, "gap": gap, "edited": edited}
 
 
@@ -302,8 +307,11 @@ def load_trial(project: Project, entry: TrialEntry, should_stop=None) -> LoadedT
                 s.close()
         raise ArmcapError(f"trial {entry.id}: no video can be opened ({'; '.join(problems)})")
     offsets = list(entry.offsets) + [0] * (len(counts) - len(entry.offsets))
+    ratios = None
+    if entry.ratios:
+        ratios = (list(entry.ratios) + [1.0] * len(counts))[:len(counts)]
     tl = Timeline(counts, offsets[:len(counts)], fps=fps, every=entry.every,
-                  sync_frame=entry.sync_frame or 0, times_s=times)
+                  sync_frame=entry.sync_frame or 0, times_s=times, ratios=ratios)
     cals: list[Calibration | None] = []
     for c in range(len(videos)):
         cp = project.path(entry.calibrations[c]) if c < len(entry.calibrations) else None
@@ -318,9 +326,9 @@ def load_trial(project: Project, entry: TrialEntry, should_stop=None) -> LoadedT
     if rdir is not None and (rdir / "angles.csv").is_file():
         try:
             results = read_results(rdir, fps=fps, m_ratio=entry.m_ratio, n_cameras=len(videos))
-            for t, off in zip(results.tracks, offsets):
+            for c, t in enumerate(results.tracks):
                 if t is not None:
-                    t.offset = int(off)
+                    t.offset, t.ratio = tl.offsets[c], tl.ratio(c)
         except ArmcapError as err:
             problems.append(f"results: {err}")
     return LoadedTrial(project, entry, videos, sources, tl, cals, results, problems, recorded)
@@ -360,9 +368,10 @@ def trial_spec(project: Project, entry: TrialEntry):
         ds = [DetectSettings.from_dict({k: v for k, v in d.items() if k != "mask" or v is None})
               for d in entry.detect_settings]
     offset = ",".join(str(o) for o in entry.offsets[1:])
+    ratio = list(entry.ratios) if entry.ratios else None
     return build_spec([project.path(c) for c in entry.calibrations],
                       [v.resolve(project.root) for v in entry.videos], str(project.path(entry.seeds)),
-                      offset=offset, m_ratio=entry.m_ratio, ruler_mm=entry.ruler_mm, detect_settings=ds,
+                      offset=offset, ratio=ratio, m_ratio=entry.m_ratio, ruler_mm=entry.ruler_mm, detect_settings=ds,
                       subject=entry.subject, task=entry.task, trial=entry.trial)
 
 
@@ -376,6 +385,6 @@ def results_from_run(result, columns=None, fps: float = 30.0, m_ratio: float = 1
         own = result.own_frames[c]
         ok = own >= 0
         res.tracks.append(Tracks(own[ok].astype(np.int64), t.uv[ok], t.status[ok], int(result.spec.offsets[c]),
-                                 t.confidence[ok]))
+                                 t.confidence[ok], ratio=result.spec.ratio(c)))
     return res
 

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import json
-import shutil
 
 import numpy as np
 import pytest
@@ -212,12 +211,13 @@ def test_cameras_at_different_frame_rates_pair_only_as_stated(demo, tmp_path):
         process_trial(build_spec(cals, [fast, v1], str(seeds2), offset="0", ratio="0.5", detect_settings=ds))
     with pytest.raises(ArmcapError, match="not a number"):
         build_spec(cals, [v1, fast], str(seeds2), offset="0", ratio="two")
-    # written with its ratios; the workbench (one-to-one pairing) refuses it rather than pair wrong frames
+    # written with its ratios; the workbench opens it and pairs frames through them
     from app.core.pipeline import write_trial
-    from app.workbench.project import ProjectError, open_project
+    from app.workbench.project import open_project
 
     out = write_trial(res, tmp_path / "trial")
     assert json.loads((out / "trial.json").read_text())["ratios"] == [1.0, 2.0]
     assert json.loads((out / "sync.json").read_text())["ratios"] == [1.0, 2.0]
-    with pytest.raises(ProjectError, match="different frame rates"):
-        open_project(out)
+    entry = open_project(out).trials[0]
+    assert entry.ratios == [1.0, 2.0] and entry.offsets == [0, 2 * off]
+    assert entry.to_dict()["ratios"] == [1.0, 2.0]

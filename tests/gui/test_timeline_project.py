@@ -24,6 +24,38 @@ def test_timeline_maps_through_offsets_with_explicit_outside():
     assert tl.paired(0) and not tl.paired(-1)
 
 
+def test_timeline_pairs_cameras_at_other_frame_rates():
+    """Camera 2 at twice camera 1's rate (ratio 2), then at half of it (ratio 0.5)."""
+    import numpy as np
+    from app.core.timeline import own_frames
+
+    fast = Timeline([100, 205], [0, 4], fps=30.0, ratios=[1, 2])
+    assert fast.ratios == [1.0, 2.0] and fast.ratio(1) == 2.0
+    assert (fast.first, fast.last) == (-2, 100)                  # ceil(-4/2), floor((204-4)/2)
+    assert fast.own_frame(0, 10) == 10 and fast.own_frame(1, 10) == 24
+    assert fast.own_frame(1, -2) == 0 and fast.own_frame(1, -3) is None and fast.own_frame(0, -1) is None
+    assert fast.own_frame(1, 100) == 204 and fast.own_frame(0, 100) is None
+    assert fast.common_frame(1, 24) == 10 and isinstance(fast.common_frame(1, 24), int)
+    assert fast.common_frame(1, 25) == 11 and fast.common_frame(1, 23) == 10   # between: the nearest
+    assert fast.paired(10) and not fast.paired(100)
+    assert abs(fast.at(10)[1].time_s - 24 / 60.0) < 1e-12          # camera 2's own rate for time codes
+
+    slow = Timeline([100, 52], [0, 3], fps=30.0, ratios=[1.0, 0.5])
+    assert (slow.first, slow.last) == (-6, 99)                   # ceil(-3/0.5), camera 1's last
+    assert slow.span(1) == (-6, 96)
+    assert slow.own_frame(1, 10) == 8 and slow.common_frame(1, 8) == 10
+    assert slow.own_frame(1, 11) is None and not slow.at(11)[1].inside    # between two camera-2 frames
+    assert slow.paired(10) and not slow.paired(11)
+    assert slow.own_frame(1, -6) == 0 and slow.own_frame(1, -8) is None
+    assert slow.own_frame(1, 96) == 51 and slow.own_frame(1, 98) is None  # past camera 2's last frame
+    assert np.array_equal(own_frames([10, 11, 12, 98], 0.5, 3, 52), [8, -1, 9, -1])
+    assert np.array_equal(own_frames([-3, 0, 10], 2, 4), [-1, 4, 24])
+
+    one = Timeline([117, 115], [0, 3], ratios=[1, 1])               # all 1: exactly the one-to-one timeline
+    assert one.ratios is None
+    assert (one.first, one.last, one.own_frame(1, 10), one.common_frame(1, 13)) == (-3, 116, 13, 10)
+
+
 def test_time_code():
     assert time_code(None) == "—"
     assert time_code(2.0) == "00:02.000"
@@ -45,6 +77,17 @@ def test_study_becomes_a_project_and_round_trips(study):
     q = Project.load(study)
     assert q.to_dict() == p.to_dict()
     assert open_project(study).to_dict() == p.to_dict()     # the manifest wins over study.json now
+
+
+def test_frame_ratios_are_kept_in_the_manifest_only_when_not_one(study):
+    p = open_project(study)
+    t = p.trial("S01/drinking/1")
+    assert t.ratios is None and "ratios" not in t.to_dict()       # one-to-one manifests are unchanged
+    t.ratios = [1.0, 2.0]
+    p.save()
+    saved = json.loads((study / MANIFEST).read_text())["trials"][0]
+    assert saved["ratios"] == [1.0, 2.0]
+    assert Project.load(study).trial("S01/drinking/1").ratios == [1.0, 2.0]
 
 
 def test_save_keeps_rotating_backups_and_is_atomic(study):
