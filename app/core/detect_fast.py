@@ -2,8 +2,8 @@
 
 The tracker knows where every marker should be, so a frame is searched only
 in windows around the predictions (and the reference marker's search
-area).  The windows are labelled by one compiled flood fill (numba) that also sums the
-intensity-weighted centres: per frame a fixed handful of Python operations
+area).  The windows are labelled in one compiled pass (numba: runs of white
+pixels joined row to row) that also sums the intensity-weighted centres: per frame a fixed handful of Python operations
 whatever the number of markers — the per-window and per-blob Python work of
 a window-by-window search is what made tracking cost several times the
 decoding.
@@ -284,14 +284,6 @@ def _detect_py(img, p, half, hx, hy, ref_rect, rx, ry, ref_radius, threshold, mi
 _blob_table = _njit(cache=True, nogil=True)(_blob_table)
 _grown = _njit(cache=True, nogil=True)(_grown_py)
 _detect = _njit(cache=True, nogil=True)(_detect_py)
-
-
-def window_blobs(img: np.ndarray, rects, threshold: int) -> np.ndarray:
-    """The white blobs of the rectangles ``rects`` ([x0, y0, x1, y1) in
-    ``img``), each rectangle labelled on its own: the ``(n, 10)`` table of
-    :func:`_tile_blobs_py` (columns u, v, area, tile, box x0, y0, x1, y1, cut, weight)."""
-    R = np.ascontiguousarray(np.asarray(rects, np.int64).reshape(-1, 4))
-    return _blob_table(np.ascontiguousarray(img), R, int(threshold))
 
 
 def detect_windows_fast(image, settings: DetectSettings, predictions, window, shift_hint=(0.0, 0.0)):
