@@ -13,7 +13,11 @@ import numpy as np
 from app.core.synthetic.arm import Motion, Subject
 
 TASKS = ("drinking", "fork", "spoon")
-TASK_LABELS = {"drinking": "drinking from a cup", "fork": "eating with a fork", "spoon": "eating with a spoon"}
+TASK_LABELS = {"drinking": "drinking from a cup", "fork": "eating with a fork", "spoon": "eating with a spoon",
+               "combing": "combing the hair"}
+#: Tasks beyond the study's three (not in the demo study): combing the hair
+#: (hand above and behind the head; the cameras must frame higher than the demo's).
+EXTRA_TASKS = ("combing",)
 
 # Posture: shoulder φ θ ψ, elbow φ ψ, wrist φ θ (degrees, thesis convention)
 REST = np.array([10.0, -8.0, 8.0, 80.0, 95.0, -10.0, 5.0])
@@ -42,6 +46,13 @@ POSTURES = {
         (0.55, np.array([15.0, -9.0, 11.0, 80.0, 68.0, -6.0, 10.0])),
         (0.35, REST),
     ],
+    "combing": [  # raise the hand over the head, two strokes from the front of the head to behind it, down
+        (0.70, np.array([125.0, -25.0, 15.0, 115.0, 80.0, 0.0, 5.0])),
+        (0.45, np.array([150.0, -28.0, 42.0, 105.0, 80.0, -10.0, 5.0])),
+        (0.40, np.array([128.0, -25.0, 18.0, 113.0, 80.0, 0.0, 5.0])),
+        (0.45, np.array([150.0, -28.0, 42.0, 105.0, 80.0, -10.0, 5.0])),
+        (0.70, REST),
+    ],
 }
 
 SYNC_S = 0.6      # duration of the sync jerk before frame 0
@@ -67,28 +78,31 @@ def _keyframe_curve(t: np.ndarray, keys: list[tuple[float, np.ndarray]], start: 
 
 
 def task_motion(task: str, subject: Subject, fps: float = 30.0, rng: np.random.Generator | None = None,
-                with_sync: bool = True, body_forward: bool = False) -> Motion:
+                with_sync: bool = True, body_forward: bool = False, sync_deg: float = 35.0,
+                sync_s: float = SYNC_S) -> Motion:
     """A take of ``task`` by ``subject`` at ``fps``.
 
     Frame numbering: frame ``events['sync']`` is where the hand returns from
     the sync jerk (frame 0 of the thesis's takes); ``events['start']`` and
     ``events['end']`` bracket the task (performance time = their difference).
+    ``sync_deg``: peak elbow flexion of the sync jerk (two up-and-down cycles
+    in ``sync_s`` seconds); the defaults are the demo's.
     """
     if task not in POSTURES:
         from app.core.errors import ArmcapError
-        raise ArmcapError(f"unknown task '{task}'; choose {', '.join(TASKS)}")
+        raise ArmcapError(f"unknown task '{task}'; choose {', '.join(TASKS + EXTRA_TASKS)}")
     rng = rng or np.random.default_rng(0)
     keys = [(dur / subject.speed, REST + (pose - REST) * subject.amplitude) for dur, pose in POSTURES[task]]
     task_s = sum(d for d, _ in keys)
-    pre = (SYNC_S if with_sync else 0.0) + LEAD_S
+    pre = (sync_s if with_sync else 0.0) + LEAD_S
     total = pre + task_s + 0.3
     n = int(round(total * fps))
     t = np.arange(n) / fps
     curve = _keyframe_curve(t - pre, keys, REST)
     if with_sync:
-        # rapid hand up-and-down: elbow flexion bump, ~2 cycles, ending at SYNC_S
-        ts = t / SYNC_S
-        bump = np.where(ts < 1.0, np.sin(np.pi * 2 * ts) ** 2 * 35.0, 0.0)
+        # rapid hand up-and-down: elbow flexion bump, ~2 cycles, ending at sync_s
+        ts = t / sync_s
+        bump = np.where(ts < 1.0, np.sin(np.pi * 2 * ts) ** 2 * sync_deg, 0.0)
         curve[:, 3] += bump
     # small physiological wobble, smooth
     wob = np.cumsum(rng.normal(0, 0.05, size=curve.shape), axis=0)
@@ -104,7 +118,7 @@ def task_motion(task: str, subject: Subject, fps: float = 30.0, rng: np.random.G
         shift[:, 1] = lean * 6.0  # mm forward per degree of lean
     events = {"start": int(round(pre * fps)), "end": int(round((pre + task_s) * fps))}
     if with_sync:
-        events["sync"] = int(round(SYNC_S * fps))
+        events["sync"] = int(round(sync_s * fps))
     return Motion(fps=fps, trunk=trunk, trunk_shift=shift, shoulder=curve[:, 0:3], elbow=curve[:, 3:5],
                   wrist=curve[:, 5:7], events=events)
 

@@ -186,17 +186,22 @@ class Renderer:
         return uv, sphere_radius_px(self.cam, P, R), self.cam.depth(P).reshape(-1)
 
     def render(self, points_mm, radii_mm=MARKER_RADIUS_MM, visible=None, shift_px=(0.0, 0.0),
-               rng: np.random.Generator | None = None, extra_uv_r=None) -> np.ndarray:
+               rng: np.random.Generator | None = None, extra_uv_r=None, underlay=None) -> np.ndarray:
         """One (H, W) uint8 frame of spheres at ``points_mm`` (N, 3).
 
         ``radii_mm``: scalar or (N,); ``visible`` (N,) bool, False = not drawn
         (occluded); ``shift_px`` (du, dv): the whole image is shifted by it
         (content at ``(u, v)`` appears at ``(u + du, v + dv)``); ``rng``
         drives the noise (deterministic for a seeded generator).
+        ``underlay``: optional ``f(canvas)`` that draws into the float32
+        background (in place) before the spheres, e.g. the body and room of
+        :class:`Clutter` (the spheres are drawn over it; it is not shifted).
         """
         s = self.settings
         cam = self.cam
         canvas = _background(cam.width, cam.height, s, self.variant).copy()
+        if underlay is not None:
+            underlay(canvas)
         uv, r, depth = self.spheres(points_mm, radii_mm, visible)
         uv = uv + np.asarray(shift_px, float).reshape(1, 2)
         order = np.argsort(-depth, kind="stable")          # far to near
@@ -208,6 +213,106 @@ class Renderer:
                     rects.append(rect)
         _blur_patches(canvas, rects, s.blur_sigma)
         return _finish(canvas, s, rng)
+
+
+@dataclass(frozen=True)
+class ClutterSettings:
+    """Look of a cluttered scene (grey levels): a textured arm and trunk under
+    the markers, a bright window, a table with a lit edge.  The body and table
+    stay below a sensible threshold; the window is far above it but much
+    bigger than a marker."""
+    body_grey: float = 95.0         # mean grey of skin/clothes
+    texture_grey: float = 12.0      # amplitude of the body's texture
+    texture_px: float = 6.0         # grain of the texture (smoothing sigma, px)
+    upper_arm_mm: float = 45.0      # radii of the drawn segments, mm
+    forearm_mm: float = 36.0
+    hand_mm: float = 30.0
+    trunk_depth_mm: float = 220.0   # front-to-back thickness of the drawn torso
+    window_grey: float = 228.0      # the bright window's grey (a gentle gradient across it)
+    window_rect: tuple | None = None    # (x0, y0, x1, y1) px; None: no window
+    table_grey: float = 50.0
+    edge_grey: float = 112.0
+    edge_px: int = 2
+    table_mm: tuple | None = ((-400.0, 250.0), (1200.0, 1300.0))   # table top Z = 0: (X0, Y0), (X1, Y1); None: none
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+class Clutter:
+    """Static room (window, table) and a per-frame textured body for one camera.
+
+    ``underlay(markers_mm, m_ratio)`` returns the function for
+    :meth:`Renderer.render`'s ``underlay``: it paints the room and then the
+    trunk (markers 1-3 and a torso below them), upper arm (3-4), forearm
+    (4-wrist) and hand (wrist-7) as thick anti-aliased segments of the
+    texture, so every marker is drawn over the body.
+    """
+
+    def __init__(self, cam: SyntheticCamera, settings: ClutterSettings | None = None,
+                 render_settings: RenderSettings | None = None, variant: int = 0, seed: int = 0):
+        self.cam = cam
+        self.settings = settings or ClutterSettings()
+        rs = render_settings or RenderSettings()
+        W, H = cam.width, cam.height
+        cs = self.settings
+        room = _background(W, H, rs, variant).copy()
+        if cs.table_mm is not None:
+            (x0, y0), (x1, y1) = cs.table_mm
+            corners = np.array([[x0, y0, 0.0], [x1, y0, 0.0], [x1, y1, 0.0], [x0, y1, 0.0]])
+            if np.all(cam.depth(corners) > 0):
+                uv = cam.project(corners)
+                pts = np.round(uv * 16).astype(np.int32).reshape(-1, 1, 2)
+                cv2.fillPoly(room, [pts], float(cs.table_grey), lineType=cv2.LINE_8, shift=4)
+                edge = np.round(uv[:2] * 16).astype(np.int32)
+                cv2.line(room, tuple(int(x) for x in edge[0]), tuple(int(x) for x in edge[1]), float(cs.edge_grey),
+                         thickness=int(cs.edge_px), lineType=cv2.LINE_8, shift=4)
+        if cs.window_rect is not None:
+            wx0, wy0, wx1, wy1 = (int(round(x)) for x in cs.window_rect)
+            wx0, wy0, wx1, wy1 = max(wx0, 0), max(wy0, 0), min(wx1, W), min(wy1, H)
+            if wx1 > wx0 and wy1 > wy0:
+                g = np.linspace(-1.0, 1.0, wx1 - wx0, dtype=np.float32)[None, :]
+                room[wy0:wy1, wx0:wx1] = np.float32(cs.window_grey) + np.float32(8.0) * g
+        if rs.blur_sigma > 0:
+            room = cv2.GaussianBlur(room, (0, 0), rs.blur_sigma, borderType=cv2.BORDER_REPLICATE)
+        self.room = room
+        tex = np.random.default_rng(seed).standard_normal((H, W)).astype(np.float32)
+        tex = cv2.GaussianBlur(tex, (0, 0), cs.texture_px, borderType=cv2.BORDER_REFLECT)
+        tex *= np.float32(cs.texture_grey / max(float(tex.std()), 1e-6))
+        self.body = np.clip(tex + np.float32(cs.body_grey), 0.0, 255.0)
+
+    def _body_mask(self, P: np.ndarray, m_ratio: float) -> np.ndarray:
+        cam, cs = self.cam, self.settings
+        mask = np.zeros((cam.height, cam.width), np.uint8)
+        P = np.asarray(P, float).reshape(7, 3)
+        M = (1.0 - m_ratio) * P[4] + m_ratio * P[5]
+        down = np.array([0.0, 0.0, -1.0])
+        flat = np.array([P[0] + 60 * -down, P[2] + 40 * -down, P[2] + 420 * down, P[1] + 380 * down])
+        depth_axis = np.array([0.0, 1.0, 0.0])          # the trunk's front-back thickness (the subject faces +Y)
+        torso = np.vstack([flat + cs.trunk_depth_mm * 0.5 * depth_axis, flat - cs.trunk_depth_mm * 0.5 * depth_axis])
+        if np.any(cam.depth(np.vstack([torso, P, M[None]])) <= 0):
+            return mask
+        uv = cam.project(torso)
+        hull = cv2.convexHull(np.round(uv * 16).astype(np.int32).reshape(-1, 1, 2))
+        cv2.fillConvexPoly(mask, hull, 255, lineType=cv2.LINE_AA, shift=4)
+        for a, b, r_mm in ((P[2], P[3], cs.upper_arm_mm), (P[3], M, cs.forearm_mm), (M, P[6], cs.hand_mm)):
+            ends = cam.project(np.array([a, b]))
+            r = float(np.mean(sphere_radius_px(cam, np.array([a, b]), r_mm)))
+            p, q = (tuple(int(x) for x in np.round(e * 16)) for e in ends)
+            cv2.line(mask, p, q, 255, thickness=max(int(round(2 * r)), 1), lineType=cv2.LINE_AA, shift=4)
+        return mask
+
+    def underlay(self, markers_mm, m_ratio: float = 1.0 / 3.0):
+        def draw(canvas: np.ndarray) -> None:
+            canvas[:] = self.room
+            a = self._body_mask(markers_mm, m_ratio)
+            ys, xs = np.nonzero(a)
+            if len(ys):
+                y0, y1, x0, x1 = ys.min(), ys.max() + 1, xs.min(), xs.max() + 1
+                w = a[y0:y1, x0:x1].astype(np.float32) * np.float32(1.0 / 255.0)
+                sub = canvas[y0:y1, x0:x1]
+                sub += w * (self.body[y0:y1, x0:x1] - sub)
+        return draw
 
 
 def render_frame(cam: SyntheticCamera, points_mm, radii_mm=MARKER_RADIUS_MM, visible=None,
