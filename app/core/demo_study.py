@@ -123,7 +123,8 @@ def process_demo(raw_root, out_dir=None, progress=None, should_stop=None, compar
                           detect_settings=_detect_settings(man),
                           m_ratio=take["m_ratio"], ruler_mm=take["ruler_mm"], standard_offset=std,
                           subject=take["subject"], task=take["task"], trial=str(take["trial"]),
-                          end_frame=take.get("end_frame"), task_start=take["events"].get("start"),
+                          end_frame=take.get("end_frame"), start_frame=take["start_frame"],
+                          task_start=take["events"].get("start"),
                           task_end=take["events"].get("end"))
         res = process_trial(spec, should_stop=should_stop)
         if res.stopped:
@@ -140,7 +141,7 @@ def process_demo(raw_root, out_dir=None, progress=None, should_stop=None, compar
                                 detect_settings=_detect_settings(man, "thesis"),
                                 offset=str(spec.offsets[1]), detector="thesis", tracker="thesis",
                                 m_ratio=take["m_ratio"], ruler_mm=take["ruler_mm"],
-                                end_frame=take.get("end_frame"))
+                                end_frame=take.get("end_frame"), start_frame=take["start_frame"])
             try:
                 acc["thesis_method"] = take_accuracy(process_trial(spec_t), raw / take["truth"])
             except ArmcapError as err:
@@ -189,7 +190,8 @@ def processing_stamp() -> str:
     import app.core as core
     h = hashlib.sha1()
     base = Path(core.__file__).parent
-    for name in ("pipeline.py", "crosscheck.py", "detect.py", "detect_types.py", "track.py", "triangulate.py", "angles.py",
+    for name in ("pipeline.py", "ident/take.py", "ident/crosscheck.py", "ident/exchange.py", "ident/gates.py",
+                 "ident/markerset.py", "detect.py", "detect_types.py", "track.py", "triangulate.py", "angles.py",
                  "markers.py", "calibration.py", "dlt.py", "sync.py", "runner.py", "demo_study.py"):
         f = base / name
         if f.exists():

@@ -32,27 +32,23 @@ from pathlib import Path
 import numpy as np
 
 from app import __version__
-from app.core import crosscheck
 from app.core import track as trk
 from app.core.angles import JointAngles, apply_deviation, joint_angles
 from app.core.calibration import Calibration
-from app.core.detect import DetectSettings, detect
-from app.core.detect_fast import detect_windows_fast, misses
+from app.core.detect import DetectSettings
 from app.core.errors import ArmcapError, InputFileError
+from app.core.ident.markerset import MarkerSet, default_set
 from app.core.io.tables import parse_float, parse_int, read_table
 from app.core.markers import N_MARKERS
-from app.core import prefetch
 from app.core.triangulate import Reconstruction, reconstruct
-
-SEED_SNAP_PX = 6.0          # a seed must lie this close to a detected blob
 
 
 @dataclass
 class CameraInput:
     video: Path
     calibration: Calibration
-    seeds: np.ndarray                  # (2, M, 2) px at the camera's own seed frames
-    seed_frames: tuple[int, int]       # that camera's own frame numbers
+    seeds: np.ndarray                  # (K, M, 2) px at the camera's own seed frames (K = 1 or 2)
+    seed_frames: tuple[int, ...]       # that camera's own frame numbers, anywhere in its video
     detect: DetectSettings = field(default_factory=DetectSettings)
 
 
@@ -74,6 +70,10 @@ class TrialSpec:
     trial: str = ""
     sync: dict = field(default_factory=dict)
     ratios: list[float] | None = None  # camera-c frames per camera-1 frame (None: all 1, same frame rate)
+    start_frame: int | None = None     # first camera-1 frame to output (None: as far back as the seeds track)
+    markers: MarkerSet = field(default_factory=default_set)
+    gate_px: float = 2.0               # a 3-D point reprojecting worse than this is never used for angles
+    gate_mm: float = 3.0               # ... or whose rays miss each other by more than this (QTM's 3 mm)
 
     def ratio(self, c: int) -> float:
         return 1.0 if not self.ratios else float(self.ratios[c])
@@ -92,6 +92,9 @@ class TrialResult:
     swaps_fixed: list[dict]
     unpaired: dict
     stopped: bool = False
+    ident: dict = field(default_factory=dict)          # exchanges corrected, ambiguous points, gates, events
+    over_gate: np.ndarray | None = None                 # (S, M) points over a residual gate (not used for angles)
+    residual_mm: np.ndarray | None = None               # (S, M) the residual at the point, mm
 
     @property
     def time_s(self) -> np.ndarray:
@@ -100,9 +103,10 @@ class TrialResult:
 
 # --------------------------------------------------------------------------- seeds
 def read_seeds(path, n_cameras: int, n_markers: int = N_MARKERS):
-    """Seeds CSV ``camera,frame,marker,u_px,v_px`` -> per camera (frames (2,), uv (2, M, 2)).
+    """Seeds CSV ``camera,frame,marker,u_px,v_px`` -> per camera (frames (K,), uv (K, M, 2)).
 
-    Each camera needs its two first sampled frames, every marker labelled."""
+    Each camera is labelled on its own frames: one frame, or two (e.g. the
+    first two of its video), anywhere in the take; every marker in each."""
     t = read_table(path, ["camera", "frame", "marker", "u_px", "v_px"], what="seeds")
     per: dict[int, dict[int, dict[int, tuple]]] = {}
     for cells, no in zip(t.rows, t.row_numbers):
@@ -110,18 +114,24 @@ def read_seeds(path, n_cameras: int, n_markers: int = N_MARKERS):
         if not 1 <= c <= n_cameras:
             raise InputFileError(f"camera {c} outside 1..{n_cameras}", path, row=no, column="camera")
         f = parse_int(cells[1], path, no, "frame")
+        if f < 0:
+            raise InputFileError(f"frame {f} is negative; frames are numbered from 0", path, row=no, column="frame")
         m = parse_int(cells[2], path, no, "marker")
         if not 1 <= m <= n_markers:
-            raise InputFileError(f"marker {m} outside 1..{n_markers}", path, row=no, column="marker")
+            raise InputFileError(f"marker {m} outside 1..{n_markers} (the marker set has {n_markers} markers; "
+                                 "--markers N or --marker-set FILE for another set)", path, row=no, column="marker")
+        if m in per.get(c, {}).get(f, {}):
+            raise InputFileError(f"camera {c} frame {f} marker {m} is labelled twice; keep one row", path, row=no)
         per.setdefault(c, {}).setdefault(f, {})[m] = (parse_float(cells[3], path, no, "u_px"),
                                                      parse_float(cells[4], path, no, "v_px"))
     out = []
     for c in range(1, n_cameras + 1):
         frames = sorted(per.get(c, {}))
-        if len(frames) != 2:
+        if len(frames) not in (1, 2):
             raise InputFileError(f"camera {c} has seeds in {len(frames)} frame(s); label markers 1-{n_markers} "
-                                 "in exactly the first two sampled frames", path)
-        uv = np.full((2, n_markers, 2), np.nan)
+                                 "in one or two frames of each camera (its own frame numbers, e.g. the first "
+                                 "two of its video)", path)
+        uv = np.full((len(frames), n_markers, 2), np.nan)
         for i, f in enumerate(frames):
             for m in range(1, n_markers + 1):
                 if m not in per[c][f]:
@@ -129,32 +139,6 @@ def read_seeds(path, n_cameras: int, n_markers: int = N_MARKERS):
                 uv[i, m - 1] = per[c][f][m]
         out.append((tuple(frames), uv))
     return out
-
-
-def _snap_seeds(cam_no: int, frames, seeds, images, settings: DetectSettings):
-    """Move each seed onto the nearest detected blob; name any seed with none near.
-
-    Blobs are looked for in windows around the seeds (grown until every blob
-    is whole).  Returns (seeds (2, M, 2), the largest seeded blob's radius in
-    px, the detections (N, 2) of each seed frame)."""
-    out = seeds.copy()
-    radius = 0.0
-    dets = []
-    for i in range(2):
-        found = detect(images[i], settings, predictions=seeds[i])
-        uv = found.as_uv()
-        dets.append(uv)
-        for m in range(seeds.shape[1]):
-            d = np.hypot(*(uv - seeds[i, m]).T) if len(uv) else np.array([np.inf])
-            j = int(np.argmin(d))
-            if d[j] > SEED_SNAP_PX:
-                near = f"nearest blob {d[j]:.1f} px away" if np.isfinite(d[j]) else "no blob near it"
-                raise ArmcapError(f"seed of marker {m + 1} in camera {cam_no} frame {frames[i]} matches no "
-                                  f"detected marker ({near}; threshold {settings.threshold}); check the label "
-                                  "or the detection settings")
-            out[i, m] = uv[j]
-            radius = max(radius, float(np.sqrt(found.area[j] / np.pi)))
-    return out, radius, dets
 
 
 # --------------------------------------------------------------------------- the run
@@ -165,12 +149,18 @@ def _open(video):
 
 def process_trial(spec: TrialSpec, progress=None, should_stop=None, on_sample=None) -> TrialResult:
     """Process one take.  ``on_sample(j, frame, xyz (M, 3), angles (K,))`` is
-    called after each sample (for live plots)."""
+    called after each output sample is labelled (for live plots; the order
+    follows the sweeps, forward from the seeds, then backward)."""
     C = len(spec.cameras)
     if C < 2:
         raise ArmcapError("a take needs at least two cameras")
     if len(spec.offsets) != C or spec.offsets[0] != 0:
         raise ArmcapError("offsets: one per camera, camera 1's being 0")
+    M = spec.markers.n
+    for c, cam in enumerate(spec.cameras):
+        if np.asarray(cam.seeds).shape[1] != M:
+            raise ArmcapError(f"camera {c + 1}'s seeds label {np.asarray(cam.seeds).shape[1]} markers but the "
+                              f"marker set '{spec.markers.name}' has {M}; give --markers or --marker-set to match")
     sources = []
     try:
         for c, cam in enumerate(spec.cameras):
@@ -206,6 +196,7 @@ def _check_rates(spec: TrialSpec, sources) -> None:
 
     if spec.ratios is not None and (len(spec.ratios) != len(sources) or spec.ratio(0) != 1.0):
         raise ArmcapError("pairing ratios: one per camera, camera 1's being 1")
+    f0 = spec.cameras[0].seed_frames[0]
     for c in range(1, len(sources)):
         r = spec.ratio(c)
         if not r > 0:
@@ -215,10 +206,10 @@ def _check_rates(spec: TrialSpec, sources) -> None:
         except ArmcapError as err:
             raise ArmcapError(f"camera {c + 1}: {err}") from None
         step = spec.every * r
-        if abs(step - round(step)) > 1e-9:
+        if abs(step - round(step)) > 1e-9 or abs(f0 * r - round(f0 * r)) > 1e-9:
             raise ArmcapError(f"camera {c + 1} records {r:g} frames per camera-1 frame, so sampling every "
-                              f"{spec.every} camera-1 frames falls between its frames; choose a step that "
-                              f"makes every × {r:g} a whole number")
+                              f"{spec.every} camera-1 frames from frame {f0} falls between its frames; choose a "
+                              f"step and a first camera-1 seed frame that make frame × {r:g} whole numbers")
 
 
 def _own_frame(spec: TrialSpec, c: int, f):
@@ -226,166 +217,177 @@ def _own_frame(spec: TrialSpec, c: int, f):
     return np.rint(np.asarray(f) * spec.ratio(c)).astype(np.int64) + spec.offsets[c]
 
 
-def _grid(spec: TrialSpec, sources):
-    every = spec.every
-    f0 = spec.cameras[0].seed_frames[0]
-    for c, cam in enumerate(spec.cameras):
-        a, b = cam.seed_frames
-        step = int(round(every * spec.ratio(c)))
-        if b - a != step:
-            raise ArmcapError(f"camera {c + 1}'s seeds are at frames {a} and {b}, {b - a} apart, but the sampling "
-                              f"step is {step} of its frames: label the first two sampled frames")
-        want = int(_own_frame(spec, c, f0))
-        if a != want or abs(f0 * spec.ratio(c) - round(f0 * spec.ratio(c))) > 1e-9:
-            raise ArmcapError(f"camera {c + 1}'s first seed frame {a} is not the frame that meets camera 1's "
-                              f"frame {f0} with the offset {spec.offsets[c]} (expected {want})")
-    n1 = len(sources[0])
-    last = n1 - 1 if spec.end_frame is None else min(spec.end_frame, n1 - 1)
-    frames = np.arange(f0, last + 1, every)
-    own = np.array([_own_frame(spec, c, frames) for c in range(len(spec.cameras))])
-    for c, s in enumerate(sources):
-        own[c][(own[c] < 0) | (own[c] >= len(s))] = -1
-    return frames, own
-
-
 def _run(spec, sources, progress, should_stop, on_sample) -> TrialResult:
-    frames, own = _grid(spec, sources)
-    seeds = [(c, f) for c, cam in enumerate(spec.cameras) for f in cam.seed_frames]
-    feed = prefetch.open_prefetch(sources, prefetch.frame_order(own[:, 2:], first=seeds))
-    try:
-        imgs = [[feed.get(c, f) for f in cam.seed_frames] for c, cam in enumerate(spec.cameras)]
-        results, trackers, dets, rigid_ref = _start(spec, frames, imgs)
-        xyz = np.full((len(frames), results[0].uv.shape[1], 3), np.nan)
-        done, stopped = _loop(spec, feed, results, trackers, dets, own, frames, xyz, progress, should_stop,
-                              on_sample, rigid_ref)
-    finally:
-        feed.close()
-    return _finish(spec, sources, frames, own, results, dets, done, stopped)
+    from app.core.ident import crosscheck, exchange
+    from app.core.ident import take as tk
 
-
-def _start(spec, frames, seed_images):
-    """The seeded samples: per camera its track (seeds snapped to blobs), tracker, detections; the rigid distances."""
-    S = len(frames)
-    M = spec.cameras[0].seeds.shape[1]
-    ts = spec.track
-    results, radii = [], []
-    dets = [[np.zeros((0, 2))] * S for _ in spec.cameras]
+    lengths = [len(s) for s in sources]
+    frames, own = tk.make_grid(spec, lengths)
+    if not len(frames):
+        raise ArmcapError("no sample to process: the videos and the offset leave no frame on the sampling grid")
+    plan = tk.seed_plan(spec, frames, own, lengths)
+    S, C, M = len(frames), len(spec.cameras), spec.markers.n
+    cals = [cam.calibration for cam in spec.cameras]
+    results = [tk._new_result(S, M, _own_frame(spec, c, frames), spec.track) for c in range(C)]
+    st = tk.TakeState(spec, spec.markers, cals, frames, own, results, [[np.zeros((0, 2))] * S for _ in range(C)],
+                      [None] * C, fps=float(sources[0].fps))
+    st.rigid_pairs = np.array([(a - 1, b - 1) for a, b in spec.markers.rigid_pairs()], int).reshape(-1, 2)
+    # output samples: where camera 1 has a frame (and from the start frame on, if one is set)
+    out = own[0] >= 0
+    if spec.start_frame is not None:
+        out &= frames >= spec.start_frame
+    o = np.flatnonzero(out)
+    if not len(o):
+        raise ArmcapError("camera 1 has no frame on the sampling grid")
+    o0, o1 = int(o[0]), int(o[-1])
+    prefix, last = [], []
     for c, cam in enumerate(spec.cameras):
-        seeds, radius, seed_dets = _snap_seeds(c + 1, cam.seed_frames, cam.seeds, seed_images[c], cam.detect)
-        radii.append(radius)
-        res = trk.TrackResult(np.full((S, M, 2), np.nan), np.zeros((S, M), np.int8), np.zeros((S, M)),
-                              np.full((S, M, 2), np.nan), np.full((S, M), -1, np.int64),
-                              _own_frame(spec, c, frames), ts)
-        for i in range(min(2, S)):
-            res.uv[i] = seeds[i]
-            res.status[i] = trk.PointStatus.SEEDED
-            res.confidence[i] = 1.0
-            dets[c][i] = seed_dets[i]
-        results.append(res)
-    trackers = [trk.Tracker(r.uv[:2], r.status[:2], r.frames[:2], ts) for r in results]
-    for t, r in zip(trackers, radii):
-        t.marker_radius_px = r            # windows must hold a whole marker beyond the gate
-    return results, trackers, dets, crosscheck.rigid_reference(spec, results)
+        dense, (a, b) = plan[c]
+        need = {int(f) for f in own[c, :b + 1] if f >= 0} | set(dense or ()) | {int(f) for f in cam.seed_frames}
+        prefix += [(c, f) for f in sorted(need)]
+        last.append(b)
+    stream_own = own.copy()
+    for c, b in enumerate(last):
+        stream_own[c, :b + 1] = -1
+    from app.core import prefetch
+    store = tk.FrameStore(sources, prefix, prefetch.frame_order(stream_own))
+    live = on_sample is not None
+    stopped = False
+    try:
+        obs = tk.start(st, store, plan)
+        anchors = st.anchors
+
+        def permute(c, mapping, j):
+            _permute_camera(st, c, mapping, j)
+
+        def after(j, moved):
+            if st.rigid_ref is None and sum(np.isfinite(r.uv[j]).all() for r in st.results) >= 2:
+                exchange.check_seeds(st, j, permute)
+            if moved:
+                crosscheck.check_sample(st, j, moved)
+                exchange.check(st, j, moved)
+            elif st.rigid_ref is not None:
+                exchange.remember(st, j)
+            if live and o0 <= j <= o1:
+                xyz = reconstruct(cals, st.uv(j)[:, None]).xyz[0]
+                aj = _angles(spec, xyz[None])
+                on_sample(j - o0, int(frames[j]), xyz.copy(), aj.values[0].copy())
+
+        J0 = min(a for a, _ in anchors)
+        J1 = max(a for a, _ in anchors)
+        total = (S - J0) + J1
+        for c in range(C):
+            st.trackers[c] = tk.tracker_from(obs[c], +1, spec.track, st.radius_px[c])
+        done, stopped = tk.sweep(st, store, range(J0, S), +1, [lambda j, b=b: j > b for _, b in anchors], after,
+                                 should_stop, progress, 0, total)
+        if not stopped and J1 > 0:
+            st.normals = {}
+            for j in range(J1, S):                      # the backward sweep's trusted start
+                if st.rigid_ref is not None and np.isfinite(st.uv(j)).all():
+                    exchange.remember(st, j)
+                    break
+            for c, (a, b) in enumerate(anchors):
+                st.trackers[c] = None if a == 0 else tk.tracker_from(
+                    tk.observations(st.results[c], a, min(a + 2, S - 1), -1), -1, spec.track, st.radius_px[c])
+            _, stopped = tk.sweep(st, store, range(J1 - 1, -1, -1), -1, [lambda j, a=a: j < a for a, _ in anchors],
+                                  after, should_stop, progress, done, total)
+    finally:
+        store.close()
+    return _finish(spec, sources, st, o0, o1, stopped)
 
 
-def _loop(spec, feed, results, trackers, dets, own, frames, xyz, progress, should_stop, on_sample, rigid_ref):
-    C, S = len(results), len(frames)
-    done, stopped = 0, False
-    for j in range(S):
-        if should_stop is not None and should_stop():
-            stopped = True
-            break
-        if j >= 2:
-            for c in range(C):
-                if own[c, j] < 0:
-                    continue
-                dets[c][j] = _track_step(feed.get(c, int(own[c, j])), spec.cameras[c].detect, results[c],
-                                         trackers[c], j)
-            crosscheck.check_sample(spec, results, trackers, dets, own, frames, j, rigid_ref)
-        done = j + 1
-        if on_sample is not None:                                 # live: this sample's 3-D and angles
-            uvj = np.stack([r.uv[j] for r in results])[:, None]  # (C, 1, M, 2)
-            xyz[j] = reconstruct([cam.calibration for cam in spec.cameras], uvj).xyz[0]
-            aj = joint_angles(xyz[j:j + 1], spec.m_ratio, spec.convention)
-            on_sample(j, int(frames[j]), xyz[j].copy(), aj.values[0].copy())
-        if progress is not None:
-            progress(done, S)
-    return done, stopped
+def _permute_camera(st, c, mapping: dict, j: int) -> None:
+    """Relabel camera c at samples 0..j (new label m takes old label mapping[m]) and its tracker."""
+    r = st.results[c]
+    new = np.arange(st.M)
+    for m, p in mapping.items():
+        new[m] = p
+    for k in ("uv", "status", "confidence", "predicted", "det_index"):
+        a = getattr(r, k)
+        a[:j + 1] = a[:j + 1][:, new]
+    t = st.trackers[c]
+    if t is not None:
+        t._hist[:] = t._hist[:, new]
+        t._n_obs[:] = t._n_obs[new]
+        t._missed[:] = t._missed[new]
+        t._streak = 0
+        t._version += 1
 
 
-def _finish(spec, sources, frames, own, results, dets, done, stopped) -> TrialResult:
-    C = len(results)
-    n = done
-    frames, own = frames[:n], own[:, :n]
-    for c in range(C):
-        results[c] = _cut(results[c], n)
-        dets[c] = dets[c][:n]
+def _angles(spec, xyz, filled=None):
+    """Joint angles where the marker set defines them (the arm's seven), else none."""
+    if spec.markers.has_angles:
+        return joint_angles(xyz, spec.m_ratio, spec.convention, filled=filled)
+    F = xyz.shape[0]
+    z = np.zeros((F, 0))
+    return JointAngles(values=z, columns=[], convention=spec.convention, gimbal=np.zeros((F, 3), bool),
+                       degenerate=np.zeros((F, 4), bool), missing=~np.isfinite(xyz).all(axis=(1, 2)),
+                       filled=np.zeros(F, bool) if filled is None else np.asarray(filled, bool).any(axis=1),
+                       m_ratio=spec.m_ratio, notes=[f"marker set '{spec.markers.name}' defines no joint angles"])
+
+
+def _finish(spec, sources, st, o0, o1, stopped) -> TrialResult:
+    from app.core.ident import crosscheck
+    from app.core.ident.gates import apply_gates
+
+    C = st.C
+    sl = slice(o0, o1 + 1)
+    frames, own = st.frames[sl].copy(), st.own[:, sl].copy()
+    results = [_slice(r, sl) for r in st.results]
+    dets = [d[sl] for d in st.dets]
     swaps = [] if stopped else crosscheck.fix_swaps(spec, results, dets)
     cals = [cam.calibration for cam in spec.cameras]
     uv = np.stack([r.uv for r in results])
     rec = reconstruct(cals, uv)
-    filled = np.stack([r.status == trk.PointStatus.FILLED for r in results]).any(axis=0) \
-        if hasattr(trk.PointStatus, "FILLED") else None
-    ang = joint_angles(rec.xyz, spec.m_ratio, spec.convention, filled=filled)
-    corr = apply_deviation(ang, spec.standard_offset_deg) if spec.standard_offset_deg is not None else None
-    unpaired = {f"camera{c + 1}": _unpaired(c, spec, sources, frames) for c in range(C)}
-    return TrialResult(spec, frames, float(sources[0].fps), results, own, rec, ang, corr, swaps, unpaired, stopped)
+    gated = apply_gates(spec, cals, rec)
+    filled = np.stack([r.status == trk.PointStatus.FILLED for r in results]).any(axis=0)
+    xyz = np.where(gated["over"][..., None], np.nan, rec.xyz)
+    ang = _angles(spec, xyz, filled=filled)
+    corr = apply_deviation(ang, spec.standard_offset_deg) \
+        if spec.standard_offset_deg is not None and spec.markers.has_angles else None
+    unpaired = {f"camera{c + 1}": _unpaired(c, spec, sources, frames, own) for c in range(C)}
+    ident = _ident_summary(st, results, o0, o1, gated, swaps)
+    return TrialResult(spec, frames, float(sources[0].fps), results, own, rec, ang, corr, swaps, unpaired,
+                       stopped, ident=ident, over_gate=gated["over"], residual_mm=gated["residual_mm"])
 
 
-def _unpaired(c, spec, sources, frames) -> list[int]:
-    """Own frames of camera c in its sampling grid that meet no frame of camera 1."""
+def _ident_summary(st, results, o0, o1, gated, swaps) -> dict:
+    amb = np.stack([r.status == trk.PointStatus.AMBIGUOUS for r in results]).any(axis=0)
+    events = [dict(e, sample=e["sample"] - o0) for e in st.events if o0 <= e["sample"] <= o1]
+    return {
+        "marker_set": st.mset.name,
+        "exchanges_corrected": sum(1 for e in events if e["kind"] in ("exchange", "seed_exchange")) + len(swaps),
+        "ambiguous_points": int(amb.sum()),
+        "ambiguous_samples": int(amb.any(axis=1).sum()),
+        "over_gate_points": int(gated["over"].sum()),
+        "gates": {"residual_px": gated["gate_px"], "residual_mm": gated["gate_mm"]},
+        "events": events,
+    }
+
+
+def _unpaired(c, spec, sources, frames, own) -> list[int]:
+    """Camera 1: its sampled frames that some other camera has no frame for.  Camera c > 1:
+    the frames of its own sampling grid that meet no sampled frame of camera 1 (every one)."""
     if not len(frames):
         return []
-    r, off = spec.ratio(c), spec.offsets[c]
-    step = int(round(spec.every * r))
-    start = spec.cameras[c].seed_frames[0]
-    own_grid = np.arange(start % step, len(sources[c]), step)
-    paired = set(_own_frame(spec, c, frames).tolist())
-    n1 = len(sources[0])
-    partner = (own_grid - off) / r                 # the camera-1 frame each would meet
-    return [int(f) for f, g in zip(own_grid, partner)
-            if f not in paired and not (0 <= g < n1 and g < frames[0])]
+    if c == 0:
+        return [int(f) for f, o in zip(frames, (own[1:] < 0).any(axis=0)) if o]
+    own_c = own[c]
+    step = int(round(spec.every * spec.ratio(c)))
+    phase = int(_own_frame(spec, c, frames[:1])[0]) % step
+    own_grid = np.arange(phase, len(sources[c]), step)
+    paired = set(int(f) for f in own_c if f >= 0)
+    return [int(f) for f in own_grid if int(f) not in paired]
 
 
-def _cut(r: trk.TrackResult, n: int) -> trk.TrackResult:
-    return replace(r, **{k: getattr(r, k)[:n].copy() for k in
+def _slice(r: trk.TrackResult, sl) -> trk.TrackResult:
+    return replace(r, **{k: getattr(r, k)[sl].copy() for k in
                          ("uv", "status", "confidence", "predicted", "det_index", "frames")})
 
 
-def _track_step(img, dsettings, res, tracker: trk.Tracker, j) -> np.ndarray:
-    """Detect in windows around the predictions and label sample j of ``res``.
-
-    A predicted marker with no blob within its gate is looked for again in a
-    wide window (three times the largest gate: what the cross-checks search,
-    a fast move, a reappearing marker); the whole frame is searched only when
-    no marker has a prediction, or with the thesis method."""
-    frame = res.frames[j]
-    pred = tracker.predict(frame)
-    fin = np.isfinite(pred).all(axis=1)
-    uv = None
-    if dsettings.method == "modern" and fin.any():
-        r = getattr(tracker, "marker_radius_px", 8.0)
-        gate = tracker.gate()[fin]
-        P = pred[fin]
-        # a marker within its gate lies wholly in its window (a bigger blob is cut, and grown)
-        base = np.maximum(dsettings.window, (2 * (gate + r + 2)).astype(int))
-        wide = max(int(base.max()), int(2 * (3 * tracker.settings.max_gate_px + r + 2)))
-        sizes = base
-        for _attempt in range(2):
-            fast = detect_windows_fast(img, dsettings, P, sizes, getattr(tracker, "shift_hint", (0.0, 0.0)))
-            if fast is None:                     # no reference marker in view, or a blob not grown whole
-                ds = replace(dsettings, window=int(sizes.max()))
-                uv = detect(img, ds, predictions=P).as_uv()
-            else:
-                uv, tracker.shift_hint = fast
-            miss = misses(P, uv, gate)
-            if not miss.any() or (sizes[miss] >= wide).all():
-                break
-            sizes = np.where(miss, wide, base)
-    if uv is None:
-        uv = detect(img, dsettings).as_uv()
-    res.uv[j], res.status[j], res.confidence[j], res.det_index[j], res.predicted[j] = tracker.step(uv, frame)
-    return uv
+def _track_step(img, dsettings, res, tracker, j):
+    from app.core.ident.take import track_step
+    return track_step(img, dsettings, res, tracker, j)
 
 
 # --------------------------------------------------------------------------- files
@@ -404,7 +406,9 @@ def write_trial(result: TrialResult, out_dir, extra: dict | None = None) -> Path
                      spec.cameras[c].video, keep=result.own_frames[c] >= 0)
         spec.cameras[c].calibration.save(out / f"calibration{c + 1}.json")
     filled = np.stack([r.status == trk.PointStatus.FILLED for r in result.tracks]).any(axis=0)
-    write_points3d(out / "points3d.csv", result.frames, result.rec, filled=filled, extra_comments=[src])
+    write_points3d(out / "points3d.csv", result.frames, result.rec, filled=filled, extra_comments=[src],
+                   over_gate=result.over_gate, residual_mm=result.residual_mm,
+                   gates=(spec.gate_px, spec.gate_mm), names=spec.markers.markers)
     write_angles(out / "angles.csv", result.frames, result.time_s, result.angles, [src])
     if result.corrected is not None:
         write_angles(out / "angles_corrected.csv", result.frames, result.time_s, result.corrected, [src])
@@ -431,6 +435,7 @@ def write_trial(result: TrialResult, out_dir, extra: dict | None = None) -> Path
         "detect_settings": [c.detect.to_dict() for c in spec.cameras],
         "track_settings": spec.track.to_dict(),
         "swaps_fixed": result.swaps_fixed, "stopped": result.stopped,
+        "identification": result.ident, "marker_set": spec.markers.to_dict(),
         "standard": None if spec.standard_offset_deg is None else {
             "offset_deg": dict(zip(result.angles.columns, map(float, spec.standard_offset_deg)))},
         "software": f"armcap {__version__}",

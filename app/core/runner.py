@@ -51,15 +51,21 @@ def _ratios(ratio, C: int) -> list[float] | None:
 
 def build_spec(calibrations, videos, seeds, offset="auto", every=None, threshold=None, detector="modern",
                tracker="assign", m_ratio=1.0 / 3.0, ruler_mm=None, standard_offset=None,
-               detect_settings=None, ratio=None, **meta) -> TrialSpec:
+               detect_settings=None, ratio=None, marker_set=None, markers=None, gate_px=None, gate_mm=None,
+               **meta) -> TrialSpec:
     """A :class:`TrialSpec` from files.  ``ratio``: how cameras at other frame
     rates pair with camera 1 (their frames per camera-1 frame); without it,
-    cameras at different rates are refused."""
+    cameras at different rates are refused.  ``marker_set`` (a file or a
+    bundled name) or ``markers`` (N unnamed markers): the arm's seven by default.
+    Each camera's seeds are on its own frames (one or two, anywhere)."""
+    from app.core.ident.markerset import resolve
+
+    mset = resolve(marker_set, markers)
     cals = [c if isinstance(c, Calibration) else Calibration.load(c) for c in calibrations]
     C = len(cals)
     if len(videos) != C:
         raise ArmcapError(f"{len(videos)} videos for {C} calibrations")
-    seed_data = read_seeds(seeds, C) if not isinstance(seeds, list) else seeds
+    seed_data = read_seeds(seeds, C, mset.n) if not isinstance(seeds, list) else seeds
     ratios = _ratios(ratio, C)
     if offset == "auto" or offset is None:
         if C != 2:
@@ -79,10 +85,12 @@ def build_spec(calibrations, videos, seeds, offset="auto", every=None, threshold
     if len(offsets) != C:
         raise ArmcapError(f"{len(offsets)} offsets for {C} cameras")
     first = seed_data[0][0]
-    step = first[1] - first[0]
-    if every is not None and every != step:
-        raise ArmcapError(f"--every {every} but the seeds of camera 1 are {step} frames apart "
-                          f"(frames {first[0]} and {first[1]}): label the first two sampled frames")
+    if every is not None:
+        if int(every) < 1:
+            raise ArmcapError(f"--every {every}: the sampling step must be a whole number >= 1")
+        step = int(every)
+    else:
+        step = int(first[1] - first[0]) if len(first) == 2 else 1
     cams = []
     for c in range(C):
         ds = detect_settings[c] if detect_settings else DetectSettings(method=detector)
@@ -90,9 +98,15 @@ def build_spec(calibrations, videos, seeds, offset="auto", every=None, threshold
             ds = DetectSettings(**{**ds.__dict__, "threshold": threshold})
         frames, uv = seed_data[c]
         cams.append(CameraInput(Path(videos[c]), cals[c], uv, frames, ds))
+    gates = {k: float(v) for k, v in (("gate_px", gate_px), ("gate_mm", gate_mm)) if v is not None}
+    for k, v in gates.items():
+        if not v > 0:
+            raise ArmcapError(f"--{k.replace('_', '-')} {v:g}: a residual gate must be positive")
+    if ruler_mm is not None and not ruler_mm > 0:
+        raise ArmcapError(f"--ruler-mm {ruler_mm:g}: the 5-6 distance must be positive")
     return TrialSpec(cameras=cams, offsets=offsets, every=step, track=_track_settings(tracker, step),
                      m_ratio=m_ratio, ruler_mm=ruler_mm, standard_offset_deg=standard_offset, sync=evidence,
-                     ratios=ratios, **meta)
+                     ratios=ratios, markers=mset, **gates, **meta)
 
 
 def run_take(calibrations, videos, seeds, progress=None, should_stop=None, on_sample=None, **kw):

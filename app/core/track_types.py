@@ -22,6 +22,7 @@ class PointStatus(IntEnum):
     EDITED = 3     # placed or corrected by the operator
     FILLED = 4     # interpolated later by gap filling
     HIDDEN = 5     # marked hidden (occluded) here by the operator: no position, and re-tracking keeps it so
+    AMBIGUOUS = 6  # could not be labelled with confidence (an exchange no cue could settle): a gap, with its reason
 
     @property
     def label(self) -> str:

@@ -8,8 +8,7 @@ Run by the pipeline after each sample is tracked in 2-D:
   re-found or becomes a gap (never kept inconsistent);
 * :func:`joint_search` — a marker no camera holds is looked for in 3-D among
   consistent blob pairs near its 3-D prediction;
-* :func:`check_rigid` — label exchanges that all cameras share are undone by
-  the segment lengths, which must stay as seeded;
+* label exchanges that all cameras share are :mod:`app.core.ident.exchange`'s;
 * :func:`fix_swaps` — after the run, pairwise swaps in one camera.
 
 All work in place on the per-camera :class:`~app.core.track.TrackResult`
@@ -75,87 +74,36 @@ def recover_across(spec, results, trackers, dets, own, j) -> None:
                     break
 
 
-#: Marker pairs on one rigid segment (1-based): their distance must stay as seeded.
-RIGID_PAIRS = ((1, 2), (1, 3), (2, 3), (3, 4), (4, 5), (4, 6), (5, 6), (5, 7), (6, 7))
-RIGID_TOL = 0.12            # relative change of a rigid distance that marks a label error
-_RA = np.array([a - 1 for a, _ in RIGID_PAIRS])
-_RB = np.array([b - 1 for _, b in RIGID_PAIRS])
-
-
-def rigid_reference(spec, results):
-    """Rigid distances (mm) from the seeded samples, per pair (NaN if unseeded)."""
-    cals = [cam.calibration for cam in spec.cameras]
-    uv = np.stack([r.uv[:2] for r in results])
-    P = np.nanmean(reconstruct(cals, uv).xyz, axis=0)
-    return np.sqrt(((P[_RA] - P[_RB]) ** 2).sum(axis=1))
-
-
-def rigid_error(P, ref) -> np.ndarray:
-    """Relative change of each rigid distance of the points ``P (M, 3)`` from ``ref``."""
-    d = np.sqrt(((P[_RA] - P[_RB]) ** 2).sum(axis=1))
-    return np.abs(d - ref) / ref
-
-
-def check_sample(spec, results, trackers, dets, own, frames, j, rigid_ref) -> None:
-    """All the per-sample checks, in order: :func:`recover_across`,
+def check_sample(st, j, active) -> None:
+    """The per-sample camera checks, for the cameras ``active`` (those that stepped at
+    sample j; the others' labels are support, never changed): :func:`recover_across`,
     :func:`check_consistency` (and recover again if it changed anything),
-    :func:`joint_search`, :func:`check_rigid`.  When every camera holds every
-    marker consistently — the usual sample — the first three have nothing to
-    do, and the one reconstruction made to know that serves the rigid check."""
-    cals = [cam.calibration for cam in spec.cameras]
-    uv = np.stack([r.uv[j] for r in results])                 # (C, M, 2)
+    :func:`joint_search`.  When every camera holds every marker consistently - the
+    usual sample - there is nothing to do."""
+    uv = st.uv(j)
     if np.isfinite(uv).all():
-        rec = reconstruct(cals, uv[:, None])
+        rec = reconstruct(st.cals, uv[:, None])
         if not (rec.residual_px[0] > SWAP_RESIDUAL_PX).any():
-            _check_rigid_points(results, trackers, rigid_ref, j, rec.xyz[0])
             return
-    recover_across(spec, results, trackers, dets, own, j)
-    if check_consistency(spec, results, trackers, dets, own, j):
-        recover_across(spec, results, trackers, dets, own, j)
-    joint_search(spec, results, trackers, dets, own, frames, j)
-    check_rigid(spec, results, trackers, rigid_ref, j)
-
-
-def check_rigid(spec, results, trackers, ref, j) -> None:
-    """Swaps the other camera cannot see (the same exchange in both views)
-    show in the segment lengths: if a rigid distance is off by more than
-    RIGID_TOL, the label permutation (the same in every camera) of the
-    markers involved, and the wrist and hand markers, that restores the
-    lengths is applied."""
-    cals = [cam.calibration for cam in spec.cameras]
-    uv = np.stack([r.uv[j] for r in results])                 # (C, M, 2)
-    _check_rigid_points(results, trackers, ref, j, reconstruct(cals, uv[:, None]).xyz[0])
-
-
-def _check_rigid_points(results, trackers, ref, j, P) -> None:
-    """:func:`check_rigid` on the sample's 3-D points ``P (M, 3)``."""
-    import itertools
-
-    err = rigid_error(P, ref)
-    bad = err > RIGID_TOL                                    # NaN (a gap): not bad
-    if not bad.any():
-        return
-    involved = {a - 1 for (a, b), x in zip(RIGID_PAIRS, bad) if x} | {b - 1 for (a, b), x in zip(RIGID_PAIRS, bad) if x}
-    PERMUTE = tuple(sorted(involved | {3, 4, 5, 6}))[:7]
-    best, best_perm = np.nansum(err), None
-    for perm in itertools.permutations(PERMUTE):
-        if perm == PERMUTE:
-            continue
-        Q = P.copy()
-        Q[list(PERMUTE)] = P[list(perm)]
-        e = rigid_error(Q, ref)
-        if np.nanmax(np.nan_to_num(e, nan=1.0)) <= RIGID_TOL and np.nansum(e) < best:
-            best, best_perm = np.nansum(e), perm
-    if best_perm is None:
-        return
-    for c, r in enumerate(results):
-        old_uv, old_di = r.uv[j].copy(), r.det_index[j].copy()
-        r.uv[j, list(PERMUTE)] = old_uv[list(best_perm)]
-        r.det_index[j, list(PERMUTE)] = old_di[list(best_perm)]
-        for m in PERMUTE:
-            if np.isfinite(r.uv[j, m]).all():
-                r.confidence[j, m] = min(r.confidence[j, m], 0.5)
-                trackers[c].recover(m, r.frames[j], r.uv[j, m])
+    own = st.own.copy()
+    for c in range(st.C):
+        if c not in active:
+            own[c, j] = -1
+    args = (st.spec, st.results, st.trackers, st.dets, own)
+    before = [r.status[j].copy() for r in st.results]
+    recover_across(*args, j)
+    if check_consistency(*args, j):
+        recover_across(*args, j)
+    joint_search(*args, st.frames, j)
+    new = [np.flatnonzero((r.status[j] == trk.PointStatus.AMBIGUOUS) & (b != trk.PointStatus.AMBIGUOUS))
+           for r, b in zip(st.results, before)]
+    if any(len(x) for x in new):
+        st.events.append({"kind": "ambiguous", "sample": int(j), "frame": int(st.frames[j]),
+                          "cameras": [c + 1 for c, x in enumerate(new) if len(x)],
+                          "markers": sorted({int(m) + 1 for x in new for m in x}),
+                          "reason": "the cameras disagree (reprojection residual above "
+                                    f"{SWAP_RESIDUAL_PX:g} px) and no blob makes them agree: merged "
+                                    "markers or a doubtful label"})
 
 
 JOINT_RADIUS_MM = 120.0     # how far a lost marker may be from its 3-D prediction, per sample step
@@ -280,10 +228,10 @@ def check_consistency(spec, results, trackers, dets, own, j) -> bool:
         else:
             # no blob makes it consistent: which camera is wrong cannot be told,
             # so the marker is a gap in all of them (the 3-D search may still find it)
-            for c in [c for c in range(C) if np.isfinite(results[c].uv[j, m]).all()]:
+            for c in [c for c in range(C) if own[c, j] >= 0 and np.isfinite(results[c].uv[j, m]).all()]:
                 rc = results[c]
                 rc.uv[j, m] = np.nan
-                rc.status[j, m] = trk.PointStatus.MISSING
+                rc.status[j, m] = trk.PointStatus.AMBIGUOUS
                 rc.det_index[j, m] = -1
                 rc.confidence[j, m] = 0.0
                 trackers[c].forget(m, rc.frames[j])
