@@ -21,9 +21,11 @@ def register(sub) -> None:
     p.add_argument("--image-size", default=None, help="WIDTHxHEIGHT of the calibration image, e.g. 640x480")
     p.add_argument("--image", default=None, help="calibration image: find the control markers in it")
     p.add_argument("--guess", default=None, help="with --image: approximate pixels name,u_px,v_px")
-    p.add_argument("--threshold", type=int, default=None, help="with --image: grey threshold 0-255")
     p.add_argument("--name", default="", help="camera name stored in the file")
     p.add_argument("--out", required=True, help="calibration JSON to write")
+    from app.cli.detect_options import add_detect_arguments
+    add_detect_arguments(p, "marker detection (with --image; default: Otsu's threshold, and when that finds "
+                            "no marker at a guess, settings suggested from the guesses)")
     p.set_defaults(func=run)
 
 
@@ -40,8 +42,15 @@ def run(args) -> int:
     if args.image:
         if not args.guess:
             raise ArmcapError("--image needs --guess GUESS.csv (approximate pixel position of each control point)")
-        from app.core.calib_image import find_control_markers
-        px_names, uv, image_size = find_control_markers(args.image, args.guess, threshold=args.threshold)
+        from app.cli.detect_options import detect_settings_from_args, detection_options_given
+        from app.core.calib_image import default_settings, find_control_markers
+        notes = []
+        given = detection_options_given(args)
+        px_names, uv, image_size = find_control_markers(
+            args.image, args.guess, notes=notes, suggest=not given,
+            settings=(lambda img: detect_settings_from_args(args, default_settings(img))) if given else None)
+        for line in notes:
+            print(line)
     elif args.pixels:
         px_names, uv = read_pixels(args.pixels)
     else:

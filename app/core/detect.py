@@ -29,8 +29,8 @@ import numpy as np
 from .errors import ArmcapError
 
 from app.core.detect_types import (  # noqa: F401 — settings and result, re-exported
-    DetectSettings, Detections, _axis_ratio, _binary, _check_image, _check_mask, _clusters, _reject,
-    mask_to_rle, rle_to_mask)
+    BACKGROUNDS, DetectSettings, Detections, _axis_ratio, _binary, _check_image, _check_mask, _clusters, _reject,
+    background_kernel, contrast_image, mask_to_rle, rle_to_mask)
 
 # --------------------------------------------------------------------------- thesis
 def detect_thesis(image, settings: DetectSettings | None = None) -> Detections:
@@ -54,10 +54,16 @@ def detect_thesis(image, settings: DetectSettings | None = None) -> Detections:
     a marker smaller than the window, e.g. an over-exposed frame).  Of the
     detections closer than ``merge_px`` to each other (single linkage) the one
     with most white pixels is kept (the 1987 program kept the last one).
-    No roundness limit (the thesis had none).
+    No roundness limit (the thesis had none).  With ``background="local"``
+    the threshold applies to the grey level above the local background
+    (:func:`contrast_image`).
     """
     s = settings or DetectSettings(method="thesis")
-    img = _check_image(image)
+    return _thesis(contrast_image(_check_image(image), s), s)
+
+
+def _thesis(img: np.ndarray, s: DetectSettings) -> Detections:
+    """:func:`detect_thesis` on the image the threshold applies to (see :func:`contrast_image`)."""
     mask = _check_mask(s, img.shape)
     b = _binary(img, s, mask)
     H, W = b.shape
@@ -304,9 +310,16 @@ def detect_modern(image, settings: DetectSettings | None = None, predictions=Non
     ``w = grey - threshold``.  Components outside ``[min_area, max_area]`` or
     with roundness (minor/major axis ratio) below ``min_roundness`` are
     dropped; components whose centres are closer than ``merge_px`` are merged.
+    With ``background="local"`` all this is done on the grey level above
+    the local background (:func:`contrast_image`, computed over the whole
+    frame, so the windowed search agrees with the full-frame pass).
     """
     s = settings or DetectSettings()
-    img = _check_image(image)
+    return _modern(contrast_image(_check_image(image), s), s, predictions, window)
+
+
+def _modern(img: np.ndarray, s: DetectSettings, predictions=None, window=None) -> Detections:
+    """:func:`detect_modern` on the image the threshold applies to."""
     mask = _check_mask(s, img.shape)
     H, W = img.shape
     rej: dict = {}
@@ -375,7 +388,11 @@ def reference_shift(image, settings: DetectSettings) -> tuple[float, float]:
     nearest ``settings.reference_uv`` within ``settings.reference_radius``;
     ``(nan, nan)`` when there is none.
     """
-    img, s = _check_image(image), settings
+    return _reference_shift(contrast_image(_check_image(image), settings), settings)
+
+
+def _reference_shift(img: np.ndarray, s: DetectSettings) -> tuple[float, float]:
+    """:func:`reference_shift` on the image the threshold applies to."""
     if s.reference_uv is None:
         raise ArmcapError("detection setting 'reference_uv': no original reference-marker position set")
     ref = np.asarray(s.reference_uv)
@@ -388,7 +405,7 @@ def reference_shift(image, settings: DetectSettings) -> tuple[float, float]:
     if s.method == "thesis":
         sub = DetectSettings(**{**{f.name: getattr(s, f.name) for f in fields(s)},
                                 "mask": None, "use_reference": False})
-        found = detect_thesis(crop, sub).as_uv() + (x0, y0)
+        found = _thesis(crop, sub).as_uv() + (x0, y0)
     else:
         found = np.array(_contour_centroids(crop, s), float).reshape(-1, 2) + (x0, y0)
     d = np.hypot(*(found - ref).T)
@@ -410,14 +427,14 @@ def detect(image, settings: DetectSettings | None = None, predictions=None) -> D
     """
     s = settings or DetectSettings()
     s.validate()
-    img = _check_image(image)
-    shift = reference_shift(img, s) if s.use_reference else (0.0, 0.0)
+    img = contrast_image(_check_image(image), s)
+    shift = _reference_shift(img, s) if s.use_reference else (0.0, 0.0)
     found_ref = s.use_reference and math.isfinite(shift[0])
     if s.method == "thesis":
-        res = detect_thesis(img, s)
+        res = _thesis(img, s)
     else:
         p = None if predictions is None else np.asarray(predictions, float).reshape(-1, 2)
-        res = detect_modern(img, s, p + shift if found_ref and p is not None else p)
+        res = _modern(img, s, p + shift if found_ref and p is not None else p)
     if found_ref:
         ref_u, ref_v = np.add(s.reference_uv, shift)
         res = res.subset(np.hypot(res.u - ref_u, res.v - ref_v) > 0.5)   # not a body marker

@@ -16,11 +16,15 @@ from scipy.spatial import cKDTree
 from app.core.errors import ArmcapError
 
 METHODS = ("modern", "thesis")
+#: what a pixel's grey level is compared with: the threshold itself ("global") or the
+#: threshold above the local background (a white top-hat, "local")
+BACKGROUNDS = ("global", "local")
 #: numeric settings: (whole number?, lowest, highest)
 _LIMITS = {"threshold": (True, 0, 255), "min_area": (False, 0, math.inf),
            "max_area": (False, 0, math.inf), "min_roundness": (False, 0, 1),
            "window": (True, 3, 4096), "scan_step": (True, 1, 4096), "merge_px": (False, 0, math.inf),
-           "reference_radius": (False, 1e-9, math.inf)}
+           "reference_radius": (False, 1e-9, math.inf),
+           "background_px": (True, 0, 1001)}
 
 
 # --------------------------------------------------------------------------- settings
@@ -33,6 +37,15 @@ class DetectSettings:
     in pixels; ``reference_radius`` (px) is how far from it the marker is
     searched for.  ``window`` (px) is the thesis window and, in the modern
     method, the size of the search window around each predicted position.
+
+    ``background``: ``"global"`` (a pixel is white when its grey level is
+    ``>= threshold``) or ``"local"`` (when it is ``>= threshold`` above the
+    local background: the white top-hat of the frame, i.e. the grey level
+    minus its morphological opening by a ``background_px`` square, so
+    anything larger than that square - lit ground, court lines' width
+    permitting, a bright sign - counts as background).  ``background_px``
+    0 = tied to the marker size: see :func:`background_kernel`.  Centres,
+    peaks and means are then measured on the top-hat image.
     """
 
     method: str = "modern"
@@ -47,6 +60,8 @@ class DetectSettings:
     use_reference: bool = False
     reference_uv: tuple[float, float] | None = None
     reference_radius: float = 24.0
+    background: str = "global"
+    background_px: int = 0
 
     def __post_init__(self):
         self.validate()
@@ -58,6 +73,8 @@ class DetectSettings:
 
         if self.method not in METHODS:
             bad("method", f"must be one of {', '.join(METHODS)}")
+        if self.background not in BACKGROUNDS:
+            bad("background", f"must be one of {', '.join(BACKGROUNDS)}")
         for name, (integer, lo, hi) in _LIMITS.items():
             x = getattr(self, name)
             if isinstance(x, (bool, np.bool_)) or not isinstance(x, (int, float, np.number)) \
@@ -208,6 +225,29 @@ def _check_mask(settings: DetectSettings, shape) -> np.ndarray | None:
         raise ArmcapError(f"detection setting 'mask': shape {settings.mask.shape} does not match "
                           f"the frame {tuple(shape)}")
     return settings.mask
+
+
+def background_kernel(settings: DetectSettings) -> int:
+    """Side (px, odd) of the square of the local-background top-hat: ``background_px``
+    when set, else 1.5 times the diameter of the largest marker ``max_area``
+    allows plus 2 px (a marker and its halo of blur never fit in the square,
+    so they never count as background), between 5 and 151."""
+    if settings.background_px:
+        return int(settings.background_px) | 1
+    d = 2 * math.sqrt(settings.max_area / math.pi)
+    return min(max(int(math.ceil(1.5 * d)) + 2, 5), 151) | 1
+
+
+def contrast_image(img: np.ndarray, settings: DetectSettings) -> np.ndarray:
+    """The image the threshold applies to: ``img`` itself for the global
+    threshold, its white top-hat (grey above the local background) for
+    ``background="local"``.  ``img`` (H, W) uint8; returns (H, W) uint8."""
+    if settings.background == "global":
+        return img
+    import cv2
+    k = background_kernel(settings)
+    kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (k, k))
+    return cv2.morphologyEx(img, cv2.MORPH_TOPHAT, kernel, borderType=cv2.BORDER_REPLICATE)
 
 
 def _binary(img, settings, mask) -> np.ndarray:
