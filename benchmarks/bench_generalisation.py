@@ -90,9 +90,11 @@ def main(argv=None) -> int:
     print(f"generalisation set: {len(takes)} takes, seeds {'paired (diagnostic)' if a.paired_seeds else 'natural'}"
           f"; bars: exchanges {BARS['exchanges']}, 3-D <= {BARS['rms_3d_mm']} mm, angles <= "
           f"{BARS['angle_rms_deg']}°, missing <= {BARS['missing_pct']} %, points without frame 0")
-    print(f"{'variant':<14} {'seed':>10} {'off':>4} {'rend s':>6} | "
+    print("(cal: the 3-D RMS of the true projections through the take's calibrations, the floor no tracker "
+          "removes; exch: label exchanges left; nofr: 3-D points without a camera frame)")
+    print(f"{'variant':<14} {'seed':>10} {'off':>4} {'rend s':>6} {'cal mm':>6} | "
           + " | ".join(f"{t:^38}" for t in trackers))
-    print(f"{'':<14} {'':>10} {'':>4} {'':>6} | " + " | ".join(f"{HEAD:<38}" for _ in trackers))
+    print(f"{'':<14} {'':>10} {'':>4} {'':>6} {'':>6} | " + " | ".join(f"{HEAD:<38}" for _ in trackers))
     all_scores = []
     try:
         for variant, seed in takes:
@@ -101,7 +103,9 @@ def main(argv=None) -> int:
             take = make_take(variant, seed, folder)
             rend = time.perf_counter() - t0
             scores = {t: score_take(folder, t, a.paired_seeds) for t in trackers}
-            print(f"{variant:<14} {seed:>10} {take['offset']:>4} {rend:6.1f} | "
+            floors = [s.get("rms_3d_floor_mm") for s in scores.values() if s.get("rms_3d_floor_mm") is not None]
+            floor = f"{floors[0]:6.3f}" if floors else f"{'-':>6}"
+            print(f"{variant:<14} {seed:>10} {take['offset']:>4} {rend:6.1f} {floor} | "
                   + " | ".join(f"{_cells(scores[t]):<38}" for t in trackers), flush=True)
             if a.detail:
                 for t in trackers:

@@ -104,7 +104,8 @@ VARIANTS: dict[str, dict] = {
     "fps60": {"fps": 60.0},
     "cluttered": {"clutter": True, "noise_sigma": (5.5, 6.5), "codec": "h264", "crf": 23,
                   "body_grey": (88.0, 102.0), "window_grey": (215.0, 240.0)},
-    "combing": {"task": "combing", "field_mm": (1180.0, 1250.0), "centre_z_mm": (470.0, 500.0)},
+    "combing": {"task": "combing", "amplitude": (0.98, 1.06), "field_mm": (1180.0, 1250.0),
+                "centre_z_mm": (470.0, 500.0)},
     "small_subject": {"size": (0.80, 0.86), "wrist_width_mm": (92.0, 100.0), "shoulder_dz_mm": (-70.0, -50.0)},
     "large_subject": {"size": (1.14, 1.20), "wrist_width_mm": (118.0, 126.0), "shoulder_dz_mm": (30.0, 50.0),
                       "field_mm": (860.0, 900.0)},
@@ -384,6 +385,22 @@ class _Redraw(Exception):
     pass
 
 
+def plan_take(variant: str, seed: int) -> dict:
+    """A take without its pixels: drawn parameters ``p``, cameras, subject, motion, and per camera
+    the true points ``P_cam``, projections ``uv_cam``, radii ``r_cam`` and visibility ``vis_cam``
+    on its own frames (``a``: first instant of each camera, ``k``: the offset, ``n``: frames).
+    A draw whose seed frames do not show all seven markers well apart is drawn again."""
+    why = []
+    for attempt in range(25):
+        try:
+            plan = _plan(variant, int(seed), attempt)
+            plan["redraws"] = why
+            return plan
+        except _Redraw as err:
+            why.append(str(err))
+    raise ArmcapError(f"variant {variant} seed {seed}: no usable draw ({why[-1]})")
+
+
 def make_take(variant: str, seed: int, out_dir) -> dict:
     """Render one take of ``variant`` for ``seed`` into ``out_dir``; return its take.json dict.
 
@@ -401,15 +418,8 @@ def make_take(variant: str, seed: int, out_dir) -> dict:
     from app.core.video import write_video
 
     t_start = time.perf_counter()
-    why = []
-    for attempt in range(25):
-        try:
-            plan = _plan(variant, int(seed), attempt)
-            break
-        except _Redraw as err:
-            why.append(str(err))
-    else:
-        raise ArmcapError(f"variant {variant} seed {seed}: no usable draw ({why[-1]})")
+    plan = plan_take(variant, seed)
+    why = plan["redraws"]
     p, cams, rng = plan["p"], plan["cams"], plan["rng"]
     k, a, n, every = plan["k"], plan["a"], plan["n"], plan["every"]
     fps = float(p["fps"])
@@ -599,6 +609,7 @@ def evaluate(take_dir, result, max_detail: int = 40) -> dict:
     err = np.linalg.norm(xyz - Pt, axis=-1)
     rms3 = float(np.sqrt(np.mean(err[ok] ** 2))) if ok.any() else None
     max3 = float(err[ok].max()) if ok.any() else None
+    floor = _calibration_floor(take_dir, take, uv_t, own, has, ok, Pt)
     # angles
     cols = list(result.angles.columns)
     tcols = [str(x) for x in t["angle_columns"]]
@@ -645,13 +656,31 @@ def evaluate(take_dir, result, max_detail: int = 40) -> dict:
     return {
         "variant": take["variant"], "seed": take["seed"], "samples": S,
         "exchanges": int(exchanges), "exchanges_by_marker": by_marker, "exchange_detail": detail,
-        "rms_3d_mm": rms3, "max_3d_mm": max3,
+        "rms_3d_mm": rms3, "max_3d_mm": max3, "rms_3d_floor_mm": floor,
         "angle_rms_deg": angle_rms, "worst_angle_rms_deg": max(vals) if vals else None,
         "missing_pct": 100.0 * n_missing / n_want if n_want else 0.0,
         "missing": n_missing, "expected_points": n_want,
         "points_without_frame": phantom,
         "status": status,
     }
+
+
+def _calibration_floor(take_dir, take, uv_t, own, has, ok, Pt) -> float | None:
+    """3-D RMS (mm) of the true projections reconstructed with the take's calibrations, over the
+    points the result has: the part of the error that no tracker can remove."""
+    from app.core.calibration import Calibration
+    from app.core.triangulate import reconstruct
+
+    both = has[0] & has[1]
+    sel = ok & both[:, None]
+    if not sel.any():
+        return None
+    cals = [Calibration.load(Path(take_dir) / x) for x in take["calibrations"]]
+    js = np.flatnonzero(both)
+    uv = np.stack([uv_t[c][own[c][js]] for c in range(2)])                 # (2, J, 7, 2)
+    xyz = reconstruct(cals, uv).xyz
+    e = np.linalg.norm(xyz - Pt[js], axis=-1)[sel[js]]
+    return float(np.sqrt(np.mean(e ** 2))) if len(e) else None
 
 
 #: The bars a take must meet (issue 10).
@@ -675,5 +704,5 @@ def failures(score: dict) -> list[str]:
     return out
 
 
-__all__ = ["VARIANTS", "BASE", "BARS", "FIXED_SEEDS", "fixed_set", "draw_params", "make_take", "load_take",
+__all__ = ["VARIANTS", "BASE", "BARS", "FIXED_SEEDS", "fixed_set", "draw_params", "plan_take", "make_take", "load_take",
            "take_inputs", "evaluate", "failures"]
