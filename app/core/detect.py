@@ -441,3 +441,11 @@ def detect(image, settings: DetectSettings | None = None, predictions=None) -> D
         res.u, res.v = res.u - shift[0], res.v - shift[1]
     res.reference_shift = shift
     return res
+
+
+def suggest_detection(image, points_uv, base: DetectSettings | None = None):
+    """``(DetectSettings, explanation)`` that find markers at the labelled
+    points or guesses ``points_uv`` (N, 2) px - see
+    :func:`app.core.detect_suggest.suggest_detection`."""
+    from app.core.detect_suggest import suggest_detection as _suggest
+    return _suggest(image, points_uv, base)

@@ -71,6 +71,9 @@ def _local_levels(img: np.ndarray, uv, r_in: float = 5.0, r_out: float = 12.0):
     for u, v in np.asarray(uv, float).reshape(-1, 2):
         x0, y0 = max(int(u - r_out), 0), max(int(v - r_out), 0)
         x1, y1 = min(int(u + r_out) + 2, W), min(int(v + r_out) + 2, H)
+        if x0 >= x1 or y0 >= y1:
+            out.append((math.nan, math.nan, math.nan))
+            continue
         patch = img[y0:y1, x0:x1].astype(float)
         yy, xx = np.mgrid[y0:y1, x0:x1]
         r = np.hypot(xx - u, yy - v)
@@ -140,10 +143,12 @@ def suggest_detection(image, points_uv, base: DetectSettings | None = None):
     """
     img = _check_image(image)
     uv = np.asarray(points_uv, float).reshape(-1, 2)
-    uv = uv[np.isfinite(uv).all(axis=1)]
+    H, W = img.shape
+    uv = uv[np.isfinite(uv).all(axis=1) & (uv[:, 0] > -0.5) & (uv[:, 1] > -0.5) & (uv[:, 0] < W - 0.5)
+            & (uv[:, 1] < H - 0.5)]
     base = base or DetectSettings()
     if not len(uv):
-        return base, "no labelled points to suggest detection settings from"
+        return base, "no labelled points inside the image to suggest detection settings from"
     levels = _local_levels(img, uv)
     peak, bg, noise = levels[:, 0], levels[:, 1], levels[:, 2]
     # blobs larger than ~4x the largest plausible marker disc are background, not markers
