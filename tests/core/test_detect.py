@@ -270,6 +270,7 @@ def test_settings_round_trip_through_json():
     (dict(min_roundness=1.5), "min_roundness"), (dict(window="big"), "window"),
     (dict(scan_step=0), "scan_step"), (dict(use_reference=True), "reference_uv"),
     (dict(reference_uv=(1.0, float("nan"))), "reference_uv"), (dict(mask=np.ones(5)), "mask"),
+    (dict(background="tophat"), "background"), (dict(background_px=2.5), "background_px"),
 ])
 def test_bad_settings_name_the_setting(kw, name):
     with pytest.raises(ArmcapError, match=f"'{name}'"):
@@ -284,3 +285,78 @@ def test_from_dict_rejects_unknown_keys():
 def test_empty_detections_object():
     e = Detections.empty()
     assert len(e) == 0 and e.as_uv().shape == (0, 2) and len(e.subset(np.zeros(0, bool))) == 0
+
+
+# --------------------------------------------------------------------------- issue 14: small markers, local background
+def lit_scene(seed=0):
+    """Small markers (2-4 px radius) on a ground lit from 60 (left) to 200 (right) grey, with texture."""
+    rng = np.random.default_rng(seed)
+    cent = np.array([[60.0 + 80 * i + rng.uniform(-0.5, 0.5), 100.0 + 60 * (i % 3) + rng.uniform(-0.5, 0.5)]
+                     for i in range(7)])
+    radii = np.array([1.2, 1.6, 2.0, 2.5, 3.0, 3.5, 4.0])
+    img = render_blobs(cent, radii, amp=90.0, bg=0.0, noise=0.0, blur=0.6).astype(float)
+    ramp = np.linspace(60, 200, W)[None, :] + 10 * cv2.GaussianBlur(rng.normal(0, 1, (H, W)), (0, 0), 6) * 3
+    img = np.clip(np.round(img + ramp + rng.normal(0, 1.5, (H, W))), 0, 255).astype(np.uint8)
+    return cent, radii, img
+
+
+def test_min_and_max_area_take_small_markers_and_drop_the_rest():
+    cent, radii = np.array([[100.0, 100.0], [200.0, 100.0], [300.0, 100.0]]), [1.5, 4.0, 9.0]
+    img = render_blobs(cent, radii, noise=0.0)
+    areas = detect(img, DetectSettings(min_area=0, max_area=1e6, min_roundness=0)).area
+    assert len(areas) == 3 and areas[0] < 20 < areas[1] < areas[2]
+    default = detect(img, DetectSettings())                               # min_area 20 drops the small one
+    assert len(default) == 2 and default.rejected.get("too_small") == 1
+    for method in ("modern", "thesis"):
+        s = DetectSettings(method=method, min_area=max(1, areas[0] - 1), max_area=areas[1] + 1, scan_step=1)
+        d = detect(img, s)
+        assert len(d) == 2, method
+        assert match_errors(d.as_uv(), cent[:2]).max() < 0.3
+        assert d.rejected.get("too_large", 0) >= 1
+
+
+def test_local_background_finds_markers_a_global_threshold_cannot():
+    cent, radii, img = lit_scene()
+    s_local = DetectSettings(background="local", threshold=35, min_area=1, max_area=80, min_roundness=0.3)
+    found = detect(img, s_local)
+    assert len(found) == len(cent)
+    assert match_errors(found.as_uv(), cent).max() < 0.25
+    assert found.peak.max() < 120                   # peaks are measured above the local background
+    # no single global threshold takes all 7 without taking the lit ground
+    for t in range(60, 256, 5):
+        g = detect(img, DetectSettings(threshold=t, min_area=1, max_area=80, min_roundness=0.3))
+        assert not (len(g) == len(cent) and match_errors(g.as_uv(), cent).max() < 0.5)
+    # the thesis method honours it too, and the windowed search agrees with the full frame
+    th = detect(img, DetectSettings(method="thesis", background="local", threshold=35, min_area=1, max_area=80,
+                                    scan_step=1, window=12))
+    assert match_errors(th.as_uv(), cent).max() < 0.5
+    win = detect(img, s_local, predictions=cent + 2.0)
+    assert np.allclose(win.as_uv(), found.as_uv(), atol=1e-9)
+
+
+def test_background_kernel_follows_the_marker_size():
+    from app.core.detect import background_kernel, contrast_image
+    assert background_kernel(DetectSettings(max_area=80)) < background_kernel(DetectSettings(max_area=2000))
+    assert background_kernel(DetectSettings(background_px=30)) == 31
+    img = np.full((50, 60), 120, np.uint8)
+    assert contrast_image(img, DetectSettings()) is img                   # global: untouched, no copy
+    assert contrast_image(img, DetectSettings(background="local")).max() == 0
+    d = DetectSettings(background="local", background_px=15)
+    assert DetectSettings.from_dict(json.loads(json.dumps(d.to_dict()))) == d
+    old = DetectSettings().to_dict()
+    del old["background"], old["background_px"]                           # settings saved before issue 14
+    assert DetectSettings.from_dict(old) == DetectSettings()
+
+
+def test_suggest_detection_from_labelled_markers():
+    from app.core.detect import suggest_detection
+    cent, radii, img = lit_scene(1)
+    s, why = suggest_detection(img, cent + np.random.default_rng(0).uniform(-2, 2, cent.shape))
+    assert s.background == "local" and "7 of 7" in why and "--background local" in why
+    found = detect(img, s)
+    assert match_errors(found.as_uv(), cent).max() < 0.3
+    # a dark scene: the global threshold does and is kept
+    cent2, _, img2 = random_scene(6, 2, rmin=2.0, rmax=4.0)
+    s2, why2 = suggest_detection(img2, cent2)
+    assert s2.background == "global" and "6 of 6" in why2
+    assert match_errors(detect(img2, s2).as_uv(), cent2).max() < 0.1

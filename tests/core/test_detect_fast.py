@@ -8,7 +8,7 @@ from app.core import triangulate as tri
 from app.core.detect import DetectSettings, detect
 from app.core.detect_fast import detect_windows_fast
 
-from tests.core.test_detect import H, W, random_scene, render_blobs
+from tests.core.test_detect import H, W, lit_scene, random_scene, render_blobs
 
 S = DetectSettings(min_roundness=0.0, merge_px=0.0)      # the fast path has neither gate
 
@@ -96,3 +96,35 @@ def test_compiled_kernels_equal_their_python_source():
     U[0, 3] = np.nan
     for x, y in zip(tri._solve(L, U, V), tri._solve_py(L, U, V)):
         assert np.array_equal(x, y, equal_nan=True)
+
+
+@pytest.mark.parametrize("kw", [dict(min_area=40.0, max_area=120.0), dict(min_area=1.0, max_area=60.0),
+                                dict(background="local", threshold=40, min_area=1.0, max_area=150.0),
+                                dict(background="local", background_px=25, threshold=30, min_area=30.0)])
+def test_size_limits_and_local_background_agree_with_the_full_detector(kw):
+    s = DetectSettings(min_roundness=0.0, merge_px=0.0, **kw)
+    for seed in range(3):
+        cent, radii, img = random_scene(9, seed, rmin=1.5, rmax=8.0, spacing=30)
+        if s.background == "local":                     # unevenly lit: the local background matters
+            img = np.clip(img.astype(int) + np.linspace(0, 120, W).astype(int)[None, :], 0, 255).astype(np.uint8)
+        full = detect(img, s).as_uv()
+        pred = cent[:7] + np.random.default_rng(seed).normal(0, 2, (7, 2))
+        uv, _ = detect_windows_fast(img, s, pred, 48)
+        want = _inside(full, pred, 48)
+        got = _sorted(uv)
+        assert len(got) >= len(want)
+        for p in want:
+            assert np.abs(got - p).sum(axis=1).min() < 1e-9
+        for p in got:
+            assert np.abs(full - p).sum(axis=1).min() < 1e-9
+
+
+def test_local_background_in_the_tracking_loop_finds_small_markers_on_lit_ground():
+    cent, radii, img = lit_scene()
+    s = DetectSettings(background="local", threshold=35, min_area=1, max_area=80, min_roundness=0.0, merge_px=0.0)
+    uv, _ = detect_windows_fast(img, s, cent + 1.5, 24)
+    assert len(uv) == len(cent)
+    assert np.allclose(_sorted(uv), _sorted(detect(img, s).as_uv()), atol=1e-9)
+    glob = DetectSettings(threshold=128, min_area=1, max_area=80, min_roundness=0.0, merge_px=0.0)
+    assert detect_windows_fast(img, glob, cent + 1.5, 24) is None or \
+        len(detect_windows_fast(img, glob, cent + 1.5, 24)[0]) != len(cent)
