@@ -9,11 +9,15 @@ import numpy as np
 
 def register(sub) -> None:
     p = sub.add_parser("process", help="videos + calibrations + seeds -> 2-D tracks, 3-D points, angles",
-                       description="Detect, track (seeded by the operator's labels of the first two sampled "
-                       "frames), reconstruct and compute the joint angles of one take.")
+                       description="Detect, track, reconstruct and compute the joint angles of one take.  Each "
+                       "camera is seeded on its own frames (one or two labelled frames anywhere in its video, e.g. "
+                       "the first two); tracking runs forward and backward from there.  Label exchanges are "
+                       "caught by the marker set's rigid segments and triangles and by the cameras' agreement; "
+                       "a point that cannot be settled is a gap with status 'ambiguous'.")
     p.add_argument("--calibration", nargs="+", required=True, help="calibration JSON per camera")
     p.add_argument("--video", nargs="+", required=True, help="video per camera, same order")
-    p.add_argument("--seeds", required=True, help="seeds CSV camera,frame,marker,u_px,v_px")
+    p.add_argument("--seeds", required=True,
+                   help="seeds CSV camera,frame,marker,u_px,v_px; frame = that camera's own frame number")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--offset", default="auto",
                    help="camera 2 frame = camera 1 frame × RATIO + OFFSET; 'auto' finds it from the start event")
@@ -21,15 +25,32 @@ def register(sub) -> None:
                    help="cameras at different frame rates: camera-2 frames per camera-1 frame (e.g. 2 for 60 "
                         "against 30 frames/s; comma-separated for more cameras); without it they are refused")
     p.add_argument("--every", type=int, default=None, help="process every k-th frame (default: the seeds' spacing)")
-    p.add_argument("--threshold", type=int, default=None, help="detection grey threshold 0-255")
-    p.add_argument("--detector", choices=["modern", "thesis"], default="modern")
-    p.add_argument("--tracker", choices=["assign", "thesis"], default="assign")
-    p.add_argument("--m-ratio", type=float, default=1.0 / 3.0)
+    p.add_argument("--detector", choices=["modern", "thesis"], default="modern",
+                   help="modern: connected components with sub-pixel centres (default); thesis: the thesis's "
+                        "coarse scan and run centroids")
+    p.add_argument("--tracker", choices=["assign", "thesis"], default="assign",
+                   help="assign: gated one-to-one assignment with the cameras' cross-checks (default); thesis: the "
+                        "thesis's nearest-detection predictor, the baseline")
+    p.add_argument("--m-ratio", type=float, default=1.0 / 3.0,
+                   help="wrist point M = (1 - r) P5 + r P6 (default 1/3, the thesis's)")
+    p.add_argument("--markers", type=int, default=None, metavar="N",
+                   help="N unnamed markers 1..N (no joint angles); default: the arm's seven")
+    p.add_argument("--marker-set", default=None, metavar="FILE|NAME",
+                   help="a marker-set file (names, rigid segments, triangles; docs/FORMATS.md) or a bundled one "
+                        "(arm7, leg2); default arm7")
+    p.add_argument("--gate-px", type=float, default=None,
+                   help="residual gate in pixels: a 3-D point reprojecting worse is not used for angles (default 2)")
+    p.add_argument("--gate-mm", type=float, default=None,
+                   help="residual gate at the point, mm (default 3, as QTM's)")
+    p.add_argument("--start-frame", type=int, default=None,
+                   help="first camera-1 frame to output (default: as far back as tracking from the seeds goes)")
+    from app.cli.detect_options import add_detect_arguments
+    add_detect_arguments(p)
     p.add_argument("--ruler-mm", type=float, default=None, help="known 5-6 distance, mm")
     p.add_argument("--task-start", type=int, default=None, help="camera-1 frame where the task starts")
     p.add_argument("--task-end", type=int, default=None, help="camera-1 frame where the task ends")
     p.add_argument("--standard", nargs="*", default=None, help="standard-position videos, one per camera")
-    p.add_argument("--standard-seeds", default=None)
+    p.add_argument("--standard-seeds", default=None, help="seeds CSV of the standard-position take")
     p.add_argument("--standard-offset", default=None, help="offset for the standard take (default: as --offset)")
     p.set_defaults(func=run)
 
@@ -56,18 +77,43 @@ def run(args) -> int:
             print(f"\rprocessing {done}/{total} samples", end="", file=sys.stderr)
             last[0] = pct
 
+    from app.cli.detect_options import detect_settings_from_args
+    from app.core.detect import DetectSettings
+    ds = detect_settings_from_args(args, DetectSettings(method=args.detector))
+    if args.task_start is not None and args.task_end is not None and args.task_end <= args.task_start:
+        raise ArmcapError(f"--task-end {args.task_end} is not after --task-start {args.task_start}")
+    for name in ("task_start", "task_end", "start_frame"):
+        v = getattr(args, name)
+        if v is not None and v < 0:
+            raise ArmcapError(f"--{name.replace('_', '-')} {v}: frame numbers start at 0")
     res = run_take(args.calibration, args.video, args.seeds, offset=args.offset, every=args.every,
-                   threshold=args.threshold, detector=args.detector, tracker=args.tracker, m_ratio=args.m_ratio,
+                   detector=args.detector, tracker=args.tracker, m_ratio=args.m_ratio,
                    ruler_mm=args.ruler_mm, standard_offset=offset_std, progress=progress,
-                   task_start=args.task_start, task_end=args.task_end, ratio=args.ratio)
+                   task_start=args.task_start, task_end=args.task_end, ratio=args.ratio,
+                   detect_settings=[ds] * len(args.video), marker_set=args.marker_set, markers=args.markers,
+                   gate_px=args.gate_px, gate_mm=args.gate_mm, start_frame=args.start_frame)
     out = write_trial(res, args.out)
     n = len(res.frames)
     ok = np.isfinite(res.rec.xyz[..., 0])
     ratios = f", frame ratios {res.spec.ratios}" if res.spec.ratios else ""
     print(f"{n} samples (camera-1 frames {res.frames[0]}..{res.frames[-1]}, every {res.spec.every}); offsets "
           f"{res.spec.offsets} ({res.spec.sync.get('method', 'manual')}){ratios}")
-    print(f"3-D points: {int(ok.sum())} of {ok.size}; median residual "
-          f"{np.nanmedian(res.rec.residual_px):.3f} px; label swaps fixed: {len(res.swaps_fixed)}")
+    idn = res.ident
+    med = np.nanmedian(res.rec.residual_px) if ok.any() else float("nan")
+    print(f"3-D points: {int(ok.sum())} of {ok.size} ({res.spec.markers.n} markers, set '{res.spec.markers.name}'); "
+          f"median residual {med:.3f} px")
+    print(f"identification: label exchanges corrected {idn['exchanges_corrected']}; ambiguous points "
+          f"{idn['ambiguous_points']} (in {idn['ambiguous_samples']} samples, gaps with their reasons in trial.json); "
+          f"points over the residual gate ({idn['gates']['residual_px']:g} px / {idn['gates']['residual_mm']:g} mm, "
+          f"not used for angles) {idn['over_gate_points']}")
+    reasons = {}
+    for e in idn["events"]:
+        if e["kind"] == "ambiguous":
+            reasons.setdefault(e["reason"].split(" (")[0], []).append(e["frame"])
+    for why, fr in list(reasons.items())[:5]:
+        print(f"  ambiguous at camera-1 frame(s) {fr[:8]}{' ...' if len(fr) > 8 else ''}: {why}")
+    if not res.spec.markers.has_angles:
+        print(f"joint angles: none (marker set '{res.spec.markers.name}' defines none)")
     for k, v in res.unpaired.items():
         if v:
             print(f"{k}: {len(v)} frame(s) with no partner in the other camera: {v[:10]}{' ...' if len(v) > 10 else ''}")

@@ -266,6 +266,7 @@ def _run(spec, sources, progress, should_stop, on_sample) -> TrialResult:
             if moved:
                 crosscheck.check_sample(st, j, moved)
                 exchange.check(st, j, moved)
+                exchange.check_merges(st, j, moved)
             elif st.rigid_ref is not None:
                 exchange.remember(st, j)
             if live and o0 <= j <= o1:
@@ -415,8 +416,12 @@ def write_trial(result: TrialResult, out_dir, extra: dict | None = None) -> Path
     s0, s1 = task_window(result)
     window = [f"ranges over camera-1 frames {int(result.frames[s0])}..{int(result.frames[s1])} (the task)"] \
         if len(result.frames) else []
+    idn = result.ident or {}
+    quality = [f"identification: label exchanges corrected {idn.get('exchanges_corrected', 0)}; ambiguous points "
+               f"{idn.get('ambiguous_points', 0)} in {idn.get('ambiguous_samples', 0)} samples (gaps); points over the "
+               f"residual gate ({spec.gate_px:g} px / {spec.gate_mm:g} mm, not used) {idn.get('over_gate_points', 0)}"]
     write_summary(out / "summary.csv", trial_ranges(result.angles, s0, s1), result.angles.description,
-                  [src, *window],
+                  [src, *window, *quality],
                   corrected=trial_ranges(result.corrected, s0, s1) if result.corrected is not None else None)
     sync = {"offsets": list(map(int, spec.offsets)), **(spec.sync or {"method": "manual"}),
             "ratios": [spec.ratio(c) for c in range(len(spec.cameras))], "unpaired": result.unpaired}

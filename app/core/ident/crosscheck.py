@@ -94,7 +94,7 @@ def check_sample(st, j, active) -> None:
     recover_across(*args, j)
     if check_consistency(*args, j):
         recover_across(*args, j)
-    joint_search(*args, st.frames, j)
+    joint_search(*args, st.frames, j, validate=lambda m, p: _fits_body(st, j, m, p))
     new = [np.flatnonzero((r.status[j] == trk.PointStatus.AMBIGUOUS) & (b != trk.PointStatus.AMBIGUOUS))
            for r, b in zip(st.results, before)]
     if any(len(x) for x in new):
@@ -130,7 +130,23 @@ def predict3d(results, cals, frames, j, m):
     return pts[0] + v * (frames[j] - fr[0]), int(frames[j] - fr[0])
 
 
-def joint_search(spec, results, trackers, dets, own, frames, j) -> None:
+def _fits_body(st, j, m, p) -> bool:
+    """A 3-D point for marker m keeps the rigid distances to the markers of its segments."""
+    if st.rigid_ref is None or not len(st.rigid_pairs):
+        return True
+    P = reconstruct(st.cals, st.uv(j)[:, None]).xyz[0]
+    P[m] = p
+    sel = (st.rigid_pairs == m).any(axis=1)
+    if not sel.any():
+        return True
+    a, b = st.rigid_pairs[sel, 0], st.rigid_pairs[sel, 1]
+    d = np.linalg.norm(P[a] - P[b], axis=1)
+    with np.errstate(invalid="ignore"):
+        e = np.abs(d - st.rigid_ref[sel]) / st.rigid_ref[sel]
+    return not (np.nan_to_num(e, nan=0.0) > st.mset.rigid_tolerance).any()
+
+
+def joint_search(spec, results, trackers, dets, own, frames, j, validate=None) -> None:
     """Markers that no camera holds at sample j are looked for in 3-D: every
     pair of free blobs (one per camera) that triangulates consistently
     (residual < RECOVER_RESIDUAL_PX) near the marker's 3-D prediction; the
@@ -166,6 +182,8 @@ def joint_search(spec, results, trackers, dets, own, frames, j) -> None:
             continue
         ia, ib = np.unravel_index(int(np.argmin(d)), d.shape)
         if d[ia, ib] > JOINT_RADIUS_MM * max(1, steps) / max(1, spec.every) * spec.every:
+            continue
+        if validate is not None and not validate(m, rec.xyz[ia, ib]):
             continue
         for c, idx in ((0, free[0][ia]), (1, free[1][ib])):
             rc = results[c]

@@ -67,6 +67,54 @@ def turn_limit(st, j, j_ref) -> float:
     return min(MAX_TURN_DEG, st.mset.max_turn_deg_per_s * dt + NOISE_TURN_DEG)
 
 
+def predict3d(st, j) -> tuple[np.ndarray, np.ndarray]:
+    """(M, 3) constant-velocity 3-D prediction at sample j from each marker's last two trusted
+    points, and (M,) its scale (mm): 10 mm plus half the motion over the step."""
+    M = st.M
+    pred, scale = np.full((M, 3), np.nan), np.full(M, np.inf)
+    hist = st.normals.get("points", {})
+    f = float(st.frames[j])
+    for m, h in hist.items():
+        if not h:
+            continue
+        j1, p1 = h[-1]
+        f1 = float(st.frames[j1])
+        if len(h) == 2:
+            j0, p0 = h[0]
+            f0 = float(st.frames[j0])
+            v = (p1 - p0) / (f1 - f0) if f1 != f0 else np.zeros(3)
+        else:
+            v = np.zeros(3)
+        step = (f - f1)
+        if abs(step) > 4 * st.spec.every:                  # too old to predict from
+            continue
+        pred[m] = p1 + v * step
+        scale[m] = 10.0 + 0.5 * float(np.linalg.norm(v * step)) + 5.0 * abs(step) / max(1, st.spec.every)
+    return pred, scale
+
+
+def _jump_cue(st, P, j):
+    """Markers whose 3-D point lies much nearer another marker's 3-D prediction than its own."""
+    pred, scale = predict3d(st, j)
+    out = set()
+    for m in range(st.M):
+        if not (np.isfinite(P[m]).all() and np.isfinite(pred[m]).all()):
+            continue
+        d = np.linalg.norm(pred - P[m], axis=1)
+        d_own = d[m]
+        d[m] = np.inf
+        k = int(np.nanargmin(np.nan_to_num(d, nan=np.inf))) if np.isfinite(d).any() else -1
+        if k >= 0 and d_own > scale[m] and d[k] < 0.5 * d_own:
+            out |= {m, k}
+    return out
+
+
+def _cost3d(st, P, j, group) -> float:
+    pred, scale = predict3d(st, j)
+    d = np.linalg.norm(P[group] - pred[group], axis=1) / np.minimum(scale[group], 1e6)
+    return float(np.nansum(d))
+
+
 def _turns(st, N, j) -> tuple[np.ndarray, np.ndarray]:
     """Angle (deg) each triangle turned since its last trusted normal, and the limit."""
     T = len(N)
@@ -96,11 +144,17 @@ def _violations(st, P, res, j, markers=None):
 
 
 def remember(st, j) -> None:
-    """Trust sample j's triangle normals (after its checks)."""
+    """Trust sample j's triangle normals and consistent 3-D points (after its checks)."""
     tris = _tris(st)
+    P, res, _ = st.points(j)
+    hist = st.normals.setdefault("points", {})
+    for m in np.flatnonzero(np.nan_to_num(res, nan=9.0) < 1.0):
+        h = hist.setdefault(int(m), [])
+        if not h or h[-1][0] != j:
+            h.append((int(j), P[m].copy()))
+            del h[:-2]
     if not len(tris):
         return
-    P, res, _ = st.points(j)
     N = normals(P, tris)
     for t in range(len(tris)):
         if np.isfinite(N[t]).all() and (np.nan_to_num(res[tris[t]], nan=9.0) < 1.0).all():
@@ -125,11 +179,12 @@ def check(st, j, active) -> None:
     uv = st.uv(j)
     P, res, _ = st.points(j)
     bad_p, bad_t, cost0 = _violations(st, P, res, j)
-    if not bad_p.any() and not bad_t.any():
+    jump = _jump_cue(st, P, j)
+    if not bad_p.any() and not bad_t.any() and not jump:
         remember(st, j)
         return
     tris = _tris(st)
-    involved = set()
+    involved = set(jump)
     for k in np.flatnonzero(bad_p):
         involved |= set(st.rigid_pairs[k].tolist())
     for k in np.flatnonzero(bad_t):
@@ -137,12 +192,15 @@ def check(st, j, active) -> None:
     group = sorted(involved)[:MAX_GROUP]
     cues = ([f"rigid distance {'/'.join(f'{a + 1}-{b + 1}' for a, b in st.rigid_pairs[bad_p])}"] if bad_p.any() else []) + \
            ([f"triangle {'/'.join('-'.join(str(x + 1) for x in tris[k]) for k in np.flatnonzero(bad_t))} turned "
-             "faster than a body segment can"] if bad_t.any() else [])
+             "faster than a body segment can"] if bad_t.any() else []) + \
+           ([f"3-D points of {', '.join(str(m + 1) for m in sorted(jump))} nearer another marker's prediction "
+             "than their own"] if jump else [])
     modes = [tuple(active)] + ([(c,) for c in active] if len(active) > 1 else [])
     scored = []
+    hard_ok = not bad_p.any() and not bad_t.any()
     for cams in modes:
         for perm in itertools.permutations(group):
-            if perm == tuple(group):
+            if perm == tuple(group) and (not hard_ok or cams != modes[0]):
                 continue
             trial = uv.copy()
             for c in cams:
@@ -150,13 +208,17 @@ def check(st, j, active) -> None:
             rec = reconstruct(st.cals, trial[:, None])
             Q, rr = rec.xyz[0], rec.residual_px[0]
             bp, bt, cst = _violations(st, Q, rr, j, group)
-            if bp.any() or bt.any() or (np.nan_to_num(rr[group], nan=0.0) > 1.0).any():
+            if bp.any() or bt.any() or (np.nan_to_num(rr[group], nan=0.0) > 1.0).any() \
+                    or not _within_gates(st, trial, j, cams, group):
                 continue
-            scored.append((cst + 0.2 * _prediction_cost(st, trial, j, cams), cams, perm))
+            scored.append((cst + 0.2 * _prediction_cost(st, trial, j, cams) + _cost3d(st, Q, j, group), cams, perm))
     scored.sort(key=lambda x: x[0])
     if scored and (len(scored) == 1 or scored[0][0] * CLEAR_MARGIN + 0.5 < scored[1][0]
                    or _same_labels(uv, scored[0], scored[1], group)):
         cst, cams, perm = scored[0]
+        if perm == tuple(group):                        # the labels as they are win
+            remember(st, j)
+            return
         for c in cams:
             r = st.results[c]
             old_uv, old_di = r.uv[j].copy(), r.det_index[j].copy()
@@ -176,6 +238,50 @@ def check(st, j, active) -> None:
     why = "; ".join(cues) + (" and no relabelling of markers " + ", ".join(str(m + 1) for m in group) +
                              (" settles it" if not scored else " is clearly the best"))
     st.mark_ambiguous(j, group, active, why)
+
+
+def _within_gates(st, uvc, j, cams, group) -> bool:
+    """Every relabelled point lies within its marker's gate around its prediction."""
+    for c in cams:
+        t = st.trackers[c]
+        if t is None:
+            continue
+        d = np.hypot(*(uvc[c, group] - st.results[c].predicted[j, group]).T)
+        if (np.nan_to_num(d, nan=0.0) > t.gate()[group]).any():
+            return False
+    return True
+
+
+def check_merges(st, j, active) -> None:
+    """Two markers whose blobs touch in a camera make one blob there, whose centre is
+    neither marker's: a labelled point that close to another marker (labelled, or
+    predicted where it is lost) is made ``ambiguous`` in that camera."""
+    for c in active:
+        r = st.results[c]
+        rad = st.radius_px[c] if c < len(st.radius_px) else 0.0
+        if not rad > 0:
+            continue
+        touch = 2.0 * rad + 1.0
+        lab = np.isfinite(r.uv[j]).all(axis=1)
+        pos = np.where(lab[:, None], r.uv[j], r.predicted[j])
+        ok = np.isfinite(pos).all(axis=1)
+        idx = np.flatnonzero(ok)
+        if len(idx) < 2:
+            continue
+        D = np.hypot(pos[idx, None, 0] - pos[None, idx, 0], pos[idx, None, 1] - pos[None, idx, 1])
+        np.fill_diagonal(D, np.inf)
+        bad = []
+        for a in range(len(idx)):
+            for b in range(len(idx)):
+                if D[a, b] < touch and lab[idx[a]] and (lab[idx[b]] or a != b):
+                    bad.append((int(idx[a]), int(idx[b])))
+        for ma in sorted({a for a, _ in bad}):
+            mb = min((b for a, b in bad if a == ma), key=lambda b: D[list(idx).index(ma), list(idx).index(b)])
+            st.set_point(c, j, ma, None, trk.PointStatus.AMBIGUOUS)
+            st.events.append({"kind": "ambiguous", "sample": int(j), "frame": int(st.frames[j]), "cameras": [c + 1],
+                              "markers": [ma + 1], "reason": f"its blob touches marker {mb + 1}'s in camera {c + 1} "
+                              f"(centres {np.hypot(*(pos[ma] - pos[mb])):.1f} px apart, blobs ~{2 * rad:.0f} px "
+                              "wide): merged, the centre is neither marker's"})
 
 
 def _same_labels(uv, a, b, group) -> bool:
