@@ -144,10 +144,15 @@ def test_make_take_writes_a_whole_take(take_dir):
         src.close()
     # calibrations: DLT from noisy projections of the 8 control points (close to, not exactly, the truth)
     names, xyz = control_points()
+    pl = plan_take("baseline", 7)
     for c in range(2):
         cal = Calibration.load(take_dir / take["calibrations"][c])
         assert 0.02 < cal.rms_px < 0.5
         assert tuple(cal.image_size) == (640, 480)
+        np.testing.assert_allclose(cal.xyz, xyz)                        # the demo's frame for the demo's field
+        err = np.hypot(*(cal.project(pl["P_all"][::10].reshape(-1, 3)) -
+                         pl["cams"][c].project(pl["P_all"][::10].reshape(-1, 3))).T)
+        assert 0.0 < err.max() < 1.0
     # natural seeds: frames 0 and every of each video, own numbering, within 0.5 px of the truth
     _, t = load_take(take_dir)
     tab = read_table(take_dir / "seeds.csv", ["camera", "frame", "marker", "u_px", "v_px"])
@@ -182,6 +187,16 @@ def test_take_inputs_give_the_true_offset_and_step(take_dir):
     take = json.loads((take_dir / "take.json").read_text())
     assert kw["offset"] == str(take["offset"]) and kw["every"] == take["every"]
     assert kw["seeds"].endswith("seeds.csv") and take_inputs(take_dir, paired=True)["seeds"].endswith("paired.csv")
+
+
+def test_control_frame_follows_the_field():
+    from app.core.synthetic.generalisation import control_frame
+    _, demo_xyz = control_points()
+    base = plan_take("baseline", 0)["p"]
+    np.testing.assert_array_equal(control_frame(base)[1], demo_xyz)
+    comb = plan_take("combing", 0)["p"]
+    xyz = control_frame(comb)[1]
+    assert np.ptp(xyz[:, 2]) > 1.4 * np.ptp(demo_xyz[:, 2]) and xyz[:, 2].max() > demo_xyz[:, 2].max() + 200
 
 
 # ----------------------------------------------------------------------------- scoring
@@ -267,7 +282,8 @@ def test_generalisation_bars(variant, seed, tmp_path):
     res = run_take(kw.pop("calibrations"), kw.pop("videos"), kw.pop("seeds"), **kw)
     s = evaluate(folder, res)
     bad = failures(s)
-    assert not bad, f"{where}: {'; '.join(bad)}; first exchanges: {s['exchange_detail'][:4]}"
+    assert not bad, (f"{where}: {'; '.join(bad)} (the calibrations alone give {s['rms_3d_floor_mm']} mm); "
+                     f"first exchanges: {s['exchange_detail'][:4]}")
     assert s["exchanges"] == 0 and s["points_without_frame"] == 0
     assert s["rms_3d_mm"] <= BARS["rms_3d_mm"] and s["missing_pct"] <= BARS["missing_pct"], where
     assert all(v is not None and v <= BARS["angle_rms_deg"] for v in s["angle_rms_deg"].values()), where

@@ -61,7 +61,7 @@ VERSION = "generalisation-v1"
 ANGLE_COLUMNS = ["shoulder_phi", "shoulder_theta", "shoulder_psi", "elbow_phi", "elbow_psi",
                  "wrist_phi", "wrist_theta", "wrist_psi"]
 SEED_CLICK_PX = 0.45            # operator's click error (radius, px)
-CALIB_NOISE_PX = 0.2            # sigma of the control-point pixel noise per axis
+CALIB_NOISE_PX = 0.2            # sigma of the control-point pixel noise per axis (see evaluate's rms_3d_floor_mm)
 MJPEG_OPTIONS = {"qmin": "1", "qmax": "3"}
 #: Reference marker of each camera on the table edge (as in the demo), mm.
 REFERENCE_XYZ = (np.array([340.0, 720.0, 0.0]), np.array([60.0, 620.0, 0.0]))
@@ -307,10 +307,23 @@ def _window_rect(cam, tracks_uv: np.ndarray, rng) -> tuple[list[int], float]:
     return best[1], best[0]
 
 
-def _calibrate(cam: SyntheticCamera, rng):
-    from app.core.calibration import calibrate
+def control_frame(p: dict) -> tuple[list[str], np.ndarray]:
+    """The 8 demo control points, where the lab puts the calibration frame for this take: the demo's
+    frame for the demo's field; for a bigger or higher field (combing, large subjects, wide_up) the
+    frame scaled by field/800 about its centre and raised with the field centre."""
     from app.core.synthetic.demo import control_points
     names, xyz = control_points()
+    s = float(p["field_mm"]) / 800.0
+    dz = float(p["centre_z_mm"]) - 300.0
+    if s != 1.0 or dz != 0.0:
+        c = xyz.mean(axis=0)
+        xyz = c + (xyz - c) * s + np.array([0.0, 0.0, dz])
+    return names, xyz
+
+
+def _calibrate(cam: SyntheticCamera, p: dict, rng):
+    from app.core.calibration import calibrate
+    names, xyz = control_frame(p)
     uv = cam.project(xyz) + rng.normal(0.0, CALIB_NOISE_PX, size=(len(xyz), 2))
     cal = calibrate(names, xyz, uv, image_size=(cam.width, cam.height), camera_name=cam.name)
     inside = bool(np.all((uv > 0) & (uv < np.array([cam.width - 1, cam.height - 1]))))
@@ -456,7 +469,7 @@ def make_take(variant: str, seed: int, out_dir) -> dict:
 
     cal_info = []
     for c in range(2):
-        cal, inside = _calibrate(cams[c], r_cal)
+        cal, inside = _calibrate(cams[c], p, r_cal)
         cal.save(out / f"calibration{c + 1}.json")
         cal_info.append({"rms_px": round(float(cal.rms_px), 4), "control_points_in_image": inside})
 
@@ -704,5 +717,6 @@ def failures(score: dict) -> list[str]:
     return out
 
 
-__all__ = ["VARIANTS", "BASE", "BARS", "FIXED_SEEDS", "fixed_set", "draw_params", "plan_take", "make_take", "load_take",
+__all__ = ["VARIANTS", "BASE", "BARS", "FIXED_SEEDS", "fixed_set", "draw_params", "plan_take", "control_frame",
+           "make_take", "load_take",
            "take_inputs", "evaluate", "failures"]

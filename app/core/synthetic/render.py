@@ -306,9 +306,9 @@ class Clutter:
         def draw(canvas: np.ndarray) -> None:
             canvas[:] = self.room
             a = self._body_mask(markers_mm, m_ratio)
-            ys, xs = np.nonzero(a)
-            if len(ys):
-                y0, y1, x0, x1 = ys.min(), ys.max() + 1, xs.min(), xs.max() + 1
+            x0, y0, w_, h_ = cv2.boundingRect(a)
+            if w_ > 0 and h_ > 0:
+                y1, x1 = y0 + h_, x0 + w_
                 w = a[y0:y1, x0:x1].astype(np.float32) * np.float32(1.0 / 255.0)
                 sub = canvas[y0:y1, x0:x1]
                 sub += w * (self.body[y0:y1, x0:x1] - sub)
