@@ -5,11 +5,16 @@ Pages:
 1. **Source** - the camera, and its calibration image: a still (PNG/TIFF/JPEG)
    or one frame of a video (:func:`app.core.video.open_video`).
 2. **Markers** - threshold with a live preview of what counts as marker, size
-   and roundness gates; detected markers drawn with their centroids.
+   (min/max area, px) and roundness gates, and the background the threshold
+   is measured from (the global grey level, or the local background for
+   grey, unevenly lit scenes); detected markers drawn with their centroids.
 3. **Control points** - names and X, Y, Z typed in or imported from CSV, with
    the units (required) and the frame size; cells are checked as typed.
 4. **Assignment** - select a row, click its marker; or import approximate
-   positions (``name,u_px,v_px``) matched one-to-one to the detections.
+   positions (``name,u_px,v_px``) matched one-to-one to the detections; when
+   the current detection leaves a guess without a marker, the settings
+   suggested from the guesses are tried (as ``armcap calibrate --image``
+   does) and shown on page 2, else the reason names the setting to change.
 5. **Solve** - DLT-11 or with distortion terms; Solve stays disabled, with
    the reason shown, until the set is valid.  Residuals, RMS, leave-one-out
    with the worst point highlighted, reprojected points over the image,
@@ -44,7 +49,7 @@ from superqt import QLabeledSlider
 
 from app.core.calib_image import auto_threshold, load_grey, match_guesses
 from app.core.calibration import Calibration, calibrate
-from app.core.detect import DetectSettings, Detections, detect
+from app.core.detect import BACKGROUNDS, DetectSettings, Detections, contrast_image, detect
 from app.core.errors import ArmcapError
 from app.core.io.tables import read_pixels
 from app.widgets.qt_calibration_result import SavePage, SolvePage
@@ -156,17 +161,34 @@ class ThresholdPage(QWizardPage):
         self.min_area.setSuffix(" px")
         self.max_area.setSuffix(" px")
         self.roundness.setSingleStep(0.05)
+        self.background = QComboBox()
+        self.background.addItems(list(BACKGROUNDS))
+        self.background.setToolTip("global: the threshold is a grey level; local: it is how far a pixel is "
+                                   "above its local background (for grey, unevenly lit scenes)")
+        self.background_px = QSpinBox()
+        self.background_px.setRange(0, 1001)
+        self.background_px.setSpecialValueText("auto")
+        self.background_px.setSuffix(" px")
+        self.background_px.setToolTip("side of the square that counts as background (auto: from max area)")
+        self.threshold_label = QLabel()
         self.count = make_label(name="markerCount")
         self._sync_controls()
         for w in (self.threshold,):
             w.valueChanged.connect(self._changed)
-        for w in (self.min_area, self.max_area, self.roundness):
+        for w in (self.min_area, self.max_area, self.roundness, self.background_px):
             w.valueChanged.connect(self._changed)
+        self.background.currentTextChanged.connect(self._changed)
         form = QFormLayout()
         row = QHBoxLayout()
         row.addWidget(self.threshold, 1)
         row.addWidget(auto)
-        form.addRow("threshold (grey ≥)", row)
+        form.addRow(self.threshold_label, row)
+        row = QHBoxLayout()
+        row.addWidget(self.background)
+        row.addWidget(QLabel("background square"))
+        row.addWidget(self.background_px)
+        row.addStretch(1)
+        form.addRow("background", row)
         row = QHBoxLayout()
         row.addWidget(QLabel("min"))
         row.addWidget(self.min_area)
@@ -183,14 +205,22 @@ class ThresholdPage(QWizardPage):
     def _sync_controls(self) -> None:
         s = self.wiz.detect_settings
         for w, v in ((self.threshold, s.threshold), (self.min_area, s.min_area), (self.max_area, s.max_area),
-                     (self.roundness, s.min_roundness)):
+                     (self.roundness, s.min_roundness), (self.background_px, s.background_px)):
             w.blockSignals(True)
             w.setValue(v)
             w.blockSignals(False)
+        self.background.blockSignals(True)
+        self.background.setCurrentText(s.background)
+        self.background.blockSignals(False)
+        self.background_px.setEnabled(s.background == "local")
+        self.threshold_label.setText("threshold (above local background ≥)" if s.background == "local"
+                                     else "threshold (grey ≥)")
 
     def _changed(self, *_):
         self.wiz.set_detect_settings(threshold=int(self.threshold.value()), min_area=self.min_area.value(),
-                                     max_area=self.max_area.value(), min_roundness=self.roundness.value())
+                                     max_area=self.max_area.value(), min_roundness=self.roundness.value(),
+                                     background=self.background.currentText(),
+                                     background_px=int(self.background_px.value()))
 
     def show_detections(self) -> None:
         w = self.wiz
@@ -199,7 +229,7 @@ class ThresholdPage(QWizardPage):
         if w.image is None:
             return
         rgba = np.zeros(w.image.shape + (4,), np.uint8)
-        on = w.image >= w.detect_settings.threshold
+        on = contrast_image(w.image, w.detect_settings) >= w.detect_settings.threshold
         rgba[on] = (255, 60, 60, 110)
         self.mask_item.setImage(rgba, autoLevels=False, levels=(0, 255))
         show_detections(self.blobs, self.cents, w.detections)
@@ -245,6 +275,7 @@ class QtCalibrationWizard(QWizard):
         self.image: np.ndarray | None = None
         self.image_source = ""
         self.detect_settings = DetectSettings(max_area=CLI_MAX_AREA)
+        self.suggestion = ""            # the explanation when import_guesses applied suggested settings
         self.detections: Detections | None = None
         self.calibration: Calibration | None = None
         self.saved_path: str | None = None
@@ -344,6 +375,7 @@ class QtCalibrationWizard(QWizard):
 
     def import_guesses(self, path) -> bool:
         """Assign every named point to the detection nearest its guessed pixel (one-to-one, gated)."""
+        self.suggestion = ""
         try:
             names, guess = read_pixels(path)
             rows = self.points.rows
@@ -351,8 +383,7 @@ class QtCalibrationWizard(QWizard):
             unknown = [n for n in names if n not in have]
             if unknown:
                 raise ArmcapError(f"{path}: point(s) {', '.join(unknown)} are not in the control-point table")
-            uv = match_guesses(names, guess, self.detections.as_uv() if self.detections is not None
-                               else np.zeros((0, 2)), source=str(path))
+            uv = self._match_or_suggest(names, guess, str(path))
         except ArmcapError as err:
             self.assign_page.status.setText(str(err))
             self.assign_page.status.setStyleSheet(BAD_STYLE)
@@ -363,7 +394,35 @@ class QtCalibrationWizard(QWizard):
                 self.points.assign(have.index(n), p)
         finally:
             self.stack.endMacro()
+        if self.suggestion:
+            self.assign_page.status.setText("detection settings suggested from the guesses (see page 2): "
+                                            + self.suggestion.splitlines()[-1])
+            self.assign_page.status.setStyleSheet(OK_STYLE)
         return True
+
+    def _match_or_suggest(self, names, guess, source: str):
+        """Detections matched to the guesses; when some guess has none, the settings
+        suggested from the guesses (applied when they take every guess), else
+        an error naming the cause and the setting to change."""
+        from app.core.detect_suggest import advice_for_points, settings_as_options, suggest_detection
+        s = self.detect_settings
+        found = self.detections.as_uv() if self.detections is not None else np.zeros((0, 2))
+        try:
+            return match_guesses(names, guess, found, source=source,
+                                 advise=lambda idx: advice_for_points(self.image, [names[i] for i in idx],
+                                                                      guess[idx], s, 25.0))
+        except ArmcapError as err:
+            if self.image is None:
+                raise
+            sug, why = suggest_detection(self.image, guess, base=s)
+            try:
+                uv = match_guesses(names, guess, detect(self.image, sug).as_uv(), source=source)
+            except ArmcapError:
+                raise ArmcapError(f"{err}; suggested from the guesses: {settings_as_options(sug)}") from None
+            self.set_detect_settings(**{k: getattr(sug, k) for k in ("threshold", "min_area", "max_area",
+                                                                     "min_roundness", "background", "background_px")})
+            self.suggestion = why
+            return uv
 
     # ------------------------------------------------------------ 5. solve
     def _inputs(self):

@@ -9,7 +9,7 @@ from PySide6.QtCore import Qt
 from app.cli import main as cli_main
 from app.core.calib_image import find_control_markers
 from app.core.calibration import calibrate
-from app.core.io.tables import read_control_points, write_csv
+from app.core.io.tables import read_control_points, read_pixels, write_csv
 from app.core.synthetic.cameras import thesis_cameras
 
 pytestmark = pytest.mark.gui
@@ -272,3 +272,64 @@ def test_main_window_has_the_hook(window):
         pytest.skip("the main window does not install the edit tools (yet)")
     assert window.undo_history_dock.history.view.stack() is window.state.undo
     assert act.text() == "Calibration wizard…"
+
+
+# --------------------------------------------------------------------------- issue 14: small markers on a grey court
+@pytest.fixture(scope="module")
+def field_files(tmp_path_factory):
+    from app.core.synthetic.field import render_field_take
+    d = tmp_path_factory.mktemp("field")
+    render_field_take(d, seed=5, n_frames=6)
+    return {"image": d / "calib_camera1.png", "points": d / "control_points.csv", "guess": d / "guess_camera1.csv"}
+
+
+def test_size_limits_and_background_are_live_beside_the_threshold(wizard, field_files):
+    from app.core.detect import contrast_image
+    w = wizard
+    w.load_still(field_files["image"])
+    tp = w.threshold_page
+    w.show_page("markers")
+    tp.threshold.setValue(140)
+    n_default = len(w.detections)                       # min area 20 px: most of the 2-8 px markers are dropped
+    tp.min_area.setValue(3)
+    tp.max_area.setValue(80)
+    tp.roundness.setValue(0.3)
+    s = w.detect_settings
+    assert (s.threshold, s.min_area, s.max_area, s.min_roundness) == (140, 3, 80, 0.3)
+    assert len(w.detections) > n_default and "rejected" in tp.count.text()
+    assert "grey" in tp.threshold_label.text() and not tp.background_px.isEnabled()
+    tp.background.setCurrentText("local")
+    tp.threshold.setValue(60)
+    assert w.detect_settings.background == "local" and "local background" in tp.threshold_label.text()
+    assert tp.background_px.isEnabled() and tp.background_px.text() == "auto"
+    on = tp.mask_item.image[..., 3] > 0                 # the preview shows what the local threshold takes
+    assert np.array_equal(on, contrast_image(w.image, w.detect_settings) >= 60)
+    tp.background_px.setValue(21)
+    assert w.detect_settings.background_px == 21
+    w.set_detect_settings(background="global", threshold=140, background_px=0)
+    assert tp.background.currentText() == "global" and tp.threshold.value() == 140
+
+
+def test_guesses_fall_back_to_suggested_settings_and_solve(wizard, field_files):
+    w = wizard
+    w.load_still(field_files["image"])                  # Otsu's threshold, min area 20: markers too small
+    assert w.import_control_points(field_files["points"])
+    assert w.import_guesses(field_files["guess"])
+    assert "suggested from the guesses" in w.assign_page.status.text()
+    s = w.detect_settings
+    assert s.min_area < 20 and w.threshold_page.min_area.value() == s.min_area
+    cal = w.solve()
+    assert cal is not None and cal.rms_px <= 0.8
+
+
+def test_guess_errors_name_the_setting_to_change(wizard, field_files, tmp_path):
+    w = wizard
+    w.load_still(field_files["image"])
+    assert w.import_control_points(field_files["points"])
+    g = tmp_path / "one.csv"
+    names, guess = read_pixels(field_files["guess"])
+    g.write_text(f"name,u_px,v_px\n{names[0]},{guess[0][0] + 60},{guess[0][1]}\n")
+    w.set_detect_settings(threshold=140, min_area=3, max_area=80, min_roundness=0.3)
+    assert not w.import_guesses(g)
+    text = w.assign_page.status.text()
+    assert names[0] in text and ("check the guess" in text or "--threshold" in text or "--min-area" in text)
