@@ -257,8 +257,8 @@ def _run(spec, sources, progress, should_stop, on_sample) -> TrialResult:
         obs = tk.start(st, store, plan)
         anchors = st.anchors
 
-        def permute(c, mapping, j):
-            _permute_camera(st, c, mapping, j)
+        def permute(c, mapping, j):                      # the camera's seeded samples too
+            _permute_camera(st, c, mapping, max(j, anchors[c][1]))
 
         def after(j, moved):
             if st.rigid_ref is None and sum(np.isfinite(r.uv[j]).all() for r in st.results) >= 2:

@@ -1,0 +1,245 @@
+"""Identification (issue 10): marker sets, seeds on each camera's own frames, label
+exchanges caught or refused, residual gates, any marker count."""
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from app.cli import main
+from app.core.errors import ArmcapError
+from app.core.ident import exchange
+from app.core.ident.markerset import MarkerSet, bundled, default_set, resolve
+from app.core.ident.take import TakeState
+from app.core.runner import run_take
+from app.core.synthetic.generalisation import evaluate, make_take, take_inputs
+
+
+# --------------------------------------------------------------------------- marker sets
+def test_bundled_arm7_is_the_thesis_set():
+    ms = default_set()
+    assert ms.n == 7 and ms.has_angles and {"arm7", "leg2"} <= set(bundled())
+    assert ms.rigid_pairs() == ((1, 2), (1, 3), (2, 3), (3, 4), (4, 5), (4, 6), (5, 6), (5, 7), (6, 7))
+    assert (4, 5, 6) in ms.triangles
+    assert ms.neighbours(4) == {3, 5, 6}          # 0-based: wrist 5 shares segments with 4, 6, 7
+
+
+def test_unnamed_and_resolve():
+    ms = resolve(markers=2)
+    assert ms.n == 2 and not ms.has_angles and ms.rigid_pairs() == ()
+    assert resolve("leg2").n == 2
+    with pytest.raises(ArmcapError, match="--markers 3 but the marker set 'leg2' has 2"):
+        resolve("leg2", 3)
+    with pytest.raises(ArmcapError, match="from 1 to 64"):
+        MarkerSet.unnamed(0)
+
+
+@pytest.mark.parametrize("change, words", [
+    ({"kind": "x"}, "not an armcap marker-set file"),
+    ({"markers": ["a", "a"]}, "distinct"),
+    ({"segments": {"s": [1, 9]}}, "outside 1..7"),
+    ({"segments": {"s": [1]}}, "at least two"),
+    ({"triangles": [[1, 2]]}, "must name 3"),
+    ({"rigid_tolerance": 2}, "between 0 and 1"),
+    ({"angles": "leg"}, "not known"),
+])
+def test_bad_marker_set_files_say_what_is_wrong(tmp_path, change, words):
+    d = default_set().to_dict()
+    d.update(change)
+    p = tmp_path / "set.json"
+    p.write_text(json.dumps(d))
+    with pytest.raises(ArmcapError, match=words):
+        MarkerSet.load(p)
+
+
+# --------------------------------------------------------------------------- the exchange check
+class _Cal:
+    def __init__(self, cam):
+        self.L = cam.L
+        self.cam = cam
+
+
+def _state_with_truth(n_samples=4):
+    """A take state of two synthetic cameras labelling a moving arm exactly."""
+    from app.core.calibration import calibrate
+    from app.core.synthetic.cameras import thesis_cameras
+    from app.core import track as trk
+
+    cams = thesis_cameras()
+    rng = np.random.default_rng(3)
+    grid = rng.uniform([-300, -300, 0], [300, 300, 500], (30, 3))
+    cals = [calibrate([f"p{i}" for i in range(30)], grid, c.project(grid)) for c in cams]
+    base = np.array([[0, 0, 500], [0, 150, 500], [0, 200, 450], [50, 250, 200], [200, 250, 230],
+                     [210, 260, 120], [280, 270, 180]], float)
+    P = np.stack([base + np.array([3.0 * i, 0, 0]) for i in range(n_samples)])
+    results = []
+    for c in cams:
+        uv = c.project(P)
+        results.append(trk.TrackResult(uv.copy(), np.full((n_samples, 7), trk.PointStatus.TRACKED, np.int8),
+                                       np.ones((n_samples, 7)), uv.copy(), np.zeros((n_samples, 7), np.int64),
+                                       np.arange(n_samples), trk.TrackSettings()))
+
+    class Spec:
+        every, m_ratio, ruler_mm = 1, 1 / 3, None
+
+    st = TakeState(Spec(), default_set(), cals, np.arange(n_samples), np.tile(np.arange(n_samples), (2, 1)),
+                   results, [[np.zeros((0, 2))] * n_samples] * 2, [None, None], fps=30.0)
+    st.radius_px = [4.0, 4.0]
+    st.rigid_pairs = np.array([(a - 1, b - 1) for a, b in st.mset.rigid_pairs()])
+    return st, P
+
+
+def test_exchange_shared_by_both_cameras_is_caught_by_the_mirrored_triangle():
+    """5 <-> 6 exchanged in both views: residuals stay tiny, 4-5 / 4-6 change by only a
+    few per cent, but the forearm triangle 4-5-6 flips: the exchange is undone."""
+    st, P = _state_with_truth()
+    exchange.check_seeds(st, 0, lambda *a: None)
+    exchange.remember(st, 1)
+    for r in st.results:
+        r.uv[2, [4, 5]] = r.uv[2, [5, 4]]
+    exchange.check(st, 2, [0, 1])
+    ev = [e for e in st.events if e["kind"] == "exchange"]
+    assert ev and ev[0]["markers"] == [5, 6] and "triangle 4-5-6" in ev[0]["cue"]
+    xyz, res, _ = st.points(2)
+    assert np.abs(xyz - P[2]).max() < 0.5
+
+
+def test_an_exchange_no_relabelling_settles_becomes_ambiguous():
+    """Marker 4's point moved far off in both cameras: no relabelling restores the
+    body, so the markers involved become ambiguous gaps with the cue named."""
+    st, P = _state_with_truth()
+    exchange.check_seeds(st, 0, lambda *a: None)
+    exchange.remember(st, 1)
+    bad = P[2].copy()
+    bad[3] += [0, 0, 150]
+    for c, r in enumerate(st.results):
+        r.uv[2, 3] = st.cals[c].project(bad[3:4])[0]
+    exchange.check(st, 2, [0, 1])
+    amb = [e for e in st.events if e["kind"] == "ambiguous"]
+    assert amb and 4 in amb[0]["markers"] and "rigid distance" in amb[0]["reason"]
+    assert all(not np.isfinite(r.uv[2, 3]).any() and r.status[2, 3] == 6 for r in st.results)
+
+
+def test_merged_blobs_are_not_used():
+    st, _ = _state_with_truth()
+    r = st.results[1]
+    r.uv[2, 4] = r.uv[2, 5] + [3.0, 0.0]                 # centres 3 px apart, blobs ~8 px wide
+    exchange.check_merges(st, 2, [1])
+    assert not np.isfinite(r.uv[2, 4]).any() and not np.isfinite(r.uv[2, 5]).any()
+    assert any("touches" in e["reason"] for e in st.events)
+
+
+# --------------------------------------------------------------------------- whole takes
+@pytest.fixture(scope="module")
+def late_takes(tmp_path_factory):
+    root = tmp_path_factory.mktemp("late")
+    out = {}
+    for variant, seed in (("cam1_late", 21), ("cam2_late", 22)):
+        make_take(variant, seed, root / variant)
+        out[variant] = root / variant
+    return out
+
+
+@pytest.mark.parametrize("variant", ["cam1_late", "cam2_late"])
+def test_seeds_on_each_videos_first_frames_with_either_camera_late(late_takes, variant):
+    folder = late_takes[variant]
+    take = json.loads((folder / "take.json").read_text())
+    rows = list(csv.reader(l for l in (folder / "seeds.csv").read_text().splitlines() if not l.startswith("#")))
+    assert {(r[0], r[1]) for r in rows[1:]} == {("1", "0"), ("1", "1"), ("2", "0"), ("2", "1")}
+    kw = take_inputs(folder)
+    res = run_take(kw.pop("calibrations"), kw.pop("videos"), kw.pop("seeds"), **kw)
+    s = evaluate(folder, res)
+    assert res.spec.offsets[1] == take["offset"]
+    assert s["exchanges"] == 0 and s["points_without_frame"] == 0
+    assert s["rms_3d_mm"] <= 0.4 and s["worst_angle_rms_deg"] <= 0.4 and s["missing_pct"] <= 2.0
+
+
+def _swap_seed_rows(src, dst, camera: str, a: str, b: str):
+    lines = src.read_text().splitlines()
+    out = []
+    for line in lines:
+        cells = line.split(",")
+        if not line.startswith("#") and len(cells) == 5 and cells[0] == camera and cells[2] in (a, b):
+            cells[2] = b if cells[2] == a else a
+        out.append(",".join(cells))
+    dst.write_text("\n".join(out) + "\n")
+
+
+def test_seeds_with_4_and_5_exchanged_in_one_camera_are_fixed_or_refused(late_takes, tmp_path):
+    folder = late_takes["cam2_late"]
+    bad = tmp_path / "seeds.csv"
+    _swap_seed_rows(folder / "seeds.csv", bad, "2", "4", "5")
+    kw = take_inputs(folder)
+    kw.pop("seeds")
+    try:
+        res = run_take(kw.pop("calibrations"), kw.pop("videos"), str(bad), **kw)
+    except ArmcapError as err:
+        assert "4" in str(err) and "5" in str(err) and "seeds" in str(err)
+        return
+    s = evaluate(folder, res)
+    fixed = [e for e in res.ident["events"] if e["kind"] == "seed_exchange"]
+    assert fixed and fixed[0]["markers"] == [4, 5] and fixed[0]["cameras"] == [2]
+    assert s["exchanges"] == 0 and s["rms_3d_mm"] <= 0.4
+
+
+def test_cameras_given_in_the_wrong_order_are_refused(late_takes):
+    kw = take_inputs(late_takes["cam1_late"])
+    cals = kw.pop("calibrations")
+    with pytest.raises(ArmcapError, match="wrong order"):
+        run_take(cals[::-1], kw.pop("videos"), kw.pop("seeds"), **kw)
+
+
+def test_points_over_the_residual_gate_never_reach_the_angles(late_takes, tmp_path):
+    folder = late_takes["cam1_late"]
+    kw = take_inputs(folder)
+    res = run_take(kw.pop("calibrations"), kw.pop("videos"), kw.pop("seeds"), gate_px=0.03, **kw)
+    over = res.over_gate
+    assert over.any() and res.ident["over_gate_points"] == int(over.sum())
+    rows = np.flatnonzero(over.any(axis=1))
+    assert np.isnan(res.angles.values[rows]).any(axis=1).all()
+    clean = np.flatnonzero(~over.any(axis=1) & np.isfinite(res.rec.xyz).all(axis=(1, 2)))
+    assert np.isfinite(res.angles.values[clean, :5]).all()
+
+
+def test_cli_process_natural_seeds_prints_identification(late_takes, tmp_path, capsys):
+    folder = late_takes["cam1_late"]
+    vids = sorted(p for p in folder.iterdir() if p.stem in ("camera1", "camera2"))
+    out = tmp_path / "out"
+    rc = main(["process", "--calibration", str(folder / "calibration1.json"), str(folder / "calibration2.json"),
+               "--video", *map(str, vids), "--seeds", str(folder / "seeds.csv"), "--out", str(out)])
+    text = capsys.readouterr().out
+    assert rc == 0 and "label exchanges corrected" in text and "ambiguous points" in text
+    meta = json.loads((out / "trial.json").read_text())
+    assert meta["identification"]["marker_set"] == "arm7" and "over_gate_points" in meta["identification"]
+    assert "over_gate" in (out / "points3d.csv").read_text().split("\nframe,")[1].splitlines()[0]
+    assert "identification:" in (out / "summary.csv").read_text()
+
+
+def test_two_markers_with_markers_2(tmp_path, capsys):
+    """Any marker count: two markers on a leg, no angles."""
+    from app.core.synthetic.field import render_field_take
+
+    take = render_field_take(tmp_path / "take", seed=5)
+    d = tmp_path / "take"
+    truth = np.load(d / "truth.npz")
+    from app.core.calibration import calibrate
+    names = [f"c{i}" for i in range(len(truth["control_xyz_mm"]))]
+    for c in (1, 2):
+        calibrate(names, truth["control_xyz_mm"], truth[f"control_img_uv{c}_px"],
+                  image_size=None).save(d / f"cal{c}.json")
+    vids = sorted(p for p in d.iterdir() if p.stem in ("camera1", "camera2"))
+    out = tmp_path / "out"
+    args = ["process", "--calibration", str(d / "cal1.json"), str(d / "cal2.json"), "--video", *map(str, vids),
+            "--seeds", str(d / "seeds.csv"), "--out", str(out), "--offset", str(take["offset"]),
+            "--marker-diameter", "2-9", "--threshold", "120"]
+    assert main(args + ["--markers", "2"]) == 0
+    text = capsys.readouterr().out
+    assert "2 markers" in text and "defines none" in text
+    pts = [l for l in (out / "points3d.csv").read_text().splitlines() if l and not l.startswith("#")]
+    assert pts[0].startswith("frame,marker") and {l.split(",")[1] for l in pts[1:]} == {"1", "2"}
+    assert main(args + ["--markers", "3"]) == 2                 # the seeds label 2 markers, not 3
+    err = capsys.readouterr().err
+    assert "marker 3" in err or "3 markers" in err or "markers" in err
