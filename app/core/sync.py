@@ -70,10 +70,71 @@ def _bright(img: np.ndarray) -> np.ndarray:
     return np.maximum(f - np.float32(m[0, 0] + 3 * sd[0, 0]), np.float32(0))
 
 
+def motion_energies(video_source, frames=None, steps=(1,), downsample: int = DOWNSAMPLE,
+                    compensate_shifts: bool = True, progress=None, should_stop=None,
+                    on_frame=None) -> dict:
+    """Image change over ``s`` frames for each step ``s`` in ``steps``, in one pass:
+    ``{s: e_s}`` with ``e_s[j]`` = mean |frame_j − frame_{j−s}| (grey levels, on a
+    ``downsample``-times area-reduced copy; NaN for ``j < s``).
+
+    Step 1 is :func:`motion_energy`.  Steps 2 and 4 compare frames of the
+    same field parity in interlaced field footage (each frame one field, the
+    fields alternating): their difference holds no half-line jump and no
+    uneven field spacing, only motion (see :func:`detect_parity`).
+    ``on_frame(j, grey_full_frame)`` is called for every frame read.
+    Other arguments as for :func:`motion_energy`.
+    """
+    steps = tuple(sorted({int(s) for s in steps}))
+    if not steps or steps[0] < 1:
+        raise ValueError("steps must be positive whole numbers of frames")
+    keep = steps[-1]
+    idx, get, close = _frames_of(video_source, frames)
+    try:
+        out = {s: np.full(len(idx), np.nan) for s in steps}
+        hist = []                                   # the last ``keep`` frames: (cur, full, cur_f)
+        for j, i in enumerate(idx):
+            if should_stop is not None and should_stop():
+                break
+            full = np.asarray(get(i))
+            if full.ndim == 3:
+                full = cv2.cvtColor(full, cv2.COLOR_BGR2GRAY)
+            if on_frame is not None:
+                on_frame(j, full)
+            img = full
+            if downsample > 1:
+                h, w = full.shape[0] // downsample, full.shape[1] // downsample
+                img = cv2.resize(full, (w, h), interpolation=cv2.INTER_AREA)
+            cur = img.astype(np.int16)
+            cur_f = _bright(img) if compensate_shifts else None
+            for s in steps:
+                if s > len(hist):
+                    continue
+                prev, prev_full, prev_f = hist[-s]
+                e = float(cv2.absdiff(cur, prev).mean())
+                if compensate_shifts:
+                    (dx, dy), _ = cv2.phaseCorrelate(prev_f, cur_f)
+                    sx, sy = int(round(dx * max(downsample, 1))), int(round(dy * max(downsample, 1)))
+                    if sx or sy:
+                        moved = _shifted(prev_full, sx, sy)
+                        if downsample > 1:
+                            moved = cv2.resize(moved, (img.shape[1], img.shape[0]), interpolation=cv2.INTER_AREA)
+                        e = min(e, float(cv2.absdiff(cur, moved.astype(np.int16)).mean()))
+                out[s][j] = e
+            hist.append((cur, full, cur_f))
+            if len(hist) > keep:
+                hist.pop(0)
+            if progress is not None and j % 16 == 0:
+                progress(j + 1, len(idx))
+        return out
+    finally:
+        if close is not None:
+            close.close()
+
+
 def motion_energy(video_source, frames=None, downsample: int = DOWNSAMPLE, compensate_shifts: bool = True,
-                  progress=None, should_stop=None) -> np.ndarray:
-    """Image change per frame: ``e[i]`` = mean |frame_i − frame_{i−1}| (grey levels) over a
-    ``downsample``-times area-reduced copy; ``e[0]`` is NaN (no predecessor).
+                  progress=None, should_stop=None, step: int = 1) -> np.ndarray:
+    """Image change per frame: ``e[i]`` = mean |frame_i − frame_{i−step}| (grey levels) over a
+    ``downsample``-times area-reduced copy; ``e[:step]`` is NaN (no predecessor).
 
     ``video_source``: a path, an open :class:`~app.core.video.VideoSource`, or a
     sequence / (F, H, W) array of grey frames.  ``frames``: None (all), an int
@@ -87,40 +148,8 @@ def motion_energy(video_source, frames=None, downsample: int = DOWNSAMPLE, compe
     previous frame is moved by it (whole pixels) and the smaller of the two
     differences is kept, so only change that no global shift explains counts.
     """
-    idx, get, close = _frames_of(video_source, frames)
-    try:
-        out = np.full(len(idx), np.nan)
-        prev = prev_full = prev_f = None
-        for j, i in enumerate(idx):
-            if should_stop is not None and should_stop():
-                break
-            full = np.asarray(get(i))
-            if full.ndim == 3:
-                full = cv2.cvtColor(full, cv2.COLOR_BGR2GRAY)
-            img = full
-            if downsample > 1:
-                h, w = full.shape[0] // downsample, full.shape[1] // downsample
-                img = cv2.resize(full, (w, h), interpolation=cv2.INTER_AREA)
-            cur = img.astype(np.int16)
-            cur_f = _bright(img) if compensate_shifts else None
-            if prev is not None:
-                e = float(cv2.absdiff(cur, prev).mean())
-                if compensate_shifts:
-                    (dx, dy), _ = cv2.phaseCorrelate(prev_f, cur_f)
-                    sx, sy = int(round(dx * max(downsample, 1))), int(round(dy * max(downsample, 1)))
-                    if sx or sy:
-                        moved = _shifted(prev_full, sx, sy)
-                        if downsample > 1:
-                            moved = cv2.resize(moved, (img.shape[1], img.shape[0]), interpolation=cv2.INTER_AREA)
-                        e = min(e, float(cv2.absdiff(cur, moved.astype(np.int16)).mean()))
-                out[j] = e
-            prev, prev_full, prev_f = cur, full, cur_f
-            if progress is not None and j % 16 == 0:
-                progress(j + 1, len(idx))
-        return out
-    finally:
-        if close is not None:
-            close.close()
+    return motion_energies(video_source, frames, (step,), downsample, compensate_shifts, progress,
+                           should_stop)[int(step)]
 
 
 def _despike(e: np.ndarray, width: int = 5) -> np.ndarray:
@@ -137,15 +166,121 @@ def _despike(e: np.ndarray, width: int = 5) -> np.ndarray:
         return np.nanmedian(win, axis=1)
 
 
+# ----------------------------------------------------------------------------- field parity
+CONTENT_RATIO = 1.15      # e_1 / e_2 (or e_2 / e_4) above this: frames repeat a 2- (4-) frame pattern
+CYCLE_MIN = 0.35          # share of the energy's frame-to-frame wiggle that a 2-/4-frame cycle explains
+
+
+def _cycle_strength(e, p: int) -> float:
+    """How much of the frame-to-frame variation of ``e`` a cycle of ``p`` frames explains (0..1).
+
+    The curve minus its centred ``p``-frame moving average (which removes
+    trends and the cycle's mean) is averaged per phase ``i mod p``; the
+    strength is the share of its sum of squares that those phase means carry.
+    Pure noise gives about ``(p − 1) / N``.
+    """
+    e = np.asarray(e, float)
+    n = len(e)
+    if n < 4 * p:
+        return math.nan
+    w = np.ones(p + 1) / p
+    w[0] = w[-1] = 0.5 / p                          # centred moving average of an even period
+    h = p // 2
+    trend = np.full(n, np.nan)
+    trend[h:n - h] = np.convolve(e, w, mode="valid")
+    x = e - trend
+    ok = np.isfinite(x)
+    if ok.sum() < 3 * p:
+        return math.nan
+    phase = np.arange(n) % p
+    total = float(np.sum(x[ok] ** 2))
+    if not total > 0:
+        return 0.0
+    means = np.array([x[ok & (phase == k)].mean() if (ok & (phase == k)).any() else 0.0 for k in range(p)])
+    means -= means.mean()
+    counts = np.array([(ok & (phase == k)).sum() for k in range(p)])
+    return float(min(1.0, np.sum(counts * means ** 2) / total))
+
+
+def detect_parity(energies: dict) -> dict:
+    """Is there a field-parity pattern in a camera's motion energies?  ``energies`` as
+    from :func:`motion_energies` with steps (1, 2, 4).
+
+    Two signs, either of which counts:
+
+    * *content*: frames one apart differ more than frames two apart
+      (``median e_1 / median e_2 > CONTENT_RATIO``) - successive frames are
+      different fields (half a line apart, doubled lines); likewise
+      ``e_2 / e_4`` for a pattern of four frames;
+    * *cycle*: the change per frame alternates with a 2- or 4-frame period
+      (:func:`_cycle_strength` of ``e_1`` ≥ ``CYCLE_MIN``) - e.g. the fields
+      are unevenly spaced in time (3 and 1 field periods apart).
+
+    Returns ``{"period": 1|2|4, "content_ratio": {"1/2": r, "2/4": r},
+    "cycle_strength": {"2": s, "4": s}, "why": text}``; ``period`` is the
+    step whose frame pairs share the same phase (1 = no pattern).
+    """
+    def med(s):
+        e = energies.get(s)
+        if e is None or not np.isfinite(e).any():
+            return math.nan
+        return float(np.nanmedian(e))
+
+    m1, m2, m4 = med(1), med(2), med(4)
+    r12 = m1 / m2 if m2 > 0 else math.nan
+    r24 = m2 / m4 if m4 > 0 else math.nan
+    e1 = energies.get(1)
+    c2 = _cycle_strength(e1, 2) if e1 is not None else math.nan
+    c4 = _cycle_strength(e1, 4) if e1 is not None else math.nan
+    period, why = 1, "no field-parity pattern in the motion energy"
+    if r12 > CONTENT_RATIO or c2 >= CYCLE_MIN:
+        period = 2
+        why = (f"successive frames differ {r12:.2f} times as much as frames two apart (alternating fields)"
+               if r12 > CONTENT_RATIO else f"the change per frame alternates with a 2-frame cycle "
+               f"(strength {c2:.2f})")
+    elif r24 > CONTENT_RATIO or c4 >= CYCLE_MIN:
+        period = 4
+        why = (f"frames two apart differ {r24:.2f} times as much as frames four apart (a 4-frame field pattern)"
+               if r24 > CONTENT_RATIO else f"the change per frame follows a 4-frame cycle (strength {c4:.2f})")
+
+    def num(x):
+        return round(float(x), 4) if math.isfinite(x) else None
+    return {"period": period, "content_ratio": {"1/2": num(r12), "2/4": num(r24)},
+            "cycle_strength": {"2": num(c2), "4": num(c4)}, "why": why}
+
+
 # ----------------------------------------------------------------------------- offset
+VERDICTS = ("confident", "weak", "contradicted")
+MIN_SCORE = 0.5           # a confident offset correlates at least this well ...
+MIN_MARGIN = 0.10         # ... and beats the runner-up by at least this much
+LOBE_TOLERANCE = 0.02     # a rise smaller than this on the flank of the peak is noise, not another peak
+
+
+class SyncUncertain(ArmcapError):
+    """The automatic offset is not confident; ``result`` holds the :class:`SyncResult` and its evidence."""
+
+    def __init__(self, message: str, result: "SyncResult"):
+        super().__init__(message)
+        self.result = result
+
+
 @dataclass
 class SyncResult:
     """The offset found (camera-2 index = camera-1 index + ``offset``) and its evidence.
 
-    ``score``: normalised correlation (−1..1) at ``offset``; ``second_best_score``:
-    the best correlation at lags more than ``exclusion`` frames away (a clear
-    result has ``score`` near 1 and well above it); ``lags``/``scores``: the
-    whole correlation curve.
+    ``score``: normalised correlation (−1..1) at ``offset``; ``runner_up_lag``
+    and ``second_best_score``: the best lag outside the main peak (the peak's
+    flanks down to where the curve rises again, at least the ``exclusion``
+    adjacent lags; where a flank reaches the end of the searched lags, that
+    end lag counts); ``margin`` = ``score − second_best_score``;
+    ``lags``/``scores``: the whole correlation curve.
+
+    ``verdict``: ``confident`` (score ≥ MIN_SCORE, margin ≥ MIN_MARGIN, the
+    peak inside the searched lags and no other evidence against it),
+    ``weak`` (not so: the offset is a guess and must not be used unchecked)
+    or ``contradicted`` (other evidence - the sync events, the tracks -
+    points elsewhere).  ``reasons``: why, in words.  ``parity``: the field
+    parity compensation used (``step`` 1 = none) and what was detected.
     """
     offset: int
     score: float
@@ -154,31 +289,120 @@ class SyncResult:
     scores: np.ndarray
     method: str = METHOD
     window_frames: int = 0
-    exclusion: int = 2
+    exclusion: int = 1
     details: dict = field(default_factory=dict)
+    runner_up_lag: int | None = None
+    verdict: str = ""
+    reasons: list = field(default_factory=list)
+    parity: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        if not self.verdict:
+            self.verdict, self.reasons = _judge(self)
 
     @property
     def margin(self) -> float:
         """``score − second_best_score`` (NaN when either is undefined)."""
         return float(self.score - self.second_best_score)
 
+    @property
+    def confident(self) -> bool:
+        return self.verdict == "confident"
+
+    def explain(self) -> str:
+        """One sentence: the offset, its verdict and why."""
+        ru = "" if self.runner_up_lag is None else (f", runner-up {self.runner_up_lag} at "
+                                                   f"{self.second_best_score:.3f} (margin {self.margin:.3f})")
+        comp = self.parity.get("step", 1)
+        par = f", scored on same-parity frames {comp} apart" if comp and comp > 1 else ""
+        why = "; ".join(self.reasons)
+        return (f"camera offset {self.offset} ({self.verdict}): correlation {self.score:.3f}{ru}{par}"
+                + (f" - {why}" if why else ""))
+
+    def with_verification(self, verification: dict) -> "SyncResult":
+        """This result updated by :func:`verify_offset`'s answer (a new object).
+
+        ``verified`` → the offset stands, ``confident``; ``refined`` → the
+        tracks' better offset replaces it, ``confident`` (the motion score's
+        offset kept in ``details["motion_offset"]``); ``ambiguous`` → the
+        tracks cannot tell: the verdict stays as it was (a weak one stays weak).
+        """
+        import copy
+        new = copy.deepcopy(self)
+        v = verification.get("verdict")
+        new.details["verification"] = {k: verification[k] for k in
+                                       ("verdict", "offset", "best_offset", "lags", "residual_px", "reason")
+                                       if k in verification}
+        if v == "verified":
+            new.verdict, new.reasons = "confident", [f"verified by the tracks: {verification.get('reason', '')}"]
+        elif v == "refined":
+            new.details["motion_offset"] = int(self.offset)
+            new.offset = int(verification["best_offset"])
+            j = np.flatnonzero(np.asarray(self.lags) == new.offset)
+            new.score = float(self.scores[j[0]]) if len(j) else math.nan
+            new.verdict = "confident"
+            new.reasons = [f"refined by the tracks from {self.offset} to {new.offset}: {verification.get('reason', '')}"]
+            new.method = f"{self.method}+track-residual"
+        else:
+            new.reasons = list(self.reasons) + [f"the tracks cannot tell: {verification.get('reason', '')}"]
+        return new
+
     def to_dict(self, n1: int | None = None, n2: int | None = None, ratio: float | None = None) -> dict:
-        """The ``sync.json`` content (FORMATS.md): offsets, method, evidence and,
-        with the frame counts ``n1``, ``n2`` given, the unpaired frames."""
-        def num(x):
+        """The ``sync.json`` content (FORMATS.md): offsets, method, evidence (score,
+        runner-up lag and score, margin, verdict and reasons, parity
+        compensation, the correlation curve to 3 decimals) and, with the frame
+        counts ``n1``, ``n2`` given, the unpaired frames."""
+        def num(x, nd=6):
             x = float(x)
-            return round(x, 6) if math.isfinite(x) else None
+            return round(x, nd) if math.isfinite(x) else None
 
         d = {"offsets": [0, int(self.offset)], "method": "auto",
              "evidence": {"method": self.method, "score": num(self.score),
+                          "runner_up": {"lag": None if self.runner_up_lag is None else int(self.runner_up_lag),
+                                        "score": num(self.second_best_score)},
                           "second_best_score": num(self.second_best_score), "margin": num(self.margin),
+                          "verdict": self.verdict, "reasons": list(self.reasons),
+                          "parity": _jsonable(self.parity) if self.parity else {"step": 1},
                           "window_frames": int(self.window_frames), "exclusion": int(self.exclusion),
-                          "lags": [int(x) for x in self.lags], "scores": [num(x) for x in self.scores],
-                          **self.details}}
+                          "lags": [int(x) for x in self.lags], "scores": [num(x, 3) for x in self.scores],
+                          **_jsonable(self.details)}}
         if n1 is not None and n2 is not None:
             _, u1, u2 = pair_frames(n1, n2, self.offset, ratio=ratio)
             d["unpaired"] = {"camera1": u1.tolist(), "camera2": u2.tolist()}
         return d
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple, np.ndarray)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, (bool, np.bool_)):
+        return bool(x)
+    if isinstance(x, (int, np.integer)):
+        return int(x)
+    if isinstance(x, (float, np.floating)):
+        return round(float(x), 6) if math.isfinite(float(x)) else None
+    return x
+
+
+def _judge(res: SyncResult) -> tuple[str, list]:
+    """(verdict, reasons) of a correlation curve on its own."""
+    reasons = []
+    if not math.isfinite(res.score) or res.score < MIN_SCORE:
+        reasons.append(f"the best correlation {res.score:.3f} is below {MIN_SCORE}: the two videos' motion "
+                       "hardly agrees at any lag")
+    m = res.margin
+    if not math.isfinite(m):
+        reasons.append("there is no other lag to compare the best one with")
+    elif m < MIN_MARGIN:
+        reasons.append(f"lag {res.runner_up_lag} scores nearly as well ({res.second_best_score:.3f}, "
+                       f"margin {m:.3f} < {MIN_MARGIN})")
+    lags = np.asarray(res.lags)
+    if len(lags) and res.offset in (int(lags.min()), int(lags.max())):
+        reasons.append(f"the best lag {res.offset} is at the end of the searched lags "
+                       f"({int(lags.min())}..{int(lags.max())}): the true offset may lie beyond")
+    return ("weak" if reasons else "confident"), reasons
 
 
 def _ncc(a: np.ndarray, b: np.ndarray) -> float:
@@ -193,17 +417,51 @@ def _ncc(a: np.ndarray, b: np.ndarray) -> float:
     return float(((a - a.mean()) * (b - b.mean())).mean() / (sa * sb))
 
 
-def estimate_offset(energy1, energy2, max_lag: int = 30, window: int | None = 120, despike: int = 5,
-                    min_overlap: int = 15, exclusion: int = 2) -> SyncResult:
-    """The offset maximising the normalised cross-correlation of two motion-energy curves.
+def _main_lobe(scores: np.ndarray, best: int, exclusion: int, tol: float = LOBE_TOLERANCE) -> tuple[int, int]:
+    """Index range ``[lo, hi]`` of the peak at ``best``: each flank followed outwards while
+    the curve does not rise more than ``tol`` above its lowest point so far,
+    and at least ``exclusion`` lags each side."""
+    n = len(scores)
 
-    For each lag ``L`` in ``−max_lag .. max_lag`` the curves are compared as
-    ``energy1[n]`` against ``energy2[n + L]`` over camera-1 frames
-    ``n < window`` (the first seconds, where the sync jerk dominates; None =
-    everything), after a ``despike``-frame running median.  Lags with fewer
-    than ``min_overlap`` common frames score NaN.  Raises ArmcapError when no
-    lag can be scored (curves too short or without any change).
-    """
+    def walk(step):
+        j, low, end = best, scores[best], best
+        while 0 <= j + step < n:
+            s = scores[j + step]
+            if not np.isfinite(s):
+                break
+            if s > low + tol:
+                break
+            j += step
+            if s <= low:
+                low, end = s, j
+        return end
+
+    lo, hi = walk(-1), walk(+1)
+    return min(lo, max(best - exclusion, 0)), max(hi, min(best + exclusion, n - 1))
+
+
+def _peak_and_runner_up(lags, scores, exclusion):
+    best = int(np.nanargmax(scores))
+    lo, hi = _main_lobe(scores, best, exclusion)
+    outside = np.ones(len(scores), bool)
+    outside[lo:hi + 1] = False
+    # a flank that runs to the end of the searched lags: the end lag is the comparison there
+    for end, edge in ((lo, 0), (hi, len(scores) - 1)):
+        if end == edge and end != best:
+            outside[end] = True
+    cand = np.flatnonzero(outside & np.isfinite(scores))
+    if len(cand) == 0:
+        return best, None, math.nan
+    j = int(cand[np.argmax(scores[cand])])
+    return best, int(lags[j]), float(scores[j])
+
+
+def correlation_curve(energy1, energy2, max_lag: int = 30, window: int | None = 120, despike: int = 5,
+                      min_overlap: int = 15) -> tuple[np.ndarray, np.ndarray, int]:
+    """``(lags, scores, window)``: normalised correlation of ``energy1[n]`` with
+    ``energy2[n + L]`` over camera-1 frames ``n < window`` for ``L`` in
+    ``−max_lag..max_lag`` (after a ``despike``-frame running median; NaN where
+    fewer than ``min_overlap`` frames overlap)."""
     e1, e2 = _despike(energy1, despike), _despike(energy2, despike)
     n1, n2 = len(e1), len(e2)
     W = n1 if window is None else min(int(window), n1)
@@ -215,21 +473,44 @@ def estimate_offset(energy1, energy2, max_lag: int = 30, window: int | None = 12
         if hi - lo < min_overlap:
             continue
         scores[j] = _ncc(e1[lo:hi], e2[lo + L:hi + L])
+    return lags, scores, W
+
+
+def estimate_offset(energy1, energy2, max_lag: int = 30, window: int | None = 120, despike: int = 5,
+                    min_overlap: int = 15, exclusion: int = 1) -> SyncResult:
+    """The offset maximising the normalised cross-correlation of two motion-energy curves,
+    with its runner-up, margin and verdict (see :class:`SyncResult`).
+
+    For each lag ``L`` in ``−max_lag .. max_lag`` the curves are compared as
+    ``energy1[n]`` against ``energy2[n + L]`` over camera-1 frames
+    ``n < window`` (the first seconds, where the sync jerk dominates; None =
+    everything), after a ``despike``-frame running median.  Lags with fewer
+    than ``min_overlap`` common frames score NaN.  Raises ArmcapError when no
+    lag can be scored (curves too short or without any change).
+    """
+    lags, scores, W = correlation_curve(energy1, energy2, max_lag, window, despike, min_overlap)
     if not np.isfinite(scores).any():
         raise ArmcapError("cannot synchronise: the motion-energy curves are too short or show no change "
-                          f"(camera 1: {n1} frames, camera 2: {n2} frames, lags ±{max_lag})")
-    best = int(np.nanargmax(scores))
-    far = np.abs(lags - lags[best]) > exclusion
-    second = float(np.nanmax(scores[far])) if np.isfinite(scores[far]).any() else math.nan
-    return SyncResult(offset=int(lags[best]), score=float(scores[best]), second_best_score=second, lags=lags,
-                      scores=scores, window_frames=W, exclusion=exclusion,
-                      details={"max_lag": int(max_lag), "despike": int(despike)})
+                          f"(camera 1: {len(energy1)} frames, camera 2: {len(energy2)} frames, lags ±{max_lag})")
+    best, ru_lag, ru_score = _peak_and_runner_up(lags, scores, exclusion)
+    details = {"max_lag": int(max_lag), "despike": int(despike)}
+    if 0 < best < len(lags) - 1 and np.isfinite(scores[best - 1:best + 2]).all():
+        y0, y1, y2 = scores[best - 1:best + 2]
+        den = y0 - 2 * y1 + y2
+        sub = float(lags[best] + (0.5 * (y0 - y2) / den if den < 0 else 0.0))
+        details["subframe"] = round(sub, 2)
+        if abs(sub - lags[best]) > 0.3:
+            lo = int(math.floor(sub))
+            details["between"] = [lo, lo + 1]
+    return SyncResult(offset=int(lags[best]), score=float(scores[best]), second_best_score=ru_score, lags=lags,
+                      scores=scores, window_frames=W, exclusion=exclusion, runner_up_lag=ru_lag, details=details)
 
 
 def sync_videos(video1, video2, max_lag: int = 30, seconds: float = 4.0, ratio: float | None = None,
                 progress=None, should_stop=None) -> SyncResult:
     """Open two videos, check their frame rates and estimate the offset from the first
-    ``seconds`` (plus ``max_lag`` frames of camera 2)."""
+    ``seconds`` (plus ``max_lag`` frames of camera 2).  Field parity is not
+    looked at: :func:`choose_offset` is the honest one."""
     from app.core.video import open_video
     with open_video(video1) as s1, open_video(video2) as s2:
         check_rates(s1.fps, s2.fps, ratio)
@@ -245,6 +526,105 @@ def sync_videos(video1, video2, max_lag: int = 30, seconds: float = 4.0, ratio: 
             progress(2, 2)
     res = estimate_offset(e1, e2, max_lag=max_lag, window=n)
     res.details.update({"fps": [s1.fps, s2.fps], "seconds": seconds})
+    return res
+
+
+def choose_offset(video1, video2, max_lag: int = 30, require: str = "confident", window: int = 150,
+                  parity="auto", ratio: float | None = None, progress=None, should_stop=None) -> SyncResult:
+    """The camera offset from the motion in both videos, with its evidence and verdict.
+
+    ``video1``, ``video2``: paths, open :class:`~app.core.video.VideoSource`
+    objects or sequences of grey frames.  The motion energy of the first
+    ``window`` frames of camera 1 (and ``window + max_lag`` of camera 2) is
+    computed over 1, 2 and 4 frames.  ``parity``: ``"auto"`` detects a
+    field-parity pattern in either camera (:func:`detect_parity`) and then
+    scores on same-parity frames (the change over 2 or 4 frames, so the
+    alternating fields' half-line jump and uneven spacing cancel); 1, 2 or 4
+    forces a step.  The curves are correlated (:func:`estimate_offset`) and
+    cross-checked with the changes over twice the step (up to 4): when both
+    are confident but more than a frame apart the verdict is
+    ``contradicted``.  The uncompensated result is kept in
+    ``details["uncompensated"]`` for comparison.
+
+    What ``confident`` promises: no other lag than the best and its two
+    neighbours explains the motion nearly as well.  The neighbours are not
+    competitors of a motion score (its peak is several frames wide; with
+    alternating fields and an odd offset paired frames are half a frame
+    apart whatever the lag), so the last frame is for :func:`verify_offset`
+    to settle: ``details["subframe"]`` is the peak's interpolated position,
+    and ``details["between"]`` names the two lags when it lies near halfway.
+
+    ``require="confident"`` raises :class:`SyncUncertain` (an ArmcapError
+    carrying the result) unless the verdict is ``confident``;
+    ``require="any"`` returns whatever was found - the caller must then look
+    at ``result.verdict`` and not use a weak offset unchecked (verify it by
+    the tracks with :func:`verify_offset`).
+    """
+    if require not in ("confident", "any"):
+        raise ValueError("require must be 'confident' or 'any'")
+    from pathlib import Path
+
+    from app.core.video import VideoSource, open_video
+    opened = []
+
+    def src(v):
+        if isinstance(v, (str, Path)):
+            s = open_video(v)
+            opened.append(s)
+            return s
+        return v
+
+    try:
+        s1, s2 = src(video1), src(video2)
+        fps = [getattr(s, "fps", None) for s in (s1, s2)]
+        if isinstance(s1, VideoSource) and isinstance(s2, VideoSource):
+            check_rates(s1.fps, s2.fps, ratio)
+        if ratio not in (None, 1, 1.0):
+            raise ArmcapError("automatic synchronisation needs cameras with the same frame rate; "
+                              "give the offset by hand")
+        N1, N2 = len(s1), len(s2)
+        n1, n2 = min(N1, int(window)), min(N2, int(window) + int(max_lag))
+        en = []
+        for k, (s, n) in enumerate(((s1, n1), (s2, n2))):
+            en.append(motion_energies(s, n, steps=(1, 2, 4), should_stop=should_stop))
+            if progress:
+                progress(k + 1, 2)
+    finally:
+        for s in opened:
+            s.close()
+    found = [detect_parity(e) for e in en]
+    if parity == "auto":
+        step = max(f["period"] for f in found)
+    elif parity in (1, 2, 4):
+        step = int(parity)
+    else:
+        raise ValueError("parity must be 'auto', 1, 2 or 4")
+    min_overlap = max(15, min(n1, n2) // 3)
+    res = estimate_offset(en[0][step], en[1][step], max_lag=max_lag, window=n1, min_overlap=min_overlap)
+    res.method = METHOD if step == 1 else f"{METHOD} (same-parity frames, step {step})"
+    res.parity = {"step": step, "mode": parity,
+                  "detected": [{"period": f["period"], "why": f["why"], "content_ratio": f["content_ratio"],
+                                "cycle_strength": f["cycle_strength"]} for f in found]}
+    res.details.update({"fps": fps, "frames_used": [n1, n2], "min_overlap": min_overlap})
+    if step != 1:          # what the uncompensated score would have said
+        naive = estimate_offset(en[0][1], en[1][1], max_lag=max_lag, window=n1, min_overlap=min_overlap)
+        res.details["uncompensated"] = {"offset": naive.offset, "score": naive.score,
+                                        "runner_up_lag": naive.runner_up_lag, "margin": naive.margin,
+                                        "verdict": naive.verdict}
+    # a second, equally valid scoring (changes over twice the step): it must not point elsewhere
+    other = 2 * step
+    alt = (estimate_offset(en[0][other], en[1][other], max_lag=max_lag, window=n1, min_overlap=min_overlap)
+           if other in en[0] else None)
+    if alt is not None:
+        res.details["cross_check"] = {"step": other, "offset": alt.offset, "score": alt.score,
+                                      "margin": alt.margin, "verdict": alt.verdict}
+        if alt.verdict == "confident" and abs(alt.offset - res.offset) > 1 and res.verdict == "confident":
+            res.verdict = "contradicted"
+            res.reasons.append(f"scored on changes over {other} frames the best lag is {alt.offset} "
+                               f"(correlation {alt.score:.3f}, margin {alt.margin:.3f}), not {res.offset}")
+    if require == "confident" and res.verdict != "confident":
+        raise SyncUncertain(f"cannot trust the automatic camera offset: {res.explain()}. Give the offset by "
+                            "hand (--offset N) or have it verified by the tracked markers", res)
     return res
 
 
@@ -325,3 +705,139 @@ def pair_frames(n1: int, n2: int, offset: int, fps1: float | None = None, fps2: 
     used2 = np.zeros(n2, bool)
     used2[pairs[:, 1]] = True
     return pairs, i1[~ok].astype(np.int64), np.flatnonzero(~used2).astype(np.int64)
+
+
+# ----------------------------------------------------------------------------- verification by tracks
+VERIFY_RATIO = 1.3        # the best lag's median residual must be this many times below every other lag's ...
+VERIFY_DIFF_PX = 0.15     # ... and at least this many pixels below
+VERIFY_MIN_POINTS = 8     # triangulated (frame, marker) points a lag needs to be scored
+VERIFY_MIN_SPEED = 1.0    # px per frame: markers slower than this in camera 1 say little about the lag
+
+
+def _track_at(uv, frames, query, max_gap):
+    """Camera track ``uv`` (F, M, 2) on frame numbers ``frames`` (F,) at frame numbers ``query`` (Q,):
+    the tracked point where the frame was tracked, else linear interpolation between the
+    tracked frames either side when they are at most ``max_gap`` apart (NaN otherwise)."""
+    frames = np.asarray(frames, float)
+    order = np.argsort(frames)
+    frames, uv = frames[order], np.asarray(uv, float)[order]
+    q = np.asarray(query, float)
+    out = np.full((len(q),) + uv.shape[1:], np.nan)
+    if len(frames) == 0:
+        return out
+    k = np.searchsorted(frames, q)                        # frames[k-1] < q <= frames[k]
+    exact = (k < len(frames)) & (frames[np.minimum(k, len(frames) - 1)] == q)
+    out[exact] = uv[k[exact]]
+    mid = ~exact & (k > 0) & (k < len(frames))
+    if max_gap and mid.any():
+        a, b = k[mid] - 1, k[mid]
+        gap = frames[b] - frames[a]
+        w = ((q[mid] - frames[a]) / gap)[:, None, None]
+        val = uv[a] * (1 - w) + uv[b] * w
+        val[gap > max_gap] = np.nan
+        out[mid] = val
+    return out
+
+
+def verify_offset(tracks_uv1, frames1, tracks_uv2, frames2, calibrations, offset: int, lags=range(-3, 4),
+                  interpolate: bool = True, ratio: float = VERIFY_RATIO, min_diff_px: float = VERIFY_DIFF_PX,
+                  min_points: int = VERIFY_MIN_POINTS, min_speed_px: float = VERIFY_MIN_SPEED) -> dict:
+    """Check a camera offset by triangulating the tracked markers at neighbouring lags.
+
+    ``tracks_uv1`` (F1, M, 2), ``frames1`` (F1,): camera 1's tracked marker
+    pixels (NaN = not seen) on its own frame numbers; likewise camera 2.
+    ``calibrations``: the two :class:`~app.core.calibration.Calibration`.
+    ``lags``: the candidate offsets *relative to* ``offset`` (0 is always
+    tried).  At each candidate ``L = offset + d`` camera-1 frame ``n`` pairs
+    with camera-2 frame ``n + L``; where camera 2 was not tracked on that
+    frame its track is interpolated between the tracked frames either side
+    (``interpolate``; only across gaps up to twice its usual step, so a track
+    sampled every k frames can still be compared at every lag).  The score of
+    a lag is the median reprojection residual (px) over the triangulated
+    points of markers that move at least ``min_speed_px`` per frame in
+    camera 1 (a still marker triangulates equally well at every lag, and
+    most of a take may be still): at the true offset the rays meet; a frame
+    away they miss by about the distance the markers moved.
+
+    Returns ``{"offset", "best_offset", "verdict", "reason", "lags" (absolute
+    offsets tried), "residual_px" (median per lag, None where fewer than
+    ``min_points`` points), "points" (moving points scored per lag), "residual_all_px" (median over
+    all points), "runner_up": {"offset", "residual_px"}}``.  ``verdict``: ``verified`` (``offset`` has the lowest
+    residual, at least ``ratio`` times and ``min_diff_px`` below every other
+    lag's), ``refined`` (another lag is that clearly best: use
+    ``best_offset``) or ``ambiguous`` (no lag stands out - e.g. the markers
+    hardly move - or the best lies at the end of the tried lags, or too few
+    points).
+    """
+    from app.core.triangulate import reconstruct
+
+    uv1 = np.asarray(tracks_uv1, float)
+    uv2 = np.asarray(tracks_uv2, float)
+    f1 = np.asarray(frames1).astype(np.int64)
+    f2 = np.asarray(frames2).astype(np.int64)
+    if uv1.ndim != 3 or uv2.ndim != 3 or uv1.shape[-1] != 2 or uv2.shape[-1] != 2:
+        raise ArmcapError(f"tracks must be (frames, markers, 2) arrays, got {uv1.shape} and {uv2.shape}")
+    if uv1.shape[1] != uv2.shape[1]:
+        raise ArmcapError(f"the cameras track different numbers of markers ({uv1.shape[1]} and {uv2.shape[1]})")
+    if len(f1) != len(uv1) or len(f2) != len(uv2):
+        raise ArmcapError("each track needs one frame number per row")
+    offset = int(offset)
+    deltas = sorted({int(d) for d in lags} | {0})
+    cand = [offset + d for d in deltas]
+    steps = np.diff(np.unique(f2))
+    max_gap = (2 * int(np.median(steps)) if len(steps) else 0) if interpolate else 0
+    # camera-1 speed of each (frame, marker), px per frame (central differences on its own frames)
+    order = np.argsort(f1)
+    speed = np.full(uv1.shape[:2], np.nan)
+    if len(f1) >= 3:
+        fo, uo = f1[order].astype(float), uv1[order]
+        sp = np.full(uo.shape[:2], np.nan)
+        sp[1:-1] = np.linalg.norm(uo[2:] - uo[:-2], axis=-1) / (fo[2:] - fo[:-2])[:, None]
+        speed[order] = sp
+    moving = speed >= min_speed_px
+    res, res_all, npts = [], [], []
+    for L in cand:
+        uvb = _track_at(uv2, f2, f1 + L, max_gap)
+        rec = reconstruct(list(calibrations[:2]), np.stack([uv1, uvb]))
+        ok = np.isfinite(rec.residual_px)
+        r = rec.residual_px[ok & moving]
+        npts.append(int(r.size))
+        res.append(float(np.median(r)) if r.size >= min_points else math.nan)
+        res_all.append(float(np.median(rec.residual_px[ok])) if ok.any() else math.nan)
+    res = np.array(res)
+
+    def rnd(x):
+        return round(float(x), 4) if math.isfinite(x) else None
+    out = {"offset": offset, "best_offset": None, "verdict": "ambiguous", "lags": cand,
+           "residual_px": [rnd(x) for x in res], "points": npts, "residual_all_px": [rnd(x) for x in res_all],
+           "runner_up": {"offset": None, "residual_px": None}}
+    if not np.isfinite(res).any():
+        out["reason"] = (f"too few triangulated points of moving markers at every lag (need {min_points} "
+                         f"moving at least {min_speed_px:g} px per frame): the markers hardly move, or the "
+                         "two tracks do not overlap in time")
+        return out
+    b = int(np.nanargmin(res))
+    best = cand[b]
+    out["best_offset"] = best
+    others = np.delete(res, b)
+    fin = np.isfinite(others)
+    if fin.any():
+        j = int(np.flatnonzero(fin)[np.argmin(others[fin])])
+        ru_lag = [c for k, c in enumerate(cand) if k != b][j]
+        ru = float(others[j])
+    else:
+        ru_lag, ru = None, math.nan
+    out["runner_up"] = {"offset": ru_lag, "residual_px": round(ru, 4) if math.isfinite(ru) else None}
+    clear = math.isfinite(ru) and ru >= ratio * res[b] and ru - res[b] >= min_diff_px
+    at_end = len(cand) > 1 and b in (0, len(cand) - 1)
+    desc = (f"median residual {res[b]:.2f} px at offset {best}, next best {ru:.2f} px at {ru_lag}"
+            if math.isfinite(ru) else f"median residual {res[b]:.2f} px at offset {best}, no other lag scored")
+    if not clear:
+        out["reason"] = desc + f": not a clear minimum (needs ×{ratio:g} and {min_diff_px:g} px)"
+    elif at_end and best != offset:
+        out["reason"] = desc + f": the minimum is at the end of the tried lags ({cand[0]}..{cand[-1]}); try wider"
+    elif best == offset:
+        out["verdict"], out["reason"] = "verified", desc
+    else:
+        out["verdict"], out["reason"] = "refined", desc
+    return out

@@ -129,3 +129,13 @@ def test_sync_result_dict_is_json():
     json.dumps(d, allow_nan=False)
     assert d["evidence"]["second_best_score"] is None and d["evidence"]["scores"][1] is None
     assert d["unpaired"] == {"camera1": [10, 11], "camera2": [0, 1, 2, 3]}
+
+
+def test_choose_offset_on_the_demo_is_confident(takes):
+    from app.core.sync import choose_offset
+    for t, raw, _, _ in takes[:2]:
+        res = choose_offset(raw / t["videos"][0], raw / t["videos"][1])        # require="confident"
+        assert res.offset == t["offset"] and res.verdict == "confident", (t["id"], res.explain())
+        assert res.parity["step"] == 1                                        # progressive: no field parity
+        ev = res.to_dict()["evidence"]
+        assert ev["verdict"] == "confident" and ev["margin"] >= 0.1 and ev["runner_up"]["lag"] is not None
