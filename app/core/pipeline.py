@@ -74,6 +74,11 @@ class TrialSpec:
     markers: MarkerSet = field(default_factory=default_set)
     gate_px: float = 2.0               # a 3-D point reprojecting worse than this is never used for angles
     gate_mm: float = 3.0               # ... or whose rays miss each other by more than this (QTM's 3 mm)
+    dense: bool = False                # track on every frame even when the output is every k-th
+
+    def track_step(self) -> int:
+        """Camera-1 frames between tracked samples (1 with dense tracking)."""
+        return 1 if self.dense else int(self.every)
 
     def ratio(self, c: int) -> float:
         return 1.0 if not self.ratios else float(self.ratios[c])
@@ -236,10 +241,12 @@ def _run(spec, sources, progress, should_stop, on_sample) -> TrialResult:
     out = own[0] >= 0
     if spec.start_frame is not None:
         out &= frames >= spec.start_frame
+    if spec.track_step() != spec.every:              # tracked on every frame, output every k-th
+        out &= (frames - int(spec.cameras[0].seed_frames[0])) % spec.every == 0
     o = np.flatnonzero(out)
     if not len(o):
         raise ArmcapError("camera 1 has no frame on the sampling grid")
-    o0, o1 = int(o[0]), int(o[-1])
+    index = {int(j): i for i, j in enumerate(o)}
     prefix, last = [], []
     for c, cam in enumerate(spec.cameras):
         dense, (a, b) = plan[c]
@@ -269,10 +276,10 @@ def _run(spec, sources, progress, should_stop, on_sample) -> TrialResult:
                 exchange.check_merges(st, j, moved)
             elif st.rigid_ref is not None:
                 exchange.remember(st, j)
-            if live and o0 <= j <= o1:
+            if live and j in index:
                 xyz = reconstruct(cals, st.uv(j)[:, None]).xyz[0]
                 aj = _angles(spec, xyz[None])
-                on_sample(j - o0, int(frames[j]), xyz.copy(), aj.values[0].copy())
+                on_sample(index[j], int(frames[j]), xyz.copy(), aj.values[0].copy())
 
         J0 = min(a for a, _ in anchors)
         J1 = max(a for a, _ in anchors)
@@ -294,7 +301,7 @@ def _run(spec, sources, progress, should_stop, on_sample) -> TrialResult:
                                   after, should_stop, progress, done, total)
     finally:
         store.close()
-    return _finish(spec, sources, st, o0, o1, stopped)
+    return _finish(spec, sources, st, o, stopped)
 
 
 def _permute_camera(st, c, mapping: dict, j: int) -> None:
@@ -327,15 +334,14 @@ def _angles(spec, xyz, filled=None):
                        m_ratio=spec.m_ratio, notes=[f"marker set '{spec.markers.name}' defines no joint angles"])
 
 
-def _finish(spec, sources, st, o0, o1, stopped) -> TrialResult:
+def _finish(spec, sources, st, keep, stopped) -> TrialResult:
     from app.core.ident import crosscheck
     from app.core.ident.gates import apply_gates
 
     C = st.C
-    sl = slice(o0, o1 + 1)
-    frames, own = st.frames[sl].copy(), st.own[:, sl].copy()
-    results = [_slice(r, sl) for r in st.results]
-    dets = [d[sl] for d in st.dets]
+    frames, own = st.frames[keep].copy(), st.own[:, keep].copy()
+    results = [_slice(r, keep) for r in st.results]
+    dets = [[d[j] for j in keep] for d in st.dets]
     swaps = [] if stopped else crosscheck.fix_swaps(spec, results, dets)
     cals = [cam.calibration for cam in spec.cameras]
     uv = np.stack([r.uv for r in results])
@@ -347,14 +353,18 @@ def _finish(spec, sources, st, o0, o1, stopped) -> TrialResult:
     corr = apply_deviation(ang, spec.standard_offset_deg) \
         if spec.standard_offset_deg is not None and spec.markers.has_angles else None
     unpaired = {f"camera{c + 1}": _unpaired(c, spec, sources, frames, own) for c in range(C)}
-    ident = _ident_summary(st, results, o0, o1, gated, swaps)
+    ident = _ident_summary(st, results, keep, gated, swaps)
     return TrialResult(spec, frames, float(sources[0].fps), results, own, rec, ang, corr, swaps, unpaired,
                        stopped, ident=ident, over_gate=gated["over"], residual_mm=gated["residual_mm"])
 
 
-def _ident_summary(st, results, o0, o1, gated, swaps) -> dict:
+def _ident_summary(st, results, keep, gated, swaps) -> dict:
     amb = np.stack([r.status == trk.PointStatus.AMBIGUOUS for r in results]).any(axis=0)
-    events = [dict(e, sample=e["sample"] - o0) for e in st.events if o0 <= e["sample"] <= o1]
+    index = {int(j): i for i, j in enumerate(keep)}
+    lo, hi = (int(keep[0]), int(keep[-1])) if len(keep) else (0, -1)
+    # every event inside the output span; 'sample' = the output sample at or after it
+    events = [dict(e, sample=int(np.searchsorted(keep, e["sample"])), on_sample=e["sample"] in index)
+              for e in st.events if lo <= e["sample"] <= hi]
     return {
         "marker_set": st.mset.name,
         "exchanges_corrected": sum(1 for e in events if e["kind"] in ("exchange", "seed_exchange")) + len(swaps),

@@ -104,7 +104,11 @@ def build_spec(calibrations, videos, seeds, offset="auto", every=None, threshold
             raise ArmcapError(f"--{k.replace('_', '-')} {v:g}: a residual gate must be positive")
     if ruler_mm is not None and not ruler_mm > 0:
         raise ArmcapError(f"--ruler-mm {ruler_mm:g}: the 5-6 distance must be positive")
-    return TrialSpec(cameras=cams, offsets=offsets, every=step, track=_track_settings(tracker, step),
+    # sampling every k-th frame: the modern tracker still follows every frame (far smaller motion
+    # between its steps), the output is every k-th; the thesis's baseline steps k frames as it did
+    dense = tracker != "thesis" and step > 1
+    return TrialSpec(cameras=cams, offsets=offsets, every=step, track=_track_settings(tracker, 1 if dense else step),
+                     dense=dense,
                      m_ratio=m_ratio, ruler_mm=ruler_mm, standard_offset_deg=standard_offset, sync=evidence,
                      ratios=ratios, markers=mset, **gates, **meta)
 

@@ -3,7 +3,9 @@
 x is the common frame (the scrubber's numbering).  The grey area is each
 processed sample's worst reprojection residual (px, right-hand scale up to
 ``RESIDUAL_TOP_PX``); red ticks mark samples where some marker has no 3-D
-point (a gap), blue ticks samples with an operator edit or a gap fill; the
+point (a gap), purple ticks samples with an ``ambiguous`` point (a gap
+because its label could not be settled: trial.json says why), blue ticks
+samples with an operator edit or a gap fill; the
 orange line is the cursor and the green lines the start/end marks.
 Clicking seeks.
 """
@@ -40,6 +42,8 @@ class QualityStrip(QWidget):
         self.residual = pi.plot(pen=pg.mkPen("#555555", width=1), fillLevel=0, brush=(120, 120, 120, 90))
         self.gaps = pg.ScatterPlotItem(symbol="s", size=6, pen=None, brush="#d62728")
         self.edits = pg.ScatterPlotItem(symbol="s", size=6, pen=None, brush="#1f77b4")
+        self.ambiguous = pg.ScatterPlotItem(symbol="t", size=7, pen=None, brush="#9467bd")
+        pi.addItem(self.ambiguous)
         pi.addItem(self.gaps)
         pi.addItem(self.edits)
         self.cursor = pg.InfiniteLine(angle=90, movable=False, pen=pg.mkPen("#ff7f0e", width=2))
@@ -48,7 +52,8 @@ class QualityStrip(QWidget):
         for it in (self.cursor, self.mark_start, self.mark_end):
             pi.addItem(it, ignoreBounds=True)
         self.plot.scene().sigMouseClicked.connect(self._clicked)
-        self.setToolTip("worst reprojection residual per sample (grey, px); gaps (red); edited or filled (blue); "
+        self.setToolTip("worst reprojection residual per sample (grey, px); gaps (red); ambiguous labels, left as gaps "
+                        "(purple triangles); edited or filled (blue); "
                         "marks (green); click to go there")
         lay = QVBoxLayout(self)
         lay.setContentsMargins(0, 0, 0, 0)
@@ -73,6 +78,7 @@ class QualityStrip(QWidget):
             self.residual.setData([], [])
             self.gaps.setData([], [])
             self.edits.setData([], [])
+            self.ambiguous.setData([], [])
         else:
             q = res.quality()
             r = np.nan_to_num(q["residual"], nan=0.0)
@@ -85,6 +91,8 @@ class QualityStrip(QWidget):
             e = q["frames"][q["edited"]]
             self.gaps.setData(g, np.full(len(g), y))
             self.edits.setData(e, np.full(len(e), y * 0.9))
+            a = q["frames"][q.get("ambiguous", np.zeros(len(q["frames"]), bool))]
+            self.ambiguous.setData(a, np.full(len(a), y))
         self.cursor.setValue(self.state.frame)
         self._marks()
 

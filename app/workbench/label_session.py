@@ -102,18 +102,26 @@ def trial_detect_settings(trial: LoadedTrial) -> list[DetectSettings]:
 
 
 def new_trial_grid(trial: LoadedTrial, first: int | None = None) -> list[np.ndarray]:
-    """Per camera the own frames of a never-tracked trial's samples: camera-1 frames from ``first``
-    (else the sync frame, else the start mark, else the first frame every camera has) every ``every`` frames."""
+    """Per camera the own frames of a never-tracked trial's samples, every ``every`` camera-1 frames.
+
+    From ``first`` (else the sync frame, else the start mark) when one is set: the
+    cameras' frames there.  Otherwise each camera from its own first frames (on
+    camera 1's sampling phase): the operator labels the first two frames of each
+    video, as the cameras need not start together (SPEC §5)."""
     tl, entry = trial.timeline, trial.entry
     every = max(1, int(entry.every or 1))
     spans = [tl.span(c) for c in range(tl.n_cameras)]
     lo = max([0] + [a for a, _ in spans])
     hi = min(b + 1 for _, b in spans)                                  # exclusive, camera-1 frames
     f0 = next((int(f) for f in (first, entry.sync_frame, entry.marks.get("start"))
-               if f is not None and lo <= f < hi - every), lo)
-    f1 = np.arange(f0, tl.n_frames[0], every)
+               if f is not None and lo <= f < hi - every), None)
     out = []
     for c, n in enumerate(tl.n_frames):
+        if f0 is not None:
+            f1 = np.arange(f0, tl.n_frames[0], every)
+        else:
+            a, b = spans[c]
+            f1 = np.arange(a + (-a) % every, b + 1, every)             # camera-1 frames on the phase of frame 0
         own = own_frames(f1, tl.ratio(c), tl.offsets[c], n)
         out.append(own[own >= 0])
     return out

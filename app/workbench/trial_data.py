@@ -150,13 +150,18 @@ class Results:
                              np.nan) if S else np.zeros(0)
         gap = ~np.isfinite(self.xyz).all(axis=(1, 2)) if S else np.zeros(0, bool)
         edited = self.filled.any(axis=1) if S else np.zeros(0, bool)
+        ambiguous = np.zeros(S, bool)
         for t in self.tracks:
             if t is None or not S:
                 continue
             bad = np.isin(t.status, (PointStatus.EDITED, PointStatus.FILLED)).any(axis=1)
             if bad.any():
                 edited |= np.isin(t.own(self.frames), t.frames[bad])
-        return {"frames": self.frames, "residual": worst, "gap": gap, "edited": edited}
+            amb = (t.status == PointStatus.AMBIGUOUS).any(axis=1)
+            if amb.any():
+                ambiguous |= np.isin(t.own(self.frames), t.frames[amb])
+        return {"frames": self.frames, "residual": worst, "gap": gap & ~ambiguous, "edited": edited,
+                "ambiguous": ambiguous}
 
 
 def angle_label(column: str) -> str:

@@ -181,7 +181,7 @@ def joint_search(spec, results, trackers, dets, own, frames, j, validate=None) -
         if not np.isfinite(d).any():
             continue
         ia, ib = np.unravel_index(int(np.argmin(d)), d.shape)
-        if d[ia, ib] > JOINT_RADIUS_MM * max(1, steps) / max(1, spec.every) * spec.every:
+        if d[ia, ib] > JOINT_RADIUS_MM * max(1, steps):
             continue
         if validate is not None and not validate(m, rec.xyz[ia, ib]):
             continue

@@ -67,6 +67,12 @@ def turn_limit(st, j, j_ref) -> float:
     return min(MAX_TURN_DEG, st.mset.max_turn_deg_per_s * dt + NOISE_TURN_DEG)
 
 
+def _k(st) -> int:
+    """Camera-1 frames between tracked samples."""
+    f = getattr(st.spec, "track_step", None)
+    return max(1, int(f() if f else st.spec.every))
+
+
 def predict3d(st, j) -> tuple[np.ndarray, np.ndarray]:
     """(M, 3) constant-velocity 3-D prediction at sample j from each marker's last two trusted
     points, and (M,) its scale (mm): 10 mm plus half the motion over the step."""
@@ -86,10 +92,10 @@ def predict3d(st, j) -> tuple[np.ndarray, np.ndarray]:
         else:
             v = np.zeros(3)
         step = (f - f1)
-        if abs(step) > 4 * st.spec.every:                  # too old to predict from
+        if abs(step) > 4 * _k(st):                  # too old to predict from
             continue
         pred[m] = p1 + v * step
-        scale[m] = 10.0 + 0.5 * float(np.linalg.norm(v * step)) + 5.0 * abs(step) / max(1, st.spec.every)
+        scale[m] = 10.0 + 0.5 * float(np.linalg.norm(v * step)) + 5.0 * abs(step) / _k(st)
     return pred, scale
 
 
@@ -252,6 +258,40 @@ def _within_gates(st, uvc, j, cams, group) -> bool:
     return True
 
 
+def ray_constraints(cal, uv):
+    """The two linear equations (A (2, 3), b (2,)) of the 3-D points that camera ``cal`` sees at ``uv`` (SPEC §3)."""
+    L = np.asarray(cal.L, float)
+    if getattr(cal, "distortion", None) is not None:
+        uv = np.asarray(cal.correct(np.asarray(uv, float)[None]), float).reshape(-1)
+    u, v = float(uv[0]), float(uv[1])
+    A = np.array([[L[0] - L[8] * u, L[1] - L[9] * u, L[2] - L[10] * u],
+                  [L[4] - L[8] * v, L[5] - L[9] * v, L[6] - L[10] * v]])
+    return A, np.array([u - L[3], v - L[7]])
+
+
+def project_lost(st, j, c) -> np.ndarray:
+    """(M, 2) where camera c should see each marker it has lost at sample j but another camera
+    holds: the point of that camera's ray nearest the marker's 3-D prediction, projected into c
+    (NaN where unknown).  Predicting in 3-D, the other camera's view keeps the estimate on the marker."""
+    out = np.full((st.M, 2), np.nan)
+    lost = ~np.isfinite(st.results[c].uv[j]).all(axis=1)
+    if not lost.any():
+        return out
+    pred, _ = predict3d(st, j)
+    for m in np.flatnonzero(lost & np.isfinite(pred).all(axis=1)):
+        for o in range(st.C):
+            if o == c or not np.isfinite(st.results[o].uv[j, m]).all():
+                continue
+            try:
+                A, b = ray_constraints(st.cals[o], st.results[o].uv[j, m])
+                X = pred[m] + A.T @ np.linalg.solve(A @ A.T, b - A @ pred[m])
+                out[m] = np.asarray(st.cals[c].project(X[None]), float).reshape(-1)[:2]
+            except (np.linalg.LinAlgError, AttributeError, ValueError):
+                continue
+            break
+    return out
+
+
 def check_merges(st, j, active) -> None:
     """Two markers whose blobs touch in a camera make one blob there, whose centre is
     neither marker's: a labelled point that close to another marker (labelled, or
@@ -264,6 +304,9 @@ def check_merges(st, j, active) -> None:
         touch = 2.0 * rad + 1.0
         lab = np.isfinite(r.uv[j]).all(axis=1)
         pos = np.where(lab[:, None], r.uv[j], r.predicted[j])
+        est = project_lost(st, j, c)                    # lost here, seen elsewhere: from the 3-D prediction
+        use = ~lab & np.isfinite(est).all(axis=1)
+        pos[use] = est[use]
         ok = np.isfinite(pos).all(axis=1)
         idx = np.flatnonzero(ok)
         if len(idx) < 2:

@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from app.core.errors import ArmcapError
+
 
 def residual_mm(cals, rec) -> np.ndarray:
     """(F, M) the residual at each point, in the calibrations' units (NaN where unknown)."""
@@ -25,11 +27,11 @@ def residual_mm(cals, rec) -> np.ndarray:
     n = np.zeros((F, M))
     for c, cal in enumerate(cals):
         try:
-            pose = cal.pose()
+            pose = cal.pose
             centre = np.asarray(pose.position, float)
             f = float(np.mean(pose.principal_distance_px))
-        except Exception:                      # a calibration without a recoverable pose: no mm gate from it
-            continue
+        except (ArmcapError, ValueError, np.linalg.LinAlgError, AttributeError):
+            continue                           # a calibration without a recoverable pose: no mm gate from it
         if not (np.isfinite(centre).all() and f > 0):
             continue
         dist = np.linalg.norm(rec.xyz - centre, axis=-1)

@@ -113,7 +113,7 @@ def _to_cam1(spec, c, own_frame) -> float:
 def make_grid(spec, lengths) -> tuple[np.ndarray, np.ndarray]:
     """Camera-1 frames of the samples (every grid frame some camera has, within the end
     frame) and each camera's own frame there (-1 = none)."""
-    k = int(spec.every)
+    k = int(spec.track_step()) if hasattr(spec, "track_step") else int(spec.every)
     phase = int(spec.cameras[0].seed_frames[0])
     C = len(spec.cameras)
     lo = min(math.ceil(_to_cam1(spec, c, 0) - 1e-9) for c in range(C))

@@ -211,6 +211,18 @@ def _sync_text(trial) -> str:
     return "; ".join(parts) + "."
 
 
+def identification_text(idn) -> str:
+    """One paragraph: how sure the labels are (trial.json 'identification')."""
+    if not idn:
+        return "This trial was processed before armcap recorded its identification checks."
+    g = idn.get("gates", {})
+    return (f"Marker set {idn.get('marker_set', '—')}. Label exchanges corrected: {idn.get('exchanges_corrected', 0)}; "
+            f"ambiguous points (gaps: no cue could settle the label): {idn.get('ambiguous_points', 0)} in "
+            f"{idn.get('ambiguous_samples', 0)} samples; points over the residual gate ({g.get('residual_px', '—')} px "
+            f"/ {g.get('residual_mm', '—')} mm, kept in points3d.csv, not used for angles): "
+            f"{idn.get('over_gate_points', 0)}.")
+
+
 def build_trial_report(trial, stick_step: int = 1) -> Report:
     """The report of one processed trial (:class:`~app.core.io.trial_io.TrialData`)."""
     ts = T.summarise(trial)
@@ -229,6 +241,9 @@ def build_trial_report(trial, stick_step: int = 1) -> Report:
         rep.text("No calibration files (calibration<k>.json) in the trial folder.")
     rep.heading("Synchronisation")
     rep.text(_sync_text(trial))
+    rep.heading("Identification")
+    rep.text(identification_text(trial.meta.get("identification")))
+    rep.table(T.identification_table(trial.meta.get("identification")))
     rep.heading("Range and arc")
     rep.table(T.trial_range_table(ts, False, conv))
     if ts.ranges_corrected is not None:

@@ -264,6 +264,25 @@ def quality_table(trial) -> ReportTable:
                                     "max_residual_px"], data_rows=data, notes=notes)
 
 
+def identification_table(idn, limit: int = 40) -> ReportTable | None:
+    """The identification events of a trial: exchanges corrected and ambiguous points, with the cue."""
+    events = (idn or {}).get("events") or []
+    if not events:
+        return None
+    kinds = {"exchange": "exchange corrected", "seed_exchange": "seed labels corrected", "ambiguous": "ambiguous"}
+    rows, data = [], []
+    for e in events[:limit]:
+        why = e.get("cue") or e.get("reason") or ""
+        cams = ", ".join(str(c) for c in e.get("cameras", []))
+        mk = ", ".join(str(m) for m in e.get("markers", []))
+        rows.append([e.get("frame"), kinds.get(e.get("kind"), e.get("kind")), cams, mk, why])
+        data.append([e.get("frame"), e.get("kind"), cams, mk, why])
+    notes = [f"{len(events) - limit} more in trial.json"] if len(events) > limit else []
+    return ReportTable(key="identification", title="Identification events", units="frame = camera-1 frame",
+                       columns=["frame", "what", "cameras", "markers", "cue or reason"], rows=rows,
+                       data_header=["frame", "kind", "cameras", "markers", "why"], data_rows=data, notes=notes)
+
+
 def ruler_trial_table(ts: study.TrialSummary, ruler_mm) -> ReportTable | None:
     if not ts.ruler:
         return None
