@@ -4,7 +4,9 @@ Run:  python benchmarks/bench_detect.py [--repeat N]
 
 Prints the time per frame of the modern method over the full frame and in
 windows around predicted positions (what the tracker asks for), and of the
-thesis method, each also as a multiple of a floor measured in the same run:
+thesis method (and, last, the modern method and the tracking loop with the
+threshold above the local background, ``background="local"``: the white
+top-hat of the frame comes first), each also as a multiple of a floor measured in the same run:
 copying the frame and thresholding it (the least any detector must do).
 Times are the best of several batches, so other load on the machine
 inflates them less.
@@ -62,9 +64,11 @@ def main(argv=None) -> None:
     predictions = centres + rng.normal(0, 3, centres.shape)     # tracker's predictions, ~3 px off
     modern = DetectSettings()
     thesis = DetectSettings(method="thesis", window=32)
+    local = DetectSettings(background="local", threshold=100, max_area=400)
     assert len(detect_modern(img, modern)) == 8
     assert len(detect_modern(img, modern, predictions)) == 8
     assert len(detect_windows_fast(img, modern, predictions, 46)[0]) == 8
+    assert len(detect_modern(img, local)) == 8 and len(detect_windows_fast(img, local, predictions, 46)[0]) == 8
 
     n = args.repeat
     t_copy = best_time(lambda: img.copy(), n * 10)
@@ -79,6 +83,8 @@ def main(argv=None) -> None:
         ("thesis, full frame (k=5, 32 px windows)", best_time(lambda: detect_thesis(img, thesis), n)),
         ("tracking loop: 8 windows of 46 px (compiled)",
          best_time(lambda: detect_windows_fast(img, modern, predictions, 46), n * 10)),
+        ("modern, full frame, local background", best_time(lambda: detect_modern(img, local), n)),
+        ("tracking loop, local background", best_time(lambda: detect_windows_fast(img, local, predictions, 46), n)),
     ]
     print(f"640 x 480 frame, 8 markers, best of 5 batches of {n} calls")
     print(f"{'':46s} {'ms/frame':>9s} {'x floor':>8s}")
