@@ -91,7 +91,8 @@ def motion_energies(video_source, frames=None, steps=(1,), downsample: int = DOW
     idx, get, close = _frames_of(video_source, frames)
     try:
         out = {s: np.full(len(idx), np.nan) for s in steps}
-        hist = []                                   # the last ``keep`` frames: (cur, full, cur_f)
+        hist = []                       # the last ``keep`` frames: (cur, full, measured shift from its predecessor)
+        prev_f = None
         for j, i in enumerate(idx):
             if should_stop is not None and should_stop():
                 break
@@ -105,14 +106,25 @@ def motion_energies(video_source, frames=None, steps=(1,), downsample: int = DOW
                 h, w = full.shape[0] // downsample, full.shape[1] // downsample
                 img = cv2.resize(full, (w, h), interpolation=cv2.INTER_AREA)
             cur = img.astype(np.int16)
-            cur_f = _bright(img) if compensate_shifts else None
+            shift = (0.0, 0.0)
+            if compensate_shifts:
+                cur_f = _bright(img)
+                if prev_f is not None:
+                    shift, _ = cv2.phaseCorrelate(prev_f, cur_f)
+                prev_f = cur_f
+            hist.append((cur, full, shift))
+            if len(hist) > keep + 1:
+                hist.pop(0)
             for s in steps:
-                if s > len(hist):
+                if s >= len(hist):
                     continue
-                prev, prev_full, prev_f = hist[-s]
+                prev, prev_full, _ = hist[-1 - s]
                 e = float(cv2.absdiff(cur, prev).mean())
                 if compensate_shifts:
-                    (dx, dy), _ = cv2.phaseCorrelate(prev_f, cur_f)
+                    # the shift over s frames: the sum of the frame-to-frame shifts (one phase
+                    # correlation per frame; the half-line jumps of alternating fields cancel)
+                    dx = sum(h[2][0] for h in hist[-s:])
+                    dy = sum(h[2][1] for h in hist[-s:])
                     sx, sy = int(round(dx * max(downsample, 1))), int(round(dy * max(downsample, 1)))
                     if sx or sy:
                         moved = _shifted(prev_full, sx, sy)
@@ -120,9 +132,6 @@ def motion_energies(video_source, frames=None, steps=(1,), downsample: int = DOW
                             moved = cv2.resize(moved, (img.shape[1], img.shape[0]), interpolation=cv2.INTER_AREA)
                         e = min(e, float(cv2.absdiff(cur, moved.astype(np.int16)).mean()))
                 out[s][j] = e
-            hist.append((cur, full, cur_f))
-            if len(hist) > keep:
-                hist.pop(0)
             if progress is not None and j % 16 == 0:
                 progress(j + 1, len(idx))
         return out

@@ -298,9 +298,16 @@ def test_reopen_serves_a_second_thread(clips):
 def test_cli_probe_and_frame(clips, tmp_path, capsys):
     assert cli.main(["probe", str(clips["h264"])]) == 0
     info = json.loads(capsys.readouterr().out)
+    fields = info.pop("fields")
+    assert fields["frames_examined"] == 100 and not fields["line_doubled"] and not fields["interlaced"]
+    # the stamp is a binary counter: its lowest bit flips every frame, a true 2-frame cycle of change
+    assert fields["parity_period"] == 2 and fields["kind"] == "progressive, with a frame-parity cycle"
+    assert "frames 2 apart" in fields["note"]
     assert info == {"path": str(clips["h264"]), "source": "video", "frames": N, "fps": 25.0,
                     "width": 320, "height": 240, "codec": "h264", "duration_s": 12.0, "vfr": False,
                     "duplicated": [], "dropped": [], "metadata_frames": N}
+    assert cli.main(["probe", str(clips["h264"]), "--no-fields", "--compact"]) == 0
+    assert "fields" not in json.loads(capsys.readouterr().out)
     out = tmp_path / "out" / "f123.png"
     assert cli.main(["frame", str(clips["h264"]), "123", "--out", str(out)]) == 0
     assert "frame 123" in capsys.readouterr().out
