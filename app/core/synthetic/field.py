@@ -57,7 +57,7 @@ LEG_MARKER_RADIUS_MM = 11.0             # ~3-4 px across
 BALL_RADIUS_MM = 110.0
 GUESS_PX = 2.0                          # the operator's guesses: within +-2 px (uniform per axis)
 SEED_CLICK_PX = 0.5
-MJPEG_OPTIONS = {"qmin": "1", "qmax": "3"}
+MJPEG_OPTIONS = {"qmin": "1", "qmax": "1"}     # doubled lines stay within ~1 grey level of each other
 MARKER_NAMES = ("knee", "ankle")
 
 
@@ -381,7 +381,9 @@ def render_field_take(out_dir, seed: int = 0, offset: int = -4, n_frames=(64, 53
     per camera (int: both).  ``parity`` / ``parity_phase``: field-parity
     pattern of each camera's frames (see :func:`parity_sequence`).
     ``subframe``: camera 2 additionally lags by this fraction of a frame.
-    ``video_ext``: ``.avi`` (MJPEG, near lossless) or ``.mp4`` (H.264).
+    ``video_ext``: ``.avi`` (MJPEG at the finest quantiser: a doubled line
+    pair stays within ~1 grey level) or ``.mp4`` (H.264, which blurs the
+    pairs: a probe no longer sees them as doubled).
 
     Files: ``camera1<ext>``, ``camera2<ext>``, ``calib_camera1.png``,
     ``calib_camera2.png`` (field parity 0), ``control_points.csv``
@@ -486,7 +488,9 @@ def render_field_take(out_dir, seed: int = 0, offset: int = -4, n_frames=(64, 53
         "kick_frame1": kick1,
         "cameras": [{"name": cam.name, "position_mm": cam.position.tolist(), "f_px": cam.f_px,
                      "L": cam.L.tolist()} for cam in cams],
-        "suggested_detection": {"min_area": 3, "max_area": 120, "threshold": 120},
+        # leg markers: 6-14 px above threshold 120 in these fields, centres within ~0.2 px RMS
+        "suggested_detection": {"threshold": 120, "min_area": 3, "max_area": 60, "min_roundness": 0.2,
+                                "options": "--threshold 120 --min-area 3 --max-area 60 --min-roundness 0.2"},
         "look": look.to_dict(),
     }
     atomic_write_text(out / "take.json", json.dumps(take, indent=1) + "\n")
