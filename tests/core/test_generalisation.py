@@ -282,7 +282,7 @@ def test_generalisation_bars(variant, seed, tmp_path):
     res = run_take(kw.pop("calibrations"), kw.pop("videos"), kw.pop("seeds"), **kw)
     s = evaluate(folder, res)
     bad = failures(s)
-    assert not bad, (f"{where}: {'; '.join(bad)} (the calibrations alone give {s['rms_3d_floor_mm']} mm); "
+    assert not bad, (f"{where}: {'; '.join(bad)}; "
                      f"first exchanges: {s['exchange_detail'][:4]}")
     assert s["exchanges"] == 0 and s["points_without_frame"] == 0
     assert s["rms_3d_mm"] <= BARS["rms_3d_mm"] and s["missing_pct"] <= BARS["missing_pct"], where

@@ -706,10 +706,13 @@ def failures(score: dict) -> list[str]:
     if score["exchanges"] > BARS["exchanges"]:
         out.append(f"{score['exchanges']} label exchanges ({score['exchanges_by_marker']})")
     if score["rms_3d_mm"] is None or score["rms_3d_mm"] > BARS["rms_3d_mm"]:
-        out.append(f"3-D RMS {score['rms_3d_mm']} mm > {BARS['rms_3d_mm']}")
+        fl = score.get("rms_3d_floor_mm")
+        why = "" if fl is None else f" (the calibrations alone give {fl:.3f} mm)"
+        out.append(f"3-D RMS {score['rms_3d_mm'] if score['rms_3d_mm'] is None else round(score['rms_3d_mm'], 3)}"
+                   f" mm > {BARS['rms_3d_mm']}{why}")
     for name, v in score["angle_rms_deg"].items():
         if v is None or v > BARS["angle_rms_deg"]:
-            out.append(f"{name} RMS {v}° > {BARS['angle_rms_deg']}")
+            out.append(f"{name} RMS {v if v is None else round(v, 3)}° > {BARS['angle_rms_deg']}")
     if score["missing_pct"] > BARS["missing_pct"]:
         out.append(f"missing {score['missing_pct']:.2f} % > {BARS['missing_pct']}")
     if score["points_without_frame"] != BARS["points_without_frame"]:
