@@ -94,6 +94,7 @@ BASE: dict = {
     "field_mm": 800.0,
     "centre_z_mm": 300.0,
     "merge_radii": None,                   # min 5-6 distance in one view, marker radii (merge variant)
+    "calib_noise_px": CALIB_NOISE_PX,      # sigma per axis of the control points' pixel noise
 }
 
 VARIANTS: dict[str, dict] = {
@@ -324,7 +325,7 @@ def control_frame(p: dict) -> tuple[list[str], np.ndarray]:
 def _calibrate(cam: SyntheticCamera, p: dict, rng):
     from app.core.calibration import calibrate
     names, xyz = control_frame(p)
-    uv = cam.project(xyz) + rng.normal(0.0, CALIB_NOISE_PX, size=(len(xyz), 2))
+    uv = cam.project(xyz) + rng.normal(0.0, float(p.get("calib_noise_px", CALIB_NOISE_PX)), size=(len(xyz), 2))
     cal = calibrate(names, xyz, uv, image_size=(cam.width, cam.height), camera_name=cam.name)
     inside = bool(np.all((uv > 0) & (uv < np.array([cam.width - 1, cam.height - 1]))))
     return cal, inside
