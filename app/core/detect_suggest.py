@@ -150,6 +150,15 @@ def suggest_detection(image, points_uv, base: DetectSettings | None = None):
     if not len(uv):
         return base, "no labelled points inside the image to suggest detection settings from"
     levels = _local_levels(img, uv)
+    # a point where nothing stands out from the ground as much as the others do is no marker (a bad guess):
+    # left out of the suggestion, and named
+    contrast = levels[:, 0] - levels[:, 1]
+    stands = np.isfinite(contrast) & (contrast >= max(0.4 * np.nanmedian(contrast), 10.0))
+    if stands.sum() >= max(1, len(uv) // 2) and not stands.all():
+        odd = np.flatnonzero(~stands)
+        uv_all, uv, levels = uv, uv[stands], levels[stands]
+    else:
+        odd = np.zeros(0, int)
     peak, bg, noise = levels[:, 0], levels[:, 1], levels[:, 2]
     # blobs larger than ~4x the largest plausible marker disc are background, not markers
     area_cap = max(60.0, 4.0 * math.pi * 12 ** 2 / 4)
@@ -188,6 +197,9 @@ def suggest_detection(image, points_uv, base: DetectSettings | None = None):
              f": peak grey {_span(peak)}, local background {_span(bg)} (noise ±{np.nanmedian(noise):.0f}), "
              f"blob areas {_span(areas)} px",
              f"suggested: {opts}"]
+    if len(odd):
+        lines.append(f"left out: point(s) {', '.join(str(i + 1) for i in odd)} - nothing there stands out from "
+                     "the background as the other markers do (check those guesses)")
     if n < len(uv):
         lost = [i for i in range(len(uv)) if not ok[i]]
         lines.append(f"not taken: point(s) {', '.join(str(i + 1) for i in lost)} (no compact blob within "
@@ -251,6 +263,13 @@ def _advice(img, uv, s: DetectSettings, gate_px: float):
             return f"nothing brighter than {level} 0 within {r} px", "other", None
         med = float(np.median(patch))
         t_new = int(max(1, round(0.5 * (p + med))))
+        lower = replace(s, threshold=t_new)
+        b2 = blob_near(img, uv, lower, radius=gate_px)
+        marker_like = (b2 is not None and max(s.min_area, 1) <= b2["area"] <= s.max_area
+                       and b2["roundness"] >= s.min_roundness and white_fraction(img, lower) <= BACKGROUND_FRACTION)
+        if not marker_like:
+            return (f"nothing that looks like a marker within {r} px (brightest {level} {p}, background about "
+                    f"{med:.0f}, and no marker-sized blob even at threshold {t_new}) - check the guess", "guess", None)
         return (f"no blob at threshold {s.threshold}: the brightest pixel within {r} px is {level} {p} "
                 f"(background about {med:.0f}) - lower --threshold to {t_new}", "threshold", t_new)
     where = f"the nearest blob is {b['distance']:.1f} px away"
@@ -286,6 +305,11 @@ _COMBINE = {"min_area": (min, "lower --min-area to {}"), "max_area": (max, "rais
             "threshold": (min, "lower --threshold to {}"), "min_roundness": (min, "lower --min-roundness to {:g}")}
 
 
+_WHAT = {"min_area": "a lower --min-area", "max_area": "a higher --max-area", "threshold": "another --threshold",
+         "min_roundness": "a lower --min-roundness", "background": "a higher --threshold",
+         "guess": "better guesses", "other": "a look at the guesses"}
+
+
 def advice_for_points(image, names, uvs, settings: DetectSettings, gate_px: float) -> str:
     """:func:`advice_for` of the first point, and when several points need the
     same kind of change, the value that takes them all (one line)."""
@@ -299,7 +323,7 @@ def advice_for_points(image, names, uvs, settings: DetectSettings, gate_px: floa
         fn, fmt = _COMBINE[adv[0][1]]
         text += f"; to take all {len(adv)}: " + fmt.format(fn(v for _, _, v in adv))
     elif len(adv) > 1:
-        others = sorted({k for k in kinds if k != adv[0][1]})
+        others = sorted({_WHAT.get(k, k) for k in kinds if k != adv[0][1]})
         if others:
             text += f"; the others need: {', '.join(others)}"
     return text
