@@ -179,6 +179,27 @@ def test_guess_with_no_blob_nearby_names_it_and_what_to_change(take, capsys, tmp
     assert rc == 2 and names[0] in msg and ("check the guess" in msg or "nearest blob" in msg)
 
 
+def test_without_settings_a_bad_guess_is_named_not_fitted(take, capsys, tmp_path):
+    """The suggestion leaves out a guess where nothing stands out, and the error says to check it."""
+    out, _, _ = take
+    names, guess = read_pixels(out / "guess_camera1.csv")
+    img = cv2.imread(str(out / "calib_camera1.png"), cv2.IMREAD_GRAYSCALE)
+    s, _ = suggest_detection(img, guess)
+    found = detect(img, s).as_uv()
+    spot = next((u, v) for v in range(30, 200, 10) for u in range(30, 700, 10)
+                if np.hypot(found[:, 0] - u, found[:, 1] - v).min() > 45)
+    guess[0] = spot
+    bad = tmp_path / "guess.csv"
+    bad.write_text("name,u_px,v_px\n" + "".join(f"{n},{u},{v}\n" for n, (u, v) in zip(names, guess)))
+    s2, why = suggest_detection(img, guess)
+    assert "left out: point(s) 1" in why and "11 of 11" in why
+    assert s2.background == "global" and abs(s2.threshold - s.threshold) <= 10 and s2.max_area <= 2 * s.max_area
+    rc = main(["calibrate", "--points", str(out / "control_points.csv"), "--image", str(out / "calib_camera1.png"),
+               "--guess", str(bad), "--out", str(tmp_path / "c.json")])
+    msg = _one_line_error(capsys.readouterr())
+    assert rc == 2 and f"control point(s) {names[0]}:" in msg and "check the guess" in msg
+
+
 def test_threshold_that_whitens_the_background_says_so(take, capsys):
     out, _, _ = take
     rc, cap = _calibrate(out, 2, ["--threshold", "90", "--min-area", "3"], capsys)

@@ -257,9 +257,20 @@ def to_field(canvas: np.ndarray, parity: int, look: FieldLook, rng: np.random.Ge
 
 
 # ----------------------------------------------------------------------------- calibration
+def as_built(seed: int = 0, sigma_mm: float = 2.0) -> np.ndarray:
+    """(12, 3) mm: where the control markers really are - the nominal
+    :func:`control_points` plus the frame's building error (Gaussian,
+    ``sigma_mm`` per axis, fixed for a seed).  The control-point file
+    carries the nominal values, as a measured frame's would."""
+    xyz = control_points()[1]
+    return xyz + np.random.default_rng([seed, 9]).normal(0.0, sigma_mm, xyz.shape) if sigma_mm > 0 else xyz
+
+
 def render_calibration_image(cam_index: int, seed: int = 0, cams=None, parity: int = 0,
-                             look: FieldLook | None = None, ball_xyz=(-300.0, 2300.0, BALL_RADIUS_MM)) -> np.ndarray:
-    """(220, 720) uint8: camera ``cam_index`` (0/1) viewing the calibration frame on the court."""
+                             look: FieldLook | None = None, ball_xyz=(-300.0, 2300.0, BALL_RADIUS_MM),
+                             control_xyz=None) -> np.ndarray:
+    """(220, 720) uint8: camera ``cam_index`` (0/1) viewing the calibration frame on the court,
+    its markers at ``control_xyz`` (12, 3) mm (default: the nominal :func:`control_points`)."""
     look = look or FieldLook()
     cams = cams or field_cameras()
     cam = cams[cam_index]
@@ -270,7 +281,7 @@ def render_calibration_image(cam_index: int, seed: int = 0, cams=None, parity: i
         posts.line(a, b, 2 * cam.f_px * POST_RADIUS_MM / cam.depth(np.array([x, y, POST_TOP_MM / 2])))
     posts.blend(canvas, look.post)
     _draw_ball(canvas, cam, ball_xyz, look)
-    _draw_markers(canvas, cam, control_points()[1], CONTROL_RADIUS_MM, look)
+    _draw_markers(canvas, cam, control_points()[1] if control_xyz is None else control_xyz, CONTROL_RADIUS_MM, look)
     return to_field(canvas, parity, look, np.random.default_rng([seed, 3, cam_index]))
 
 
@@ -373,7 +384,7 @@ def _write_csv(path, header, rows, comments=()):
 
 def render_field_take(out_dir, seed: int = 0, offset: int = -4, n_frames=(64, 53), motion: str = "kick",
                       parity: str = "pairs", parity_phase=(0, 1), subframe: float = 0.0,
-                      video_ext: str = ".avi", look: FieldLook | None = None) -> dict:
+                      video_ext: str = ".avi", look: FieldLook | None = None, as_built_mm: float = 2.0) -> dict:
     """Render a whole two-camera take into ``out_dir``; return its take.json dict.
 
     ``offset``: camera 1's frame N shows the instant of camera 2's frame
@@ -381,7 +392,8 @@ def render_field_take(out_dir, seed: int = 0, offset: int = -4, n_frames=(64, 53
     per camera (int: both).  ``parity`` / ``parity_phase``: field-parity
     pattern of each camera's frames (see :func:`parity_sequence`).
     ``subframe``: camera 2 additionally lags by this fraction of a frame.
-    ``video_ext``: ``.avi`` (MJPEG at the finest quantiser: a doubled line
+    ``as_built_mm``: the calibration frame's building error (see
+    :func:`as_built`; 0 = built exactly).  ``video_ext``: ``.avi`` (MJPEG at the finest quantiser: a doubled line
     pair stays within ~1 grey level) or ``.mp4`` (H.264, which blurs the
     pairs: a probe no longer sees them as doubled).
 
@@ -398,8 +410,9 @@ def render_field_take(out_dir, seed: int = 0, offset: int = -4, n_frames=(64, 53
     ``img_uv1_px``/``img_uv2_px`` the same plus the field shift (where a
     perfect detector finds the centre), ``parity1``/``parity2``, ``offset``,
     ``subframe``, ``fps``, ``L1``/``L2`` (the cameras' true DLT
-    parameters), ``control_xyz_mm``, ``control_uv1_px``/``control_uv2_px``
-    (ideal projections), ``control_img_uv1_px``/``..2`` (plus the field
+    parameters), ``control_xyz_mm`` (nominal, as in control_points.csv),
+    ``control_true_xyz_mm`` (as built), ``control_uv1_px``/``control_uv2_px``
+    (ideal projections of the as-built markers), ``control_img_uv1_px``/``..2`` (plus the field
     shift of the calibration images), ``guess1_px``/``guess2_px``,
     ``kick_frame1`` (camera-1 frame of ball contact, −1 without a kick).
     """
@@ -420,13 +433,14 @@ def render_field_take(out_dir, seed: int = 0, offset: int = -4, n_frames=(64, 53
     rng = np.random.default_rng([seed, 1])
 
     names, cxyz = control_points()
+    real_xyz = as_built(seed, as_built_mm)
     cal_files, guess_files, ctrl_uv, ctrl_img, guesses = [], [], [], [], []
     for c in range(2):
-        img = render_calibration_image(c, seed, cams, parity=0, look=look)
+        img = render_calibration_image(c, seed, cams, parity=0, look=look, control_xyz=real_xyz)
         f = out / f"calib_camera{c + 1}.png"
         ok, buf = cv2.imencode(".png", img)
         atomic_write_bytes(f, buf.tobytes())
-        uv = cams[c].project(cxyz)
+        uv = cams[c].project(real_xyz)
         img_uv = uv + [0.0, field_shift_v(0)]
         g = img_uv + rng.uniform(-GUESS_PX, GUESS_PX, uv.shape)
         _write_csv(out / f"guess_camera{c + 1}.csv", ["name", "u_px", "v_px"],
@@ -472,7 +486,7 @@ def render_field_take(out_dir, seed: int = 0, offset: int = -4, n_frames=(64, 53
         "P1_mm": P[0], "P2_mm": P[1], "uv1_px": uv[0], "uv2_px": uv[1],
         "img_uv1_px": img_uv[0], "img_uv2_px": img_uv[1], "parity1": par[0], "parity2": par[1],
         "offset": np.int64(k), "subframe": np.float64(subframe), "fps": np.float64(FPS),
-        "L1": cams[0].L, "L2": cams[1].L, "control_xyz_mm": cxyz,
+        "L1": cams[0].L, "L2": cams[1].L, "control_xyz_mm": cxyz, "control_true_xyz_mm": real_xyz,
         "control_uv1_px": ctrl_uv[0], "control_uv2_px": ctrl_uv[1],
         "control_img_uv1_px": ctrl_img[0], "control_img_uv2_px": ctrl_img[1],
         "guess1_px": guesses[0], "guess2_px": guesses[1], "kick_frame1": np.int64(kick1)})
@@ -485,7 +499,7 @@ def render_field_take(out_dir, seed: int = 0, offset: int = -4, n_frames=(64, 53
         "truth": "truth.npz", "markers": len(MARKER_NAMES), "marker_names": list(MARKER_NAMES),
         "field_parity": {"pattern": parity, "phase": list(map(int, parity_phase)),
                          "note": "each frame is one field with its lines doubled; parity 0 = even lines"},
-        "kick_frame1": kick1,
+        "kick_frame1": kick1, "as_built_mm": float(as_built_mm),
         "cameras": [{"name": cam.name, "position_mm": cam.position.tolist(), "f_px": cam.f_px,
                      "L": cam.L.tolist()} for cam in cams],
         # leg markers: 6-14 px above threshold 120 in these fields, centres within ~0.2 px RMS
