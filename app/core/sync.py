@@ -181,34 +181,37 @@ CYCLE_MIN = 0.35          # share of the energy's frame-to-frame wiggle that a 2
 
 
 def _cycle_strength(e, p: int) -> float:
-    """How much of the frame-to-frame variation of ``e`` a cycle of ``p`` frames explains (0..1).
+    """How much of the frame-to-frame variation of ``e`` a cycle of ``p`` (2 or 4) frames
+    explains (0..1).
 
-    The curve minus its centred ``p``-frame moving average (which removes
-    trends and the cycle's mean) is averaged per phase ``i mod p``; the
-    strength is the share of its sum of squares that those phase means carry.
-    Pure noise gives about ``(p − 1) / N``.
+    The curve minus its centred 4-frame moving average (which removes trends
+    and keeps all of a 2- or 4-frame cycle) is averaged per phase ``i mod p``;
+    the strength is the share of its sum of squares that those phase means
+    carry, so a 4-frame cycle scores at least as high as a 2-frame one, and a
+    pure alternation the same at both.  Pure noise gives about ``(p − 1) / N``.
     """
     e = np.asarray(e, float)
     n = len(e)
-    if n < 4 * p:
+    if n < 16:
         return math.nan
-    w = np.ones(p + 1) / p
-    w[0] = w[-1] = 0.5 / p                          # centred moving average of an even period
-    h = p // 2
+    w = np.array([0.5, 1.0, 1.0, 1.0, 0.5]) / 4.0       # centred moving average over 4 frames
     trend = np.full(n, np.nan)
-    trend[h:n - h] = np.convolve(e, w, mode="valid")
+    trend[2:n - 2] = np.convolve(e, w, mode="valid")
     x = e - trend
     ok = np.isfinite(x)
-    if ok.sum() < 3 * p:
+    if ok.sum() < 12:
         return math.nan
+    x = np.where(ok, x - x[ok].mean(), np.nan)
     phase = np.arange(n) % p
     total = float(np.sum(x[ok] ** 2))
     if not total > 0:
         return 0.0
-    means = np.array([x[ok & (phase == k)].mean() if (ok & (phase == k)).any() else 0.0 for k in range(p)])
-    means -= means.mean()
-    counts = np.array([(ok & (phase == k)).sum() for k in range(p)])
-    return float(min(1.0, np.sum(counts * means ** 2) / total))
+    explained = 0.0
+    for k in range(p):
+        sel = ok & (phase == k)
+        if sel.any():
+            explained += sel.sum() * float(x[sel].mean()) ** 2
+    return float(min(1.0, explained / total))
 
 
 def detect_parity(energies: dict) -> dict:
@@ -242,12 +245,13 @@ def detect_parity(energies: dict) -> dict:
     c2 = _cycle_strength(e1, 2) if e1 is not None else math.nan
     c4 = _cycle_strength(e1, 4) if e1 is not None else math.nan
     period, why = 1, "no field-parity pattern in the motion energy"
-    if r12 > CONTENT_RATIO or c2 >= CYCLE_MIN:
+    four = c4 >= CYCLE_MIN and not c2 >= 0.6 * c4      # a 4-frame cycle that is not just a 2-frame one
+    if r12 > CONTENT_RATIO or (c2 >= CYCLE_MIN and not four):
         period = 2
         why = (f"successive frames differ {r12:.2f} times as much as frames two apart (alternating fields)"
                if r12 > CONTENT_RATIO else f"the change per frame alternates with a 2-frame cycle "
                f"(strength {c2:.2f})")
-    elif r24 > CONTENT_RATIO or c4 >= CYCLE_MIN:
+    elif r24 > CONTENT_RATIO or four:
         period = 4
         why = (f"frames two apart differ {r24:.2f} times as much as frames four apart (a 4-frame field pattern)"
                if r24 > CONTENT_RATIO else f"the change per frame follows a 4-frame cycle (strength {c4:.2f})")
@@ -278,11 +282,12 @@ class SyncResult:
     """The offset found (camera-2 index = camera-1 index + ``offset``) and its evidence.
 
     ``score``: normalised correlation (−1..1) at ``offset``; ``runner_up_lag``
-    and ``second_best_score``: the best lag outside the main peak (the peak's
-    flanks down to where the curve rises again, at least the ``exclusion``
-    adjacent lags; where a flank reaches the end of the searched lags, that
-    end lag counts); ``margin`` = ``score − second_best_score``;
-    ``lags``/``scores``: the whole correlation curve.
+    and ``second_best_score``: the best lag more than ``exclusion`` (1) lags
+    away - another peak, or the flank of a peak too broad to pin the frame;
+    ``margin`` = ``score − second_best_score``; ``details["other_peak"]``:
+    the best lag outside the main peak's flanks (a separate explanation of
+    the motion, e.g. a field-parity echo); ``lags``/``scores``: the whole
+    correlation curve.
 
     ``verdict``: ``confident`` (score ≥ MIN_SCORE, margin ≥ MIN_MARGIN, the
     peak inside the searched lags and no other evidence against it),
@@ -450,19 +455,28 @@ def _main_lobe(scores: np.ndarray, best: int, exclusion: int, tol: float = LOBE_
 
 
 def _peak_and_runner_up(lags, scores, exclusion):
+    """(index of the best lag, runner-up lag, its score, other peak lag, its score).
+
+    The runner-up is the best lag more than ``exclusion`` lags from the best
+    (on a broad or flat-topped peak that is a lag on its flank: the peak does
+    not pin the frame); the other peak is the best lag outside the main
+    peak's flanks (:func:`_main_lobe`) - a separate explanation of the motion.
+    """
     best = int(np.nanargmax(scores))
+    far = (np.abs(np.arange(len(scores)) - best) > exclusion) & np.isfinite(scores)
+    ru_lag, ru = None, math.nan
+    if far.any():
+        j = int(np.flatnonzero(far)[np.argmax(scores[far])])
+        ru_lag, ru = int(lags[j]), float(scores[j])
     lo, hi = _main_lobe(scores, best, exclusion)
     outside = np.ones(len(scores), bool)
     outside[lo:hi + 1] = False
-    # a flank that runs to the end of the searched lags: the end lag is the comparison there
-    for end, edge in ((lo, 0), (hi, len(scores) - 1)):
-        if end == edge and end != best:
-            outside[end] = True
-    cand = np.flatnonzero(outside & np.isfinite(scores))
-    if len(cand) == 0:
-        return best, None, math.nan
-    j = int(cand[np.argmax(scores[cand])])
-    return best, int(lags[j]), float(scores[j])
+    outside &= np.isfinite(scores)
+    pk_lag, pk = None, math.nan
+    if outside.any():
+        j = int(np.flatnonzero(outside)[np.argmax(scores[outside])])
+        pk_lag, pk = int(lags[j]), float(scores[j])
+    return best, ru_lag, ru, pk_lag, pk
 
 
 def correlation_curve(energy1, energy2, max_lag: int = 30, window: int | None = 120, despike: int = 5,
@@ -501,8 +515,9 @@ def estimate_offset(energy1, energy2, max_lag: int = 30, window: int | None = 12
     if not np.isfinite(scores).any():
         raise ArmcapError("cannot synchronise: the motion-energy curves are too short or show no change "
                           f"(camera 1: {len(energy1)} frames, camera 2: {len(energy2)} frames, lags ±{max_lag})")
-    best, ru_lag, ru_score = _peak_and_runner_up(lags, scores, exclusion)
-    details = {"max_lag": int(max_lag), "despike": int(despike)}
+    best, ru_lag, ru_score, pk_lag, pk = _peak_and_runner_up(lags, scores, exclusion)
+    details = {"max_lag": int(max_lag), "despike": int(despike),
+               "other_peak": {"lag": pk_lag, "score": round(pk, 6) if math.isfinite(pk) else None}}
     if 0 < best < len(lags) - 1 and np.isfinite(scores[best - 1:best + 2]).all():
         y0, y1, y2 = scores[best - 1:best + 2]
         den = y0 - 2 * y1 + y2
@@ -763,10 +778,12 @@ def verify_offset(tracks_uv1, frames1, tracks_uv2, frames2, calibrations, offset
     (``interpolate``; only across gaps up to twice its usual step, so a track
     sampled every k frames can still be compared at every lag).  The score of
     a lag is the median reprojection residual (px) over the triangulated
-    points of markers that move at least ``min_speed_px`` per frame in
-    camera 1 (a still marker triangulates equally well at every lag, and
-    most of a take may be still): at the true offset the rays meet; a frame
-    away they miss by about the distance the markers moved.
+    points of markers that move at least ``min_speed_px`` per frame in both
+    cameras (a still marker triangulates equally well at every lag, and most
+    of a take may be still): at the true offset the rays meet; a frame away
+    they miss by about the distance the markers moved.  Lags whose overlap
+    holds fewer than half the moving points of the best-covered lag are not
+    scored (a sliver of overlap proves nothing).
 
     Returns ``{"offset", "best_offset", "verdict", "reason", "lags" (absolute
     offsets tried), "residual_px" (median per lag, None where fewer than
@@ -795,24 +812,32 @@ def verify_offset(tracks_uv1, frames1, tracks_uv2, frames2, calibrations, offset
     cand = [offset + d for d in deltas]
     steps = np.diff(np.unique(f2))
     max_gap = (2 * int(np.median(steps)) if len(steps) else 0) if interpolate else 0
-    # camera-1 speed of each (frame, marker), px per frame (central differences on its own frames)
-    order = np.argsort(f1)
-    speed = np.full(uv1.shape[:2], np.nan)
-    if len(f1) >= 3:
-        fo, uo = f1[order].astype(float), uv1[order]
-        sp = np.full(uo.shape[:2], np.nan)
-        sp[1:-1] = np.linalg.norm(uo[2:] - uo[:-2], axis=-1) / (fo[2:] - fo[:-2])[:, None]
-        speed[order] = sp
-    moving = speed >= min_speed_px
+    def speeds(uv, f):
+        """Speed (px per frame) of each (row, marker) of a track, by central differences."""
+        order = np.argsort(f)
+        out = np.full(uv.shape[:2], np.nan)
+        if len(f) >= 3:
+            fo, uo = f[order].astype(float), uv[order]
+            sp = np.full(uo.shape[:2], np.nan)
+            sp[1:-1] = np.linalg.norm(uo[2:] - uo[:-2], axis=-1) / (fo[2:] - fo[:-2])[:, None]
+            out[order] = sp
+        return out
+
+    moving1 = speeds(uv1, f1) >= min_speed_px
+    speed2 = speeds(uv2, f2)
     res, res_all, npts = [], [], []
     for L in cand:
         uvb = _track_at(uv2, f2, f1 + L, max_gap)
+        moving2 = _track_at(speed2[..., None], f2, f1 + L, max_gap)[..., 0] >= min_speed_px
         rec = reconstruct(list(calibrations[:2]), np.stack([uv1, uvb]))
         ok = np.isfinite(rec.residual_px)
-        r = rec.residual_px[ok & moving]
+        r = rec.residual_px[ok & moving1 & moving2]
         npts.append(int(r.size))
         res.append(float(np.median(r)) if r.size >= min_points else math.nan)
         res_all.append(float(np.median(rec.residual_px[ok])) if ok.any() else math.nan)
+    # a lag whose overlap holds far fewer moving points than the best-covered one is not comparable
+    most = max(npts) if npts else 0
+    res = [x if n >= 0.5 * most else math.nan for x, n in zip(res, npts)]
     res = np.array(res)
 
     def rnd(x):
