@@ -32,7 +32,9 @@ def test_offset_recovered_exactly_on_every_take(takes):
         res = estimate_offset(e1, e2, max_lag=30)
         assert res.offset == t["offset"], t["id"]
         assert res.method == "motion-correlation"
-        assert res.score > 0.9 and res.score - res.second_best_score > 0.15, t["id"]
+        assert res.score > 0.9 and res.score - res.second_best_score > 0.12, t["id"]   # lags 2+ away
+        assert res.verdict == "confident" and abs(res.runner_up_lag - res.offset) >= 2, t["id"]
+        assert res.details["other_peak"]["score"] < res.score - 0.3, t["id"]            # no rival peak
         assert len(res.lags) == len(res.scores) == 61
         # the other way round gives the opposite lag
         assert estimate_offset(e2, e1).offset == -t["offset"]
