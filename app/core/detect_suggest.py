@@ -135,7 +135,8 @@ def suggest_detection(image, points_uv, base: DetectSettings | None = None):
     ``(DetectSettings, explanation)``: the threshold in the middle of the
     band that takes the most points as compact blobs of their own without
     turning the background white, ``min_area``/``max_area`` around the
-    blobs' areas (half the smallest, twice the largest), ``min_roundness``
+    blobs' areas (half the smallest, twice the largest; wider from fewer
+    than 6 points), ``min_roundness``
     low enough for the least round of them, and ``background="local"`` when
     the global threshold cannot take them all but the local one takes more.
     The explanation (a few lines) gives the evidence: peak grey, local
@@ -186,9 +187,12 @@ def suggest_detection(image, points_uv, base: DetectSettings | None = None):
         return s, why
     ok = np.isfinite(tk[:, 0])
     areas, rnd = tk[ok, 0], tk[ok, 1]
-    min_area = float(max(1, math.floor(0.5 * areas.min())))
-    max_area = float(math.ceil(2.0 * areas.max()) + 4)
-    min_round = float(min(base.min_roundness, math.floor(0.8 * rnd.min() * 20) / 20))
+    few = len(areas) < 6                       # few samples of the markers' sizes: wider margins
+    min_area = float(max(1, math.floor((0.35 if few else 0.5) * areas.min())))
+    max_area = float(math.ceil((3.0 if few else 2.0) * areas.max()) + 4)
+    min_round = float(min(base.min_roundness, math.floor((0.7 if few else 0.8) * rnd.min() * 20) / 20))
+    if areas.min() < 12:                       # a blob of a few pixels (2 rows in a line-doubled field) is
+        min_round = min(min_round, 0.3)        # as round as its pixel grid allows: 3 x 2 px is 0.45
     s = replace(base, background=kind, threshold=int(t), min_area=min_area, max_area=max_area,
                 min_roundness=max(min_round, 0.0))
     opts = settings_as_options(s)

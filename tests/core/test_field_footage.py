@@ -246,3 +246,21 @@ def test_periodic_and_still_takes_render(tmp_path):
     assert info["frames"] == [6, 6] and info["kick_frame1"] == -1
     t = np.load(tmp_path / "truth.npz")
     assert t["parity1"].tolist() == [0, 1, 0, 1, 0, 1] and t["offset"] == 2
+
+
+def test_suggestion_from_the_first_labelled_markers_finds_them_in_every_frame(take):
+    """The operator's two seeds in the first frame suggest settings that find both leg markers throughout."""
+    out, info, truth = take
+    import csv
+    rows = [r for r in csv.reader(open(out / "seeds.csv")) if r and not r[0].startswith("#")][1:]
+    for c in (1, 2):
+        first = info["seed_frames"][c - 1][0]
+        pts = np.array([[float(r[3]), float(r[4])] for r in rows if int(r[0]) == c and int(r[1]) == first])
+        src = open_video(out / f"camera{c}.avi")
+        s, why = suggest_detection(src.frame(first), pts)
+        assert "2 of 2" in why and s.min_area < 20
+        uv = truth[f"img_uv{c}_px"]
+        for k in range(src.n_frames):
+            found = detect(src.frame(k), s).as_uv()
+            for m in range(2):
+                assert np.hypot(*(found - uv[k, m]).T).min() < 1.0, (c, k, m)
