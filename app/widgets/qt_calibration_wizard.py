@@ -151,9 +151,10 @@ class ThresholdPage(QWizardPage):
         self.threshold = QLabeledSlider(Qt.Orientation.Horizontal)
         self.threshold.setRange(0, 255)
         auto = QPushButton("Auto")
-        auto.setToolTip("Otsu's threshold of this image")
-        auto.clicked.connect(lambda: self.wiz.set_threshold(auto_threshold(self.wiz.image))
-                             if self.wiz.image is not None else None)
+        auto.setToolTip("Otsu's threshold of this image (with the local background: of its grey levels above it)")
+        auto.clicked.connect(lambda: self.wiz.set_threshold(
+            auto_threshold(contrast_image(self.wiz.image, self.wiz.detect_settings)))
+            if self.wiz.image is not None else None)
         self.min_area, self.max_area, self.roundness = QDoubleSpinBox(), QDoubleSpinBox(), QDoubleSpinBox()
         for sb, hi, dec in ((self.min_area, 1e6, 0), (self.max_area, 1e7, 0), (self.roundness, 1.0, 2)):
             sb.setRange(0, hi)
