@@ -76,7 +76,11 @@ def default_settings(img: np.ndarray, **given) -> DetectSettings:
 
 
 def _try(img, names, guess, s: DetectSettings, source: str):
-    """Matched centroids at settings ``s``, or raise ArmcapError with advice that matches the cause."""
+    """Matched centroids at settings ``s``, or raise ArmcapError with advice that matches the cause.
+
+    A threshold that makes a large part of the image white is refused first
+    (what is left of the markers then are fragments, and matching them gives
+    a wrong calibration); else each lost guess's nearest blob is named."""
     from app.core.detect_suggest import BACKGROUND_FRACTION, advice_for_points, background_blob, white_fraction
     frac = white_fraction(img, s)
     if frac > BACKGROUND_FRACTION:
