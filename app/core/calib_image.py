@@ -59,8 +59,8 @@ def match_guesses(names, guesses_uv, detected_uv, gate_px: float = GUESS_GATE_PX
             out[i] = d[j]
     lost = [i for i in range(len(names)) if not np.isfinite(out[i]).all()]
     if lost:
-        head = f"control point(s) {', '.join(names[i] for i in lost)}: no detected marker within {gate_px:.0f} px of the " \
-               f"guessed position in {source}"
+        head = (f"control point(s) {', '.join(names[i] for i in lost)}: no detected marker within {gate_px:.0f} px "
+                f"of the guessed position in {source}")
         if advise is None:
             raise ArmcapError(f"{head}; check the guess or the threshold")
         raise ArmcapError(f"{head}; {advise(lost)}")

@@ -354,5 +354,6 @@ def background_blob(image, guesses_uv, s: DetectSettings, fraction: float, what:
     level = "above the local background" if s.background == "local" else "grey"
     where = f" {what}" if what else ""
     return (f"threshold {s.threshold} ({level}) turns the background{where} into one blob: {fraction:.0%} of the "
-            f"image is white, the largest blob {big} px; raise --threshold to about {t_new} (marker peaks {_span(peak)}, "
+            f"image is white, the largest blob {big} px; raise --threshold to about {t_new} "
+            f"(marker peaks {_span(peak)}, "
             f"background {_span(bg)}){'' if s.background == 'local' else ' or use --background local'}")
