@@ -132,21 +132,27 @@ def suggest_detection(image, points_uv, base: DetectSettings | None = None):
     """Detection settings that find markers at ``points_uv`` (N, 2) px in ``image``.
 
     ``points_uv``: labelled markers or guesses (within ~2 px).  Returns
-    ``(DetectSettings, explanation)``: the threshold in the middle of the
-    band that takes the most points as compact blobs of their own without
-    turning the background white, ``min_area``/``max_area`` around the
-    blobs' areas (half the smallest, twice the largest; wider from fewer
-    than 6 points), ``min_roundness``
-    low enough for the least round of them, and ``background="local"`` when
-    the global threshold cannot take them all but the local one takes more.
-    The explanation (a few lines) gives the evidence: peak grey, local
-    background, blob areas, and the settings as command-line options.
+    ``(DetectSettings, explanation)``: a threshold a third of the way up
+    the widest band of thresholds that take the most points as compact blobs
+    of their own without turning the background white (low in the band: the
+    blobs keep more pixels, the centres are steadier), ``min_area`` /
+    ``max_area`` around the blobs' areas (half the smallest, twice the
+    largest; wider from fewer than 6 points), ``min_roundness`` low enough
+    for the least round of them, and ``background="local"`` when the global
+    threshold cannot take them all but the local one takes more.  A point
+    where nothing stands out from the background as much as at the others
+    (a bad guess) is left out.  The explanation (a few lines) gives the
+    evidence: the band, peak grey, local background, blob areas, the points
+    left out or not taken (numbered from 1 in the order given), and the
+    settings as command-line options.
     """
     img = _check_image(image)
     uv = np.asarray(points_uv, float).reshape(-1, 2)
     H, W = img.shape
-    uv = uv[np.isfinite(uv).all(axis=1) & (uv[:, 0] > -0.5) & (uv[:, 1] > -0.5) & (uv[:, 0] < W - 0.5)
-            & (uv[:, 1] < H - 0.5)]
+    inside = (np.isfinite(uv).all(axis=1) & (uv[:, 0] > -0.5) & (uv[:, 1] > -0.5) & (uv[:, 0] < W - 0.5)
+              & (uv[:, 1] < H - 0.5))
+    outside, number = np.flatnonzero(~inside), np.flatnonzero(inside)      # numbers of the points used
+    uv = uv[inside]
     base = base or DetectSettings()
     if not len(uv):
         return base, "no labelled points inside the image to suggest detection settings from"
@@ -156,8 +162,8 @@ def suggest_detection(image, points_uv, base: DetectSettings | None = None):
     contrast = levels[:, 0] - levels[:, 1]
     stands = np.isfinite(contrast) & (contrast >= max(0.4 * np.nanmedian(contrast), 10.0))
     if stands.sum() >= max(1, len(uv) // 2) and not stands.all():
-        odd = np.flatnonzero(~stands)
-        uv_all, uv, levels = uv, uv[stands], levels[stands]
+        odd = number[~stands]
+        uv, levels, number = uv[stands], levels[stands], number[stands]
     else:
         odd = np.zeros(0, int)
     peak, bg, noise = levels[:, 0], levels[:, 1], levels[:, 2]
@@ -175,7 +181,8 @@ def suggest_detection(image, points_uv, base: DetectSettings | None = None):
         c = contrast_image(img, loc)
         clo = int(np.clip(np.nanmin(_local_levels(c, uv)[:, 1] + 2 * _local_levels(c, uv)[:, 2]), 1, 254))
         chi = int(np.clip(contrast_peak, clo + 1, 255))
-        t_l, tk_l, n_l, band_l = _best_threshold(img, uv, loc, range(clo, chi + 1, max(1, (chi - clo) // 40)), area_cap)
+        t_l, tk_l, n_l, band_l = _best_threshold(img, uv, loc, range(clo, chi + 1, max(1, (chi - clo) // 40)),
+                                                 area_cap)
         if n_l > n_g:
             choice = ("local", t_l, tk_l, n_l, band_l)
             base = loc
@@ -201,11 +208,13 @@ def suggest_detection(image, points_uv, base: DetectSettings | None = None):
              f": peak grey {_span(peak)}, local background {_span(bg)} (noise ±{np.nanmedian(noise):.0f}), "
              f"blob areas {_span(areas)} px",
              f"suggested: {opts}"]
+    if len(outside):
+        lines.append(f"outside the image: point(s) {', '.join(str(i + 1) for i in outside)}")
     if len(odd):
         lines.append(f"left out: point(s) {', '.join(str(i + 1) for i in odd)} - nothing there stands out from "
                      "the background as the other markers do (check those guesses)")
     if n < len(uv):
-        lost = [i for i in range(len(uv)) if not ok[i]]
+        lost = [int(number[i]) for i in range(len(uv)) if not ok[i]]
         lines.append(f"not taken: point(s) {', '.join(str(i + 1) for i in lost)} (no compact blob within "
                      f"{NEAR_PX:g} px at that threshold)")
     return s, "\n".join(lines)
