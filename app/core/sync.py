@@ -1,4 +1,4 @@
-"""Synchronising two cameras that started at different times.
+"""Synchronising two cameras that started at different times - honestly.
 
 Convention (used everywhere in armcap): camera 1's frame ``N`` shows the
 same instant as camera 2's frame ``N + offset``.
@@ -6,8 +6,20 @@ same instant as camera 2's frame ``N + offset``.
 The evidence is the sync event of SPEC §1: at the start of each take the
 subject moves the hand rapidly up and down, which makes a burst of image
 change in both videos.  :func:`motion_energy` turns a video into a curve of
-image change per frame; :func:`estimate_offset` finds the lag at which the
-two curves agree best (normalised cross-correlation over the first seconds);
+image change per frame (:func:`motion_energies`: over 1, 2, 4 frames in one
+pass); :func:`estimate_offset` finds the lag at which the two curves agree
+best (normalised cross-correlation over the first seconds) and judges it:
+the runner-up lag, the margin, a verdict ``confident | weak |
+contradicted`` and its reasons (:class:`SyncResult`).
+
+:func:`choose_offset` is what processing calls: it detects a field-parity
+pattern (:func:`detect_parity`: interlaced footage with one field per frame,
+the fields alternating) and then scores on same-parity frames, cross-checks,
+and refuses (:class:`SyncUncertain`) or flags an offset that is not
+confident.  Once markers are tracked, :func:`verify_offset` triangulates them
+at the lags around the offset and verifies or refines it by the residual;
+:meth:`SyncResult.with_verification` folds that in.
+
 :func:`sync_event_frame` finds where the hand comes back (frame 0 of the
 thesis's takes); :func:`pair_frames` lists which frames pair up and which
 have no partner (reported, never dropped silently).
@@ -176,7 +188,8 @@ def _despike(e: np.ndarray, width: int = 5) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- field parity
-CONTENT_RATIO = 1.15      # e_1 / e_2 (or e_2 / e_4) above this: frames repeat a 2- (4-) frame pattern
+CONTENT_RATIO = 1.15      # a phase's median change within this factor of the floor: same-parity frames
+CONTENT_JUMP = 1.3        # some successive frames change this many times the floor: different fields
 CYCLE_MIN = 0.35          # share of the energy's frame-to-frame wiggle that a 2-/4-frame cycle explains
 
 
@@ -214,58 +227,104 @@ def _cycle_strength(e, p: int) -> float:
     return float(min(1.0, explained / total))
 
 
+def _phase_medians(e, k: int = 4) -> np.ndarray:
+    """Median of ``e[i]`` over the frames ``i ≡ p (mod k)``, for each phase ``p`` (NaN where none)."""
+    e = np.asarray(e, float)
+    out = np.full(k, np.nan)
+    for p in range(k):
+        x = e[p::k]
+        x = x[np.isfinite(x)]
+        if len(x):
+            out[p] = float(np.median(x))
+    return out
+
+
 def detect_parity(energies: dict) -> dict:
     """Is there a field-parity pattern in a camera's motion energies?  ``energies`` as
     from :func:`motion_energies` with steps (1, 2, 4).
 
-    Two signs, either of which counts:
+    *Content*: in footage made of single fields (lines doubled), two frames
+    of different field parity differ everywhere there is detail (half a line
+    apart), so their change sits well above the noise floor of two frames of
+    the same parity.  For each step ``s`` and each phase ``i mod 4`` the
+    median change is compared with the lowest of all (the floor): the phases
+    within ``CONTENT_RATIO`` of it are *clean* (same-parity comparisons).
+    Alternating fields (0,1,0,1): no clean phase at step 1, all at step 2;
+    fields in pairs (0,0,1,1, a 4-frame cycle): every second phase at step 1,
+    none at step 2, all at step 4.
 
-    * *content*: frames one apart differ more than frames two apart
-      (``median e_1 / median e_2 > CONTENT_RATIO``) - successive frames are
-      different fields (half a line apart, doubled lines); likewise
-      ``e_2 / e_4`` for a pattern of four frames;
-    * *cycle*: the change per frame alternates with a 2- or 4-frame period
-      (:func:`_cycle_strength` of ``e_1`` ≥ ``CYCLE_MIN``) - e.g. the fields
-      are unevenly spaced in time (3 and 1 field periods apart).
+    *Cycle*: without such clear content, the change per frame may still
+    alternate with a 2- or 4-frame period (:func:`_cycle_strength` of
+    ``e_1`` ≥ ``CYCLE_MIN``): fields in pairs whose half-line jump is faint,
+    or fields unevenly spaced in time.  A 2-frame cycle: the smaller changes
+    (every second frame; the same field twice, or the fields closer in time)
+    are the clean ones at step 1, and all at step 2; a 4-frame cycle: step 4.
 
-    Returns ``{"period": 1|2|4, "content_ratio": {"1/2": r, "2/4": r},
-    "cycle_strength": {"2": s, "4": s}, "why": text}``; ``period`` is the
-    step whose frame pairs share the same phase (1 = no pattern).
+    Returns ``{"period": 1|2|4`` (frames this far apart always have the same
+    parity; 1 = no pattern), ``"step"`` (the smallest step with clean
+    phases: what the sync scores on), ``"clean": {"1": [phases], "2": ...,
+    "4": ...}`` (phases ``i mod 4``), ``"content_ratio": {"1": [4 ratios to
+    the floor], ...}``, ``"cycle_strength": {"2": s, "4": s}, "why": text}``.
     """
-    def med(s):
-        e = energies.get(s)
-        if e is None or not np.isfinite(e).any():
-            return math.nan
-        return float(np.nanmedian(e))
-
-    m1, m2, m4 = med(1), med(2), med(4)
-    r12 = m1 / m2 if m2 > 0 else math.nan
-    r24 = m2 / m4 if m4 > 0 else math.nan
+    steps = [s for s in (1, 2, 4) if energies.get(s) is not None and np.isfinite(energies[s]).any()]
+    med = {s: _phase_medians(energies[s]) for s in steps}
+    allm = np.concatenate([m for m in med.values()]) if med else np.array([np.nan])
+    floor = float(np.nanmin(allm)) if np.isfinite(allm).any() else math.nan
+    ratio = {s: (m / floor if floor > 0 else np.full(4, np.nan)) for s, m in med.items()}
+    clean = {s: [int(p) for p in range(4) if np.isfinite(r[p]) and r[p] <= CONTENT_RATIO] for s, r in ratio.items()}
     e1 = energies.get(1)
     c2 = _cycle_strength(e1, 2) if e1 is not None else math.nan
     c4 = _cycle_strength(e1, 4) if e1 is not None else math.nan
-    period, why = 1, "no field-parity pattern in the motion energy"
-    four = c4 >= CYCLE_MIN and not c2 >= 0.6 * c4      # a 4-frame cycle that is not just a 2-frame one
-    if r12 > CONTENT_RATIO or (c2 >= CYCLE_MIN and not four):
-        period = 2
-        why = (f"successive frames differ {r12:.2f} times as much as frames two apart (alternating fields)"
-               if r12 > CONTENT_RATIO else f"the change per frame alternates with a 2-frame cycle "
-               f"(strength {c2:.2f})")
-    elif r24 > CONTENT_RATIO or four:
-        period = 4
-        why = (f"frames two apart differ {r24:.2f} times as much as frames four apart (a 4-frame field pattern)"
-               if r24 > CONTENT_RATIO else f"the change per frame follows a 4-frame cycle (strength {c4:.2f})")
+    content = bool(floor > 0) and 1 in ratio and bool(np.nanmax(ratio[1]) >= CONTENT_JUMP)
+    period, step, why = 1, 1, "no field-parity pattern in the motion energy"
+    if content:
+        period = next((s for s in (2, 4) if len(clean.get(s, [])) == 4), 4)
+        step = next((s for s in (1, 2, 4) if clean.get(s)), 4)
+        if period == 2:
+            why = (f"successive frames differ {np.nanmin(ratio[1]):.2f} times as much as frames two apart "
+                   "(the fields alternate)")
+        elif step == 1:
+            why = (f"every second pair of successive frames differs {np.nanmax(ratio[1]):.2f} times as much "
+                   "as the others (the fields come in pairs: a 4-frame cycle)")
+        else:
+            why = "frames differ less four apart than one or two apart (a 4-frame field pattern)"
+    else:
+        four = c4 >= CYCLE_MIN and not c2 >= 0.6 * c4      # a 4-frame cycle that is not just a 2-frame one
+        if four:
+            period = step = 4
+            why = f"the change per frame follows a 4-frame cycle (strength {c4:.2f})"
+            clean = {s: (list(range(4)) if s == 4 else []) for s in clean}
+        elif c2 >= CYCLE_MIN:
+            # every second change is the smaller: successive frames of the same field (fields in
+            # pairs, 0,0,1,1) or fields closer in time - score on those, or over 2 frames
+            period = 2
+            r1 = ratio.get(1, np.full(4, np.nan))
+            low = [0, 2] if np.nansum(r1[[0, 2]]) <= np.nansum(r1[[1, 3]]) else [1, 3]
+            why = (f"the change per frame alternates with a 2-frame cycle (strength {c2:.2f}; the smaller "
+                   f"changes at frames {low[0]}, {low[1]} mod 4)")
+            clean = {s: (low if s == 1 else list(range(4))) for s in clean}
 
     def num(x):
         return round(float(x), 4) if math.isfinite(x) else None
-    return {"period": period, "content_ratio": {"1/2": num(r12), "2/4": num(r24)},
+    return {"period": period, "step": step, "clean": {str(s): c for s, c in clean.items()},
+            "content_ratio": {str(s): [num(x) for x in r] for s, r in ratio.items()},
             "cycle_strength": {"2": num(c2), "4": num(c4)}, "why": why}
+
+
+def _clean_energy(e, phases) -> np.ndarray:
+    """``e`` with the frames of other phases (``i mod 4`` not in ``phases``) set to NaN."""
+    e = np.array(e, float)
+    if phases is not None and len(phases) < 4:
+        keep = np.isin(np.arange(len(e)) % 4, list(phases))
+        e[~keep] = np.nan
+    return e
 
 
 # ----------------------------------------------------------------------------- offset
 VERDICTS = ("confident", "weak", "contradicted")
 MIN_SCORE = 0.5           # a confident offset correlates at least this well ...
-MIN_MARGIN = 0.10         # ... and beats the runner-up by at least this much
+MIN_MARGIN = 0.10         # ... and beats a rival peak by at least this much ...
+MIN_FLANK_MARGIN = 0.04   # ... or, when the runner-up is on its own peak's flank, by this much
 LOBE_TOLERANCE = 0.02     # a rise smaller than this on the flank of the peak is noise, not another peak
 
 
@@ -289,11 +348,13 @@ class SyncResult:
     the motion, e.g. a field-parity echo); ``lags``/``scores``: the whole
     correlation curve.
 
-    ``verdict``: ``confident`` (score ≥ MIN_SCORE, margin ≥ MIN_MARGIN, the
-    peak inside the searched lags and no other evidence against it),
+    ``verdict``: ``confident`` (score ≥ MIN_SCORE; margin ≥ MIN_MARGIN over
+    a rival peak, or ≥ MIN_FLANK_MARGIN when the runner-up is on the flank of
+    the best lag's own peak - ``details["runner_up_kind"]``; the peak inside
+    the searched lags; no other evidence against it),
     ``weak`` (not so: the offset is a guess and must not be used unchecked)
-    or ``contradicted`` (other evidence - the sync events, the tracks -
-    points elsewhere).  ``reasons``: why, in words.  ``parity``: the field
+    or ``contradicted`` (a second, equally valid scoring in
+    :func:`choose_offset` is confident about another lag).  ``reasons``: why, in words.  ``parity``: the field
     parity compensation used (``step`` 1 = none) and what was detected.
     """
     offset: int
@@ -328,7 +389,9 @@ class SyncResult:
         ru = "" if self.runner_up_lag is None else (f", runner-up {self.runner_up_lag} at "
                                                    f"{self.second_best_score:.3f} (margin {self.margin:.3f})")
         comp = self.parity.get("step", 1)
-        par = f", scored on same-parity frames {comp} apart" if comp and comp > 1 else ""
+        partial = any(p is not None and len(p) < 4 for p in self.parity.get("phases") or [])
+        par = (f", scored on same-parity frames {comp} apart" if comp and comp > 1 else "") + \
+            (", on the changes between frames of the same field only" if partial else "")
         why = "; ".join(self.reasons)
         return (f"camera offset {self.offset} ({self.verdict}): correlation {self.score:.3f}{ru}{par}"
                 + (f" - {why}" if why else ""))
@@ -355,7 +418,8 @@ class SyncResult:
             j = np.flatnonzero(np.asarray(self.lags) == new.offset)
             new.score = float(self.scores[j[0]]) if len(j) else math.nan
             new.verdict = "confident"
-            new.reasons = [f"refined by the tracks from {self.offset} to {new.offset}: {verification.get('reason', '')}"]
+            new.reasons = [f"refined by the tracks from {self.offset} to {new.offset}: "
+                           f"{verification.get('reason', '')}"]
             new.method = f"{self.method}+track-residual"
         else:
             new.reasons = list(self.reasons) + [f"the tracks cannot tell: {verification.get('reason', '')}"]
@@ -364,8 +428,9 @@ class SyncResult:
     def to_dict(self, n1: int | None = None, n2: int | None = None, ratio: float | None = None) -> dict:
         """The ``sync.json`` content (FORMATS.md): offsets, method, evidence (score,
         runner-up lag and score, margin, verdict and reasons, parity
-        compensation, the correlation curve to 3 decimals) and, with the frame
-        counts ``n1``, ``n2`` given, the unpaired frames."""
+        compensation, the correlation curve: ``scores`` to 3 decimals for the
+        lags ``lag_range[0] .. lag_range[1]``) and, with the frame counts
+        ``n1``, ``n2`` given, the unpaired frames."""
         def num(x, nd=6):
             x = float(x)
             return round(x, nd) if math.isfinite(x) else None
@@ -378,7 +443,8 @@ class SyncResult:
                           "verdict": self.verdict, "reasons": list(self.reasons),
                           "parity": _jsonable(self.parity) if self.parity else {"step": 1},
                           "window_frames": int(self.window_frames), "exclusion": int(self.exclusion),
-                          "lags": [int(x) for x in self.lags], "scores": [num(x, 3) for x in self.scores],
+                          "lag_range": [int(self.lags[0]), int(self.lags[-1])] if len(self.lags) else [],
+                          "scores": [num(x, 3) for x in self.scores],
                           **_jsonable(self.details)}}
         if n1 is not None and n2 is not None:
             _, u1, u2 = pair_frames(n1, n2, self.offset, ratio=ratio)
@@ -407,11 +473,18 @@ def _judge(res: SyncResult) -> tuple[str, list]:
         reasons.append(f"the best correlation {res.score:.3f} is below {MIN_SCORE}: the two videos' motion "
                        "hardly agrees at any lag")
     m = res.margin
+    flank = res.details.get("runner_up_kind") == "flank"
+    need = MIN_FLANK_MARGIN if flank else MIN_MARGIN
     if not math.isfinite(m):
         reasons.append("there is no other lag to compare the best one with")
-    elif m < MIN_MARGIN:
-        reasons.append(f"lag {res.runner_up_lag} scores nearly as well ({res.second_best_score:.3f}, "
-                       f"margin {m:.3f} < {MIN_MARGIN})")
+    elif m < need:
+        if flank:
+            reasons.append(f"the peak is flat: lag {res.runner_up_lag}, {abs(res.runner_up_lag - res.offset)} "
+                           f"frames away, scores nearly as well ({res.second_best_score:.3f}, margin {m:.3f} "
+                           f"< {need})")
+        else:
+            reasons.append(f"lag {res.runner_up_lag} scores nearly as well ({res.second_best_score:.3f}, "
+                           f"margin {m:.3f} < {need})")
     lags = np.asarray(res.lags)
     if len(lags) and res.offset in (int(lags.min()), int(lags.max())):
         reasons.append(f"the best lag {res.offset} is at the end of the searched lags "
@@ -455,7 +528,7 @@ def _main_lobe(scores: np.ndarray, best: int, exclusion: int, tol: float = LOBE_
 
 
 def _peak_and_runner_up(lags, scores, exclusion):
-    """(index of the best lag, runner-up lag, its score, other peak lag, its score).
+    """(index of the best lag, runner-up lag, its score, other peak lag, its score, runner-up kind).
 
     The runner-up is the best lag more than ``exclusion`` lags from the best
     (on a broad or flat-topped peak that is a lag on its flank: the peak does
@@ -464,11 +537,12 @@ def _peak_and_runner_up(lags, scores, exclusion):
     """
     best = int(np.nanargmax(scores))
     far = (np.abs(np.arange(len(scores)) - best) > exclusion) & np.isfinite(scores)
-    ru_lag, ru = None, math.nan
+    ru_lag, ru, ru_j = None, math.nan, None
     if far.any():
-        j = int(np.flatnonzero(far)[np.argmax(scores[far])])
-        ru_lag, ru = int(lags[j]), float(scores[j])
+        ru_j = int(np.flatnonzero(far)[np.argmax(scores[far])])
+        ru_lag, ru = int(lags[ru_j]), float(scores[ru_j])
     lo, hi = _main_lobe(scores, best, exclusion)
+    kind = None if ru_j is None else ("flank" if lo <= ru_j <= hi else "peak")
     outside = np.ones(len(scores), bool)
     outside[lo:hi + 1] = False
     outside &= np.isfinite(scores)
@@ -476,7 +550,7 @@ def _peak_and_runner_up(lags, scores, exclusion):
     if outside.any():
         j = int(np.flatnonzero(outside)[np.argmax(scores[outside])])
         pk_lag, pk = int(lags[j]), float(scores[j])
-    return best, ru_lag, ru, pk_lag, pk
+    return best, ru_lag, ru, pk_lag, pk, kind
 
 
 def correlation_curve(energy1, energy2, max_lag: int = 30, window: int | None = 120, despike: int = 5,
@@ -515,8 +589,8 @@ def estimate_offset(energy1, energy2, max_lag: int = 30, window: int | None = 12
     if not np.isfinite(scores).any():
         raise ArmcapError("cannot synchronise: the motion-energy curves are too short or show no change "
                           f"(camera 1: {len(energy1)} frames, camera 2: {len(energy2)} frames, lags ±{max_lag})")
-    best, ru_lag, ru_score, pk_lag, pk = _peak_and_runner_up(lags, scores, exclusion)
-    details = {"max_lag": int(max_lag), "despike": int(despike),
+    best, ru_lag, ru_score, pk_lag, pk, kind = _peak_and_runner_up(lags, scores, exclusion)
+    details = {"max_lag": int(max_lag), "despike": int(despike), "runner_up_kind": kind,
                "other_peak": {"lag": pk_lag, "score": round(pk, 6) if math.isfinite(pk) else None}}
     if 0 < best < len(lags) - 1 and np.isfinite(scores[best - 1:best + 2]).all():
         y0, y1, y2 = scores[best - 1:best + 2]
@@ -618,28 +692,39 @@ def choose_offset(video1, video2, max_lag: int = 30, require: str = "confident",
             s.close()
     found = [detect_parity(e) for e in en]
     if parity == "auto":
-        step = max(f["period"] for f in found)
+        # the smallest step at which both cameras have same-parity comparisons
+        step = next((s for s in (1, 2, 4) if all(f["clean"].get(str(s)) for f in found)
+                     and s >= max(f["step"] for f in found)), 4)
     elif parity in (1, 2, 4):
         step = int(parity)
     else:
         raise ValueError("parity must be 'auto', 1, 2 or 4")
+
+    def phases(f, s):
+        c = f["clean"].get(str(s)) if parity == "auto" else None
+        return c if c else None
+
+    use = [phases(f, step) for f in found]
+    curves = [_clean_energy(e[step], ph) for e, ph in zip(en, use)]
     min_overlap = max(15, min(n1, n2) // 3)
-    res = estimate_offset(en[0][step], en[1][step], max_lag=max_lag, window=n1, min_overlap=min_overlap)
-    res.method = METHOD if step == 1 else f"{METHOD} (same-parity frames, step {step})"
-    res.parity = {"step": step, "mode": parity,
-                  "detected": [{"period": f["period"], "why": f["why"], "content_ratio": f["content_ratio"],
-                                "cycle_strength": f["cycle_strength"]} for f in found]}
+    res = estimate_offset(curves[0], curves[1], max_lag=max_lag, window=n1, min_overlap=min_overlap)
+    partial = any(u is not None and len(u) < 4 for u in use)
+    res.method = (METHOD if step == 1 and not partial else
+                  f"{METHOD} (same-parity frames, step {step}" + (", same-field phases only)" if partial else ")"))
+    res.parity = {"step": step, "phases": [u if u is None else list(u) for u in use], "mode": parity,
+                  "detected": [{k: f[k] for k in ("period", "step", "clean", "why", "content_ratio",
+                                                  "cycle_strength")} for f in found]}
     res.details.update({"fps": fps, "frames_used": [n1, n2], "min_overlap": min_overlap})
-    if step != 1:          # what the uncompensated score would have said
+    if step != 1 or partial:          # what the uncompensated score would have said
         naive = estimate_offset(en[0][1], en[1][1], max_lag=max_lag, window=n1, min_overlap=min_overlap)
         res.details["uncompensated"] = {"offset": naive.offset, "score": naive.score,
                                         "runner_up_lag": naive.runner_up_lag, "margin": naive.margin,
                                         "verdict": naive.verdict}
-    # a second, equally valid scoring (changes over twice the step): it must not point elsewhere
-    other = 2 * step
-    alt = (estimate_offset(en[0][other], en[1][other], max_lag=max_lag, window=n1, min_overlap=min_overlap)
-           if other in en[0] else None)
-    if alt is not None:
+    # a second, equally valid scoring (a larger step with same-parity comparisons): it must not point elsewhere
+    other = next((s for s in (2, 4) if s > step and all(phases(f, s) or parity != "auto" for f in found)), None)
+    if other is not None:
+        alt = estimate_offset(*(_clean_energy(e[other], phases(f, other)) for e, f in zip(en, found)),
+                              max_lag=max_lag, window=n1, min_overlap=min_overlap)
         res.details["cross_check"] = {"step": other, "offset": alt.offset, "score": alt.score,
                                       "margin": alt.margin, "verdict": alt.verdict}
         if alt.verdict == "confident" and abs(alt.offset - res.offset) > 1 and res.verdict == "confident":

@@ -561,13 +561,18 @@ def field_report(src, n_frames: int = FIELD_FRAMES) -> dict:
            if len(small) >= 8 else {"period": 1, "why": "too few frames to look for a field-parity pattern"})
     line_doubled = judged > 0 and doubled >= 0.5 * judged
     interlaced = not line_doubled and looked > 0 and combed >= max(1, 0.05 * looked)
-    p = int(par["period"])
+    p, step = int(par["period"]), int(par.get("step", par["period"]))
+    phases = (par.get("clean") or {}).get(str(step)) or []
+    if step == 1 and 0 < len(phases) < 4:
+        how = ("armcap's sync scores only the changes between successive frames of the same field "
+               f"(frames {', '.join(map(str, phases))} mod 4)")
+    else:
+        how = f"armcap's sync scores on the changes over {step} frames (same parity)"
     if line_doubled and p > 1:
         kind = "alternating fields, lines doubled"
         note = (f"each frame is one field with its lines doubled and the frames follow a {p}-frame field "
-                f"pattern ({par['why']}): a naive motion sync is fooled by it, so armcap's sync scores on "
-                f"frames {p} apart (same parity); fields of the two cameras can be half a frame apart, so let "
-                "the tracked markers verify the offset")
+                f"pattern ({par['why']}): a naive motion sync is fooled by it, so {how}; fields of the two "
+                "cameras can be half a frame apart, so let the tracked markers verify the offset")
     elif line_doubled:
         kind = "single field, lines doubled"
         note = ("each frame is one field with its lines doubled (half the vertical resolution); the fields "
@@ -576,18 +581,18 @@ def field_report(src, n_frames: int = FIELD_FRAMES) -> dict:
         kind = "interlaced (two fields woven per frame)"
         note = ("frames weave two fields taken half a frame apart: moving markers show comb teeth and their "
                 "centroids mix both moments; the sync works on whole frames, but timing is only good to "
-                "half a frame" + (f"; the motion also follows a {p}-frame cycle ({par['why']}), which the "
-                                  f"sync cancels by scoring on frames {p} apart" if p > 1 else ""))
+                "half a frame" + (f"; the motion also follows a {p}-frame cycle ({par['why']}), so {how}"
+                                  if p > 1 else ""))
     elif p > 1:
         kind = "progressive, with a frame-parity cycle"
-        note = (f"no doubled lines or comb teeth, but {par['why']}: the sync scores on frames {p} apart to "
-                "cancel it; let the tracked markers verify the offset")
+        note = (f"no doubled lines or comb teeth, but {par['why']}: {how} to cancel it; let the tracked "
+                "markers verify the offset")
     else:
         kind = "progressive"
         note = "progressive frames: no field effects on the motion sync"
     return {"frames_examined": looked, "line_doubled_frames": doubled, "line_doubled": bool(line_doubled),
             "interlaced_frames": combed, "interlaced": bool(interlaced), "parity_period": p,
-            "parity": {k: par[k] for k in ("why", "content_ratio", "cycle_strength") if k in par},
+            "parity": {k: par[k] for k in ("why", "step", "clean", "content_ratio", "cycle_strength") if k in par},
             "kind": kind, "note": note}
 
 

@@ -72,9 +72,24 @@ def test_naive_score_is_fooled_compensated_sync_is_right_and_says_why(kick):
     assert ev["verdict"] == "confident" and ev["reasons"] == []
     assert ev["runner_up"] == {"lag": res.runner_up_lag, "score": pytest.approx(res.second_best_score, abs=1e-6)}
     assert ev["margin"] == pytest.approx(res.margin, abs=1e-6)
-    assert ev["parity"]["step"] == 2 and "alternating fields" in ev["parity"]["detected"][0]["why"]
-    assert len(ev["lags"]) == len(ev["scores"]) == 61
+    assert ev["parity"]["step"] == 2 and "fields alternate" in ev["parity"]["detected"][0]["why"]
+    assert ev["lag_range"] == [-30, 30] and len(ev["scores"]) == 61
     assert all(s is None or s == round(s, 3) for s in ev["scores"])      # compact curve
+
+
+def test_odd_offset_of_alternating_fields_is_within_a_frame_and_not_falsely_verified(tmp_path):
+    """With an odd offset every pair of alternating-field frames is half a frame apart,
+    whatever the lag: the motion score lands within a frame, and the tracks must not
+    verify a wrong lag."""
+    take = render_field_take(tmp_path, offset=-3, n_frames=(64, 53))
+    res = choose_offset(*take.paths, require="any")
+    assert abs(res.offset - (-3)) <= 1 and res.parity["step"] == 2
+    rng = np.random.default_rng(0)
+    uv1, uv2 = (u + rng.normal(0, 0.3, u.shape) for u in take.uv)
+    v = verify_offset(uv1, np.arange(64), uv2, np.arange(53), [Calibration(L=c.L) for c in take.cameras],
+                      res.offset)
+    assert v["best_offset"] == -3
+    assert v["verdict"] in ("ambiguous", "refined") if res.offset != -3 else v["verdict"] != "refined"
 
 
 def test_parity_can_be_forced_and_the_forced_naive_one_is_weak(kick):
@@ -153,7 +168,11 @@ def test_detect_parity_on_curves():
     assert out["period"] == 2 and out["cycle_strength"]["2"] > 0.5
     four = e1 + 0.3 * (np.arange(n) % 4 == 0)                                  # a 4-frame cycle
     assert detect_parity({1: four, 2: e2 + 0.07, 4: e4 + 0.07})["period"] == 4
-    assert detect_parity({1: e1, 2: e2 * 1.5, 4: e4})["period"] == 4          # frames repeat every 4
+    # fields in pairs (0,0,1,1): every second successive pair is the same field, frames 2 apart never are
+    pairs = e1 * np.where(np.arange(n) % 2 == 0, 1.6, 1.0)
+    out = detect_parity({1: pairs, 2: e2 * 1.6, 4: e4})
+    assert (out["period"], out["step"], out["clean"]["1"], out["clean"]["2"]) == (4, 1, [1, 3], [])
+    assert out["clean"]["4"] == [0, 1, 2, 3] and "pairs" in out["why"]
 
 
 def test_motion_energies_steps_agree_with_motion_energy(kick):
@@ -249,7 +268,7 @@ def test_probe_reports_line_doubling_and_field_parity(kick, capsys):
     assert f["line_doubled"] is True and f["line_doubled_frames"] == f["frames_examined"] == 64
     assert f["interlaced"] is False and f["parity_period"] == 2
     assert f["kind"] == "alternating fields, lines doubled"
-    assert "sync" in f["note"] and "frames 2 apart" in f["note"]
+    assert "sync" in f["note"] and "changes over 2 frames" in f["note"]
     assert cli.main(["probe", str(kick.paths[1]), "--compact", "--field-frames", "30"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["fields"]["frames_examined"] == 30 and out["fields"]["line_doubled"] is True
@@ -265,3 +284,31 @@ def test_probe_tells_woven_single_field_and_progressive_apart(tmp_path):
     assert kinds["woven"] == (False, True, 1)           # comb teeth on the kick
     assert kinds["top"] == (True, False, 1)             # one field, always the same: nothing for sync to do
     assert kinds["progressive"] == (False, False, 1)
+
+
+# ----------------------------------------------------------------------------- the field stand-in of issue 14
+def test_field_stand_in_with_fields_in_pairs(tmp_path):
+    """:mod:`app.core.synthetic.field` (the issue's stand-in): fields in pairs 0,0,1,1 - the
+    4-frame cycle of the real footage - and a run-up that keeps everything moving."""
+    from app.core.synthetic import field
+
+    field.render_field_take(tmp_path, offset=TRUE_OFFSET, parity="pairs")
+    v1, v2 = tmp_path / "camera1.avi", tmp_path / "camera2.avi"
+    naive = estimate_offset(motion_energy(v1), motion_energy(v2), max_lag=30, window=None)
+    assert naive.offset != TRUE_OFFSET and naive.verdict == "weak"
+    res = choose_offset(v1, v2)
+    assert res.offset == TRUE_OFFSET and res.verdict == "confident", res.explain()
+    assert res.parity["step"] == 1 and all(len(p) == 2 for p in res.parity["phases"])   # same-field pairs only
+    assert probe(v1)["fields"]["parity_period"] in (2, 4) and probe(v1)["fields"]["line_doubled"]
+
+    truth = np.load(tmp_path / "truth.npz")
+    cals = [Calibration(L=truth["L1"]), Calibration(L=truth["L2"])]
+    rng = np.random.default_rng(0)
+    uv1 = truth["img_uv1_px"] + rng.normal(0, 0.3, truth["img_uv1_px"].shape)     # a detector's centroids
+    uv2 = truth["img_uv2_px"] + rng.normal(0, 0.3, truth["img_uv2_px"].shape)
+    f1, f2 = np.arange(len(uv1)), np.arange(len(uv2))
+    v = verify_offset(uv1, f1, uv2, f2, cals, res.offset)
+    assert v["verdict"] == "verified", v["reason"]
+    r = dict(zip(v["lags"], v["residual_px"]))
+    assert r[TRUE_OFFSET] < 0.5 and min(r[TRUE_OFFSET - 1], r[TRUE_OFFSET + 1]) > 0.9    # as on the real footage
+    assert verify_offset(uv1, f1, uv2, f2, cals, -23, lags=range(-22, 23))["best_offset"] == TRUE_OFFSET
