@@ -140,8 +140,9 @@ def test_every_fifth_frame_like_the_thesis(demo, tmp_path):
     """Sampling step 5 (the study's 6 samples/s): seeds in frames s and s + 5.
 
     The hand moves up to ~60 px between samples 5 frames apart, more than
-    the spacing of markers 5, 6 and 7: 2-D prediction alone swaps them; the
-    3-D search and the segment-length check keep the labels."""
+    the spacing of markers 5, 6 and 7: the tracker follows every frame and
+    the output is every 5th, from as early as tracking back from the seeds goes
+    (on the seeds' phase), so the seeded frame s is one of the samples."""
     from app.core.io.tables import write_csv
     from app.core.demo_study import _detect_settings, take_accuracy
     from app.core.pipeline import process_trial
@@ -160,11 +161,16 @@ def test_every_fifth_frame_like_the_thesis(demo, tmp_path):
     spec = build_spec(cals, [raw / v for v in take["videos"]], str(tmp_path / "seeds5.csv"), offset=str(k),
                       detect_settings=_detect_settings(man))
     res = process_trial(spec)
-    assert spec.every == 5 and np.all(np.diff(res.frames) == 5) and res.frames[0] == s
+    assert spec.every == 5 and np.all(np.diff(res.frames) == 5) and s in res.frames
+    assert res.frames[0] == s % 5 and spec.dense
     acc = take_accuracy(res, raw / take["truth"])
-    no_partner = int((res.own_frames.min(axis=0) < 0).sum())       # samples one camera did not record
-    assert acc["rms_3d_mm"] < 0.4 and acc["max_3d_mm"] < 1.0
-    assert acc["gaps"] == 7 * no_partner
+    assert acc["rms_3d_mm"] < 0.4 and acc["max_3d_mm"] < 1.0       # every point right, or a gap
+    after = res.frames >= s                                         # from the seeds on (before: the sync jerk)
+    no_partner = int((res.own_frames[:, after].min(axis=0) < 0).sum())   # samples one camera did not record
+    assert int((~np.isfinite(res.rec.xyz[after, :, 0])).sum()) == 7 * no_partner
+    amb = {e["frame"] for e in res.ident["events"] if e["kind"] == "ambiguous"}
+    gaps_before = ~np.isfinite(res.rec.xyz[~after, :, 0])
+    assert not gaps_before.any() or amb                             # gaps in the jerk come with their reasons
 
 
 def test_cameras_at_different_frame_rates_pair_only_as_stated(demo, tmp_path):
@@ -193,9 +199,11 @@ def test_cameras_at_different_frame_rates_pair_only_as_stated(demo, tmp_path):
     seeds2.write_text("\n".join(doubled) + "\n")
     ds = _detect_settings(man)
     v1 = raw / take["videos"][0]
-    ref = process_trial(build_spec(cals, [v1, same], str(raw / take["seeds"]), offset=str(off), detect_settings=ds))
+    s0 = take["start_frame"]                                      # from the seeds on (the demo's convention)
+    ref = process_trial(build_spec(cals, [v1, same], str(raw / take["seeds"]), offset=str(off), detect_settings=ds,
+                                   start_frame=s0))
     res = process_trial(build_spec(cals, [v1, fast], str(seeds2), offset=str(2 * off), ratio="2",
-                                   detect_settings=ds))
+                                   detect_settings=ds, start_frame=s0))
     assert np.array_equal(res.frames, ref.frames)
     assert np.array_equal(res.own_frames[1], np.where(ref.own_frames[1] >= 0, 2 * ref.own_frames[1], -1))
     assert np.allclose(res.rec.xyz, ref.rec.xyz, atol=1e-6, equal_nan=True)

@@ -236,7 +236,8 @@ def test_retrack_keeps_later_edits_and_point_edits():
 
 
 def test_status_names():
-    assert [s.label for s in PointStatus] == ["missing", "seeded", "tracked", "edited", "filled", "hidden"]
+    assert [s.label for s in PointStatus] == ["missing", "seeded", "tracked", "edited", "filled", "hidden",
+                                                "ambiguous"]
     assert PointStatus.from_label(" Tracked ") is PointStatus.TRACKED
     with pytest.raises(ArmcapError, match="seeded"):
         PointStatus.from_label("lost")

@@ -74,17 +74,18 @@ def recover_across(spec, results, trackers, dets, own, j) -> None:
                     break
 
 
-def check_sample(st, j, active) -> None:
+def check_sample(st, j, active):
     """The per-sample camera checks, for the cameras ``active`` (those that stepped at
     sample j; the others' labels are support, never changed): :func:`recover_across`,
     :func:`check_consistency` (and recover again if it changed anything),
     :func:`joint_search`.  When every camera holds every marker consistently - the
-    usual sample - there is nothing to do."""
+    usual sample - there is nothing to do, and its reconstruction ``(xyz (M, 3),
+    residual (M,))`` is returned for the exchange check (None otherwise)."""
     uv = st.uv(j)
     if np.isfinite(uv).all():
         rec = reconstruct(st.cals, uv[:, None])
         if not (rec.residual_px[0] > SWAP_RESIDUAL_PX).any():
-            return
+            return rec.xyz[0], rec.residual_px[0]        # nothing to do: the reconstruction serves what follows
     own = st.own.copy()
     for c in range(st.C):
         if c not in active:
@@ -94,7 +95,7 @@ def check_sample(st, j, active) -> None:
     recover_across(*args, j)
     if check_consistency(*args, j):
         recover_across(*args, j)
-    joint_search(*args, st.frames, j, validate=lambda m, p: _fits_body(st, j, m, p))
+    joint_search(*args, st.frames, j, body=lambda m, p: _body_error(st, j, m, p))
     new = [np.flatnonzero((r.status[j] == trk.PointStatus.AMBIGUOUS) & (b != trk.PointStatus.AMBIGUOUS))
            for r, b in zip(st.results, before)]
     if any(len(x) for x in new):
@@ -130,28 +131,37 @@ def predict3d(results, cals, frames, j, m):
     return pts[0] + v * (frames[j] - fr[0]), int(frames[j] - fr[0])
 
 
-def _fits_body(st, j, m, p) -> bool:
-    """A 3-D point for marker m keeps the rigid distances to the markers of its segments."""
+def _body_error(st, j, m, p, exclude=None) -> float:
+    """How badly a 3-D point p fits marker m's segments: the sum of the relative changes of its
+    rigid distances in units of the tolerance (inf when one is beyond it; 0 without a model)."""
     if st.rigid_ref is None or not len(st.rigid_pairs):
-        return True
+        return 0.0
     P = reconstruct(st.cals, st.uv(j)[:, None]).xyz[0]
+    if exclude is not None:
+        P[exclude] = np.nan                     # the point is tried as another marker than its label
     P[m] = p
     sel = (st.rigid_pairs == m).any(axis=1)
     if not sel.any():
-        return True
+        return 0.0
     a, b = st.rigid_pairs[sel, 0], st.rigid_pairs[sel, 1]
     d = np.linalg.norm(P[a] - P[b], axis=1)
     with np.errstate(invalid="ignore"):
-        e = np.abs(d - st.rigid_ref[sel]) / st.rigid_ref[sel]
-    return not (np.nan_to_num(e, nan=0.0) > st.mset.rigid_tolerance).any()
+        e = np.abs(d - st.rigid_ref[sel]) / st.rigid_ref[sel] / st.mset.rigid_tolerance
+    if (np.nan_to_num(e, nan=0.0) > 1.0).any():
+        return np.inf
+    return float(np.nansum(e))
 
 
-def joint_search(spec, results, trackers, dets, own, frames, j, validate=None) -> None:
+def joint_search(spec, results, trackers, dets, own, frames, j, body=None) -> None:
     """Markers that no camera holds at sample j are looked for in 3-D: every
     pair of free blobs (one per camera) that triangulates consistently
     (residual < RECOVER_RESIDUAL_PX) near the marker's 3-D prediction; the
-    nearest pair is taken.  This bridges motions too fast for 2-D prediction
-    (sampling every k-th frame) without ever keeping an inconsistent point."""
+    nearest pair is taken — if it fits this marker clearly better than any
+    other lost marker (distance from each one's prediction, and ``body(m, p)``,
+    how badly the point breaks m's rigid distances): two lost wrist markers
+    are told apart by their distances to the elbow, or neither is taken.
+    This bridges motions too fast for 2-D prediction without ever keeping an
+    inconsistent point."""
     if len(results) != 2 or own[0, j] < 0 or own[1, j] < 0:
         return
     cals = [cam.calibration for cam in spec.cameras]
@@ -160,6 +170,7 @@ def joint_search(spec, results, trackers, dets, own, frames, j, validate=None) -
     for r in results:
         held |= np.isfinite(r.uv[j]).all(axis=1)
     lost = np.flatnonzero(~held).tolist()
+    taken = set()
     for m in lost:
         free = []
         for c in range(2):
@@ -183,8 +194,22 @@ def joint_search(spec, results, trackers, dets, own, frames, j, validate=None) -
         ia, ib = np.unravel_index(int(np.argmin(d)), d.shape)
         if d[ia, ib] > JOINT_RADIUS_MM * max(1, steps):
             continue
-        if validate is not None and not validate(m, rec.xyz[ia, ib]):
+        p = rec.xyz[ia, ib]
+
+        def cost(mm):
+            pr, st_ = predict3d(results, cals, frames, j, mm)
+            if pr is None:
+                return np.inf
+            radius = JOINT_RADIUS_MM * max(1, st_)
+            dist = float(np.linalg.norm(p - pr))
+            if dist > radius:
+                return np.inf
+            return dist / radius + (body(mm, p) if body is not None else 0.0)
+
+        mine = cost(m)
+        if not np.isfinite(mine) or any(cost(o) <= 2.0 * mine + 0.05 for o in lost if o != m and o not in taken):
             continue
+        taken.add(m)
         for c, idx in ((0, free[0][ia]), (1, free[1][ib])):
             rc = results[c]
             rc.uv[j, m] = dets[c][j][idx]

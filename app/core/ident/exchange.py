@@ -73,45 +73,51 @@ def _k(st) -> int:
     return max(1, int(f() if f else st.spec.every))
 
 
+def _hist(st):
+    """The trusted 3-D history: (points (2, M, 3), frames (2, M)) oldest first, NaN = none."""
+    h = st.normals.get("points")
+    if h is None:
+        h = st.normals["points"] = (np.full((2, st.M, 3), np.nan), np.full((2, st.M), np.nan), np.full(st.M, -1))
+    return h
+
+
 def predict3d(st, j) -> tuple[np.ndarray, np.ndarray]:
     """(M, 3) constant-velocity 3-D prediction at sample j from each marker's last two trusted
     points, and (M,) its scale (mm): 10 mm plus half the motion over the step."""
-    M = st.M
-    pred, scale = np.full((M, 3), np.nan), np.full(M, np.inf)
-    hist = st.normals.get("points", {})
+    pts, fr, _ = _hist(st)
     f = float(st.frames[j])
-    for m, h in hist.items():
-        if not h:
-            continue
-        j1, p1 = h[-1]
-        f1 = float(st.frames[j1])
-        if len(h) == 2:
-            j0, p0 = h[0]
-            f0 = float(st.frames[j0])
-            v = (p1 - p0) / (f1 - f0) if f1 != f0 else np.zeros(3)
-        else:
-            v = np.zeros(3)
-        step = (f - f1)
-        if abs(step) > 4 * _k(st):                  # too old to predict from
-            continue
-        pred[m] = p1 + v * step
-        scale[m] = 10.0 + 0.5 * float(np.linalg.norm(v * step)) + 5.0 * abs(step) / _k(st)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        dt = fr[1] - fr[0]
+        v = np.where(np.isfinite(dt)[:, None] & (dt != 0)[:, None], (pts[1] - pts[0]) / dt[:, None], 0.0)
+        v = np.nan_to_num(v, nan=0.0)
+        step = f - fr[1]
+        pred = pts[1] + v * step[:, None]
+        move = np.linalg.norm(v * step[:, None], axis=1)
+        scale = 10.0 + 0.5 * move + 5.0 * np.abs(step) / _k(st)
+    old = ~(np.abs(step) <= 4 * _k(st))                        # too old to predict from (NaN: never seen)
+    pred[old] = np.nan
+    scale[old] = np.inf
     return pred, scale
 
 
 def _jump_cue(st, P, j):
     """Markers whose 3-D point lies much nearer another marker's 3-D prediction than its own."""
     pred, scale = predict3d(st, j)
+    ok = np.isfinite(P).all(axis=1)
+    okp = np.isfinite(pred).all(axis=1)
+    if not (ok & okp).any():
+        return set()
+    D = np.linalg.norm(P[:, None, :] - pred[None, :, :], axis=-1)      # (M points, M predictions)
+    D[:, ~okp] = np.inf
+    D[~ok] = np.inf
+    own = np.diag(D).copy()
+    np.fill_diagonal(D, np.inf)
+    k = np.argmin(D, axis=1)
+    near = D[np.arange(st.M), k]
+    hit = np.flatnonzero(ok & okp & (own > scale) & (near < 0.5 * own))
     out = set()
-    for m in range(st.M):
-        if not (np.isfinite(P[m]).all() and np.isfinite(pred[m]).all()):
-            continue
-        d = np.linalg.norm(pred - P[m], axis=1)
-        d_own = d[m]
-        d[m] = np.inf
-        k = int(np.nanargmin(np.nan_to_num(d, nan=np.inf))) if np.isfinite(d).any() else -1
-        if k >= 0 and d_own > scale[m] and d[k] < 0.5 * d_own:
-            out |= {m, k}
+    for m in hit:
+        out |= {int(m), int(k[m])}
     return out
 
 
@@ -149,21 +155,23 @@ def _violations(st, P, res, j, markers=None):
     return bad_p, bad_t, cost
 
 
-def remember(st, j) -> None:
+def remember(st, j, P=None, res=None) -> None:
     """Trust sample j's triangle normals and consistent 3-D points (after its checks)."""
+    if P is None:
+        P, res, _ = st.points(j)
+    pts, fr, last = _hist(st)
+    good = np.nan_to_num(res, nan=9.0) < 1.0
+    new = good & (last != j)
+    if new.any():
+        pts[0, new], fr[0, new] = pts[1, new], fr[1, new]
+        pts[1, new], fr[1, new] = P[new], float(st.frames[j])
+        last[new] = j
     tris = _tris(st)
-    P, res, _ = st.points(j)
-    hist = st.normals.setdefault("points", {})
-    for m in np.flatnonzero(np.nan_to_num(res, nan=9.0) < 1.0):
-        h = hist.setdefault(int(m), [])
-        if not h or h[-1][0] != j:
-            h.append((int(j), P[m].copy()))
-            del h[:-2]
     if not len(tris):
         return
     N = normals(P, tris)
     for t in range(len(tris)):
-        if np.isfinite(N[t]).all() and (np.nan_to_num(res[tris[t]], nan=9.0) < 1.0).all():
+        if np.isfinite(N[t]).all() and good[tris[t]].all():
             st.normals[t] = (j, N[t])
 
 
@@ -178,16 +186,50 @@ def _prediction_cost(st, uvc, j, cams) -> float:
     return out
 
 
-def check(st, j, active) -> None:
-    """Look for a label exchange at sample j among the cameras ``active`` (those that moved)."""
+def check_refound(st, j, active, P) -> bool:
+    """A marker found again after a gap while another marker of its segment is still lost
+    could be either: kept only if its rigid distances fit it clearly better than the other
+    (two wrist markers differ by their distances to the elbow), else ``ambiguous``.
+    Returns True if anything changed."""
+    prev = j - getattr(st, "direction", 1)
+    if not 0 <= prev < len(st.frames) or st.rigid_ref is None or not len(st.rigid_pairs):
+        return False
+    from app.core.ident.crosscheck import _body_error
+    held_prev = np.stack([np.isfinite(r.uv[prev]).all(axis=1) for r in st.results]).any(axis=0)
+    ok = np.isfinite(P).all(axis=1)
+    lost_now = ~ok
+    changed = False
+    for m in np.flatnonzero(ok & ~held_prev):
+        rivals = [o for o in st.mset.neighbours(m) if lost_now[o] and not held_prev[o]] + \
+                 [o for o in st.mset.neighbours(m) if lost_now[o] and held_prev[o]]
+        if not rivals:
+            continue
+        mine = _body_error(st, j, m, P[m])
+        for o in rivals:
+            theirs = _body_error(st, j, o, P[m], exclude=m)
+            if theirs <= 2.0 * mine + 0.1:
+                st.mark_ambiguous(j, [int(m)], [c for c in active if np.isfinite(st.results[c].uv[j, m]).all()],
+                                  f"found again after a gap while marker {o + 1} of its segment is lost, and its "
+                                  f"distances fit marker {o + 1} as well")
+                changed = True
+                break
+    return changed
+
+
+def check(st, j, active, P=None, res=None) -> None:
+    """Look for a label exchange at sample j among the cameras ``active`` (those that moved).
+    ``P``, ``res``: the sample's reconstruction, if already made."""
     if st.rigid_ref is None or not active:
         return
+    if P is None:
+        P, res, _ = st.points(j)
+    if check_refound(st, j, active, P):
+        P, res, _ = st.points(j)
     uv = st.uv(j)
-    P, res, _ = st.points(j)
     bad_p, bad_t, cost0 = _violations(st, P, res, j)
     jump = _jump_cue(st, P, j)
     if not bad_p.any() and not bad_t.any() and not jump:
-        remember(st, j)
+        remember(st, j, P, res)
         return
     tris = _tris(st)
     involved = set(jump)
@@ -313,11 +355,10 @@ def check_merges(st, j, active) -> None:
             continue
         D = np.hypot(pos[idx, None, 0] - pos[None, idx, 0], pos[idx, None, 1] - pos[None, idx, 1])
         np.fill_diagonal(D, np.inf)
-        bad = []
-        for a in range(len(idx)):
-            for b in range(len(idx)):
-                if D[a, b] < touch and lab[idx[a]] and (lab[idx[b]] or a != b):
-                    bad.append((int(idx[a]), int(idx[b])))
+        ia, ib = np.nonzero((D < touch) & lab[idx][:, None])
+        if not len(ia):
+            continue
+        bad = [(int(idx[a]), int(idx[b])) for a, b in zip(ia, ib)]
         for ma in sorted({a for a, _ in bad}):
             mb = min((b for a, b in bad if a == ma), key=lambda b: D[list(idx).index(ma), list(idx).index(b)])
             st.set_point(c, j, ma, None, trk.PointStatus.AMBIGUOUS)

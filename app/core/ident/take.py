@@ -291,6 +291,14 @@ def start(st: TakeState, store, plan) -> list:
                 rd.uv[i] = obs[int(frames_d[i])][0]
                 rd.status[i] = trk.PointStatus.SEEDED
             k0 = max(first) + 1
+            between = [i for i in range(min(first), k0) if i not in first]
+            if between:                     # frames between two seeds: predicted on the line through both
+                for i in between:
+                    tm = trk.Tracker(rd.uv[first], rd.status[first], frames_d[first], _dense_settings(spec.track))
+                    tm.marker_radius_px = radius
+                    f = int(frames_d[i])
+                    d = track_step(store.get(c, f), cam.detect, rd, tm, i)
+                    obs[f] = (rd.uv[i].copy(), rd.status[i].copy(), d)
             tr = trk.Tracker(rd.uv[:k0], rd.status[:k0], frames_d[:k0], _dense_settings(spec.track))
             tr.marker_radius_px = radius
             for i in range(k0, len(frames_d)):
@@ -346,6 +354,7 @@ def sweep(st: TakeState, store, j_range, direction: int, starts, after_step, sho
 
     ``after_step(j, moved)`` does the per-sample checks.  Returns (samples done, stopped)."""
     spec = st.spec
+    st.direction = direction
     done = 0
     for j in j_range:
         if should_stop is not None and should_stop():
