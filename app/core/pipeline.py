@@ -271,8 +271,8 @@ def _run(spec, sources, progress, should_stop, on_sample) -> TrialResult:
             if st.rigid_ref is None and sum(np.isfinite(r.uv[j]).all() for r in st.results) >= 2:
                 exchange.check_seeds(st, j, permute)
             if moved:
-                crosscheck.check_sample(st, j, moved)
-                exchange.check(st, j, moved)
+                rec = crosscheck.check_sample(st, j, moved)
+                exchange.check(st, j, moved, *(rec or (None, None)))
                 exchange.check_merges(st, j, moved)
             elif st.rigid_ref is not None:
                 exchange.remember(st, j)
