@@ -303,6 +303,8 @@ def detect_parity(energies: dict) -> dict:
             why = (f"the change per frame alternates with a 2-frame cycle (strength {c2:.2f}; the smaller "
                    f"changes at frames {low[0]}, {low[1]} mod 4)")
             clean = {s: (low if s == 1 else list(range(4))) for s in clean}
+        else:                                               # progressive: every comparison is clean
+            clean = {s: list(range(4)) for s in clean}
 
     def num(x):
         return round(float(x), 4) if math.isfinite(x) else None

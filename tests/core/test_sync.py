@@ -139,5 +139,6 @@ def test_choose_offset_on_the_demo_is_confident(takes):
         res = choose_offset(raw / t["videos"][0], raw / t["videos"][1])        # require="confident"
         assert res.offset == t["offset"] and res.verdict == "confident", (t["id"], res.explain())
         assert res.parity["step"] == 1                                        # progressive: no field parity
+        assert res.parity["phases"] == [[0, 1, 2, 3]] * 2 and "same field" not in res.explain()
         ev = res.to_dict()["evidence"]
         assert ev["verdict"] == "confident" and ev["margin"] >= 0.1 and ev["runner_up"]["lag"] is not None
