@@ -412,6 +412,9 @@ class SyncResult:
         new.details["verification"] = {k: verification[k] for k in
                                        ("verdict", "offset", "best_offset", "lags", "residual_px", "reason")
                                        if k in verification}
+        new.details["motion_verdict"] = self.verdict       # the motion score's own verdict, kept
+        if v in ("verified", "refined"):
+            new.method = f"{self.method}+track-residual"
         if v == "verified":
             new.verdict, new.reasons = "confident", [f"verified by the tracks: {verification.get('reason', '')}"]
         elif v == "refined":
@@ -422,7 +425,6 @@ class SyncResult:
             new.verdict = "confident"
             new.reasons = [f"refined by the tracks from {self.offset} to {new.offset}: "
                            f"{verification.get('reason', '')}"]
-            new.method = f"{self.method}+track-residual"
         else:
             new.reasons = list(self.reasons) + [f"the tracks cannot tell: {verification.get('reason', '')}"]
         return new
@@ -637,22 +639,23 @@ def choose_offset(video1, video2, max_lag: int = 30, require: str = "confident",
     objects or sequences of grey frames.  The motion energy of the first
     ``window`` frames of camera 1 (and ``window + max_lag`` of camera 2) is
     computed over 1, 2 and 4 frames.  ``parity``: ``"auto"`` detects a
-    field-parity pattern in either camera (:func:`detect_parity`) and then
-    scores on same-parity frames (the change over 2 or 4 frames, so the
-    alternating fields' half-line jump and uneven spacing cancel); 1, 2 or 4
-    forces a step.  The curves are correlated (:func:`estimate_offset`) and
-    cross-checked with the changes over twice the step (up to 4): when both
-    are confident but more than a frame apart the verdict is
-    ``contradicted``.  The uncompensated result is kept in
-    ``details["uncompensated"]`` for comparison.
+    field-parity pattern in each camera (:func:`detect_parity`) and scores
+    on same-parity comparisons only: the smallest step at which both cameras
+    have them (alternating fields: changes over 2 frames; fields in pairs:
+    the changes between the two frames of a pair, the others left out), so
+    the fields' half-line jump and uneven spacing cancel; 1, 2 or 4 forces a
+    step (all frames).  The curves are correlated (:func:`estimate_offset`)
+    and cross-checked with the next larger clean step: when both are
+    confident but more than a frame apart the verdict is ``contradicted``.
+    The uncompensated result is kept in ``details["uncompensated"]``.
 
-    What ``confident`` promises: no other lag than the best and its two
-    neighbours explains the motion nearly as well.  The neighbours are not
-    competitors of a motion score (its peak is several frames wide; with
-    alternating fields and an odd offset paired frames are half a frame
-    apart whatever the lag), so the last frame is for :func:`verify_offset`
-    to settle: ``details["subframe"]`` is the peak's interpolated position,
-    and ``details["between"]`` names the two lags when it lies near halfway.
+    What ``confident`` promises: no rival lag explains the motion nearly as
+    well, and the peak is not flat.  The adjacent lags are not competitors of
+    a motion score (its peak is several frames wide; with alternating fields
+    and an odd offset paired frames are half a frame apart whatever the
+    lag), so the last frame is for :func:`verify_offset` to settle:
+    ``details["subframe"]`` is the peak's interpolated position, and
+    ``details["between"]`` names the two lags when it lies near halfway.
 
     ``require="confident"`` raises :class:`SyncUncertain` (an ArmcapError
     carrying the result) unless the verdict is ``confident``;
