@@ -569,7 +569,7 @@ def field_report(src, n_frames: int = FIELD_FRAMES) -> dict:
     else:
         how = f"armcap's sync scores on the changes over {step} frames (same parity)"
     if line_doubled and p > 1:
-        kind = "alternating fields, lines doubled"
+        kind = "alternating fields, lines doubled" if p == 2 else "fields in a 4-frame pattern, lines doubled"
         note = (f"each frame is one field with its lines doubled and the frames follow a {p}-frame field "
                 f"pattern ({par['why']}): a naive motion sync is fooled by it, so {how}; fields of the two "
                 "cameras can be half a frame apart, so let the tracked markers verify the offset")
