@@ -95,7 +95,8 @@ def check_sample(st, j, active):
     recover_across(*args, j)
     if check_consistency(*args, j):
         recover_across(*args, j)
-    joint_search(*args, st.frames, j, body=lambda m, p: _body_error(st, j, m, p))
+    joint_search(*args, st.frames, j, body=lambda m, p: _body_error(st, j, m, p),
+                 body_many=lambda m, Q: body_fit(st, j, m, Q))
     new = [np.flatnonzero((r.status[j] == trk.PointStatus.AMBIGUOUS) & (b != trk.PointStatus.AMBIGUOUS))
            for r, b in zip(st.results, before)]
     if any(len(x) for x in new):
@@ -152,7 +153,29 @@ def _body_error(st, j, m, p, exclude=None) -> float:
     return float(np.nansum(e))
 
 
-def joint_search(spec, results, trackers, dets, own, frames, j, body=None) -> None:
+def body_fit(st, j, m, Q) -> tuple[np.ndarray, int]:
+    """For candidate 3-D points Q (K, 3) of marker m: the summed relative change of m's rigid
+    distances to its neighbours held at sample j, in tolerances ((K,), inf where one is beyond
+    the tolerance), and how many neighbours were known."""
+    K = len(Q)
+    if st.rigid_ref is None or not len(st.rigid_pairs):
+        return np.full(K, np.inf), 0
+    P = reconstruct(st.cals, st.uv(j)[:, None]).xyz[0]
+    err = np.zeros(K)
+    n = 0
+    for (a, b), ref in zip(st.rigid_pairs, st.rigid_ref):
+        if m not in (a, b) or not np.isfinite(ref):
+            continue
+        o = b if a == m else a
+        if not np.isfinite(P[o]).all():
+            continue
+        e = np.abs(np.linalg.norm(Q - P[o], axis=1) - ref) / ref / st.mset.rigid_tolerance
+        err = err + np.where(e > 1.0, np.inf, e)
+        n += 1
+    return (err if n else np.full(K, np.inf)), n
+
+
+def joint_search(spec, results, trackers, dets, own, frames, j, body=None, body_many=None) -> None:
     """Markers that no camera holds at sample j are looked for in 3-D: every
     pair of free blobs (one per camera) that triangulates consistently
     (residual < RECOVER_RESIDUAL_PX) near the marker's 3-D prediction; the
@@ -179,16 +202,37 @@ def joint_search(spec, results, trackers, dets, own, frames, j, body=None) -> No
         if not free[0] or not free[1]:
             return
         pred, steps = predict3d(results, cals, frames, j, m)
-        if pred is None:
-            continue
         a = np.array([dets[0][j][k] for k in free[0]])
         b = np.array([dets[1][j][k] for k in free[1]])
         uv = np.full((2, len(a), len(b), 2), np.nan)
         uv[0] = a[:, None, :]
         uv[1] = b[None, :, :]
         rec = reconstruct(cals, uv)
+        consistent = rec.residual_px < RECOVER_RESIDUAL_PX
+        if pred is None:
+            # lost too long for a prediction: the body places it - the one consistent blob pair at
+            # its rigid distances from its segment neighbours, and no other lost marker's as well
+            if body_many is None or not consistent.any():
+                continue
+            ia_, ib_ = np.nonzero(consistent)
+            Q = rec.xyz[ia_, ib_]
+            e, n_known = body_many(m, Q)
+            if n_known < 2 or not np.isfinite(e).any():
+                continue
+            order = np.argsort(e)
+            if len(order) > 1 and np.isfinite(e[order[1]]) and e[order[1]] <= 2.0 * e[order[0]] + 0.2:
+                continue                                    # two places fit: not this one
+            k0 = int(order[0])
+            rivals = [o for o in lost if o != m and o not in taken]
+            if any(np.isfinite(body_many(o, Q[k0:k0 + 1])[0][0]) and body_many(o, Q[k0:k0 + 1])[0][0]
+                   <= 2.0 * e[k0] + 0.2 for o in rivals):
+                continue
+            ia, ib = int(ia_[k0]), int(ib_[k0])
+            taken.add(m)
+            _take_pair(results, trackers, dets, free, j, m, ia, ib)
+            continue
         d = np.linalg.norm(rec.xyz - pred, axis=-1)
-        d[~(rec.residual_px < RECOVER_RESIDUAL_PX)] = np.inf
+        d[~consistent] = np.inf
         if not np.isfinite(d).any():
             continue
         ia, ib = np.unravel_index(int(np.argmin(d)), d.shape)
@@ -210,13 +254,17 @@ def joint_search(spec, results, trackers, dets, own, frames, j, body=None) -> No
         if not np.isfinite(mine) or any(cost(o) <= 2.0 * mine + 0.05 for o in lost if o != m and o not in taken):
             continue
         taken.add(m)
-        for c, idx in ((0, free[0][ia]), (1, free[1][ib])):
-            rc = results[c]
-            rc.uv[j, m] = dets[c][j][idx]
-            rc.status[j, m] = trk.PointStatus.TRACKED
-            rc.det_index[j, m] = idx
-            rc.confidence[j, m] = 0.4
-            trackers[c].recover(m, rc.frames[j], dets[c][j][idx])
+        _take_pair(results, trackers, dets, free, j, m, ia, ib)
+
+
+def _take_pair(results, trackers, dets, free, j, m, ia, ib) -> None:
+    for c, idx in ((0, free[0][ia]), (1, free[1][ib])):
+        rc = results[c]
+        rc.uv[j, m] = dets[c][j][idx]
+        rc.status[j, m] = trk.PointStatus.TRACKED
+        rc.det_index[j, m] = idx
+        rc.confidence[j, m] = 0.4
+        trackers[c].recover(m, rc.frames[j], dets[c][j][idx])
 
 
 def check_consistency(spec, results, trackers, dets, own, j) -> bool:

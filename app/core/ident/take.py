@@ -240,7 +240,10 @@ def track_step(img, dsettings, res, tracker, j) -> np.ndarray:
     pred = tracker.predict(frame)
     fin = np.isfinite(pred).all(axis=1)
     uv = None
-    if dsettings.method == "modern" and fin.any():
+    # a marker lost too long for a prediction is looked for in the whole frame, where the
+    # cross-checks can find it again through the other camera and the body
+    long_lost = bool((~fin & (tracker._n_obs > 0)).any())
+    if dsettings.method == "modern" and fin.any() and not long_lost:
         r = getattr(tracker, "marker_radius_px", 8.0)
         gate = tracker.gate()[fin]
         P = pred[fin]
