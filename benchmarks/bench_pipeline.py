@@ -99,8 +99,10 @@ def main():
         cals = calibrate_demo_cameras(raw, man)
         for take in [t for t in man["takes"] if t["task"] in ("drinking", "spoon")]:
             vids = [raw / v for v in take["videos"]]
+            # as the demo processes it: from the sync event (SPEC §1: where the hand returns is frame 0);
+            # tracking back through the jerk before it costs more per sample (wide searches)
             spec = build_spec(cals, vids, str(raw / take["seeds"]), offset=str(take["offset"]),
-                              detect_settings=_detect_settings(man))
+                              detect_settings=_detect_settings(man), start_frame=take["start_frame"])
             measure(spec, vids, f"{take['id']} 640×480")
         bcals, bvids, bseeds = big_take(root)
         spec = build_spec(bcals, bvids, str(bseeds), offset="0")

@@ -131,13 +131,12 @@ def _turns(st, N, j) -> tuple[np.ndarray, np.ndarray]:
     """Angle (deg) each triangle turned since its last trusted normal, and the limit."""
     T = len(N)
     ang, lim = np.full(T, np.nan), np.full(T, np.inf)
+    n0, j0 = _tri_state(st)
     for t in range(T):
-        ref = st.normals.get(t)
-        if ref is None or not np.isfinite(N[t]).all():
+        if j0[t] < 0 or not np.isfinite(N[t]).all():
             continue
-        jr, n0 = ref
-        ang[t] = np.degrees(np.arccos(np.clip(float(N[t] @ n0), -1.0, 1.0)))
-        lim[t] = turn_limit(st, j, jr)
+        ang[t] = np.degrees(np.arccos(np.clip(float(N[t] @ n0[t]), -1.0, 1.0)))
+        lim[t] = turn_limit(st, j, int(j0[t]))
     return ang, lim
 
 
@@ -170,9 +169,10 @@ def remember(st, j, P=None, res=None) -> None:
     if not len(tris):
         return
     N = normals(P, tris)
+    n0, j0 = _tri_state(st)
     for t in range(len(tris)):
         if np.isfinite(N[t]).all() and good[tris[t]].all():
-            st.normals[t] = (j, N[t])
+            n0[t], j0[t] = N[t], j
 
 
 def _prediction_cost(st, uvc, j, cams) -> float:
@@ -216,6 +216,37 @@ def check_refound(st, j, active, P) -> bool:
     return changed
 
 
+def _fast_clear(st, j, P, res) -> bool:
+    """The usual sample - every marker labelled, consistent, its rigid distances and triangles as
+    they were, each point near its own 3-D prediction - checked in one compiled call
+    (:mod:`.fastcheck`) and remembered.  False: let :func:`check` look closer."""
+    from app.core.ident.fastcheck import clear
+
+    T = len(st.mset.triangles)
+    N = np.empty((T, 3))
+    if not clear(st, j, P, res, N):
+        return False
+    pts, fr, last = _hist(st)
+    new = last != j
+    pts[0, new], fr[0, new] = pts[1, new], fr[1, new]
+    pts[1, new], fr[1, new] = P[new], float(st.frames[j])
+    last[new] = j
+    if T:
+        n0, j0 = _tri_state(st)
+        n0[:] = N
+        j0[:] = j
+    return True
+
+
+def _tri_state(st):
+    """The trusted triangle normals: (normals (T, 3), sample (T,), -1 = none)."""
+    s = st.normals.get("tri")
+    if s is None:
+        T = len(st.mset.triangles)
+        s = st.normals["tri"] = (np.full((T, 3), np.nan), np.full(T, -1, np.int64))
+    return s
+
+
 def check(st, j, active, P=None, res=None) -> None:
     """Look for a label exchange at sample j among the cameras ``active`` (those that moved).
     ``P``, ``res``: the sample's reconstruction, if already made."""
@@ -223,6 +254,8 @@ def check(st, j, active, P=None, res=None) -> None:
         return
     if P is None:
         P, res, _ = st.points(j)
+    if _fast_clear(st, j, P, res):
+        return
     if check_refound(st, j, active, P):
         P, res, _ = st.points(j)
     uv = st.uv(j)
@@ -344,6 +377,9 @@ def check_merges(st, j, active) -> None:
         if not rad > 0:
             continue
         touch = 2.0 * rad + 1.0
+        from app.core.ident.fastcheck import apart
+        if apart(r.uv[j], touch):                       # the usual case: all labelled, none touching
+            continue
         lab = np.isfinite(r.uv[j]).all(axis=1)
         pos = np.where(lab[:, None], r.uv[j], r.predicted[j])
         est = project_lost(st, j, c)                    # lost here, seen elsewhere: from the 3-D prediction
