@@ -243,3 +243,31 @@ def test_two_markers_with_markers_2(tmp_path, capsys):
     assert main(args + ["--markers", "3"]) == 2                 # the seeds label 2 markers, not 3
     err = capsys.readouterr().err
     assert "marker 3" in err or "3 markers" in err or "markers" in err
+
+
+def test_compiled_fast_checks_equal_their_python_source():
+    from app.core.ident import fastcheck as fc
+
+    rng = np.random.default_rng(0)
+    pairs = np.array([(a - 1, b - 1) for a, b in default_set().rigid_pairs()], np.int64)
+    tris = np.array([[3, 4, 5], [4, 5, 6]], np.int64)
+    frames = np.arange(10, dtype=float)
+    agree = 0
+    for _ in range(300):
+        P = rng.normal(0, 100, (7, 3))
+        d = P[pairs[:, 0]] - P[pairs[:, 1]]
+        ref = np.linalg.norm(d, axis=1) * rng.uniform(0.97, 1.03 if rng.random() < 0.7 else 1.2, len(pairs))
+        res = rng.uniform(0, 0.9 if rng.random() < 0.8 else 1.2, 7)
+        n0 = rng.normal(size=(2, 3))
+        n0 /= np.linalg.norm(n0, axis=1, keepdims=True)
+        j0 = np.full(2, -1) if rng.random() < 0.6 else rng.integers(-1, 3, 2)
+        hp = P[None] + rng.normal(0, 2 if rng.random() < 0.7 else 20, (2, 7, 3))
+        hf = np.where(rng.random((2, 7)) < 0.2, np.nan, np.array([[1.0], [2.0]]) * np.ones((2, 7)))
+        args = (P, res, pairs, ref, 0.12, tris, n0, j0, frames, 3, 30.0, 1200.0, 12.0, 120.0, hp, hf, 1.0)
+        Na, Nb = np.zeros((2, 3)), np.zeros((2, 3))
+        a, b = fc._clear(*args, Na), fc._clear_py(*args, Nb)
+        assert a == b and np.array_equal(Na, Nb)
+        agree += a
+        uv = rng.uniform(0, 100, (7, 2))
+        assert fc._apart(uv, 12.0) == fc._apart_py(uv, 12.0)
+    assert 0 < agree < 300                       # both outcomes were exercised
