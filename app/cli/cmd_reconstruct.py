@@ -16,7 +16,8 @@ def register(sub) -> None:
                        "frame,marker,u_px,v_px; frames are matched by number.")
     p.add_argument("--calibration", nargs="+", required=True, help="one calibration JSON per camera")
     p.add_argument("--points2d", nargs="+", required=True, help="one 2-D CSV per camera, same order")
-    p.add_argument("--markers", type=int, default=7, help="number of markers (default 7)")
+    p.add_argument("--markers", type=int, default=None,
+                   help="number of markers (default: the highest marker number in the 2-D files)")
     p.add_argument("--out", required=True, help="points3d.csv to write")
     p.set_defaults(func=run)
 
@@ -31,6 +32,10 @@ def run(args) -> int:
     units = {c.units for c in cals}
     if len(units) > 1:
         raise ArmcapError(f"calibrations use different units ({', '.join(sorted(units))})")
+    if args.markers is None:
+        args.markers = max(_highest_marker(p) for p in args.points2d)
+    elif args.markers < 1:
+        raise ArmcapError(f"--markers {args.markers}: give a number of markers >= 1")
     data = [read_points2d(p, args.markers) for p in args.points2d]
     frames = np.array(sorted(set().union(*[set(f.tolist()) for f, _ in data])), dtype=np.int64)
     C = len(cals)
@@ -47,3 +52,16 @@ def run(args) -> int:
           f"{int((~ok).sum())} gaps; median residual {np.nanmedian(rec.residual_px) if ok.any() else float('nan'):.3f} px")
     print(f"written: {args.out}")
     return 0
+
+
+def _highest_marker(path) -> int:
+    """The highest marker number a 2-D file names (at least 1)."""
+    from app.core.io.tables import parse_int, read_table
+
+    t = read_table(path, ["frame", "marker", "u_px", "v_px"], allow_extra=True, what="2-D points")
+    hi = 1
+    for cells, no in zip(t.rows, t.row_numbers):
+        hi = max(hi, parse_int(cells[1], path, no, "marker"))
+    if hi > 64:
+        raise ArmcapError(f"{path}: marker number {hi} is above 64; is the marker column right?")
+    return hi

@@ -271,3 +271,26 @@ def test_compiled_fast_checks_equal_their_python_source():
         uv = rng.uniform(0, 100, (7, 2))
         assert fc._apart(uv, 12.0) == fc._apart_py(uv, 12.0)
     assert 0 < agree < 300                       # both outcomes were exercised
+
+
+def test_reconstruct_takes_the_marker_count_from_the_files(tmp_path, capsys):
+    from app.core.calibration import calibrate
+    from app.core.io.tables import write_csv
+    from app.core.synthetic.cameras import thesis_cameras
+
+    cams = thesis_cameras()
+    rng = np.random.default_rng(1)
+    grid = rng.uniform([-300, -300, 0], [300, 300, 500], (12, 3))
+    P = rng.uniform([-200, -200, 100], [200, 200, 400], (5, 2, 3))          # 5 frames, 2 markers
+    args = ["reconstruct", "--calibration"]
+    pts = []
+    for c, cam in enumerate(cams):
+        cal = calibrate([f"p{i}" for i in range(12)], grid, cam.project(grid))
+        cal.save(tmp_path / f"c{c}.json")
+        args.append(str(tmp_path / f"c{c}.json"))
+        uv = cam.project(P)
+        write_csv(tmp_path / f"p{c}.csv", ["frame", "marker", "u_px", "v_px"],
+                  [[f, m + 1, *uv[f, m]] for f in range(5) for m in range(2)], digits=5)
+        pts.append(str(tmp_path / f"p{c}.csv"))
+    assert main(args + ["--points2d", *pts, "--out", str(tmp_path / "p3.csv")]) == 0
+    assert "5 frames × 2 markers: 10 points" in capsys.readouterr().out
