@@ -26,7 +26,7 @@ SWAP_RESIDUAL_PX = 1.0      # residual above which a point is inconsistent betwe
 RECOVER_RESIDUAL_PX = 1.5
 
 
-def recover_across(spec, results, trackers, dets, own, j) -> None:
+def recover_across(spec, results, trackers, dets, own, j, recover_px: float = RECOVER_RESIDUAL_PX) -> None:
     """A marker lost by one camera but seen by another is looked for among the
     lost camera's unclaimed blobs: the blob whose ray meets the other camera's
     best (reprojection residual < RECOVER_RESIDUAL_PX, and clearly better than
@@ -62,7 +62,7 @@ def recover_across(spec, results, trackers, dets, own, j) -> None:
             order = np.argsort(rr)
             best = rr[order[0]]
             second = rr[order[1]] if len(order) > 1 else np.inf
-            if best < RECOVER_RESIDUAL_PX and second > 3 * best + 1.0:
+            if best < recover_px and second > 3 * best + 1.0:
                 k = near[int(order[0])]
                 results[b].uv[j, m] = pts[k]
                 results[b].status[j, m] = trk.PointStatus.TRACKED
@@ -84,7 +84,7 @@ def check_sample(st, j, active):
     uv = st.uv(j)
     if np.isfinite(uv).all():
         rec = reconstruct(st.cals, uv[:, None])
-        if not (rec.residual_px[0] > SWAP_RESIDUAL_PX).any():
+        if not (rec.residual_px[0] > limit_px(st)).any():
             return rec.xyz[0], rec.residual_px[0]        # nothing to do: the reconstruction serves what follows
     own = st.own.copy()
     for c in range(st.C):
@@ -92,11 +92,13 @@ def check_sample(st, j, active):
             own[c, j] = -1
     args = (st.spec, st.results, st.trackers, st.dets, own)
     before = [r.status[j].copy() for r in st.results]
-    recover_across(*args, j)
-    if check_consistency(*args, j):
-        recover_across(*args, j)
+    lim = limit_px(st)
+    rec_px = min(RECOVER_RESIDUAL_PX, lim)
+    recover_across(*args, j, recover_px=rec_px)
+    if check_consistency(*args, j, limit=lim):
+        recover_across(*args, j, recover_px=rec_px)
     joint_search(*args, st.frames, j, body=lambda m, p: _body_error(st, j, m, p),
-                 body_many=lambda m, Q: body_fit(st, j, m, Q))
+                 body_many=lambda m, Q: body_fit(st, j, m, Q), recover_px=rec_px)
     new = [np.flatnonzero((r.status[j] == trk.PointStatus.AMBIGUOUS) & (b != trk.PointStatus.AMBIGUOUS))
            for r, b in zip(st.results, before)]
     if any(len(x) for x in new):
@@ -104,7 +106,7 @@ def check_sample(st, j, active):
                           "cameras": [c + 1 for c, x in enumerate(new) if len(x)],
                           "markers": sorted({int(m) + 1 for x in new for m in x}),
                           "reason": "the cameras disagree (reprojection residual above "
-                                    f"{SWAP_RESIDUAL_PX:g} px) and no blob makes them agree: merged "
+                                    f"{limit_px(st):.2g} px) and no blob makes them agree: merged "
                                     "markers or a doubtful label"})
 
 
@@ -175,7 +177,8 @@ def body_fit(st, j, m, Q) -> tuple[np.ndarray, int]:
     return (err if n else np.full(K, np.inf)), n
 
 
-def joint_search(spec, results, trackers, dets, own, frames, j, body=None, body_many=None) -> None:
+def joint_search(spec, results, trackers, dets, own, frames, j, body=None, body_many=None,
+                 recover_px: float = RECOVER_RESIDUAL_PX) -> None:
     """Markers that no camera holds at sample j are looked for in 3-D: every
     pair of free blobs (one per camera) that triangulates consistently
     (residual < RECOVER_RESIDUAL_PX) near the marker's 3-D prediction; the
@@ -208,7 +211,7 @@ def joint_search(spec, results, trackers, dets, own, frames, j, body=None, body_
         uv[0] = a[:, None, :]
         uv[1] = b[None, :, :]
         rec = reconstruct(cals, uv)
-        consistent = rec.residual_px < RECOVER_RESIDUAL_PX
+        consistent = rec.residual_px < recover_px
         if pred is None:
             # lost too long for a prediction: the body places it - the one consistent blob pair at
             # its rigid distances from its segment neighbours, and no other lost marker's as well
@@ -267,7 +270,17 @@ def _take_pair(results, trackers, dets, free, j, m, ia, ib) -> None:
         trackers[c].recover(m, rc.frames[j], dets[c][j][idx])
 
 
-def check_consistency(spec, results, trackers, dets, own, j) -> bool:
+def limit_px(st) -> float:
+    """The residual above which a point is inconsistent between the cameras: eight times the
+    take's own residual at the first jointly labelled sample, within 0.4 .. SWAP_RESIDUAL_PX
+    (a merged blob's centre sits ~1 px off on clean footage, where the noise is ~0.05 px)."""
+    base = getattr(st, "base_residual_px", None)
+    if base is None or not np.isfinite(base):
+        return SWAP_RESIDUAL_PX
+    return float(min(SWAP_RESIDUAL_PX, max(0.4, 8.0 * base)))
+
+
+def check_consistency(spec, results, trackers, dets, own, j, limit: float = SWAP_RESIDUAL_PX) -> bool:
     """The other camera's view of each marker checks this sample's labels.
 
     A marker whose 3-D point reprojects worse than SWAP_RESIDUAL_PX is looked
@@ -281,7 +294,7 @@ def check_consistency(spec, results, trackers, dets, own, j) -> bool:
     uv = np.stack([r.uv[j] for r in results])[:, None]           # (C, 1, M, 2)
     res = reconstruct(cals, uv).residual_px[0]
     changed = False
-    for m in np.flatnonzero(np.nan_to_num(res, nan=0.0) > SWAP_RESIDUAL_PX):
+    for m in np.flatnonzero(np.nan_to_num(res, nan=0.0) > limit):
         best = (np.inf, None, None)
         for c in range(C):
             pts = dets[c][j]
@@ -302,7 +315,7 @@ def check_consistency(spec, results, trackers, dets, own, j) -> bool:
             if k >= 0 and rr[k] < best[0]:
                 best = (float(rr[k]), c, k)
         r_best, c, k = best
-        if c is not None and r_best < RECOVER_RESIDUAL_PX:
+        if c is not None and r_best < min(RECOVER_RESIDUAL_PX, limit):
             rc = results[c]
             owner = [o for o in np.flatnonzero(rc.det_index[j] == k) if o != m]
             for o in owner:                                      # the blob changes hands

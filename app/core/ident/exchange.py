@@ -159,7 +159,8 @@ def remember(st, j, P=None, res=None) -> None:
     if P is None:
         P, res, _ = st.points(j)
     pts, fr, last = _hist(st)
-    good = np.nan_to_num(res, nan=9.0) < 1.0
+    from app.core.ident.crosscheck import limit_px
+    good = np.nan_to_num(res, nan=9.0) < limit_px(st)
     new = good & (last != j)
     if new.any():
         pts[0, new], fr[0, new] = pts[1, new], fr[1, new]
@@ -466,6 +467,7 @@ def check_seeds(st, j, permute_camera) -> None:
                           "markers": sorted(m + 1 for m, p in mapping.items() if m != p),
                           "cue": f"the cameras disagreed (residual up to {np.nanmax(res[group]):.1f} px)"})
         P, res, per = st.points(j)
+    st.base_residual_px = float(np.nanmedian(res)) if np.isfinite(res).any() else None
     st.rigid_ref = np.where(np.nan_to_num(res, nan=9e9)[st.rigid_pairs].max(axis=1) < gate,
                             np.linalg.norm(P[st.rigid_pairs[:, 0]] - P[st.rigid_pairs[:, 1]], axis=1), np.nan) \
         if len(st.rigid_pairs) else np.zeros(0)

@@ -20,11 +20,11 @@ except ImportError:                                  # pragma: no cover - numba 
 
 
 def _clear_py(P, res, pairs, ref, tol, tris, n0, j0, frames, j, fps, turn_speed, noise_deg, max_deg,
-              hp, hf, k, N_out):
+              hp, hf, k, N_out, limit=1.0):
     """True when sample j needs no closer look; ``N_out (T, 3)`` gets its triangle normals."""
     M = P.shape[0]
     for m in range(M):
-        if not (res[m] < 1.0):
+        if not (res[m] < limit):
             return False
         for a in range(3):
             if not math.isfinite(P[m, a]):
@@ -96,6 +96,7 @@ _apart = _njit(cache=True, nogil=True)(_apart_py)
 
 def clear(st, j, P, res, N_out) -> bool:
     from app.core.ident import exchange as X
+    from app.core.ident.crosscheck import limit_px
 
     n0, j0 = X._tri_state(st)
     hp, hf, _ = X._hist(st)
@@ -106,7 +107,7 @@ def clear(st, j, P, res, N_out) -> bool:
                        pairs.astype(np.int64), ref.astype(np.float64), float(st.mset.rigid_tolerance),
                        tris.astype(np.int64), n0, j0, st.frames.astype(np.float64), int(j), float(st.fps),
                        float(st.mset.max_turn_deg_per_s), X.NOISE_TURN_DEG, X.MAX_TURN_DEG, hp, hf,
-                       float(X._k(st)), N_out))
+                       float(X._k(st)), N_out, limit_px(st)))
 
 
 def apart(uv, touch) -> bool:

@@ -554,6 +554,16 @@ def take_inputs(take_dir, paired: bool = False) -> dict:
 
 
 # ----------------------------------------------------------------------------- scoring
+def _apart(uv, vis, radius) -> np.ndarray:
+    """(F, M) bool: the marker is visible and its blob touches no other visible marker's."""
+    d = np.linalg.norm(uv[:, :, None, :] - uv[:, None, :, :], axis=-1)          # (F, M, M)
+    touch = d < (radius[:, :, None] + radius[:, None, :])
+    touch &= vis[:, None, :] & vis[:, :, None]
+    idx = np.arange(uv.shape[1])
+    touch[:, idx, idx] = False
+    return vis & ~touch.any(axis=2)
+
+
 def evaluate(take_dir, result, max_detail: int = 40) -> dict:
     """Score a processed take (``TrialResult``) against the truth of ``take_dir``.
 
@@ -562,9 +572,12 @@ def evaluate(take_dir, result, max_detail: int = 40) -> dict:
     exchange left; ``rms_3d_mm`` over the 3-D points; ``angle_rms_deg`` per
     angle over the samples where the angle exists in truth and result;
     ``missing_pct``: of the marker-samples on the sampling grid where both
-    cameras have a frame and the marker is visible in both, the percentage
-    without a 3-D point (a grid sample absent from the result counts as
-    missing); ``points_without_frame``: 3-D points where a camera has no frame
+    cameras have a frame and see the marker — visible, and its blob apart from
+    every other visible marker's (centres at least the two radii apart: two
+    touching blobs are one blob, whose centre is neither marker's) — the
+    percentage without a 3-D point (a grid sample absent from the result
+    counts as missing; ``merged`` counts the marker-samples left out as
+    touching); ``points_without_frame``: 3-D points where a camera has no frame
     or the marker is hidden in a camera (must be 0); ``status``: per camera the
     count of each point status.
     """
@@ -645,7 +658,9 @@ def evaluate(take_dir, result, max_detail: int = 40) -> dict:
     f1 = f1[(f1 - anchor) % every == 0]
     both = (f1 >= 0) & (f1 < n[0]) & (f1 + k >= 0) & (f1 + k < n[1])
     f1 = f1[both]
-    want = vis_t[0][f1] & vis_t[1][f1 + k]                       # (G, M)
+    sep_t = [_apart(uv_t[c], vis_t[c], t[f"radius{c + 1}_px"]) for c in range(2)]
+    seen = vis_t[0][f1] & vis_t[1][f1 + k]                       # (G, M)
+    want = seen & sep_t[0][f1] & sep_t[1][f1 + k]
     pos = {int(f): j for j, f in enumerate(fr)}
     got = np.zeros_like(want)
     for g, f in enumerate(f1):
@@ -673,7 +688,7 @@ def evaluate(take_dir, result, max_detail: int = 40) -> dict:
         "rms_3d_mm": rms3, "max_3d_mm": max3, "rms_3d_floor_mm": floor,
         "angle_rms_deg": angle_rms, "worst_angle_rms_deg": max(vals) if vals else None,
         "missing_pct": 100.0 * n_missing / n_want if n_want else 0.0,
-        "missing": n_missing, "expected_points": n_want,
+        "missing": n_missing, "expected_points": n_want, "merged": int((seen & ~want).sum()),
         "points_without_frame": phantom,
         "status": status,
     }
