@@ -276,6 +276,7 @@ def _run(spec, sources, progress, should_stop, on_sample) -> TrialResult:
                 exchange.check_merges(st, j, moved)
             elif st.rigid_ref is not None:
                 exchange.remember(st, j)
+            exchange.window_step(st, j)
             if live and j in index:
                 xyz = reconstruct(cals, st.uv(j)[:, None]).xyz[0]
                 aj = _angles(spec, xyz[None])
@@ -288,6 +289,7 @@ def _run(spec, sources, progress, should_stop, on_sample) -> TrialResult:
             st.trackers[c] = tk.tracker_from(obs[c], +1, spec.track, st.radius_px[c])
         done, stopped = tk.sweep(st, store, range(J0, S), +1, [lambda j, b=b: j > b for _, b in anchors], after,
                                  should_stop, progress, 0, total)
+        exchange.window_flush(st)
         if not stopped and J1 > 0:
             st.normals = {}
             for j in range(J1, S):                      # the backward sweep's trusted start
@@ -299,6 +301,7 @@ def _run(spec, sources, progress, should_stop, on_sample) -> TrialResult:
                     tk.observations(st.results[c], a, min(a + 2, S - 1), -1), -1, spec.track, st.radius_px[c])
             _, stopped = tk.sweep(st, store, range(J1 - 1, -1, -1), -1, [lambda j, a=a: j < a for a, _ in anchors],
                                   after, should_stop, progress, done, total)
+            exchange.window_flush(st)
     finally:
         store.close()
     return _finish(spec, sources, st, o, stopped)

@@ -294,3 +294,37 @@ def test_reconstruct_takes_the_marker_count_from_the_files(tmp_path, capsys):
         pts.append(str(tmp_path / f"p{c}.csv"))
     assert main(args + ["--points2d", *pts, "--out", str(tmp_path / "p3.csv")]) == 0
     assert "5 frames × 2 markers: 10 points" in capsys.readouterr().out
+
+
+def test_an_unclear_exchange_is_decided_over_a_window_of_samples():
+    """At the sample of doubt two labellings cost the same; over the next samples the
+    rigid distances say which is right, and the whole window is relabelled."""
+    st, P = _state_with_truth(n_samples=7)
+    exchange.check_seeds(st, 0, lambda *a: None)
+    for r in st.results:
+        r.uv[2:6, [4, 5]] = r.uv[2:6, [5, 4]]             # 5 <-> 6 from sample 2 on, in both cameras
+    st.pending = {"j0": 2, "group": [4, 5], "cams": [0, 1], "cues": "a test cue", "n": 1,
+                  "cands": [({4: 4, 5: 5}, 1.0), ({4: 5, 5: 4}, 1.0)]}
+    for j in (3, 4, 5):
+        exchange.window_step(st, j)
+    assert st.pending is None
+    ev = [e for e in st.events if e["kind"] == "exchange"]
+    assert ev and ev[0]["markers"] == [5, 6] and "decided over camera-1 frames 2..5" in ev[0]["cue"]
+    for j in range(2, 6):
+        xyz, _, _ = st.points(j)
+        assert np.abs(xyz - P[j]).max() < 0.5
+
+
+def test_an_exchange_the_window_cannot_settle_is_ambiguous_over_it():
+    st, P = _state_with_truth(n_samples=7)
+    exchange.check_seeds(st, 0, lambda *a: None)
+    st.pending = {"j0": 2, "group": [0, 1], "cams": [0, 1], "cues": "a test cue", "n": 1,
+                  "cands": [({0: 0, 1: 1}, 1.0), ({0: 1, 1: 0}, 1.0)]}
+    st.rigid_ref = st.rigid_ref.copy()
+    st.rigid_ref[st.mset.rigid_pairs().index((1, 2))] = np.nan          # trunk 1-2 / 1-3 / 2-3 can't tell
+    st.rigid_ref[st.mset.rigid_pairs().index((1, 3))] = np.nan
+    st.rigid_ref[st.mset.rigid_pairs().index((2, 3))] = np.nan
+    for j in (3, 4, 5):
+        exchange.window_step(st, j)
+    amb = [e for e in st.events if e["kind"] == "ambiguous"]
+    assert {e["frame"] for e in amb} == {2, 3, 4, 5} and all(e["markers"] == [1, 2] for e in amb)

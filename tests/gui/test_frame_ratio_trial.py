@@ -33,8 +33,9 @@ def fast_trial(study_src, tmp_path_factory):
     seeds = tmp / "seeds.csv"
     seeds.write_text("\n".join(doubled) + "\n")
     cals = [study_src / "raw" / "calibration" / f"camera{c}.json" for c in (1, 2)]
+    start = json.loads((raw / "take.json").read_text())["start_frame"]    # from the sync event, as the demo
     res = process_trial(build_spec(cals, [v1, fast], str(seeds), offset=str(2 * OFFSET), ratio="2",
-                                   subject="S01", task="drinking", trial="1"))
+                                   subject="S01", task="drinking", trial="1", start_frame=start))
     return write_trial(res, tmp / "trial", extra={"videos": [str(v1), str(fast)]})
 
 

@@ -301,25 +301,116 @@ def check(st, j, active, P=None, res=None) -> None:
         if perm == tuple(group):                        # the labels as they are win
             remember(st, j)
             return
-        for c in cams:
-            r = st.results[c]
-            old_uv, old_di = r.uv[j].copy(), r.det_index[j].copy()
-            r.uv[j, group] = old_uv[list(perm)]
-            r.det_index[j, group] = old_di[list(perm)]
-            for m in group:
-                if np.isfinite(r.uv[j, m]).all():
-                    r.confidence[j, m] = min(r.confidence[j, m], 0.5)
-                    if st.trackers[c] is not None:
-                        st.trackers[c].recover(m, r.frames[j], r.uv[j, m])
+        _apply(st, j, cams, group, perm)
         moved = sorted({group[i] + 1 for i, p in enumerate(perm) if p != group[i]})
         st.events.append({"kind": "exchange", "sample": int(j), "frame": int(st.frames[j]),
                           "cameras": [c + 1 for c in cams], "markers": moved, "cue": "; ".join(cues),
                           "cost_before": round(cost0, 3), "cost_after": round(float(cst), 3)})
         remember(st, j)
         return
+    joint = [x for x in scored if x[1] == tuple(active)]
+    if len(joint) >= 2 and WINDOW > 1 and getattr(st, "pending", None) is None:
+        # not clear at this sample: follow the cheapest labelling for a few samples and let the
+        # sum over the window decide between the joint candidates (the label sequence with the
+        # lowest total cost), rather than deciding greedily here
+        _apply(st, j, joint[0][1], group, joint[0][2])
+        base = {m: joint[0][2][i] for i, m in enumerate(group)}        # label m <- original label base[m]
+        cands = []
+        for cst, cams, perm in joint[:6]:
+            # relative to the labels now in place: label m takes the point now labelled rel[m]
+            want = {m: perm[i] for i, m in enumerate(group)}
+            inv = {v: k for k, v in base.items()}
+            cands.append(({m: inv[want[m]] for m in group}, float(cst)))
+        st.pending = {"j0": int(j), "group": list(group), "cams": list(active), "cands": cands,
+                      "cues": "; ".join(cues), "n": 1}
+        return
     why = "; ".join(cues) + (" and no relabelling of markers " + ", ".join(str(m + 1) for m in group) +
                              (" settles it" if not scored else " is clearly the best"))
     st.mark_ambiguous(j, group, active, why)
+
+
+WINDOW = 4                  # samples an unclear exchange is followed before it is decided
+
+
+def _apply(st, j, cams, group, perm) -> None:
+    for c in cams:
+        r = st.results[c]
+        old_uv, old_di = r.uv[j].copy(), r.det_index[j].copy()
+        r.uv[j, group] = old_uv[list(perm)]
+        r.det_index[j, group] = old_di[list(perm)]
+        for m in group:
+            if np.isfinite(r.uv[j, m]).all():
+                r.confidence[j, m] = min(r.confidence[j, m], 0.5)
+                if st.trackers[c] is not None:
+                    st.trackers[c].recover(m, r.frames[j], r.uv[j, m])
+
+
+def window_step(st, j) -> None:
+    """Add sample j (labelled, after its checks) to a pending decision; decide when the window is full."""
+    pend = getattr(st, "pending", None)
+    if pend is None or j == pend["j0"]:
+        return
+    P, res, _ = st.points(j)
+    tol = st.mset.rigid_tolerance
+    for k, (rel, cst) in enumerate(pend["cands"]):
+        Q = P.copy()
+        for m, src in rel.items():
+            Q[m] = P[src]
+        e = rigid_error(Q, st.rigid_pairs, st.rigid_ref) if st.rigid_ref is not None else np.zeros(0)
+        pend["cands"][k] = (rel, cst + float(np.nansum(np.minimum(e / tol, 3.0))))
+    pend.setdefault("samples", []).append(int(j))
+    pend["n"] += 1
+    if pend["n"] >= WINDOW:
+        window_flush(st)
+
+
+def window_flush(st) -> None:
+    """Decide a pending exchange over the samples followed: relabel them all with the cheapest
+    candidate if it is clearly the cheapest, else make the markers ambiguous over the window."""
+    pend = getattr(st, "pending", None)
+    if pend is None:
+        return
+    st.pending = None
+    samples = [pend["j0"], *pend.get("samples", [])]
+    order = sorted(range(len(pend["cands"])), key=lambda k: pend["cands"][k][1])
+    best, second = pend["cands"][order[0]], pend["cands"][order[1]]
+    group, cams = pend["group"], pend["cams"]
+    frames = [int(st.frames[x]) for x in samples]
+    if best[1] * CLEAR_MARGIN + 0.5 < second[1]:
+        rel = best[0]
+        if any(src != m for m, src in rel.items()):
+            src_idx = [rel[m] for m in group]
+            for c in cams:
+                r = st.results[c]
+                for x in samples:
+                    for k in ("uv", "det_index", "confidence", "status"):
+                        a = getattr(r, k)
+                        a[x, group] = a[x, src_idx].copy()
+                t = st.trackers[c]
+                if t is not None:                       # the tracker follows the relabelled points
+                    new = np.arange(st.M)
+                    new[group] = src_idx
+                    t._hist[:] = t._hist[:, new]
+                    t._n_obs[:] = t._n_obs[new]
+                    t._missed[:] = t._missed[new]
+                    t._streak = 0
+                    t._version += 1
+            pts, fr, last = _hist(st)
+            new = np.arange(st.M)
+            new[group] = src_idx
+            pts[:] = pts[:, new]
+            fr[:] = fr[:, new]
+            last[:] = last[new]
+            _tri_state(st)[1][:] = -1                   # the triangles' references are re-taken
+            remember(st, samples[-1])
+            st.events.append({"kind": "exchange", "sample": int(pend["j0"]), "frame": frames[0],
+                              "cameras": [c + 1 for c in cams],
+                              "markers": sorted(m + 1 for m, src in rel.items() if src != m),
+                              "cue": pend["cues"] + f"; decided over camera-1 frames {frames[0]}..{frames[-1]}"})
+        return
+    for x in samples:
+        st.mark_ambiguous(x, group, cams, pend["cues"] + f" and over camera-1 frames {frames[0]}..{frames[-1]} no "
+                          "labelling of markers " + ", ".join(str(m + 1) for m in group) + " is clearly the best")
 
 
 def _within_gates(st, uvc, j, cams, group) -> bool:

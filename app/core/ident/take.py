@@ -54,6 +54,8 @@ class TakeState:
     normals: dict = field(default_factory=dict)    # triangle index -> (sample, unit normal) last trusted
     events: list = field(default_factory=list)     # exchanges corrected, ambiguous points (dicts)
     radius_px: list = field(default_factory=list)  # per camera the largest seeded blob's radius
+    pending: dict | None = None                    # an unclear exchange followed over a few samples (exchange.py)
+    direction: int = 1                             # of the running sweep
 
     @property
     def C(self) -> int:
