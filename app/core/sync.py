@@ -54,6 +54,9 @@ def _frames_of(video_source, frames):
     if isinstance(src, VideoSource):
         n = src.n_frames
         get = src.frame
+    elif hasattr(src, "__len__") and hasattr(src, "__getitem__"):     # a list, an array, a lazy sequence
+        n = len(src)
+        get = src.__getitem__
     else:
         arr = src if isinstance(src, np.ndarray) else list(src)
         n = len(arr)
@@ -261,7 +264,8 @@ def detect_parity(energies: dict) -> dict:
     are the clean ones at step 1, and all at step 2; a 4-frame cycle: step 4.
 
     Returns ``{"period": 1|2|4`` (frames this far apart always have the same
-    parity; 1 = no pattern), ``"step"`` (the smallest step with clean
+    parity; 1 = no pattern), ``"basis"`` (``"content"``, ``"cycle"`` or None),
+    ``"step"`` (the smallest step with clean
     phases: what the sync scores on), ``"clean": {"1": [phases], "2": ...,
     "4": ...}`` (phases ``i mod 4``), ``"content_ratio": {"1": [4 ratios to
     the floor], ...}``, ``"cycle_strength": {"2": s, "4": s}, "why": text}``.
@@ -308,7 +312,8 @@ def detect_parity(energies: dict) -> dict:
 
     def num(x):
         return round(float(x), 4) if math.isfinite(x) else None
-    return {"period": period, "step": step, "clean": {str(s): c for s, c in clean.items()},
+    basis = "content" if content else ("cycle" if period > 1 else None)
+    return {"period": period, "step": step, "basis": basis, "clean": {str(s): c for s, c in clean.items()},
             "content_ratio": {str(s): [num(x) for x in r] for s, r in ratio.items()},
             "cycle_strength": {"2": num(c2), "4": num(c4)}, "why": why}
 
@@ -717,7 +722,7 @@ def choose_offset(video1, video2, max_lag: int = 30, require: str = "confident",
     res.method = (METHOD if step == 1 and not partial else
                   f"{METHOD} (same-parity frames, step {step}" + (", same-field phases only)" if partial else ")"))
     res.parity = {"step": step, "phases": [u if u is None else list(u) for u in use], "mode": parity,
-                  "detected": [{k: f[k] for k in ("period", "step", "clean", "why", "content_ratio",
+                  "detected": [{k: f[k] for k in ("period", "basis", "step", "clean", "why", "content_ratio",
                                                   "cycle_strength")} for f in found]}
     res.details.update({"fps": fps, "frames_used": [n1, n2], "min_overlap": min_overlap})
     if step != 1 or partial:          # what the uncompensated score would have said

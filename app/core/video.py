@@ -539,26 +539,45 @@ def field_report(src, n_frames: int = FIELD_FRAMES) -> dict:
     from app.core import sync
     n = min(len(src), int(n_frames))
     get = src.frame if isinstance(src, VideoSource) else src.__getitem__
-    small, doubled, judged, combed, bad = [], 0, 0, 0, 0
-    for i in range(n):
+    st = {"doubled": 0, "judged": 0, "combed": 0, "bad": 0, "last": None}
+
+    def frame(i):
+        """A frame; an undecodable one is counted and stands in as its predecessor (no change)."""
         try:
             img = np.asarray(get(i))
         except VideoError:
-            bad += 1
-            continue
+            st["bad"] += 1
+            if st["last"] is None:
+                raise
+            return st["last"]
         if img.ndim == 3:
             img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
-        s = field_structure(img)
-        d = is_line_doubled(s)
+        f = field_structure(img)
+        d = is_line_doubled(f)
         if d is not None:
-            judged += 1
-            doubled += int(d)
-        combed += int(d is not True and is_combed(s))      # a one-field frame weaves nothing
-        h, w = img.shape[0] // sync.DOWNSAMPLE, img.shape[1] // sync.DOWNSAMPLE
-        small.append(cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA) if sync.DOWNSAMPLE > 1 else img)
-    looked = n - bad
-    par = (sync.detect_parity(sync.motion_energies(small, steps=(1, 2, 4), downsample=1))
-           if len(small) >= 8 else {"period": 1, "why": "too few frames to look for a field-parity pattern"})
+            st["judged"] += 1
+            st["doubled"] += int(d)
+        st["combed"] += int(d is not True and is_combed(f))      # a one-field frame weaves nothing
+        st["last"] = img
+        return img
+
+    class _Frames:            # the same motion energies as the sync computes (same downsampling)
+        def __len__(self):
+            return n
+
+        def __getitem__(self, i):
+            if not 0 <= i < n:
+                raise IndexError(i)
+            return frame(i)
+
+    try:
+        energies = sync.motion_energies(_Frames(), steps=(1, 2, 4)) if n else {}
+    except VideoError:
+        energies = {}
+    looked = n - st["bad"] if energies else 0
+    doubled, judged, combed = st["doubled"], st["judged"], st["combed"]
+    par = (sync.detect_parity(energies) if n - st["bad"] >= 8 and energies
+           else {"period": 1, "why": "too few frames to look for a field-parity pattern"})
     line_doubled = judged > 0 and doubled >= 0.5 * judged
     interlaced = not line_doubled and looked > 0 and combed >= max(1, 0.05 * looked)
     p, step = int(par["period"]), int(par.get("step", par["period"]))
@@ -569,7 +588,8 @@ def field_report(src, n_frames: int = FIELD_FRAMES) -> dict:
     else:
         how = f"armcap's sync scores on the changes over {step} frames (same parity)"
     if line_doubled and p > 1:
-        kind = "alternating fields, lines doubled" if p == 2 else "fields in a 4-frame pattern, lines doubled"
+        kind = ("field-parity cycle in the motion, lines doubled" if par.get("basis") == "cycle" else
+                "alternating fields, lines doubled" if p == 2 else "fields in a 4-frame pattern, lines doubled")
         note = (f"each frame is one field with its lines doubled and the frames follow a {p}-frame field "
                 f"pattern ({par['why']}): a naive motion sync is fooled by it, so {how}; fields of the two "
                 "cameras can be half a frame apart, so let the tracked markers verify the offset")
@@ -592,7 +612,8 @@ def field_report(src, n_frames: int = FIELD_FRAMES) -> dict:
         note = "progressive frames: no field effects on the motion sync"
     return {"frames_examined": looked, "line_doubled_frames": doubled, "line_doubled": bool(line_doubled),
             "interlaced_frames": combed, "interlaced": bool(interlaced), "parity_period": p,
-            "parity": {k: par[k] for k in ("why", "step", "clean", "content_ratio", "cycle_strength") if k in par},
+            "parity": {k: par[k] for k in ("why", "basis", "step", "clean", "content_ratio", "cycle_strength")
+                       if k in par},
             "kind": kind, "note": note}
 
 
