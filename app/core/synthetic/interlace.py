@@ -69,7 +69,8 @@ class FieldScene:
             x = (t - self.kick_s) / 0.24                                    # back-swing + kick in 0.24 s
             back = -0.5 * np.sin(np.pi * np.clip(x / 0.5, 0, 1)) * (x < 0.5)
             fwd = np.where((x >= 0.5) & (x <= 1.0), 1.1 * np.sin(np.pi * (x - 0.5)), 0.0)
-            follow = np.where(x > 1.0, 1.1 * np.exp(-(x - 1.0) * 1.5) * np.cos(np.pi * 0.5 * np.clip(x - 1.0, 0, 1)), 0.0)
+            settle = np.exp(-(x - 1.0) * 1.5) * np.cos(np.pi * 0.5 * np.clip(x - 1.0, 0, 1))
+            follow = np.where(x > 1.0, 1.1 * settle, 0.0)
             a = a + np.where(x >= 0, back + fwd + follow, 0.0)
         elif self.motion == "periodic":
             a = a + 0.45 * np.sin(2 * math.pi * t / self.period_s)
