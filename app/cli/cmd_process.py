@@ -96,8 +96,19 @@ def run(args) -> int:
     n = len(res.frames)
     ok = np.isfinite(res.rec.xyz[..., 0])
     ratios = f", frame ratios {res.spec.ratios}" if res.spec.ratios else ""
+    sy = res.spec.sync or {}
+    how = sy.get("method", "manual")
+    if how == "auto":
+        ev = sy.get("evidence", {})
+        ver = sy.get("verification", {})
+        how += (f": motion {ev.get('verdict', '?')} (score {ev.get('score')}, margin {ev.get('margin')}), "
+                f"tracks {ver.get('verdict', 'not checked')}")
+        if sy.get("motion_offset") is not None:
+            how += f" - the motion score said {sy['motion_offset']}, the tracks' residuals chose this one"
     print(f"{n} samples (camera-1 frames {res.frames[0]}..{res.frames[-1]}, every {res.spec.every}); offsets "
-          f"{res.spec.offsets} ({res.spec.sync.get('method', 'manual')}){ratios}")
+          f"{res.spec.offsets} ({how}){ratios}")
+    if sy.get("warning"):
+        print(f"warning: {sy['warning']}", file=sys.stderr)
     idn = res.ident
     med = np.nanmedian(res.rec.residual_px) if ok.any() else float("nan")
     print(f"3-D points: {int(ok.sum())} of {ok.size} ({res.spec.markers.n} markers, set '{res.spec.markers.name}'); "

@@ -26,6 +26,7 @@ from app.core.io.tables import match_names, read_control_points
 from app.core.pipeline import write_trial
 from app.core.runner import build_spec
 from app.core.pipeline import process_trial
+from app.core.runner import process_spec
 
 
 def _load_manifest(raw: Path) -> dict:
@@ -126,7 +127,7 @@ def process_demo(raw_root, out_dir=None, progress=None, should_stop=None, compar
                           end_frame=take.get("end_frame"), start_frame=take["start_frame"],
                           task_start=take["events"].get("start"),
                           task_end=take["events"].get("end"))
-        res = process_trial(spec, should_stop=should_stop)
+        res = process_spec(spec, should_stop=should_stop)
         if res.stopped:
             break
         if take["task"] == "standard":

@@ -75,6 +75,7 @@ class TrialSpec:
     gate_px: float = 2.0               # a 3-D point reprojecting worse than this is never used for angles
     gate_mm: float = 3.0               # ... or whose rays miss each other by more than this (QTM's 3 mm)
     dense: bool = False                # track on every frame even when the output is every k-th
+    sync_result: object = None         # the automatic offset's SyncResult (verified by the tracks after the run)
 
     def track_step(self) -> int:
         """Camera-1 frames between tracked samples (1 with dense tracking)."""
@@ -304,6 +305,8 @@ def _run(spec, sources, progress, should_stop, on_sample) -> TrialResult:
             exchange.window_flush(st)
     finally:
         store.close()
+    if stopped and st.visited is not None:             # a stopped run returns the samples labelled so far
+        o = o[st.visited[o]]
     return _finish(spec, sources, st, o, stopped)
 
 

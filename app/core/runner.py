@@ -3,6 +3,7 @@ workbench share (load calibrations and seeds, find the camera offset, build
 the :class:`~app.core.pipeline.TrialSpec`, run it)."""
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -15,23 +16,34 @@ from app.core.pipeline import CameraInput, TrialSpec, process_trial, read_seeds
 from app.core.track import TrackSettings
 
 
-def find_offset(videos, max_lag: int = 30) -> tuple[int, dict]:
-    """Camera-2 offset from the start event (motion correlation), with evidence."""
+def find_offset(videos, max_lag: int = 30):
+    """Camera-2 offset from the motion in both videos (field parity compensated), with its
+    evidence and verdict (``confident`` / ``weak`` / ``contradicted``): see :func:`app.core.sync.choose_offset`.
+    A weak offset is used provisionally and settled by the tracks after processing (:func:`run_take`)."""
     from app.core import sync
-    from app.core.video import open_video
 
-    srcs = [open_video(v) for v in videos[:2]]
-    try:
-        n = min(len(srcs[0]), len(srcs[1]), 150)
-        e1 = sync.motion_energy(srcs[0], frames=range(min(len(srcs[0]), n + max_lag)))
-        e2 = sync.motion_energy(srcs[1], frames=range(min(len(srcs[1]), n + max_lag)))
-        res = sync.estimate_offset(e1, e2, max_lag=max_lag)
-    finally:
-        for s in srcs:
-            s.close()
+    res = sync.choose_offset(videos[0], videos[1], max_lag=max_lag, require="any")
     d = res.to_dict()
     d["method"] = "auto"
-    return int(res.offset), d
+    return int(res.offset), d, res
+
+
+def verify_sync(result, max_shift: int = 3):
+    """After tracking: check the automatic offset by the triangulation residual at neighbouring lags.
+
+    Returns (verification dict, the offset to use).  ``refined``: another lag makes the cameras'
+    rays meet clearly better - use it; ``verified``: the offset stands; ``ambiguous``: the tracks
+    cannot tell (the motion verdict decides)."""
+    from app.core import sync
+
+    spec = result.spec
+    tr = [np.asarray(result.tracks[c].uv) for c in range(2)]
+    own = [np.asarray(result.own_frames[c]) for c in range(2)]
+    keep = [own[c] >= 0 for c in range(2)]
+    v = sync.verify_offset(tr[0][keep[0]], own[0][keep[0]], tr[1][keep[1]], own[1][keep[1]],
+                           [cam.calibration for cam in spec.cameras[:2]], int(spec.offsets[1]),
+                           lags=range(-max_shift, max_shift + 1))
+    return v, int(v.get("best_offset", spec.offsets[1]))
 
 
 def _ratios(ratio, C: int) -> list[float] | None:
@@ -73,7 +85,7 @@ def build_spec(calibrations, videos, seeds, offset="auto", every=None, threshold
         if ratios is not None and ratios[1] != 1.0:
             raise ArmcapError("the automatic offset compares the cameras frame by frame, so it needs the same "
                               "frame rate; with --ratio give the offset by hand (--offset N, in camera-2 frames)")
-        off, evidence = find_offset(videos)
+        off, evidence, motion = find_offset(videos)
         offsets = [0, off]
     else:
         try:
@@ -82,6 +94,7 @@ def build_spec(calibrations, videos, seeds, offset="auto", every=None, threshold
             raise ArmcapError(f"--offset '{offset}' is not 'auto' or whole numbers") from None
         offsets = [0] + offs if len(offs) == C - 1 else offs
         evidence = {"method": "manual"}
+        motion = None
     if len(offsets) != C:
         raise ArmcapError(f"{len(offsets)} offsets for {C} cameras")
     first = seed_data[0][0]
@@ -110,12 +123,51 @@ def build_spec(calibrations, videos, seeds, offset="auto", every=None, threshold
     return TrialSpec(cameras=cams, offsets=offsets, every=step, track=_track_settings(tracker, 1 if dense else step),
                      dense=dense,
                      m_ratio=m_ratio, ruler_mm=ruler_mm, standard_offset_deg=standard_offset, sync=evidence,
-                     ratios=ratios, markers=mset, **gates, **meta)
+                     ratios=ratios, markers=mset, sync_result=motion, **gates, **meta)
 
 
 def run_take(calibrations, videos, seeds, progress=None, should_stop=None, on_sample=None, **kw):
+    """Build the spec and process the take.  An automatic offset is verified by the tracks
+    afterwards: a clearly better lag ('refined') is taken and the take processed again with
+    it; a weak motion offset the tracks cannot confirm is kept but flagged in sync.json."""
     spec = build_spec(calibrations, videos, seeds, **kw)
-    return process_trial(spec, progress=progress, should_stop=should_stop, on_sample=on_sample)
+    return process_spec(spec, progress=progress, should_stop=should_stop, on_sample=on_sample)
+
+
+def process_spec(spec, progress=None, should_stop=None, on_sample=None):
+    """One engine for the command line, the workbench and the studies: process the take, then
+    settle an automatic offset by its tracks (:func:`settle_sync`)."""
+    res = process_trial(spec, progress=progress, should_stop=should_stop, on_sample=on_sample)
+    return settle_sync(res, progress=progress, should_stop=should_stop, on_sample=on_sample)
+
+
+def settle_sync(res, progress=None, should_stop=None, on_sample=None):
+    """The verification of an automatic offset by the processed take's tracks (see :func:`run_take`)."""
+    spec = res.spec
+    motion = spec.sync_result
+    if res.stopped or motion is None or len(spec.cameras) != 2 or spec.ratio(1) != 1.0:
+        return res
+    try:
+        v, best = verify_sync(res)
+    except ArmcapError as err:
+        v, best = {"verdict": "ambiguous", "reason": str(err)}, int(spec.offsets[1])
+    settled = motion.with_verification(v) if "lags" in v else motion
+    d = settled.to_dict()
+    d["method"] = "auto"
+    d["verification"] = {k: v.get(k) for k in ("verdict", "reason", "best_offset", "lags", "residual_px",
+                                                  "runner_up")}
+    if v.get("verdict") == "refined" and best != spec.offsets[1]:
+        d["motion_offset"] = int(spec.offsets[1])
+        spec2 = replace(spec, offsets=[0, best], sync=d, sync_result=None)
+        res = process_trial(spec2, progress=progress, should_stop=should_stop, on_sample=on_sample)
+    else:
+        res.spec.sync = d
+    if d.get("evidence", {}).get("verdict", d.get("verdict")) not in ("confident", None) and \
+            v.get("verdict") != "verified":
+        res.spec.sync["warning"] = ("the automatic offset is not certain (the motion score is "
+                                    f"{d.get('evidence', {}).get('verdict', d.get('verdict'))} and the tracks "
+                                    f"could not confirm it: {v.get('reason', '')}); check it or give --offset")
+    return res
 
 
 def standard_deviation_offset(calibrations, videos, seeds, **kw) -> np.ndarray:

@@ -37,10 +37,11 @@ def describe(err: BaseException) -> str:
 
 def run_jobs(jobs, emit, should_stop, batch_s: float = 0.05, write: bool = True, process=None) -> bool:
     """Process every job; returns True when stopped by ``should_stop``."""
-    from app.core.pipeline import process_trial, write_trial
+    from app.core.pipeline import write_trial
+    from app.core.runner import process_spec
     from app.workbench.trial_data import trial_spec
 
-    proc = process or process_trial
+    proc = process or process_spec
     for n, (project, entry) in enumerate(jobs):
         if should_stop():
             break

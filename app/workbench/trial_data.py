@@ -377,7 +377,8 @@ def trial_spec(project: Project, entry: TrialEntry):
     return build_spec([project.path(c) for c in entry.calibrations],
                       [v.resolve(project.root) for v in entry.videos], str(project.path(entry.seeds)),
                       offset=offset, ratio=ratio, m_ratio=entry.m_ratio, ruler_mm=entry.ruler_mm, detect_settings=ds,
-                      subject=entry.subject, task=entry.task, trial=entry.trial)
+                      subject=entry.subject, task=entry.task, trial=entry.trial,
+                      start_frame=entry.sync_frame)       # from the sync event when the trial has one, as the demo
 
 
 def results_from_run(result, columns=None, fps: float = 30.0, m_ratio: float = 1.0 / 3.0) -> Results:

@@ -233,11 +233,15 @@ def test_two_markers_with_markers_2(tmp_path, capsys):
     vids = sorted(p for p in d.iterdir() if p.stem in ("camera1", "camera2"))
     out = tmp_path / "out"
     args = ["process", "--calibration", str(d / "cal1.json"), str(d / "cal2.json"), "--video", *map(str, vids),
-            "--seeds", str(d / "seeds.csv"), "--out", str(out), "--offset", str(take["offset"]),
-            "--marker-diameter", "2-9", "--threshold", "120"]
-    assert main(args + ["--markers", "2"]) == 0
+            "--seeds", str(d / "seeds.csv"), "--out", str(out), "--marker-diameter", "2-9", "--threshold", "120"]
+    assert main(args + ["--markers", "2"]) == 0                 # the offset found automatically
     text = capsys.readouterr().out
     assert "2 markers" in text and "defines none" in text
+    sync = json.loads((out / "sync.json").read_text())
+    assert sync["offsets"] == [0, take["offset"]] and sync["method"] == "auto"
+    # never silently unsure: confident and verified by the tracks, or flagged
+    sure = sync["evidence"]["verdict"] == "confident" or sync["verification"]["verdict"] == "verified"
+    assert sure or "not certain" in sync.get("warning", "")
     pts = [l for l in (out / "points3d.csv").read_text().splitlines() if l and not l.startswith("#")]
     assert pts[0].startswith("frame,marker") and {l.split(",")[1] for l in pts[1:]} == {"1", "2"}
     assert main(args + ["--markers", "3"]) == 2                 # the seeds label 2 markers, not 3
@@ -328,3 +332,28 @@ def test_an_exchange_the_window_cannot_settle_is_ambiguous_over_it():
         exchange.window_step(st, j)
     amb = [e for e in st.events if e["kind"] == "ambiguous"]
     assert {e["frame"] for e in amb} == {2, 3, 4, 5} and all(e["markers"] == [1, 2] for e in amb)
+
+
+def test_an_ambiguous_sync_is_flagged_not_used_silently(tmp_path, capsys):
+    """Periodic motion: every few frames look alike, so the offset cannot be told."""
+    from app.core.calibration import calibrate
+    from app.core.synthetic.field import render_field_take
+
+    d = tmp_path / "take"
+    render_field_take(d, seed=3, motion="periodic")
+    truth = np.load(d / "truth.npz")
+    names = [f"c{i}" for i in range(len(truth["control_xyz_mm"]))]
+    for c in (1, 2):
+        calibrate(names, truth["control_xyz_mm"], truth[f"control_img_uv{c}_px"]).save(d / f"cal{c}.json")
+    vids = sorted(p for p in d.iterdir() if p.stem in ("camera1", "camera2"))
+    out = tmp_path / "out"
+    rc = main(["process", "--calibration", str(d / "cal1.json"), str(d / "cal2.json"), "--video", *map(str, vids),
+               "--seeds", str(d / "seeds.csv"), "--out", str(out), "--marker-diameter", "2-9", "--threshold", "120",
+               "--markers", "2"])
+    cap = capsys.readouterr()
+    if rc == 2:                                                  # refused: the message says what to do
+        assert "--offset" in cap.err
+        return
+    sync = json.loads((out / "sync.json").read_text())
+    assert sync["evidence"]["verdict"] != "confident" or sync["verification"]["verdict"] != "verified"
+    assert "not certain" in sync["warning"] and "warning: the automatic offset is not certain" in cap.err

@@ -529,7 +529,7 @@ def check_seeds(st, j, permute_camera) -> None:
         raise ArmcapError(f"the cameras' labels do not meet in 3-D at camera-1 frame {fr}: median reprojection "
                           f"residual {med:.1f} px against the calibrations' {cal_rms:.2f} px. Cameras given in "
                           "the wrong order (--video and --calibration in the same camera order?), a calibration "
-                          "of another set-up or image size, or a wrong --offset")
+                          "of another set-up or image size, or a wrong --offset" + _offset_hint(st))
     if len(bad):
         group = bad.tolist()[:MAX_GROUP]
         found = []
@@ -550,7 +550,7 @@ def check_seeds(st, j, permute_camera) -> None:
                     "right" if found else "no relabelling makes them agree")
             raise ArmcapError(f"camera labels of marker(s) {names} disagree at camera-1 frame {fr} (residual "
                               f"{', '.join(f'{res[m]:.1f}' for m in group)} px): {hint}; check the seeds of "
-                              "those markers in each camera")
+                              "those markers in each camera" + _offset_hint(st))
         _, c, perm = found[0]
         mapping = {group[i]: perm[i] for i in range(len(group))}
         permute_camera(c, mapping, j)
@@ -563,6 +563,16 @@ def check_seeds(st, j, permute_camera) -> None:
                             np.linalg.norm(P[st.rigid_pairs[:, 0]] - P[st.rigid_pairs[:, 1]], axis=1), np.nan) \
         if len(st.rigid_pairs) else np.zeros(0)
     remember(st, j)
+
+
+def _offset_hint(st) -> str:
+    """What to say about the camera offset when labels do not meet."""
+    sync = getattr(st.spec, "sync", None) or {}
+    if sync.get("method") != "auto":
+        return ""
+    verdict = (sync.get("evidence") or {}).get("verdict", "unknown")
+    return (f"; the camera offset {st.spec.offsets[1]} was found automatically ({verdict}): if the motion "
+            "does not tell the cameras apart, give it with --offset N")
 
 
 def _implausibility(st, P) -> float:

@@ -54,6 +54,7 @@ class TakeState:
     normals: dict = field(default_factory=dict)    # triangle index -> (sample, unit normal) last trusted
     events: list = field(default_factory=list)     # exchanges corrected, ambiguous points (dicts)
     radius_px: list = field(default_factory=list)  # per camera the largest seeded blob's radius
+    visited: np.ndarray | None = None              # (S,) samples labelled so far (a stopped run keeps those)
     pending: dict | None = None                    # an unclear exchange followed over a few samples (exchange.py)
     direction: int = 1                             # of the running sweep
 
@@ -319,6 +320,9 @@ def start(st: TakeState, store, plan) -> list:
                 r.confidence[j] = np.where(np.isfinite(uv).all(axis=1), 1.0, 0.0)
                 st.dets[c][j] = d
         st.anchors.append((a, b))
+        if st.visited is None:
+            st.visited = np.zeros(len(st.frames), bool)
+        st.visited[a:b + 1] = True
         obs_all.append([(f, obs[f][0], obs[f][1]) for f in sorted(obs)])
     return obs_all
 
@@ -372,6 +376,8 @@ def sweep(st: TakeState, store, j_range, direction: int, starts, after_step, sho
                                        st.trackers[c], j)
             moved.append(c)
         after_step(j, moved)
+        if st.visited is not None:
+            st.visited[j] = True
         done += 1
         if progress is not None:
             progress(done_before + done, total)
