@@ -357,3 +357,21 @@ def test_an_ambiguous_sync_is_flagged_not_used_silently(tmp_path, capsys):
     sync = json.loads((out / "sync.json").read_text())
     assert sync["evidence"]["verdict"] != "confident" or sync["verification"]["verdict"] != "verified"
     assert "not certain" in sync["warning"] and "warning: the automatic offset is not certain" in cap.err
+
+
+def test_seeds_on_markers_too_small_for_the_defaults_get_a_suggestion(tmp_path, capsys):
+    from app.core.calibration import calibrate
+    from app.core.synthetic.field import render_field_take
+
+    d = tmp_path / "take"
+    render_field_take(d, seed=5)
+    truth = np.load(d / "truth.npz")
+    names = [f"c{i}" for i in range(len(truth["control_xyz_mm"]))]
+    for c in (1, 2):
+        calibrate(names, truth["control_xyz_mm"], truth[f"control_img_uv{c}_px"]).save(d / f"cal{c}.json")
+    vids = sorted(p for p in d.iterdir() if p.stem in ("camera1", "camera2"))
+    rc = main(["process", "--calibration", str(d / "cal1.json"), str(d / "cal2.json"), "--video", *map(str, vids),
+               "--seeds", str(d / "seeds.csv"), "--out", str(tmp_path / "out"), "--markers", "2"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "matches no detected marker" in err and "suggested from the seeds: --threshold" in err
+    assert "--min-area" in err and len(err.strip().splitlines()) == 1

@@ -222,11 +222,27 @@ def snap_seeds(cam_no: int, frames, seeds, images, settings):
             if d[j] > SEED_SNAP_PX:
                 near = f"nearest blob {d[j]:.1f} px away" if np.isfinite(d[j]) else "no blob near it"
                 raise ArmcapError(f"seed of marker {m + 1} in camera {cam_no} frame {frames[i]} matches no "
-                                  f"detected marker ({near}; threshold {settings.threshold}); check the label "
-                                  "or the detection settings")
+                                  f"detected marker ({near}; threshold {settings.threshold}, blobs of "
+                                  f"{settings.min_area:g}-{settings.max_area:g} px); check the label or the "
+                                  "detection settings" + _suggestion(images[i], seeds[i], settings))
             out[i, m] = uv[j]
             radius = max(radius, float(np.sqrt(found.area[j] / np.pi)))
     return out, radius, dets
+
+
+def _suggestion(image, points, settings) -> str:
+    """Detection settings suggested from the operator's labels of one frame, as options."""
+    try:
+        from app.core.detect_suggest import suggest_detection
+        _, text = suggest_detection(image, points, base=settings)
+    except (ArmcapError, ValueError):
+        return ""
+    opts = [line for line in str(text).splitlines() if "--" in line]
+    if not opts:
+        return ""
+    line = opts[-1].strip()
+    line = line.split(":", 1)[1].strip() if line.lower().startswith("suggested") and ":" in line else line
+    return f"; suggested from the seeds: {line}"
 
 
 def track_step(img, dsettings, res, tracker, j) -> np.ndarray:
