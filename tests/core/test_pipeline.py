@@ -168,9 +168,8 @@ def test_every_fifth_frame_like_the_thesis(demo, tmp_path):
     after = res.frames >= s                                         # from the seeds on (before: the sync jerk)
     no_partner = int((res.own_frames[:, after].min(axis=0) < 0).sum())   # samples one camera did not record
     assert int((~np.isfinite(res.rec.xyz[after, :, 0])).sum()) == 7 * no_partner
-    amb = {e["frame"] for e in res.ident["events"] if e["kind"] == "ambiguous"}
-    gaps_before = ~np.isfinite(res.rec.xyz[~after, :, 0])
-    assert not gaps_before.any() or amb                             # gaps in the jerk come with their reasons
+    before = np.isfinite(res.rec.xyz[~after, :, 0])                # tracked back through the sync jerk:
+    assert (~after).sum() >= 3 and before.mean() >= 0.8             # mostly found, and (above) never wrong
 
 
 def test_cameras_at_different_frame_rates_pair_only_as_stated(demo, tmp_path):

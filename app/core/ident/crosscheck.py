@@ -98,7 +98,8 @@ def check_sample(st, j, active):
     if check_consistency(*args, j, limit=lim):
         recover_across(*args, j, recover_px=rec_px)
     joint_search(*args, st.frames, j, body=lambda m, p: _body_error(st, j, m, p),
-                 body_many=lambda m, Q: body_fit(st, j, m, Q), recover_px=rec_px)
+                 body_many=lambda m, Q: body_fit(st, j, m, Q), recover_px=rec_px,
+                 predict=_state_predictor(st, j))
     new = [np.flatnonzero((r.status[j] == trk.PointStatus.AMBIGUOUS) & (b != trk.PointStatus.AMBIGUOUS))
            for r, b in zip(st.results, before)]
     if any(len(x) for x in new):
@@ -177,8 +178,24 @@ def body_fit(st, j, m, Q) -> tuple[np.ndarray, int]:
     return (err if n else np.full(K, np.inf)), n
 
 
+def _state_predictor(st, j):
+    """Marker m's 3-D prediction at sample j from the take's trusted 3-D history (no
+    reconstruction of past samples): (point or None, frames since its last trusted point)."""
+    from app.core.ident.exchange import _hist, predict3d
+
+    pred, _ = predict3d(st, j)
+    _, fr, _ = _hist(st)
+    f = float(st.frames[j])
+
+    def get(m):
+        if not np.isfinite(pred[m]).all():
+            return None, 0
+        return pred[m], int(abs(f - fr[1, m]))
+    return get
+
+
 def joint_search(spec, results, trackers, dets, own, frames, j, body=None, body_many=None,
-                 recover_px: float = RECOVER_RESIDUAL_PX) -> None:
+                 recover_px: float = RECOVER_RESIDUAL_PX, predict=None) -> None:
     """Markers that no camera holds at sample j are looked for in 3-D: every
     pair of free blobs (one per camera) that triangulates consistently
     (residual < RECOVER_RESIDUAL_PX) near the marker's 3-D prediction; the
@@ -204,7 +221,7 @@ def joint_search(spec, results, trackers, dets, own, frames, j, body=None, body_
             free.append([k for k in range(len(dets[c][j])) if k not in used])
         if not free[0] or not free[1]:
             return
-        pred, steps = predict3d(results, cals, frames, j, m)
+        pred, steps = predict(m) if predict is not None else predict3d(results, cals, frames, j, m)
         a = np.array([dets[0][j][k] for k in free[0]])
         b = np.array([dets[1][j][k] for k in free[1]])
         uv = np.full((2, len(a), len(b), 2), np.nan)
@@ -244,7 +261,7 @@ def joint_search(spec, results, trackers, dets, own, frames, j, body=None, body_
         p = rec.xyz[ia, ib]
 
         def cost(mm):
-            pr, st_ = predict3d(results, cals, frames, j, mm)
+            pr, st_ = predict(mm) if predict is not None else predict3d(results, cals, frames, j, mm)
             if pr is None:
                 return np.inf
             radius = JOINT_RADIUS_MM * max(1, st_)

@@ -200,6 +200,7 @@ class FrameStore:
 
 # --------------------------------------------------------------------------- one 2-D step
 SEED_SNAP_PX = 6.0          # a seed must lie this close to a detected blob
+LOST_SEARCH_EVERY = 3       # a marker lost too long for a prediction: the whole frame searched every 3rd sample
 
 
 def snap_seeds(cam_no: int, frames, seeds, images, settings):
@@ -261,7 +262,7 @@ def track_step(img, dsettings, res, tracker, j) -> np.ndarray:
     uv = None
     # a marker lost too long for a prediction is looked for in the whole frame, where the
     # cross-checks can find it again through the other camera and the body
-    long_lost = bool((~fin & (tracker._n_obs > 0)).any())
+    long_lost = bool((~fin & (tracker._n_obs > 0)).any()) and j % LOST_SEARCH_EVERY == 0
     if dsettings.method == "modern" and fin.any() and not long_lost:
         r = getattr(tracker, "marker_radius_px", 8.0)
         gate = tracker.gate()[fin]
