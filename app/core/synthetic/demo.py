@@ -198,6 +198,26 @@ def _d56(cam: SyntheticCamera, P: np.ndarray) -> np.ndarray:
     return np.hypot(*(uv[..., 4, :] - uv[..., 5, :]).T).T
 
 
+def aligned_pass(subject: Subject, m: Motion, cams, margin: int) -> tuple[int, int]:
+    """(camera index, frame) where the forearm is most nearly perpendicular to a camera's ray
+    (|forearm · ray| smallest, ``margin`` frames inside the task): where turning the forearm
+    can line markers 5 and 6 up along that ray."""
+    P = markers_from_angles(subject, m)
+    T = segment_frames_from_angles(m)
+    axis = T[:, 2, 1]
+    M = (1 - subject.m_ratio) * P[:, 4] + subject.m_ratio * P[:, 5]
+    lo, hi = m.events["start"] + margin, m.events["end"] - margin
+    best = None
+    for ci, cam in enumerate(cams):
+        ray = M - cam.position
+        ray /= np.linalg.norm(ray, axis=1)[:, None]
+        ar = np.abs((axis * ray).sum(axis=1))
+        f = lo + int(np.argmin(ar[lo:hi]))
+        if best is None or ar[f] < best[0]:
+            best = (ar[f], ci, f)
+    return best[1], best[2]
+
+
 def _close_pass_motion(subject: Subject, m: Motion, cams) -> tuple[Motion, int, int]:
     """Add a forearm-rotation excursion that makes markers 5 and 6 line up with
     one camera's ray at one frame (they pass within a few px there).
@@ -208,20 +228,7 @@ def _close_pass_motion(subject: Subject, m: Motion, cams) -> tuple[Motion, int, 
     raised by the δ that aligns them, by a smooth bump peaking there.
     Returns (motion, camera index, frame).
     """
-    P = markers_from_angles(subject, m)
-    T = segment_frames_from_angles(m)
-    axis = T[:, 2, 1]
-    M = (1 - subject.m_ratio) * P[:, 4] + subject.m_ratio * P[:, 5]
-    lo, hi = m.events["start"] + 6, m.events["end"] - 6
-    best = None
-    for ci, cam in enumerate(cams):
-        ray = M - cam.position
-        ray /= np.linalg.norm(ray, axis=1)[:, None]
-        ar = np.abs((axis * ray).sum(axis=1))
-        f = lo + int(np.argmin(ar[lo:hi]))
-        if best is None or ar[f] < best[0]:
-            best = (ar[f], ci, f)
-    _, ci, f = best
+    ci, f = aligned_pass(subject, m, cams, margin=6)
     deltas = np.arange(-100.0, 100.0 + 1e-9, 0.25)
     many = _slice_motion(m, np.full(len(deltas), f))
     many.elbow = many.elbow.copy()

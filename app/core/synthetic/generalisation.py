@@ -51,7 +51,7 @@ import numpy as np
 from app.core.errors import ArmcapError
 from app.core.fileio import atomic_write_text
 from app.core.io.tables import write_csv
-from app.core.synthetic.arm import Motion, Subject, markers_from_angles, segment_frames_from_angles
+from app.core.synthetic.arm import Motion, Subject, markers_from_angles
 from app.core.synthetic.cameras import FIELD_CENTRE, SyntheticCamera, look_at
 from app.core.synthetic.motions import SYNC_S, TASKS, min_jerk, task_motion
 from app.core.synthetic.render import (MARKER_RADIUS_MM, Clutter, ClutterSettings, Renderer, RenderSettings,
@@ -209,20 +209,9 @@ def _merge_motion(subject: Subject, m: Motion, cams, target_radii: float):
     with one camera's ray at one frame of the task, their image distance
     reaching ``target_radii`` marker radii there (one passes in front of the
     other; their blobs merge for a few frames)."""
-    P = markers_from_angles(subject, m)
-    T = segment_frames_from_angles(m)
-    axis = T[:, 2, 1]
-    M = (1 - subject.m_ratio) * P[:, 4] + subject.m_ratio * P[:, 5]
-    lo, hi = m.events["start"] + 8, m.events["end"] - 8
-    best = None
-    for ci, cam in enumerate(cams):
-        ray = M - cam.position
-        ray /= np.linalg.norm(ray, axis=1)[:, None]
-        ar = np.abs((axis * ray).sum(axis=1))
-        f = lo + int(np.argmin(ar[lo:hi]))
-        if best is None or ar[f] < best[0]:
-            best = (ar[f], ci, f)
-    _, ci, f = best
+    from app.core.synthetic.demo import aligned_pass
+
+    ci, f = aligned_pass(subject, m, cams, margin=8)
     cam = cams[ci]
     deltas = np.arange(-120.0, 120.0 + 1e-9, 0.1)
     many = _slice(m, np.full(len(deltas), f))
