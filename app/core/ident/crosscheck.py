@@ -347,9 +347,13 @@ def check_consistency(spec, results, trackers, dets, own, j, limit: float = SWAP
             rc.confidence[j, m] = 0.5
             trackers[c].recover(m, rc.frames[j], dets[c][j][k])
         else:
-            # no blob makes it consistent: which camera is wrong cannot be told,
-            # so the marker is a gap in all of them (the 3-D search may still find it)
-            for c in [c for c in range(C) if own[c, j] >= 0 and np.isfinite(results[c].uv[j, m]).all()]:
+            # no blob makes it consistent.  A camera where the marker's blob touches another
+            # marker's (its centre shifted by the merge) is the wrong one: the gap is there,
+            # the other camera keeps its clear view.  Otherwise which camera is wrong cannot be
+            # told, so the marker is a gap in all of them (the 3-D search may still find it)
+            cams = [c for c in range(C) if own[c, j] >= 0 and np.isfinite(results[c].uv[j, m]).all()]
+            crowded = [c for c in cams if _crowded(results[c], trackers[c], j, m)]
+            for c in (crowded if 0 < len(crowded) < len(cams) else cams):
                 rc = results[c]
                 rc.uv[j, m] = np.nan
                 rc.status[j, m] = trk.PointStatus.AMBIGUOUS
@@ -359,6 +363,18 @@ def check_consistency(spec, results, trackers, dets, own, j, limit: float = SWAP
         uv = np.stack([r.uv[j] for r in results])[:, None]
         changed = True
     return changed
+
+
+def _crowded(r, tracker, j, m) -> bool:
+    """Marker m's point in this camera lies within two blob radii (+1 px) of another marker's
+    (labelled, or predicted where lost): their blobs touch."""
+    rad = float(getattr(tracker, "marker_radius_px", 0.0) or 0.0)
+    if not rad > 0:
+        return False
+    pos = np.where(np.isfinite(r.uv[j]).all(axis=1)[:, None], r.uv[j], r.predicted[j])
+    d = np.hypot(*(pos - r.uv[j, m]).T)
+    d[m] = np.inf
+    return bool((np.nan_to_num(d, nan=np.inf) < 2.0 * rad + 1.0).any())
 
 
 def fix_swaps(spec, results, dets, max_fixes: int = 20) -> list[dict]:
