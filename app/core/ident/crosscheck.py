@@ -26,11 +26,15 @@ SWAP_RESIDUAL_PX = 1.0      # residual above which a point is inconsistent betwe
 RECOVER_RESIDUAL_PX = 1.5
 
 
-def recover_across(spec, results, trackers, dets, own, j, recover_px: float = RECOVER_RESIDUAL_PX) -> None:
+def recover_across(spec, results, trackers, dets, own, j, recover_px: float = RECOVER_RESIDUAL_PX,
+                   projected=None) -> None:
     """A marker lost by one camera but seen by another is looked for among the
     lost camera's unclaimed blobs: the blob whose ray meets the other camera's
     best (reprojection residual < RECOVER_RESIDUAL_PX, and clearly better than
-    the runner-up) is taken, status tracked with a reduced confidence."""
+    the runner-up) is taken, status tracked with a reduced confidence.  Blobs
+    are looked for near the camera's 2-D prediction, or - lost too long for
+    one - near ``projected(b) (M, 2)``: the marker's 3-D prediction on the
+    other camera's ray, projected into this view."""
     cals = [cam.calibration for cam in spec.cameras]
     C = len(results)
     for b in range(C):
@@ -44,11 +48,16 @@ def recover_across(spec, results, trackers, dets, own, j, recover_px: float = RE
         free = [k for k in range(len(pts)) if k not in claimed]
         if not free:
             continue
+        est = None
         for m in lost:
             seen = [a for a in range(C) if a != b and np.isfinite(results[a].uv[j, m]).all()]
             if not seen:
                 continue
             pred = results[b].predicted[j, m]
+            if not np.isfinite(pred).all() and projected is not None:
+                if est is None:
+                    est = projected(b)
+                pred = est[m]
             if not np.isfinite(pred).all():
                 continue
             near = [k for k in free if np.hypot(*(pts[k] - pred)) <= 3 * trackers[b].settings.max_gate_px]
@@ -94,9 +103,11 @@ def check_sample(st, j, active):
     before = [r.status[j].copy() for r in st.results]
     lim = limit_px(st)
     rec_px = min(RECOVER_RESIDUAL_PX, lim)
-    recover_across(*args, j, recover_px=rec_px)
+    from app.core.ident.exchange import project_lost
+    proj = (lambda b: project_lost(st, j, b)) if st.rigid_ref is not None else None
+    recover_across(*args, j, recover_px=rec_px, projected=proj)
     if check_consistency(*args, j, limit=lim):
-        recover_across(*args, j, recover_px=rec_px)
+        recover_across(*args, j, recover_px=rec_px, projected=proj)
     joint_search(*args, st.frames, j, body=lambda m, p: _body_error(st, j, m, p),
                  body_many=lambda m, Q: body_fit(st, j, m, Q), recover_px=rec_px,
                  predict=_state_predictor(st, j))
