@@ -61,7 +61,7 @@ VERSION = "generalisation-v1"
 ANGLE_COLUMNS = ["shoulder_phi", "shoulder_theta", "shoulder_psi", "elbow_phi", "elbow_psi",
                  "wrist_phi", "wrist_theta", "wrist_psi"]
 SEED_CLICK_PX = 0.45            # operator's click error (radius, px)
-CALIB_NOISE_PX = 0.1            # sigma of the control-point pixel noise per axis: automatic sub-pixel centres of a lit frame (the demo wizard: 0.006 px RMS); 0.2 px alone put the 3-D floor above 0.4 mm in a third of the takes (evaluate: rms_3d_floor_mm)
+CALIB_NOISE_PX = 0.05           # sigma of the control-point pixel noise per axis: automatic sub-pixel centres of a lit calibration frame (the demo wizard measures 0.006 px RMS); at 0.2 px the calibration alone put the 3-D floor above the 0.4 mm bar in a third of the takes, at 0.1 px still near it in some (evaluate: rms_3d_floor_mm)
 MJPEG_OPTIONS = {"qmin": "1", "qmax": "3"}
 #: Reference marker of each camera on the table edge (as in the demo), mm.
 REFERENCE_XYZ = (np.array([340.0, 720.0, 0.0]), np.array([60.0, 620.0, 0.0]))
