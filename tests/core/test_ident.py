@@ -244,6 +244,15 @@ def test_two_markers_with_markers_2(tmp_path, capsys):
     assert sure or "not certain" in sync.get("warning", "")
     pts = [l for l in (out / "points3d.csv").read_text().splitlines() if l and not l.startswith("#")]
     assert pts[0].startswith("frame,marker") and {l.split(",")[1] for l in pts[1:]} == {"1", "2"}
+    # the folder reads back, reports and exports with its own marker count
+    from app.core.io.trial_io import read_trial
+    t = read_trial(out)
+    assert t.points.shape[1] == 2 and t.tracks[0].uv.shape[1] == 2 and not len(t.angles.columns)
+    assert main(["report", str(out), "--out", str(tmp_path / "rep"), "--format", "html"]) == 0
+    html = (tmp_path / "rep" / "report.html").read_text()
+    assert "defines no joint angles" in html and "knee" not in html.split("Data quality")[0][-10:]
+    assert main(["export", str(out), "--format", "csv", "--out", str(tmp_path / "exp")]) == 0
+    capsys.readouterr()
     assert main(args + ["--markers", "3"]) == 2                 # the seeds label 2 markers, not 3
     err = capsys.readouterr().err
     assert "marker 3" in err or "3 markers" in err or "markers" in err

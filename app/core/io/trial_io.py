@@ -269,8 +269,9 @@ def read_angles(path):
     header = t.header
     flag_idx = {c: header.index(c) for c in FLAG_COLUMNS if c in header}
     angle_cols = [h for h in header[2:] if h not in FLAG_COLUMNS]
-    if not angle_cols:
+    if not angle_cols and not flag_idx:
         raise InputFileError("no angle columns after frame,time_s", path, row=1)
+    # (no angle columns but the flags: a marker set that defines no joint angles)
     convention, m_ratio, offset = None, DEFAULT_M_RATIO, None
     for c in t.comments:
         m = _CONV.match(c)
@@ -380,7 +381,9 @@ def read_trial(path, tracks: bool = True, calibrations: bool = True) -> TrialDat
         raise InputFileError("processed trial folder not found", folder)
     meta = read_json(folder / TRIAL_FILE, "trial", kind="armcap.trial")
     comments = {}
-    frames, xyz, res, ncam, filled, comments["points3d.csv"] = read_points3d(folder / "points3d.csv")
+    ms = meta.get("marker_set") if isinstance(meta.get("marker_set"), dict) else {}
+    n_markers = len(ms.get("markers") or []) or N_MARKERS          # the trial's marker set (the arm's 7 before)
+    frames, xyz, res, ncam, filled, comments["points3d.csv"] = read_points3d(folder / "points3d.csv", n_markers)
     a_frames, time_s, ang, comments["angles.csv"] = read_angles(folder / "angles.csv")
     listed = meta.get("frames")
     if isinstance(listed, list) and listed:
@@ -402,7 +405,7 @@ def read_trial(path, tracks: bool = True, calibrations: bool = True) -> TrialDat
     trk = []
     if tracks:
         for k, p in _numbered(folder, r"camera(\d+)_tracks\.csv"):
-            trk.append(read_tracks(p, k))
+            trk.append(read_tracks(p, k, n_markers))
     cals = []
     if calibrations:
         from app.core.calibration import Calibration

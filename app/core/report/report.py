@@ -245,12 +245,19 @@ def build_trial_report(trial, stick_step: int = 1) -> Report:
     rep.text(identification_text(trial.meta.get("identification")))
     rep.table(T.identification_table(trial.meta.get("identification")))
     rep.heading("Range and arc")
-    rep.table(T.trial_range_table(ts, False, conv))
+    if len(trial.angles.columns):
+        rep.table(T.trial_range_table(ts, False, conv))
     if ts.ranges_corrected is not None:
         rep.table(T.trial_range_table(ts, True, trial.angles_corrected.description))
     rep.table(T.ruler_trial_table(ts, trial.ruler_mm))
     rep.table(T.quality_table(trial))
     rep.heading("Figures")
+    if trial.points.shape[1] != 7 or not len(trial.angles.columns):
+        name = ((trial.meta.get("marker_set") or {}).get("name") if isinstance(trial.meta.get("marker_set"), dict)
+                else None) or f"{trial.points.shape[1]} markers"
+        rep.text(f"The marker set ({name}) is not the arm's seven: it defines no joint angles and no stick "
+                 "figure; its 3-D trajectories are in points3d.csv.")
+        return rep
     rep.figure("stick_diagrams", lambda: F.stick_figure(trial, step=stick_step),
                "Stick diagrams: arm 3 → 4 → M → 7 frame over frame; start and end bold.")
     rep.figure("angles_raw", lambda: F.angle_figure(trial), "Angle–time graphs, raw angles.")

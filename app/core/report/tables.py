@@ -243,6 +243,9 @@ def sync_table(trials) -> ReportTable:
 def quality_table(trial) -> ReportTable:
     """Per marker: samples, gaps (no 3-D point), gap-filled samples, median residual."""
     from app.core.markers import MARKER_NAMES
+    ms = trial.meta.get("marker_set") if isinstance(getattr(trial, "meta", None), dict) else None
+    if isinstance(ms, dict) and ms.get("markers"):
+        MARKER_NAMES = {k + 1: n for k, n in enumerate(ms["markers"])}       # the trial's own marker set
     rows, data = [], []
     F = len(trial.frames)
     for m in range(trial.points.shape[1]):
