@@ -32,6 +32,7 @@ from app.workbench.project import Project, ProjectError, open_project
 from app.workbench.state import WorkbenchState
 from app.workbench.workers import ProcessWorker, TrialLoader
 from app.widgets import qt_shortcuts as shortcuts
+from app.widgets.qt_detection_panel import install_detection_panel
 from app.widgets.qt_edit_tools import install_edit_tools
 from app.widgets.qt_labelling_tools import install_labelling_tools
 from app.widgets.qt_main_processing import ProcessingMixin
@@ -237,6 +238,7 @@ class MainWindow(ProcessingMixin, QMainWindow):
         install_edit_tools(self, self.state.undo)   # "Calibration wizard…" action, "Undo history" dock
         install_labelling_tools(self)                # Edit ▸ Edit labels: labelling in the video views
         install_results_tools(self)                  # Results menu (figure, report, data exports), "Study results" dock
+        install_detection_panel(self)                # View ▸ Detection: threshold, size limits, background, live
         self._rebuild_recent()
 
     def _connect(self) -> None:
