@@ -281,7 +281,13 @@ class AngleGraphs(QWidget):
         self.curves.clear()
         res = self.state.results
         self._columns = [] if res is None else list(res.columns)
-        if res is not None:
+        if res is not None and not len(res.columns):
+            # a marker set that defines no joint angles (e.g. two markers on a leg): said once, nothing plotted
+            self.convention.setText("This trial's marker set defines no joint angles (they need the arm's seven "
+                                    "markers); its 3-D trajectories are in points3d.csv.")
+            for joint, head in self.headers.items():
+                head.setText(f"<b>{joint}</b> —")
+        elif res is not None:
             self.convention.setText("convention: " + CONVENTION_TEXT.get(res.convention, res.convention))
             for joint, cols in joint_columns(res.columns).items():
                 parts = [f"<b>{joint}</b>"]

@@ -272,9 +272,9 @@ class VideoView(QWidget):
             self.marker_item.setData(pos=_NONE)
         res = ov.residual if show and on["reprojection"] else None
         for m, t in enumerate(self.labels):
-            if uv is not None and np.isfinite(uv[m]).all():
+            if uv is not None and m < len(uv) and np.isfinite(uv[m]).all():
                 text = str(m + 1)
-                if res is not None and np.isfinite(res[m]):
+                if res is not None and m < len(res) and np.isfinite(res[m]):
                     text += f"  {res[m]:.2f} px"
                 if text != getattr(t, "_text", None):
                     t.setText(text)

@@ -45,7 +45,8 @@ def overlay_for(trial, camera: int, frame: int) -> Overlay:
         got = tracks.at(own)
         if got is not None:
             out.uv, out.status = got
-            out.stick = np.stack([out.uv[2], out.uv[3], wrist_point(out.uv, res.m_ratio), out.uv[6]])
+            if len(out.uv) >= 7:                  # the arm's stick; other marker sets have none
+                out.stick = np.stack([out.uv[2], out.uv[3], wrist_point(out.uv, res.m_ratio), out.uv[6]])
         out.predicted = tracks.predicted(own)
     i = res.sample(frame)
     out.sample = i

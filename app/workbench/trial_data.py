@@ -129,8 +129,10 @@ class Results:
         return max(i, 0)
 
     def stick(self, i: int | slice) -> np.ndarray:
-        """The stick 3 → 4 → M → 7 (..., 4, 3) mm of sample(s) ``i``."""
+        """The stick 3 → 4 → M → 7 (..., 4, 3) mm of sample(s) ``i`` (NaN: a set that is not the arm's seven)."""
         P = self.xyz[i]
+        if P.shape[-2] < N_MARKERS:
+            return np.full(P.shape[:-2] + (4, 3), np.nan)
         M = wrist_point(P, self.m_ratio)
         return np.stack([P[..., 2, :], P[..., 3, :], M, P[..., 6, :]], axis=-2)
 
@@ -233,11 +235,15 @@ def read_results(folder, fps: float = 30.0, m_ratio: float = 1.0 / 3.0, n_camera
     p = read_table(folder / "points3d.csv", ["frame", "marker", "X", "Y", "Z", "residual_px"], allow_extra=True,
                    what="3-D points")
     low = [h.lower() for h in p.header]
-    xyz = np.full((len(a_frames), N_MARKERS, 3), np.nan)
-    resid = np.full((len(a_frames), N_MARKERS), np.nan)
-    filled = np.zeros((len(a_frames), N_MARKERS), bool)
-    if p.rows:
-        pn = _floats(p, [0, 1, 2, 3, 4, 5] + ([low.index("filled")] if "filled" in low else []))
+    pn = _floats(p, [0, 1, 2, 3, 4, 5] + ([low.index("filled")] if "filled" in low else [])) if p.rows else None
+    # the trial's own marker count (a set of 2 or 12 markers; the arm's 7 before marker sets)
+    M = max(N_MARKERS if len(cols) else 1, int(pn[:, 1].max()) if pn is not None and len(pn) else 1)
+    if not len(cols) and pn is not None and len(pn):
+        M = int(pn[:, 1].max())
+    xyz = np.full((len(a_frames), M, 3), np.nan)
+    resid = np.full((len(a_frames), M), np.nan)
+    filled = np.zeros((len(a_frames), M), bool)
+    if pn is not None:
         pos = {int(f): i for i, f in enumerate(a_frames)}
         rows = np.array([pos.get(int(f), -1) for f in pn[:, 0]])
         ok = rows >= 0
@@ -249,7 +255,7 @@ def read_results(folder, fps: float = 30.0, m_ratio: float = 1.0 / 3.0, n_camera
     res.set_arrays(a_frames, xyz, resid, an[:, 2:], filled)
     for k in range(1, n_cameras + 1):
         tp = folder / f"camera{k}_tracks.csv"
-        res.tracks.append(read_tracks(tp, k) if tp.is_file() else None)
+        res.tracks.append(read_tracks(tp, k, M) if tp.is_file() else None)
     return res
 
 

@@ -28,3 +28,30 @@ def test_detection_settings_change_the_blobs_shown_and_the_trial(qtbot, window, 
     box.background.setCurrentText("local")
     assert win.views[0].detect_settings.background == "local"
     qtbot.waitUntil(lambda: box.found.text() not in ("0", "—"), timeout=5000)
+
+
+def test_a_trial_of_two_markers_opens_with_its_own_marker_count(qtbot, window, tmp_path):
+    import numpy as np
+
+    from app.cli import main
+    from app.core.calibration import calibrate
+    from app.core.synthetic.field import render_field_take
+
+    d = tmp_path / "take"
+    take = render_field_take(d, seed=5)
+    truth = np.load(d / "truth.npz")
+    names = [f"c{i}" for i in range(len(truth["control_xyz_mm"]))]
+    for c in (1, 2):
+        calibrate(names, truth["control_xyz_mm"], truth[f"control_img_uv{c}_px"]).save(d / f"cal{c}.json")
+    vids = sorted(p for p in d.iterdir() if p.stem in ("camera1", "camera2"))
+    out = tmp_path / "out"
+    assert main(["process", "--calibration", str(d / "cal1.json"), str(d / "cal2.json"), "--video",
+                 *map(str, vids), "--seeds", str(d / "seeds.csv"), "--out", str(out), "--offset",
+                 str(take["offset"]), "--marker-diameter", "2-9", "--threshold", "120", "--markers", "2"]) == 0
+    win = open_and_wait(qtbot, window, out, frame=20)
+    res = win.state.results
+    assert res.xyz.shape[1] == 2 and np.isfinite(res.xyz).any()
+    assert "defines no joint angles" in win.angles.convention.text()
+    q = res.quality()
+    assert not q["gap"].all()                            # gaps only where a marker really has no 3-D point
+    assert not win.errors
