@@ -199,7 +199,9 @@ def export_c3d(trial, path, overwrite: bool = False) -> Path:
     p = c["parameters"]["POINT"]
     p["RATE"]["value"] = [float(g.rate_hz)]
     p["LABELS"]["value"] = [str(k + 1) for k in range(M)]
-    p["DESCRIPTIONS"]["value"] = [MARKER_NAMES.get(k + 1, f"marker {k + 1}") for k in range(M)]
+    own = _set_names(trial)
+    p["DESCRIPTIONS"]["value"] = [own[k] if own and k < len(own) else MARKER_NAMES.get(k + 1, f"marker {k + 1}")
+                                  for k in range(M)]
     p["UNITS"]["value"] = [trial.units]
     p["SCALE"]["value"] = [-float(scale)]
     c["data"]["points"] = pts
@@ -237,6 +239,20 @@ def _cell(x, digits=5) -> str:
     return fmt(float(x), digits) if x is not None else "NaN"
 
 
+def _set_names(trial) -> list[str] | None:
+    """The marker names of the trial's own marker set (trial.json), if it records one."""
+    ms = (getattr(trial, "meta", None) or {}).get("marker_set")
+    return list(ms["markers"]) if isinstance(ms, dict) and ms.get("markers") else None
+
+
+def marker_labels(trial, M: int) -> list[str]:
+    """TRC labels ``M<k>_<name>`` from the trial's marker set (the arm's names before marker sets)."""
+    own = _set_names(trial)
+    if own and len(own) == M:
+        return [f"M{k + 1}_{''.join(ch for ch in n if ch.isalnum()) or k + 1}" for k, n in enumerate(own)]
+    return TRC_NAMES[:M] if M <= len(TRC_NAMES) else [f"M{k + 1}" for k in range(M)]
+
+
 def export_trc(trial, path, overwrite: bool = False, missing: str = "NaN") -> Path:
     """OpenSim marker file (.trc) of the seven markers on the uniform grid."""
     path = Path(path)
@@ -244,7 +260,7 @@ def export_trc(trial, path, overwrite: bool = False, missing: str = "NaN") -> Pa
     g = uniform_grid(trial)
     xyz = _on_grid(trial.points, g)
     M = xyz.shape[1]
-    names = TRC_NAMES[:M]
+    names = marker_labels(trial, M)
     b = io.StringIO()
     b.write(f"PathFileType\t4\t(X/Y/Z)\t{path.name}\n")
     b.write("DataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\tOrigDataRate\tOrigDataStartFrame\tOrigNumFrames\n")
