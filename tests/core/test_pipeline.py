@@ -228,3 +228,28 @@ def test_cameras_at_different_frame_rates_pair_only_as_stated(demo, tmp_path):
     entry = open_project(out).trials[0]
     assert entry.ratios == [1.0, 2.0] and entry.offsets == [0, 2 * off]
     assert entry.to_dict()["ratios"] == [1.0, 2.0]
+
+
+def test_a_merge_in_one_camera_leaves_the_clear_view_labelled(demo):
+    """The occlusion take: markers 5 and 6 merge into one blob in one camera.  There the
+    points are gaps (ambiguous, with the reason); the other camera, which sees both markers
+    apart, keeps its labels - the 3-D points are gaps only because one view is merged."""
+    from app.core.io.trial_io import read_trial
+
+    study = json.loads((demo / "study.json").read_text())
+    entry = next(t for t in study["trials"] if t["task"] == "occlusion")
+    tr = read_trial(demo / entry["path"])
+    take = json.loads((demo / "raw" / tr.meta["source_take"] / "take.json").read_text())
+    cp = take["close_pass"]
+    merged_cam = cp["camera"] - 1
+    clear_cam = 1 - merged_cam
+    k = take["offset"]
+    f1 = cp["frame"] - (k if merged_cam == 1 else 0)               # the close pass in camera-1 frames
+    clear = tr.tracks[clear_cam]
+    for f in range(f1 - 1, f1 + 2):
+        own = f + (k if clear_cam == 1 else 0)
+        i = list(clear.frames).index(own)
+        assert set(clear.status[i, 4:6]) <= {"tracked", "seeded"}, (f, clear.status[i, 4:6])
+    merged = tr.tracks[merged_cam]
+    i = list(merged.frames).index(cp["frame"])
+    assert "ambiguous" in set(merged.status[i, 4:6]) or "missing" in set(merged.status[i, 4:6])

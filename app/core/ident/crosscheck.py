@@ -106,7 +106,11 @@ def check_sample(st, j, active):
     from app.core.ident.exchange import project_lost
     proj = (lambda b: project_lost(st, j, b)) if st.rigid_ref is not None else None
     recover_across(*args, j, recover_px=rec_px, projected=proj)
-    if check_consistency(*args, j, limit=lim):
+    crowd = None
+    if st.rigid_ref is not None:
+        def crowd(c, m):
+            return _crowded(st.results[c], st.trackers[c], j, m, est=project_lost(st, j, c))
+    if check_consistency(*args, j, limit=lim, crowded_fn=crowd):
         recover_across(*args, j, recover_px=rec_px, projected=proj)
     joint_search(*args, st.frames, j, body=lambda m, p: _body_error(st, j, m, p),
                  body_many=lambda m, Q: body_fit(st, j, m, Q), recover_px=rec_px,
@@ -308,7 +312,8 @@ def limit_px(st) -> float:
     return float(min(SWAP_RESIDUAL_PX, max(0.4, 8.0 * base)))
 
 
-def check_consistency(spec, results, trackers, dets, own, j, limit: float = SWAP_RESIDUAL_PX) -> bool:
+def check_consistency(spec, results, trackers, dets, own, j, limit: float = SWAP_RESIDUAL_PX,
+                      crowded_fn=None) -> bool:
     """The other camera's view of each marker checks this sample's labels.
 
     A marker whose 3-D point reprojects worse than SWAP_RESIDUAL_PX is looked
@@ -363,7 +368,8 @@ def check_consistency(spec, results, trackers, dets, own, j, limit: float = SWAP
             # the other camera keeps its clear view.  Otherwise which camera is wrong cannot be
             # told, so the marker is a gap in all of them (the 3-D search may still find it)
             cams = [c for c in range(C) if own[c, j] >= 0 and np.isfinite(results[c].uv[j, m]).all()]
-            crowded = [c for c in cams if _crowded(results[c], trackers[c], j, m)]
+            crowded = [c for c in cams if (crowded_fn(c, m) if crowded_fn is not None
+                                           else _crowded(results[c], trackers[c], j, m))]
             for c in (crowded if 0 < len(crowded) < len(cams) else cams):
                 rc = results[c]
                 rc.uv[j, m] = np.nan
@@ -376,13 +382,17 @@ def check_consistency(spec, results, trackers, dets, own, j, limit: float = SWAP
     return changed
 
 
-def _crowded(r, tracker, j, m) -> bool:
+def _crowded(r, tracker, j, m, est=None) -> bool:
     """Marker m's point in this camera lies within two blob radii (+1 px) of another marker's
-    (labelled, or predicted where lost): their blobs touch."""
+    (labelled, or where lost: predicted, or ``est (M, 2)`` - seen through another camera):
+    their blobs touch."""
     rad = float(getattr(tracker, "marker_radius_px", 0.0) or 0.0)
     if not rad > 0:
         return False
     pos = np.where(np.isfinite(r.uv[j]).all(axis=1)[:, None], r.uv[j], r.predicted[j])
+    if est is not None:
+        lost = ~np.isfinite(r.uv[j]).all(axis=1) & np.isfinite(est).all(axis=1)
+        pos[lost] = est[lost]
     d = np.hypot(*(pos - r.uv[j, m]).T)
     d[m] = np.inf
     return bool((np.nan_to_num(d, nan=np.inf) < 2.0 * rad + 1.0).any())
