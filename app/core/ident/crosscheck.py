@@ -244,27 +244,14 @@ def joint_search(spec, results, trackers, dets, own, frames, j, body=None, body_
         uv[1] = b[None, :, :]
         rec = reconstruct(cals, uv)
         consistent = rec.residual_px < recover_px
-        if pred is None:
-            # lost too long for a prediction: the body places it - the one consistent blob pair at
-            # its rigid distances from its segment neighbours, and no other lost marker's as well
-            if body_many is None or not consistent.any():
-                continue
-            ia_, ib_ = np.nonzero(consistent)
-            Q = rec.xyz[ia_, ib_]
-            e, n_known = body_many(m, Q)
-            if n_known < 2 or not np.isfinite(e).any():
-                continue
-            order = np.argsort(e)
-            if len(order) > 1 and np.isfinite(e[order[1]]) and e[order[1]] <= 2.0 * e[order[0]] + 0.2:
-                continue                                    # two places fit: not this one
-            k0 = int(order[0])
-            rivals = [o for o in lost if o != m and o not in taken]
-            if any(np.isfinite(body_many(o, Q[k0:k0 + 1])[0][0]) and body_many(o, Q[k0:k0 + 1])[0][0]
-                   <= 2.0 * e[k0] + 0.2 for o in rivals):
-                continue
-            ia, ib = int(ia_[k0]), int(ib_[k0])
-            taken.add(m)
-            _take_pair(results, trackers, dets, free, j, m, ia, ib)
+        if pred is None or not _near_prediction(rec.xyz, consistent, pred, steps):
+            # lost too long for a prediction, or nothing near it: the body places it - the one
+            # consistent blob pair at its rigid distances from its segment neighbours, and no
+            # other lost marker's as well
+            got = _by_body(m, rec, consistent, body_many, lost, taken)
+            if got is not None:
+                taken.add(m)
+                _take_pair(results, trackers, dets, free, j, m, *got)
             continue
         d = np.linalg.norm(rec.xyz - pred, axis=-1)
         d[~consistent] = np.inf
@@ -290,6 +277,34 @@ def joint_search(spec, results, trackers, dets, own, frames, j, body=None, body_
             continue
         taken.add(m)
         _take_pair(results, trackers, dets, free, j, m, ia, ib)
+
+
+def _near_prediction(xyz, consistent, pred, steps) -> bool:
+    d = np.linalg.norm(xyz - pred, axis=-1)
+    d[~consistent] = np.inf
+    return bool(np.isfinite(d).any() and d.min() <= JOINT_RADIUS_MM * max(1, steps))
+
+
+def _by_body(m, rec, consistent, body_many, lost, taken):
+    """(ia, ib) of the one consistent blob pair that fits marker m's rigid distances, or None."""
+    if body_many is None or not consistent.any():
+        return None
+    ia_, ib_ = np.nonzero(consistent)
+    Q = rec.xyz[ia_, ib_]
+    e, n_known = body_many(m, Q)
+    if n_known < 2 or not np.isfinite(e).any():
+        return None
+    order = np.argsort(e)
+    if len(order) > 1 and np.isfinite(e[order[1]]) and e[order[1]] <= 2.0 * e[order[0]] + 0.2:
+        return None                                     # two places fit: not this one
+    k0 = int(order[0])
+    for o in lost:
+        if o == m or o in taken:
+            continue
+        eo = body_many(o, Q[k0:k0 + 1])[0][0]
+        if np.isfinite(eo) and eo <= 2.0 * e[k0] + 0.2:
+            return None                                 # it fits another lost marker as well
+    return int(ia_[k0]), int(ib_[k0])
 
 
 def _take_pair(results, trackers, dets, free, j, m, ia, ib) -> None:
