@@ -200,7 +200,23 @@ def check_refound(st, j, active, P) -> bool:
     ok = np.isfinite(P).all(axis=1)
     lost_now = ~ok
     changed = False
+    tol = st.mset.rigid_tolerance
     for m in np.flatnonzero(ok & ~held_prev):
+        # a point found again after a gap must keep its distances within half the tolerance: a
+        # wrong blob (clutter, another marker) a rigid distance cannot rule out at 12 % is not kept
+        sel = (st.rigid_pairs == m).any(axis=1) & np.isfinite(st.rigid_ref)
+        if sel.any():
+            a, b = st.rigid_pairs[sel, 0], st.rigid_pairs[sel, 1]
+            d = np.linalg.norm(P[a] - P[b], axis=1)
+            rel = np.abs(d - st.rigid_ref[sel]) / st.rigid_ref[sel]
+            worst = int(np.nanargmax(np.nan_to_num(rel, nan=-1.0)))
+            if np.isfinite(rel[worst]) and rel[worst] > 0.5 * tol:
+                o = int(b[worst] if a[worst] == m else a[worst])
+                st.mark_ambiguous(j, [int(m)], [c for c in active if np.isfinite(st.results[c].uv[j, m]).all()],
+                                  f"found again after a gap, but its distance to marker {o + 1} is "
+                                  f"{100 * rel[worst]:.0f} % off the segment's (above half the tolerance)")
+                changed = True
+                continue
         rivals = [o for o in st.mset.neighbours(m) if lost_now[o] and not held_prev[o]] + \
                  [o for o in st.mset.neighbours(m) if lost_now[o] and held_prev[o]]
         if not rivals:
