@@ -220,20 +220,11 @@ def test_cli_process_natural_seeds_prints_identification(late_takes, tmp_path, c
 
 def test_two_markers_with_markers_2(tmp_path, capsys):
     """Any marker count: two markers on a leg, no angles."""
-    from app.core.synthetic.field import render_field_take
+    from tests.core.field_take import field_take
 
-    take = render_field_take(tmp_path / "take", seed=5)
-    d = tmp_path / "take"
-    truth = np.load(d / "truth.npz")
-    from app.core.calibration import calibrate
-    names = [f"c{i}" for i in range(len(truth["control_xyz_mm"]))]
-    for c in (1, 2):
-        calibrate(names, truth["control_xyz_mm"], truth[f"control_img_uv{c}_px"],
-                  image_size=None).save(d / f"cal{c}.json")
-    vids = sorted(p for p in d.iterdir() if p.stem in ("camera1", "camera2"))
+    take, args = field_take(tmp_path / "take", seed=5)
     out = tmp_path / "out"
-    args = ["process", "--calibration", str(d / "cal1.json"), str(d / "cal2.json"), "--video", *map(str, vids),
-            "--seeds", str(d / "seeds.csv"), "--out", str(out), "--marker-diameter", "2-9", "--threshold", "120"]
+    args += ["--out", str(out), "--marker-diameter", "2-9", "--threshold", "120"]
     assert main(args + ["--markers", "2"]) == 0                 # the offset found automatically
     text = capsys.readouterr().out
     assert "2 markers" in text and "defines none" in text
@@ -345,20 +336,11 @@ def test_an_exchange_the_window_cannot_settle_is_ambiguous_over_it():
 
 def test_an_ambiguous_sync_is_flagged_not_used_silently(tmp_path, capsys):
     """Periodic motion: every few frames look alike, so the offset cannot be told."""
-    from app.core.calibration import calibrate
-    from app.core.synthetic.field import render_field_take
+    from tests.core.field_take import field_take
 
-    d = tmp_path / "take"
-    render_field_take(d, seed=3, motion="periodic")
-    truth = np.load(d / "truth.npz")
-    names = [f"c{i}" for i in range(len(truth["control_xyz_mm"]))]
-    for c in (1, 2):
-        calibrate(names, truth["control_xyz_mm"], truth[f"control_img_uv{c}_px"]).save(d / f"cal{c}.json")
-    vids = sorted(p for p in d.iterdir() if p.stem in ("camera1", "camera2"))
+    _, args = field_take(tmp_path / "take", seed=3, motion="periodic")
     out = tmp_path / "out"
-    rc = main(["process", "--calibration", str(d / "cal1.json"), str(d / "cal2.json"), "--video", *map(str, vids),
-               "--seeds", str(d / "seeds.csv"), "--out", str(out), "--marker-diameter", "2-9", "--threshold", "120",
-               "--markers", "2"])
+    rc = main(args + ["--out", str(out), "--marker-diameter", "2-9", "--threshold", "120", "--markers", "2"])
     cap = capsys.readouterr()
     if rc == 2:                                                  # refused: the message says what to do
         assert "--offset" in cap.err
@@ -369,18 +351,10 @@ def test_an_ambiguous_sync_is_flagged_not_used_silently(tmp_path, capsys):
 
 
 def test_seeds_on_markers_too_small_for_the_defaults_get_a_suggestion(tmp_path, capsys):
-    from app.core.calibration import calibrate
-    from app.core.synthetic.field import render_field_take
+    from tests.core.field_take import field_take
 
-    d = tmp_path / "take"
-    render_field_take(d, seed=5)
-    truth = np.load(d / "truth.npz")
-    names = [f"c{i}" for i in range(len(truth["control_xyz_mm"]))]
-    for c in (1, 2):
-        calibrate(names, truth["control_xyz_mm"], truth[f"control_img_uv{c}_px"]).save(d / f"cal{c}.json")
-    vids = sorted(p for p in d.iterdir() if p.stem in ("camera1", "camera2"))
-    rc = main(["process", "--calibration", str(d / "cal1.json"), str(d / "cal2.json"), "--video", *map(str, vids),
-               "--seeds", str(d / "seeds.csv"), "--out", str(tmp_path / "out"), "--markers", "2"])
+    _, args = field_take(tmp_path / "take", seed=5)
+    rc = main(args + ["--out", str(tmp_path / "out"), "--markers", "2"])
     err = capsys.readouterr().err
     assert rc == 2 and "matches no detected marker" in err and "suggested from the seeds: --threshold" in err
     assert "--min-area" in err and len(err.strip().splitlines()) == 1

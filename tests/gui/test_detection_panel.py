@@ -34,20 +34,12 @@ def test_a_trial_of_two_markers_opens_with_its_own_marker_count(qtbot, window, t
     import numpy as np
 
     from app.cli import main
-    from app.core.calibration import calibrate
-    from app.core.synthetic.field import render_field_take
+    from tests.core.field_take import field_take
 
-    d = tmp_path / "take"
-    take = render_field_take(d, seed=5)
-    truth = np.load(d / "truth.npz")
-    names = [f"c{i}" for i in range(len(truth["control_xyz_mm"]))]
-    for c in (1, 2):
-        calibrate(names, truth["control_xyz_mm"], truth[f"control_img_uv{c}_px"]).save(d / f"cal{c}.json")
-    vids = sorted(p for p in d.iterdir() if p.stem in ("camera1", "camera2"))
+    take, args = field_take(tmp_path / "take", seed=5)
     out = tmp_path / "out"
-    assert main(["process", "--calibration", str(d / "cal1.json"), str(d / "cal2.json"), "--video",
-                 *map(str, vids), "--seeds", str(d / "seeds.csv"), "--out", str(out), "--offset",
-                 str(take["offset"]), "--marker-diameter", "2-9", "--threshold", "120", "--markers", "2"]) == 0
+    assert main(args + ["--out", str(out), "--offset", str(take["offset"]), "--marker-diameter", "2-9",
+                        "--threshold", "120", "--markers", "2"]) == 0
     win = open_and_wait(qtbot, window, out, frame=20)
     res = win.state.results
     assert res.xyz.shape[1] == 2 and np.isfinite(res.xyz).any()

@@ -292,12 +292,14 @@ def _shift_table(n: int, rng: np.random.Generator, protect: set[int]) -> np.ndar
     return sh
 
 
-def _seed_rows(cam_no: int, frames, uv: np.ndarray, rng: np.random.Generator) -> list[list]:
+def seed_rows(cam_no: int, frames, uv: np.ndarray, rng: np.random.Generator, click_px: float | None = None) -> list[list]:
+    """The operator's clicks: each marker's true projection plus a random offset within ``click_px``."""
+    click = SEED_CLICK_PX if click_px is None else float(click_px)
     rows = []
     for f in frames:
         for m in range(7):
             ang = rng.uniform(0, 2 * np.pi)
-            rad = SEED_CLICK_PX * np.sqrt(rng.uniform(0, 1))
+            rad = click * np.sqrt(rng.uniform(0, 1))
             rows.append([cam_no, int(f), m + 1, float(uv[f, m, 0] + rad * np.cos(ang)),
                          float(uv[f, m, 1] + rad * np.sin(ang))])
     return rows
@@ -401,7 +403,7 @@ def _make_take(spec: _TakeSpec, cams, refs, fps: float, every: int, seed: int, f
             return None
 
     # seeds: the operator's clicks in the first two sampled frames of each camera
-    rows = _seed_rows(1, seed_frames[0], uv_cam[0], r_click) + _seed_rows(2, seed_frames[1], uv_cam[1], r_click)
+    rows = seed_rows(1, seed_frames[0], uv_cam[0], r_click) + seed_rows(2, seed_frames[1], uv_cam[1], r_click)
     write_csv(folder / "seeds.csv", ["camera", "frame", "marker", "u_px", "v_px"], rows,
               comments=["operator's labels of markers 1-7 (synthetic demo: true projection + <= 0.5 px)",
                         "camera 1-based; frame = that camera's own 0-based frame number",

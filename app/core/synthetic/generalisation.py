@@ -270,14 +270,8 @@ def _close_pairs(uv, r, vis, cam_no, limit=2.0) -> list[dict]:
 
 
 def _seed_rows(cam_no, frames, uv, rng) -> list[list]:
-    rows = []
-    for f in frames:
-        for m in range(7):
-            ang = rng.uniform(0, 2 * np.pi)
-            rad = SEED_CLICK_PX * np.sqrt(rng.uniform(0, 1))
-            rows.append([cam_no, int(f), m + 1, float(uv[f, m, 0] + rad * np.cos(ang)),
-                         float(uv[f, m, 1] + rad * np.sin(ang))])
-    return rows
+    from app.core.synthetic.demo import seed_rows
+    return seed_rows(cam_no, frames, uv, rng, click_px=SEED_CLICK_PX)
 
 
 def _window_rect(cam, tracks_uv: np.ndarray, rng) -> tuple[list[int], float]:
