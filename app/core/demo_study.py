@@ -192,7 +192,7 @@ def processing_stamp() -> str:
     h = hashlib.sha1()
     base = Path(core.__file__).parent
     for name in ("pipeline.py", "ident/take.py", "ident/crosscheck.py", "ident/exchange.py", "ident/gates.py",
-                 "ident/markerset.py", "detect.py", "detect_types.py", "track.py", "triangulate.py", "angles.py",
+                 "ident/markerset.py", "ident/merges.py", "ident/fastcheck.py", "detect.py", "detect_types.py", "track.py", "triangulate.py", "angles.py",
                  "markers.py", "calibration.py", "dlt.py", "sync.py", "runner.py", "demo_study.py"):
         f = base / name
         if f.exists():

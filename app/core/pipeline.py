@@ -224,7 +224,7 @@ def _own_frame(spec: TrialSpec, c: int, f):
 
 
 def _run(spec, sources, progress, should_stop, on_sample) -> TrialResult:
-    from app.core.ident import crosscheck, exchange
+    from app.core.ident import crosscheck, exchange, merges
     from app.core.ident import take as tk
 
     lengths = [len(s) for s in sources]
@@ -274,7 +274,7 @@ def _run(spec, sources, progress, should_stop, on_sample) -> TrialResult:
             if moved:
                 rec = crosscheck.check_sample(st, j, moved)
                 exchange.check(st, j, moved, *(rec or (None, None)))
-                exchange.check_merges(st, j, moved)
+                merges.check_merges(st, j, moved)
             elif st.rigid_ref is not None:
                 exchange.remember(st, j)
             exchange.window_step(st, j)

@@ -127,7 +127,8 @@ def test_merged_blobs_are_not_used():
     st, _ = _state_with_truth()
     r = st.results[1]
     r.uv[2, 4] = r.uv[2, 5] + [3.0, 0.0]                 # centres 3 px apart, blobs ~8 px wide
-    exchange.check_merges(st, 2, [1])
+    from app.core.ident.merges import check_merges
+    check_merges(st, 2, [1])
     assert not np.isfinite(r.uv[2, 4]).any() and not np.isfinite(r.uv[2, 5]).any()
     assert any("touches" in e["reason"] for e in st.events)
 

@@ -9,7 +9,11 @@
   through the other camera, consistency, a 3-D search for lost markers);
 * :mod:`.exchange` — label exchanges caught by any cue that sees them (a
   mirrored marker triangle, a rigid distance, the reprojection residual),
-  decided over the candidates' total cost, or the point made ``ambiguous``.
+  decided over the candidates' total cost (over a window of samples when one
+  sample cannot tell), or the point made ``ambiguous``;
+* :mod:`.merges` — merged blobs, and lost markers seen through the other camera;
+* :mod:`.fastcheck` — the usual sample's checks in one compiled call;
+* :mod:`.gates` — residual gates in px and mm.
 
 The thesis's predictor (SPEC §5) stays selectable as the baseline
 (``TrackSettings(method="thesis")``).

@@ -103,7 +103,7 @@ def check_sample(st, j, active):
     before = [r.status[j].copy() for r in st.results]
     lim = limit_px(st)
     rec_px = min(RECOVER_RESIDUAL_PX, lim)
-    from app.core.ident.exchange import project_lost
+    from app.core.ident.merges import project_lost
     proj = (lambda b: project_lost(st, j, b)) if st.rigid_ref is not None else None
     recover_across(*args, j, recover_px=rec_px, projected=proj)
     crowd = None
