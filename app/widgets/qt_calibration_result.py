@@ -23,7 +23,11 @@ from app.widgets.qt_control_points import BAD_STYLE, WARN_STYLE, ImageView, make
 
 # --------------------------------------------------------------------------- page 5
 class SolvePage(QWizardPage):
-    HEAD = ("point", "du px", "dv px", "residual px", "left-out px", "RMS without px")
+    HEAD = ("point", "du (px)", "dv (px)", "residual (px)", "left out (px)", "RMS without (px)")
+    HEAD_TIPS = ("control point", "reprojection error along u (image x), pixels",
+                 "reprojection error along v (image y, down), pixels", "length of the reprojection error, pixels",
+                 "the point's error when the camera is solved without it (leave-one-out), pixels",
+                 "RMS error of the other points when this one is left out, pixels")
 
     def __init__(self, wiz: "QtCalibrationWizard"):
         super().__init__()
@@ -32,9 +36,15 @@ class SolvePage(QWizardPage):
         self.model = QComboBox()
         self.model.addItems(["DLT-11 (no lens distortion)", "DLT-11 + lens distortion"])
         self.terms = {t: QCheckBox(t) for t in ALL_TERMS}
+        self._chosen_terms = {"k1", "k2"}             # the distortion terms ticked, kept while DLT-11 is chosen
         for t, cb in self.terms.items():
-            cb.setChecked(t in ("k1", "k2"))
+            cb.setChecked(False)
+            cb.setEnabled(False)
+            cb.setToolTip(f"lens distortion term {t} (only with the distortion model)")
             cb.toggled.connect(self._solver_changed)
+        self.terms_note = QLabel("no lens distortion terms with DLT-11: choose the distortion model to use them")
+        self.terms_note.setObjectName("termsNote")
+        self.terms_note.setStyleSheet("color: #666;")
         self.model.currentIndexChanged.connect(self._solver_changed)
         self.solve_button = QPushButton("Solve")
         self.solve_button.setObjectName("solveButton")
@@ -43,7 +53,11 @@ class SolvePage(QWizardPage):
         self.summary = make_label(name="solveSummary")
         self.table = QTableWidget(0, len(self.HEAD))
         self.table.setHorizontalHeaderLabels(list(self.HEAD))
-        self.table.horizontalHeader().setSectionResizeMode(QHeaderView.ResizeMode.Stretch)
+        for k, tip in enumerate(self.HEAD_TIPS):
+            self.table.horizontalHeaderItem(k).setToolTip(tip)
+        hh = self.table.horizontalHeader()
+        hh.setSectionResizeMode(QHeaderView.ResizeMode.ResizeToContents)      # headers are never cut
+        hh.setStretchLastSection(True)
         self.table.verticalHeader().setVisible(False)
         self.table.verticalHeader().setDefaultSectionSize(20)
         self.table.setEditTriggers(QAbstractItemView.EditTrigger.NoEditTriggers)
@@ -62,15 +76,16 @@ class SolvePage(QWizardPage):
             self.view.viewbox.addItem(it)
         self.top = pg.PlotWidget()
         self.top.setAspectLocked(True)
-        self.top.setTitle("top view (X right, Y up)")
-        self.top.setLabel("bottom", "X")
-        self.top.setLabel("left", "Y")
+        self.top.setTitle("top view of the frame and the camera")
+        self.top.setLabel("bottom", "X (mm)")
+        self.top.setLabel("left", "Y (mm)")
         self.top.setMinimumWidth(200)
         ctl = QHBoxLayout()
         ctl.addWidget(QLabel("model"))
         ctl.addWidget(self.model)
         for cb in self.terms.values():
             ctl.addWidget(cb)
+        ctl.addWidget(self.terms_note)
         ctl.addStretch(1)
         ctl.addWidget(self.solve_button)
         grid = QGridLayout()
@@ -97,9 +112,22 @@ class SolvePage(QWizardPage):
         return "distortion", tuple(t for t, cb in self.terms.items() if cb.isChecked())
 
     def _solver_changed(self, *_):
-        model, terms = self.solver()
+        distortion = self.model.currentIndex() == 1
+        if distortion and not any(cb.isEnabled() for cb in self.terms.values()):
+            for t, cb in self.terms.items():          # back from DLT-11: the terms chosen before
+                cb.blockSignals(True)
+                cb.setChecked(t in self._chosen_terms)
+                cb.blockSignals(False)
+        elif not distortion and any(cb.isEnabled() for cb in self.terms.values()):
+            self._chosen_terms = {t for t, cb in self.terms.items() if cb.isChecked()}
+            for cb in self.terms.values():            # DLT-11 has no distortion terms: none shown ticked
+                cb.blockSignals(True)
+                cb.setChecked(False)
+                cb.blockSignals(False)
         for cb in self.terms.values():
-            cb.setEnabled(model == "distortion")
+            cb.setEnabled(distortion)
+        self.terms_note.setVisible(not distortion)
+        model, terms = self.solver()
         self.wiz.points.set_solver(model, terms)
 
     def update_state(self) -> None:
@@ -192,6 +220,8 @@ class SolvePage(QWizardPage):
 
     def _draw_top(self, cal: Calibration) -> None:
         self.top.clear()
+        self.top.setLabel("bottom", f"X ({cal.units})")
+        self.top.setLabel("left", f"Y ({cal.units})")
         xyz, p = cal.xyz, cal.pose
         self.top.plot(xyz[:, 0], xyz[:, 1], pen=None, symbol="o", symbolSize=7, symbolBrush="#42d4f4")
         tol = 0.02 * max(float(np.ptp(xyz[:, 0])), float(np.ptp(xyz[:, 1])), 1e-9)

@@ -53,7 +53,7 @@ from app.core.detect import BACKGROUNDS, DetectSettings, Detections, contrast_im
 from app.core.errors import ArmcapError
 from app.core.io.tables import read_pixels
 from app.widgets.qt_calibration_result import SavePage, SolvePage
-from app.widgets.qt_control_points import (BAD_STYLE, OK_STYLE, AssignPage, ControlPointModel, ImageView, PointsPage,
+from app.widgets.qt_control_points import (BAD_STYLE, OK_STYLE, WARN_STYLE, AssignPage, ControlPointModel, ImageView, PointsPage,
                                            detection_items, make_label, show_detections)
 
 #: Detection defaults of ``armcap calibrate --image`` (calib_image.find_control_markers).
@@ -87,6 +87,11 @@ class SourcePage(QWizardPage):
         self.video.toggled.connect(self.frame.setEnabled)
         self.info = make_label(name="sourceInfo")
         self.view = ImageView()
+        self.view.setVisible(False)                       # no black box before there is an image
+        self.hint = make_label("No image yet.  Choose a still of the calibration frame, or a video of it and "
+                               "the frame to use; it is shown here once loaded.", name="sourceHint",
+                               style="color: #666; padding: 24px;")
+        self.hint.setAlignment(Qt.AlignmentFlag.AlignCenter)
         form = QFormLayout()
         form.addRow("camera", self.camera)
         row = QHBoxLayout()
@@ -100,12 +105,14 @@ class SourcePage(QWizardPage):
         form.addRow("video frame", self.frame)
         lay = QVBoxLayout(self)
         lay.addLayout(form)
+        lay.addWidget(self.hint, 1)
         lay.addWidget(self.view, 1)
         lay.addWidget(self.info)
 
     def _browse(self) -> None:
-        filt = "Images (*.png *.tif *.tiff *.jpg *.jpeg)" if self.still.isChecked() else "Videos (*.*)"
-        path, _ = QFileDialog.getOpenFileName(self, "Calibration image", "", filt)
+        filt = "Images (*.png *.tif *.tiff *.jpg *.jpeg)" if self.still.isChecked() else \
+            "Videos (*.avi *.mp4 *.mov *.mkv);;All files (*)"
+        path, _ = QFileDialog.getOpenFileName(self, "Calibration image", self.wiz.start_dir(self.path.text()), filt)
         if path:
             self.path.setText(path)
             self._load()
@@ -126,6 +133,8 @@ class SourcePage(QWizardPage):
     def show_image(self) -> None:
         w = self.wiz
         self.view.set_image(w.image)
+        self.view.setVisible(w.image is not None)
+        self.hint.setVisible(w.image is None)
         if w.image is not None:
             self.info.setText(f"{w.image_source}: {w.image.shape[1]} × {w.image.shape[0]} px")
             self.info.setStyleSheet(OK_STYLE)
@@ -173,6 +182,7 @@ class ThresholdPage(QWizardPage):
         self.background_px.setToolTip("side of the square that counts as background (auto: from max area)")
         self.threshold_label = QLabel()
         self.count = make_label(name="markerCount")
+        wiz.points.checked.connect(lambda _c: self.update_count())
         self._sync_controls()
         for w in (self.threshold,):
             w.valueChanged.connect(self._changed)
@@ -234,14 +244,38 @@ class ThresholdPage(QWizardPage):
         rgba[on] = (255, 60, 60, 110)
         self.mask_item.setImage(rgba, autoLevels=False, levels=(0, 255))
         show_detections(self.blobs, self.cents, w.detections)
+        self.update_count()
+        self.completeChanged.emit()
+
+    def update_count(self) -> None:
+        """The marker count, coloured by how it compares with the control points."""
+        w = self.wiz
+        if w.image is None:
+            return
         n = len(w.detections) if w.detections is not None else 0
         rej = ", ".join(f"{v} {k}" for k, v in sorted((w.detections.rejected if w.detections is not None else {}).items()) if v)
-        self.count.setText(f"{n} marker{'s' if n != 1 else ''} found" + (f" (rejected: {rej})" if rej else ""))
-        self.count.setStyleSheet(OK_STYLE if n >= 6 else BAD_STYLE)
-        self.completeChanged.emit()
+        text, style = count_verdict(n, len(w.points.rows))
+        self.count.setText(text + (f" (rejected: {rej})" if rej else ""))
+        self.count.setStyleSheet(style)
 
     def isComplete(self) -> bool:
         return self.wiz.detections is not None and len(self.wiz.detections) > 0
+
+
+def count_verdict(n: int, n_points: int) -> tuple[str, str]:
+    """The marker count line and its style: green only when it matches the control points
+    (``n_points``, 0 = not known yet), amber for extra blobs, red for too few (< 6 cannot solve)."""
+    found = f"{n} marker{'s' if n != 1 else ''} found"
+    if n_points <= 0:
+        return (f"{found}; the control points (next page) say how many there should be",
+                OK_STYLE if n >= 6 else BAD_STYLE)
+    if n == n_points:
+        return f"{found}, one for each of the {n_points} control points", OK_STYLE
+    if n > n_points:
+        return (f"{found} for {n_points} control points: {n - n_points} extra (raise the threshold or the "
+                "minimum size, or leave them unassigned)", WARN_STYLE)
+    return (f"{found} for {n_points} control points: {n_points - n} missing (lower the threshold or the "
+            "minimum size)", BAD_STYLE)
 
 
 # --------------------------------------------------------------------------- the wizard
@@ -263,7 +297,7 @@ class QtCalibrationWizard(QWizard):
     PAGES = ("source", "markers", "points", "assign", "solve", "save")
 
     def __init__(self, cameras=("camera 1", "camera 2"), stack: QUndoStack | None = None, on_save=None,
-                 trial_video_size=None, trial_date=None, parent=None):
+                 trial_video_size=None, trial_date=None, folder=None, parent=None):
         super().__init__(parent)
         self.setWindowTitle("Calibration wizard")
         self.setWizardStyle(QWizard.WizardStyle.ClassicStyle)
@@ -273,6 +307,7 @@ class QtCalibrationWizard(QWizard):
         self.stack = stack if stack is not None else QUndoStack(self)
         self.on_save = on_save
         self.trial_video_size, self.trial_date = trial_video_size, trial_date
+        self.folder = None if folder is None else Path(folder)      # where file dialogs start (the project)
         self.image: np.ndarray | None = None
         self.image_source = ""
         self.detect_settings = DetectSettings(max_area=CLI_MAX_AREA)
@@ -292,6 +327,40 @@ class QtCalibrationWizard(QWizard):
         for a, keys in zip(self.actions(), ("Ctrl+Z", "Ctrl+Shift+Z")):
             a.setShortcut(keys)
         self.resize(1100, 760)
+
+    def start_dir(self, current: str = "") -> str:
+        """Where a file dialog starts: the folder of ``current`` when it has one, else the project folder."""
+        if current and Path(current).parent.is_dir() and str(Path(current).parent) not in ("", "."):
+            return str(Path(current) if Path(current).is_dir() else Path(current).parent)
+        return str(self.folder) if self.folder is not None else ""
+
+    def prefill(self, camera: str | None = None, source=None, frame: int = 0, control_points=None,
+                guesses=None, save_to=None) -> list[str]:
+        """Fill the wizard from a study: the camera, its calibration image (a still, or ``frame`` of a video),
+        the control points and approximate positions (CSV paths) and where to save.  Each part that
+        cannot be used is skipped and its reason returned (shown on the page it belongs to)."""
+        problems: list[str] = []
+        if camera:
+            self.set_camera(camera)
+        if source:
+            src = Path(source)
+            try:
+                if src.suffix.lower() in (".png", ".tif", ".tiff", ".jpg", ".jpeg", ".bmp", ".pgm"):
+                    self.load_still(src)
+                else:
+                    self.load_video_frame(src, int(frame or 0))
+            except (ArmcapError, OSError) as err:
+                problems.append(str(err))
+                self.source_page.path.setText(str(src))
+                self.source_page.info.setText(str(err))
+                self.source_page.info.setStyleSheet(BAD_STYLE)
+        if control_points and not self.import_control_points(control_points):
+            problems.append(self.points_page.status.text())
+        if guesses and self.image is not None and self.points.rows and not self.import_guesses(guesses):
+            problems.append(self.assign_page.status.text())
+        if save_to:
+            self.save_page.path.setText(str(save_to))
+        return problems
 
     # ------------------------------------------------------------ 1. image
     @property

@@ -265,6 +265,11 @@ def show_detections(blobs, cents, det: Detections | None) -> None:
 
 
 # --------------------------------------------------------------------------- page 3
+FRAME_SIZE_HELP = ("The calibration frame's largest extent (about its longest edge or diagonal).  It is only "
+                   "used to question a coordinate far outside it - a typing or unit error such as cm typed as "
+                   "mm; the solve does not use it.")
+
+
 class PointsPage(QWizardPage):
     UNIT_CHOICES = ("choose units…", "mm", "cm", "m")
 
@@ -280,7 +285,8 @@ class PointsPage(QWizardPage):
         self.units.currentIndexChanged.connect(self._units_chosen)
         self.frame_size = QDoubleSpinBox()
         self.frame_size.setRange(0.001, 1e6)
-        self.frame_size.setDecimals(3)
+        self.frame_size.setDecimals(1)
+        self.frame_size.setToolTip(FRAME_SIZE_HELP)
         self.frame_size.editingFinished.connect(
             lambda: m.set_frame_size_mm(self.frame_size.value() * UNIT_TO_MM.get(m.units or "mm", 1.0)))
         self.table = QTableView()
@@ -303,8 +309,14 @@ class PointsPage(QWizardPage):
         form = QFormLayout()
         row = QHBoxLayout()
         row.addWidget(self.units)
-        row.addWidget(QLabel("calibration frame size"))
+        size_label = QLabel("largest size of the calibration frame")
+        size_label.setToolTip(FRAME_SIZE_HELP)
+        row.addWidget(size_label)
         row.addWidget(self.frame_size)
+        note = QLabel("(only checks that the coordinates are plausible; not used in the solve)")
+        note.setStyleSheet("color: #666;")
+        note.setToolTip(FRAME_SIZE_HELP)
+        row.addWidget(note)
         row.addStretch(1)
         form.addRow("units of X, Y, Z", row)
         lay = QVBoxLayout(self)
@@ -321,7 +333,7 @@ class PointsPage(QWizardPage):
             self.wiz.points.set_units(units)
 
     def _import(self) -> None:
-        path, _ = QFileDialog.getOpenFileName(self, "Control points", "", "CSV (*.csv *.txt)")
+        path, _ = QFileDialog.getOpenFileName(self, "Control points", self.wiz.start_dir(), "CSV (*.csv *.txt)")
         if path:
             self.wiz.import_control_points(path)
 
@@ -432,7 +444,7 @@ class AssignPage(QWizardPage):
             self.wiz.points.assign(r, None)
 
     def _import(self) -> None:
-        path, _ = QFileDialog.getOpenFileName(self, "Approximate positions", "", "CSV (*.csv *.txt)")
+        path, _ = QFileDialog.getOpenFileName(self, "Approximate positions", self.wiz.start_dir(), "CSV (*.csv *.txt)")
         if path:
             self.wiz.import_guesses(path)
 
