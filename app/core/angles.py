@@ -173,3 +173,28 @@ def apply_deviation(angles: JointAngles, offset: np.ndarray) -> JointAngles:
 def clinical(angles: JointAngles, column: str) -> np.ndarray:
     """The clinical value of one column (e.g. forearm rotation = elbow ψ − 90°)."""
     return angles[column] - CLINICAL[column][2]
+
+
+#: Rotations the arm7 marker set cannot measure, with the reason (said once in the window, "—" in tables).
+_ARM7_UNMEASURABLE = {
+    "wrist_psi": "wrist ψ (rotation about the hand's long axis) cannot be measured with this marker set: the "
+                 "forearm and hand frames share markers 5 and 6, so the wrist has only two measured degrees of "
+                 "freedom (φ, θ) and ψ follows from them (0° when 4-M and M-7 are square to 5-6)",
+    "wrist_rotation": "wrist rotation cannot be measured with this marker set: the forearm and hand frames share "
+                      "markers 5 and 6, so the wrist has only two measured degrees of freedom",
+    "elbow_carrying_angle": "the elbow carrying angle is 0° by the marker model (the forearm frame is built on "
+                            "the elbow marker and the wrist point M)",
+}
+
+
+def unmeasurable_columns(marker_set=None) -> dict[str, str]:
+    """The angle columns a marker set cannot measure -> the reason (one sentence).
+
+    ``marker_set``: a :class:`app.core.ident.markerset.MarkerSet` (or anything with an
+    ``angles`` attribute), None for the default arm7 set.  Sets that define no joint
+    angles have no columns, so nothing to leave out: ``{}``.  The values of these
+    columns are still computed (and written to angles.csv); views and reports show
+    them as "—" / not at all.
+    """
+    kind = "arm7" if marker_set is None else getattr(marker_set, "angles", None)
+    return dict(_ARM7_UNMEASURABLE) if kind == "arm7" else {}
