@@ -19,6 +19,7 @@ a process cannot be interrupted safely) and marked ``cancelled``.
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
 import multiprocessing
 import os
 import threading
@@ -175,3 +176,52 @@ def summary_line(results: list[JobResult]) -> str:
     bad = sum(r.error is not None for r in results)
     can = sum(r.cancelled for r in results)
     return f"{ok} done, {bad} failed, {can} cancelled of {len(results)}"
+
+
+# --------------------------------------------------------------------------- Dask clusters
+class DaskExecutor:
+    """A ``distributed.Client`` seen through :func:`run_batch`'s executor interface: each job
+    submitted impure (``pure=False``: the same item twice runs twice)."""
+
+    def __init__(self, client):
+        self.client = client
+
+    def submit(self, fn, *args):
+        return self.client.submit(fn, *args, pure=False)
+
+
+NO_DASK = ("--cluster needs Dask distributed, an optional extra: pip install 'armcap[cluster]' "
+           "(or pip install distributed)")
+
+
+@contextlib.contextmanager
+def cluster_executor(address: str, workers: int = 2, threads: int = 1):
+    """An executor on a Dask distributed cluster for :func:`run_batch`, closed on exit.
+
+    ``address``: a running scheduler's (``tcp://host:8786``), or ``"local"`` for a
+    :class:`distributed.LocalCluster` of ``workers`` processes × ``threads`` threads started on
+    this machine.  The workers must see the same files (the videos, the project folder) at the
+    same paths.  Without Dask installed: an :class:`ArmcapError` saying how to install it."""
+    try:
+        import distributed
+    except ImportError:
+        raise ArmcapError(NO_DASK) from None
+    cluster = None
+    try:
+        if address == "local":
+            cluster = distributed.LocalCluster(n_workers=workers, threads_per_worker=threads, processes=True,
+                                               dashboard_address=None, silence_logs=40)
+            client = distributed.Client(cluster)
+        else:
+            try:
+                client = distributed.Client(address, timeout=10)
+            except (OSError, TimeoutError, ValueError) as err:
+                raise ArmcapError(f"--cluster {address}: cannot reach the Dask scheduler ({err}); start one "
+                                  "(dask scheduler) or use --cluster local") from None
+        try:
+            yield DaskExecutor(client)
+        finally:
+            client.close()
+    finally:
+        if cluster is not None:
+            cluster.close()

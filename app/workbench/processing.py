@@ -1,7 +1,9 @@
 """Processing trials for the workbench, Qt-free: the loop and its child process.
 
-:func:`run_jobs` processes (project, entry) pairs one after the other with
-:func:`app.core.pipeline.process_trial` and reports through ``emit(message)``:
+:func:`run_jobs` processes (project, entry) pairs one after the other with the
+functions ``armcap study process`` uses (:func:`app.workbench.trial_data.trial_spec`,
+:func:`app.core.runner.process_spec`, :func:`app.workbench.study_ops.write_entry`), so
+both give the same files, and reports through ``emit(message)``:
 
 * ``("started", trial_id, index, count)``
 * ``("progress", trial_id, done, total)``
@@ -37,8 +39,8 @@ def describe(err: BaseException) -> str:
 
 def run_jobs(jobs, emit, should_stop, batch_s: float = 0.05, write: bool = True, process=None) -> bool:
     """Process every job; returns True when stopped by ``should_stop``."""
-    from app.core.pipeline import write_trial
     from app.core.runner import process_spec
+    from app.workbench.study_ops import write_entry
     from app.workbench.trial_data import trial_spec
 
     proc = process or process_spec
@@ -72,14 +74,8 @@ def run_jobs(jobs, emit, should_stop, batch_s: float = 0.05, write: bool = True,
                 log.info("processing %s stopped by the operator after %d samples", tid, len(res.frames))
                 emit(("done", tid, res, None))
                 break
-            out = None
-            if write:
-                out = project.path(entry.results) if entry.results else \
-                    (project.root / "results" / tid if project.root is not None else None)
-                if out is not None:
-                    extra = {"videos": [v.path for v in entry.videos],
-                             "start_frame": entry.marks.get("start"), "end_frame": entry.marks.get("end")}
-                    write_trial(res, out, extra=extra)
+            # the same writer as `armcap study process` (study_ops.process_entry): one engine, one result
+            out = write_entry(project, entry, res) if write else None
             log.info("processed %s: %d samples -> %s", tid, len(res.frames), out)
             emit(("done", tid, res, out))
         except Exception as err:  # noqa: BLE001 - reported, never lost

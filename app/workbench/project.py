@@ -1,30 +1,50 @@
-"""The project: a folder holding a versioned manifest of subjects → tasks → trials.
+"""The project: a folder holding a versioned manifest of a study: subjects → tasks → trials,
+with its recording sessions and their calibrations.
 
-``<folder>/armcap_project.json``::
+``<folder>/armcap_project.json`` (schema 2; schema-1 manifests load, docs/FORMATS.md)::
 
-    {"schema_version": 1, "kind": "armcap.project", "name": ..., "software": ..., "saved": ...,
+    {"schema_version": 2, "kind": "armcap.project", "name": ..., "software": ..., "saved": ...,
+     "tasks": ["standard", "drinking", "fork", "spoon"], "subjects": ["S01", ...],
+     "control_points": "control_points.csv" | null,
+     "sessions": {"day1": {"name": "day1", "date": "2024-05-02" | null,
+                           "calibrations": ["calibration/day1/camera1.json", null],
+                           "image_sizes": [[640, 480], null], "calibration_frames": [null, 12],
+                           "sources": ["raw/day1/calib1.png", "raw/day1/calib2.avi"]}},
      "trials": [{"id": "S01/drinking/1", "subject", "task", "trial",
                  "videos": [{"path": "raw/S01/drinking/1/camera1.avi", "size": 123456, "frames": 120}, ...],
                  "calibrations": ["results/S01/drinking/1/calibration1.json", ...],
+                 "session": "day1" | null, "check": false,
                  "seeds": "raw/S01/drinking/1/seeds.csv" | null,
                  "results": "results/S01/drinking/1" | null,
-                 "offsets": [0, 3], "every": 1, "m_ratio": 0.333, "ruler_mm": 110.0 | null,
+                 "offsets": [0, 3], "offset_mode": "auto" | "manual",
+                 "every": 1, "m_ratio": 0.333, "ruler_mm": 110.0 | null,
                  ("ratios": [1.0, 2.0], only for cameras at different frame rates),
                  "detect_settings": [{...}, {...}] | null, "standard": "S01/standard/1" | null,
-                 "sync_frame": 18 | null, "marks": {"start": 27 | null, "end": 108 | null},
+                 "sync_frame": 18 | null, "start_frame": 18 | null, "end_frame": 108 | null,
+                 "marks": {"start": 27 | null, "end": 108 | null},
                  "recorded": "2024-05-02" | null,
                  "state": {"calibrated": true, "synced": true, "tracked": true, "reconstructed": true}}]}
 
+A trial's calibration is its session's (per camera) when the session has one, else the
+trial's own ``calibrations`` (:meth:`Project.calibration_paths`).  ``offset_mode``
+``auto``: the camera offset is found from the videos each time the trial is processed
+(``offsets`` then holds the last one found); ``manual``: the operator's ``offsets`` are used.
+``check``: a take that checks the tracker (the demo's occlusion take), left out of the
+task tables and shown apart.
+
 Paths are relative to the folder (POSIX separators) when the file lies
 inside it, absolute otherwise; "Save As" to another folder re-bases them.
-Each video's size (bytes) and frame count are recorded; :meth:`Project.check_videos`
-compares them on open and asks a relink hook for a video that moved.
+Videos are referenced, never copied.  Each video's size (bytes) and frame count are
+recorded; :meth:`Project.check_videos` compares them on open and asks a relink hook
+for a video that moved.
 
 Saving never loses work: a temporary file in the same folder is
 ``os.replace``-d over the manifest, the previous manifest is kept as
 ``armcap_project.json.bak1`` (… ``.bak3``), a manifest written by a newer
 armcap is refused and never overwritten, and a failed or partial load gives
 no project object to save over.  No Qt here: the model is usable headless.
+Reading a study folder or a processed trial folder as a project:
+:mod:`app.workbench.project_import` (re-exported here).
 """
 from __future__ import annotations
 
@@ -40,7 +60,12 @@ from app import __version__
 from app.core.errors import ArmcapError
 from app.core.fileio import atomic_write_text
 
-SCHEMA_VERSION = 1
+STUDY_FILE = "study.json"
+TRIAL_FILE = "trial.json"
+
+SCHEMA_VERSION = 2          # 2: tasks, subjects, sessions; trial session/check/offset_mode/start/end
+DEFAULT_TASKS = ("standard", "drinking", "fork", "spoon")
+OFFSET_MODES = ("auto", "manual")
 KIND = "armcap.project"
 MANIFEST = "armcap_project.json"
 N_BACKUPS = 3
@@ -103,9 +128,21 @@ class TrialEntry:
     state: TrialState = field(default_factory=TrialState)
     recorded: str | None = None         # ISO date the take was recorded (None: the first video's file date)
     ratios: list[float] | None = None   # camera-c frames per camera-1 frame (None: all 1, one-to-one)
+    session: str | None = None          # the recording session (its calibrations), None: the trial's own
+    check: bool = False                 # a check of the tracker, not a task: left out of the task tables
+    offset_mode: str | None = "auto"    # "auto": found from the videos when processed; "manual": ``offsets``
+    start_frame: int | None = None      # first camera-1 frame to output (None: the sync frame)
+    end_frame: int | None = None        # last camera-1 frame to process (None: to the end of the videos)
 
     def __post_init__(self):
         self.ratios = normal_ratios(self.ratios)
+        if self.offset_mode is not None and self.offset_mode not in OFFSET_MODES:
+            raise ValueError(f"offset_mode '{self.offset_mode}' is not one of {', '.join(OFFSET_MODES)}")
+
+    @property
+    def is_standard(self) -> bool:
+        """A standard-position take (its angles give the subject's initial deviation)."""
+        return self.task == "standard"
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -137,9 +174,17 @@ class TrialEntry:
                 state=TrialState(**{k: bool((d.get("state") or {}).get(k, False)) for k in STATE_KEYS}),
                 recorded=None if d.get("recorded") in (None, "") else str(d["recorded"]),
                 ratios=d.get("ratios"),
+                session=None if d.get("session") in (None, "") else str(d["session"]),
+                check=bool(d.get("check", False)),
+                offset_mode=d.get("offset_mode"),          # None (schema 1): settled by Project.from_dict
+                start_frame=_int_or_none(d.get("start_frame")), end_frame=_int_or_none(d.get("end_frame")),
             )
         except (KeyError, TypeError, ValueError) as err:
             raise ProjectError(f"{where} '{d.get('id')}': malformed entry ({type(err).__name__}: {err})") from None
+
+
+def _int_or_none(v) -> int | None:
+    return None if v is None or v == "" else int(v)
 
 
 def normal_ratios(ratios) -> list[float] | None:
@@ -168,6 +213,40 @@ class VideoProblem:
         return f"{self.trial_id} camera {self.camera + 1}: {self.path}: {self.detail or self.reason}"
 
 
+@dataclass
+class Session:
+    """A recording session (a day, a set-up): per camera its calibration (stored path or None),
+    the calibration image's size ``[width, height]`` px, the frame of a calibration video used
+    (None for an image) and the image or video it was made from (stored path)."""
+    name: str
+    date: str | None = None                          # ISO YYYY-MM-DD
+    calibrations: list[str | None] = field(default_factory=list)
+    image_sizes: list[list[int] | None] = field(default_factory=list)
+    calibration_frames: list[int | None] = field(default_factory=list)
+    sources: list[str | None] = field(default_factory=list)
+
+    def camera_slot(self, camera: int) -> None:
+        """Make the per-camera lists long enough for 0-based ``camera``."""
+        for lst in (self.calibrations, self.image_sizes, self.calibration_frames, self.sources):
+            lst.extend([None] * (camera + 1 - len(lst)))
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict, where: str = "session") -> "Session":
+        if not isinstance(d, dict) or not d.get("name"):
+            raise ProjectError(f"{where}: a session needs a 'name'")
+        try:
+            return cls(name=str(d["name"]), date=None if d.get("date") in (None, "") else str(d["date"]),
+                       calibrations=[None if c is None else str(c) for c in d.get("calibrations") or []],
+                       image_sizes=[None if s is None else [int(s[0]), int(s[1])] for s in d.get("image_sizes") or []],
+                       calibration_frames=[_int_or_none(f) for f in d.get("calibration_frames") or []],
+                       sources=[None if s is None else str(s) for s in d.get("sources") or []])
+        except (TypeError, ValueError, IndexError) as err:
+            raise ProjectError(f"{where} '{d.get('name')}': malformed ({type(err).__name__}: {err})") from None
+
+
 # --------------------------------------------------------------------------- the project
 @dataclass
 class Project:
@@ -176,6 +255,10 @@ class Project:
     trials: list[TrialEntry] = field(default_factory=list)
     settings: dict = field(default_factory=dict)
     source: str | None = None                       # where the trials were imported from (study.json ...)
+    tasks: list[str] = field(default_factory=lambda: list(DEFAULT_TASKS))    # editable; checks are not tasks
+    subjects: list[str] = field(default_factory=list)
+    sessions: dict[str, Session] = field(default_factory=dict)
+    control_points: str | None = None               # the study's control points CSV (stored path)
 
     # -- structure ------------------------------------------------------------
     @property
@@ -213,17 +296,47 @@ class Project:
         return str(p)
 
     def add_trial(self, entry: TrialEntry) -> None:
+        """Append a trial; its subject joins ``subjects`` and its task ``tasks`` (unless a check)."""
         if any(t.id == entry.id for t in self.trials):
             raise ProjectError(f"trial '{entry.id}' is already in the project")
         self.trials.append(entry)
+        if entry.subject and entry.subject not in self.subjects:
+            self.subjects.append(entry.subject)
+        if entry.task and not entry.check and entry.task not in self.tasks:
+            self.tasks.append(entry.task)
+
+    def task_trials(self) -> list[TrialEntry]:
+        """The trials that count in the task tables (not checks)."""
+        return [t for t in self.trials if not t.check]
+
+    def check_trials(self) -> list[TrialEntry]:
+        """The checks of the tracker, shown apart."""
+        return [t for t in self.trials if t.check]
+
+    def standard_of(self, entry: TrialEntry) -> TrialEntry | None:
+        """The standard-position trial whose initial deviation ``entry`` uses (None: none known)."""
+        if entry.is_standard or not entry.standard:
+            return None
+        return next((t for t in self.trials if t.id == entry.standard), None)
+
+    def calibration_paths(self, entry: TrialEntry) -> list[str | None]:
+        """Per camera of the trial (stored paths): its session's calibration when the session has
+        one for that camera, else the trial's own; None: no calibration."""
+        n = max(len(entry.videos), len(entry.calibrations))
+        ses = self.sessions.get(entry.session) if entry.session else None
+        out: list[str | None] = []
+        for c in range(n):
+            s = ses.calibrations[c] if ses is not None and c < len(ses.calibrations) else None
+            out.append(s if s is not None else (entry.calibrations[c] if c < len(entry.calibrations) else None))
+        return out
 
     # -- state ------------------------------------------------------------------
     def refresh_state(self, entry: TrialEntry) -> TrialState:
         """Recompute a trial's state from the files present."""
         res = self.path(entry.results)
-        cals = [self.path(c) for c in entry.calibrations]
+        cals = [self.path(c) for c in self.calibration_paths(entry)]
         entry.state = TrialState(
-            calibrated=bool(cals) and all(c.is_file() for c in cals),
+            calibrated=bool(cals) and all(c is not None and c.is_file() for c in cals),
             synced=len(entry.offsets) == max(2, len(entry.videos)),
             tracked=res is not None and any(res.glob("camera*_tracks.csv")),
             reconstructed=res is not None and (res / "points3d.csv").is_file() and (res / "angles.csv").is_file(),
@@ -299,6 +412,9 @@ class Project:
     def to_dict(self) -> dict:
         return {"schema_version": SCHEMA_VERSION, "kind": KIND, "name": self.name,
                 "source": self.source, "settings": self.settings,
+                "tasks": list(self.tasks), "subjects": list(self.subjects),
+                "control_points": self.control_points,
+                "sessions": {k: s.to_dict() for k, s in self.sessions.items()},
                 "trials": [t.to_dict() for t in self.trials]}
 
     @classmethod
@@ -307,11 +423,36 @@ class Project:
         trials = d.get("trials")
         if not isinstance(trials, list):
             raise ProjectError(f"{where}: no 'trials' list")
+        tasks = d.get("tasks")
         p = cls(name=str(d.get("name") or (root.name if root else "untitled")), root=root,
-                settings=dict(d.get("settings") or {}), source=d.get("source"))
+                settings=dict(d.get("settings") or {}), source=d.get("source"),
+                tasks=[str(t) for t in tasks] if isinstance(tasks, list) else list(DEFAULT_TASKS),
+                subjects=[str(s) for s in d.get("subjects") or []],
+                control_points=d.get("control_points"))
+        sessions = d.get("sessions") or {}
+        if not isinstance(sessions, dict):
+            raise ProjectError(f"{where}: 'sessions' is not an object of named sessions")
+        for k, s in sessions.items():
+            p.sessions[str(k)] = Session.from_dict(s, f"{where}: session '{k}'")
         for k, e in enumerate(trials, start=1):
-            p.add_trial(TrialEntry.from_dict(e, f"{where}: trial {k}"))
+            entry = TrialEntry.from_dict(e, f"{where}: trial {k}")
+            if entry.offset_mode is None:
+                entry.offset_mode = p._old_offset_mode(entry)
+            p.add_trial(entry)
         return p
+
+    def _old_offset_mode(self, entry: TrialEntry) -> str:
+        """A schema-1 entry's offset mode: what its results' sync.json says, else ``manual`` when
+        the offsets were set (non-zero), else ``auto``."""
+        res = self.path(entry.results)
+        if res is not None and (res / "sync.json").is_file():
+            try:
+                m = json.loads((res / "sync.json").read_text(encoding="utf-8")).get("method")
+                if m in OFFSET_MODES:
+                    return m
+            except (OSError, ValueError, AttributeError):
+                pass
+        return "manual" if any(int(o) for o in entry.offsets[1:]) else "auto"
 
     def save(self, folder=None) -> Path:
         """Write the manifest (atomically, with a backup); ``folder`` = Save As."""
@@ -349,6 +490,10 @@ class Project:
                 v.path = move(v.path)
             t.calibrations = [move(c) for c in t.calibrations]
             t.seeds, t.results = move(t.seeds), move(t.results)
+        for s in self.sessions.values():
+            s.calibrations = [move(c) for c in s.calibrations]
+            s.sources = [move(c) for c in s.sources]
+        self.control_points = move(self.control_points)
 
     @classmethod
     def load(cls, folder) -> "Project":
@@ -363,170 +508,6 @@ class Project:
             raise ProjectError(f"{path}: cannot read the project manifest ({err.strerror})") from None
         d = parse_manifest(text, path)
         return cls.from_dict(d, root=path.parent.absolute(), where=str(path))
-
-
-# --------------------------------------------------------------------------- import
-STUDY_FILE = "study.json"
-TRIAL_FILE = "trial.json"
-
-
-def _read_json(path: Path, what: str) -> dict:
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as err:
-        raise ProjectError(f"{path}: cannot read the {what} ({err.strerror})") from None
-    try:
-        d = json.loads(text)
-    except json.JSONDecodeError as err:
-        raise ProjectError(f"{path}: the {what} is damaged (truncated?): {err.msg} at line {err.lineno}") from None
-    if not isinstance(d, dict):
-        raise ProjectError(f"{path}: not an armcap {what}")
-    if int(d.get("schema_version", 1) or 1) > 1:
-        raise NewerSchemaError(f"{path}: written by a newer armcap (schema {d.get('schema_version')})")
-    return d
-
-
-def _raw_takes(root: Path, raw: Path | None = None) -> dict[str, tuple[Path, dict]]:
-    """Raw takes by id: (the take's folder, its take.json facts), from raw/demo.json or take.json files."""
-    out: dict[str, tuple[Path, dict]] = {}
-    raw = raw if raw is not None and raw.is_dir() else root / "raw"
-    man = raw / "demo.json"
-    if man.is_file():
-        try:
-            d = json.loads(man.read_text(encoding="utf-8"))
-            for e in d.get("takes", []):
-                out[str(e["id"])] = (raw / e.get("path", e["id"]), {**e, "_relative_to": str(raw)})
-        except (OSError, ValueError, KeyError, TypeError):
-            pass
-    if raw.is_dir():
-        for tj in raw.glob("*/*/*/take.json"):
-            tid = "/".join(tj.parent.relative_to(raw).parts)
-            if tid not in out:
-                try:
-                    out[tid] = (tj.parent, {**json.loads(tj.read_text(encoding="utf-8")),
-                                            "_relative_to": str(tj.parent)})
-                except (OSError, ValueError):
-                    pass
-    return out
-
-
-def entry_from_trial_folder(project: Project, folder: Path, tid: str | None = None, videos=(),
-                            take: tuple[Path, dict] | None = None, standard=None, seeds=None) -> TrialEntry:
-    """A trial entry from a processed trial folder (trial.json) and, when known,
-    its raw take (seeds, offsets); paths made relative to the project."""
-    folder = Path(folder)
-    meta = _read_json(folder / TRIAL_FILE, "trial file") if (folder / TRIAL_FILE).is_file() else {}
-    try:
-        ratios = normal_ratios(meta.get("ratios"))
-    except (TypeError, ValueError) as err:
-        raise ProjectError(f"{folder}: trial.json 'ratios' {meta.get('ratios')!r}: {err}") from None
-    tk = take[1] if take else {}
-    subj = str(meta.get("subject") or tk.get("subject") or "")
-    task = str(meta.get("task") or tk.get("task") or "")
-    trial = str(meta.get("trial") or tk.get("trial") or "")
-    tid = tid or f"{subj}/{task}/{trial}"
-    base = project.root or folder
-
-    def find(rel, *anchors):
-        if not rel:
-            return None
-        p = Path(rel)
-        if p.is_absolute():
-            return p
-        for a in anchors:
-            if a is not None and (Path(a) / p).exists():
-                return Path(a) / p
-        return Path(anchors[0]) / p if anchors and anchors[0] is not None else p
-    raw_anchor = Path(tk["_relative_to"]) if tk.get("_relative_to") else None
-    vids = list(videos) or list(meta.get("videos") or []) or [str(v) for v in tk.get("videos", [])]
-    vpaths = [find(v, base, raw_anchor, folder) for v in vids]
-    cals = [find(c, folder) for c in (meta.get("calibrations") or [])]
-    if not cals:
-        for k in range(1, len(vpaths) + 1):
-            for cand in (base / "calibration" / f"camera{k}.json", base / "raw" / "calibration" / f"camera{k}.json"):
-                if cand.is_file():
-                    cals.append(cand)
-                    break
-    if seeds is not None:
-        seeds = find(seeds, base)
-    elif tk.get("seeds"):
-        seeds = find(tk.get("seeds"), raw_anchor, base)
-    offsets = meta.get("offsets")
-    if offsets is None and "offset" in tk:
-        offsets = [0, int(tk["offset"])]
-    if offsets is None and isinstance(tk.get("offsets"), list):
-        offsets = tk["offsets"]
-    entry = TrialEntry(
-        id=tid, subject=subj or tid.split("/")[0], task=task, trial=trial,
-        videos=[VideoRef(project.store_path(p), p.stat().st_size if p.exists() else None) for p in vpaths],
-        calibrations=[project.store_path(c) for c in cals],
-        seeds=project.store_path(seeds) if seeds is not None else None,
-        results=project.store_path(folder) if (folder / TRIAL_FILE).is_file() else None,
-        offsets=[int(o) for o in (offsets or [0] * max(2, len(vpaths)))],
-        every=int(meta.get("every") or tk.get("every") or 1),
-        m_ratio=float(meta.get("m_ratio") or tk.get("m_ratio") or 1.0 / 3.0),
-        ruler_mm=meta.get("ruler_mm") or tk.get("ruler_mm"),
-        detect_settings=meta.get("detect_settings"),
-        standard=standard if standard is not None else tk.get("standard"),
-        sync_frame=_sync_frame(tk, meta),
-        marks={"start": meta.get("start_frame", tk.get("start_frame")),
-               "end": meta.get("end_frame", tk.get("end_frame"))},
-        recorded=meta.get("recorded") or tk.get("recorded") or None,
-        ratios=ratios,
-    )
-    project.refresh_state(entry)
-    return entry
-
-
-def _sync_frame(take: dict, meta: dict) -> int | None:
-    """The sync event's camera-1 frame: the raw take's event, else the first processed frame
-    (processing starts at the seeds, given at the sync frame)."""
-    ev = (take.get("events") or {}).get("sync")
-    if ev is not None:
-        return int(ev)
-    frames = meta.get("frames")
-    return int(frames[0]) if isinstance(frames, list) and frames else None
-
-
-def project_from_study(folder) -> Project:
-    """A project over a study folder (study.json, results/, raw/); not saved yet."""
-    root = Path(folder).absolute()
-    sj = root / STUDY_FILE
-    d = _read_json(sj, "study file")
-    if d.get("kind") not in (None, "armcap.study"):
-        raise ProjectError(f"{sj}: not an armcap study (kind '{d.get('kind')}')")
-    entries = d.get("trials")
-    if not isinstance(entries, list):
-        raise ProjectError(f"{sj}: no 'trials' list")
-    project = Project(name=str(d.get("name") or root.name), root=root, source=STUDY_FILE)
-    takes = _raw_takes(root, project.path(d["raw"]) if d.get("raw") else None)
-    for k, e in enumerate(entries, start=1):
-        if not isinstance(e, dict) or "path" not in e:
-            raise ProjectError(f"{sj}: trial entry {k} has no 'path'")
-        tf = project.path(e["path"])
-        tid = str(e.get("id") or f"{e.get('subject')}/{e.get('task')}/{e.get('trial')}")
-        project.add_trial(entry_from_trial_folder(project, tf, tid, e.get("video_paths") or (),
-                                                  takes.get(tid), e.get("standard"), e.get("seeds")))
-    return project
-
-
-def open_project(folder) -> Project:
-    """A project folder (or its manifest), a study folder or a processed trial folder."""
-    p = Path(folder)
-    if p.is_file():
-        p = p.parent if p.name in (MANIFEST, STUDY_FILE, TRIAL_FILE) else p
-    if not p.exists():
-        raise ProjectError(f"{p}: no such folder")
-    if (p / MANIFEST).exists():
-        return Project.load(p)
-    if (p / STUDY_FILE).exists():
-        return project_from_study(p)
-    if (p / TRIAL_FILE).exists():
-        project = Project(name=p.name, root=p.absolute(), source=TRIAL_FILE)
-        project.add_trial(entry_from_trial_folder(project, p.absolute()))
-        return project
-    raise ProjectError(f"{p}: neither a project ({MANIFEST}), a study ({STUDY_FILE}) nor a processed trial "
-                       f"({TRIAL_FILE})")
 
 
 def parse_manifest(text: str, path) -> dict:
@@ -595,3 +576,8 @@ def _apply_move(p: Path, move) -> Path | None:
         return new / p.relative_to(old)
     except ValueError:
         return None
+
+
+# the import of study and trial folders (kept apart; re-exported for the callers of this module)
+from app.workbench.project_import import (entry_from_trial_folder, open_project,  # noqa: E402,F401
+                                          project_from_study)

@@ -363,28 +363,39 @@ def calibration_warnings(project: Project, entry: TrialEntry, calibrations, sour
 
 # --------------------------------------------------------------------------- processing input
 def trial_spec(project: Project, entry: TrialEntry):
-    """The :class:`~app.core.pipeline.TrialSpec` to process a trial (its videos,
-    calibrations, seeds, offsets and settings from the project)."""
+    """The :class:`~app.core.pipeline.TrialSpec` to process a trial, all from its project entry:
+    videos, calibrations (:meth:`Project.calibration_paths`: the session's, else the trial's),
+    seeds, the offset (found from the videos when ``offset_mode`` is ``auto``, the entry's
+    ``offsets`` when ``manual``), sampling step, first and last frame, task marks, detection
+    settings and the initial deviation of the subject's processed standard-position take.
+    The window (:func:`app.workbench.processing.run_jobs`) and ``armcap study process``
+    (:func:`app.workbench.study_ops.process_entry`) both build it here: one engine, one result."""
     from app.core.detect import DetectSettings
     from app.core.runner import build_spec
+    from app.workbench.study_ops import standard_deviation
 
     if not entry.seeds:
         raise ArmcapError(f"trial {entry.id}: no seeds (operator labels of the first two sampled frames) are "
                           "known, so it cannot be tracked")
-    if len(entry.calibrations) < len(entry.videos):
-        raise ArmcapError(f"trial {entry.id}: {len(entry.calibrations)} calibration(s) for {len(entry.videos)} "
+    cals = project.calibration_paths(entry)
+    if len(cals) < len(entry.videos) or any(c is None for c in cals):
+        have = sum(c is not None for c in cals)
+        raise ArmcapError(f"trial {entry.id}: {have} calibration(s) for {len(entry.videos)} "
                           "cameras; calibrate every camera first")
     ds = None
     if entry.detect_settings:
         ds = [DetectSettings.from_dict({k: v for k, v in d.items() if k != "mask" or v is None})
               for d in entry.detect_settings]
-    offset = ",".join(str(o) for o in entry.offsets[1:])
+    offset = "auto" if entry.offset_mode == "auto" else ",".join(str(o) for o in entry.offsets[1:])
     ratio = list(entry.ratios) if entry.ratios else None
-    return build_spec([project.path(c) for c in entry.calibrations],
+    start = entry.start_frame if entry.start_frame is not None else entry.sync_frame
+    return build_spec([project.path(c) for c in cals],
                       [v.resolve(project.root) for v in entry.videos], str(project.path(entry.seeds)),
-                      offset=offset, ratio=ratio, m_ratio=entry.m_ratio, ruler_mm=entry.ruler_mm, detect_settings=ds,
+                      offset=offset, every=entry.every, ratio=ratio, m_ratio=entry.m_ratio, ruler_mm=entry.ruler_mm,
+                      detect_settings=ds, standard_offset=standard_deviation(project, entry),
                       subject=entry.subject, task=entry.task, trial=entry.trial,
-                      start_frame=entry.sync_frame)       # from the sync event when the trial has one, as the demo
+                      start_frame=start, end_frame=entry.end_frame,     # from the sync event, as the demo
+                      task_start=entry.marks.get("start"), task_end=entry.marks.get("end"))
 
 
 def results_from_run(result, columns=None, fps: float = 30.0, m_ratio: float = 1.0 / 3.0) -> Results:

@@ -1,0 +1,193 @@
+"""A study folder (study.json) or a processed trial folder (trial.json) read as a
+:class:`~app.workbench.project.Project` (not saved until the operator saves it).
+Its functions are re-exported by :mod:`app.workbench.project`."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from app.workbench.project import (DEFAULT_TASKS, MANIFEST, STUDY_FILE, TRIAL_FILE, NewerSchemaError, Project,
+                                   ProjectError, TrialEntry, VideoRef, normal_ratios)
+
+
+
+def _read_json(path: Path, what: str) -> dict:
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as err:
+        raise ProjectError(f"{path}: cannot read the {what} ({err.strerror})") from None
+    try:
+        d = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise ProjectError(f"{path}: the {what} is damaged (truncated?): {err.msg} at line {err.lineno}") from None
+    if not isinstance(d, dict):
+        raise ProjectError(f"{path}: not an armcap {what}")
+    if int(d.get("schema_version", 1) or 1) > 1:
+        raise NewerSchemaError(f"{path}: written by a newer armcap (schema {d.get('schema_version')})")
+    return d
+
+
+def _raw_takes(root: Path, raw: Path | None = None) -> dict[str, tuple[Path, dict]]:
+    """Raw takes by id: (the take's folder, its take.json facts), from raw/demo.json or take.json files."""
+    out: dict[str, tuple[Path, dict]] = {}
+    raw = raw if raw is not None and raw.is_dir() else root / "raw"
+    man = raw / "demo.json"
+    if man.is_file():
+        try:
+            d = json.loads(man.read_text(encoding="utf-8"))
+            for e in d.get("takes", []):
+                out[str(e["id"])] = (raw / e.get("path", e["id"]), {**e, "_relative_to": str(raw)})
+        except (OSError, ValueError, KeyError, TypeError):
+            pass
+    if raw.is_dir():
+        for tj in raw.glob("*/*/*/take.json"):
+            tid = "/".join(tj.parent.relative_to(raw).parts)
+            if tid not in out:
+                try:
+                    out[tid] = (tj.parent, {**json.loads(tj.read_text(encoding="utf-8")),
+                                            "_relative_to": str(tj.parent)})
+                except (OSError, ValueError):
+                    pass
+    return out
+
+
+def entry_from_trial_folder(project: Project, folder: Path, tid: str | None = None, videos=(),
+                            take: tuple[Path, dict] | None = None, standard=None, seeds=None,
+                            check: bool | None = None) -> TrialEntry:
+    """A trial entry from a processed trial folder (trial.json) and, when known,
+    its raw take (seeds, offsets); paths made relative to the project."""
+    folder = Path(folder)
+    meta = _read_json(folder / TRIAL_FILE, "trial file") if (folder / TRIAL_FILE).is_file() else {}
+    try:
+        ratios = normal_ratios(meta.get("ratios"))
+    except (TypeError, ValueError) as err:
+        raise ProjectError(f"{folder}: trial.json 'ratios' {meta.get('ratios')!r}: {err}") from None
+    tk = take[1] if take else {}
+    subj = str(meta.get("subject") or tk.get("subject") or "")
+    task = str(meta.get("task") or tk.get("task") or "")
+    trial = str(meta.get("trial") or tk.get("trial") or "")
+    tid = tid or f"{subj}/{task}/{trial}"
+    base = project.root or folder
+
+    def find(rel, *anchors):
+        if not rel:
+            return None
+        p = Path(rel)
+        if p.is_absolute():
+            return p
+        for a in anchors:
+            if a is not None and (Path(a) / p).exists():
+                return Path(a) / p
+        return Path(anchors[0]) / p if anchors and anchors[0] is not None else p
+    raw_anchor = Path(tk["_relative_to"]) if tk.get("_relative_to") else None
+    vids = list(videos) or list(meta.get("videos") or []) or [str(v) for v in tk.get("videos", [])]
+    vpaths = [find(v, base, raw_anchor, folder) for v in vids]
+    cals = [find(c, folder) for c in (meta.get("calibrations") or [])]
+    if not cals:
+        for k in range(1, len(vpaths) + 1):
+            for cand in (base / "calibration" / f"camera{k}.json", base / "raw" / "calibration" / f"camera{k}.json"):
+                if cand.is_file():
+                    cals.append(cand)
+                    break
+    if seeds is not None:
+        seeds = find(seeds, base)
+    elif tk.get("seeds"):
+        seeds = find(tk.get("seeds"), raw_anchor, base)
+    offsets = meta.get("offsets")
+    if offsets is None and "offset" in tk:
+        offsets = [0, int(tk["offset"])]
+    if offsets is None and isinstance(tk.get("offsets"), list):
+        offsets = tk["offsets"]
+    entry = TrialEntry(
+        id=tid, subject=subj or tid.split("/")[0], task=task, trial=trial,
+        videos=[VideoRef(project.store_path(p), p.stat().st_size if p.exists() else None) for p in vpaths],
+        calibrations=[project.store_path(c) for c in cals],
+        seeds=project.store_path(seeds) if seeds is not None else None,
+        results=project.store_path(folder) if (folder / TRIAL_FILE).is_file() else None,
+        offsets=[int(o) for o in (offsets or [0] * max(2, len(vpaths)))],
+        every=int(meta.get("every") or tk.get("every") or 1),
+        m_ratio=float(meta.get("m_ratio") or tk.get("m_ratio") or 1.0 / 3.0),
+        ruler_mm=meta.get("ruler_mm") or tk.get("ruler_mm"),
+        detect_settings=meta.get("detect_settings"),
+        standard=standard if standard is not None else tk.get("standard"),
+        sync_frame=_sync_frame(tk, meta),
+        marks={"start": meta.get("start_frame", tk.get("start_frame")),
+               "end": meta.get("end_frame", tk.get("end_frame"))},
+        recorded=meta.get("recorded") or tk.get("recorded") or None,
+        ratios=ratios,
+        session=meta.get("session") or tk.get("session") or None,
+        check=bool(check if check is not None else (meta.get("check") or tk.get("check"))),
+        offset_mode=_offset_mode(folder),
+        start_frame=_first(meta.get("process_start_frame"), tk.get("start_frame")),
+        end_frame=_first(meta.get("process_end_frame"), tk.get("end_frame")),
+    )
+    project.refresh_state(entry)
+    return entry
+
+
+def _first(*values) -> int | None:
+    return next((int(v) for v in values if v is not None), None)
+
+
+def _offset_mode(folder: Path) -> str:
+    """How a processed trial's offset was set (its sync.json ``method``); ``auto`` when not processed."""
+    try:
+        m = json.loads((folder / "sync.json").read_text(encoding="utf-8")).get("method")
+    except (OSError, ValueError, AttributeError):
+        return "auto"
+    return m if m in ("auto", "manual") else "auto"
+
+
+def _sync_frame(take: dict, meta: dict) -> int | None:
+    """The sync event's camera-1 frame: the raw take's event, else the first processed frame
+    (processing starts at the seeds, given at the sync frame)."""
+    ev = (take.get("events") or {}).get("sync")
+    if ev is not None:
+        return int(ev)
+    frames = meta.get("frames")
+    return int(frames[0]) if isinstance(frames, list) and frames else None
+
+
+def project_from_study(folder) -> Project:
+    """A project over a study folder (study.json, results/, raw/); not saved yet."""
+    root = Path(folder).absolute()
+    sj = root / STUDY_FILE
+    d = _read_json(sj, "study file")
+    if d.get("kind") not in (None, "armcap.study"):
+        raise ProjectError(f"{sj}: not an armcap study (kind '{d.get('kind')}')")
+    entries = d.get("trials")
+    if not isinstance(entries, list):
+        raise ProjectError(f"{sj}: no 'trials' list")
+    tasks = [str(t) for t in d.get("tasks") or DEFAULT_TASKS]
+    project = Project(name=str(d.get("name") or root.name), root=root, source=STUDY_FILE, tasks=tasks)
+    takes = _raw_takes(root, project.path(d["raw"]) if d.get("raw") else None)
+    for k, e in enumerate(entries, start=1):
+        if not isinstance(e, dict) or "path" not in e:
+            raise ProjectError(f"{sj}: trial entry {k} has no 'path'")
+        tf = project.path(e["path"])
+        tid = str(e.get("id") or f"{e.get('subject')}/{e.get('task')}/{e.get('trial')}")
+        project.add_trial(entry_from_trial_folder(project, tf, tid, e.get("video_paths") or (),
+                                                  takes.get(tid), e.get("standard"), e.get("seeds"),
+                                                  e.get("check")))
+    checks = {t.task for t in project.check_trials()} - {t.task for t in project.task_trials()}
+    project.tasks = [t for t in project.tasks if t not in checks]      # a check's name is not a task
+    return project
+
+
+def open_project(folder) -> Project:
+    """A project folder (or its manifest), a study folder or a processed trial folder."""
+    p = Path(folder)
+    if p.is_file():
+        p = p.parent if p.name in (MANIFEST, STUDY_FILE, TRIAL_FILE) else p
+    if not p.exists():
+        raise ProjectError(f"{p}: no such folder")
+    if (p / MANIFEST).exists():
+        return Project.load(p)
+    if (p / STUDY_FILE).exists():
+        return project_from_study(p)
+    if (p / TRIAL_FILE).exists():
+        project = Project(name=p.name, root=p.absolute(), source=TRIAL_FILE)
+        project.add_trial(entry_from_trial_folder(project, p.absolute()))
+        return project
+    raise ProjectError(f"{p}: neither a project ({MANIFEST}), a study ({STUDY_FILE}) nor a processed trial "
+                       f"({TRIAL_FILE})")

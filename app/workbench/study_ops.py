@@ -1,0 +1,493 @@
+"""Building and processing a study of the operator's own recordings, Qt-free.
+
+The window (issue 11) and ``armcap study ...`` call these same functions:
+
+* :func:`new_study` — an empty project folder with its task list;
+* :func:`add_subject`, :func:`add_trial` — subjects and trials (videos referenced, never copied;
+  each trial's videos checked: they open, same frame rate, lengths that one take can have);
+* :func:`calibrate_session` — one camera of a recording session calibrated from its calibration
+  image or a frame of its calibration video (:func:`app.core.calib_image.find_control_markers`),
+  used by every trial of the session;
+* :func:`trial_calibrations`, :func:`trial_status` — which calibration a trial uses (with
+  warnings) and what it lacks;
+* :func:`process_entry` (one trial: :func:`app.workbench.trial_data.trial_spec` →
+  :func:`app.core.runner.process_spec` → :func:`write_entry`) and :func:`process_trials`
+  (many: in this process, a local pool or a Dask cluster through :func:`app.core.batch.run_batch`).
+
+Cameras are numbered from 1 in these functions' arguments (as the operator says "camera 1").
+"""
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import re
+from dataclasses import dataclass, field
+from functools import partial
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from app.core.errors import ArmcapError
+from app.workbench.project import (DEFAULT_TASKS, MANIFEST, TRIAL_FILE, Project, ProjectError, Session, TrialEntry,
+                                   VideoRef)
+
+#: trial_status's item for a trial that has everything it needs but no results yet
+NOT_PROCESSED = "not processed"
+#: the automatic offset searches this many frames either way, so two cameras of one take
+#: cannot differ in length by more (camera 1 frames; see app.core.runner.find_offset)
+MAX_LENGTH_DIFFERENCE = 30
+_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.\- ]*$")
+
+
+# --------------------------------------------------------------------------- building the study
+def _check_name(what: str, name: str) -> str:
+    name = str(name).strip()
+    if not _NAME.match(name):
+        raise ProjectError(f"{what} '{name}': use letters, digits, '_', '-', '.' or spaces "
+                           "(no '/', not empty), e.g. S01")
+    return name
+
+
+def new_study(folder, tasks=None, name: str | None = None) -> Project:
+    """An empty study in ``folder`` (created), saved: tasks default to the thesis's
+    standard position, drinking, fork and spoon.  A folder that already holds a project is refused."""
+    root = Path(folder).absolute()
+    if (root / MANIFEST).exists():
+        raise ProjectError(f"{root / MANIFEST}: a project is already here; open it or choose another folder")
+    names = [_check_name("task", t) for t in (tasks if tasks else DEFAULT_TASKS)]
+    if len(set(names)) != len(names):
+        raise ProjectError(f"tasks {names}: a task is named twice")
+    project = Project(name=name or root.name, root=root, tasks=names)
+    project.save()
+    return project
+
+
+def add_subject(project: Project, name: str) -> str:
+    """Add a subject (refused when already there); returns the name as stored."""
+    name = _check_name("subject", name)
+    if name in project.subjects:
+        raise ProjectError(f"subject '{name}' is already in the study")
+    project.subjects.append(name)
+    return name
+
+
+def video_facts(path) -> dict:
+    """``{"frames", "fps", "size": [w, h]}`` of a video, or ``{"error": message}`` when it will not open."""
+    from app.core.video import open_video
+    try:
+        src = open_video(path)
+    except ArmcapError as err:
+        return {"error": str(err)}
+    except Exception as err:  # noqa: BLE001 - a broken file must become a message
+        return {"error": f"{path}: will not open ({type(err).__name__}: {err})"}
+    try:
+        return {"frames": int(src.n_frames), "fps": float(src.fps), "size": [int(src.width), int(src.height)]}
+    finally:
+        src.close()
+
+
+def video_problems(facts: list[dict], ratios=None) -> list[str]:
+    """What is wrong with a trial's videos, from :func:`video_facts` (one line each; none: fine).
+
+    The cameras must have one frame rate (unless the trial pairs them by ``ratios``) and lengths
+    that one take can have: differing by at most :data:`MAX_LENGTH_DIFFERENCE` frames."""
+    out = [f"camera {c + 1}: {f['error']}" for c, f in enumerate(facts) if "error" in f]
+    ok = [(c, f) for c, f in enumerate(facts) if "error" not in f]
+    if len(ok) < 2:
+        return out
+    (c0, f0), rest = ok[0], ok[1:]
+    for c, f in rest:
+        r = float(ratios[c]) if ratios and c < len(ratios) else 1.0
+        if abs(f["fps"] - f0["fps"] * r) > 0.01 * max(f0["fps"] * r, 1e-9):
+            hint = "" if ratios else "; pair them with a frame ratio or convert one"
+            out.append(f"camera {c + 1} records {f['fps']:g} frames/s but camera {c0 + 1} {f0['fps']:g}{hint}")
+            continue
+        expect = f0["frames"] * r
+        if abs(f["frames"] - expect) > MAX_LENGTH_DIFFERENCE * max(r, 1.0):
+            out.append(f"camera {c + 1} has {f['frames']} frames but camera {c0 + 1} {f0['frames']}: more apart "
+                       f"than one take's cameras can be ({MAX_LENGTH_DIFFERENCE} frames); are they the same take?")
+    return out
+
+
+def next_trial_number(project: Project, subject: str, task: str) -> str:
+    """The next free trial number of a subject's task ("1", "2", ...)."""
+    used = {t.trial for t in project.trials if t.subject == subject and t.task == task}
+    n = 1
+    while str(n) in used:
+        n += 1
+    return str(n)
+
+
+def add_trial(project: Project, subject: str, task: str, videos: list, *, standard: bool = False,
+              session: str | None = None, trial: str | None = None, seeds=None, check: bool = False,
+              offsets: list[int] | None = None) -> TrialEntry:
+    """Add a trial (one video per camera, referenced where it lies); returns its entry.
+
+    ``standard``: the subject's standard-position take (task "standard"): its initial deviation
+    is subtracted from the subject's other trials.  ``session``: its recording session (created
+    when new).  ``trial``: its number (default: the next free one).  ``seeds``: the operator's
+    labels CSV (camera,frame,marker,u_px,v_px).  ``check``: a check of the tracker, not a task.
+    ``offsets``: camera offsets set by hand (else found automatically when processed).
+    A video file that does not exist is refused; one that will not open, or cameras of
+    different frame rates or lengths, are kept and reported by :func:`trial_status`."""
+    subject = _check_name("subject", subject)
+    task = "standard" if standard else _check_name("task", task)
+    if task not in project.tasks and not check:
+        raise ProjectError(f"task '{task}' is not one of the study's tasks ({', '.join(project.tasks)}); "
+                           "add it to the study's task list first")
+    paths = [Path(v).absolute() for v in videos]
+    if len(paths) < 2:
+        raise ProjectError(f"trial {subject}/{task}: {len(paths)} video(s); give one video per camera (two or more)")
+    for p in paths:
+        if not p.exists():
+            raise ProjectError(f"{p}: no such video file; check the path")
+    if seeds is not None and not Path(seeds).is_file():
+        raise ProjectError(f"{seeds}: no such seeds file (camera,frame,marker,u_px,v_px)")
+    trial = _check_name("trial", trial) if trial is not None else next_trial_number(project, subject, task)
+    tid = f"{subject}/{task}/{trial}"
+    if any(t.id == tid for t in project.trials):
+        raise ProjectError(f"trial '{tid}' is already in the study; leave the trial number out for the next one")
+    if session is not None:
+        session = _check_name("session", session)
+        project.sessions.setdefault(session, Session(session))
+    facts = [video_facts(p) for p in paths]
+    if offsets is not None and len(offsets) != len(paths):
+        raise ProjectError(f"{len(offsets)} offsets for {len(paths)} cameras")
+    entry = TrialEntry(id=tid, subject=subject, task=task, trial=trial,
+                       videos=[VideoRef(project.store_path(p), p.stat().st_size, f.get("frames"))
+                               for p, f in zip(paths, facts)],
+                       seeds=project.store_path(seeds) if seeds is not None else None,
+                       offsets=[int(o) for o in offsets] if offsets is not None else [0] * len(paths),
+                       offset_mode="manual" if offsets is not None else "auto",
+                       session=session, check=bool(check), every=_seed_step(seeds))
+    if subject not in project.subjects:
+        project.subjects.append(subject)
+    project.add_trial(entry)
+    if entry.is_standard:
+        for t in project.trials:
+            if t.subject == subject and not t.is_standard and not t.standard:
+                t.standard = tid
+    else:
+        std = next((t for t in project.trials if t.subject == subject and t.is_standard), None)
+        entry.standard = std.id if std is not None else None
+    project.refresh_state(entry)
+    return entry
+
+
+def _seed_step(seeds) -> int:
+    """The sampling step the seeds imply (camera 1's two labelled frames apart; 1 without seeds)."""
+    if seeds is None:
+        return 1
+    from app.core.pipeline import read_seeds
+    try:
+        frames = read_seeds(seeds, 1)[0][0]
+    except (ArmcapError, ValueError, IndexError):
+        return 1       # unreadable seeds are reported by trial_status
+    return int(frames[1] - frames[0]) if len(frames) == 2 and frames[1] > frames[0] else 1
+
+
+# --------------------------------------------------------------------------- calibration by session
+def calibrate_session(project: Project, session: str, camera: int, image_or_video, control_points_csv=None,
+                      guess_csv=None, *, frame: int | None = None, date: str | None = None,
+                      notes: list | None = None, **detect) -> Path:
+    """Calibrate camera ``camera`` (1-based) of recording session ``session`` (created when new)
+    from its calibration image, or frame ``frame`` (default 0) of its calibration video: the
+    control markers are found near the operator's rough positions (``guess_csv``:
+    name,u_px,v_px) and the 11-parameter DLT solved.  ``control_points_csv`` (name,X,Y,Z) is
+    kept as the study's control points; None uses the study's.  ``date``: the session's
+    (ISO); default: the calibration image or video's file date.  ``detect``: detection
+    settings (threshold, min_area ...) for the markers.  Writes
+    ``<project>/calibration/<session>/camera<N>.json`` and returns its path; ``notes`` gets the
+    operator's lines (detection used, residuals)."""
+    from app.core.calib_image import default_settings, find_control_markers
+    from app.core.calibration import calibrate
+    from app.core.detect import DetectSettings
+    from app.core.io.tables import match_names, read_control_points
+
+    if project.root is None:
+        raise ProjectError("the study has no folder yet: save it first")
+    session = _check_name("session", session)
+    camera = int(camera)
+    if camera < 1:
+        raise ProjectError(f"camera {camera}: cameras are numbered from 1")
+    cp = Path(control_points_csv) if control_points_csv is not None else project.path(project.control_points)
+    if cp is None:
+        raise ProjectError("no control points: give the calibration frame's control points CSV (name,X,Y,Z)")
+    if guess_csv is None:
+        raise ProjectError("give the approximate pixel position of each control point (guess CSV name,u_px,v_px): "
+                           "the markers are found near them")
+    src = Path(image_or_video)
+    if not src.exists():
+        raise ProjectError(f"{src}: no such calibration image or video")
+    out_dir = project.root / "calibration" / session
+    image = src
+    if frame is not None or src.suffix.lower() not in (".png", ".tif", ".tiff", ".jpg", ".jpeg", ".bmp"):
+        image = _video_frame_png(src, 0 if frame is None else int(frame), out_dir / f"camera{camera}_frame.png")
+    names, xyz, _ = read_control_points(cp)
+    given = {k: v for k, v in detect.items() if v is not None}
+    extra = notes if notes is not None else []
+    settings = (lambda img: DetectSettings(**{**default_settings(img).__dict__, **given})) if given else None
+    pn, uv, size = find_control_markers(image, guess_csv, settings=settings, notes=extra, suggest=not given)
+    uv = uv[match_names(names, pn, cp, guess_csv)]
+    cal = calibrate(names, xyz, uv, image_size=size, units="mm", camera_name=f"{session} camera {camera}")
+    path = out_dir / f"camera{camera}.json"
+    cal.save(path)
+    extra.append(cal.report())
+    ses = project.sessions.setdefault(session, Session(session))
+    ses.camera_slot(camera - 1)
+    ses.calibrations[camera - 1] = project.store_path(path)
+    ses.image_sizes[camera - 1] = [int(size[0]), int(size[1])]
+    ses.calibration_frames[camera - 1] = None if image is src else (0 if frame is None else int(frame))
+    ses.sources[camera - 1] = project.store_path(src)
+    if date is not None:
+        ses.date = _dt.date.fromisoformat(str(date)).isoformat()
+    elif ses.date is None:
+        ses.date = _dt.date.fromtimestamp(src.stat().st_mtime).isoformat()
+    if control_points_csv is not None:
+        project.control_points = project.store_path(cp)
+    for t in project.trials:
+        if t.session == session:
+            project.refresh_state(t)
+    return path
+
+
+def _video_frame_png(video, frame: int, out: Path) -> Path:
+    """Frame ``frame`` of a calibration video written as a PNG (for the marker search)."""
+    import cv2
+    from app.core.video import open_video
+    src = open_video(video)
+    try:
+        img = np.ascontiguousarray(src.frame(frame))
+    finally:
+        src.close()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if not cv2.imwrite(str(out), img):
+        raise ProjectError(f"{out}: cannot write the calibration frame")
+    return out
+
+
+@dataclass
+class TrialCalibrations:
+    """A trial's calibration per camera: ``paths`` (resolved, None: none), ``sources`` ("session
+    NAME", "trial" or None) and ``warnings`` (one line each: older than the trial, another image size)."""
+    paths: list[Path | None]
+    sources: list[str | None]
+    warnings: list[str] = field(default_factory=list)
+
+
+def trial_calibrations(project: Project, entry: TrialEntry, sizes=None) -> TrialCalibrations:
+    """Which calibration each camera of ``entry`` uses (its session's, else the trial's own),
+    warning when one was made before the trial was recorded or from an image of another size
+    than the trial's video.  ``sizes``: the videos' ``[w, h]`` when known (else read from them)."""
+    from app.core.calib_check import calibration_warnings_for_trial
+    from app.core.calibration import Calibration
+
+    stored = project.calibration_paths(entry)
+    ses = project.sessions.get(entry.session) if entry.session else None
+    trial_date = project.recorded_date(entry)
+    out = TrialCalibrations([], [])
+    for c, rel in enumerate(stored):
+        from_session = ses is not None and c < len(ses.calibrations) and ses.calibrations[c] is not None
+        out.paths.append(project.path(rel))
+        out.sources.append(None if rel is None else (f"session {ses.name}" if from_session else "trial"))
+        if rel is None:
+            continue
+        try:
+            cal = Calibration.load(project.path(rel))
+        except ArmcapError as err:
+            out.warnings.append(f"camera {c + 1}: {err}")
+            continue
+        size = sizes[c] if sizes is not None and c < len(sizes) else None
+        if size is None and c < len(entry.videos):
+            size = video_facts(entry.videos[c].resolve(project.root)).get("size")
+        out.warnings += [f"camera {c + 1}: {w}" for w in calibration_warnings_for_trial(cal, size, None)]
+        made = (ses.date if from_session and ses.date else None) or (cal.created or "")[:10] or None
+        if made and trial_date and made < trial_date:
+            out.warnings.append(f"camera {c + 1}: the calibration ({made}) is older than the trial ({trial_date}); "
+                                "recalibrate unless the cameras were untouched")
+    return out
+
+
+def trial_status(project: Project, entry: TrialEntry) -> list[str]:
+    """What a trial lacks or what is wrong with it, one short line each (empty: processed, nothing
+    lacking).  :data:`NOT_PROCESSED` alone: ready to process."""
+    facts = [video_facts(v.resolve(project.root)) for v in entry.videos]
+    out = video_problems(facts, entry.ratios)
+    cals = trial_calibrations(project, entry, sizes=[f.get("size") for f in facts])
+    for c in range(len(entry.videos)):
+        if c >= len(cals.paths) or cals.paths[c] is None:
+            where = f"session {entry.session}" if entry.session else "the trial"
+            out.append(f"no calibration for camera {c + 1} ({where}): armcap study calibrate")
+        elif not cals.paths[c].is_file():
+            out.append(f"camera {c + 1}: calibration {cals.paths[c]} is missing")
+    out += cals.warnings
+    if not entry.seeds:
+        out.append("no labels (seeds) of the markers: label the first frames, or study add --seeds")
+    elif not project.path(entry.seeds).is_file():
+        out.append(f"labels (seeds) {project.path(entry.seeds)} are missing")
+    std = project.standard_of(entry)
+    if std is not None and not _processed(project, std):
+        out.append(f"its standard-position take {std.id} is not processed (no initial deviation yet)")
+    if not _processed(project, entry):
+        out.append(NOT_PROCESSED)
+    return out
+
+
+def can_process(status: list[str]) -> bool:
+    """A trial whose :func:`trial_status` has no problem except its missing results (and warnings
+    that do not stop processing: calibration age or a standard take still to process)."""
+    blocking = ("no calibration", "no labels", "will not open", "frames/s", "frames but", "is missing",
+                "no such", "cannot")
+    return not any(any(b in s for b in blocking) for s in status)
+
+
+def _processed(project: Project, entry: TrialEntry) -> bool:
+    res = project.path(entry.results)
+    return res is not None and (res / "points3d.csv").is_file() and (res / "angles.csv").is_file()
+
+
+# --------------------------------------------------------------------------- processing: one engine
+def standard_deviation(project: Project, entry: TrialEntry) -> np.ndarray | None:
+    """The initial deviation (K,) degrees of ``entry``'s processed standard-position take, else None:
+    from its trial.json ``initial_deviation_deg`` (written when it was processed), else the
+    median of its angles.csv (:func:`app.core.angles.initial_deviation`)."""
+    std = project.standard_of(entry)
+    res = project.path(std.results) if std is not None else None
+    if res is None or not (res / "angles.csv").is_file():
+        return None
+    try:
+        meta = json.loads((res / TRIAL_FILE).read_text(encoding="utf-8"))
+        dev = meta.get("initial_deviation_deg")
+        if isinstance(dev, dict) and dev:
+            return np.array([float(v) for v in dev.values()])
+    except (OSError, ValueError, TypeError):
+        pass
+    from app.core.angles import JointAngles, initial_deviation
+    from app.workbench.trial_data import read_results
+    r = read_results(res, m_ratio=std.m_ratio)
+    F = len(r.angles)
+    miss = ~np.isfinite(r.angles).all(axis=1)
+    return initial_deviation(JointAngles(r.angles, list(r.columns), r.convention, np.zeros((F, 3), bool),
+                                         np.zeros((F, 4), bool), miss, np.zeros(F, bool)))
+
+
+def results_folder(project: Project, entry: TrialEntry) -> Path | None:
+    """Where a trial's results are written: its ``results`` entry, else ``<project>/results/<id>``."""
+    if entry.results:
+        return project.path(entry.results)
+    return project.root / "results" / entry.id if project.root is not None else None
+
+
+def write_entry(project: Project, entry: TrialEntry, result, out: Path | None = None) -> Path | None:
+    """Write a processed trial (:func:`app.core.pipeline.write_trial`) with the entry's facts in its
+    trial.json (videos as stored, session, check, the processed frame range, a standard take's
+    initial deviation), and update the entry (results, offsets found, state).  None: no folder."""
+    from app.core.angles import initial_deviation
+    from app.core.pipeline import write_trial
+
+    out = out or results_folder(project, entry)
+    if out is None:
+        return None
+    extra = {"videos": [v.path for v in entry.videos], "session": entry.session, "check": bool(entry.check),
+             "process_start_frame": entry.start_frame if entry.start_frame is not None else entry.sync_frame,
+             "process_end_frame": entry.end_frame}
+    if entry.is_standard and result.angles.columns:
+        try:
+            extra["initial_deviation_deg"] = dict(zip(result.angles.columns,
+                                                      map(float, initial_deviation(result.angles))))
+        except ArmcapError:
+            pass        # no frame with every marker: the subject's trials stay uncorrected
+    write_trial(result, out, extra=extra)
+    entry.results = project.store_path(out)
+    entry.offsets = [int(o) for o in result.spec.offsets]
+    project.refresh_state(entry)
+    return Path(out)
+
+
+def process_entry(project: Project, entry: TrialEntry, progress=None, should_stop=None, on_sample=None):
+    """Process one trial from its project entry and write it: (TrialResult, results folder or None;
+    None also when stopped, nothing written).  The same functions as the window's processing."""
+    from app.core.runner import process_spec
+    from app.workbench.trial_data import trial_spec
+
+    spec = trial_spec(project, entry)
+    res = process_spec(spec, progress=progress, should_stop=should_stop, on_sample=on_sample)
+    if res.stopped:
+        return res, None
+    return res, write_entry(project, entry, res)
+
+
+def _process_item(item, should_stop=None) -> dict:
+    """Worker side of :func:`process_trials` (picklable: plain data in, plain data out)."""
+    root, manifest, tid = item
+    project = Project.from_dict(manifest, root=Path(root))
+    entry = project.trial(tid)
+    res, out = process_entry(project, entry, should_stop=should_stop)
+    if out is None:
+        return {"id": tid, "stopped": True}
+    sy = res.spec.sync or {}
+    return {"id": tid, "results": entry.results, "offsets": entry.offsets, "samples": int(len(res.frames)),
+            "sync": sy.get("method", "manual"), "warning": sy.get("warning"), "stopped": False}
+
+
+def process_trials(project: Project, entries, *, jobs: int = 1, cluster: str | None = None,
+                   progress: Callable | None = None, should_stop: Callable[[], bool] | None = None,
+                   save: bool = True) -> list:
+    """Process trials; a :class:`app.core.batch.JobResult` per entry (in the order given), its
+    ``value`` a summary dict (id, results, offsets, samples, sync, warning), its ``error`` the one
+    line of a trial that failed (the others still process).
+
+    Standard-position takes go first (their initial deviation corrects the subject's other
+    trials).  ``jobs``: worker processes on this machine (1: in this process, and a Cancel
+    stops within a sample); ``cluster``: a Dask scheduler address, or ``"local"`` for a
+    :class:`distributed.LocalCluster` on this machine.  ``progress(done, total, JobResult)``
+    after each trial; ``should_stop()`` cancels the trials not started.  The entries are
+    updated from the results and the project saved (``save``)."""
+    from app.core.batch import JobResult, cluster_executor, run_batch
+
+    entries = list(entries)
+    if project.root is None:
+        raise ProjectError("the study has no folder yet: save it first")
+    manifest = project.to_dict()
+    root = str(project.root)
+    order = sorted(range(len(entries)), key=lambda i: not entries[i].is_standard)
+    phases = [[i for i in order if entries[i].is_standard], [i for i in order if not entries[i].is_standard]]
+    results: list = [None] * len(entries)
+    stop = should_stop or (lambda: False)
+    done = [0]
+
+    def tick(_d, _t, r):
+        done[0] += 1
+        if progress is not None:
+            progress(done[0], len(entries), r)
+
+    from contextlib import nullcontext
+    with (cluster_executor(cluster) if cluster else nullcontext(None)) as executor:
+        for phase in phases:
+            if not phase:
+                continue
+            if stop():
+                for i in phase:
+                    results[i] = JobResult(i, entries[i].id, cancelled=True)
+                continue
+            fn = partial(_process_item, should_stop=stop) if executor is None and jobs == 1 else _process_item
+            items = [(root, manifest, entries[i].id) for i in phase]
+            got = run_batch(fn, items, executor=executor, workers=jobs, progress=tick, should_stop=stop)
+            for i, r in zip(phase, got):
+                r.index, r.item = i, entries[i].id
+                if r.ok and r.value.get("stopped"):
+                    r.cancelled, r.value = True, None
+                results[i] = r
+                if r.ok:
+                    _apply(project, entries[i], r.value)
+            manifest = project.to_dict()     # the standards' results, for the trials they correct
+    if save:
+        project.save()
+    return results
+
+
+def _apply(project: Project, entry: TrialEntry, value: dict) -> None:
+    entry.results = value["results"]
+    entry.offsets = [int(o) for o in value["offsets"]]
+    project.refresh_state(entry)
