@@ -234,6 +234,7 @@ class Tracker:
         self._pred_key = None      # (frame, version) of _pred_cache
         self._tracked = np.full(M, PointStatus.TRACKED, np.int8)
         self._gate_steady = np.zeros(0)
+        self._prior = None         # (frame, (M, 2)) predictions handed in for one frame (set_prior)
 
     @property
     def _obs(self) -> list:
@@ -315,6 +316,13 @@ class Tracker:
             self._fit()
         return self._gate.copy()
 
+    def set_prior(self, frame, uv) -> None:
+        """Predictions made elsewhere for ``frame`` (``(M, 2)`` pixels, NaN = none): e.g. the
+        markers' 3-D prediction projected into this view.  Where finite they replace the 2-D
+        line's prediction at that frame (a lost marker stays lost); the gates are unchanged."""
+        self._prior = (float(frame), np.asarray(uv, float).reshape(self.n_markers, 2))
+        self._pred_key = None
+
     def predict(self, frame) -> np.ndarray:
         """``(M, 2)`` predicted pixels at ``frame``; NaN if none or lost (> max_gap)."""
         t = float(frame)
@@ -323,6 +331,10 @@ class Tracker:
         if self._fit_version != self._version:
             self._fit()
         pred = self._um + self._slope * (t - self._tm)
+        if self._prior is not None and self._prior[0] == t:
+            prior = self._prior[1]
+            use = np.isfinite(prior).all(axis=1) & np.isfinite(pred).all(axis=1)
+            pred = np.where(use[:, None], prior, pred)
         self._pred_key, self._pred_cache = (t, self._version), pred
         return pred.copy()
 

@@ -359,3 +359,38 @@ def test_seeds_on_markers_too_small_for_the_defaults_get_a_suggestion(tmp_path, 
     err = capsys.readouterr().err
     assert rc == 2 and "matches no detected marker" in err and "suggested from the seeds: --threshold" in err
     assert "--min-area" in err and len(err.strip().splitlines()) == 1
+
+
+# --------------------------------------------------------------------------- prediction in 3-D
+def test_each_view_is_handed_the_3d_prediction_projected():
+    """Markers both cameras agreed on at the last two samples are predicted in 3-D (constant
+    velocity) and projected into each view; the tracker then predicts there, not on its 2-D line."""
+    from app.core import track as trk
+    from app.core.ident import predict
+
+    st, P = _state_with_truth(n_samples=4)
+    st.rigid_ref = np.ones(len(st.rigid_pairs))
+    for j in (0, 1):
+        exchange.remember(st, j)
+    X = 2 * P[1] - P[0]                                  # constant velocity to sample 2
+    pred3 = predict.fresh_prediction(st, 2)
+    assert np.allclose(pred3, X, atol=1e-6)
+    assert np.allclose(pred3, exchange.predict3d(st, 2)[0], atol=1e-9)
+    for c in range(2):
+        assert np.allclose(predict.view_prior(st, 2, c), st.cals[c].project(X), atol=1e-6)
+    # stale history (the last trusted point is not the previous sample): no 3-D prior
+    assert np.isnan(predict.fresh_prediction(st, 3)).all()
+    # the tracker uses the prior at its frame only, and a lost marker stays lost
+    r = st.results[0]
+    tr = trk.Tracker(r.uv[:2], r.status[:2], r.frames[:2], trk.TrackSettings())
+    line = tr.predict(2)
+    prior = line + 5.0
+    prior[3] = np.nan
+    tr.set_prior(2, prior)
+    got = tr.predict(2)
+    assert np.allclose(got[[0, 1, 2, 4, 5, 6]], prior[[0, 1, 2, 4, 5, 6]]) and np.allclose(got[3], line[3])
+    assert np.allclose(tr.predict(3), tr._um + tr._slope * (3 - tr._tm))
+    st.trackers = [tr, None]
+    st.spec.track = trk.TrackSettings()
+    predict.hand_priors(st, 2, [0])
+    assert np.allclose(tr.predict(2), st.cals[0].project(X), atol=1e-6)

@@ -5,6 +5,8 @@
 * :mod:`.take` — the take state handed around and the sweeps that label it:
   each camera seeded on its own frames, tracked forward and backward from
   there, with the cameras checking one another wherever they pair;
+* :mod:`.predict` — each marker predicted in 3-D from the take's trusted
+  history (both cameras) and projected into each view for its tracker;
 * :mod:`.crosscheck` — per-sample checks that use both cameras (recovery
   through the other camera, consistency, a 3-D search for lost markers);
 * :mod:`.exchange` — label exchanges caught by any cue that sees them (a

@@ -31,6 +31,7 @@ import numpy as np
 
 from app.core import track as trk
 from app.core.errors import ArmcapError
+from app.core.ident import predict
 from app.core.ident.markerset import MarkerSet
 from app.core.triangulate import reconstruct
 
@@ -390,9 +391,9 @@ def sweep(st: TakeState, store, j_range, direction: int, starts, after_step, sho
         if should_stop is not None and should_stop():
             return done, True
         moved = []
-        for c in range(st.C):
-            if st.trackers[c] is None or st.own[c, j] < 0 or not starts[c](j):
-                continue
+        stepping = [c for c in range(st.C) if st.trackers[c] is not None and st.own[c, j] >= 0 and starts[c](j)]
+        predict.hand_priors(st, j, stepping)
+        for c in stepping:
             st.dets[c][j] = track_step(store.get(c, int(st.own[c, j])), spec.cameras[c].detect, st.results[c],
                                        st.trackers[c], j)
             moved.append(c)
