@@ -43,7 +43,8 @@ def verify_sync(result, max_shift: int = 3):
     v = sync.verify_offset(tr[0][keep[0]], own[0][keep[0]], tr[1][keep[1]], own[1][keep[1]],
                            [cam.calibration for cam in spec.cameras[:2]], int(spec.offsets[1]),
                            lags=range(-max_shift, max_shift + 1))
-    return v, int(v.get("best_offset", spec.offsets[1]))
+    best = v.get("best_offset")
+    return v, int(spec.offsets[1] if best is None else best)      # None: the tracks cannot tell (a still take)
 
 
 def _ratios(ratio, C: int) -> list[float] | None:
