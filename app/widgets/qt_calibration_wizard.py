@@ -315,6 +315,7 @@ class QtCalibrationWizard(QWizard):
         self.detections: Detections | None = None
         self.calibration: Calibration | None = None
         self.saved_path: str | None = None
+        self.control_points_path: str | None = None
         self._solved_inputs = None
         self.points = ControlPointModel(self.stack, self)
         self.source_page, self.threshold_page = SourcePage(self), ThresholdPage(self)
@@ -425,6 +426,7 @@ class QtCalibrationWizard(QWizard):
             self.points_page.status.setText(str(err))
             self.points_page.status.setStyleSheet(BAD_STYLE)
             return False
+        self.control_points_path = str(path)           # a study keeps it as its control points
         return True
 
     # ------------------------------------------------------------ 4. assignment
