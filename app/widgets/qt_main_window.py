@@ -36,6 +36,7 @@ from app.widgets.qt_detection_panel import install_detection_panel
 from app.widgets.qt_edit_tools import install_edit_tools
 from app.widgets.qt_labelling_tools import install_labelling_tools
 from app.widgets.qt_main_processing import ProcessingMixin
+from app.widgets.qt_new_study import install_study_tools
 from app.widgets.qt_plots import AngleGraphs, StickViews
 from app.widgets.qt_quality_strip import QualityStrip
 from app.widgets.qt_report_tools import install_results_tools
@@ -239,6 +240,7 @@ class MainWindow(ProcessingMixin, QMainWindow):
         install_labelling_tools(self)                # Edit ▸ Edit labels: labelling in the video views
         install_results_tools(self)                  # Results menu (figure, report, data exports), "Study results" dock
         install_detection_panel(self)                # View ▸ Detection: threshold, size limits, background, live
+        install_study_tools(self)                    # File ▸ New study, Study menu, browser menus, video drops
         self._rebuild_recent()
 
     def _connect(self) -> None:
