@@ -53,10 +53,8 @@ def run(args) -> int:
     if "csv" in fmts and not args.trial:
         from app.core.report.report import build_study_report, load_study_trials
         rep = build_study_report(study, load_study_trials(study), angles=args.angles, examples=False)
-        from app.core.io.export import check_targets
-        paths = [out / "tables" / f"{t.key}.csv" for t in rep.tables]
-        check_targets(paths, args.force)
-        for t, p in zip(rep.tables, paths):
-            t.write_csv(p, overwrite=True)
+        from app.core.io.transaction import write_outputs     # the tables folder: one transaction
+        paths, _ = write_outputs(out / "tables", args.force, lambda d: (
+            [t.write_csv(d / f"{t.key}.csv", overwrite=True) for t in rep.tables], False))
         print(f"study tables: {len(paths)} CSV files in {out / 'tables'}")
     return 1 if failed else 0

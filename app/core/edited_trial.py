@@ -11,8 +11,8 @@ trial's files read exactly like a freshly processed one's:
   deviation) over all samples, with the ``filled`` flags of gap-filled points;
 * :func:`write_edited_trial` - ``camera<k>_tracks.csv``, ``points3d.csv``
   (with the ``filled`` column), ``angles.csv``, ``angles_corrected.csv``,
-  ``summary.csv`` and an ``edited`` note in ``trial.json``, each file written
-  atomically;
+  ``summary.csv`` and an ``edited`` note in ``trial.json``, the folder written
+  as one transaction (the old one whole until the new one is complete);
 * :func:`write_seeds` - the seeds CSV of a trial labelled from scratch.
 
 Shapes: S samples (camera-1 frames ``frames1 (S,)``), M = 7 markers, C
@@ -104,8 +104,8 @@ def write_edited_trial(folder, frames1, fps: float, tracks, result: Recomputed, 
     "software": ..., **note}``.
     """
     from app import __version__
-    from app.core.fileio import atomic_write_text
     from app.core.io.results import write_angles, write_points3d, write_summary, write_tracks
+    from app.core.io.trial_io import write_trial_folder
     from app.core.study import trial_ranges
 
     out = Path(folder)
@@ -114,27 +114,34 @@ def write_edited_trial(folder, frames1, fps: float, tracks, result: Recomputed, 
         meta = json.loads(tj.read_text(encoding="utf-8")) if tj.is_file() else {}
     frames1 = np.asarray(frames1, np.int64)
     vids = list(videos) or list(meta.get("videos") or [])
-    for c, t in enumerate(tracks):
-        if t is not None:
-            write_tracks(out / f"camera{c + 1}_tracks.csv", c + 1, t.frames, t.uv, t.status, t.confidence,
-                         vids[c] if c < len(vids) else "")
+    offs, rats = list(meta.get("offsets") or []), list(meta.get("ratios") or [])
+
+    def _write_files(stage: Path) -> None:         # one transaction: the old folder stays whole until done
+        for c, t in enumerate(tracks):
+            if t is not None:
+                write_tracks(stage / f"camera{c + 1}_tracks.csv", c + 1, t.frames, t.uv, t.status, t.confidence,
+                             vids[c] if c < len(vids) else "", offset=offs[c] if c < len(offs) else None,
+                             ratio=float(rats[c]) if c < len(rats) else 1.0)
+        write_points3d(stage / "points3d.csv", frames1, result.rec, filled=result.filled, extra_comments=edited)
+        write_angles(stage / "angles.csv", frames1, time_s, result.angles, edited)
+        if result.corrected is not None:
+            write_angles(stage / "angles_corrected.csv", frames1, time_s, result.corrected, edited)
+        write_summary(stage / "summary.csv", trial_ranges(result.angles, s0, s1), result.angles.description,
+                      [*edited, *window],
+                      corrected=trial_ranges(result.corrected, s0, s1) if result.corrected is not None else None)
+
     src = f"subject {meta.get('subject', '')} task {meta.get('task', '')} trial {meta.get('trial', '')}".strip()
     edited = [src, "2-D tracks edited by the operator; 3-D points and angles recomputed from them"]
     time_s = (frames1 - frames1[0]) / float(fps) if len(frames1) else np.zeros(0)
-    write_points3d(out / "points3d.csv", frames1, result.rec, filled=result.filled, extra_comments=edited)
-    write_angles(out / "angles.csv", frames1, time_s, result.angles, edited)
-    if result.corrected is not None:
-        write_angles(out / "angles_corrected.csv", frames1, time_s, result.corrected, edited)
     s0, s1 = _task_window(frames1, meta)
     window = [f"ranges over camera-1 frames {int(frames1[s0])}..{int(frames1[s1])} (the task)"] \
         if len(frames1) else []
-    write_summary(out / "summary.csv", trial_ranges(result.angles, s0, s1), result.angles.description,
-                  [*edited, *window],
-                  corrected=trial_ranges(result.corrected, s0, s1) if result.corrected is not None else None)
     meta = dict(meta)
     meta["edited"] = {"saved": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
                       "software": f"armcap {__version__}", **(note or {})}
-    atomic_write_text(out / "trial.json", json.dumps(meta, indent=1) + "\n")
+    if len(frames1):
+        meta["frames"] = frames1.tolist()
+    out = write_trial_folder(out, _write_files, meta, keep_old=True)
     return out
 
 

@@ -409,39 +409,46 @@ def _track_step(img, dsettings, res, tracker, j):
 
 # --------------------------------------------------------------------------- files
 def write_trial(result: TrialResult, out_dir, extra: dict | None = None) -> Path:
-    """Write the processed-trial folder (docs/FORMATS.md)."""
+    """Write the processed-trial folder (docs/FORMATS.md) as one transaction: the
+    files go to a staging sibling, ``trial.json`` (with the run id and the files'
+    hashes) last, then one rename replaces the old folder (see
+    :func:`app.core.io.trial_io.write_trial_folder`); nothing of an earlier run stays."""
     from app.core.fileio import atomic_write_text
     from app.core.io.results import write_angles, write_points3d, write_summary, write_tracks
+    from app.core.io.trial_io import write_trial_folder
     from app.core.study import trial_ranges
 
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     spec = result.spec
     src = f"subject {spec.subject} task {spec.task} trial {spec.trial}".strip()
-    for c, r in enumerate(result.tracks):
-        write_tracks(out / f"camera{c + 1}_tracks.csv", c + 1, result.own_frames[c], r.uv, r.status, r.confidence,
-                     spec.cameras[c].video, keep=result.own_frames[c] >= 0)
-        spec.cameras[c].calibration.save(out / f"calibration{c + 1}.json")
-    filled = np.stack([r.status == trk.PointStatus.FILLED for r in result.tracks]).any(axis=0)
-    write_points3d(out / "points3d.csv", result.frames, result.rec, filled=filled, extra_comments=[src],
-                   over_gate=result.over_gate, residual_mm=result.residual_mm,
-                   gates=(spec.gate_px, spec.gate_mm), names=spec.markers.markers)
-    write_angles(out / "angles.csv", result.frames, result.time_s, result.angles, [src])
-    if result.corrected is not None:
-        write_angles(out / "angles_corrected.csv", result.frames, result.time_s, result.corrected, [src])
-    s0, s1 = task_window(result)
-    window = [f"ranges over camera-1 frames {int(result.frames[s0])}..{int(result.frames[s1])} (the task)"] \
-        if len(result.frames) else []
-    idn = result.ident or {}
-    quality = [f"identification: label exchanges corrected {idn.get('exchanges_corrected', 0)}; ambiguous points "
-               f"{idn.get('ambiguous_points', 0)} in {idn.get('ambiguous_samples', 0)} samples (gaps); points over the "
-               f"residual gate ({spec.gate_px:g} px / {spec.gate_mm:g} mm, not used) {idn.get('over_gate_points', 0)}"]
-    write_summary(out / "summary.csv", trial_ranges(result.angles, s0, s1), result.angles.description,
-                  [src, *window, *quality],
-                  corrected=trial_ranges(result.corrected, s0, s1) if result.corrected is not None else None)
-    sync = {"offsets": list(map(int, spec.offsets)), **(spec.sync or {"method": "manual"}),
-            "ratios": [spec.ratio(c) for c in range(len(spec.cameras))], "unpaired": result.unpaired}
-    atomic_write_text(out / "sync.json", json.dumps(sync, indent=1, default=_json_default) + "\n")
+
+    def _write_files(out: Path) -> None:
+        for c, r in enumerate(result.tracks):
+            write_tracks(out / f"camera{c + 1}_tracks.csv", c + 1, result.own_frames[c], r.uv, r.status,
+                         r.confidence, spec.cameras[c].video, keep=result.own_frames[c] >= 0,
+                         **_timing_kw(spec, c))
+            spec.cameras[c].calibration.save(out / f"calibration{c + 1}.json")
+        filled = np.stack([r.status == trk.PointStatus.FILLED for r in result.tracks]).any(axis=0)
+        write_points3d(out / "points3d.csv", result.frames, result.rec, filled=filled, extra_comments=[src],
+                       over_gate=result.over_gate, residual_mm=result.residual_mm,
+                       gates=(spec.gate_px, spec.gate_mm), names=spec.markers.markers)
+        write_angles(out / "angles.csv", result.frames, result.time_s, result.angles, [src])
+        if result.corrected is not None:
+            write_angles(out / "angles_corrected.csv", result.frames, result.time_s, result.corrected, [src])
+        s0, s1 = task_window(result)
+        window = [f"ranges over camera-1 frames {int(result.frames[s0])}..{int(result.frames[s1])} (the task)"] \
+            if len(result.frames) else []
+        idn = result.ident or {}
+        quality = [f"identification: label exchanges corrected {idn.get('exchanges_corrected', 0)}; ambiguous "
+                   f"points {idn.get('ambiguous_points', 0)} in {idn.get('ambiguous_samples', 0)} samples (gaps); "
+                   f"points over the residual gate ({spec.gate_px:g} px / {spec.gate_mm:g} mm, not used) "
+                   f"{idn.get('over_gate_points', 0)}"]
+        write_summary(out / "summary.csv", trial_ranges(result.angles, s0, s1), result.angles.description,
+                      [src, *window, *quality],
+                      corrected=trial_ranges(result.corrected, s0, s1) if result.corrected is not None else None)
+        sync = {"offsets": list(map(int, spec.offsets)), **(spec.sync or {"method": "manual"}),
+                "ratios": [spec.ratio(c) for c in range(len(spec.cameras))], "unpaired": result.unpaired}
+        atomic_write_text(out / "sync.json", json.dumps(sync, indent=1, default=_json_default) + "\n")
+
     meta = {
         "schema_version": 1, "kind": "armcap.trial", "subject": spec.subject, "task": spec.task,
         "trial": spec.trial, "fps": result.fps, "every": spec.every, "frames": result.frames.tolist(),
@@ -464,8 +471,12 @@ def write_trial(result: TrialResult, out_dir, extra: dict | None = None) -> Path
     }
     if extra:
         meta.update(extra)
-    atomic_write_text(out / "trial.json", json.dumps(meta, indent=1, default=_json_default) + "\n")
-    return out
+    return write_trial_folder(out_dir, _write_files, meta)
+
+
+def _timing_kw(spec, c: int) -> dict:
+    """The pairing a camera's track file records in its header (offset, ratio)."""
+    return {"offset": int(spec.offsets[c]), "ratio": float(spec.ratio(c))}
 
 
 def task_window(result: TrialResult) -> tuple[int, int]:

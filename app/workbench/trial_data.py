@@ -220,7 +220,10 @@ def read_tracks(path, camera: int, n_markers: int = N_MARKERS) -> Tracks:
 
 def read_results(folder, fps: float = 30.0, m_ratio: float = 1.0 / 3.0, n_cameras: int = 2) -> Results:
     """A processed trial folder's points3d.csv, angles.csv and camera<k>_tracks.csv."""
+    from app.core.io.trial_io import check_trial_folder, recover_trial
     folder = Path(folder)
+    recover_trial(folder)
+    check_trial_folder(folder)            # refuse a folder whose files are of different runs
     a = read_table(folder / "angles.csv", ["frame", "time_s"], allow_extra=True, what="angles")
     cols = [h for h in a.header[2:] if h not in FLAG_COLUMNS]
     convention = next((k for k, v in COLUMNS.items() if v == cols), "thesis")

@@ -305,7 +305,8 @@ def test_overwrite_needs_permission(trial, tmp_path):
         X.export_csv(trial, tmp_path / "csv")
     X.export_trial(trial, tmp_path, ["c3d", "trc"], overwrite=True)
     assert (tmp_path / "S01_drinking_1.trc").read_bytes() == before
-    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]          # no temp files left
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")        # no temp files left
+                and p.name != ".armcap-run.json"]                               # (the run's manifest)
     with pytest.raises(ArmcapError, match="unknown export format"):
         X.export_trial(trial, tmp_path, ["xls"])
 

@@ -478,22 +478,39 @@ def export_dltdv(trial, outdir, prefix: str | None = None, overwrite: bool = Fal
 # one trial, chosen formats
 # --------------------------------------------------------------------------
 def export_trial(trial, outdir, formats, overwrite: bool = False) -> list[Path]:
-    """Write ``formats`` (subset of FORMATS) of ``trial`` into ``outdir``."""
+    """Write ``formats`` (subset of FORMATS) of ``trial`` into ``outdir`` as one
+    transaction (:func:`app.core.io.transaction.write_outputs`): the folder holds
+    the old export or the new one, never a mixture; with ``overwrite`` the
+    previous export's files that this one does not write are removed."""
+    from app.core.io.transaction import write_outputs
     bad = [f for f in formats if f not in FORMATS]
     if bad:
         raise ArmcapError(f"unknown export format(s) {', '.join(bad)}; choose from {', '.join(FORMATS)}")
-    out = Path(outdir)
+    check_exportable(trial, formats)
+    written, _ = write_outputs(outdir, overwrite, lambda d: (_export_into(trial, d, formats), False))
+    return written
+
+
+def check_exportable(trial, formats) -> None:
+    """Refuse (one line) a trial folder that holds some cameras' 2-D tracks but
+    not every camera's (csv, dltdv would write NaN columns in their place); a
+    folder without any 2-D tracks exports its 3-D data only."""
+    if not any(f in formats for f in ("csv", "dltdv")) or not trial.tracks:
+        return
+    n = max(len(getattr(trial, "calibrations", []) or []), len((trial.meta or {}).get("calibrations") or []),
+            len((trial.meta or {}).get("videos") or []))
+    have = {t.camera for t in (trial.tracks or [])}
+    missing = [k for k in range(1, n + 1) if k not in have]
+    if missing:
+        raise InputFileError(f"camera{missing[0]}_tracks.csv is missing (the trial has {n} cameras); process the "
+                             "trial again or copy the file back", Path(trial.path))
+
+
+def _export_into(trial, out: Path, formats) -> list[Path]:
+    """The export's files written into ``out`` (a fresh staging folder)."""
+    overwrite = True
     stem = stem_of(trial)
     written: list[Path] = []
-    # refuse before writing anything
-    planned = []
-    if "c3d" in formats:
-        planned.append(out / f"{stem}.c3d")
-    if "trc" in formats:
-        planned += [out / f"{stem}.trc", out / f"{stem}.mot"]
-        if trial.angles_corrected is not None:
-            planned.append(out / f"{stem}_corrected.mot")
-    check_targets(planned, overwrite)
     if "csv" in formats:
         written += export_csv(trial, out, overwrite)
     if "c3d" in formats:

@@ -9,7 +9,7 @@ import numpy as np
 
 from app import __version__
 from app.core.angles import FLAG_COLUMNS, JointAngles
-from app.core.io.tables import write_csv
+from app.core.io.tables import pairing_comment, write_csv
 from app.core.study import RotationRange
 from app.core.triangulate import REASON_NAMES, Reconstruction
 
@@ -17,7 +17,8 @@ POINTS3D_HEADER = ["frame", "marker", "X", "Y", "Z", "residual_px", "n_cameras"]
 TRACKS_HEADER = ["frame", "marker", "u_px", "v_px", "status", "confidence"]
 
 
-def write_tracks(path, camera: int, frames, uv, status, confidence=None, video="", keep=None) -> None:
+def write_tracks(path, camera: int, frames, uv, status, confidence=None, video="", keep=None,
+                 offset: int | None = None, ratio: float | None = None) -> None:
     """One camera's 2-D tracks: one row per sample x marker (``camera`` 1-based).
 
     ``frames (F,)`` the camera's own frame indices; ``uv (F, M, 2)`` px, NaN in
@@ -36,7 +37,8 @@ def write_tracks(path, camera: int, frames, uv, status, confidence=None, video="
               [f"armcap {__version__} 2-D tracks of camera {camera} ({video})",
                "units: pixels, u = column right, v = row down; frame = this camera's own index",
                "status: seeded / tracked / missing / edited / filled / hidden / ambiguous (a gap: the label "
-               "could not be settled, trial.json 'identification' says why); confidence 0..1"], digits=3)
+               "could not be settled, trial.json 'identification' says why); confidence 0..1",
+               *([pairing_comment(offset, ratio or 1.0)] if offset is not None else [])], digits=3)
 
 
 def write_points3d(path, frames: np.ndarray, rec: Reconstruction, units: str = "mm",

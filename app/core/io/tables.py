@@ -236,6 +236,25 @@ def read_points2d(path, n_markers: int = 7):
     return frames, uv
 
 
+_PAIRING = re.compile(r"^pairing:.*\boffset\s+(-?\d+),\s*ratio\s+([0-9.eE+-]+)")
+
+
+def pairing_comment(offset: int, ratio: float = 1.0) -> str:
+    """The header line of a file with per-camera frame numbers that says how they
+    pair with camera 1's: ``own frame = camera-1 frame × ratio + offset``."""
+    return (f"pairing: this camera's frame = camera-1 frame x ratio + offset (offset {int(offset)}, "
+            f"ratio {float(ratio):.10g})")
+
+
+def read_pairing(comments) -> tuple[int, float] | None:
+    """``(offset, ratio)`` from a file's ``#`` comments (see :func:`pairing_comment`), None when absent."""
+    for c in comments:
+        m = _PAIRING.match(c.strip())
+        if m:
+            return int(m.group(1)), float(m.group(2))
+    return None
+
+
 def fmt(x, digits: int = 4) -> str:
     """Number -> CSV cell: literal NaN for missing, ints as ints."""
     if x is None:

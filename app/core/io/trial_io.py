@@ -24,12 +24,103 @@ from app.core.angles import CONVENTIONS, FLAG_COLUMNS, JointAngles
 from app.core.errors import InputFileError
 from app.core.io.jsonio import read_json
 from app.core.io.tables import marker_rows, parse_float, parse_int, read_table, rows_at
+from app.core.io.transaction import FolderTransaction, MixedFolderError, hash_files, recover, verify
 from app.core.markers import DEFAULT_M_RATIO, N_MARKERS
 
 TRIAL_FILE = "trial.json"
 STUDY_FILE = "study.json"
 POINTS3D_COLUMNS = ["frame", "marker", "X", "Y", "Z", "residual_px", "n_cameras"]
 TRACK_COLUMNS = ["frame", "marker", "u_px", "v_px"]
+
+
+#: Files a trial run owns (a re-run replaces or removes them; anything else in the folder is kept).
+_OWN = re.compile(r"trial\.json|points3d\.csv|angles(_corrected)?\.csv|summary\.csv|sync\.json"
+                  r"|camera\d+_tracks\.csv|calibration\d+\.json|\.armcap-run\.json")
+
+
+def owned_by_trial(name: str) -> bool:
+    """True for a file name the trial writer owns (docs/FORMATS.md's trial folder)."""
+    return bool(_OWN.fullmatch(name))
+
+
+# --------------------------------------------------------------------------
+# writing: one transaction per run
+# --------------------------------------------------------------------------
+def _trial_meta(folder: Path) -> dict | None:
+    import json
+    try:
+        d = json.loads((folder / TRIAL_FILE).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    return d if isinstance(d, dict) else None
+
+
+def trial_complete(folder) -> bool:
+    """A (staging) trial folder is complete when its trial.json's run verifies."""
+    meta = _trial_meta(Path(folder))
+    return bool(meta) and isinstance(meta.get("run"), dict) and verify(folder, meta["run"]) is None
+
+
+def write_trial_folder(out_dir, write_files, meta: dict, keep_old: bool = False) -> Path:
+    """Write a trial folder as one transaction (:mod:`app.core.io.transaction`); returns it.
+
+    ``write_files(folder)`` writes every file but ``trial.json`` into the
+    staging folder; ``meta`` (trial.json's content) gains ``"run": {"id",
+    "files": {name: sha256}}`` and is written last.  ``keep_old``: the old
+    folder's files that the writer did not write are kept (an edit of some
+    files); otherwise only the files a trial does not own are kept (a re-run
+    leaves nothing stale)."""
+    import json
+
+    from app.core.fileio import atomic_write_text
+
+    carry = (lambda n: n != TRIAL_FILE) if keep_old else (lambda n: not owned_by_trial(n))
+
+    with FolderTransaction(out_dir, carry=carry, manifest=False, complete=trial_complete) as tx:
+        write_files(tx.path)
+
+        def _meta(stage: Path) -> None:
+            own = [p.name for p in sorted(stage.iterdir()) if p.is_file() and owned_by_trial(p.name)
+                   and p.name != TRIAL_FILE]
+            d = dict(meta)
+            d["run"] = {"id": tx.run_id, "files": hash_files(stage, own)}
+            atomic_write_text(stage / TRIAL_FILE, json.dumps(d, indent=1, default=_json_default) + "\n")
+
+        return tx.commit(before_swap=_meta)
+
+
+def _json_default(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(type(o).__name__)
+
+
+def recover_trial(folder) -> None:
+    """Finish or undo a trial write a crash interrupted (see :func:`app.core.io.transaction.recover`)."""
+    recover(folder, trial_complete)
+
+
+def check_trial_folder(folder, meta: dict | None = None) -> None:
+    """Refuse (MixedFolderError, naming the file) a trial folder whose files are not
+    all of the run its trial.json names, or that holds a trial file that run did
+    not write (a stale file).  A trial.json without ``run`` (written before runs
+    were recorded) is accepted."""
+    folder = Path(folder)
+    meta = _trial_meta(folder) if meta is None else meta
+    run = (meta or {}).get("run")
+    if not isinstance(run, dict):
+        return
+    why = verify(folder, run)
+    if why is None:
+        listed = set(run.get("files") or {})
+        stale = [p.name for p in sorted(folder.iterdir()) if p.is_file() and owned_by_trial(p.name)
+                 and p.name not in listed and p.name not in (TRIAL_FILE, ".armcap-run.json")]
+        if stale:
+            why = f"{stale[0]} is not of run {run.get('id')} (left from an earlier run)"
+    if why:
+        raise MixedFolderError(f"the trial folder mixes runs: {why}; process the trial again", folder)
 
 
 # --------------------------------------------------------------------------
@@ -377,9 +468,11 @@ def read_trial(path, tracks: bool = True, calibrations: bool = True) -> TrialDat
     """A processed trial folder (or its trial.json) -> :class:`TrialData`."""
     path = Path(path)
     folder = path.parent if path.name == TRIAL_FILE else path
+    recover(folder, trial_complete)               # a crash between the two renames of a write
     if not folder.is_dir():
         raise InputFileError("processed trial folder not found", folder)
     meta = read_json(folder / TRIAL_FILE, "trial", kind="armcap.trial")
+    check_trial_folder(folder, meta)
     comments = {}
     ms = meta.get("marker_set") if isinstance(meta.get("marker_set"), dict) else {}
     n_markers = len(ms.get("markers") or []) or N_MARKERS          # the trial's marker set (the arm's 7 before)
@@ -388,9 +481,9 @@ def read_trial(path, tracks: bool = True, calibrations: bool = True) -> TrialDat
     listed = meta.get("frames")
     if isinstance(listed, list) and listed:
         for name, fr in (("angles.csv", a_frames), ("points3d.csv", frames)):
-            if len(fr) < len(listed):
-                raise InputFileError(f"has {len(fr)} frames but trial.json lists {len(listed)} processed "
-                                     "frames (truncated file?)", folder / name)
+            if len(fr) != len(listed):
+                raise MixedFolderError(f"has {len(fr)} frames but trial.json lists {len(listed)} processed "
+                                       "frames (truncated, or of another run?)", folder / name)
     corrected = None
     if (folder / "angles_corrected.csv").exists():
         c_frames, _, corrected, comments["angles_corrected.csv"] = read_angles(folder / "angles_corrected.csv")

@@ -447,20 +447,28 @@ def write_report_steps(rep: "Report", outdir, formats=("pdf", "html"), overwrite
 
     ``add_steps(n)`` announces the number of steps, ``tick()`` reports one
     done, ``note(text)`` says what is being done — for a progress dialog.
-    Nothing is overwritten without ``overwrite`` (checked before any work)."""
+    Nothing is overwritten without ``overwrite`` (checked before any work).
+    The folder is written as one transaction (app.core.io.transaction): it
+    holds the old report or the new one; a cancelled run leaves the old one."""
+    from app.core.io.transaction import write_outputs
+    return write_outputs(outdir, overwrite, lambda d: _write_report_steps(
+        rep, d, outdir, formats, overwrite, stem, tables, should_stop, note, add_steps, tick))
+
+
+def _write_report_steps(rep, out, final, formats, overwrite, stem, tables, should_stop, note, add_steps, tick):
     from app.core.io.export import check_targets
     stop = should_stop or (lambda: False)
     note = note or (lambda _t: None)
     tick = tick or (lambda: None)
-    out = Path(outdir)
+    out, final = Path(out), Path(final)
     bad = [f for f in formats if f not in ("pdf", "html", "svg", "png")]
     if bad:
         raise ArmcapError(f"unknown report format(s) {', '.join(bad)}; choose pdf, html, svg, png")
     fig_fmts = [f for f in ("svg", "png") if f in formats]
-    planned = [out / f"{stem}.{f}" for f in ("pdf", "html") if f in formats]
-    planned += [out / "figures" / f"{k}.{f}" for k in rep.figure_keys for f in fig_fmts]
+    planned = [final / f"{stem}.{f}" for f in ("pdf", "html") if f in formats]
+    planned += [final / "figures" / f"{k}.{f}" for k in rep.figure_keys for f in fig_fmts]
     if tables:
-        planned += [out / "tables" / f"{t.key}.csv" for t in rep.tables]
+        planned += [final / "tables" / f"{t.key}.csv" for t in rep.tables]
     check_targets(planned, overwrite)
     blocks = [b for b in rep.blocks if b.kind == "figure"]
     if add_steps:
