@@ -5,7 +5,11 @@ throughput.  Also reported at 1280 × 1024, with frames per second.
 
 Decode-only decodes the two videos one after the other with the armcap
 reader; processing decodes them the same way, on one background thread, while
-the main thread detects, tracks, reconstructs and computes the angles.
+the main thread detects, tracks, reconstructs and computes the angles.  Both
+throughputs count video frames: decode-only the frames it decoded, processing
+the frames it decoded, detected and labelled (``TrialResult.frames_tracked``:
+the demo's takes are tracked from their first frame, through the hand jerk
+before the sync event, though the output samples start at the sync event).
 
 Run:  python benchmarks/bench_pipeline.py
 """
@@ -60,13 +64,14 @@ def measure(spec, videos, label, rounds: int = 9):
         p = time.perf_counter() - t0
         dec.append(t)
         proc.append(p)
-        ratios.append((2 * len(res.frames) / p) / (n / t))
-    frames = 2 * len(res.frames)
+        ratios.append((res.frames_tracked / p) / (n / t))
+    frames = res.frames_tracked
     ratio = statistics.median(ratios)
-    print(f"{label}: {len(res.frames)} samples × 2 cameras; decode-only {n / statistics.median(dec):7.1f} "
-          f"frames/s; full processing {frames / statistics.median(proc):7.1f} frames/s "
-          f"({len(res.frames) / statistics.median(proc):6.1f} samples/s); ratio {ratio:.3f} "
-          f"(rounds {min(ratios):.2f}–{max(ratios):.2f}; goal ≥ 0.75{'' if ratio >= 0.75 else ': NOT MET'})")
+    print(f"{label}: {frames} video frames tracked ({len(res.frames)} output samples × 2 cameras from the "
+          f"start frame on); decode-only {n / statistics.median(dec):7.1f} frames/s; full processing "
+          f"{frames / statistics.median(proc):7.1f} frames/s ({len(res.frames) / statistics.median(proc):6.1f} "
+          f"output samples/s); ratio {ratio:.3f} (rounds {min(ratios):.2f}–{max(ratios):.2f}; "
+          f"goal ≥ 0.75{'' if ratio >= 0.75 else ': NOT MET'})")
     return ratio
 
 

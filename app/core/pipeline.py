@@ -101,6 +101,7 @@ class TrialResult:
     ident: dict = field(default_factory=dict)          # exchanges corrected, ambiguous points, gates, events
     over_gate: np.ndarray | None = None                 # (S, M) points over a residual gate (not used for angles)
     residual_mm: np.ndarray | None = None               # (S, M) the residual at the point, mm
+    frames_tracked: int = 0            # video frames (all cameras) decoded, detected and labelled, output or not
 
     @property
     def time_s(self) -> np.ndarray:
@@ -360,8 +361,10 @@ def _finish(spec, sources, st, keep, stopped) -> TrialResult:
         if spec.standard_offset_deg is not None and spec.markers.has_angles else None
     unpaired = {f"camera{c + 1}": _unpaired(c, spec, sources, frames, own) for c in range(C)}
     ident = _ident_summary(st, results, keep, gated, swaps)
+    seen = st.visited if st.visited is not None else np.ones(len(st.frames), bool)
     return TrialResult(spec, frames, float(sources[0].fps), results, own, rec, ang, corr, swaps, unpaired,
-                       stopped, ident=ident, over_gate=gated["over"], residual_mm=gated["residual_mm"])
+                       stopped, ident=ident, over_gate=gated["over"], residual_mm=gated["residual_mm"],
+                       frames_tracked=int((st.own[:, seen] >= 0).sum()))
 
 
 def _ident_summary(st, results, keep, gated, swaps) -> dict:
