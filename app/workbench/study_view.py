@@ -330,9 +330,18 @@ def wizard_prefill(project, session: str, camera: int) -> WizardPrefill:
         size = video_facts(vid).get("size")
         pre.video_size = tuple(size) if size else None
         if pre.source is None:
-            pre.source, pre.frame = str(vid), 0
-            pre.note = (f"Starting from frame 0 of {trial.id}'s camera {camera + 1} video; choose the session's "
-                        "calibration image or the frame that shows the calibration frame.")
+            found = calibration_source_near(vid.parent, camera)
+            if found is not None:
+                pre.source, pre.frame = str(found), 0
+                pre.note = f"Calibration image found beside {trial.id}'s videos: {found.name}"
+            else:
+                pre.source, pre.frame = str(vid), 0
+                pre.note = (f"Starting from frame 0 of {trial.id}'s camera {camera + 1} video; choose the "
+                            "session's calibration image or the frame that shows the calibration frame.")
+        if not project.control_points:
+            cps = sorted(vid.parent.glob("control_points*.csv")) + sorted(vid.parent.glob("*control*.csv"))
+            if cps:
+                pre.control_points = str(cps[0])
     if project.control_points:
         pre.control_points = str(project.path(project.control_points))
     if pre.source is not None:
@@ -343,6 +352,24 @@ def wizard_prefill(project, session: str, camera: int) -> WizardPrefill:
     if project.root is not None:
         pre.save_to = str(Path(project.root) / "calibration" / session / f"camera{camera + 1}.json")
     return pre
+
+
+IMAGE_SUFFIXES = (".png", ".tif", ".tiff", ".jpg", ".jpeg", ".bmp")
+
+
+def calibration_source_near(folder, camera: int) -> Path | None:
+    """A calibration image (else video) in ``folder`` named for ``camera`` (0-based):
+    ``calib*`` with the camera's tag (``calib_cam2.png``, ``calibration_camera2.avi``)."""
+    try:
+        files = sorted(q for q in Path(folder).iterdir() if q.is_file() and "calib" in q.name.lower())
+    except OSError:
+        return None
+    mine = [q for q in files if camera_tag(q.name) == camera]
+    for group in ([q for q in mine if q.suffix.lower() in IMAGE_SUFFIXES],
+                  [q for q in mine if q.suffix.lower() in VIDEO_SUFFIXES]):
+        if group:
+            return group[0]
+    return None
 
 
 def record_session_calibration(project, session: str, camera: int, path, image_size, source=None, frame=None,
