@@ -333,3 +333,59 @@ def test_guess_errors_name_the_setting_to_change(wizard, field_files, tmp_path):
     assert not w.import_guesses(g)
     text = w.assign_page.status.text()
     assert names[0] in text and ("check the guess" in text or "--threshold" in text or "--min-area" in text)
+
+
+# --------------------------------------------------------------------------- issue 13 item 10: what a newcomer tripped over
+def test_first_page_has_no_empty_preview_and_the_count_matches_the_points(wizard, calib_files, tmp_path):
+    w = wizard
+    sp, tp = w.source_page, w.threshold_page
+    assert not sp.view.isVisibleTo(sp) and sp.hint.isVisibleTo(sp) and "No image yet" in sp.hint.text()
+    w.load_still(calib_files["image"])
+    assert sp.view.isVisibleTo(sp) and not sp.hint.isVisibleTo(sp)
+    assert "the control points (next page) say how many" in tp.count.text()
+    assert w.import_control_points(calib_files["points"])
+    assert "one for each of the 8 control points" in tp.count.text() and "1a7f37" in tp.count.styleSheet()
+    w.points.remove_rows([7])                                  # 8 markers found for a 7-point frame: not green
+    assert "8 markers found for 7 control points: 1 extra" in tp.count.text()
+    assert "1a7f37" not in tp.count.styleSheet()
+    w.stack.undo()
+    w.points.add_row()                                          # 9 points, 8 markers: one missing, red
+    assert "1 missing" in tp.count.text() and "b42318" in tp.count.styleSheet()
+
+
+def test_frame_size_is_explained_and_dlt11_shows_no_distortion_terms(wizard, calib_files):
+    w = loaded(wizard, calib_files)
+    pp, sp = w.points_page, w.solve_page
+    assert "question a coordinate" in pp.frame_size.toolTip() and pp.frame_size.decimals() == 1
+    assert sp.model.currentIndex() == 0
+    assert not any(cb.isChecked() or cb.isEnabled() for cb in sp.terms.values())
+    assert sp.terms_note.isVisibleTo(sp) and "no lens distortion terms with DLT-11" in sp.terms_note.text()
+    sp.model.setCurrentIndex(1)
+    assert [t for t, cb in sp.terms.items() if cb.isChecked()] == ["k1", "k2"] and not sp.terms_note.isVisibleTo(sp)
+    sp.terms["k2"].setChecked(False)
+    sp.model.setCurrentIndex(0)
+    assert not sp.terms["k1"].isChecked()
+    sp.model.setCurrentIndex(1)
+    assert [t for t, cb in sp.terms.items() if cb.isChecked()] == ["k1"]          # the choice is kept
+    sp.model.setCurrentIndex(0)
+    w.show_page("solve")
+    w.solve()
+    hh = sp.table.horizontalHeader()
+    fm = sp.table.fontMetrics()
+    for k, head in enumerate(sp.HEAD):                          # no header is cut ("MS without")
+        assert hh.sectionSize(k) >= fm.horizontalAdvance(head), head
+    assert sp.top.getPlotItem().getAxis("bottom").labelText == "X (mm)"
+    assert sp.top.getPlotItem().getAxis("left").labelText == "Y (mm)"
+
+
+def test_prefill_and_file_dialogs_start_in_the_study(qtbot, calib_files, tmp_path):
+    from app.widgets.qt_calibration_wizard import QtCalibrationWizard
+    w = QtCalibrationWizard(folder=tmp_path)
+    qtbot.addWidget(w)
+    assert w.start_dir() == str(tmp_path)
+    problems = w.prefill("camera 2", calib_files["image"], 0, calib_files["points"], calib_files["guess"],
+                         tmp_path / "cam2.json")
+    assert problems == [] and w.camera_name == "camera 2" and w.points.check.ok
+    assert w.save_page.path.text() == str(tmp_path / "cam2.json")
+    assert w.start_dir(str(calib_files["image"])) == str(calib_files["dir"])
+    assert w.prefill(source=tmp_path / "missing.png") and "missing.png" in w.source_page.info.text()
