@@ -53,8 +53,30 @@ def main(argv: list[str] | None = None) -> int:
         print(f"armcap {args.command}: error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"armcap {args.command}: interrupted", file=sys.stderr)
+        print(f"armcap {args.command}: interrupted (the previous output is left as it was)", file=sys.stderr)
         return 130
+    except SystemError as err:      # Ctrl-C inside a numba-compiled call: "CPUDispatcher(...) returned a result
+        if not (_interrupted(err) or "CPUDispatcher" in str(err)):   # with an exception set"
+            raise
+        print(f"armcap {args.command}: interrupted (the previous output is left as it was)", file=sys.stderr)
+        return 130
+    except OSError as err:          # the file system refused (read-only, full disk, a system folder ...)
+        where = err.filename or "the output"
+        print(f"armcap {args.command}: error: {where}: {err.strerror or err}; free space or choose another place",
+              file=sys.stderr)
+        return 2
+
+
+def _interrupted(err: BaseException) -> bool:
+    """True when a KeyboardInterrupt is the cause or context of ``err`` (at any depth)."""
+    seen = set()
+    e = err
+    while e is not None and id(e) not in seen:
+        if isinstance(e, KeyboardInterrupt):
+            return True
+        seen.add(id(e))
+        e = e.__cause__ or e.__context__
+    return False
 
 
 if __name__ == "__main__":  # pragma: no cover

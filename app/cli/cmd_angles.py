@@ -26,25 +26,35 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
+    from app.core.io.transaction import write_outputs
+    from app.core.preflight import check_c3d_complete, check_output, check_positive
     mapping = parse_marker_map(args.map)
+    out = Path(args.out)
+    check_output(out)                                   # every input read and checked before a file is written
+    check_positive("--m-ratio", args.m_ratio)
+    check_c3d_complete(args.c3d)
     c3d = read_c3d(args.c3d)
     P = map_markers(c3d, mapping)
     ang = joint_angles(P, args.m_ratio, args.convention)
     frames = np.arange(P.shape[0]) + c3d.first_frame
     time_s = np.arange(P.shape[0]) / c3d.rate_hz
-    out = Path(args.out)
     comments = [f"source: {args.c3d}; markers: " + ", ".join(f"{k}={v}" for k, v in sorted(mapping.items()))]
-    write_angles(out / "angles.csv", frames, time_s, ang, comments)
-    corrected = None
+    corr = None
     if args.standard:
+        check_c3d_complete(args.standard)
         std = read_c3d(args.standard)
         std_ang = joint_angles(map_markers(std, mapping), args.m_ratio, args.convention)
-        offset = initial_deviation(std_ang)
-        corr = apply_deviation(ang, offset)
-        write_angles(out / "angles_corrected.csv", frames, time_s, corr,
-                     comments + [f"standard position: {args.standard}"])
-        corrected = trial_ranges(corr)
-    write_summary(out / "summary.csv", trial_ranges(ang), ang.description, comments, corrected=corrected)
+        corr = apply_deviation(ang, initial_deviation(std_ang))
+
+    def _write(d: Path):                                # one transaction: old results or new, never a mixture
+        write_angles(d / "angles.csv", frames, time_s, ang, comments)
+        if corr is not None:
+            write_angles(d / "angles_corrected.csv", frames, time_s, corr,
+                         comments + [f"standard position: {args.standard}"])
+        write_summary(d / "summary.csv", trial_ranges(ang), ang.description, comments,
+                      corrected=trial_ranges(corr) if corr is not None else None)
+        return [d / n for n in ("angles.csv", "angles_corrected.csv", "summary.csv") if (d / n).exists()], False
+    write_outputs(out, True, _write)
     n_missing = int(ang.missing.sum())
     print(f"{ang.n_frames} frames at {c3d.rate_hz:.3f} Hz; {n_missing} frames with a mapped marker missing (gaps kept)")
     for r in trial_ranges(ang):

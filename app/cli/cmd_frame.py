@@ -34,8 +34,11 @@ def run(args) -> int:
     if out.suffix.lower() not in IMAGE_SUFFIXES:
         raise InputFileError(f"unsupported image type {out.suffix or '(none)'!r}; use one of "
                              f"{', '.join(sorted(IMAGE_SUFFIXES))}", path=out)
+    from app.core.preflight import check_frame_number, check_output
+    check_output(out, kind="file")
+    check_frame_number(args.number, what="frame", path=args.video)      # -1 is refused, not the last frame
     with open_video(args.video) as src:
-        n = args.number + len(src) if args.number < 0 else args.number
+        n = check_frame_number(args.number, len(src), path=args.video)
         img = src.frame(n)
         with atomic_target(out) as tmp:
             if not cv2.imwrite(str(tmp), img):

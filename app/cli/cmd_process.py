@@ -62,6 +62,10 @@ def run(args) -> int:
 
     if len(args.video) != len(args.calibration):
         raise ArmcapError(f"{len(args.video)} videos but {len(args.calibration)} calibrations")
+    from app.core.preflight import check_process_inputs      # inputs checked before the work (docs/CHECKS.md)
+    check_process_inputs(args.calibration, args.video, args.seeds, args.out, offset=args.offset,
+                         task_start=args.task_start, task_end=args.task_end, ruler_mm=args.ruler_mm,
+                         m_ratio=args.m_ratio, every=args.every or 1)
     offset_std = None
     if args.standard:
         if not args.standard_seeds:

@@ -36,14 +36,21 @@ def run(args) -> int:
         args.markers = max(_highest_marker(p) for p in args.points2d)
     elif args.markers < 1:
         raise ArmcapError(f"--markers {args.markers}: give a number of markers >= 1")
+    from app.core.io.tables import points2d_on_camera1_frames
+    from app.core.preflight import check_calibrations, check_output
+    check_output(args.out, kind="file")
+    check_calibrations(cals, args.calibration)
     data = [read_points2d(p, args.markers) for p in args.points2d]
-    frames = np.array(sorted(set().union(*[set(f.tolist()) for f, _ in data])), dtype=np.int64)
+    # track files carry their pairing (offset, ratio): rows pair by camera-1 frame, not by own frame number
+    f1 = points2d_on_camera1_frames(args.points2d, data)
+    frames = np.array(sorted(set().union(*[set(f[f >= 0].tolist()) for f in f1])), dtype=np.int64)
     C = len(cals)
     uv = np.full((C, len(frames), args.markers, 2), np.nan)
     pos = {f: i for i, f in enumerate(frames)}
-    for c, (f, u) in enumerate(data):
-        idx = np.array([pos[x] for x in f], dtype=int)
-        uv[c, idx] = u
+    for c, ((_, u), f) in enumerate(zip(data, f1)):
+        keep = f >= 0
+        idx = np.array([pos[x] for x in f[keep]], dtype=int)
+        uv[c, idx] = u[keep]
     rec = reconstruct(cals, uv)
     write_points3d(args.out, frames, rec, units=cals[0].units,
                    extra_comments=[f"calibrations: {', '.join(args.calibration)}"])

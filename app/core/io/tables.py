@@ -255,6 +255,38 @@ def read_pairing(comments) -> tuple[int, float] | None:
     return None
 
 
+def points2d_on_camera1_frames(paths, data):
+    """Per-camera 2-D files -> their frames as camera-1 frames.
+
+    ``data``: per file ``(frames (F,), uv)`` as read.  A file whose header
+    carries a pairing line (``camera<k>_tracks.csv``: this camera's frame =
+    camera-1 frame × ratio + offset) is mapped back through it; files without
+    one pair by frame number - unless they are armcap track files (their
+    frames are the camera's own), which are refused: the pairing is unknown.
+    Returns per file the camera-1 frames (F,) int64 (-1 where a frame falls
+    between camera-1 frames)."""
+    from app.core.errors import ArmcapError
+    out = []
+    pairings = []
+    for p in paths:
+        t = read_table(p, None, allow_extra=True, what="2-D points")
+        pr = read_pairing(t.comments)
+        own = any(c.startswith("armcap") and "2-D tracks of camera" in c for c in t.comments)
+        if pr is None and own:
+            raise ArmcapError(f"{p}: holds camera frame numbers without the pairing (offset, ratio) in its header "
+                              "(written by an older armcap); process the trial again to pair its frames")
+        pairings.append(pr)
+    for (frames, _), pr in zip(data, pairings):
+        if pr is None:
+            out.append(np.asarray(frames, np.int64))
+            continue
+        off, ratio = pr
+        x = (np.asarray(frames, float) - off) / ratio
+        k = np.rint(x)
+        out.append(np.where(np.abs(x - k) < 1e-6, k, -1).astype(np.int64))
+    return out
+
+
 def fmt(x, digits: int = 4) -> str:
     """Number -> CSV cell: literal NaN for missing, ints as ints."""
     if x is None:

@@ -35,6 +35,8 @@ from app.core.errors import ArmcapError, InputFileError
 RUN_FILE = ".armcap-run.json"
 NEW_TAG = ".armcap-new-"
 OLD_TAG = ".armcap-old-"
+#: Most files of an existing folder a transaction keeps (by hard link) before it refuses the folder.
+MAX_CARRY = 2000
 
 
 class MixedFolderError(InputFileError):
@@ -235,6 +237,7 @@ class FolderTransaction:
     def __enter__(self) -> "FolderTransaction":
         check_output_folder(self.final)
         recover(self.final, self.complete)
+        self._check_takeover()
         self.final.parent.mkdir(parents=True, exist_ok=True)
         self.path.mkdir()
         return self
@@ -243,6 +246,27 @@ class FolderTransaction:
         if not self.committed:
             _rmtree(self.path)
         return False
+
+    def _check_takeover(self) -> None:
+        """Refuse to replace a folder that is clearly not an output folder: the
+        working folder (or one above it), a home folder, or one holding more than
+        MAX_CARRY other files (they would all be linked into the new folder)."""
+        if not self.final.is_dir():
+            return
+        cwd = Path.cwd().absolute()
+        if self.final == cwd or self.final in cwd.parents or self.final == Path.home().absolute() \
+                or self.final.parent == self.final:
+            raise ArmcapError(f"{self.final}: the output replaces its folder as a whole; give a folder of its own "
+                              "(e.g. a new subfolder) for --out")
+        if self.carry is None:
+            return
+        n = 0
+        for name in self.carried():
+            p = self.final / name
+            n += 1 if not p.is_dir() else sum(len(f) for _, _, f in os.walk(p))
+            if n > MAX_CARRY:
+                raise ArmcapError(f"{self.final}: holds more than {MAX_CARRY} other files; give the output a "
+                                  "folder of its own for --out")
 
     def carried(self) -> list[str]:
         """Top-level names of the old folder that the new one keeps."""
