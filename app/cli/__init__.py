@@ -18,7 +18,7 @@ from app.core.errors import ArmcapError
 #: Sub-command modules, in the order ``armcap --help`` lists them.
 COMMANDS = [
     "gui", "demo", "calibrate", "reconstruct", "angles", "probe", "frame",
-    "process", "report", "export",
+    "process", "report", "export", "study",
 ]
 
 

@@ -57,6 +57,13 @@ def _detect_settings(manifest: dict, method: str = "modern"):
             for cam in manifest["cameras"]]
 
 
+def is_check(take: dict) -> bool:
+    """A take that checks the tracker rather than records a task: the demo's occlusion take
+    (its hard cases made on purpose), or a take marked ``"check": true``.  Checks are left out of
+    the study's task tables and listed apart."""
+    return bool(take.get("check", take.get("task") == "occlusion"))
+
+
 def take_accuracy(result, truth_path: Path) -> dict:
     """Errors of one processed take against the generator's truth (camera-1 frames)."""
     t = np.load(truth_path)
@@ -133,7 +140,13 @@ def process_demo(raw_root, out_dir=None, progress=None, should_stop=None, compar
         if take["task"] == "standard":
             offsets_by_subject[take["subject"]] = initial_deviation(res.angles)
         path = Path("results") / take["path"]
-        write_trial(res, out / path, extra={"source_take": take["id"]})
+        check = is_check(take)
+        extra = {"source_take": take["id"], "check": check, "process_start_frame": take["start_frame"],
+                 "process_end_frame": take.get("end_frame")}
+        if take["task"] == "standard":
+            extra["initial_deviation_deg"] = dict(zip(res.angles.columns,
+                                                      map(float, offsets_by_subject[take["subject"]])))
+        write_trial(res, out / path, extra=extra)
         acc = take_accuracy(res, raw / take["truth"])
         acc["offset_found"] = int(spec.offsets[1])
         acc["offset_true"] = int(take["offset"])
@@ -152,13 +165,16 @@ def process_demo(raw_root, out_dir=None, progress=None, should_stop=None, compar
                        "trial": str(take["trial"]), "path": str(path),
                        "video_paths": [str(Path("raw") / v) if out == raw.parent else str(raw / v)
                                        for v in take["videos"]],
-                       "seeds": str(raw / take["seeds"]), "standard": take.get("standard")})
+                       "seeds": str(raw / take["seeds"]), "standard": take.get("standard"),
+                       **({"check": True} if check else {})})
         if on_take is not None:
             on_take(take["id"], acc)
         if progress is not None:
             progress(n + 1, total)
     study = {"schema_version": 1, "kind": "armcap.study", "name": "armcap demo study",
-             "subjects": sorted({t["subject"] for t in takes}), "tasks": man.get("tasks", []),
+             "subjects": sorted({t["subject"] for t in takes}),
+             "tasks": [t for t in man.get("tasks", []) if t not in {k["task"] for k in takes if is_check(k)}],
+             "checks": [t["id"] for t in trials if t.get("check")],
              "calibrations": [f"calibrations/camera{c + 1}.json" for c in range(len(cals))],
              "raw": str(raw), "trials": trials, "software": f"armcap {__version__}",
              "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")}

@@ -312,34 +312,37 @@ def trial_calibrations(project: Project, entry: TrialEntry, sizes=None) -> Trial
 def trial_status(project: Project, entry: TrialEntry) -> list[str]:
     """What a trial lacks or what is wrong with it, one short line each (empty: processed, nothing
     lacking).  :data:`NOT_PROCESSED` alone: ready to process."""
+    return [text for text, _ in status_items(project, entry)]
+
+
+def can_process(project: Project, entry: TrialEntry) -> bool:
+    """Nothing stops the trial from being processed (warnings and missing results aside)."""
+    return not any(blocking for _, blocking in status_items(project, entry))
+
+
+def status_items(project: Project, entry: TrialEntry) -> list[tuple[str, bool]]:
+    """:func:`trial_status`'s lines with whether each stops processing (True) or is a warning or
+    the missing results (False)."""
     facts = [video_facts(v.resolve(project.root)) for v in entry.videos]
-    out = video_problems(facts, entry.ratios)
+    out = [(s, True) for s in video_problems(facts, entry.ratios)]
     cals = trial_calibrations(project, entry, sizes=[f.get("size") for f in facts])
     for c in range(len(entry.videos)):
         if c >= len(cals.paths) or cals.paths[c] is None:
             where = f"session {entry.session}" if entry.session else "the trial"
-            out.append(f"no calibration for camera {c + 1} ({where}): armcap study calibrate")
+            out.append((f"no calibration for camera {c + 1} ({where}): armcap study calibrate", True))
         elif not cals.paths[c].is_file():
-            out.append(f"camera {c + 1}: calibration {cals.paths[c]} is missing")
-    out += cals.warnings
+            out.append((f"camera {c + 1}: calibration {cals.paths[c]} is missing", True))
+    out += [(w, False) for w in cals.warnings]
     if not entry.seeds:
-        out.append("no labels (seeds) of the markers: label the first frames, or study add --seeds")
+        out.append(("no labels (seeds) of the markers: label the first frames, or study add --seeds", True))
     elif not project.path(entry.seeds).is_file():
-        out.append(f"labels (seeds) {project.path(entry.seeds)} are missing")
+        out.append((f"labels (seeds) {project.path(entry.seeds)} are missing", True))
     std = project.standard_of(entry)
     if std is not None and not _processed(project, std):
-        out.append(f"its standard-position take {std.id} is not processed (no initial deviation yet)")
+        out.append((f"its standard-position take {std.id} is not processed (no initial deviation yet)", False))
     if not _processed(project, entry):
-        out.append(NOT_PROCESSED)
+        out.append((NOT_PROCESSED, False))
     return out
-
-
-def can_process(status: list[str]) -> bool:
-    """A trial whose :func:`trial_status` has no problem except its missing results (and warnings
-    that do not stop processing: calibration age or a standard take still to process)."""
-    blocking = ("no calibration", "no labels", "will not open", "frames/s", "frames but", "is missing",
-                "no such", "cannot")
-    return not any(any(b in s for b in blocking) for s in status)
 
 
 def _processed(project: Project, entry: TrialEntry) -> bool:
@@ -365,11 +368,14 @@ def standard_deviation(project: Project, entry: TrialEntry) -> np.ndarray | None
         pass
     from app.core.angles import JointAngles, initial_deviation
     from app.workbench.trial_data import read_results
-    r = read_results(res, m_ratio=std.m_ratio)
-    F = len(r.angles)
-    miss = ~np.isfinite(r.angles).all(axis=1)
-    return initial_deviation(JointAngles(r.angles, list(r.columns), r.convention, np.zeros((F, 3), bool),
-                                         np.zeros((F, 4), bool), miss, np.zeros(F, bool)))
+    try:
+        r = read_results(res, m_ratio=std.m_ratio)
+        F = len(r.angles)
+        miss = ~np.isfinite(r.angles).all(axis=1)
+        return initial_deviation(JointAngles(r.angles, list(r.columns), r.convention, np.zeros((F, 3), bool),
+                                             np.zeros((F, 4), bool), miss, np.zeros(F, bool)))
+    except ArmcapError:
+        return None         # no frame with every marker: the trial is processed uncorrected
 
 
 def results_folder(project: Project, entry: TrialEntry) -> Path | None:
@@ -451,16 +457,26 @@ def process_trials(project: Project, entries, *, jobs: int = 1, cluster: str | N
         raise ProjectError("the study has no folder yet: save it first")
     manifest = project.to_dict()
     root = str(project.root)
-    order = sorted(range(len(entries)), key=lambda i: not entries[i].is_standard)
-    phases = [[i for i in order if entries[i].is_standard], [i for i in order if not entries[i].is_standard]]
     results: list = [None] * len(entries)
     stop = should_stop or (lambda: False)
     done = [0]
 
     def tick(_d, _t, r):
+        r.item = r.item[2] if isinstance(r.item, tuple) else r.item       # the trial's id
         done[0] += 1
         if progress is not None:
             progress(done[0], len(entries), r)
+
+    runnable = []
+    for i, e in enumerate(entries):        # a trial with a problem is reported, not run
+        blocking = [text for text, b in status_items(project, e) if b]
+        if blocking:
+            results[i] = JobResult(i, e.id, error=f"trial {e.id}: " + "; ".join(blocking))
+            tick(0, 0, results[i])
+        else:
+            runnable.append(i)
+    order = sorted(runnable, key=lambda i: not entries[i].is_standard)
+    phases = [[i for i in order if entries[i].is_standard], [i for i in order if not entries[i].is_standard]]
 
     from contextlib import nullcontext
     with (cluster_executor(cluster) if cluster else nullcontext(None)) as executor:

@@ -260,6 +260,7 @@ class StudyTrialRef:
     path: Path                    # absolute folder of the processed trial
     standard: str | None = None   # id of the standard-position take
     video_paths: list = field(default_factory=list)
+    check: bool = False           # a check of the tracker (study.json "check"), not a task: kept out of the tables
 
 
 @dataclass
@@ -278,7 +279,8 @@ class StudyData:
 
     @property
     def tasks(self) -> list[str]:
-        return list(self.meta.get("tasks") or dict.fromkeys(t.task for t in self.trials if t.task != "standard"))
+        return list(self.meta.get("tasks") or dict.fromkeys(t.task for t in self.trials
+                                                             if t.task != "standard" and not t.check))
 
     def ref(self, trial_id: str) -> StudyTrialRef:
         for t in self.trials:
@@ -288,8 +290,12 @@ class StudyData:
                              f"{', '.join(t.id for t in self.trials)})", self.path / STUDY_FILE)
 
     def task_trials(self) -> list[StudyTrialRef]:
-        """The task takes (standard-position takes left out)."""
-        return [t for t in self.trials if t.task != "standard"]
+        """The task takes (standard-position takes and checks of the tracker left out)."""
+        return [t for t in self.trials if t.task != "standard" and not t.check]
+
+    def check_trials(self) -> list[StudyTrialRef]:
+        """The checks of the tracker (e.g. the demo's occlusion take), shown apart from the tasks."""
+        return [t for t in self.trials if t.check]
 
     def load(self, trial_id: str, **kw) -> TrialData:
         return read_trial(self.ref(trial_id).path, **kw)
@@ -534,7 +540,7 @@ def read_study(path) -> StudyData:
         seen.add(tid)
         p = Path(e["path"])
         refs.append(StudyTrialRef(tid, subj, task, trial, p if p.is_absolute() else folder / p,
-                                  e.get("standard"), list(e.get("video_paths") or [])))
+                                  e.get("standard"), list(e.get("video_paths") or []), bool(e.get("check"))))
     return StudyData(folder, meta, refs)
 
 

@@ -360,6 +360,9 @@ def build_study_report(study, trials: dict | None = None, angles: str = "both", 
                           f"takes; {conv.split(':')[0]} convention; armcap {__version__}")
     rep.heading("Study and settings")
     rep.table(_settings_summary(study, trials))
+    if study.check_trials():            # e.g. the demo's occlusion take: a test of the tracker, not a task
+        rep.text("Checks of the tracker, left out of the task tables: "
+                 + ", ".join(r.id for r in study.check_trials()) + ".")
     rep.heading("Reference: normal range of motion")
     rep.table(T.normal_rom_table())
     rep.heading("Range and arc per task")
