@@ -333,8 +333,7 @@ class Tracker:
         pred = self._um + self._slope * (t - self._tm)
         if self._prior is not None and self._prior[0] == t:
             prior = self._prior[1]
-            use = np.isfinite(prior).all(axis=1) & np.isfinite(pred).all(axis=1)
-            pred = np.where(use[:, None], prior, pred)
+            pred = np.where(np.isnan(prior) | np.isnan(pred), pred, prior)
         self._pred_key, self._pred_cache = (t, self._version), pred
         return pred.copy()
 

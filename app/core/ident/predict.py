@@ -21,34 +21,46 @@ from app.core.ident.exchange import _hist, predict3d
 
 
 def fresh_prediction(st, j) -> np.ndarray:
-    """(M, 3) mm: the constant-velocity 3-D prediction at sample j of the markers whose last two
-    trusted points are the two samples before j in the sweep's direction (NaN for the others).
-    The same extrapolation as :func:`.exchange.predict3d`, for the markers it is fresh for."""
-    out = np.full((st.M, 3), np.nan)
+    """(M, 3) mm: the constant-velocity 3-D prediction at sample j of the markers whose last
+    trusted point is the sample before j in the sweep's direction and that have one more
+    before it (NaN for the others).  The extrapolation of :func:`.exchange.predict3d`."""
+    h = st.normals.get("points")
     prev = j - st.direction
-    if not 0 <= prev < len(st.frames):
-        return out
-    pts, fr, _ = _hist(st)
-    fresh = (fr[1] == float(st.frames[prev])) & (fr[0] != fr[1]) & np.isfinite(fr[0])
-    if fresh.any():
-        f1 = fr[1, fresh, None]
-        p1 = pts[1, fresh]
-        out[fresh] = p1 + (p1 - pts[0, fresh]) * ((float(st.frames[j]) - f1) / (f1 - fr[0, fresh, None]))
+    if h is None or not 0 <= prev < len(st.frames):
+        return np.full((st.M, 3), np.nan)
+    pts, fr, _ = h
+    fp = float(st.frames[prev])
+    fresh = fr[1] == fp
+    if not fresh.any():
+        return np.full((st.M, 3), np.nan)
+    # the trusted frames differ (remember() shifts only on a new sample); NaN = one point only
+    w = (float(st.frames[j]) - fp) / (fp - fr[0])
+    out = pts[1] + (pts[1] - pts[0]) * w[:, None]
+    if not fresh.all():
+        out[~fresh] = np.nan
     return out
 
 
 def _projector(cal):
     """xyz (K, 3) -> observed pixels (K, 2) of a calibration: the DLT as one (4, 3) matrix
-    product when it has no distortion, else its own :meth:`project`."""
+    product when it has no distortion (NaN in, NaN out), else its own :meth:`project`."""
     if getattr(cal, "distortion", None) is not None:
         return cal.project
     L = np.asarray(cal.L, float)
-    A = np.array([[L[0], L[4], L[8]], [L[1], L[5], L[9]], [L[2], L[6], L[10]], [L[3], L[7], 1.0]])
+    A3 = np.array([[L[0], L[4], L[8]], [L[1], L[5], L[9]], [L[2], L[6], L[10]]])
+    a = np.array([L[3], L[7], 1.0])
 
     def project(xyz):
-        h = xyz @ A[:3] + A[3]
+        h = xyz @ A3 + a
         return h[:, :2] / h[:, 2:]
     return project
+
+
+def _projectors(st) -> list:
+    proj = st.normals.get("projectors")
+    if proj is None:
+        proj = st.normals["projectors"] = [_projector(cal) for cal in st.cals]
+    return proj
 
 
 def view_prior(st, j, c, pred3=None) -> np.ndarray:
@@ -56,24 +68,19 @@ def view_prior(st, j, c, pred3=None) -> np.ndarray:
     prediction (NaN where there is none)."""
     if pred3 is None:
         pred3 = fresh_prediction(st, j)
-    out = np.full((st.M, 2), np.nan)
-    ok = np.isfinite(pred3[:, 0])
-    if ok.any():
-        proj = st.normals.get("projectors")
-        if proj is None:
-            proj = st.normals["projectors"] = [_projector(cal) for cal in st.cals]
-        out[ok] = proj[c](pred3[ok])
-    return out
+    return np.asarray(_projectors(st)[c](pred3), float).reshape(st.M, 2)
 
 
 def hand_priors(st, j, cameras) -> None:
     """Give each of the ``cameras`` stepping at sample j its projected 3-D prediction."""
-    if st.spec.track.method == "thesis" or st.rigid_ref is None:
+    if st.rigid_ref is None or st.spec.track.method == "thesis":
         return
     pred3 = fresh_prediction(st, j)
-    if not np.isfinite(pred3[:, 0]).any():
+    if np.isnan(pred3[:, 0]).all():
         return
+    proj = _projectors(st)
     for c in cameras:
         tr = st.trackers[c]
         if tr is not None:
-            tr.set_prior(st.results[c].frames[j], view_prior(st, j, c, pred3))
+            tr._prior = (float(st.results[c].frames[j]), proj[c](pred3))   # Tracker.set_prior, unchecked
+            tr._pred_key = None
