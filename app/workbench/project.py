@@ -502,6 +502,8 @@ class Project:
         path = p if p.suffix == ".json" else p / MANIFEST
         try:
             text = path.read_text(encoding="utf-8")
+        except UnicodeDecodeError as err:       # a binary or damaged file: one line, not a traceback in a slot
+            raise ProjectError(f"{path}: not a project manifest (not UTF-8 text at byte {err.start})") from None
         except FileNotFoundError:
             raise ProjectError(f"{path}: no project manifest here") from None
         except OSError as err:

@@ -14,6 +14,8 @@ from app.workbench.project import (DEFAULT_TASKS, MANIFEST, STUDY_FILE, TRIAL_FI
 def _read_json(path: Path, what: str) -> dict:
     try:
         text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as err:       # a binary file: one line, not a traceback
+        raise ProjectError(f"{path}: not an armcap {what} (not UTF-8 text at byte {err.start})") from None
     except OSError as err:
         raise ProjectError(f"{path}: cannot read the {what} ({err.strerror})") from None
     try:
