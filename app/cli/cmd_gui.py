@@ -67,6 +67,8 @@ def run(args) -> int:
             print(f"armcap gui: {title}: {message}", file=sys.stderr)
         win.report_error = to_stderr
         win.ask_save = lambda: "discard"
+        win.relink_hook = lambda *_a: None      # no modal dialog: a missing video is printed as a problem
+        win.offer_recovery = lambda *_a: None   # nor the recovery offer
     else:
         _install_excepthook(win)
     win.show()
