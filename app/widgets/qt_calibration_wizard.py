@@ -288,6 +288,10 @@ class QtCalibrationWizard(QWizard):
     ``stack``: the QUndoStack for control-point edits (the wizard's own if None).
     ``trial_video_size`` / ``trial_date``: when the calibration is made for
     a given trial, the save page warns about another image size or day.
+    ``folder``: where file dialogs start (default: the host window's study folder).  In a
+    workbench window with a trial open (``from_host``), the wizard starts prefilled from the
+    trial: its session's calibration image, else one found beside its videos, the study's
+    control points and guesses (:meth:`prefill_from_trial`; another camera chosen: its image).
     """
 
     calibrationSolved = Signal(object)
@@ -297,7 +301,7 @@ class QtCalibrationWizard(QWizard):
     PAGES = ("source", "markers", "points", "assign", "solve", "save")
 
     def __init__(self, cameras=("camera 1", "camera 2"), stack: QUndoStack | None = None, on_save=None,
-                 trial_video_size=None, trial_date=None, folder=None, parent=None):
+                 trial_video_size=None, trial_date=None, folder=None, from_host: bool = True, parent=None):
         super().__init__(parent)
         self.setWindowTitle("Calibration wizard")
         self.setWizardStyle(QWizard.WizardStyle.ClassicStyle)
@@ -328,6 +332,16 @@ class QtCalibrationWizard(QWizard):
         for a, keys in zip(self.actions(), ("Ctrl+Z", "Ctrl+Shift+Z")):
             a.setShortcut(keys)
         self.resize(1100, 760)
+        self._prefilled: str | None = None              # the image source the last prefill chose
+        host = getattr(parent, "state", None)
+        if host is not None and getattr(host, "project", None) is not None:
+            if self.folder is None and host.project.root is not None:
+                self.folder = Path(host.project.root)
+            if from_host and getattr(host, "trial", None) is not None:
+                self.prefill_from_trial(host.project, host.trial.entry, 0)
+                self.source_page.camera.currentTextChanged.connect(
+                    lambda t: self._camera_changed(host.project, host.trial,
+                                                   self.cameras.index(t) if t in self.cameras else -1))
 
     def start_dir(self, current: str = "") -> str:
         """Where a file dialog starts: the folder of ``current`` when it has one, else the project folder."""
@@ -362,6 +376,27 @@ class QtCalibrationWizard(QWizard):
         if save_to:
             self.save_page.path.setText(str(save_to))
         return problems
+
+    def prefill_from_trial(self, project, entry, camera: int) -> list[str]:
+        """Prefill for ``camera`` (0-based) of an open trial (its session's calibration image, else one
+        found beside its videos; the study's control points and guesses); returns the problems."""
+        from app.workbench.study_view import trial_prefill
+        try:
+            pre = trial_prefill(project, entry, camera)
+        except Exception as err:  # noqa: BLE001 - a prefill must never stop the wizard
+            return [f"nothing prefilled: {err}"]
+        problems = self.prefill(None, pre.source, pre.frame, None if self.points.rows else pre.control_points,
+                                pre.guesses, pre.save_to)
+        self._prefilled = pre.source
+        if pre.note and self.image is not None:
+            self.source_page.info.setText(f"{pre.note}\n{self.source_page.info.text()}")
+        return problems
+
+    def _camera_changed(self, project, trial, index: int) -> None:
+        """Another camera chosen: its prefilled image, unless the operator chose one himself."""
+        if trial is None or index < 0 or self.source_page.path.text().strip() != (self._prefilled or ""):
+            return
+        self.prefill_from_trial(project, trial.entry, index)
 
     # ------------------------------------------------------------ 1. image
     @property

@@ -177,7 +177,7 @@ def open_session_wizard(window, session: str, camera: int):
     p = window.state.project
     pre = SV.wizard_prefill(p, session, camera)
     wiz = QtCalibrationWizard(cameras=[f"camera {c + 1}" for c in range(pre.n_cameras)], parent=window,
-                              trial_video_size=pre.video_size, trial_date=pre.date, folder=p.root)
+                              trial_video_size=pre.video_size, trial_date=pre.date, folder=p.root, from_host=False)
     wiz.setWindowTitle(f"Calibration wizard — session {session}, camera {camera + 1}")
     wiz.setWindowFlag(Qt.WindowType.Window, True)
     wiz.setAttribute(Qt.WidgetAttribute.WA_DeleteOnClose, True)

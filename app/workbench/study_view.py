@@ -354,6 +354,27 @@ def wizard_prefill(project, session: str, camera: int) -> WizardPrefill:
     return pre
 
 
+def trial_prefill(project, entry, camera: int) -> WizardPrefill:
+    """The wizard's start for ``camera`` (0-based) of an open trial: its session's
+    (:func:`wizard_prefill`), else a calibration image and control points found beside its videos."""
+    if entry.session:
+        return wizard_prefill(project, entry.session, camera)
+    pre = WizardPrefill(n_cameras=len(entry.videos), date=project.recorded_date(entry))
+    if camera < len(entry.videos):
+        folder = entry.videos[camera].resolve(project.root).parent
+        found = calibration_source_near(folder, camera) or calibration_source_near(folder.parent, camera)
+        if found is not None:
+            pre.source = str(found)
+            pre.note = f"Calibration image found beside {entry.id}'s videos: {found.name}"
+            cands = sorted(found.parent.glob(f"guess*camera{camera + 1}*.csv")) + \
+                sorted(found.parent.glob(f"guess*cam{camera + 1}*.csv"))
+            pre.guesses = str(cands[0]) if cands else None
+        cps = sorted(folder.glob("control_points*.csv"))
+        pre.control_points = str(project.path(project.control_points)) if project.control_points else \
+            (str(cps[0]) if cps else None)
+    return pre
+
+
 IMAGE_SUFFIXES = (".png", ".tif", ".tiff", ".jpg", ".jpeg", ".bmp")
 
 
@@ -457,5 +478,5 @@ def set_offset(project, entry, offset: int | None) -> None:
 
 
 __all__ = ["pair_videos", "Pairing", "camera_tag", "videos_in", "is_video", "TrialView", "session_rows",
-           "wizard_prefill", "record_session_calibration", "read_sync", "evidence_lines", "set_offset",
+           "wizard_prefill", "trial_prefill", "record_session_calibration", "read_sync", "evidence_lines", "set_offset",
            "trial_view", "calibration_summary", "VIDEO_SUFFIXES"]

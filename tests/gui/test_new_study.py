@@ -134,6 +134,13 @@ def test_a_new_study_from_two_videos_to_results_like_the_cli(qtbot, window, take
     lab.set_mode(False)
     assert win.save()
     assert "no labels" not in win.browser.views[entry.id].status_text()
+    # Process > Calibration wizard with the trial open starts from its session (issue 13 item 10)
+    from app.widgets.qt_edit_tools import open_calibration_wizard
+    wiz = open_calibration_wizard(win)
+    assert wiz.folder == study and wiz.image_source == str(src / "calib_cam1.png") and wiz.points.check.ok
+    wiz.set_camera("camera 2")
+    assert wiz.image_source == str(src / "calib_cam2.png")
+    wiz.close()
     # the camera offset, found from the videos, with its evidence
     sync = open_sync(win, entry.id)
     qtbot.addWidget(sync)
