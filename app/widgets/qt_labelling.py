@@ -44,8 +44,8 @@ from app.core.errors import ArmcapError
 from app.core.gapfill import DEFAULT_MAX_GAP, METHODS
 from app.core.track import PointStatus
 from app.workbench import commands as C
+from app.workbench.overlays import MARKER_COLOURS  # one palette for every view
 
-MARKER_COLOURS = ("#e6194b", "#3cb44b", "#4363d8", "#f58231", "#911eb4", "#42d4f4", "#f032e6")
 SNAP_PX = 15.0
 
 

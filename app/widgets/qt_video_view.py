@@ -26,8 +26,8 @@ from superqt import QLabeledRangeSlider
 from app.core.timeline import time_code
 from app.core.track import PointStatus
 from app.widgets.qt_fast_label import FastLabel
-from app.widgets.qt_labelling import MARKER_COLOURS
-from app.workbench.overlays import EMPTY, Overlay
+from app.workbench.label_placement import label_text, place_labels
+from app.workbench.overlays import EMPTY, LABEL_BOX_RGBA, MARKER_COLOURS, Overlay
 
 pg.setConfigOptions(imageAxisOrder="row-major")
 
@@ -45,9 +45,11 @@ IMAGE_ORIGIN = (-0.5, -0.5)
 STEADY_NOTE_PX = 0.5          # a frame steadied by at least this much says so in its header
 _STATUS_SYMBOL = {int(PointStatus.SEEDED): "s", int(PointStatus.TRACKED): "o", int(PointStatus.EDITED): "d",
                   int(PointStatus.FILLED): "t"}
-_BRUSHES = [pg.mkBrush(c) for c in MARKER_COLOURS]
-_PEN = pg.mkPen("#000000", width=1)
-_PEN_SELECTED = pg.mkPen("#ffffff", width=2)
+_RING_PENS = [pg.mkPen(c, width=2.2) for c in MARKER_COLOURS]
+_EDGE_PEN = pg.mkPen((0, 0, 0, 200), width=4.2)          # the dark edge under each ring (reads on light video)
+_EDGE_SELECTED = pg.mkPen("#ffffff", width=5.0)
+_NO_BRUSH = pg.mkBrush(0, 0, 0, 0)
+_LABEL_BOX = pg.mkBrush(*LABEL_BOX_RGBA)
 _NONE = np.zeros((0, 2))
 
 
@@ -90,17 +92,19 @@ class VideoView(QWidget):
         self.reproj_lines = pg.PlotCurveItem(pen=pg.mkPen("#ff40ff", width=1.0), connect="pairs")
         self.reproj_item = pg.ScatterPlotItem(size=11, pen=pg.mkPen("#ff40ff", width=1.5), brush=None,
                                               symbol="x", pxMode=True)
-        self.marker_item = pg.ScatterPlotItem(size=11, pxMode=True)
+        # markers are rings (the blob under them stays visible): a dark edge, the colour on top
+        self.marker_edge = pg.ScatterPlotItem(size=12, pxMode=True, brush=_NO_BRUSH, pen=_EDGE_PEN)
+        self.marker_item = pg.ScatterPlotItem(size=12, pxMode=True, brush=_NO_BRUSH)
         self.marker_item.sigClicked.connect(self._clicked)
+        self.leaders = pg.PlotCurveItem(pen=pg.mkPen((230, 230, 230, 200), width=1.0), connect="pairs")
         for it in (self.stick_item, self.blob_item, self.pred_item, self.reproj_lines, self.reproj_item,
-                   self.marker_item):
+                   self.leaders, self.marker_edge, self.marker_item):
             self.vb.addItem(it)
         self.labels = []
         for m in range(7):
-            t = pg.TextItem("", color=MARKER_COLOURS[m], anchor=(-0.15, 1.1))
-            t.setZValue(20)
-            self.vb.addItem(t)
-            self.labels.append(t)
+            self._add_label(m)
+        self.placement = None                    # the last label placement (screen px), for tests
+        self.vb.sigRangeChanged.connect(lambda *_: self._place_labels())
         self.nothing = pg.TextItem("no frame here", color="#ffb0b0", anchor=(0.5, 0.5))
         self.nothing.setZValue(30)
         self.vb.addItem(self.nothing)
@@ -122,6 +126,12 @@ class VideoView(QWidget):
         lay.addWidget(self.header)
         lay.addWidget(self.graphics, 1)
         lay.addLayout(lev)
+
+    def _add_label(self, m: int) -> None:
+        t = pg.TextItem("", color=MARKER_COLOURS[m % len(MARKER_COLOURS)], anchor=(0, 0), fill=_LABEL_BOX)
+        t.setZValue(20)
+        self.vb.addItem(t)
+        self.labels.append(t)
 
     # -- source -----------------------------------------------------------------
     def set_loader(self, loader) -> None:
@@ -264,25 +274,29 @@ class VideoView(QWidget):
             ids = np.flatnonzero(np.isfinite(uv).all(axis=1))
             st = ov.status if ov.status is not None else np.full(len(uv), int(PointStatus.TRACKED))
             sel = ids + 1 == self._selected
-            self.marker_item.setData(pos=uv[ids], data=ids + 1,
-                                     symbol=[_STATUS_SYMBOL.get(int(st[m]), "o") for m in ids],
-                                     size=np.where(sel, 15, 10), brush=[_BRUSHES[m] for m in ids],
-                                     pen=[_PEN_SELECTED if x else _PEN for x in sel])
+            symbols = [_STATUS_SYMBOL.get(int(st[m]), "o") for m in ids]
+            sizes = np.where(sel, 16, 12)
+            self.marker_edge.setData(pos=uv[ids], symbol=symbols, size=sizes,
+                                     pen=[_EDGE_SELECTED if x else _EDGE_PEN for x in sel])
+            self.marker_item.setData(pos=uv[ids], data=ids + 1, symbol=symbols, size=sizes,
+                                     pen=[_RING_PENS[m % len(_RING_PENS)] for m in ids])
         else:
+            self.marker_edge.setData(pos=_NONE)
             self.marker_item.setData(pos=_NONE)
         res = ov.residual if show and on["reprojection"] else None
+        while uv is not None and len(self.labels) < len(uv):
+            self._add_label(len(self.labels))
         for m, t in enumerate(self.labels):
             if uv is not None and m < len(uv) and np.isfinite(uv[m]).all():
-                text = str(m + 1)
-                if res is not None and m < len(res) and np.isfinite(res[m]):
-                    text += f"  {res[m]:.2f} px"
+                text = label_text(m, res[m] if res is not None and m < len(res) else None)
                 if text != getattr(t, "_text", None):
                     t.setText(text)
                     t._text = text
-                t.setPos(float(uv[m, 0]), float(uv[m, 1]))
                 t.setVisible(True)
             else:
                 t.setVisible(False)
+        self._label_uv = uv
+        self._place_labels()
         # predictions
         p = ov.predicted if show and on["predicted"] else None
         if p is not None or len(self.pred_item.data):
@@ -314,6 +328,50 @@ class VideoView(QWidget):
             if len(self.reproj_item.data):
                 self.reproj_item.setData(pos=_NONE)
             self.reproj_lines.hide()
+
+    _label_uv = None
+
+    def _place_labels(self) -> None:
+        """Put the shown labels where they touch no other label, marker ring or the stick
+        (:func:`~app.workbench.label_placement.place_labels`, in screen pixels), leader lines
+        from the markers to labels set farther out."""
+        uv = self._label_uv
+        if uv is None or not any(t.isVisible() for t in self.labels[:len(uv)]):
+            self.leaders.hide()
+            self.placement = None
+            return
+        px = self.vb.viewPixelSize()[0]                  # image px per screen px (aspect locked)
+        if not px > 0:
+            return
+        s = 1.0 / px
+        M = len(uv)
+        centres = np.where([[self.labels[m].isVisible()] for m in range(M)], uv, np.nan) * s
+        sizes = np.zeros((M, 2))
+        for m in range(M):
+            r = self.labels[m].textItem.boundingRect()
+            sizes[m] = (r.width(), r.height())
+        ov = self._overlay
+        lines = [ov.stick * s] if ov.stick is not None and self.overlays["stick"] else []
+        img = self.image.image
+        bounds = None if img is None else (0.0, 0.0, img.shape[1] * s, img.shape[0] * s)
+        pl = place_labels(centres, sizes, lines=lines, bounds=bounds)
+        self.placement = pl
+        seg = []
+        for m in range(M):
+            b = pl.boxes[m]
+            if not np.isfinite(b).all():
+                continue
+            self.labels[m].setPos(float(b[0] * px), float(b[1] * px))
+            if pl.leader[m]:
+                c = centres[m]
+                near = (min(max(c[0], b[0]), b[2]), min(max(c[1], b[1]), b[3]))
+                seg += [uv[m], (near[0] * px, near[1] * px)]
+        if seg:
+            seg = np.asarray(seg, float)
+            self.leaders.setData(seg[:, 0], seg[:, 1])
+            self.leaders.show()
+        else:
+            self.leaders.hide()
 
     def _clicked(self, _item, points, *_):
         if len(points):

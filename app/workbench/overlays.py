@@ -16,6 +16,26 @@ import numpy as np
 
 from app.core.markers import wrist_point
 
+#: Marker colours 1..7 (cycled for larger sets): bright, distinct hues that read on dark video; on light
+#: video every ring has a dark edge and every label a dark box, so the same colours read there too.
+#: Each has a contrast ratio of at least 6 against black (WCAG relative luminance).
+MARKER_COLOURS = ("#ff5c5c", "#3ddc84", "#5aaeff", "#ffa630", "#d08cff", "#2ee6d6", "#ffe14d")
+#: the label boxes' and ring edges' colour (RGBA 0-255)
+LABEL_BOX_RGBA = (0, 0, 0, 185)
+
+
+def relative_luminance(hexcol: str) -> float:
+    """WCAG 2 relative luminance (0 black .. 1 white) of ``#rrggbb``."""
+    c = [int(hexcol.lstrip("#")[i:i + 2], 16) / 255.0 for i in (0, 2, 4)]
+    lin = [x / 12.92 if x <= 0.03928 else ((x + 0.055) / 1.055) ** 2.4 for x in c]
+    return 0.2126 * lin[0] + 0.7152 * lin[1] + 0.0722 * lin[2]
+
+
+def contrast_ratio(a: str, b: str) -> float:
+    """WCAG 2 contrast ratio (1 .. 21) of two ``#rrggbb`` colours."""
+    la, lb = sorted((relative_luminance(a), relative_luminance(b)), reverse=True)
+    return (la + 0.05) / (lb + 0.05)
+
 
 @dataclass
 class Overlay:
