@@ -233,6 +233,21 @@ class StudyTools(QObject):
         self.actions: dict[str, QAction] = {}
         window.setAcceptDrops(True)
         window.installEventFilter(self)
+        window.trialOpened.connect(self._opened)
+
+    def _opened(self, trial_id: str) -> None:
+        """A trial without labels (never tracked) opens in the guided labelling on each camera's own
+        first frames (:func:`app.workbench.label_session.new_trial_grid`)."""
+        trial, lab = self.state.trial, getattr(self.window, "labelling", None)
+        if trial is None or lab is None or trial.id != trial_id or lab.on:
+            return
+        e = trial.entry
+        if e.seeds or e.results or trial.results is not None:
+            return
+        lab.set_mode(True)
+        self.window.statusBar().showMessage(
+            f"{trial_id} has no labels yet: label the markers in the first two frames of each camera (the "
+            "banner names the next one; a click near a blob snaps to it), then File ▸ Save and Process", 20000)
 
     @property
     def project(self):

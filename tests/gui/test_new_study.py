@@ -118,7 +118,7 @@ def test_a_new_study_from_two_videos_to_results_like_the_cli(qtbot, window, take
     open_and_wait(qtbot, win, study, entry.id)
     p = win.state.project                                   # the study as saved and opened again
     lab = win.labelling
-    lab.set_mode(True)
+    assert lab.on and "no labels yet" in win.statusBar().currentMessage()     # guided labelling at once
     s = lab.session
     assert s.from_scratch
     assert [int(f) for f in s.labels(0).track.frames[:2]] == [0, 1]      # camera 1 from its frame 0
