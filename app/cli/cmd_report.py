@@ -47,7 +47,8 @@ def _progress(done, total, r):
 def run(args) -> int:
     from app.core.batch import run_batch, summary_line
     from app.core.io.trial_io import open_input
-    from app.core.report.report import build_study_report, build_trial_report, load_study_trials, trial_report_job
+    from app.core.report.report import (build_study_report, build_trial_report, load_study_trials, trial_report_job,
+                                        trial_report_links)
     fmts = parse_formats(args.format, REPORT_FORMATS)
     out = Path(args.out)
     kind, data = open_input(args.path)
@@ -65,7 +66,8 @@ def run(args) -> int:
         print(f"trial {ref.id}: {len(written)} files written to {out}")
         return 0
     trials = load_study_trials(study)
-    rep = build_study_report(study, trials, angles=args.angles)
+    rep = build_study_report(study, trials, angles=args.angles,
+                             trial_links=None if args.no_trials else trial_report_links(study, fmts))
     written = rep.write(out, fmts, overwrite=args.force, stem="study_report")
     print(f"study {study.name}: {len(written)} files written to {out}", flush=True)
     if args.no_trials:

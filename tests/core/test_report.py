@@ -238,7 +238,8 @@ def test_angle_figure_gaps_and_fills(loaded):
     _axes_have_ink(fig, img)
     lines = {ln.get_gid(): ln for ax in fig.axes for ln in ax.get_lines() if ln.get_gid()}
     assert {"curve:shoulder_phi", "curve:shoulder_theta", "curve:shoulder_psi", "curve:elbow_phi",
-            "curve:elbow_psi", "curve:wrist_phi", "curve:wrist_theta", "curve:wrist_psi"} <= set(lines)
+            "curve:elbow_psi", "curve:wrist_phi", "curve:wrist_theta"} <= set(lines)
+    assert "curve:wrist_psi" not in lines        # arm7 cannot measure it (issue 13): not drawn
     el = lines["curve:elbow_phi"]
     assert np.isnan(el.get_ydata()).any()                 # the gap breaks the line
     psi = lines["curve:elbow_psi"]

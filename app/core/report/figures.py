@@ -32,8 +32,12 @@ from app.core.angles import CLINICAL
 from app.core.fileio import atomic_target
 from app.core.markers import wrist_point
 
+#: No text below 8 pt: the figures are A4 wide, shown at that width in the HTML column (~1170 px).
 RC = {"svg.fonttype": "none", "pdf.fonttype": 42, "ps.fonttype": 42, "font.size": 8.0,
-      "axes.titlesize": 9.0, "axes.labelsize": 8.0, "legend.fontsize": 7.0}
+      "axes.titlesize": 9.0, "axes.labelsize": 8.0, "legend.fontsize": 8.0, "xtick.labelsize": 8.0,
+      "ytick.labelsize": 8.0}
+MIN_PT = 8.0
+PNG_DPI = 300.0          # PNG files and embedded PNGs
 A4_LANDSCAPE = (11.69, 8.27)
 A4_PORTRAIT = (8.27, 11.69)
 SYMBOL = {"phi": "φ", "theta": "θ", "psi": "ψ"}
@@ -85,7 +89,7 @@ def _draw_sticks(ax, S: np.ndarray, a: int, b: int, cmap) -> int:
             ax.plot(S[i, :, a], S[i, :, b], "-o", lw=2.2, ms=3.5, label=f"{lab} (sample {i})", **style)
         for k, lab in enumerate(("3", "4", "M", "7")):
             ax.annotate(lab, (S[ok[0], k, a], S[ok[0], k, b]), textcoords="offset points", xytext=(3, 3),
-                        fontsize=6.5, color="#1f4e9c")
+                        fontsize=MIN_PT, color="#1f4e9c")
     allp = S[:, :, [a, b]].reshape(-1, 2)
     allp = allp[np.all(np.isfinite(allp), axis=1)]
     if len(allp):
@@ -146,7 +150,7 @@ def stick_figure(trial, step: int = 1, images: bool = True, size=A4_LANDSCAPE, d
             axes[1, 2].text(0.0, 0.9, "Image planes: the 2-D tracks at the same camera-1 frames\n"
                             "(camera k's frame = camera-1 frame + offset k);\n"
                             f"offsets {', '.join(str(o) for o in offs)}; M from markers 5, 6 with r = "
-                            f"{trial.m_ratio:.3f}", transform=axes[1, 2].transAxes, va="top", fontsize=7)
+                            f"{trial.m_ratio:.3f}", transform=axes[1, 2].transAxes, va="top", fontsize=MIN_PT)
     # fixed margins: tight_layout would draw the whole figure once more
     if have_img and len(trial.tracks) < 3:
         axes[1, 2].legend(handles, labels, loc="lower left")
@@ -208,6 +212,7 @@ def _with_breaks(t: np.ndarray, y: np.ndarray, gap_factor: float = 1.5):
 def angle_figure(trial, corrected: bool = False, size=A4_LANDSCAPE, dpi: float = 100.0) -> Figure:
     """Angle–time graphs of a trial (raw or with the initial deviation subtracted)."""
     ang = trial.angles_corrected if corrected else trial.angles
+    skip = unmeasurable(trial)
     if ang is None:
         from app.core.errors import ArmcapError
         raise ArmcapError(f"trial {trial.id} has no corrected angles")
@@ -220,7 +225,7 @@ def angle_figure(trial, corrected: bool = False, size=A4_LANDSCAPE, dpi: float =
     s, e = trial.window()
     colors = ["#1f77b4", "#d62728", "#2ca02c"]
     for ax, joint in zip(axes, joints):
-        cols = [c for c in ang.columns if c.startswith(joint + "_")]
+        cols = [c for c in ang.columns if c.startswith(joint + "_") and c not in skip]
         if joint == "elbow" and ang.convention == "thesis":
             cols = [c for c in cols if c != "elbow_theta"]
         for k, col in enumerate(cols):
@@ -246,10 +251,24 @@ def angle_figure(trial, corrected: bool = False, size=A4_LANDSCAPE, dpi: float =
         ax.axhline(0, color="0.6", lw=0.5)
         ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
     axes[-1].set_xlabel("time (s)")
+    not_shown = [" ".join(c.split("_", 1)).replace("psi", "ψ") for c in skip if c in ang.columns]
     fig.text(0.01, 0.005, "dashed lines: task start / end; grey bands: samples with no value (gaps); "
-             "× gap-filled samples; forearm rotation = elbow ψ − 90° (pronation +, supination −)", fontsize=7)
-    fig.subplots_adjust(left=0.07, right=0.70, bottom=0.08, top=0.91, hspace=0.22)
+             "× gap-filled samples; forearm rotation = elbow ψ − 90° (pronation +, supination −)"
+             + (f"\nnot drawn: {', '.join(not_shown)} (not measurable with this marker set)" if not_shown else ""),
+             fontsize=MIN_PT)
+    fig.subplots_adjust(left=0.07, right=0.70, bottom=0.1, top=0.91, hspace=0.22)
     return fig
+
+
+def unmeasurable(trial) -> dict:
+    """Columns this trial's marker set cannot measure -> why
+    (:func:`app.core.angles.unmeasurable_columns`; the arm7 set's wrist ψ)."""
+    from types import SimpleNamespace
+    from app.core.angles import unmeasurable_columns
+    ms = (getattr(trial, "meta", None) or {}).get("marker_set")
+    if isinstance(ms, dict) and ms.get("angles") is not None:
+        return unmeasurable_columns(SimpleNamespace(angles=ms["angles"]))
+    return unmeasurable_columns(None) if np.shape(trial.points)[1:2] == (7,) else {}
 
 
 def _dt(t):
@@ -261,14 +280,15 @@ def _dt(t):
 # study range chart
 # --------------------------------------------------------------------------
 @_with_rc
-def range_figure(task_rows: list[dict], size=A4_LANDSCAPE, dpi: float = 100.0, title: str = "") -> Figure:
+def range_figure(task_rows: list[dict], size=A4_LANDSCAPE, dpi: float = 100.0, title: str = "",
+                 skip=()) -> Figure:
     """Mean min … max (clinical) per rotation and task, beside the normal
     range of motion (grey).  ``task_rows``: :func:`app.core.study.task_table`."""
     from app.core import study
     from app.core.report.tables import JOINT_SYMBOL, task_label
     fig = new_figure(size, dpi)
     ax = fig.add_subplot(1, 1, 1)
-    cols = list(dict.fromkeys(r["rotation"] for r in task_rows))
+    cols = [c for c in dict.fromkeys(r["rotation"] for r in task_rows) if c not in skip]
     tasks = list(dict.fromkeys(r["task"] for r in task_rows))
     colors = ["#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd", "#8c564b"]
     h = 0.8 / max(len(tasks), 1)
@@ -297,7 +317,56 @@ def range_figure(task_rows: list[dict], size=A4_LANDSCAPE, dpi: float = 100.0, t
     ax.grid(True, axis="x", lw=0.3, alpha=0.5)
     if ax.get_legend_handles_labels()[0]:
         ax.legend(loc="lower right")
-    fig.subplots_adjust(left=0.2, right=0.97, bottom=0.08, top=0.93)
+    fig.subplots_adjust(left=0.24, right=0.97, bottom=0.08, top=0.93)
+    return fig
+
+
+# --------------------------------------------------------------------------
+# camera synchronisation: correlation score per offset
+# --------------------------------------------------------------------------
+SYNC_PLOT_SIZE = (5.2, 1.9)      # inches
+
+
+def sync_scores(evidence: dict) -> tuple[np.ndarray, np.ndarray] | None:
+    """(offsets (frames), scores) from a sync evidence dict (``lag_range`` and
+    ``scores``), or None when it has none."""
+    if not isinstance(evidence, dict):
+        return None
+    sc, lr = evidence.get("scores"), evidence.get("lag_range")
+    if not sc or not lr or len(lr) != 2:
+        return None
+    lags = np.arange(int(lr[0]), int(lr[0]) + len(sc))
+    return lags, np.asarray([np.nan if v is None else v for v in sc], float)
+
+
+def draw_sync_scores(ax, evidence: dict, offset: int | None = None, camera: int = 2) -> None:
+    """Score (motion correlation) against the tried offset, the chosen offset marked."""
+    got = sync_scores(evidence)
+    if got is None:
+        ax.text(0.5, 0.5, "no scores recorded", ha="center", va="center", transform=ax.transAxes)
+        ax.set_axis_off()
+        return
+    lags, sc = got
+    ax.plot(lags, sc, "-", color="#1f77b4", lw=1.2)
+    if offset is not None:
+        ax.axvline(offset, color="#c0392b", lw=1.0, ls="--")
+        i = np.flatnonzero(lags == offset)
+        if len(i) and np.isfinite(sc[i[0]]):
+            ax.plot([offset], [sc[i[0]]], "o", color="#c0392b", ms=4)
+            ax.annotate(f"offset {offset:+d}, score {sc[i[0]]:.3f}", (offset, sc[i[0]]), textcoords="offset points",
+                        xytext=(6, -10), fontsize=MIN_PT, color="#c0392b")
+    ax.set_xlabel(f"camera {camera} offset (frames)")
+    ax.set_ylabel("score")
+    ax.grid(True, lw=0.3, alpha=0.5)
+    ax.set_xlim(lags[0], lags[-1])
+
+
+@_with_rc
+def sync_figure(evidence: dict, offset: int | None = None, camera: int = 2) -> Figure:
+    """A small figure of :func:`draw_sync_scores` (for HTML / PNG)."""
+    fig = new_figure(SYNC_PLOT_SIZE, 100)
+    ax = fig.add_axes([0.12, 0.24, 0.85, 0.7])
+    draw_sync_scores(ax, evidence, offset, camera)
     return fig
 
 
@@ -317,7 +386,7 @@ def save_figure(fig: Figure, stem, formats=("png",), overwrite: bool = False, dp
     with matplotlib.rc_context(RC):
         for p, f in zip(paths, formats):
             with atomic_target(p) as tmp:
-                fig.savefig(tmp, format=f, dpi=dpi or fig.dpi)
+                fig.savefig(tmp, format=f, dpi=dpi or (PNG_DPI if f == "png" else fig.dpi))
     return paths
 
 

@@ -1,18 +1,26 @@
 """The PDF page composition of the reports: text and tables flowed onto A4
 landscape pages of a matplotlib PdfPages (page footers with the software
-version and page number, tables shrunk to the page width, flagged cells in
-:data:`FLAG_COLOR`), then the figures on pages of their own.
+version and page number, flagged cells in :data:`FLAG_COLOR`), small plots
+inline, then the figures on pages of their own.
+
+Text is measured with the renderer's font metrics (not guessed from a
+character count), so a cell never runs into its neighbour and nothing passes
+the margin: a table wider than the page first drops its font to
+:data:`MIN_TABLE_PT`, then wraps its widest columns (long words are broken).
+A heading is kept with the start of what follows it.
 
 :meth:`app.core.report.report.Report.write_pdf` calls :func:`write_pdf_pages`;
 :mod:`.report` re-exports :data:`PAGE`, :data:`MARGIN` and :data:`FLAG_COLOR`.
 """
 from __future__ import annotations
 
-import textwrap
+import functools
+from dataclasses import dataclass
 from pathlib import Path
 
 import matplotlib
 import matplotlib.patches
+from matplotlib.font_manager import FontProperties
 
 from app import __version__
 from app.core.fileio import atomic_target
@@ -22,16 +30,127 @@ from app.core.report import tables as T
 PAGE = F.A4_LANDSCAPE
 MARGIN = 0.55            # inches
 FLAG_COLOR = "#b03a2e"
+TABLE_PT = 7.5           # table text size (points) when the table fits
+MIN_TABLE_PT = 6.5       # never smaller: wrap columns instead
+CELL_PAD = 0.10          # inches of padding per cell (left + right)
+FOOT = 0.3               # inches kept free above the bottom margin for the footer
+
+
+# --------------------------------------------------------------------------
+# text metrics
+# --------------------------------------------------------------------------
+@functools.lru_cache(maxsize=20000)
+def text_width(s: str, size: float, bold: bool = False, mono: bool = False) -> float:
+    """Width of ``s`` in inches at ``size`` points, from the font's unhinted
+    outlines as the PDF backend lays text out (Agg's hinted metrics run ~5 %
+    short), plus 2 % to spare."""
+    if not s:
+        return 0.0
+    from matplotlib.font_manager import findfont, get_font
+    from matplotlib.ft2font import LoadFlags
+    with matplotlib.rc_context(F.RC):
+        prop = FontProperties(size=size, weight="bold" if bold else "normal",
+                              family="monospace" if mono else None)
+        font = get_font(findfont(prop))
+    font.set_size(size, 72)
+    font.set_text(s, 0.0, flags=LoadFlags.NO_HINTING)
+    w, _ = font.get_width_height()
+    return 1.02 * w / 64.0 / 72.0
+
+
+def wrap_text(s: str, width_in: float, size: float, bold: bool = False, mono: bool = False) -> list[str]:
+    """Greedy word wrap of one paragraph to ``width_in`` inches; a word longer
+    than the width is broken between characters."""
+    width_in += 1e-6                       # the widest cell of a column is exactly its width
+    if text_width(s, size, bold, mono) <= width_in:
+        return [s]
+    lines, cur = [], ""
+    for word in s.split(" "):
+        trial = f"{cur} {word}" if cur else word
+        if text_width(trial, size, bold, mono) <= width_in:
+            cur = trial
+            continue
+        if cur:
+            lines.append(cur)
+        cur = ""
+        while text_width(word, size, bold, mono) > width_in and len(word) > 1:
+            k = len(word) - 1
+            while k > 1 and text_width(word[:k], size, bold, mono) > width_in:
+                k -= 1
+            lines.append(word[:k])
+            word = word[k:]
+        cur = word
+    if cur:
+        lines.append(cur)
+    return lines or [""]
+
+
+def _cap_widths(natural: list[float], avail: float, floor: float = 0.45) -> list[float]:
+    """Column widths summing to at most ``avail``: the widest columns are cut
+    to a common cap (water filling), none below ``floor`` inches."""
+    if sum(natural) <= avail:
+        return list(natural)
+    lo, hi = floor, max(natural)
+    for _ in range(50):
+        mid = 0.5 * (lo + hi)
+        if sum(min(w, mid) for w in natural) > avail:
+            hi = mid
+        else:
+            lo = mid
+    return [min(w, lo) for w in natural]
+
+
+@dataclass
+class TableLayout:
+    """A table laid out for the page: font size, column widths (inches),
+    header and body cells as lists of lines, each row's line count."""
+    size: float
+    widths: list[float]
+    head: list[list[str]]
+    rows: list[list[list[str]]]
+    align: list[str]
+    lh: float
+
+    @property
+    def head_lines(self) -> int:
+        return max((len(h) for h in self.head), default=1)
+
+    def row_lines(self, r: int) -> int:
+        return max((len(c) for c in self.rows[r]), default=1)
+
+
+def layout_table(t: T.ReportTable, avail: float) -> TableLayout:
+    ncol = len(t.columns)
+    cells = [[t.cell(r, c) for c in range(ncol)] for r in range(len(t.rows))]
+    head = [c.split("\n") for c in t.header]
+    size = TABLE_PT
+
+    def natural(sz):
+        return [max([text_width(x, sz, bold=True) for x in head[c]]
+                    + [text_width(row[c], sz) for row in cells]) + CELL_PAD for c in range(ncol)]
+    nat = natural(size)
+    while sum(nat) > avail and size > MIN_TABLE_PT:
+        size -= 0.5
+        nat = natural(size)
+    widths = _cap_widths(nat, avail)
+    inner = [w - CELL_PAD for w in widths]
+    head_l = [[ln for part in h for ln in wrap_text(part, inner[c], size, bold=True)] for c, h in enumerate(head)]
+    rows_l = [[wrap_text(s, inner[c], size) if "\n" not in s else
+               [ln for part in s.split("\n") for ln in wrap_text(part, inner[c], size)]
+               for c, s in enumerate(row)] for row in cells]
+    return TableLayout(size, widths, head_l, rows_l, t.align, size * 1.5 / 72)
 
 
 # --------------------------------------------------------------------------
 # PDF layout: text and tables flowed onto A4 landscape pages
 # --------------------------------------------------------------------------
 class PdfFlow:
-    """Headings, paragraphs and tables flowed onto A4 landscape pages (a table
-    that fits on one page is never split; a longer one repeats its header),
-    and figures each on a page of their own."""
+    """Headings, paragraphs, tables and small plots flowed onto A4 landscape
+    pages (a table that fits on one page is never split; a longer one repeats
+    its header), and figures each on a page of their own."""
     LINE = 1.45               # line height / font size
+    TITLE_PT = 9.0
+    NOTE_PT = 6.5
 
     def __init__(self, pdf, title: str):
         self.pdf = pdf
@@ -39,6 +158,7 @@ class PdfFlow:
         self.page = None
         self.y = MARGIN       # inches from the top
         self.pages = 0
+        self.avail = PAGE[0] - 2 * MARGIN
 
     # -- pages -----------------------------------------------------------
     def _new(self):
@@ -55,84 +175,105 @@ class PdfFlow:
             self.page = None
 
     def _footer(self, fig):
-        fig.text(MARGIN / PAGE[0], 0.3 / PAGE[1], f"armcap {__version__} — {self.title}", fontsize=6.5,
-                 color="0.4")
+        left = f"armcap {__version__} — {self.title}"
+        left = wrap_text(left, self.avail - 1.0, 6.5)[0]
+        fig.text(MARGIN / PAGE[0], 0.3 / PAGE[1], left, fontsize=6.5, color="0.4")
         fig.text(1 - MARGIN / PAGE[0], 0.3 / PAGE[1], f"page {self.pages + 1}", fontsize=6.5, color="0.4",
                  ha="right")
 
+    @property
+    def bottom(self) -> float:
+        return PAGE[1] - MARGIN - FOOT
+
     def _room(self, h: float) -> None:
-        if self.page is None or self.y + h > PAGE[1] - MARGIN - 0.3:
+        if self.page is None or self.y + h > self.bottom:
             self._new()
 
     def _text(self, x_in: float, s: str, size: float, **kw):
         self.page.text(x_in / PAGE[0], 1 - self.y / PAGE[1], s, fontsize=size, va="top", **kw)
 
-    # -- content -------------------------------------------------------------
-    def heading(self, s: str, level: int):
+    # -- heights (for keeping a heading with what follows) -----------------
+    def heading_height(self, level: int) -> float:
         size = {1: 15.0, 2: 12.0, 3: 10.0}.get(level, 9.0)
-        need = size * 2.2 / 72 + 0.9      # keep a heading with what follows
-        self._room(need)
-        if self.y > MARGIN:
-            self.y += size * 0.6 / 72
-        self._text(MARGIN, s, size, weight="bold")
-        self.y += size * self.LINE / 72 + 0.04
+        return size * 0.6 / 72 + size * self.LINE / 72 + 0.04
 
-    def paragraph(self, s: str, size: float = 8.0, mono: bool = False, gap: float = 0.06):
-        width_chars = int((PAGE[0] - 2 * MARGIN) * 72 / (size * (0.6 if mono else 0.52)))
+    def paragraph_lines(self, s: str, size: float = 8.0, mono: bool = False) -> list[str]:
         lines = []
         for para in s.split("\n"):
-            lines += textwrap.wrap(para, width_chars) if not mono else [para[:width_chars]]
-            if not para:
-                lines.append("")
+            lines += wrap_text(para, self.avail, size, mono=mono) if para else [""]
+        return lines
+
+    def table_start_height(self, t: T.ReportTable) -> float:
+        """The height the table needs before it may start on this page: all of
+        it when it fits here, or when it fits on one page and this page is
+        already more than half full; else its title, header and two rows (a
+        table is split rather than leave most of a page empty)."""
+        lay = layout_table(t, self.avail)
+        whole = self._table_height(t, lay)
+        room = self.bottom - self.y if self.page is not None else self.bottom - MARGIN
+        full_page = self.bottom - MARGIN
+        if whole <= room or (whole <= full_page and room < 0.5 * full_page):
+            return whole
+        n = sum(lay.row_lines(r) for r in range(min(2, len(lay.rows))))
+        return self.TITLE_PT * self.LINE / 72 + (lay.head_lines + n) * lay.lh
+
+    def _notes(self, t: T.ReportTable) -> list[str]:
+        notes = list(t.notes) + ([T.FLAG_NOTE] if t.flags else [])
+        if t.convention:
+            notes.append(f"Convention — {t.convention}")
+        return notes
+
+    def _table_height(self, t, lay: TableLayout) -> float:
+        body = sum(lay.row_lines(r) for r in range(len(lay.rows)))
+        note_lines = sum(len(self.paragraph_lines(n, self.NOTE_PT)) for n in self._notes(t))
+        title_lines = len(wrap_text(t.title, self.avail, self.TITLE_PT, bold=True))
+        return (title_lines * self.TITLE_PT * self.LINE / 72 + (lay.head_lines + body) * lay.lh
+                + note_lines * self.NOTE_PT * self.LINE / 72 + 0.13)
+
+    # -- content -------------------------------------------------------------
+    def heading(self, s: str, level: int, keep: float = 0.0):
+        """A heading, moved to a new page unless ``keep`` inches of what
+        follows fit under it."""
+        size = {1: 15.0, 2: 12.0, 3: 10.0}.get(level, 9.0)
+        self._room(self.heading_height(level) + min(keep, self.bottom - MARGIN - 0.6))
+        if self.y > MARGIN:
+            self.y += size * 0.6 / 72
+        for ln in wrap_text(s, self.avail, size, bold=True):
+            self._text(MARGIN, ln, size, weight="bold")
+            self.y += size * self.LINE / 72
+        self.y += 0.04
+
+    def paragraph(self, s: str, size: float = 8.0, mono: bool = False, gap: float = 0.06):
         lh = size * self.LINE / 72
-        for ln in lines:
+        for ln in self.paragraph_lines(s, size, mono):
             self._room(lh)
             self._text(MARGIN, ln, size, family="monospace" if mono else None)
             self.y += lh
         self.y += gap
 
+    def _title(self, s: str):
+        for ln in wrap_text(s, self.avail, self.TITLE_PT, bold=True):
+            self._text(MARGIN, ln, self.TITLE_PT, weight="bold")
+            self.y += self.TITLE_PT * self.LINE / 72
+
     def table(self, t: T.ReportTable):
-        ncol = len(t.columns)
-        cells = [[t.cell(r, c) for c in range(ncol)] for r in range(len(t.rows))]
-        align = t.align
-        head = [c.split("\n") for c in t.columns]
-        avail = PAGE[0] - 2 * MARGIN
-        size = 7.5
-        # bold header text is ~12 % wider than body text
-        chars = [max([1.12 * max(len(x) for x in head[c])] + [len(row[c]) for row in cells]) for c in range(ncol)]
-        while size > 4.5 and sum(ch * size * 0.56 / 72 + 0.12 for ch in chars) > avail:
-            size -= 0.5
-        widths = [ch * size * 0.56 / 72 + 0.12 for ch in chars]
-        scale = min(1.0, avail / sum(widths))
-        widths = [w * scale for w in widths]
-        lh = size * 1.55 / 72
-        hl = max(len(h) for h in head) if head else 1
-        title_h = 9 * self.LINE / 72
-        n_notes = len(t.notes) + bool(t.flags) + bool(t.convention)
-        whole = title_h + (hl + len(cells)) * lh + n_notes * 6.5 * self.LINE / 72 + 0.15
-        if whole <= PAGE[1] - 2 * MARGIN - 0.3:
-            self._room(whole)             # a table that fits on one page is never split
-        else:
-            self._room(title_h + (hl + 2) * lh)
-        self._text(MARGIN, t.title, 9.0, weight="bold")
-        self.y += title_h
-        self._header_row(head, widths, align, size, lh)
-        for r, row in enumerate(cells):
-            if self.y + lh > PAGE[1] - MARGIN - 0.3:
+        lay = layout_table(t, self.avail)
+        self._room(self.table_start_height(t))
+        self._title(t.title)
+        self._header_row(lay)
+        for r, row in enumerate(lay.rows):
+            h = lay.row_lines(r) * lay.lh
+            if self.y + h > self.bottom:
                 self._new()
-                self._text(MARGIN, t.title + " (continued)", 9.0, weight="bold")
-                self.y += title_h
-                self._header_row(head, widths, align, size, lh)
+                self._title(t.title + " (continued)")
+                self._header_row(lay)
             if r % 2:
-                self._band(sum(widths), lh, "0.95")
-            self._cells(row, widths, align, size, flags={c for c in range(ncol) if (r, c) in t.flags})
-            self.y += lh
-        notes = list(t.notes) + ([T.FLAG_NOTE] if t.flags else [])
-        if t.convention:
-            notes.append(f"Convention — {t.convention}")
+                self._band(sum(lay.widths), h, "0.95")
+            self._cells(row, lay, flags={c for c in range(len(row)) if (r, c) in t.flags})
+            self.y += h
         self.y += 0.03
-        for n in notes:
-            self.paragraph(n, size=6.5, gap=0.0)
+        for n in self._notes(t):
+            self.paragraph(n, size=self.NOTE_PT, gap=0.0)
         self.y += 0.1
 
     def _band(self, width, height, color):
@@ -140,24 +281,41 @@ class PdfFlow:
             (MARGIN / PAGE[0], 1 - (self.y + height - 0.02) / PAGE[1]), width / PAGE[0], height / PAGE[1],
             transform=self.page.transFigure, color=color, zorder=0))
 
-    def _cells(self, row, widths, align, size, flags=(), bold=False):
+    def _cells(self, row, lay: TableLayout, flags=(), bold=False, bottom_align: int = 0):
         x = MARGIN
-        for c, s in enumerate(row):
-            right = align[c] == "r"
+        for c, lines in enumerate(row):
+            right = lay.align[c] == "r"
             flagged = c in flags
-            self.page.text((x + (widths[c] - 0.06 if right else 0.04)) / PAGE[0], 1 - self.y / PAGE[1], s,
-                           fontsize=size, va="top", ha="right" if right else "left",
-                           color=FLAG_COLOR if flagged else "black", weight="bold" if (flagged or bold) else "normal")
-            x += widths[c]
+            y0 = self.y + (bottom_align - len(lines)) * lay.lh if bottom_align else self.y
+            for k, s in enumerate(lines):
+                self.page.text((x + (lay.widths[c] - CELL_PAD / 2 if right else CELL_PAD / 2)) / PAGE[0],
+                               1 - (y0 + k * lay.lh) / PAGE[1], s, fontsize=lay.size, va="top",
+                               ha="right" if right else "left", color=FLAG_COLOR if flagged else "black",
+                               weight="bold" if (flagged or bold) else "normal")
+            x += lay.widths[c]
 
-    def _header_row(self, head, widths, align, size, lh):
-        hl = max(len(h) for h in head)
-        self._band(sum(widths), hl * lh, "#dde3f3")
-        for k in range(hl):
-            # bottom-aligned: a one-line header sits on the last line
-            self._cells([h[k - (hl - len(h))] if k >= hl - len(h) else "" for h in head], widths, align, size,
-                        bold=True)
-            self.y += lh
+    def _header_row(self, lay: TableLayout):
+        hl = lay.head_lines
+        self._band(sum(lay.widths), hl * lay.lh, "#dde3f3")
+        self._cells(lay.head, lay, bold=True, bottom_align=hl)   # a one-line header sits on the last line
+        self.y += hl * lay.lh
+
+    def plot(self, draw, size: tuple[float, float], caption: str = ""):
+        """A small plot drawn in place: ``draw(ax)`` on an axes of ``size``
+        (w, h) inches (axis labels inside that box), its caption below."""
+        w, h = size
+        cap = self.paragraph_lines(caption, 7.0) if caption else []
+        self._room(h + len(cap) * 7.0 * self.LINE / 72 + 0.1)
+        left, bottom = 0.55, 0.45          # room for tick labels and axis titles
+        ax = self.page.add_axes([(MARGIN + left) / PAGE[0], 1 - (self.y + h - bottom) / PAGE[1],
+                                 (w - left - 0.1) / PAGE[0], (h - bottom - 0.1) / PAGE[1]])
+        with matplotlib.rc_context(F.RC):
+            draw(ax)
+        self.y += h + 0.05
+        for ln in cap:
+            self._text(MARGIN, ln, 7.0, color="0.25")
+            self.y += 7.0 * self.LINE / 72
+        self.y += 0.08
 
     def figure(self, fig, caption: str = ""):
         # the figure's own title says what it is; nothing is drawn onto it here, as the
@@ -168,6 +326,25 @@ class PdfFlow:
 
     def close(self):
         self.flush()
+
+
+def _keep_height(flow: PdfFlow, blocks, i: int) -> float:
+    """How much of what follows block ``i`` (a heading) must fit under it: a
+    short text and the start of the table or plot after it."""
+    h = 0.0
+    for b in blocks[i + 1:i + 3]:
+        if b.kind == "table":
+            return h + flow.table_start_height(b.table)
+        if b.kind == "plot":
+            return h + b.size[1]
+        if b.kind in ("text", "pre"):
+            n = len(flow.paragraph_lines(b.text))
+            h += min(3, n) * 8.0 * flow.LINE / 72
+            if n > 3:
+                return h
+        else:
+            return h
+    return h
 
 
 def write_pdf_pages(rep, path: Path, figs: dict) -> int:
@@ -187,13 +364,17 @@ def write_pdf_pages(rep, path: Path, figs: dict) -> int:
                 if b.kind == "heading":
                     if nxt is not None and nxt.kind == "figure":
                         continue      # figure pages carry their own titles; no stranded heading
-                    flow.heading(b.text, b.level)
+                    flow.heading(b.text, b.level, keep=_keep_height(flow, rep.blocks, i))
                 elif b.kind == "text":
                     flow.paragraph(b.text)
                 elif b.kind == "pre":
                     flow.paragraph(b.text, mono=True)
                 elif b.kind == "table":
                     flow.table(b.table)
+                elif b.kind == "plot":
+                    flow.plot(b.draw, b.size, b.caption)
+                elif b.kind == "links":
+                    flow.paragraph("Beside this report: " + "; ".join(f"{t}: {h}" for t, h in b.items), size=7.0)
                 elif b.kind == "figure" and b.key in figs:
                     flow.figure(figs[b.key], b.caption)
             flow.close()

@@ -11,9 +11,7 @@ sync offsets, the settings used and the software version.
 """
 from __future__ import annotations
 
-import base64
 import datetime as _dt
-import html
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,9 +22,10 @@ import numpy as np
 from app import __version__
 from app.core.errors import ArmcapError
 from app.core import study as S
-from app.core.fileio import atomic_write_text
 from app.core.report import figures as F
+from app.core.report import html_writer
 from app.core.report import tables as T
+from app.core.report.settings_rows import settings_rows
 from app.core.report.pdf_layout import FLAG_COLOR, MARGIN, PAGE, write_pdf_pages  # noqa: F401 — re-exported
 
 
@@ -35,13 +34,16 @@ from app.core.report.pdf_layout import FLAG_COLOR, MARGIN, PAGE, write_pdf_pages
 # --------------------------------------------------------------------------
 @dataclass
 class Block:
-    kind: str                                  # heading | text | pre | table | figure
+    kind: str                                  # heading | text | pre | table | figure | plot | links
     text: str = ""
     level: int = 2
     table: T.ReportTable | None = None
-    figure: Callable | None = None             # () -> matplotlib Figure
+    figure: Callable | None = None             # () -> matplotlib Figure (figure; plot: for the HTML)
     key: str = ""
     caption: str = ""
+    draw: Callable | None = None               # plot: draw(ax) in place on a PDF page
+    size: tuple = (5.0, 2.0)                   # plot: (w, h) inches
+    items: list = field(default_factory=list)  # links: [(text, relative href)]
 
 
 @dataclass
@@ -71,6 +73,16 @@ class Report:
     def figure(self, key: str, factory: Callable, caption: str = "") -> None:
         self.blocks.append(Block("figure", key=key, figure=factory, caption=caption))
 
+    def plot(self, key: str, draw: Callable, size: tuple, factory: Callable, caption: str = "") -> None:
+        """A small plot in the flow of the text: ``draw(ax)`` on the PDF page,
+        ``factory()`` -> Figure for the HTML."""
+        self.blocks.append(Block("plot", key=key, draw=draw, size=size, figure=factory, caption=caption))
+
+    def links(self, items: list[tuple[str, str]]) -> None:
+        """A list of links to files beside the report (HTML; the PDF lists them)."""
+        if items:
+            self.blocks.append(Block("links", items=list(items)))
+
     @property
     def tables(self) -> list[T.ReportTable]:
         return [b.table for b in self.blocks if b.kind == "table"] + list(self.csv_tables)
@@ -84,7 +96,7 @@ class Report:
         """key -> Figure, each drawn once (a figure that fails becomes a note)."""
         out = {}
         for b in self.blocks:
-            if b.kind == "figure":
+            if b.kind in ("figure", "plot"):
                 out[b.key] = b.figure()
         return out
 
@@ -95,42 +107,15 @@ class Report:
         written, _ = write_report_steps(self, outdir, formats, overwrite, stem, tables=tables)
         return written
 
-    def write_html(self, path, overwrite: bool = False, embed: str = "svg", figures: dict | None = None) -> Path:
-        """Self-contained HTML: tables as HTML tables, figures inline (SVG or base64 PNG)."""
+    def write_html(self, path, overwrite: bool = False, embed: str = "svg", figures: dict | None = None,
+                   csv_dir: str | None = None) -> Path:
+        """Self-contained HTML (:mod:`.html_writer`): tables as HTML tables (each
+        linked to ``csv_dir/<key>.csv`` when given), figures inline (SVG or base64 PNG)."""
         from app.core.io.export import check_targets
         path = Path(path)
         check_targets([path], overwrite)
         figs = figures if figures is not None else self.render_figures()
-        h = ["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
-             f"<title>{html.escape(self.title)}</title>", f"<style>{_CSS}</style></head><body>",
-             f"<h1>{html.escape(self.title)}</h1>"]
-        if self.subtitle:
-            h.append(f'<p class="subtitle">{html.escape(self.subtitle)}</p>')
-        for b in self.blocks:
-            if b.kind == "heading":
-                lv = min(max(b.level, 2), 4)
-                h.append(f"<h{lv}>{html.escape(b.text)}</h{lv}>")
-            elif b.kind == "text":
-                h.append(f"<p>{html.escape(b.text)}</p>")
-            elif b.kind == "pre":
-                h.append(f"<pre>{html.escape(b.text)}</pre>")
-            elif b.kind == "table":
-                h.append(b.table.to_html())
-            elif b.kind == "figure":
-                fig = figs.get(b.key)
-                if fig is None:
-                    continue
-                if embed == "png":
-                    data = base64.b64encode(F.figure_png(fig)).decode("ascii")
-                    body = f'<img alt="{html.escape(b.caption or b.key)}" src="data:image/png;base64,{data}">'
-                else:
-                    body = F.figure_svg(fig)
-                h.append(f'<figure id="fig-{html.escape(b.key)}">{body}'
-                         f"<figcaption>{html.escape(b.caption)}</figcaption></figure>")
-        h.append(f'<p class="footer">armcap {html.escape(__version__)} — generated '
-                 f"{html.escape(_now())}</p></body></html>")
-        atomic_write_text(path, "\n".join(h) + "\n")
-        return path
+        return html_writer.write_html(self, path, figs, embed=embed, csv_dir=csv_dir, now=_now())
 
     def write_pdf(self, path, overwrite: bool = False, figures: dict | None = None) -> int:
         """PDF via PdfPages (page layout: :mod:`.pdf_layout`); returns the number of pages."""
@@ -141,21 +126,6 @@ class Report:
         return write_pdf_pages(self, path, figs)
 
 
-_CSS = """
-body{font-family:"DejaVu Sans",Arial,sans-serif;font-size:13px;margin:24px;max-width:1200px;color:#222}
-h1{font-size:22px}h2{font-size:18px;border-bottom:1px solid #bbb;margin-top:28px}h3{font-size:15px}
-table.data{border-collapse:collapse;margin:10px 0 4px 0;font-size:12px}
-table.data caption{text-align:left;font-weight:bold;padding:4px 0}
-table.data th,table.data td{border:1px solid #ccc;padding:2px 6px;white-space:nowrap}
-table.data th{background:#eef;vertical-align:bottom}.r{text-align:right}.l{text-align:left}
-td.flag{color:#b03a2e;font-weight:bold;background:#fdecea}
-p.notes{font-size:11px;color:#555;margin:0 0 12px 0}p.subtitle{color:#555}
-figure{margin:16px 0}figure svg,figure img{max-width:100%;height:auto}
-figcaption{font-size:12px;color:#444}pre{background:#f6f6f6;padding:6px;font-size:11px;overflow-x:auto}
-p.footer{font-size:11px;color:#777;margin-top:30px}
-"""
-
-
 def _now() -> str:
     return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
 
@@ -163,10 +133,6 @@ def _now() -> str:
 # --------------------------------------------------------------------------
 # content: a trial
 # --------------------------------------------------------------------------
-def _json_short(x) -> str:
-    return json.dumps(x, separators=(", ", ": "), default=str) if x not in (None, "", [], {}) else "—"
-
-
 def trial_settings_table(trial) -> T.ReportTable:
     m = trial.meta
     fr = trial.frames
@@ -188,8 +154,8 @@ def trial_settings_table(trial) -> T.ReportTable:
         ["videos", ", ".join(str(v) for v in m.get("videos") or []) or "—"],
         ["calibrations", ", ".join(str(v) for v in m.get("calibrations") or []) or "—"],
         ["camera offsets", ", ".join(str(o) for o in trial.offsets)],
-        ["detection settings", _json_short(m.get("detect_settings"))],
-        ["tracking settings", _json_short(m.get("track_settings"))],
+        *settings_rows("detection", [m.get("detect_settings")]),
+        *settings_rows("tracking", [m.get("track_settings")]),
         ["processed by", f"{m.get('software', '—')} on {m.get('created', '—')}"],
         ["report by", f"armcap {__version__} on {_now()}"],
     ]
@@ -202,13 +168,71 @@ def _sync_text(trial) -> str:
     if not s:
         return f"No sync.json; offsets from trial.json: {', '.join(str(o) for o in trial.offsets)} frames."
     unp = s.get("unpaired") or {}
-    parts = [f"offsets {', '.join(str(o) for o in s.get('offsets', trial.offsets))} frames "
-             f"(camera k's frame = camera-1 frame + offset k), method {s.get('method', '—')}"]
-    if s.get("evidence"):
-        parts.append(f"evidence: {_json_short(s['evidence'])}")
-    if isinstance(unp, dict):
-        parts.append("unpaired frames: " + ", ".join(f"{k} {len(v)}" for k, v in unp.items()))
+    parts = [f"Offsets {', '.join(str(o) for o in s.get('offsets', trial.offsets))} frames "
+             f"(camera k's frame = camera-1 frame + offset k), found by: {s.get('method', '—')}"]
+    if isinstance(unp, dict) and unp:
+        parts.append("frames without a partner: " + ", ".join(f"{k} {len(v)}" for k, v in unp.items()))
     return "; ".join(parts) + "."
+
+
+def _evidences(sync: dict) -> list[dict]:
+    """One evidence dict per camera after the first (sync.json holds one for
+    two cameras, a list for more)."""
+    ev = (sync or {}).get("evidence")
+    if isinstance(ev, dict):
+        return [ev]
+    return [e for e in ev if isinstance(e, dict)] if isinstance(ev, list) else []
+
+
+def sync_table(trial) -> T.ReportTable | None:
+    """The offset of each camera, the score of that offset, the runner-up and
+    the confidence (sync.json's evidence and verification)."""
+    s = trial.sync
+    evs = _evidences(s)
+    if not evs:
+        return None
+    offs = list(s.get("offsets", trial.offsets))
+    ver = s.get("verification") if isinstance(s.get("verification"), dict) else {}
+    rows = []
+    for k, ev in enumerate(evs):
+        cam = k + 2
+        ru = ev.get("runner_up") or {}
+        reasons = "; ".join(str(r) for r in ev.get("reasons") or []) or ver.get("reason", "") or "—"
+        rows.append([f"camera {cam}", str(offs[cam - 1]) if cam - 1 < len(offs) else "—",
+                     T._f(ev.get("score"), 3), f"{ru.get('lag', '—')} ({T._f(ru.get('score'), 3)})",
+                     T._f(ev.get("margin"), 3), str(ev.get("verdict", "—")), reasons])
+    return T.ReportTable(key="sync", title="Camera synchronisation", units="frames; scores 0 … 1",
+                         columns=["camera", "offset (frames)", "score", "runner-up offset (score)", "margin",
+                                  "confidence", "why"], rows=rows,
+                         notes=["score: motion correlation of the camera with camera 1 at that offset (1 = the "
+                                "same motion); margin = score − runner-up score"])
+
+
+def _add_sync(rep: "Report", trial) -> None:
+    rep.text(_sync_text(trial))
+    rep.table(sync_table(trial))
+    offs = list((trial.sync or {}).get("offsets", trial.offsets))
+    for k, ev in enumerate(_evidences(trial.sync)):
+        if F.sync_scores(ev) is None:
+            continue
+        cam = k + 2
+        off = int(offs[cam - 1]) if cam - 1 < len(offs) else None
+        rep.plot(f"sync_scores_{cam}", lambda ax, e=ev, o=off, c=cam: F.draw_sync_scores(ax, e, o, c),
+                 F.SYNC_PLOT_SIZE, lambda e=ev, o=off, c=cam: F.sync_figure(e, o, c),
+                 f"Camera {cam}: score of each tried offset; the dashed line is the offset used.")
+
+
+def unmeasured_note(reasons: dict) -> str:
+    """The one note on the rotations the marker set cannot measure."""
+    return ("Not measurable with this marker set, shown as —: " + " ".join(
+        r[0].upper() + r[1:] + "." for r in dict.fromkeys(reasons.values())))
+
+
+def _blank(rep: "Report", reasons: dict) -> None:
+    """Blank the unmeasurable rotations in every range table of ``rep``."""
+    for t in rep.tables:
+        if t.key.startswith(("table_4_1", "table_4_2", "table_4_7", "table_4_9", "appendix_c", "trial_ranges")):
+            T.blank_unmeasurable(t, reasons)
 
 
 def identification_text(idn) -> str:
@@ -240,17 +264,21 @@ def build_trial_report(trial, stick_step: int = 1) -> Report:
     else:
         rep.text("No calibration files (calibration<k>.json) in the trial folder.")
     rep.heading("Synchronisation")
-    rep.text(_sync_text(trial))
+    _add_sync(rep, trial)
     rep.heading("Identification")
     rep.text(identification_text(trial.meta.get("identification")))
     rep.table(T.identification_table(trial.meta.get("identification")))
     rep.heading("Range and arc")
+    reasons = {c: r for c, r in F.unmeasurable(trial).items() if c in trial.angles.columns}
+    if reasons:
+        rep.text(unmeasured_note(reasons))
     if len(trial.angles.columns):
         rep.table(T.trial_range_table(ts, False, conv))
     if ts.ranges_corrected is not None:
         rep.table(T.trial_range_table(ts, True, trial.angles_corrected.description))
     rep.table(T.ruler_trial_table(ts, trial.ruler_mm))
     rep.table(T.quality_table(trial))
+    _blank(rep, reasons)
     rep.heading("Figures")
     if trial.points.shape[1] != 7 or not len(trial.angles.columns):
         name = ((trial.meta.get("marker_set") or {}).get("name") if isinstance(trial.meta.get("marker_set"), dict)
@@ -298,14 +326,14 @@ def _settings_summary(study, trials: dict) -> T.ReportTable:
         ["study", f"{study.name} ({study.path})"],
         ["subjects", ", ".join(study.subjects)],
         ["tasks", ", ".join(T.task_label(t) for t in study.tasks)],
-        ["trials", f"{n_task} task takes, {len(study.trials) - n_task} standard-position takes"],
+        ["trials", f"{n_task} task take(s), {len(study.trials) - n_task} standard-position take(s)"],
         ["frame rate (frames/s)", uniq(lambda t: t.fps)],
         ["processed every k-th frame", uniq(lambda t: t.every)],
         ["angle convention", uniq(lambda t: t.angles.convention)],
         ["wrist ratio r", uniq(lambda t: round(t.m_ratio, 4))],
         ["5–6 ruler (mm)", uniq(lambda t: t.ruler_mm)],
-        ["detection settings", uniq(lambda t: t.meta.get("detect_settings"))],
-        ["tracking settings", uniq(lambda t: t.meta.get("track_settings"))],
+        *settings_rows("detection", [t.meta.get("detect_settings") for t in trials.values()]),
+        *settings_rows("tracking", [t.meta.get("track_settings") for t in trials.values()]),
         ["processed by", uniq(lambda t: t.meta.get("software"))],
         ["report by", f"armcap {__version__} on {_now()}"],
     ]
@@ -330,12 +358,15 @@ def _unique_calibrations(trials) -> list[tuple[list, list[str]]]:
     return sets
 
 
-def build_study_report(study, trials: dict | None = None, angles: str = "both", examples: bool = True) -> Report:
+def build_study_report(study, trials: dict | None = None, angles: str = "both", examples: bool = True,
+                       trial_links: list[tuple[str, str]] | None = None) -> Report:
     """The study report (:class:`~app.core.io.trial_io.StudyData`).
 
     ``angles``: 'raw' (Table 4.1 layout only), 'corrected' (4.2 only) or
     'both'; corrected tables need every task take to have a standard take.
-    ``examples``: add the figures of the first trial of each task."""
+    ``examples``: add the figures of the first trial of each task.
+    ``trial_links``: (text, href relative to the report) of the trial reports
+    written beside it (:func:`trial_report_links`)."""
     if angles not in ("raw", "corrected", "both"):
         raise ArmcapError(f"angles must be raw, corrected or both, not '{angles}'")
     trials = trials if trials is not None else load_study_trials(study)
@@ -363,17 +394,31 @@ def build_study_report(study, trials: dict | None = None, angles: str = "both", 
     if study.check_trials():            # e.g. the demo's occlusion take: a test of the tracker, not a task
         rep.text("Checks of the tracker, left out of the task tables: "
                  + ", ".join(r.id for r in study.check_trials()) + ".")
+    if trial_links:
+        rep.heading("Trial reports", 3)
+        rep.links(trial_links)
     rep.heading("Reference: normal range of motion")
     rep.table(T.normal_rom_table())
     rep.heading("Range and arc per task")
+    reasons = {}
+    for t in task_trials:
+        reasons.update({c: r for c, r in F.unmeasurable(t).items() if c in t.angles.columns})
+    if reasons:
+        rep.text(unmeasured_note(reasons))
     for corr in modes:
         rep.table(T.task_range_table(summaries, corr, conv))
     rep.table(T.performance_table(summaries, task_trials))
-    for corr in modes:
-        rep.table(T.required_range_table(summaries, corr, conv))
+    for corr in modes:                      # one Table 4.9 in the document (the last mode), the other as CSV
+        t49 = T.required_range_table(summaries, corr, conv)
+        if corr != modes[-1]:
+            t49.in_document = False
+        elif len(modes) > 1:
+            t49.notes.append("the raw form (no initial deviation) of this table: "
+                             "tables/table_4_9_required_range_raw.csv")
+        rep.table(t49)
     tt = S.task_table(summaries, modes[-1])
     rep.figure("range_chart", lambda: F.range_figure(
-        tt, title="Mean range per task (min … max over subjects, "
+        tt, skip=tuple(reasons), title="Mean range per task (min … max over subjects, "
                   + ("with initial deviation" if modes[-1] else "raw") + ") and the normal range of motion"),
         "Mean ranges per task beside the normal range of motion (grey).")
     rep.heading("Appendix C: per subject and task")
@@ -427,7 +472,18 @@ def build_study_report(study, trials: dict | None = None, angles: str = "both", 
             use_corr = modes[-1] and first.angles_corrected is not None
             rep.figure(f"angles_{key}", lambda tr=first, c=use_corr: F.angle_figure(tr, corrected=c),
                        f"Angle–time graphs of {first.id}" + (" (initial deviation subtracted)." if use_corr else "."))
+    _blank(rep, reasons)
     return rep
+
+
+def trial_report_links(study, formats) -> list[tuple[str, str]]:
+    """(text, href) of each trial's report as ``armcap report`` writes them
+    (``trials/<subject>/<task>/<trial>/report.<html|pdf>``)."""
+    fmt = "html" if "html" in formats else ("pdf" if "pdf" in formats else None)
+    if fmt is None:
+        return []
+    return [(f"{r.id} ({T.task_label(r.task)})", f"trials/{r.subject}/{r.task}/{r.trial}/report.{fmt}")
+            for r in study.trials]
 
 
 # --------------------------------------------------------------------------
@@ -473,9 +529,10 @@ def _write_report_steps(rep, out, final, formats, overwrite, stem, tables, shoul
     if tables:
         planned += [final / "tables" / f"{t.key}.csv" for t in rep.tables]
     check_targets(planned, overwrite)
-    blocks = [b for b in rep.blocks if b.kind == "figure"]
+    blocks = [b for b in rep.blocks if b.kind in ("figure", "plot")]
+    file_keys = set(rep.figure_keys)
     if add_steps:
-        add_steps(len(blocks) * (1 + bool(fig_fmts)) + ("pdf" in formats) + ("html" in formats) + bool(tables))
+        add_steps(len(blocks) + len(file_keys) * bool(fig_fmts) + ("pdf" in formats) + ("html" in formats) + bool(tables))
     figs, written = {}, []
     try:
         for b in blocks:
@@ -489,11 +546,16 @@ def _write_report_steps(rep, out, final, formats, overwrite, stem, tables, shoul
                 if stop():
                     return written, True
                 note(f"writing {stem}.{f}")
-                writer(out / f"{stem}.{f}", overwrite=True, figures=figs)
+                if f == "html":
+                    writer(out / f"{stem}.{f}", overwrite=True, figures=figs, csv_dir="tables" if tables else None)
+                else:
+                    writer(out / f"{stem}.{f}", overwrite=True, figures=figs)
                 written.append(out / f"{stem}.{f}")
                 tick()
         if fig_fmts:
             for k, fig in figs.items():
+                if k not in file_keys:
+                    continue
                 if stop():
                     return written, True
                 written += F.save_figure(fig, out / "figures" / k, fig_fmts, overwrite=True)

@@ -35,6 +35,10 @@ JOINT_SYMBOL = {
 }
 
 _NUMERIC = re.compile(r"^[−+\-]?\d")
+UNIT_SYMBOL = {"degrees": "°", "mm": "mm"}
+#: Headers of count columns: no unit is added to them.
+_COUNTS = ("samples", "trials", "subjects", "points", "n", "frames", "gaps", "filled", "n_subjects")
+UNMEASURED_NOTE = "— = not measurable with this marker set (see the note on the marker set)"
 FLAG_NOTE = ("* = beyond the normal range of motion (thesis Table 2.1, mean + 2 SD) — a hint of a "
              "tracking error")
 
@@ -116,6 +120,21 @@ class ReportTable:
             out.append("r" if vals and num >= 0.6 * len(vals) and c > 0 else "l")
         return out
 
+    @property
+    def header(self) -> list[str]:
+        """The column headers as shown, with the unit on each column of
+        numbers when the table has one unit ("min (°)", "ΔX (mm)")."""
+        u = UNIT_SYMBOL.get(self.units)
+        if u is None:
+            return list(self.columns)
+        out = []
+        for name, a in zip(self.columns, self.align):
+            last = name.split("\n")[-1].strip()
+            if a == "r" and "(" not in name and "%" not in name and last not in _COUNTS:
+                name = f"{name} ({u})"
+            out.append(name)
+        return out
+
     def cell(self, r: int, c: int) -> str:
         v = self.rows[r][c]
         s = v if isinstance(v, str) else _f(v)
@@ -142,11 +161,17 @@ class ReportTable:
         write_csv(path, header, rows, self.comments(), digits=self.digits)
         return path
 
-    def to_html(self) -> str:
-        h = [f'<table class="data" id="{html.escape(self.key)}">',
-             f"<caption>{html.escape(self.title)}</caption><thead><tr>"]
+    def to_html(self, table_id: str | None = None, csv_href: str | None = None) -> str:
+        """The table in its own scrolling box (``div.table-wrap``); a two-column
+        setting / value table wraps its values (class ``kv``); ``csv_href``
+        adds a link to the table's CSV in the caption."""
+        kv = self.columns == ["setting", "value"]
+        link = f' <a class="csv" href="{html.escape(csv_href)}">CSV</a>' if csv_href else ""
+        h = [f'<div class="table-wrap"><table class="data{" kv" if kv else ""}" '
+             f'id="{html.escape(table_id or self.key)}">',
+             f"<caption>{html.escape(self.title)}{link}</caption><thead><tr>"]
         al = self.align
-        h += [f'<th class="{a}">{html.escape(c).replace(chr(10), "<br>")}</th>' for c, a in zip(self.columns, al)]
+        h += [f'<th class="{a}">{html.escape(c).replace(chr(10), "<br>")}</th>' for c, a in zip(self.header, al)]
         h.append("</tr></thead><tbody>")
         for r in range(len(self.rows)):
             h.append("<tr>")
@@ -154,10 +179,40 @@ class ReportTable:
                 cls = f'{al[c]} flag' if (r, c) in self.flags else al[c]
                 h.append(f'<td class="{cls}">{html.escape(self.cell(r, c))}</td>')
             h.append("</tr>")
-        h.append("</tbody></table>")
+        h.append("</tbody></table></div>")
         notes = list(self.notes) + ([FLAG_NOTE] if self.flags else [])
         if self.convention:
             notes.append(f"Convention — {self.convention}")
         if notes:
             h.append('<p class="notes">' + "<br>".join(html.escape(n) for n in notes) + "</p>")
         return "".join(h)
+
+
+def blank_unmeasurable(t: ReportTable, reasons: dict) -> bool:
+    """Show the rotations a marker set cannot measure (``reasons``: column ->
+    why, :func:`app.core.angles.unmeasurable_columns`) as "—" in a display
+    table: a row whose joint and symbol name such a rotation (its values, not
+    its reference columns "normal ROM" / "thesis …"), or a column headed by
+    one.  Flags there are dropped and :data:`UNMEASURED_NOTE` is added once.
+    The CSV data layout keeps the computed numbers.  Returns whether any
+    cell was blanked."""
+    syms = {JOINT_SYMBOL[c]: c for c in reasons if c in JOINT_SYMBOL}
+    names = {" ".join(k) for k in syms}
+    keep = [c for c, h in enumerate(t.columns) if h.startswith(("normal ROM", "thesis", "+ / −"))]
+    hit = False
+    for r, row in enumerate(t.rows):
+        if len(row) >= 3 and (row[0], row[1]) in syms:
+            for c in range(2, len(row)):
+                if c not in keep:
+                    row[c] = "—"
+                    t.flags.discard((r, c))
+            hit = True
+    for c, h in enumerate(t.columns):
+        if h in names:
+            for r, row in enumerate(t.rows):
+                row[c] = "—"
+                t.flags.discard((r, c))
+            hit = True
+    if hit and UNMEASURED_NOTE not in t.notes:
+        t.notes.append(UNMEASURED_NOTE)
+    return hit

@@ -27,7 +27,7 @@ from app.core import erroranalysis as ea
 from app.core import study
 from app.core.angles import CONVENTION_TEXT
 from app.core.report.report_table import (  # noqa: F401 — re-exported
-    FLAG_NOTE, JOINT_SYMBOL, ReportTable, _f, normal_text, rotation_label, task_label)
+    FLAG_NOTE, JOINT_SYMBOL, ReportTable, _f, blank_unmeasurable, normal_text, rotation_label, task_label)
 from app.core.report.tables_ranges import (  # noqa: F401 — re-exported
     RANGE_DATA, THESIS_REQUIRED, all_trials_table, normal_rom_table, performance_table, required_range_table,
     subject_tables, task_range_table, trial_range_table)
