@@ -48,6 +48,8 @@ def run(args) -> int:
 
     from app.workbench.logs import setup_logging
     log_file = setup_logging()
+    from app.workbench.logs import enable_crash_log
+    enable_crash_log()                          # native crashes: every thread's stack in crash.log
     app = QApplication.instance() or QApplication(sys.argv[:1])
     app.setApplicationName("armcap")
     app.setOrganizationName("armcap")

@@ -115,6 +115,8 @@ class MainWindow(ProcessingMixin, QMainWindow):
         self._connect()
         self._update_title()
         self.resize(1600, 960)
+        from app.widgets.qt_autosave import install_autosave
+        self.autosave = install_autosave(self)   # 30 s autosave, crash recovery offer, the project lock
 
     # ------------------------------------------------------------------ layout
     def _build(self) -> None:
@@ -358,6 +360,9 @@ class MainWindow(ProcessingMixin, QMainWindow):
 
     def _save_to(self, folder) -> bool:
         p = self.state.project
+        if self.autosave.read_only and folder is None:
+            self.show_error("Not saved", "the project is open read-only (another window edits it); Save As elsewhere")
+            return False
         try:
             self.labelling.save_labels(folder if folder is not None else p.root)   # edited tracks / seeds
             path = p.save(folder)
@@ -365,6 +370,7 @@ class MainWindow(ProcessingMixin, QMainWindow):
             self.show_error("Not saved", str(err))
             return False
         self.state.mark_saved()
+        self.autosave.saved()                   # nothing left to recover
         self._add_recent(p.root)
         self.statusBar().showMessage(f"saved {path}", 5000)
         log.info("project saved to %s", path)
@@ -545,6 +551,7 @@ class MainWindow(ProcessingMixin, QMainWindow):
             self._trial_loader.cancel()
             self._trial_loader.wait(5000)
         self.labelling.wait_for_jobs()
+        self.autosave.close()                   # a clean end: no recovery offered next time; the lock released
         for v in self.views:
             v.set_loader(None)
         for ld in self.loaders:

@@ -36,6 +36,7 @@ def pytest_collection_modifyitems(config, items):
 def _log_dir(tmp_path_factory):
     d = tmp_path_factory.mktemp("armcap_logs")
     os.environ["ARMCAP_LOG_DIR"] = str(d)
+    os.environ["ARMCAP_RECOVERY_DIR"] = str(d / "recovery")     # autosaves of test windows stay in the test
     return d
 
 
