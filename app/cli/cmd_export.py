@@ -26,8 +26,17 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
+def _progress(done, total, r):
+    """One line per trial: done ones on stdout, a refusal or error once, on stderr."""
+    ident = r.item["id"] if isinstance(r.item, dict) else r.item
+    if r.error:
+        print(f"armcap export: [{done}/{total}] {ident}: {r.error}", file=sys.stderr, flush=True)
+    else:
+        print(f"[{done}/{total}] {ident}: {'cancelled' if r.cancelled else f'{len(r.value)} files'}", flush=True)
+
+
 def run(args) -> int:
-    from app.cli.cmd_report import _progress, parse_formats
+    from app.cli.cmd_report import parse_formats
     from app.core.batch import run_batch, summary_line
     from app.core.io.export import FORMATS, export_trial, export_trial_job
     from app.core.io.trial_io import open_input
@@ -48,8 +57,6 @@ def run(args) -> int:
     results = run_batch(export_trial_job, jobs, workers=args.jobs, progress=_progress)
     print(summary_line(results))
     failed = [r for r in results if r.error]
-    for r in failed:
-        print(f"armcap export: {r.item['id']}: {r.error}", file=sys.stderr)
     if "csv" in fmts and not args.trial:
         from app.core.report.report import build_study_report, load_study_trials
         rep = build_study_report(study, load_study_trials(study), angles=args.angles, examples=False)

@@ -67,7 +67,7 @@ def check_targets(paths, overwrite: bool) -> None:
     for p in paths:
         p = Path(p)
         if p.exists():
-            raise ArmcapError(f"{p} already exists; pass overwrite=True (armcap: --force) to replace it")
+            raise ArmcapError(f"{p} already exists; add --force to replace it")
 
 
 def stem_of(trial) -> str:

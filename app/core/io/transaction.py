@@ -326,7 +326,7 @@ def write_outputs(final, overwrite: bool, write: Callable[[Path], tuple[list, bo
         if not overwrite:
             clash = next((r for r in rel if (final / r).exists()), None)
             if clash is not None:
-                raise ArmcapError(f"{final / clash} already exists; pass --force to replace it (nothing was "
+                raise ArmcapError(f"{final / clash} already exists; add --force to replace it (nothing was "
                                   "written)")
         tx.commit()
     return [final / r for r in rel], False
