@@ -20,7 +20,9 @@ def register(sub) -> None:
     p.add_argument("--m-ratio", type=float, default=1.0 / 3.0,
                    help="wrist point M = (1-r)*P5 + r*P6 (default r = 1/3)")
     p.add_argument("--standard", default=None, help="C3D of the standard position, for the initial deviation")
-    p.add_argument("--convention", choices=["thesis", "isb"], default="thesis")
+    p.add_argument("--convention", choices=["thesis", "isb"], default="thesis",
+                   help="thesis: the 1987 z-x-y Euler angles (phi, theta, psi per joint); isb: Wu et al. 2005 "
+                        "sequences (shoulder Y-X-Y, elbow and wrist Z-X-Y); default thesis")
     p.add_argument("--out", required=True, help="output folder (angles.csv, summary.csv)")
     p.set_defaults(func=run)
 

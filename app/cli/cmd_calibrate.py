@@ -16,7 +16,9 @@ def register(sub) -> None:
     p.add_argument("--pixels", help="pixel coordinates CSV: name,u_px,v_px")
     p.add_argument("--units", choices=["mm", "cm", "m"], default=None,
                    help="units of X,Y,Z when the header does not say (default mm)")
-    p.add_argument("--model", choices=["dlt11", "distortion"], default="dlt11")
+    p.add_argument("--model", choices=["dlt11", "distortion"], default="dlt11",
+                   help="dlt11: the thesis's 11-parameter DLT (no lens distortion); distortion: DLT plus "
+                        "radial lens distortion k1, k2 (needs more, well spread control points); default dlt11")
     p.add_argument("--terms", default=None, help="distortion terms, e.g. k1,k2,p1,p2 (default all: k1,k2,k3,p1,p2)")
     p.add_argument("--image-size", default=None, help="WIDTHxHEIGHT of the calibration image, e.g. 640x480")
     p.add_argument("--image", default=None, help="calibration image: find the control markers in it")

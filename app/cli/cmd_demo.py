@@ -12,8 +12,12 @@ def register(sub) -> None:
                        "subjects performing the standard position and the three feeding tasks), processes every "
                        "take as an operator would and prints the errors against the generator's truth.")
     p.add_argument("--out", default=None, help="folder (default: the user data folder cache)")
-    p.add_argument("--subjects", type=int, default=3)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--subjects", type=int, default=3,
+                   help="number of synthetic subjects, each with a standard-position take and the task takes "
+                        "(default 3)")
+    p.add_argument("--seed", type=int, default=0,
+                   help="random seed of the subjects' body sizes, motions and image noise: the same seed "
+                        "makes the same study (default 0)")
     p.add_argument("--compare-thesis", action="store_true",
                    help="also run the thesis detector and predictor on the same takes")
     p.set_defaults(func=run)

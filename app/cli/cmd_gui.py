@@ -19,6 +19,9 @@ from pathlib import Path
 
 log = logging.getLogger("app.gui")
 
+#: The trial the demo study opens on (its first task take; prepared first on a fresh install).
+DEFAULT_DEMO_TRIAL = "S01/drinking/1"
+
 
 def register(sub) -> None:
     p = sub.add_parser("gui", help="open the workbench window (default: the demo study)",
@@ -26,7 +29,9 @@ def register(sub) -> None:
                        "overlays, stick diagrams and angle-time graphs, processing on a worker thread.")
     p.add_argument("project", nargs="?", metavar="PROJECT", help="project, study or processed-trial folder")
     p.add_argument("--demo", action="store_true", help="open the demo study (made on first use)")
-    p.add_argument("--trial", metavar="ID", help="trial to show, e.g. S01/drinking/1 (default: the first)")
+    p.add_argument("--trial", metavar="ID",
+                   help="trial to show, e.g. S01/occlusion/1 (default: the first task take, not a standard-"
+                        f"position take; in the demo study {DEFAULT_DEMO_TRIAL})")
     p.add_argument("--frame", type=int, metavar="N", help="common frame (camera 1's numbering) to show")
     p.add_argument("--labels", action="store_true", help="start in the labelling mode (Edit > Edit labels)")
     p.add_argument("--screenshot", metavar="OUT.png", help="render the window to OUT.png and exit")
