@@ -98,9 +98,13 @@ class ProcessingMixin:
     def _proc_done(self, tid: str, result, out) -> None:
         p = self.state.project
         entry = p.trial(tid) if p is not None else None
+        reopen = False
         if entry is not None and out is not None:
             if entry.results is None:
                 entry.results = p.store_path(out)
+            found = [int(o) for o in result.spec.offsets]     # an automatic offset, as write_entry keeps it
+            reopen = found != list(entry.offsets)
+            entry.offsets = found
             p.refresh_state(entry)
             self.state.mark_dirty()
             self.browser.update_trial(tid)
@@ -113,6 +117,8 @@ class ProcessingMixin:
             self.labelling.trial_processed(tid)         # the new tracks replace any label session
         state = "stopped" if out is None else f"written to {out}"
         self.statusBar().showMessage(f"{tid}: {len(result.frames)} samples, {state}", 10000)
+        if reopen and trial is not None and trial.id == tid:
+            self.open_trial(tid, self.state.frame)     # the timeline follows the offset the engine found
 
     def _proc_finished(self, cancelled: bool) -> None:
         self._worker = None
