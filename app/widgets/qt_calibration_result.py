@@ -23,7 +23,7 @@ from app.widgets.qt_control_points import BAD_STYLE, WARN_STYLE, ImageView, make
 
 # --------------------------------------------------------------------------- page 5
 class SolvePage(QWizardPage):
-    HEAD = ("point", "du (px)", "dv (px)", "residual (px)", "left out (px)", "RMS without (px)")
+    HEAD = ("point", "du\n(px)", "dv\n(px)", "residual\n(px)", "left out\n(px)", "RMS without\n(px)")
     HEAD_TIPS = ("control point", "reprojection error along u (image x), pixels",
                  "reprojection error along v (image y, down), pixels", "length of the reprojection error, pixels",
                  "the point's error when the camera is solved without it (leave-one-out), pixels",
@@ -92,8 +92,8 @@ class SolvePage(QWizardPage):
         grid.addWidget(self.view, 0, 0, 2, 1)
         grid.addWidget(self.table, 0, 1)
         grid.addWidget(self.top, 1, 1)
-        grid.setColumnStretch(0, 3)
-        grid.setColumnStretch(1, 2)
+        grid.setColumnStretch(0, 1)
+        grid.setColumnStretch(1, 1)
         grid.setRowStretch(0, 3)
         grid.setRowStretch(1, 2)
         lay = QVBoxLayout(self)
@@ -224,7 +224,7 @@ class SolvePage(QWizardPage):
         self.top.setLabel("left", f"Y ({cal.units})")
         xyz, p = cal.xyz, cal.pose
         self.top.plot(xyz[:, 0], xyz[:, 1], pen=None, symbol="o", symbolSize=7, symbolBrush="#42d4f4")
-        tol = 0.02 * max(float(np.ptp(xyz[:, 0])), float(np.ptp(xyz[:, 1])), 1e-9)
+        tol = 0.08 * max(float(np.ptp(xyz[:, 0])), float(np.ptp(xyz[:, 1])), 1e-9)
         groups: list[tuple[np.ndarray, list[str]]] = []         # points above one another share a label
         for name, q in zip(cal.point_names, xyz):
             for g in groups:
@@ -246,6 +246,10 @@ class SolvePage(QWizardPage):
         t = pg.TextItem(cal.camera_name or "camera", color="#ffe119", anchor=(0.5, -0.3))
         t.setPos(c[0], c[1])
         self.top.addItem(t)
+        pts = np.vstack([xyz[:, :2], c[:2]])                  # room for the labels at the edges
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        pad = 0.12 * float(max(hi - lo)) + 1e-9
+        self.top.setRange(xRange=(lo[0] - pad, hi[0] + pad), yRange=(lo[1] - pad, hi[1] + pad), padding=0)
 
 
 # --------------------------------------------------------------------------- page 6

@@ -234,6 +234,9 @@ class SyncDialog(QDialog):
         self.plot.setLabel("bottom", "camera-2 offset (frames)")
         self.plot.setLabel("left", "motion correlation")
         self.plot.showGrid(x=True, y=True, alpha=0.3)
+        self.plot.getAxis("left").enableAutoSIPrefix(False)
+        self.plot.getAxis("bottom").enableAutoSIPrefix(False)
+        self.plot.setVisible(False)                     # until there is a curve to show
         self.offset = QSpinBox()
         self.offset.setRange(-10000, 10000)
         self.offset.setToolTip("camera 2's frame N + offset shows the same instant as camera 1's frame N")
@@ -257,7 +260,7 @@ class SyncDialog(QDialog):
         lay.addWidget(self.plot, 1)
         lay.addWidget(self.evidence)
         lay.addLayout(row)
-        self.resize(640, 480)
+        self.resize(640, 200)
         self.show_current()
 
     @property
@@ -303,6 +306,8 @@ class SyncDialog(QDialog):
 
     def _found(self, found) -> None:
         off, d, res = found
+        if not self.plot.isVisible():
+            self.resize(self.width(), max(self.height(), 480))
         self.result = res
         self.offset.setValue(int(off))
         self.summary.setText(f"<b>{self.entry.id}</b>: the motion says camera 2 is <b>{off:+d}</b> frames from "
@@ -315,6 +320,7 @@ class SyncDialog(QDialog):
         self.evidence.setText("<br>".join(lines))
         self.plot.clear()
         lags, scores = SV.evidence_curve(ev)
+        self.plot.setVisible(bool(len(lags)))
         if len(lags):
             self.plot.plot(lags, scores, pen=pg.mkPen("#4363d8", width=2))
             for lag, colour, name in ((best, "#1a7f37", "offset"), ((ev.get("runner_up") or {}).get("lag"),

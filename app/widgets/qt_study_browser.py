@@ -54,12 +54,12 @@ class StudyBrowser(QWidget):
         h.setStretchLastSection(False)
         h.setSectionResizeMode(0, QHeaderView.ResizeMode.ResizeToContents)
         h.setSectionResizeMode(COL_STATUS, QHeaderView.ResizeMode.Interactive)
-        h.resizeSection(COL_STATUS, 150)
+        h.resizeSection(COL_STATUS, 190)
         h.setSectionResizeMode(COL_SESSION, QHeaderView.ResizeMode.Interactive)
-        h.resizeSection(COL_SESSION, 90)
+        h.resizeSection(COL_SESSION, 80)
         for k in range(COL_STATE, COL_STATE + len(STATE_KEYS)):
             h.setSectionResizeMode(k, QHeaderView.ResizeMode.ResizeToContents)
-        self.setMinimumWidth(340)
+        self.setMinimumWidth(360)
         self.tree.itemActivated.connect(self._activated)      # double-click or Enter, as the platform has it
         self.tree.setContextMenuPolicy(Qt.ContextMenuPolicy.CustomContextMenu)
         self.tree.customContextMenuRequested.connect(lambda pos: self._context_menu(self.tree.itemAt(pos), pos))
@@ -113,11 +113,12 @@ class StudyBrowser(QWidget):
             have = tree.get(subject, {})
             for task in dict.fromkeys([*tasks_all, *have]):
                 trials = have.get(task, [])
-                ti = QTreeWidgetItem(si, [task if trials else f"{task}  (no trial)"])
+                ti = QTreeWidgetItem(si, [task])
                 ti.setData(0, KIND_ROLE, "task")
                 ti.setData(0, ID_ROLE, f"{subject}/{task}")
                 if not trials:
                     ti.setForeground(0, QBrush(Qt.GlobalColor.gray))
+                    ti.setToolTip(0, f"{subject} has no {task} trial yet: right-click to add one")
                 for t in trials:
                     label = f"trial {t.trial}" if t.trial else t.id
                     it = QTreeWidgetItem(ti, [label + ("  (check)" if getattr(t, "check", False) else "")])

@@ -39,9 +39,15 @@ def _cameras():
 
 @pytest.fixture(scope="module")
 def take(tmp_path_factory):
+    return make_take(tmp_path_factory.mktemp("own_recordings"))
+
+
+def make_take(d):
     """Two MJPG videos (fork_cam1.avi, fork_cam2.avi), each camera's calibration image and guesses and the
-    control points, in one folder as an operator would bring them; plus the truth."""
-    d = tmp_path_factory.mktemp("own_recordings")
+    control points, in folder ``d`` as an operator would bring them; plus the truth (also for screenshots)."""
+    from pathlib import Path
+    d = Path(d)
+    d.mkdir(parents=True, exist_ok=True)
     subject = make_subjects(1, seed=23)[0]
     motion = task_motion("fork", subject, rng=np.random.default_rng(23))
     P = markers_from_angles(subject, motion)
@@ -156,6 +162,9 @@ def test_a_new_study_from_two_videos_to_results_like_the_cli(qtbot, window, take
     out = p.path(p.trial(entry.id).results)
     assert (out / "points3d.csv").is_file() and json.loads((out / "sync.json").read_text())["offsets"] == [0, OFFSET]
     assert win.browser.views[entry.id].status_text() == "processed"
+    assert p.trial(entry.id).offsets == [0, OFFSET]                     # the offset found, kept by the window
+    qtbot.waitUntil(lambda: win.state.trial is not None and win.state.trial.timeline.offsets == [0, OFFSET]
+                    and win.frames_ready(), timeout=15000)
     from app.core.io.trial_io import read_trial
     data = read_trial(out)
     f = np.asarray(data.frames)

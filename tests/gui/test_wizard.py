@@ -373,7 +373,8 @@ def test_frame_size_is_explained_and_dlt11_shows_no_distortion_terms(wizard, cal
     hh = sp.table.horizontalHeader()
     fm = sp.table.fontMetrics()
     for k, head in enumerate(sp.HEAD):                          # no header is cut ("MS without")
-        assert hh.sectionSize(k) >= fm.horizontalAdvance(head), head
+        assert hh.sectionSize(k) >= max(fm.horizontalAdvance(x) for x in head.split("\n")), head
+    assert sum(hh.sectionSize(k) for k in range(len(sp.HEAD))) <= sp.table.viewport().width() + 2   # no scrolling
     assert sp.top.getPlotItem().getAxis("bottom").labelText == "X (mm)"
     assert sp.top.getPlotItem().getAxis("left").labelText == "Y (mm)"
 
