@@ -2,26 +2,31 @@
 
 * :class:`StickViews` — the thesis's stick figure 3 → 4 → M → 7 in the three
   orthogonal planes (XY top, XZ front, YZ side; mm, object frame Z up), the
-  current frame bold over a faint trace of the whole take, and a 3-D view
-  (pyqtgraph.opengl when it can run; otherwise — offscreen, no PyOpenGL — a
-  2-D oblique projection, so the window always opens).
-* :class:`AngleGraphs` — shoulder, elbow and wrist: the eight rotations as
-  reported clinically (elbow ψ − 90° = forearm rotation), each curve's legend
+  current frame bold over a faint trace of the whole take, each plane's axes
+  spanning just the data at equal mm per pixel; and the 3-D view
+  (:mod:`app.widgets.qt_view3d`: rotatable pyqtgraph.opengl where an OpenGL
+  context can be made, else a fixed oblique drawing that says so).
+* :class:`AngleGraphs` — shoulder, elbow and wrist: the rotations as
+  reported clinically (elbow ψ − 90° = forearm rotation) — those the marker
+  set can measure (wrist ψ cannot: said once above the graphs, not plotted,
+  :func:`app.core.angles.unmeasurable_columns`) — each curve's legend
   naming its meaning and sign, the convention in the title, a cursor line at
   the current frame; clicking a graph seeks there (``seek(frame)``).
 """
 from __future__ import annotations
 
 import logging
-import os
 import time
 
 import numpy as np
 import pyqtgraph as pg
 from PySide6.QtCore import QTimer, Signal
-from PySide6.QtWidgets import QGridLayout, QLabel, QVBoxLayout, QWidget
+from PySide6.QtWidgets import QGridLayout, QLabel, QSizePolicy, QVBoxLayout, QWidget
 
-from app.core.angles import CONVENTION_TEXT
+from app.core.angles import CONVENTION_TEXT, unmeasurable_columns
+from app.core.ident.markerset import default_set
+from app.core.markers import N_MARKERS
+from app.widgets.qt_view3d import View3D, gl_context_available
 from app.workbench.trial_data import angle_label, joint_columns
 
 log = logging.getLogger(__name__)
@@ -45,16 +50,6 @@ def _trace(sticks: np.ndarray) -> np.ndarray:
     return out.reshape(-1, 3)
 
 
-def _oblique(p: np.ndarray) -> np.ndarray:
-    """A fixed 3-D → 2-D view for the fallback (azimuth −50°, elevation 25°)."""
-    az, el = np.radians(-50.0), np.radians(25.0)
-    x, y, z = p[..., 0], p[..., 1], p[..., 2]
-    u = np.cos(az) * x - np.sin(az) * y
-    w = np.sin(az) * x + np.cos(az) * y
-    v = np.cos(el) * z - np.sin(el) * w
-    return np.stack([u, v], axis=-1)
-
-
 def _nice_range(lo: float, hi: float, step: float = 10.0) -> tuple[float, float]:
     lo, hi = step * np.floor(lo / step), step * np.ceil(hi / step)
     return (lo, hi) if hi > lo else (lo - step, hi + step)
@@ -74,17 +69,57 @@ STICKS_DELAY_MS = 40                   # after new results the stick views redra
 
 
 def gl_available() -> bool:
-    """True when a pyqtgraph.opengl view can be made here."""
-    if os.environ.get("QT_QPA_PLATFORM", "").startswith(("offscreen", "minimal")):
-        return False
-    if os.environ.get("ARMCAP_NO_GL"):
-        return False
-    try:
-        import OpenGL  # noqa: F401
-        import pyqtgraph.opengl  # noqa: F401
-    except Exception:  # noqa: BLE001 - any import failure means no GL
-        return False
-    return True
+    """True when a pyqtgraph.opengl view can be made here (see :func:`~app.widgets.qt_view3d.gl_context_available`)."""
+    return gl_context_available()[0]
+
+
+def fit_range(values: np.ndarray, step: float = 50.0, pad: float = 0.06) -> tuple[float, float]:
+    """A range (mm) just holding the finite ``values``: padded by ``pad`` of their span, rounded out to ``step``."""
+    v = np.asarray(values, float)
+    v = v[np.isfinite(v)]
+    if not len(v):
+        return (0.0, 1000.0)
+    lo, hi = float(v.min()), float(v.max())
+    d = max(hi - lo, step) * pad
+    return _nice_range(lo - d, hi + d, step)
+
+
+class _AspectBox(QWidget):
+    """Holds one plane's plot at the data's own aspect (equal mm per pixel on both axes): the plot is
+    sized so its axes span just the data, centred in the cell; the cell's spare room stays empty
+    rather than stretching one axis far past the data."""
+
+    def __init__(self, plot: pg.PlotWidget, parent=None):
+        super().__init__(parent)
+        self.plot = plot
+        plot.setParent(self)
+        plot.show()                                       # setParent hides a widget
+        self.aspect = 1.0                                 # data height / width (mm / mm)
+        self.setMinimumSize(120, 120)
+        self.setSizePolicy(QSizePolicy.Policy.Expanding, QSizePolicy.Policy.Expanding)
+
+    def set_aspect(self, aspect: float) -> None:
+        self.aspect = float(min(max(aspect, 0.2), 5.0))
+        self._fit()
+
+    def resizeEvent(self, ev):  # noqa: N802 - Qt name
+        super().resizeEvent(ev)
+        self._fit()
+
+    def _fit(self) -> None:
+        W, H = self.width(), self.height()
+        vb = self.plot.plotItem.vb
+        # the plot's margins (title, axes) in px: what its view box does not cover
+        mw = max(0, self.plot.width() - int(vb.width())) if vb.width() > 0 else 60
+        mh = max(0, self.plot.height() - int(vb.height())) if vb.height() > 0 else 60
+        mw, mh = min(mw, 90), min(mh, 90)
+        iw, ih = max(W - mw, 20), max(H - mh, 20)
+        if ih / iw > self.aspect:
+            ih = iw * self.aspect
+        else:
+            iw = ih / self.aspect
+        w, h = int(round(iw + mw)), int(round(ih + mh))
+        self.plot.setGeometry((W - w) // 2, (H - h) // 2, w, h)
 
 
 class StickViews(QWidget):
@@ -96,7 +131,7 @@ class StickViews(QWidget):
         grid = QGridLayout(self)
         grid.setContentsMargins(0, 0, 6, 0)
         grid.setSpacing(2)
-        self.plots, self.traces, self.current = [], [], []
+        self.plots, self.traces, self.current, self.boxes = [], [], [], []
         for k, (title, a, b, la, lb) in enumerate(PLANES):
             pw = pg.PlotWidget(title=f"stick {title}")
             pw.setBackground("w")
@@ -104,36 +139,24 @@ class StickViews(QWidget):
             pw.setLabel("bottom", f"{la} (mm)")
             pw.setLabel("left", f"{lb} (mm)")
             pw.showGrid(x=True, y=True, alpha=0.2)
+            pw.plotItem.titleLabel.setMaximumHeight(18)
             tr = pw.plot(pen=TRACE_PEN, connect="finite")
             # the current stick is left out of auto-range: moving the cursor never re-ranges (and re-renders) axes
             cur = pg.PlotDataItem(pen=CURRENT_PEN, symbol="o", symbolSize=6, symbolBrush="#d62728", symbolPen=None,
                                   antialias=True)
             pw.plotItem.vb.addItem(cur, ignoreBounds=True)
+            box = _AspectBox(pw)
             self.plots.append(pw)
             self.traces.append(tr)
             self.current.append(cur)
-            grid.addWidget(pw, k // 2, k % 2)
-        self.gl = None
-        if gl_available():
-            try:
-                self._make_gl()
-            except Exception:  # noqa: BLE001 - the fallback below is always there
-                log.exception("3-D view unavailable; using the 2-D projection")
-                self.gl = None
-        if self.gl is None:
-            pw = pg.PlotWidget(title="3-D (oblique view)")
-            pw.setToolTip("a fixed oblique projection: OpenGL is not available here")
-            pw.setBackground("w")
-            pw.setAspectLocked(True)
-            pw.hideAxis("left")
-            pw.hideAxis("bottom")
-            self.view3d = pw
-            self.trace3d = pw.plot(pen=TRACE_PEN, connect="finite")
-            self.current3d = pg.PlotDataItem(pen=CURRENT_PEN, symbol="o", symbolSize=6, symbolBrush="#d62728",
-                                             symbolPen=None, antialias=True)
-            pw.plotItem.vb.addItem(self.current3d, ignoreBounds=True)
-            self.axes3d = pw.plot(pen=pg.mkPen("#888888", width=1), connect="pairs")
+            self.boxes.append(box)
+            grid.addWidget(box, k // 2, k % 2)
+        self.view3d = View3D(self)
+        self.gl = self.view3d.gl
         grid.addWidget(self.view3d, 1, 1)
+        for k in (0, 1):                                      # four equal cells
+            grid.setRowStretch(k, 1)
+            grid.setColumnStretch(k, 1)
         self._trace_shown_at = 0.0
         self._drawn = None                                    # (results, sample) of the current stick drawn
         self._later = deferred(self, self.refresh, STICKS_DELAY_MS)
@@ -141,21 +164,12 @@ class StickViews(QWidget):
         state.resultsChanged.connect(lambda: self._later.isActive() or self._later.start())
         state.frameSettled.connect(self.set_frame)
 
-    def _make_gl(self) -> None:
-        import pyqtgraph.opengl as gl
-        v = gl.GLViewWidget()
-        v.setBackgroundColor("w")
-        v.setCameraPosition(distance=2000, elevation=25, azimuth=-50)
-        g = gl.GLGridItem()
-        g.setSize(1000, 1000)
-        g.setSpacing(100, 100)
-        v.addItem(g)
-        self.gl_trace = gl.GLLinePlotItem(color=(0.4, 0.4, 0.4, 0.3), width=1, mode="line_strip")
-        self.gl_current = gl.GLLinePlotItem(color=(0.85, 0.15, 0.15, 1), width=3, mode="line_strip")
-        v.addItem(self.gl_trace)
-        v.addItem(self.gl_current)
-        self.gl = v
-        self.view3d = v
+    def _control_points(self) -> np.ndarray | None:
+        trial = self.state.trial
+        for cal in getattr(trial, "calibrations", None) or ():
+            if cal is not None and len(cal.xyz):
+                return np.asarray(cal.xyz, float)
+        return None
 
     # -- data ---------------------------------------------------------------------------
     def refresh(self) -> None:
@@ -165,9 +179,8 @@ class StickViews(QWidget):
             for tr, cur in zip(self.traces, self.current):
                 tr.setData([], [])
                 cur.setData([], [])
-            if self.gl is None:
-                self.trace3d.setData([], [])
-                self.current3d.setData([], [])
+            self.view3d.set_scene(None, self._control_points())
+            self.view3d.set_current(None, None)
             return
         if res.live and time.perf_counter() - self._trace_shown_at < LIVE_TRACE_S:
             i = res.nearest_sample(self.state.frame)
@@ -177,26 +190,16 @@ class StickViews(QWidget):
         self._trace_shown_at = time.perf_counter()
         sticks = res.stick(slice(None))                       # (S, 4, 3)
         pts = _trace(sticks)
-        for (title, a, b, *_), tr in zip(PLANES, self.traces):
+        extent = res.xyz.reshape(-1, 3) if res.xyz.size else pts
+        for (title, a, b, *_), tr, pw, box in zip(PLANES, self.traces, self.plots, self.boxes):
             tr.setData(pts[:, a], pts[:, b], connect="finite")
-        if self.gl is None:
-            q = _oblique(pts)
-            self.trace3d.setData(q[:, 0], q[:, 1], connect="finite")
-            self._draw_axes(sticks)
-        else:
-            self.gl_trace.setData(pos=np.nan_to_num(pts), mode="line_strip")
+            # axes span the data (all markers over the take) with equal mm per pixel
+            xr, yr = fit_range(extent[:, a]), fit_range(extent[:, b])
+            box.set_aspect((yr[1] - yr[0]) / (xr[1] - xr[0]))
+            pw.setRange(xRange=xr, yRange=yr, padding=0.0)
+        segs = default_set().segments.values() if res.xyz.shape[1] == N_MARKERS else ()
+        self.view3d.set_scene(pts, self._control_points(), segs, res.xyz)
         self.set_frame(self.state.frame)
-
-    def _draw_axes(self, sticks) -> None:
-        ok = np.isfinite(sticks).all(axis=-1)
-        if not ok.any():
-            self.axes3d.setData([], [])
-            return
-        o = np.nanmin(sticks[ok], axis=0)
-        L = 150.0
-        ends = np.array([o, o + [L, 0, 0], o, o + [0, L, 0], o, o + [0, 0, L]])
-        q = _oblique(ends)
-        self.axes3d.setData(q[:, 0], q[:, 1], connect="pairs")
 
     def set_frame(self, f: int) -> None:
         res = self.state.results
@@ -209,11 +212,7 @@ class StickViews(QWidget):
             s = np.zeros((0, 3))                               # no 3-D point in this sample: draw nothing
         for (title, a, b, *_), cur in zip(PLANES, self.current):
             cur.setData(s[:, a], s[:, b], connect="finite")
-        if self.gl is None:
-            q = _oblique(s)
-            self.current3d.setData(q[:, 0], q[:, 1], connect="finite")
-        else:
-            self.gl_current.setData(pos=np.nan_to_num(s))
+        self.view3d.set_current(res.xyz[i], s if len(s) else None)
 
 
 class AngleGraphs(QWidget):
@@ -288,10 +287,15 @@ class AngleGraphs(QWidget):
             for joint, head in self.headers.items():
                 head.setText(f"<b>{joint}</b> —")
         elif res is not None:
-            self.convention.setText("convention: " + CONVENTION_TEXT.get(res.convention, res.convention))
+            skip = unmeasurable_columns() if res.xyz.shape[-2] == N_MARKERS else {}
+            skip = {c: why for c, why in skip.items() if c in res.columns}
+            text = "convention: " + CONVENTION_TEXT.get(res.convention, res.convention)
+            if skip:
+                text += "<br><i>not plotted: " + "; ".join(skip.values()) + ".</i>"
+            self.convention.setText(text)
             for joint, cols in joint_columns(res.columns).items():
                 parts = [f"<b>{joint}</b>"]
-                for k, col in enumerate(cols):
+                for k, col in enumerate(c for c in cols if c not in skip):
                     colour = CURVE_COLOURS[k % 3]
                     self.curves[col] = self.plots[joint].plot(pen=pg.mkPen(colour, width=1.6), antialias=True)
                     parts.append(f"<span style='color:{colour}'>━ {angle_label(col)}</span>")

@@ -119,7 +119,8 @@ def test_plots_follow_the_cursor_and_clicks_seek(qtbot, window, study_src):
     res = win.state.results
     g = win.angles
     assert set(g.curve_lengths().values()) == {res.n_samples}
-    assert len(g.curves) == 8
+    assert len(g.curves) == 7 and "wrist_psi" not in g.curves        # ψ of the wrist: not measurable, not plotted
+    assert "wrist ψ" in g.convention.text() and "cannot be measured" in g.convention.text()
     x30 = g.cursors["elbow"].value()
     with qtbot.waitSignal(win.state.frameSettled, timeout=2000):     # plots follow once the videos are shown
         win.state.set_frame(60)

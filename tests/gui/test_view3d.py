@@ -1,0 +1,85 @@
+"""The 3-D view: OpenGL under Xvfb with Mesa's software renderer draws the markers where the
+camera projects them and follows the cursor; without a GL context the oblique drawing says so."""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _run_child() -> dict:
+    env = {k: v for k, v in os.environ.items() if k not in ("ARMCAP_NO_GL", "QT_QPA_PLATFORM")}
+    env.update(QT_QPA_PLATFORM="xcb", LIBGL_ALWAYS_SOFTWARE="1", PYTHONPATH=str(ROOT))
+    cmd = [sys.executable, "-m", "tests.gui.view3d_child"]
+    if shutil.which("xvfb-run"):
+        cmd = ["xvfb-run", "-a", "-s", "-screen 0 1024x768x24"] + cmd
+    elif not os.environ.get("DISPLAY"):
+        pytest.skip("no X server: neither xvfb-run nor a DISPLAY to make an OpenGL context on")
+    p = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
+    if p.returncode != 0:
+        if "platform plugin" in p.stderr:
+            line = next((s for s in p.stderr.splitlines() if "needed" in s or "Could not load" in s), "")
+            pytest.skip(f"Qt's xcb platform cannot load under Xvfb, so no OpenGL context: {line.strip()}")
+        raise AssertionError(f"the 3-D child failed ({p.returncode}):\n{p.stderr[-3000:]}")
+    got = json.loads(p.stdout.strip().splitlines()[-1])
+    if "skip" in got:
+        pytest.skip(f"no OpenGL context can be made under Xvfb: {got['skip']}")
+    return got
+
+
+@pytest.mark.slow
+def test_gl_view_draws_markers_where_projected_and_follows_the_frame():
+    got = _run_child()
+    first, moved = got["frames"]
+    w, h = first["size"]
+    for frame in (first, moved):
+        for row in frame["markers"]:
+            x, y = row["xy"]
+            assert 0 <= x < w and 0 <= y < h, row
+            assert row["seen"], f"marker {row['marker']} not drawn at its projection {row['xy']} ({got['renderer']})"
+    # 120 mm up moves every marker on screen, and marker 4's old place is empty
+    assert all(abs(a["xy"][1] - b["xy"][1]) > 10 for a, b in zip(first["markers"], moved["markers"]))
+    assert first["old4_seen"] and not moved["old4_seen"]
+
+
+def test_without_gl_the_oblique_drawing_says_why(qtbot):
+    # the GUI tests run with ARMCAP_NO_GL=1 (conftest): the fallback, with its note
+    from app.widgets.qt_view3d import View3D, gl_context_available
+    ok, why = gl_context_available()
+    assert not ok and why
+    v = View3D()
+    qtbot.addWidget(v)
+    v.show()
+    assert v.gl is None and v.note is not None and v.note.isVisible()
+    assert why in v.note.text()
+    P = np.array([[0, 0, 0], [100, 0, 0], [100, 100, 0], [100, 100, 100]], float)
+    v.set_scene(P, None, (), P[None])
+    v.set_current(P, P)
+    assert len(v.current2d.xData) == 4
+
+
+def test_stick_planes_span_the_data_with_equal_aspect(qtbot, window, study_src):
+    from app.widgets.qt_plots import PLANES
+    from tests.gui.conftest import open_and_wait
+    win = open_and_wait(qtbot, window, study_src, frame=30)
+    qtbot.waitUntil(lambda: win.sticks.traces[0].xData is not None and len(win.sticks.traces[0].xData) > 0, timeout=5000)
+    xyz = win.state.results.xyz.reshape(-1, 3)
+    for (title, a, b, *_), pw in zip(PLANES, win.sticks.plots):
+        (x0, x1), (y0, y1) = pw.plotItem.vb.viewRange()
+        for lo, hi, k in ((x0, x1, a), (y0, y1, b)):
+            d = xyz[:, k][np.isfinite(xyz[:, k])]
+            span = d.max() - d.min()
+            assert lo <= d.min() and hi >= d.max(), title
+            assert (hi - lo) < span + 0.5 * max(span, 100.0) + 100.0, (title, lo, hi, d.min(), d.max())
+        vb = pw.plotItem.vb
+        mm_per_px_x = (x1 - x0) / vb.width()
+        mm_per_px_y = (y1 - y0) / vb.height()
+        assert mm_per_px_x == pytest.approx(mm_per_px_y, rel=0.02), title
