@@ -500,7 +500,31 @@ def process_trials(project: Project, entries, *, jobs: int = 1, cluster: str | N
             manifest = project.to_dict()     # the standards' results, for the trials they correct
     if save:
         project.save()
+        write_study_file(project)
     return results
+
+
+def write_study_file(project: Project) -> Path | None:
+    """``<project>/study.json`` (docs/FORMATS.md) listing the processed trials, so ``armcap report``
+    and the study tables read the project as they read the demo; checks marked, not tasks.
+    None (nothing written) when no trial is processed yet."""
+    from app import __version__
+    from app.core.fileio import atomic_write_text
+
+    done = [t for t in project.trials if _processed(project, t)]
+    if project.root is None or not done:
+        return None
+    trials = [{"id": t.id, "subject": t.subject, "task": t.task, "trial": t.trial, "path": t.results,
+               "video_paths": [v.path for v in t.videos], "seeds": t.seeds, "standard": t.standard,
+               **({"check": True} if t.check else {})} for t in done]
+    d = {"schema_version": 1, "kind": "armcap.study", "name": project.name, "subjects": list(project.subjects),
+         "tasks": list(project.tasks),
+         "checks": [t.id for t in done if t.check], "trials": trials, "project": MANIFEST,
+         "software": f"armcap {__version__}",
+         "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")}
+    path = project.root / "study.json"
+    atomic_write_text(path, json.dumps(d, indent=1) + "\n")
+    return path
 
 
 def _apply(project: Project, entry: TrialEntry, value: dict) -> None:

@@ -97,15 +97,17 @@ def test_cluster_without_dask_is_one_line(tmp_path, capsys, lab, monkeypatch):
 
 @pytest.mark.slow
 def test_local_cluster_gives_the_files_of_one_job(tmp_path, capsys, lab):
-    """12 trials (3 subjects: a standard take and three tasks each) on a Dask LocalCluster of two
-    worker processes give byte for byte the files of --jobs 1."""
+    """12 trials (3 subjects: a standard take and three tasks each; tiny 12-frame takes, offsets
+    given) on a Dask LocalCluster of two worker processes give byte for byte the files of --jobs 1."""
     pytest.importorskip("distributed")
+    takes = {k: make_take(tmp_path / k, k, frames=12, offset=o, seed=o) for k, o in
+             (("standard", 2), ("drinking", 3), ("fork", 6), ("spoon", 4))}
     d = tmp_path / "lab"
     _new_calibrated(capsys, d, lab)
     for s in ("S01", "S02", "S03"):
-        assert _add(capsys, d, s, lab["std"], "--standard")[0] == 0
-        for task in ("drink", "fork", "spoon"):
-            assert _add(capsys, d, s, lab[task])[0] == 0
+        for t in takes.values():
+            assert _add(capsys, d, s, t, "--offset", t["offset"], *(["--standard"] if t["task"] == "standard"
+                                                                   else []))[0] == 0
     rc, out, err = run(capsys, "study", "process", d, "--jobs", 1)
     assert rc == 0 and "12 processed, 0 failed" in out, out + err
     shutil.copytree(d / "results", tmp_path / "one_job")

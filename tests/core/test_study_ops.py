@@ -153,6 +153,19 @@ def test_bad_input_is_one_line_each_and_the_others_still_process(tmp_path, lab):
         assert r.error and "\n" not in r.error and "Traceback" not in r.error, (kind, r.error)
     q = Project.load(tmp_path / "s")                                   # the good trial's results are saved
     assert trial_status(q, q.trial(good.id)) == [] and q.trial(good.id).state.reconstructed
+    from app.core.io.trial_io import read_study                        # and listed for armcap report
+    assert [r.id for r in read_study(tmp_path / "s").trials] == [good.id]
+
+
+def test_cancel_stops_the_trials_not_started(tmp_path, lab):
+    p = _calibrated_study(tmp_path / "s", lab)
+    es = [add_trial(p, "S01", "drinking", lab["drink"]["videos"], session="day1", seeds=lab["drink"]["seeds"],
+                    offsets=[0, 4]) for _ in range(3)]
+    seen = []
+    res = process_trials(p, es, progress=lambda d, t, r: seen.append((d, t, r.item)), should_stop=lambda: bool(seen))
+    assert seen == [(1, 3, "S01/drinking/1")]
+    assert res[0].ok and [r.cancelled for r in res] == [False, True, True]
+    assert [t.state.reconstructed for t in Project.load(tmp_path / "s").trials] == [True, False, False]
 
 
 def test_window_and_command_line_give_the_same_files(tmp_path, lab):
