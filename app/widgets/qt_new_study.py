@@ -467,6 +467,8 @@ STUDY_ACTIONS = {
     "add_trial": ("Add t&rial…", "a trial from each camera's video (or drop two videos on the window)"),
     "sessions": ("Sessions and &calibrations…", "the recording sessions and each camera's calibration"),
     "sync": ("Camera &offset…", "the camera offset of the open trial, found from the videos, with its evidence"),
+    "process_ready": ("&Process all ready trials", "every trial with its calibrations, labels and videos, "
+                      "standard-position takes first (progress and Cancel in the status bar)"),
 }
 
 
@@ -489,11 +491,14 @@ def install_study_tools(window) -> StudyTools:
     A["add_trial"].triggered.connect(lambda _=False: tools.ask_trial())
     A["sessions"].triggered.connect(lambda _=False: open_sessions(window))
     A["sync"].triggered.connect(lambda _=False: open_sync(window))
+    from app.widgets.qt_study_browser import process_ready
+    A["process_ready"].triggered.connect(lambda _=False: process_ready(window))
     if file_menu is not None:
         acts = file_menu.actions()
         file_menu.insertAction(acts[1] if len(acts) > 1 else None, A["new_study"])
     menu.insertSeparator(A["add_subject"])
     menu.insertSeparator(A["sessions"])
+    menu.insertSeparator(A["process_ready"])
     browser = getattr(window, "browser", None)
     if browser is not None and hasattr(browser, "set_tools"):
         browser.set_tools(tools)

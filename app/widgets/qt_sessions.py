@@ -237,6 +237,7 @@ class SyncDialog(QDialog):
         self.plot.getAxis("left").enableAutoSIPrefix(False)
         self.plot.getAxis("bottom").enableAutoSIPrefix(False)
         self.plot.setVisible(False)                     # until there is a curve to show
+        self.plot.addLegend(offset=(-10, 10))
         self.offset = QSpinBox()
         self.offset.setRange(-10000, 10000)
         self.offset.setToolTip("camera 2's frame N + offset shows the same instant as camera 1's frame N")
@@ -306,8 +307,6 @@ class SyncDialog(QDialog):
 
     def _found(self, found) -> None:
         off, d, res = found
-        if not self.plot.isVisible():
-            self.resize(self.width(), max(self.height(), 480))
         self.result = res
         self.offset.setValue(int(off))
         self.summary.setText(f"<b>{self.entry.id}</b>: the motion says camera 2 is <b>{off:+d}</b> frames from "
@@ -320,9 +319,11 @@ class SyncDialog(QDialog):
         self.evidence.setText("<br>".join(lines))
         self.plot.clear()
         lags, scores = SV.evidence_curve(ev)
+        if len(lags) and not self.plot.isVisible():
+            self.resize(self.width(), max(self.height(), 480))
         self.plot.setVisible(bool(len(lags)))
         if len(lags):
-            self.plot.plot(lags, scores, pen=pg.mkPen("#4363d8", width=2))
+            self.plot.plot(lags, scores, pen=pg.mkPen("#4363d8", width=2), name="correlation per offset")
             for lag, colour, name in ((best, "#1a7f37", "offset"), ((ev.get("runner_up") or {}).get("lag"),
                                                                       "#9a6700", "runner-up")):
                 if lag is not None and lag in lags:

@@ -231,7 +231,7 @@ class StudyBrowser(QWidget):
         menu.addAction("Add a subject…", t.ask_subject)
         menu.addAction("Add a task…", t.ask_task)
         if t.project is not None and t.project.trials:
-            menu.addAction("Process all trials", lambda: w.process_all())
+            menu.addAction("Process all ready trials", lambda: process_ready(w))
         return menu
 
     def _context_menu(self, item, pos) -> None:
@@ -267,3 +267,29 @@ def process_trial(window, trial_id: str) -> None:
     """Process one trial of the study (the open one or another) with the window's progress and Cancel."""
     p = window.state.project
     window._start_processing([p.trial(trial_id)])
+
+
+def process_ready(window) -> list[str]:
+    """Process every trial of the study that can be processed (calibrated, labelled, videos that open),
+    standard-position takes first; the others are named in the status bar with what they lack.
+    Returns the ids started."""
+    from app.workbench.study_ops import status_items
+    p = window.state.project
+    if p is None or not p.trials:
+        window.show_error("Nothing to process", "the study has no trials")
+        return []
+    ready, skipped = [], []
+    for t in p.trials:
+        items = status_items(p, t)
+        blocking = [text for text, stops in items if stops]
+        (skipped if blocking else ready).append((t, blocking))
+    ready.sort(key=lambda x: not x[0].is_standard)
+    if skipped:
+        window.statusBar().showMessage("not processed: " + "; ".join(
+            f"{t.id} ({st[0]})" for t, st in skipped[:4]) + (" …" if len(skipped) > 4 else ""), 30000)
+    if not ready:
+        window.show_error("Nothing to process", "no trial is ready: " + "; ".join(
+            f"{t.id}: {st[0]}" for t, st in skipped[:4]))
+        return []
+    window._start_processing([t for t, _ in ready])
+    return [t.id for t, _ in ready]

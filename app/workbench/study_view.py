@@ -193,20 +193,21 @@ def trial_view(project, entry) -> TrialView:
 def compute_trial_view(project, entry) -> TrialView:
     """The browser's view of one trial (never raises for a bad trial: the problem becomes a line).
 
-    ``lacks``: :func:`~app.workbench.study_ops.trial_status`'s lines except the calibration
-    warnings (in ``warnings``) and "not processed" (a trial ready to process lacks nothing)."""
+    ``lacks``: :func:`~app.workbench.study_ops.status_items`'s lines that stop processing;
+    ``warnings``: the others (calibration age or size, a standard take still to process)
+    except "not processed" (a trial ready to process lacks nothing)."""
     from app.workbench import study_ops
     v = TrialView(entry.id, entry.session, check=bool(entry.check))
     try:
         facts = [study_ops.video_facts(r.resolve(project.root)) for r in entry.videos]
         cals = study_ops.trial_calibrations(project, entry, sizes=[f.get("size") for f in facts])
-        status = study_ops.trial_status(project, entry)
+        items = study_ops.status_items(project, entry)
     except Exception as err:  # noqa: BLE001 - a bad trial is a line, the others still show
         v.lacks = [f"cannot read the trial: {err}"]
         return v
-    v.warnings = list(cals.warnings)
-    v.lacks = [x for x in status if x not in v.warnings and x != study_ops.NOT_PROCESSED]
-    v.processed = study_ops.NOT_PROCESSED not in status
+    v.lacks = [text for text, stops in items if stops]
+    v.warnings = [text for text, stops in items if not stops and text != study_ops.NOT_PROCESSED]
+    v.processed = all(text != study_ops.NOT_PROCESSED for text, _ in items)
     ses = project.sessions.get(entry.session) if entry.session else None
     for c, (path, src) in enumerate(zip(cals.paths, cals.sources)):
         if path is None:
@@ -445,7 +446,7 @@ def evidence_lines(ev: dict, best=None, verification: dict | None = None, warnin
         if ru.get("lag") is not None:
             out.append(f"runner-up: offset {ru['lag']} at {num(ru.get('score'))} (margin {num(ev.get('margin'))})")
         out += [f"· {r}" for r in ev.get("reasons") or []]
-    if verification:
+    if verification and not any(verification.get("reason", "\0") in r for r in (ev or {}).get("reasons") or []):
         out.append(f"checked by the tracks: {verification.get('verdict', '?')}"
                    + (f" - {verification['reason']}" if verification.get("reason") else ""))
     if warning:

@@ -228,6 +228,9 @@ def test_a_bad_video_is_a_clear_line_and_the_study_still_works(qtbot, window, ta
     act = next(a for a in menu.actions() if a.text().startswith("A check of the tracker"))
     act.trigger()
     assert window.state.project.trial(good.id).check and "(check)" in window.browser._items[good.id].text(0)
+    from app.widgets.qt_study_browser import process_ready
+    assert process_ready(window) == [] and not window.processing                # nothing ready: each one says why
+    assert "P01/drinking/1: camera 2" in window.errors[-1][1] and "no calibration" in window.errors[-1][1]
     assert tools.remove_trial(broken.id) and broken.id not in window.browser._items
     # a missing video is refused when the trial is added, with the reason
     assert tools.add_trial("P01", "spoon", [src / "fork_cam1.avi", tmp_path / "nowhere.avi"]) is None
