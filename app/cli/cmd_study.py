@@ -16,7 +16,7 @@ a study, step by step:
   armcap study add lab --subject S01 --task drinking --video d1.avi d2.avi --session day1 --seeds drink.csv
   armcap study status lab
   armcap study process lab --jobs 2
-  armcap report lab --out lab/report.pdf
+  armcap report lab --out lab/report
 """
 
 
