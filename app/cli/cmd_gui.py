@@ -41,6 +41,50 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
+#: Qt warnings that say nothing to the operator (kept out of stderr; still in the log at debug level).
+QT_NOISE = ("propagateSizeHints",)
+
+
+def check_before_qt(args) -> None:
+    """What would make Qt abort, said as one line (ArmcapError, exit 2) before it starts:
+    a PROJECT that does not exist, no display to open a window on, or system
+    libraries the xcb platform plugin lacks (with the command that installs them)."""
+    from app.core.errors import ArmcapError
+    from app.cli.qt_system import check_xcb, wants_xcb
+    if args.project and not Path(args.project).exists():
+        raise ArmcapError(f"{args.project}: no such folder or file; give a project, study or processed-trial "
+                          "folder, or --demo")
+    plat = os.environ.get("QT_QPA_PLATFORM", "")
+    if (sys.platform.startswith("linux") and not plat and not os.environ.get("DISPLAY")
+            and not os.environ.get("WAYLAND_DISPLAY")):
+        raise ArmcapError("no display to open the window on (DISPLAY is not set): run it in a desktop session, "
+                          "under xvfb-run, or with --screenshot OUT.png")
+    if wants_xcb():
+        check_xcb()
+
+
+def install_message_filter() -> None:
+    """Qt's messages through one handler: :data:`QT_NOISE` is dropped, the rest goes to stderr."""
+    from PySide6.QtCore import QtMsgType, qInstallMessageHandler
+
+    def handler(kind, context, message):
+        if any(n in message for n in QT_NOISE):
+            log.debug("qt: %s", message)
+            return
+        if kind == QtMsgType.QtDebugMsg:
+            return
+        print(f"qt: {message}", file=sys.stderr)
+    qInstallMessageHandler(handler)
+
+
+def icon_path() -> Path | None:
+    """The application icon: resources/armcap.png of a source checkout, else
+    the one installed under <prefix>/share/icons."""
+    here = Path(__file__).resolve().parents[2] / "resources" / "armcap.png"
+    installed = Path(sys.prefix) / "share" / "icons" / "hicolor" / "256x256" / "apps" / "armcap.png"
+    return next((p for p in (here, installed) if p.is_file()), None)
+
+
 def run(args) -> int:
     from app.core.errors import ArmcapError
 
@@ -48,8 +92,12 @@ def run(args) -> int:
         os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
     if not args.project and not args.demo:
         args.demo = True
+    check_before_qt(args)
     from PySide6.QtCore import QEventLoop, QTimer
+    from PySide6.QtGui import QIcon
     from PySide6.QtWidgets import QApplication
+
+    install_message_filter()
 
     from app.workbench.logs import setup_logging
     log_file = setup_logging()
@@ -58,6 +106,9 @@ def run(args) -> int:
     app = QApplication.instance() or QApplication(sys.argv[:1])
     app.setApplicationName("armcap")
     app.setOrganizationName("armcap")
+    icon = icon_path()
+    if icon is not None:
+        app.setWindowIcon(QIcon(str(icon)))
     from app.widgets.qt_main_window import MainWindow
     from app.workbench.workers import FunctionWorker
 
@@ -87,26 +138,19 @@ def run(args) -> int:
         win.open_path(path, args.trial, args.frame)
 
     job = None
+    jobs: list = []
     if args.demo and not args.project:
-        from app.core.demo_study import ensure_processed_demo
-        win.statusBar().showMessage("preparing the demo study (first use: generating and processing)…")
-        win.progress.show()
-        job = FunctionWorker(lambda progress, should_stop: ensure_processed_demo(progress=progress,
-                                                                                 should_stop=should_stop),
-                             "demo study", win)
-        job.progress.connect(lambda d, t: (win.progress.setMaximum(max(t, 1)), win.progress.setValue(d)))
-        job.result.connect(lambda p: (win.progress.hide(), open_it(p)))
-        job.failed.connect(lambda msg, tb: (win.progress.hide(), win.show_error("Demo study", msg, tb)))
-        job.start()
+        jobs = _start_demo(win, args, open_it, FunctionWorker)
+        job = jobs[-1] if jobs else None
     else:
         path = Path(args.project)
         QTimer.singleShot(0, lambda: open_it(path))
 
     if not args.screenshot:
         code = app.exec()
-        if job is not None:
-            job.cancel()
-            job.wait(5000)
+        for j in jobs:
+            j.cancel()
+            j.wait(5000)
         return int(code)
 
     # --screenshot: wait for the trial's frame on both views (or a failure), then grab
@@ -117,7 +161,7 @@ def run(args) -> int:
         if win.frames_ready() and win._trial_loader is None:
             done["ok"] = True
             loop.quit()
-        elif failures and win.state.trial is None and (job is None or job.isFinished()) \
+        elif failures and win.state.trial is None and all(j.isFinished() for j in jobs) \
                 and win._trial_loader is None:
             loop.quit()
     poll = QTimer()
@@ -127,20 +171,95 @@ def run(args) -> int:
     QTimer.singleShot(int(args.timeout * 1000), loop.quit)
     loop.exec()
     poll.stop()
-    settle = QEventLoop()                      # let plots and overlays paint once more
-    QTimer.singleShot(300, settle.quit)
-    settle.exec()
-    out = win.grab_png(args.screenshot)
-    shown = win.state.trial.id if win.state.trial is not None else "no trial"
-    print(f"{out}: {win.width()}x{win.height()} window, {shown}, frame {win.state.frame}")
+    if done["ok"]:
+        settle = QEventLoop()                  # let plots and overlays paint once more
+        QTimer.singleShot(300, settle.quit)
+        settle.exec()
+        out = win.grab_png(args.screenshot)    # only a shown trial is worth a picture
+        print(f"{out}: {win.width()}x{win.height()} window, {win.state.trial.id}, frame {win.state.frame}")
     win.shutdown()
-    if job is not None:
-        job.cancel()
-        job.wait(5000)
+    for j in jobs:
+        j.cancel()
+        j.wait(5000)
     win.close()
     if not done["ok"]:
-        raise ArmcapError("the trial was not shown in time" + (f" ({failures[0]})" if failures else ""))
+        if failures:
+            raise ArmcapError(f"no screenshot: {failures[0]}")
+        raise ArmcapError(f"no screenshot: the trial was not shown within --timeout {args.timeout:g} s")
     return 0
+
+
+def _start_demo(win, args, open_it, FunctionWorker) -> list:
+    """Open the demo study.  Processed already: open it.  Else first a study of
+    just the first trial (seconds), shown as soon as it is ready, while the
+    whole demo is made in the background and then opened in its place at the
+    same trial and frame.  The progress bar names what it counts."""
+    from app.core.demo_study import (FIRST_TAKES, ensure_first_trial, ensure_processed_demo, first_trial_dir,
+                                     processed_demo)
+    phase = {"text": "preparing the demo"}
+
+    def set_phase(text):
+        phase["text"] = text
+
+    def show_progress(d, t):
+        win.progress.show()
+        win.progress.setFormat(f"{phase['text']}: %v / %m")
+        win.progress.setMaximum(max(t, 1))
+        win.progress.setValue(d)
+        win.statusBar().showMessage(f"{phase['text']} ({d} of {t} steps done)…")
+
+    def failed(msg, tb):
+        win.progress.hide()
+        win.show_error("Demo study", msg, tb)
+
+    ready = processed_demo()
+    jobs = []
+    full = FunctionWorker(lambda progress, should_stop: ensure_processed_demo(
+        progress=progress, should_stop=should_stop, phase=set_phase), "demo study", win)
+    full.progress.connect(show_progress)
+    full.failed.connect(failed)
+    first_needed = ready is None and (args.trial is None or args.trial in FIRST_TAKES)
+    if ready is not None:
+        win.statusBar().showMessage("opening the demo study…")
+        QTimer_single(0, lambda: open_it(ready))
+        return []
+    if not first_needed:
+        win.progress.show()
+        full.result.connect(lambda p: (win.progress.hide(), open_it(p)))
+        full.start()
+        return [full]
+    first = FunctionWorker(lambda progress, should_stop: ensure_first_trial(
+        progress=progress, should_stop=should_stop, phase=set_phase), "first demo trial", win)
+    first.progress.connect(show_progress)
+    first.failed.connect(failed)
+
+    def first_ready(path):
+        win.progress.hide()
+        if args.trial is None:
+            args.trial = DEFAULT_DEMO_TRIAL if DEFAULT_DEMO_TRIAL in FIRST_TAKES else FIRST_TAKES[-1]
+        open_it(path)
+        if not args.screenshot:
+            full.start()                       # the rest of the demo, in the background
+
+    def full_ready(path):
+        win.progress.hide()
+        cur = win.state.trial
+        if cur is None or Path(cur.project.root).resolve() != first_trial_dir().resolve():
+            win.statusBar().showMessage("demo study ready", 5000)   # the operator opened something else
+            return
+        tid, frame = cur.id, win.state.frame
+        win.statusBar().showMessage("demo study ready: every take", 5000)
+        win.open_path(path, tid, frame)
+    first.result.connect(first_ready)
+    full.result.connect(full_ready)
+    win.progress.show()
+    first.start()
+    return [first, full]
+
+
+def QTimer_single(ms, fn):
+    from PySide6.QtCore import QTimer
+    QTimer.singleShot(ms, fn)
 
 
 def _install_excepthook(win) -> None:

@@ -216,16 +216,79 @@ def processing_stamp() -> str:
     return f"{__version__} {h.hexdigest()[:12]}"
 
 
-def ensure_processed_demo(n_subjects: int = 3, seed: int = 0, progress=None, should_stop=None) -> Path:
+def ensure_processed_demo(n_subjects: int = 3, seed: int = 0, progress=None, should_stop=None,
+                          phase=None) -> Path:
     """The processed demo study in the user data folder (generated and
-    processed once; processed again when the engine code changed)."""
-    from app.core.synthetic.demo import ensure_demo
+    processed once; processed again when the engine code changed).
+    ``phase(text)`` is told what ``progress(done, total)`` counts next
+    ("generating the demo takes", "processing the demo takes")."""
+    from app.core.synthetic.demo import demo_cache_dir, ensure_demo, is_complete
+    phase = phase or (lambda _t: None)
+    root = demo_cache_dir(seed, n_subjects)
+    if not is_complete(root):
+        phase("generating the demo takes")
+        _reuse_first_takes(root)
     root = Path(ensure_demo(n_subjects=n_subjects, seed=seed, progress=progress, should_stop=should_stop))
-    study = root / "study.json"
-    stamp = root / ".processed"
-    want = processing_stamp()
-    if study.exists() and stamp.exists() and stamp.read_text().strip() == want:
+    if processed_demo(n_subjects, seed) is not None:
         return root
+    phase("processing the demo takes")
     process_demo(root, root, progress=progress, should_stop=should_stop)
-    atomic_write_text(stamp, want + "\n")
+    if should_stop is None or not should_stop():           # a stopped run is not marked processed
+        atomic_write_text(root / ".processed", processing_stamp() + "\n")
     return root
+
+
+def processed_demo(n_subjects: int = 3, seed: int = 0) -> Path | None:
+    """The demo study folder when it is generated and processed by this engine, else None."""
+    from app.core.synthetic.demo import demo_cache_dir, is_complete
+    root = demo_cache_dir(seed, n_subjects)
+    stamp = root / ".processed"
+    if is_complete(root) and (root / "study.json").exists() and stamp.exists() \
+            and stamp.read_text().strip() == processing_stamp():
+        return root
+    return None
+
+
+#: The demo take the workbench shows first, and the standard take it needs (initial deviation).
+FIRST_TAKES = ("S01/standard/1", "S01/drinking/1")
+
+
+def first_trial_dir(n_subjects: int = 3, seed: int = 0) -> Path:
+    """Where :func:`ensure_first_trial` keeps its small study (beside the demo)."""
+    from app.core.synthetic.demo import demo_cache_dir
+    root = demo_cache_dir(seed, n_subjects)
+    return root.parent / f"{root.name}-first"
+
+
+def ensure_first_trial(n_subjects: int = 3, seed: int = 0, progress=None, should_stop=None, phase=None) -> Path:
+    """A study of just :data:`FIRST_TAKES` of the demo, generated and
+    processed (seconds, not minutes), so a fresh install shows a trial while
+    :func:`ensure_processed_demo` makes the rest; their takes are reused there."""
+    from app.core.synthetic.demo import generate_demo, is_complete
+    phase = phase or (lambda _t: None)
+    out = first_trial_dir(n_subjects, seed)
+    stamp = out / ".processed"
+    if (out / "study.json").exists() and stamp.exists() and stamp.read_text().strip() == processing_stamp():
+        return out
+    if not is_complete(out):
+        phase("generating the first demo take")
+        generate_demo(out, n_subjects=n_subjects, seed=seed, only=list(FIRST_TAKES), progress=progress,
+                      should_stop=should_stop)
+    if should_stop is not None and should_stop():
+        return out
+    phase("processing the first demo take")
+    process_demo(out, out, progress=progress, should_stop=should_stop)
+    if should_stop is None or not should_stop():
+        atomic_write_text(stamp, processing_stamp() + "\n")
+    return out
+
+
+def _reuse_first_takes(root: Path) -> None:
+    """Copy the first trial's rendered takes into the demo (generation resumes them)."""
+    import shutil
+    first = root.parent / f"{root.name}-first" / "raw"
+    for tid in FIRST_TAKES:
+        src, dst = first / tid, root / "raw" / tid
+        if (src / "take.json").is_file() and not dst.exists():
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copytree(src, dst)
