@@ -163,3 +163,28 @@ def test_every_unpaired_frame_is_listed(take):
     own2 = np.array(meta["frames"]) + 3
     assert sync["unpaired"]["camera1"] == [int(f) for f, o in zip(meta["frames"], own2) if o >= n2]
     assert sync["unpaired"]["camera2"] == [0, 1, 2]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("delay_s", [0.3, 2.5])
+def test_ctrl_c_during_process_leaves_the_previous_results(take, tmp_path, delay_s):
+    """SIGINT while the command starts or while it tracks: 'interrupted' in one line (no
+    traceback, no numba SystemError), exit 130, the previous results whole."""
+    import os
+    import signal
+    import time
+    out = tmp_path / "out"
+    shutil.copytree(take["trial"], out)
+    before = _snapshot(out)
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    p = subprocess.Popen([sys.executable, "-m", "app", *_process(take, out)], env=env, stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
+    time.sleep(delay_s)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=120)
+    if p.returncode == 0:
+        pytest.skip("the run finished before the signal")
+    assert p.returncode == 130, err
+    assert "interrupted" in err and "Traceback" not in err and "SystemError" not in err, err
+    assert len(err.strip().splitlines()) == 1, err
+    assert _snapshot(out) == before
