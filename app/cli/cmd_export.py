@@ -42,6 +42,8 @@ def run(args) -> int:
     from app.core.io.trial_io import open_input
     fmts = parse_formats(args.format, FORMATS)
     out = Path(args.out)
+    from app.core.preflight import check_output
+    check_output(out)                       # a writable folder, before any trial is read or drawn
     kind, data = open_input(args.path)
     if kind == "trial":
         if args.trial and args.trial != data.id:

@@ -51,6 +51,8 @@ def run(args) -> int:
                                         trial_report_links)
     fmts = parse_formats(args.format, REPORT_FORMATS)
     out = Path(args.out)
+    from app.core.preflight import check_output
+    check_output(out)                       # a writable folder, before any trial is read or drawn
     kind, data = open_input(args.path)
     if kind == "trial":
         if args.trial and args.trial != data.id:
