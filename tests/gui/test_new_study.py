@@ -235,3 +235,34 @@ def test_a_bad_video_is_a_clear_line_and_the_study_still_works(qtbot, window, ta
     # a missing video is refused when the trial is added, with the reason
     assert tools.add_trial("P01", "spoon", [src / "fork_cam1.avi", tmp_path / "nowhere.avi"]) is None
     assert "nowhere.avi" in window.errors[-1][1]
+
+
+def test_videos_dropped_on_the_window_open_the_trial_dialog(qtbot, window, take, tmp_path):
+    from PySide6.QtCore import QMimeData, QPoint, QPointF, Qt, QUrl
+    from PySide6.QtGui import QDragEnterEvent, QDropEvent
+    from PySide6.QtWidgets import QApplication
+    from app.widgets.qt_new_study import AddTrialDialog
+    assert window.study_tools.new_study(tmp_path / "lab3") and window.study_tools.add_subject("P02")
+    src = take["dir"]
+    md = QMimeData()
+    md.setUrls([QUrl.fromLocalFile(str(src / "fork_cam2.avi")), QUrl.fromLocalFile(str(src / "fork_cam1.avi"))])
+    copy = Qt.DropAction.CopyAction
+    import warnings
+    with warnings.catch_warnings():                       # PySide6 marks the only constructor deprecated
+        warnings.simplefilter("ignore", DeprecationWarning)
+        enter = QDragEnterEvent(QPoint(50, 50), copy, md, Qt.MouseButton.LeftButton, Qt.KeyboardModifier.NoModifier)
+    QApplication.sendEvent(window, enter)
+    assert enter.isAccepted()
+    drop = QDropEvent(QPointF(50, 50), copy, md, Qt.MouseButton.LeftButton, Qt.KeyboardModifier.NoModifier)
+    QApplication.sendEvent(window, drop)
+    dlg = window.study_tools.last_dialog
+    assert isinstance(dlg, AddTrialDialog) and dlg.isVisible()
+    assert dlg.subject.currentText() == "P02"
+    assert [e.text() for e in dlg.videos] == [str(src / "fork_cam1.avi"), str(src / "fork_cam2.avi")]
+    dlg.swap()
+    assert dlg.videos[0].text().endswith("fork_cam2.avi")
+    dlg.task.setCurrentText("standard")
+    assert dlg.standard.isChecked()
+    dlg.accept()
+    e = window.state.project.trial("P02/standard/1")
+    assert e.is_standard and e.videos[0].path.endswith("fork_cam2.avi")
