@@ -77,6 +77,7 @@ def make_take(d):
     return {"dir": d, "P": P, "uv": uv_true, "cams": cams}
 
 
+@pytest.mark.slow
 def test_a_new_study_from_two_videos_to_results_like_the_cli(qtbot, window, take, tmp_path):
     from app.widgets.qt_new_study import AddTrialDialog, open_sync
     from app.widgets.qt_sessions import SessionsDialog
