@@ -41,8 +41,9 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-#: Qt warnings that say nothing to the operator (kept out of stderr; still in the log at debug level).
-QT_NOISE = ("propagateSizeHints",)
+#: Qt warnings that say nothing to the operator (kept out of stderr; still in the log at debug level):
+#: window-manager features a platform lacks ("This plugin does not support propagateSizeHints()").
+QT_NOISE = ("propagateSizeHints", "This plugin does not support")
 
 
 def check_before_qt(args) -> None:
@@ -63,18 +64,19 @@ def check_before_qt(args) -> None:
         check_xcb()
 
 
-def install_message_filter() -> None:
-    """Qt's messages through one handler: :data:`QT_NOISE` is dropped, the rest goes to stderr."""
-    from PySide6.QtCore import QtMsgType, qInstallMessageHandler
+def qt_message(kind, context, message: str) -> None:
+    """Qt's message handler: :data:`QT_NOISE` and debug messages are dropped
+    (logged at debug level), the rest goes to stderr as one line."""
+    from PySide6.QtCore import QtMsgType
+    if any(n in message for n in QT_NOISE) or kind == QtMsgType.QtDebugMsg:
+        log.debug("qt: %s", message)
+        return
+    print(f"qt: {message}", file=sys.stderr)
 
-    def handler(kind, context, message):
-        if any(n in message for n in QT_NOISE):
-            log.debug("qt: %s", message)
-            return
-        if kind == QtMsgType.QtDebugMsg:
-            return
-        print(f"qt: {message}", file=sys.stderr)
-    qInstallMessageHandler(handler)
+
+def install_message_filter() -> None:
+    from PySide6.QtCore import qInstallMessageHandler
+    qInstallMessageHandler(qt_message)
 
 
 def icon_path() -> Path | None:
