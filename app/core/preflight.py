@@ -10,7 +10,8 @@ previous output as it was.
 * :func:`check_calibrations` - every L finite and solvable (a camera position
   exists), the units equal across cameras;
 * :func:`check_image_sizes` - each calibration's image size equals its
-  video's (a calibration without a size is refused for processing);
+  video's (without a size: its principal point must lie near the video's
+  centre, else it was calibrated on images of another size and is refused);
 * :func:`check_timing` - dropped or duplicated frames of a video, refused
   with their frame numbers;
 * :func:`check_task_marks`, :func:`check_frame_number`,
@@ -107,16 +108,38 @@ def check_calibrations(cals, paths) -> None:
                           "units (--units)")
 
 
+#: How far (fraction of the width / height) a calibration's principal point may lie from the video's centre
+#: when the calibration records no image size.
+PP_TOLERANCE = 0.2
+
+
+def principal_point(L) -> tuple[float, float]:
+    """The DLT's principal point (u0, v0) px: ``u0 = (L1 L9 + L2 L10 + L3 L11) / (L9² + L10² + L11²)``, v0 alike."""
+    L = np.asarray(L, float)
+    n = L[8] ** 2 + L[9] ** 2 + L[10] ** 2
+    if not n > 0:
+        return float("nan"), float("nan")
+    return float(L[:3] @ L[8:11] / n), float(L[4:7] @ L[8:11] / n)
+
+
 def check_image_sizes(cals, paths, sizes, video_paths) -> None:
     """Each calibration's (width, height) equals its video's ``sizes[c]``; a
-    calibration without an image size is refused (its pixels cannot be matched
-    to the video's)."""
+    calibration without an image size is refused when its principal point lies
+    more than :data:`PP_TOLERANCE` of the frame from the video's centre (it was
+    made on images of another size)."""
     for c, (cal, p, size, v) in enumerate(zip(cals, paths, sizes, video_paths)):
         have = getattr(cal, "image_size", None)
         if not have:
-            raise InputFileError(f"has no image size, so it cannot be checked against camera {c + 1}'s video "
-                                 f"({size[0]}x{size[1]}); calibrate from an image of this camera "
-                                 "(armcap calibrate --image) or add \"image_size\": [W, H]", p)
+            # no size recorded: the image it was calibrated on is told by the principal point (its centre)
+            u0, v0 = principal_point(cal.L)
+            w, h = size
+            if not (np.isfinite(u0) and np.isfinite(v0)) or abs(u0 - w / 2) > PP_TOLERANCE * w \
+                    or abs(v0 - h / 2) > PP_TOLERANCE * h:
+                raise InputFileError(f"has no image size and its principal point ({u0:.0f}, {v0:.0f}) px is far "
+                                     f"from the centre of camera {c + 1}'s video ({w}x{h}): calibrated on images of "
+                                     "another size? Calibrate from an image of this camera (armcap calibrate "
+                                     "--image) or add \"image_size\": [W, H]", p)
+            continue
         if tuple(int(x) for x in have) != tuple(int(x) for x in size):
             raise InputFileError(f"image size {have[0]}×{have[1]} differs from the video {v} "
                                  f"({size[0]}×{size[1]}); use the calibration of this camera", p)

@@ -37,7 +37,9 @@ def take(tmp_path_factory):
     bad = root / "bad"
     bad.mkdir()
     d = json.loads((cal / "camera2.json").read_text())
-    for name, change in (("nosize", {"image_size": None}), ("zero", {"L": [0.0] * 11}), ("metres", {"units": "m"})):
+    big = [2 * x for x in d["L"][:8]] + d["L"][8:]             # the camera calibrated on 1280x960 images
+    for name, change in (("nosize", {"image_size": None, "L": big}), ("zero", {"L": [0.0] * 11}),
+                         ("metres", {"units": "m"}), ("nosize_ok", {"image_size": None})):
         (bad / f"{name}.json").write_text(json.dumps({**d, **change}))
     seeds = (raw / "seeds.csv").read_text().splitlines()
     row = next(l for l in seeds if l.startswith("1,"))
@@ -75,7 +77,7 @@ CASES = {
                                            str(t["cal"] / "camera1.json"), *_process(t, o)[4:]],
                              ["look swapped", "median residual", "camera1.json"]),
     "calibration without image size": (lambda t, o: _process(t, o, cal2=t["bad"] / "nosize.json"),
-                                       ["nosize.json", "no image size", "640x480"]),
+                                       ["nosize.json", "no image size", "principal point", "640x480"]),
     "calibration L all zero": (lambda t, o: _process(t, o, cal2=t["bad"] / "zero.json"),
                                ["zero.json", "do not describe a camera"]),
     "calibration in m beside mm": (lambda t, o: _process(t, o, cal2=t["bad"] / "metres.json"),
@@ -145,6 +147,15 @@ def test_read_only_folder(take, tmp_path, capsys):
         assert list(ro.iterdir()) == []
     finally:
         subprocess.run(["chattr", "-i", str(ro)], capture_output=True)
+
+
+def test_calibration_without_size_of_this_camera_passes_the_check(take):
+    from app.core.calibration import Calibration
+    from app.core.preflight import check_image_sizes
+    p = take["bad"] / "nosize_ok.json"
+    check_image_sizes([Calibration.load(p)], [p], [(640, 480)], ["camera2.avi"])
+    with pytest.raises(Exception, match="principal point"):
+        check_image_sizes([Calibration.load(p)], [p], [(1280, 960)], ["camera2.avi"])
 
 
 def test_binary_project_manifest_is_one_message(tmp_path):
