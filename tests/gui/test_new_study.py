@@ -229,6 +229,17 @@ def test_a_bad_video_is_a_clear_line_and_the_study_still_works(qtbot, window, ta
     act = next(a for a in menu.actions() if a.text().startswith("A check of the tracker"))
     act.trigger()
     assert window.state.project.trial(good.id).check and "(check)" in window.browser._items[good.id].text(0)
+    # the camera offset set by hand, and back to automatic
+    from app.widgets.qt_new_study import open_sync
+    sync = open_sync(window, good.id)
+    qtbot.addWidget(sync)
+    assert "found automatically" in sync.summary.text() and not sync.plot.isVisibleTo(sync)
+    sync.offset.setValue(7)
+    sync.use_manual(sync.offset.value())
+    assert good.offset_mode == "manual" and good.offsets == [0, 7] and "set by hand, 7 frames" in sync.summary.text()
+    sync.use_automatic()
+    assert good.offset_mode == "auto" and window.isWindowModified()
+    sync.close()
     from app.widgets.qt_study_browser import process_ready
     assert process_ready(window) == [] and not window.processing                # nothing ready: each one says why
     assert "P01/drinking/1: camera 2" in window.errors[-1][1] and "no calibration" in window.errors[-1][1]
