@@ -312,7 +312,11 @@ def check_process_inputs(calibrations, videos, seeds, out, offset=None, task_sta
     check_calibrations(cals, calibrations)
     sizes, counts = [], []
     for c, v in enumerate(videos):
-        with open_video(v) as src:
+        try:
+            src = open_video(v)
+        except ArmcapError as err:
+            raise ArmcapError(f"camera {c + 1} is unreadable: {err}") from None
+        with src:
             sizes.append((src.width, src.height))
             counts.append(len(src))
             check_timing(src, c + 1)
