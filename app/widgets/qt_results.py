@@ -32,6 +32,7 @@ from app.core.report import tables as T
 log = logging.getLogger(__name__)
 
 FLAG_ROLE = int(Qt.ItemDataRole.UserRole) + 1      # data(index, FLAG_ROLE) -> bool: beyond normal ROM
+WRAP_CHARS = 18                                     # a cell longer than this shows "a / b" on two lines
 FLAG_COLOR = "#b03a2e"                              # as the PDF / HTML report
 FLAG_BACKGROUND = "#fdecea"
 ANGLE_CHOICES = ("raw angles — Table 4.1", "initial deviation taken into account — Table 4.2")
@@ -180,8 +181,9 @@ class ReportTableModel(QAbstractTableModel):
         if not index.isValid():
             return None
         r, c = index.row(), index.column()
-        if role == Qt.ItemDataRole.DisplayRole:
-            return self.table.cell(r, c)
+        if role == Qt.ItemDataRole.DisplayRole:       # long "a / b" meanings on two lines: narrower tables
+            text = self.table.cell(r, c)
+            return text.replace(" / ", " /\n", 1) if len(text) > WRAP_CHARS and " / " in text else text
         if role == FLAG_ROLE:
             return self.flagged(r, c)
         if role == Qt.ItemDataRole.TextAlignmentRole:
@@ -204,10 +206,11 @@ class ReportTableModel(QAbstractTableModel):
         return None
 
 
-def table_notes(t: T.ReportTable) -> list[str]:
-    """The lines the report prints under a table (notes, the flag legend, the convention)."""
+def table_notes(t: T.ReportTable, convention: bool = True) -> list[str]:
+    """The lines the report prints under a table (notes, the flag legend, the convention unless
+    ``convention`` is False: the results view says it once, in its heading)."""
     notes = list(t.notes) + ([T.FLAG_NOTE] if t.flags else [])
-    if t.convention:
+    if t.convention and convention:
         notes.append(f"Convention — {t.convention}")
     return notes
 
@@ -216,7 +219,7 @@ class QtReportTable(QWidget):
     """Title, the table (sized to its rows; the page scrolls, not the table) and its notes.
     Ctrl+C copies the selected cells as tab-separated text."""
 
-    def __init__(self, table: T.ReportTable, parent=None):
+    def __init__(self, table: T.ReportTable, parent=None, convention: bool = True):
         super().__init__(parent)
         self.table = table
         self.setObjectName(f"table_{table.key}")
@@ -238,7 +241,7 @@ class QtReportTable(QWidget):
         copy.setShortcutContext(Qt.ShortcutContext.WidgetShortcut)
         copy.triggered.connect(self.copy_selection)
         self.view.addAction(copy)
-        self.notes = _rich("<br>".join(_esc(n) for n in table_notes(table)))
+        self.notes = _rich("<br>".join(_esc(n) for n in table_notes(table, convention)))
         self.notes.setTextInteractionFlags(Qt.TextInteractionFlag.TextSelectableByMouse)
         self.notes.setStyleSheet("color:#555; font-size:8pt")
         lay = QVBoxLayout(self)
@@ -260,7 +263,8 @@ class QtReportTable(QWidget):
         v.setFixedSize(hh.length() + 2 * v.frameWidth() + 2, h + 2)
 
     def text(self, r: int, c: int) -> str:
-        return self.model.data(self.model.index(r, c))
+        """The cell's text as the report prints it (the view may wrap it on two lines)."""
+        return self.table.cell(r, c)
 
     def copy_selection(self) -> str:
         idx = sorted(self.view.selectionModel().selectedIndexes(), key=lambda i: (i.row(), i.column()))
@@ -294,10 +298,11 @@ def _rich(html: str) -> QLabel:
 class _Page(QScrollArea):
     """A scrolling column of tables (and remarks)."""
 
-    def __init__(self, parent=None):
+    def __init__(self, parent=None, convention: bool = False):
         super().__init__(parent)
         self.setWidgetResizable(True)
         self.setFrameShape(QFrame.Shape.NoFrame)
+        self.convention = convention          # each table repeats the convention (else: the heading says it once)
         self.tables: list[QtReportTable] = []
         self.set_content([])
 
@@ -313,7 +318,7 @@ class _Page(QScrollArea):
             if isinstance(it, str):
                 lay.addWidget(_rich(_esc(it)))
             else:
-                w = QtReportTable(it, box)
+                w = QtReportTable(it, box, convention=self.convention)
                 self.tables.append(w)
                 lay.addWidget(w)
         lay.addStretch(1)
@@ -388,7 +393,10 @@ class QtResultsView(QWidget):
         split.addWidget(side)
         split.setStretchFactor(0, 3)
         split.setStretchFactor(1, 1)
-        split.setSizes([960, 520])       # the study tables first; Table 2.1 scrolls if it must
+        ref = self.normal_page.tables[0] if self.normal_page.tables else None
+        ref_w = (ref.view.width() + 40) if ref is not None else 520
+        side.setMinimumWidth(min(ref_w, 640))   # Table 2.1 whole (it was cut at "mean ± S")
+        split.setSizes([960, ref_w])            # the study tables first, beside the reference
         self.splitter = split
         lay = QVBoxLayout(self)
         lay.setContentsMargins(4, 4, 4, 4)

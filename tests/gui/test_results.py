@@ -65,7 +65,7 @@ def computed(results_study):
 
 def _cells(w):
     m = w.model
-    return [[m.data(m.index(r, c)) for c in range(m.columnCount())] for r in range(m.rowCount())]
+    return [[w.text(r, c) for c in range(m.columnCount())] for r in range(m.rowCount())]
 
 
 def _core_cells(t):
@@ -90,9 +90,9 @@ def test_results_view_shows_the_core_tables(qtbot, computed):
     t41 = core["table_4_1_task_ranges_raw"]
     row = next(r for r in t41.data_rows if r[0] == "drinking" and r[1] == "shoulder_phi")
     assert shown["table_4_1_task_ranges_raw"].text(0, 4).startswith(T._f(row[8]))
-    # the convention is named, above and under the tables
+    # the convention is named once, above the tables (not repeated under each)
     assert "thesis" in view.heading.text() and "Euler" in view.heading.text()
-    assert "Convention" in shown["table_4_1_task_ranges_raw"].notes.text()
+    assert not any("Convention" in w.notes.text() for w in view.shown_tables())
     # a trial's own range table
     tid = "S02/fork/1"
     view.set_current_trial(tid)
