@@ -414,14 +414,14 @@ class ResultsTools(QObject):
 
     # -- the results view -------------------------------------------------------------
     def show_results(self) -> None:
-        """Show the dock (the first time floating over the window, large enough for the
-        tables; the operator may dock it anywhere) and read the tables."""
+        """Show the dock (the first time docked along the window's foot, the whole width and
+        half the height, so wide tables fit; the operator may float or move it) and read the tables."""
         if not self._placed:
             self._placed = True
-            self.dock.setFloating(True)
-            g = self.window.geometry()
-            w, h = int(g.width() * 0.85), int(g.height() * 0.8)
-            self.dock.setGeometry(g.x() + (g.width() - w) // 2, g.y() + (g.height() - h) // 2, w, h)
+            self.dock.setFloating(False)
+            self.window.addDockWidget(Qt.DockWidgetArea.BottomDockWidgetArea, self.dock)
+            self.dock.show()
+            self.window.resizeDocks([self.dock], [int(self.window.height() * 0.5)], Qt.Orientation.Vertical)
         self.dock.show()
         self.dock.raise_()
         self.refresh_results()
