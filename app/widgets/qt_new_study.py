@@ -422,7 +422,8 @@ class StudyTools(QObject):
                                    v["check"])
             if entry is not None:
                 self.window.statusBar().showMessage(
-                    f"{entry.id} added: calibrate its session (Study ▸ Sessions), then label and process it",
+                    f"{entry.id} added: calibrate its session (Study ▸ Sessions), then double-click it to open "
+                    "it and label its markers, then process it",
                     15000)
         dlg.accepted.connect(done)
         self._show(dlg)

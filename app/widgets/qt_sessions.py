@@ -38,7 +38,7 @@ log = logging.getLogger(__name__)
 
 # --------------------------------------------------------------------------- sessions
 class SessionsDialog(QDialog):
-    HEAD = ("session", "date", "camera", "calibration", "image size", "made from", "trials")
+    HEAD = ("session", "date", "camera", "calibration", "RMS (px)", "image size", "made from", "made on", "trials")
 
     def __init__(self, window):
         super().__init__(window)
@@ -52,6 +52,10 @@ class SessionsDialog(QDialog):
         self.table = QTableWidget(0, len(self.HEAD))
         self.table.setObjectName("sessionsTable")
         self.table.setHorizontalHeaderLabels(list(self.HEAD))
+        for k, tip in ((1, "the day the session was recorded (its trials warn about a calibration older than "
+                           "the trial)"), (4, "RMS reprojection error of the control points, pixels"),
+                       (7, "the day the calibration was solved")):
+            self.table.horizontalHeaderItem(k).setToolTip(tip)
         self.table.verticalHeader().setVisible(False)
         self.table.setSelectionBehavior(QAbstractItemView.SelectionBehavior.SelectRows)
         self.table.setSelectionMode(QAbstractItemView.SelectionMode.SingleSelection)
@@ -96,7 +100,8 @@ class SessionsDialog(QDialog):
             k = self.table.rowCount()
             self.table.insertRow(k)
             vals = [r.session, r.date or "—", f"camera {r.camera + 1}", r.calibration or "not calibrated",
-                    r.image_size or "—", r.source or "—", r.trials]
+                    f"{r.rms_px:.3f}" if r.rms_px is not None else "—", r.image_size or "—", r.source or "—",
+                    r.made or "—", r.trials]
             for c, v in enumerate(vals):
                 it = QTableWidgetItem(str(v))
                 if c == 3 and not r.calibration:

@@ -246,6 +246,8 @@ class SessionRow:
     image_size: str | None = None     # "640x480"
     source: str | None = None         # "calib1.png" or "calib.avi frame 12"
     trials: str = ""                  # "3 trials"
+    rms_px: float | None = None       # the calibration's RMS reprojection error
+    made: str | None = None           # when the calibration was made (ISO date)
     warnings: list[str] = field(default_factory=list)
 
 
@@ -270,6 +272,13 @@ def session_rows(project) -> list[SessionRow]:
                              f"{len(trials)} trial{'s' if len(trials) != 1 else ''}")
             if cal is not None and not project.path(cal).is_file():
                 row.warnings.append(f"{project.path(cal)} is missing")
+            elif cal is not None:
+                try:
+                    from app.core.calibration import Calibration
+                    c_ = Calibration.load(project.path(cal))
+                    row.rms_px, row.made = float(c_.rms_px), (c_.created or "")[:10] or None
+                except Exception as err:  # noqa: BLE001 - a damaged file is a line in the table
+                    row.warnings.append(str(err))
             out.append(row)
     return out
 

@@ -106,6 +106,7 @@ def test_a_new_study_from_two_videos_to_results_like_the_cli(qtbot, window, take
     ses = SessionsDialog(win)
     qtbot.addWidget(ses)
     assert ses.rows == [("day1", 0), ("day1", 1)]
+    assert ses.table.item(0, 3).text() == "not calibrated"
     for c in range(2):
         wiz = ses.calibrate("day1", c)
         assert wiz.camera_name == f"camera {c + 1}" and wiz.image is not None
@@ -118,6 +119,8 @@ def test_a_new_study_from_two_videos_to_results_like_the_cli(qtbot, window, take
         wiz.close()
     assert p.sessions["day1"].calibrations == ["calibration/day1/camera1.json", "calibration/day1/camera2.json"]
     assert p.sessions["day1"].image_sizes == [[640, 480], [640, 480]]
+    ses.refresh()
+    assert ses.table.item(1, 3).text() == "calibration/day1/camera2.json" and float(ses.table.item(1, 4).text()) < 0.3
     assert p.control_points == str(src / "control_points.csv")
     assert "not calibrated" not in win.browser.views[entry.id].status_text()
     assert win.save()
@@ -183,6 +186,13 @@ def test_a_new_study_from_two_videos_to_results_like_the_cli(qtbot, window, take
     a, b = (json.loads((d / "results" / entry.id / "sync.json").read_text()) for d in (study, cli))
     assert _untimed(a) == _untimed(b)
     assert study_ops.trial_status(p, p.trial(entry.id)) == []
+    # a session calibration older than the trial: a warning in the browser, processing still allowed
+    from app.workbench.study_view import set_session_date
+    set_session_date(p, "day1", "2020-01-02")
+    win.browser.refresh()
+    v = win.browser.views[entry.id]
+    assert v.lacks == [] and any("older than the trial" in w for w in v.warnings)
+    assert v.status_text().startswith("⚠") and not win.browser._items[entry.id].icon(0).isNull()
 
 
 def _untimed(d):
