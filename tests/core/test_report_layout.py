@@ -227,3 +227,24 @@ def test_wrist_psi_is_a_dash_with_one_note(reports):
     assert s.count("cannot be measured with this marker set") == 1
     rows = re.findall(r"<tr><td[^>]*>wrist</td><td[^>]*>ψ</td>(.*?)</tr>", s)
     assert rows and all("—" in r and not re.search(r">−?\d+\.\d<", r) for r in rows)
+
+
+# --------------------------------------------------------------------------
+# figures: 300 dpi PNG files, no text below 8 pt
+# --------------------------------------------------------------------------
+def test_figures_have_no_text_below_8_pt_and_png_files_are_300_dpi(reports, tmp_path):
+    from matplotlib.text import Text
+    from app.core.io.trial_io import read_trial
+    from app.core.report import figures as F
+    trial = read_trial(reports["study"].ref("S01/drinking/1").path)
+    figs = {"stick": F.stick_figure(trial), "angles": F.angle_figure(trial),
+            "sync": F.sync_figure(json.loads((trial.path / "sync.json").read_text())["evidence"], 3)}
+    for name, fig in figs.items():
+        fig.canvas.draw()
+        small = [(t.get_text(), t.get_fontsize()) for t in fig.findobj(Text)
+                 if t.get_visible() and t.get_text().strip() and t.get_fontsize() < 8.0]
+        assert not small, f"{name}: text below 8 pt {small[:5]}"
+    import matplotlib.image as mpimg
+    png = F.save_figure(figs["stick"], tmp_path / "stick", ["png"])[0]
+    h, w = mpimg.imread(png).shape[:2]
+    assert (w, h) == (round(F.A4_LANDSCAPE[0] * 300), round(F.A4_LANDSCAPE[1] * 300))
