@@ -120,8 +120,8 @@ def entry_from_trial_folder(project: Project, folder: Path, tid: str | None = No
         session=meta.get("session") or tk.get("session") or None,
         check=bool(check if check is not None else (meta.get("check") or tk.get("check"))),
         offset_mode=_offset_mode(folder),
-        start_frame=_first(meta.get("process_start_frame"), tk.get("start_frame")),
-        end_frame=_first(meta.get("process_end_frame"), tk.get("end_frame")),
+        start_frame=_first(meta.get("process_start_frame")),    # as processed (the demo's); else the sync frame
+        end_frame=_first(meta.get("process_end_frame")),
     )
     project.refresh_state(entry)
     return entry
