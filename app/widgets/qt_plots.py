@@ -248,7 +248,7 @@ class AngleGraphs(QWidget):
             pw.setBackground("w")
             pw.showGrid(x=True, y=True, alpha=0.25)
             pw.setLabel("left", "deg")
-            pw.setLabel("bottom", "t (s)")
+            pw.setLabel("bottom", "frame (camera 1)")
             pw.disableAutoRange()                 # ranges follow the data in steps (see refresh)
             cur = pg.InfiniteLine(angle=90, movable=False, pen=pg.mkPen("#ff7f0e", width=2))
             pw.addItem(cur, ignoreBounds=True)
@@ -313,7 +313,8 @@ class AngleGraphs(QWidget):
         if list(res.columns) != self._columns:
             self.rebuild()
             return
-        t = res.time_s
+        ax = self._axis()
+        t = ax.x(res.frames) if res.n_samples else np.zeros(0)
         lohi: dict[str, list] = {}
         for col, curve in self.curves.items():
             y, _ = res.clinical(col)
@@ -329,19 +330,34 @@ class AngleGraphs(QWidget):
         if len(t):
             # the three graphs share x (linked views); set it explicitly, since linking turns off auto-range.
             # Live, the whole expected take is shown at once: a fixed range keeps the axes from re-rendering.
-            span = max(float(t[-1]), 1.0 / max(res.fps, 1.0))
+            last = int(res.frames[-1])
             if res.live and res.expected_s:
-                span = max(span, res.expected_s)
+                last = max(last, int(res.frames[0] + round(res.expected_s * res.fps)))
+            span = (ax.x(int(res.frames[0])), ax.x(max(last, int(res.frames[0]) + 1)), ax.mode)
             if span != self._span:
                 self._span = span
-                self.plots["shoulder"].setXRange(0.0, span, padding=0.02)
+                for pw in self.plots.values():
+                    pw.setLabel("bottom", ax.label)
+                self.plots["shoulder"].setXRange(span[0], span[1], padding=0.02)
         self.set_frame(self.state.frame)
 
+    time_axis = None
+
+    def _axis(self):
+        from app.workbench.time_axis import axis_for
+        return self.time_axis.axis() if self.time_axis is not None else axis_for(self.state.timeline, "frames")
+
+    def set_time_axis(self, switch) -> None:
+        """Follow View ▸ Time axis (a :class:`~app.widgets.qt_time_axis.TimeAxisSwitch`)."""
+        self.time_axis = switch
+        switch.changed.connect(lambda _m: self.refresh())
+
     def time_of(self, frame: int) -> float | None:
+        """Where common frame ``frame`` lies on the graphs' x axis (None: no samples)."""
         res = self.state.results
         if res is None or not res.n_samples:
             return None
-        return (frame - int(res.frames[0])) / res.fps
+        return self._axis().x(frame)
 
     def set_frame(self, f: int) -> None:
         x = self.time_of(f)
@@ -363,6 +379,6 @@ class AngleGraphs(QWidget):
         if not vb.sceneBoundingRect().contains(ev.scenePos()):
             return
         x = vb.mapSceneToView(ev.scenePos()).x()
-        frame = int(round(x * res.fps)) + int(res.frames[0])
+        frame = self._axis().frame_at(x)
         i = int(np.argmin(np.abs(res.frames - frame)))
         self.seek.emit(int(res.frames[i]))

@@ -1,6 +1,7 @@
 """Per-frame quality under the timeline: residuals, gaps and edited frames.
 
-x is the common frame (the scrubber's numbering).  The grey area is each
+x is the window's one time axis (View ▸ Time axis: the common frame, camera 1's
+numbering, or seconds from sync); a title line names every mark.  The grey area is each
 processed sample's worst reprojection residual (px, right-hand scale up to
 ``RESIDUAL_TOP_PX``); red ticks mark samples where some marker has no 3-D
 point (a gap), purple ticks samples with an ``ambiguous`` point (a gap
@@ -14,10 +15,20 @@ from __future__ import annotations
 import numpy as np
 import pyqtgraph as pg
 from PySide6.QtCore import QTimer, Signal
-from PySide6.QtWidgets import QVBoxLayout, QWidget
+from PySide6.QtWidgets import QLabel, QVBoxLayout, QWidget
+
+from app.workbench.time_axis import axis_for
 
 DELAY_MS = 80
 RESIDUAL_TOP_PX = 0.5         # the scale's top is at least this (px), else 1.2 × the worst residual
+
+
+LEGEND = ("<b>Quality per sample</b> · <span style='color:#777'>▆</span> worst reprojection residual "
+          "(px = image pixels: how far a marker's 3-D point, projected back, lies from where it was seen) · "
+          "<span style='color:#d62728'>■</span> gap (a marker without a 3-D point) · "
+          "<span style='color:#9467bd'>▲</span> ambiguous label, left as a gap · "
+          "<span style='color:#1f77b4'>■</span> edited or filled · "
+          "<span style='color:#ff7f0e'>│</span> cursor · <span style='color:#2ca02c'>│</span> marks")
 
 
 class QualityStrip(QWidget):
@@ -55,8 +66,13 @@ class QualityStrip(QWidget):
         self.setToolTip("worst reprojection residual per sample (grey, px); gaps (red); ambiguous labels, left as gaps "
                         "(purple triangles); edited or filled (blue); "
                         "marks (green); click to go there")
+        self.title = QLabel(LEGEND)
+        self.title.setWordWrap(True)
+        self.title.setStyleSheet("font-size: 8pt; color: #333;")
         lay = QVBoxLayout(self)
         lay.setContentsMargins(0, 0, 0, 0)
+        lay.setSpacing(0)
+        lay.addWidget(self.title)
         lay.addWidget(self.plot)
         self._later = QTimer(self)                  # after new results: redrawn after the plots (see qt_plots)
         self._later.setSingleShot(True)
@@ -64,7 +80,7 @@ class QualityStrip(QWidget):
         self._later.timeout.connect(self.refresh)
         state.trialChanged.connect(lambda _t: self.refresh())
         state.resultsChanged.connect(lambda: self._later.isActive() or self._later.start())
-        state.frameSettled.connect(self.cursor.setValue)
+        state.frameSettled.connect(lambda f: self.cursor.setValue(self._axis().x(f)))
         state.marksChanged.connect(self._marks)
 
     def refresh(self) -> None:
@@ -72,8 +88,10 @@ class QualityStrip(QWidget):
         res = self.state.results
         if res is not None and res.live:
             return                                  # drawn once the processed take is complete
+        ax = self._axis()
+        self.plot.plotItem.setLabel("bottom", None)
         if tl is not None:
-            self.plot.plotItem.setXRange(tl.first - 0.5, tl.last + 0.5, padding=0)
+            self.plot.plotItem.setXRange(*ax.span(tl.first, tl.last), padding=0)
         if res is None or not res.n_samples:
             self.residual.setData([], [])
             self.gaps.setData([], [])
@@ -83,17 +101,18 @@ class QualityStrip(QWidget):
             q = res.quality()
             r = np.nan_to_num(q["residual"], nan=0.0)
             top = max(RESIDUAL_TOP_PX, 1.2 * float(r.max()) if len(r) else 0.0)
-            self.residual.setData(q["frames"], r)
+            X = ax.x(q["frames"])
+            self.residual.setData(X, r)
             self.plot.plotItem.setYRange(0, top * 1.25, padding=0)
             self.plot.plotItem.getAxis("left").setTicks([[(0.0, "0"), (top, f"{top:.2g}")], []])
             y = top * 1.15
-            g = q["frames"][q["gap"]]
-            e = q["frames"][q["edited"]]
+            g = X[q["gap"]]
+            e = X[q["edited"]]
             self.gaps.setData(g, np.full(len(g), y))
             self.edits.setData(e, np.full(len(e), y * 0.9))
-            a = q["frames"][q.get("ambiguous", np.zeros(len(q["frames"]), bool))]
+            a = X[q.get("ambiguous", np.zeros(len(q["frames"]), bool))]
             self.ambiguous.setData(a, np.full(len(a), y))
-        self.cursor.setValue(self.state.frame)
+        self.cursor.setValue(ax.x(self.state.frame))
         self._marks()
 
     def _marks(self) -> None:
@@ -102,7 +121,7 @@ class QualityStrip(QWidget):
             if m.get(key) is None:
                 line.hide()
             else:
-                line.setValue(m[key])
+                line.setValue(self._axis().x(m[key]))
                 line.show()
 
     def _clicked(self, ev) -> None:
@@ -110,4 +129,15 @@ class QualityStrip(QWidget):
         vb = self.plot.plotItem.vb
         if tl is None or not vb.sceneBoundingRect().contains(ev.scenePos()):
             return
-        self.seek.emit(tl.clamp(int(round(vb.mapSceneToView(ev.scenePos()).x()))))
+        self.seek.emit(tl.clamp(self._axis().frame_at(vb.mapSceneToView(ev.scenePos()).x())))
+
+    time_axis = None
+
+    def _axis(self):
+        return self.time_axis.axis() if self.time_axis is not None else axis_for(self.state.timeline, "frames")
+
+    def set_time_axis(self, switch) -> None:
+        """Follow View ▸ Time axis (a :class:`~app.widgets.qt_time_axis.TimeAxisSwitch`)."""
+        self.time_axis = switch
+        switch.changed.connect(lambda _m: self.refresh())
+        self.refresh()

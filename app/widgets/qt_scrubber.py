@@ -13,7 +13,6 @@ from PySide6.QtCore import Qt, QTimer, Signal
 from PySide6.QtWidgets import QComboBox, QHBoxLayout, QSlider, QStyle, QToolButton, QVBoxLayout, QWidget
 from superqt.utils import qthrottled
 
-from app.core.timeline import time_code
 from app.widgets.qt_fast_label import FastLabel
 
 THROTTLE_MS = 16
@@ -75,9 +74,9 @@ class Scrubber(QWidget):
         self.speed.setCurrentIndex(2)
         self.speed.setToolTip("playback speed")
         self.speed.currentIndexChanged.connect(self._speed_changed)
-        self.frame_label = FastLabel("—", "frame 00000 (-0000..00000) · t = +000.000 s", bold=True)
+        self.frame_label = FastLabel("—", "frame 00000 (t = +000.000 s from sync)", bold=True)
         self.cam_labels: list[QLabel] = []
-        self.marks_label = FastLabel("", "marks [00000 – 00000]  step 00")
+        self.marks_label = FastLabel("", "marks 00000 – 00000 · step 00")
         row = QHBoxLayout()
         row.setSpacing(2)
         for w in (self.b_start, self.b_back_step, self.b_back, self.b_play, self.b_fwd, self.b_fwd_step,
@@ -115,7 +114,7 @@ class Scrubber(QWidget):
         self.slider.setValue(self.state.frame)
         self.slider.blockSignals(False)
         for c in range(tl.n_cameras):
-            lab = FastLabel("", "camera 0: no frame here ·")
+            lab = FastLabel("", "camera 0: own frame 00000")
             self.info.insertWidget(1 + c, lab)
             self.cam_labels.append(lab)
         self._speed_changed()
@@ -133,14 +132,29 @@ class Scrubber(QWidget):
         if tl is None:
             return
         f = self.state.frame
-        self.frame_label.setText(f"frame {f} ({tl.first}..{tl.last}) · t = {tl.common_time_s(f):+.3f} s")
+        axis = self._axis()
+        self.frame_label.setText(axis.text(f))
+        self.frame_label.setToolTip(f"common frames {tl.first}..{tl.last} (camera 1's numbering); "
+                                    f"sync event at frame {tl.sync_frame}")
         for cf, lab in zip(tl.at(f), self.cam_labels):
             if cf.inside:
-                lab.setText(f"{tl.labels[cf.camera]}: {cf.frame} · {time_code(cf.time_s)}")
+                lab.setText(f"{tl.labels[cf.camera]}: own frame {cf.frame}")
             else:
                 lab.setText(f"{tl.labels[cf.camera]}: no frame here", "#c04040")
         m = self.state.marks()
-        self.marks_label.setText(f"marks [{_s(m.get('start'))} – {_s(m.get('end'))}]  step {tl.every}")
+        self.marks_label.setText(f"marks {_s(m.get('start'))} – {_s(m.get('end'))} · step {tl.every}")
+
+    time_axis = None
+
+    def _axis(self):
+        from app.workbench.time_axis import axis_for
+        return self.time_axis.axis() if self.time_axis is not None else axis_for(self.state.timeline, "frames")
+
+    def set_time_axis(self, switch) -> None:
+        """Follow View ▸ Time axis (a :class:`~app.widgets.qt_time_axis.TimeAxisSwitch`)."""
+        self.time_axis = switch
+        switch.changed.connect(lambda _m: self._update_labels())
+        self._update_labels()
 
     # -- gestures -------------------------------------------------------------------------------
     def _slider_moved(self, v: int) -> None:

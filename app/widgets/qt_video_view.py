@@ -23,7 +23,6 @@ from PySide6.QtCore import Qt, Signal
 from PySide6.QtWidgets import QHBoxLayout, QLabel, QVBoxLayout, QWidget
 from superqt import QLabeledRangeSlider
 
-from app.core.timeline import time_code
 from app.core.track import PointStatus
 from app.widgets.qt_fast_label import FastLabel
 from app.workbench.label_placement import label_text, place_labels
@@ -76,7 +75,7 @@ class VideoView(QWidget):
 
     # -- layout -----------------------------------------------------------------
     def _build(self) -> None:
-        self.header = FastLabel(f"{self.label} · no video", f"{self.label} · frame 00000 · 00:00.000", bold=True)
+        self.header = FastLabel(f"{self.label} · no video", f"{self.label} · own frame 00000 · steadied +00.0, +00.0 px", bold=True)
         self.graphics = pg.GraphicsLayoutWidget()
         self.graphics.setBackground("#202020")
         self.vb = self.graphics.addViewBox(lockAspect=True, invertY=True, enableMenu=True)
@@ -235,7 +234,8 @@ class VideoView(QWidget):
         self._blobs = blobs
         steadied = f" · steadied {-self.shift[0]:+.1f}, {-self.shift[1]:+.1f} px" \
             if max(abs(self.shift[0]), abs(self.shift[1])) >= STEADY_NOTE_PX else ""
-        self.header.setText(f"{self.label} · frame {own} · {time_code(self._time)}{steadied}")
+        # the camera's own frame; the window's one time reference (common frame / seconds from sync) is the scrubber's
+        self.header.setText(f"{self.label} · own frame {own}{steadied}")
         self._draw_overlay()
         self.frameShown.emit(self.camera, own)
 

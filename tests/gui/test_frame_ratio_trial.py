@@ -46,8 +46,8 @@ def test_camera_at_twice_the_rate_shows_its_own_frame_2f_plus_offset(qtbot, wind
     assert tl.ratios == [1.0, 2.0] and tl.offsets == [0, 2 * OFFSET]
     assert (tl.first, tl.last) == (-OFFSET, 116)        # the same span as the fixture at one rate
     assert [v.shown for v in win.views] == [40, 2 * 40 + 2 * OFFSET]
-    assert "frame 40 " in win.views[0].header.text() and "frame 86 " in win.views[1].header.text()
-    assert "camera 2: 86 " in win.scrubber.cam_labels[1].text()
+    assert "frame 40 " in win.views[0].header.text() + " " and "frame 86 " in win.views[1].header.text() + " "
+    assert "camera 2: own frame 86" in win.scrubber.cam_labels[1].text()
     # the tracks follow the pairing: camera 2's track row of own frame 86 is drawn where the marker is
     tracks = win.state.results.tracks[1]
     assert tracks.ratio == 2.0 and tracks.offset == 2 * OFFSET
@@ -62,7 +62,7 @@ def test_camera_at_twice_the_rate_shows_its_own_frame_2f_plus_offset(qtbot, wind
     assert [v.shown for v in win.views] == [41, 88]
     win.state.set_frame(-2)                               # camera 1 has not started yet
     qtbot.waitUntil(lambda: win.frames_ready() and not win.state._settle_pending, timeout=5000)
-    assert win.views[0].wanted is None and "no frame here" in win.views[0].header.text()
+    assert win.views[0].wanted is None and "no frame here" in win.views[0].header.text() + " "
     assert win.views[1].shown == 2
 
 

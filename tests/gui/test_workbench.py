@@ -26,7 +26,7 @@ def test_open_trial_shows_both_cameras_through_the_offset(qtbot, window, study_s
     tl = win.state.timeline
     assert (tl.first, tl.last, tl.offsets) == (-OFFSET, 116, [0, OFFSET])
     assert shown(win) == [40, 40 + OFFSET]
-    assert "frame 40 " in win.views[0].header.text() and "frame 43 " in win.views[1].header.text()
+    assert "frame 40 " in win.views[0].header.text() + " " and "frame 43 " in win.views[1].header.text() + " "
     assert win.sticks.gl is None                       # offscreen: the 2-D fallback of the 3-D view
     assert "S01/drinking/1" in win.windowTitle()
     # the frame on screen is the frame asked for: the fixture draws marker 3 where the tracks say
@@ -58,13 +58,13 @@ def test_keys_step_frames_on_both_views(qtbot, window, study_src):
     key(Qt.Key.Key_Right, Qt.KeyboardModifier.ShiftModifier, expect=15)
     key(Qt.Key.Key_Left, Qt.KeyboardModifier.ShiftModifier, expect=10)
     key(Qt.Key.Key_S, expect=18)                                   # the sync event (the take's frame 0)
-    assert "t = +0.000 s" in win.scrubber.frame_label.text()
+    assert "t = +0.000 s from sync" in win.scrubber.frame_label.text()
     key(Qt.Key.Key_Home, expect=-OFFSET)                           # camera 1 has not started yet
-    assert win.views[0].wanted is None and "no frame here" in win.views[0].header.text()
+    assert win.views[0].wanted is None and "no frame here" in win.views[0].header.text() + " "
     assert "no frame here" in win.scrubber.cam_labels[0].text()
     assert win.views[1].shown == 0
     key(Qt.Key.Key_End, expect=116)                                # camera 2 has stopped
-    assert win.views[1].wanted is None and "no frame here" in win.views[1].header.text()
+    assert win.views[1].wanted is None and "no frame here" in win.views[1].header.text() + " "
     assert win.views[0].shown == 116
     key(Qt.Key.Key_BracketLeft)
     assert win.state.marks()["start"] == 116 and win.isWindowModified()
@@ -104,7 +104,7 @@ def test_fast_scrubbing_ends_on_the_last_request(qtbot, window, study_src):
     assert shown(win) == [last, last + OFFSET]
     ld = win.loaders[0]
     assert ld.decoded < len(targets)                               # stale requests were dropped, not decoded
-    assert f"frame {last} " in win.views[0].header.text()
+    assert f"frame {last} " in win.views[0].header.text() + " "
 
 
 def test_cached_step_is_immediate(qtbot, window, study_src):
@@ -124,7 +124,7 @@ def test_plots_follow_the_cursor_and_clicks_seek(qtbot, window, study_src):
     x30 = g.cursors["elbow"].value()
     with qtbot.waitSignal(win.state.frameSettled, timeout=2000):     # plots follow once the videos are shown
         win.state.set_frame(60)
-    assert g.cursors["elbow"].value() == pytest.approx(x30 + 30 / res.fps)
+    assert g.cursors["elbow"].value() == pytest.approx(x30 + 30)          # x: the common frame (View ▸ Time axis)
     cur = win.sticks.current[0]
     i = res.nearest_sample(60)
     qtbot.waitUntil(lambda: win.sticks._drawn == (id(res), i), timeout=2000)
@@ -132,12 +132,12 @@ def test_plots_follow_the_cursor_and_clicks_seek(qtbot, window, study_src):
     # a click in the elbow graph seeks to the frame under the mouse
     pw = g.plots["elbow"]
     vb = pw.plotItem.vb
-    target_t = 1.0
-    scene_pt = vb.mapViewToScene(pg_point(target_t, float(np.nanmean(res.angles[:, 3]))))
+    target = float(res.frames[0] + 30)
+    scene_pt = vb.mapViewToScene(pg_point(target, float(np.nanmean(res.angles[:, 3]))))
     pos = pw.mapFromScene(scene_pt)
     qtbot.mouseClick(pw.viewport(), Qt.MouseButton.LeftButton, pos=QPoint(int(pos.x()), int(pos.y())))
     qtbot.waitUntil(lambda: win.state.frame != 60, timeout=3000)
-    assert abs((win.state.frame - res.frames[0]) / res.fps - target_t) < 0.1
+    assert abs(win.state.frame - target) <= 3
 
 
 def pg_point(x, y):

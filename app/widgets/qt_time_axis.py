@@ -1,0 +1,57 @@
+"""View ▸ Time axis: frames or seconds from sync, for the scrubber, the quality strip and the
+angle graphs at once (:mod:`app.workbench.time_axis`); the choice is kept in the settings."""
+from __future__ import annotations
+
+from PySide6.QtCore import QObject, Signal
+from PySide6.QtGui import QAction, QActionGroup
+
+from app.workbench.time_axis import DEFAULT_MODE, MODES, axis_for
+
+SETTINGS_KEY = "view/time_axis"
+
+
+class TimeAxisSwitch(QObject):
+    """``changed(mode)`` when switched; :meth:`axis` the current trial's :class:`TimeAxis`."""
+
+    changed = Signal(str)
+
+    def __init__(self, state, settings, parent=None):
+        super().__init__(parent)
+        self.state = state
+        self.settings = settings
+        mode = str(settings.value(SETTINGS_KEY, DEFAULT_MODE)) if settings is not None else DEFAULT_MODE
+        self.mode = mode if mode in MODES else DEFAULT_MODE
+
+    def axis(self):
+        return axis_for(self.state.timeline, self.mode)
+
+    def set_mode(self, mode: str) -> None:
+        if mode not in MODES or mode == self.mode:
+            return
+        self.mode = mode
+        if self.settings is not None:
+            self.settings.setValue(SETTINGS_KEY, mode)
+        self.changed.emit(mode)
+
+
+def install_time_axis(window) -> TimeAxisSwitch:
+    """The switch (``window.time_axis``), its View-menu entries, and the views that follow it."""
+    sw = TimeAxisSwitch(window.state, window.settings, window)
+    window.time_axis = sw
+    group = QActionGroup(window)
+    group.setExclusive(True)
+    view = next((a.menu() for a in window.menuBar().actions() if a.text().replace("&", "") == "View"), None)
+    sub = view.addMenu("Time axis") if view is not None else None
+    window.time_axis_actions = {}
+    for mode, text in MODES.items():
+        a = QAction(f"Time in {text}", window, checkable=True)
+        a.setChecked(mode == sw.mode)
+        a.triggered.connect(lambda _c=False, m=mode: sw.set_mode(m))
+        group.addAction(a)
+        window.time_axis_actions[mode] = a
+        if sub is not None:
+            sub.addAction(a)
+    for v in (getattr(window, "scrubber", None), getattr(window, "quality", None), getattr(window, "angles", None)):
+        if v is not None and hasattr(v, "set_time_axis"):
+            v.set_time_axis(sw)
+    return sw

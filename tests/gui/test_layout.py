@@ -1,0 +1,35 @@
+"""One time axis for the scrubber, the quality strip and the angle graphs (View ▸ Time axis,
+kept in the settings); the quality strip says what it shows."""
+from __future__ import annotations
+
+import pytest
+
+from app.workbench.time_axis import TimeAxis
+from tests.gui.conftest import open_and_wait
+
+
+def test_time_axis_maps_frames_and_seconds_both_ways():
+    ax = TimeAxis("seconds", sync_frame=10, fps=30.0)
+    assert ax.x(40) == pytest.approx(1.0) and ax.frame_at(1.0) == 40 and ax.frame_at(-0.2) == 4
+    assert "from sync" in ax.label and ax.text(40).startswith("t = +1.000 s from sync")
+    fr = TimeAxis("frames", sync_frame=10, fps=30.0)
+    assert fr.x(40) == 40 and fr.frame_at(39.6) == 40 and fr.text(40).startswith("frame 40")
+
+
+def test_one_switch_moves_every_view_and_is_remembered(qtbot, window, study_src, settings):
+    win = open_and_wait(qtbot, window, study_src, frame=40)
+    tl = win.state.timeline
+    g, q = win.angles, win.quality
+    assert win.time_axis.mode == "frames"
+    assert g.cursors["elbow"].value() == pytest.approx(40) and q.cursor.value() == pytest.approx(40)
+    assert g.plots["elbow"].plotItem.getAxis("bottom").labelText == "frame (camera 1)"
+    win.time_axis_actions["seconds"].trigger()
+    t = (40 - tl.sync_frame) / tl.fps
+    assert g.cursors["elbow"].value() == pytest.approx(t) and q.cursor.value() == pytest.approx(t)
+    assert win.scrubber.frame_label.text().startswith(f"t = {t:+.3f} s from sync")
+    assert "from sync" in g.plots["wrist"].plotItem.getAxis("bottom").labelText
+    x0, x1 = q.plot.plotItem.vb.viewRange()[0]
+    assert x0 == pytest.approx((tl.first - tl.sync_frame - 0.5) / tl.fps)
+    assert settings.value("view/time_axis") == "seconds"
+    # the quality strip's legend names its marks and the unit
+    assert "px = image pixels" in q.title.text() and "gap" in q.title.text() and "ambiguous" in q.title.text()
