@@ -41,6 +41,7 @@ from app.widgets.qt_plots import AngleGraphs, StickViews
 from app.widgets.qt_quality_strip import QualityStrip
 from app.widgets.qt_report_tools import install_results_tools
 from app.widgets.qt_scrubber import Scrubber
+from app.widgets.qt_time_axis import install_time_axis
 from app.widgets.qt_study_browser import StudyBrowser
 from app.widgets.qt_video_view import OVERLAYS, VideoView
 
@@ -242,6 +243,7 @@ class MainWindow(ProcessingMixin, QMainWindow):
         install_labelling_tools(self)                # Edit ▸ Edit labels: labelling in the video views
         install_results_tools(self)                  # Results menu (figure, report, data exports), "Study results" dock
         install_detection_panel(self)                # View ▸ Detection: threshold, size limits, background, live
+        install_time_axis(self)                      # View ▸ Time axis: frames or seconds from sync, every view
         install_study_tools(self)                    # File ▸ New study, Study menu, browser menus, video drops
         self._rebuild_recent()
 
