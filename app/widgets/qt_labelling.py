@@ -520,6 +520,7 @@ class QtLabellingPanel(QWidget):
         lay.addStretch(1)
         overlay.guidanceChanged.connect(self.guide.setText)
         overlay.summaryChanged.connect(self.summary.setText)
+        overlay.summaryChanged.connect(lambda _t: self.gap_at_hand())
         self.summary.setText(overlay.frame_summary())
         self.setMaximumWidth(340)
         overlay.message.connect(self.msg.setText)
@@ -532,6 +533,31 @@ class QtLabellingPanel(QWidget):
         if b is not None:
             b.setChecked(True)
         self.gap_marker.setCurrentIndex(m)
+
+    def gap_at_hand(self) -> tuple[int, int, int] | None:
+        """Point "Fill a gap" at the gap of the shown sample: the first marker missing here, from the
+        last sample before its run of missing samples to the first after it.  Returns
+        ``(marker 0-based, from frame, to frame)`` or None (no marker missing here: left as it was)."""
+        tr = self.overlay.state.track
+        i = self.overlay.sample
+        if i is None or tr.status is None or not 0 <= i < len(tr.status):
+            return None
+        missing = tr.status == PointStatus.MISSING                        # (F, M)
+        here = np.flatnonzero(missing[i])
+        if not len(here):
+            return None
+        m = int(here[0])
+        a = i
+        while a > 0 and missing[a - 1, m]:
+            a -= 1
+        b = i
+        while b + 1 < len(missing) and missing[b + 1, m]:
+            b += 1
+        f0, f1 = int(tr.frames[max(a - 1, 0)]), int(tr.frames[min(b + 1, len(tr.frames) - 1)])
+        self.gap_marker.setCurrentIndex(m)
+        self.gap_from.setValue(f0)
+        self.gap_to.setValue(f1)
+        return m, f0, f1
 
     def gap_samples(self) -> tuple[int, int]:
         """Sample range ``(start, stop)`` covering the chosen frames."""

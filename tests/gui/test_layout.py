@@ -33,3 +33,29 @@ def test_one_switch_moves_every_view_and_is_remembered(qtbot, window, study_src,
     assert settings.value("view/time_axis") == "seconds"
     # the quality strip's legend names its marks and the unit
     assert "px = image pixels" in q.title.text() and "gap" in q.title.text() and "ambiguous" in q.title.text()
+
+
+def test_fill_a_gap_defaults_to_the_gap_at_hand(qtbot):
+    """The panel points "Fill a gap" at the marker missing in the shown sample and its run."""
+    import numpy as np
+    from app.core import labels as L
+    from app.core.track import PointStatus, track
+    from app.core.track_types import TrackSettings
+    from app.widgets.qt_labelling import QtLabellingView
+    from app.workbench import commands as C
+    from tests.gui.test_labelling import scene                         # the labelling tests' moving points
+    P, dets = scene()
+    res = track(dets, P[:2], TrackSettings())
+    res.status[:] = PointStatus.TRACKED
+    F = len(res.frames)
+    a, b = F // 3, F // 3 + 4
+    res.status[a:b + 1, 5] = PointStatus.MISSING                       # marker 6 missing for five samples
+    res.uv[a:b + 1, 5] = np.nan
+    store = C.LabelStore([L.LabelState.of(res)], [dets])
+    tr = store.labels(0).track
+    view = QtLabellingView(store, camera=0)
+    qtbot.addWidget(view)
+    view.show_frame(int(tr.frames[a + 2]))
+    p = view.panel
+    assert p.gap_marker.currentIndex() == 5
+    assert (p.gap_from.value(), p.gap_to.value()) == (int(tr.frames[a - 1]), int(tr.frames[b + 1]))
