@@ -121,6 +121,9 @@ class QtCalibrationWizard(QWizard):
                 self.source_page.camera.currentTextChanged.connect(
                     lambda t: self._camera_changed(host.project, host.trial,
                                                    self.cameras.index(t) if t in self.cameras else -1))
+                if host.trial.entry.session:
+                    self.calibrationSaved.connect(
+                        lambda cal, path, pr=host.project, e=host.trial.entry: self._to_session(pr, e, cal, path))
 
     def start_dir(self, current: str = "") -> str:
         """Where a file dialog starts: the folder of ``current`` when it has one, else the project folder."""
@@ -170,6 +173,26 @@ class QtCalibrationWizard(QWizard):
         if pre.note and self.image is not None:
             self.source_page.info.setText(f"{pre.note}\n{self.source_page.info.text()}")
         return problems
+
+    def _to_session(self, project, entry, cal, path: str) -> None:
+        """A calibration saved for a trial of a session becomes the session's for that camera (its trials
+        use their session's calibrations); the host's browser and unsaved flag follow."""
+        from app.workbench.study_view import record_session_calibration
+        name = self.camera_name
+        if name not in self.cameras or project is None:
+            return
+        sp = self.source_page
+        record_session_calibration(project, entry.session, self.cameras.index(name), path, cal.image_size,
+                                   source=sp.path.text().strip() or None,
+                                   frame=sp.frame.value() if sp.video.isChecked() else None,
+                                   control_points=self.control_points_path)
+        host = self.parent()
+        if hasattr(host, "state"):
+            host.state.mark_dirty()
+            if getattr(host, "browser", None) is not None:
+                host.browser.refresh()
+            host.statusBar().showMessage(f"session {entry.session}, {name}: calibrated with {Path(path).name} "
+                                         "(used by every trial of the session)", 15000)
 
     def _camera_changed(self, project, trial, index: int) -> None:
         """Another camera chosen: its prefilled image, unless the operator chose one himself."""

@@ -150,6 +150,11 @@ def test_a_new_study_from_two_videos_to_results_like_the_cli(qtbot, window, take
     assert wiz.folder == study and wiz.image_source == str(src / "calib_cam1.png") and wiz.points.check.ok
     wiz.set_camera("camera 2")
     assert wiz.image_source == str(src / "calib_cam2.png")
+    wiz.solve()
+    again = study / "calibration" / "day1" / "camera2_again.json"
+    wiz.save(again)                                          # a trial of a session: the session's calibration
+    assert p.sessions["day1"].calibrations[1] == "calibration/day1/camera2_again.json"
+    assert p.calibration_paths(p.trial(entry.id))[1] == "calibration/day1/camera2_again.json"
     wiz.close()
     # the camera offset, found from the videos, with its evidence
     sync = open_sync(win, entry.id)
