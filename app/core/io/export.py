@@ -49,7 +49,7 @@ from app.core.angles import FLAG_COLUMNS
 from app.core.errors import ArmcapError, InputFileError
 from app.core.fileio import atomic_target, atomic_write_text
 from app.core.io.results import write_angles, write_points3d, write_summary
-from app.core.io.tables import fmt, write_csv
+from app.core.io.tables import fmt, pairing_comment, write_csv
 from app.core.markers import MARKER_NAMES
 
 FORMATS = ("csv", "c3d", "trc", "dltdv")
@@ -142,11 +142,15 @@ def export_csv(trial, outdir, overwrite: bool = False) -> list[Path]:
                     continue
                 rows.append([int(f), m + 1, t.uv[i, m, 0], t.uv[i, m, 1], t.status[i, m], t.confidence[i, m]])
         off = offs[t.camera - 1] if t.camera - 1 < len(offs) else 0
+        ratios = list((trial.meta or {}).get("ratios") or [])
+        ratio = float(ratios[t.camera - 1]) if t.camera - 1 < len(ratios) and ratios[t.camera - 1] else 1.0
         write_csv(out / f"camera{t.camera}_points2d.csv",
                   ["frame", "marker", "u_px", "v_px", "status", "confidence"], rows,
                   [f"armcap {__version__} 2-D marker positions, camera {t.camera}",
                    "units: pixels; u = column to the right, v = row down, origin at the top-left pixel's centre",
-                   f"frame = this camera's own frame index = camera-1 frame + {off}",
+                   f"frame = this camera's own frame index = camera-1 frame{'' if ratio == 1 else f' x {ratio:g}'} "
+                   f"+ {off}",
+                   pairing_comment(off, ratio),
                    "status: seeded/tracked/missing/edited/filled; NaN = no position", src], digits=3)
     rec = SimpleNamespace(xyz=trial.points, residual_px=trial.residual_px, n_cameras=trial.n_cameras)
     write_points3d(out / "points3d.csv", trial.frames, rec, units=trial.units, filled=trial.filled,
