@@ -175,6 +175,8 @@ def process_trial(spec: TrialSpec, progress=None, should_stop=None, on_sample=No
                 src = _open(cam.video)
             except ArmcapError as err:
                 raise ArmcapError(f"camera {c + 1} is unreadable: {err}") from None
+            from app.core.preflight import check_timing     # dropped/duplicated frames: refused, with their numbers
+            check_timing(src, c + 1)
             size = cam.calibration.image_size
             if size and tuple(size) != (src.width, src.height):
                 raise ArmcapError(f"camera {c + 1}: calibration image size {size[0]}×{size[1]} differs from the "
