@@ -353,8 +353,9 @@ def draw_sync_scores(ax, evidence: dict, offset: int | None = None, camera: int 
         i = np.flatnonzero(lags == offset)
         if len(i) and np.isfinite(sc[i[0]]):
             ax.plot([offset], [sc[i[0]]], "o", color="#c0392b", ms=4)
-            ax.annotate(f"offset {offset:+d}, score {sc[i[0]]:.3f}", (offset, sc[i[0]]), textcoords="offset points",
-                        xytext=(6, -10), fontsize=MIN_PT, color="#c0392b")
+            ax.text(0.01, 0.97, f"offset {offset:+d} frames, score {sc[i[0]]:.3f}", transform=ax.transAxes,
+                    ha="left", va="top", fontsize=MIN_PT, color="#c0392b",
+                    bbox=dict(fc="white", ec="none", alpha=0.85, pad=1.5))
     ax.set_xlabel(f"camera {camera} offset (frames)")
     ax.set_ylabel("score")
     ax.grid(True, lw=0.3, alpha=0.5)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import base64
 import html
+import os
 import re
 from pathlib import Path
 
@@ -84,7 +85,18 @@ class _Ids:
         return name
 
 
-def report_html(rep, figs: dict, embed: str = "svg", csv_dir: str | None = None, now: str = "") -> str:
+def _href(target, page_dir: Path | None) -> str:
+    """A link target: a relative href as given, an absolute path made relative to the page's folder."""
+    p = Path(target) if not isinstance(target, str) else None
+    if p is None or not p.is_absolute():
+        return str(target)
+    if page_dir is None:
+        return p.as_uri()
+    return Path(os.path.relpath(p, page_dir)).as_posix()
+
+
+def report_html(rep, figs: dict, embed: str = "svg", csv_dir: str | None = None, now: str = "",
+                page_dir: Path | None = None) -> str:
     """The page of a :class:`~app.core.report.report.Report` as a string.
 
     ``csv_dir``: folder (relative to the page) holding ``<table key>.csv``;
@@ -102,7 +114,7 @@ def report_html(rep, figs: dict, embed: str = "svg", csv_dir: str | None = None,
         elif b.kind == "pre":
             body.append(f"<pre>{html.escape(b.text)}</pre>")
         elif b.kind == "links":
-            items = "".join(f'<li><a href="{html.escape(href)}">{html.escape(text)}</a></li>'
+            items = "".join(f'<li><a href="{html.escape(_href(href, page_dir))}">{html.escape(text)}</a></li>'
                             for text, href in b.items)
             body.append(f'<ul class="links">{items}</ul>')
         elif b.kind == "table":
@@ -166,5 +178,5 @@ def _toc(toc) -> str:
 
 
 def write_html(rep, path: Path, figs: dict, embed: str = "svg", csv_dir: str | None = None, now: str = "") -> Path:
-    atomic_write_text(path, report_html(rep, figs, embed, csv_dir, now))
+    atomic_write_text(path, report_html(rep, figs, embed, csv_dir, now, page_dir=Path(path).resolve().parent))
     return path

@@ -374,7 +374,8 @@ def write_pdf_pages(rep, path: Path, figs: dict) -> int:
                 elif b.kind == "plot":
                     flow.plot(b.draw, b.size, b.caption)
                 elif b.kind == "links":
-                    flow.paragraph("Beside this report: " + "; ".join(f"{t}: {h}" for t, h in b.items), size=7.0)
+                    flow.paragraph("; ".join(t if Path(str(h)).is_absolute() else f"{t}: {h}"
+                                             for t, h in b.items), size=7.0)
                 elif b.kind == "figure" and b.key in figs:
                     flow.figure(figs[b.key], b.caption)
             flow.close()

@@ -235,6 +235,18 @@ def _blank(rep: "Report", reasons: dict) -> None:
             T.blank_unmeasurable(t, reasons)
 
 
+#: The files of a processed trial folder a report names, in reading order.
+TRIAL_FILES = ("trial.json", "points3d.csv", "angles.csv", "angles_corrected.csv", "camera1_tracks.csv",
+               "camera2_tracks.csv", "camera3_tracks.csv", "sync.json", "calibration1.json", "calibration2.json",
+               "calibration3.json", "summary.csv")
+
+
+def trial_data_files(trial) -> list[tuple[str, Path]]:
+    """(name, absolute path) of the trial folder's result files that exist (linked from the HTML)."""
+    folder = Path(trial.path).resolve()
+    return [(n, folder / n) for n in TRIAL_FILES if (folder / n).is_file()]
+
+
 def identification_text(idn) -> str:
     """One paragraph: how sure the labels are (trial.json 'identification')."""
     if not idn:
@@ -256,6 +268,10 @@ def build_trial_report(trial, stick_step: int = 1) -> Report:
                           f"{ts.performance_s:.2f} s; {trial.angles.convention} convention; armcap {__version__}")
     rep.heading("Settings")
     rep.table(trial_settings_table(trial))
+    files = trial_data_files(trial)
+    if files:
+        rep.heading("Data files of this trial", 3)
+        rep.links(files)
     rep.heading("Calibration")
     if trial.calibrations:
         rep.table(T.calibration_table(trial.calibrations))
