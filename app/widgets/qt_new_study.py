@@ -296,11 +296,14 @@ class StudyTools(QObject):
         if not self._need_project():
             return False
         try:
-            self._ops().add_subject(self.project, name.strip())
+            name = self._ops().add_subject(self.project, name.strip())
         except (ArmcapError, ValueError) as err:
             self._fail("Subject not added", err)
             return False
         self._changed()
+        self.window.statusBar().showMessage(
+            f"subject {name} added: add its standard-position take and its trials (right-click {name}, + Trial, "
+            "or drop two videos)", 15000)
         return True
 
     def add_task(self, name: str) -> bool:

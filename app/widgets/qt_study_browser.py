@@ -116,7 +116,12 @@ class StudyBrowser(QWidget):
                 ti = QTreeWidgetItem(si, [task])
                 ti.setData(0, KIND_ROLE, "task")
                 ti.setData(0, ID_ROLE, f"{subject}/{task}")
-                if not trials:
+                if not trials and task == "standard":
+                    ti.setText(0, "standard  (none yet)")
+                    ti.setForeground(0, QBrush(WARN))
+                    ti.setToolTip(0, f"{subject} has no standard-position take: the angles of {subject}'s trials "
+                                     "are not corrected for the initial deviation.  Right-click to add it.")
+                elif not trials:
                     ti.setForeground(0, QBrush(Qt.GlobalColor.gray))
                     ti.setToolTip(0, f"{subject} has no {task} trial yet: right-click to add one")
                 for t in trials:

@@ -91,6 +91,8 @@ def test_a_new_study_from_two_videos_to_results_like_the_cli(qtbot, window, take
     p = win.state.project
     assert p.root == study and p.tasks == ["standard", "drinking", "fork", "spoon"]
     assert tools.add_subject("P07")
+    std = win.browser.tree.topLevelItem(0).child(0)
+    assert std.text(0) == "standard  (none yet)" and "no standard-position take" in std.toolTip(0)
     dlg = tools.drop([src / "fork_cam2.avi", src / "fork_cam1.avi"], subject="P07", task="fork")
     assert isinstance(dlg, AddTrialDialog)
     assert [e.text() for e in dlg.videos] == [str(src / "fork_cam1.avi"), str(src / "fork_cam2.avi")]
