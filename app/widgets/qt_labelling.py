@@ -44,7 +44,8 @@ from app.core.errors import ArmcapError
 from app.core.gapfill import DEFAULT_MAX_GAP, METHODS
 from app.core.track import PointStatus
 from app.workbench import commands as C
-from app.workbench.overlays import MARKER_COLOURS  # one palette for every view
+from app.workbench.label_placement import place_labels
+from app.workbench.overlays import LABEL_BOX_RGBA, MARKER_COLOURS  # one palette for every view
 
 SNAP_PX = 15.0
 
@@ -165,7 +166,8 @@ class QtLabellingOverlay(QObject):
         self._dets = _PassiveScatter(pxMode=True, symbol="+", size=9, pen=pg.mkPen("#bbbbbb", width=1),
                                         brush=None)
         self._markers = _MarkerScatter(self)
-        self._texts = [pg.TextItem(str(m + 1), color=marker_colour(m), anchor=(-0.3, 1.1))
+        self._texts = [pg.TextItem(str(m + 1), color=marker_colour(m), anchor=(0, 0),
+                                   fill=pg.mkBrush(*LABEL_BOX_RGBA))
                        for m in range(store.labels(camera).n_markers)]
         for z, item in ((5, self._catcher), (6, self._dets), (8, self._markers)):
             item.setZValue(z)
@@ -175,6 +177,7 @@ class QtLabellingOverlay(QObject):
             viewbox.addItem(t, ignoreBounds=True)
         store.changed.connect(self._on_store_changed)
         stack.cleanChanged.connect(self.cleanChanged)
+        viewbox.sigRangeChanged.connect(self._zoomed)            # numbers re-placed at the new scale
         self.prepare_retrack = None
         self.actions = self._make_actions()
         self.refresh()
@@ -185,7 +188,8 @@ class QtLabellingOverlay(QObject):
         for it in (self._catcher, self._dets, self._markers, *self._texts):
             if it.scene() is not None:
                 self.viewbox.removeItem(it)
-        for sig, slot in ((self.store.changed, self._on_store_changed), (self.stack.cleanChanged, self.cleanChanged)):
+        for sig, slot in ((self.store.changed, self._on_store_changed), (self.stack.cleanChanged, self.cleanChanged),
+                          (self.viewbox.sigRangeChanged, self._zoomed)):
             try:
                 sig.disconnect(slot)
             except (RuntimeError, TypeError):
@@ -395,8 +399,32 @@ class QtLabellingOverlay(QObject):
         self._draw()
         self._update_guidance()
 
+    def _zoomed(self, *_a) -> None:
+        if self.sample is not None and any(t.isVisible() for t in self._texts):
+            self._draw()
+
+    def _place_texts(self, shown) -> None:
+        """The numbers beside their markers, clear of each other and of every ring
+        (:func:`~app.workbench.label_placement.place_labels`, in screen pixels)."""
+        if not shown:
+            return
+        px = self.viewbox.viewPixelSize()[0]
+        if not px > 0:
+            for m, p in shown:
+                self._texts[m].setPos(float(p[0]), float(p[1]))
+            return
+        uv = np.array([p for _m, p in shown], float)
+        sizes = []
+        for m, _p in shown:
+            r = self._texts[m].textItem.boundingRect()
+            sizes.append((r.width(), r.height()))
+        pl = place_labels(uv / px, np.array(sizes), ring=9.0)
+        for (m, _p), b in zip(shown, pl.boxes):
+            self._texts[m].setPos(float(b[0] * px), float(b[1] * px))
+
     def _draw(self) -> None:
         spots = []
+        shown = []
         st = self.state
         for t in self._texts:
             t.setVisible(False)
@@ -410,19 +438,21 @@ class QtLabellingOverlay(QObject):
                 s = int(st.track.status[self.sample, m])
                 col = marker_colour(m)
                 sel = m == self.selected
+                # rings, so the blob under a marker stays visible for a precise click: thicker where the
+                # operator placed it, thin and dashed where a gap was filled
                 if s == PointStatus.FILLED:
-                    pen, brush = pg.mkPen(col, width=2.5), None
+                    pen = pg.mkPen(col, width=1.6, style=Qt.PenStyle.DashLine)
                 elif s in (PointStatus.SEEDED, PointStatus.EDITED):
-                    pen, brush = pg.mkPen("w", width=1.5), pg.mkBrush(col)
+                    pen = pg.mkPen(col, width=3.4)
                 else:
-                    pen, brush = pg.mkPen(col, width=1), pg.mkBrush(col)
+                    pen = pg.mkPen(col, width=2.2)
                 if sel:
-                    pen = pg.mkPen("#ffe119", width=3)
-                spots.append({"pos": (float(p[0]), float(p[1])), "size": 16 if sel else 12, "pen": pen,
-                              "brush": brush if brush is not None else pg.mkBrush(0, 0, 0, 0),
-                              "symbol": "o", "data": m})
-                self._texts[m].setPos(float(p[0]), float(p[1]))
+                    pen = pg.mkPen("#ffffff", width=3)
+                spots.append({"pos": (float(p[0]), float(p[1])), "size": 17 if sel else 13, "pen": pen,
+                              "brush": pg.mkBrush(0, 0, 0, 0), "symbol": "o", "data": m})
+                shown.append((m, p))
                 self._texts[m].setVisible(True)
+        self._place_texts(shown)
         self._markers.setData(spots=spots) if spots else self._markers.setData([])
 
     # ------------------------------------------------------------------ actions

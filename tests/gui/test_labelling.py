@@ -268,5 +268,7 @@ def test_panel_gap_fill_refusal_and_hollow_drawing(view, tracked):
     assert (store.labels(0).track.status[5:20, 6] == PointStatus.FILLED).all()
     view.show_frame(10)
     spots = {int(s.data()): s for s in ov._markers.points()}
-    assert spots[6].brush().color().alpha() == 0      # hollow
-    assert spots[0].brush().color().alpha() == 255
+    assert spots[6].brush().color().alpha() == 0      # hollow, and dashed: a filled gap
+    assert spots[6].pen().style() == Qt.PenStyle.DashLine
+    assert spots[0].brush().color().alpha() == 0      # every marker a ring (the blob shows through)
+    assert spots[0].pen().style() == Qt.PenStyle.SolidLine
