@@ -34,6 +34,10 @@ class FastLabel(QWidget):
             self._text, self._colour = text, colour
             self.update()
 
+    def fits(self) -> bool:
+        """True when the whole text is shown (not elided at the label's present width)."""
+        return self.fontMetrics().horizontalAdvance(self._text) <= self.rect().adjusted(4, 0, -2, 0).width()
+
     def sizeHint(self) -> QSize:  # noqa: N802
         fm = self.fontMetrics()
         return QSize(fm.horizontalAdvance(self._template) + 8, fm.height() + 4)

@@ -133,7 +133,8 @@ class StickViews(QWidget):
         grid.setSpacing(2)
         self.plots, self.traces, self.current, self.boxes = [], [], [], []
         for k, (title, a, b, la, lb) in enumerate(PLANES):
-            pw = pg.PlotWidget(title=f"stick {title}")
+            pw = pg.PlotWidget()
+            pw.setTitle(f"stick {title}", size="9pt")
             pw.setBackground("w")
             pw.setAspectLocked(True)
             pw.setLabel("bottom", f"{la} (mm)")

@@ -59,3 +59,35 @@ def test_fill_a_gap_defaults_to_the_gap_at_hand(qtbot):
     p = view.panel
     assert p.gap_marker.currentIndex() == 5
     assert (p.gap_from.value(), p.gap_to.value()) == (int(tr.frames[a - 1]), int(tr.frames[b + 1]))
+
+
+def _hidden_toolbar_actions(bar) -> list[str]:
+    """Texts of the tool bar's actions pushed behind its "»" extension (not shown)."""
+    return [a.text() for a in bar.actions() if a.isVisible() and bar.widgetForAction(a) is not None
+            and not bar.widgetForAction(a).isVisible()]
+
+
+def test_window_texts_fit_and_labelling_gives_the_videos_room(qtbot, window, study_src):
+    win = open_and_wait(qtbot, window, study_src, frame=40)
+    window.resize(1600, 960)
+    qtbot.wait(50)
+    # the scrubber's texts and the view headers are whole (were "camera 1: 87 ·…", "st…")
+    labels = [win.scrubber.frame_label, win.scrubber.marks_label, *win.scrubber.cam_labels,
+              *[v.header for v in win.views]]
+    assert all(lab.fits() for lab in labels), [lab.text() for lab in labels if not lab.fits()]
+    # the stick planes' titles are not clipped
+    for pw in win.sticks.plots:
+        title = pw.plotItem.titleLabel
+        assert title.item.boundingRect().width() <= pw.width(), title.text
+    normal_scale = 1.0 / win.views[0].vb.viewPixelSize()[0]
+    win.labelling.set_mode(True)
+    qtbot.waitUntil(lambda: win.labelling.dock.isVisible(), timeout=3000)
+    qtbot.wait(100)
+    assert not _hidden_toolbar_actions(win.overlay_bar)             # nothing hidden behind "»"
+    assert all(lab.fits() for lab in labels), [lab.text() for lab in labels if not lab.fits()]
+    scale = 1.0 / win.views[0].vb.viewPixelSize()[0]
+    assert scale >= 0.8 and scale > normal_scale                   # 640 x 480 drawn near full size
+    assert win.sticks.width() == 0                                 # the stick column folded away
+    win.labelling.set_mode(False)
+    qtbot.wait(50)
+    assert win.sticks.width() > 100                                # and back
