@@ -120,3 +120,12 @@ def test_local_cluster_gives_the_files_of_one_job(tmp_path, capsys, lab):
             assert filecmp.cmp(f, other, shallow=False), other
             n += 1
     assert n == 12 * 3 + 9                   # the 9 task trials have corrected angles too
+    # an existing cluster, by its scheduler's address
+    from distributed import LocalCluster
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        rc, out, err = run(capsys, "study", "process", d, "--trial", "S02/fork/1", "--cluster",
+                           cluster.scheduler_address)
+    assert rc == 0 and "1 processed, 0 failed" in out, out + err
+    for f in SAME:
+        assert filecmp.cmp(tmp_path / "one_job" / "S02" / "fork" / "1" / f, d / "results" / "S02" / "fork" / "1" / f,
+                           shallow=False), f
