@@ -137,6 +137,7 @@ class View3D(QWidget):
         self.title = QLabel("<b>3-D</b> (mm) · drag: rotate · wheel: zoom")
         self.title.setToolTip("drag: rotate · wheel: zoom · Ctrl-drag or middle-drag: pan")
         self.title.setStyleSheet("font-size: 8pt; color: #444;")
+        self.title.setWordWrap(True)
         lay.addWidget(self.title)
         self.gl = None
         self.note = None
@@ -192,7 +193,7 @@ class View3D(QWidget):
         self.note.setWordWrap(True)
         self.note.setStyleSheet("color: #9a5a00; font-size: 8pt;")
         self.layout().addWidget(self.note)
-        self.title.setText("<b>3-D</b> (oblique view, not to scale on every axis)")
+        self.title.setText("<b>3-D</b> (a fixed oblique view)")
 
     # -- data ----------------------------------------------------------------------
     def set_scene(self, trace: np.ndarray | None, control: np.ndarray | None = None, segments=(),
