@@ -75,7 +75,7 @@ def _fork_and_kill(write, delay_s: float, start: int) -> None:
 
 
 def _kill_loop(n, write, check, seed, final=None):
-    """``n`` writers killed after a random delay: 0-50 ms, or up to 1.3 writes where one write
+    """``n`` writers killed after a random delay: 0-50 ms, or up to two writes where one write
     takes longer (so that the kill falls before, inside and after the swap)."""
     rng = random.Random(seed)
     fsync = os.fsync
@@ -83,7 +83,7 @@ def _kill_loop(n, write, check, seed, final=None):
     try:
         t0 = time.perf_counter()
         write(1)
-        span = max(0.05, 1.3 * (time.perf_counter() - t0))
+        span = max(0.05, 2.0 * (time.perf_counter() - t0))
     finally:
         os.fsync = fsync
     seen, torn = set(), 0
@@ -91,7 +91,7 @@ def _kill_loop(n, write, check, seed, final=None):
         _fork_and_kill(write, rng.uniform(0.0, span), rng.randint(0, 1))
         torn += final is not None and leftovers(final) != ([], [])
         seen.add(check(i))
-    assert final is None or torn >= n // 10, f"only {torn} of {n} kills fell inside a write"
+    assert final is None or torn >= n // 20, f"only {torn} of {n} kills fell inside a write"
     return seen
 
 

@@ -1,14 +1,16 @@
 """Output folders written as one transaction.
 
-A run's files go into a hidden sibling folder ``.<name>.armcap-new-<run>``;
+A run's files go into a hidden sibling folder ``.<name>.armcap-new-<run>.<pid>``;
 when every file is written (and fsync'ed) a manifest naming the run and the
 SHA-256 of each file is written last, then the old folder is renamed to
-``.<name>.armcap-old-<run>`` (the backup), the new one to ``<name>``, and the
+``.<name>.armcap-old-<run>.<pid>`` (the backup), the new one to ``<name>``, and the
 backup removed.  A crash at any moment therefore leaves either the old folder
 whole (the new one is incomplete and is removed on the next write or read) or
 the new one complete (its manifest verifies; the next write or read finishes
 the swap).  No file of an earlier run survives unless the writer says it is
 not its own (``carry``): a re-run never leaves stale results beside new ones.
+The folders' names end in the writer's process id: a transaction still under
+way in another process (a window reading while a worker writes) is left alone.
 
 The manifest is a dict ``{"id": RUN, "files": {relative/path: sha256}}``; a
 trial folder keeps it in ``trial.json`` under ``"run"``, other folders (export,
@@ -136,8 +138,31 @@ def default_complete(folder: Path) -> bool:
     return verify(folder, read_run_file(folder)) is None
 
 
+def _writer_alive(p: Path) -> bool:
+    """True when the process that made staging/backup folder ``p`` (its name ends ``.<pid>``) still
+    runs - its transaction is under way, not left behind (this process's own included)."""
+    try:
+        pid = int(p.name.rsplit(".", 1)[1])
+    except (IndexError, ValueError):
+        return False
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:
+        return True
+    try:                                    # killed but not reaped yet: gone
+        with open(f"/proc/{pid}/stat", encoding="ascii") as f:
+            return f.read().rsplit(")", 1)[-1].split()[0] != "Z"
+    except OSError:
+        return True
+
+
 def leftovers(final) -> tuple[list[Path], list[Path]]:
-    """(staging folders, backup folders) a crashed transaction on ``final`` left behind."""
+    """(staging folders, backup folders) a crashed transaction on ``final`` left behind
+    (those of a transaction still running are not)."""
     final = Path(final)
     parent = final.parent
     if not parent.is_dir():
@@ -145,9 +170,9 @@ def leftovers(final) -> tuple[list[Path], list[Path]]:
     new, old = [], []
     with contextlib.suppress(OSError):
         for p in parent.iterdir():
-            if p.name.startswith(f".{final.name}{NEW_TAG}"):
+            if p.name.startswith(f".{final.name}{NEW_TAG}") and not _writer_alive(p):
                 new.append(p)
-            elif p.name.startswith(f".{final.name}{OLD_TAG}"):
+            elif p.name.startswith(f".{final.name}{OLD_TAG}") and not _writer_alive(p):
                 old.append(p)
     return sorted(new), sorted(old)
 
@@ -231,7 +256,7 @@ class FolderTransaction:
         self.carry = carry
         self.manifest = manifest
         self.complete = complete
-        self.path = self.final.parent / f".{self.final.name}{NEW_TAG}{self.run_id}"
+        self.path = self.final.parent / f".{self.final.name}{NEW_TAG}{self.run_id}.{os.getpid()}"
         self.committed = False
 
     def __enter__(self) -> "FolderTransaction":
@@ -292,7 +317,7 @@ class FolderTransaction:
             tmp.write_text(json.dumps(d, indent=1) + "\n", encoding="utf-8")
             os.replace(tmp, self.path / RUN_FILE)
         _fsync_tree(self.path)
-        backup = self.final.parent / f".{self.final.name}{OLD_TAG}{self.run_id}"
+        backup = self.final.parent / f".{self.final.name}{OLD_TAG}{self.run_id}.{os.getpid()}"
         had_old = self.final.exists()
         if had_old:
             os.rename(self.final, backup)
