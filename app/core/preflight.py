@@ -341,6 +341,6 @@ def check_trial_for_export(trial) -> None:
     check_exportable(trial, ("csv",))
 
 
-__all__ = ["check_process_inputs", "check_output", "trial_estimate_bytes", "check_calibrations", "check_image_sizes", "check_timing",
-           "check_frame_number", "check_task_marks", "check_positive", "check_swapped_calibrations",
+__all__ = ["check_process_inputs", "check_output", "trial_estimate_bytes", "check_calibrations", "check_image_sizes",
+           "check_timing", "check_frame_number", "principal_point", "check_task_marks", "check_positive", "check_swapped_calibrations",
            "check_c3d_complete", "check_trial_for_export"]
