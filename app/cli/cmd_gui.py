@@ -95,6 +95,12 @@ def run(args) -> int:
     if not args.project and not args.demo:
         args.demo = True
     check_before_qt(args)
+    child = None
+    if args.demo and not args.project and args.trial in (None, DEFAULT_DEMO_TRIAL):
+        from app.cli import demo_first
+        if demo_first.needed():
+            child = demo_first.start_child()   # the first trial is made while Qt loads
+    args._first_child = child
     from PySide6.QtCore import QEventLoop, QTimer
     from PySide6.QtGui import QIcon
     from PySide6.QtWidgets import QApplication
@@ -150,9 +156,7 @@ def run(args) -> int:
 
     if not args.screenshot:
         code = app.exec()
-        for j in jobs:
-            j.cancel()
-            j.wait(5000)
+        _stop_jobs(jobs, child)
         return int(code)
 
     # --screenshot: wait for the trial's frame on both views (or a failure), then grab
@@ -180,15 +184,23 @@ def run(args) -> int:
         out = win.grab_png(args.screenshot)    # only a shown trial is worth a picture
         print(f"{out}: {win.width()}x{win.height()} window, {win.state.trial.id}, frame {win.state.frame}")
     win.shutdown()
-    for j in jobs:
-        j.cancel()
-        j.wait(5000)
+    _stop_jobs(jobs, child)
     win.close()
     if not done["ok"]:
         if failures:
             raise ArmcapError(f"no screenshot: {failures[0]}")
         raise ArmcapError(f"no screenshot: the trial was not shown within --timeout {args.timeout:g} s")
     return 0
+
+
+def _stop_jobs(jobs, child) -> None:
+    """Stop the demo workers (and the first-trial child process they may be reading)."""
+    for j in jobs:
+        j.cancel()
+    if child is not None and child.poll() is None:
+        child.terminate()                      # its worker is blocked reading the child's output
+    for j in jobs:
+        j.wait(5000)
 
 
 def _start_demo(win, args, open_it, FunctionWorker) -> list:
@@ -230,8 +242,11 @@ def _start_demo(win, args, open_it, FunctionWorker) -> list:
         full.result.connect(lambda p: (win.progress.hide(), open_it(p)))
         full.start()
         return [full]
-    first = FunctionWorker(lambda progress, should_stop: ensure_first_trial(
-        progress=progress, should_stop=should_stop, phase=set_phase), "first demo trial", win)
+    from app.cli.demo_first import wait_child
+    child = getattr(args, "_first_child", None)
+    first = FunctionWorker(lambda progress, should_stop: wait_child(child, progress, should_stop, set_phase)
+                           if child is not None else ensure_first_trial(progress=progress, should_stop=should_stop,
+                                                                        phase=set_phase), "first demo trial", win)
     first.progress.connect(show_progress)
     first.failed.connect(failed)
 

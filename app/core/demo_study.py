@@ -250,7 +250,7 @@ def processed_demo(n_subjects: int = 3, seed: int = 0) -> Path | None:
 
 
 #: The demo take the workbench shows first, and the standard take it needs (initial deviation).
-FIRST_TAKES = ("S01/standard/1", "S01/drinking/1")
+FIRST_TAKES = ("S01/drinking/1",)
 
 
 def first_trial_dir(n_subjects: int = 3, seed: int = 0) -> Path:

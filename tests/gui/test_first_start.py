@@ -130,3 +130,16 @@ def test_the_first_demo_trial_is_made_on_its_own(tmp_path, monkeypatch):
     assert seen == ["generating the first demo take", "processing the first demo take"]
     seen.clear()
     assert ensure_first_trial(phase=seen.append) == d and seen == []          # made once
+
+
+def test_the_first_trial_child_relays_progress_then_returns_the_study(monkeypatch, tmp_path):
+    """The child process's progress lines reach the window; its study is returned."""
+    import app.core.demo_study as DS
+    from app.cli import demo_first
+    monkeypatch.setattr(DS, "ensure_first_trial", lambda **kw: tmp_path)
+    child = subprocess.Popen([sys.executable, "-c", "print('T generating the first demo take'); print('P 1 2');"
+                              "print('noise'); print('P 2 2')"], stdout=subprocess.PIPE, text=True)
+    phases, ticks = [], []
+    got = demo_first.wait_child(child, lambda d, t: ticks.append((d, t)), lambda: False, phases.append)
+    assert got == tmp_path and phases == ["generating the first demo take"] and ticks == [(1, 2), (2, 2)]
+    assert child.returncode == 0

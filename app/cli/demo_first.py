@@ -1,0 +1,72 @@
+"""The demo's first trial made in a child process, started before Qt loads.
+
+On a fresh install ``armcap gui`` spends seconds importing and building its
+window, and the first demo trial takes seconds to render and process; done
+one after the other that is twice as long as it need be.  :func:`start_child`
+starts ``ensure_first_trial`` in its own process at once (the other core),
+:func:`wait_child` (on the GUI's worker thread) relays its progress lines
+and, when it is done, returns the study folder; if the child failed or was
+never started it does the work itself, so a failure is reported as usual.
+"""
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+
+def child_main() -> int:
+    """Entry point of the child: progress as lines ``P <done> <total>`` and ``T <phase text>``."""
+    from app.core.demo_study import ensure_first_trial
+
+    def phase(text):
+        print(f"T {text}", flush=True)
+
+    def progress(d, t):
+        print(f"P {int(d)} {int(t)}", flush=True)
+    ensure_first_trial(progress=progress, phase=phase)
+    return 0
+
+
+def needed() -> bool:
+    """True when neither the processed demo nor its first trial is ready."""
+    from app.core.demo_study import first_trial_dir, processed_demo, processing_stamp
+    if processed_demo() is not None:
+        return False
+    stamp = first_trial_dir() / ".processed"
+    return not (stamp.is_file() and stamp.read_text().strip() == processing_stamp())
+
+
+def start_child() -> subprocess.Popen | None:
+    try:
+        return subprocess.Popen([sys.executable, "-c", "import sys; from app.cli.demo_first import child_main; "
+                                 "sys.exit(child_main())"], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                                text=True, bufsize=1)
+    except OSError:
+        return None
+
+
+def wait_child(proc, progress, should_stop, phase) -> Path:
+    """Relay the child's progress until it exits (or ``should_stop``: it is
+    ended), then the first-trial study folder (made here if the child failed)."""
+    from app.core.demo_study import ensure_first_trial
+    if proc is not None:
+        try:
+            for line in proc.stdout:
+                if should_stop():
+                    proc.terminate()
+                    break
+                kind, _, rest = line.rstrip("\n").partition(" ")
+                if kind == "T":
+                    phase(rest)
+                elif kind == "P":
+                    d, _, t = rest.partition(" ")
+                    if d.isdigit() and t.isdigit():
+                        progress(int(d), int(t))
+        finally:
+            try:
+                proc.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+    return ensure_first_trial(progress=progress, should_stop=should_stop, phase=phase)
