@@ -199,3 +199,19 @@ def test_ctrl_c_during_process_leaves_the_previous_results(take, tmp_path, delay
     assert "interrupted" in err and "Traceback" not in err and "SystemError" not in err, err
     assert len(err.strip().splitlines()) == 1, err
     assert _snapshot(out) == before
+
+
+def test_reconstruct_pairs_track_files_through_their_header(take, tmp_path, capsys):
+    """camera2_tracks.csv numbers camera 2's own frames (camera-1 frame + 3); reconstruct pairs
+    its rows through the header's offset, so its points are the trial's."""
+    from app.core.io.trial_io import read_points3d, read_trial
+    t = take["trial"]
+    out = tmp_path / "p.csv"
+    assert main(["reconstruct", "--calibration", str(take["cal"] / "camera1.json"), str(take["cal"] / "camera2.json"),
+                 "--points2d", str(t / "camera1_tracks.csv"), str(t / "camera2_tracks.csv"), "--out", str(out)]) == 0
+    frames, xyz, *_ = read_points3d(out)
+    trial = read_trial(t)
+    i = np.searchsorted(frames, trial.frames)
+    assert np.array_equal(frames[i], trial.frames)
+    d = np.linalg.norm(xyz[i] - trial.points, axis=-1)
+    assert np.isfinite(d).sum() > 100 and np.nanmax(d) < 0.01           # mm

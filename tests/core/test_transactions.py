@@ -220,3 +220,19 @@ def test_full_disk_leaves_the_old_folder_whole(runs, tmp_path, capsys):
         assert _content(out) == before
     finally:
         subprocess.run(["umount", "-l", str(disk)], capture_output=True)
+
+
+def test_a_live_writers_folders_are_not_leftovers(tmp_path):
+    """A reader leaves a transaction of a live process alone; a dead writer's folders are leftovers."""
+    final = tmp_path / "t"
+    final.mkdir()
+    live = tmp_path / f".t{NEW_TAG}run.{os.getpid()}"
+    live.mkdir()
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    gone = tmp_path / f".t{NEW_TAG}run.{dead.pid}"
+    gone.mkdir()
+    assert leftovers(final) == ([gone], [])
+    from app.core.io.transaction import recover
+    recover(final)                                        # as a reader runs it
+    assert live.is_dir() and not gone.exists()
