@@ -44,6 +44,8 @@ def run_jobs(jobs, emit, should_stop, batch_s: float = 0.05, write: bool = True,
     from app.workbench.trial_data import trial_spec
 
     proc = process or process_spec
+    # standard-position takes first: their initial deviation corrects the subject's other trials
+    jobs = sorted(jobs, key=lambda job: not job[1].is_standard)
     for n, (project, entry) in enumerate(jobs):
         if should_stop():
             break

@@ -8,11 +8,12 @@ The window (issue 11) and ``armcap study ...`` call these same functions:
 * :func:`calibrate_session` — one camera of a recording session calibrated from its calibration
   image or a frame of its calibration video (:func:`app.core.calib_image.find_control_markers`),
   used by every trial of the session;
-* :func:`trial_calibrations`, :func:`trial_status` — which calibration a trial uses (with
-  warnings) and what it lacks;
+* :func:`trial_calibrations`, :func:`trial_status` (:func:`status_items`, :func:`can_process`) —
+  which calibration a trial uses (with warnings) and what it lacks;
 * :func:`process_entry` (one trial: :func:`app.workbench.trial_data.trial_spec` →
   :func:`app.core.runner.process_spec` → :func:`write_entry`) and :func:`process_trials`
-  (many: in this process, a local pool or a Dask cluster through :func:`app.core.batch.run_batch`).
+  (many: in this process, a local pool or a Dask cluster through :func:`app.core.batch.run_batch`),
+  then :func:`write_study_file` (study.json for ``armcap report``).
 
 Cameras are numbered from 1 in these functions' arguments (as the operator says "camera 1").
 """
@@ -514,6 +515,12 @@ def write_study_file(project: Project) -> Path | None:
     done = [t for t in project.trials if _processed(project, t)]
     if project.root is None or not done:
         return None
+    path = project.root / "study.json"
+    try:                 # a study.json of another origin (the demo's own) is left as it is
+        if path.exists() and json.loads(path.read_text(encoding="utf-8")).get("project") != MANIFEST:
+            return None
+    except (OSError, ValueError, AttributeError):
+        pass
     trials = [{"id": t.id, "subject": t.subject, "task": t.task, "trial": t.trial, "path": t.results,
                "video_paths": [v.path for v in t.videos], "seeds": t.seeds, "standard": t.standard,
                **({"check": True} if t.check else {})} for t in done]
@@ -522,7 +529,6 @@ def write_study_file(project: Project) -> Path | None:
          "checks": [t.id for t in done if t.check], "trials": trials, "project": MANIFEST,
          "software": f"armcap {__version__}",
          "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")}
-    path = project.root / "study.json"
     atomic_write_text(path, json.dumps(d, indent=1) + "\n")
     return path
 
