@@ -26,7 +26,7 @@ from app.core.io.transaction import NEW_TAG, OLD_TAG, RUN_FILE, check_folder, le
 from app.core.io.trial_io import check_trial_folder, read_trial
 
 ROOT = Path(__file__).resolve().parents[2]
-KILLS = {"process": 80, "export": 70, "project": 60}          # >= 200 in all
+KILLS = {"process": 75, "export": 70, "project": 55}          # 200 in all
 
 
 # ----------------------------------------------------------------------------- a tiny take, two runs

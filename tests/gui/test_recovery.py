@@ -150,3 +150,18 @@ def test_lock_of_a_dead_process_is_stale(tmp_path):
     assert A.ProjectLock(tmp_path).holder() is None       # held by this process: not another's
     lock.release()
     assert not (tmp_path / A.LOCK_FILE).exists()
+
+
+def test_screenshot_with_a_deleted_video_prints_the_problem_instead_of_a_dialog(qtbot, study, tmp_path, capsys):
+    """`gui PROJECT --screenshot` never waits on the relink dialog: the missing video is printed
+    and the window (the other camera) is grabbed within --timeout."""
+    from app.cli import main
+    (study / "raw" / "S01" / "drinking" / "1" / "camera2.avi").unlink()
+    png = tmp_path / "shot.png"
+    t0 = time.perf_counter()
+    rc = main(["gui", str(study), "--screenshot", str(png), "--timeout", "20"])
+    took = time.perf_counter() - t0
+    err = capsys.readouterr().err
+    assert took < 25 and png.is_file()
+    assert "camera2.avi" in err and "video not found" in err and "Traceback" not in err
+    assert rc in (0, 2)
