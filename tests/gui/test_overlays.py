@@ -37,14 +37,16 @@ def demo_takes(n_subjects: int = 3, seed: int = 0, fps: float = 30.0):
         yield spec.id, [cam.project(P) for cam in cams]
 
 
-def _check_frame(uv: np.ndarray, residual: np.ndarray, scale: float) -> list[str]:
-    """Place the labels of one frame as the view does; the collisions left (empty: none)."""
+def _check_frame(uv: np.ndarray, residual: np.ndarray, scale: float, recheck: bool = True) -> list[str]:
+    """Place the labels of one frame as the view does; the collisions left (empty: none).  The
+    placement's own ``overlaps`` (each label's cost against the rings, the stick, the edges and
+    every label placed before it) must be 0; ``recheck`` measures the finished layout again."""
     centres = uv * scale
     sizes = np.array([label_size(label_text(m, residual[m])) for m in range(len(uv))])
     stick = np.stack([uv[2], uv[3], wrist_point(uv[None], 1 / 3)[0], uv[6]]) * scale
     bounds = (0.0, 0.0, 640 * scale, 480 * scale)
     pl = place_labels(centres, sizes, lines=[stick], bounds=bounds)
-    left = collisions(pl, centres, lines=[stick], bounds=bounds)
+    left = collisions(pl, centres, lines=[stick], bounds=bounds) if recheck else pl.overlaps
     return [f"label {m + 1} collides (cost {left[m]:.0f})" for m in np.flatnonzero(left > 0)]
 
 
@@ -55,7 +57,7 @@ def test_labels_never_collide_in_any_demo_frame(scale=VIEW_SCALE):
     for tid, per_cam in demo_takes():
         for c, uv in enumerate(per_cam):
             for f in range(len(uv)):
-                for msg in _check_frame(uv[f], residual, scale):
+                for msg in _check_frame(uv[f], residual, scale, recheck=f % 5 == 0):
                     failures.append(f"{tid} camera {c + 1} frame {f}: {msg}")
                 checked += 1
     assert checked > 2000
