@@ -505,6 +505,17 @@ def process_trials(project: Project, entries, *, jobs: int = 1, cluster: str | N
     return results
 
 
+def study_data(project: Project):
+    """The project's processed trials as a :class:`~app.core.io.trial_io.StudyData` for the study
+    tables and report (checks of the tracker marked, so they stay out of the task tables)."""
+    from app.core.io.trial_io import StudyData, StudyTrialRef
+    refs = [StudyTrialRef(e.id, e.subject, e.task, e.trial, project.path(e.results), e.standard,
+                          [str(v.path) for v in e.videos], e.check) for e in project.trials if e.results]
+    meta = {"name": project.name, "subjects": list(project.subjects),
+            "tasks": [t for t in project.tasks if t != "standard"]}
+    return StudyData(Path(project.root) if project.root is not None else Path.cwd(), meta, refs)
+
+
 def write_study_file(project: Project) -> Path | None:
     """``<project>/study.json`` (docs/FORMATS.md) listing the processed trials, so ``armcap report``
     and the study tables read the project as they read the demo; checks marked, not tasks.

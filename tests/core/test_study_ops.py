@@ -221,6 +221,8 @@ def test_demo_occlusion_take_is_a_check_and_reprocessing_keeps_the_demo_files(tm
     # the window's processing of a demo trial gives the demo's own files
     p = open_project(root)
     assert p.trial("S01/occlusion/1").check and "occlusion" not in p.tasks
+    from app.workbench.study_ops import study_data                    # the window's tables: the same trials
+    assert [r.id for r in study_data(p).task_trials()] == [r.id for r in study.task_trials()]
     keep = tmp_path / "demo_files"
     shutil.copytree(root / "results" / "S01" / "drinking" / "1", keep)
     run_jobs([(p, p.trial("S01/drinking/1"))], lambda m: None, lambda: False)
