@@ -5,7 +5,9 @@ default a :class:`concurrent.futures.ProcessPoolExecutor` on the machine's
 cores — and collects the results in item order.  It uses only
 ``executor.submit(fn, *args)`` and the futures' ``done()``, ``result()`` and
 ``cancel()``, so any executor with that interface (a thread pool, a Dask
-``distributed.Client``) can be passed in instead.
+``distributed.Client``) can be passed in instead: :func:`cluster_executor` gives one on a Dask
+cluster (an address, or ``"local"`` for a LocalCluster; Dask is the optional extra
+``armcap[cluster]``).
 
 A job's exception never stops the batch: it becomes the job's ``error``
 text (an :class:`~app.core.errors.ArmcapError` message as is, anything else
