@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -73,6 +74,11 @@ def check_output(out, kind: str = "folder", estimate_bytes: int = 0) -> Path:
     if not os.access(writable_dir, os.W_OK | os.X_OK):
         raise ArmcapError(f"{out}: cannot write into {writable_dir} (read-only or no permission); "
                           "choose another --out")
+    try:                                    # the proof (root passes os.access on an immutable folder or a ro mount)
+        probe = tempfile.mkdtemp(prefix=".armcap-probe-", dir=writable_dir)
+        os.rmdir(probe)
+    except OSError as err:
+        raise ArmcapError(f"{out}: cannot write into {writable_dir} ({err.strerror}); choose another --out") from None
     if estimate_bytes > 0:
         try:
             free = shutil.disk_usage(top).free

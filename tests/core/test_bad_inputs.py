@@ -13,6 +13,7 @@ import json
 import shutil
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -145,6 +146,10 @@ def test_read_only_folder(take, tmp_path, capsys):
         err = capsys.readouterr().err
         assert code == 2 and len(err.strip().splitlines()) == 1 and str(ro) in err, err
         assert list(ro.iterdir()) == []
+        t0 = time.perf_counter()                          # process: refused before the take is tracked
+        assert main(_process(take, ro / "trial")) == 2
+        err = capsys.readouterr().err
+        assert "cannot write into" in err and str(ro) in err and time.perf_counter() - t0 < 5, err
     finally:
         subprocess.run(["chattr", "-i", str(ro)], capture_output=True)
 
