@@ -39,9 +39,12 @@ def parse_formats(text: str, allowed) -> list[str]:
 
 
 def _progress(done, total, r):
+    """One line per trial: done ones on stdout, an error once, on stderr."""
     ident = r.item["id"] if isinstance(r.item, dict) else r.item
-    state = "cancelled" if r.cancelled else (f"error: {r.error}" if r.error else f"{len(r.value)} files")
-    print(f"[{done}/{total}] {ident}: {state}", flush=True)
+    if r.error:
+        print(f"armcap report: [{done}/{total}] {ident}: {r.error}", file=sys.stderr, flush=True)
+        return
+    print(f"[{done}/{total}] {ident}: {'cancelled' if r.cancelled else f'{len(r.value)} files'}", flush=True)
 
 
 def run(args) -> int:
@@ -78,7 +81,4 @@ def run(args) -> int:
              "formats": fmts, "overwrite": args.force} for r in study.trials]
     results = run_batch(trial_report_job, jobs, workers=args.jobs, progress=_progress)
     print(summary_line(results))
-    failed = [r for r in results if r.error]
-    for r in failed:
-        print(f"armcap report: {r.item['id']}: {r.error}", file=sys.stderr)
-    return 1 if failed else 0
+    return 1 if any(r.error for r in results) else 0

@@ -1,0 +1,146 @@
+"""The sections of a trial's report that are more than one table: the
+settings used (key / value rows, :mod:`.settings_rows`), the camera
+synchronisation (offset, score, runner-up and confidence per camera, and the
+score of every tried offset as a small plot), the identification paragraph,
+the one note on the rotations a marker set cannot measure, and the trial
+folder's result files the report links.  :mod:`.report` re-exports them.
+"""
+from __future__ import annotations
+
+import datetime as _dt
+from pathlib import Path
+
+from app import __version__
+from app.core.report import figures as F
+from app.core.report import tables as T
+from app.core.report.settings_rows import settings_rows
+
+
+def _now() -> str:
+    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+
+
+def trial_settings_table(trial) -> T.ReportTable:
+    m = trial.meta
+    fr = trial.frames
+    rows = [
+        ["subject / task / trial", f"{trial.subject} / {T.task_label(trial.task)} / {trial.trial}"],
+        ["folder", str(trial.path)],
+        ["frame rate", f"{trial.fps:g} frames/s; every {trial.every} frame(s) processed "
+                       f"({trial.fps / trial.every:.3g} samples/s)"],
+        ["processed frames", f"{len(fr)} (camera-1 frames {int(fr[0])} … {int(fr[-1])})" if len(fr) else "0"],
+        ["task window", f"frames {m.get('start_frame', '—')} … {m.get('end_frame', '—')}; performance time "
+                        f"{trial.performance_s():.2f} s"],
+        ["wrist point M", f"M = (1 − r)·P5 + r·P6, r = {trial.m_ratio:.4f}"],
+        ["5–6 ruler", f"{trial.ruler_mm:g} mm" if trial.ruler_mm else "—"],
+        ["units", trial.units],
+        ["angle convention", trial.angles.description],
+        ["initial deviation", ", ".join(f"{c} {o:+.2f}" for c, o in zip(trial.angles_corrected.columns,
+                                                                       trial.angles_corrected.offset))
+         if trial.angles_corrected is not None and trial.angles_corrected.offset is not None else "none"],
+        ["videos", ", ".join(str(v) for v in m.get("videos") or []) or "—"],
+        ["calibrations", ", ".join(str(v) for v in m.get("calibrations") or []) or "—"],
+        ["camera offsets", ", ".join(str(o) for o in trial.offsets)],
+        *settings_rows("detection", [m.get("detect_settings")]),
+        *settings_rows("tracking", [m.get("track_settings")]),
+        ["processed by", f"{m.get('software', '—')} on {m.get('created', '—')}"],
+        ["report by", f"armcap {__version__} on {_now()}"],
+    ]
+    return T.ReportTable(key="settings", title="Settings used", columns=["setting", "value"], rows=rows,
+                         units="as stated")
+
+
+def _sync_text(trial) -> str:
+    s = trial.sync
+    if not s:
+        return f"No sync.json; offsets from trial.json: {', '.join(str(o) for o in trial.offsets)} frames."
+    unp = s.get("unpaired") or {}
+    parts = [f"Offsets {', '.join(str(o) for o in s.get('offsets', trial.offsets))} frames "
+             f"(camera k's frame = camera-1 frame + offset k), found by: {s.get('method', '—')}"]
+    if isinstance(unp, dict) and unp:
+        parts.append("frames without a partner: " + ", ".join(f"{k} {len(v)}" for k, v in unp.items()))
+    return "; ".join(parts) + "."
+
+
+def _evidences(sync: dict) -> list[dict]:
+    """One evidence dict per camera after the first (sync.json holds one for
+    two cameras, a list for more)."""
+    ev = (sync or {}).get("evidence")
+    if isinstance(ev, dict):
+        return [ev]
+    return [e for e in ev if isinstance(e, dict)] if isinstance(ev, list) else []
+
+
+def sync_table(trial) -> T.ReportTable | None:
+    """The offset of each camera, the score of that offset, the runner-up and
+    the confidence (sync.json's evidence and verification)."""
+    s = trial.sync
+    evs = _evidences(s)
+    if not evs:
+        return None
+    offs = list(s.get("offsets", trial.offsets))
+    ver = s.get("verification") if isinstance(s.get("verification"), dict) else {}
+    rows = []
+    for k, ev in enumerate(evs):
+        cam = k + 2
+        ru = ev.get("runner_up") or {}
+        reasons = "; ".join(str(r) for r in ev.get("reasons") or []) or ver.get("reason", "") or "—"
+        rows.append([f"camera {cam}", str(offs[cam - 1]) if cam - 1 < len(offs) else "—",
+                     T._f(ev.get("score"), 3), f"{ru.get('lag', '—')} ({T._f(ru.get('score'), 3)})",
+                     T._f(ev.get("margin"), 3), str(ev.get("verdict", "—")), reasons])
+    return T.ReportTable(key="sync", title="Camera synchronisation", units="frames; scores 0 … 1",
+                         columns=["camera", "offset (frames)", "score", "runner-up offset (score)", "margin",
+                                  "confidence", "why"], rows=rows,
+                         notes=["score: motion correlation of the camera with camera 1 at that offset (1 = the "
+                                "same motion); margin = score − runner-up score"])
+
+
+def _add_sync(rep: "Report", trial) -> None:
+    rep.text(_sync_text(trial))
+    rep.table(sync_table(trial))
+    offs = list((trial.sync or {}).get("offsets", trial.offsets))
+    for k, ev in enumerate(_evidences(trial.sync)):
+        if F.sync_scores(ev) is None:
+            continue
+        cam = k + 2
+        off = int(offs[cam - 1]) if cam - 1 < len(offs) else None
+        rep.plot(f"sync_scores_{cam}", lambda ax, e=ev, o=off, c=cam: F.draw_sync_scores(ax, e, o, c),
+                 F.SYNC_PLOT_SIZE, lambda e=ev, o=off, c=cam: F.sync_figure(e, o, c),
+                 f"Camera {cam}: score of each tried offset; the dashed line is the offset used.")
+
+
+def unmeasured_note(reasons: dict) -> str:
+    """The one note on the rotations the marker set cannot measure."""
+    return ("Not measurable with this marker set, shown as —: " + " ".join(
+        r[0].upper() + r[1:] + "." for r in dict.fromkeys(reasons.values())))
+
+
+def _blank(rep: "Report", reasons: dict) -> None:
+    """Blank the unmeasurable rotations in every range table of ``rep``."""
+    for t in rep.tables:
+        if t.key.startswith(("table_4_1", "table_4_2", "table_4_7", "table_4_9", "appendix_c", "trial_ranges")):
+            T.blank_unmeasurable(t, reasons)
+
+
+#: The files of a processed trial folder a report names, in reading order.
+TRIAL_FILES = ("trial.json", "points3d.csv", "angles.csv", "angles_corrected.csv", "camera1_tracks.csv",
+               "camera2_tracks.csv", "camera3_tracks.csv", "sync.json", "calibration1.json", "calibration2.json",
+               "calibration3.json", "summary.csv")
+
+
+def trial_data_files(trial) -> list[tuple[str, Path]]:
+    """(name, absolute path) of the trial folder's result files that exist (linked from the HTML)."""
+    folder = Path(trial.path).resolve()
+    return [(n, folder / n) for n in TRIAL_FILES if (folder / n).is_file()]
+
+
+def identification_text(idn) -> str:
+    """One paragraph: how sure the labels are (trial.json 'identification')."""
+    if not idn:
+        return "This trial was processed before armcap recorded its identification checks."
+    g = idn.get("gates", {})
+    return (f"Marker set {idn.get('marker_set', '—')}. Label exchanges corrected: {idn.get('exchanges_corrected', 0)}; "
+            f"ambiguous points (gaps: no cue could settle the label): {idn.get('ambiguous_points', 0)} in "
+            f"{idn.get('ambiguous_samples', 0)} samples; points over the residual gate ({g.get('residual_px', '—')} px "
+            f"/ {g.get('residual_mm', '—')} mm, kept in points3d.csv, not used for angles): "
+            f"{idn.get('over_gate_points', 0)}.")
