@@ -38,18 +38,25 @@ class Placement:
     overlaps: np.ndarray
 
 
-def candidate_boxes(centre, w: float, h: float, ring: float = RING_PX, gap: float = GAP_PX) -> tuple:
-    """(C, 4) boxes x0, y0, x1, y1 of a (w, h) label around ``centre``, in the order tried, and (C,)
-    True where a leader line is drawn.  The box's side (or corner) facing the marker lies on a
-    circle of radius ``ring + gap`` (then 1.2, 2.6, 4.2 label heights farther)."""
-    reach = np.array([ring + gap + (k - 1.0) * (h + gap) if k else ring + gap for k in _REACH])
-    R = np.repeat(reach, len(_DIRS))                                    # (C,)
-    D = np.tile(_DIRS, (len(reach), 1))                                 # (C, 2)
-    ax, ay = centre[0] + D[:, 0] * R, centre[1] + D[:, 1] * R
-    x0 = np.where(D[:, 0] > 0.3, ax, np.where(D[:, 0] < -0.3, ax - w, ax - w / 2))
-    y0 = np.where(D[:, 1] > 0.3, ay, np.where(D[:, 1] < -0.3, ay - h, ay - h / 2))
-    lead = np.repeat(np.arange(len(reach)) >= LEADER_FROM, len(_DIRS))
-    return np.column_stack([x0, y0, x0 + w, y0 + h]), lead
+_D = np.tile(_DIRS, (len(_REACH), 1))                                # (C, 2) direction of each candidate
+_LEVEL = np.repeat(np.arange(len(_REACH)), len(_DIRS))                 # (C,) its distance level
+_LEAD = _LEVEL >= LEADER_FROM                                           # (C,) drawn with a leader line
+
+
+def candidate_boxes(centres, sizes, ring: float = RING_PX, gap: float = GAP_PX) -> tuple:
+    """(n, C, 4) boxes x0, y0, x1, y1 of labels of ``sizes`` (n, 2) (w, h) around ``centres`` (n, 2),
+    in the order tried, and (C,) True where a leader line is drawn.  The box's side (or corner)
+    facing the marker lies on a circle of radius ``ring + gap`` (then 1.2, 2.6, 4.2 label
+    heights farther)."""
+    c = np.asarray(centres, float).reshape(-1, 1, 2)
+    w = np.asarray(sizes, float).reshape(-1, 1, 2)[..., 0]
+    h = np.asarray(sizes, float).reshape(-1, 1, 2)[..., 1]
+    steps = np.array([0.0 if k == 0 else r - 1.0 for k, r in enumerate(_REACH)])[_LEVEL]     # (C,)
+    R = ring + gap + steps[None] * (h + gap)                                                  # (n, C)
+    ax, ay = c[..., 0] + _D[None, :, 0] * R, c[..., 1] + _D[None, :, 1] * R
+    x0 = np.where(_D[:, 0] > 0.3, ax, np.where(_D[:, 0] < -0.3, ax - w, ax - w / 2))
+    y0 = np.where(_D[:, 1] > 0.3, ay, np.where(_D[:, 1] < -0.3, ay - h, ay - h / 2))
+    return np.stack([x0, y0, x0 + w, y0 + h], axis=-1), _LEAD
 
 
 def _overlap_area(boxes: np.ndarray, others: np.ndarray) -> np.ndarray:
@@ -74,24 +81,21 @@ def _ring_depth(boxes: np.ndarray, centres: np.ndarray, r: float) -> np.ndarray:
 
 
 def _lines_crossed(boxes: np.ndarray, segs: np.ndarray) -> np.ndarray:
-    """(N,) how many of the (S, 2, 2) segments pass through each box (Liang–Barsky, vectorised)."""
+    """(N,) how many of the (S, 2, 2) segments pass through each box (separating-axis test: the
+    segment's and the box's extents overlap on x and y, and the box's corners are not all on one
+    side of the segment's line)."""
     if not len(segs):
         return np.zeros(len(boxes))
-    p, q = segs[None, :, 0], segs[None, :, 1]                            # (1, S, 2)
-    d = q - p
-    t0 = np.zeros((len(boxes), len(segs)))
-    t1 = np.ones_like(t0)
-    ok = np.ones_like(t0, bool)
-    for pp, qq in ((-d[..., 0], p[..., 0] - boxes[:, None, 0]), (d[..., 0], boxes[:, None, 2] - p[..., 0]),
-                   (-d[..., 1], p[..., 1] - boxes[:, None, 1]), (d[..., 1], boxes[:, None, 3] - p[..., 1])):
-        pp = np.broadcast_to(pp, t0.shape)
-        zero = pp == 0
-        ok &= ~(zero & (qq < 0))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = np.where(zero, 0.0, qq / np.where(zero, 1.0, pp))
-        t0 = np.where(~zero & (pp < 0), np.maximum(t0, t), t0)
-        t1 = np.where(~zero & (pp > 0), np.minimum(t1, t), t1)
-    return (ok & (t0 <= t1)).sum(axis=1)
+    p, q = segs[:, 0], segs[:, 1]                                        # (S, 2)
+    bx0, by0, bx1, by1 = (boxes[:, k:k + 1] for k in range(4))           # (N, 1)
+    hit = (np.minimum(p[:, 0], q[:, 0]) <= bx1) & (np.maximum(p[:, 0], q[:, 0]) >= bx0) \
+        & (np.minimum(p[:, 1], q[:, 1]) <= by1) & (np.maximum(p[:, 1], q[:, 1]) >= by0)
+    nx, ny = -(q[:, 1] - p[:, 1]), q[:, 0] - p[:, 0]                     # the line's normal (S,)
+    c = nx * p[:, 0] + ny * p[:, 1]
+    s = [nx * x + ny * y - c for x in (bx0, bx1) for y in (by0, by1)]    # 4 × (N, S)
+    lo = np.minimum(np.minimum(s[0], s[1]), np.minimum(s[2], s[3]))
+    hi = np.maximum(np.maximum(s[0], s[1]), np.maximum(s[2], s[3]))
+    return (hit & (lo <= 0) & (hi >= 0)).sum(axis=1)
 
 
 def _segments(polylines) -> np.ndarray:
@@ -160,21 +164,30 @@ def place_labels(centres: np.ndarray, sizes: np.ndarray, lines=(), bounds=None, 
     overlaps = np.zeros(M)
     if not len(shown):
         return Placement(boxes=boxes, leader=leader, overlaps=overlaps)
-    per = [candidate_boxes(centres[m], *sizes[m], ring, gap) for m in shown]
-    C = len(per[0][0])
-    allc = np.concatenate([c for c, _ in per])                          # (n·C, 4), one static pass
-    static = static_cost(allc, centres[shown], _segments(lines), bounds, ring, gap).reshape(len(shown), C)
-    # the most crowded markers (fewest candidates free of rings, lines and edges) choose first
-    order = sorted(range(len(shown)), key=lambda i: (int((static[i] == 0).sum()), int(shown[i])))
-    placed = np.zeros((0, 4))
-    for i in order:
+    allc, lead = candidate_boxes(centres[shown], sizes[shown], ring, gap)     # (n, C, 4)
+    segs = _segments(lines)
+    cs = centres[shown]
+    n0 = len(_DIRS)                                                     # the positions next to the ring
+    near = allc[:, :n0].reshape(-1, 4)                                  # one static pass for all of them
+    static0 = static_cost(near, cs, segs, bounds, ring, gap).reshape(len(shown), n0)
+    # the most crowded markers (fewest free positions next to their ring) choose first
+    order = sorted(range(len(shown)), key=lambda i: (int((static0[i] == 0).sum()), int(shown[i])))
+    buf = np.zeros((len(shown), 4))
+    for n_placed, i in enumerate(order):
+        placed = buf[:n_placed]
         m = shown[i]
-        cand, lead = per[i]
-        cost = static[i] + label_cost(cand, placed, gap) if len(placed) else static[i]
+        cand = allc[i]
+        cost = static0[i] + (label_cost(cand[:n0], placed, gap) if len(placed) else 0.0)
         free = np.flatnonzero(cost == 0)
+        if not len(free):                                               # farther out (with a leader line)
+            far = static_cost(cand[n0:], cs, segs, bounds, ring, gap)
+            if len(placed):
+                far = far + label_cost(cand[n0:], placed, gap)
+            cost = np.concatenate([cost, far])
+            free = np.flatnonzero(cost == 0)
         k = int(free[0]) if len(free) else int(np.argmin(cost))
         boxes[m], leader[m], overlaps[m] = cand[k], lead[k], cost[k]
-        placed = np.vstack([placed, cand[k:k + 1]])
+        buf[n_placed] = cand[k]
     return Placement(boxes=boxes, leader=leader, overlaps=overlaps)
 
 
