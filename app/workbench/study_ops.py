@@ -19,6 +19,7 @@ Cameras are numbered from 1 in these functions' arguments (as the operator says 
 """
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import json
 import re
@@ -451,7 +452,7 @@ def process_trials(project: Project, entries, *, jobs: int = 1, cluster: str | N
     :class:`distributed.LocalCluster` on this machine.  ``progress(done, total, JobResult)``
     after each trial; ``should_stop()`` cancels the trials not started.  The entries are
     updated from the results and the project saved (``save``)."""
-    from app.core.batch import JobResult, cluster_executor, run_batch
+    from app.core.batch import JobResult, run_batch
 
     entries = list(entries)
     if project.root is None:
@@ -479,8 +480,7 @@ def process_trials(project: Project, entries, *, jobs: int = 1, cluster: str | N
     order = sorted(runnable, key=lambda i: not entries[i].is_standard)
     phases = [[i for i in order if entries[i].is_standard], [i for i in order if not entries[i].is_standard]]
 
-    from contextlib import nullcontext
-    with (cluster_executor(cluster) if cluster else nullcontext(None)) as executor:
+    with _executor(cluster, jobs, len(runnable)) as executor:
         for phase in phases:
             if not phase:
                 continue
@@ -488,7 +488,7 @@ def process_trials(project: Project, entries, *, jobs: int = 1, cluster: str | N
                 for i in phase:
                     results[i] = JobResult(i, entries[i].id, cancelled=True)
                 continue
-            fn = partial(_process_item, should_stop=stop) if executor is None and jobs == 1 else _process_item
+            fn = partial(_process_item, should_stop=stop) if executor is None else _process_item   # in this process
             items = [(root, manifest, entries[i].id) for i in phase]
             got = run_batch(fn, items, executor=executor, workers=jobs, progress=tick, should_stop=stop)
             for i, r in zip(phase, got):
@@ -542,6 +542,25 @@ def write_study_file(project: Project) -> Path | None:
          "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")}
     atomic_write_text(path, json.dumps(d, indent=1) + "\n")
     return path
+
+
+@contextlib.contextmanager
+def _executor(cluster: str | None, jobs: int, n: int):
+    """One executor for both phases (standards, then the rest): the Dask cluster's, a process pool
+    of ``jobs`` (its workers start once), or None (this process)."""
+    from app.core.batch import _mp_context, cluster_executor
+    if cluster:
+        with cluster_executor(cluster) as ex:
+            yield ex
+    elif jobs > 1 and n > 1:
+        import concurrent.futures as cf
+        ex = cf.ProcessPoolExecutor(max_workers=min(jobs, n), mp_context=_mp_context())
+        try:
+            yield ex
+        finally:
+            ex.shutdown(wait=True, cancel_futures=True)
+    else:
+        yield None
 
 
 def _apply(project: Project, entry: TrialEntry, value: dict) -> None:
