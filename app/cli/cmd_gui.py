@@ -254,6 +254,7 @@ def _start_demo(win, args, open_it, FunctionWorker) -> list:
         win.progress.hide()
         if args.trial is None:
             args.trial = DEFAULT_DEMO_TRIAL if DEFAULT_DEMO_TRIAL in FIRST_TAKES else FIRST_TAKES[-1]
+        log.info("first demo trial ready in %s; the rest of the demo follows in the background", path)
         open_it(path)
         if not args.screenshot:
             full.start()                       # the rest of the demo, in the background
@@ -265,6 +266,7 @@ def _start_demo(win, args, open_it, FunctionWorker) -> list:
             win.statusBar().showMessage("demo study ready", 5000)   # the operator opened something else
             return
         tid, frame = cur.id, win.state.frame
+        log.info("demo study ready in %s: reopened at %s, frame %s", path, tid, frame)
         win.statusBar().showMessage("demo study ready: every take", 5000)
         win.open_path(path, tid, frame)
     first.result.connect(first_ready)
