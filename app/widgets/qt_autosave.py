@@ -3,7 +3,8 @@
 :class:`QtAutosave` owns the 30 s timer, takes the project lock when a project
 opens (held by another live window: the project opens read-only, with a banner
 in the status bar, and Save refuses), offers a crashed session's autosave back
-(``window.offer_recovery(recovery) -> bool``; a question box by default) and
+(``window.offer_recovery(recovery) -> bool | None``; a question box by default;
+None - nobody to ask, e.g. ``--screenshot`` - keeps it for the next start) and
 restores it: the project manifest as edited, and each trial's labels exactly -
 pushed as one undo step per camera when that trial opens.
 """
@@ -63,11 +64,14 @@ class QtAutosave(QObject):
         self.banner.hide()
         rec = self.store.pending()
         if rec is not None:
-            take = self.w.offer_recovery(rec)
+            take = self.w.offer_recovery(rec)     # True: restore; False: discard; None (no one asked): keep
             if take:
                 self.restore(rec)
-            else:
+            elif take is not None:
                 self.store.clear()
+            else:
+                self.timer.stop()
+                return                            # kept for the next start; not overwritten by this one
         self.saver = A.Autosaver(self.store, self.snapshot)
         self.timer.start()
 
