@@ -98,7 +98,7 @@ def register(sub) -> None:
     r.set_defaults(func=run_process)
 
     s = ss.add_parser("status", help="what each trial lacks", formatter_class=_Fmt,
-                      description="One line per trial: 'ok', or what it lacks (calibration, labels, processing) "
+                      description="One line per trial (with [its session]): 'ok', or what it lacks (calibration, labels, processing) "
                       "and what is wrong (a video that will not open, cameras of different lengths or frame "
                       "rates, a calibration older than the trial or of another image size).  Checks of the "
                       "tracker are listed apart.  Exit 0: every trial ok; 1: something to do.")
@@ -217,7 +217,7 @@ def run_status(args) -> int:
                          for c, cal in enumerate(s.calibrations)) or "no camera calibrated"
         print(f"session {name}{' (' + s.date + ')' if s.date else ''}: {cams}")
     bad = 0
-    width = max([len(t.id) for t in p.trials] + [8])
+    width = max([len(t.id) + (len(t.session) + 3 if t.session else 0) for t in p.trials] + [8])
     for title, group in (("trials", p.task_trials()), ("checks of the tracker (not in the task tables)",
                                                        p.check_trials())):
         if not group:
@@ -226,5 +226,6 @@ def run_status(args) -> int:
         for e in group:
             st = trial_status(p, e)
             bad += bool(st)
-            print(f"  {e.id:<{width}}  {'; '.join(st) if st else 'ok'}")
+            name = f"{e.id} [{e.session}]" if e.session else e.id          # the session whose calibrations it uses
+            print(f"  {name:<{width}}  {'; '.join(st) if st else 'ok'}")
     return 1 if bad else 0

@@ -72,7 +72,7 @@ def test_walk_through_and_bad_input(tmp_path, capsys, lab):
                        lab["fork"]["videos"][0], broken, "--session", "day1", "--seeds", lab["fork"]["seeds"])
     assert rc == 0 and "warning: S01/fork/1: camera 2:" in err
     rc, out, _ = run(capsys, "study", "status", d)
-    assert rc == 1 and "S01/drinking/1  its standard-position take S01/standard/1 is not processed" in out
+    assert rc == 1 and "S01/drinking/1 [day1]  its standard-position take S01/standard/1 is not processed" in out
     assert "session day1 (" in out and "camera 1 calibrated, camera 2 calibrated" in out
     rc, out, err = run(capsys, "study", "process", d)
     assert rc == 1 and "2 processed, 1 failed, 0 cancelled of 3" in out
