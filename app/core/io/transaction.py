@@ -38,7 +38,7 @@ RUN_FILE = ".armcap-run.json"
 NEW_TAG = ".armcap-new-"
 OLD_TAG = ".armcap-old-"
 #: Most files of an existing folder a transaction keeps (by hard link) before it refuses the folder.
-MAX_CARRY = 2000
+MAX_CARRY = 20000
 
 
 class MixedFolderError(InputFileError):
