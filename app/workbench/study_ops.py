@@ -135,6 +135,8 @@ def add_trial(project: Project, subject: str, task: str, videos: list, *, standa
     different frame rates or lengths, are kept and reported by :func:`trial_status`."""
     subject = _check_name("subject", subject)
     task = "standard" if standard else _check_name("task", task)
+    if task == "standard" and task not in project.tasks:
+        project.tasks.insert(0, task)            # every study may have standard-position takes
     if task not in project.tasks and not check:
         raise ProjectError(f"task '{task}' is not one of the study's tasks ({', '.join(project.tasks)}); "
                            "add it to the study's task list first")
