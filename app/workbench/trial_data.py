@@ -327,8 +327,9 @@ def load_trial(project: Project, entry: TrialEntry, should_stop=None) -> LoadedT
     tl = Timeline(counts, offsets[:len(counts)], fps=fps, every=entry.every,
                   sync_frame=entry.sync_frame or 0, times_s=times, ratios=ratios)
     cals: list[Calibration | None] = []
+    stored = project.calibration_paths(entry)           # the session's, else the trial's own (as processed)
     for c in range(len(videos)):
-        cp = project.path(entry.calibrations[c]) if c < len(entry.calibrations) else None
+        cp = project.path(stored[c]) if c < len(stored) else None
         try:
             cals.append(Calibration.load(cp) if cp is not None else None)
         except ArmcapError as err:
