@@ -41,7 +41,8 @@ from app.core import labels as L
 from app.core.errors import ArmcapError
 from app.widgets import qt_shortcuts as shortcuts
 from app.widgets.qt_fast_label import FastLabel
-from app.widgets.qt_labelling import QtLabellingOverlay, QtLabellingPanel
+from app.widgets.qt_labelling import QtLabellingOverlay
+from app.widgets.qt_labelling_panel import QtLabellingPanel
 from app.workbench.label_session import TrialLabels, trial_detect_settings
 from app.workbench.workers import FunctionWorker
 

@@ -46,7 +46,7 @@ def tracked():
 
 @pytest.fixture
 def view(qtbot, tracked):
-    from app.widgets.qt_labelling import QtLabellingView
+    from app.widgets.qt_labelling_panel import QtLabellingView
     P, dets, store = tracked
     img = np.full((480, 640), 20, np.uint8)
     w = QtLabellingView(store, 0, QUndoStack(), frame_image=lambda f: img)
@@ -144,7 +144,7 @@ def test_swap_then_retrack_forward_restores_identities(qapp, tracked):
 
 # --------------------------------------------------------------------------- the overlay
 def test_guided_seed_labelling_then_retrack(qtbot):
-    from app.widgets.qt_labelling import QtLabellingView
+    from app.widgets.qt_labelling_panel import QtLabellingView
     P, dets = scene()
     store = C.LabelStore([L.empty_labels(np.arange(F))], [dets])
     w = QtLabellingView(store, 0)

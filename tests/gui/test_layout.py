@@ -41,7 +41,7 @@ def test_fill_a_gap_defaults_to_the_gap_at_hand(qtbot):
     from app.core import labels as L
     from app.core.track import PointStatus, track
     from app.core.track_types import TrackSettings
-    from app.widgets.qt_labelling import QtLabellingView
+    from app.widgets.qt_labelling_panel import QtLabellingView
     from app.workbench import commands as C
     from tests.gui.test_labelling import scene                         # the labelling tests' moving points
     P, dets = scene()
