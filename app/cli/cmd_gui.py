@@ -177,11 +177,11 @@ def run(args) -> int:
     QTimer.singleShot(int(args.timeout * 1000), loop.quit)
     loop.exec()
     poll.stop()
-    if done["ok"]:
+    if win.state.trial is not None:            # only a shown trial is worth a picture (an empty window is not)
         settle = QEventLoop()                  # let plots and overlays paint once more
         QTimer.singleShot(300, settle.quit)
         settle.exec()
-        out = win.grab_png(args.screenshot)    # only a shown trial is worth a picture
+        out = win.grab_png(args.screenshot)
         print(f"{out}: {win.width()}x{win.height()} window, {win.state.trial.id}, frame {win.state.frame}")
     win.shutdown()
     _stop_jobs(jobs, child)
