@@ -174,6 +174,17 @@ def test_a_drag_is_one_undo_step_and_snaps_to_a_centroid(qtbot, window, demo):
 
 
 # --------------------------------------------------------------------------- the occlusion take
+def _reseal(path):
+    """Record a file rewritten by the test in its trial's run (trial.json's content hashes), so the
+    folder reads as one run rather than a mixture."""
+    import json
+    from app.core.io.transaction import sha256_of
+    meta_path = path.parent / "trial.json"
+    meta = json.loads(meta_path.read_text())
+    meta["run"]["files"][path.name] = sha256_of(path)
+    meta_path.write_text(json.dumps(meta))
+
+
 def test_retrack_after_correcting_a_swap_fixes_the_occlusion_take(qtbot, window, demo_copy):
     d, truth = take(demo_copy)
     tracks_csv = demo_copy / "results" / OCC / "camera2_tracks.csv"
@@ -185,7 +196,8 @@ def test_retrack_after_correcting_a_swap_fixes_the_occlusion_take(qtbot, window,
     assert (a, b) == (4, 5) and d["close_pass"]["camera"] == 2
     uv = t.uv.copy()
     uv[k:, [a, b]] = uv[k:, [b, a]]                                     # the tracker swapped 5 and 6 from sample k on
-    write_tracks(tracks_csv, 2, t.frames, uv, t.status, t.confidence)
+    write_tracks(tracks_csv, 2, t.frames, uv, t.status, t.confidence, offset=t.offset)
+    _reseal(tracks_csv)                               # as if that run's tracker had written them
     lab = labelled(qtbot, window, demo_copy, frame=int(t.frames[k]) - 3)
     s, stack = lab.session, window.state.undo
     truth2 = truth["uv2_px"]
