@@ -143,6 +143,7 @@ class View3D(QWidget):
         self.note = None
         self._segments: tuple = ()
         self._box = None
+        self._framed = None                 # the grid extent the camera was last framed on
         ok, why = gl_context_available()
         if ok:
             try:
@@ -215,10 +216,10 @@ class View3D(QWidget):
         self._floor_and_axes(box)
 
     def _floor_and_axes(self, box) -> None:
+        """The floor grid under the scene (100 mm squares, one square beyond it), the X/Y/Z axes from
+        its corner with ticks every 200 mm; the camera framed on a new extent only (an unchanged one
+        keeps the operator's zoom and pan: results refresh often while processing)."""
         import pyqtgraph.opengl as gl
-        for t in self.ticks:
-            self.gl.removeItem(t)
-        self.ticks = []
         if box is None:
             lo, hi = np.array([-500.0, -500.0, 0.0]), np.array([500.0, 500.0, 500.0])
         else:
@@ -227,22 +228,26 @@ class View3D(QWidget):
         x0, y0 = np.floor(lo[:2] / g) * g - g
         x1, y1 = np.ceil(hi[:2] / g) * g + g
         z0 = float(np.floor(lo[2] / g) * g)
+        z1 = max(float(np.ceil(hi[2] / g) * g), z0 + g)
+        extent = np.array([x0, y0, z0, x1, y1, z1])
+        if self._framed is not None and np.allclose(self._framed, extent):
+            return
+        self._framed = extent
+        for t in self.ticks:
+            self.gl.removeItem(t)
+        self.ticks = []
         self.grid.resetTransform()
         self.grid.setSize(x1 - x0, y1 - y0)
         self.grid.translate((x0 + x1) / 2, (y0 + y1) / 2, z0)
-        z1 = float(np.ceil(hi[2] / g) * g)
-        ends = [(x1, y0, z0), (x0, y1, z0), (x0, y0, max(z1, z0 + g))]
+        ends = [(x1, y0, z0), (x0, y1, z0), (x0, y0, z1)]
         font = QFont()
         font.setPointSize(8)
         for k, (item, end) in enumerate(zip(self.axes, ends)):
             item.setData(pos=np.array([(x0, y0, z0), end]))
-            name = "XYZ"[k]
-            lab = gl.GLTextItem(pos=np.array(end, float), text=f"{name} (mm)", color=_hexish(k), font=font)
-            self.ticks.append(lab)
-            start = (x0, y0, z0)[k]
-            stop = end[k]
-            first = np.ceil(start / TICK_MM) * TICK_MM
-            for val in np.arange(first, stop - 0.5 * TICK_MM, TICK_MM):
+            self.ticks.append(gl.GLTextItem(pos=np.array(end, float), text=f"{'XYZ'[k]} (mm)", color=_hexish(k),
+                                            font=font))
+            start, stop = (x0, y0, z0)[k], end[k]
+            for val in np.arange(np.ceil(start / TICK_MM) * TICK_MM, stop - 0.5 * TICK_MM, TICK_MM):
                 if k and abs(val - start) < 1e-6:
                     continue                                  # the corner's value is X's first tick
                 p = [x0, y0, z0]
@@ -251,9 +256,8 @@ class View3D(QWidget):
                                                 color=(200, 200, 200, 255), font=font))
         for t in self.ticks:
             self.gl.addItem(t)
-        centre = (np.array([x0, y0, z0]) + np.array([x1, y1, max(z1, z0 + g)])) / 2
-        size = float(max(x1 - x0, y1 - y0, z1 - z0))
-        self.gl.setCameraPosition(pos=pg.Vector(*centre), distance=1.45 * size)
+        lo3, hi3 = extent[:3], extent[3:]
+        self.gl.setCameraPosition(pos=pg.Vector(*((lo3 + hi3) / 2)), distance=1.45 * float(max(hi3 - lo3)))
 
     def _fallback_axes(self, box) -> None:
         if box is None:

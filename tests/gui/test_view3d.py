@@ -48,6 +48,7 @@ def test_gl_view_draws_markers_where_projected_and_follows_the_frame():
     # 120 mm up moves every marker on screen, and marker 4's old place is empty
     assert all(abs(a["xy"][1] - b["xy"][1]) > 10 for a, b in zip(first["markers"], moved["markers"]))
     assert first["old4_seen"] and not moved["old4_seen"]
+    assert got["zoom_kept"] and got["reframed"]          # refreshed results keep the operator's zoom
 
 
 def test_without_gl_the_oblique_drawing_says_why(qtbot):

@@ -37,8 +37,8 @@ def main() -> int:
     v = View3D()
     v.resize(480, 480)
     v.show()
-    v.set_scene(P, np.array([[0, 0, 0], [600, 0, 0], [0, 600, 0], [600, 600, 0]], float),
-                [(1, 2, 3), (3, 4), (4, 5, 6), (5, 6, 7)], P[None])
+    frame = np.array([[0, 0, 0], [600, 0, 0], [0, 600, 0], [600, 600, 0]], float)
+    v.set_scene(P, frame, [(1, 2, 3), (3, 4), (4, 5, 6), (5, 6, 7)], P[None])
     out = {"renderer": why, "frames": []}
     for shift in (0.0, 120.0):
         Q = P + [0, 0, shift]
@@ -55,6 +55,12 @@ def main() -> int:
         old = np.array(v.screen_position(P[3])) * dpr
         out["frames"].append({"shift": shift, "markers": rows, "size": [img.width(), img.height()],
                               "old4_seen": marker_seen(img, old, MARKER_COLOURS[3])})
+    # the operator zooms; new results over the same extent keep that zoom (only a new extent re-frames)
+    v.gl.setCameraPosition(distance=777.0)
+    v.set_scene(P + 1.0, frame, [(1, 2, 3)], P[None] + 1.0)
+    out["zoom_kept"] = abs(v.gl.opts["distance"] - 777.0) < 1e-6
+    v.set_scene(P * 3.0, frame, [], P[None] * 3.0)
+    out["reframed"] = abs(v.gl.opts["distance"] - 777.0) > 1.0
     print(json.dumps(out))
     return 0
 
