@@ -86,7 +86,7 @@ def register(sub) -> None:
                       "standard-position takes first.  A trial that fails is reported in one line and the others "
                       "still process.  Ctrl+C cancels the trials not started.  Exit 0: all processed; 1: some "
                       "failed or were cancelled; 2: bad input.")
-    r.add_argument("dir", metavar="DIR", help="the study folder")
+    r.add_argument("dir", metavar="DIR", help="the study folder (a project, or a study folder such as the demo's)")
     r.add_argument("--jobs", type=int, default=1, metavar="N",
                    help="trials processed at once on this machine (default 1; 0: one per core)")
     r.add_argument("--cluster", default=None, metavar="ADDRESS|local",
@@ -102,7 +102,7 @@ def register(sub) -> None:
                       "and what is wrong (a video that will not open, cameras of different lengths or frame "
                       "rates, a calibration older than the trial or of another image size).  Checks of the "
                       "tracker are listed apart.  Exit 0: every trial ok; 1: something to do.")
-    s.add_argument("dir", metavar="DIR", help="the study folder")
+    s.add_argument("dir", metavar="DIR", help="the study folder (a project, or a study folder such as the demo's)")
     s.set_defaults(func=run_status)
 
 
@@ -111,8 +111,10 @@ class _Fmt(__import__("argparse").RawDescriptionHelpFormatter):
 
 
 def _load(folder):
-    from app.workbench.project import Project
-    return Project.load(folder)
+    """The study: a project folder, or a study folder (the demo's study.json) read as one; a study
+    folder gets its project manifest beside study.json when a step saves it."""
+    from app.workbench.project import open_project
+    return open_project(folder)
 
 
 def run_new(args) -> int:

@@ -228,3 +228,9 @@ def test_demo_occlusion_take_is_a_check_and_reprocessing_keeps_the_demo_files(tm
     run_jobs([(p, p.trial("S01/drinking/1"))], lambda m: None, lambda: False)
     for f in SAME + ("angles_corrected.csv",):
         assert filecmp.cmp(keep / f, root / "results" / "S01" / "drinking" / "1" / f, shallow=False), f
+    # and so does `armcap study process` on the demo folder (read as a project)
+    from app.cli import main
+    assert main(["study", "process", str(root), "--trial", "S01/drinking/1"]) == 0
+    for f in SAME + ("angles_corrected.csv",):
+        assert filecmp.cmp(keep / f, root / "results" / "S01" / "drinking" / "1" / f, shallow=False), f
+    assert json.loads((root / "study.json").read_text())["checks"] == ["S01/occlusion/1"]     # the demo's kept
