@@ -388,16 +388,22 @@ class QtResultsView(QWidget):
         sl.setContentsMargins(0, 0, 0, 0)
         sl.addWidget(QLabel("<b>Reference</b>"))
         sl.addWidget(self.normal_page, 1)
+        self.side = side
         split = QSplitter(Qt.Orientation.Horizontal)
         split.addWidget(self.tabs)
         split.addWidget(side)
         split.setStretchFactor(0, 3)
         split.setStretchFactor(1, 1)
         ref = self.normal_page.tables[0] if self.normal_page.tables else None
-        ref_w = (ref.view.width() + 40) if ref is not None else 520
-        side.setMinimumWidth(min(ref_w, 640))   # Table 2.1 whole (it was cut at "mean ± S")
-        split.setSizes([960, ref_w])            # the study tables first, beside the reference
+        self.ref_width = (ref.view.width() + 40) if ref is not None else 520
+        side.setMinimumWidth(min(self.ref_width, 640))   # Table 2.1 whole (it was cut at "mean ± S")
+        split.setSizes([960, self.ref_width])            # the study tables first, beside the reference
         self.splitter = split
+        # too narrow for the widest study table and the reference side by side: the reference
+        # becomes a tab of its own (Table 4.1 was cut at "oc…")
+        self.ref_tab_page = _Page()
+        self.ref_tab_page.set_content([T.normal_rom_table()])
+        self.reference_beside = True
         lay = QVBoxLayout(self)
         lay.setContentsMargins(4, 4, 4, 4)
         lay.addWidget(self.heading)
@@ -480,6 +486,31 @@ class QtResultsView(QWidget):
         if self.corrected and True not in d:
             items.insert(0, "This trial has no initial deviation (no standard-position take): raw values.")
         self.trials_page.set_content(items + res.trial_extra.get(tid, []))
+        self._place_reference()
+
+    # -- the reference beside or in a tab ---------------------------------------------
+    def widest_table(self) -> int:
+        """Width (px) of the widest table of the study tabs (0: none)."""
+        return max([w.view.width() for p in self.pages for w in p.tables] or [0])
+
+    def _place_reference(self) -> None:
+        need = self.widest_table() + 40 + self.ref_width + self.splitter.handleWidth()
+        beside = self.width() >= need or not self.widest_table()
+        if beside == self.reference_beside:
+            return
+        self.reference_beside = beside
+        if beside:
+            i = self.tabs.indexOf(self.ref_tab_page)
+            if i >= 0:
+                self.tabs.removeTab(i)
+            self.side.show()
+        else:
+            self.side.hide()
+            self.tabs.addTab(self.ref_tab_page, "Reference (Table 2.1)")
+
+    def resizeEvent(self, ev):  # noqa: N802 - Qt name
+        super().resizeEvent(ev)
+        self._place_reference()
 
     # -- lookup (tests, the export of what is on screen) ------------------------------
     def shown_tables(self) -> list[QtReportTable]:

@@ -184,11 +184,39 @@ def test_results_dock_and_menu_in_the_window(qtbot, window, study_src):
         tools.show_results()
     res = sig.args[0]
     assert tools.dock.isVisible() and list(res.trials) == ["S01/drinking/1"]
+    assert not tools.dock.isFloating()                                  # docked, not over the window
+    assert window.dockWidgetArea(tools.dock) == Qt.DockWidgetArea.BottomDockWidgetArea
     trial = read_trial(study_src / "results" / "S01" / "drinking" / "1")
     w = tools.view.find_table("trial_ranges_raw")
     assert _cells(w) == _core_cells(T.trial_range_table(T.summarise(trial)))
     assert not tools.view.angles.isEnabled()                 # no standard take: no Table 4.2
     assert _cells(tools.view.find_table("table_4_1_task_ranges_raw"))[0][0] == "shoulder"
+
+
+def test_tables_whole_and_the_reference_beside_or_in_a_tab(qtbot, computed):
+    """Every table as wide as its cells (no column cut): with room, Table 2.1 beside the study
+    tables; in a narrower dock, its own tab, so the widest study table is not cut."""
+    res, _core, _trials = computed
+    view = QtResultsView()
+    qtbot.addWidget(view)
+    view.set_results(res)
+    wide = view.widest_table() + view.ref_width + 200
+    view.resize(wide, 700)
+    view.show()
+    qtbot.wait(20)
+    assert view.reference_beside and view.side.isVisible()
+    view.resize(view.widest_table() + 120, 700)
+    qtbot.wait(20)
+    assert not view.reference_beside and not view.side.isVisible()
+    assert view.tabs.tabText(view.tabs.count() - 1) == "Reference (Table 2.1)"
+    t41 = view.find_table("table_4_1_task_ranges_raw")
+    assert t41.view.width() <= view.tasks_page.viewport().width()      # whole, no sideways scrolling
+    for w in view.shown_tables():                                      # columns sized to their content
+        hh = w.view.horizontalHeader()
+        assert all(hh.sectionSize(c) >= w.view.sizeHintForColumn(c) for c in range(w.model.columnCount()))
+    view.resize(wide, 700)
+    qtbot.wait(20)
+    assert view.reference_beside and view.tabs.indexOf(view.ref_tab_page) < 0
 
 
 def test_export_figure_asks_before_overwriting(qtbot, window, study_src, tmp_path):
