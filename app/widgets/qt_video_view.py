@@ -75,7 +75,8 @@ class VideoView(QWidget):
 
     # -- layout -----------------------------------------------------------------
     def _build(self) -> None:
-        self.header = FastLabel(f"{self.label} · no video", f"{self.label} · own frame 00000 · steadied +00.0, +00.0 px", bold=True)
+        self.header = FastLabel(f"{self.label} · no video", f"{self.label} · own frame 00000 · steadied +0.0, +0.0 px",
+                                bold=True)
         self.graphics = pg.GraphicsLayoutWidget()
         self.graphics.setBackground("#202020")
         self.vb = self.graphics.addViewBox(lockAspect=True, invertY=True, enableMenu=True)

@@ -71,7 +71,8 @@ def test_stick_planes_span_the_data_with_equal_aspect(qtbot, window, study_src):
     from app.widgets.qt_plots import PLANES
     from tests.gui.conftest import open_and_wait
     win = open_and_wait(qtbot, window, study_src, frame=30)
-    qtbot.waitUntil(lambda: win.sticks.traces[0].xData is not None and len(win.sticks.traces[0].xData) > 0, timeout=5000)
+    tr = win.sticks.traces[0]
+    qtbot.waitUntil(lambda: tr.xData is not None and len(tr.xData) > 0, timeout=5000)
     xyz = win.state.results.xyz.reshape(-1, 3)
     for (title, a, b, *_), pw in zip(PLANES, win.sticks.plots):
         (x0, x1), (y0, y1) = pw.plotItem.vb.viewRange()
