@@ -10,6 +10,7 @@ import json
 import re
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 from urllib.parse import unquote
 
@@ -24,7 +25,30 @@ from app.core.report.report import (build_study_report, build_trial_report, load
                                     trial_report_links)
 from tests.core.fixtures_results import build_study
 
-fitz = pytest.importorskip("fitz", reason="PyMuPDF (the test extra) reads the PDF's text positions")
+# PyMuPDF is read in a child process: loaded into the test process, its SWIG runtime breaks
+# ezc3d's (the C3D export tests then fail with "Wrong number or type of arguments").
+_READ_PDF = r"""
+import json, sys
+import pymupdf
+out = []
+for page in pymupdf.open(sys.argv[1]):
+    spans = [{"text": s["text"], "size": s["size"], "bbox": list(s["bbox"])}
+             for b in page.get_text("dict")["blocks"] for ln in b.get("lines", []) for s in ln["spans"]
+             if s["text"].strip()]
+    out.append({"w": page.rect.width, "h": page.rect.height, "words": [list(w[:5]) for w in page.get_text("words")],
+                "spans": spans, "text": page.get_text()})
+print("PAGES " + json.dumps(out))
+"""
+
+
+def read_pdf(path) -> list[dict]:
+    """Per page: width, height (pt), words [x0, y0, x1, y1, text], spans {text, size, bbox}, text."""
+    r = subprocess.run([sys.executable, "-c", _READ_PDF, str(path)], capture_output=True, text=True, timeout=120)
+    if r.returncode != 0 and "No module named 'pymupdf'" in r.stderr:
+        pytest.skip("PyMuPDF (the test extra) reads the PDF's text positions")
+    assert r.returncode == 0, r.stderr
+    return json.loads(next(ln for ln in r.stdout.splitlines() if ln.startswith("PAGES "))[6:])
+
 
 TRUE_OFFSET = 3
 LAGS = np.arange(-10, 11)
@@ -81,15 +105,15 @@ def _overlaps(words) -> list[tuple[str, str]]:
 def test_pdf_words_do_not_overlap_and_stay_inside_the_margins(reports):
     m = MARGIN * 72
     for pdf in _pdfs(reports):
-        doc = fitz.open(pdf)
-        assert doc[0].rect.width == pytest.approx(PAGE[0] * 72, abs=1)
-        for k, page in enumerate(doc):
-            words = page.get_text("words")
+        pages = read_pdf(pdf)
+        assert pages[0]["w"] == pytest.approx(PAGE[0] * 72, abs=1)
+        for k, page in enumerate(pages):
+            words = page["words"]
             assert words, f"{pdf.name} page {k + 1} is empty"
             assert not _overlaps(words), f"{pdf.name} page {k + 1}: overlapping words {_overlaps(words)[:5]}"
             if not _text_page(page, k):
                 continue                        # a figure page: matplotlib places its own text
-            W, H = page.rect.width, page.rect.height
+            W, H = page["w"], page["h"]
             for w in words:
                 assert w[0] >= m - 1.0 and w[2] <= W - m + 1.0, f"{pdf.name} p{k + 1}: {w[4]!r} past the margin"
                 assert w[1] >= m - 4.0 and w[3] <= H - 0.2 * 72, f"{pdf.name} p{k + 1}: {w[4]!r} off the page"
@@ -97,23 +121,13 @@ def test_pdf_words_do_not_overlap_and_stay_inside_the_margins(reports):
 
 def _text_page(page, k: int) -> bool:
     """Text pages carry the report's footer ("page N"); figure pages do not."""
-    return any(w[4] == str(k + 1) for w in page.get_text("words") if w[1] > page.rect.height - MARGIN * 72)
-
-
-def _spans(page):
-    for block in page.get_text("dict")["blocks"]:
-        for line in block.get("lines", []):
-            for s in line["spans"]:
-                if s["text"].strip():
-                    yield s
+    return any(w[4] == str(k + 1) for w in page["words"] if w[1] > page["h"] - MARGIN * 72)
 
 
 def test_pdf_headings_are_kept_with_what_follows_and_tables_are_readable(reports):
     for pdf in _pdfs(reports):
-        doc = fitz.open(pdf)
-        for k, page in enumerate(doc):
-            spans = list(_spans(page))
-            body = [s for s in spans if s["bbox"][3] < page.rect.height - MARGIN * 72]   # not the footer
+        for k, page in enumerate(read_pdf(pdf)):
+            body = [s for s in page["spans"] if s["bbox"][3] < page["h"] - MARGIN * 72]   # not the footer
             heads = [s for s in body if s["size"] >= 11.5]
             for h in heads:
                 below = [s for s in body if s["bbox"][1] > h["bbox"][3] + 1]
@@ -124,7 +138,7 @@ def test_pdf_headings_are_kept_with_what_follows_and_tables_are_readable(reports
 
 
 def test_pdf_settings_are_key_value_rows(reports):
-    text = "".join(p.get_text() for p in fitz.open(reports["out"] / "study_report.pdf"))
+    text = "".join(p["text"] for p in read_pdf(reports["out"] / "study_report.pdf"))
     assert "detection: threshold" in text and "tracking: gate_px" in text
     assert '{"' not in text                                 # no JSON dumped
 
