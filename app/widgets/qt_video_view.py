@@ -90,7 +90,8 @@ class VideoView(QWidget):
                                             symbol="+", pxMode=True)
         self.stick_item = pg.PlotCurveItem(pen=pg.mkPen("#ffffff", width=2.0), connect="finite")
         self.reproj_lines = pg.PlotCurveItem(pen=pg.mkPen("#ff40ff", width=1.0), connect="pairs")
-        self.reproj_item = pg.ScatterPlotItem(size=11, pen=pg.mkPen("#ff40ff", width=1.5), brush=None,
+        # the reprojected 3-D point: a thin small cross inside the ring, so the blob still shows around it
+        self.reproj_item = pg.ScatterPlotItem(size=7, pen=pg.mkPen("#ff40ff", width=1.0), brush=None,
                                               symbol="x", pxMode=True)
         # markers are rings (the blob under them stays visible): a dark edge, the colour on top
         self.marker_edge = pg.ScatterPlotItem(size=12, pxMode=True, brush=_NO_BRUSH, pen=_EDGE_PEN)
