@@ -103,3 +103,7 @@ def test_window_places_labels_clear_of_each_other_rings_and_stick(qtbot, window,
             brushes = {p.brush().color().alpha() for p in v.marker_item.points()}
             assert brushes == {0}
             assert len(v.marker_edge.data) == len(v.marker_item.data) == 7
+            # on light video every ring reads by its dark edge, wider than the ring
+            for edge, ring in zip(v.marker_edge.points(), v.marker_item.points()):
+                c = edge.pen().color()
+                assert max(c.red(), c.green(), c.blue()) < 40 and edge.pen().widthF() > ring.pen().widthF() + 1
