@@ -9,6 +9,14 @@ study (generated and processed once, in the user data folder).  With
 itself to the PNG and exits; it works without a display (Qt's offscreen
 platform is used when there is none).  ``--labels`` starts in the labelling mode
 (Edit ▸ Edit labels).
+
+Before Qt starts (:func:`check_before_qt`): a PROJECT that does not exist, no
+display, or system libraries Qt's xcb plugin lacks (:mod:`app.cli.qt_system`)
+are one line and exit 2.  On the demo's first use, its first trial is made in
+a child process while Qt loads (:mod:`app.cli.demo_first`) and shown; the
+whole demo follows in the background and then replaces it at the same trial
+and frame.  ``--screenshot`` writes no PNG when no trial was shown (exit 2,
+with the reason).
 """
 from __future__ import annotations
 
