@@ -178,6 +178,7 @@ class QtLabellingOverlay(QObject):
         stack.cleanChanged.connect(self.cleanChanged)
         viewbox.sigRangeChanged.connect(self._zoomed)            # numbers re-placed at the new scale
         self.prepare_retrack = None
+        self.avoid_lines = None              # () -> polylines (K, 2) px the numbers must not cross (the stick)
         self.actions = self._make_actions()
         self.refresh()
 
@@ -417,7 +418,9 @@ class QtLabellingOverlay(QObject):
         for m, _p in shown:
             r = self._texts[m].textItem.boundingRect()
             sizes.append((r.width(), r.height()))
-        pl = place_labels(uv / px, np.array(sizes), ring=9.0)
+        lines = [np.asarray(pl_, float) / px for pl_ in (self.avoid_lines() if self.avoid_lines else ())
+                 if pl_ is not None]
+        pl = place_labels(uv / px, np.array(sizes), lines=lines, ring=9.0)
         for (m, _p), b in zip(shown, pl.boxes):
             self._texts[m].setPos(float(b[0] * px), float(b[1] * px))
 

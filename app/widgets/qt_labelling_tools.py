@@ -250,6 +250,8 @@ class LabellingTools(QObject):
             v = self.window.views[c]
             ov = QtLabellingOverlay(v.vb, s.store, c, self.stack, parent=self)
             ov.prepare_retrack = lambda i, d, go, c=c: self.prepare_retrack(c, i, d, go)
+            ov.avoid_lines = lambda v=v: [v._overlay.stick] if v.overlays["stick"] and v._overlay.stick is not None \
+                else []
             ov.activated.connect(lambda c=c: self.set_active(c))
             ov.message.connect(self._status)
             ov.selectionChanged.connect(lambda m: self.state.set_marker(m + 1 if m >= 0 else 0))
