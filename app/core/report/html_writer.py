@@ -32,7 +32,7 @@ nav.toc{background:#f6f7fb;border:1px solid #dde;padding:6px 14px;font-size:13px
 nav.toc ul{margin:4px 0;padding-left:18px}nav.toc li{margin:1px 0}
 div.table-wrap{max-width:100%;overflow-x:auto;margin:10px 0 4px 0}
 table.data{border-collapse:collapse;font-size:12px}
-table.data caption{text-align:left;font-weight:bold;padding:4px 0;caption-side:top}
+table.data caption{text-align:left;font-weight:bold;padding:4px 0;caption-side:top;white-space:nowrap}
 table.data th,table.data td{border:1px solid #ccc;padding:2px 6px;white-space:nowrap}
 table.data th{background:#eef;vertical-align:bottom}.r{text-align:right}.l{text-align:left}
 table.kv td{white-space:normal;overflow-wrap:anywhere;vertical-align:top}table.kv td.l:first-child{white-space:nowrap}
@@ -45,7 +45,7 @@ white-space:pre-wrap}
 ul.links{columns:2 260px;font-size:13px}
 p.footer{font-size:11px;color:#777;margin-top:30px}
 @media (max-width:700px){body{margin:8px auto;padding:0 8px;font-size:13px}h1{font-size:18px}
-h2{font-size:16px}table.data{font-size:11px}ul.links{columns:1}}
+h2{font-size:16px}table.data{font-size:11px}table.data caption{white-space:normal}ul.links{columns:1}}
 """
 
 _ID = re.compile(r'\bid="([^"]+)"')
