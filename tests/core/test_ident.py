@@ -394,3 +394,51 @@ def test_each_view_is_handed_the_3d_prediction_projected():
     st.spec.track = trk.TrackSettings()
     predict.hand_priors(st, 2, [0])
     assert np.allclose(tr.predict(2), st.cals[0].project(X), atol=1e-6)
+
+
+def test_a_marker_found_again_in_3d_is_checked_though_one_camera_held_it():
+    """Camera 1 tracked marker 7 on while camera 2 had lost it; when both label it again it
+    sits on marker 5's blob (5 lost): a point after a 3-D gap, so the found-again rule applies
+    (its distance to 6 is the 5-6 distance, 20 % off) and it becomes ambiguous.  Two markers
+    found again together whose distance is off are both doubtful."""
+    st, P = _state_with_truth()
+    exchange.check_seeds(st, 0, lambda *a: None)
+    exchange.remember(st, 1)
+    st.results[1].uv[1, 6] = np.nan                      # camera 2 lost 7 at sample 1, camera 1 held it
+    for c, r in enumerate(st.results):
+        r.uv[2, 6] = r.uv[2, 4]                          # 7 on 5's blob ...
+        r.uv[2, 4] = np.nan                              # ... 5 lost
+    xyz, _, _ = st.points(2)
+    assert exchange.check_refound(st, 2, [0, 1], xyz)
+    assert all(r.status[2, 6] == 6 and not np.isfinite(r.uv[2, 6]).any() for r in st.results)
+    assert any("found again" in e["reason"] and 7 in e["markers"] for e in st.events if e["kind"] == "ambiguous")
+
+    st, P = _state_with_truth()
+    exchange.check_seeds(st, 0, lambda *a: None)
+    exchange.remember(st, 1)
+    for r in st.results:
+        r.uv[1, [3, 4]] = np.nan                         # 4 and 5 lost at sample 1 in both cameras
+    bad = P[2].copy()
+    bad[4] += [0, 60, 0]                                 # 5 found again 60 mm off
+    for c, r in enumerate(st.results):
+        r.uv[2, 4] = st.cals[c].project(bad[4:5])[0]
+    xyz, _, _ = st.points(2)
+    assert exchange.check_refound(st, 2, [0, 1], xyz)
+    assert all(r.status[2, 4] == 6 for r in st.results)             # 5 is the doubtful one ...
+    assert all(r.status[2, 3] != 6 and np.isfinite(r.uv[2, 3]).all() for r in st.results)  # 4 fits 3 and 6
+    ev = [e for e in st.events if e["kind"] == "ambiguous"][-1]
+    assert ev["markers"] == [5] and "distance to marker 4" in ev["reason"]
+    # with nothing else to go by (4's other distances unknown), both are doubtful
+    st, P = _state_with_truth()
+    exchange.check_seeds(st, 0, lambda *a: None)
+    exchange.remember(st, 1)
+    for r in st.results:
+        r.uv[1, [3, 4]] = np.nan
+        r.uv[2, [2, 5]] = np.nan                         # 3 and 6 not seen at sample 2
+    for c, r in enumerate(st.results):
+        r.uv[2, 4] = st.cals[c].project(bad[4:5])[0]
+        r.uv[2, 6] = np.nan                              # nor 7
+    xyz, _, _ = st.points(2)
+    assert exchange.check_refound(st, 2, [0, 1], xyz)
+    ev = [e for e in st.events if e["kind"] == "ambiguous"][-1]
+    assert ev["markers"] == [4, 5] and "found again too" in ev["reason"]

@@ -195,14 +195,25 @@ def check_refound(st, j, active, P) -> bool:
     if not 0 <= prev < len(st.frames) or st.rigid_ref is None or not len(st.rigid_pairs):
         return False
     from app.core.ident.crosscheck import _body_error
-    held_prev = np.stack([np.isfinite(r.uv[prev]).all(axis=1) for r in st.results]).any(axis=0)
-    ok = np.isfinite(P).all(axis=1)
-    lost_now = ~ok
+    # found again = a 3-D point after a sample without one: a marker one camera tracked on through
+    # the other's gap may have drifted onto another marker's blob there (5 and 7 in combing)
+    held_prev = np.stack([np.isfinite(r.uv[prev]).all(axis=1) for r in st.results]).sum(axis=0) >= 2
+    P = np.array(P, float)                      # markers made ambiguous here drop out of it
+    refound = np.isfinite(P).all(axis=1) & ~held_prev
     changed = False
     tol = st.mset.rigid_tolerance
-    for m in np.flatnonzero(ok & ~held_prev):
+
+    def drop(markers, reason):
+        cams = sorted({c for m in markers for c in active if np.isfinite(st.results[c].uv[j, m]).all()})
+        st.mark_ambiguous(j, [int(m) for m in markers], cams, reason)
+        P[list(markers)] = np.nan
+
+    for m in np.flatnonzero(refound):
+        if not np.isfinite(P[m]).all():
+            continue
         # a point found again after a gap must keep its distances within half the tolerance: a
-        # wrong blob (clutter, another marker) a rigid distance cannot rule out at 12 % is not kept
+        # wrong blob (clutter, another marker) a rigid distance cannot rule out at 12 % is not kept;
+        # when the other end was found again at this sample too, either may be the wrong one
         sel = (st.rigid_pairs == m).any(axis=1) & np.isfinite(st.rigid_ref)
         if sel.any():
             a, b = st.rigid_pairs[sel, 0], st.rigid_pairs[sel, 1]
@@ -211,11 +222,24 @@ def check_refound(st, j, active, P) -> bool:
             worst = int(np.nanargmax(np.nan_to_num(rel, nan=-1.0)))
             if np.isfinite(rel[worst]) and rel[worst] > 0.5 * tol:
                 o = int(b[worst] if a[worst] == m else a[worst])
-                st.mark_ambiguous(j, [int(m)], [c for c in active if np.isfinite(st.results[c].uv[j, m]).all()],
-                                  f"found again after a gap, but its distance to marker {o + 1} is "
-                                  f"{100 * rel[worst]:.0f} % off the segment's (above half the tolerance)")
+                blame = [m]
+                if refound[o] and np.isfinite(P[o]).all():
+                    # both found again here: the one whose other distances hold is kept
+                    fm, fo = _worst_other(st, P, m, o), _worst_other(st, P, o, m)
+                    if fm <= 0.5 * tol < fo:
+                        blame = [o]
+                    elif not fo <= 0.5 * tol < fm:
+                        blame = [m, o]
+                bad = blame[0]
+                other = o if bad == m else m
+                drop(blame, f"found again after a gap, but its distance to marker {other + 1} is "
+                            f"{100 * rel[worst]:.0f} % off the segment's (above half the tolerance)"
+                            + (f"; marker {o + 1}, found again too, may be the wrong one" if len(blame) == 2 else ""))
                 changed = True
+                if m not in blame:
+                    refound[o] = False
                 continue
+        lost_now = ~np.isfinite(P).all(axis=1)
         rivals = [o for o in st.mset.neighbours(m) if lost_now[o] and not held_prev[o]] + \
                  [o for o in st.mset.neighbours(m) if lost_now[o] and held_prev[o]]
         if not rivals:
@@ -224,12 +248,22 @@ def check_refound(st, j, active, P) -> bool:
         for o in rivals:
             theirs = _body_error(st, j, o, P[m], exclude=m)
             if theirs <= 2.0 * mine + 0.1:
-                st.mark_ambiguous(j, [int(m)], [c for c in active if np.isfinite(st.results[c].uv[j, m]).all()],
-                                  f"found again after a gap while marker {o + 1} of its segment is lost, and its "
-                                  f"distances fit marker {o + 1} as well")
+                drop([m], f"found again after a gap while marker {o + 1} of its segment is lost, and its "
+                          f"distances fit marker {o + 1} as well")
                 changed = True
                 break
     return changed
+
+
+def _worst_other(st, P, m, skip) -> float:
+    """Marker m's largest relative change of a rigid distance at the points P, leaving out
+    its distance to ``skip`` (inf when no other distance is known)."""
+    sel = (st.rigid_pairs == m).any(axis=1) & ~(st.rigid_pairs == skip).any(axis=1) & np.isfinite(st.rigid_ref)
+    if not sel.any():
+        return np.inf
+    a, b = st.rigid_pairs[sel, 0], st.rigid_pairs[sel, 1]
+    rel = np.abs(np.linalg.norm(P[a] - P[b], axis=1) - st.rigid_ref[sel]) / st.rigid_ref[sel]
+    return float(np.nanmax(rel)) if np.isfinite(rel).any() else np.inf
 
 
 def _fast_clear(st, j, P, res) -> bool:

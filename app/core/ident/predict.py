@@ -21,21 +21,23 @@ from app.core.ident.exchange import _hist, predict3d
 
 
 def fresh_prediction(st, j) -> np.ndarray:
-    """(M, 3) mm: the constant-velocity 3-D prediction at sample j of the markers whose last
-    trusted point is the sample before j in the sweep's direction and that have one more
-    before it (NaN for the others).  The extrapolation of :func:`.exchange.predict3d`."""
+    """(M, 3) mm: the constant-velocity 3-D prediction at sample j of the markers whose last two
+    trusted points are the two samples before j in the sweep's direction (NaN for the others:
+    a velocity over a gap is no prediction).  The extrapolation of :func:`.exchange.predict3d`."""
     h = st.normals.get("points")
     prev = j - st.direction
     if h is None or not 0 <= prev < len(st.frames):
         return np.full((st.M, 3), np.nan)
+    prev2 = prev - st.direction
+    if not 0 <= prev2 < len(st.frames):
+        return np.full((st.M, 3), np.nan)
     pts, fr, _ = h
-    fp = float(st.frames[prev])
-    fresh = fr[1] == fp
+    fp, fp2 = float(st.frames[prev]), float(st.frames[prev2])
+    fresh = (fr[1] == fp) & (fr[0] == fp2)
     if not fresh.any():
         return np.full((st.M, 3), np.nan)
-    # the trusted frames differ (remember() shifts only on a new sample); NaN = one point only
-    w = (float(st.frames[j]) - fp) / (fp - fr[0])
-    out = pts[1] + (pts[1] - pts[0]) * w[:, None]
+    w = (float(st.frames[j]) - fp) / (fp - fp2)
+    out = pts[1] + (pts[1] - pts[0]) * w
     if not fresh.all():
         out[~fresh] = np.nan
     return out
