@@ -4,8 +4,10 @@ measured in the same run).  Goal at 640 × 480: ≥ 0.75× the decode-only
 throughput.  Also reported at 1280 × 1024, with frames per second.
 
 Decode-only decodes the two videos one after the other with the armcap
-reader; processing decodes them the same way, on one background thread, while
-the main thread detects, tracks, reconstructs and computes the angles.  Both
+reader; processing decodes them the same way, on background threads, while
+the main thread detects, tracks, reconstructs and computes the angles (one
+decoding thread per camera: at 1280 × 1024, where decoding dominates, the
+ratio can pass 1).  Both
 throughputs count video frames: decode-only the frames it decoded, processing
 the frames it decoded, detected and labelled (``TrialResult.frames_tracked``:
 the demo's takes are tracked from their first frame, through the hand jerk

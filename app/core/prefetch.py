@@ -2,10 +2,9 @@
 
 The loop asks for the cameras' frames in a fixed order (the seed frames,
 then sample by sample, camera by camera); :class:`ThreadPrefetch` decodes
-them in that order on a background thread while the loop detects and
-tracks (PyAV releases the GIL while it decodes), so a take costs little
-more than decoding it.  One thread for all cameras: the other core is the
-tracking's.
+them in that order on background threads, one per camera, while the loop
+detects and tracks (PyAV releases the GIL while it decodes), so a take
+costs little more than decoding it.
 
 The prefetcher owns the sources until ``close``: the caller reads no frame
 from them meanwhile.  ``get(c, n)`` returns camera c's frame n, which must be
@@ -36,26 +35,40 @@ def open_prefetch(sources, order, depth: int = 16):
 
 
 class ThreadPrefetch:
-    """Decode on a background thread (PyAV releases the GIL while decoding)."""
+    """Decode on background threads, one per camera (PyAV releases the GIL while it decodes):
+    each camera's frames in the order's own sequence for that camera, into its own queue.
+
+    Measured on the demo takes (2 cores): one thread decoding both cameras was the
+    bottleneck of the whole take, its frames slower than alone while the tracking ran
+    beside it; two decoders overlap (two videos decode 2x faster on two threads)."""
 
     def __init__(self, sources, order, depth: int = 16):
-        self._q = queue.Queue(maxsize=depth)
-        self._order = list(order)
+        self._order = [(int(c), int(f)) for c, f in order]
+        cams = sorted({c for c, _ in self._order})
+        self._qs = {c: queue.Queue(maxsize=max(1, depth // max(1, len(cams)))) for c in cams}
         self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._work, args=(sources,), daemon=True)
-        self._thread.start()
+        self._threads = [threading.Thread(target=self._work, args=(sources[c], c, [f for k, f in self._order if k == c]),
+                                          daemon=True) for c in cams]
+        for t in self._threads:
+            t.start()
 
-    def _work(self, sources):
-        for c, f in self._order:
+    @property
+    def _thread(self):
+        """The first decoding thread (kept for callers that look at one)."""
+        return self._threads[0] if self._threads else threading.current_thread()
+
+    def _work(self, source, c, frames):
+        q = self._qs[c]
+        for f in frames:
             if self._stop.is_set():
                 return
             try:
-                item = (c, f, sources[c].frame(f), None)
+                item = (c, f, source.frame(f), None)
             except Exception as err:               # handed to the reader, raised there
                 item = (c, f, None, err)
             while not self._stop.is_set():
                 try:
-                    self._q.put(item, timeout=0.1)
+                    q.put(item, timeout=0.1)
                     break
                 except queue.Full:
                     continue
@@ -63,7 +76,10 @@ class ThreadPrefetch:
                 return
 
     def get(self, camera: int, frame: int):
-        c, f, img, err = self._q.get()
+        q = self._qs.get(int(camera))
+        if q is None:
+            raise RuntimeError(f"prefetch order broken: camera {camera + 1} is not in the order")
+        c, f, img, err = q.get()
         if err is not None:
             raise err
         _check_order(camera, frame, c, f)
@@ -71,12 +87,14 @@ class ThreadPrefetch:
 
     def close(self):
         self._stop.set()
-        while not self._q.empty():
-            try:
-                self._q.get_nowait()
-            except queue.Empty:
-                break
-        self._thread.join(timeout=2.0)
+        for q in self._qs.values():
+            while not q.empty():
+                try:
+                    q.get_nowait()
+                except queue.Empty:
+                    break
+        for t in self._threads:
+            t.join(timeout=2.0)
 
 
 def _check_order(camera, frame, c, f):

@@ -71,4 +71,4 @@ def test_asking_out_of_order_is_an_error_and_close_ends_the_thread(two_videos):
     finally:
         feed.close()
         src.close()
-    assert not feed._thread.is_alive()               # not left blocked on a full queue
+    assert not any(t.is_alive() for t in feed._threads)   # not left blocked on a full queue

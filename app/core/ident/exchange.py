@@ -278,9 +278,14 @@ def _fast_clear(st, j, P, res) -> bool:
         return False
     pts, fr, last = _hist(st)
     new = last != j
-    pts[0, new], fr[0, new] = pts[1, new], fr[1, new]
-    pts[1, new], fr[1, new] = P[new], float(st.frames[j])
-    last[new] = j
+    if new.all():                               # the usual sample: every marker shifts in
+        pts[0], fr[0] = pts[1], fr[1]
+        pts[1], fr[1] = P, float(st.frames[j])
+        last.fill(j)
+    else:
+        pts[0, new], fr[0, new] = pts[1, new], fr[1, new]
+        pts[1, new], fr[1, new] = P[new], float(st.frames[j])
+        last[new] = j
     if T:
         n0, j0 = _tri_state(st)
         n0[:] = N

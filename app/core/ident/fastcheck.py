@@ -100,12 +100,19 @@ def clear(st, j, P, res, N_out) -> bool:
 
     n0, j0 = X._tri_state(st)
     hp, hf, _ = X._hist(st)
-    tris = X._tris(st)
-    ref = st.rigid_ref if st.rigid_ref is not None and len(st.rigid_ref) else np.zeros(0)
-    pairs = st.rigid_pairs if len(st.rigid_pairs) else np.zeros((0, 2), np.int64)
+    key = (id(st.rigid_ref), id(st.rigid_pairs), id(st.frames))
+    const = st.normals.get("fastcheck")
+    if const is None or const[0] != key:        # the take's constant arrays, converted once
+        tris = X._tris(st)
+        ref = st.rigid_ref if st.rigid_ref is not None and len(st.rigid_ref) else np.zeros(0)
+        pairs = st.rigid_pairs if len(st.rigid_pairs) else np.zeros((0, 2), np.int64)
+        const = st.normals["fastcheck"] = (key, np.ascontiguousarray(pairs, np.int64),
+                                           np.ascontiguousarray(ref, np.float64), np.ascontiguousarray(tris, np.int64),
+                                           np.ascontiguousarray(st.frames, np.float64))
+    _, pairs, ref, tris, frames = const
     return bool(_clear(np.ascontiguousarray(P, np.float64), np.ascontiguousarray(res, np.float64),
-                       pairs.astype(np.int64), ref.astype(np.float64), float(st.mset.rigid_tolerance),
-                       tris.astype(np.int64), n0, j0, st.frames.astype(np.float64), int(j), float(st.fps),
+                       pairs, ref, float(st.mset.rigid_tolerance),
+                       tris, n0, j0, frames, int(j), float(st.fps),
                        float(st.mset.max_turn_deg_per_s), X.NOISE_TURN_DEG, X.MAX_TURN_DEG, hp, hf,
                        float(X._k(st)), N_out, limit_px(st)))
 

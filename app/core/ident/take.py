@@ -266,8 +266,7 @@ def track_step(img, dsettings, res, tracker, j) -> np.ndarray:
     # a marker lost for two samples or more (too long for a prediction, or one its window no
     # longer holds) is looked for in the whole frame every few samples, where the cross-checks
     # can find it again through the other camera and the body
-    long_lost = bool(((~fin | (tracker._missed >= 2)) & (tracker._n_obs > 0)).any()) \
-        and j % LOST_SEARCH_EVERY == 0
+    long_lost = j % LOST_SEARCH_EVERY == 0 and bool(((~fin | (tracker._missed >= 2)) & (tracker._n_obs > 0)).any())
     if dsettings.method == "modern" and fin.any() and not long_lost:
         r = getattr(tracker, "marker_radius_px", 8.0)
         gate = tracker.gate()[fin]
