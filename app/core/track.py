@@ -485,8 +485,16 @@ def _thesis_pairs(D):
 
 
 def _gated_match(D, gate):
-    """:func:`_gated_pairs` as ``(rows, cols)`` arrays, rows ascending."""
+    """:func:`_gated_pairs` as ``(rows, cols)`` arrays, rows ascending.
+
+    When every row's nearest column is within its gate and no two rows share it, each row
+    has its own minimum: that is the optimal assignment, found without the solver."""
     A, N = D.shape
+    if A and N >= A:
+        near = D.argmin(axis=1)
+        rows = np.arange(A)
+        if (D[rows, near] <= gate).all() and len(set(near.tolist())) == A:
+            return rows, near
     inside = np.zeros((A, N + A), bool)
     np.less_equal(D, gate[:, None], out=inside[:, :N])
     cost = np.empty((A, N + A))
