@@ -22,7 +22,11 @@ import pytest
 from app.cli import main
 
 ROOT = Path(__file__).resolve().parents[2]
-C3D = ROOT.parent / "shared" / "data" / "c3d" / "kinematics_racing_full.c3d"
+sys.path.insert(0, str(ROOT))
+from tests.conftest import DATA  # noqa: E402 - the reference data beside the repository, wherever it is
+
+C3D = DATA / "c3d" / "kinematics_racing_full.c3d"
+C3D_ROWS = {"C3D truncated", "angles --standard truncated"}      # need the reference C3D
 MAP = "1=ScapulaR2,2=ScapulaR3,3=AcromionR,4=LateralEpicondyleR,5=RadialStyloidR,6=UlnarStyloidR,7=GloveR1"
 
 
@@ -48,8 +52,9 @@ def take(tmp_path_factory):
     with open_video(raw / "camera1.avi") as src:                 # 5 frames dropped after frame 14
         frames = [np.array(src.frame(i)) for i in range(len(src))]
     write_video(bad / "dropped.avi", frames, 30.0, pts=[i if i <= 14 else i + 5 for i in range(len(frames))])
-    b = C3D.read_bytes()
-    (bad / "half.c3d").write_bytes(b[: len(b) // 2])
+    if C3D.exists():
+        b = C3D.read_bytes()
+        (bad / "half.c3d").write_bytes(b[: len(b) // 2])
     trial = root / "results" / "S01" / "drinking" / "1"
     no_cam2 = bad / "no_cam2"
     shutil.copytree(trial, no_cam2)
@@ -120,6 +125,8 @@ def _snapshot(folder: Path) -> dict:
 @pytest.mark.parametrize("case", list(CASES))
 def test_bad_input_is_one_line_and_leaves_the_output(case, take, tmp_path, capsys):
     build, words = CASES[case]
+    if case in C3D_ROWS and not C3D.exists():
+        pytest.skip("shared reference C3D not found")
     out = tmp_path / "out"
     shutil.copytree(take["trial"], out)                      # the previous run's results
     (out / "f.png").write_bytes(b"previous frame")
