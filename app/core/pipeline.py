@@ -420,7 +420,7 @@ def write_trial(result: TrialResult, out_dir, extra: dict | None = None) -> Path
     :func:`app.core.io.trial_io.write_trial_folder`); nothing of an earlier run stays."""
     from app.core.fileio import atomic_write_text
     from app.core.io.results import write_angles, write_points3d, write_summary, write_tracks
-    from app.core.io.trial_io import write_trial_folder
+    from app.core.io.trial_io import json_default, write_trial_folder
     from app.core.study import trial_ranges
 
     spec = result.spec
@@ -452,7 +452,7 @@ def write_trial(result: TrialResult, out_dir, extra: dict | None = None) -> Path
                       corrected=trial_ranges(result.corrected, s0, s1) if result.corrected is not None else None)
         sync = {"offsets": list(map(int, spec.offsets)), **(spec.sync or {"method": "manual"}),
                 "ratios": [spec.ratio(c) for c in range(len(spec.cameras))], "unpaired": result.unpaired}
-        atomic_write_text(out / "sync.json", json.dumps(sync, indent=1, default=_json_default) + "\n")
+        atomic_write_text(out / "sync.json", json.dumps(sync, indent=1, default=json_default) + "\n")
 
     meta = {
         "schema_version": 1, "kind": "armcap.trial", "subject": spec.subject, "task": spec.task,
@@ -496,9 +496,3 @@ def task_window(result: TrialResult) -> tuple[int, int]:
     return a, b
 
 
-def _json_default(o):
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    raise TypeError(type(o).__name__)

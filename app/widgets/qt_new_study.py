@@ -349,22 +349,18 @@ class StudyTools(QObject):
         return True
 
     def remove_subject(self, subject: str) -> bool:
-        p = self.project
-        if any(t.subject == subject for t in p.trials):
-            self._fail("Not removed", f"subject {subject} still has trials: remove them first")
-            return False
-        if subject in p.subjects:
-            p.subjects.remove(subject)
-        self._changed()
-        return True
+        return self._remove_name("subject", subject, self.project.subjects)
 
     def remove_task(self, task: str) -> bool:
-        p = self.project
-        if any(t.task == task for t in p.trials):
-            self._fail("Not removed", f"task {task} still has trials: remove them first")
+        return self._remove_name("task", task, self.project.tasks)
+
+    def _remove_name(self, kind: str, name: str, names: list) -> bool:
+        """Remove a subject or task (``kind``) from the study's list, once no trial has it."""
+        if any(getattr(t, kind) == name for t in self.project.trials):
+            self._fail("Not removed", f"{kind} {name} still has trials: remove them first")
             return False
-        if task in p.tasks:
-            p.tasks.remove(task)
+        if name in names:
+            names.remove(name)
         self._changed()
         return True
 

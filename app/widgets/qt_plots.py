@@ -28,6 +28,7 @@ from app.core.ident.markerset import default_set
 from app.core.markers import N_MARKERS
 from app.widgets.qt_view3d import View3D, gl_context_available
 from app.workbench.trial_data import angle_label, joint_columns
+from app.widgets.qt_time_axis import FollowsTimeAxis
 
 log = logging.getLogger(__name__)
 
@@ -216,7 +217,7 @@ class StickViews(QWidget):
         self.view3d.set_current(res.xyz[i], s if len(s) else None)
 
 
-class AngleGraphs(QWidget):
+class AngleGraphs(FollowsTimeAxis, QWidget):
     """Angle–time graphs of the current trial (shoulder | elbow | wrist side by side);
     ``seek(frame)`` when clicked.  Each graph's header names its curves with
     their clinical meaning and sign, in the curves' colours."""
@@ -342,16 +343,10 @@ class AngleGraphs(QWidget):
                 self.plots["shoulder"].setXRange(span[0], span[1], padding=0.02)
         self.set_frame(self.state.frame)
 
-    time_axis = None
+    _redraw_on_follow = False
 
-    def _axis(self):
-        from app.workbench.time_axis import axis_for
-        return self.time_axis.axis() if self.time_axis is not None else axis_for(self.state.timeline, "frames")
-
-    def set_time_axis(self, switch) -> None:
-        """Follow View ▸ Time axis (a :class:`~app.widgets.qt_time_axis.TimeAxisSwitch`)."""
-        self.time_axis = switch
-        switch.changed.connect(lambda _m: self.refresh())
+    def _time_axis_changed(self) -> None:
+        self.refresh()
 
     def time_of(self, frame: int) -> float | None:
         """Where common frame ``frame`` lies on the graphs' x axis (None: no samples)."""

@@ -17,7 +17,7 @@ import pyqtgraph as pg
 from PySide6.QtCore import QTimer, Signal
 from PySide6.QtWidgets import QLabel, QVBoxLayout, QWidget
 
-from app.workbench.time_axis import axis_for
+from app.widgets.qt_time_axis import FollowsTimeAxis
 
 DELAY_MS = 80
 RESIDUAL_TOP_PX = 0.5         # the scale's top is at least this (px), else 1.2 × the worst residual
@@ -31,7 +31,7 @@ LEGEND = ("<b>Quality per sample</b> · <span style='color:#777'>▆</span> wors
           "<span style='color:#ff7f0e'>│</span> cursor · <span style='color:#2ca02c'>│</span> marks")
 
 
-class QualityStrip(QWidget):
+class QualityStrip(FollowsTimeAxis, QWidget):
     seek = Signal(int)
 
     def __init__(self, state, parent=None):
@@ -131,13 +131,5 @@ class QualityStrip(QWidget):
             return
         self.seek.emit(tl.clamp(self._axis().frame_at(vb.mapSceneToView(ev.scenePos()).x())))
 
-    time_axis = None
-
-    def _axis(self):
-        return self.time_axis.axis() if self.time_axis is not None else axis_for(self.state.timeline, "frames")
-
-    def set_time_axis(self, switch) -> None:
-        """Follow View ▸ Time axis (a :class:`~app.widgets.qt_time_axis.TimeAxisSwitch`)."""
-        self.time_axis = switch
-        switch.changed.connect(lambda _m: self.refresh())
+    def _time_axis_changed(self) -> None:
         self.refresh()

@@ -14,12 +14,13 @@ from PySide6.QtWidgets import QComboBox, QHBoxLayout, QSlider, QStyle, QToolButt
 from superqt.utils import qthrottled
 
 from app.widgets.qt_fast_label import FastLabel
+from app.widgets.qt_time_axis import FollowsTimeAxis
 
 THROTTLE_MS = 16
 SPEEDS = [("1/10×", 0.1), ("1/5×", 0.2), ("1×", 1.0), ("2×", 2.0)]
 
 
-class Scrubber(QWidget):
+class Scrubber(FollowsTimeAxis, QWidget):
     playingChanged = Signal(bool)
 
     def __init__(self, state, parent=None):
@@ -144,16 +145,7 @@ class Scrubber(QWidget):
         m = self.state.marks()
         self.marks_label.setText(f"marks {_s(m.get('start'))} – {_s(m.get('end'))} · step {tl.every}")
 
-    time_axis = None
-
-    def _axis(self):
-        from app.workbench.time_axis import axis_for
-        return self.time_axis.axis() if self.time_axis is not None else axis_for(self.state.timeline, "frames")
-
-    def set_time_axis(self, switch) -> None:
-        """Follow View ▸ Time axis (a :class:`~app.widgets.qt_time_axis.TimeAxisSwitch`)."""
-        self.time_axis = switch
-        switch.changed.connect(lambda _m: self._update_labels())
+    def _time_axis_changed(self) -> None:
         self._update_labels()
 
     # -- gestures -------------------------------------------------------------------------------

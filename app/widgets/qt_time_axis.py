@@ -10,6 +10,25 @@ from app.workbench.time_axis import DEFAULT_MODE, MODES, axis_for
 SETTINGS_KEY = "view/time_axis"
 
 
+class FollowsTimeAxis:
+    """A view drawn on the time axis: :meth:`_axis` is the current one (frames until a switch is
+    given), :meth:`set_time_axis` follows View ▸ Time axis and calls the view's
+    ``_time_axis_changed()`` on a switch (and at once when ``_redraw_on_follow``)."""
+
+    time_axis = None
+    _redraw_on_follow = True
+
+    def _axis(self):
+        return self.time_axis.axis() if self.time_axis is not None else axis_for(self.state.timeline, "frames")
+
+    def set_time_axis(self, switch) -> None:
+        """Follow View ▸ Time axis (a :class:`TimeAxisSwitch`)."""
+        self.time_axis = switch
+        switch.changed.connect(lambda _m: self._time_axis_changed())
+        if self._redraw_on_follow:
+            self._time_axis_changed()
+
+
 class TimeAxisSwitch(QObject):
     """``changed(mode)`` when switched; :meth:`axis` the current trial's :class:`TimeAxis`."""
 

@@ -84,12 +84,13 @@ def write_trial_folder(out_dir, write_files, meta: dict, keep_old: bool = False)
                    and p.name != TRIAL_FILE]
             d = dict(meta)
             d["run"] = {"id": tx.run_id, "files": hash_files(stage, own)}
-            atomic_write_text(stage / TRIAL_FILE, json.dumps(d, indent=1, default=_json_default) + "\n")
+            atomic_write_text(stage / TRIAL_FILE, json.dumps(d, indent=1, default=json_default) + "\n")
 
         return tx.commit(before_swap=_meta)
 
 
-def _json_default(o):
+def json_default(o):
+    """``json.dumps(default=...)`` for numpy scalars and arrays."""
     if isinstance(o, np.generic):
         return o.item()
     if isinstance(o, np.ndarray):
