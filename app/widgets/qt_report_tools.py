@@ -147,18 +147,13 @@ class ResultsTools(QObject):
         return p if p is not None and (p / TRIAL_FILE).is_file() else None
 
     def current_study(self):
-        """A :class:`~app.core.io.trial_io.StudyData` over the window's project
-        (its trials with a results folder; unprocessed ones are noted by the jobs)."""
-        from app.core.io.trial_io import StudyData, StudyTrialRef
+        """A :class:`~app.core.io.trial_io.StudyData` over the window's project (its trials with a
+        results folder, checks of the tracker marked; unprocessed ones are noted by the jobs) - what
+        ``armcap study process`` and ``armcap report`` read."""
+        from app.workbench.study_ops import study_data
         st = self.state
         p = st.project if st is not None else None
-        if p is None:
-            return None
-        refs = [StudyTrialRef(e.id, e.subject, e.task, e.trial, p.path(e.results), e.standard,
-                              [str(v.path) for v in e.videos]) for e in p.trials if e.results]
-        meta = {"name": p.name, "subjects": list(dict.fromkeys(e.subject for e in p.trials)),
-                "tasks": list(dict.fromkeys(e.task for e in p.trials if e.task != "standard"))}
-        return StudyData(Path(p.root) if p.root is not None else Path.cwd(), meta, refs)
+        return None if p is None else study_data(p)
 
     def _default_dir(self, *parts) -> Path:
         st = self.state

@@ -513,8 +513,11 @@ def study_data(project: Project):
     from app.core.io.trial_io import StudyData, StudyTrialRef
     refs = [StudyTrialRef(e.id, e.subject, e.task, e.trial, project.path(e.results), e.standard,
                           [str(v.path) for v in e.videos], e.check) for e in project.trials if e.results]
-    meta = {"name": project.name, "subjects": list(project.subjects),
-            "tasks": [t for t in project.tasks if t != "standard"]}
+    seen = [e for e in project.trials if e.results]
+    meta = {"name": project.name,
+            "subjects": list(project.subjects) or list(dict.fromkeys(e.subject for e in seen)),
+            "tasks": [t for t in project.tasks if t != "standard"]
+            or list(dict.fromkeys(e.task for e in seen if e.task != "standard"))}
     return StudyData(Path(project.root) if project.root is not None else Path.cwd(), meta, refs)
 
 

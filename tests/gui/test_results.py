@@ -304,3 +304,18 @@ def test_export_dialog_answers(qtbot, tmp_path):
     dlg.boxes["c3d"].setChecked(True)
     dlg.option.setChecked(True)
     assert dlg.request() == (tmp_path / "out", ["csv", "c3d"], True)
+
+
+def test_the_windows_study_tables_leave_a_check_out(qtbot, window, results_study):
+    """A trial marked as a check of the tracker (as the demo's occlusion take) is left out of the
+    window's task tables, as it is out of ``armcap study process`` / ``armcap report``."""
+    from app.workbench.project import open_project
+    tools = _tools(window)
+    project = open_project(results_study)
+    check = project.trial("S02/fork/1")
+    check.check = True
+    window.state.set_project(project)
+    study = tools.current_study()
+    ids = [r.id for r in study.task_trials()]
+    assert "S02/fork/1" not in ids and "S01/fork/1" in ids and "S02/drinking/1" in ids
+    assert "S02/fork/1" in [r.id for r in study.trials]               # listed, apart
