@@ -219,7 +219,9 @@ def _settings_summary(study, trials: dict) -> T.ReportTable:
         ["study", f"{study.name} ({study.path})"],
         ["subjects", ", ".join(study.subjects)],
         ["tasks", ", ".join(T.task_label(t) for t in study.tasks)],
-        ["trials", f"{n_task} task take(s), {len(study.trials) - n_task} standard-position take(s)"],
+        ["trials", f"{n_task} task take(s), {len(study.trials) - n_task - len(study.check_trials())} "
+                   f"standard-position take(s)" + (f", {len(study.check_trials())} check(s) of the tracker"
+                                                   if study.check_trials() else "")],
         ["frame rate (frames/s)", uniq(lambda t: t.fps)],
         ["processed every k-th frame", uniq(lambda t: t.every)],
         ["angle convention", uniq(lambda t: t.angles.convention)],
