@@ -40,7 +40,7 @@ def describe(err: BaseException) -> str:
 def run_jobs(jobs, emit, should_stop, batch_s: float = 0.05, write: bool = True, process=None) -> bool:
     """Process every job; returns True when stopped by ``should_stop``."""
     from app.core.runner import process_spec
-    from app.workbench.study_ops import write_entry
+    from app.workbench.study_ops import check_entry, write_entry
     from app.workbench.trial_data import trial_spec
 
     proc = process or process_spec
@@ -67,6 +67,8 @@ def run_jobs(jobs, emit, should_stop, batch_s: float = 0.05, write: bool = True,
 
         try:
             spec = trial_spec(project, entry)
+            if write:
+                check_entry(project, entry)          # what `armcap process` checks before the work
             log.info("processing %s (%d cameras, every %d)", tid, len(spec.cameras), spec.every)
             res = proc(spec, progress=progress, should_stop=should_stop, on_sample=on_sample)
             if batch:

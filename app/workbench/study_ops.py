@@ -415,6 +415,26 @@ def write_entry(project: Project, entry: TrialEntry, result, out: Path | None = 
     return Path(out)
 
 
+def check_entry(project: Project, entry: TrialEntry) -> None:
+    """The checks ``armcap process`` makes before the work (:func:`app.core.preflight.check_process_inputs`:
+    the results folder writable, the calibrations finite, solvable, of one unit, of the videos' image
+    size and in the cameras' order, the videos' timing, the task marks, the numbers), for a trial of a
+    project - the window and ``armcap study process`` check alike, before a frame is decoded."""
+    from app.core import preflight
+
+    cals = [project.path(c) for c in project.calibration_paths(entry)]
+    if any(c is None for c in cals):
+        raise ArmcapError(f"trial {entry.id}: a camera has no calibration; calibrate every camera first")
+    vids = [v.resolve(project.root) for v in entry.videos]
+    seeds = project.path(entry.seeds) if entry.seeds else None
+    manual = getattr(entry, "offset_mode", "auto") == "manual"
+    out = results_folder(project, entry)
+    preflight.check_process_inputs(cals, vids, seeds, out if out is not None else Path.cwd(),
+                                   offset=",".join(str(o) for o in entry.offsets[1:]) if manual else None,
+                                   task_start=entry.marks.get("start"), task_end=entry.marks.get("end"),
+                                   ruler_mm=entry.ruler_mm, m_ratio=entry.m_ratio, every=entry.every)
+
+
 def process_entry(project: Project, entry: TrialEntry, progress=None, should_stop=None, on_sample=None):
     """Process one trial from its project entry and write it: (TrialResult, results folder or None;
     None also when stopped, nothing written).  The same functions as the window's processing."""
@@ -422,6 +442,7 @@ def process_entry(project: Project, entry: TrialEntry, progress=None, should_sto
     from app.workbench.trial_data import trial_spec
 
     spec = trial_spec(project, entry)
+    check_entry(project, entry)
     res = process_spec(spec, progress=progress, should_stop=should_stop, on_sample=on_sample)
     if res.stopped:
         return res, None

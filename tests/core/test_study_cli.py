@@ -83,7 +83,7 @@ def test_walk_through_and_bad_input(tmp_path, capsys, lab):
     assert "camera 2:" in lines["S01/fork/1"] and rc == 1
     # one clear line and exit 2 for a folder that is no study, never a traceback
     rc, _, err = run(capsys, "study", "status", tmp_path / "nothing")
-    assert rc == 2 and err.count("\n") == 1 and "no project manifest" in err
+    assert rc == 2 and err.count("\n") == 1 and "nothing: no such folder" in err
 
 
 def test_cluster_without_dask_is_one_line(tmp_path, capsys, lab, monkeypatch):

@@ -234,3 +234,24 @@ def test_demo_occlusion_take_is_a_check_and_reprocessing_keeps_the_demo_files(tm
     for f in SAME + ("angles_corrected.csv",):
         assert filecmp.cmp(keep / f, root / "results" / "S01" / "drinking" / "1" / f, shallow=False), f
     assert json.loads((root / "study.json").read_text())["checks"] == ["S01/occlusion/1"]     # the demo's kept
+
+
+def test_the_window_and_study_process_check_the_inputs_before_the_work(tmp_path, lab):
+    """What `armcap process` refuses before decoding a frame, the window's run_jobs and
+    process_trials refuse too: a session calibration whose L are all zero, in one line, and the
+    previous results stay as they were."""
+    from app.workbench.processing import run_jobs
+    p = _calibrated_study(tmp_path / "s", lab)
+    e = add_trial(p, "S01", "drinking", lab["drink"]["videos"], session="day1", seeds=lab["drink"]["seeds"])
+    assert process_trials(p, [e])[0].ok
+    before = {f.name: f.read_bytes() for f in p.path(e.results).iterdir() if f.is_file()}
+    cal2 = p.path(p.sessions["day1"].calibrations[1])
+    d = json.loads(cal2.read_text())
+    cal2.write_text(json.dumps({**d, "L": [0.0] * 11}))
+    r = process_trials(p, [e], save=False)[0]
+    assert r.error and "\n" not in r.error and "Traceback" not in r.error and str(cal2.name) in r.error
+    msgs = []
+    run_jobs([(p, e)], msgs.append, lambda: False)
+    failed = [m for m in msgs if m[0] == "failed"]
+    assert failed and cal2.name in failed[0][2] and not [m for m in msgs if m[0] == "done"]
+    assert {f.name: f.read_bytes() for f in p.path(e.results).iterdir() if f.is_file()} == before
