@@ -359,9 +359,11 @@ def write_outputs(final, overwrite: bool, write: Callable[[Path], tuple[list, bo
 
 def check_folder(folder, manifest: dict | None = None, what: str = "folder") -> None:
     """Refuse a folder whose files are not all of one run (MixedFolderError naming
-    the file).  ``manifest`` None: ``.armcap-run.json`` (a folder without any
+    the file), after :func:`recover` (a crash between the two renames leaves the
+    folder missing and its backup or complete new run beside it).  ``manifest`` None: ``.armcap-run.json`` (a folder without any
     manifest, written before runs were recorded, is accepted)."""
     folder = Path(folder)
+    recover(folder)                 # a write a crash interrupted is finished or undone first
     m = manifest if manifest is not None else read_run_file(folder)
     if m is None:
         return
