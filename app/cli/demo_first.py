@@ -10,6 +10,7 @@ never started it does the work itself, so a failure is reported as usual.
 """
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -37,11 +38,22 @@ def needed() -> bool:
     return not (stamp.is_file() and stamp.read_text().strip() == processing_stamp())
 
 
+def child_env() -> dict:
+    """The child's environment: the compiled kernels run as plain Python there
+    (``NUMBA_DISABLE_JIT``) unless the user chose otherwise.  On a fresh install
+    compiling them costs ~20 s, while one short take runs in seconds without
+    them, to the same bytes (tests/core/test_first_trial.py); the full demo,
+    made in the background, compiles them for everything after."""
+    env = dict(os.environ)
+    env.setdefault("NUMBA_DISABLE_JIT", "1")
+    return env
+
+
 def start_child() -> subprocess.Popen | None:
     try:
         return subprocess.Popen([sys.executable, "-c", "import sys; from app.cli.demo_first import child_main; "
                                  "sys.exit(child_main())"], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
-                                text=True, bufsize=1)
+                                text=True, bufsize=1, env=child_env())
     except OSError:
         return None
 
