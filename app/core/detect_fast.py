@@ -184,13 +184,104 @@ def _tile_blobs_py(img, R, threshold, out):
     return n
 
 
+def _tile_blobs_np(img, R, threshold, out):
+    """:func:`_tile_blobs_py` with the pixel loop done by numpy (for the kernels run as plain
+    Python, ``NUMBA_DISABLE_JIT``: the demo's first trial on a fresh install).  The runs come
+    from the row differences of the white mask, their sums from integer cumulative sums - the
+    grey values and positions are integers, so the sums are exact and the table is the same,
+    bit for bit; only the joining of runs into blobs is a Python loop (a few runs per tile)."""
+    H, W = img.shape
+    n = 0
+    for k in range(R.shape[0]):
+        x0, y0, x1, y1 = (int(v) for v in R[k])
+        h, w = y1 - y0, x1 - x0
+        if h <= 0 or w <= 0:
+            continue
+        tile = np.asarray(img[y0:y1, x0:x1], np.int64)
+        white = tile >= threshold
+        if not white.any():
+            continue
+        edge = np.zeros((h, w + 2), np.int8)
+        edge[:, 1:-1] = white
+        d = np.diff(edge, axis=1)
+        ry, rs = np.nonzero(d == 1)                  # run rows and starts, raster order
+        re = np.nonzero(d == -1)[1] - 1              # inclusive ends, the same order
+        g = np.where(white, tile - threshold, 0)
+        c0 = np.zeros((h, w + 1), np.int64)
+        c1 = np.zeros((h, w + 1), np.int64)
+        np.cumsum(g, axis=1, out=c0[:, 1:])
+        np.cumsum(g * np.arange(x0, x1), axis=1, out=c1[:, 1:])
+        sw = (c0[ry, re + 1] - c0[ry, rs]).astype(float)
+        su = (c1[ry, re + 1] - c1[ry, rs]).astype(float)
+        sv = sw * (ry + y0)
+        nr = len(rs)
+        parent = list(range(nr))
+        rsl, rel, ryl = rs.tolist(), re.tolist(), ry.tolist()
+        first = {}
+        for i, y in enumerate(ryl):
+            first.setdefault(y, i)
+        for i in range(nr):
+            y = ryl[i]
+            if y - 1 not in first:
+                continue
+            p = first[y - 1]
+            while p < nr and ryl[p] == y - 1:
+                if rsl[p] <= rel[i] + 1 and rel[p] >= rsl[i] - 1:
+                    ra = p
+                    while parent[ra] != ra:
+                        ra = parent[ra]
+                    rb = i
+                    while parent[rb] != rb:
+                        rb = parent[rb]
+                    if ra != rb:
+                        if ra < rb:
+                            parent[rb] = ra
+                        else:
+                            parent[ra] = rb
+                p += 1
+        slot = [-1] * nr
+        for i in range(nr):
+            r = i
+            while parent[r] != r:
+                r = parent[r]
+            if slot[r] < 0:
+                if n >= out.shape[0]:
+                    return -1
+                slot[r] = n
+                out[n] = (0.0, 0.0, 0.0, k, x0 + rsl[i], y0 + ryl[i], x0 + rel[i], y0 + ryl[i], 0.0, 0.0)
+                n += 1
+            b = slot[r]
+            out[b, 0] += su[i]
+            out[b, 1] += sv[i]
+            out[b, 2] += rel[i] - rsl[i] + 1
+            out[b, 4] = min(out[b, 4], x0 + rsl[i])
+            out[b, 6] = max(out[b, 6], x0 + rel[i])
+            out[b, 7] = max(out[b, 7], y0 + ryl[i])
+            out[b, 9] += sw[i]
+            if (rsl[i] == 0 and x0 > 0) or (rel[i] == w - 1 and x1 < W) or (ryl[i] == 0 and y0 > 0) \
+                    or (ryl[i] == h - 1 and y1 < H):
+                out[b, 8] = 1.0
+        for b in range(n):
+            if out[b, 3] == k:
+                s_ = out[b, 9]
+                out[b, 0] = out[b, 0] / s_ if s_ > 0 else np.nan
+                out[b, 1] = out[b, 1] / s_ if s_ > 0 else np.nan
+    return n
+
+
 try:
+    from numba import config as _nb_config
     from numba import njit as _njit
 except ImportError:                                  # pragma: no cover - numba is a dependency
+    _nb_config = None
+
     def _njit(**_):
         return lambda f: f
 _rects = _njit(cache=True, nogil=True)(_rects_py)
-_tile_blobs = _njit(cache=True, nogil=True)(_tile_blobs_py)
+if _nb_config is None or _nb_config.DISABLE_JIT:     # plain Python: the pixel loop in numpy
+    _tile_blobs = _tile_blobs_np
+else:
+    _tile_blobs = _njit(cache=True, nogil=True)(_tile_blobs_py)
 _select = _njit(cache=True, nogil=True)(_select_py)
 
 

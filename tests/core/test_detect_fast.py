@@ -128,3 +128,27 @@ def test_local_background_in_the_tracking_loop_finds_small_markers_on_lit_ground
     glob = DetectSettings(threshold=128, min_area=1, max_area=80, min_roundness=0.0, merge_px=0.0)
     assert detect_windows_fast(img, glob, cent + 1.5, 24) is None or \
         len(detect_windows_fast(img, glob, cent + 1.5, 24)[0]) != len(cent)
+
+
+def test_the_numpy_blob_labelling_equals_the_compiled_source_bit_for_bit():
+    """The plain-Python path's blob labelling (numpy runs and integer sums, used with
+    NUMBA_DISABLE_JIT for the demo's first trial) gives the very table of the loop it replaces,
+    on random tiles (dense noise and sparse blobs, tiles cut by the image edge or not)."""
+    from app.core.detect_fast import _tile_blobs_np, _tile_blobs_py
+    rng = np.random.default_rng(0)
+    for trial in range(150):
+        H, W = (int(x) for x in rng.integers(20, 90, 2))
+        img = (rng.random((H, W)) * 255).astype(np.uint8)
+        if trial % 2:
+            img = np.where(rng.random((H, W)) < 0.85, 0, img).astype(np.uint8)
+        R = []
+        for _ in range(int(rng.integers(1, 5))):
+            x0, y0 = int(rng.integers(0, W - 5)), int(rng.integers(0, H - 5))
+            R.append([x0, y0, int(rng.integers(x0 + 1, W + 1)), int(rng.integers(y0 + 1, H + 1))])
+        R = np.array(R, np.int64)
+        a, b = np.full((4000, 10), -7.0), np.full((4000, 10), -7.0)
+        th = int(rng.integers(50, 200))
+        na, nb = _tile_blobs_py(img, R, th, a), _tile_blobs_np(img, R, th, b)
+        assert na == nb and np.array_equal(a[:na], b[:nb], equal_nan=True), trial
+    small = np.full((1, 10), -7.0)                        # too small a table: -1, as the loop says
+    assert _tile_blobs_np(img, R, 0, small) == _tile_blobs_py(img, R, 0, np.full((1, 10), -7.0)) == -1
