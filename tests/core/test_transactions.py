@@ -88,8 +88,16 @@ def _kill_loop(n, write, check, seed, final=None):
         os.fsync = fsync
     seen, torn = set(), 0
     for i in range(n):
-        _fork_and_kill(write, rng.uniform(0.0, span), rng.randint(0, 1))
+        # every fourth writer is given time for a write or two (a loaded machine forks slowly:
+        # the kills must not all fall before the first write ends)
+        delay = rng.uniform(0.0, span) if i % 4 else rng.uniform(span, 3.0 * span)
+        _fork_and_kill(write, delay, rng.randint(0, 1))
         torn += final is not None and leftovers(final) != ([], [])
+        seen.add(check(i))
+    for i in range(n, n + 40):                            # both runs must have been seen whole
+        if len(seen) >= 2:
+            break
+        _fork_and_kill(write, rng.uniform(3.0 * span, 10.0 * span), rng.randint(0, 1))
         seen.add(check(i))
     assert final is None or torn >= n // 20, f"only {torn} of {n} kills fell inside a write"
     return seen
