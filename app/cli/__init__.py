@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import importlib.util
+import os
 import sys
 
 from app import __version__
@@ -48,6 +49,9 @@ def main(argv: list[str] | None = None) -> int:
 
 def _main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    if argv is not None and (not argv or argv[0] == "gui") and os.environ.get("ARMCAP_NO_EARLY_DEMO") != "1":
+        from app.cli import demo_first           # light: the demo's first trial begins while the rest loads
+        demo_first.start_early(argv)
     parser = build_parser()
     if not argv:
         argv = ["gui", "--demo"] if "gui" in parser._subparsers._group_actions[0].choices else ["--help"]

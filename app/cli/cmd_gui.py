@@ -106,7 +106,8 @@ def run(args) -> int:
     child = None
     if args.demo and not args.project and args.trial in (None, DEFAULT_DEMO_TRIAL):
         from app.cli import demo_first
-        if demo_first.needed():
+        child = demo_first.take_early()        # started before the command line was parsed
+        if child is None and demo_first.needed():
             child = demo_first.start_child()   # the first trial is made while Qt loads
     args._first_child = child
     from PySide6.QtCore import QEventLoop, QTimer

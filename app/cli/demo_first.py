@@ -31,7 +31,7 @@ def child_main() -> int:
 
 def needed() -> bool:
     """True when neither the processed demo nor its first trial is ready."""
-    from app.core.demo_study import first_trial_dir, processed_demo, processing_stamp
+    from app.core.demo_paths import first_trial_dir, processed_demo, processing_stamp   # light: no engine
     if processed_demo() is not None:
         return False
     stamp = first_trial_dir() / ".processed"
@@ -82,3 +82,40 @@ def wait_child(proc, progress, should_stop, phase) -> Path:
                 proc.kill()
                 proc.wait()
     return ensure_first_trial(progress=progress, should_stop=should_stop, phase=phase)
+
+
+#: The first-trial child started by :func:`start_early` (taken by ``armcap gui``).
+EARLY: list = []
+_VALUED = {"--frame", "--screenshot", "--timeout", "--size"}
+
+
+def start_early(argv) -> None:
+    """Start the child before the command line is even parsed, when ``argv`` opens the demo on
+    its first trial (``armcap``, ``armcap gui [--demo] [--screenshot X] ...`` without a
+    project or another trial) and the demo's first trial is not made yet: the import of the
+    whole program (seconds) then runs beside it."""
+    argv = list(argv)
+    if argv and argv[0] != "gui":
+        return
+    rest, skip = argv[1:], False
+    for a in rest:
+        if skip:
+            skip = False
+            continue
+        if a in _VALUED:
+            skip = True
+        elif a.startswith("--trial") or a in ("-h", "--help") or not a.startswith("-"):
+            return                          # another trial, help, or a project: not the first trial
+    try:
+        if needed():
+            child = start_child()
+            if child is not None:
+                EARLY.append(child)
+    except Exception:  # noqa: BLE001 - the GUI starts the child itself then
+        return
+
+
+def take_early():
+    """The child :func:`start_early` started (None: none)."""
+    return EARLY.pop() if EARLY else None
+

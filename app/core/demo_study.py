@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from app import __version__
+from app.core.demo_paths import FIRST_TAKES, first_trial_dir, processed_demo, processing_stamp  # noqa: F401
 from app.core.angles import initial_deviation
 from app.core.calib_image import find_control_markers
 from app.core.calibration import calibrate
@@ -200,22 +201,6 @@ def summarise_accuracy(accuracy: dict) -> dict:
     }
 
 
-def processing_stamp() -> str:
-    """Version and a digest of the engine code that makes the results, so a
-    cached demo is processed again after the engine changes."""
-    import hashlib
-    import app.core as core
-    h = hashlib.sha1()
-    base = Path(core.__file__).parent
-    for name in ("pipeline.py", "ident/take.py", "ident/crosscheck.py", "ident/exchange.py", "ident/gates.py",
-                 "ident/markerset.py", "ident/merges.py", "ident/fastcheck.py", "detect.py", "detect_types.py", "track.py", "triangulate.py", "angles.py",
-                 "markers.py", "calibration.py", "dlt.py", "sync.py", "runner.py", "demo_study.py"):
-        f = base / name
-        if f.exists():
-            h.update(f.read_bytes())
-    return f"{__version__} {h.hexdigest()[:12]}"
-
-
 def ensure_processed_demo(n_subjects: int = 3, seed: int = 0, progress=None, should_stop=None,
                           phase=None) -> Path:
     """The processed demo study in the user data folder (generated and
@@ -236,28 +221,6 @@ def ensure_processed_demo(n_subjects: int = 3, seed: int = 0, progress=None, sho
     if should_stop is None or not should_stop():           # a stopped run is not marked processed
         atomic_write_text(root / ".processed", processing_stamp() + "\n")
     return root
-
-
-def processed_demo(n_subjects: int = 3, seed: int = 0) -> Path | None:
-    """The demo study folder when it is generated and processed by this engine, else None."""
-    from app.core.synthetic.demo import demo_cache_dir, is_complete
-    root = demo_cache_dir(seed, n_subjects)
-    stamp = root / ".processed"
-    if is_complete(root) and (root / "study.json").exists() and stamp.exists() \
-            and stamp.read_text().strip() == processing_stamp():
-        return root
-    return None
-
-
-#: The demo take the workbench shows first, and the standard take it needs (initial deviation).
-FIRST_TAKES = ("S01/drinking/1",)
-
-
-def first_trial_dir(n_subjects: int = 3, seed: int = 0) -> Path:
-    """Where :func:`ensure_first_trial` keeps its small study (beside the demo)."""
-    from app.core.synthetic.demo import demo_cache_dir
-    root = demo_cache_dir(seed, n_subjects)
-    return root.parent / f"{root.name}-first"
 
 
 def ensure_first_trial(n_subjects: int = 3, seed: int = 0, progress=None, should_stop=None, phase=None) -> Path:

@@ -61,7 +61,7 @@ from app.core.synthetic.motions import LEAD_S, SYNC_S, TASKS, make_subjects, min
 from app.core.synthetic.render import (CONTROL_RADIUS_MM, MARKER_RADIUS_MM, Renderer, RenderSettings,
                                        render_calibration_image)
 
-DEMO_VERSION = "demo-v1"
+from app.core.demo_paths import DEMO_VERSION, demo_cache_dir, is_complete  # noqa: E402,F401 - re-exported
 #: Azimuth (degrees) of the demo cameras' bisector; see the module docstring.
 CAMERA_AZIMUTH_DEG = 10.0
 CAMERA_ELEVATION_DEG = 15.0
@@ -97,29 +97,6 @@ def control_points() -> tuple[list[str], np.ndarray]:
     corners = np.array([[(lo, hi)[i][0], (lo, hi)[j][1], (lo, hi)[k][2]]
                         for i, j, k in itertools.product((0, 1), repeat=3)])
     return list(CONTROL_NAMES), corners + _AS_BUILT
-
-
-def demo_cache_dir(seed: int = 0, n_subjects: int = 3) -> Path:
-    """Where :func:`ensure_demo` keeps the demo: ``<user data dir>/armcap/demo-v1-<seed>-<n>``."""
-    import platformdirs
-    return Path(platformdirs.user_data_dir("armcap", appauthor=False)) / f"{DEMO_VERSION}-{seed}-{n_subjects}"
-
-
-def is_complete(out_dir) -> bool:
-    """True when ``out_dir/raw`` holds a whole demo (completion marker written last, files present)."""
-    raw = Path(out_dir) / "raw"
-    try:
-        mark = json.loads((raw / ".complete").read_text())
-        man = json.loads((raw / "demo.json").read_text())
-    except (OSError, ValueError):
-        return False
-    if mark.get("version") != DEMO_VERSION or mark.get("takes") != len(man.get("takes", [])):
-        return False
-    for take in man["takes"]:
-        for rel in [*take["videos"], take["seeds"], take["truth"], take["take_file"]]:
-            if not (raw / rel).is_file():
-                return False
-    return True
 
 
 def ensure_demo(n_subjects: int = 3, seed: int = 0, progress=None, should_stop=None) -> Path:
