@@ -78,6 +78,50 @@ def _select_py(t, n_body, min_area, max_area):
     return np.flatnonzero(keep), np.flatnonzero(unheld)
 
 
+def _emit_py(out, n, k, x0, y0, x1, y1, W, H, rs, re, ry, parent, sw, su, sv, nr):
+    """The rows of tile ``k``'s blobs from its ``nr`` runs (start, end, row in the tile, union-find
+    parent, weight sums), appended to ``out`` from row ``n``: one row per blob, in the order of its
+    first run, centres divided out.  Returns the new row count (-1: ``out`` too small)."""
+    w, h = x1 - x0, y1 - y0
+    slot = np.full(nr, -1, np.int64)
+    for i in range(nr):
+        r = i
+        while parent[r] != r:
+            r = parent[r]
+        if slot[r] < 0:
+            if n >= out.shape[0]:
+                return -1
+            slot[r] = n
+            out[n, 0] = 0.0
+            out[n, 1] = 0.0
+            out[n, 2] = 0.0
+            out[n, 3] = k
+            out[n, 4] = x0 + rs[i]
+            out[n, 5] = y0 + ry[i]
+            out[n, 6] = x0 + re[i]
+            out[n, 7] = y0 + ry[i]
+            out[n, 8] = 0.0
+            out[n, 9] = 0.0
+            n += 1
+        b = slot[r]
+        out[b, 0] += su[i]
+        out[b, 1] += sv[i]
+        out[b, 2] += re[i] - rs[i] + 1
+        out[b, 4] = min(out[b, 4], x0 + rs[i])
+        out[b, 6] = max(out[b, 6], x0 + re[i])
+        out[b, 7] = max(out[b, 7], y0 + ry[i])
+        out[b, 9] += sw[i]
+        if (rs[i] == 0 and x0 > 0) or (re[i] == w - 1 and x1 < W) or (ry[i] == 0 and y0 > 0) \
+                or (ry[i] == h - 1 and y1 < H):
+            out[b, 8] = 1.0
+    for b in range(n):
+        if out[b, 3] == k:
+            s = out[b, 9]
+            out[b, 0] = out[b, 0] / s if s > 0 else np.nan
+            out[b, 1] = out[b, 1] / s if s > 0 else np.nan
+    return n
+
+
 def _tile_blobs_py(img, R, threshold, out):
     """Label the white 8-connected blobs of each rectangle ``R[k]`` = [x0, y0,
     x1, y1) of ``img`` separately and write one row per blob to ``out``
@@ -144,43 +188,9 @@ def _tile_blobs_py(img, R, threshold, out):
                                 parent[ra] = rb
                 nr += 1
             prev0, prev1 = row0, nr
-        # one row per blob, in the order of its first run
-        slot = np.full(nr, -1, np.int64)
-        for i in range(nr):
-            r = i
-            while parent[r] != r:
-                r = parent[r]
-            if slot[r] < 0:
-                if n >= out.shape[0]:
-                    return -1
-                slot[r] = n
-                out[n, 0] = 0.0
-                out[n, 1] = 0.0
-                out[n, 2] = 0.0
-                out[n, 3] = k
-                out[n, 4] = x0 + rs[i]
-                out[n, 5] = y0 + ry[i]
-                out[n, 6] = x0 + re[i]
-                out[n, 7] = y0 + ry[i]
-                out[n, 8] = 0.0
-                out[n, 9] = 0.0
-                n += 1
-            b = slot[r]
-            out[b, 0] += su[i]
-            out[b, 1] += sv[i]
-            out[b, 2] += re[i] - rs[i] + 1
-            out[b, 4] = min(out[b, 4], x0 + rs[i])
-            out[b, 6] = max(out[b, 6], x0 + re[i])
-            out[b, 7] = max(out[b, 7], y0 + ry[i])
-            out[b, 9] += sw[i]
-            if (rs[i] == 0 and x0 > 0) or (re[i] == w - 1 and x1 < W) or (ry[i] == 0 and y0 > 0) \
-                    or (ry[i] == h - 1 and y1 < H):
-                out[b, 8] = 1.0
-        for b in range(n):
-            if out[b, 3] == k:
-                s = out[b, 9]
-                out[b, 0] = out[b, 0] / s if s > 0 else np.nan
-                out[b, 1] = out[b, 1] / s if s > 0 else np.nan
+        n = _emit(out, n, k, x0, y0, x1, y1, W, H, rs, re, ry, parent, sw, su, sv, nr)
+        if n < 0:
+            return -1
     return n
 
 
@@ -217,6 +227,7 @@ def _tile_blobs_np(img, R, threshold, out):
         nr = len(rs)
         parent = list(range(nr))
         rsl, rel, ryl = rs.tolist(), re.tolist(), ry.tolist()
+        rs, re, ry = rs.astype(np.int64), re.astype(np.int64), ry.astype(np.int64)
         first = {}
         for i, y in enumerate(ryl):
             first.setdefault(y, i)
@@ -239,33 +250,9 @@ def _tile_blobs_np(img, R, threshold, out):
                         else:
                             parent[ra] = rb
                 p += 1
-        slot = [-1] * nr
-        for i in range(nr):
-            r = i
-            while parent[r] != r:
-                r = parent[r]
-            if slot[r] < 0:
-                if n >= out.shape[0]:
-                    return -1
-                slot[r] = n
-                out[n] = (0.0, 0.0, 0.0, k, x0 + rsl[i], y0 + ryl[i], x0 + rel[i], y0 + ryl[i], 0.0, 0.0)
-                n += 1
-            b = slot[r]
-            out[b, 0] += su[i]
-            out[b, 1] += sv[i]
-            out[b, 2] += rel[i] - rsl[i] + 1
-            out[b, 4] = min(out[b, 4], x0 + rsl[i])
-            out[b, 6] = max(out[b, 6], x0 + rel[i])
-            out[b, 7] = max(out[b, 7], y0 + ryl[i])
-            out[b, 9] += sw[i]
-            if (rsl[i] == 0 and x0 > 0) or (rel[i] == w - 1 and x1 < W) or (ryl[i] == 0 and y0 > 0) \
-                    or (ryl[i] == h - 1 and y1 < H):
-                out[b, 8] = 1.0
-        for b in range(n):
-            if out[b, 3] == k:
-                s_ = out[b, 9]
-                out[b, 0] = out[b, 0] / s_ if s_ > 0 else np.nan
-                out[b, 1] = out[b, 1] / s_ if s_ > 0 else np.nan
+        n = _emit(out, n, k, x0, y0, x1, y1, W, H, rs, re, ry, np.asarray(parent, np.int64), sw, su, sv, nr)
+        if n < 0:
+            return -1
     return n
 
 
@@ -278,6 +265,7 @@ except ImportError:                                  # pragma: no cover - numba 
     def _njit(**_):
         return lambda f: f
 _rects = _njit(cache=True, nogil=True)(_rects_py)
+_emit = _njit(cache=True, nogil=True)(_emit_py)
 if _nb_config is None or _nb_config.DISABLE_JIT:     # plain Python: the pixel loop in numpy
     _tile_blobs = _tile_blobs_np
 else:
