@@ -41,6 +41,19 @@ def _default_tasks() -> list[str]:
 
 
 # --------------------------------------------------------------------------- dialogs (they only ask)
+
+def _lay_out(dialog, form) -> None:
+    """A study dialog's layout: its form, its note and error lines, OK (checked by the dialog's
+    ``_check``) and Cancel."""
+    ok = QDialogButtonBox(QDialogButtonBox.StandardButton.Ok | QDialogButtonBox.StandardButton.Cancel)
+    ok.accepted.connect(dialog._check)
+    ok.rejected.connect(dialog.reject)
+    lay = QVBoxLayout(dialog)
+    lay.addLayout(form)
+    lay.addWidget(dialog.note)
+    lay.addWidget(dialog.error)
+    lay.addWidget(ok)
+
 class NewStudyDialog(QDialog):
     """The folder of a new study and its task list (the thesis's by default, editable)."""
 
@@ -78,14 +91,7 @@ class NewStudyDialog(QDialog):
         box.addWidget(self.tasks)
         box.addLayout(btns)
         form.addRow("tasks", box)
-        ok = QDialogButtonBox(QDialogButtonBox.StandardButton.Ok | QDialogButtonBox.StandardButton.Cancel)
-        ok.accepted.connect(self._check)
-        ok.rejected.connect(self.reject)
-        lay = QVBoxLayout(self)
-        lay.addLayout(form)
-        lay.addWidget(self.note)
-        lay.addWidget(self.error)
-        lay.addWidget(ok)
+        _lay_out(self, form)
         self.resize(560, 420)
 
     def _add_task_item(self, name: str) -> QListWidgetItem:
@@ -170,14 +176,7 @@ class AddTrialDialog(QDialog):
         self.error = QLabel()
         self.error.setWordWrap(True)
         self.error.setStyleSheet("color: #b42318;")
-        ok = QDialogButtonBox(QDialogButtonBox.StandardButton.Ok | QDialogButtonBox.StandardButton.Cancel)
-        ok.accepted.connect(self._check)
-        ok.rejected.connect(self.reject)
-        lay = QVBoxLayout(self)
-        lay.addLayout(form)
-        lay.addWidget(self.note)
-        lay.addWidget(self.error)
-        lay.addWidget(ok)
+        _lay_out(self, form)
         if subject:
             self.subject.setCurrentText(subject)
         if task:
