@@ -11,10 +11,11 @@ import argparse
 import importlib
 import importlib.util
 import os
+import signal
 import sys
 
 from app import __version__
-from app.core.errors import ArmcapError
+from app.core.errors import ArmcapError, Interrupted
 
 #: Sub-command modules, in the order ``armcap --help`` lists them.
 COMMANDS = [
@@ -39,12 +40,72 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+_running: list[str] = []        # the sub-command being run, once the arguments are parsed
+
+
+def _unsafe_to_raise(frame) -> bool:
+    """True when an exception raised in ``frame`` may never reach the command: inside an import (an
+    extension module being initialised may swallow it, so the run goes on to exit 0, or turn it into
+    ``ImportError: initialization failed``), or in a library's Python code, which may be a callback
+    from C (llvmlite's object cache: the exception is printed as "ignored" and the run goes on)."""
+    if frame is not None and any(p in frame.f_code.co_filename for p in ("site-packages", "dist-packages")):
+        return True
+    while frame is not None:
+        if frame.f_code.co_filename.startswith("<frozen importlib"):
+            return True
+        frame = frame.f_back
+    return False
+
+
+def _interrupted_line() -> str:
+    if not _running:
+        return "armcap: interrupted"
+    from app.core.io.transaction import committed_folders
+    done = committed_folders()
+    if done:
+        return (f"armcap {_running[0]}: interrupted after its output was written ("
+                + ", ".join(str(p) for p in done) + " is complete)")
+    return f"armcap {_running[0]}: interrupted (the previous output is left as it was)"
+
+
+def _on_sigint(_sig, frame):
+    """Ctrl-C: raise :class:`Interrupted`, so that the command unwinds (an output folder under way is
+    dropped, the previous one left whole).  Where the exception might not reach the command (see
+    :func:`_unsafe_to_raise`) the program ends at once instead, as a kill would end it: the output
+    folders under way are removed and no earlier output is touched (they are written as transactions)."""
+    if not _unsafe_to_raise(frame):
+        raise Interrupted
+    from app.core.io.transaction import abandon_all
+    abandon_all()
+    try:
+        sys.stdout.flush()
+    except Exception:
+        pass
+    print(_interrupted_line(), file=sys.stderr, flush=True)
+    os._exit(130)
+
+
 def main(argv: list[str] | None = None) -> int:
+    from app.core.io.transaction import committed_folders
+    committed_folders(clear=True)
+    previous = signal.getsignal(signal.SIGINT)
+    ours = previous is signal.default_int_handler
+    if ours:
+        try:
+            signal.signal(signal.SIGINT, _on_sigint)     # see Interrupted: exit 130, never -2
+        except ValueError:                                # called from a thread other than the main one
+            ours = False
     try:
         return _main(argv)
     except KeyboardInterrupt:           # Ctrl-C while the sub-commands are imported or the arguments parsed
-        print("armcap: interrupted", file=sys.stderr)
+        print(_interrupted_line(), file=sys.stderr)
         return 130
+    finally:
+        _running.clear()
+        if ours:
+            # As a program (no argv given) the work is done: a Ctrl-C while Python shuts down would only
+            # kill it by SIGINT (exit -2) after the results are written; it is ignored from here on.
+            signal.signal(signal.SIGINT, signal.SIG_IGN if argv is None else previous)
 
 
 def _main(argv: list[str] | None = None) -> int:
@@ -59,18 +120,21 @@ def _main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 0
+    _running[:] = [args.command]
+    if args.command == "gui" and signal.getsignal(signal.SIGINT) is _on_sigint:
+        signal.signal(signal.SIGINT, signal.default_int_handler)    # the window keeps Python's own Ctrl-C
     try:
         return int(args.func(args) or 0)
     except ArmcapError as err:
         print(f"armcap {args.command}: error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"armcap {args.command}: interrupted (the previous output is left as it was)", file=sys.stderr)
+        print(_interrupted_line(), file=sys.stderr)
         return 130
     except SystemError as err:      # Ctrl-C inside a numba-compiled call: "CPUDispatcher(...) returned a result
         if not (_interrupted(err) or "CPUDispatcher" in str(err)):   # with an exception set"
             raise
-        print(f"armcap {args.command}: interrupted (the previous output is left as it was)", file=sys.stderr)
+        print(_interrupted_line(), file=sys.stderr)
         return 130
     except OSError as err:          # the file system refused (read-only, full disk, a system folder ...)
         where = err.filename or "the output"

@@ -160,7 +160,7 @@ def run_calibrate(args) -> int:
 
 def run_process(args) -> int:
     from app.core.batch import StopFlag, default_workers
-    from app.core.errors import ArmcapError
+    from app.core.errors import ArmcapError, Interrupted
     from app.workbench.study_ops import process_trials
     p = _load(args.dir)
     entries = p.trials
@@ -180,7 +180,7 @@ def run_process(args) -> int:
 
     def on_int(_sig, _frame):
         if stop():
-            raise KeyboardInterrupt
+            raise Interrupted
         stop.stop()
         print("stopping: the trials not started are cancelled (Ctrl+C again to quit now)", file=sys.stderr)
     old = signal.signal(signal.SIGINT, on_int)

@@ -41,3 +41,15 @@ class CalibrationError(ArmcapError):
 
 class VideoError(ArmcapError):
     """A video cannot be opened or decoded; the message carries the decoder's reason."""
+
+
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C, as the command line raises it (see :func:`app.cli.main`).
+
+    A subclass so that every ``except KeyboardInterrupt`` still catches it,
+    while CPython's own "was the program ended by an uncaught Ctrl-C" flag —
+    which it sets, by an exact type test, whenever a plain KeyboardInterrupt
+    leaves an ``exec`` of a string (numpy and scipy run such strings while
+    they are imported) — is left alone: a Ctrl-C that armcap caught and
+    answered with exit code 130 is not turned into death by SIGINT (-2).
+    """

@@ -205,7 +205,7 @@ def test_ctrl_c_during_process_leaves_the_previous_results(take, tmp_path, delay
     time.sleep(delay_s)
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=120)
-    if p.returncode == 0:
+    if p.returncode == 0 or "after its output was written" in err:
         pytest.skip("the run finished before the signal")
     assert p.returncode == 130, err
     assert "interrupted" in err and "Traceback" not in err and "SystemError" not in err, err

@@ -39,6 +39,26 @@ NEW_TAG = ".armcap-new-"
 OLD_TAG = ".armcap-old-"
 #: Most files of an existing folder a transaction keeps (by hard link) before it refuses the folder.
 MAX_CARRY = 20000
+#: Staging folders of this process's transactions under way (see :func:`abandon_all`).
+_UNDER_WAY: set[Path] = set()
+#: Folders this process's transactions replaced, in order (see :func:`committed_folders`).
+_COMMITTED: list[Path] = []
+
+
+def committed_folders(clear: bool = False) -> list[Path]:
+    """The folders this process's transactions have replaced so far (``clear``: then forget them)."""
+    out = list(_COMMITTED)
+    if clear:
+        _COMMITTED.clear()
+    return out
+
+
+def abandon_all() -> None:
+    """Remove the staging folders of every transaction under way in this process, for a program that
+    ends at once (Ctrl-C where no exception can be raised): the old folders stay as they are."""
+    for p in list(_UNDER_WAY):
+        _rmtree(p)
+    _UNDER_WAY.clear()
 
 
 class MixedFolderError(InputFileError):
@@ -257,6 +277,7 @@ class FolderTransaction:
         self.manifest = manifest
         self.complete = complete
         self.path = self.final.parent / f".{self.final.name}{NEW_TAG}{self.run_id}.{os.getpid()}"
+        self.backup = self.final.parent / f".{self.final.name}{OLD_TAG}{self.run_id}.{os.getpid()}"
         self.committed = False
 
     def __enter__(self) -> "FolderTransaction":
@@ -265,10 +286,14 @@ class FolderTransaction:
         self._check_takeover()
         self.final.parent.mkdir(parents=True, exist_ok=True)
         self.path.mkdir()
+        _UNDER_WAY.add(self.path)
         return self
 
     def __exit__(self, exc_type, exc, tb):
+        _UNDER_WAY.discard(self.path)
         if not self.committed:
+            if self.backup.exists() and not self.final.exists():   # stopped between the swap's two renames
+                os.rename(self.backup, self.final)
             _rmtree(self.path)
         return False
 
@@ -317,12 +342,14 @@ class FolderTransaction:
             tmp.write_text(json.dumps(d, indent=1) + "\n", encoding="utf-8")
             os.replace(tmp, self.path / RUN_FILE)
         _fsync_tree(self.path)
-        backup = self.final.parent / f".{self.final.name}{OLD_TAG}{self.run_id}.{os.getpid()}"
+        backup = self.backup
         had_old = self.final.exists()
+        _UNDER_WAY.discard(self.path)          # from here on an end at once is a crash that recovery finishes
         if had_old:
             os.rename(self.final, backup)
         os.rename(self.path, self.final)
         self.committed = True
+        _COMMITTED.append(self.final)
         _fsync_dir(self.final.parent)
         if had_old:
             _rmtree(backup)
