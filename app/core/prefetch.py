@@ -29,8 +29,26 @@ def frame_order(own, first=()) -> list[tuple[int, int]]:
             *((c, int(own[c, j])) for j in range(own.shape[1]) for c in range(C) if own[c, j] >= 0)]
 
 
-def open_prefetch(sources, order, depth: int = 16):
-    """A prefetcher of the ``order`` (list of (camera, frame)) of ``sources``."""
+#: Bytes of decoded frames each camera's queue may hold ahead of the loop (see :func:`queue_depth`).
+BUDGET_BYTES = 32 * 1024 * 1024
+MIN_DEPTH, MAX_DEPTH = 8, 128
+
+
+def queue_depth(source) -> int:
+    """Frames a camera's decoder may run ahead: BUDGET_BYTES of its frames, 8 .. 128 (640 × 480:
+    109, 1280 × 1024: 25).  Ahead is where the decoders' time goes while the loop is busy with
+    something else - the seeds, a re-search, a cross-check - and is then not lost: measured on the
+    demo takes (2 cores, pairwise in the same run), 8 frames a camera made the take 17-25 %
+    slower than 24 or more."""
+    w, h = int(getattr(source, "width", 0) or 0), int(getattr(source, "height", 0) or 0)
+    if w <= 0 or h <= 0:
+        return MIN_DEPTH
+    return int(min(MAX_DEPTH, max(MIN_DEPTH, BUDGET_BYTES // (w * h))))
+
+
+def open_prefetch(sources, order, depth: int | None = None):
+    """A prefetcher of the ``order`` (list of (camera, frame)) of ``sources``; ``depth``: frames
+    queued per camera (default :func:`queue_depth` of each source)."""
     return ThreadPrefetch(sources, order, depth)
 
 
@@ -42,10 +60,11 @@ class ThreadPrefetch:
     bottleneck of the whole take, its frames slower than alone while the tracking ran
     beside it; two decoders overlap (two videos decode 2x faster on two threads)."""
 
-    def __init__(self, sources, order, depth: int = 16):
+    def __init__(self, sources, order, depth: int | None = None):
         self._order = [(int(c), int(f)) for c, f in order]
         cams = sorted({c for c, _ in self._order})
-        self._qs = {c: queue.Queue(maxsize=max(1, depth // max(1, len(cams)))) for c in cams}
+        self._qs = {c: queue.Queue(maxsize=max(1, int(depth) if depth is not None else queue_depth(sources[c])))
+                    for c in cams}
         self._stop = threading.Event()
         self._threads = [threading.Thread(target=self._work, args=(sources[c], c, [f for k, f in self._order if k == c]),
                                           daemon=True) for c in cams]

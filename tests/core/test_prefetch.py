@@ -72,3 +72,34 @@ def test_asking_out_of_order_is_an_error_and_close_ends_the_thread(two_videos):
         feed.close()
         src.close()
     assert not any(t.is_alive() for t in feed._threads)   # not left blocked on a full queue
+
+
+def test_each_camera_decodes_ahead_by_its_byte_budget():
+    """32 MiB of frames a camera, 8 .. 128: the decoders keep running while the loop is busy."""
+    class Size:
+        def __init__(self, w, h):
+            self.width, self.height = w, h
+    assert pf.queue_depth(Size(640, 480)) == 32 * 1024 * 1024 // (640 * 480) == 109
+    assert pf.queue_depth(Size(1280, 1024)) == 25
+    assert pf.queue_depth(Size(3840, 2160)) == pf.MIN_DEPTH == 8
+    assert pf.queue_depth(Size(160, 120)) == pf.MAX_DEPTH == 128
+    assert pf.queue_depth(object()) == pf.MIN_DEPTH
+
+
+def test_the_decoders_fill_their_queues_before_the_loop_asks(two_videos):
+    import time
+    srcs = [open_video(p) for p in two_videos]
+    order = pf.frame_order(np.array([np.arange(40), np.arange(40)]))
+    feed = pf.open_prefetch(srcs, order)
+    try:
+        want = {c: min(pf.queue_depth(srcs[c]), 40) for c in (0, 1)}
+        t0 = time.monotonic()
+        while any(feed._qs[c].qsize() < want[c] for c in (0, 1)) and time.monotonic() - t0 < 20:
+            time.sleep(0.01)
+        assert {c: feed._qs[c].qsize() for c in (0, 1)} == want
+        for c, n in order:
+            assert read_stamp(feed.get(c, n)) == n
+    finally:
+        feed.close()
+        for s in srcs:
+            s.close()
