@@ -385,7 +385,13 @@ def detect_windows_fast(image, settings: DetectSettings, predictions, window, sh
         return None
     H, W = image.shape
     p = np.ascontiguousarray(predictions, float).reshape(-1, 2)
-    half = np.ascontiguousarray(np.broadcast_to(np.asarray(window, np.int64) // 2, (len(p),)))
+    w = np.asarray(window, np.int64)
+    if w.ndim == 0:
+        half = np.full(len(p), int(w) // 2, np.int64)
+    elif w.shape == (len(p),):
+        half = np.ascontiguousarray(w // 2)
+    else:
+        half = np.ascontiguousarray(np.broadcast_to(w // 2, (len(p),)))
     ref_rect = _NO_REF
     rx = ry = 0.0
     hx = hy = 0.0
