@@ -136,33 +136,36 @@ def _tile_blobs_py(img, R, threshold, out):
     with numba (this is the tracking loop's inner work)."""
     H, W = img.shape
     n = 0
+    cap = 1                                   # the most runs a rectangle can hold: buffers for all
+    for k in range(R.shape[0]):
+        cap = max(cap, (R[k, 3] - R[k, 1]) * ((R[k, 2] - R[k, 0]) // 2 + 1))
+    rs = np.empty(cap, np.int64)              # run start (tile x)
+    re = np.empty(cap, np.int64)              # run end (inclusive)
+    ry = np.empty(cap, np.int64)              # run row
+    parent = np.empty(cap, np.int64)
+    sw = np.empty(cap)                        # (each run's slots are written as it is found)
+    su = np.empty(cap)
+    sv = np.empty(cap)
     for k in range(R.shape[0]):
         x0, y0, x1, y1 = R[k, 0], R[k, 1], R[k, 2], R[k, 3]
         h, w = y1 - y0, x1 - x0
-        cap = h * (w // 2 + 1)
-        rs = np.empty(cap, np.int64)         # run start (tile x)
-        re = np.empty(cap, np.int64)         # run end (inclusive)
-        ry = np.empty(cap, np.int64)         # run row
-        parent = np.empty(cap, np.int64)
-        sw = np.zeros(cap)
-        su = np.zeros(cap)
-        sv = np.zeros(cap)
         nr = 0
         prev0 = 0                             # runs of the row above: prev0 .. prev1 - 1
         prev1 = 0
         for yy in range(h):
             row0 = nr
             gy = y0 + yy
+            line = img[gy, x0:x1]
             xx = 0
             while xx < w:
-                if img[gy, x0 + xx] < threshold:
+                if line[xx] < threshold:
                     xx += 1
                     continue
                 a = xx
                 s0 = 0.0
                 s1 = 0.0
-                while xx < w and img[gy, x0 + xx] >= threshold:
-                    g = img[gy, x0 + xx] - threshold
+                while xx < w and line[xx] >= threshold:
+                    g = line[xx] - threshold
                     s0 += g
                     s1 += g * (x0 + xx)
                     xx += 1
