@@ -48,22 +48,25 @@ def decode_only(videos) -> tuple[float, int]:
     return time.perf_counter() - t0, n
 
 
-def measure(spec, videos, label, rounds: int = 9):
-    """``rounds`` rounds of decode-only then processing; each round's ratio
-    compares the two runs made side by side, so that a busy moment of this
-    (shared, 2-core) machine weighs on both alike.  The figure is the median
-    of the rounds' ratios; the range of the rounds is shown beside it."""
+def measure(spec, videos, label, rounds: int = 15):
+    """``rounds`` processing runs, each between two decode-only runs (A-B-A): a round's ratio
+    compares its processing with the mean of the decode-only runs just before and just after it,
+    so that a busy moment of this (shared, 2-core) machine, or a slow drift, weighs on both alike.
+    The figure is the median of the rounds' ratios; the range of the rounds is shown beside it."""
     import statistics
 
     ratios, dec, proc = [], [], []
     n = 0
     decode_only(videos)                 # warm-up, not counted: file cache, compiled kernels loaded
     process_trial(spec)
+    t_before, n = decode_only(videos)
     for _ in range(rounds):
-        t, n = decode_only(videos)
         t0 = time.perf_counter()
         res = process_trial(spec)
         p = time.perf_counter() - t0
+        t_after, n = decode_only(videos)
+        t = (t_before + t_after) / 2
+        t_before = t_after
         dec.append(t)
         proc.append(p)
         ratios.append((res.frames_tracked / p) / (n / t))
