@@ -156,6 +156,12 @@ def _tile_blobs_py(img, R, threshold, out):
             row0 = nr
             gy = y0 + yy
             line = img[gy, x0:x1]
+            top = 0                           # a row with no white pixel (most rows): one quick pass
+            for xx in range(w):
+                top = max(top, line[xx])
+            if top < threshold:
+                prev0, prev1 = row0, nr
+                continue
             xx = 0
             while xx < w:
                 if line[xx] < threshold:
