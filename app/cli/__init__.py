@@ -41,15 +41,19 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 _running: list[str] = []        # the sub-command being run, once the arguments are parsed
+_OWN = os.path.dirname(os.path.dirname(os.path.abspath(__file__))) + os.sep   # armcap's own code (app/)
 
 
 def _unsafe_to_raise(frame) -> bool:
-    """True when an exception raised in ``frame`` may never reach the command: inside an import (an
-    extension module being initialised may swallow it, so the run goes on to exit 0, or turn it into
-    ``ImportError: initialization failed``), or in a library's Python code, which may be a callback
-    from C (llvmlite's object cache: the exception is printed as "ignored" and the run goes on)."""
-    if frame is not None and any(p in frame.f_code.co_filename for p in ("site-packages", "dist-packages")):
-        return True
+    """True when an exception raised in ``frame`` may never reach the command or may not unwind
+    safely: inside an import (an extension module being initialised may swallow it, so the run goes
+    on to exit 0, or turn it into ``ImportError: initialization failed``), or in a library's Python
+    code, which may be a callback from C (llvmlite's object cache: "ignored", the run goes on).
+    Raising in a library's code was also seen to end in a segmentation fault (1 in ~40 signals)."""
+    if frame is not None:
+        name = frame.f_code.co_filename
+        if ("site-packages" in name or "dist-packages" in name) and not name.startswith(_OWN):
+            return True
     while frame is not None:
         if frame.f_code.co_filename.startswith("<frozen importlib"):
             return True
@@ -70,9 +74,10 @@ def _interrupted_line() -> str:
 
 def _on_sigint(_sig, frame):
     """Ctrl-C: raise :class:`Interrupted`, so that the command unwinds (an output folder under way is
-    dropped, the previous one left whole).  Where the exception might not reach the command (see
-    :func:`_unsafe_to_raise`) the program ends at once instead, as a kill would end it: the output
-    folders under way are removed and no earlier output is touched (they are written as transactions)."""
+    dropped, the previous one left whole, temporary files removed).  Where the exception might not
+    reach the command (see :func:`_unsafe_to_raise`: an import, a library's code) the program ends at
+    once instead, as a kill would end it: the output folders under way are removed and no earlier
+    output is touched (they are written as transactions)."""
     if not _unsafe_to_raise(frame):
         raise Interrupted
     from app.core.io.transaction import abandon_all

@@ -97,3 +97,30 @@ def test_ctrl_c_between_the_swaps_two_renames_puts_the_old_folder_back(tmp_path,
     monkeypatch.setattr(t.os, "rename", real)
     assert (old / "a.txt").read_text() == "old run"
     assert [p.name for p in tmp_path.iterdir()] == ["out"]
+
+
+def test_where_ctrl_c_ends_at_once_and_where_it_unwinds():
+    """At once in an import and in a library's Python code (where the exception may be lost or
+    unwind badly); in armcap's own code it unwinds, so that the clean-ups under way run."""
+    import sys as _sys
+    from app.cli import _unsafe_to_raise
+
+    def frame_in(path):
+        ns = {}
+        exec(compile("import sys\ndef f():\n    return sys._getframe()\n", path, "exec"), ns)
+        return ns["f"]()
+    lib = "/x/lib/python3.11/site-packages"
+    assert _unsafe_to_raise(frame_in(f"{lib}/llvmlite/binding/executionengine.py"))
+    assert _unsafe_to_raise(frame_in(f"{lib}/numba/core/caching.py"))
+    assert _unsafe_to_raise(frame_in("/usr/lib/python3/dist-packages/cv2/__init__.py"))
+    assert not _unsafe_to_raise(frame_in(str(ROOT / "app" / "core" / "io" / "transaction.py")))
+    assert not _unsafe_to_raise(_sys._getframe())
+    # armcap installed into site-packages (not editable) is still armcap's own code
+    from app import cli
+    own = cli._OWN
+    try:
+        cli._OWN = f"{lib}/app/"
+        assert not _unsafe_to_raise(frame_in(f"{lib}/app/core/pipeline.py"))
+        assert _unsafe_to_raise(frame_in(f"{lib}/numba/core/caching.py"))
+    finally:
+        cli._OWN = own
