@@ -81,9 +81,10 @@ def run(args) -> int:
             print(f"\rprocessing {done}/{total} samples", end="", file=sys.stderr)
             last[0] = pct
 
-    from app.cli.detect_options import detect_settings_from_args
+    from app.cli.detect_options import detect_settings_from_args, detection_options_given
     from app.core.detect import DetectSettings
     ds = detect_settings_from_args(args, DetectSettings(method=args.detector))
+    from_seeds = not detection_options_given(args)          # none given: each camera's from its seeds
     if args.task_start is not None and args.task_end is not None and args.task_end <= args.task_start:
         raise ArmcapError(f"--task-end {args.task_end} is not after --task-start {args.task_start}")
     for name in ("task_start", "task_end", "start_frame"):
@@ -94,7 +95,8 @@ def run(args) -> int:
                    detector=args.detector, tracker=args.tracker, m_ratio=args.m_ratio,
                    ruler_mm=args.ruler_mm, standard_offset=offset_std, progress=progress,
                    task_start=args.task_start, task_end=args.task_end, ratio=args.ratio,
-                   detect_settings=[ds] * len(args.video), marker_set=args.marker_set, markers=args.markers,
+                   detect_settings=[ds] * len(args.video), detect_from_seeds=from_seeds,
+                   marker_set=args.marker_set, markers=args.markers,
                    gate_px=args.gate_px, gate_mm=args.gate_mm, start_frame=args.start_frame)
     out = write_trial(res, args.out)
     n = len(res.frames)
@@ -113,6 +115,9 @@ def run(args) -> int:
           f"{res.spec.offsets} ({how}){ratios}")
     if sy.get("warning"):
         print(f"warning: {sy['warning']}", file=sys.stderr)
+    for c, how in enumerate(res.spec.detect_source or []):
+        if how != "given":
+            print(f"camera {c + 1} detection: {how.split(' (')[0]}")
     idn = res.ident
     med = np.nanmedian(res.rec.residual_px) if ok.any() else float("nan")
     print(f"3-D points: {int(ok.sum())} of {ok.size} ({res.spec.markers.n} markers, set '{res.spec.markers.name}'); "

@@ -77,7 +77,9 @@ def add_detect_arguments(parser, title: str = "marker detection"):
             g.add_argument(flag, **kw)
 
     add("--threshold", type=_number(int, 0, 255, "the threshold"), default=None, metavar="T",
-        help="grey level 0-255 a marker pixel reaches (with --background local: levels above the local background)")
+        help="grey level 0-255 a marker pixel reaches (with --background local: levels above the local background); "
+        "default 128 - with no detection option given, process takes a camera's settings from its seeds where "
+        "128 does not give each seed a blob of its own")
     add("--background", choices=BACKGROUNDS, default=None,
         help="global: compare grey levels with the threshold; local: compare how far each pixel is above its "
         "local background (white top-hat) - for grey, unevenly lit scenes")

@@ -99,9 +99,9 @@ def _taken(img, uv, s: DetectSettings, area_cap: float):
     return res
 
 
-def _best_threshold(img, uv, base: DetectSettings, candidates, area_cap: float):
-    """(threshold, taken (n, 2), number taken) at the middle of the widest
-    band of thresholds that take the most points, background not white."""
+def _best_threshold(img, uv, base: DetectSettings, candidates, area_cap: float, position: float = 1 / 3):
+    """(threshold, taken (n, 2), number taken, band) at ``position`` (0 = its lowest, 1 = its
+    highest) in the widest band of thresholds that take the most points, background not white."""
     scores = []
     for t in candidates:
         s = replace(base, threshold=int(t))
@@ -124,11 +124,11 @@ def _best_threshold(img, uv, base: DetectSettings, candidates, area_cap: float):
     if cur:
         runs.append(cur)
     run = max(runs, key=len)
-    t, tk = run[len(run) // 3]
+    t, tk = run[min(len(run) - 1, int(len(run) * position))]
     return int(t), tk, best, (int(run[0][0]), int(run[-1][0]))
 
 
-def suggest_detection(image, points_uv, base: DetectSettings | None = None):
+def suggest_detection(image, points_uv, base: DetectSettings | None = None, position: float = 1 / 3):
     """Detection settings that find markers at ``points_uv`` (N, 2) px in ``image``.
 
     ``points_uv``: labelled markers or guesses (within ~2 px).  Returns
@@ -172,7 +172,8 @@ def suggest_detection(image, points_uv, base: DetectSettings | None = None):
     lo = int(np.clip(np.nanmin(bg + 2 * noise), 1, 254))
     hi = int(np.clip(np.nanmax(peak), lo + 1, 255))
     glob = replace(base, background="global")
-    t_g, tk_g, n_g, band_g = _best_threshold(img, uv, glob, range(lo, hi + 1, max(1, (hi - lo) // 40)), area_cap)
+    t_g, tk_g, n_g, band_g = _best_threshold(img, uv, glob, range(lo, hi + 1, max(1, (hi - lo) // 40)), area_cap,
+                                             position)
     choice = ("global", t_g, tk_g, n_g, band_g)
     if n_g < len(uv):
         contrast_peak = np.nanmax(peak - bg)
@@ -182,7 +183,7 @@ def suggest_detection(image, points_uv, base: DetectSettings | None = None):
         clo = int(np.clip(np.nanmin(_local_levels(c, uv)[:, 1] + 2 * _local_levels(c, uv)[:, 2]), 1, 254))
         chi = int(np.clip(contrast_peak, clo + 1, 255))
         t_l, tk_l, n_l, band_l = _best_threshold(img, uv, loc, range(clo, chi + 1, max(1, (chi - clo) // 40)),
-                                                 area_cap)
+                                                 area_cap, position)
         if n_l > n_g:
             choice = ("local", t_l, tk_l, n_l, band_l)
             base = loc

@@ -76,6 +76,7 @@ class TrialSpec:
     gate_mm: float = 3.0               # ... or whose rays miss each other by more than this (QTM's 3 mm)
     dense: bool = False                # track on every frame even when the output is every k-th
     sync_result: object = None         # the automatic offset's SyncResult (verified by the tracks after the run)
+    detect_source: list[str] | None = None   # per camera: how its detection settings were chosen
 
     def track_step(self) -> int:
         """Camera-1 frames between tracked samples (1 with dense tracking)."""
@@ -466,6 +467,7 @@ def write_trial(result: TrialResult, out_dir, extra: dict | None = None) -> Path
         "offsets": list(map(int, spec.offsets)),
         "ratios": [spec.ratio(c) for c in range(len(spec.cameras))],
         "detect_settings": [c.detect.to_dict() for c in spec.cameras],
+        "detect_settings_source": spec.detect_source or ["given"] * len(spec.cameras),
         "track_settings": spec.track.to_dict(),
         "swaps_fixed": result.swaps_fixed, "stopped": result.stopped,
         "identification": result.ident, "marker_set": spec.markers.to_dict(),

@@ -65,7 +65,7 @@ def _ratios(ratio, C: int) -> list[float] | None:
 def build_spec(calibrations, videos, seeds, offset="auto", every=None, threshold=None, detector="modern",
                tracker="assign", m_ratio=1.0 / 3.0, ruler_mm=None, standard_offset=None,
                detect_settings=None, ratio=None, marker_set=None, markers=None, gate_px=None, gate_mm=None,
-               **meta) -> TrialSpec:
+               detect_from_seeds=None, **meta) -> TrialSpec:
     """A :class:`TrialSpec` from files.  ``ratio``: how cameras at other frame
     rates pair with camera 1 (their frames per camera-1 frame); without it,
     cameras at different rates are refused.  ``marker_set`` (a file or a
@@ -105,12 +105,18 @@ def build_spec(calibrations, videos, seeds, offset="auto", every=None, threshold
         step = int(every)
     else:
         step = int(first[1] - first[0]) if len(first) == 2 else 1
-    cams = []
+    cams, source = [], []
+    if detect_from_seeds is None:                # by default: when no detection setting is given
+        detect_from_seeds = detect_settings is None and threshold is None
     for c in range(C):
         ds = detect_settings[c] if detect_settings else DetectSettings(method=detector)
         if threshold is not None:
             ds = DetectSettings(**{**ds.__dict__, "threshold": threshold})
         frames, uv = seed_data[c]
+        how = "given"
+        if detect_from_seeds and ds.method == "modern":
+            ds, how = seeded_detection(videos[c], int(frames[0]), uv[0], ds)
+        source.append(how)
         cams.append(CameraInput(Path(videos[c]), cals[c], uv, frames, ds))
     gates = {k: float(v) for k, v in (("gate_px", gate_px), ("gate_mm", gate_mm)) if v is not None}
     for k, v in gates.items():
@@ -124,7 +130,62 @@ def build_spec(calibrations, videos, seeds, offset="auto", every=None, threshold
     return TrialSpec(cameras=cams, offsets=offsets, every=step, track=_track_settings(tracker, 1 if dense else step),
                      dense=dense,
                      m_ratio=m_ratio, ruler_mm=ruler_mm, standard_offset_deg=standard_offset, sync=evidence,
-                     ratios=ratios, markers=mset, sync_result=motion, **gates, **meta)
+                     ratios=ratios, markers=mset, sync_result=motion, detect_source=source, **gates, **meta)
+
+
+#: A seed's blob more than this times the seeds' median area has joined something else (skin, clothing).
+JOINED_AREA = 1.6
+
+
+def _own_blobs(img, uv, settings) -> int:
+    """How many of the seeds ``uv`` (N, 2) have a blob of their own at ``settings``: one detected
+    within the seed snap distance, not more than JOINED_AREA times the seeds' median blob area."""
+    from app.core.detect import detect
+    from app.core.ident.take import SEED_SNAP_PX
+
+    found = detect(img, settings)
+    p = found.as_uv()
+    if not len(p):
+        return 0
+    d = np.hypot(p[:, None, 0] - uv[None, :, 0], p[:, None, 1] - uv[None, :, 1])
+    k = np.argmin(d, axis=0)
+    near = d[k, np.arange(len(uv))] <= SEED_SNAP_PX
+    if not near.any():
+        return 0
+    area = np.asarray(found.area, float)[k]
+    return int((near & (area <= JOINED_AREA * np.median(area[near]))).sum())
+
+
+def seeded_detection(video, frame: int, uv, base: DetectSettings) -> tuple[DetectSettings, str]:
+    """A camera's detection settings checked on its first seed frame and the operator's labels
+    there, and how they were chosen (for ``trial.json``).  Where ``base`` gives every labelled
+    marker a blob of its own it is kept.  Where it does not - skin or clothing beside a marker
+    brighter than ``base``'s threshold joins the marker's blob (twice its area, its centre off) -
+    the settings of :func:`app.core.detect_suggest.suggest_detection` are taken, with the threshold
+    near the bottom of the band that takes the markers (a tenth of the way up: the blobs keep most
+    of their pixels, the centres stay steady), if they give more seeds a blob of their own."""
+    from app.core.detect_suggest import suggest_detection
+    from app.core.video import open_video
+
+    try:
+        with open_video(video) as src:
+            img = src.frame(int(frame))
+    except ArmcapError:
+        return base, "given (the seed frame could not be read to check it)"
+    uv = np.asarray(uv, float).reshape(-1, 2)
+    uv = uv[np.isfinite(uv).all(axis=1)]
+    n = len(uv)
+    have = _own_blobs(img, uv, base)
+    if have >= n:
+        return base, "given"
+    s, text = suggest_detection(img, uv, base=base, position=0.1)
+    if _own_blobs(img, uv, s) <= have:
+        return base, (f"given (threshold {base.threshold} gives {have} of the {n} seeds of frame {int(frame)} a "
+                      "blob of their own; the settings suggested from them give no more)")
+    first = text.splitlines()[0] if text else ""
+    return s, (f"from the seeds of frame {int(frame)}: threshold {s.threshold}, blobs {s.min_area:g}-{s.max_area:g} px"
+               + (f", background {s.background}" if s.background != base.background else "")
+               + f" (threshold {base.threshold} gave {have} of the {n} seeds a blob of their own; {first})")
 
 
 def run_take(calibrations, videos, seeds, progress=None, should_stop=None, on_sample=None, **kw):

@@ -116,7 +116,10 @@ class ProcessingMixin:
         if out is not None:
             self.labelling.trial_processed(tid)         # the new tracks replace any label session
         state = "stopped" if out is None else f"written to {out}"
-        self.statusBar().showMessage(f"{tid}: {len(result.frames)} samples, {state}", 10000)
+        seeded = [f"camera {c + 1} detection {how.split(' (')[0]}"
+                  for c, how in enumerate(getattr(result.spec, "detect_source", None) or []) if how != "given"]
+        self.statusBar().showMessage(f"{tid}: {len(result.frames)} samples, {state}"
+                                     + "".join(f"; {x}" for x in seeded), 15000 if seeded else 10000)
         if reopen and trial is not None and trial.id == tid:
             self.open_trial(tid, self.state.frame)     # the timeline follows the offset the engine found
 

@@ -289,24 +289,20 @@ def test_generalisation_bars(variant, seed, tmp_path):
     assert all(v is not None and v <= BARS["angle_rms_deg"] for v in s["angle_rms_deg"].values()), where
 
 
-class KnownLimit(Exception):
-    """The one failure the test below expects; any other (an exchange, a point without a frame) fails it."""
-
-
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, raises=KnownLimit, reason="known limit (found by a fresh seed, 2026-12-20): at the default threshold 128 "
-                   "marker 7's blob in camera 2 joins the bright skin beside it (area ~475 px for ~300, centre "
-                   "1.3 px off); the cross-check rightly makes 24 points ambiguous (never wrong), but that is "
-                   "3.1 % missing, over the 2 % bar. With the threshold suggested from the seeds (--threshold "
-                   "175) the take passes: the next step is detection settings taken from the seeds by default")
-def test_bright_skin_beside_a_marker_at_the_default_threshold(tmp_path):
+def test_bright_skin_beside_a_marker_is_cut_off_by_a_threshold_from_the_seeds(tmp_path):
+    """Found by a fresh seed (2026-12-20): at the default threshold 128 marker 7's blob in camera 2
+    joins the bright skin beside it (475 px for ~230, its centre 1.3 px off); the cross-check made 24
+    points ambiguous (never wrong, but 3.1 % missing, over the 2 % bar). The seed frame shows it
+    (that blob twice the seeds' median area), so that camera's threshold is taken from the seeds."""
     from app.core.runner import run_take
     folder = tmp_path / "cluttered-1701328920"
     make_take("cluttered", 1701328920, folder)
     kw = take_inputs(folder)
     res = run_take(kw.pop("calibrations"), kw.pop("videos"), kw.pop("seeds"), **kw)
+    src = res.spec.detect_source
+    assert src[0] == "given" and src[1].startswith("from the seeds of frame 0: threshold "), src
+    assert res.spec.cameras[1].detect.threshold > 128 and res.spec.cameras[0].detect.threshold == 128
     s = evaluate(folder, res)
-    assert s["exchanges"] == 0 and s["points_without_frame"] == 0      # never silently wrong, even here
-    assert s["rms_3d_mm"] <= BARS["rms_3d_mm"]
-    if failures(s):
-        raise KnownLimit("; ".join(failures(s)))
+    assert not failures(s), failures(s)
+    assert s["exchanges"] == 0 and s["points_without_frame"] == 0

@@ -352,13 +352,25 @@ def test_an_ambiguous_sync_is_flagged_not_used_silently(tmp_path, capsys):
 
 
 def test_seeds_on_markers_too_small_for_the_defaults_get_a_suggestion(tmp_path, capsys):
+    """Settings given by hand that find no blob at a seed: refused with the settings suggested from
+    the seeds.  Given none, each camera's detection is taken from its seeds and said."""
     from tests.core.field_take import field_take
 
     _, args = field_take(tmp_path / "take", seed=5)
-    rc = main(args + ["--out", str(tmp_path / "out"), "--markers", "2"])
+    rc = main(args + ["--out", str(tmp_path / "out"), "--markers", "2", "--threshold", "128"])
     err = capsys.readouterr().err
     assert rc == 2 and "matches no detected marker" in err and "suggested from the seeds: --threshold" in err
     assert "--min-area" in err and len(err.strip().splitlines()) == 1
+    rc = main(args + ["--out", str(tmp_path / "out2"), "--markers", "2"])
+    out = capsys.readouterr().out
+    assert rc == 0
+    for c in (1, 2):
+        assert f"camera {c} detection: from the seeds of frame" in out
+    meta = json.loads((tmp_path / "out2" / "trial.json").read_text())
+    src = meta["detect_settings_source"]
+    assert all(x.startswith("from the seeds") for x in src)
+    assert all(d["threshold"] == int(x.split("threshold ")[1].split(",")[0])
+               for d, x in zip(meta["detect_settings"], src))
 
 
 # --------------------------------------------------------------------------- prediction in 3-D
