@@ -306,3 +306,26 @@ def test_bright_skin_beside_a_marker_is_cut_off_by_a_threshold_from_the_seeds(tm
     s = evaluate(folder, res)
     assert not failures(s), failures(s)
     assert s["exchanges"] == 0 and s["points_without_frame"] == 0
+
+
+class KnownLimit(Exception):
+    """The one failure a known-limit test expects; any other (an exchange, a point without a frame) fails it."""
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, raises=KnownLimit, reason="known limit (found by a fresh seed, 2026-12-20): in "
+                   "the hand jerk (wrist markers at ~60 mm a frame, reversing) both cameras lose markers 5 and 6 "
+                   "at frames 21-32 - lost too long for a prediction, and with two of the hand's three markers "
+                   "gone the body cannot place them - and take them back only when the arm is still: 3.1 % "
+                   "missing, over the 2 % bar (no exchange, every gap with its status)")
+def test_both_wrist_markers_lost_in_the_jerk_come_back_late(tmp_path):
+    from app.core.runner import run_take
+    folder = tmp_path / "fast_jerk-1415307672"
+    make_take("fast_jerk", 1415307672, folder)
+    kw = take_inputs(folder)
+    res = run_take(kw.pop("calibrations"), kw.pop("videos"), kw.pop("seeds"), **kw)
+    s = evaluate(folder, res)
+    assert s["exchanges"] == 0 and s["points_without_frame"] == 0      # never silently wrong, even here
+    assert s["rms_3d_mm"] <= BARS["rms_3d_mm"]
+    if failures(s):
+        raise KnownLimit("; ".join(failures(s)))
