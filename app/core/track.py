@@ -235,6 +235,7 @@ class Tracker:
         self._tracked = np.full(M, PointStatus.TRACKED, np.int8)
         self._gate_steady = np.zeros(0)
         self._prior = None         # (frame, (M, 2)) predictions handed in for one frame (set_prior)
+        self._revive = None        # (M,) bool: markers lost too long whose prior is used all the same
 
     @property
     def _obs(self) -> list:
@@ -316,11 +317,14 @@ class Tracker:
             self._fit()
         return self._gate.copy()
 
-    def set_prior(self, frame, uv) -> None:
+    def set_prior(self, frame, uv, revive=None) -> None:
         """Predictions made elsewhere for ``frame`` (``(M, 2)`` pixels, NaN = none): e.g. the
         markers' 3-D prediction projected into this view.  Where finite they replace the 2-D
-        line's prediction at that frame (a lost marker stays lost); the gates are unchanged."""
+        line's prediction at that frame; a marker lost too long for a line stays lost unless
+        ``revive (M,)`` says otherwise (a prediction from its segment's other markers); the gates
+        are unchanged."""
         self._prior = (float(frame), np.asarray(uv, float).reshape(self.n_markers, 2))
+        self._revive = None if revive is None or not np.any(revive) else np.asarray(revive, bool)
         self._pred_key = None
 
     def predict(self, frame) -> np.ndarray:
@@ -333,7 +337,10 @@ class Tracker:
         pred = self._um + self._slope * (t - self._tm)
         if self._prior is not None and self._prior[0] == t:
             prior = self._prior[1]
-            pred = np.where(np.isnan(prior) | np.isnan(pred), pred, prior)
+            keep = np.isnan(prior) | np.isnan(pred)
+            if self._revive is not None:
+                keep &= ~(self._revive[:, None] & ~np.isnan(prior))
+            pred = np.where(keep, pred, prior)
         self._pred_key, self._pred_cache = (t, self._version), pred
         return pred.copy()
 

@@ -308,24 +308,25 @@ def test_bright_skin_beside_a_marker_is_cut_off_by_a_threshold_from_the_seeds(tm
     assert s["exchanges"] == 0 and s["points_without_frame"] == 0
 
 
-class KnownLimit(Exception):
-    """The one failure a known-limit test expects; any other (an exchange, a point without a frame) fails it."""
+#: Takes that failed as fresh seeds (2026-12-20), kept: (variant, seed, what went wrong).
+FOUND_BY_FRESH_SEEDS = [
+    ("fast_jerk", 1415307672, "in the hand jerk (wrist markers at ~60 mm a frame, reversing) both cameras lost "
+     "markers 5 and 6 at frames 21-32: their own lines ran away with the speed they had when lost (300 px off), "
+     "so they came back only when the arm was still - 3.1 % missing"),
+    ("merge", 641144241, "3-D RMS 0.60 mm with no exchange left"),
+]
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, raises=KnownLimit, reason="known limit (found by a fresh seed, 2026-12-20): in "
-                   "the hand jerk (wrist markers at ~60 mm a frame, reversing) both cameras lose markers 5 and 6 "
-                   "at frames 21-32 - lost too long for a prediction, and with two of the hand's three markers "
-                   "gone the body cannot place them - and take them back only when the arm is still: 3.1 % "
-                   "missing, over the 2 % bar (no exchange, every gap with its status)")
-def test_both_wrist_markers_lost_in_the_jerk_come_back_late(tmp_path):
+@pytest.mark.parametrize("variant, seed, why", FOUND_BY_FRESH_SEEDS, ids=[f"{v}-{s}" for v, s, _ in FOUND_BY_FRESH_SEEDS])
+def test_takes_fresh_seeds_failed_on_now_pass(variant, seed, why, tmp_path):
+    """A lost marker is predicted beside a marker of its segment still tracked (the hand is where
+    the wrist and the hand's other markers are), not on its own runaway line."""
     from app.core.runner import run_take
-    folder = tmp_path / "fast_jerk-1415307672"
-    make_take("fast_jerk", 1415307672, folder)
+    folder = tmp_path / f"{variant}-{seed}"
+    make_take(variant, seed, folder)
     kw = take_inputs(folder)
     res = run_take(kw.pop("calibrations"), kw.pop("videos"), kw.pop("seeds"), **kw)
     s = evaluate(folder, res)
-    assert s["exchanges"] == 0 and s["points_without_frame"] == 0      # never silently wrong, even here
-    assert s["rms_3d_mm"] <= BARS["rms_3d_mm"]
-    if failures(s):
-        raise KnownLimit("; ".join(failures(s)))
+    assert not failures(s), (why, failures(s))
+    assert s["exchanges"] == 0 and s["points_without_frame"] == 0

@@ -73,16 +73,62 @@ def view_prior(st, j, c, pred3=None) -> np.ndarray:
     return np.asarray(_projectors(st)[c](pred3), float).reshape(st.M, 2)
 
 
+#: How far back (samples) a lost marker's last position beside a segment-mate is looked for.
+NEIGHBOUR_LOOKBACK = 30
+
+
+def neighbour_prior(st, j, c, pred) -> np.ndarray:
+    """(M, 2) pixels: where camera c should see each marker it has lost (missed at the last step)
+    at sample j, from a marker of the same segment that it still tracks: that marker's prediction
+    ``pred (M, 2)`` plus the offset between the two where both were last seen together (the
+    segment carried along, not turned).  NaN where there is none.  Kept while the lost marker's
+    own line runs away with the speed it had when it was lost (a jerk's reversal): the hand is
+    where the wrist and the hand's other markers are."""
+    tr = st.trackers[c]
+    out = np.full((st.M, 2), np.nan)
+    lost = np.flatnonzero((tr._missed >= 1) & (tr._n_obs > 0))
+    if not len(lost) or not st.mset.segments:
+        return out
+    held = (tr._missed == 0) & np.isfinite(pred).all(axis=1)
+    uv = st.results[c].uv
+    S = len(st.frames)
+    for m in lost:
+        mates = [n for n in sorted(st.mset.neighbours(int(m))) if held[n]]
+        if not mates:
+            continue
+        k = j - st.direction
+        for _ in range(NEIGHBOUR_LOOKBACK):
+            if not 0 <= k < S:
+                break
+            if np.isfinite(uv[k, m]).all():
+                both = [n for n in mates if np.isfinite(uv[k, n]).all()]
+                if both:
+                    out[m] = np.mean([pred[n] + (uv[k, m] - uv[k, n]) for n in both], axis=0)
+                break
+            k -= st.direction
+    return out
+
+
 def hand_priors(st, j, cameras) -> None:
-    """Give each of the ``cameras`` stepping at sample j its projected 3-D prediction."""
+    """Give each of the ``cameras`` stepping at sample j its projected 3-D prediction, and for
+    the markers it has lost the prediction from their segment (:func:`neighbour_prior`)."""
     if st.rigid_ref is None or st.spec.track.method == "thesis":
         return
     pred3 = fresh_prediction(st, j)
-    if np.isnan(pred3[:, 0]).all():
-        return
+    any3 = not np.isnan(pred3[:, 0]).all()
     proj = _projectors(st)
     for c in cameras:
         tr = st.trackers[c]
-        if tr is not None:
-            tr._prior = (float(st.results[c].frames[j]), proj[c](pred3))   # Tracker.set_prior, unchecked
-            tr._pred_key = None
+        if tr is None:
+            continue
+        f = float(st.results[c].frames[j])
+        prior = proj[c](pred3) if any3 else np.full((st.M, 2), np.nan)
+        tr._prior, tr._revive = (f, prior), None          # Tracker.set_prior, unchecked
+        tr._pred_key = None
+        if (tr._missed >= 1).any():
+            near = neighbour_prior(st, j, c, tr.predict(f))
+            use = np.isfinite(near).all(axis=1) & ~np.isfinite(prior).all(axis=1)
+            if use.any():
+                prior = np.where(use[:, None], near, prior)
+                tr._prior, tr._revive = (f, prior), use
+                tr._pred_key = None
