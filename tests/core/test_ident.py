@@ -408,6 +408,37 @@ def test_each_view_is_handed_the_3d_prediction_projected():
     assert np.allclose(tr.predict(2), st.cals[0].project(X), atol=1e-6)
 
 
+def test_a_lost_marker_is_predicted_beside_its_segment_and_taken_back():
+    """Camera 1 lost marker 5 two samples ago, its line running away; marker 4 and 6 (its forearm
+    segment) are still tracked: its prediction is theirs plus the offset where they were last seen
+    together, used though the marker is lost too long for its own line, and it is found there."""
+    from app.core import track as trk
+    from app.core.ident import predict
+
+    st, P = _state_with_truth(n_samples=6)
+    st.rigid_ref = np.ones(len(st.rigid_pairs))
+    st.direction = 1
+    r = st.results[0]
+    truth = r.uv.copy()
+    settings = trk.TrackSettings(max_gap=1)                 # lost for 2 samples: no line of its own
+    tr = trk.Tracker(r.uv[:3], r.status[:3], r.frames[:3], settings)
+    for j in (3, 4):                                        # marker 5's blob not seen at samples 3, 4
+        pts = np.delete(truth[j], 4, axis=0)
+        r.uv[j], r.status[j], *_ = tr.step(pts, j)
+    assert np.isnan(r.uv[3:5, 4]).all() and tr._missed[4] == 2 and np.isnan(tr.predict(5)[4]).all()
+    st.trackers = [tr, None]
+    st.spec.track = settings
+    pred = tr.predict(5)
+    near = predict.neighbour_prior(st, 5, 0, pred)
+    want = np.mean([pred[n] + (truth[2, 4] - truth[2, n]) for n in (3, 5, 6)
+                    if n in st.mset.neighbours(4)], axis=0)
+    assert np.allclose(near[4], want) and np.isnan(np.delete(near, 4, axis=0)).all()
+    predict.hand_priors(st, 5, [0])
+    assert np.allclose(tr.predict(5)[4], want)               # revived: used though lost too long
+    uv, status, *_ = tr.step(truth[5], 5)
+    assert status[4] == trk.PointStatus.TRACKED and np.allclose(uv[4], truth[5, 4])
+
+
 def test_a_marker_found_again_in_3d_is_checked_though_one_camera_held_it():
     """Camera 1 tracked marker 7 on while camera 2 had lost it; when both label it again it
     sits on marker 5's blob (5 lost): a point after a 3-D gap, so the found-again rule applies
