@@ -66,4 +66,6 @@ def run(args) -> int:
         paths, _ = write_outputs(out / "tables", args.force, lambda d: (
             [t.write_csv(d / f"{t.key}.csv", overwrite=True) for t in rep.tables], False))
         print(f"study tables: {len(paths)} CSV files in {out / 'tables'}")
-    return 1 if failed else 0
+    if failed and len(failed) == len(results):
+        return 2                            # nothing exported: as a refused single trial
+    return 1 if failed else 0               # some trials exported, some not

@@ -85,7 +85,7 @@ def register(sub) -> None:
                       description="Process every trial (or those named): detect, track, reconstruct, angles; "
                       "standard-position takes first.  A trial that fails is reported in one line and the others "
                       "still process.  Ctrl+C cancels the trials not started.  Exit 0: all processed; 1: some "
-                      "failed or were cancelled; 2: bad input.")
+                      "failed or were cancelled; 2: bad input, or every trial failed.")
     r.add_argument("dir", metavar="DIR", help="the study folder (a project, or a study folder such as the demo's)")
     r.add_argument("--jobs", type=int, default=1, metavar="N",
                    help="trials processed at once on this machine (default 1; 0: one per core)")
@@ -207,6 +207,8 @@ def run_process(args) -> int:
     print(f"{ok} processed, {len(bad)} failed, {len(can)} cancelled of {len(results)}")
     for r in bad:
         print(f"failed: {r.item}: {r.error}", file=sys.stderr)
+    if bad and len(bad) == len(results):
+        return 2                            # nothing processed: every trial refused
     return 0 if ok == len(results) else 1
 
 

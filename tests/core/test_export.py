@@ -320,8 +320,8 @@ def test_cli_export_study_in_parallel(study_dir, tmp_path, capsys):
         s, task, k = tid.split("/")
         assert (out / s / task / k / f"{s}_{task}_{k}.c3d").exists()
     assert (out / "tables" / "table_4_1_task_ranges_raw.csv").exists()
-    # again: refused, the file named; --force replaces
-    assert main(["export", str(d), "--format", "c3d", "--out", str(out), "--jobs", "1"]) == 1
+    # again: every trial refused (exit 2, as a refused single trial), the file named; --force replaces
+    assert main(["export", str(d), "--format", "c3d", "--out", str(out), "--jobs", "1"]) == 2
     assert "S01_fork_1.c3d already exists" in capsys.readouterr().err
     one = tmp_path / "one"
     args = ["export", str(d), "--format", "trc", "--out", str(one), "--trial", "S01/fork/1"]

@@ -81,6 +81,8 @@ def test_walk_through_and_bad_input(tmp_path, capsys, lab):
     lines = {ln.split()[0]: ln for ln in out.splitlines() if ln.startswith("  ")}
     assert lines["S01/standard/1"].endswith(" ok") and lines["S01/drinking/1"].endswith(" ok")
     assert "camera 2:" in lines["S01/fork/1"] and rc == 1
+    rc, out, err = run(capsys, "study", "process", d, "--trial", "S01/fork/1")   # every trial asked fails
+    assert rc == 2 and "0 processed, 1 failed, 0 cancelled of 1" in out and err.startswith("failed: S01/fork/1")
     # one clear line and exit 2 for a folder that is no study, never a traceback
     rc, _, err = run(capsys, "study", "status", tmp_path / "nothing")
     assert rc == 2 and err.count("\n") == 1 and "nothing: no such folder" in err
