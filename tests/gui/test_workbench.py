@@ -316,3 +316,16 @@ def test_gui_screenshot_command(study_src, tmp_path):
     # not a blank window: the dark video area and the white plot areas are both there
     greys = {img.pixelColor(x, y).lightness() for x in range(0, 1200, 40) for y in range(0, 800, 40)}
     assert min(greys) < 60 and max(greys) > 200
+
+
+def test_the_status_line_says_which_cameras_took_their_detection_from_the_seeds(window):
+    """After a run, the status line names each camera whose detection settings came from its seeds
+    (the defaults did not give every seed a blob of its own), as `process` prints it."""
+    from types import SimpleNamespace
+    spec = SimpleNamespace(detect_source=["given", "from the seeds of frame 0: threshold 149, blobs 84-444 px "
+                                          "(threshold 128 gave 6 of the 7 seeds a blob of their own; ...)"])
+    window._proc_done("S01/drinking/1", SimpleNamespace(spec=spec, frames=np.arange(5)), None)
+    msg = window.statusBar().currentMessage()
+    assert msg.startswith("S01/drinking/1: 5 samples, stopped")
+    assert "camera 2 detection from the seeds of frame 0: threshold 149, blobs 84-444 px" in msg
+    assert "camera 1 detection" not in msg and "gave 6 of the 7" not in msg
