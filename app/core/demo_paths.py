@@ -43,7 +43,8 @@ def processing_stamp() -> str:
     for name in ("pipeline.py", "ident/take.py", "ident/crosscheck.py", "ident/exchange.py", "ident/gates.py",
                  "ident/markerset.py", "ident/merges.py", "ident/fastcheck.py", "ident/predict.py", "detect.py",
                  "detect_types.py", "detect_fast.py", "track.py", "triangulate.py", "angles.py", "markers.py",
-                 "calibration.py", "dlt.py", "sync.py", "runner.py", "prefetch.py", "demo_study.py"):
+                 "calibration.py", "dlt.py", "sync.py", "sync_energy.py", "sync_verify.py", "runner.py", "prefetch.py",
+                 "detect_suggest.py", "demo_study.py"):
         f = base / name
         if f.exists():
             h.update(f.read_bytes())
