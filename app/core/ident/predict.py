@@ -122,13 +122,16 @@ def hand_priors(st, j, cameras) -> None:
         if tr is None:
             continue
         f = float(st.results[c].frames[j])
-        prior = proj[c](pred3) if any3 else np.full((st.M, 2), np.nan)
-        tr._prior, tr._revive = (f, prior), None          # Tracker.set_prior, unchecked
-        tr._pred_key = None
+        prior = proj[c](pred3) if any3 else None
+        if prior is not None:
+            tr._prior, tr._revive = (f, prior), None      # Tracker.set_prior, unchecked
+            tr._pred_key = None
         if (tr._missed >= 1).any():
             near = neighbour_prior(st, j, c, tr.predict(f))
-            use = np.isfinite(near).all(axis=1) & ~np.isfinite(prior).all(axis=1)
+            use = np.isfinite(near).all(axis=1)
+            if prior is not None:
+                use &= ~np.isfinite(prior).all(axis=1)
             if use.any():
-                prior = np.where(use[:, None], near, prior)
+                prior = np.where(use[:, None], near, prior if prior is not None else np.nan)
                 tr._prior, tr._revive = (f, prior), use
                 tr._pred_key = None
