@@ -19,8 +19,9 @@ import time
 import cv2
 import numpy as np
 
-from app.core.detect import DetectSettings, detect_modern, detect_thesis
-from app.core.detect_fast import detect_windows_fast
+from app.core.detect.blobs import detect_modern, detect_thesis
+from app.core.detect.settings import DetectSettings
+from app.core.detect.windows import detect_windows_fast
 
 
 def render(centres, radii, shape=(480, 640), seed=0):

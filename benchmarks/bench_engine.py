@@ -16,11 +16,11 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from app.core.angles import joint_angles  # noqa: E402
+from app.core.calib.triangulate import reconstruct  # noqa: E402
+from app.core.kinematics.angles import joint_angles  # noqa: E402
 from app.core.synthetic.arm import Subject, markers_from_angles  # noqa: E402
 from app.core.synthetic.cameras import thesis_cameras  # noqa: E402
 from app.core.synthetic.motions import task_motion  # noqa: E402
-from app.core.triangulate import reconstruct  # noqa: E402
 
 
 def best_of(fn, n=3):

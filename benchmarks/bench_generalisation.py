@@ -28,9 +28,9 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from app.core.errors import ArmcapError  # noqa: E402
-from app.core.runner import run_take  # noqa: E402
-from app.core.synthetic.generalisation import (BARS, VARIANTS, evaluate, failures, fixed_set, make_take,  # noqa: E402
-                                               take_inputs)
+from app.core.pipeline.runner import run_take  # noqa: E402
+from app.core.synthetic.generalisation import VARIANTS, fixed_set, make_take, take_inputs
+from app.core.synthetic.generalisation_score import BARS, evaluate, failures
 
 
 def score_take(folder: Path, tracker: str, paired: bool) -> dict:
@@ -65,6 +65,8 @@ def main(argv=None) -> int:
     ap.add_argument("--variants", help="comma-separated variants (default: all)")
     ap.add_argument("--fresh", type=int, default=0, help="also N takes with random seeds (random variants)")
     ap.add_argument("--no-fixed", action="store_true", help="only the fresh takes")
+    ap.add_argument("--take", action="append", default=[], metavar="VARIANT:SEED",
+                    help="also this take (repeatable): run a fresh seed of an earlier run again")
     ap.add_argument("--out", help="keep the takes in this folder (default: a temporary one)")
     ap.add_argument("--paired-seeds", action="store_true",
                     help="diagnostic: seeds on the frames that pair with camera 1's first frames")
@@ -80,6 +82,11 @@ def main(argv=None) -> int:
     for _ in range(a.fresh):
         seed = secrets.randbelow(2 ** 31)
         takes.append((names[seed % len(names)], seed))
+    for t in a.take:
+        variant, _, seed = t.partition(":")
+        if variant not in VARIANTS or not seed.isdigit():
+            ap.error(f"--take {t}: give VARIANT:SEED, VARIANT one of {', '.join(VARIANTS)}")
+        takes.append((variant, int(seed)))
     trackers = a.trackers.split(",")
     tmp = None
     if a.out:

@@ -50,7 +50,7 @@ def wait(app, cond, timeout_s=10.0):
 
 
 def decode_floor(video: Path, n: int = 60):
-    from app.core.video import open_video
+    from app.core.video.source import open_video
     src = open_video(video, cache_size=2)
     seq = []
     for i in range(1, min(n, src.n_frames - 1)):
@@ -91,7 +91,7 @@ def main(argv=None) -> int:
     from PySide6.QtWidgets import QApplication
 
     app = QApplication.instance() or QApplication([])
-    from app.widgets.qt_main_window import MainWindow
+    from app.widgets.main_window import MainWindow
 
     settings = QSettings(str(Path(tmp.name) / "settings.ini"), QSettings.Format.IniFormat)
     t0 = time.perf_counter()

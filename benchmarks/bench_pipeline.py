@@ -24,16 +24,17 @@ from pathlib import Path
 
 import numpy as np
 
-from app.core.calibration import calibrate
-from app.core.demo_study import _detect_settings, calibrate_demo_cameras
-from app.core.io.tables import write_csv
-from app.core.pipeline import process_trial
-from app.core.runner import build_spec
+from app.core.calib.calibration import calibrate
+from app.core.files.tables import write_csv
+from app.core.pipeline.demo import _detect_settings, calibrate_demo_cameras
+from app.core.pipeline.process import process_trial
+from app.core.pipeline.runner import build_spec
 from app.core.synthetic.arm import markers_from_angles
 from app.core.synthetic.demo import REFERENCE_XYZ, control_points, demo_cameras, generate_demo
 from app.core.synthetic.motions import make_subjects, task_motion
 from app.core.synthetic.render import Renderer
-from app.core.video import open_video, write_video
+from app.core.video.source import open_video
+from app.core.video.writer import write_video
 
 
 def decode_only(videos) -> tuple[float, int]:

@@ -1,4 +1,4 @@
-"""Speed of frame-exact video reading (app.core.video), against bare PyAV decoding.
+"""Speed of frame-exact video reading (app.core.video.source), against bare PyAV decoding.
 
 Generates a 640×480 H.264 clip (2 B-frames, 250-frame GOP) and an MJPG clip
 in a temporary folder, then prints for each:
@@ -24,7 +24,8 @@ from pathlib import Path
 import av
 import numpy as np
 
-from app.core.video import open_video, write_video
+from app.core.video.source import open_video
+from app.core.video.writer import write_video
 
 
 def scene(n: int, width: int = 640, height: int = 480, seed: int = 1):

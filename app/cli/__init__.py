@@ -64,7 +64,7 @@ def _unsafe_to_raise(frame) -> bool:
 def _interrupted_line() -> str:
     if not _running:
         return "armcap: interrupted"
-    from app.core.io.transaction import committed_folders
+    from app.core.files.transaction import committed_folders
     done = committed_folders()
     if done:
         return (f"armcap {_running[0]}: interrupted after its output was written ("
@@ -80,7 +80,7 @@ def _on_sigint(_sig, frame):
     output is touched (they are written as transactions)."""
     if not _unsafe_to_raise(frame):
         raise Interrupted
-    from app.core.io.transaction import abandon_all
+    from app.core.files.transaction import abandon_all
     abandon_all()
     try:
         sys.stdout.flush()
@@ -91,7 +91,7 @@ def _on_sigint(_sig, frame):
 
 
 def main(argv: list[str] | None = None) -> int:
-    from app.core.io.transaction import committed_folders
+    from app.core.files.transaction import committed_folders
     committed_folders(clear=True)
     previous = signal.getsignal(signal.SIGINT)
     ours = previous is signal.default_int_handler
@@ -116,7 +116,7 @@ def main(argv: list[str] | None = None) -> int:
 def _main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv is not None and (not argv or argv[0] == "gui") and os.environ.get("ARMCAP_NO_EARLY_DEMO") != "1":
-        from app.cli import demo_first           # light: the demo's first trial begins while the rest loads
+        from app.cli import demo_first  # light: the demo's first trial begins while the rest loads
         demo_first.start_early(argv)
     parser = build_parser()
     if not argv:

@@ -5,10 +5,10 @@ from pathlib import Path
 
 import numpy as np
 
-from app.core.angles import apply_deviation, initial_deviation, joint_angles
-from app.core.io.c3d import map_markers, parse_marker_map, read_c3d
-from app.core.io.results import write_angles, write_summary
-from app.core.study import trial_ranges
+from app.core.formats.c3d import map_markers, parse_marker_map, read_c3d
+from app.core.formats.results import write_angles, write_summary
+from app.core.kinematics.angles import apply_deviation, initial_deviation, joint_angles
+from app.core.study.ranges import trial_ranges
 
 
 def register(sub) -> None:
@@ -28,8 +28,8 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from app.core.io.transaction import write_outputs
-    from app.core.preflight import check_c3d_complete, check_output, check_positive
+    from app.core.files.transaction import write_outputs
+    from app.core.pipeline.preflight import check_c3d_complete, check_output, check_positive
     mapping = parse_marker_map(args.map)
     out = Path(args.out)
     check_output(out)                                   # every input read and checked before a file is written

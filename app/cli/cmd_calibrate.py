@@ -3,9 +3,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from app.core.calibration import calibrate
-from app.core.distortion import parse_terms
-from app.core.io.tables import match_names, read_control_points, read_pixels
+from app.core.calib.calibration import calibrate
+from app.core.calib.distortion import parse_terms
+from app.core.files.tables import match_names, read_control_points, read_pixels
 
 
 def register(sub) -> None:
@@ -45,7 +45,7 @@ def run(args) -> int:
         if not args.guess:
             raise ArmcapError("--image needs --guess GUESS.csv (approximate pixel position of each control point)")
         from app.cli.detect_options import detect_settings_from_args, detection_options_given
-        from app.core.calib_image import default_settings, find_control_markers
+        from app.core.detect.control_points import default_settings, find_control_markers
         notes = []
         given = detection_options_given(args)
         px_names, uv, image_size = find_control_markers(

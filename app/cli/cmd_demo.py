@@ -24,7 +24,7 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from app.core.demo_study import process_demo, summarise_accuracy
+    from app.core.pipeline.demo import process_demo, summarise_accuracy
     from app.core.synthetic.demo import ensure_demo, generate_demo
 
     def progress(done, total):

@@ -37,12 +37,12 @@ def _progress(done, total, r):
 
 def run(args) -> int:
     from app.cli.cmd_report import parse_formats
-    from app.core.batch import run_batch, summary_line
-    from app.core.io.export import FORMATS, export_trial, export_trial_job
-    from app.core.io.trial_io import open_input
+    from app.core.formats.export import FORMATS, export_trial, export_trial_job
+    from app.core.formats.trial_folder import open_input
+    from app.core.study.batch import run_batch, summary_line
     fmts = parse_formats(args.format, FORMATS)
     out = Path(args.out)
-    from app.core.preflight import check_output
+    from app.core.pipeline.preflight import check_output
     check_output(out)                       # a writable folder, before any trial is read or drawn
     kind, data = open_input(args.path)
     if kind == "trial":
@@ -62,7 +62,7 @@ def run(args) -> int:
     if "csv" in fmts and not args.trial:
         from app.core.report.report import build_study_report, load_study_trials
         rep = build_study_report(study, load_study_trials(study), angles=args.angles, examples=False)
-        from app.core.io.transaction import write_outputs     # the tables folder: one transaction
+        from app.core.files.transaction import write_outputs  # the tables folder: one transaction
         paths, _ = write_outputs(out / "tables", args.force, lambda d: (
             [t.write_csv(d / f"{t.key}.csv", overwrite=True) for t in rep.tables], False))
         print(f"study tables: {len(paths)} CSV files in {out / 'tables'}")

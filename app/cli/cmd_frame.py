@@ -11,8 +11,8 @@ from pathlib import Path
 import cv2
 
 from app.core.errors import ArmcapError, InputFileError
-from app.core.fileio import atomic_target
-from app.core.video import IMAGE_SUFFIXES, open_video
+from app.core.files.atomic import atomic_target
+from app.core.video.source import IMAGE_SUFFIXES, open_video
 
 
 def register(subparsers) -> argparse.ArgumentParser:
@@ -34,7 +34,7 @@ def run(args) -> int:
     if out.suffix.lower() not in IMAGE_SUFFIXES:
         raise InputFileError(f"unsupported image type {out.suffix or '(none)'!r}; use one of "
                              f"{', '.join(sorted(IMAGE_SUFFIXES))}", path=out)
-    from app.core.preflight import check_frame_number, check_output
+    from app.core.pipeline.preflight import check_frame_number, check_output
     check_output(out, kind="file")
     check_frame_number(args.number, what="frame", path=args.video)      # -1 is refused, not the last frame
     with open_video(args.video) as src:

@@ -11,7 +11,7 @@ platform is used when there is none).  ``--labels`` starts in the labelling mode
 (Edit ▸ Edit labels).
 
 Before Qt starts (:func:`check_before_qt`): a PROJECT that does not exist, no
-display, or system libraries Qt's xcb plugin lacks (:mod:`app.cli.qt_system`)
+display, or system libraries Qt's xcb plugin lacks (:mod:`app.cli.system_libs`)
 are one line and exit 2.  On the demo's first use, its first trial is made in
 a child process while Qt loads (:mod:`app.cli.demo_first`) and shown; the
 whole demo follows in the background and then replaces it at the same trial
@@ -58,8 +58,8 @@ def check_before_qt(args) -> None:
     """What would make Qt abort, said as one line (ArmcapError, exit 2) before it starts:
     a PROJECT that does not exist, no display to open a window on, or system
     libraries the xcb platform plugin lacks (with the command that installs them)."""
+    from app.cli.system_libs import check_xcb, wants_xcb
     from app.core.errors import ArmcapError
-    from app.cli.qt_system import check_xcb, wants_xcb
     if args.project and not Path(args.project).exists():
         raise ArmcapError(f"{args.project}: no such folder or file; give a project, study or processed-trial "
                           "folder, or --demo")
@@ -126,7 +126,7 @@ def run(args) -> int:
     icon = icon_path()
     if icon is not None:
         app.setWindowIcon(QIcon(str(icon)))
-    from app.widgets.qt_main_window import MainWindow
+    from app.widgets.main_window import MainWindow
     from app.workbench.workers import FunctionWorker
 
     win = MainWindow()
@@ -217,8 +217,8 @@ def _start_demo(win, args, open_it, FunctionWorker) -> list:
     just the first trial (seconds), shown as soon as it is ready, while the
     whole demo is made in the background and then opened in its place at the
     same trial and frame.  The progress bar names what it counts."""
-    from app.core.demo_study import (FIRST_TAKES, ensure_first_trial, ensure_processed_demo, first_trial_dir,
-                                     processed_demo)
+    from app.core.pipeline.demo import ensure_first_trial, ensure_processed_demo
+    from app.core.synthetic.demo_paths import FIRST_TAKES, first_trial_dir, processed_demo
     phase = {"text": "preparing the demo"}
 
     def set_phase(text):

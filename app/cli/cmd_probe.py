@@ -12,7 +12,8 @@ from __future__ import annotations
 import argparse
 import json
 
-from app.core.video import FIELD_FRAMES, probe
+from app.core.video.fields import FIELD_FRAMES
+from app.core.video.probe import probe
 
 
 def _positive_int(text: str) -> int:

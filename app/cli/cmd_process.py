@@ -57,12 +57,12 @@ def register(sub) -> None:
 
 def run(args) -> int:
     from app.core.errors import ArmcapError
-    from app.core.pipeline import write_trial
-    from app.core.runner import run_take, standard_deviation_offset
+    from app.core.pipeline.process import write_trial
+    from app.core.pipeline.runner import run_take, standard_deviation_offset
 
     if len(args.video) != len(args.calibration):
         raise ArmcapError(f"{len(args.video)} videos but {len(args.calibration)} calibrations")
-    from app.core.preflight import check_process_inputs      # inputs checked before the work (docs/CHECKS.md)
+    from app.core.pipeline.preflight import check_process_inputs  # inputs checked before the work (docs/CHECKS.md)
     check_process_inputs(args.calibration, args.video, args.seeds, args.out, offset=args.offset,
                          task_start=args.task_start, task_end=args.task_end, ruler_mm=args.ruler_mm,
                          m_ratio=args.m_ratio, every=args.every or 1)
@@ -82,7 +82,7 @@ def run(args) -> int:
             last[0] = pct
 
     from app.cli.detect_options import detect_settings_from_args, detection_options_given
-    from app.core.detect import DetectSettings
+    from app.core.detect.settings import DetectSettings
     ds = detect_settings_from_args(args, DetectSettings(method=args.detector))
     from_seeds = not detection_options_given(args)          # none given: each camera's from its seeds
     if args.task_start is not None and args.task_end is not None and args.task_end <= args.task_start:

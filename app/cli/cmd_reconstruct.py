@@ -3,11 +3,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from app.core.calibration import Calibration
+from app.core.calib.calibration import Calibration
+from app.core.calib.triangulate import reconstruct
 from app.core.errors import ArmcapError
-from app.core.io.results import write_points3d
-from app.core.io.tables import read_points2d
-from app.core.triangulate import reconstruct
+from app.core.files.tables import read_points2d
+from app.core.formats.results import write_points3d
 
 
 def register(sub) -> None:
@@ -36,8 +36,8 @@ def run(args) -> int:
         args.markers = max(_highest_marker(p) for p in args.points2d)
     elif args.markers < 1:
         raise ArmcapError(f"--markers {args.markers}: give a number of markers >= 1")
-    from app.core.io.tables import points2d_on_camera1_frames
-    from app.core.preflight import check_calibrations, check_output
+    from app.core.files.tables import points2d_on_camera1_frames
+    from app.core.pipeline.preflight import check_calibrations, check_output
     check_output(args.out, kind="file")
     check_calibrations(cals, args.calibration)
     data = [read_points2d(p, args.markers) for p in args.points2d]
@@ -63,7 +63,7 @@ def run(args) -> int:
 
 def _highest_marker(path) -> int:
     """The highest marker number a 2-D file names (at least 1)."""
-    from app.core.io.tables import parse_int, read_table
+    from app.core.files.tables import parse_int, read_table
 
     t = read_table(path, ["frame", "marker", "u_px", "v_px"], allow_extra=True, what="2-D points")
     hi = 1

@@ -48,13 +48,18 @@ def _progress(done, total, r):
 
 
 def run(args) -> int:
-    from app.core.batch import run_batch, summary_line
-    from app.core.io.trial_io import open_input
-    from app.core.report.report import (build_study_report, build_trial_report, load_study_trials, trial_report_job,
-                                        trial_report_links)
+    from app.core.formats.trial_folder import open_input
+    from app.core.report.report import (
+        build_study_report,
+        build_trial_report,
+        load_study_trials,
+        trial_report_job,
+        trial_report_links,
+    )
+    from app.core.study.batch import run_batch, summary_line
     fmts = parse_formats(args.format, REPORT_FORMATS)
     out = Path(args.out)
-    from app.core.preflight import check_output
+    from app.core.pipeline.preflight import check_output
     check_output(out)                       # a writable folder, before any trial is read or drawn
     kind, data = open_input(args.path)
     if kind == "trial":

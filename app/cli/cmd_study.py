@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import signal
 import sys
-from pathlib import Path
 
 EPILOG = """\
 a study, step by step:
@@ -113,7 +112,7 @@ class _Fmt(__import__("argparse").RawDescriptionHelpFormatter):
 def _load(folder):
     """The study: a project folder, or a study folder (the demo's study.json) read as one; a study
     folder gets its project manifest beside study.json when a step saves it."""
-    from app.workbench.project import open_project
+    from app.workbench.project_import import open_project
     return open_project(folder)
 
 
@@ -159,8 +158,8 @@ def run_calibrate(args) -> int:
 
 
 def run_process(args) -> int:
-    from app.core.batch import StopFlag, default_workers
     from app.core.errors import ArmcapError, Interrupted
+    from app.core.study.batch import StopFlag, default_workers
     from app.workbench.study_ops import process_trials
     p = _load(args.dir)
     entries = p.trials

@@ -18,7 +18,7 @@ from pathlib import Path
 
 def child_main() -> int:
     """Entry point of the child: progress as lines ``P <done> <total>`` and ``T <phase text>``."""
-    from app.core.demo_study import ensure_first_trial
+    from app.core.pipeline.demo import ensure_first_trial
 
     def phase(text):
         print(f"T {text}", flush=True)
@@ -31,7 +31,7 @@ def child_main() -> int:
 
 def needed() -> bool:
     """True when neither the processed demo nor its first trial is ready."""
-    from app.core.demo_paths import first_trial_dir, processed_demo, processing_stamp   # light: no engine
+    from app.core.synthetic.demo_paths import first_trial_dir, processed_demo, processing_stamp  # light: no engine
     if processed_demo() is not None:
         return False
     stamp = first_trial_dir() / ".processed"
@@ -61,7 +61,7 @@ def start_child() -> subprocess.Popen | None:
 def wait_child(proc, progress, should_stop, phase) -> Path:
     """Relay the child's progress until it exits (or ``should_stop``: it is
     ended), then the first-trial study folder (made here if the child failed)."""
-    from app.core.demo_study import ensure_first_trial
+    from app.core.pipeline.demo import ensure_first_trial
     if proc is not None:
         try:
             for line in proc.stdout:

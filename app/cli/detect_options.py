@@ -22,7 +22,7 @@ import argparse
 import math
 from dataclasses import replace
 
-from app.core.detect_types import BACKGROUNDS, DetectSettings
+from app.core.detect.settings import BACKGROUNDS, DetectSettings
 from app.core.errors import ArmcapError
 
 #: fraction of the smallest marker's disc a blob must have, and multiple of the largest's it may have

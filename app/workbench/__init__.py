@@ -1,3 +1,3 @@
 """The workbench's models and Qt adapters (no widgets): project, shared state,
 timeline, frame loading and background jobs.  ``project``, ``trial_data``
-and ``app.core.timeline`` need no Qt; the rest use PySide6."""
+and ``app.core.sync.timeline`` need no Qt; the rest use PySide6."""

@@ -14,7 +14,7 @@
 * :class:`Autosaver` - ``tick()`` (every :data:`INTERVAL_S` seconds, from a
   timer the window owns) writes a snapshot when it differs from the last one.
 
-Label arrays: per camera a :class:`~app.core.labels.LabelState` - ``uv (F, M,
+Label arrays: per camera a :class:`~app.core.ident.labels.LabelState` - ``uv (F, M,
 2)`` px, ``status (F, M)`` int8, ``confidence (F, M)``, ``predicted (F, M,
 2)``, ``det_index (F, M)``, ``frames (F,)`` own frames, ``hidden (F, M)``.
 """
@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from app.core.fileio import atomic_target, atomic_write_text
+from app.core.files.atomic import atomic_target, atomic_write_text
 
 INTERVAL_S = 30.0
 RECOVERY_JSON = "recovery.json"
@@ -102,8 +102,8 @@ def label_arrays(state) -> dict:
 
 def label_state(arrays: dict, settings):
     """A LabelState from :func:`label_arrays`' dict and the session's tracking settings."""
-    from app.core.labels import LabelState
-    from app.core.track import TrackResult
+    from app.core.ident.labels import LabelState
+    from app.core.ident.track_types import TrackResult
     tr = TrackResult(arrays["uv"].copy(), arrays["status"].astype(np.int8), arrays["confidence"].copy(),
                      arrays["predicted"].copy(), arrays["det_index"].astype(np.int64),
                      arrays["frames"].astype(np.int64), settings)

@@ -9,9 +9,9 @@ maximum length, say) raises :class:`~app.core.errors.ArmcapError` from its
 constructor and is never pushed; a command that changes nothing marks itself
 obsolete and leaves the stack.
 
-Label commands edit a :class:`LabelStore` (one :class:`~app.core.labels.LabelState`
+Label commands edit a :class:`LabelStore` (one :class:`~app.core.ident.labels.LabelState`
 and the per-sample detections per camera) and store only the rows (samples)
-they change (:class:`~app.core.labels.LabelPatch`), so a long trial's undo
+they change (:class:`~app.core.ident.labels.LabelPatch`), so a long trial's undo
 history stays small.  Samples are indexed ``i`` (0..F-1), markers ``m``
 (0-based; marker number m + 1), cameras by the store's keys (0-based).
 """
@@ -21,9 +21,9 @@ import numpy as np
 from PySide6.QtCore import QObject, Signal
 from PySide6.QtGui import QUndoCommand
 
-from app.core import labels as L
-from app.core.gapfill import DEFAULT_MAX_GAP
-from app.core.track import TrackSettings
+from app.core.ident import labels as L
+from app.core.ident.gapfill import DEFAULT_MAX_GAP
+from app.core.ident.track_types import TrackSettings
 
 MOVE_ID = 0x4D4F      # QUndoCommand.id() of MoveMarker (drag steps with the same drag_id merge)
 

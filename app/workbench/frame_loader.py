@@ -170,7 +170,7 @@ class _LoaderThread(QThread):
         ld.decoded += 1
         blobs = shift = None
         if detect is not None:
-            from app.core.detect import detect as run_detect
+            from app.core.detect.blobs import detect as run_detect
             try:
                 found = run_detect(img, detect)
                 blobs = found.as_uv()
@@ -179,7 +179,7 @@ class _LoaderThread(QThread):
                 log.exception("blob detection failed on frame %d", f)
                 blobs = np.zeros((0, 2))
         if reference is not None and (shift is None or detect is not reference):
-            from app.core.detect import reference_shift
+            from app.core.detect.blobs import reference_shift
             try:
                 shift = reference_shift(img, reference)
             except Exception:  # noqa: BLE001 - steadying must not stop the loader

@@ -4,7 +4,7 @@
 :mod:`app.workbench.commands`:
 
 * its per-camera 2-D tracks (:class:`~app.workbench.trial_data.Tracks`, own
-  frames) become the :class:`~app.core.labels.LabelState` of a
+  frames) become the :class:`~app.core.ident.labels.LabelState` of a
   :class:`~app.workbench.commands.LabelStore` (one per camera, with the trial's
   tracking settings from trial.json); a trial that was never tracked gets
   empty labels over its sampling grid (from the sync frame, else the start
@@ -16,7 +16,7 @@
   (:meth:`ensure_detections`, on any thread: the cache is filled on the GUI
   thread by :meth:`add_detections`);
 * after every change the trial's 3-D points and angles are recomputed
-  (:func:`app.core.edited_trial.recompute`) into its
+  (:func:`app.core.pipeline.edited_trial.recompute`) into its
   :class:`~app.workbench.trial_data.Results`, and ``recomputed`` is emitted;
 * :meth:`save` writes the edited tracks, points3d.csv (with ``filled``),
   angles and summary back to the trial folder - or, for a trial labelled from
@@ -34,12 +34,13 @@ from pathlib import Path
 import numpy as np
 from PySide6.QtCore import QObject, Signal
 
-from app.core import edited_trial as E
-from app.core import labels as L
-from app.core.detect import DetectSettings, detect
+from app.core.detect.blobs import detect
+from app.core.detect.settings import DetectSettings
 from app.core.errors import ArmcapError
-from app.core.timeline import own_frames
-from app.core.track import PointStatus, TrackResult, TrackSettings
+from app.core.ident import labels as L
+from app.core.ident.track_types import PointStatus, TrackResult, TrackSettings
+from app.core.pipeline import edited_trial as E
+from app.core.sync.timeline import own_frames
 from app.workbench.commands import LabelStore
 from app.workbench.trial_data import LoadedTrial, Tracks
 
@@ -81,7 +82,7 @@ def _detect_settings(raw) -> DetectSettings:
 
 def read_seed_labels(path) -> dict[int, dict[int, dict[int, tuple[float, float]]]]:
     """A seeds CSV, possibly incomplete: ``{camera (0-based): {own frame: {marker (0-based): (u, v)}}}``."""
-    from app.core.io.tables import parse_float, parse_int, read_table
+    from app.core.files.tables import parse_float, parse_int, read_table
     t = read_table(path, ["camera", "frame", "marker", "u_px", "v_px"], what="seeds")
     out: dict = {}
     for cells, no in zip(t.rows, t.row_numbers):
@@ -191,8 +192,8 @@ class TrialLabels(QObject):
                 return TrackSettings.from_dict(dict(d))
             except ArmcapError as err:
                 log.warning("tracking settings ignored (%s)", err)
-        from app.core.runner import _track_settings
-        return _track_settings("assign", self.entry.every)
+        from app.core.pipeline.runner import track_settings
+        return track_settings("assign", self.entry.every)
 
     def _track_result(self, t: Tracks) -> TrackResult:
         F, M = t.status.shape
@@ -257,7 +258,7 @@ class TrialLabels(QObject):
     def detect_frames(self, camera: int, frames, progress=None, should_stop=None) -> dict:
         """Decode and detect own ``frames`` of ``camera`` with its own video source (any thread);
         returns ``{frame: (N, 2)}`` - pass it to :meth:`add_detections` on the GUI thread."""
-        from app.core.video import open_video
+        from app.core.video.source import open_video
         out = {}
         src = open_video(self.trial.videos[camera])
         try:
@@ -352,7 +353,7 @@ class TrialLabels(QObject):
         out = self.last if self.last is not None else self.recompute()
         vids = [str(v) for v in self.trial.videos]
         if out is None:                                   # no calibration: the 2-D tracks only
-            from app.core.io.results import write_tracks
+            from app.core.formats.results import write_tracks
             for c, t in enumerate(tracks):
                 if t is not None:
                     write_tracks(self.folder / f"camera{c + 1}_tracks.csv", c + 1, t.frames, t.uv, t.status,

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from app.core.markers import wrist_point
+from app.core.kinematics.markers import wrist_point
 
 #: Marker colours 1..7 (cycled for larger sets): bright, distinct hues that read on dark video; on light
 #: video every ring has a dark edge and every label a dark box, so the same colours read there too.

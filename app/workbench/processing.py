@@ -2,7 +2,7 @@
 
 :func:`run_jobs` processes (project, entry) pairs one after the other with the
 functions ``armcap study process`` uses (:func:`app.workbench.trial_data.trial_spec`,
-:func:`app.core.runner.process_spec`, :func:`app.workbench.study_ops.write_entry`), so
+:func:`app.core.pipeline.runner.process_spec`, :func:`app.workbench.study_ops.write_entry`), so
 both give the same files, and reports through ``emit(message)``:
 
 * ``("started", trial_id, index, count)``
@@ -39,7 +39,7 @@ def describe(err: BaseException) -> str:
 
 def run_jobs(jobs, emit, should_stop, batch_s: float = 0.05, write: bool = True, process=None) -> bool:
     """Process every job; returns True when stopped by ``should_stop``."""
-    from app.core.runner import process_spec
+    from app.core.pipeline.runner import process_spec
     from app.workbench.study_ops import check_entry, write_entry
     from app.workbench.trial_data import trial_spec
 

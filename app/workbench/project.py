@@ -44,7 +44,7 @@ Saving never loses work: a temporary file in the same folder is
 armcap is refused and never overwritten, and a failed or partial load gives
 no project object to save over.  No Qt here: the model is usable headless.
 Reading a study folder or a processed trial folder as a project:
-:mod:`app.workbench.project_import` (re-exported here).
+:mod:`app.workbench.project_import`.
 """
 from __future__ import annotations
 
@@ -58,7 +58,7 @@ from typing import Callable
 
 from app import __version__
 from app.core.errors import ArmcapError
-from app.core.fileio import atomic_write_text
+from app.core.files.atomic import atomic_write_text
 
 STUDY_FILE = "study.json"
 TRIAL_FILE = "trial.json"
@@ -578,8 +578,3 @@ def _apply_move(p: Path, move) -> Path | None:
         return new / p.relative_to(old)
     except ValueError:
         return None
-
-
-# the import of study and trial folders (kept apart; re-exported for the callers of this module)
-from app.workbench.project_import import (entry_from_trial_folder, open_project,  # noqa: E402,F401
-                                          project_from_study)

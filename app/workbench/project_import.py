@@ -1,14 +1,22 @@
 """A study folder (study.json) or a processed trial folder (trial.json) read as a
-:class:`~app.workbench.project.Project` (not saved until the operator saves it).
-Its functions are re-exported by :mod:`app.workbench.project`."""
+:class:`~app.workbench.project.Project` (not saved until the operator saves it)."""
 from __future__ import annotations
 
 import json
 from pathlib import Path
 
-from app.workbench.project import (DEFAULT_TASKS, MANIFEST, STUDY_FILE, TRIAL_FILE, NewerSchemaError, Project,
-                                   ProjectError, TrialEntry, VideoRef, normal_ratios)
-
+from app.workbench.project import (
+    DEFAULT_TASKS,
+    MANIFEST,
+    STUDY_FILE,
+    TRIAL_FILE,
+    NewerSchemaError,
+    Project,
+    ProjectError,
+    TrialEntry,
+    VideoRef,
+    normal_ratios,
+)
 
 
 def _read_json(path: Path, what: str) -> dict:

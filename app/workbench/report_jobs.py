@@ -4,7 +4,7 @@ reports, trial and study data.
 Each job has the signature ``job(..., *, progress, should_stop, note=None)
 -> JobOutcome``: ``progress(done, total)`` reports, ``should_stop()`` is
 polled between steps, ``note(text)`` says what is being done.  The Qt side
-(:mod:`app.widgets.qt_report_tools`) runs them on a worker thread.
+(:mod:`app.widgets.report_tools`) runs them on a worker thread.
 """
 from __future__ import annotations
 
@@ -79,7 +79,7 @@ def make_figure(trial, kind: str):
 def figure_job(folder, kind: str, path, overwrite: bool = False, *, progress, should_stop, note=None) -> JobOutcome:
     """The trial folder's figure ``kind`` written to ``path`` (.png / .svg / .pdf)."""
     from app.core.errors import ArmcapError
-    from app.core.io.trial_io import read_trial
+    from app.core.formats.trial_folder import read_trial
     from app.core.report import figures as F
     path = Path(path)
     fmt = path.suffix.lstrip(".").lower()
@@ -115,7 +115,7 @@ def write_report(rep, outdir, formats, overwrite: bool, stem: str, steps: _Steps
 
 def trial_report_job(folder, outdir, formats=("pdf", "html"), overwrite: bool = False, *, progress, should_stop,
                      note=None) -> JobOutcome:
-    from app.core.io.trial_io import read_trial
+    from app.core.formats.trial_folder import read_trial
     from app.core.report.report import build_trial_report
     note = note or _quiet
     out = JobOutcome("trial report", outdir=Path(outdir))
@@ -135,7 +135,7 @@ def trial_report_job(folder, outdir, formats=("pdf", "html"), overwrite: bool = 
 def _load_trials(study, steps: _Steps, should_stop, note, out: JobOutcome):
     """id -> TrialData of the processed trials (others noted); None when stopped."""
     from app.core.errors import ArmcapError
-    from app.core.io.trial_io import TRIAL_FILE, read_trial
+    from app.core.formats.trial_folder import TRIAL_FILE, read_trial
     trials = {}
     for ref in study.trials:
         if should_stop():
@@ -153,12 +153,12 @@ def _load_trials(study, steps: _Steps, should_stop, note, out: JobOutcome):
 
 
 def _kept(study, trials):
-    from app.core.io.trial_io import StudyData
+    from app.core.formats.trial_folder import StudyData
     return StudyData(study.path, study.meta, [r for r in study.trials if r.id in trials])
 
 
 def _batch(fn, jobs, steps: _Steps, should_stop, note, out: JobOutcome, workers):
-    from app.core.batch import run_batch
+    from app.core.study.batch import run_batch
     steps.add(len(jobs))
 
     def tick(done, total, r):
@@ -179,7 +179,8 @@ def study_report_job(study, outdir, formats=("pdf", "html"), overwrite: bool = F
                      workers: int | None = None, *, progress, should_stop, note=None) -> JobOutcome:
     """study_report.* in ``outdir`` (and, with ``trial_reports``, every trial's
     report in ``outdir/trials/<subject>/<task>/<trial>/``, as ``armcap report``)."""
-    from app.core.report.report import build_study_report, trial_report_job as one_report
+    from app.core.report.report import build_study_report
+    from app.core.report.report import trial_report_job as one_report
     note = note or _quiet
     out = JobOutcome(f"study report of {study.name}", outdir=Path(outdir))
     steps = _Steps(progress, len(study.trials) + 1)
@@ -202,8 +203,8 @@ def study_report_job(study, outdir, formats=("pdf", "html"), overwrite: bool = F
 
 def trial_data_job(folder, outdir, formats, overwrite: bool = False, *, progress, should_stop,
                    note=None) -> JobOutcome:
-    from app.core.io.export import export_trial
-    from app.core.io.trial_io import read_trial
+    from app.core.formats.export import export_trial
+    from app.core.formats.trial_folder import read_trial
     (note or _quiet)(f"reading {folder}")
     trial = read_trial(folder)
     out = JobOutcome(f"data of {trial.id}", outdir=Path(outdir))
@@ -220,8 +221,8 @@ def study_data_job(study, outdir, formats, overwrite: bool = False, workers: int
                    should_stop, note=None) -> JobOutcome:
     """Every processed trial into ``outdir/<subject>/<task>/<trial>/``; with csv
     the study tables into ``outdir/tables/`` (as ``armcap export``)."""
-    from app.core.io.export import check_targets, export_trial_job
-    from app.core.io.trial_io import TRIAL_FILE
+    from app.core.formats.export import check_targets, export_trial_job
+    from app.core.formats.trial_folder import TRIAL_FILE
     from app.core.report.report import build_study_report
     note = note or _quiet
     out = JobOutcome(f"data of {study.name}", outdir=Path(outdir))
@@ -253,7 +254,7 @@ def study_data_job(study, outdir, formats, overwrite: bool = False, workers: int
 # --------------------------------------------------------------------------
 # what a folder export would replace (asked before the job starts)
 # --------------------------------------------------------------------------
-def _files_in(folder: Path) -> list[Path]:
+def files_in(folder: Path) -> list[Path]:
     return sorted(p for p in folder.rglob("*") if p.is_file()) if folder.is_dir() else []
 
 
@@ -262,17 +263,17 @@ def report_conflicts(outdir, formats, stem: str, trial_reports: bool = False) ->
     hits = [out / f"{stem}.{f}" for f in ("pdf", "html") if f in formats]
     hits = [p for p in hits if p.exists()]
     if any(f in formats for f in ("svg", "png")):
-        hits += _files_in(out / "figures")
-    hits += _files_in(out / "tables")
+        hits += files_in(out / "figures")
+    hits += files_in(out / "tables")
     if trial_reports:
-        hits += _files_in(out / "trials")
+        hits += files_in(out / "trials")
     return hits
 
 
 def data_conflicts(outdir, trial, formats) -> list[Path]:
-    """Files :func:`app.core.io.export.export_trial` of ``trial`` (anything with
+    """Files :func:`app.core.formats.export.export_trial` of ``trial`` (anything with
     subject / task / trial) would write into ``outdir`` that exist."""
-    from app.core.io.export import stem_of
+    from app.core.formats.export import stem_of
     out, stem = Path(outdir), stem_of(trial)
     names = []
     if "csv" in formats:

@@ -13,10 +13,9 @@ import time
 from PySide6.QtCore import QObject, QTimer, Signal
 from PySide6.QtGui import QUndoCommand, QUndoStack
 
-from app.core.timeline import Timeline
+from app.core.sync.timeline import Timeline
 from app.workbench.project import Project
 from app.workbench.trial_data import LoadedTrial, Results
-
 
 SETTLE_MS = 10
 SETTLE_BUSY_MS = 60

@@ -1,18 +1,18 @@
 """Building and processing a study of the operator's own recordings, Qt-free.
 
-The window (issue 11) and ``armcap study ...`` call these same functions:
+The window and ``armcap study ...`` call these same functions:
 
 * :func:`new_study` — an empty project folder with its task list;
 * :func:`add_subject`, :func:`add_trial` — subjects and trials (videos referenced, never copied;
   each trial's videos checked: they open, same frame rate, lengths that one take can have);
 * :func:`calibrate_session` — one camera of a recording session calibrated from its calibration
-  image or a frame of its calibration video (:func:`app.core.calib_image.find_control_markers`),
+  image or a frame of its calibration video (:func:`app.core.detect.control_points.find_control_markers`),
   used by every trial of the session;
 * :func:`trial_calibrations`, :func:`trial_status` (:func:`status_items`, :func:`can_process`) —
   which calibration a trial uses (with warnings) and what it lacks;
 * :func:`process_entry` (one trial: :func:`app.workbench.trial_data.trial_spec` →
-  :func:`app.core.runner.process_spec` → :func:`write_entry`) and :func:`process_trials`
-  (many: in this process, a local pool or a Dask cluster through :func:`app.core.batch.run_batch`),
+  :func:`app.core.pipeline.runner.process_spec` → :func:`write_entry`) and :func:`process_trials`
+  (many: in this process, a local pool or a Dask cluster through :func:`app.core.study.batch.run_batch`),
   then :func:`write_study_file` (study.json for ``armcap report``).
 
 Cameras are numbered from 1 in these functions' arguments (as the operator says "camera 1").
@@ -31,19 +31,18 @@ from typing import Callable
 import numpy as np
 
 from app.core.errors import ArmcapError
-from app.workbench.project import (DEFAULT_TASKS, MANIFEST, TRIAL_FILE, Project, ProjectError, Session, TrialEntry,
-                                   VideoRef)
+from app.workbench.project import DEFAULT_TASKS, MANIFEST, Project, ProjectError, Session, TrialEntry, VideoRef
 
 #: trial_status's item for a trial that has everything it needs but no results yet
 NOT_PROCESSED = "not processed"
 #: the automatic offset searches this many frames either way, so two cameras of one take
-#: cannot differ in length by more (camera 1 frames; see app.core.runner.find_offset)
+#: cannot differ in length by more (camera 1 frames; see app.core.pipeline.runner.find_offset)
 MAX_LENGTH_DIFFERENCE = 30
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.\- ]*$")
 
 
 # --------------------------------------------------------------------------- building the study
-def _check_name(what: str, name: str) -> str:
+def check_name(what: str, name: str) -> str:
     name = str(name).strip()
     if not _NAME.match(name):
         raise ProjectError(f"{what} '{name}': use letters, digits, '_', '-', '.' or spaces "
@@ -57,7 +56,7 @@ def new_study(folder, tasks=None, name: str | None = None) -> Project:
     root = Path(folder).absolute()
     if (root / MANIFEST).exists():
         raise ProjectError(f"{root / MANIFEST}: a project is already here; open it or choose another folder")
-    names = [_check_name("task", t) for t in (tasks if tasks else DEFAULT_TASKS)]
+    names = [check_name("task", t) for t in (tasks if tasks else DEFAULT_TASKS)]
     if len(set(names)) != len(names):
         raise ProjectError(f"tasks {names}: a task is named twice")
     project = Project(name=name or root.name, root=root, tasks=names)
@@ -67,7 +66,7 @@ def new_study(folder, tasks=None, name: str | None = None) -> Project:
 
 def add_subject(project: Project, name: str) -> str:
     """Add a subject (refused when already there); returns the name as stored."""
-    name = _check_name("subject", name)
+    name = check_name("subject", name)
     if name in project.subjects:
         raise ProjectError(f"subject '{name}' is already in the study")
     project.subjects.append(name)
@@ -76,7 +75,7 @@ def add_subject(project: Project, name: str) -> str:
 
 def video_facts(path) -> dict:
     """``{"frames", "fps", "size": [w, h]}`` of a video, or ``{"error": message}`` when it will not open."""
-    from app.core.video import open_video
+    from app.core.video.source import open_video
     try:
         src = open_video(path)
     except ArmcapError as err:
@@ -133,8 +132,8 @@ def add_trial(project: Project, subject: str, task: str, videos: list, *, standa
     ``offsets``: camera offsets set by hand (else found automatically when processed).
     A video file that does not exist is refused; one that will not open, or cameras of
     different frame rates or lengths, are kept and reported by :func:`trial_status`."""
-    subject = _check_name("subject", subject)
-    task = "standard" if standard else _check_name("task", task)
+    subject = check_name("subject", subject)
+    task = "standard" if standard else check_name("task", task)
     if task == "standard" and task not in project.tasks:
         project.tasks.insert(0, task)            # every study may have standard-position takes
     if task not in project.tasks and not check:
@@ -148,12 +147,12 @@ def add_trial(project: Project, subject: str, task: str, videos: list, *, standa
             raise ProjectError(f"{p}: no such video file; check the path")
     if seeds is not None and not Path(seeds).is_file():
         raise ProjectError(f"{seeds}: no such seeds file (camera,frame,marker,u_px,v_px)")
-    trial = _check_name("trial", trial) if trial is not None else next_trial_number(project, subject, task)
+    trial = check_name("trial", trial) if trial is not None else next_trial_number(project, subject, task)
     tid = f"{subject}/{task}/{trial}"
     if any(t.id == tid for t in project.trials):
         raise ProjectError(f"trial '{tid}' is already in the study; leave the trial number out for the next one")
     if session is not None:
-        session = _check_name("session", session)
+        session = check_name("session", session)
         project.sessions.setdefault(session, Session(session))
     facts = [video_facts(p) for p in paths]
     if offsets is not None and len(offsets) != len(paths):
@@ -183,7 +182,7 @@ def _seed_step(seeds) -> int:
     """The sampling step the seeds imply (camera 1's two labelled frames apart; 1 without seeds)."""
     if seeds is None:
         return 1
-    from app.core.pipeline import read_seeds
+    from app.core.pipeline.process import read_seeds
     try:
         frames = read_seeds(seeds, 1)[0][0]
     except (ArmcapError, ValueError, IndexError):
@@ -204,14 +203,14 @@ def calibrate_session(project: Project, session: str, camera: int, image_or_vide
     settings (threshold, min_area ...) for the markers.  Writes
     ``<project>/calibration/<session>/camera<N>.json`` and returns its path; ``notes`` gets the
     operator's lines (detection used, residuals)."""
-    from app.core.calib_image import default_settings, find_control_markers
-    from app.core.calibration import calibrate
-    from app.core.detect import DetectSettings
-    from app.core.io.tables import match_names, read_control_points
+    from app.core.calib.calibration import calibrate
+    from app.core.detect.control_points import default_settings, find_control_markers
+    from app.core.detect.settings import DetectSettings
+    from app.core.files.tables import match_names, read_control_points
 
     if project.root is None:
         raise ProjectError("the study has no folder yet: save it first")
-    session = _check_name("session", session)
+    session = check_name("session", session)
     camera = int(camera)
     if camera < 1:
         raise ProjectError(f"camera {camera}: cameras are numbered from 1")
@@ -259,7 +258,8 @@ def calibrate_session(project: Project, session: str, camera: int, image_or_vide
 def _video_frame_png(video, frame: int, out: Path) -> Path:
     """Frame ``frame`` of a calibration video written as a PNG (for the marker search)."""
     import cv2
-    from app.core.video import open_video
+
+    from app.core.video.source import open_video
     src = open_video(video)
     try:
         img = np.ascontiguousarray(src.frame(frame))
@@ -284,8 +284,8 @@ def trial_calibrations(project: Project, entry: TrialEntry, sizes=None) -> Trial
     """Which calibration each camera of ``entry`` uses (its session's, else the trial's own),
     warning when one was made before the trial was recorded or from an image of another size
     than the trial's video.  ``sizes``: the videos' ``[w, h]`` when known (else read from them)."""
-    from app.core.calib_check import calibration_warnings_for_trial
-    from app.core.calibration import Calibration
+    from app.core.calib.calibration import Calibration
+    from app.core.calib.checks import calibration_warnings_for_trial
 
     stored = project.calibration_paths(entry)
     ses = project.sessions.get(entry.session) if entry.session else None
@@ -355,31 +355,6 @@ def _processed(project: Project, entry: TrialEntry) -> bool:
 
 
 # --------------------------------------------------------------------------- processing: one engine
-def standard_deviation(project: Project, entry: TrialEntry) -> np.ndarray | None:
-    """The initial deviation (K,) degrees of ``entry``'s processed standard-position take, else None:
-    from its trial.json ``initial_deviation_deg`` (written when it was processed), else the
-    median of its angles.csv (:func:`app.core.angles.initial_deviation`)."""
-    std = project.standard_of(entry)
-    res = project.path(std.results) if std is not None else None
-    if res is None or not (res / "angles.csv").is_file():
-        return None
-    try:
-        meta = json.loads((res / TRIAL_FILE).read_text(encoding="utf-8"))
-        dev = meta.get("initial_deviation_deg")
-        if isinstance(dev, dict) and dev:
-            return np.array([float(v) for v in dev.values()])
-    except (OSError, ValueError, TypeError):
-        pass
-    from app.core.angles import JointAngles, initial_deviation
-    from app.workbench.trial_data import read_results
-    try:
-        r = read_results(res, m_ratio=std.m_ratio)
-        F = len(r.angles)
-        miss = ~np.isfinite(r.angles).all(axis=1)
-        return initial_deviation(JointAngles(r.angles, list(r.columns), r.convention, np.zeros((F, 3), bool),
-                                             np.zeros((F, 4), bool), miss, np.zeros(F, bool)))
-    except ArmcapError:
-        return None         # no frame with every marker: the trial is processed uncorrected
 
 
 def results_folder(project: Project, entry: TrialEntry) -> Path | None:
@@ -390,11 +365,11 @@ def results_folder(project: Project, entry: TrialEntry) -> Path | None:
 
 
 def write_entry(project: Project, entry: TrialEntry, result, out: Path | None = None) -> Path | None:
-    """Write a processed trial (:func:`app.core.pipeline.write_trial`) with the entry's facts in its
+    """Write a processed trial (:func:`app.core.pipeline.process.write_trial`) with the entry's facts in its
     trial.json (videos as stored, session, check, the processed frame range, a standard take's
     initial deviation), and update the entry (results, offsets found, state).  None: no folder."""
-    from app.core.angles import initial_deviation
-    from app.core.pipeline import write_trial
+    from app.core.kinematics.angles import initial_deviation
+    from app.core.pipeline.process import write_trial
 
     out = out or results_folder(project, entry)
     if out is None:
@@ -416,11 +391,11 @@ def write_entry(project: Project, entry: TrialEntry, result, out: Path | None = 
 
 
 def check_entry(project: Project, entry: TrialEntry) -> None:
-    """The checks ``armcap process`` makes before the work (:func:`app.core.preflight.check_process_inputs`:
+    """The checks ``armcap process`` makes before the work (:func:`app.core.pipeline.preflight.check_process_inputs`:
     the results folder writable, the calibrations finite, solvable, of one unit, of the videos' image
     size and in the cameras' order, the videos' timing, the task marks, the numbers), for a trial of a
     project - the window and ``armcap study process`` check alike, before a frame is decoded."""
-    from app.core import preflight
+    from app.core.pipeline import preflight
 
     cals = [project.path(c) for c in project.calibration_paths(entry)]
     if any(c is None for c in cals):
@@ -438,7 +413,7 @@ def check_entry(project: Project, entry: TrialEntry) -> None:
 def process_entry(project: Project, entry: TrialEntry, progress=None, should_stop=None, on_sample=None):
     """Process one trial from its project entry and write it: (TrialResult, results folder or None;
     None also when stopped, nothing written).  The same functions as the window's processing."""
-    from app.core.runner import process_spec
+    from app.core.pipeline.runner import process_spec
     from app.workbench.trial_data import trial_spec
 
     spec = trial_spec(project, entry)
@@ -465,7 +440,7 @@ def _process_item(item, should_stop=None) -> dict:
 def process_trials(project: Project, entries, *, jobs: int = 1, cluster: str | None = None,
                    progress: Callable | None = None, should_stop: Callable[[], bool] | None = None,
                    save: bool = True) -> list:
-    """Process trials; a :class:`app.core.batch.JobResult` per entry (in the order given), its
+    """Process trials; a :class:`app.core.study.batch.JobResult` per entry (in the order given), its
     ``value`` a summary dict (id, results, offsets, samples, sync, warning), its ``error`` the one
     line of a trial that failed (the others still process).
 
@@ -475,7 +450,7 @@ def process_trials(project: Project, entries, *, jobs: int = 1, cluster: str | N
     :class:`distributed.LocalCluster` on this machine.  ``progress(done, total, JobResult)``
     after each trial; ``should_stop()`` cancels the trials not started.  The entries are
     updated from the results and the project saved (``save``)."""
-    from app.core.batch import JobResult, run_batch
+    from app.core.study.batch import JobResult, run_batch
 
     entries = list(entries)
     if project.root is None:
@@ -529,9 +504,9 @@ def process_trials(project: Project, entries, *, jobs: int = 1, cluster: str | N
 
 
 def study_data(project: Project):
-    """The project's processed trials as a :class:`~app.core.io.trial_io.StudyData` for the study
+    """The project's processed trials as a :class:`~app.core.formats.trial_folder.StudyData` for the study
     tables and report (checks of the tracker marked, so they stay out of the task tables)."""
-    from app.core.io.trial_io import StudyData, StudyTrialRef
+    from app.core.formats.trial_folder import StudyData, StudyTrialRef
     refs = [StudyTrialRef(e.id, e.subject, e.task, e.trial, project.path(e.results), e.standard,
                           [str(v.path) for v in e.videos], e.check) for e in project.trials if e.results]
     seen = [e for e in project.trials if e.results]
@@ -547,7 +522,7 @@ def write_study_file(project: Project) -> Path | None:
     and the study tables read the project as they read the demo; checks marked, not tasks.
     None (nothing written) when no trial is processed yet."""
     from app import __version__
-    from app.core.fileio import atomic_write_text
+    from app.core.files.atomic import atomic_write_text
 
     done = [t for t in project.trials if _processed(project, t)]
     if project.root is None or not done:
@@ -574,13 +549,13 @@ def write_study_file(project: Project) -> Path | None:
 def _executor(cluster: str | None, jobs: int, n: int):
     """One executor for both phases (standards, then the rest): the Dask cluster's, a process pool
     of ``jobs`` (its workers start once), or None (this process)."""
-    from app.core.batch import _mp_context, cluster_executor
+    from app.core.study.batch import cluster_executor, mp_context
     if cluster:
         with cluster_executor(cluster) as ex:
             yield ex
     elif jobs > 1 and n > 1:
         import concurrent.futures as cf
-        ex = cf.ProcessPoolExecutor(max_workers=min(jobs, n), mp_context=_mp_context())
+        ex = cf.ProcessPoolExecutor(max_workers=min(jobs, n), mp_context=mp_context())
         try:
             yield ex
         finally:

@@ -274,7 +274,7 @@ def session_rows(project) -> list[SessionRow]:
                 row.warnings.append(f"{project.path(cal)} is missing")
             elif cal is not None:
                 try:
-                    from app.core.calibration import Calibration
+                    from app.core.calib.calibration import Calibration
                     c_ = Calibration.load(project.path(cal))
                     row.rms_px, row.made = float(c_.rms_px), (c_.created or "")[:10] or None
                 except Exception as err:  # noqa: BLE001 - a damaged file is a line in the table
@@ -286,8 +286,8 @@ def session_rows(project) -> list[SessionRow]:
 def add_session(project, name: str, n_cameras: int = 2):
     """A new, empty session (refused when the name is taken or not a plain name)."""
     from app.workbench.project import ProjectError, Session
-    from app.workbench.study_ops import _check_name
-    name = _check_name("session", name)
+    from app.workbench.study_ops import check_name
+    name = check_name("session", name)
     if name in project.sessions:
         raise ProjectError(f"session '{name}' is already in the study")
     ses = Session(name)
@@ -299,6 +299,7 @@ def add_session(project, name: str, n_cameras: int = 2):
 def set_session_date(project, session: str, date: str | None) -> None:
     """The session's recording date (ISO YYYY-MM-DD, None: unknown)."""
     import datetime as dt
+
     from app.workbench.project import ProjectError
     if date is not None:
         try:
@@ -409,6 +410,7 @@ def record_session_calibration(project, session: str, camera: int, path, image_s
     size, what it was made from; the session's date, when unknown, is the source's file date; the
     control points, when the study has none, become the study's.  Every trial of the session follows."""
     import datetime as dt
+
     from app.workbench.project import Session
     ses = project.sessions.setdefault(session, Session(session))
     ses.camera_slot(camera)

@@ -55,7 +55,7 @@ class TimeAxis:
 
 
 def axis_for(timeline, mode: str) -> TimeAxis:
-    """The axis of a :class:`~app.core.timeline.Timeline` (None: frames from 0 at 30 frames/s)."""
+    """The axis of a :class:`~app.core.sync.timeline.Timeline` (None: frames from 0 at 30 frames/s)."""
     if timeline is None:
         return TimeAxis(mode if mode in MODES else DEFAULT_MODE)
     return TimeAxis(mode if mode in MODES else DEFAULT_MODE, int(timeline.sync_frame or 0),

@@ -10,19 +10,21 @@ angles in degrees as written (raw, the trial's convention).
 """
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from app.core.angles import CLINICAL, COLUMNS, FLAG_COLUMNS
-from app.core.calibration import Calibration
+from app.core.calib.calibration import Calibration
 from app.core.errors import ArmcapError, InputFileError
-from app.core.io.tables import read_table
-from app.core.markers import N_MARKERS, wrist_point
-from app.core.timeline import Timeline, own_frames
-from app.core.track import PointStatus, predict_thesis
-from app.workbench.project import Project, TrialEntry
+from app.core.files.tables import read_table
+from app.core.ident.track import predict_thesis
+from app.core.ident.track_types import PointStatus
+from app.core.kinematics.angles import CLINICAL, COLUMNS, FLAG_COLUMNS
+from app.core.kinematics.markers import N_MARKERS, wrist_point
+from app.core.sync.timeline import Timeline, own_frames
+from app.workbench.project import TRIAL_FILE, Project, TrialEntry
 
 
 # --------------------------------------------------------------------------- tracks and results
@@ -220,7 +222,7 @@ def read_tracks(path, camera: int, n_markers: int = N_MARKERS) -> Tracks:
 
 def read_results(folder, fps: float = 30.0, m_ratio: float = 1.0 / 3.0, n_cameras: int = 2) -> Results:
     """A processed trial folder's points3d.csv, angles.csv and camera<k>_tracks.csv."""
-    from app.core.io.trial_io import check_trial_folder, recover_trial
+    from app.core.formats.trial_folder import check_trial_folder, recover_trial
     folder = Path(folder)
     recover_trial(folder)
     check_trial_folder(folder)            # refuse a folder whose files are of different runs
@@ -289,7 +291,7 @@ class LoadedTrial:
 
 def load_trial(project: Project, entry: TrialEntry, should_stop=None) -> LoadedTrial:
     """Open a trial's videos, calibrations and results (worker thread)."""
-    from app.core.video import open_video
+    from app.core.video.source import open_video
 
     problems: list[str] = []
     videos = [v.resolve(project.root) for v in entry.videos]
@@ -351,8 +353,8 @@ def load_trial(project: Project, entry: TrialEntry, should_stop=None) -> LoadedT
 
 def calibration_warnings(project: Project, entry: TrialEntry, calibrations, sources) -> list[str]:
     """Per camera: a calibration made on another day than the trial was recorded, or from an image of
-    another size than the trial's video (:func:`app.core.calib_check.calibration_warnings_for_trial`)."""
-    from app.core.calib_check import calibration_warnings_for_trial
+    another size than the trial's video (:func:`app.core.calib.checks.calibration_warnings_for_trial`)."""
+    from app.core.calib.checks import calibration_warnings_for_trial
 
     date = project.recorded_date(entry)
     out = []
@@ -366,17 +368,42 @@ def calibration_warnings(project: Project, entry: TrialEntry, calibrations, sour
 
 
 # --------------------------------------------------------------------------- processing input
+def standard_deviation(project: Project, entry: TrialEntry) -> np.ndarray | None:
+    """The initial deviation (K,) degrees of ``entry``'s processed standard-position take, else None:
+    from its trial.json ``initial_deviation_deg`` (written when it was processed), else the
+    median of its angles.csv (:func:`app.core.kinematics.angles.initial_deviation`)."""
+    std = project.standard_of(entry)
+    res = project.path(std.results) if std is not None else None
+    if res is None or not (res / "angles.csv").is_file():
+        return None
+    try:
+        meta = json.loads((res / TRIAL_FILE).read_text(encoding="utf-8"))
+        dev = meta.get("initial_deviation_deg")
+        if isinstance(dev, dict) and dev:
+            return np.array([float(v) for v in dev.values()])
+    except (OSError, ValueError, TypeError):
+        pass
+    from app.core.kinematics.angles import JointAngles, initial_deviation
+    try:
+        r = read_results(res, m_ratio=std.m_ratio)
+        F = len(r.angles)
+        miss = ~np.isfinite(r.angles).all(axis=1)
+        return initial_deviation(JointAngles(r.angles, list(r.columns), r.convention, np.zeros((F, 3), bool),
+                                             np.zeros((F, 4), bool), miss, np.zeros(F, bool)))
+    except ArmcapError:
+        return None         # no frame with every marker: the trial is processed uncorrected
+
+
 def trial_spec(project: Project, entry: TrialEntry):
-    """The :class:`~app.core.pipeline.TrialSpec` to process a trial, all from its project entry:
+    """The :class:`~app.core.pipeline.process.TrialSpec` to process a trial, all from its project entry:
     videos, calibrations (:meth:`Project.calibration_paths`: the session's, else the trial's),
     seeds, the offset (found from the videos when ``offset_mode`` is ``auto``, the entry's
     ``offsets`` when ``manual``), sampling step, first and last frame, task marks, detection
     settings and the initial deviation of the subject's processed standard-position take.
     The window (:func:`app.workbench.processing.run_jobs`) and ``armcap study process``
     (:func:`app.workbench.study_ops.process_entry`) both build it here: one engine, one result."""
-    from app.core.detect import DetectSettings
-    from app.core.runner import build_spec
-    from app.workbench.study_ops import standard_deviation
+    from app.core.detect.settings import DetectSettings
+    from app.core.pipeline.runner import build_spec
 
     if not entry.seeds:
         raise ArmcapError(f"trial {entry.id}: no seeds (operator labels of the first two sampled frames) are "
@@ -403,7 +430,7 @@ def trial_spec(project: Project, entry: TrialEntry):
 
 
 def results_from_run(result, columns=None, fps: float = 30.0, m_ratio: float = 1.0 / 3.0) -> Results:
-    """:class:`Results` from a finished :class:`~app.core.pipeline.TrialResult`."""
+    """:class:`Results` from a finished :class:`~app.core.pipeline.process.TrialResult`."""
     ang = result.angles
     res = Results(ang.columns, ang.convention, m_ratio, fps)
     filled = np.zeros(result.rec.xyz.shape[:2], bool)

@@ -1,6 +1,6 @@
 """Qt adapters that run core jobs off the GUI thread.
 
-The core knows nothing about threads: :func:`app.core.pipeline.process_trial`
+The core knows nothing about threads: :func:`app.core.pipeline.process.process_trial`
 takes ``progress(done, total)``, ``should_stop()`` and ``on_sample(...)``.
 These classes call such functions on a ``QThread`` and hand everything back
 through signals, which Qt queues to the GUI thread — a worker never touches
@@ -21,7 +21,6 @@ import time
 import traceback
 
 from PySide6.QtCore import QThread, Signal
-
 
 log = logging.getLogger(__name__)
 

@@ -7,7 +7,7 @@ import numpy as np
 
 def field_take(folder, seed: int = 5, **kw):
     """Render into ``folder``; returns (take dict, the process arguments up to the output)."""
-    from app.core.calibration import calibrate
+    from app.core.calib.calibration import calibrate
     from app.core.synthetic.field import render_field_take
 
     take = render_field_take(folder, seed=seed, **kw)

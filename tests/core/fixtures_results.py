@@ -23,15 +23,15 @@ from pathlib import Path
 import numpy as np
 
 from app import __version__
-from app.core.angles import apply_deviation, initial_deviation, joint_angles
-from app.core.calibration import calibrate
-from app.core.io.results import write_angles, write_points3d, write_summary
-from app.core.io.tables import write_csv
-from app.core.study import trial_ranges
+from app.core.calib.calibration import calibrate
+from app.core.calib.triangulate import reconstruct
+from app.core.files.tables import write_csv
+from app.core.formats.results import write_angles, write_points3d, write_summary
+from app.core.kinematics.angles import apply_deviation, initial_deviation, joint_angles
+from app.core.study.ranges import trial_ranges
 from app.core.synthetic.arm import markers_from_angles
 from app.core.synthetic.cameras import thesis_cameras
 from app.core.synthetic.motions import make_subjects, standard_motion, task_motion
-from app.core.triangulate import reconstruct
 
 FPS = 30.0
 CAMERA2_OFFSET = 3                   # camera 2's frame = camera 1's frame + 3

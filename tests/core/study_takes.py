@@ -10,12 +10,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from app.core.io.tables import write_csv
+from app.core.files.tables import write_csv
 from app.core.synthetic.arm import Subject, markers_from_angles
 from app.core.synthetic.cameras import thesis_cameras
 from app.core.synthetic.demo import _standard_with_sync
 from app.core.synthetic.motions import SYNC_S, task_motion
-from app.core.video import write_video
+from app.core.video.writer import write_video
 
 #: the corners of a 460 x 400 x 280 mm calibration frame (a few mm as built), inside both views
 CONTROL_XYZ = np.array([[-20.0, 100.0, 160.0], [-21.5, 102.0, 440.5], [-18.0, 500.0, 161.0], [-20.5, 498.5, 440.0],

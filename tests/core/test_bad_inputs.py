@@ -5,7 +5,7 @@ The bad files are generated here from a small processed take (two 30-frame
 MJPG videos, thesis cameras, offset 3; ``tests/gui/make_trial.py``).  Every
 ``process`` row points ``--out`` at a folder holding an earlier run and checks
 it is byte for byte as it was - the checks run before the work
-(``app/core/preflight.py``, docs/CHECKS.md).
+(``app/core/pipeline/preflight.py``, docs/CHECKS.md).
 """
 from __future__ import annotations
 
@@ -34,7 +34,8 @@ MAP = "1=ScapulaR2,2=ScapulaR3,3=AcromionR,4=LateralEpicondyleR,5=RadialStyloidR
 def take(tmp_path_factory):
     """Paths of the take (videos, calibrations, seeds), its processed folder and the bad files."""
     sys.path.insert(0, str(ROOT))
-    from app.core.video import open_video, write_video
+    from app.core.video.source import open_video
+    from app.core.video.writer import write_video
     from tests.gui.make_trial import build_study
     root = build_study(tmp_path_factory.mktemp("bad"), n_frames=30)
     raw = root / "raw" / "S01" / "drinking" / "1"
@@ -162,8 +163,8 @@ def test_read_only_folder(take, tmp_path, capsys):
 
 
 def test_calibration_without_size_of_this_camera_passes_the_check(take):
-    from app.core.calibration import Calibration
-    from app.core.preflight import check_image_sizes
+    from app.core.calib.calibration import Calibration
+    from app.core.pipeline.preflight import check_image_sizes
     p = take["bad"] / "nosize_ok.json"
     check_image_sizes([Calibration.load(p)], [p], [(640, 480)], ["camera2.avi"])
     with pytest.raises(Exception, match="principal point"):
@@ -216,7 +217,7 @@ def test_ctrl_c_during_process_leaves_the_previous_results(take, tmp_path, delay
 def test_reconstruct_pairs_track_files_through_their_header(take, tmp_path, capsys):
     """camera2_tracks.csv numbers camera 2's own frames (camera-1 frame + 3); reconstruct pairs
     its rows through the header's offset, so its points are the trial's."""
-    from app.core.io.trial_io import read_points3d, read_trial
+    from app.core.formats.trial_folder import read_points3d, read_trial
     t = take["trial"]
     out = tmp_path / "p.csv"
     assert main(["reconstruct", "--calibration", str(take["cal"] / "camera1.json"), str(take["cal"] / "camera2.json"),

@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from app.core.angles import joint_angles
 from app.core.errors import ArmcapError, InputFileError
-from app.core.io.c3d import map_markers, parse_marker_map, read_c3d
-from app.core.markers import joint_matrices, segment_frames
+from app.core.formats.c3d import map_markers, parse_marker_map, read_c3d
+from app.core.kinematics.angles import joint_angles
+from app.core.kinematics.markers import joint_matrices, segment_frames
 
 # Documented choice (see README): the thesis's trunk markers 1, 2 are two
 # scapula markers; 7 the glove marker on the hand's back.

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from app.cli import main
-from app.core.calibration import Calibration, calibrate
-from app.core.io.tables import match_names, read_control_points, read_pixels, read_table
+from app.core.calib.calibration import Calibration, calibrate
+from app.core.files.tables import match_names, read_control_points, read_pixels, read_table
 from app.core.synthetic.arm import Subject, markers_from_angles
 from app.core.synthetic.cameras import thesis_cameras
 from app.core.synthetic.motions import task_motion

@@ -5,8 +5,8 @@ import cv2
 import numpy as np
 import pytest
 
-from app.core.detect import (DetectSettings, Detections, detect, detect_modern, detect_thesis,
-                             mask_to_rle, reference_shift, rle_to_mask)
+from app.core.detect.blobs import detect, detect_modern, detect_thesis, reference_shift
+from app.core.detect.settings import Detections, DetectSettings, mask_to_rle, rle_to_mask
 from app.core.errors import ArmcapError
 
 H, W = 480, 640
@@ -335,7 +335,7 @@ def test_local_background_finds_markers_a_global_threshold_cannot():
 
 
 def test_background_kernel_follows_the_marker_size():
-    from app.core.detect import background_kernel, contrast_image
+    from app.core.detect.settings import background_kernel, contrast_image
     assert background_kernel(DetectSettings(max_area=80)) < background_kernel(DetectSettings(max_area=2000))
     assert background_kernel(DetectSettings(background_px=30)) == 31
     img = np.full((50, 60), 120, np.uint8)
@@ -349,7 +349,7 @@ def test_background_kernel_follows_the_marker_size():
 
 
 def test_suggest_detection_from_labelled_markers():
-    from app.core.detect import suggest_detection
+    from app.core.detect.suggest import suggest_detection
     cent, radii, img = lit_scene(1)
     s, why = suggest_detection(img, cent + np.random.default_rng(0).uniform(-2, 2, cent.shape))
     assert s.background == "local" and "7 of 7" in why and "--background local" in why

@@ -1,13 +1,13 @@
-"""The tracking loop's windowed detection (app/core/detect_fast.py) against the
+"""The tracking loop's windowed detection (app/core/detect/windows.py) against the
 full modern detector, and the compiled kernels against their Python source."""
 import numpy as np
 import pytest
 
-from app.core import detect_fast as df
-from app.core import triangulate as tri
-from app.core.detect import DetectSettings, detect
-from app.core.detect_fast import detect_windows_fast
-
+from app.core.calib import triangulate as tri
+from app.core.detect import windows as df
+from app.core.detect.blobs import detect
+from app.core.detect.settings import DetectSettings
+from app.core.detect.windows import detect_windows_fast
 from tests.core.test_detect import H, W, lit_scene, random_scene, render_blobs
 
 S = DetectSettings(min_roundness=0.0, merge_px=0.0)      # the fast path has neither gate
@@ -134,7 +134,7 @@ def test_the_numpy_blob_labelling_equals_the_compiled_source_bit_for_bit():
     """The plain-Python path's blob labelling (numpy runs and integer sums, used with
     NUMBA_DISABLE_JIT for the demo's first trial) gives the very table of the loop it replaces,
     on random tiles (dense noise and sparse blobs, tiles cut by the image edge or not)."""
-    from app.core.detect_fast import _tile_blobs_np, _tile_blobs_py
+    from app.core.detect.windows import _tile_blobs_np, _tile_blobs_py
     rng = np.random.default_rng(0)
     for trial in range(150):
         H, W = (int(x) for x in rng.integers(20, 90, 2))

@@ -6,12 +6,12 @@ import json
 import numpy as np
 import pytest
 
-from app.core.calibration import Calibration, calibrate
-from app.core.dlt import camera_pose, project_ideal
+from app.core.calib.calibration import Calibration, calibrate
+from app.core.calib.dlt import camera_pose, project_ideal
+from app.core.calib.triangulate import reconstruct
 from app.core.errors import CalibrationError, InputFileError
-from app.core.io.tables import match_names, read_control_points, read_pixels
+from app.core.files.tables import match_names, read_control_points, read_pixels
 from app.core.synthetic.cameras import thesis_cameras
-from app.core.triangulate import reconstruct
 
 
 def _cube(cube_dir, view):
@@ -116,7 +116,7 @@ def test_refusals(case, message):
 
 
 def test_distortion_model_recovers_lens_and_reconstruction_honours_it():
-    from app.core.distortion import Distortion
+    from app.core.calib.distortion import Distortion
 
     rng = np.random.default_rng(5)
     cams = thesis_cameras()

@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from app.core.calib.triangulate import reconstruct
 from app.core.errors import ArmcapError, InputFileError
-from app.core.io import export as X
-from app.core.io.trial_io import open_input, read_angles, read_points3d, read_study, read_trial, read_tracks
-from app.core.triangulate import reconstruct
+from app.core.formats import export as X
+from app.core.formats.trial_folder import open_input, read_angles, read_points3d, read_study, read_tracks, read_trial
 from tests.core.fixtures_results import FILL_MARKER7, GAP_MARKER4, build_study
 
 CSV_TOL = 6e-5          # 4 decimals in the CSVs
@@ -173,7 +173,7 @@ def test_csv_round_trip(trial, tmp_path):
 def test_c3d_round_trip(trial, tmp_path):
     import ezc3d
 
-    from app.core.io.c3d import read_c3d
+    from app.core.formats.c3d import read_c3d
     p = X.export_c3d(trial, tmp_path / "t.c3d")
     c = ezc3d.c3d(str(p))
     pt = c["parameters"]["POINT"]

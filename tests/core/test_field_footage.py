@@ -9,14 +9,16 @@ import pytest
 
 from app.cli import main
 from app.cli.detect_options import add_detect_arguments, area_limits, detect_settings_from_args, parse_diameter
-from app.core import dlt
-from app.core.calibration import Calibration
-from app.core.detect import DetectSettings, detect, suggest_detection
+from app.core.calib import dlt
+from app.core.calib.calibration import Calibration
+from app.core.calib.triangulate import reconstruct
+from app.core.detect.blobs import detect
+from app.core.detect.settings import DetectSettings
+from app.core.detect.suggest import suggest_detection
 from app.core.errors import ArmcapError
-from app.core.io.tables import read_pixels
+from app.core.files.tables import read_pixels
 from app.core.synthetic import field as F
-from app.core.triangulate import reconstruct
-from app.core.video import open_video
+from app.core.video.source import open_video
 
 SIZE_OPTS = ["--marker-diameter", "3-7", "--threshold", "140"]
 

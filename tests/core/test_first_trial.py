@@ -16,8 +16,8 @@ ROOT = Path(__file__).resolve().parents[2]
 @pytest.mark.slow
 def test_plain_python_kernels_give_the_same_files(tmp_path):
     sys.path.insert(0, str(ROOT))
-    from tests.gui.make_trial import build_study
     from app.cli.demo_first import child_env
+    from tests.gui.make_trial import build_study
 
     root = build_study(tmp_path / "s", n_frames=45, process=False)
     raw = root / "raw" / "S01" / "drinking" / "1"

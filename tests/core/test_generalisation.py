@@ -10,12 +10,20 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from app.core.calibration import Calibration
-from app.core.io.tables import read_table
+from app.core.calib.calibration import Calibration
+from app.core.files.tables import read_table
 from app.core.synthetic.demo import control_points
-from app.core.synthetic.generalisation import (ANGLE_COLUMNS, BARS, VARIANTS, draw_params, evaluate, failures,
-                                               fixed_set, load_take, make_take, plan_take, take_inputs)
-from app.core.video import open_video
+from app.core.synthetic.generalisation import (
+    ANGLE_COLUMNS,
+    VARIANTS,
+    draw_params,
+    fixed_set,
+    make_take,
+    plan_take,
+    take_inputs,
+)
+from app.core.synthetic.generalisation_score import BARS, evaluate, failures, load_take
+from app.core.video.source import open_video
 
 SEEDS = (0, 1, 2)
 
@@ -273,7 +281,7 @@ _FRESH_TAKES = [(list(VARIANTS)[s % len(VARIANTS)], s) for s in _FRESH]
 def test_generalisation_bars(variant, seed, tmp_path):
     """Process each take with its natural seeds (each video's own first two sampled frames) and the
     true offset; no label exchange may be left and the accuracy bars must hold."""
-    from app.core.runner import run_take
+    from app.core.pipeline.runner import run_take
 
     where = f"variant {variant} seed {seed} (reproduce: make_take('{variant}', {seed}, DIR))"
     folder = tmp_path / f"{variant}-{seed}"
@@ -295,7 +303,7 @@ def test_bright_skin_beside_a_marker_is_cut_off_by_a_threshold_from_the_seeds(tm
     joins the bright skin beside it (475 px for ~230, its centre 1.3 px off); the cross-check made 24
     points ambiguous (never wrong, but 3.1 % missing, over the 2 % bar). The seed frame shows it
     (that blob twice the seeds' median area), so that camera's threshold is taken from the seeds."""
-    from app.core.runner import run_take
+    from app.core.pipeline.runner import run_take
     folder = tmp_path / "cluttered-1701328920"
     make_take("cluttered", 1701328920, folder)
     kw = take_inputs(folder)
@@ -322,7 +330,7 @@ FOUND_BY_FRESH_SEEDS = [
 def test_takes_fresh_seeds_failed_on_now_pass(variant, seed, why, tmp_path):
     """A lost marker is predicted beside a marker of its segment still tracked (the hand is where
     the wrist and the hand's other markers are), not on its own runaway line."""
-    from app.core.runner import run_take
+    from app.core.pipeline.runner import run_take
     folder = tmp_path / f"{variant}-{seed}"
     make_take(variant, seed, folder)
     kw = take_inputs(folder)

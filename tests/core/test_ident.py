@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import csv
 import json
-import shutil
 
 import numpy as np
 import pytest
@@ -12,10 +11,13 @@ import pytest
 from app.cli import main
 from app.core.errors import ArmcapError
 from app.core.ident import exchange
+from app.core.ident.body import predict3d
 from app.core.ident.markerset import MarkerSet, bundled, default_set, resolve
 from app.core.ident.take import TakeState
-from app.core.runner import run_take
-from app.core.synthetic.generalisation import evaluate, make_take, take_inputs
+from app.core.ident.track_types import PointStatus, TrackResult, TrackSettings
+from app.core.pipeline.runner import run_take
+from app.core.synthetic.generalisation import make_take, take_inputs
+from app.core.synthetic.generalisation_score import evaluate
 
 
 # --------------------------------------------------------------------------- marker sets
@@ -64,9 +66,8 @@ class _Cal:
 
 def _state_with_truth(n_samples=4):
     """A take state of two synthetic cameras labelling a moving arm exactly."""
-    from app.core.calibration import calibrate
+    from app.core.calib.calibration import calibrate
     from app.core.synthetic.cameras import thesis_cameras
-    from app.core import track as trk
 
     cams = thesis_cameras()
     rng = np.random.default_rng(3)
@@ -78,9 +79,9 @@ def _state_with_truth(n_samples=4):
     results = []
     for c in cams:
         uv = c.project(P)
-        results.append(trk.TrackResult(uv.copy(), np.full((n_samples, 7), trk.PointStatus.TRACKED, np.int8),
+        results.append(TrackResult(uv.copy(), np.full((n_samples, 7), PointStatus.TRACKED, np.int8),
                                        np.ones((n_samples, 7)), uv.copy(), np.zeros((n_samples, 7), np.int64),
-                                       np.arange(n_samples), trk.TrackSettings()))
+                                       np.arange(n_samples), TrackSettings()))
 
     class Spec:
         every, m_ratio, ruler_mm = 1, 1 / 3, None
@@ -237,7 +238,7 @@ def test_two_markers_with_markers_2(tmp_path, capsys):
     pts = [l for l in (out / "points3d.csv").read_text().splitlines() if l and not l.startswith("#")]
     assert pts[0].startswith("frame,marker") and {l.split(",")[1] for l in pts[1:]} == {"1", "2"}
     # the folder reads back, reports and exports with its own marker count
-    from app.core.io.trial_io import read_trial
+    from app.core.formats.trial_folder import read_trial
     t = read_trial(out)
     assert t.points.shape[1] == 2 and t.tracks[0].uv.shape[1] == 2 and not len(t.angles.columns)
     assert main(["report", str(out), "--out", str(tmp_path / "rep"), "--format", "html"]) == 0
@@ -279,8 +280,8 @@ def test_compiled_fast_checks_equal_their_python_source():
 
 
 def test_reconstruct_takes_the_marker_count_from_the_files(tmp_path, capsys):
-    from app.core.calibration import calibrate
-    from app.core.io.tables import write_csv
+    from app.core.calib.calibration import calibrate
+    from app.core.files.tables import write_csv
     from app.core.synthetic.cameras import thesis_cameras
 
     cams = thesis_cameras()
@@ -377,8 +378,8 @@ def test_seeds_on_markers_too_small_for_the_defaults_get_a_suggestion(tmp_path, 
 def test_each_view_is_handed_the_3d_prediction_projected():
     """Markers both cameras agreed on at the last two samples are predicted in 3-D (constant
     velocity) and projected into each view; the tracker then predicts there, not on its 2-D line."""
-    from app.core import track as trk
     from app.core.ident import predict
+    from app.core.ident import track as trk
 
     st, P = _state_with_truth(n_samples=4)
     st.rigid_ref = np.ones(len(st.rigid_pairs))
@@ -387,14 +388,14 @@ def test_each_view_is_handed_the_3d_prediction_projected():
     X = 2 * P[1] - P[0]                                  # constant velocity to sample 2
     pred3 = predict.fresh_prediction(st, 2)
     assert np.allclose(pred3, X, atol=1e-6)
-    assert np.allclose(pred3, exchange.predict3d(st, 2)[0], atol=1e-9)
+    assert np.allclose(pred3, predict3d(st, 2)[0], atol=1e-9)
     for c in range(2):
         assert np.allclose(predict.view_prior(st, 2, c), st.cals[c].project(X), atol=1e-6)
     # stale history (the last trusted point is not the previous sample): no 3-D prior
     assert np.isnan(predict.fresh_prediction(st, 3)).all()
     # the tracker uses the prior at its frame only, and a lost marker stays lost
     r = st.results[0]
-    tr = trk.Tracker(r.uv[:2], r.status[:2], r.frames[:2], trk.TrackSettings())
+    tr = trk.Tracker(r.uv[:2], r.status[:2], r.frames[:2], TrackSettings())
     line = tr.predict(2)
     prior = line + 5.0
     prior[3] = np.nan
@@ -403,7 +404,7 @@ def test_each_view_is_handed_the_3d_prediction_projected():
     assert np.allclose(got[[0, 1, 2, 4, 5, 6]], prior[[0, 1, 2, 4, 5, 6]]) and np.allclose(got[3], line[3])
     assert np.allclose(tr.predict(3), tr._um + tr._slope * (3 - tr._tm))
     st.trackers = [tr, None]
-    st.spec.track = trk.TrackSettings()
+    st.spec.track = TrackSettings()
     predict.hand_priors(st, 2, [0])
     assert np.allclose(tr.predict(2), st.cals[0].project(X), atol=1e-6)
 
@@ -412,15 +413,16 @@ def test_a_lost_marker_is_predicted_beside_its_segment_and_taken_back():
     """Camera 1 lost marker 5 two samples ago, its line running away; marker 4 and 6 (its forearm
     segment) are still tracked: its prediction is theirs plus the offset where they were last seen
     together, used though the marker is lost too long for its own line, and it is found there."""
-    from app.core import track as trk
     from app.core.ident import predict
+    from app.core.ident import track as trk
+    from app.core.ident.track_types import PointStatus, TrackSettings
 
     st, P = _state_with_truth(n_samples=6)
     st.rigid_ref = np.ones(len(st.rigid_pairs))
     st.direction = 1
     r = st.results[0]
     truth = r.uv.copy()
-    settings = trk.TrackSettings(max_gap=1)                 # lost for 2 samples: no line of its own
+    settings = TrackSettings(max_gap=1)                 # lost for 2 samples: no line of its own
     tr = trk.Tracker(r.uv[:3], r.status[:3], r.frames[:3], settings)
     for j in (3, 4):                                        # marker 5's blob not seen at samples 3, 4
         pts = np.delete(truth[j], 4, axis=0)
@@ -436,7 +438,7 @@ def test_a_lost_marker_is_predicted_beside_its_segment_and_taken_back():
     predict.hand_priors(st, 5, [0])
     assert np.allclose(tr.predict(5)[4], want)               # revived: used though lost too long
     uv, status, *_ = tr.step(truth[5], 5)
-    assert status[4] == trk.PointStatus.TRACKED and np.allclose(uv[4], truth[5, 4])
+    assert status[4] == PointStatus.TRACKED and np.allclose(uv[4], truth[5, 4])
 
 
 def test_a_marker_found_again_in_3d_is_checked_though_one_camera_held_it():

@@ -63,7 +63,7 @@ def test_ctrl_c_inside_an_import_removes_the_output_under_way_and_keeps_the_old(
     old.mkdir()
     (old / "a.txt").write_text("old run")
     r = _run(tmp_path, f"""
-        from app.core.io.transaction import FolderTransaction
+        from app.core.files.transaction import FolderTransaction
         with FolderTransaction({str(old)!r}) as tx:
             (tx.path / "a.txt").write_text("new run")
             import busy_import
@@ -75,7 +75,7 @@ def test_ctrl_c_inside_an_import_removes_the_output_under_way_and_keeps_the_old(
 
 
 def test_ctrl_c_between_the_swaps_two_renames_puts_the_old_folder_back(tmp_path, monkeypatch):
-    from app.core.io import transaction as t
+    from app.core.files import transaction as t
     old = tmp_path / "out"
     old.mkdir()
     (old / "a.txt").write_text("old run")
@@ -103,6 +103,7 @@ def test_where_ctrl_c_ends_at_once_and_where_it_unwinds():
     """At once in an import and in a library's Python code (where the exception may be lost or
     unwind badly); in armcap's own code it unwinds, so that the clean-ups under way run."""
     import sys as _sys
+
     from app.cli import _unsafe_to_raise
 
     def frame_in(path):
@@ -120,7 +121,7 @@ def test_where_ctrl_c_ends_at_once_and_where_it_unwinds():
     own = cli._OWN
     try:
         cli._OWN = f"{lib}/app/"
-        assert not _unsafe_to_raise(frame_in(f"{lib}/app/core/pipeline.py"))
+        assert not _unsafe_to_raise(frame_in(f"{lib}/app/core/pipeline/process.py"))
         assert _unsafe_to_raise(frame_in(f"{lib}/numba/core/caching.py"))
     finally:
         cli._OWN = own

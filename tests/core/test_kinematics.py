@@ -5,13 +5,13 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from app.core import angles as A
-from app.core.euler import zxy_angles, zxy_matrix
-from app.core.markers import joint_matrices, segment_frames
+from app.core.calib.triangulate import REASON_FEW_CAMERAS, reconstruct
+from app.core.kinematics import angles as A
+from app.core.kinematics.euler import zxy_angles, zxy_matrix
+from app.core.kinematics.markers import joint_matrices, segment_frames
 from app.core.synthetic.arm import Subject, markers_from_angles
 from app.core.synthetic.cameras import thesis_cameras
 from app.core.synthetic.motions import TASKS, make_subjects, standard_motion, task_motion
-from app.core.triangulate import REASON_FEW_CAMERAS, reconstruct
 
 FIELD_MM = 800.0
 

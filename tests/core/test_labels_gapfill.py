@@ -4,12 +4,13 @@ import datetime as dt
 import numpy as np
 import pytest
 
-from app.core import gapfill, labels
-from app.core.calib_check import calibration_warnings_for_trial
-from app.core.calibration import Calibration
-from app.core.gapfill import GapFillError
-from app.core.labels import LabelState
-from app.core.track import PointStatus, TrackSettings, track
+from app.core.calib.calibration import Calibration
+from app.core.calib.checks import calibration_warnings_for_trial
+from app.core.ident import gapfill, labels
+from app.core.ident.gapfill import GapFillError
+from app.core.ident.labels import LabelState
+from app.core.ident.track import track
+from app.core.ident.track_types import PointStatus, TrackSettings
 
 S = PointStatus
 
@@ -279,7 +280,7 @@ def test_calibration_warnings_for_trial():
 
 # --------------------------------------------------------------------------- a typed control set
 def _rows(n=8, coplanar=False):
-    from app.core.calib_check import ControlRow
+    from app.core.calib.checks import ControlRow
     from app.core.synthetic.cameras import thesis_cameras
     cam = thesis_cameras()[0]
     if coplanar:
@@ -291,7 +292,7 @@ def _rows(n=8, coplanar=False):
 
 
 def test_check_control_set_accepts_a_good_set_and_converts_units():
-    from app.core.calib_check import check_control_set
+    from app.core.calib.checks import check_control_set
     rows, uv = _rows()
     c = check_control_set(rows, "mm", frame_size=800, detections=uv + 0.5)
     assert c.ok and c.issues == [] and c.status_line() == "8 of 8 points assigned"
@@ -309,14 +310,14 @@ def test_check_control_set_accepts_a_good_set_and_converts_units():
     (lambda r: setattr(r[1], "name", "P1") or r, "also used in row 1"),
 ])
 def test_check_control_set_refusals(edit, reason):
-    from app.core.calib_check import check_control_set
+    from app.core.calib.checks import check_control_set
     rows, _ = _rows()
     c = check_control_set(edit(rows), "mm")
     assert not c.ok and reason in c.reason
 
 
 def test_check_control_set_coplanar_units_far_and_lost_markers():
-    from app.core.calib_check import check_control_set
+    from app.core.calib.checks import check_control_set
     rows, uv = _rows(coplanar=True)
     assert "coplanar" in check_control_set(rows, "mm").reason
     rows, uv = _rows()

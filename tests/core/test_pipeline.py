@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from app.cli import main
-from app.core.calibration import Calibration
-from app.core.demo_study import calibrate_demo_cameras, process_demo, summarise_accuracy
+from app.core.calib.calibration import Calibration
+from app.core.pipeline.demo import calibrate_demo_cameras, process_demo, summarise_accuracy
 from app.core.synthetic.demo import generate_demo
 
 
@@ -143,10 +143,10 @@ def test_every_fifth_frame_like_the_thesis(demo, tmp_path):
     the spacing of markers 5, 6 and 7: the tracker follows every frame and
     the output is every 5th, from as early as tracking back from the seeds goes
     (on the seeds' phase), so the seeded frame s is one of the samples."""
-    from app.core.io.tables import write_csv
-    from app.core.demo_study import _detect_settings, take_accuracy
-    from app.core.pipeline import process_trial
-    from app.core.runner import build_spec
+    from app.core.files.tables import write_csv
+    from app.core.pipeline.demo import _detect_settings, take_accuracy
+    from app.core.pipeline.process import process_trial
+    from app.core.pipeline.runner import build_spec
 
     man, take = _take(demo, "fork")
     raw = demo / "raw"
@@ -176,11 +176,12 @@ def test_cameras_at_different_frame_rates_pair_only_as_stated(demo, tmp_path):
     """Camera 2 re-recorded at twice the rate (each frame twice) and paired with
     ``ratio=2`` gives the take camera 2 gives at the same rate; without the
     ratio, or with a wrong one, the take is refused."""
-    from app.core.demo_study import _detect_settings
     from app.core.errors import ArmcapError
-    from app.core.pipeline import process_trial
-    from app.core.runner import build_spec
-    from app.core.video import open_video, write_video
+    from app.core.pipeline.demo import _detect_settings
+    from app.core.pipeline.process import process_trial
+    from app.core.pipeline.runner import build_spec
+    from app.core.video.source import open_video
+    from app.core.video.writer import write_video
 
     man, take = _take(demo)
     raw = demo / "raw"
@@ -219,8 +220,8 @@ def test_cameras_at_different_frame_rates_pair_only_as_stated(demo, tmp_path):
     with pytest.raises(ArmcapError, match="not a number"):
         build_spec(cals, [v1, fast], str(seeds2), offset="0", ratio="two")
     # written with its ratios; the workbench opens it and pairs frames through them
-    from app.core.pipeline import write_trial
-    from app.workbench.project import open_project
+    from app.core.pipeline.process import write_trial
+    from app.workbench.project_import import open_project
 
     out = write_trial(res, tmp_path / "trial")
     assert json.loads((out / "trial.json").read_text())["ratios"] == [1.0, 2.0]
@@ -234,7 +235,7 @@ def test_a_merge_in_one_camera_leaves_the_clear_view_labelled(demo):
     """The occlusion take: markers 5 and 6 merge into one blob in one camera.  There the
     points are gaps (ambiguous, with the reason); the other camera, which sees both markers
     apart, keeps its labels - the 3-D points are gaps only because one view is merged."""
-    from app.core.io.trial_io import read_trial
+    from app.core.formats.trial_folder import read_trial
 
     study = json.loads((demo / "study.json").read_text())
     entry = next(t for t in study["trials"] if t["task"] == "occlusion")

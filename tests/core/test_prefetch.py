@@ -1,13 +1,14 @@
-"""Decoding ahead of the tracking loop (app/core/prefetch.py): the frames
+"""Decoding ahead of the tracking loop (app/core/video/prefetch.py): the frames
 asked for, exactly and in order, and a bad frame reported as the reader would."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from app.core import prefetch as pf
 from app.core.errors import VideoError
-from app.core.video import open_video, write_video
+from app.core.video import prefetch as pf
+from app.core.video.source import open_video
+from app.core.video.writer import write_video
 
 from .conftest_video import read_stamp, stamped_frames
 

@@ -9,15 +9,16 @@ import cv2
 import numpy as np
 import pytest
 
-from app.core.detect import DetectSettings, detect
-from app.core.dlt import project_ideal
+from app.core.calib.dlt import project_ideal
+from app.core.detect.blobs import detect
+from app.core.detect.settings import DetectSettings
 from app.core.errors import ArmcapError
-from app.core.io.tables import read_control_points, read_pixels, read_table
+from app.core.files.tables import read_control_points, read_pixels, read_table
 from app.core.synthetic import demo as demo_mod
-from app.core.synthetic.demo import control_points, demo_cameras, generate_demo, is_complete, load_truth
-from app.core.synthetic.render import (Renderer, RenderSettings, render_calibration_image, render_frame,
-                                       sphere_radius_px)
-from app.core.video import open_video
+from app.core.synthetic.demo import control_points, demo_cameras, generate_demo, load_truth
+from app.core.synthetic.demo_paths import demo_cache_dir, is_complete
+from app.core.synthetic.render import Renderer, RenderSettings, render_calibration_image, render_frame, sphere_radius_px
+from app.core.video.source import open_video
 
 DET = DetectSettings(threshold=100, max_area=5000)
 
@@ -346,7 +347,7 @@ def test_demo_is_deterministic_and_stops_cleanly(demo, tmp_path):
 def test_demo_cache_and_ensure(monkeypatch, tmp_path):
     import platformdirs
     monkeypatch.setattr(platformdirs, "user_data_dir", lambda *a, **k: str(tmp_path / "data" / "armcap"))
-    d = demo_mod.demo_cache_dir(seed=0, n_subjects=3)
+    d = demo_cache_dir(seed=0, n_subjects=3)
     assert d == tmp_path / "data" / "armcap" / "demo-v1-0-3"
     calls = []
     monkeypatch.setattr(demo_mod, "generate_demo", lambda out, **kw: calls.append((Path(out), kw)) or Path(out))

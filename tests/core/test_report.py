@@ -13,14 +13,22 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from app.core import erroranalysis as ea
-from app.core import study
-from app.core.batch import StopFlag, run_batch
 from app.core.errors import ArmcapError
-from app.core.io.trial_io import read_study
+from app.core.formats.trial_folder import read_study
 from app.core.report import figures as F
 from app.core.report import tables as T
 from app.core.report.report import Report, build_study_report, build_trial_report, load_study_trials
+from app.core.report.tables_ranges import (
+    normal_rom_table,
+    performance_table,
+    required_range_table,
+    subject_tables,
+    task_range_table,
+    trial_range_table,
+)
+from app.core.study import erroranalysis as ea
+from app.core.study import ranges as study
+from app.core.study.batch import StopFlag, run_batch
 from tests.core.fixtures_results import CONTROL_NAMES, CONTROL_XYZ, build_study, make_calibrations
 
 
@@ -68,7 +76,7 @@ def test_trial_tables_equal_numpy_over_the_angle_files(loaded, study_dir):
         ts = T.summarise(t)
         for corr, name in ((False, "angles.csv"), (True, "angles_corrected.csv")):
             direct, meta = _window_direct(ref.path, name)
-            tab = T.trial_range_table(ts, corr)
+            tab = trial_range_table(ts, corr)
             h = tab.data_header
             for row in tab.data_rows:
                 col = row[h.index("rotation")]
@@ -86,7 +94,7 @@ def test_task_and_required_tables_equal_numpy(loaded, tmp_path):
     st, trials = loaded
     summaries = [T.summarise(trials[r.id]) for r in st.task_trials()]
     for corr, name in ((False, "angles.csv"), (True, "angles_corrected.csv")):
-        tab = T.task_range_table(summaries, corr)
+        tab = task_range_table(summaries, corr)
         h = tab.data_header
         per = {}                                      # (task, col) -> per-subject (min, max)
         for ref in st.task_trials():
@@ -100,7 +108,7 @@ def test_task_and_required_tables_equal_numpy(loaded, tmp_path):
             assert row[h.index("min_deg_sd")] == pytest.approx(v[:, 0].std(ddof=1), abs=1e-9)
             assert row[h.index("max_deg_mean")] == pytest.approx(v[:, 1].mean(), abs=1e-9)
             assert row[h.index("arc_deg_mean")] == pytest.approx((v[:, 1] - v[:, 0]).mean(), abs=1e-9)
-        req = T.required_range_table(summaries, corr)
+        req = required_range_table(summaries, corr)
         rh = req.data_header
         for row in req.data_rows:
             col = row[0]
@@ -114,9 +122,9 @@ def test_task_and_required_tables_equal_numpy(loaded, tmp_path):
         lines = [ln for ln in text.splitlines() if not ln.startswith("#")]
         assert lines[0].split(",") == h and len(lines) == 1 + len(tab.data_rows)
         assert any(ln.startswith("# units: degrees") for ln in text.splitlines())
-    perf = T.performance_table(summaries, list(trials.values()))
+    perf = performance_table(summaries, list(trials.values()))
     assert [r[0] for r in perf.data_rows] == ["drinking", "fork"]
-    assert len(T.subject_tables(summaries)) == 3
+    assert len(subject_tables(summaries)) == 3
     with pytest.raises(ArmcapError, match="standard-position take"):
         study.task_table([study.TrialSummary("S", "x", "1", summaries[0].ranges, 1.0)], corrected=True)
 
@@ -128,12 +136,12 @@ def test_outside_normal_rom_is_flagged(loaded, tmp_path):
     j = [r.column for r in ts.ranges].index("elbow_phi")
     rr = ts.ranges[j]
     ts.ranges[j] = study.RotationRange(rr.column, rr.minimum, 175.0, 175.0 - rr.minimum, True, rr.n_samples)
-    tab = T.trial_range_table(ts)
+    tab = trial_range_table(ts)
     assert (j, 4) in tab.flags and tab.cell(j, 4).endswith("*") and tab.rows[j][7] == "yes"
     assert 'class="r flag"' in tab.to_html() and "normal range of motion" in tab.to_html()
     rows = [ln for ln in tab.write_csv(tmp_path / "f.csv").read_text().splitlines() if ln.startswith("elbow_phi")]
     assert rows[0].split(",")[9] == "1"
-    normal = T.normal_rom_table()
+    normal = normal_rom_table()
     assert normal.rows[3][3] == "142.9 ± 5.6"             # elbow flexion, Table 2.1
 
 
@@ -285,7 +293,7 @@ def test_pdf_page_count_of_a_known_report(loaded, tmp_path):
     t = trials["S01/drinking/1"]
     rep = Report("known")
     rep.heading("one table")
-    rep.table(T.normal_rom_table())
+    rep.table(normal_rom_table())
     rep.figure("a", lambda: F.angle_figure(t))
     rep.figure("b", lambda: F.range_figure([]))
     n = rep.write_pdf(tmp_path / "k.pdf")

@@ -11,18 +11,15 @@ import re
 import shutil
 import subprocess
 import sys
-from pathlib import Path
 from urllib.parse import unquote
 
 import numpy as np
 import pytest
 
-from app.core.io.trial_io import read_study
-from app.core.report import tables as T
+from app.core.formats.trial_folder import read_study
 from app.core.report.html_writer import prefix_svg_ids
-from app.core.report.pdf_layout import MARGIN, PAGE, MIN_TABLE_PT, wrap_text, text_width
-from app.core.report.report import (build_study_report, build_trial_report, load_study_trials,
-                                    trial_report_links)
+from app.core.report.pdf_layout import MARGIN, MIN_TABLE_PT, PAGE, text_width, wrap_text
+from app.core.report.report import build_study_report, build_trial_report, load_study_trials, trial_report_links
 from tests.core.fixtures_results import build_study
 
 # PyMuPDF is read in a child process: loaded into the test process, its SWIG runtime breaks
@@ -248,7 +245,8 @@ def test_wrist_psi_is_a_dash_with_one_note(reports):
 # --------------------------------------------------------------------------
 def test_figures_have_no_text_below_8_pt_and_png_files_are_300_dpi(reports, tmp_path):
     from matplotlib.text import Text
-    from app.core.io.trial_io import read_trial
+
+    from app.core.formats.trial_folder import read_trial
     from app.core.report import figures as F
     trial = read_trial(reports["study"].ref("S01/drinking/1").path)
     figs = {"stick": F.stick_figure(trial), "angles": F.angle_figure(trial),

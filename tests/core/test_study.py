@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from app.core import study
-from app.core.angles import THESIS_COLUMNS, apply_deviation, initial_deviation, joint_angles
+from app.core.kinematics.angles import THESIS_COLUMNS, apply_deviation, initial_deviation, joint_angles
+from app.core.study import ranges as study
 from app.core.synthetic.arm import markers_from_angles
 from app.core.synthetic.motions import TASKS, make_subjects, standard_motion, task_motion
 
@@ -67,7 +67,7 @@ def test_task_table_mean_sd_over_subjects(trials):
 def test_normal_rom_flag():
     lim = study.normal_limits("elbow_phi")
     assert lim[1] == pytest.approx(142.9 + 2 * 5.6)
-    from app.core.angles import JointAngles
+    from app.core.kinematics.angles import JointAngles
     F = 5
     vals = np.zeros((F, 8))
     vals[:, 3] = [90, 100, 160, 100, 90]       # elbow flexion beyond the normal range

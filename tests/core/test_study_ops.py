@@ -6,16 +6,24 @@ from __future__ import annotations
 import filecmp
 import json
 import shutil
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from app.core.calibration import Calibration, calibrate
-from app.core.video import write_video
+from app.core.calib.calibration import Calibration, calibrate
+from app.core.video.writer import write_video
 from app.workbench.project import MANIFEST, Project, ProjectError
-from app.workbench.study_ops import (NOT_PROCESSED, add_subject, add_trial, calibrate_session, can_process,
-                                     new_study, process_trials, trial_calibrations, trial_status)
+from app.workbench.study_ops import (
+    NOT_PROCESSED,
+    add_subject,
+    add_trial,
+    calibrate_session,
+    can_process,
+    new_study,
+    process_trials,
+    trial_calibrations,
+    trial_status,
+)
 from tests.core.study_takes import CONTROL_XYZ, cameras, make_calibration, make_take
 
 SAME = ("points3d.csv", "angles.csv", "sync.json")
@@ -117,7 +125,7 @@ def _bad_take(kind, root, lab) -> dict:
         vids[1] = root / "broken.avi"
         vids[1].write_bytes(b"RIFF....AVI not really a video" * 40)
     elif kind in ("length", "rate"):
-        from app.core.video import open_video
+        from app.core.video.source import open_video
         src = open_video(d["videos"][1])
         frames = [np.array(src.frame(k % src.n_frames)) for k in range(80 if kind == "length" else 32)]
         vids[1] = root / f"{kind}.avi"
@@ -153,7 +161,7 @@ def test_bad_input_is_one_line_each_and_the_others_still_process(tmp_path, lab):
         assert r.error and "\n" not in r.error and "Traceback" not in r.error, (kind, r.error)
     q = Project.load(tmp_path / "s")                                   # the good trial's results are saved
     assert trial_status(q, q.trial(good.id)) == [] and q.trial(good.id).state.reconstructed
-    from app.core.io.trial_io import read_study                        # and listed for armcap report
+    from app.core.formats.trial_folder import read_study  # and listed for armcap report
     assert [r.id for r in read_study(tmp_path / "s").trials] == [good.id]
 
 
@@ -193,14 +201,14 @@ def test_window_and_command_line_give_the_same_files(tmp_path, lab):
 def test_demo_occlusion_take_is_a_check_and_reprocessing_keeps_the_demo_files(tmp_path):
     """Item 7: Table 4.9's pronation maximum comes from a feeding task, not the occlusion take;
     item 4 as the issue found it: S01/drinking/1 processed again in the window is the demo's."""
-    from app.core import study as S
-    from app.core.demo_study import process_demo
-    from app.core.io.trial_io import read_study
+    from app.core.formats.trial_folder import read_study
+    from app.core.pipeline.demo import process_demo
     from app.core.report import tables as T
     from app.core.report.report import load_study_trials
+    from app.core.study import ranges as S
     from app.core.synthetic.demo import generate_demo
     from app.workbench.processing import run_jobs
-    from app.workbench.project import open_project
+    from app.workbench.project_import import open_project
 
     root = tmp_path / "demo"
     generate_demo(root, n_subjects=1)
@@ -221,7 +229,7 @@ def test_demo_occlusion_take_is_a_check_and_reprocessing_keeps_the_demo_files(tm
     # the window's processing of a demo trial gives the demo's own files
     p = open_project(root)
     assert p.trial("S01/occlusion/1").check and "occlusion" not in p.tasks
-    from app.workbench.study_ops import study_data                    # the window's tables: the same trials
+    from app.workbench.study_ops import study_data  # the window's tables: the same trials
     assert [r.id for r in study_data(p).task_trials()] == [r.id for r in study.task_trials()]
     keep = tmp_path / "demo_files"
     shutil.copytree(root / "results" / "S01" / "drinking" / "1", keep)

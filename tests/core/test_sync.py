@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 from app.core.errors import ArmcapError
-from app.core.sync import (SyncResult, estimate_offset, motion_energy, pair_frames, sync_event_frame,
-                           sync_videos)
+from app.core.sync.offset import SyncResult, estimate_offset, pair_frames, sync_event_frame, sync_videos
 from app.core.synthetic.demo import demo_cameras, generate_demo
 from app.core.synthetic.render import Renderer
+from app.core.video.motion import motion_energy
 
 
 @pytest.fixture(scope="module")
@@ -134,7 +134,7 @@ def test_sync_result_dict_is_json():
 
 
 def test_choose_offset_on_the_demo_is_confident(takes):
-    from app.core.sync import choose_offset
+    from app.core.sync.offset import choose_offset
     for t, raw, _, _ in takes[:2]:
         res = choose_offset(raw / t["videos"][0], raw / t["videos"][1])        # require="confident"
         assert res.offset == t["offset"] and res.verdict == "confident", (t["id"], res.explain())

@@ -15,12 +15,15 @@ import numpy as np
 import pytest
 
 from app import cli
-from app.core.calibration import Calibration
+from app.core.calib.calibration import Calibration
 from app.core.errors import ArmcapError
-from app.core.sync import (SyncResult, SyncUncertain, choose_offset, detect_parity, estimate_offset,
-                           motion_energies, motion_energy, verify_offset)
+from app.core.sync.offset import SyncResult, SyncUncertain, choose_offset, estimate_offset
+from app.core.sync.verify import verify_offset
 from app.core.synthetic.interlace import FieldScene, field_cameras, render_field_take
-from app.core.video import field_structure, is_line_doubled, open_video, probe
+from app.core.video.fields import field_structure, is_line_doubled
+from app.core.video.motion import detect_parity, motion_energies, motion_energy
+from app.core.video.probe import probe
+from app.core.video.source import open_video
 
 TRUE_OFFSET = -4          # as in the issue: camera-2 frame = camera-1 frame − 4
 

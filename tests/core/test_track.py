@@ -3,8 +3,9 @@ import numpy as np
 import pytest
 
 from app.core.errors import ArmcapError
-from app.core.track import (PointStatus, TrackResult, TrackSettings, predict_thesis, retrack,
-                            segment_length_outliers, status_labels, swap_candidates, track)
+from app.core.ident.track import predict_thesis, retrack, track
+from app.core.ident.track_checks import segment_length_outliers, swap_candidates
+from app.core.ident.track_types import PointStatus, TrackResult, TrackSettings, status_labels
 
 F = 60
 
@@ -271,8 +272,9 @@ def test_swap_candidates_find_the_onset():
 
 # --------------------------------------------------------------------------- with windowed detection
 def test_incremental_tracker_drives_windowed_detection():
-    from app.core.detect import DetectSettings, detect
-    from app.core.track import Tracker
+    from app.core.detect.blobs import detect
+    from app.core.detect.settings import DetectSettings
+    from app.core.ident.track import Tracker
     from tests.core.test_detect import render_blobs
 
     P = trajectories(cross_gap=30, curved=False)[:14]
@@ -296,7 +298,7 @@ class _ReferenceHistory:
     time with ``_predict_observed``."""
 
     def __init__(self, uv, status, frames, s):
-        from app.core.track import _predict_observed
+        from app.core.ident.track import _predict_observed
         self.s, self.predict_one = s, _predict_observed
         self.predictor = "thesis" if s.method == "thesis" else s.predictor
         seen = np.isfinite(uv).all(axis=2) & (status != PointStatus.MISSING)
@@ -339,7 +341,7 @@ def _reference_pairs(D, gate, method):
     """The pairing and confidences written out pair by pair (np.argmin / linear_sum_assignment)."""
     from scipy.optimize import linear_sum_assignment
 
-    from app.core.track import _confidence
+    from app.core.ident.track import _confidence
     if method == "thesis":
         E, pairs = D.copy(), []
         for r in range(min(D.shape)):
@@ -360,7 +362,7 @@ def test_tracker_matches_the_per_marker_reference(method, predictor):
     """Random steps with gaps, stray and NaN blobs, uneven / repeated / backward frames,
     operator edits, recover() and forget(): predictions, gates, pairs and
     confidences equal the per-marker reference."""
-    from app.core.track import Tracker
+    from app.core.ident.track import Tracker
     rng = np.random.default_rng({"assign": 0, "thesis": 1}[method] + 10 * (predictor == "velocity"))
     n_checked = 0
     for trial in range(25):
@@ -432,7 +434,7 @@ def test_tracker_matches_the_per_marker_reference(method, predictor):
 def test_tracker_prediction_follows_a_recover_at_an_observed_frame():
     """recover() at a frame already observed replaces that observation; a
     prediction cached before must not survive it (nor a forget())."""
-    from app.core.track import Tracker
+    from app.core.ident.track import Tracker
     uv = np.array([[[10.0, 10.0]], [[12.0, 10.0]]])
     trk = Tracker(uv, np.ones((2, 1), np.int8), [0, 1], TrackSettings(predictor="velocity"))
     assert trk.predict(2).tolist() == [[14.0, 10.0]]

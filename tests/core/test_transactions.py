@@ -22,8 +22,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from app.core.io.transaction import NEW_TAG, OLD_TAG, RUN_FILE, check_folder, leftovers, sha256_of
-from app.core.io.trial_io import check_trial_folder, read_trial
+from app.core.files.transaction import NEW_TAG, OLD_TAG, RUN_FILE, check_folder, leftovers, sha256_of
+from app.core.formats.trial_folder import check_trial_folder, read_trial
 
 ROOT = Path(__file__).resolve().parents[2]
 KILLS = {"process": 75, "export": 70, "project": 55}          # 200 in all
@@ -34,11 +34,11 @@ KILLS = {"process": 75, "export": 70, "project": 55}          # 200 in all
 def runs(tmp_path_factory):
     """(result A, result B, their folders written once as references)."""
     sys.path.insert(0, str(ROOT))
-    from app.core.pipeline import write_trial
+    from app.core.pipeline.process import write_trial
     from tests.gui.make_trial import build_study
     root = tmp_path_factory.mktemp("take")
     build_study(root, n_frames=30, process=False)
-    from app.core.runner import run_take
+    from app.core.pipeline.runner import run_take
     raw = root / "raw" / "S01" / "drinking" / "1"
     cals = [root / "raw" / "calibration" / f"camera{c}.json" for c in (1, 2)]
     a = run_take(cals, [raw / "camera1.avi", raw / "camera2.avi"], str(raw / "seeds.csv"), offset="3",
@@ -105,8 +105,8 @@ def _kill_loop(n, write, check, seed, final=None):
 
 @pytest.mark.slow
 def test_sigkill_during_writes_leaves_old_or_new(runs, tmp_path):
-    from app.core.io.export import export_trial
-    from app.core.pipeline import write_trial
+    from app.core.formats.export import export_trial
+    from app.core.pipeline.process import write_trial
     from app.workbench.project import Project
     from app.workbench.trial_data import read_results
 
@@ -178,7 +178,7 @@ def test_sigkill_during_writes_leaves_old_or_new(runs, tmp_path):
 
 def test_rerun_leaves_no_stale_file_and_readers_refuse_a_mixture(runs, tmp_path, capsys):
     from app.cli import main
-    from app.core.pipeline import write_trial
+    from app.core.pipeline.process import write_trial
     a, b, ref = runs
     out = tmp_path / "t"
     write_trial(a, out)
@@ -207,7 +207,7 @@ def _mount_tmpfs(path: Path, size: str) -> bool:
 
 def test_full_disk_leaves_the_old_folder_whole(runs, tmp_path, capsys):
     from app.cli import main
-    from app.core.pipeline import write_trial
+    from app.core.pipeline.process import write_trial
     a, b, ref = runs
     disk = tmp_path / "disk"
     size = sum(p.stat().st_size for p in ref["A"].iterdir())
@@ -241,6 +241,6 @@ def test_a_live_writers_folders_are_not_leftovers(tmp_path):
     gone = tmp_path / f".t{NEW_TAG}run.{dead.pid}"
     gone.mkdir()
     assert leftovers(final) == ([gone], [])
-    from app.core.io.transaction import recover
+    from app.core.files.transaction import recover
     recover(final)                                        # as a reader runs it
     assert live.is_dir() and not gone.exists()

@@ -17,9 +17,11 @@ import numpy as np
 import pytest
 
 from app import cli
-from app.core import video
 from app.core.errors import ArmcapError, VideoError
-from app.core.video import FrameIndexError, open_video, probe, timing_findings, write_video
+from app.core.video import source as video
+from app.core.video.probe import probe
+from app.core.video.source import FrameIndexError, open_video, timing_findings
+from app.core.video.writer import write_video
 
 from .conftest_video import mux_mjpeg, patch_avi_frame_count, read_stamp, stamped_frames
 
@@ -320,6 +322,6 @@ def test_cli_probe_and_frame(clips, tmp_path, capsys):
 
 
 def test_video_module_imports_no_qt():
-    code = ("import sys, app.core.video, app.cli.cmd_probe, app.cli.cmd_frame; "
+    code = ("import sys, app.core.video.source, app.cli.cmd_probe, app.cli.cmd_frame; "
             "sys.exit(any(m.split('.')[0] in ('PySide6', 'PyQt5', 'PyQt6', 'shiboken6') for m in sys.modules))")
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0

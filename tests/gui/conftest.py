@@ -64,7 +64,7 @@ def settings(tmp_path):
 
 @pytest.fixture
 def window(qtbot, settings):
-    from app.widgets.qt_main_window import MainWindow
+    from app.widgets.main_window import MainWindow
     win = MainWindow(settings)
     win.ask_save = lambda: "discard"
     win.report_error = lambda *a: None

@@ -18,12 +18,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from app.core.calibration import calibrate
-from app.core.io.tables import write_csv
+from app.core.calib.calibration import calibrate
+from app.core.files.tables import write_csv
 from app.core.synthetic.arm import Subject, markers_from_angles
 from app.core.synthetic.cameras import thesis_cameras
 from app.core.synthetic.motions import task_motion
-from app.core.video import write_video
+from app.core.video.writer import write_video
 
 CONTROL_XYZ = np.array([[0.0, 0.0, 0.0], [700.0, 0.0, 40.0], [700.0, 680.0, 0.0], [20.0, 700.0, 60.0],
                         [60.0, 40.0, 520.0], [650.0, 60.0, 560.0], [690.0, 640.0, 500.0], [40.0, 660.0, 540.0]])
@@ -92,8 +92,8 @@ def build_study(root, offset: int = 3, cam2_short: int = 5, every: int = 1, n_fr
     (raw / "take.json").write_text(json.dumps(take, indent=1))
     result_rel = "results/" + "/".join(tid)
     if process:
-        from app.core.pipeline import write_trial
-        from app.core.runner import run_take
+        from app.core.pipeline.process import write_trial
+        from app.core.pipeline.runner import run_take
         res = run_take(cals, videos, str(raw / "seeds.csv"), offset=",".join(map(str, offsets[1:])),
                        subject=tid[0], task=tid[1], trial=tid[2])
         write_trial(res, root / result_rel, extra={"videos": rel_videos,
@@ -125,7 +125,8 @@ def slow_process(spec, progress=None, should_stop=None, on_sample=None):
     first answered True (``samples_after_stop``; 0 = the stop took effect at
     the next sample)."""
     import time
-    from app.core.pipeline import process_trial
+
+    from app.core.pipeline.process import process_trial
     count = {"samples": 0, "at_stop": None}
 
     def sample(*a):

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from app.cli.qt_system import check_xcb, install_hint, missing_libraries, wants_xcb
+from app.cli.system_libs import check_xcb, install_hint, missing_libraries, wants_xcb
 from app.core.errors import ArmcapError
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -86,6 +86,7 @@ def test_gui_without_a_display_exits_2(tmp_path):
 
 def test_qt_window_manager_noise_is_not_printed(capsys):
     from PySide6.QtCore import QtMsgType
+
     from app.cli.cmd_gui import qt_message
     qt_message(QtMsgType.QtWarningMsg, None, "This plugin does not support propagateSizeHints()")
     qt_message(QtMsgType.QtWarningMsg, None, "QXcbWindow: propagateSizeHints failed")
@@ -96,8 +97,9 @@ def test_qt_window_manager_noise_is_not_printed(capsys):
 
 def test_resources_icon_desktop_entry_and_task_list():
     from PySide6.QtGui import QImage
+
     from app.cli.cmd_gui import icon_path
-    from app.core.tasks import default_tasks, task_labels
+    from app.core.study.tasks import default_tasks, task_labels
     from app.workbench.project import DEFAULT_TASKS
     res = ROOT / "resources"
     assert (res / "armcap.svg").read_text().lstrip().startswith("<svg")
@@ -119,7 +121,8 @@ def test_the_first_demo_trial_is_made_on_its_own(tmp_path, monkeypatch):
     workbench opens first, with its offset found right."""
     monkeypatch.setenv("XDG_DATA_HOME", str(tmp_path))
     from app.cli.cmd_gui import DEFAULT_DEMO_TRIAL
-    from app.core.demo_study import FIRST_TAKES, ensure_first_trial, first_trial_dir
+    from app.core.pipeline.demo import ensure_first_trial
+    from app.core.synthetic.demo_paths import FIRST_TAKES, first_trial_dir
     seen = []
     d = ensure_first_trial(phase=seen.append)
     assert d == first_trial_dir() and DEFAULT_DEMO_TRIAL in FIRST_TAKES
@@ -134,7 +137,7 @@ def test_the_first_demo_trial_is_made_on_its_own(tmp_path, monkeypatch):
 
 def test_the_first_trial_child_relays_progress_then_returns_the_study(monkeypatch, tmp_path):
     """The child process's progress lines reach the window; its study is returned."""
-    import app.core.demo_study as DS
+    import app.core.pipeline.demo as DS
     from app.cli import demo_first
     monkeypatch.setattr(DS, "ensure_first_trial", lambda **kw: tmp_path)
     child = subprocess.Popen([sys.executable, "-c", "print('T generating the first demo take'); print('P 1 2');"

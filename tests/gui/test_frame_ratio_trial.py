@@ -16,9 +16,10 @@ OFFSET = 3                         # the fixture's camera-2 offset at the same r
 
 @pytest.fixture(scope="module")
 def fast_trial(study_src, tmp_path_factory):
-    from app.core.pipeline import process_trial, write_trial
-    from app.core.runner import build_spec
-    from app.core.video import open_video, write_video
+    from app.core.pipeline.process import process_trial, write_trial
+    from app.core.pipeline.runner import build_spec
+    from app.core.video.source import open_video
+    from app.core.video.writer import write_video
 
     tmp = tmp_path_factory.mktemp("ratio2")
     raw = study_src / "raw" / "S01" / "drinking" / "1"
@@ -69,7 +70,7 @@ def test_camera_at_twice_the_rate_shows_its_own_frame_2f_plus_offset(qtbot, wind
 def test_edited_labels_recompute_through_the_ratio(qtbot, window, fast_trial):
     """The label session pairs camera 2's track rows through the ratio: the saved labels
     recompute to the processed 3-D points."""
-    from app.core import edited_trial as E
+    from app.core.pipeline import edited_trial as E
     from app.workbench.label_session import TrialLabels
 
     win = open_and_wait(qtbot, window, fast_trial, frame=40)

@@ -1,13 +1,14 @@
 """Labelling overlay and undoable label commands (pytest-qt, offscreen)."""
 import numpy as np
-import pytest
 import pyqtgraph as pg
+import pytest
 from PySide6.QtCore import Qt
 from PySide6.QtGui import QUndoStack
 from PySide6.QtTest import QTest
 
-from app.core import labels as L
-from app.core.track import PointStatus, TrackSettings, track
+from app.core.ident import labels as L
+from app.core.ident.track import track
+from app.core.ident.track_types import PointStatus, TrackSettings
 from app.workbench import commands as C
 
 pytestmark = pytest.mark.gui
@@ -46,7 +47,7 @@ def tracked():
 
 @pytest.fixture
 def view(qtbot, tracked):
-    from app.widgets.qt_labelling_panel import QtLabellingView
+    from app.widgets.labelling_panel import QtLabellingView
     P, dets, store = tracked
     img = np.full((480, 640), 20, np.uint8)
     w = QtLabellingView(store, 0, QUndoStack(), frame_image=lambda f: img)
@@ -144,7 +145,7 @@ def test_swap_then_retrack_forward_restores_identities(qapp, tracked):
 
 # --------------------------------------------------------------------------- the overlay
 def test_guided_seed_labelling_then_retrack(qtbot):
-    from app.widgets.qt_labelling_panel import QtLabellingView
+    from app.widgets.labelling_panel import QtLabellingView
     P, dets = scene()
     store = C.LabelStore([L.empty_labels(np.arange(F))], [dets])
     w = QtLabellingView(store, 0)

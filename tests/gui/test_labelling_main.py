@@ -14,12 +14,12 @@ import json
 import shutil
 
 import numpy as np
-import pytest
 import pyqtgraph as pg
+import pytest
 from PySide6.QtCore import QPointF, Qt
 from PySide6.QtTest import QTest
 
-from app.core.track import PointStatus
+from app.core.ident.track_types import PointStatus
 from app.workbench import commands as C
 from tests.gui.conftest import open_and_wait
 
@@ -31,7 +31,7 @@ CAM2 = 1
 @pytest.fixture(scope="module")
 def demo(tmp_path_factory):
     """A processed one-subject demo study (about 12 s)."""
-    from app.core.demo_study import process_demo
+    from app.core.pipeline.demo import process_demo
     from app.core.synthetic.demo import generate_demo
     root = tmp_path_factory.mktemp("demo_study")
     generate_demo(root, n_subjects=1)
@@ -178,7 +178,8 @@ def _reseal(path):
     """Record a file rewritten by the test in its trial's run (trial.json's content hashes), so the
     folder reads as one run rather than a mixture."""
     import json
-    from app.core.io.transaction import sha256_of
+
+    from app.core.files.transaction import sha256_of
     meta_path = path.parent / "trial.json"
     meta = json.loads(meta_path.read_text())
     meta["run"]["files"][path.name] = sha256_of(path)
@@ -188,8 +189,8 @@ def _reseal(path):
 def test_retrack_after_correcting_a_swap_fixes_the_occlusion_take(qtbot, window, demo_copy):
     d, truth = take(demo_copy)
     tracks_csv = demo_copy / "results" / OCC / "camera2_tracks.csv"
+    from app.core.formats.results import write_tracks
     from app.workbench.trial_data import read_tracks
-    from app.core.io.results import write_tracks
     t = read_tracks(tracks_csv, 2)
     k = int(np.searchsorted(t.frames, d["close_pass"]["frame"] + 3))    # a sample after the close pass
     a, b = (m - 1 for m in d["close_pass"]["markers"])
@@ -245,7 +246,7 @@ def test_retrack_after_correcting_a_swap_fixes_the_occlusion_take(qtbot, window,
 
 
 def test_gap_fill_is_marked_filled_in_the_written_files(qtbot, window, demo_copy):
-    from app.core.io.trial_io import read_trial
+    from app.core.formats.trial_folder import read_trial
     lab = labelled(qtbot, window, demo_copy, frame=60)
     s, stack = lab.session, window.state.undo
     st = s.labels(0)
@@ -280,8 +281,8 @@ def test_gap_fill_is_marked_filled_in_the_written_files(qtbot, window, demo_copy
 
 # --------------------------------------------------------------------------- a trial without seeds
 def test_guided_first_labelling_of_a_trial_without_seeds(qtbot, window, demo_copy):
-    from app.core.pipeline import read_seeds
-    from app.workbench.project import open_project
+    from app.core.pipeline.process import read_seeds
+    from app.workbench.project_import import open_project
     p = open_project(demo_copy)
     e = p.trial(OCC)
     e.seeds = e.results = None
@@ -315,8 +316,9 @@ def test_guided_first_labelling_of_a_trial_without_seeds(qtbot, window, demo_cop
 
 # --------------------------------------------------------------------------- the video view's pixels
 def test_a_marker_at_a_blob_centroid_is_drawn_on_its_centre_pixel(qtbot):
-    from app.core.detect import DetectSettings, detect
-    from app.widgets.qt_video_view import VideoView
+    from app.core.detect.blobs import detect
+    from app.core.detect.settings import DetectSettings
+    from app.widgets.video_view import VideoView
     from app.workbench.overlays import Overlay
     img = np.full((60, 80), 10, np.uint8)
     yy, xx = np.mgrid[:60, :80]
@@ -358,8 +360,8 @@ def test_a_marker_at_a_blob_centroid_is_drawn_on_its_centre_pixel(qtbot):
 
 # --------------------------------------------------------------------------- calibration into the trial
 def test_wizard_calibration_goes_into_the_trial_with_warnings(qtbot, window, demo_copy):
-    from app.core.calibration import Calibration
-    from app.widgets.qt_edit_tools import calibration_saved, open_calibration_wizard
+    from app.core.calib.calibration import Calibration
+    from app.widgets.edit_tools import calibration_saved, open_calibration_wizard
     open_and_wait(qtbot, window, demo_copy, OCC, 40)
     trial = window.state.trial
     assert not [p for p in trial.problems if "calibration" in p]        # the demo's: same day, same size
@@ -393,7 +395,7 @@ def test_wizard_calibration_goes_into_the_trial_with_warnings(qtbot, window, dem
 
 
 def test_hidden_marks_are_saved_and_come_back(qtbot, window, demo_copy):
-    from app.core.io.trial_io import read_trial
+    from app.core.formats.trial_folder import read_trial
     lab = labelled(qtbot, window, demo_copy, frame=60)
     s, stack = lab.session, window.state.undo
     k = s.labels(1).sample_of(60)
@@ -407,7 +409,7 @@ def test_hidden_marks_are_saved_and_come_back(qtbot, window, demo_copy):
     assert json.loads((folder / "trial.json").read_text())["edited"]["hidden_points"] == 1
     # read back from the files by a new session: the mark is a hidden mark again, nothing is unsaved
     from app.workbench.label_session import TrialLabels
-    from app.workbench.project import open_project
+    from app.workbench.project_import import open_project
     from app.workbench.trial_data import load_trial
 
     project = open_project(demo_copy)

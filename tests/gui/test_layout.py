@@ -38,12 +38,13 @@ def test_one_switch_moves_every_view_and_is_remembered(qtbot, window, study_src,
 def test_fill_a_gap_defaults_to_the_gap_at_hand(qtbot):
     """The panel points "Fill a gap" at the marker missing in the shown sample and its run."""
     import numpy as np
-    from app.core import labels as L
-    from app.core.track import PointStatus, track
-    from app.core.track_types import TrackSettings
-    from app.widgets.qt_labelling_panel import QtLabellingView
+
+    from app.core.ident import labels as L
+    from app.core.ident.track import track
+    from app.core.ident.track_types import PointStatus, TrackSettings
+    from app.widgets.labelling_panel import QtLabellingView
     from app.workbench import commands as C
-    from tests.gui.test_labelling import scene                         # the labelling tests' moving points
+    from tests.gui.test_labelling import scene  # the labelling tests' moving points
     P, dets = scene()
     res = track(dets, P[:2], TrackSettings())
     res.status[:] = PointStatus.TRACKED

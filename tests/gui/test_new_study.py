@@ -17,12 +17,12 @@ import shutil
 import numpy as np
 import pytest
 
-from app.core.io.tables import write_csv
+from app.core.files.tables import write_csv
 from app.core.synthetic.arm import markers_from_angles
 from app.core.synthetic.cameras import thesis_cameras
 from app.core.synthetic.motions import make_subjects, task_motion
 from app.core.synthetic.render import Renderer, render_calibration_image
-from app.core.video import write_video
+from app.core.video.writer import write_video
 
 pytestmark = pytest.mark.gui
 
@@ -79,8 +79,8 @@ def make_take(d):
 
 @pytest.mark.slow
 def test_a_new_study_from_two_videos_to_results_like_the_cli(qtbot, window, take, tmp_path):
-    from app.widgets.qt_new_study import AddTrialDialog, open_sync
-    from app.widgets.qt_sessions import SessionsDialog
+    from app.widgets.new_study import AddTrialDialog, open_sync
+    from app.widgets.sessions import SessionsDialog
     from app.workbench import study_ops
     from tests.gui.conftest import open_and_wait
 
@@ -147,7 +147,7 @@ def test_a_new_study_from_two_videos_to_results_like_the_cli(qtbot, window, take
     assert win.save()
     assert "no labels" not in win.browser.views[entry.id].status_text()
     # Process > Calibration wizard with the trial open starts from its session (issue 13 item 10)
-    from app.widgets.qt_edit_tools import open_calibration_wizard
+    from app.widgets.edit_tools import open_calibration_wizard
     wiz = open_calibration_wizard(win)
     assert wiz.folder == study and wiz.image_source == str(src / "calib_cam1.png") and wiz.points.check.ok
     wiz.set_camera("camera 2")
@@ -176,7 +176,7 @@ def test_a_new_study_from_two_videos_to_results_like_the_cli(qtbot, window, take
     assert p.trial(entry.id).offsets == [0, OFFSET]                     # the offset found, kept by the window
     qtbot.waitUntil(lambda: win.state.trial is not None and win.state.trial.timeline.offsets == [0, OFFSET]
                     and win.frames_ready(), timeout=15000)
-    from app.core.io.trial_io import read_trial
+    from app.core.formats.trial_folder import read_trial
     data = read_trial(out)
     f = np.asarray(data.frames)
     err = np.linalg.norm(data.points - take["P"][f], axis=-1)
@@ -247,7 +247,7 @@ def test_a_bad_video_is_a_clear_line_and_the_study_still_works(qtbot, window, ta
     act.trigger()
     assert window.state.project.trial(good.id).check and "(check)" in window.browser._items[good.id].text(0)
     # the camera offset set by hand, and back to automatic
-    from app.widgets.qt_new_study import open_sync
+    from app.widgets.new_study import open_sync
     sync = open_sync(window, good.id)
     qtbot.addWidget(sync)
     assert "found automatically" in sync.summary.text() and not sync.plot.isVisibleTo(sync)
@@ -257,7 +257,7 @@ def test_a_bad_video_is_a_clear_line_and_the_study_still_works(qtbot, window, ta
     sync.use_automatic()
     assert good.offset_mode == "auto" and window.isWindowModified()
     sync.close()
-    from app.widgets.qt_study_browser import process_ready
+    from app.widgets.new_study import process_ready
     assert process_ready(window) == [] and not window.processing                # nothing ready: each one says why
     assert "P01/drinking/1: camera 2" in window.errors[-1][1] and "no calibration" in window.errors[-1][1]
     assert tools.remove_trial(broken.id) and broken.id not in window.browser._items
@@ -270,7 +270,8 @@ def test_videos_dropped_on_the_window_open_the_trial_dialog(qtbot, window, take,
     from PySide6.QtCore import QMimeData, QPoint, QPointF, Qt, QUrl
     from PySide6.QtGui import QDragEnterEvent, QDropEvent
     from PySide6.QtWidgets import QApplication
-    from app.widgets.qt_new_study import AddTrialDialog
+
+    from app.widgets.new_study import AddTrialDialog
     assert window.study_tools.new_study(tmp_path / "lab3") and window.study_tools.add_subject("P02")
     src = take["dir"]
     md = QMimeData()

@@ -11,8 +11,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from app.core.markers import wrist_point
+from app.core.kinematics.markers import wrist_point
 from app.core.synthetic import demo as demo_mod
+from app.core.synthetic.arm import markers_from_angles
 from app.core.synthetic.motions import make_subjects, task_motion
 from app.workbench.label_placement import collisions, label_size, label_text, place_labels
 from app.workbench.overlays import LABEL_BOX_RGBA, MARKER_COLOURS, contrast_ratio
@@ -33,7 +34,7 @@ def demo_takes(n_subjects: int = 3, seed: int = 0, fps: float = 30.0):
             motion = task_motion(spec.base_task, spec.subject, fps=fps, rng=r_motion)
             if spec.task == "occlusion":
                 motion, _c, _f = demo_mod._close_pass_motion(spec.subject, motion, cams)
-        P = demo_mod.markers_from_angles(spec.subject, demo_mod._pad_motion(motion, demo_mod.PRE_ROLL))
+        P = markers_from_angles(spec.subject, demo_mod._pad_motion(motion, demo_mod.PRE_ROLL))
         yield spec.id, [cam.project(P) for cam in cams]
 
 

@@ -26,7 +26,7 @@ import numpy as np
 from PySide6.QtCore import QEventLoop, QTimer, QSettings
 from PySide6.QtWidgets import QApplication
 app = QApplication([])
-from app.widgets.qt_main_window import MainWindow
+from app.widgets.main_window import MainWindow
 from app.workbench.commands import LabelPatchCommand
 from app.workbench import autosave as A
 study, expect, ini = sys.argv[1:4]
@@ -67,7 +67,7 @@ def _wait_for_trial(qtbot, win):
 
 @pytest.mark.slow
 def test_killed_session_is_offered_back_and_restored_exactly(qtbot, study, tmp_path, settings):
-    from app.widgets.qt_main_window import MainWindow
+    from app.widgets.main_window import MainWindow
     expect = tmp_path / "expect.npz"
     child = subprocess.Popen([sys.executable, "-c", CHILD, str(study), str(expect), str(tmp_path / "c.ini")],
                              env=_env(tmp_path), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)

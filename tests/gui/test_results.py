@@ -14,11 +14,14 @@ import pytest
 from PySide6.QtCore import Qt, QTimer
 from PySide6.QtGui import QColor
 
-from app.core.io.trial_io import read_study, read_trial
+from app.core.formats.trial_folder import read_study, read_trial
 from app.core.report import tables as T
 from app.core.report.report import build_study_report, load_study_trials
-from app.widgets.qt_report_tools import DATA_FORMATS, ExportDialog, figure_job, install_results_tools
-from app.widgets.qt_results import FLAG_COLOR, FLAG_ROLE, QtResultsView, study_results
+from app.core.report.report_table import fmt
+from app.core.report.tables_ranges import trial_range_table
+from app.widgets.report_tools import ExportDialog, install_results_tools
+from app.widgets.results import FLAG_COLOR, FLAG_ROLE, QtResultsView, study_results
+from app.workbench.report_jobs import DATA_FORMATS, figure_job
 from tests.core.fixtures_results import build_study
 from tests.gui.conftest import open_and_wait
 
@@ -89,7 +92,7 @@ def test_results_view_shows_the_core_tables(qtbot, computed):
     # spot check against the numbers themselves: Table 4.1 shoulder φ drinking max = mean over subjects
     t41 = core["table_4_1_task_ranges_raw"]
     row = next(r for r in t41.data_rows if r[0] == "drinking" and r[1] == "shoulder_phi")
-    assert shown["table_4_1_task_ranges_raw"].text(0, 4).startswith(T._f(row[8]))
+    assert shown["table_4_1_task_ranges_raw"].text(0, 4).startswith(fmt(row[8]))
     # the convention is named once, above the tables (not repeated under each)
     assert "thesis" in view.heading.text() and "Euler" in view.heading.text()
     assert not any("Convention" in w.notes.text() for w in view.shown_tables())
@@ -97,7 +100,7 @@ def test_results_view_shows_the_core_tables(qtbot, computed):
     tid = "S02/fork/1"
     view.set_current_trial(tid)
     w = view.find_table("trial_ranges_raw")
-    assert w is not None and _cells(w) == _core_cells(T.trial_range_table(T.summarise(trials[tid])))
+    assert w is not None and _cells(w) == _core_cells(trial_range_table(T.summarise(trials[tid])))
 
 
 def test_switch_raw_to_initial_deviation(qtbot, computed):
@@ -188,7 +191,7 @@ def test_results_dock_and_menu_in_the_window(qtbot, window, study_src):
     assert window.dockWidgetArea(tools.dock) == Qt.DockWidgetArea.BottomDockWidgetArea
     trial = read_trial(study_src / "results" / "S01" / "drinking" / "1")
     w = tools.view.find_table("trial_ranges_raw")
-    assert _cells(w) == _core_cells(T.trial_range_table(T.summarise(trial)))
+    assert _cells(w) == _core_cells(trial_range_table(T.summarise(trial)))
     assert not tools.view.angles.isEnabled()                 # no standard take: no Table 4.2
     assert _cells(tools.view.find_table("table_4_1_task_ranges_raw"))[0][0] == "shoulder"
 
@@ -309,7 +312,7 @@ def test_export_dialog_answers(qtbot, tmp_path):
 def test_the_windows_study_tables_leave_a_check_out(qtbot, window, results_study):
     """A trial marked as a check of the tracker (as the demo's occlusion take) is left out of the
     window's task tables, as it is out of ``armcap study process`` / ``armcap report``."""
-    from app.workbench.project import open_project
+    from app.workbench.project_import import open_project
     tools = _tools(window)
     project = open_project(results_study)
     check = project.trial("S02/fork/1")

@@ -6,9 +6,9 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from app.core.detect import DetectSettings
-from app.core.video import open_video
-from app.widgets.qt_video_view import IMAGE_ORIGIN, VideoView
+from app.core.detect.settings import DetectSettings
+from app.core.video.source import open_video
+from app.widgets.video_view import IMAGE_ORIGIN, VideoView
 from app.workbench.frame_loader import FrameLoader
 
 REF = (150.0, 130.0)

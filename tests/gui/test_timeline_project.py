@@ -6,8 +6,9 @@ import shutil
 
 import pytest
 
-from app.core.timeline import Timeline, time_code
-from app.workbench.project import (MANIFEST, NewerSchemaError, Project, ProjectError, open_project)
+from app.core.sync.timeline import Timeline, time_code
+from app.workbench.project import MANIFEST, NewerSchemaError, Project, ProjectError
+from app.workbench.project_import import open_project
 
 
 # --------------------------------------------------------------------------- timeline
@@ -27,7 +28,8 @@ def test_timeline_maps_through_offsets_with_explicit_outside():
 def test_timeline_pairs_cameras_at_other_frame_rates():
     """Camera 2 at twice camera 1's rate (ratio 2), then at half of it (ratio 0.5)."""
     import numpy as np
-    from app.core.timeline import own_frames
+
+    from app.core.sync.timeline import own_frames
 
     fast = Timeline([100, 205], [0, 4], fps=30.0, ratios=[1, 2])
     assert fast.ratios == [1.0, 2.0] and fast.ratio(1) == 2.0

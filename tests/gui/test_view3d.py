@@ -53,7 +53,7 @@ def test_gl_view_draws_markers_where_projected_and_follows_the_frame():
 
 def test_without_gl_the_oblique_drawing_says_why(qtbot):
     # the GUI tests run with ARMCAP_NO_GL=1 (conftest): the fallback, with its note
-    from app.widgets.qt_view3d import View3D, gl_context_available
+    from app.widgets.view3d import View3D, gl_context_available
     ok, why = gl_context_available()
     assert not ok and why
     v = View3D()
@@ -68,7 +68,7 @@ def test_without_gl_the_oblique_drawing_says_why(qtbot):
 
 
 def test_stick_planes_span_the_data_with_equal_aspect(qtbot, window, study_src):
-    from app.widgets.qt_plots import PLANES
+    from app.widgets.plots import PLANES
     from tests.gui.conftest import open_and_wait
     win = open_and_wait(qtbot, window, study_src, frame=30)
     tr = win.sticks.traces[0]

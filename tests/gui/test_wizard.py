@@ -7,9 +7,9 @@ import pytest
 from PySide6.QtCore import Qt
 
 from app.cli import main as cli_main
-from app.core.calib_image import find_control_markers
-from app.core.calibration import calibrate
-from app.core.io.tables import read_control_points, read_pixels, write_csv
+from app.core.calib.calibration import calibrate
+from app.core.detect.control_points import find_control_markers
+from app.core.files.tables import read_control_points, read_pixels, write_csv
 from app.core.synthetic.cameras import thesis_cameras
 
 pytestmark = pytest.mark.gui
@@ -48,7 +48,7 @@ def calib_files(tmp_path_factory):
 
 @pytest.fixture
 def wizard(qtbot):
-    from app.widgets.qt_calibration_wizard import QtCalibrationWizard
+    from app.widgets.calibration_wizard import QtCalibrationWizard
     w = QtCalibrationWizard()
     qtbot.addWidget(w)
     return w
@@ -100,7 +100,7 @@ def test_wizard_reproduces_calibrate_and_the_cli(wizard, calib_files, tmp_path):
 
 
 def test_wizard_save_records_size_and_date(wizard, calib_files, tmp_path, qtbot):
-    from app.core.calibration import Calibration
+    from app.core.calib.calibration import Calibration
     w = loaded(wizard, calib_files)
     w.set_camera("camera 1")
     w.solve()
@@ -141,7 +141,8 @@ def test_invalid_input_disables_solve_with_the_reason(wizard, calib_files, spoil
 
 def test_cell_checks_show_in_the_table(wizard, calib_files):
     from PySide6.QtCore import Qt
-    from app.widgets.qt_control_points import ERROR_BG, WARNING_BG
+
+    from app.widgets.control_points import ERROR_BG, WARNING_BG
     w = loaded(wizard, calib_files)
     m = w.points
     m.setData(m.index(4, 2), "90,5")
@@ -223,7 +224,7 @@ def test_refused_files_say_why(wizard, calib_files, tmp_path):
 
 
 def test_units_required_for_plain_headers_and_a_video_frame(wizard, calib_files, tmp_path):
-    from app.core.video import write_video
+    from app.core.video.writer import write_video
     f = calib_files
     plain = tmp_path / "plain.csv"
     plain.write_text("name,X,Y,Z\n" + "".join(f"{n},{p[0] / 10},{p[1] / 10},{p[2] / 10}\n"
@@ -246,8 +247,9 @@ def test_units_required_for_plain_headers_and_a_video_frame(wizard, calib_files,
 def test_edit_tools_hook_on_a_plain_main_window(qtbot):
     from PySide6.QtGui import QUndoStack
     from PySide6.QtWidgets import QDockWidget, QLabel, QMainWindow
-    from app.widgets.qt_edit_tools import install_edit_tools
-    from app.widgets.qt_calibration_wizard import QtCalibrationWizard
+
+    from app.widgets.calibration_wizard import QtCalibrationWizard
+    from app.widgets.edit_tools import install_edit_tools
     win = QMainWindow()
     qtbot.addWidget(win)
     view, proc = win.menuBar().addMenu("&View"), win.menuBar().addMenu("P&rocess")
@@ -284,7 +286,7 @@ def field_files(tmp_path_factory):
 
 
 def test_size_limits_and_background_are_live_beside_the_threshold(wizard, field_files):
-    from app.core.detect import contrast_image
+    from app.core.detect.settings import contrast_image
     w = wizard
     w.load_still(field_files["image"])
     tp = w.threshold_page
@@ -380,7 +382,7 @@ def test_frame_size_is_explained_and_dlt11_shows_no_distortion_terms(wizard, cal
 
 
 def test_prefill_and_file_dialogs_start_in_the_study(qtbot, calib_files, tmp_path):
-    from app.widgets.qt_calibration_wizard import QtCalibrationWizard
+    from app.widgets.calibration_wizard import QtCalibrationWizard
     w = QtCalibrationWizard(folder=tmp_path)
     qtbot.addWidget(w)
     assert w.start_dir() == str(tmp_path)

@@ -209,7 +209,7 @@ def test_worker_errors_are_shown_and_logged(qtbot, window, study, _log_dir):
 
 
 def test_save_and_reopen_gives_the_same_state(qtbot, window, study, settings, tmp_path):
-    from app.widgets.qt_main_window import MainWindow
+    from app.widgets.main_window import MainWindow
     win = open_and_wait(qtbot, window, study, frame=50)
     win.state.set_mark("start", 33)
     win.state.set_mark("end", 99)
@@ -244,7 +244,7 @@ def test_unsaved_changes_are_asked_about_on_close(qtbot, window, study_src):
 
 
 def test_newer_or_truncated_manifest_is_refused_with_a_clear_message(qtbot, window, study):
-    from app.workbench.project import open_project
+    from app.workbench.project_import import open_project
     open_project(study).save()
     path = study / MANIFEST
     d = json.loads(path.read_text())
@@ -260,7 +260,7 @@ def test_newer_or_truncated_manifest_is_refused_with_a_clear_message(qtbot, wind
 
 
 def test_shortcuts_are_remappable_and_remembered(qtbot, window, study_src, settings):
-    from app.widgets.qt_main_window import MainWindow
+    from app.widgets.main_window import MainWindow
     win = open_and_wait(qtbot, window, study_src, frame=10)
     win.apply_shortcut("step_fwd", "N; Right")
     qtbot.keyClick(win, Qt.Key.Key_N)
@@ -268,8 +268,8 @@ def test_shortcuts_are_remappable_and_remembered(qtbot, window, study_src, setti
     # the dialog lists the labelling keys too, and remaps them
     dlg = win.edit_shortcuts()
     rows = {dlg.table.item(r, 0).text(): r for r in range(dlg.table.rowCount())}
-    from app.widgets.qt_labelling_tools import LABEL_ACTIONS
-    from app.widgets.qt_main_window import ACTIONS
+    from app.widgets.labelling_tools import LABEL_ACTIONS
+    from app.widgets.main_window import ACTIONS
     assert dlg.table.rowCount() == len(ACTIONS) - 1 + len(LABEL_ACTIONS)
     r = rows["Hide / unhide the marker here"]
     assert dlg.table.item(r, 1).text() == "H"

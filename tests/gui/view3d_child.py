@@ -25,7 +25,7 @@ def marker_seen(img, xy, colour, radius: int = 5, tol: float = 70.0) -> bool:
 def main() -> int:
     from PySide6.QtWidgets import QApplication
     app = QApplication(sys.argv)
-    from app.widgets.qt_view3d import View3D, gl_context_available
+    from app.widgets.view3d import View3D, gl_context_available
     from app.workbench.overlays import MARKER_COLOURS
     ok, why = gl_context_available()
     if not ok:

@@ -11,17 +11,17 @@ Run by the pipeline after each sample is tracked in 2-D:
 * label exchanges that all cameras share are :mod:`app.core.ident.exchange`'s;
 * :func:`fix_swaps` — after the run, pairwise swaps in one camera.
 
-All work in place on the per-camera :class:`~app.core.track.TrackResult`
-arrays and tell each camera's :class:`~app.core.track.Tracker` what changed.
+All work in place on the per-camera :class:`~app.core.ident.track.TrackResult`
+arrays and tell each camera's :class:`~app.core.ident.track.Tracker` what changed.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from app.core import track as trk
-from app.core.triangulate import reconstruct
-
-SWAP_RESIDUAL_PX = 1.0      # residual above which a point is inconsistent between cameras (noise: ~0.05 px)
+from app.core.calib.triangulate import reconstruct
+from app.core.ident import track as trk
+from app.core.ident.body import SWAP_RESIDUAL_PX, body_error, body_fit, history, limit_px
+from app.core.ident.track_types import PointStatus
 
 RECOVER_RESIDUAL_PX = 1.5
 
@@ -74,7 +74,7 @@ def recover_across(spec, results, trackers, dets, own, j, recover_px: float = RE
             if best < recover_px and second > 3 * best + 1.0:
                 k = near[int(order[0])]
                 results[b].uv[j, m] = pts[k]
-                results[b].status[j, m] = trk.PointStatus.TRACKED
+                results[b].status[j, m] = PointStatus.TRACKED
                 results[b].det_index[j, m] = k
                 results[b].confidence[j, m] = 0.5
                 trackers[b].recover(m, results[b].frames[j], pts[k])
@@ -112,10 +112,10 @@ def check_sample(st, j, active):
             return _crowded(st.results[c], st.trackers[c], j, m, est=project_lost(st, j, c))
     if check_consistency(*args, j, limit=lim, crowded_fn=crowd):
         recover_across(*args, j, recover_px=rec_px, projected=proj)
-    joint_search(*args, st.frames, j, body=lambda m, p: _body_error(st, j, m, p),
+    joint_search(*args, st.frames, j, body=lambda m, p: body_error(st, j, m, p),
                  body_many=lambda m, Q: body_fit(st, j, m, Q), recover_px=rec_px,
                  predict=_state_predictor(st, j))
-    new = [np.flatnonzero((r.status[j] == trk.PointStatus.AMBIGUOUS) & (b != trk.PointStatus.AMBIGUOUS))
+    new = [np.flatnonzero((r.status[j] == PointStatus.AMBIGUOUS) & (b != PointStatus.AMBIGUOUS))
            for r, b in zip(st.results, before)]
     if any(len(x) for x in new):
         st.events.append({"kind": "ambiguous", "sample": int(j), "frame": int(st.frames[j]),
@@ -150,56 +150,13 @@ def predict3d(results, cals, frames, j, m):
     return pts[0] + v * (frames[j] - fr[0]), int(frames[j] - fr[0])
 
 
-def _body_error(st, j, m, p, exclude=None) -> float:
-    """How badly a 3-D point p fits marker m's segments: the sum of the relative changes of its
-    rigid distances in units of the tolerance (inf when one is beyond it; 0 without a model)."""
-    if st.rigid_ref is None or not len(st.rigid_pairs):
-        return 0.0
-    P = reconstruct(st.cals, st.uv(j)[:, None]).xyz[0]
-    if exclude is not None:
-        P[exclude] = np.nan                     # the point is tried as another marker than its label
-    P[m] = p
-    sel = (st.rigid_pairs == m).any(axis=1)
-    if not sel.any():
-        return 0.0
-    a, b = st.rigid_pairs[sel, 0], st.rigid_pairs[sel, 1]
-    d = np.linalg.norm(P[a] - P[b], axis=1)
-    with np.errstate(invalid="ignore"):
-        e = np.abs(d - st.rigid_ref[sel]) / st.rigid_ref[sel] / st.mset.rigid_tolerance
-    if (np.nan_to_num(e, nan=0.0) > 1.0).any():
-        return np.inf
-    return float(np.nansum(e))
-
-
-def body_fit(st, j, m, Q) -> tuple[np.ndarray, int]:
-    """For candidate 3-D points Q (K, 3) of marker m: the summed relative change of m's rigid
-    distances to its neighbours held at sample j, in tolerances ((K,), inf where one is beyond
-    the tolerance), and how many neighbours were known."""
-    K = len(Q)
-    if st.rigid_ref is None or not len(st.rigid_pairs):
-        return np.full(K, np.inf), 0
-    P = reconstruct(st.cals, st.uv(j)[:, None]).xyz[0]
-    err = np.zeros(K)
-    n = 0
-    for (a, b), ref in zip(st.rigid_pairs, st.rigid_ref):
-        if m not in (a, b) or not np.isfinite(ref):
-            continue
-        o = b if a == m else a
-        if not np.isfinite(P[o]).all():
-            continue
-        e = np.abs(np.linalg.norm(Q - P[o], axis=1) - ref) / ref / st.mset.rigid_tolerance
-        err = err + np.where(e > 1.0, np.inf, e)
-        n += 1
-    return (err if n else np.full(K, np.inf)), n
-
-
 def _state_predictor(st, j):
     """Marker m's 3-D prediction at sample j from the take's trusted 3-D history (no
     reconstruction of past samples): (point or None, frames since its last trusted point)."""
-    from app.core.ident.exchange import _hist, predict3d
+    from app.core.ident.body import predict3d
 
     pred, _ = predict3d(st, j)
-    _, fr, _ = _hist(st)
+    _, fr, _ = history(st)
     f = float(st.frames[j])
 
     def get(m):
@@ -311,20 +268,10 @@ def _take_pair(results, trackers, dets, free, j, m, ia, ib) -> None:
     for c, idx in ((0, free[0][ia]), (1, free[1][ib])):
         rc = results[c]
         rc.uv[j, m] = dets[c][j][idx]
-        rc.status[j, m] = trk.PointStatus.TRACKED
+        rc.status[j, m] = PointStatus.TRACKED
         rc.det_index[j, m] = idx
         rc.confidence[j, m] = 0.4
         trackers[c].recover(m, rc.frames[j], dets[c][j][idx])
-
-
-def limit_px(st) -> float:
-    """The residual above which a point is inconsistent between the cameras: eight times the
-    take's own residual at the first jointly labelled sample, within 0.4 .. SWAP_RESIDUAL_PX
-    (a merged blob's centre sits ~1 px off on clean footage, where the noise is ~0.05 px)."""
-    base = getattr(st, "base_residual_px", None)
-    if base is None or not np.isfinite(base):
-        return SWAP_RESIDUAL_PX
-    return float(min(SWAP_RESIDUAL_PX, max(0.4, 8.0 * base)))
 
 
 def check_consistency(spec, results, trackers, dets, own, j, limit: float = SWAP_RESIDUAL_PX,
@@ -368,12 +315,12 @@ def check_consistency(spec, results, trackers, dets, own, j, limit: float = SWAP
             owner = [o for o in np.flatnonzero(rc.det_index[j] == k) if o != m]
             for o in owner:                                      # the blob changes hands
                 rc.uv[j, o] = np.nan
-                rc.status[j, o] = trk.PointStatus.MISSING
+                rc.status[j, o] = PointStatus.MISSING
                 rc.det_index[j, o] = -1
                 rc.confidence[j, o] = 0.0
                 trackers[c].forget(o, rc.frames[j])
             rc.uv[j, m] = dets[c][j][k]
-            rc.status[j, m] = trk.PointStatus.TRACKED
+            rc.status[j, m] = PointStatus.TRACKED
             rc.det_index[j, m] = k
             rc.confidence[j, m] = 0.5
             trackers[c].recover(m, rc.frames[j], dets[c][j][k])
@@ -388,7 +335,7 @@ def check_consistency(spec, results, trackers, dets, own, j, limit: float = SWAP
             for c in (crowded if 0 < len(crowded) < len(cams) else cams):
                 rc = results[c]
                 rc.uv[j, m] = np.nan
-                rc.status[j, m] = trk.PointStatus.AMBIGUOUS
+                rc.status[j, m] = PointStatus.AMBIGUOUS
                 rc.det_index[j, m] = -1
                 rc.confidence[j, m] = 0.0
                 trackers[c].forget(m, rc.frames[j])

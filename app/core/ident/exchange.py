@@ -26,77 +26,23 @@ import itertools
 
 import numpy as np
 
+from app.core.calib.triangulate import reconstruct
 from app.core.errors import ArmcapError
-from app.core.triangulate import reconstruct
+from app.core.ident.body import (
+    body_error,
+    history,
+    normals,
+    predict3d,
+    rigid_error,
+    triangle_state,
+    triangles,
+    turn_limit,
+)
 
 MAX_GROUP = 5               # markers permuted at once (5! = 120 candidates)
-NOISE_TURN_DEG = 12.0       # turn allowed on top of the angular speed (noise of a small triangle)
-MAX_TURN_DEG = 120.0        # never allow more than this between samples: a flip is 180°
 CLEAR_MARGIN = 1.5          # the winner's cost times this must stay below the runner-up's
 SEED_RESIDUAL_PX = 2.0      # seeds whose 3-D point reprojects worse than this (or 4 × the calibrations') disagree
 REFUSE_FACTOR = 8.0         # median seed residual this many times the calibrations' (and > 3 px): refused
-
-
-def normals(P, tris) -> np.ndarray:
-    """(T, 3) unit normals of the triangles (0-based marker triples) of the points P (M, 3); NaN if unknown."""
-    if not len(tris):
-        return np.zeros((0, 3))
-    a, b, c = P[tris[:, 0]], P[tris[:, 1]], P[tris[:, 2]]
-    n = np.cross(b - a, c - a)
-    norm = np.linalg.norm(n, axis=1, keepdims=True)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(norm > 1e-9, n / norm, np.nan)
-
-
-def rigid_error(P, pairs, ref) -> np.ndarray:
-    """Relative change of each rigid distance from ``ref`` (NaN where unknown)."""
-    if not len(pairs):
-        return np.zeros(0)
-    d = np.linalg.norm(P[pairs[:, 0]] - P[pairs[:, 1]], axis=1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.abs(d - ref) / ref
-
-
-def _tris(st) -> np.ndarray:
-    return np.array([[a - 1, b - 1, c - 1] for a, b, c in st.mset.triangles], int).reshape(-1, 3)
-
-
-def turn_limit(st, j, j_ref) -> float:
-    dt = abs(float(st.frames[j] - st.frames[j_ref])) / st.fps
-    return min(MAX_TURN_DEG, st.mset.max_turn_deg_per_s * dt + NOISE_TURN_DEG)
-
-
-def _k(st) -> int:
-    """Camera-1 frames between tracked samples."""
-    f = getattr(st.spec, "track_step", None)
-    return max(1, int(f() if f else st.spec.every))
-
-
-def _hist(st):
-    """The trusted 3-D history: (points (2, M, 3), frames (2, M)) oldest first, NaN = none."""
-    h = st.normals.get("points")
-    if h is None:
-        h = st.normals["points"] = (np.full((2, st.M, 3), np.nan), np.full((2, st.M), np.nan), np.full(st.M, -1))
-    return h
-
-
-def predict3d(st, j) -> tuple[np.ndarray, np.ndarray]:
-    """(M, 3) constant-velocity 3-D prediction at sample j from each marker's last two trusted
-    points, and (M,) its scale (mm): 10 mm plus half the motion over the step."""
-    pts, fr, _ = _hist(st)
-    f = float(st.frames[j])
-    with np.errstate(invalid="ignore", divide="ignore"):
-        dt = fr[1] - fr[0]
-        v = np.where(np.isfinite(dt)[:, None] & (dt != 0)[:, None], (pts[1] - pts[0]) / dt[:, None], 0.0)
-        v = np.nan_to_num(v, nan=0.0)
-        step = f - fr[1]
-        pred = pts[1] + v * step[:, None]
-        move = np.linalg.norm(v * step[:, None], axis=1)
-        scale = 10.0 + 0.5 * move + 5.0 * np.abs(step) / _k(st)
-    old = ~(np.abs(step) <= 4 * _k(st))                        # too old to predict from (NaN: never seen)
-    pred[old] = np.nan
-    scale[old] = np.inf
-    return pred, scale
 
 
 def _jump_cue(st, P, j):
@@ -130,7 +76,7 @@ def _turns(st, N, j) -> tuple[np.ndarray, np.ndarray]:
     """Angle (deg) each triangle turned since its last trusted normal, and the limit."""
     T = len(N)
     ang, lim = np.full(T, np.nan), np.full(T, np.inf)
-    n0, j0 = _tri_state(st)
+    n0, j0 = triangle_state(st)
     for t in range(T):
         if j0[t] < 0 or not np.isfinite(N[t]).all():
             continue
@@ -141,7 +87,7 @@ def _turns(st, N, j) -> tuple[np.ndarray, np.ndarray]:
 
 def _violations(st, P, res, j, markers=None):
     """(bad pairs mask, bad triangles mask, cost) of the points P at sample j."""
-    pairs, tris = st.rigid_pairs, _tris(st)
+    pairs, tris = st.rigid_pairs, triangles(st)
     tol = st.mset.rigid_tolerance
     e = rigid_error(P, pairs, st.rigid_ref) if st.rigid_ref is not None else np.full(len(pairs), np.nan)
     bad_p = np.nan_to_num(e, nan=0.0) > tol
@@ -157,19 +103,19 @@ def remember(st, j, P=None, res=None) -> None:
     """Trust sample j's triangle normals and consistent 3-D points (after its checks)."""
     if P is None:
         P, res, _ = st.points(j)
-    pts, fr, last = _hist(st)
-    from app.core.ident.crosscheck import limit_px
+    pts, fr, last = history(st)
+    from app.core.ident.body import limit_px
     good = np.nan_to_num(res, nan=9.0) < limit_px(st)
     new = good & (last != j)
     if new.any():
         pts[0, new], fr[0, new] = pts[1, new], fr[1, new]
         pts[1, new], fr[1, new] = P[new], float(st.frames[j])
         last[new] = j
-    tris = _tris(st)
+    tris = triangles(st)
     if not len(tris):
         return
     N = normals(P, tris)
-    n0, j0 = _tri_state(st)
+    n0, j0 = triangle_state(st)
     for t in range(len(tris)):
         if np.isfinite(N[t]).all() and good[tris[t]].all():
             n0[t], j0[t] = N[t], j
@@ -194,7 +140,6 @@ def check_refound(st, j, active, P) -> bool:
     prev = j - getattr(st, "direction", 1)
     if not 0 <= prev < len(st.frames) or st.rigid_ref is None or not len(st.rigid_pairs):
         return False
-    from app.core.ident.crosscheck import _body_error
     # found again = a 3-D point after a sample without one: a marker one camera tracked on through
     # the other's gap may have drifted onto another marker's blob there (5 and 7 in combing)
     held_prev = np.stack([np.isfinite(r.uv[prev]).all(axis=1) for r in st.results]).sum(axis=0) >= 2
@@ -244,9 +189,9 @@ def check_refound(st, j, active, P) -> bool:
                  [o for o in st.mset.neighbours(m) if lost_now[o] and held_prev[o]]
         if not rivals:
             continue
-        mine = _body_error(st, j, m, P[m])
+        mine = body_error(st, j, m, P[m])
         for o in rivals:
-            theirs = _body_error(st, j, o, P[m], exclude=m)
+            theirs = body_error(st, j, o, P[m], exclude=m)
             if theirs <= 2.0 * mine + 0.1:
                 drop([m], f"found again after a gap while marker {o + 1} of its segment is lost, and its "
                           f"distances fit marker {o + 1} as well")
@@ -276,7 +221,7 @@ def _fast_clear(st, j, P, res) -> bool:
     N = np.empty((T, 3))
     if not clear(st, j, P, res, N):
         return False
-    pts, fr, last = _hist(st)
+    pts, fr, last = history(st)
     new = last != j
     if new.all():                               # the usual sample: every marker shifts in
         pts[0], fr[0] = pts[1], fr[1]
@@ -287,19 +232,10 @@ def _fast_clear(st, j, P, res) -> bool:
         pts[1, new], fr[1, new] = P[new], float(st.frames[j])
         last[new] = j
     if T:
-        n0, j0 = _tri_state(st)
+        n0, j0 = triangle_state(st)
         n0[:] = N
         j0[:] = j
     return True
-
-
-def _tri_state(st):
-    """The trusted triangle normals: (normals (T, 3), sample (T,), -1 = none)."""
-    s = st.normals.get("tri")
-    if s is None:
-        T = len(st.mset.triangles)
-        s = st.normals["tri"] = (np.full((T, 3), np.nan), np.full(T, -1, np.int64))
-    return s
 
 
 def check(st, j, active, P=None, res=None) -> None:
@@ -319,7 +255,7 @@ def check(st, j, active, P=None, res=None) -> None:
     if not bad_p.any() and not bad_t.any() and not jump:
         remember(st, j, P, res)
         return
-    tris = _tris(st)
+    tris = triangles(st)
     involved = set(jump)
     for k in np.flatnonzero(bad_p):
         involved |= set(st.rigid_pairs[k].tolist())
@@ -449,13 +385,13 @@ def window_flush(st) -> None:
                     t._missed[:] = t._missed[new]
                     t._streak = 0
                     t._version += 1
-            pts, fr, last = _hist(st)
+            pts, fr, last = history(st)
             new = np.arange(st.M)
             new[group] = src_idx
             pts[:] = pts[:, new]
             fr[:] = fr[:, new]
             last[:] = last[new]
-            _tri_state(st)[1][:] = -1                   # the triangles' references are re-taken
+            triangle_state(st)[1][:] = -1                   # the triangles' references are re-taken
             remember(st, samples[-1])
             st.events.append({"kind": "exchange", "sample": int(pend["j0"]), "frame": frames[0],
                               "cameras": [c + 1 for c in cams],
@@ -562,7 +498,7 @@ def _implausibility(st, P) -> float:
     """How implausible the body of points P is: joint angles outside the set's ranges, the ruler."""
     score = 0.0
     if st.mset.has_angles and np.isfinite(P).all():
-        from app.core.angles import joint_angles
+        from app.core.kinematics.angles import joint_angles
         a = joint_angles(P[None], st.spec.m_ratio, "thesis")
         for name, (lo, hi) in st.mset.joint_ranges_deg.items():
             if name in a.columns:

@@ -12,6 +12,8 @@ import math
 
 import numpy as np
 
+from app.core.ident.body import MAX_TURN_DEG, NOISE_TURN_DEG, history, limit_px, sample_step, triangle_state, triangles
+
 try:
     from numba import njit as _njit
 except ImportError:                                  # pragma: no cover - numba is a dependency
@@ -95,15 +97,12 @@ _apart = _njit(cache=True, nogil=True)(_apart_py)
 
 
 def clear(st, j, P, res, N_out) -> bool:
-    from app.core.ident import exchange as X
-    from app.core.ident.crosscheck import limit_px
-
-    n0, j0 = X._tri_state(st)
-    hp, hf, _ = X._hist(st)
+    n0, j0 = triangle_state(st)
+    hp, hf, _ = history(st)
     key = (id(st.rigid_ref), id(st.rigid_pairs), id(st.frames))
     const = st.normals.get("fastcheck")
     if const is None or const[0] != key:        # the take's constant arrays, converted once
-        tris = X._tris(st)
+        tris = triangles(st)
         ref = st.rigid_ref if st.rigid_ref is not None and len(st.rigid_ref) else np.zeros(0)
         pairs = st.rigid_pairs if len(st.rigid_pairs) else np.zeros((0, 2), np.int64)
         const = st.normals["fastcheck"] = (key, np.ascontiguousarray(pairs, np.int64),
@@ -113,8 +112,8 @@ def clear(st, j, P, res, N_out) -> bool:
     return bool(_clear(np.ascontiguousarray(P, np.float64), np.ascontiguousarray(res, np.float64),
                        pairs, ref, float(st.mset.rigid_tolerance),
                        tris, n0, j0, frames, int(j), float(st.fps),
-                       float(st.mset.max_turn_deg_per_s), X.NOISE_TURN_DEG, X.MAX_TURN_DEG, hp, hf,
-                       float(X._k(st)), N_out, limit_px(st)))
+                       float(st.mset.max_turn_deg_per_s), NOISE_TURN_DEG, MAX_TURN_DEG, hp, hf,
+                       float(sample_step(st)), N_out, limit_px(st)))
 
 
 def apart(uv, touch) -> bool:

@@ -21,7 +21,6 @@ with the camera cross-checks only.
 from __future__ import annotations
 
 import itertools
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -142,7 +141,7 @@ class MarkerSet:
 
     @classmethod
     def load(cls, path) -> "MarkerSet":
-        from app.core.io.jsonio import read_json
+        from app.core.files.jsonio import read_json
 
         p = Path(path)
         if not p.exists() and not p.suffix and (RESOURCE_DIR / f"{p.name}.json").exists():

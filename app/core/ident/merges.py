@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from app.core import track as trk
-from app.core.ident.exchange import predict3d
+from app.core.ident.body import predict3d
+from app.core.ident.track_types import PointStatus
 
 
 def ray_constraints(cal, uv):
@@ -79,7 +79,7 @@ def check_merges(st, j, active) -> None:
         bad = [(int(idx[a]), int(idx[b])) for a, b in zip(ia, ib)]
         for ma in sorted({a for a, _ in bad}):
             mb = min((b for a, b in bad if a == ma), key=lambda b: D[list(idx).index(ma), list(idx).index(b)])
-            st.set_point(c, j, ma, None, trk.PointStatus.AMBIGUOUS)
+            st.set_point(c, j, ma, None, PointStatus.AMBIGUOUS)
             st.events.append({"kind": "ambiguous", "sample": int(j), "frame": int(st.frames[j]), "cameras": [c + 1],
                               "markers": [ma + 1], "reason": f"its blob touches marker {mb + 1}'s in camera {c + 1} "
                               f"(centres {np.hypot(*(pos[ma] - pos[mb])):.1f} px apart, blobs ~{2 * rad:.0f} px "

@@ -17,8 +17,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from app.core.ident.exchange import _hist, predict3d
-
 
 def fresh_prediction(st, j) -> np.ndarray:
     """(M, 3) mm: the constant-velocity 3-D prediction at sample j of the markers whose last two

@@ -29,11 +29,12 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from app.core import track as trk
+from app.core.calib.triangulate import reconstruct
 from app.core.errors import ArmcapError
 from app.core.ident import predict
+from app.core.ident import track as trk
 from app.core.ident.markerset import MarkerSet
-from app.core.triangulate import reconstruct
+from app.core.ident.track_types import PointStatus, TrackResult, TrackSettings
 
 
 @dataclass
@@ -75,7 +76,7 @@ class TakeState:
         rec = reconstruct(self.cals, self.uv(j)[:, None])
         return rec.xyz[0], rec.residual_px[0], rec.per_camera_px[:, 0]
 
-    def set_point(self, c, j, m, uv=None, status=trk.PointStatus.MISSING, det=-1, conf=0.0, tell=True):
+    def set_point(self, c, j, m, uv=None, status=PointStatus.MISSING, det=-1, conf=0.0, tell=True):
         r = self.results[c]
         if uv is None:
             r.uv[j, m] = np.nan
@@ -96,8 +97,8 @@ class TakeState:
         done = []
         for c in cameras:
             for m in markers:
-                if np.isfinite(self.results[c].uv[j, m]).all() or self.results[c].status[j, m] != trk.PointStatus.AMBIGUOUS:
-                    self.set_point(c, j, m, None, trk.PointStatus.AMBIGUOUS)
+                if np.isfinite(self.results[c].uv[j, m]).all() or self.results[c].status[j, m] != PointStatus.AMBIGUOUS:
+                    self.set_point(c, j, m, None, PointStatus.AMBIGUOUS)
                     done.append((c, m))
         if done:
             self.events.append({"kind": "ambiguous", "sample": int(j), "frame": int(self.frames[j]),
@@ -178,7 +179,7 @@ class FrameStore:
     decoded first and kept; the forward sweep's stream from the prefetcher."""
 
     def __init__(self, sources, prefix: list, stream: list):
-        from app.core import prefetch
+        from app.core.video import prefetch
 
         self._feed = prefetch.open_prefetch(sources, [*prefix, *stream])
         self._kept = {}
@@ -209,7 +210,7 @@ def snap_seeds(cam_no: int, frames, seeds, images, settings):
 
     Returns (seeds (K, M, 2), the largest seeded blob's radius in px, the
     detections (N, 2) of each seed frame)."""
-    from app.core.detect import detect
+    from app.core.detect.blobs import detect
 
     out = seeds.copy()
     radius = 0.0
@@ -235,7 +236,7 @@ def snap_seeds(cam_no: int, frames, seeds, images, settings):
 def _suggestion(image, points, settings) -> str:
     """Detection settings suggested from the operator's labels of one frame, as options."""
     try:
-        from app.core.detect_suggest import suggest_detection
+        from app.core.detect.suggest import suggest_detection
         _, text = suggest_detection(image, points, base=settings)
     except (ArmcapError, ValueError):
         return ""
@@ -254,8 +255,8 @@ def track_step(img, dsettings, res, tracker, j) -> np.ndarray:
     wide window (three times the largest gate: what the cross-checks search,
     a fast move, a reappearing marker); the whole frame is searched only when
     no marker has a prediction, or with the thesis method."""
-    from app.core.detect import detect
-    from app.core.detect_fast import detect_windows_fast, misses
+    from app.core.detect.blobs import detect
+    from app.core.detect.windows import detect_windows_fast, misses
 
     frame = res.frames[j]
     pred = tracker.predict(frame)
@@ -294,7 +295,7 @@ def track_step(img, dsettings, res, tracker, j) -> np.ndarray:
 
 # --------------------------------------------------------------------------- seeds and bootstrap
 def _new_result(S, M, frames, settings):
-    return trk.TrackResult(np.full((S, M, 2), np.nan), np.zeros((S, M), np.int8), np.zeros((S, M)),
+    return TrackResult(np.full((S, M, 2), np.nan), np.zeros((S, M), np.int8), np.zeros((S, M)),
                            np.full((S, M, 2), np.nan), np.full((S, M), -1, np.int64), frames, settings)
 
 
@@ -309,14 +310,14 @@ def start(st: TakeState, store, plan) -> list:
         seeds, radius, sdets = snap_seeds(c + 1, sf, np.asarray(cam.seeds, float), imgs, cam.detect)
         st.radius_px.append(radius)
         dense, (a, b) = plan[c]
-        obs = {int(f): (seeds[i], np.full(st.M, trk.PointStatus.SEEDED, np.int8), sdets[i]) for i, f in enumerate(sf)}
+        obs = {int(f): (seeds[i], np.full(st.M, PointStatus.SEEDED, np.int8), sdets[i]) for i, f in enumerate(sf)}
         if dense is not None:
             frames_d = np.array(sorted(set(dense) | set(obs)), np.int64)
             rd = _new_result(len(frames_d), st.M, frames_d, spec.track)
             first = [i for i, f in enumerate(frames_d) if int(f) in obs]
             for i in first:
                 rd.uv[i] = obs[int(frames_d[i])][0]
-                rd.status[i] = trk.PointStatus.SEEDED
+                rd.status[i] = PointStatus.SEEDED
             k0 = max(first) + 1
             between = [i for i in range(min(first), k0) if i not in first]
             if between:                     # frames between two seeds: predicted on the line through both
@@ -352,7 +353,7 @@ def _dense_settings(ts):
     """Frame-by-frame bootstrap: the gates of one frame's motion."""
     if ts.method == "thesis":
         return ts
-    return trk.TrackSettings(method=ts.method, predictor=ts.predictor, gate_px=20.0, gate_growth=1.0,
+    return TrackSettings(method=ts.method, predictor=ts.predictor, gate_px=20.0, gate_growth=1.0,
                              max_gate_px=60.0, max_gap=5)
 
 
@@ -362,7 +363,7 @@ def tracker_from(obs, direction: int, settings, radius: float):
     pick = obs[-3:] if direction > 0 else obs[:3][::-1]
     uv = np.stack([o[1] for o in pick])
     status = np.stack([o[2] for o in pick])
-    status = np.where(np.isfinite(uv).all(axis=2), status, trk.PointStatus.MISSING)
+    status = np.where(np.isfinite(uv).all(axis=2), status, PointStatus.MISSING)
     t = trk.Tracker(uv, status, np.array([o[0] for o in pick], float), settings)
     t.marker_radius_px = radius
     return t

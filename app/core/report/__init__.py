@@ -1,4 +1,15 @@
-"""Study and trial reports: tables (:mod:`.tables`, which re-exports the table
-object of :mod:`.report_table` and the range tables of :mod:`.tables_ranges`),
-figures (:mod:`.figures`) and the HTML / PDF documents that hold them
-(:mod:`.report`, with the PDF page layout in :mod:`.pdf_layout`).  No Qt."""
+"""Study and trial reports: one document model written as HTML and PDF.
+
+* :mod:`.report_table` — the table object (display layout for HTML / PDF,
+  long-form data for CSV, flagged cells) and the shared cell formatting;
+* :mod:`.tables`, :mod:`.tables_ranges` — the study's tables (SPEC §7, the
+  thesis's tables) built from the processed trials;
+* :mod:`.trial_sections`, :mod:`.settings_rows` — a trial report's sections;
+* :mod:`.figures` — stick diagrams, angle–time graphs (matplotlib, no pyplot);
+* :mod:`.report` — the report documents, :mod:`.html_writer` and
+  :mod:`.pdf_layout` their HTML and PDF forms.
+
+In: processed trial and study folders (:mod:`app.core.formats.trial_folder`).
+Out: report.html / report.pdf, figures (PNG / SVG / PDF) and tables (CSV).
+No Qt.
+"""

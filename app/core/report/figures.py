@@ -28,9 +28,9 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 
-from app.core.angles import CLINICAL
-from app.core.fileio import atomic_target
-from app.core.markers import wrist_point
+from app.core.files.atomic import atomic_target
+from app.core.kinematics.angles import CLINICAL
+from app.core.kinematics.markers import wrist_point
 
 #: No text below 8 pt: the figures are A4 wide, shown at that width in the HTML column (~1170 px).
 RC = {"svg.fonttype": "none", "pdf.fonttype": 42, "ps.fonttype": 42, "font.size": 8.0,
@@ -104,7 +104,7 @@ def _draw_sticks(ax, S: np.ndarray, a: int, b: int, cmap) -> int:
 
 @_with_rc
 def stick_figure(trial, step: int = 1, images: bool = True, size=A4_LANDSCAPE, dpi: float = 100.0) -> Figure:
-    """Stick diagrams of a :class:`~app.core.io.trial_io.TrialData`."""
+    """Stick diagrams of a :class:`~app.core.formats.trial_folder.TrialData`."""
     cmap = matplotlib.colormaps[CMAP]
     P = trial.points[::step]
     S = stick_points(P, trial.m_ratio)
@@ -262,9 +262,10 @@ def angle_figure(trial, corrected: bool = False, size=A4_LANDSCAPE, dpi: float =
 
 def unmeasurable(trial) -> dict:
     """Columns this trial's marker set cannot measure -> why
-    (:func:`app.core.angles.unmeasurable_columns`; the arm7 set's wrist ψ)."""
+    (:func:`app.core.kinematics.angles.unmeasurable_columns`; the arm7 set's wrist ψ)."""
     from types import SimpleNamespace
-    from app.core.angles import unmeasurable_columns
+
+    from app.core.kinematics.angles import unmeasurable_columns
     ms = (getattr(trial, "meta", None) or {}).get("marker_set")
     if isinstance(ms, dict) and ms.get("angles") is not None:
         return unmeasurable_columns(SimpleNamespace(angles=ms["angles"]))
@@ -283,9 +284,9 @@ def _dt(t):
 def range_figure(task_rows: list[dict], size=A4_LANDSCAPE, dpi: float = 100.0, title: str = "",
                  skip=()) -> Figure:
     """Mean min … max (clinical) per rotation and task, beside the normal
-    range of motion (grey).  ``task_rows``: :func:`app.core.study.task_table`."""
-    from app.core import study
-    from app.core.report.tables import JOINT_SYMBOL, task_label
+    range of motion (grey).  ``task_rows``: :func:`app.core.study.ranges.task_table`."""
+    from app.core.report.report_table import JOINT_SYMBOL, task_label
+    from app.core.study import ranges as study
     fig = new_figure(size, dpi)
     ax = fig.add_subplot(1, 1, 1)
     cols = [c for c in dict.fromkeys(r["rotation"] for r in task_rows) if c not in skip]
@@ -376,7 +377,7 @@ def sync_figure(evidence: dict, offset: int | None = None, camera: int = 2) -> F
 # --------------------------------------------------------------------------
 def save_figure(fig: Figure, stem, formats=("png",), overwrite: bool = False, dpi: float | None = None) -> list[Path]:
     """Write ``stem.<fmt>`` for each of png / svg / pdf, atomically."""
-    from app.core.io.export import check_targets
+    from app.core.formats.export import check_targets
     stem = Path(stem)
     bad = [f for f in formats if f not in ("png", "svg", "pdf")]
     if bad:

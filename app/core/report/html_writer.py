@@ -20,7 +20,7 @@ import re
 from pathlib import Path
 
 from app import __version__
-from app.core.fileio import atomic_write_text
+from app.core.files.atomic import atomic_write_text
 from app.core.report import figures as F
 
 CSS = """

@@ -9,8 +9,7 @@ the margin: a table wider than the page first drops its font to
 :data:`MIN_TABLE_PT`, then wraps its widest columns (long words are broken).
 A heading is kept with the start of what follows it.
 
-:meth:`app.core.report.report.Report.write_pdf` calls :func:`write_pdf_pages`;
-:mod:`.report` re-exports :data:`PAGE`, :data:`MARGIN` and :data:`FLAG_COLOR`.
+:meth:`app.core.report.report.Report.write_pdf` calls :func:`write_pdf_pages`.
 """
 from __future__ import annotations
 
@@ -23,9 +22,9 @@ import matplotlib.patches
 from matplotlib.font_manager import FontProperties
 
 from app import __version__
-from app.core.fileio import atomic_target
+from app.core.files.atomic import atomic_target
 from app.core.report import figures as F
-from app.core.report import tables as T
+from app.core.report.report_table import FLAG_NOTE, ReportTable
 
 PAGE = F.A4_LANDSCAPE
 MARGIN = 0.55            # inches
@@ -119,7 +118,7 @@ class TableLayout:
         return max((len(c) for c in self.rows[r]), default=1)
 
 
-def layout_table(t: T.ReportTable, avail: float) -> TableLayout:
+def layout_table(t: ReportTable, avail: float) -> TableLayout:
     ncol = len(t.columns)
     cells = [[t.cell(r, c) for c in range(ncol)] for r in range(len(t.rows))]
     head = [c.split("\n") for c in t.header]
@@ -203,7 +202,7 @@ class PdfFlow:
             lines += wrap_text(para, self.avail, size, mono=mono) if para else [""]
         return lines
 
-    def table_start_height(self, t: T.ReportTable) -> float:
+    def table_start_height(self, t: ReportTable) -> float:
         """The height the table needs before it may start on this page: all of
         it when it fits here, or when it fits on one page and this page is
         already more than half full; else its title, header and two rows (a
@@ -217,8 +216,8 @@ class PdfFlow:
         n = sum(lay.row_lines(r) for r in range(min(2, len(lay.rows))))
         return self.TITLE_PT * self.LINE / 72 + (lay.head_lines + n) * lay.lh
 
-    def _notes(self, t: T.ReportTable) -> list[str]:
-        notes = list(t.notes) + ([T.FLAG_NOTE] if t.flags else [])
+    def _notes(self, t: ReportTable) -> list[str]:
+        notes = list(t.notes) + ([FLAG_NOTE] if t.flags else [])
         if t.convention:
             notes.append(f"Convention — {t.convention}")
         return notes
@@ -256,7 +255,7 @@ class PdfFlow:
             self._text(MARGIN, ln, self.TITLE_PT, weight="bold")
             self.y += self.TITLE_PT * self.LINE / 72
 
-    def table(self, t: T.ReportTable):
+    def table(self, t: ReportTable):
         lay = layout_table(t, self.avail)
         self._room(self.table_start_height(t))
         self._title(t.title)

@@ -2,8 +2,7 @@
 HTML (figures inline as SVG, or base64 PNG) and as PDF (matplotlib
 PdfPages: text and tables drawn on A4 landscape pages, then the figures),
 plus the figures as PNG / SVG / PDF files and every table as CSV.  The PDF
-page composition is in :mod:`.pdf_layout` (its page constants re-exported
-here); the tables are built in :mod:`.tables`.
+page composition is in :mod:`.pdf_layout` (page size and margins); the tables are built in :mod:`.tables`.
 
 A report holds the tables, the figures, the calibration summary (RMS,
 leave-one-out best removal) when calibration JSONs are in the folder, the
@@ -21,15 +20,30 @@ import numpy as np
 
 from app import __version__
 from app.core.errors import ArmcapError
-from app.core import study as S
 from app.core.report import figures as F
 from app.core.report import html_writer
 from app.core.report import tables as T
+from app.core.report.pdf_layout import write_pdf_pages
+from app.core.report.report_table import ReportTable, task_label
 from app.core.report.settings_rows import settings_rows
-from app.core.report.trial_sections import (  # noqa: F401 — re-exported
-    TRIAL_FILES, _add_sync, _blank, _sync_text, identification_text, sync_table, trial_data_files,
-    trial_settings_table, unmeasured_note)
-from app.core.report.pdf_layout import FLAG_COLOR, MARGIN, PAGE, write_pdf_pages  # noqa: F401 — re-exported
+from app.core.report.tables_ranges import (
+    all_trials_table,
+    normal_rom_table,
+    performance_table,
+    required_range_table,
+    subject_tables,
+    task_range_table,
+    trial_range_table,
+)
+from app.core.report.trial_sections import (
+    add_sync,
+    blank_row,
+    identification_text,
+    trial_data_files,
+    trial_settings_table,
+    unmeasured_note,
+)
+from app.core.study import ranges as S
 
 
 # --------------------------------------------------------------------------
@@ -40,7 +54,7 @@ class Block:
     kind: str                                  # heading | text | pre | table | figure | plot | links
     text: str = ""
     level: int = 2
-    table: T.ReportTable | None = None
+    table: ReportTable | None = None
     figure: Callable | None = None             # () -> matplotlib Figure (figure; plot: for the HTML)
     key: str = ""
     caption: str = ""
@@ -54,7 +68,7 @@ class Report:
     title: str
     subtitle: str = ""
     blocks: list[Block] = field(default_factory=list)
-    csv_tables: list[T.ReportTable] = field(default_factory=list)     # CSV-only tables
+    csv_tables: list[ReportTable] = field(default_factory=list)     # CSV-only tables
 
     def heading(self, text: str, level: int = 2) -> None:
         self.blocks.append(Block("heading", text, level))
@@ -65,7 +79,7 @@ class Report:
     def pre(self, text: str) -> None:
         self.blocks.append(Block("pre", text))
 
-    def table(self, t: T.ReportTable | None) -> None:
+    def table(self, t: ReportTable | None) -> None:
         if t is None:
             return
         if t.in_document:
@@ -87,7 +101,7 @@ class Report:
             self.blocks.append(Block("links", items=list(items)))
 
     @property
-    def tables(self) -> list[T.ReportTable]:
+    def tables(self) -> list[ReportTable]:
         return [b.table for b in self.blocks if b.kind == "table"] + list(self.csv_tables)
 
     @property
@@ -114,7 +128,7 @@ class Report:
                    csv_dir: str | None = None) -> Path:
         """Self-contained HTML (:mod:`.html_writer`): tables as HTML tables (each
         linked to ``csv_dir/<key>.csv`` when given), figures inline (SVG or base64 PNG)."""
-        from app.core.io.export import check_targets
+        from app.core.formats.export import check_targets
         path = Path(path)
         check_targets([path], overwrite)
         figs = figures if figures is not None else self.render_figures()
@@ -122,7 +136,7 @@ class Report:
 
     def write_pdf(self, path, overwrite: bool = False, figures: dict | None = None) -> int:
         """PDF via PdfPages (page layout: :mod:`.pdf_layout`); returns the number of pages."""
-        from app.core.io.export import check_targets
+        from app.core.formats.export import check_targets
         path = Path(path)
         check_targets([path], overwrite)
         figs = figures if figures is not None else self.render_figures()
@@ -137,10 +151,10 @@ def _now() -> str:
 # content: a trial
 # --------------------------------------------------------------------------
 def build_trial_report(trial, stick_step: int = 1) -> Report:
-    """The report of one processed trial (:class:`~app.core.io.trial_io.TrialData`)."""
+    """The report of one processed trial (:class:`~app.core.formats.trial_folder.TrialData`)."""
     ts = T.summarise(trial)
     conv = trial.angles.description
-    rep = Report(title=f"Trial report — {trial.subject}, {T.task_label(trial.task)}, trial {trial.trial}",
+    rep = Report(title=f"Trial report — {trial.subject}, {task_label(trial.task)}, trial {trial.trial}",
                  subtitle=f"{len(trial.frames)} samples at {trial.fps / trial.every:.3g}/s; performance time "
                           f"{ts.performance_s:.2f} s; {trial.angles.convention} convention; armcap {__version__}")
     rep.heading("Settings")
@@ -157,7 +171,7 @@ def build_trial_report(trial, stick_step: int = 1) -> Report:
     else:
         rep.text("No calibration files (calibration<k>.json) in the trial folder.")
     rep.heading("Synchronisation")
-    _add_sync(rep, trial)
+    add_sync(rep, trial)
     rep.heading("Identification")
     rep.text(identification_text(trial.meta.get("identification")))
     rep.table(T.identification_table(trial.meta.get("identification")))
@@ -166,12 +180,12 @@ def build_trial_report(trial, stick_step: int = 1) -> Report:
     if reasons:
         rep.text(unmeasured_note(reasons))
     if len(trial.angles.columns):
-        rep.table(T.trial_range_table(ts, False, conv))
+        rep.table(trial_range_table(ts, False, conv))
     if ts.ranges_corrected is not None:
-        rep.table(T.trial_range_table(ts, True, trial.angles_corrected.description))
+        rep.table(trial_range_table(ts, True, trial.angles_corrected.description))
     rep.table(T.ruler_trial_table(ts, trial.ruler_mm))
     rep.table(T.quality_table(trial))
-    _blank(rep, reasons)
+    blank_row(rep, reasons)
     rep.heading("Figures")
     if trial.points.shape[1] != 7 or not len(trial.angles.columns):
         name = ((trial.meta.get("marker_set") or {}).get("name") if isinstance(trial.meta.get("marker_set"), dict)
@@ -192,8 +206,8 @@ def build_trial_report(trial, stick_step: int = 1) -> Report:
 # content: a study
 # --------------------------------------------------------------------------
 def load_study_trials(study, progress=None) -> dict:
-    """id -> TrialData for every trial of a :class:`~app.core.io.trial_io.StudyData`."""
-    from app.core.io.trial_io import read_trial
+    """id -> TrialData for every trial of a :class:`~app.core.formats.trial_folder.StudyData`."""
+    from app.core.formats.trial_folder import read_trial
     out = {}
     for k, ref in enumerate(study.trials):
         out[ref.id] = read_trial(ref.path)
@@ -202,7 +216,7 @@ def load_study_trials(study, progress=None) -> dict:
     return out
 
 
-def _settings_summary(study, trials: dict) -> T.ReportTable:
+def _settings_summary(study, trials: dict) -> ReportTable:
     def uniq(fn):
         vals = []
         for t in trials.values():
@@ -218,7 +232,7 @@ def _settings_summary(study, trials: dict) -> T.ReportTable:
     rows = [
         ["study", f"{study.name} ({study.path})"],
         ["subjects", ", ".join(study.subjects)],
-        ["tasks", ", ".join(T.task_label(t) for t in study.tasks)],
+        ["tasks", ", ".join(task_label(t) for t in study.tasks)],
         ["trials", f"{n_task} task take(s), {len(study.trials) - n_task - len(study.check_trials())} "
                    f"standard-position take(s)" + (f", {len(study.check_trials())} check(s) of the tracker"
                                                    if study.check_trials() else "")],
@@ -232,7 +246,7 @@ def _settings_summary(study, trials: dict) -> T.ReportTable:
         ["processed by", uniq(lambda t: t.meta.get("software"))],
         ["report by", f"armcap {__version__} on {_now()}"],
     ]
-    return T.ReportTable(key="study_settings", title="Study and settings used", columns=["setting", "value"],
+    return ReportTable(key="study_settings", title="Study and settings used", columns=["setting", "value"],
                          rows=rows, units="as stated")
 
 
@@ -255,7 +269,7 @@ def _unique_calibrations(trials) -> list[tuple[list, list[str]]]:
 
 def build_study_report(study, trials: dict | None = None, angles: str = "both", examples: bool = True,
                        trial_links: list[tuple[str, str]] | None = None) -> Report:
-    """The study report (:class:`~app.core.io.trial_io.StudyData`).
+    """The study report (:class:`~app.core.formats.trial_folder.StudyData`).
 
     ``angles``: 'raw' (Table 4.1 layout only), 'corrected' (4.2 only) or
     'both'; corrected tables need every task take to have a standard take.
@@ -293,7 +307,7 @@ def build_study_report(study, trials: dict | None = None, angles: str = "both", 
         rep.heading("Trial reports", 3)
         rep.links(trial_links)
     rep.heading("Reference: normal range of motion")
-    rep.table(T.normal_rom_table())
+    rep.table(normal_rom_table())
     rep.heading("Range and arc per task")
     reasons = {}
     for t in task_trials:
@@ -301,10 +315,10 @@ def build_study_report(study, trials: dict | None = None, angles: str = "both", 
     if reasons:
         rep.text(unmeasured_note(reasons))
     for corr in modes:
-        rep.table(T.task_range_table(summaries, corr, conv))
-    rep.table(T.performance_table(summaries, task_trials))
+        rep.table(task_range_table(summaries, corr, conv))
+    rep.table(performance_table(summaries, task_trials))
     for corr in modes:                      # one Table 4.9 in the document (the last mode), the other as CSV
-        t49 = T.required_range_table(summaries, corr, conv)
+        t49 = required_range_table(summaries, corr, conv)
         if corr != modes[-1]:
             t49.in_document = False
         elif len(modes) > 1:
@@ -318,9 +332,9 @@ def build_study_report(study, trials: dict | None = None, angles: str = "both", 
         "Mean ranges per task beside the normal range of motion (grey).")
     rep.heading("Appendix C: per subject and task")
     for corr in modes:
-        for t in T.subject_tables(summaries, corr, conv):
+        for t in subject_tables(summaries, corr, conv):
             rep.table(t)
-        rep.table(T.all_trials_table(summaries, corr, conv))
+        rep.table(all_trials_table(summaries, corr, conv))
     rep.heading("Error analysis")
     cal_sets = _unique_calibrations(list(trials.values()))
     for k, (cals, ids) in enumerate(cal_sets):
@@ -363,11 +377,11 @@ def build_study_report(study, trials: dict | None = None, angles: str = "both", 
                 continue
             key = first.id.replace("/", "_")
             rep.figure(f"stick_{key}", lambda tr=first: F.stick_figure(tr),
-                       f"Stick diagrams of {first.id} ({T.task_label(task)}).")
+                       f"Stick diagrams of {first.id} ({task_label(task)}).")
             use_corr = modes[-1] and first.angles_corrected is not None
             rep.figure(f"angles_{key}", lambda tr=first, c=use_corr: F.angle_figure(tr, corrected=c),
                        f"Angle–time graphs of {first.id}" + (" (initial deviation subtracted)." if use_corr else "."))
-    _blank(rep, reasons)
+    blank_row(rep, reasons)
     return rep
 
 
@@ -377,7 +391,7 @@ def trial_report_links(study, formats) -> list[tuple[str, str]]:
     fmt = "html" if "html" in formats else ("pdf" if "pdf" in formats else None)
     if fmt is None:
         return []
-    return [(f"{r.id} ({T.task_label(r.task)})", f"trials/{r.subject}/{r.task}/{r.trial}/report.{fmt}")
+    return [(f"{r.id} ({task_label(r.task)})", f"trials/{r.subject}/{r.task}/{r.trial}/report.{fmt}")
             for r in study.trials]
 
 
@@ -386,7 +400,7 @@ def trial_report_links(study, formats) -> list[tuple[str, str]]:
 # --------------------------------------------------------------------------
 def trial_report_job(job: dict) -> list[str]:
     """{'path', 'outdir', 'formats', 'overwrite'} -> written paths."""
-    from app.core.io.trial_io import read_trial
+    from app.core.formats.trial_folder import read_trial
     trial = read_trial(job["path"])
     rep = build_trial_report(trial)
     return [str(p) for p in rep.write(job["outdir"], job.get("formats", ("pdf", "html")),
@@ -402,15 +416,15 @@ def write_report_steps(rep: "Report", outdir, formats=("pdf", "html"), overwrite
     ``add_steps(n)`` announces the number of steps, ``tick()`` reports one
     done, ``note(text)`` says what is being done — for a progress dialog.
     Nothing is overwritten without ``overwrite`` (checked before any work).
-    The folder is written as one transaction (app.core.io.transaction): it
+    The folder is written as one transaction (app.core.files.transaction): it
     holds the old report or the new one; a cancelled run leaves the old one."""
-    from app.core.io.transaction import write_outputs
+    from app.core.files.transaction import write_outputs
     return write_outputs(outdir, overwrite, lambda d: _write_report_steps(
         rep, d, outdir, formats, overwrite, stem, tables, should_stop, note, add_steps, tick))
 
 
 def _write_report_steps(rep, out, final, formats, overwrite, stem, tables, should_stop, note, add_steps, tick):
-    from app.core.io.export import check_targets
+    from app.core.formats.export import check_targets
     stop = should_stop or (lambda: False)
     note = note or (lambda _t: None)
     tick = tick or (lambda: None)

@@ -4,8 +4,7 @@ cell formatting every table builder shares: joint and rotation labels, task
 labels, clinical offsets (angle − offset), numbers with a real minus sign,
 mean (SD) cells and the normal-range-of-motion flag test.
 
-The builders are in :mod:`.tables` and :mod:`.tables_ranges`;
-:mod:`.tables` re-exports the public names defined here.
+The builders are in :mod:`.tables` and :mod:`.tables_ranges`.
 """
 from __future__ import annotations
 
@@ -18,10 +17,10 @@ from pathlib import Path
 import numpy as np
 
 from app import __version__
-from app.core import study
-from app.core.angles import CLINICAL
-from app.core.io.tables import write_csv
-from app.core.synthetic.motions import TASK_LABELS
+from app.core.files.tables import write_csv
+from app.core.kinematics.angles import CLINICAL
+from app.core.study import ranges as study
+from app.core.study.tasks import task_labels
 
 JOINT_SYMBOL = {
     "shoulder_phi": ("shoulder", "φ"), "shoulder_theta": ("shoulder", "θ"), "shoulder_psi": ("shoulder", "ψ"),
@@ -44,7 +43,7 @@ FLAG_NOTE = ("* = beyond the normal range of motion (thesis Table 2.1, mean + 2 
 
 
 def task_label(task: str) -> str:
-    return TASK_LABELS.get(task, task)
+    return task_labels().get(task, task)
 
 
 def rotation_label(col: str) -> str:
@@ -54,11 +53,11 @@ def rotation_label(col: str) -> str:
     return f"{joint} {sym}: {pos} (+) / {neg} (−)".strip()
 
 
-def _off(col: str) -> float:
+def clinical_offset(col: str) -> float:
     return CLINICAL.get(col, ("", "", 0.0))[2]
 
 
-def _f(x, digits: int = 1) -> str:
+def fmt(x, digits: int = 1) -> str:
     if x is None or (isinstance(x, float) and not math.isfinite(x)):
         return "—"
     if isinstance(x, (int, np.integer)):
@@ -69,10 +68,10 @@ def _f(x, digits: int = 1) -> str:
     return s.replace("-", "−")
 
 
-def _msd(m, sd, digits: int = 1) -> str:
+def fmt_msd(m, sd, digits: int = 1) -> str:
     if m is None or not np.isfinite(m):
         return "—"
-    return f"{_f(m, digits)} ({_f(sd, digits)})" if sd is not None and np.isfinite(sd) else _f(m, digits)
+    return f"{fmt(m, digits)} ({fmt(sd, digits)})" if sd is not None and np.isfinite(sd) else fmt(m, digits)
 
 
 def normal_text(col: str) -> str:
@@ -80,10 +79,10 @@ def normal_text(col: str) -> str:
     if col not in study.NORMAL_ROM:
         return "—"
     pos, _, neg, _ = study.NORMAL_ROM[col]
-    return f"{_f(-neg)} … {_f(pos)}"
+    return f"{fmt(-neg)} … {fmt(pos)}"
 
 
-def _outside(col: str, lo_clin=None, hi_clin=None) -> tuple[bool, bool]:
+def outside_normal(col: str, lo_clin=None, hi_clin=None) -> tuple[bool, bool]:
     lim = study.normal_limits(col)
     if lim is None:
         return False, False
@@ -137,7 +136,7 @@ class ReportTable:
 
     def cell(self, r: int, c: int) -> str:
         v = self.rows[r][c]
-        s = v if isinstance(v, str) else _f(v)
+        s = v if isinstance(v, str) else fmt(v)
         return s + "*" if (r, c) in self.flags else s
 
     def comments(self) -> list[str]:
@@ -150,7 +149,7 @@ class ReportTable:
         return out
 
     def write_csv(self, path, overwrite: bool = False) -> Path:
-        from app.core.io.export import check_targets
+        from app.core.formats.export import check_targets
         path = Path(path)
         check_targets([path], overwrite)
         if self.data_header is not None:
@@ -190,7 +189,7 @@ class ReportTable:
 
 def blank_unmeasurable(t: ReportTable, reasons: dict) -> bool:
     """Show the rotations a marker set cannot measure (``reasons``: column ->
-    why, :func:`app.core.angles.unmeasurable_columns`) as "—" in a display
+    why, :func:`app.core.kinematics.angles.unmeasurable_columns`) as "—" in a display
     table: a row whose joint and symbol name such a rotation (its values, not
     its reference columns "normal ROM" / "thesis …"), or a column headed by
     one.  Flags there are dropped and :data:`UNMEASURED_NOTE` is added once.

@@ -1,5 +1,5 @@
-"""Settings as readable key / value rows for the reports (issue 13: the
-detection settings were one unbroken JSON string).
+"""Settings as readable key / value rows for the reports (one row per setting,
+never one unbroken JSON string).
 
 A trial's ``detect_settings`` is a list with one dict per camera and its
 ``track_settings`` one dict; a study has one such value per trial.  Rows

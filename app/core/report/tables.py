@@ -5,39 +5,33 @@ Every table is a :class:`ReportTable`: a display layout (rows of cells,
 angles shown as their *clinical* value = angle − offset, so the elbow's ψ
 appears as forearm rotation ψ − 90°, pronation +) for HTML and PDF, and a
 long-form data layout for CSV that keeps the numbers exactly as
-:mod:`app.core.study` computes them from the angle files (raw column values,
+:mod:`app.core.study.ranges` computes them from the angle files (raw column values,
 full precision, with the clinical offset given per row).  Values beyond the
 normal range of motion (Table 2.1, mean + 2 SD) are flagged.
 
-The numbers come from :mod:`app.core.study` and :mod:`app.core.erroranalysis`;
+The numbers come from :mod:`app.core.study.ranges` and :mod:`app.core.study.erroranalysis`;
 nothing here re-computes a range, a mean or an SD of its own.
 
 The table object and the shared cell formatting are in :mod:`.report_table`,
 the range-and-arc tables (Tables 2.1, 4.1–4.3, 4.9, Appendix C) in
-:mod:`.tables_ranges`; both are re-exported here, so
-``from app.core.report.tables import X`` works for every table name.  This
-module holds the trial summaries, the error analysis tables (4.5–4.8) and the
+:mod:`.tables_ranges`; this module holds the trial summaries, the error analysis tables (4.5–4.8) and the
 calibration, sync and data quality tables.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from app.core import erroranalysis as ea
-from app.core import study
-from app.core.angles import CONVENTION_TEXT
-from app.core.report.report_table import (  # noqa: F401 — re-exported
-    FLAG_NOTE, JOINT_SYMBOL, ReportTable, _f, blank_unmeasurable, normal_text, rotation_label, task_label)
-from app.core.report.tables_ranges import (  # noqa: F401 — re-exported
-    RANGE_DATA, THESIS_REQUIRED, all_trials_table, normal_rom_table, performance_table, required_range_table,
-    subject_tables, task_range_table, trial_range_table)
+from app.core.kinematics.angles import CONVENTION_TEXT
+from app.core.report.report_table import JOINT_SYMBOL, ReportTable, fmt, task_label
+from app.core.study import erroranalysis as ea
+from app.core.study import ranges as study
 
 
 # --------------------------------------------------------------------------
-# trials -> summaries (app.core.study)
+# trials -> summaries (app.core.study.ranges)
 # --------------------------------------------------------------------------
 def summarise(trial) -> study.TrialSummary:
-    """A :class:`~app.core.io.trial_io.TrialData` -> :class:`study.TrialSummary`
+    """A :class:`~app.core.formats.trial_folder.TrialData` -> :class:`study.TrialSummary`
     over the task window (trial.json start_frame..end_frame), raw and
     corrected, with the 5–6 ruler error.  Performance time is
     (end_frame − start_frame) / fps in camera frames."""
@@ -64,9 +58,9 @@ def static_error_table(calibrations, field_mm: float = ea.FIELD_MM) -> ReportTab
     se = ea.static_error(calibrations, field_mm)
     rows = []
     for i, n in enumerate(se.names):
-        rows.append([n, *[_f(v, 1) for v in se.measured[i]], *[_f(v, 1) for v in se.calculated[i]],
-                     *[_f(v, 2) for v in se.delta[i]], _f(se.distance[i], 2),
-                     _f(float(np.nanmax(np.abs(se.percent[i]))) if np.isfinite(se.percent[i]).any() else np.nan, 3)])
+        rows.append([n, *[fmt(v, 1) for v in se.measured[i]], *[fmt(v, 1) for v in se.calculated[i]],
+                     *[fmt(v, 2) for v in se.delta[i]], fmt(se.distance[i], 2),
+                     fmt(float(np.nanmax(np.abs(se.percent[i]))) if np.isfinite(se.percent[i]).any() else np.nan, 3)])
     r = se.rows()
     header = list(r[0].keys()) if r else ["point"]
     return ReportTable(
@@ -75,8 +69,8 @@ def static_error_table(calibrations, field_mm: float = ea.FIELD_MM) -> ReportTab
         rows=rows, units=se.units, data_header=header, data_rows=[list(d.values()) for d in r],
         notes=[f"Δ = measured − calculated (reconstructed from {len(list(calibrations))} cameras' pixels); "
                f"% of the {field_mm:g} {se.units} field of view",
-               f"largest {_f(se.max_percent, 3)} %, smallest {_f(se.min_percent, 3)} %; "
-               f"RMS distance {_f(se.rms_distance, 2)} {se.units}",
+               f"largest {fmt(se.max_percent, 3)} %, smallest {fmt(se.min_percent, 3)} %; "
+               f"RMS distance {fmt(se.rms_distance, 2)} {se.units}",
                "the points are the calibration's own control points (an optimistic check; "
                "test points left out of the fit are a stricter one)"])
 
@@ -87,7 +81,7 @@ def _mean_sd_rows(values_by_col: list[list[float]], digits=2):
         line = [label]
         for v in values_by_col:
             v = np.array([x for x in v if x is not None and np.isfinite(x)], float)
-            line.append(_f(fn(v), digits) if len(v) else "—")
+            line.append(fmt(fn(v), digits) if len(v) else "—")
         out.append(line)
     return out
 
@@ -97,7 +91,7 @@ def ruler_static_table(standard_trials) -> ReportTable:
     rows, data, cols_vals = [], [], [[], [], []]
     for t in standard_trials:
         s = ea.ruler_window(t.points, t.ruler_mm)
-        rows.append([t.subject, s["n"], _f(s["min_pct"], 2), _f(s["max_pct"], 2), _f(s["max_abs_pct"], 2)])
+        rows.append([t.subject, s["n"], fmt(s["min_pct"], 2), fmt(s["max_pct"], 2), fmt(s["max_abs_pct"], 2)])
         data.append([t.subject, t.id, t.ruler_mm, s["n"], s["min_pct"], s["max_pct"], s["max_abs_pct"],
                      s["rms_pct"]])
         for k, q in enumerate(("min_pct", "max_pct", "max_abs_pct")):
@@ -121,7 +115,7 @@ def spread_table(standard_trials) -> ReportTable:
         sp = ea.still_take_spread(t.angles)
         cols = cols or sp.columns
         per_col = per_col or [[] for _ in sp.columns]
-        rows.append([t.subject] + [f"{_f(sd, 2)} / {_f(rg, 2)}" for sd, rg in zip(sp.sd, sp.range)])
+        rows.append([t.subject] + [f"{fmt(sd, 2)} / {fmt(rg, 2)}" for sd, rg in zip(sp.sd, sp.range)])
         for k, c in enumerate(sp.columns):
             per_col[k].append(sp.sd[k])
             data.append([t.subject, t.id, c, int(sp.n[k]), sp.mean[k], sp.sd[k], sp.range[k]])
@@ -150,14 +144,14 @@ def ruler_dynamic_table(summaries) -> ReportTable:
             g = [s.ruler for s in summaries if s.subject == subj and s.task == task and s.ruler]
             mn = float(np.mean([r["min_pct"] for r in g])) if g else np.nan
             mx = float(np.mean([r["max_pct"] for r in g])) if g else np.nan
-            line += [_f(mn, 2), _f(mx, 2)]
+            line += [fmt(mn, 2), fmt(mx, 2)]
             per[2 * t_i].append(mn)
             per[2 * t_i + 1].append(mx)
             all_min.append(mn)
             all_max.append(mx)
         amn = float(np.nanmean(all_min)) if np.isfinite(all_min).any() else np.nan
         amx = float(np.nanmean(all_max)) if np.isfinite(all_max).any() else np.nan
-        line += [_f(amn, 2), _f(amx, 2)]
+        line += [fmt(amn, 2), fmt(amx, 2)]
         per[-2].append(amn)
         per[-1].append(amx)
         rows.append(line)
@@ -192,9 +186,9 @@ def calibration_table(calibrations, labels=None) -> ReportTable:
             pos = c.pose.position
         except Exception:  # a degenerate L has no pose; the table still shows the rest
             pos = np.full(3, np.nan)
-        rows.append([label, c.model_label, len(c.point_names), _f(c.rms_px, 3), f"{c.condition:.3g}",
-                     f"{best} → {_f(rms_wo, 3)} px" if best != "—" else "—",
-                     ", ".join(_f(v, 0) for v in pos)])
+        rows.append([label, c.model_label, len(c.point_names), fmt(c.rms_px, 3), f"{c.condition:.3g}",
+                     f"{best} → {fmt(rms_wo, 3)} px" if best != "—" else "—",
+                     ", ".join(fmt(v, 0) for v in pos)])
         data.append([label, c.model, len(c.point_names), c.rms_px, c.condition, best, rms_wo, *pos])
     return ReportTable(
         key="calibration_summary", title="Calibration summary", units="pixels; positions in mm",
@@ -242,7 +236,7 @@ def sync_table(trials) -> ReportTable:
 
 def quality_table(trial) -> ReportTable:
     """Per marker: samples, gaps (no 3-D point), gap-filled samples, median residual."""
-    from app.core.markers import MARKER_NAMES
+    from app.core.kinematics.markers import MARKER_NAMES
     ms = trial.meta.get("marker_set") if isinstance(getattr(trial, "meta", None), dict) else None
     if isinstance(ms, dict) and ms.get("markers"):
         MARKER_NAMES = {k + 1: n for k, n in enumerate(ms["markers"])}       # the trial's own marker set
@@ -254,7 +248,7 @@ def quality_table(trial) -> ReportTable:
         res = trial.residual_px[:, m]
         med = float(np.nanmedian(res)) if np.isfinite(res).any() else np.nan
         mx = float(np.nanmax(res)) if np.isfinite(res).any() else np.nan
-        rows.append([m + 1, MARKER_NAMES.get(m + 1, ""), F, gaps, fill, _f(med, 3), _f(mx, 3)])
+        rows.append([m + 1, MARKER_NAMES.get(m + 1, ""), F, gaps, fill, fmt(med, 3), fmt(mx, 3)])
         data.append([m + 1, MARKER_NAMES.get(m + 1, ""), F, gaps, fill, med, mx])
     a = trial.angles
     notes = [f"angle samples: {a.n_frames}; with a marker missing: {int(a.missing.sum())}; using a gap-filled "
@@ -292,7 +286,7 @@ def ruler_trial_table(ts: study.TrialSummary, ruler_mm) -> ReportTable | None:
     r = ts.ruler
     return ReportTable(key="ruler_error", title="5–6 distance error during the task", units="percent",
                        columns=["known length (mm)", "samples", "min %", "max %", "RMS %"],
-                       rows=[[_f(ruler_mm, 1), r["n"], _f(r["min_pct"], 2), _f(r["max_pct"], 2),
-                              _f(r["rms_pct"], 2)]],
+                       rows=[[fmt(ruler_mm, 1), r["n"], fmt(r["min_pct"], 2), fmt(r["max_pct"], 2),
+                              fmt(r["rms_pct"], 2)]],
                        data_header=["ruler_mm", "n_samples", "min_pct", "max_pct", "rms_pct"],
                        data_rows=[[ruler_mm, r["n"], r["min_pct"], r["max_pct"], r["rms_pct"]]])

@@ -1,22 +1,29 @@
 """The range-and-arc tables of the study's reports (SPEC §7): one trial's
 range and arc, every trial's ranges (CSV only), and the thesis tables built
-from :mod:`app.core.study`'s summaries — Table 2.1 (normal range of motion),
+from :mod:`app.core.study.ranges`'s summaries — Table 2.1 (normal range of motion),
 4.1 / 4.2 (per task, raw / with initial deviation), 4.3 (performance time),
 4.9 (required range, beside :data:`THESIS_REQUIRED`) and Appendix C (per
 subject).
 
 Angles are shown as clinical values (angle − offset) and flagged beyond the
-normal range of motion; the CSV layout keeps the raw values.  :mod:`.tables`
-re-exports every public name here.
+normal range of motion; the CSV layout keeps the raw values.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from app.core import study
-from app.core.angles import CLINICAL
-from app.core.report.report_table import (JOINT_SYMBOL, ReportTable, _f, _msd, _off, _outside, normal_text,
-                                          task_label)
+from app.core.kinematics.angles import CLINICAL
+from app.core.report.report_table import (
+    JOINT_SYMBOL,
+    ReportTable,
+    clinical_offset,
+    fmt,
+    fmt_msd,
+    normal_text,
+    outside_normal,
+    task_label,
+)
+from app.core.study import ranges as study
 
 #: Thesis Table 4.9 (SPEC §7) as clinical (min, max, arc); forearm rotation:
 #: supination 60 to pronation 40.
@@ -40,11 +47,11 @@ def trial_range_table(ts: study.TrialSummary, corrected: bool = False, conventio
     label = "with initial deviation" if corrected else "raw"
     rows, flags, data = [], set(), []
     for r, rr in enumerate(ranges or []):
-        off = _off(rr.column)
+        off = clinical_offset(rr.column)
         joint, sym = JOINT_SYMBOL.get(rr.column, ("", rr.column))
         pos, neg, _ = CLINICAL[rr.column]
         lo, hi = rr.minimum - off, rr.maximum - off
-        olo, ohi = _outside(rr.column, lo, hi)
+        olo, ohi = outside_normal(rr.column, lo, hi)
         rows.append([joint, sym, f"{pos} / {neg}", lo, hi, rr.arc, normal_text(rr.column),
                      "yes" if rr.outside_normal else ""])
         if olo:
@@ -75,7 +82,7 @@ def all_trials_table(summaries: list[study.TrialSummary], corrected: bool = Fals
         for rr in ranges:
             d = rr.as_row()
             data.append([f"{ts.subject}/{ts.task}/{ts.trial}", ts.subject, ts.task, ts.trial, d["rotation"],
-                         d["positive_means"], d["negative_means"], _off(rr.column), d["min_deg"], d["max_deg"],
+                         d["positive_means"], d["negative_means"], clinical_offset(rr.column), d["min_deg"], d["max_deg"],
                          d["arc_deg"], d["pronation_deg"], d["supination_deg"], d["outside_normal_rom"],
                          d["n_samples"], ts.performance_s])
     header = ["trial_id", "subject", "task", "trial"] + RANGE_DATA + ["performance_s"]
@@ -100,10 +107,10 @@ def _wide(rows_by_col: dict, tasks: list[str], stat) -> tuple[list, set]:
                     continue
                 m, sd = stat(row, q)
                 shift = 0.0 if q == "arc_deg" else off
-                line.append(_msd(m - shift, sd))
-                if q == "min_deg" and _outside(col, lo_clin=m - off)[0]:
+                line.append(fmt_msd(m - shift, sd))
+                if q == "min_deg" and outside_normal(col, lo_clin=m - off)[0]:
                     flags.add((r, 3 + 3 * t_i + q_i))
-                if q == "max_deg" and _outside(col, hi_clin=m - off)[1]:
+                if q == "max_deg" and outside_normal(col, hi_clin=m - off)[1]:
                     flags.add((r, 3 + 3 * t_i + q_i))
         line.append(normal_text(col))
         rows.append(line)
@@ -125,7 +132,7 @@ def task_range_table(summaries, corrected: bool = False, convention: str | None 
               "min_deg_mean", "min_deg_sd", "max_deg_mean", "max_deg_sd", "arc_deg_mean", "arc_deg_sd",
               "outside_normal_rom"]
     data = [[r["task"], r["rotation"], CLINICAL[r["rotation"]][0], CLINICAL[r["rotation"]][1],
-             _off(r["rotation"]), r["n_subjects"], r["min_deg_mean"], r["min_deg_sd"], r["max_deg_mean"],
+             clinical_offset(r["rotation"]), r["n_subjects"], r["min_deg_mean"], r["min_deg_sd"], r["max_deg_mean"],
              r["max_deg_sd"], r["arc_deg_mean"], r["arc_deg_sd"], r["outside_normal_rom"]] for r in tt]
     n = {t: tt_row["n_subjects"] for tt_row in tt for t in [tt_row["task"]]}
     num = "4.2" if corrected else "4.1"
@@ -156,7 +163,7 @@ def subject_tables(summaries, corrected: bool = False, convention: str | None = 
         cols = ["joint", "rotation", "+ / −"] + [f"{t}\n{q}" for t in tasks
                                                  for q in ("min", "max", "arc")] + ["normal ROM"]
         data = [[r["subject"], r["task"], r["rotation"], CLINICAL[r["rotation"]][0], CLINICAL[r["rotation"]][1],
-                 _off(r["rotation"]), r["n_trials"], r["min_deg"], r["max_deg"], r["arc_deg"],
+                 clinical_offset(r["rotation"]), r["n_trials"], r["min_deg"], r["max_deg"], r["arc_deg"],
                  r["outside_normal_rom"]] for r in rs]
         ntr = ", ".join(f"{t} = {task_label(t)}: {next(r['n_trials'] for r in rs if r['task'] == t)}"
                         for t in tasks)
@@ -182,7 +189,7 @@ def performance_table(summaries, trials=None) -> ReportTable:
     for r in pt:
         ns = float(np.mean(samples.get(r["task"], [np.nan])))
         rows.append([task_label(r["task"]), r["n_subjects"], ntr.get(r["task"], 0),
-                     _msd(r["performance_s_mean"], r["performance_s_sd"], 2), _f(ns, 1)])
+                     fmt_msd(r["performance_s_mean"], r["performance_s_sd"], 2), fmt(ns, 1)])
         data.append([r["task"], r["n_subjects"], ntr.get(r["task"], 0), r["performance_s_mean"],
                      r["performance_s_sd"], ns])
     note = []
@@ -210,8 +217,8 @@ def required_range_table(summaries, corrected: bool = False, convention: str | N
         lo, hi = r["required_min_deg"] - off, r["required_max_deg"] - off
         th = THESIS_REQUIRED.get(col)
         rows.append([joint, sym, f"{r['positive_means']} / {r['negative_means']}", lo, hi, r["required_arc_deg"],
-                     f"{_f(th[0], 0)} … {_f(th[1], 0)} ({_f(th[2], 0)})" if th else "—", normal_text(col)])
-        olo, ohi = _outside(col, lo, hi)
+                     f"{fmt(th[0], 0)} … {fmt(th[1], 0)} ({fmt(th[2], 0)})" if th else "—", normal_text(col)])
+        olo, ohi = outside_normal(col, lo, hi)
         if olo:
             flags.add((r_i, 3))
         if ohi:
@@ -239,8 +246,8 @@ def normal_rom_table() -> ReportTable:
         joint, sym = JOINT_SYMBOL.get(col, ("", col))
         p, n, _ = CLINICAL[col]
         lo, hi = study.normal_limits(col)
-        rows.append([joint, sym, p, f"{_f(pos)} ± {_f(psd)}", n, f"{_f(neg)} ± {_f(nsd)}",
-                     f"{_f(lo)} … {_f(hi)}"])
+        rows.append([joint, sym, p, f"{fmt(pos)} ± {fmt(psd)}", n, f"{fmt(neg)} ± {fmt(nsd)}",
+                     f"{fmt(lo)} … {fmt(hi)}"])
         data.append([col, p, pos, psd, n, neg, nsd, lo, hi])
     return ReportTable(
         key="table_2_1_normal_rom", title="Table 2.1. Normal range of motion of the arm joints",

@@ -3,7 +3,7 @@ settings used (key / value rows, :mod:`.settings_rows`), the camera
 synchronisation (offset, score, runner-up and confidence per camera, and the
 score of every tried offset as a small plot), the identification paragraph,
 the one note on the rotations a marker set cannot measure, and the trial
-folder's result files the report links.  :mod:`.report` re-exports them.
+folder's result files the report links.
 """
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from pathlib import Path
 
 from app import __version__
 from app.core.report import figures as F
-from app.core.report import tables as T
+from app.core.report.report_table import ReportTable, blank_unmeasurable, fmt, task_label
 from app.core.report.settings_rows import settings_rows
 
 
@@ -20,11 +20,11 @@ def _now() -> str:
     return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
 
 
-def trial_settings_table(trial) -> T.ReportTable:
+def trial_settings_table(trial) -> ReportTable:
     m = trial.meta
     fr = trial.frames
     rows = [
-        ["subject / task / trial", f"{trial.subject} / {T.task_label(trial.task)} / {trial.trial}"],
+        ["subject / task / trial", f"{trial.subject} / {task_label(trial.task)} / {trial.trial}"],
         ["folder", str(trial.path)],
         ["frame rate", f"{trial.fps:g} frames/s; every {trial.every} frame(s) processed "
                        f"({trial.fps / trial.every:.3g} samples/s)"],
@@ -46,7 +46,7 @@ def trial_settings_table(trial) -> T.ReportTable:
         ["processed by", f"{m.get('software', '—')} on {m.get('created', '—')}"],
         ["report by", f"armcap {__version__} on {_now()}"],
     ]
-    return T.ReportTable(key="settings", title="Settings used", columns=["setting", "value"], rows=rows,
+    return ReportTable(key="settings", title="Settings used", columns=["setting", "value"], rows=rows,
                          units="as stated")
 
 
@@ -71,7 +71,7 @@ def _evidences(sync: dict) -> list[dict]:
     return [e for e in ev if isinstance(e, dict)] if isinstance(ev, list) else []
 
 
-def sync_table(trial) -> T.ReportTable | None:
+def sync_table(trial) -> ReportTable | None:
     """The offset of each camera, the score of that offset, the runner-up and
     the confidence (sync.json's evidence and verification)."""
     s = trial.sync
@@ -86,16 +86,16 @@ def sync_table(trial) -> T.ReportTable | None:
         ru = ev.get("runner_up") or {}
         reasons = "; ".join(str(r) for r in ev.get("reasons") or []) or ver.get("reason", "") or "—"
         rows.append([f"camera {cam}", str(offs[cam - 1]) if cam - 1 < len(offs) else "—",
-                     T._f(ev.get("score"), 3), f"{ru.get('lag', '—')} ({T._f(ru.get('score'), 3)})",
-                     T._f(ev.get("margin"), 3), str(ev.get("verdict", "—")), reasons])
-    return T.ReportTable(key="sync", title="Camera synchronisation", units="frames; scores 0 … 1",
+                     fmt(ev.get("score"), 3), f"{ru.get('lag', '—')} ({fmt(ru.get('score'), 3)})",
+                     fmt(ev.get("margin"), 3), str(ev.get("verdict", "—")), reasons])
+    return ReportTable(key="sync", title="Camera synchronisation", units="frames; scores 0 … 1",
                          columns=["camera", "offset (frames)", "score", "runner-up offset (score)", "margin",
                                   "confidence", "why"], rows=rows,
                          notes=["score: motion correlation of the camera with camera 1 at that offset (1 = the "
                                 "same motion); margin = score − runner-up score"])
 
 
-def _add_sync(rep: "Report", trial) -> None:
+def add_sync(rep: "Report", trial) -> None:
     rep.text(_sync_text(trial))
     rep.table(sync_table(trial))
     offs = list((trial.sync or {}).get("offsets", trial.offsets))
@@ -115,11 +115,11 @@ def unmeasured_note(reasons: dict) -> str:
         r[0].upper() + r[1:] + "." for r in dict.fromkeys(reasons.values())))
 
 
-def _blank(rep: "Report", reasons: dict) -> None:
+def blank_row(rep: "Report", reasons: dict) -> None:
     """Blank the unmeasurable rotations in every range table of ``rep``."""
     for t in rep.tables:
         if t.key.startswith(("table_4_1", "table_4_2", "table_4_7", "table_4_9", "appendix_c", "trial_ranges")):
-            T.blank_unmeasurable(t, reasons)
+            blank_unmeasurable(t, reasons)
 
 
 #: The files of a processed trial folder a report names, in reading order.

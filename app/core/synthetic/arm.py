@@ -1,6 +1,6 @@
 """A kinematic arm model that turns joint angles into the seven markers.
 
-The inverse of :mod:`app.core.angles`: given a subject (segment lengths,
+The inverse of :mod:`app.core.kinematics.angles`: given a subject (segment lengths,
 marker offsets) and per-frame joint angles in the thesis convention, it
 builds each segment frame from its parent (T_child = R · T_parent, R the
 thesis z-x-y joint matrix) and places markers so that the thesis's body-axis
@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from app.core.euler import zxy_matrix
+from app.core.kinematics.euler import zxy_matrix
 
 
 @dataclass

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from app.core.dlt import L_from_camera, project_ideal
+from app.core.calib.dlt import L_from_camera, project_ideal
 
 
 @dataclass

@@ -53,15 +53,20 @@ import cv2
 import numpy as np
 
 from app.core.errors import ArmcapError
-from app.core.fileio import atomic_write_bytes, atomic_write_text
-from app.core.io.tables import write_csv
+from app.core.files.atomic import atomic_write_bytes, atomic_write_text
+from app.core.files.tables import write_csv
 from app.core.synthetic.arm import Motion, Subject, markers_from_angles, segment_frames_from_angles
 from app.core.synthetic.cameras import SyntheticCamera, thesis_cameras
+from app.core.synthetic.demo_paths import DEMO_VERSION, demo_cache_dir, is_complete
 from app.core.synthetic.motions import LEAD_S, SYNC_S, TASKS, make_subjects, min_jerk, standard_motion, task_motion
-from app.core.synthetic.render import (CONTROL_RADIUS_MM, MARKER_RADIUS_MM, Renderer, RenderSettings,
-                                       render_calibration_image)
+from app.core.synthetic.render import (
+    CONTROL_RADIUS_MM,
+    MARKER_RADIUS_MM,
+    Renderer,
+    RenderSettings,
+    render_calibration_image,
+)
 
-from app.core.demo_paths import DEMO_VERSION, demo_cache_dir, is_complete  # noqa: E402,F401 - re-exported
 #: Azimuth (degrees) of the demo cameras' bisector; see the module docstring.
 CAMERA_AZIMUTH_DEG = 10.0
 CAMERA_ELEVATION_DEG = 15.0
@@ -373,7 +378,7 @@ def _make_take(spec: _TakeSpec, cams, refs, fps: float, every: int, seed: int, f
                 return
             yield ren.render(P_cam[c][i], MARKER_RADIUS_MM, vis_cam[c][i], shift_cam[c][i], rng)
 
-    from app.core.video import write_video
+    from app.core.video.writer import write_video
     for c, rng in ((0, r_cam1), (1, r_cam2)):
         write_video(folder / f"camera{c + 1}.avi", frames(c, rng), fps, "mjpeg", options=MJPEG_OPTIONS)
         if stopped:

@@ -1,4 +1,4 @@
-"""A rendered stand-in for real outdoor field footage (issue 14).
+"""A rendered stand-in for real outdoor field footage.
 
 What it imitates: a soccer kick filmed outdoors by two black-and-white
 cameras about 45° apart, 720 × 220 pixels, 25 frames/s, where every frame is
@@ -39,7 +39,7 @@ import cv2
 import numpy as np
 
 from app.core.synthetic.cameras import SyntheticCamera, look_at
-from app.core.synthetic.render import RenderSettings, _draw_sphere
+from app.core.synthetic.render import RenderSettings, draw_sphere
 
 WIDTH, HEIGHT = 720, 220
 FPS = 25.0
@@ -230,7 +230,7 @@ def _sphere_px(cam: SyntheticCamera, xyz, radius_mm) -> tuple[np.ndarray, np.nda
 
 def _draw_ball(canvas, cam: SyntheticCamera, xyz, look: FieldLook, spin: float = 0.0) -> None:
     (uv,), (r,) = _sphere_px(cam, xyz, BALL_RADIUS_MM)
-    _draw_sphere(canvas, uv[0], uv[1], r, RenderSettings(peak=look.ball, rim=0.8 * look.ball, supersample=SS))
+    draw_sphere(canvas, uv[0], uv[1], r, RenderSettings(peak=look.ball, rim=0.8 * look.ball, supersample=SS))
     dots = _Coverage()
     for k in range(9):                        # dark patches on the ball, turning with ``spin``
         a = spin + k * 2.399
@@ -243,7 +243,7 @@ def _draw_markers(canvas, cam: SyntheticCamera, xyz, radius_mm, look: FieldLook)
     uv, r = _sphere_px(cam, xyz, radius_mm)
     s = RenderSettings(peak=look.marker_peak, rim=look.marker_rim, supersample=SS)
     for i in np.argsort(-cam.depth(np.asarray(xyz, float).reshape(-1, 3)).reshape(-1), kind="stable"):
-        _draw_sphere(canvas, uv[i, 0], uv[i, 1], r[i], s)
+        draw_sphere(canvas, uv[i, 0], uv[i, 1], r[i], s)
 
 
 def to_field(canvas: np.ndarray, parity: int, look: FieldLook, rng: np.random.Generator) -> np.ndarray:
@@ -378,7 +378,7 @@ def render_take_frames(cam_index: int, times_s, parities, seed: int = 0, cams=No
 
 
 def _write_csv(path, header, rows, comments=()):
-    from app.core.io.tables import write_csv
+    from app.core.files.tables import write_csv
     write_csv(path, header, rows, comments=list(comments))
 
 
@@ -416,9 +416,9 @@ def render_field_take(out_dir, seed: int = 0, offset: int = -4, n_frames=(64, 53
     shift of the calibration images), ``guess1_px``/``guess2_px``,
     ``kick_frame1`` (camera-1 frame of ball contact, −1 without a kick).
     """
-    from app.core.fileio import atomic_write_bytes, atomic_write_text
+    from app.core.files.atomic import atomic_write_bytes, atomic_write_text
     from app.core.synthetic.demo import write_npz
-    from app.core.video import write_video
+    from app.core.video.writer import write_video
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

@@ -49,13 +49,19 @@ from pathlib import Path
 import numpy as np
 
 from app.core.errors import ArmcapError
-from app.core.fileio import atomic_write_text
-from app.core.io.tables import write_csv
+from app.core.files.atomic import atomic_write_text
+from app.core.files.tables import write_csv
 from app.core.synthetic.arm import Motion, Subject, markers_from_angles
 from app.core.synthetic.cameras import FIELD_CENTRE, SyntheticCamera, look_at
 from app.core.synthetic.motions import SYNC_S, TASKS, min_jerk, task_motion
-from app.core.synthetic.render import (MARKER_RADIUS_MM, Clutter, ClutterSettings, Renderer, RenderSettings,
-                                       sphere_radius_px)
+from app.core.synthetic.render import (
+    MARKER_RADIUS_MM,
+    Clutter,
+    ClutterSettings,
+    Renderer,
+    RenderSettings,
+    sphere_radius_px,
+)
 
 VERSION = "generalisation-v1"
 ANGLE_COLUMNS = ["shoulder_phi", "shoulder_theta", "shoulder_psi", "elbow_phi", "elbow_psi",
@@ -306,7 +312,7 @@ def control_frame(p: dict) -> tuple[list[str], np.ndarray]:
 
 
 def _calibrate(cam: SyntheticCamera, p: dict, rng):
-    from app.core.calibration import calibrate
+    from app.core.calib.calibration import calibrate
     names, xyz = control_frame(p)
     uv = cam.project(xyz) + rng.normal(0.0, float(p.get("calib_noise_px", CALIB_NOISE_PX)), size=(len(xyz), 2))
     cal = calibrate(names, xyz, uv, image_size=(cam.width, cam.height), camera_name=cam.name)
@@ -412,7 +418,7 @@ def make_take(variant: str, seed: int, out_dir) -> dict:
     ``P{c}_mm``; ``angle_columns``, ``offset``, ``fps``, ``every``, events.
     """
     from app.core.synthetic.demo import write_npz
-    from app.core.video import write_video
+    from app.core.video.writer import write_video
 
     t_start = time.perf_counter()
     plan = plan_take(variant, seed)
@@ -516,17 +522,8 @@ def make_take(variant: str, seed: int, out_dir) -> dict:
     return take
 
 
-def load_take(take_dir) -> tuple[dict, dict]:
-    """(take.json, truth arrays) of a take folder."""
-    d = Path(take_dir)
-    take = json.loads((d / "take.json").read_text())
-    with np.load(d / "truth.npz", allow_pickle=False) as z:
-        truth = {kk: z[kk] for kk in z.files}
-    return take, truth
-
-
 def take_inputs(take_dir, paired: bool = False) -> dict:
-    """Keyword arguments for :func:`app.core.runner.run_take` (true offset and step)."""
+    """Keyword arguments for :func:`app.core.pipeline.runner.run_take` (true offset and step)."""
     d = Path(take_dir)
     take = json.loads((d / "take.json").read_text())
     return {"calibrations": [str(d / x) for x in take["calibrations"]],
@@ -534,12 +531,3 @@ def take_inputs(take_dir, paired: bool = False) -> dict:
             "seeds": str(d / (take["seeds_paired"] if paired else take["seeds"])),
             "offset": str(take["offset"]), "every": int(take["every"]), "m_ratio": float(take["m_ratio"]),
             "ruler_mm": float(take["ruler_mm"])}
-
-
-# ----------------------------------------------------------------------------- scoring
-# in generalisation_score.py (re-exported here: evaluate, failures, BARS)
-from app.core.synthetic.generalisation_score import BARS, evaluate, failures  # noqa: E402,F401
-
-__all__ = ["VARIANTS", "BASE", "BARS", "FIXED_SEEDS", "fixed_set", "draw_params", "plan_take", "control_frame",
-           "make_take", "load_take",
-           "take_inputs", "evaluate", "failures"]

@@ -1,10 +1,10 @@
-"""Scoring a processed take of the generalisation set against its truth (issue 10's bars).
+"""Scoring a processed take of the generalisation set against its truth: the bars every take must meet.
 
-Split out of :mod:`app.core.synthetic.generalisation`, which re-exports
-:func:`evaluate`, :func:`failures` and :data:`BARS`.
+The takes themselves are made by :mod:`app.core.synthetic.generalisation`.
 """
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +18,15 @@ def _apart(uv, vis, radius) -> np.ndarray:
     idx = np.arange(uv.shape[1])
     touch[:, idx, idx] = False
     return vis & ~touch.any(axis=2)
+
+
+def load_take(take_dir) -> tuple[dict, dict]:
+    """(take.json, truth arrays) of a take folder."""
+    d = Path(take_dir)
+    take = json.loads((d / "take.json").read_text())
+    with np.load(d / "truth.npz", allow_pickle=False) as z:
+        truth = {kk: z[kk] for kk in z.files}
+    return take, truth
 
 
 def evaluate(take_dir, result, max_detail: int = 40) -> dict:
@@ -37,9 +46,8 @@ def evaluate(take_dir, result, max_detail: int = 40) -> dict:
     or the marker is hidden in a camera (must be 0); ``status``: per camera the
     count of each point status.
     """
-    from app.core.track_types import PointStatus
+    from app.core.ident.track_types import PointStatus
 
-    from app.core.synthetic.generalisation import load_take
 
     take, t = load_take(take_dir)
     k = int(take["offset"])
@@ -155,8 +163,8 @@ def evaluate(take_dir, result, max_detail: int = 40) -> dict:
 def _calibration_floor(take_dir, take, uv_t, own, has, ok, Pt) -> float | None:
     """3-D RMS (mm) of the true projections reconstructed with the take's calibrations, over the
     points the result has: the part of the error that no tracker can remove."""
-    from app.core.calibration import Calibration
-    from app.core.triangulate import reconstruct
+    from app.core.calib.calibration import Calibration
+    from app.core.calib.triangulate import reconstruct
 
     both = has[0] & has[1]
     sel = ok & both[:, None]
@@ -170,7 +178,7 @@ def _calibration_floor(take_dir, take, uv_t, own, has, ok, Pt) -> float | None:
     return float(np.sqrt(np.mean(e ** 2))) if len(e) else None
 
 
-#: The bars a take must meet (issue 10).
+#: The bars a take must meet: no exchange left, 3-D and angle RMS, missing points, points without a frame.
 BARS = {"exchanges": 0, "rms_3d_mm": 0.4, "angle_rms_deg": 0.4, "missing_pct": 2.0, "points_without_frame": 0}
 
 

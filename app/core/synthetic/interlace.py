@@ -1,4 +1,4 @@
-"""Interlaced field footage: a stand-in for old B&W video cameras (issue 14).
+"""Interlaced field footage: a stand-in for old B&W video cameras.
 
 An interlaced camera records two *fields* per frame, half a frame apart in
 time: the top field (the even lines) and the bottom field (the odd lines,
@@ -230,7 +230,7 @@ def render_field_take(out_dir=None, offset: int = -4, n_frames=(64, 53), fps: fl
     """
     from pathlib import Path
 
-    from app.core.video import write_video
+    from app.core.video.writer import write_video
     cams = cameras or field_cameras()
     n1, n2 = n_frames
     if kick_s is None:

@@ -13,8 +13,6 @@ import numpy as np
 from app.core.synthetic.arm import Motion, Subject
 
 TASKS = ("drinking", "fork", "spoon")
-TASK_LABELS = {"drinking": "drinking from a cup", "fork": "eating with a fork", "spoon": "eating with a spoon",
-               "combing": "combing the hair"}
 #: Tasks beyond the study's three (not in the demo study): combing the hair
 #: (hand above and behind the head; the cameras must frame higher than the demo's).
 EXTRA_TASKS = ("combing",)

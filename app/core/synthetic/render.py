@@ -26,8 +26,8 @@ from dataclasses import asdict, dataclass
 import cv2
 import numpy as np
 
+from app.core.detect.blobs import merge_rects  # one rectangle-union routine for detector and renderer
 from app.core.synthetic.cameras import SyntheticCamera
-from app.core.detect import _merge_rects  # one rectangle-union routine for detector and renderer
 
 #: Radius (mm) of a body marker and of a calibration-frame (control) marker.
 MARKER_RADIUS_MM = 12.0
@@ -95,7 +95,7 @@ def sphere_radius_px(cam: SyntheticCamera, points_mm, radii_mm) -> np.ndarray:
         return np.where(d > 0, cam.f_px * r / d, np.nan)
 
 
-def _draw_sphere(canvas: np.ndarray, u0: float, v0: float, r: float, s: RenderSettings):
+def draw_sphere(canvas: np.ndarray, u0: float, v0: float, r: float, s: RenderSettings):
     """Composite one shaded disc over ``canvas`` (float32, in place); return its patch rect or None."""
     H, W = canvas.shape
     if not (np.isfinite(u0) and np.isfinite(v0) and np.isfinite(r)) or r <= 0.3:
@@ -131,7 +131,7 @@ def _blur_patches(canvas: np.ndarray, rects, sigma: float) -> None:
     g = int(math.ceil(3 * sigma)) + 1
     grown = [[max(x0 - g, 0), max(y0 - g, 0), min(x1 + g, W), min(y1 + g, H)] for x0, y0, x1, y1 in rects]
     src = canvas.copy() if len(grown) > 1 else canvas
-    for x0, y0, x1, y1 in _merge_rects(grown):
+    for x0, y0, x1, y1 in merge_rects(grown):
         # blur a crop with g extra pixels of context, write back the inner part
         cx0, cy0, cx1, cy1 = max(x0 - g, 0), max(y0 - g, 0), min(x1 + g, W), min(y1 + g, H)
         blurred = cv2.GaussianBlur(src[cy0:cy1, cx0:cx1], (0, 0), sigma, borderType=cv2.BORDER_REPLICATE)
@@ -208,7 +208,7 @@ class Renderer:
         rects = []
         for i in order:
             if depth[i] > 0:
-                rect = _draw_sphere(canvas, uv[i, 0], uv[i, 1], r[i], s)
+                rect = draw_sphere(canvas, uv[i, 0], uv[i, 1], r[i], s)
                 if rect is not None:
                     rects.append(rect)
         _blur_patches(canvas, rects, s.blur_sigma)
@@ -365,7 +365,7 @@ def render_calibration_image(cam: SyntheticCamera, control_xyz, radius_mm: float
     uvs = uvs + (du, dv)
     for i in np.argsort(-depth, kind="stable"):
         if depth[i] > 0:
-            _draw_sphere(canvas, uvs[i, 0], uvs[i, 1], r[i], s)
+            draw_sphere(canvas, uvs[i, 0], uvs[i, 1], r[i], s)
     if s.blur_sigma > 0:
         canvas = cv2.GaussianBlur(canvas, (0, 0), s.blur_sigma, borderType=cv2.BORDER_REPLICATE)
     return _finish(canvas, s, rng)

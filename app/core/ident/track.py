@@ -1,0 +1,551 @@
+"""Marker identification across frames (SPEC §5).
+
+Input: per sample, the unordered detections as ``(N_i, 2)`` pixel arrays
+``(u, v)`` (or :class:`~app.core.detect.blobs.Detections`); the frame numbers of
+the samples ``(F,)``; and seeds - the positions of the ``M`` markers in the
+first one or two samples, ``(S, M, 2)`` with ``S`` = 1 or 2 (NaN = not
+seeded).  Output: a :class:`TrackResult` with ``uv (F, M, 2)`` pixels (NaN
+in gaps), a status code per point, a confidence in 0..1 and the prediction
+each point was matched against.  Markers are indexed 0..M-1 (marker 1 is 0).
+
+Methods (:class:`TrackSettings`):
+
+* ``"thesis"``: the 1987 rule - predict each marker (:func:`predict_thesis`),
+  then, in marker order, each takes the nearest unclaimed detection, however
+  far away.
+* ``"assign"`` (default): the same kind of prediction made from the last
+  *observed* positions against their frame numbers (so gaps are bridged),
+  then a one-to-one assignment minimising the summed squared distances
+  (:func:`scipy.optimize.linear_sum_assignment`) with a gate: a marker with
+  no detection within the gate is a gap (NaN, MISSING), and is picked up again
+  when a detection reappears near its prediction.  The gate widens with the
+  length of the gap.
+
+:class:`Tracker` does the same one sample at a time, so its predictions can
+place the detection windows.  Tracking is 2-D only; :func:`segment_length_outliers`
+and :func:`swap_candidates` (in :mod:`app.core.ident.track_checks`) are checks a 3-D pipeline runs afterwards to find
+the samples to fix and :func:`retrack`.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from app.core.errors import ArmcapError
+from app.core.ident.track_types import RESULT_ARRAYS, PointStatus, TrackResult, TrackSettings
+
+
+# --------------------------------------------------------------------------- prediction
+def predict_thesis(history) -> np.ndarray:
+    """The thesis's one-sample-ahead prediction from the last samples.
+
+    ``history (K, ..., 2)``: positions in consecutive samples, oldest first
+    (e.g. ``(K, M, 2)``).  K = 1: the last position.  K = 2 (frame 3):
+    ``p3 = p1 + 2 (p2 - p1)``.  K >= 3: least-squares line through the last
+    three positions ``x_a, x_b, x_c`` against sample number 1, 2, 3, evaluated
+    at 4: ``a = (x_c - x_a)/2``, ``b = (x_a + x_b + x_c - 6a)/3``, ``4a + b``.
+    Returns ``(..., 2)``; NaN in the history propagates.
+    """
+    h = np.asarray(history, float)
+    if h.ndim < 1 or h.shape[0] == 0:
+        raise ArmcapError("predict_thesis needs at least one past position")
+    if h.shape[0] == 1:
+        return h[0].copy()
+    if h.shape[0] == 2:
+        p1, p2 = h
+        return p1 + 2 * (p2 - p1)
+    xa, xb, xc = h[-3:]
+    a = (xc - xa) / 2
+    b = (xa + xb + xc - 6 * a) / 3
+    return 4 * a + b
+
+
+def _predict_observed(obs, t, predictor) -> np.ndarray:
+    """Predict at frame ``t`` from ``obs`` = list of ``(frame, (u, v))``, oldest first.
+
+    The thesis predictor generalised to uneven frame numbers (a gap, a
+    backward run): least-squares line through the last three observations
+    against frame number; the velocity predictor uses the last two.  With
+    consecutive samples this equals :func:`predict_thesis` (given frame
+    numbers 1, 2, 3 -> 4).
+    """
+    if not obs:
+        return np.full(2, np.nan)
+    if len(obs) == 1:
+        return np.asarray(obs[-1][1], float)
+    use = obs[-3:] if predictor == "thesis" else obs[-2:]
+    # least-squares line, written out for 2-3 points (this runs per marker per frame)
+    n = len(use)
+    ts = [float(o[0]) for o in use]
+    us = [float(o[1][0]) for o in use]
+    vs = [float(o[1][1]) for o in use]
+    tm = sum(ts) / n
+    um = sum(us) / n
+    vm = sum(vs) / n
+    den = sum((x - tm) ** 2 for x in ts)
+    if den > 0:
+        su = sum((x - tm) * (u - um) for x, u in zip(ts, us)) / den
+        sv = sum((x - tm) * (v - vm) for x, v in zip(ts, vs)) / den
+    else:
+        su = sv = 0.0
+    return np.array([um + su * (t - tm), vm + sv * (t - tm)])
+
+
+# --------------------------------------------------------------------------- tracking
+def _as_points(d) -> np.ndarray:
+    a = d.as_uv() if hasattr(d, "as_uv") else d
+    a = np.asarray(a, float)
+    if a.size == 0:
+        return np.zeros((0, 2))
+    if a.ndim != 2 or a.shape[1] != 2:
+        raise ArmcapError(f"detections must be (N, 2) pixel arrays, got shape {a.shape}")
+    return a
+
+
+def _check_inputs(detections, frames):
+    dets = [_as_points(d) for d in detections]
+    F = len(dets)
+    frames = np.arange(F) if frames is None else np.asarray(frames).reshape(-1)
+    if len(frames) != F:
+        raise ArmcapError(f"{F} detection sets but {len(frames)} frame numbers")
+    if F > 1 and len(np.unique(frames)) != F:
+        raise ArmcapError("frame numbers of the samples must be distinct")
+    return dets, frames
+
+
+def track(detections, seeds, settings: TrackSettings | None = None, frames=None) -> TrackResult:
+    """Label the detections of every sample with marker numbers.
+
+    ``detections``: sequence of ``F`` arrays ``(N_i, 2)`` pixels (or
+    Detections), any order, any ``N_i`` (0 included).  ``seeds``: ``(S, M, 2)``
+    pixel positions of the ``M`` markers in samples 0..S-1 (S = 1 or 2; NaN =
+    not seeded).  ``frames``: ``(F,)`` frame numbers of the samples (default
+    0..F-1); predictions use them, so unevenly spaced samples are handled.
+    """
+    s = settings or TrackSettings()
+    dets, frames = _check_inputs(detections, frames)
+    seeds = np.asarray(seeds, float)
+    if seeds.ndim == 2:
+        seeds = seeds[None]
+    if seeds.ndim != 3 or seeds.shape[2] != 2 or seeds.shape[0] not in (1, 2):
+        raise ArmcapError(f"seeds must be (2, M, 2) pixel positions, got shape {seeds.shape}")
+    F, M = len(dets), seeds.shape[1]
+    res = TrackResult(np.full((F, M, 2), np.nan), np.zeros((F, M), np.int8), np.zeros((F, M)),
+                      np.full((F, M, 2), np.nan), np.full((F, M), -1, np.int64), frames.copy(), s)
+    n_seed = min(seeds.shape[0], F)
+    for i in range(n_seed):
+        ok = np.isfinite(seeds[i]).all(axis=1)
+        res.uv[i, ok] = seeds[i, ok]
+        res.status[i, ok] = PointStatus.SEEDED
+        res.confidence[i, ok] = 1.0
+    _run(dets, res, n_seed, s, keep_edits=False)
+    return res
+
+
+def retrack(result: TrackResult, detections, from_index: int, direction: int = +1,
+            settings: TrackSettings | None = None, keep_edits: bool = True) -> TrackResult:
+    """Re-track after an operator edit; returns a new result, the input is untouched.
+
+    Forward (``direction=+1``): samples ``0..from_index`` are kept as they are
+    and their positions (the one at ``from_index`` and the observed ones
+    before it) seed the tracking of ``from_index+1..F-1``.  Backward
+    (``-1``): the mirror image - samples ``from_index..F-1`` are kept and
+    ``0..from_index-1`` re-tracked (tracking the reversed sequence).  With
+    ``keep_edits``, EDITED points in the re-tracked part stay as they are.
+    """
+    s = settings or result.settings
+    dets, frames = _check_inputs(detections, result.frames)
+    F = result.n_samples
+    if len(dets) != F:
+        raise ArmcapError(f"{len(dets)} detection sets for a track of {F} samples")
+    if not 0 <= from_index < F:
+        raise ArmcapError(f"re-track start {from_index} is outside the samples 0..{F - 1}")
+    if direction not in (1, -1):
+        raise ArmcapError("re-track direction must be +1 (forward) or -1 (backward)")
+    out = result.copy()
+    out.settings = s
+    if direction == -1:
+        rev = _reversed(out)
+        _run(dets[::-1], rev, F - from_index, s, keep_edits)
+        out = _reversed(rev)
+    else:
+        _run(dets, out, from_index + 1, s, keep_edits)
+    return out
+
+
+def _reversed(r: TrackResult) -> TrackResult:
+    return replace(r, **{k: getattr(r, k)[::-1].copy() for k in RESULT_ARRAYS})
+
+
+# _W[j, k]: 1.0 if history slot j (of three, oldest first, right-aligned) is one of
+# the last k observations a prediction is made from; _K[k]: the divisor for a mean of k
+_W = np.array([[0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 1.0, 1.0], [0.0, 1.0, 1.0, 1.0]])
+_K = np.array([1.0, 1.0, 2.0, 3.0])
+_BIG = 1e12           # cost of a pair outside the gate (_gated_match)
+
+
+class Tracker:
+    """Sample-by-sample tracking, for a loop that detects in windows around predictions.
+
+    ``history_uv (K, M, 2)`` / ``history_status (K, M)`` / ``history_frames
+    (K,)``: the samples so far (e.g. the seeds).  Then per sample:
+    ``predict(frame)`` -> ``(M, 2)`` pixels (NaN where the marker has no
+    prediction or is lost) to pass to ``detect(..., predictions=...)``, and
+    ``step(points, frame)`` to label that sample's ``(N, 2)`` detections.
+    Use a detection window of at least ``2 * gate`` plus a marker diameter.
+
+    This runs once per camera per video frame, so the state is arrays and the
+    work is done for all markers at once: ``_hist (3, M, 3)`` holds per marker
+    the last three observations ``(frame, u, v)``, oldest first and
+    right-aligned (slot 2 is the latest), ``_n_obs (M,)`` how many of the
+    slots are filled (the others are zero), ``_missed (M,)`` the samples
+    missed since.  The prediction lines (:func:`_predict_observed`'s formula,
+    the same operations in the same order) and the gates are worked out once
+    per change of that state; ``_version`` counts the changes (step,
+    recover, forget) and keys the prediction cache.
+    """
+
+    def __init__(self, history_uv, history_status, history_frames, settings: TrackSettings | None = None):
+        self.settings = s = settings or TrackSettings()
+        uv = np.asarray(history_uv, float)
+        st = np.asarray(history_status)
+        self.n_markers = M = uv.shape[1]
+        self._predictor = "thesis" if s.method == "thesis" else s.predictor
+        self._depth = 3 if self._predictor == "thesis" else 2    # observations a prediction uses
+        self._hist = np.zeros((3, M, 3))       # [slot, marker, (frame, u, v)], slot 2 = latest
+        self._n_obs = np.zeros(M, np.int64)    # filled slots per marker (0..3)
+        self._missed = np.zeros(M, int)        # samples missed since the last observation
+        seen_any = np.isfinite(uv).all(axis=2) & (st != PointStatus.MISSING)
+        for m in range(M):
+            seen = np.flatnonzero(seen_any[:, m])
+            last = seen[-3:]
+            for j, i in enumerate(last, start=3 - len(last)):
+                self._hist[j, m] = float(history_frames[i]), uv[i, m, 0], uv[i, m, 1]
+            self._n_obs[m] = len(last)
+            self._missed[m] = (len(uv) - 1 - seen[-1]) if seen.size else len(uv)
+        self._finite = bool(np.isfinite(self._hist).all())   # else _fit masks with np.where
+        self._streak = 0           # all-matched steps in a row (see _fit); 0 after anything else
+        self._version = 0          # bumped by every change of the state above
+        self._fit_version = -1     # the version the fitted lines and gates are for
+        self._pred_key = None      # (frame, version) of _pred_cache
+        self._tracked = np.full(M, PointStatus.TRACKED, np.int8)
+        self._gate_steady = np.zeros(0)
+        self._prior = None         # (frame, (M, 2)) predictions handed in for one frame (set_prior)
+        self._revive = None        # (M,) bool: markers lost too long whose prior is used all the same
+
+    @property
+    def _obs(self) -> list:
+        """Per marker the list of ``(frame, uv)`` observations, oldest first (a copy, for inspection)."""
+        return [[(float(self._hist[j, m, 0]), self._hist[j, m, 1:].copy()) for j in range(3 - int(n), 3)]
+                for m, n in enumerate(self._n_obs)]
+
+    def _fit(self) -> None:
+        """Fit the prediction lines of all markers to the current history.
+
+        :func:`_predict_observed` for every marker at once: least-squares line
+        through the last ``k`` = min(n, 2 or 3) observations against frame
+        number, slope 0 where den = 0 (one observation, equal frames).  Slots
+        outside the ``k`` get weight 0, so they add exact zeros and the sums
+        are the same as Python's.  The prediction at ``t`` is then ``_um +
+        _slope * (t - _tm)``; ``_um`` is NaN for markers with no observation
+        or lost (``"assign"``, more than ``max_gap`` missed).
+        """
+        s, depth = self.settings, self._depth
+        H = self._hist
+        if self._streak >= 3:
+            # the last three steps matched every marker: all have three observations,
+            # at the same frames, none missed - the frame arithmetic is scalar (and
+            # written as _predict_observed writes it, ** 2 included)
+            t0, t1, t2 = H[:, 0, 0].tolist()
+            if depth == 3:
+                tm = (t0 + t1 + t2) / 3
+                dts = [t0 - tm, t1 - tm, t2 - tm]
+                den = dts[0] ** 2 + dts[1] ** 2 + dts[2] ** 2
+                U = H[:, :, 1:]
+                um = (U[0] + U[1] + U[2]) / 3
+            else:
+                tm = (t1 + t2) / 2
+                dts = [t1 - tm, t2 - tm]
+                den = dts[0] ** 2 + dts[1] ** 2
+                U = H[1:, :, 1:]
+                um = (U[0] + U[1]) / 2
+            if den > 0:
+                P = (U - um) * np.array(dts)[:, None, None]
+                slope = (P[0] + P[1] + P[2] if depth == 3 else P[0] + P[1]) / den
+            else:
+                slope = np.zeros_like(um)
+            g = min(s.gate_px, s.max_gate_px)
+            if len(self._gate_steady) != self.n_markers or self._gate_steady[0] != g:
+                self._gate_steady = np.full(self.n_markers, g)
+            self._um, self._slope, self._tm, self._gate = um, slope, tm, self._gate_steady
+            self._fit_version = self._version
+            return
+        k = np.minimum(self._n_obs, depth)
+        w = _W[:, k, None]                                     # (3, M, 1)
+        X = H * w if self._finite else np.where(w > 0, H, 0.0)
+        mean = (X[0] + X[1] + X[2]) / _K[k, None]              # (M, 3)
+        dev = H - mean
+        dev = dev * w if self._finite else np.where(w > 0, dev, 0.0)
+        P = dev[:, :, :1] * dev                                # (slots, M, 3): dt², dt du, dt dv
+        # float_power, not *: Python's float ** 2 is libm pow(), which is not
+        # always the correctly rounded dt * dt
+        P[:, :, 0] = np.float_power(dev[:, :, 0], 2.0)
+        S = P[0] + P[1] + P[2]                                 # (M, 3): den, num_u, num_v
+        den = S[:, :1]
+        if self._finite and min(den.ravel().tolist(), default=1.0) > 0:
+            slope = S[:, 1:] / den
+        else:                                                  # den = 0 (or NaN) -> slope 0
+            ok = den[:, 0] > 0
+            slope = np.zeros((len(S), 2))
+            slope[ok] = S[ok, 1:] / den[ok]
+        um = mean[:, 1:]
+        gone = k == 0
+        if s.method == "assign" and s.max_gap is not None:
+            gone |= self._missed > s.max_gap
+        um[gone] = np.nan
+        self._gate = np.minimum(s.gate_px * (1 + s.gate_growth * self._missed), s.max_gate_px)
+        self._um, self._slope, self._tm = um, slope, mean[:, :1]
+        self._fit_version = self._version
+
+    def gate(self) -> np.ndarray:
+        """``(M,)`` current gate radii in pixels (wider after missed samples)."""
+        if self._fit_version != self._version:
+            self._fit()
+        return self._gate.copy()
+
+    def set_prior(self, frame, uv, revive=None) -> None:
+        """Predictions made elsewhere for ``frame`` (``(M, 2)`` pixels, NaN = none): e.g. the
+        markers' 3-D prediction projected into this view.  Where finite they replace the 2-D
+        line's prediction at that frame; a marker lost too long for a line stays lost unless
+        ``revive (M,)`` says otherwise (a prediction from its segment's other markers); the gates
+        are unchanged."""
+        self._prior = (float(frame), np.asarray(uv, float).reshape(self.n_markers, 2))
+        self._revive = None if revive is None or not np.any(revive) else np.asarray(revive, bool)
+        self._pred_key = None
+
+    def predict(self, frame) -> np.ndarray:
+        """``(M, 2)`` predicted pixels at ``frame``; NaN if none or lost (> max_gap)."""
+        t = float(frame)
+        if self._pred_key == (t, self._version):            # step() asks again for the same frame
+            return self._pred_cache.copy()
+        if self._fit_version != self._version:
+            self._fit()
+        pred = self._um + self._slope * (t - self._tm)
+        if self._prior is not None and self._prior[0] == t:
+            prior = self._prior[1]
+            keep = np.isnan(prior) | np.isnan(pred)
+            if self._revive is not None:
+                keep &= ~(self._revive[:, None] & ~np.isnan(prior))
+            pred = np.where(keep, pred, prior)
+        self._pred_key, self._pred_cache = (t, self._version), pred
+        return pred.copy()
+
+    def step(self, points, frame, fixed_uv=None):
+        """Label one sample; returns ``(uv, status, confidence, det_index, predicted)``.
+
+        ``points (N, 2)``: the sample's detections.  ``fixed_uv (M, 2)``:
+        operator positions to keep (NaN = free); a detection within
+        ``edit_snap_px`` of one is taken to be that marker.
+        """
+        s, M = self.settings, self.n_markers
+        pts = _as_points(points)
+        t = float(frame)
+        pred = self.predict(t)
+        gate = self._gate
+        fixed = None if fixed_uv is None else np.isfinite(fixed_uv).all(axis=1)
+        if fixed is not None and not fixed.any():
+            fixed = None
+        pairs = None                                        # (markers, detections, confidences)
+        if fixed is None and M and len(pts) and math.isfinite(np.add.reduce(pts, None)) \
+                and math.isfinite(np.add.reduce(pred, None)):
+            # the usual case - no edits, every marker predicted, every detection finite (a
+            # sum of finite numbers is finite unless it overflows; then the general case
+            # decides) - needs no index maps
+            d = pred[:, None, :] - pts
+            D = np.hypot(d[:, :, 0], d[:, :, 1])
+            rows, cols = _thesis_match(D) if s.method == "thesis" else _gated_match(D, gate)
+            conf = _confidences(D, rows, cols, gate if len(rows) == M else gate[rows])
+            if len(rows) == M:          # every marker matched (rows are 0..M-1 in order)
+                uv = pts[cols]
+                H = self._hist
+                H[:2] = H[1:]
+                H[2, :, 0] = t
+                H[2, :, 1:] = uv
+                if self._streak < 3:                # (else n_obs is all 3, missed all 0 already)
+                    np.minimum(self._n_obs + 1, 3, out=self._n_obs)
+                    self._missed.fill(0)
+                if math.isfinite(t):
+                    self._streak += 1
+                else:
+                    self._streak = 0
+                    self._finite = False
+                self._version += 1
+                return uv, self._tracked.copy(), conf, cols.astype(np.int64), pred
+            pairs = rows, cols, conf
+        uv = np.empty((M, 2))
+        uv.fill(np.nan)
+        status = np.zeros(M, np.int8)                       # PointStatus.MISSING
+        conf = np.zeros(M)
+        didx = np.empty(M, np.int64)
+        didx.fill(-1)
+        found = np.zeros(M, bool) if fixed is None else fixed.copy()   # markers with a position
+        if pairs is None:
+            free = np.isfinite(pts).all(axis=1)
+            if fixed is not None:
+                for e in np.flatnonzero(fixed):            # an edit claims the detection under it
+                    uv[e], status[e], conf[e] = fixed_uv[e], PointStatus.EDITED, 1.0
+                    de = np.where(free, np.hypot(*(pts - fixed_uv[e]).T), np.inf) if len(pts) else np.zeros(0)
+                    if de.size and de.min() <= s.edit_snap_px:
+                        didx[e] = int(np.argmin(de))
+                        free[didx[e]] = False
+            ok = np.isfinite(pred).all(axis=1)
+            if fixed is not None:
+                ok &= ~fixed
+            act, cand = ok.nonzero()[0], free.nonzero()[0]
+            if len(act) and len(cand):
+                pa, pc, ga = pred[act], pts[cand], gate[act]
+                D = np.hypot(pa[:, None, 0] - pc[:, 0], pa[:, None, 1] - pc[:, 1])
+                rows, cols = _thesis_match(D) if s.method == "thesis" else _gated_match(D, ga)
+                pairs = act[rows], cand[cols], _confidences(D, rows, cols, ga[rows])
+        if pairs is not None and len(pairs[0]):
+            m, c, cf = pairs
+            uv[m], status[m], didx[m], conf[m], found[m] = pts[c], PointStatus.TRACKED, c, cf, True
+        # the history: markers with a position shift it in, the others missed one more
+        f = found.nonzero()[0]
+        if len(f):
+            H = self._hist
+            H[:2, f] = H[1:, f]
+            H[2, f, 0] = t
+            H[2, f, 1:] = uv[f]
+            self._n_obs[f] = np.minimum(self._n_obs[f] + 1, 3)
+        self._missed += 1
+        self._missed[f] = 0
+        if not math.isfinite(t):
+            self._finite = False
+        self._streak = 0
+        self._version += 1
+        return uv, status, conf, didx, pred
+
+    def forget(self, marker: int, frame) -> None:
+        """Undo the observation of ``marker`` at ``frame`` (the sample just
+        stepped) — it was found inconsistent later; the marker counts as missed."""
+        H = self._hist
+        if self._n_obs[marker] and H[2, marker, 0] == float(frame):
+            H[1:, marker] = H[:2, marker].copy()
+            H[0, marker] = 0.0
+            self._n_obs[marker] -= 1
+            self._missed[marker] += 1
+            self._streak = 0
+            self._version += 1
+
+    def recover(self, marker: int, frame, uv) -> None:
+        """Record a position found by other means for the sample just stepped
+        (e.g. re-acquired through another camera), so predictions go on from it."""
+        f = float(frame)
+        H = self._hist
+        keep = [H[j, marker].copy() for j in range(3 - int(self._n_obs[marker]), 3) if H[j, marker, 0] != f]
+        p = np.asarray(uv, float).reshape(2)
+        obs = keep[-2:] + [np.array([f, p[0], p[1]])]
+        H[:, marker] = 0.0
+        H[3 - len(obs):, marker] = obs
+        if not np.isfinite(obs[-1]).all():
+            self._finite = False
+        self._n_obs[marker] = len(obs)
+        self._missed[marker] = 0
+        self._streak = 0
+        self._version += 1
+
+
+def _run(dets, res: TrackResult, start: int, s: TrackSettings, keep_edits: bool) -> None:
+    """Track samples ``start..F-1`` of ``res`` in place, with the samples before as history."""
+    trk = Tracker(res.uv[:start], res.status[:start], res.frames[:start], s)
+    for i in range(start, len(dets)):
+        fixed = None
+        if keep_edits:
+            fixed = np.where((res.status[i] == PointStatus.EDITED)[:, None], res.uv[i], np.nan)
+        (res.uv[i], res.status[i], res.confidence[i], res.det_index[i],
+         res.predicted[i]) = trk.step(dets[i], res.frames[i], fixed)
+
+
+def _thesis_match(D):
+    """:func:`_thesis_pairs` as ``(rows, cols)`` arrays."""
+    n = min(D.shape)
+    L = D.tolist()
+    inf = math.inf
+    cols = []
+    for r in range(n):
+        row = L[r]
+        for c in cols:
+            row[c] = inf
+        cols.append(row.index(min(row)))       # the first smallest, as np.argmin (no NaN in D)
+    return np.arange(n), np.array(cols, np.int64)
+
+
+def _thesis_pairs(D):
+    """Rows in order, each taking the nearest unclaimed column (no gate)."""
+    rows, cols = _thesis_match(D)
+    return [(int(r), int(c)) for r, c in zip(rows, cols)]
+
+
+def _gated_match(D, gate):
+    """:func:`_gated_pairs` as ``(rows, cols)`` arrays, rows ascending.
+
+    When every row's nearest column is within its gate and no two rows share it, each row
+    has its own minimum: that is the optimal assignment, found without the solver."""
+    A, N = D.shape
+    if A and N >= A:
+        near = D.argmin(axis=1)
+        rows = np.arange(A)
+        if (D[rows, near] <= gate).all() and len(set(near.tolist())) == A:
+            return rows, near
+    inside = np.zeros((A, N + A), bool)
+    np.less_equal(D, gate[:, None], out=inside[:, :N])
+    cost = np.empty((A, N + A))
+    cost.fill(_BIG)
+    np.square(D, out=cost[:, :N], where=inside[:, :N])
+    cost.reshape(-1)[N::N + A + 1] = gate ** 2            # diagonal of the "unmatched" block
+    rows, cols = linear_sum_assignment(cost)
+    sel = inside[rows, cols]
+    if False in sel.tolist():
+        return rows[sel], cols[sel]
+    return rows, cols
+
+
+def _gated_pairs(D, gate):
+    """One-to-one pairs minimising summed squared distance; leaving a row unmatched costs gate²."""
+    rows, cols = _gated_match(D, gate)
+    return [(int(r), int(c)) for r, c in zip(rows, cols)]
+
+
+def _confidences(D, rows, cols, gate) -> np.ndarray:
+    """:func:`_confidence` of one-to-one pairs ``(rows[i], cols[i])`` at once;
+    ``gate`` their rows' gates.  As the rows and the columns are distinct,
+    blanking all the pairs blanks just the pair itself in each row and column."""
+    if not len(rows):
+        return np.zeros(0)
+    d = D[rows, cols]
+    other = D.copy()
+    other[rows, cols] = np.inf
+    rmin = np.minimum.reduce(other, 1)
+    alt = np.minimum(rmin if len(rows) == len(D) else rmin[rows], np.minimum.reduce(other, 0)[cols])
+    if min(alt.tolist()) > 0:
+        amb = np.maximum(0.0, 1 - d / alt)                     # alt = inf (no other) -> 1
+    else:
+        pos = alt > 0
+        amb = np.maximum(0.0, 1 - d / np.where(pos, alt, np.inf))
+        amb[~pos] = 0.0
+    return np.maximum(0.0, 1 - d / gate) * amb
+
+
+def _confidence(D, r, c, gate) -> float:
+    d = D[r, c]
+    row = D[r].copy()
+    row[c] = np.inf
+    col = D[:, c].copy()
+    col[r] = np.inf
+    alt = min(row.min() if row.size else np.inf, col.min() if col.size else np.inf)
+    amb = 1.0 if not np.isfinite(alt) else (max(0.0, 1 - d / alt) if alt > 0 else 0.0)
+    return float(max(0.0, 1 - d / gate) * amb)

@@ -1,0 +1,352 @@
+"""Inputs checked before the work (docs/CHECKS.md).
+
+Each check raises an :class:`~app.core.errors.ArmcapError` whose message is
+one line naming the file and what to do; the commands call them before they
+decode a frame or write a byte, so a bad input costs seconds and leaves the
+previous output as it was.
+
+* :func:`check_output` - the output is a folder (or a file) that can be
+  written, not under /proc or /sys, with enough free disk for the estimate;
+* :func:`check_calibrations` - every L finite and solvable (a camera position
+  exists), the units equal across cameras;
+* :func:`check_image_sizes` - each calibration's image size equals its
+  video's (without a size: its principal point must lie near the video's
+  centre, else it was calibrated on images of another size and is refused);
+* :func:`check_timing` - dropped or duplicated frames of a video, refused
+  with their frame numbers;
+* :func:`check_task_marks`, :func:`check_frame_number`,
+  :func:`check_positive` - numbers in range;
+* :func:`check_swapped_calibrations` - the seeds' median triangulation
+  residual with the calibrations as given against swapped;
+* :func:`check_c3d_complete` - a C3D file holds all the frames its header
+  announces;
+* :func:`check_trial_for_export` - a trial folder holds what an export needs.
+
+No Qt.
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from app.core.errors import ArmcapError, InputFileError
+
+#: Bytes the trial folder takes per sample, camera and marker (tracks, points, angles rows), a generous bound.
+BYTES_PER_SAMPLE_MARKER = 400
+#: Median seed residual (px) above which the calibration order is looked at.
+SWAP_RESIDUAL_PX = 4.0
+
+
+# ----------------------------------------------------------------------------- output
+def _existing_ancestor(p: Path) -> Path | None:
+    for q in [p, *p.parents]:
+        if q.exists():
+            return q
+    return None
+
+
+def check_output(out, kind: str = "folder", estimate_bytes: int = 0) -> Path:
+    """``out`` (a folder, or a file with ``kind="file"``) can be written.
+
+    Refused: a folder that is a file (or a file that is a folder), a path under
+    a file, /proc or /sys, a place without write permission, less free disk
+    than ``estimate_bytes``."""
+    out = Path(out)
+    if kind == "folder" and out.exists() and not out.is_dir():
+        raise ArmcapError(f"{out}: is a file, not a folder; give a folder for --out")
+    if kind == "file" and out.is_dir():
+        raise ArmcapError(f"{out}: is a folder; give a file name for --out")
+    top = _existing_ancestor(out.parent.absolute() if kind == "file" or not out.exists() else out.absolute())
+    if top is None:
+        raise ArmcapError(f"{out}: no part of this path exists")
+    if not top.is_dir():
+        raise ArmcapError(f"{out}: {top} is a file, not a folder; choose another --out")
+    real = str(top.resolve())
+    if real == "/proc" or real.startswith(("/proc/", "/sys/")) or real == "/sys":
+        raise ArmcapError(f"{out}: {top} is a system folder (not for files); choose another --out")
+    writable_dir = top if top != out.absolute() else top.parent
+    if kind == "folder" and out.exists():
+        writable_dir = out.absolute().parent            # the transaction writes a sibling
+    if not os.access(writable_dir, os.W_OK | os.X_OK):
+        raise ArmcapError(f"{out}: cannot write into {writable_dir} (read-only or no permission); "
+                          "choose another --out")
+    try:                                    # the proof (root passes os.access on an immutable folder or a ro mount)
+        probe = tempfile.mkdtemp(prefix=".armcap-probe-", dir=writable_dir)
+        os.rmdir(probe)
+    except OSError as err:
+        raise ArmcapError(f"{out}: cannot write into {writable_dir} ({err.strerror}); choose another --out") from None
+    if estimate_bytes > 0:
+        try:
+            free = shutil.disk_usage(top).free
+        except OSError:
+            free = None
+        if free is not None and free < estimate_bytes:
+            raise ArmcapError(f"{out}: {free / 1e6:.1f} MB free on its disk, the output needs about "
+                              f"{estimate_bytes / 1e6:.1f} MB; free some space or choose another --out")
+    return out
+
+
+def trial_estimate_bytes(n_samples: int, n_cameras: int, n_markers: int) -> int:
+    """A generous size (bytes) of a trial folder of ``n_samples`` samples."""
+    return int(n_samples) * (int(n_cameras) + 3) * int(n_markers) * BYTES_PER_SAMPLE_MARKER // 4 + 200_000
+
+
+# ----------------------------------------------------------------------------- calibrations
+def check_calibrations(cals, paths) -> None:
+    """Every calibration's L finite and solvable; the same units for all cameras."""
+    for cal, p in zip(cals, paths):
+        L = np.asarray(cal.L, float)
+        if L.shape != (11,) or not np.isfinite(L).all():
+            raise InputFileError("the DLT coefficients L are not 11 finite numbers; calibrate the camera again", p)
+        A = np.array([[L[0], L[1], L[2]], [L[4], L[5], L[6]], [L[8], L[9], L[10]]])
+        s = np.linalg.svd(A, compute_uv=False)
+        if not np.isfinite(s).all() or s[0] == 0 or s[-1] / s[0] < 1e-12:
+            raise InputFileError("the DLT coefficients L do not describe a camera (their 3x3 part is singular, "
+                                 "e.g. all zero); calibrate the camera again", p)
+    units = [getattr(c, "units", "mm") for c in cals]
+    if len(set(units)) > 1:
+        listing = ", ".join(f"{Path(p).name}: {u}" for p, u in zip(paths, units))
+        raise ArmcapError(f"the calibrations use different units ({listing}); calibrate all cameras in the same "
+                          "units (--units)")
+
+
+#: How far (fraction of the width / height) a calibration's principal point may lie from the video's centre
+#: when the calibration records no image size.
+PP_TOLERANCE = 0.2
+
+
+def principal_point(L) -> tuple[float, float]:
+    """The DLT's principal point (u0, v0) px: ``u0 = (L1 L9 + L2 L10 + L3 L11) / (L9² + L10² + L11²)``, v0 alike."""
+    L = np.asarray(L, float)
+    n = L[8] ** 2 + L[9] ** 2 + L[10] ** 2
+    if not n > 0:
+        return float("nan"), float("nan")
+    return float(L[:3] @ L[8:11] / n), float(L[4:7] @ L[8:11] / n)
+
+
+def check_image_sizes(cals, paths, sizes, video_paths) -> None:
+    """Each calibration's (width, height) equals its video's ``sizes[c]``; a
+    calibration without an image size is refused when its principal point lies
+    more than :data:`PP_TOLERANCE` of the frame from the video's centre (it was
+    made on images of another size)."""
+    for c, (cal, p, size, v) in enumerate(zip(cals, paths, sizes, video_paths)):
+        have = getattr(cal, "image_size", None)
+        if not have:
+            # no size recorded: the image it was calibrated on is told by the principal point (its centre)
+            u0, v0 = principal_point(cal.L)
+            w, h = size
+            if not (np.isfinite(u0) and np.isfinite(v0)) or abs(u0 - w / 2) > PP_TOLERANCE * w \
+                    or abs(v0 - h / 2) > PP_TOLERANCE * h:
+                raise InputFileError(f"has no image size and its principal point ({u0:.0f}, {v0:.0f}) px is far "
+                                     f"from the centre of camera {c + 1}'s video ({w}x{h}): calibrated on images of "
+                                     "another size? Calibrate from an image of this camera (armcap calibrate "
+                                     "--image) or add \"image_size\": [W, H]", p)
+            continue
+        if tuple(int(x) for x in have) != tuple(int(x) for x in size):
+            raise InputFileError(f"image size {have[0]}×{have[1]} differs from the video {v} "
+                                 f"({size[0]}×{size[1]}); use the calibration of this camera", p)
+
+
+# ----------------------------------------------------------------------------- timing and numbers
+def check_timing(src, camera: int) -> None:
+    """Refuse a video whose timestamps show dropped or duplicated frames (frame
+    numbers would then pair with the wrong instant of the other camera)."""
+    f = src.findings() if hasattr(src, "findings") else {}
+    dropped, dup = f.get("dropped") or [], f.get("duplicated") or []
+    if dropped:
+        d = dropped[0]
+        more = f" (and {len(dropped) - 1} more gaps)" if len(dropped) > 1 else ""
+        raise InputFileError(f"camera {camera}: {d['missing']} frame(s) dropped after frame {d['after_frame']}"
+                             f"{more}: its frame numbers no longer count time, so pairing by number would be "
+                             "wrong; re-encode the video with its gaps filled (e.g. ffmpeg -vf fps=RATE)", src.path)
+    if dup:
+        raise InputFileError(f"camera {camera}: frame(s) {dup[:8]}{' ...' if len(dup) > 8 else ''} repeat the "
+                             "previous frame's timestamp (duplicated); re-encode the video at a constant rate",
+                             src.path)
+
+
+def check_frame_number(n: int, n_frames: int | None = None, what: str = "frame", path=None) -> int:
+    """A frame number ≥ 0 (and < ``n_frames`` when known)."""
+    if n < 0:
+        raise InputFileError(f"{what} {n}: frame numbers start at 0", path)
+    if n_frames is not None and n >= n_frames:
+        raise InputFileError(f"{what} {n} is outside 0..{n_frames - 1} (the video has {n_frames} frames)", path)
+    return n
+
+
+def check_task_marks(start, end, n_frames: int | None = None) -> None:
+    """--task-start before --task-end, both within camera 1's frames."""
+    for name, v in (("--task-start", start), ("--task-end", end)):
+        if v is not None:
+            if v < 0:
+                raise ArmcapError(f"{name} {v}: frame numbers start at 0")
+            if n_frames is not None and v >= n_frames:
+                raise ArmcapError(f"{name} {v} is outside camera 1's frames 0..{n_frames - 1}")
+    if start is not None and end is not None and end <= start:
+        raise ArmcapError(f"--task-end {end} is not after --task-start {start}; mark the task's start first")
+
+
+def check_positive(name: str, value) -> None:
+    """A length or ratio option that must be > 0 (None: not given)."""
+    if value is not None and not (np.isfinite(value) and value > 0):
+        raise ArmcapError(f"{name} {value:g}: must be a positive number")
+
+
+# ----------------------------------------------------------------------------- seeds vs calibrations
+def _seed_pairs(seeds, offsets) -> list[tuple[np.ndarray, np.ndarray]]:
+    """(uv1 (M, 2), uv2 (M, 2)) of seed frames that show the same instant: camera
+    2's frame = camera 1's + offset when the offset is known, else in order."""
+    (f1, uv1), (f2, uv2) = seeds[0], seeds[1]
+    pairs = []
+    if offsets is not None:
+        pos2 = {int(f): i for i, f in enumerate(f2)}
+        for i, f in enumerate(f1):
+            j = pos2.get(int(f) + int(offsets[1]))
+            if j is not None:
+                pairs.append((uv1[i], uv2[j]))
+    if not pairs:
+        pairs = [(uv1[i], uv2[i]) for i in range(min(len(f1), len(f2)))]
+    return pairs
+
+
+def _median_residual(cals, pairs) -> float:
+    from app.core.calib.triangulate import reconstruct
+    uv = np.stack([np.stack([a for a, _ in pairs]), np.stack([b for _, b in pairs])])   # (2, K, M, 2)
+    rec = reconstruct(list(cals), uv)
+    r = rec.residual_px[np.isfinite(rec.residual_px)]
+    return float(np.median(r)) if len(r) else float("nan")
+
+
+def check_swapped_calibrations(cals, paths, seeds, offsets=None) -> None:
+    """Refuse calibrations given in the wrong camera order: the seeds triangulate
+    with a median residual above :data:`SWAP_RESIDUAL_PX` as given and less than
+    a third of it swapped.  ``seeds``: per camera (frames (K,), uv (K, M, 2))."""
+    if len(cals) != 2 or len(seeds) != 2:
+        return
+    pairs = _seed_pairs(seeds, offsets)
+    if not pairs:
+        return
+    given = _median_residual(cals, pairs)
+    if not np.isfinite(given) or given <= SWAP_RESIDUAL_PX:
+        return
+    swapped = _median_residual(cals[::-1], pairs)
+    if np.isfinite(swapped) and swapped < given / 3.0:
+        raise ArmcapError(f"the calibrations look swapped: the seeds triangulate with a median residual of "
+                          f"{given:.1f} px as given and {swapped:.1f} px with {Path(paths[1]).name} for camera 1 "
+                          f"and {Path(paths[0]).name} for camera 2; give --calibration in the cameras' order")
+
+
+# ----------------------------------------------------------------------------- files read whole
+def check_c3d_complete(path) -> None:
+    """Refuse a C3D file that ends before the last frame its header announces.
+
+    The announced frames come from the file's own header words (first and last
+    frame, bytes 6-9) - a reader pads or shortens a cut file silently; the
+    frames present from the file size: data start (parameter DATA_START, 512-
+    byte blocks) + frames × (points × 4 + analog samples) × word size."""
+    import ezc3d
+    path = Path(path)
+    try:
+        raw = path.read_bytes()[:512]
+        c = ezc3d.c3d(str(path))
+    except Exception as err:  # ezc3d raises plain RuntimeError for corrupt files
+        raise InputFileError(f"not a readable C3D file ({err})", path) from None
+    if len(raw) < 10:
+        raise InputFileError("not a C3D file (shorter than its header)", path)
+    order = "big" if c["parameters"].get("PROCESSOR_TYPE", {}).get("value", [84])[0] == 86 else "little"
+    first = int.from_bytes(raw[6:8], order)
+    last = int.from_bytes(raw[8:10], order)
+    announced = last - first + 1
+    p = c["parameters"]["POINT"]
+    try:
+        start = (int(p["DATA_START"]["value"][0]) - 1) * 512
+        n_points = int.from_bytes(raw[2:4], order)
+        n_analog = int.from_bytes(raw[4:6], order)           # analog samples per 3-D frame, all channels
+        word = 4 if float(p["SCALE"]["value"][0]) < 0 else 2
+    except (KeyError, IndexError, TypeError, ValueError):
+        return
+    per_frame = (n_points * 4 + n_analog) * word
+    if announced <= 0 or per_frame <= 0:
+        return
+    present = max(0, (path.stat().st_size - start) // per_frame)
+    if present < announced:
+        raise InputFileError(f"truncated: {present} of the {announced} frames its header announces are in the "
+                             "file; export the recording again", path)
+
+
+def _seeds_for_check(path, n_cameras: int):
+    """The seeds CSV as per camera (frames (K,), uv (K, M, 2)) for the order test
+    (malformed rows are left to the engine's reader, which names them)."""
+    from app.core.files.tables import read_table
+    t = read_table(path, ["camera", "frame", "marker", "u_px", "v_px"], what="seeds")
+    rows = []
+    for cells in t.rows:
+        try:
+            rows.append((int(cells[0]), int(cells[1]), int(cells[2]), float(cells[3]), float(cells[4])))
+        except ValueError:
+            return None
+    if not rows:
+        return None
+    M = max(r[2] for r in rows)
+    out = []
+    for c in range(1, n_cameras + 1):
+        frames = sorted({r[1] for r in rows if r[0] == c})
+        uv = np.full((len(frames), M, 2), np.nan)
+        pos = {f: i for i, f in enumerate(frames)}
+        for cam, f, m, u, v in rows:
+            if cam == c and 1 <= m <= M:
+                uv[pos[f], m - 1] = (u, v)
+        out.append((np.array(frames, np.int64), uv))
+    return out
+
+
+def check_process_inputs(calibrations, videos, seeds, out, offset=None, task_start=None, task_end=None,
+                         ruler_mm=None, m_ratio=None, every: int = 1) -> None:
+    """Everything ``armcap process`` can check before it decodes a frame (docs/CHECKS.md):
+    the output, the calibrations (finite, solvable, units, image sizes, order),
+    the videos' timing, the task marks and the numeric options."""
+    from app.core.calib.calibration import Calibration
+    from app.core.video.source import open_video
+    check_output(out)
+    check_positive("--ruler-mm", ruler_mm)
+    check_positive("--m-ratio", m_ratio)
+    cals = [Calibration.load(p) for p in calibrations]
+    check_calibrations(cals, calibrations)
+    sizes, counts = [], []
+    for c, v in enumerate(videos):
+        try:
+            src = open_video(v)
+        except ArmcapError as err:
+            raise ArmcapError(f"camera {c + 1} is unreadable: {err}") from None
+        with src:
+            sizes.append((src.width, src.height))
+            counts.append(len(src))
+            check_timing(src, c + 1)
+    check_image_sizes(cals, calibrations, sizes, videos)
+    check_task_marks(task_start, task_end, counts[0] if counts else None)
+    offs = None
+    if offset is not None and str(offset).strip().lower() != "auto":
+        try:
+            offs = [0] + [int(x) for x in str(offset).split(",")]
+        except ValueError:
+            offs = None
+    sd = _seeds_for_check(seeds, len(cals)) if seeds and Path(seeds).is_file() else None
+    if sd is not None and all(len(f) for f, _ in sd):
+        check_swapped_calibrations(cals, calibrations, sd, offs)
+    n_samples = (counts[0] if counts else 0) // max(1, int(every or 1)) + 1
+    check_output(out, estimate_bytes=trial_estimate_bytes(n_samples, len(cals), 12))
+
+
+def check_trial_for_export(trial) -> None:
+    """A trial with some cameras' 2-D tracks must have every camera's."""
+    from app.core.formats.export import check_exportable
+    check_exportable(trial, ("csv",))
+
+
+__all__ = ["check_process_inputs", "check_output", "trial_estimate_bytes", "check_calibrations", "check_image_sizes",
+           "check_timing", "check_frame_number", "principal_point", "check_task_marks", "check_positive", "check_swapped_calibrations",
+           "check_c3d_complete", "check_trial_for_export"]

@@ -1,0 +1,249 @@
+"""From file names to a processed take: the glue the CLI, the demo and the
+workbench share (load calibrations and seeds, find the camera offset, build
+the :class:`~app.core.pipeline.process.TrialSpec`, run it)."""
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from app.core.calib.calibration import Calibration
+from app.core.detect.settings import DetectSettings
+from app.core.errors import ArmcapError
+from app.core.ident.track_types import TrackSettings
+from app.core.kinematics.angles import initial_deviation
+from app.core.pipeline.process import CameraInput, TrialSpec, process_trial, read_seeds
+
+
+def find_offset(videos, max_lag: int = 30):
+    """Camera-2 offset from the motion in both videos (field parity compensated), with its
+    evidence and verdict (``confident`` / ``weak`` / ``contradicted``): see :func:`app.core.sync.offset.choose_offset`.
+    A weak offset is used provisionally and settled by the tracks after processing (:func:`run_take`)."""
+    from app.core.sync import offset as sync
+
+    res = sync.choose_offset(videos[0], videos[1], max_lag=max_lag, require="any")
+    d = res.to_dict()
+    d["method"] = "auto"
+    return int(res.offset), d, res
+
+
+def verify_sync(result, max_shift: int = 3):
+    """After tracking: check the automatic offset by the triangulation residual at neighbouring lags.
+
+    Returns (verification dict, the offset to use).  ``refined``: another lag makes the cameras'
+    rays meet clearly better - use it; ``verified``: the offset stands; ``ambiguous``: the tracks
+    cannot tell (the motion verdict decides)."""
+    from app.core.sync.verify import verify_offset
+
+    spec = result.spec
+    tr = [np.asarray(result.tracks[c].uv) for c in range(2)]
+    own = [np.asarray(result.own_frames[c]) for c in range(2)]
+    keep = [own[c] >= 0 for c in range(2)]
+    v = verify_offset(tr[0][keep[0]], own[0][keep[0]], tr[1][keep[1]], own[1][keep[1]],
+                           [cam.calibration for cam in spec.cameras[:2]], int(spec.offsets[1]),
+                           lags=range(-max_shift, max_shift + 1))
+    best = v.get("best_offset")
+    return v, int(spec.offsets[1] if best is None else best)      # None: the tracks cannot tell (a still take)
+
+
+def _ratios(ratio, C: int) -> list[float] | None:
+    """``--ratio``: frames of cameras 2.. per camera-1 frame ("2", "2,0.5", a number or a list)."""
+    if ratio is None:
+        return None
+    try:
+        vals = [float(x) for x in (str(ratio).split(",") if not isinstance(ratio, (list, tuple)) else ratio)]
+    except ValueError:
+        raise ArmcapError(f"--ratio '{ratio}' is not a number of frames per camera-1 frame "
+                          "(e.g. 2 for a camera at twice camera 1's rate)") from None
+    vals = [1.0] + vals if len(vals) == C - 1 else vals
+    if len(vals) != C or vals[0] != 1.0 or not all(v > 0 for v in vals):
+        raise ArmcapError(f"--ratio '{ratio}': give one positive ratio for each camera after the first")
+    return vals
+
+
+def build_spec(calibrations, videos, seeds, offset="auto", every=None, threshold=None, detector="modern",
+               tracker="assign", m_ratio=1.0 / 3.0, ruler_mm=None, standard_offset=None,
+               detect_settings=None, ratio=None, marker_set=None, markers=None, gate_px=None, gate_mm=None,
+               detect_from_seeds=None, **meta) -> TrialSpec:
+    """A :class:`TrialSpec` from files.  ``ratio``: how cameras at other frame
+    rates pair with camera 1 (their frames per camera-1 frame); without it,
+    cameras at different rates are refused.  ``marker_set`` (a file or a
+    bundled name) or ``markers`` (N unnamed markers): the arm's seven by default.
+    Each camera's seeds are on its own frames (one or two, anywhere)."""
+    from app.core.ident.markerset import resolve
+
+    mset = resolve(marker_set, markers)
+    cals = [c if isinstance(c, Calibration) else Calibration.load(c) for c in calibrations]
+    C = len(cals)
+    if len(videos) != C:
+        raise ArmcapError(f"{len(videos)} videos for {C} calibrations")
+    seed_data = read_seeds(seeds, C, mset.n) if not isinstance(seeds, list) else seeds
+    ratios = _ratios(ratio, C)
+    if offset == "auto" or offset is None:
+        if C != 2:
+            raise ArmcapError("automatic offsets are for two cameras; give --offset for more")
+        if ratios is not None and ratios[1] != 1.0:
+            raise ArmcapError("the automatic offset compares the cameras frame by frame, so it needs the same "
+                              "frame rate; with --ratio give the offset by hand (--offset N, in camera-2 frames)")
+        off, evidence, motion = find_offset(videos)
+        offsets = [0, off]
+    else:
+        try:
+            offs = [int(x) for x in str(offset).split(",")]
+        except ValueError:
+            raise ArmcapError(f"--offset '{offset}' is not 'auto' or whole numbers") from None
+        offsets = [0] + offs if len(offs) == C - 1 else offs
+        evidence = {"method": "manual"}
+        motion = None
+    if len(offsets) != C:
+        raise ArmcapError(f"{len(offsets)} offsets for {C} cameras")
+    first = seed_data[0][0]
+    if every is not None:
+        if int(every) < 1:
+            raise ArmcapError(f"--every {every}: the sampling step must be a whole number >= 1")
+        step = int(every)
+    else:
+        step = int(first[1] - first[0]) if len(first) == 2 else 1
+    cams, source = [], []
+    if detect_from_seeds is None:                # by default: when no detection setting is given
+        detect_from_seeds = detect_settings is None and threshold is None
+    for c in range(C):
+        ds = detect_settings[c] if detect_settings else DetectSettings(method=detector)
+        if threshold is not None:
+            ds = DetectSettings(**{**ds.__dict__, "threshold": threshold})
+        frames, uv = seed_data[c]
+        how = "given"
+        if detect_from_seeds and ds.method == "modern":
+            ds, how = seeded_detection(videos[c], int(frames[0]), uv[0], ds)
+        source.append(how)
+        cams.append(CameraInput(Path(videos[c]), cals[c], uv, frames, ds))
+    gates = {k: float(v) for k, v in (("gate_px", gate_px), ("gate_mm", gate_mm)) if v is not None}
+    for k, v in gates.items():
+        if not v > 0:
+            raise ArmcapError(f"--{k.replace('_', '-')} {v:g}: a residual gate must be positive")
+    if ruler_mm is not None and not ruler_mm > 0:
+        raise ArmcapError(f"--ruler-mm {ruler_mm:g}: the 5-6 distance must be positive")
+    # sampling every k-th frame: the modern tracker still follows every frame (far smaller motion
+    # between its steps), the output is every k-th; the thesis's baseline steps k frames as it did
+    dense = tracker != "thesis" and step > 1
+    return TrialSpec(cameras=cams, offsets=offsets, every=step, track=track_settings(tracker, 1 if dense else step),
+                     dense=dense,
+                     m_ratio=m_ratio, ruler_mm=ruler_mm, standard_offset_deg=standard_offset, sync=evidence,
+                     ratios=ratios, markers=mset, sync_result=motion, detect_source=source, **gates, **meta)
+
+
+#: A seed's blob more than this times the seeds' median area has joined something else (skin, clothing).
+JOINED_AREA = 1.6
+
+
+def _own_blobs(img, uv, settings) -> int:
+    """How many of the seeds ``uv`` (N, 2) have a blob of their own at ``settings``: one detected
+    within the seed snap distance, not more than JOINED_AREA times the seeds' median blob area."""
+    from app.core.detect.blobs import detect
+    from app.core.ident.take import SEED_SNAP_PX
+
+    found = detect(img, settings)
+    p = found.as_uv()
+    if not len(p):
+        return 0
+    d = np.hypot(p[:, None, 0] - uv[None, :, 0], p[:, None, 1] - uv[None, :, 1])
+    k = np.argmin(d, axis=0)
+    near = d[k, np.arange(len(uv))] <= SEED_SNAP_PX
+    if not near.any():
+        return 0
+    area = np.asarray(found.area, float)[k]
+    return int((near & (area <= JOINED_AREA * np.median(area[near]))).sum())
+
+
+def seeded_detection(video, frame: int, uv, base: DetectSettings) -> tuple[DetectSettings, str]:
+    """A camera's detection settings checked on its first seed frame and the operator's labels
+    there, and how they were chosen (for ``trial.json``).  Where ``base`` gives every labelled
+    marker a blob of its own it is kept.  Where it does not - skin or clothing beside a marker
+    brighter than ``base``'s threshold joins the marker's blob (twice its area, its centre off) -
+    the settings of :func:`app.core.detect.suggest.suggest_detection` are taken, with the threshold
+    near the bottom of the band that takes the markers (a tenth of the way up: the blobs keep most
+    of their pixels, the centres stay steady), if they give more seeds a blob of their own."""
+    from app.core.detect.suggest import suggest_detection
+    from app.core.video.source import open_video
+
+    try:
+        with open_video(video) as src:
+            img = src.frame(int(frame))
+    except ArmcapError:
+        return base, "given (the seed frame could not be read to check it)"
+    uv = np.asarray(uv, float).reshape(-1, 2)
+    uv = uv[np.isfinite(uv).all(axis=1)]
+    n = len(uv)
+    have = _own_blobs(img, uv, base)
+    if have >= n:
+        return base, "given"
+    s, text = suggest_detection(img, uv, base=base, position=0.1)
+    if _own_blobs(img, uv, s) <= have:
+        return base, (f"given (threshold {base.threshold} gives {have} of the {n} seeds of frame {int(frame)} a "
+                      "blob of their own; the settings suggested from them give no more)")
+    first = text.splitlines()[0] if text else ""
+    return s, (f"from the seeds of frame {int(frame)}: threshold {s.threshold}, blobs {s.min_area:g}-{s.max_area:g} px"
+               + (f", background {s.background}" if s.background != base.background else "")
+               + f" (threshold {base.threshold} gave {have} of the {n} seeds a blob of their own; {first})")
+
+
+def run_take(calibrations, videos, seeds, progress=None, should_stop=None, on_sample=None, **kw):
+    """Build the spec and process the take.  An automatic offset is verified by the tracks
+    afterwards: a clearly better lag ('refined') is taken and the take processed again with
+    it; a weak motion offset the tracks cannot confirm is kept but flagged in sync.json."""
+    spec = build_spec(calibrations, videos, seeds, **kw)
+    return process_spec(spec, progress=progress, should_stop=should_stop, on_sample=on_sample)
+
+
+def process_spec(spec, progress=None, should_stop=None, on_sample=None):
+    """One engine for the command line, the workbench and the studies: process the take, then
+    settle an automatic offset by its tracks (:func:`settle_sync`)."""
+    res = process_trial(spec, progress=progress, should_stop=should_stop, on_sample=on_sample)
+    return settle_sync(res, progress=progress, should_stop=should_stop, on_sample=on_sample)
+
+
+def settle_sync(res, progress=None, should_stop=None, on_sample=None):
+    """The verification of an automatic offset by the processed take's tracks (see :func:`run_take`)."""
+    spec = res.spec
+    motion = spec.sync_result
+    if res.stopped or motion is None or len(spec.cameras) != 2 or spec.ratio(1) != 1.0:
+        return res
+    try:
+        v, best = verify_sync(res)
+    except ArmcapError as err:
+        v, best = {"verdict": "ambiguous", "reason": str(err)}, int(spec.offsets[1])
+    settled = motion.with_verification(v) if "lags" in v else motion
+    d = settled.to_dict()
+    d["method"] = "auto"
+    d["verification"] = {k: v.get(k) for k in ("verdict", "reason", "best_offset", "lags", "residual_px",
+                                                  "runner_up")}
+    if v.get("verdict") == "refined" and best != spec.offsets[1]:
+        d["motion_offset"] = int(spec.offsets[1])
+        spec2 = replace(spec, offsets=[0, best], sync=d, sync_result=None)
+        res = process_trial(spec2, progress=progress, should_stop=should_stop, on_sample=on_sample)
+    else:
+        res.spec.sync = d
+    if d.get("evidence", {}).get("verdict", d.get("verdict")) not in ("confident", None) and \
+            v.get("verdict") != "verified":
+        res.spec.sync["warning"] = ("the automatic offset is not certain (the motion score is "
+                                    f"{d.get('evidence', {}).get('verdict', d.get('verdict'))} and the tracks "
+                                    f"could not confirm it: {v.get('reason', '')}); check it or give --offset")
+    return res
+
+
+def standard_deviation_offset(calibrations, videos, seeds, **kw) -> np.ndarray:
+    """Initial deviation (K,) from a processed standard-position take."""
+    res = run_take(calibrations, videos, seeds, **kw)
+    return initial_deviation(res.angles)
+
+
+def track_settings(method: str, every: int = 1) -> TrackSettings:
+    """Gates for 30 fps video of a feeding task: the hand returns to the table at
+    up to ~1.5 m/s (~40 px/frame at the thesis geometry), so the gate grows to
+    60 px; sampling every k-th frame multiplies the motion between samples."""
+    if method == "thesis":
+        return TrackSettings(method="thesis")
+    k = max(1, int(every))
+    return TrackSettings(method=method, gate_px=min(20.0 * k, 150.0), gate_growth=1.0,
+                         max_gate_px=min(60.0 * k, 300.0), max_gap=max(3, 15 // k))

@@ -1,0 +1,151 @@
+"""Fields and interlacing of a video (for :func:`app.core.video.probe.probe`): line-doubled frames
+(one field per frame, each line twice), woven frames whose rows comb where the subject moves,
+and the field-parity pattern in the motion; what they mean for synchronising the cameras."""
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from app.core.errors import VideoError
+
+FIELD_FRAMES = 100          # frames probe looks at for interlacing (from the start, consecutive)
+LINE_DOUBLED_RATIO = 0.2    # rows 2k, 2k+1 differ less than this share of rows 2k+1, 2k+2: doubled lines
+COMB_LEVEL = 12.0           # grey levels a row must stand out from both neighbours ...
+COMB_CONTRAST = 3.0         # ... this many times more than from the rows two away, to be a comb tooth
+COMB_MIN_SHARE = 2e-4       # comb pixels (share of the frame, at least 12) that make a frame "interlaced"
+
+
+def field_structure(img) -> dict:
+    """Line structure of one grey frame (uint8 ``(H, W)``).
+
+    ``pair_diff``: mean |row 2k − row 2k+1| (within a line pair);
+    ``cross_diff``: mean |row 2k+1 − row 2k+2| (across pairs); a frame made of
+    one field with its lines doubled has ``pair_diff`` ≪ ``cross_diff``.
+    ``comb_px``: pixels where a row stands out from both rows next to it by
+    more than ``COMB_LEVEL`` and ``COMB_CONTRAST`` times more than from the
+    rows two away, and the next row does the same the other way - the teeth
+    of two fields taken at different moments woven into one frame (a thin
+    line or an edge stands out from rows two away as much; noise does not
+    alternate).  Computed on every second column, after a 9-pixel running
+    mean along the rows (the rows are what matter).
+    """
+    g = np.asarray(img)
+    if g.ndim == 3:
+        g = cv2.cvtColor(g, cv2.COLOR_BGR2GRAY)
+    H, W = g.shape
+    full = g.astype(np.float32)
+    f = full[:, ::2]
+    out = {"pair_diff": float("nan"), "cross_diff": float("nan"), "comb_px": 0, "pixels": int(f.size)}
+    if H < 6:
+        return out
+    k = (H // 2) * 2
+    out["pair_diff"] = float(np.abs(f[0:k:2] - f[1:k:2]).mean())
+    k2 = ((H - 1) // 2) * 2
+    out["cross_diff"] = float(np.abs(f[1:k2 + 1:2] - f[2:k2 + 2:2]).mean())
+    f = cv2.blur(full, (9, 1))[:, ::2]      # along the rows: noise averages out, comb teeth do not
+    c = f[2:-2]
+    a = c - 0.5 * (f[1:-3] + f[3:-1])      # signed: how a row stands out from the rows next to it
+    b = np.abs(c - 0.5 * (f[:-4] + f[4:]))  # ... and from the rows two away (same field)
+    tooth = (np.abs(a) > COMB_LEVEL) & (np.abs(a) > COMB_CONTRAST * b)
+    # a comb alternates: a tooth has a tooth of the other sign on the next row
+    out["comb_px"] = int(np.count_nonzero(tooth[:-1] & tooth[1:] & (a[:-1] * a[1:] < 0)))
+    out["pixels"] = int(c.size)
+    return out
+
+
+def is_line_doubled(s: dict) -> bool | None:
+    """From :func:`field_structure`: the frame is one field with doubled lines (None: too flat to tell)."""
+    if not (s["cross_diff"] > 0.5):
+        return None
+    return bool(s["pair_diff"] < LINE_DOUBLED_RATIO * s["cross_diff"])
+
+
+def is_combed(s: dict) -> bool:
+    return s["comb_px"] >= max(12, COMB_MIN_SHARE * s["pixels"])
+
+
+def field_report(src, n_frames: int = FIELD_FRAMES) -> dict:
+    """Interlacing of the first ``n_frames`` frames of a :class:`VideoSource` (or a sequence of
+    grey frames): line-doubled frames, woven (combed) frames and a field-parity
+    pattern in the motion (:func:`app.core.sync.offset.detect_parity`), with a
+    ``kind`` and a ``note`` saying what it means for synchronising the cameras."""
+    from app.core.video.motion import detect_parity, motion_energies
+    n = min(len(src), int(n_frames))
+    from app.core.video.source import VideoSource
+    get = src.frame if isinstance(src, VideoSource) else src.__getitem__
+    st = {"doubled": 0, "judged": 0, "combed": 0, "bad": 0, "last": None}
+
+    def frame(i):
+        """A frame; an undecodable one is counted and stands in as its predecessor (no change)."""
+        try:
+            img = np.asarray(get(i))
+        except VideoError:
+            st["bad"] += 1
+            if st["last"] is None:
+                raise
+            return st["last"]
+        if img.ndim == 3:
+            img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+        f = field_structure(img)
+        d = is_line_doubled(f)
+        if d is not None:
+            st["judged"] += 1
+            st["doubled"] += int(d)
+        st["combed"] += int(d is not True and is_combed(f))      # a one-field frame weaves nothing
+        st["last"] = img
+        return img
+
+    class _Frames:            # the same motion energies as the sync computes (same downsampling)
+        def __len__(self):
+            return n
+
+        def __getitem__(self, i):
+            if not 0 <= i < n:
+                raise IndexError(i)
+            return frame(i)
+
+    try:
+        energies = motion_energies(_Frames(), steps=(1, 2, 4)) if n else {}
+    except VideoError:
+        energies = {}
+    looked = n - st["bad"] if energies else 0
+    doubled, judged, combed = st["doubled"], st["judged"], st["combed"]
+    par = (detect_parity(energies) if n - st["bad"] >= 8 and energies
+           else {"period": 1, "why": "too few frames to look for a field-parity pattern"})
+    line_doubled = judged > 0 and doubled >= 0.5 * judged
+    interlaced = not line_doubled and looked > 0 and combed >= max(1, 0.05 * looked)
+    p, step = int(par["period"]), int(par.get("step", par["period"]))
+    phases = (par.get("clean") or {}).get(str(step)) or []
+    if step == 1 and 0 < len(phases) < 4:
+        how = ("armcap's sync scores only the changes between successive frames of the same field "
+               f"(frames {', '.join(map(str, phases))} mod 4)")
+    else:
+        how = f"armcap's sync scores on the changes over {step} frames (same parity)"
+    if line_doubled and p > 1:
+        kind = ("field-parity cycle in the motion, lines doubled" if par.get("basis") == "cycle" else
+                "alternating fields, lines doubled" if p == 2 else "fields in a 4-frame pattern, lines doubled")
+        note = (f"each frame is one field with its lines doubled and the frames follow a {p}-frame field "
+                f"pattern ({par['why']}): a naive motion sync is fooled by it, so {how}; fields of the two "
+                "cameras can be half a frame apart, so let the tracked markers verify the offset")
+    elif line_doubled:
+        kind = "single field, lines doubled"
+        note = ("each frame is one field with its lines doubled (half the vertical resolution); the fields "
+                "do not alternate, so the motion sync needs no parity compensation")
+    elif interlaced:
+        kind = "interlaced (two fields woven per frame)"
+        note = ("frames weave two fields taken half a frame apart: moving markers show comb teeth and their "
+                "centroids mix both moments; the sync works on whole frames, but timing is only good to "
+                "half a frame" + (f"; the motion also follows a {p}-frame cycle ({par['why']}), so {how}"
+                                  if p > 1 else ""))
+    elif p > 1:
+        kind = "progressive, with a frame-parity cycle"
+        note = (f"no doubled lines or comb teeth, but {par['why']}: {how} to cancel it; let the tracked "
+                "markers verify the offset")
+    else:
+        kind = "progressive"
+        note = "progressive frames: no field effects on the motion sync"
+    return {"frames_examined": looked, "line_doubled_frames": doubled, "line_doubled": bool(line_doubled),
+            "interlaced_frames": combed, "interlaced": bool(interlaced), "parity_period": p,
+            "parity": {k: par[k] for k in ("why", "basis", "step", "clean", "content_ratio", "cycle_strength")
+                       if k in par},
+            "kind": kind, "note": note}

@@ -1,0 +1,380 @@
+"""Plots that follow the cursor: stick diagrams and angle–time graphs.
+
+* :class:`StickViews` — the thesis's stick figure 3 → 4 → M → 7 in the three
+  orthogonal planes (XY top, XZ front, YZ side; mm, object frame Z up), the
+  current frame bold over a faint trace of the whole take, each plane's axes
+  spanning just the data at equal mm per pixel; and the 3-D view
+  (:mod:`app.widgets.view3d`: rotatable pyqtgraph.opengl where an OpenGL
+  context can be made, else a fixed oblique drawing that says so).
+* :class:`AngleGraphs` — shoulder, elbow and wrist: the rotations as
+  reported clinically (elbow ψ − 90° = forearm rotation) — those the marker
+  set can measure (wrist ψ cannot: said once above the graphs, not plotted,
+  :func:`app.core.kinematics.angles.unmeasurable_columns`) — each curve's legend
+  naming its meaning and sign, the convention in the title, a cursor line at
+  the current frame; clicking a graph seeks there (``seek(frame)``).
+"""
+from __future__ import annotations
+
+import logging
+import time
+
+import numpy as np
+import pyqtgraph as pg
+from PySide6.QtCore import QTimer, Signal
+from PySide6.QtWidgets import QGridLayout, QLabel, QSizePolicy, QVBoxLayout, QWidget
+
+from app.core.ident.markerset import default_set
+from app.core.kinematics.angles import CONVENTION_TEXT, unmeasurable_columns
+from app.core.kinematics.markers import N_MARKERS
+from app.widgets.time_axis import FollowsTimeAxis
+from app.widgets.view3d import View3D, gl_context_available
+from app.workbench.trial_data import angle_label, joint_columns
+
+log = logging.getLogger(__name__)
+
+PLANES = [("top (XY)", 0, 1, "X", "Y"), ("front (XZ)", 0, 2, "X", "Z"), ("side (YZ)", 1, 2, "Y", "Z")]
+TRACE_STICKS = 80                      # at most this many sticks in the faint trace
+LIVE_TRACE_S = 1.0                     # while processing, the trace is redrawn at most this often
+CURVE_COLOURS = ["#1f77b4", "#d62728", "#2ca02c"]
+CURRENT_PEN = pg.mkPen("#d62728", width=3)
+TRACE_PEN = pg.mkPen((90, 90, 90, 70), width=1)
+
+
+def _trace(sticks: np.ndarray) -> np.ndarray:
+    """(S, 4, 3) sticks -> (≤ 5·TRACE_STICKS, 3) points with NaN rows between sticks."""
+    if not len(sticks):
+        return np.zeros((0, 3))
+    step = max(1, int(np.ceil(len(sticks) / TRACE_STICKS)))
+    s = sticks[::step]
+    out = np.full((len(s), 5, 3), np.nan)
+    out[:, :4] = s
+    return out.reshape(-1, 3)
+
+
+def _nice_range(lo: float, hi: float, step: float = 10.0) -> tuple[float, float]:
+    lo, hi = step * np.floor(lo / step), step * np.ceil(hi / step)
+    return (lo, hi) if hi > lo else (lo - step, hi + step)
+
+
+def deferred(owner, fn, ms: int) -> QTimer:
+    """A single-shot timer running ``fn`` ``ms`` after its (first) start: views refresh in turn,
+    so one change never paints every plot in the same event-loop pass."""
+    t = QTimer(owner)
+    t.setSingleShot(True)
+    t.setInterval(ms)
+    t.timeout.connect(fn)
+    return t
+
+
+STICKS_DELAY_MS = 40                   # after new results the stick views redraw this much later
+
+
+def gl_available() -> bool:
+    """True when a pyqtgraph.opengl view can be made here (see :func:`~app.widgets.view3d.gl_context_available`)."""
+    return gl_context_available()[0]
+
+
+def fit_range(values: np.ndarray, step: float = 50.0, pad: float = 0.06) -> tuple[float, float]:
+    """A range (mm) just holding the finite ``values``: padded by ``pad`` of their span, rounded out to ``step``."""
+    v = np.asarray(values, float)
+    v = v[np.isfinite(v)]
+    if not len(v):
+        return (0.0, 1000.0)
+    lo, hi = float(v.min()), float(v.max())
+    d = max(hi - lo, step) * pad
+    return _nice_range(lo - d, hi + d, step)
+
+
+class _AspectBox(QWidget):
+    """Holds one plane's plot at the data's own aspect (equal mm per pixel on both axes): the plot is
+    sized so its axes span just the data, centred in the cell; the cell's spare room stays empty
+    rather than stretching one axis far past the data."""
+
+    def __init__(self, plot: pg.PlotWidget, parent=None):
+        super().__init__(parent)
+        self.plot = plot
+        plot.setParent(self)
+        plot.show()                                       # setParent hides a widget
+        self.aspect = 1.0                                 # data height / width (mm / mm)
+        self.setMinimumSize(120, 120)
+        self.setSizePolicy(QSizePolicy.Policy.Expanding, QSizePolicy.Policy.Expanding)
+
+    def set_aspect(self, aspect: float) -> None:
+        self.aspect = float(min(max(aspect, 0.2), 5.0))
+        self._fit()
+
+    def resizeEvent(self, ev):  # noqa: N802 - Qt name
+        super().resizeEvent(ev)
+        self._fit()
+
+    def _fit(self) -> None:
+        W, H = self.width(), self.height()
+        vb = self.plot.plotItem.vb
+        # the plot's margins (title, axes) in px: what its view box does not cover
+        mw = max(0, self.plot.width() - int(vb.width())) if vb.width() > 0 else 60
+        mh = max(0, self.plot.height() - int(vb.height())) if vb.height() > 0 else 60
+        mw, mh = min(mw, 90), min(mh, 90)
+        iw, ih = max(W - mw, 20), max(H - mh, 20)
+        if ih / iw > self.aspect:
+            ih = iw * self.aspect
+        else:
+            iw = ih / self.aspect
+        w, h = int(round(iw + mw)), int(round(ih + mh))
+        self.plot.setGeometry((W - w) // 2, (H - h) // 2, w, h)
+
+
+class StickViews(QWidget):
+    """Three orthogonal stick views and a 3-D view of the current trial."""
+
+    def __init__(self, state, parent=None):
+        super().__init__(parent)
+        self.state = state
+        grid = QGridLayout(self)
+        grid.setContentsMargins(0, 0, 6, 0)
+        grid.setSpacing(2)
+        self.plots, self.traces, self.current, self.boxes = [], [], [], []
+        for k, (title, a, b, la, lb) in enumerate(PLANES):
+            pw = pg.PlotWidget()
+            pw.setTitle(f"stick {title}", size="9pt")
+            pw.setBackground("w")
+            pw.setAspectLocked(True)
+            pw.setLabel("bottom", f"{la} (mm)")
+            pw.setLabel("left", f"{lb} (mm)")
+            pw.showGrid(x=True, y=True, alpha=0.2)
+            pw.plotItem.titleLabel.setMaximumHeight(18)
+            tr = pw.plot(pen=TRACE_PEN, connect="finite")
+            # the current stick is left out of auto-range: moving the cursor never re-ranges (and re-renders) axes
+            cur = pg.PlotDataItem(pen=CURRENT_PEN, symbol="o", symbolSize=6, symbolBrush="#d62728", symbolPen=None,
+                                  antialias=True)
+            pw.plotItem.vb.addItem(cur, ignoreBounds=True)
+            box = _AspectBox(pw)
+            self.plots.append(pw)
+            self.traces.append(tr)
+            self.current.append(cur)
+            self.boxes.append(box)
+            grid.addWidget(box, k // 2, k % 2)
+        self.view3d = View3D(self)
+        self.gl = self.view3d.gl
+        grid.addWidget(self.view3d, 1, 1)
+        for k in (0, 1):                                      # four equal cells
+            grid.setRowStretch(k, 1)
+            grid.setColumnStretch(k, 1)
+        self._trace_shown_at = 0.0
+        self._drawn = None                                    # (results, sample) of the current stick drawn
+        self._later = deferred(self, self.refresh, STICKS_DELAY_MS)
+        state.trialChanged.connect(lambda _t: self.refresh())
+        state.resultsChanged.connect(lambda: self._later.isActive() or self._later.start())
+        state.frameSettled.connect(self.set_frame)
+
+    def _control_points(self) -> np.ndarray | None:
+        trial = self.state.trial
+        for cal in getattr(trial, "calibrations", None) or ():
+            if cal is not None and len(cal.xyz):
+                return np.asarray(cal.xyz, float)
+        return None
+
+    # -- data ---------------------------------------------------------------------------
+    def refresh(self) -> None:
+        res = self.state.results
+        self._drawn = None
+        if res is None or not res.n_samples:
+            for tr, cur in zip(self.traces, self.current):
+                tr.setData([], [])
+                cur.setData([], [])
+            self.view3d.set_scene(None, self._control_points())
+            self.view3d.set_current(None, None)
+            return
+        if res.live and time.perf_counter() - self._trace_shown_at < LIVE_TRACE_S:
+            i = res.nearest_sample(self.state.frame)
+            if self._drawn != (id(res), i):                   # live: only a new current stick is drawn,
+                self.set_frame(self.state.frame)              # the faint trace now and then
+            return
+        self._trace_shown_at = time.perf_counter()
+        sticks = res.stick(slice(None))                       # (S, 4, 3)
+        pts = _trace(sticks)
+        extent = res.xyz.reshape(-1, 3) if res.xyz.size else pts
+        for (title, a, b, *_), tr, pw, box in zip(PLANES, self.traces, self.plots, self.boxes):
+            tr.setData(pts[:, a], pts[:, b], connect="finite")
+            # axes span the data (all markers over the take) with equal mm per pixel
+            xr, yr = fit_range(extent[:, a]), fit_range(extent[:, b])
+            box.set_aspect((yr[1] - yr[0]) / (xr[1] - xr[0]))
+            pw.setRange(xRange=xr, yRange=yr, padding=0.0)
+        segs = default_set().segments.values() if res.xyz.shape[1] == N_MARKERS else ()
+        self.view3d.set_scene(pts, self._control_points(), segs, res.xyz)
+        self.set_frame(self.state.frame)
+
+    def set_frame(self, f: int) -> None:
+        res = self.state.results
+        i = None if res is None else res.nearest_sample(f)
+        if i is None:
+            return
+        self._drawn = (id(res), i)
+        s = res.stick(i)                                       # (4, 3)
+        if not np.isfinite(s).any():
+            s = np.zeros((0, 3))                               # no 3-D point in this sample: draw nothing
+        for (title, a, b, *_), cur in zip(PLANES, self.current):
+            cur.setData(s[:, a], s[:, b], connect="finite")
+        self.view3d.set_current(res.xyz[i], s if len(s) else None)
+
+
+class AngleGraphs(FollowsTimeAxis, QWidget):
+    """Angle–time graphs of the current trial (shoulder | elbow | wrist side by side);
+    ``seek(frame)`` when clicked.  Each graph's header names its curves with
+    their clinical meaning and sign, in the curves' colours."""
+
+    seek = Signal(int)
+
+    def __init__(self, state, parent=None):
+        super().__init__(parent)
+        self.state = state
+        lay = QVBoxLayout(self)
+        lay.setContentsMargins(0, 0, 0, 0)
+        lay.setSpacing(1)
+        self.convention = QLabel("")
+        self.convention.setWordWrap(True)
+        self.convention.setStyleSheet("color: #555; font-size: 8pt;")
+        lay.addWidget(self.convention)
+        row = QGridLayout()
+        row.setSpacing(2)
+        lay.addLayout(row, 1)
+        self.plots: dict[str, pg.PlotWidget] = {}
+        self.headers: dict[str, QLabel] = {}
+        self.curves: dict[str, pg.PlotDataItem] = {}
+        self.cursors: dict[str, pg.InfiniteLine] = {}
+        first = None
+        for k, joint in enumerate(("shoulder", "elbow", "wrist")):
+            head = QLabel(f"<b>{joint}</b>")
+            head.setWordWrap(True)
+            head.setStyleSheet("font-size: 8pt;")
+            pw = pg.PlotWidget()
+            pw.setBackground("w")
+            pw.showGrid(x=True, y=True, alpha=0.25)
+            pw.setLabel("left", "deg")
+            pw.setLabel("bottom", "frame (camera 1)")
+            pw.disableAutoRange()                 # ranges follow the data in steps (see refresh)
+            cur = pg.InfiniteLine(angle=90, movable=False, pen=pg.mkPen("#ff7f0e", width=2))
+            pw.addItem(cur, ignoreBounds=True)
+            pw.scene().sigMouseClicked.connect(lambda ev, p=pw: self._clicked(p, ev))
+            if first is None:
+                first = pw
+            else:
+                pw.setXLink(first)
+            self.plots[joint] = pw
+            self.headers[joint] = head
+            self.cursors[joint] = cur
+            row.addWidget(head, 0, k)
+            row.addWidget(pw, 1, k)
+        row.setRowStretch(1, 1)
+        self._columns: list[str] = []
+        state.trialChanged.connect(lambda _t: self.rebuild())
+        state.resultsChanged.connect(self.refresh)
+        state.frameSettled.connect(self.set_frame)
+
+    _span = None
+    _yrange: dict = {}
+
+    def rebuild(self) -> None:
+        self._span = None
+        self._yrange: dict[str, tuple] = {}
+        for pw in self.plots.values():
+            for c in list(pw.plotItem.listDataItems()):
+                pw.plotItem.removeItem(c)
+        self.curves.clear()
+        res = self.state.results
+        self._columns = [] if res is None else list(res.columns)
+        if res is not None and not len(res.columns):
+            # a marker set that defines no joint angles (e.g. two markers on a leg): said once, nothing plotted
+            self.convention.setText("This trial's marker set defines no joint angles (they need the arm's seven "
+                                    "markers); its 3-D trajectories are in points3d.csv.")
+            for joint, head in self.headers.items():
+                head.setText(f"<b>{joint}</b> —")
+        elif res is not None:
+            skip = unmeasurable_columns() if res.xyz.shape[-2] == N_MARKERS else {}
+            skip = {c: why for c, why in skip.items() if c in res.columns}
+            text = "convention: " + CONVENTION_TEXT.get(res.convention, res.convention)
+            if skip:
+                text += "<br><i>not plotted: " + "; ".join(skip.values()) + ".</i>"
+            self.convention.setText(text)
+            for joint, cols in joint_columns(res.columns).items():
+                parts = [f"<b>{joint}</b>"]
+                for k, col in enumerate(c for c in cols if c not in skip):
+                    colour = CURVE_COLOURS[k % 3]
+                    self.curves[col] = self.plots[joint].plot(pen=pg.mkPen(colour, width=1.6), antialias=True)
+                    parts.append(f"<span style='color:{colour}'>━ {angle_label(col)}</span>")
+                self.headers[joint].setText("<br>".join(parts))
+        else:
+            self.convention.setText("")
+            for joint, head in self.headers.items():
+                head.setText(f"<b>{joint}</b>")
+        self.refresh()
+
+    def refresh(self) -> None:
+        res = self.state.results
+        if res is None:
+            return
+        if list(res.columns) != self._columns:
+            self.rebuild()
+            return
+        ax = self._axis()
+        t = ax.x(res.frames) if res.n_samples else np.zeros(0)
+        lohi: dict[str, list] = {}
+        for col, curve in self.curves.items():
+            y, _ = res.clinical(col)
+            curve.setData(t, y, connect="finite")
+            ok = np.isfinite(y)
+            if ok.any():
+                lohi.setdefault(col.split("_", 1)[0], []).extend([float(y[ok].min()), float(y[ok].max())])
+        for joint, v in lohi.items():
+            rng = _nice_range(min(v) - 2.0, max(v) + 2.0)
+            if self._yrange.get(joint) != rng:
+                self._yrange[joint] = rng
+                self.plots[joint].setYRange(*rng, padding=0)
+        if len(t):
+            # the three graphs share x (linked views); set it explicitly, since linking turns off auto-range.
+            # Live, the whole expected take is shown at once: a fixed range keeps the axes from re-rendering.
+            last = int(res.frames[-1])
+            if res.live and res.expected_s:
+                last = max(last, int(res.frames[0] + round(res.expected_s * res.fps)))
+            span = (ax.x(int(res.frames[0])), ax.x(max(last, int(res.frames[0]) + 1)), ax.mode)
+            if span != self._span:
+                self._span = span
+                for pw in self.plots.values():
+                    pw.setLabel("bottom", ax.label)
+                self.plots["shoulder"].setXRange(span[0], span[1], padding=0.02)
+        self.set_frame(self.state.frame)
+
+    _redraw_on_follow = False
+
+    def _time_axis_changed(self) -> None:
+        self.refresh()
+
+    def time_of(self, frame: int) -> float | None:
+        """Where common frame ``frame`` lies on the graphs' x axis (None: no samples)."""
+        res = self.state.results
+        if res is None or not res.n_samples:
+            return None
+        return self._axis().x(frame)
+
+    def set_frame(self, f: int) -> None:
+        x = self.time_of(f)
+        for cur in self.cursors.values():
+            if x is None:
+                cur.hide()
+            else:
+                cur.setValue(x)
+                cur.show()
+
+    def curve_lengths(self) -> dict[str, int]:
+        return {c: len(curve.xData) if curve.xData is not None else 0 for c, curve in self.curves.items()}
+
+    def _clicked(self, pw, ev) -> None:
+        res = self.state.results
+        if res is None or not res.n_samples:
+            return
+        vb = pw.plotItem.vb
+        if not vb.sceneBoundingRect().contains(ev.scenePos()):
+            return
+        x = vb.mapSceneToView(ev.scenePos()).x()
+        frame = self._axis().frame_at(x)
+        i = int(np.argmin(np.abs(res.frames - frame)))
+        self.seek.emit(int(res.frames[i]))
