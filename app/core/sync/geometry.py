@@ -1,0 +1,390 @@
+"""The camera offset from the tracks' geometry: calibrated cameras tell their own offset.
+
+Each camera's markers are tracked in 2-D on its own (from its own seeds, no
+pairing needed): ``uv (F, M, 2)`` px on that camera's own frame numbers.  For
+every candidate offset ``L`` in the whole range the two tracks allow (camera-1
+frame ``n`` meets camera-2 frame ``n + L``, overlaps of at least
+``min_overlap`` frames), the markers are triangulated over all the frames that
+pair (:func:`app.core.calib.triangulate.reconstruct`) and the lag is scored by
+the median reprojection residual (px) of the markers that move: at the true
+offset the rays meet, a frame away they miss by about how far the markers moved
+across their epipolar lines (a still marker meets at every lag and says
+nothing).  The offset is the curve's minimum; its confidence is the ratio and
+the difference to the runner-up minimum and the curve's shape: one sharp
+minimum, or several (periodic motion: the minima and their spacing are named,
+and the motion score is used as the prior to choose among them, or nobody
+chooses).
+
+The sub-frame part: around the best whole lag, camera 2's tracks are
+interpolated in time (cubic through four consecutive frames) to
+``n + L + d`` for ``d`` in −1..1 and the mean squared residual of a fixed set
+of moving points is fitted by a parabola; its vertex is the fraction.  The
+same fit on the even and on the odd camera-1 frames gives two estimates; their
+spread is the fraction's uncertainty (``confident`` when below
+:data:`SUBFRAME_CONFIDENT`).
+
+In: the two cameras' tracks and frame numbers, the two calibrations, an
+optional motion-score prior (offset and verdict).  Out: :class:`GeometryResult`
+(the curve, the chosen offset, its fraction, the runner-up, the verdict and its
+reasons) and its ``sync.json`` form.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from app.core.calib.triangulate import reconstruct
+from app.core.errors import ArmcapError
+
+METHOD = "track-geometry"
+MIN_SPEED_PX = 1.0        # px per frame, in both cameras: slower markers meet at every lag
+MIN_POINTS = 20           # moving (frame, marker) points a lag needs to be scored
+MIN_COVER = 0.2           # ... and at least this share of the best-covered lag's moving points
+CONFIDENT_RATIO = 2.0     # the runner-up minimum's residual is at least this many times the best's ...
+CONFIDENT_DIFF_PX = 0.3   # ... and this many pixels above it
+RIVAL_RATIO = 1.6         # a local minimum within this ratio of the best is a rival explanation
+SUBFRAME_CONFIDENT = 0.1  # frames: the largest spread of the two half-set fractions to use the fraction
+SUBFRAME_STEP = 0.05      # frames between the fractions tried
+
+
+def tracks_at(uv, frames, query, max_gap: float = 1.0, cubic: bool = True) -> np.ndarray:
+    """Track ``uv`` (F, M, 2) on frame numbers ``frames`` (F,) at frame positions ``query`` (Q,).
+
+    Exactly on a tracked frame: that point.  Between two tracked frames at
+    most ``max_gap`` apart: interpolated, by the cubic through the four
+    frames around the position where they are equally spaced and all tracked
+    (``cubic``), else linearly.  NaN elsewhere (a gap stays a gap)."""
+    frames = np.asarray(frames, float)
+    order = np.argsort(frames)
+    frames, uv = frames[order], np.asarray(uv, float)[order]
+    q = np.asarray(query, float)
+    out = np.full((len(q),) + uv.shape[1:], np.nan)
+    n = len(frames)
+    if n == 0:
+        return out
+    k = np.searchsorted(frames, q)                        # frames[k-1] < q <= frames[k]
+    kc = np.minimum(k, n - 1)
+    exact = (k < n) & (np.abs(frames[kc] - q) < 1e-9)
+    out[exact] = uv[kc[exact]]
+    mid = ~exact & (k > 0) & (k < n)
+    if not (max_gap and mid.any()):
+        return out
+    a, b = k[mid] - 1, k[mid]
+    gap = frames[b] - frames[a]
+    t = (q[mid] - frames[a]) / gap
+    w = t[:, None, None]
+    val = uv[a] * (1 - w) + uv[b] * w
+    if cubic:
+        a0, b1 = np.maximum(a - 1, 0), np.minimum(b + 1, n - 1)
+        even = (a - 1 >= 0) & (b + 1 < n) & (np.abs(frames[a] - frames[a0] - gap) < 1e-9) & \
+            (np.abs(frames[b1] - frames[b] - gap) < 1e-9)
+        # Catmull-Rom through the four points (exact for a cubic in time on an even grid)
+        p0, p1, p2, p3 = uv[a0], uv[a], uv[b], uv[b1]
+        t2, t3 = w * w, w * w * w
+        cub = 0.5 * (2 * p1 + (p2 - p0) * w + (2 * p0 - 5 * p1 + 4 * p2 - p3) * t2 + (3 * p1 - p0 - 3 * p2 + p3) * t3)
+        use = even[:, None, None] & np.isfinite(cub)
+        val = np.where(use, cub, val)
+    val[gap > max_gap] = np.nan
+    out[mid] = val
+    return out
+
+
+def _speeds(uv, f) -> np.ndarray:
+    """Speed (px per frame) of each (row, marker) of a track by central differences (NaN at the ends)."""
+    order = np.argsort(f)
+    out = np.full(uv.shape[:2], np.nan)
+    if len(f) >= 3:
+        fo, uo = np.asarray(f, float)[order], uv[order]
+        sp = np.full(uo.shape[:2], np.nan)
+        sp[1:-1] = np.linalg.norm(uo[2:] - uo[:-2], axis=-1) / (fo[2:] - fo[:-2])[:, None]
+        out[order] = sp
+    return out
+
+
+@dataclass
+class GeometryResult:
+    """The offset from the tracks' geometry and its evidence.
+
+    ``lags``/``residual_px``: the curve (median residual of the moving markers
+    per candidate offset, NaN where not scored) and ``points`` (moving points
+    per lag); ``offset``: the chosen whole lag; ``subframe``: the fraction
+    (camera-2 position = camera-1 frame + ``offset`` + ``subframe``) or None,
+    ``subframe_spread`` its uncertainty and ``subframe_confident``;
+    ``runner_up``: the best local minimum outside the chosen one's (lag,
+    residual); ``minima``: every rival minimum within :data:`RIVAL_RATIO`;
+    ``periodic``: several rival minima (their spacing in ``period``);
+    ``verdict``: ``confident`` | ``weak`` | ``ambiguous`` (periodic, nobody
+    can choose) | ``none`` (nothing to score), with ``reasons``."""
+    lags: np.ndarray
+    residual_px: np.ndarray
+    points: np.ndarray
+    offset: int | None = None
+    best_residual_px: float = math.nan
+    runner_up_lag: int | None = None
+    runner_up_px: float = math.nan
+    minima: list = field(default_factory=list)
+    periodic: bool = False
+    period: float | None = None
+    subframe: float | None = None
+    subframe_spread: float | None = None
+    subframe_confident: bool = False
+    subframe_curve: dict = field(default_factory=dict)
+    verdict: str = "none"
+    reasons: list = field(default_factory=list)
+    chosen_by: str = "geometry"
+    min_overlap: int = 0
+
+    @property
+    def ratio(self) -> float:
+        """Runner-up residual / best residual (NaN when either is missing)."""
+        if not (math.isfinite(self.best_residual_px) and math.isfinite(self.runner_up_px)):
+            return math.nan
+        return self.runner_up_px / max(self.best_residual_px, 1e-9)
+
+    @property
+    def confident(self) -> bool:
+        return self.verdict == "confident"
+
+    @property
+    def offset_exact(self) -> float | None:
+        """The whole lag plus the fraction when it is confident (else the whole lag)."""
+        if self.offset is None:
+            return None
+        return float(self.offset) + (float(self.subframe) if self.subframe_confident else 0.0)
+
+    def explain(self) -> str:
+        """One sentence: offset with its fraction, verdict, evidence."""
+        if self.offset is None:
+            return f"camera offset from the tracks' geometry: none ({'; '.join(self.reasons)})"
+        frac = ""
+        if self.subframe is not None:
+            frac = (f", fraction {self.subframe:+.2f} ± {self.subframe_spread:.2f} frame"
+                    + ("" if self.subframe_confident else " (not used)"))
+        ru = "" if self.runner_up_lag is None else (f", runner-up {self.runner_up_lag} at "
+                                                   f"{self.runner_up_px:.2f} px (×{self.ratio:.1f})")
+        why = "; ".join(self.reasons)
+        return (f"camera offset {self.offset} from the tracks' geometry ({self.verdict}): median residual "
+                f"{self.best_residual_px:.2f} px{ru}{frac}" + (f" - {why}" if why else ""))
+
+    def to_dict(self) -> dict:
+        """The ``sync.json`` ``geometry`` block (docs/FORMATS.md)."""
+        def num(x, nd=4):
+            return round(float(x), nd) if x is not None and math.isfinite(float(x)) else None
+
+        return {"method": METHOD, "offset": self.offset, "subframe": num(self.subframe, 3),
+                "offset_exact": num(self.offset_exact, 3), "subframe_spread": num(self.subframe_spread, 3),
+                "subframe_confident": bool(self.subframe_confident), "verdict": self.verdict,
+                "reasons": list(self.reasons), "chosen_by": self.chosen_by,
+                "residual_px": num(self.best_residual_px),
+                "runner_up": {"lag": self.runner_up_lag, "residual_px": num(self.runner_up_px)},
+                "ratio": num(self.ratio, 3), "periodic": bool(self.periodic), "period": num(self.period, 2),
+                "minima": [{"lag": int(m), "residual_px": num(r)} for m, r in self.minima],
+                "lag_range": [int(self.lags[0]), int(self.lags[-1])] if len(self.lags) else [],
+                "curve_px": [num(x, 3) for x in self.residual_px], "points": [int(x) for x in self.points],
+                "min_overlap": int(self.min_overlap),
+                "subframe_curve": {k: [num(x, 4) for x in v] for k, v in self.subframe_curve.items()},
+                "gate_note": "residual = RMS reprojection distance over both cameras, px"}
+
+
+def _check(uv, f, name):
+    uv = np.asarray(uv, float)
+    f = np.asarray(f).astype(np.int64)
+    if uv.ndim != 3 or uv.shape[-1] != 2:
+        raise ArmcapError(f"{name}: tracks must be (frames, markers, 2) arrays, got {uv.shape}")
+    if len(f) != len(uv):
+        raise ArmcapError(f"{name}: one frame number per track row is needed ({len(f)} for {len(uv)})")
+    return uv, f
+
+
+def residual_curve(uv1, f1, uv2, f2, calibrations, lags, min_speed_px: float = MIN_SPEED_PX):
+    """``(residual_px (K,), points (K,))``: the median reprojection residual of the moving
+    markers and their number, per candidate offset of ``lags`` (camera 2 at its tracked
+    frames ``f1 + L``, no interpolation: whole lags pair whole frames)."""
+    cals = list(calibrations[:2])
+    moving1 = _speeds(uv1, f1) >= min_speed_px
+    sp2 = _speeds(uv2, f2)
+    K, F, M = len(lags), len(f1), uv1.shape[1]
+    order = np.argsort(f2)
+    fs = f2[order]
+    want = (f1[None, :] + np.asarray(lags, np.int64)[:, None]).ravel()        # (K*F,) camera-2 frames
+    j = np.clip(np.searchsorted(fs, want), 0, max(len(fs) - 1, 0))
+    ok = (len(fs) > 0) & (fs[j] == want) if len(fs) else np.zeros(len(want), bool)
+    idx = order[j]
+    # all lags in one triangulation: (K*F, M) points
+    b = np.full((K * F, M, 2), np.nan)
+    b[ok] = uv2[idx[ok]]
+    mv2 = np.zeros((K * F, M), bool)
+    mv2[ok] = sp2[idx[ok]] >= min_speed_px
+    b, mv2 = b.reshape(K, F, M, 2), mv2.reshape(K, F, M)
+    a = np.broadcast_to(uv1, (K, F, M, 2)).reshape(K * F, M, 2)
+    rec = reconstruct(cals, np.stack([a, b.reshape(K * F, M, 2)]))
+    r = rec.residual_px.reshape(K, F, M)
+    use = np.isfinite(r) & moving1[None] & mv2
+    res = np.full(K, np.nan)
+    pts = use.sum(axis=(1, 2))
+    for k in range(K):
+        if pts[k] >= 1:
+            res[k] = float(np.median(r[k][use[k]]))
+    return res, pts
+
+
+def _local_minima(res) -> list[int]:
+    """Indices of the curve's local minima (finite, not above either finite neighbour)."""
+    out = []
+    n = len(res)
+    for i in range(n):
+        if not np.isfinite(res[i]):
+            continue
+        left = res[i - 1] if i > 0 else np.inf
+        right = res[i + 1] if i < n - 1 else np.inf
+        left = left if np.isfinite(left) else np.inf
+        right = right if np.isfinite(right) else np.inf
+        if res[i] <= left and res[i] <= right:
+            out.append(i)
+    return out
+
+
+def subframe_fit(uv1, f1, uv2, f2, calibrations, offset: int, min_speed_px: float = MIN_SPEED_PX,
+                 step: float = SUBFRAME_STEP) -> dict:
+    """The fraction of a frame at the whole lag ``offset``: camera 2 interpolated to
+    ``f1 + offset + d`` (d in −1..1), the mean squared residual of a fixed set of moving points
+    fitted by a parabola near its minimum; the same on the even and odd camera-1 frames for the
+    spread.  Returns ``{"subframe", "spread", "d", "ms_px2"}`` (subframe None when it cannot be fitted)."""
+    cals = list(calibrations[:2])
+    d = np.round(np.arange(-1.0, 1.0 + 1e-9, step), 6)
+    F, M = uv1.shape[:2]
+    q = (f1[None, :] + offset + d[:, None]).ravel()
+    b = tracks_at(uv2, f2, q, max_gap=1.0, cubic=True).reshape(len(d), F, M, 2)
+    a = np.broadcast_to(uv1, (len(d), F, M, 2))
+    rec = reconstruct(cals, np.stack([a.reshape(-1, M, 2), b.reshape(-1, M, 2)]))
+    r2 = (rec.residual_px.reshape(len(d), F, M)) ** 2
+    # moving markers of camera 1 (a still marker meets at every fraction) seen at every fraction tried
+    use = np.isfinite(r2).all(axis=0) & (_speeds(uv1, f1) >= min_speed_px)
+    rows = np.arange(F)
+
+    def fit(sel):
+        vals = r2[:, use & sel[:, None]]
+        if vals.shape[1]:        # points far off at every fraction (a mislabel, a merge) would dominate
+            low = vals.min(axis=0)
+            vals = vals[:, low <= 9.0 * np.median(low) + 1e-6]
+        if vals.shape[1] < MIN_POINTS // 2:
+            return None, None
+        ms = vals.mean(axis=1)
+        i = int(np.argmin(ms))
+        near = np.abs(d - d[i]) <= 0.5 + 1e-9
+        c2, c1, _ = np.polyfit(d[near], ms[near], 2)
+        x = -c1 / (2 * c2) if c2 > 0 else d[i]
+        return float(np.clip(x, d[near].min(), d[near].max())), ms
+
+    x, ms = fit(np.ones(F, bool))
+    xa, _ = fit(rows % 2 == 0)
+    xb, _ = fit(rows % 2 == 1)
+    if x is None:
+        return {"subframe": None, "spread": None, "d": d.tolist(), "ms_px2": []}
+    spread = abs(xa - xb) / 2 if xa is not None and xb is not None else None
+    return {"subframe": x, "spread": spread, "d": d.tolist(), "ms_px2": ms.tolist()}
+
+
+def geometric_offset(tracks_uv1, frames1, tracks_uv2, frames2, calibrations, lags=None, prior=None,
+                     min_overlap: int | None = None, min_speed_px: float = MIN_SPEED_PX,
+                     subframe: bool = True) -> GeometryResult:
+    """The camera offset from two cameras' own 2-D tracks and their calibrations.
+
+    ``tracks_uv1`` (F1, M, 2) px on camera 1's own frame numbers ``frames1``
+    (NaN = not seen), likewise camera 2; the same M markers in the same order.
+    ``lags``: the candidate offsets (default: every lag at which the two tracks
+    overlap by at least ``min_overlap`` frames - a fifth of the shorter track,
+    at least 10).  ``prior``: the motion score's ``(offset, verdict)`` or None,
+    used only to choose among periodic minima.  See the module docstring.
+    """
+    uv1, f1 = _check(tracks_uv1, frames1, "camera 1")
+    uv2, f2 = _check(tracks_uv2, frames2, "camera 2")
+    if uv1.shape[1] != uv2.shape[1]:
+        raise ArmcapError(f"the cameras track different numbers of markers ({uv1.shape[1]} and {uv2.shape[1]})")
+    if len(calibrations) < 2:
+        raise ArmcapError("the offset from the geometry needs both cameras' calibrations")
+    n1, n2 = len(f1), len(f2)
+    if min_overlap is None:
+        min_overlap = max(10, min(n1, n2) // 5)
+    if lags is None:
+        if not (n1 and n2):
+            lags = np.zeros(0, int)
+        else:
+            lo = int(f2.min()) - int(f1.max()) + min_overlap - 1
+            hi = int(f2.max()) - int(f1.min()) - min_overlap + 1
+            lags = np.arange(lo, hi + 1) if hi >= lo else np.zeros(0, int)
+    lags = np.asarray(list(lags), np.int64)
+    out = GeometryResult(lags=lags, residual_px=np.full(len(lags), np.nan), points=np.zeros(len(lags), int),
+                         min_overlap=int(min_overlap))
+    if not len(lags):
+        out.reasons = [f"the tracks do not overlap by {min_overlap} frames at any offset"]
+        return out
+    res, pts = residual_curve(uv1, f1, uv2, f2, calibrations, lags, min_speed_px)
+    most = int(pts.max()) if len(pts) else 0
+    res = np.where((pts >= MIN_POINTS) & (pts >= MIN_COVER * most), res, np.nan)
+    out.residual_px, out.points = res, pts
+    if not np.isfinite(res).any():
+        out.reasons = [f"too few points of moving markers at every offset (need {MIN_POINTS} moving at least "
+                       f"{min_speed_px:g} px per frame in both cameras): the markers hardly move"]
+        return out
+    b = int(np.nanargmin(res))
+    best = float(res[b])
+    minima = [i for i in _local_minima(res) if abs(i - b) > 1]
+    rivals = sorted([i for i in minima if res[i] <= RIVAL_RATIO * best], key=lambda i: res[i])
+    ru = min(minima, key=lambda i: res[i]) if minima else None
+    if ru is None:            # no other minimum: the runner-up is the lowest lag outside the best's neighbours
+        far = [i for i in range(len(res)) if abs(i - b) > 1 and np.isfinite(res[i])]
+        ru = min(far, key=lambda i: res[i]) if far else None
+    out.offset, out.best_residual_px = int(lags[b]), best
+    out.runner_up_lag = None if ru is None else int(lags[ru])
+    out.runner_up_px = math.nan if ru is None else float(res[ru])
+    out.minima = [(int(lags[i]), float(res[i])) for i in sorted([b, *rivals])]
+    reasons = []
+    if len(rivals) >= 1:
+        ml = sorted(int(lags[i]) for i in [b, *rivals])
+        out.periodic = len(ml) >= 3 or (len(ml) == 2 and abs(ml[1] - ml[0]) > 2)
+        out.period = float(np.median(np.diff(ml))) if len(ml) >= 2 else None
+        reasons.append(f"several minima: offsets {', '.join(map(str, ml))} (residuals "
+                       f"{', '.join(f'{res[np.flatnonzero(lags == m)[0]]:.2f}' for m in ml)} px)"
+                       + (f", about {out.period:g} frames apart: periodic motion" if out.periodic else ""))
+        po, pv = prior if prior is not None else (None, None)
+        pick = None
+        if po is not None and pv == "confident":
+            near = [m for m in ml if abs(m - int(po)) <= 1]
+            pick = near[0] if len(near) == 1 else None
+        if pick is not None:
+            out.offset = int(pick)
+            j = int(np.flatnonzero(lags == pick)[0])
+            out.best_residual_px = float(res[j])
+            others = [(m, r) for m, r in out.minima if m != pick]
+            if others:
+                out.runner_up_lag, out.runner_up_px = min(others, key=lambda x: x[1])
+            out.verdict, out.chosen_by = "confident", "motion score among the geometry's minima"
+            reasons.append(f"the motion score (confident, offset {int(po)}) chooses {pick}")
+        else:
+            out.verdict = "ambiguous"
+            reasons.append("the motion score cannot choose among them" if po is not None and pv == "confident"
+                           else "no confident motion score to choose among them: give the offset by hand")
+    else:
+        r = out.ratio
+        if not math.isfinite(r):
+            out.verdict = "weak"
+            reasons.append("no other offset to compare the best one with")
+        elif r >= CONFIDENT_RATIO and out.runner_up_px - best >= CONFIDENT_DIFF_PX:
+            out.verdict = "confident"
+        else:
+            out.verdict = "weak"
+            reasons.append(f"the runner-up {out.runner_up_lag} is only ×{r:.2f} ({out.runner_up_px:.2f} px) "
+                           f"above the best (needs ×{CONFIDENT_RATIO:g} and {CONFIDENT_DIFF_PX:g} px)")
+    out.reasons = reasons
+    if subframe and out.offset is not None:
+        fit = subframe_fit(uv1, f1, uv2, f2, calibrations, out.offset, min_speed_px)
+        if fit["subframe"] is not None:
+            out.subframe = round(float(fit["subframe"]), 3)
+            out.subframe_spread = None if fit["spread"] is None else round(float(fit["spread"]), 3)
+            out.subframe_confident = bool(out.verdict == "confident" and out.subframe_spread is not None
+                                          and out.subframe_spread <= SUBFRAME_CONFIDENT)
+            out.subframe_curve = {"d": fit["d"], "ms_px2": fit["ms_px2"]}
+    return out
