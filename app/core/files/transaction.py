@@ -12,6 +12,12 @@ not its own (``carry``): a re-run never leaves stale results beside new ones.
 The folders' names end in the writer's process id: a transaction still under
 way in another process (a window reading while a worker writes) is left alone.
 
+One writer at a time: a transaction holds the output's lock (:func:`output_lock`, a hidden
+``.<name>.armcap-lock`` file beside it, locked by the operating system, so a killed writer's lock
+is free at once); a second writer to the same output is refused with one line naming the
+process that writes it.  A command may take the lock before its work (``armcap process`` does),
+so that the second run is refused before it starts, not after.
+
 The manifest is a dict ``{"id": RUN, "files": {relative/path: sha256}}``; a
 trial folder keeps it in ``trial.json`` under ``"run"``, other folders (export,
 report) in ``.armcap-run.json``.  :func:`check_folder` verifies a folder
@@ -28,6 +34,7 @@ import json
 import os
 import secrets
 import shutil
+import threading
 import time
 from pathlib import Path
 from typing import Callable, Iterable
@@ -37,6 +44,7 @@ from app.core.errors import ArmcapError, InputFileError
 RUN_FILE = ".armcap-run.json"
 NEW_TAG = ".armcap-new-"
 OLD_TAG = ".armcap-old-"
+LOCK_TAG = ".armcap-lock"
 #: Most files of an existing folder a transaction keeps (by hard link) before it refuses the folder.
 MAX_CARRY = 20000
 #: Staging folders of this process's transactions under way (see :func:`abandon_all`).
@@ -59,6 +67,136 @@ def abandon_all() -> None:
     for p in list(_UNDER_WAY):
         _rmtree(p)
     _UNDER_WAY.clear()
+    release_all_locks()
+
+
+# --------------------------------------------------------------------------- one writer at a time
+class LockedError(ArmcapError):
+    """Another process holds the lock of an output or a record."""
+
+
+#: Locks this process holds: lock file -> [open file descriptor, depth] (re-entrant in a process).
+_HELD: dict[str, list] = {}
+_HELD_GUARD = threading.Lock()
+
+
+def lock_path_of(final) -> Path:
+    """The lock file of output ``final``: ``.<name>.armcap-lock`` beside it."""
+    final = Path(final).absolute()
+    return final.parent / f".{final.name}{LOCK_TAG}"
+
+
+def _try_lock(fd: int) -> bool:
+    try:
+        import fcntl
+    except ImportError:                                   # Windows
+        import msvcrt
+        try:
+            msvcrt.locking(fd, msvcrt.LK_NBLCK, 1)
+            return True
+        except OSError:
+            return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        return True
+    except BlockingIOError:
+        return False
+
+
+def _holder(path: Path) -> str:
+    """Who holds a lock file, as written into it by its holder ("process 1234")."""
+    try:
+        text = path.read_text(encoding="ascii").strip()
+    except (OSError, UnicodeDecodeError):
+        return "another process"
+    return f"process {text}" if text.isdigit() else "another process"
+
+
+@contextlib.contextmanager
+def file_lock(path, wait_s: float = 0.0, busy: str | None = None):
+    """Hold the lock file ``path`` (created when absent) for the ``with`` block.
+
+    Locked by the operating system (``flock``; Windows: ``msvcrt.locking``): the lock ends with its
+    process, however it ends, and a leftover lock file is never mistaken for a live lock.
+    Re-entrant within a process.  Held by another process: wait up to ``wait_s`` seconds, then
+    raise :class:`LockedError` with ``busy`` (``{who}`` replaced by the holder, e.g. "process 1234")."""
+    path = Path(path).absolute()
+    key = str(path)
+    with _HELD_GUARD:
+        held = _HELD.get(key)
+        if held is not None:
+            held[1] += 1
+    if held is None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        deadline = time.monotonic() + max(0.0, wait_s)
+        while True:
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+            try:
+                if _try_lock(fd):
+                    if _same_file(fd, path):
+                        break
+                    os.close(fd)               # its holder removed the file as it let go: lock the new one
+                    continue
+                os.close(fd)
+            except BaseException:
+                os.close(fd)
+                raise
+            if time.monotonic() >= deadline:
+                who = _holder(path)
+                raise LockedError((busy or "{path}: locked by {who}").format(who=who, path=path))
+            time.sleep(0.05)
+        with contextlib.suppress(OSError):
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, str(os.getpid()).encode("ascii"), 0)
+        with _HELD_GUARD:
+            _HELD[key] = [fd, 1]
+    try:
+        yield path
+    finally:
+        with _HELD_GUARD:
+            entry = _HELD.get(key)
+            done = entry is not None and entry[1] == 1
+            if entry is not None:
+                entry[1] -= 1
+            if done:
+                del _HELD[key]
+        if done:
+            _release(path, entry[0])
+
+
+def _same_file(fd: int, path: Path) -> bool:
+    """The locked descriptor is still the file at ``path`` (not one its last holder removed)."""
+    try:
+        a, b = os.fstat(fd), os.stat(path)
+    except OSError:
+        return False
+    return (a.st_dev, a.st_ino) == (b.st_dev, b.st_ino)
+
+
+def _release(path: Path, fd: int) -> None:
+    """Remove the lock file while still holding it (a waiter then finds it gone and locks a new one:
+    :func:`_same_file`), then let go; nothing is left beside the output."""
+    with contextlib.suppress(OSError):
+        os.unlink(path)
+    with contextlib.suppress(OSError):
+        os.close(fd)
+
+
+def release_all_locks() -> None:
+    """Let go of every lock this process holds (its lock files removed), for a program that ends at once."""
+    with _HELD_GUARD:
+        held = list(_HELD.items())
+        _HELD.clear()
+    for key, (fd, _depth) in held:
+        _release(Path(key), fd)
+
+
+def output_lock(final, wait_s: float = 0.0):
+    """The lock of output folder ``final`` (see :func:`file_lock`): a second writer is refused."""
+    final = Path(final).absolute()
+    return file_lock(lock_path_of(final), wait_s,
+                     busy=f"{final}: {{who}} is writing this output now; wait for it to finish or choose "
+                          "another --out")
 
 
 class MixedFolderError(InputFileError):
@@ -85,7 +223,7 @@ def _files(folder: Path) -> list[str]:
     for root, dirs, names in os.walk(folder):
         dirs[:] = sorted(d for d in dirs if NEW_TAG not in d and OLD_TAG not in d)
         for n in sorted(names):
-            if n == RUN_FILE or (n.startswith(".") and n.endswith(".tmp")):
+            if n == RUN_FILE or (n.startswith(".") and (n.endswith(".tmp") or n.endswith(LOCK_TAG))):
                 continue
             out.append(Path(root, n).relative_to(folder).as_posix())
     return out
@@ -282,19 +420,28 @@ class FolderTransaction:
 
     def __enter__(self) -> "FolderTransaction":
         check_output_folder(self.final)
-        recover(self.final, self.complete)
-        self._check_takeover()
         self.final.parent.mkdir(parents=True, exist_ok=True)
-        self.path.mkdir()
+        self._lock = contextlib.ExitStack()
+        self._lock.enter_context(output_lock(self.final))     # one writer at a time
+        try:
+            recover(self.final, self.complete)
+            self._check_takeover()
+            self.path.mkdir()
+        except BaseException:
+            self._lock.close()
+            raise
         _UNDER_WAY.add(self.path)
         return self
 
     def __exit__(self, exc_type, exc, tb):
         _UNDER_WAY.discard(self.path)
-        if not self.committed:
-            if self.backup.exists() and not self.final.exists():   # stopped between the swap's two renames
-                os.rename(self.backup, self.final)
-            _rmtree(self.path)
+        try:
+            if not self.committed:
+                if self.backup.exists() and not self.final.exists():   # stopped between the swap's two renames
+                    os.rename(self.backup, self.final)
+                _rmtree(self.path)
+        finally:
+            self._lock.close()
         return False
 
     def _check_takeover(self) -> None:
@@ -325,19 +472,34 @@ class FolderTransaction:
         return [p.name for p in sorted(self.final.iterdir())
                 if p.name != RUN_FILE and self.carry(p.name) and not (self.path / p.name).exists()]
 
-    def commit(self, before_swap: Callable[[Path], None] | None = None) -> Path:
+    def commit(self, before_swap: Callable[[Path], None] | None = None, keep: Iterable[str] = (),
+               listed: Iterable[str] = ()) -> Path:
         """Carry the old folder's foreign entries, write the manifest, swap; returns ``final``.
 
         ``before_swap(staging)`` runs after the carry (a trial writer writes its
-        ``trial.json`` with the hashes there)."""
+        ``trial.json`` with the hashes there).  ``keep``: files of the old folder (relative
+        paths, at any depth) linked into the new one where it has none; those also in
+        ``listed`` join the new manifest (files of an earlier run the new one keeps), the
+        others stay foreign to it."""
         carried = self.carried()
         for name in carried:
             _link_tree(self.final / name, self.path / name)
+        listed = set(listed)
+        kept_listed = []
+        for name in keep:
+            dst = self.path / name
+            if not dst.exists() and (self.final / name).is_file():
+                _link_tree(self.final / name, dst)
+                if name in listed:
+                    kept_listed.append(name)
+        foreign = {n for n in keep if n not in listed}
         if before_swap is not None:
             before_swap(self.path)
         if self.manifest:
-            own = [f for f in _files(self.path) if f.split("/", 1)[0] not in carried]
+            own = [f for f in _files(self.path) if f.split("/", 1)[0] not in carried and f not in foreign]
             d = {"id": self.run_id, "files": hash_files(self.path, own)}
+            if kept_listed:
+                d["kept"] = sorted(kept_listed)
             tmp = self.path / (RUN_FILE + ".part")
             tmp.write_text(json.dumps(d, indent=1) + "\n", encoding="utf-8")
             os.replace(tmp, self.path / RUN_FILE)
@@ -356,21 +518,25 @@ class FolderTransaction:
         return self.final
 
 
-def write_outputs(final, overwrite: bool, write: Callable[[Path], tuple[list, bool]]) -> tuple[list[Path], bool]:
+def write_outputs(final, overwrite: bool, write: Callable[[Path], tuple[list, bool]],
+                  keep: Callable[[str], bool] | None = None, kept: list | None = None) -> tuple[list[Path], bool]:
     """An output folder (export, report) written as one transaction.
 
     ``write(staging) -> (written paths, cancelled)`` writes the run's files.
     Without ``overwrite`` a file the run writes that the folder already holds
     is refused (ArmcapError naming it, the folder unchanged) and the folder's
     other files are kept; with ``overwrite`` the files of the folder's previous
-    run are replaced or dropped (none stays stale) and only files that run did
-    not write are kept.  A cancelled run leaves the old folder as it was.
+    run are replaced, and those this run does not write are dropped (none stays
+    stale) unless ``keep(relative path)`` says to keep them (an export of another
+    format than this one's); files that no run wrote (the operator's) are always kept.
+    The kept files of earlier runs stay in the new manifest; ``kept`` (a list) gets their
+    relative paths.  A cancelled run leaves the old folder as it was.
     Returns (the written paths under ``final``, cancelled)."""
     final = Path(final).absolute()
-    old = read_run_file(final) if final.is_dir() else None
-    own_old = {n.split("/", 1)[0] for n in (old or {}).get("files", {})}
-    carry = (lambda n: n not in own_old) if overwrite else (lambda n: True)
-    with FolderTransaction(final, carry=carry) as tx:
+    with FolderTransaction(final) as tx:
+        old = read_run_file(final) if final.is_dir() else None
+        old_files = _files(final) if final.is_dir() else []
+        listed = set((old or {}).get("files", {}))
         written, cancelled = write(tx.path)
         if cancelled:
             return [], True
@@ -380,7 +546,15 @@ def write_outputs(final, overwrite: bool, write: Callable[[Path], tuple[list, bo
             if clash is not None:
                 raise ArmcapError(f"{final / clash} already exists; add --force to replace it (nothing was "
                                   "written)")
-        tx.commit()
+        new = set(_files(tx.path))
+        keep_names = [n for n in old_files if n not in new
+                      and (n not in listed or not overwrite or (keep is not None and keep(n)))]
+        if len(keep_names) > MAX_CARRY:
+            raise ArmcapError(f"{final}: holds more than {MAX_CARRY} other files; give the output a folder of its "
+                              "own for --out")
+        if kept is not None:
+            kept.extend(n for n in keep_names if n in listed)
+        tx.commit(keep=keep_names, listed=listed)
     return [final / r for r in rel], False
 
 
@@ -399,5 +573,6 @@ def check_folder(folder, manifest: dict | None = None, what: str = "folder") -> 
         raise MixedFolderError(f"this {what} mixes runs: {why}; write it again (re-run the command)", folder)
 
 
-__all__ = ["FolderTransaction", "MixedFolderError", "RUN_FILE", "check_folder", "check_output_folder",
-           "hash_files", "new_run_id", "read_run_file", "recover", "verify", "write_outputs"]
+__all__ = ["FolderTransaction", "LockedError", "MixedFolderError", "RUN_FILE", "check_folder", "check_output_folder",
+           "file_lock", "hash_files", "lock_path_of", "new_run_id", "output_lock", "read_run_file", "recover",
+           "verify", "write_outputs"]
