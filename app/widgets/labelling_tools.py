@@ -31,6 +31,7 @@ marker of which camera and frame.
 """
 from __future__ import annotations
 
+import json
 import logging
 
 from PySide6.QtCore import QObject, Qt, Signal
@@ -317,12 +318,31 @@ class LabellingTools(QObject):
             self._setup(self.state.trial)
 
     def refuse_processing(self, entries) -> str | None:
-        """Why processing these trials would lose label edits (None: it would not)."""
+        """Why processing these trials would lose label edits: a reason for unsaved edits; for saved
+        edits the operator is asked once for all the trials (:meth:`ask_replace_edits`), and ``""`` when
+        they are to be kept; None: processing may go on."""
         for e in entries:
             s = self.sessions.get(e.id)
             if s is not None and s.modified:
                 return f"{e.id} has unsaved label edits: save them first (File ▸ Save) - processing replaces the tracks"
+        edited = saved_edits(self.state.project, entries)
+        if edited and not self.ask_replace_edits(edited):
+            self._status("not processed: the saved label edits are kept")
+            return ""
         return None
+
+    def ask_replace_edits(self, edited: list[tuple[str, int]]) -> bool:
+        """One question for every trial with saved label edits (``(id, edited points)``): replace them?"""
+        from PySide6.QtWidgets import QMessageBox
+
+        shown = "\n".join(f"{tid}: {n} point(s) edited" for tid, n in edited[:8]) + \
+            (f"\n… and {len(edited) - 8} more trials" if len(edited) > 8 else "")
+        r = QMessageBox.question(self.window, "Replace saved label edits?",
+                                 f"Processing tracks these trials again from their seeds and replaces the label "
+                                 f"edits saved in them:\n{shown}\n\nProcess anyway?",
+                                 QMessageBox.StandardButton.Yes | QMessageBox.StandardButton.No,
+                                 QMessageBox.StandardButton.No)
+        return r == QMessageBox.StandardButton.Yes
 
     def save_labels(self, root=None) -> list:
         """Write every trial's edited labels (before the project manifest is saved)."""
@@ -462,6 +482,25 @@ class LabellingTools(QObject):
             for p in self.panels.values():           # (the panel's own text speaks of one camera's frames)
                 if p.guide.text() != guide:
                     p.guide.setText(guide)
+
+
+def saved_edits(project, entries) -> list[tuple[str, int]]:
+    """``(trial id, edited points)`` of the entries whose results folder holds saved label edits
+    (trial.json ``edited``)."""
+    out = []
+    for e in entries:
+        folder = project.path(e.results) if project is not None and e.results else None
+        tj = folder / "trial.json" if folder is not None else None
+        if tj is None or not tj.is_file():
+            continue
+        try:
+            ed = json.loads(tj.read_text(encoding="utf-8")).get("edited")
+        except (OSError, ValueError) as err:
+            log.warning("cannot read %s: %s", tj, err)
+            continue
+        if isinstance(ed, dict):
+            out.append((e.id, int(ed.get("edited_points", 0)) + int(ed.get("filled_points", 0))))
+    return out
 
 
 def _menu(window, title: str):

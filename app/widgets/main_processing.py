@@ -38,8 +38,9 @@ class ProcessingMixin:
             self.statusBar().showMessage("already processing; cancel first", 5000)
             return None
         why = self.labelling.refuse_processing(entries)
-        if why:
-            self.show_error("Not processed", why)
+        if why is not None:                          # "": the operator chose to keep the saved label edits
+            if why:
+                self.show_error("Not processed", why)
             return None
         p = self.state.project
         w = ProcessWorker([(p, e) for e in entries], process=process, parent=self)

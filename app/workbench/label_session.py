@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import json
 import logging
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -47,6 +48,11 @@ from app.workbench.trial_data import LoadedTrial, Tracks
 log = logging.getLogger(__name__)
 _EMPTY = np.zeros((0, 2))
 SEEDS_FOLDER = "labels"
+
+
+def tracks_m(tracks) -> int | None:
+    """The marker count of the first camera's track that has one."""
+    return next((t.n_markers for t in tracks if t is not None), None)
 
 
 class SessionStore(LabelStore):
@@ -141,10 +147,8 @@ class TrialLabels(QObject):
         self.trial_id = trial.id
         self.project, self.entry = trial.project, trial.entry
         self.folder = self.project.path(self.entry.results) if trial.results is not None else None
-        self.meta = _meta(self.folder)
-        self.offsets = list(trial.timeline.offsets)
-        self.ratios = [trial.timeline.ratio(c) for c in range(trial.timeline.n_cameras)]
         self.n_cameras = trial.timeline.n_cameras
+        self._read_record()
         self.detect_settings = trial_detect_settings(trial)
         self.track_settings = self._track_settings()
         self._dets: dict[int, dict[int, np.ndarray]] = {c: {} for c in range(self.n_cameras)}
@@ -174,6 +178,24 @@ class TrialLabels(QObject):
         self.saved = {c: s.copy() for c, s in states.items()}
         self._base = self._arrays()          # the results of the saved labels (as read: undo restores them exactly)
         self.store.changed.connect(self._changed)
+
+    def _read_record(self) -> None:
+        """The trial folder's trial.json and the pairing its tracks were processed with: the folder's
+        own record of offsets and ratios (the project entry's may be older, e.g. an automatic offset
+        found by the last Process), else the timeline's."""
+        self.meta = _meta(self.folder)
+        tl = self.trial.timeline
+        self.offsets = list(tl.offsets)
+        self.ratios = [tl.ratio(c) for c in range(self.n_cameras)]
+        self._saved_record: E.Recomputed | None = None
+        if self.meta.get("offsets") is not None:
+            spec = E.trial_spec_of(self.meta, self.n_cameras)
+            if spec.offsets != self.offsets or [spec.ratio(c) for c in range(self.n_cameras)] != self.ratios:
+                log.warning("%s: the trial folder was processed with offsets %s, ratios %s (the project says %s, "
+                            "%s); its labels are paired as processed", self.trial_id, spec.offsets,
+                            [spec.ratio(c) for c in range(self.n_cameras)], self.offsets, self.ratios)
+            self.offsets = list(spec.offsets)
+            self.ratios = [spec.ratio(c) for c in range(self.n_cameras)]
 
     def _old_seeds(self) -> dict:
         path = self.project.path(self.entry.seeds)
@@ -217,6 +239,9 @@ class TrialLabels(QObject):
     def attach(self, trial: LoadedTrial) -> None:
         """The same trial opened again: its results take the session's labels (unsaved edits survive)."""
         self.trial = trial
+        if trial.results is not None:
+            self.folder = self.project.path(self.entry.results)
+            self._read_record()                  # processed again since: its own pairing
         if trial.results is not None and not self.from_scratch:
             for c in self.cameras:
                 self._put_tracks(c)
@@ -321,13 +346,33 @@ class TrialLabels(QObject):
             self.recomputed.emit()
             return None
         tracks = [self.store.labels(c).track if c in self.cameras else None for c in range(self.n_cameras)]
-        std = E.standard_offset(self.meta, res.columns)
-        out = E.recompute(res.frames, tracks, self.offsets, cals[:self.n_cameras], res.m_ratio, res.convention, std,
-                          ratios=self.ratios)
+        spec = E.trial_spec_of(self.meta, self.n_cameras, tracks_m(tracks), res.columns)
+        spec = replace(spec, m_ratio=float(self.meta.get("m_ratio") or res.m_ratio),
+                       convention=str(self.meta.get("convention") or res.convention))
+        out = E.recompute(res.frames, tracks, self.offsets, cals[:self.n_cameras], spec.m_ratio, spec.convention,
+                          spec.standard_offset_deg, ratios=self.ratios, spec=spec)
+        saved = self.saved_record()
+        if saved is not None:                  # the points the edit did not touch stay as saved, exactly
+            before = [self.saved[c].track if c in self.saved else None for c in range(self.n_cameras)]
+            changed = E.changed_points(res.frames, before, tracks, self.offsets, self.ratios)
+            out = E.merge_edit(saved, out, changed, spec)
         res.set_arrays(res.frames, out.rec.xyz, out.rec.residual_px, out.angles.values, out.filled)
         self.last = out
         self.recomputed.emit()
         return out
+
+    def saved_record(self) -> E.Recomputed | None:
+        """The trial's files as saved (the base an edit is merged into), read once; None when they
+        cannot be read or do not match the samples shown."""
+        if self._saved_record is None and self.folder is not None and self.trial.results is not None:
+            try:
+                rec = E.read_saved(self.folder, self.n_cameras)
+            except (ArmcapError, OSError, ValueError) as err:
+                log.warning("%s: saved results not read (%s); the edit recomputes every point", self.trial_id, err)
+                return None
+            if rec.rec.xyz.shape[:2] == self.trial.results.xyz.shape[:2]:
+                self._saved_record = rec
+        return self._saved_record
 
     # ------------------------------------------------------------------ saving
     def save(self, root: Path | None = None) -> list[Path]:
@@ -340,6 +385,8 @@ class TrialLabels(QObject):
             written = [self._save_folder()]
         self.saved = {c: self.store.labels(c).copy() for c in self.cameras}
         self._base = self._arrays()
+        if self.last is not None:
+            self._saved_record = self.last         # what was just written: the base of the next edit
         self.project.refresh_state(self.entry)
         return written
 
@@ -347,9 +394,11 @@ class TrialLabels(QObject):
         res = self.trial.results
         tracks = [self._to_write(c) if c in self.cameras else None for c in range(self.n_cameras)]
         st = np.concatenate([t.status.ravel() for t in tracks if t is not None])
-        note = {"edited_points": int(np.sum(st == PointStatus.EDITED)),
+        points = self._edited_points(tracks)
+        note = {"edited_points": sum(len(v) for v in points.values()),
                 "filled_points": int(np.sum(st == PointStatus.FILLED)),
-                "hidden_points": int(np.sum(st == PointStatus.HIDDEN))}
+                "hidden_points": int(np.sum(st == PointStatus.HIDDEN)),
+                "points": points}
         out = self.last if self.last is not None else self.recompute()
         vids = [str(v) for v in self.trial.videos]
         if out is None:                                   # no calibration: the 2-D tracks only
@@ -357,12 +406,41 @@ class TrialLabels(QObject):
             for c, t in enumerate(tracks):
                 if t is not None:
                     write_tracks(self.folder / f"camera{c + 1}_tracks.csv", c + 1, t.frames, t.uv, t.status,
-                                 t.confidence, vids[c])
+                                 t.confidence, vids[c], offset=int(self.offsets[c]), ratio=float(self.ratios[c]))
             return self.folder
         path = E.write_edited_trial(self.folder, res.frames, res.fps, tracks, out, self.meta, vids, note)
         self.meta = _meta(self.folder)
         log.info("edited labels of %s written to %s (%s)", self.trial_id, path, note)
         return path
+
+    def _edited_points(self, tracks) -> dict[str, list[list[int]]]:
+        """Per camera (``"camera1"``, ...) the ``[own frame, marker]`` (marker from 1) of every point the
+        operator changed since the trial was processed - placed, moved, deleted, hidden, swapped or
+        re-tracked (gap fills are counted as ``filled_points``): the points of earlier saves (trial.json
+        ``edited.points``) and those that differ from the labels last saved."""
+        old = ((self.meta.get("edited") or {}).get("points") or {}) if isinstance(self.meta.get("edited"), dict) \
+            else {}
+        out = {}
+        for c, t in enumerate(tracks):
+            key = f"camera{c + 1}"
+            pts = {(int(f), int(m)) for f, m in old.get(key, [])}
+            prev = self.saved.get(c)
+            if t is not None and prev is not None:
+                p = prev.track.copy()
+                p.status[prev.hidden & ~np.isfinite(p.uv).all(axis=2)] = PointStatus.HIDDEN
+                rows = {int(f): i for i, f in enumerate(p.frames)}
+                for i, f in enumerate(t.frames):
+                    k = rows.get(int(f))
+                    for m in range(t.n_markers):
+                        if t.status[i, m] == PointStatus.FILLED:
+                            continue
+                        same = k is not None and p.status[k, m] == t.status[i, m] and \
+                            np.array_equal(p.uv[k, m], t.uv[i, m], equal_nan=True)
+                        if not same:
+                            pts.add((int(f), m + 1))
+            if pts:
+                out[key] = [list(x) for x in sorted(pts)]
+        return out
 
     def _to_write(self, camera: int) -> TrackResult:
         """Camera's track as it is written: its hidden marks with status ``hidden``."""

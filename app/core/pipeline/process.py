@@ -346,9 +346,28 @@ def _angles(spec, xyz, filled=None):
                        m_ratio=spec.m_ratio, notes=[f"marker set '{spec.markers.name}' defines no joint angles"])
 
 
+def points_and_angles(spec, cals, uv, filled):
+    """The 3-D points of labelled pixels ``uv (C, S, M, 2)``, their residual gates and the angles
+    (raw, and corrected when ``spec`` has an initial deviation): ``(rec, gated, angles, corrected)``.
+    Points over a gate are left out of the angles.  Used for a processed take and for an edited one."""
+    from app.core.ident.gates import apply_gates
+
+    rec = reconstruct(cals, uv)
+    gated = apply_gates(spec, cals, rec)
+    return (rec, gated, *gated_angles(spec, rec.xyz, gated["over"], filled))
+
+
+def gated_angles(spec, xyz, over, filled):
+    """``(angles, corrected or None)`` of 3-D points ``xyz (S, M, 3)`` with the points ``over (S, M)``
+    a residual gate left out."""
+    ang = _angles(spec, np.where(np.asarray(over, bool)[..., None], np.nan, xyz), filled=filled)
+    corr = apply_deviation(ang, spec.standard_offset_deg) \
+        if spec.standard_offset_deg is not None and spec.markers.has_angles else None
+    return ang, corr
+
+
 def _finish(spec, sources, st, keep, stopped) -> TrialResult:
     from app.core.ident import crosscheck
-    from app.core.ident.gates import apply_gates
 
     C = st.C
     frames, own = st.frames[keep].copy(), st.own[:, keep].copy()
@@ -356,14 +375,8 @@ def _finish(spec, sources, st, keep, stopped) -> TrialResult:
     dets = [[d[j] for j in keep] for d in st.dets]
     swaps = [] if stopped else crosscheck.fix_swaps(spec, results, dets)
     cals = [cam.calibration for cam in spec.cameras]
-    uv = np.stack([r.uv for r in results])
-    rec = reconstruct(cals, uv)
-    gated = apply_gates(spec, cals, rec)
     filled = np.stack([r.status == PointStatus.FILLED for r in results]).any(axis=0)
-    xyz = np.where(gated["over"][..., None], np.nan, rec.xyz)
-    ang = _angles(spec, xyz, filled=filled)
-    corr = apply_deviation(ang, spec.standard_offset_deg) \
-        if spec.standard_offset_deg is not None and spec.markers.has_angles else None
+    rec, gated, ang, corr = points_and_angles(spec, cals, np.stack([r.uv for r in results]), filled)
     unpaired = {f"camera{c + 1}": _unpaired(c, spec, sources, frames, own) for c in range(C)}
     ident = _ident_summary(st, results, keep, gated, swaps)
     seen = st.visited if st.visited is not None else np.ones(len(st.frames), bool)
