@@ -3,7 +3,9 @@
 Each sub-command lives in its own module ``app/cli/cmd_<name>.py`` exposing
 ``register(subparsers)``; the parser it adds sets ``func=run(args) -> int``.
 User errors (:class:`app.core.errors.ArmcapError`) become one clear line on
-stderr and exit code 2 — never a traceback.
+stderr and exit code 2 — never a traceback.  So do bad options: every
+sub-command's parser is an :class:`OptionParser`, whose errors are one line
+naming the option, the value given and what the option takes (no usage block).
 """
 from __future__ import annotations
 
@@ -11,6 +13,7 @@ import argparse
 import importlib
 import importlib.util
 import os
+import re
 import signal
 import sys
 
@@ -20,12 +23,77 @@ from app.core.errors import ArmcapError, Interrupted
 #: Sub-command modules, in the order ``armcap --help`` lists them.
 COMMANDS = [
     "gui", "demo", "calibrate", "reconstruct", "angles", "probe", "frame",
-    "process", "report", "export", "study",
+    "process", "report", "export", "study", "capture",
 ]
 
 
+class OptionError(Exception):
+    """A bad command line (an unknown option, a value the option does not take); ``str(err)`` is the line."""
+
+    def __init__(self, prog: str, message: str):
+        super().__init__(message)
+        self.prog = prog
+
+
+def _takes(action) -> str:
+    """What an option takes, in words (its type or its choices)."""
+    if action is None:
+        return "a value"
+    if action.choices is not None:
+        return "one of " + ", ".join(str(c) for c in action.choices)
+    kind = {int: "a whole number", float: "a number"}.get(action.type)
+    what = kind or (f"a {action.metavar}" if isinstance(action.metavar, str) else "a value")
+    return what + (" per camera" if action.nargs in ("+", "*") and kind else "")
+
+
+class OptionParser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line (:class:`OptionError`, shown by :func:`main` with exit
+    code 2): the option, the value given and what the option takes, and where to read more."""
+
+    def _action_named(self, name: str):
+        if name in self._option_string_actions:
+            return self._option_string_actions[name]
+        for a in self._actions:
+            if name in (a.dest, a.metavar) or "/".join(a.option_strings) == name:
+                return a
+        return None
+
+    def error(self, message: str):  # noqa: D102 - argparse's hook
+        more = f"see {self.prog} --help"
+        m = re.fullmatch(r"argument (\S+?): invalid (int|float) value: '(.*)'", message, flags=re.S)
+        if m:
+            name, kind, value = m.groups()
+            raise OptionError(self.prog, f"{name} {value!r}: not {'a whole number' if kind == 'int' else 'a number'};"
+                                         f" {name} takes {_takes(self._action_named(name))}")
+        m = re.fullmatch(r"argument (\S+?): invalid choice: '(.*?)' \(choose from (.*)\)", message, flags=re.S)
+        if m:
+            name, value, choices = m.groups()
+            choices = choices.replace("'", "")
+            if name in ("COMMAND", "STEP", "command"):
+                raise OptionError(self.prog, f"unknown {name.lower()} {value!r}: choose from {choices}; {more}")
+            raise OptionError(self.prog, f"{name} {value!r}: choose from {choices}")
+        m = re.fullmatch(r"argument (\S+?): expected (one|at least one) arguments?", message, flags=re.S)
+        if m:
+            name, n = m.groups()
+            takes = _takes(self._action_named(name))
+            raise OptionError(self.prog, f"{name} needs {'a value' if n == 'one' else 'at least one value'}"
+                                         + (f"; {more}" if takes == "a value" else f": {takes}"))
+        m = re.fullmatch(r"argument (\S+?): (.*)", message, flags=re.S)
+        if m:                                   # a type's own message (ArgumentTypeError): "VALUE: why"
+            name, why = m.groups()
+            glue = " " if re.match(r"('[^']*'|[^\s:']+): ", why) else ": "
+            raise OptionError(self.prog, f"{name}{glue}{why}")
+        m = re.fullmatch(r"the following arguments are required: (.*)", message, flags=re.S)
+        if m:
+            raise OptionError(self.prog, f"missing {m.group(1)}; {more}")
+        m = re.fullmatch(r"unrecognized arguments: (.*)", message, flags=re.S)
+        if m:
+            raise OptionError(self.prog, f"unknown option or extra value {m.group(1)}; {more}")
+        raise OptionError(self.prog, f"{message}; {more}")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OptionParser(
         prog="armcap",
         description="Video-based 3-D motion capture of the human arm. "
         "With no sub-command the workbench opens on the demo study.",
@@ -121,7 +189,15 @@ def _main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     if not argv:
         argv = ["gui", "--demo"] if "gui" in parser._subparsers._group_actions[0].choices else ["--help"]
-    args = parser.parse_args(argv)
+    try:
+        args, extra = parser.parse_known_args(argv)
+        if extra:                               # said by the sub-command they were given to
+            prog = " ".join(["armcap", *[v for v in (getattr(args, "command", None),
+                                                      getattr(args, "study_command", None)) if v]])
+            raise OptionError(prog, f"unknown option or extra value {' '.join(extra)}; see {prog} --help")
+    except OptionError as err:
+        print(f"{err.prog}: error: {err}", file=sys.stderr)
+        return 2
     if not getattr(args, "func", None):
         parser.print_help()
         return 0
@@ -141,10 +217,9 @@ def _main(argv: list[str] | None = None) -> int:
             raise
         print(_interrupted_line(), file=sys.stderr)
         return 130
-    except OSError as err:          # the file system refused (read-only, full disk, a system folder ...)
-        where = err.filename or "the output"
-        print(f"armcap {args.command}: error: {where}: {err.strerror or err}; free space or choose another place",
-              file=sys.stderr)
+    except OSError as err:          # the file system refused (read-only, full disk, a name too long ...)
+        from app.core.files.place import os_error_line
+        print(f"armcap {args.command}: error: {os_error_line(err, getattr(args, 'out', None))}", file=sys.stderr)
         return 2
 
 

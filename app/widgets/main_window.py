@@ -37,6 +37,7 @@ from PySide6.QtWidgets import (
 
 from app.core.errors import ArmcapError
 from app.widgets import shortcuts
+from app.widgets.capture import install_capture
 from app.widgets.detection_panel import install_detection_panel
 from app.widgets.edit_tools import install_edit_tools
 from app.widgets.labelling_tools import install_labelling_tools
@@ -258,6 +259,7 @@ class MainWindow(ProcessingMixin, QMainWindow):
         install_detection_panel(self)                # View ▸ Detection: threshold, size limits, background, live
         install_time_axis(self)                      # View ▸ Time axis: frames or seconds from sync, every view
         install_study_tools(self)                    # File ▸ New study, Study menu, browser menus, video drops
+        install_capture(self)                        # File ▸ Capture…: record a take from two cameras into the study
         self._rebuild_recent()
 
     def _connect(self) -> None:
@@ -463,7 +465,10 @@ class MainWindow(ProcessingMixin, QMainWindow):
         self.state.set_trial(trial, self._pending_frame)
         self._pending_frame = None
         self.browser.update_trial(trial.id)
-        msg = f"{trial.id}: {len(trial.timeline)} frames, offsets {trial.timeline.offsets}"
+        n = trial.results.n_samples if trial.results is not None else 0
+        msg = (f"{trial.id}: {len(trial.timeline)} frames on the timeline"
+               + (f", {n} processed sample{'' if n == 1 else 's'}" if trial.results is not None else "")
+               + f", offsets {trial.timeline.offsets}")
         if trial.timeline.ratios:
             msg += f", frame ratios {trial.timeline.ratios}"
         if trial.results is None:

@@ -1,0 +1,153 @@
+"""The live checks an operator watches before and while recording, per camera and frame.
+
+* the blob count against the marker set (``camera 2: 6 of 7 — a marker hidden?``), with the
+  detection threshold adjustable live (:func:`app.core.detect.blobs.detect`);
+* the reference marker against its place at calibration: the blob nearest the reference position
+  (:func:`app.core.detect.blobs.reference_shift`) — the camera was bumped when it moved more than
+  :data:`BUMP_PX`; without a reference position, the whole view's shift against the session's
+  calibration image (phase correlation), where the view has the structure to tell;
+* a motion level (the mean grey change between preview frames, 0..1) for the sync hand jerk;
+* disk time left at the rate being written.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from app.core.detect.blobs import detect, reference_shift
+from app.core.detect.settings import DetectSettings
+
+#: a reference marker (or the view) moved more than this many pixels: the camera was bumped
+BUMP_PX = 2.0
+#: the phase correlation's peak must be at least this high for the view's shift to count
+VIEW_SHIFT_MIN_RESPONSE = 0.2
+#: the motion level that counts as the hand jerk's motion
+MOTION_HIGH = 0.35
+
+
+def blob_count_line(camera: int, found: int, expected: int) -> tuple[str, bool]:
+    """The blob count in words and whether it is what the marker set wants."""
+    if found == expected:
+        return f"camera {camera}: {found} of {expected} markers", True
+    if found < expected:
+        what = "a marker hidden?" if expected - found == 1 else f"{expected - found} markers hidden?"
+        return f"camera {camera}: {found} of {expected} — {what}", False
+    return f"camera {camera}: {found} of {expected} — a reflection or another light in view?", False
+
+
+def view_shift(reference: np.ndarray, image: np.ndarray) -> tuple[float, float, float]:
+    """``(du, dv, response)``: how far ``image`` is shifted from ``reference`` (px), by phase
+    correlation of the two grey views (a Hanning window against the edges); ``response`` is the
+    correlation peak's height (0..1): low when the views have too little structure to tell."""
+    a = np.asarray(reference, np.float32)
+    b = np.asarray(image, np.float32)
+    if a.shape != b.shape:
+        return math.nan, math.nan, 0.0
+    win = cv2.createHanningWindow(a.shape[::-1], cv2.CV_32F)
+    (du, dv), resp = cv2.phaseCorrelate(a, b, win)
+    return float(du), float(dv), float(resp)
+
+
+class MotionMeter:
+    """The motion between successive preview frames: the mean absolute grey change of 8× smaller
+    frames × ``scale`` / 255 (at most 1: bright markers of a hand moving fast through a dark view read
+    near 1); :attr:`peak` since the last reset."""
+
+    def __init__(self, scale: float = 50.0):
+        self.scale = float(scale)
+        self._last: np.ndarray | None = None
+        self.level = 0.0
+        self.peak = 0.0
+
+    def update(self, image: np.ndarray) -> float:
+        small = cv2.resize(np.asarray(image), None, fx=0.125, fy=0.125, interpolation=cv2.INTER_AREA).astype(np.float32)
+        if self._last is not None and self._last.shape == small.shape:
+            self.level = float(min(1.0, self.scale * np.mean(np.abs(small - self._last)) / 255.0))
+            self.peak = max(self.peak, self.level)
+        self._last = small
+        return self.level
+
+    def reset(self) -> None:
+        self.peak = 0.0
+
+
+@dataclass
+class CameraCheck:
+    """One preview frame's checks: the blobs (u, v px), the count line, the reference line."""
+    camera: int
+    uv: np.ndarray
+    count_line: str
+    count_ok: bool
+    reference_line: str | None = None
+    reference_ok: bool = True
+    shift_px: tuple[float, float] | None = None
+    motion: float = 0.0
+    lines: list = field(default_factory=list)
+
+
+class LiveChecker:
+    """The checks of one camera.  ``expected``: the marker set's number of markers; ``settings``:
+    detection settings (the threshold can be changed any time with :meth:`set_threshold`);
+    ``reference_uv``: the reference marker's position at calibration (px) or None;
+    ``calibration_image``: the session's calibration image of this camera, or None."""
+
+    def __init__(self, camera: int, expected: int, settings: DetectSettings | None = None,
+                 reference_uv=None, calibration_image: np.ndarray | None = None):
+        self.camera, self.expected = int(camera), int(expected)
+        self.settings = settings or DetectSettings()
+        self.reference_uv = None if reference_uv is None else (float(reference_uv[0]), float(reference_uv[1]))
+        self.calibration_image = calibration_image
+        self.motion = MotionMeter()
+
+    def set_threshold(self, threshold: int) -> None:
+        s = self.settings
+        self.settings = DetectSettings(**{**s.__dict__, "threshold": int(threshold)})
+
+    def check(self, image: np.ndarray) -> CameraCheck:
+        det = detect(image, self.settings)
+        uv = det.as_uv()
+        if self.reference_uv is not None:              # the reference marker is not a body marker
+            keep = np.hypot(uv[:, 0] - self.reference_uv[0], uv[:, 1] - self.reference_uv[1]) > \
+                self.settings.reference_radius
+            body = uv[keep]
+        else:
+            body = uv
+        line, ok = blob_count_line(self.camera, len(body), self.expected)
+        out = CameraCheck(self.camera, uv, line, ok, motion=self.motion.update(image))
+        if self.reference_uv is not None:
+            s = DetectSettings(**{**self.settings.__dict__, "reference_uv": self.reference_uv})
+            du, dv = reference_shift(image, s)
+            if not math.isfinite(du):
+                out.reference_line = (f"camera {self.camera}: the reference marker is not within "
+                                      f"{s.reference_radius:g} px of its place at calibration — bumped or covered?")
+                out.reference_ok = False
+            else:
+                d = math.hypot(du, dv)
+                out.shift_px = (du, dv)
+                out.reference_ok = d <= BUMP_PX
+                out.reference_line = (f"camera {self.camera}: reference marker {d:.1f} px from its place at "
+                                      f"calibration" + ("" if out.reference_ok else " — the camera was bumped? recalibrate"))
+        elif self.calibration_image is not None:
+            du, dv, resp = view_shift(self.calibration_image, image)
+            if resp >= VIEW_SHIFT_MIN_RESPONSE and math.isfinite(du):
+                d = math.hypot(du, dv)
+                out.shift_px = (du, dv)
+                out.reference_ok = d <= BUMP_PX
+                out.reference_line = (f"camera {self.camera}: the view is {d:.1f} px from the calibration image's"
+                                      + ("" if out.reference_ok else " — the camera was bumped? recalibrate"))
+        out.lines = [out.count_line] + ([out.reference_line] if out.reference_line else [])
+        return out
+
+
+def disk_line(free_bytes: int, bytes_per_s: float) -> tuple[str, float]:
+    """``("disk: 74.1 GB free, 5 h 12 min at this rate", seconds left)`` (inf when nothing is written)."""
+    gb = free_bytes / 1e9
+    if bytes_per_s <= 0:
+        return f"disk: {gb:.1f} GB free", math.inf
+    left = free_bytes / bytes_per_s
+    h, m = int(left // 3600), int(left % 3600 // 60)
+    when = f"{h} h {m:02d} min" if h else (f"{m} min" if m else f"{int(left)} s")
+    return f"disk: {gb:.1f} GB free, {when} at this rate ({bytes_per_s / 1e6:.1f} MB/s)", left
