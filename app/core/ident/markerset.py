@@ -11,10 +11,18 @@ Vicon's labelling skeletons::
      "triangles": [[4, 5, 6], ...],                  # orientation must turn smoothly
      "max_turn_deg_per_s": 1200,                     # plausible angular speed of a segment
      "angles": "arm7" | null,                        # joint angles defined by the set
-     "joint_ranges_deg": {"elbow_phi": [-10, 170], ...}}
+     "joint_ranges_deg": {"elbow_phi": [-10, 170], ...},
+     "side": "right" | "left",                       # the body side the set is worn on
+     "nominal_mm": {"3-4": [300, 220, 400], ...},    # rigid pair: nominal, lowest, highest (adults of any size)
+     "nominal_sd": 0.12,                             # a distance's spread once the subject's size is taken out
+     "scale_range": [0.75, 1.3],                     # the subject's size, times the nominal
+     "handedness": [{"triangle": [4, 5, 6], "reference": [3, 4, 7], "sign": 1}],
+     "above": [[1, 2], ...]}                         # marker a higher (Z) than marker b on the identified frames
 
-The rigid distances themselves are measured from the operator's seeds of
-each take (a subject's own dimensions), not stored in the model.  A set
+While tracking, the rigid distances are measured from the seeds of each
+take (a subject's own dimensions).  The nominal distances, the handedness
+and ``above`` are what the automatic identification (:mod:`.auto`) scores a
+labelling of the first frames against when the subject has no template.  A set
 without segments (``MarkerSet.unnamed(n)``) is tracked and reconstructed
 with the camera cross-checks only.
 """
@@ -40,6 +48,12 @@ class MarkerSet:
     max_turn_deg_per_s: float = 1200.0
     angles: str | None = None
     joint_ranges_deg: dict = field(default_factory=dict)
+    side: str = "right"
+    nominal_mm: dict = field(default_factory=dict)      # (a, b) 1-based -> (nominal, lo, hi) mm
+    nominal_sd: float = 0.12
+    scale_range: tuple[float, float] = (0.75, 1.3)
+    handedness: tuple = ()                               # ((triangle (3,), reference (3,), sign), ...)
+    above: tuple[tuple[int, int], ...] = ()
     source: str = ""
 
     @property
@@ -72,7 +86,11 @@ class MarkerSet:
                 "segments": {k: list(v) for k, v in self.segments.items()},
                 "rigid_tolerance": self.rigid_tolerance, "triangles": [list(t) for t in self.triangles],
                 "max_turn_deg_per_s": self.max_turn_deg_per_s, "angles": self.angles,
-                "joint_ranges_deg": {k: list(v) for k, v in self.joint_ranges_deg.items()}}
+                "joint_ranges_deg": {k: list(v) for k, v in self.joint_ranges_deg.items()},
+                "side": self.side, "nominal_mm": {f"{a}-{b}": list(v) for (a, b), v in self.nominal_mm.items()},
+                "nominal_sd": self.nominal_sd, "scale_range": list(self.scale_range),
+                "handedness": [{"triangle": list(t), "reference": list(r), "sign": s} for t, r, s in self.handedness],
+                "above": [list(p) for p in self.above]}
 
     @classmethod
     def unnamed(cls, n: int) -> "MarkerSet":
@@ -134,10 +152,41 @@ class MarkerSet:
         if angles == "arm7" and n != 7:
             bad("the arm7 angles need exactly 7 markers")
         ranges = d.get("joint_ranges_deg", {}) or {}
+        side = d.get("side", "right")
+        if side not in ("right", "left"):
+            bad(f"side '{side}' must be 'right' or 'left'")
+        rigid = {p for ms in segments.values() for p in itertools.combinations(sorted(ms), 2)}
+        nominal = {}
+        for key, v in (d.get("nominal_mm", {}) or {}).items():
+            try:
+                a, b = sorted(int(x) for x in str(key).split("-"))
+                nom, lo, hi = (float(x) for x in v)
+            except (TypeError, ValueError):
+                bad(f"nominal_mm '{key}': give \"a-b\": [nominal, lowest, highest] in mm")
+            if (a, b) not in rigid:
+                bad(f"nominal_mm '{key}': markers {a} and {b} do not share a segment")
+            if not 0 < lo <= nom <= hi:
+                bad(f"nominal_mm '{key}': need 0 < lowest <= nominal <= highest, got {[nom, lo, hi]}")
+            nominal[(a, b)] = (nom, lo, hi)
+        try:
+            nsd = float(d.get("nominal_sd", 0.12))
+            srange = tuple(float(x) for x in d.get("scale_range", (0.75, 1.3)))
+        except (TypeError, ValueError):
+            bad("'nominal_sd' must be a number and 'scale_range' two numbers")
+        if not nsd > 0 or len(srange) != 2 or not 0 < srange[0] <= 1 <= srange[1]:
+            bad("'nominal_sd' must be positive and 'scale_range' [lowest <= 1, highest >= 1]")
+        hand = []
+        for h in d.get("handedness", []) or []:
+            if not isinstance(h, dict) or h.get("sign") not in (1, -1):
+                bad("a handedness entry is {\"triangle\": [a, b, c], \"reference\": [d, e, f], \"sign\": 1 or -1}")
+            hand.append((numbers(h.get("triangle"), "a handedness triangle", 3),
+                         numbers(h.get("reference"), "a handedness reference", 3), int(h["sign"])))
+        above = tuple(numbers(p, "an 'above' pair", 2) for p in (d.get("above") or []))
         return cls(name=str(d.get("name") or Path(source).stem or "markerset"), markers=tuple(names),
                    segments=segments, rigid_tolerance=tol, triangles=tris, max_turn_deg_per_s=turn,
                    angles=angles, joint_ranges_deg={k: tuple(map(float, v)) for k, v in ranges.items()},
-                   source=source)
+                   side=side, nominal_mm=nominal, nominal_sd=nsd, scale_range=srange, handedness=tuple(hand),
+                   above=above, source=source)
 
     @classmethod
     def load(cls, path) -> "MarkerSet":

@@ -1,0 +1,263 @@
+"""Automatic identification of the markers on a take's first frames (app/core/ident/auto.py):
+scenes drawn from the generalisation set's ranges with a seed each, the true labels known."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from app.core.errors import ArmcapError
+from app.core.ident import template as tpl
+from app.core.ident.auto import (
+    MARGIN,
+    Score,
+    candidates,
+    combine,
+    first_paired_frame,
+    identify_blobs,
+    identify_take,
+    search_order,
+)
+from app.core.ident.markerset import MarkerSet, default_set
+from app.core.synthetic.arm import markers_from_angles
+from app.core.synthetic.generalisation import (
+    REFERENCE_XYZ,
+    draw_params,
+    make_cameras,
+    make_motion,
+    make_subject,
+    make_take,
+    take_inputs,
+)
+
+VARIANTS = ("baseline", "small_subject", "large_subject", "wide_up", "combing", "hires", "cam2_late")
+
+
+def scene(variant: str, seed: int):
+    """Cameras (their L), the subject's markers over the motion (T, 7, 3), and the rest frame."""
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 0xA7]))
+    p = draw_params(variant, rng)
+    cams = make_cameras(p)
+    subj = make_subject(p)
+    motion = make_motion(p, subj, 6, rng)
+    return cams, markers_from_angles(subj, motion), p, rng
+
+
+def blobs_of(cams, P, rng, noise_px=0.1, extra=None):
+    """Each camera's blobs: the markers' projections (shuffled, with centroid noise), the camera's
+    reference marker, and ``extra`` (camera -> (N, 2)) glints.  Returns blobs and the truth: per
+    camera the blob index of each marker."""
+    out, truth = [], []
+    for c, cam in enumerate(cams):
+        uv = cam.project(P) + rng.normal(0, noise_px, (len(P), 2))
+        pts = [uv, cam.project(REFERENCE_XYZ[c][None])]
+        if extra is not None and c in extra:
+            pts.append(np.asarray(extra[c], float).reshape(-1, 2))
+        allp = np.concatenate(pts)
+        order = rng.permutation(len(allp))
+        out.append(allp[order])
+        inv = np.argsort(order)
+        truth.append(inv[:len(P)])
+    return out, truth
+
+
+def labels_of(res, blobs):
+    """Per camera the blob index labelled as each marker (from the proposal's pixels)."""
+    return [np.array([int(np.argmin(np.linalg.norm(blobs[c] - res.uv[c, m], axis=1))) for m in range(res.uv.shape[1])])
+            for c in range(len(blobs))]
+
+
+def check(res, blobs, truth):
+    """'identified' (sure and right), 'refused', or 'wrong' (sure and wrong: must never happen), and
+    for a refusal that the true labelling is not ruled out by a cheaper one... the markers named."""
+    if not res.sure:
+        assert res.unsure or res.reason, "a refusal names the markers or says why"
+        return "refused"
+    got = labels_of(res, blobs)
+    return "identified" if all((g == t).all() for g, t in zip(got, truth)) else "wrong"
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_first_frames_identified_from_the_set_alone(variant):
+    """No template: the rest posture at the start of each take is identified, sure, on every draw."""
+    mset = default_set()
+    for seed in range(6):
+        cams, P, p, rng = scene(variant, seed)
+        blobs, truth = blobs_of(cams, P[0], rng)
+        res = identify_blobs([c.L for c in cams], blobs, mset)
+        assert check(res, blobs, truth) == "identified", (variant, seed, res.to_dict())
+        assert res.runner_up_cost - res.cost >= MARGIN
+        left = {(d["camera"]) for d in res.left_out}
+        assert left == {1, 2} and len(res.left_out) == 2          # each camera's reference marker, said
+
+
+def test_any_posture_is_identified_or_refused_never_wrong():
+    """Frames drawn anywhere in the takes (reaching, at the mouth, over the head): wrong never."""
+    mset = default_set()
+    seen = {"identified": 0, "refused": 0, "wrong": 0}
+    for i, variant in enumerate(VARIANTS):
+        for seed in range(4):
+            cams, P, p, rng = scene(variant, 100 + 10 * i + seed)
+            f = int(rng.integers(0, len(P)))
+            blobs, truth = blobs_of(cams, P[f], rng)
+            seen[check(identify_blobs([c.L for c in cams], blobs, mset), blobs, truth)] += 1
+    assert seen["wrong"] == 0, seen
+    assert seen["identified"] >= 0.7 * sum(seen.values()), seen
+
+
+def test_the_wrist_pair_is_told_apart_by_handedness():
+    """Exchanging 5 and 6 keeps every distance's range but turns the forearm triangle: the
+    runner-up is that exchange, and its handedness cost is what makes the difference."""
+    mset = default_set()
+    cams, P, p, rng = scene("baseline", 3)
+    Q = P[0]
+    score = Score(mset)
+    swapped = Q[[0, 1, 2, 3, 5, 4, 6]]
+    total, terms = score.complete(np.stack([Q, swapped]), np.zeros((2, 7)))
+    assert terms["handedness"][1] - terms["handedness"][0] > MARGIN
+    assert total[1] - total[0] > MARGIN
+
+
+def test_glints_in_one_camera_or_both_identify_or_refuse():
+    """Bright blobs near the arm: in one camera (no partner), or a 3-D glint seen by both (a pair
+    whose rays meet, 20-120 mm from the hand or wrist).  Identified or refused, never wrong; the
+    glints left out are listed."""
+    mset = default_set()
+    seen = {"identified": 0, "refused": 0, "wrong": 0}
+    for seed in range(16):
+        cams, P, p, rng = scene(VARIANTS[seed % len(VARIANTS)], 300 + seed)
+        Q = P[0]
+        extra = {}
+        both = seed % 2 == 1
+        for _ in range(int(rng.integers(1, 4))):
+            d = rng.normal(size=3)
+            g = Q[int(rng.integers(4, 7))] + d / np.linalg.norm(d) * rng.uniform(20, 120)
+            if both:
+                for c in range(2):
+                    extra.setdefault(c, []).append(cams[c].project(g[None])[0])
+            else:
+                uv = cams[0].project(g[None])[0]
+                extra.setdefault(0, []).append(uv)
+        blobs, truth = blobs_of(cams, Q, rng, extra={c: np.array(v) for c, v in extra.items()})
+        res = identify_blobs([c.L for c in cams], blobs, mset)
+        verdict = check(res, blobs, truth)
+        seen[verdict] += 1
+        if verdict == "identified":
+            n_extra = sum(len(v) for v in extra.values())
+            assert len(res.left_out) == 2 + n_extra
+    assert seen["wrong"] == 0, seen
+    assert seen["identified"] >= 8, seen
+
+
+def test_a_hidden_marker_is_refused_naming_the_camera():
+    mset = default_set()
+    cams, P, p, rng = scene("baseline", 5)
+    blobs, truth = blobs_of(cams, P[0], rng)
+    blobs[1] = np.delete(blobs[1], [truth[1][6], int(np.argmax(np.isin(np.arange(len(blobs[1])), truth[1], invert=True)))], axis=0)
+    res = identify_blobs([c.L for c in cams], blobs, mset)
+    assert not res.sure and "camera 2" in res.reason and "fewer than the 7 markers" in res.reason
+
+
+def test_template_tightens_and_is_read_from_a_trial(tmp_path):
+    """The subject's own distances from another take: the same subject's cost falls, and a
+    labelling far from them is impossible."""
+    mset = default_set()
+    cams, P, p, rng = scene("large_subject", 8)
+    t = tpl.from_points(P[::3], mset, "a take")
+    assert set(t.distances_mm) == set(mset.rigid_pairs())
+    assert abs(t.distances_mm[(5, 6)] - np.linalg.norm(P[0, 4] - P[0, 5])) < 0.5
+    blobs, truth = blobs_of(cams, P[-1], rng)
+    res = identify_blobs([c.L for c in cams], blobs, mset, template=t)
+    assert check(res, blobs, truth) == "identified"
+    assert res.runner_up_cost - res.cost > 2 * MARGIN
+    # written as a trial's points3d.csv and read back
+    rows = ["# mm", "frame,marker,X,Y,Z,residual_px,n_cameras,residual_mm,over_gate"]
+    for f in range(0, len(P), 3):
+        for m in range(7):
+            x, y, z = P[f, m]
+            rows.append(f"{f},{m + 1},{x:.4f},{y:.4f},{z:.4f},0.1,2,0.05,0")
+    (tmp_path / "points3d.csv").write_text("\n".join(rows) + "\n")
+    t2 = tpl.load(tmp_path, mset)
+    for k, v in t.distances_mm.items():
+        assert abs(t2.distances_mm[k] - v) < 0.01
+    with pytest.raises(ArmcapError, match="no points3d.csv"):
+        tpl.load(tmp_path / "nothing", mset)
+
+
+def test_two_markers_on_a_leg_by_height_alone():
+    """leg2: the knee and the ankle share one distance, so only 'above' orders them: a standing leg
+    is identified, a leg held level is refused (say what cannot be told apart)."""
+    leg = MarkerSet.load("leg2")
+    cams, P, p, rng = scene("baseline", 2)
+    knee = np.array([420.0, 330.0, 520.0])
+    for ankle, want in ((knee + [30.0, 0.0, -420.0], "identified"), (knee + [420.0, 10.0, -5.0], "refused")):
+        Q = np.stack([knee, ankle])
+        blobs, truth = blobs_of(cams, Q, rng)
+        res = identify_blobs([c.L for c in cams], blobs, leg)
+        assert check(res, blobs, truth) == want, res.to_dict()
+        if want == "refused":
+            assert res.unsure == [1, 2]
+
+
+def test_a_set_without_segments_cannot_be_identified():
+    with pytest.raises(ArmcapError, match="share no segment"):
+        search_order(MarkerSet.unnamed(3))
+
+
+def test_marker_set_file_checks_its_new_fields():
+    d = default_set().to_dict()
+    again = MarkerSet.from_dict(json.loads(json.dumps(d)))
+    assert again.nominal_mm == default_set().nominal_mm and again.handedness == default_set().handedness
+    bad = dict(d, nominal_mm={"1-4": [300, 200, 400]})
+    with pytest.raises(ArmcapError, match="do not share a segment"):
+        MarkerSet.from_dict(bad, "x.json")
+    bad = dict(d, nominal_mm={"3-4": [300, 320, 400]})
+    with pytest.raises(ArmcapError, match="lowest <= nominal"):
+        MarkerSet.from_dict(bad, "x.json")
+    with pytest.raises(ArmcapError, match="side 'up'"):
+        MarkerSet.from_dict(dict(d, side="up"), "x.json")
+
+
+def test_two_frames_must_agree():
+    mset = default_set()
+    cams, P, p, rng = scene("baseline", 4)
+    blobs, truth = blobs_of(cams, P[0], rng)
+    a = identify_blobs([c.L for c in cams], blobs, mset, own_frames=(0, 3), frame1=0)
+    b = identify_blobs([c.L for c in cams], blobs, mset, own_frames=(1, 4), frame1=1)
+    assert combine(mset, [a, b]).sure
+    b.uv = b.uv[:, [0, 1, 2, 3, 5, 4, 6]]                # as if the second frame had 5 and 6 the other way
+    both = combine(mset, [a, b])
+    assert not both.sure and both.unsure == [5, 6] and "differently" in both.reason
+
+
+def test_candidates_are_the_pairs_whose_rays_meet():
+    cams, P, p, rng = scene("baseline", 1)
+    blobs, truth = blobs_of(cams, P[0], rng, noise_px=0.0)
+    cands = candidates([c.L for c in cams], blobs)
+    pairs = {tuple(b) for b in cands.blob}
+    for m in range(7):
+        assert (truth[0][m], truth[1][m]) in pairs
+    assert (cands.residual < 2.5).all()
+
+
+def test_a_rendered_take_is_identified_on_each_cameras_frames(tmp_path):
+    """The videos themselves: detection, the camera offset, two frames; the seeds fall on the true
+    projections (within the centroid error) in each camera's own frame numbers."""
+    from app.core.calib.calibration import Calibration
+
+    d = tmp_path / "take"
+    take = make_take("cam2_late", 21, d)
+    kw = take_inputs(d)
+    k = take["offset"]
+    g0 = first_paired_frame([0, k])
+    cals = [Calibration.load(c) for c in kw["calibrations"]]
+    res = identify_take(cals, kw["videos"], default_set(), [0, k], [g0, g0 + 1], m_ratio=take["m_ratio"])
+    assert res.sure, res.message()
+    truth = np.load(d / "truth.npz")
+    for c, (frames, uv) in enumerate(res.seed_data()):
+        assert frames == (g0 + (k if c else 0), g0 + 1 + (k if c else 0))
+        for i, f in enumerate(frames):
+            assert np.abs(uv[i] - truth[f"uv{c + 1}_px"][f]).max() < 0.5
+    assert len(res.seed_rows()) == 2 * 2 * 7
+    assert res.to_dict()["source"] == "auto"
