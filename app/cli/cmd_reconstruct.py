@@ -37,8 +37,9 @@ def run(args) -> int:
     elif args.markers < 1:
         raise ArmcapError(f"--markers {args.markers}: give a number of markers >= 1")
     from app.core.files.tables import points2d_on_camera1_frames
-    from app.core.pipeline.preflight import check_calibrations, check_output
-    check_output(args.out, kind="file")
+    from app.core.files.place import check_output_place
+    from app.core.pipeline.preflight import check_calibrations
+    check_output_place(args.out, kind="file")
     check_calibrations(cals, args.calibration)
     data = [read_points2d(p, args.markers) for p in args.points2d]
     # track files carry their pairing (offset, ratio): rows pair by camera-1 frame, not by own frame number
@@ -51,6 +52,8 @@ def run(args) -> int:
         keep = f >= 0
         idx = np.array([pos[x] for x in f[keep]], dtype=int)
         uv[c, idx] = u[keep]
+    from app.core.pipeline.preflight import check_reconstruct_pairing
+    check_reconstruct_pairing(cals, args.calibration, uv, args.points2d)
     rec = reconstruct(cals, uv)
     write_points3d(args.out, frames, rec, units=cals[0].units,
                    extra_comments=[f"calibrations: {', '.join(args.calibration)}"])

@@ -5,8 +5,8 @@ one line naming the file and what to do; the commands call them before they
 decode a frame or write a byte, so a bad input costs seconds and leaves the
 previous output as it was.
 
-* :func:`check_output` - the output is a folder (or a file) that can be
-  written, not under /proc or /sys, with enough free disk for the estimate;
+* the output place: :func:`app.core.files.place.check_output_place` (a
+  folder or a file that can be written, with enough free disk for the estimate);
 * :func:`check_calibrations` - every L finite and solvable (a camera position
   exists), the units equal across cameras;
 * :func:`check_image_sizes` - each calibration's image size equals its
@@ -14,10 +14,12 @@ previous output as it was.
   centre, else it was calibrated on images of another size and is refused);
 * :func:`check_timing` - dropped or duplicated frames of a video, refused
   with their frame numbers;
-* :func:`check_task_marks`, :func:`check_frame_number`,
+* :func:`check_task_marks`, :func:`check_frame_number`, :func:`check_take_numbers`,
   :func:`check_positive` - numbers in range;
 * :func:`check_swapped_calibrations` - the seeds' median triangulation
-  residual with the calibrations as given against swapped;
+  residual with the calibrations as given against swapped (:func:`swap_evidence`);
+  :func:`check_reconstruct_pairing` - the same for ``reconstruct``'s 2-D files, and
+  one file given for two cameras;
 * :func:`check_c3d_complete` - a C3D file holds all the frames its header
   announces;
 * :func:`check_trial_for_export` - a trial folder holds what an export needs.
@@ -26,14 +28,12 @@ No Qt.
 """
 from __future__ import annotations
 
-import os
-import shutil
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from app.core.errors import ArmcapError, InputFileError
+from app.core.files.place import check_output_place
 
 #: Bytes the trial folder takes per sample, camera and marker (tracks, points, angles rows), a generous bound.
 BYTES_PER_SAMPLE_MARKER = 400
@@ -42,54 +42,6 @@ SWAP_RESIDUAL_PX = 4.0
 
 
 # ----------------------------------------------------------------------------- output
-def _existing_ancestor(p: Path) -> Path | None:
-    for q in [p, *p.parents]:
-        if q.exists():
-            return q
-    return None
-
-
-def check_output(out, kind: str = "folder", estimate_bytes: int = 0) -> Path:
-    """``out`` (a folder, or a file with ``kind="file"``) can be written.
-
-    Refused: a folder that is a file (or a file that is a folder), a path under
-    a file, /proc or /sys, a place without write permission, less free disk
-    than ``estimate_bytes``."""
-    out = Path(out)
-    if kind == "folder" and out.exists() and not out.is_dir():
-        raise ArmcapError(f"{out}: is a file, not a folder; give a folder for --out")
-    if kind == "file" and out.is_dir():
-        raise ArmcapError(f"{out}: is a folder; give a file name for --out")
-    top = _existing_ancestor(out.parent.absolute() if kind == "file" or not out.exists() else out.absolute())
-    if top is None:
-        raise ArmcapError(f"{out}: no part of this path exists")
-    if not top.is_dir():
-        raise ArmcapError(f"{out}: {top} is a file, not a folder; choose another --out")
-    real = str(top.resolve())
-    if real == "/proc" or real.startswith(("/proc/", "/sys/")) or real == "/sys":
-        raise ArmcapError(f"{out}: {top} is a system folder (not for files); choose another --out")
-    writable_dir = top if top != out.absolute() else top.parent
-    if kind == "folder" and out.exists():
-        writable_dir = out.absolute().parent            # the transaction writes a sibling
-    if not os.access(writable_dir, os.W_OK | os.X_OK):
-        raise ArmcapError(f"{out}: cannot write into {writable_dir} (read-only or no permission); "
-                          "choose another --out")
-    try:                                    # the proof (root passes os.access on an immutable folder or a ro mount)
-        probe = tempfile.mkdtemp(prefix=".armcap-probe-", dir=writable_dir)
-        os.rmdir(probe)
-    except OSError as err:
-        raise ArmcapError(f"{out}: cannot write into {writable_dir} ({err.strerror}); choose another --out") from None
-    if estimate_bytes > 0:
-        try:
-            free = shutil.disk_usage(top).free
-        except OSError:
-            free = None
-        if free is not None and free < estimate_bytes:
-            raise ArmcapError(f"{out}: {free / 1e6:.1f} MB free on its disk, the output needs about "
-                              f"{estimate_bytes / 1e6:.1f} MB; free some space or choose another --out")
-    return out
-
-
 def trial_estimate_bytes(n_samples: int, n_cameras: int, n_markers: int) -> int:
     """A generous size (bytes) of a trial folder of ``n_samples`` samples."""
     return int(n_samples) * (int(n_cameras) + 3) * int(n_markers) * BYTES_PER_SAMPLE_MARKER // 4 + 200_000
@@ -190,6 +142,29 @@ def check_task_marks(start, end, n_frames: int | None = None) -> None:
         raise ArmcapError(f"--task-end {end} is not after --task-start {start}; mark the task's start first")
 
 
+def check_take_numbers(counts, offsets=None, ratios=None, every=None, start_frame=None) -> None:
+    """``--offset``, ``--every`` and ``--start-frame`` against the take's length (``counts``: frames
+    per camera): each camera's offset leaves some of camera 1's frames a partner (camera c's
+    frame = camera 1's × ratio + offset), a sampling step leaves at least two samples, and the
+    first output frame is one of camera 1's."""
+    n1 = int(counts[0])
+    if start_frame is not None and start_frame >= n1:
+        raise ArmcapError(f"--start-frame {start_frame} is outside camera 1's frames 0..{n1 - 1} (the take has "
+                          f"{n1} frames)")
+    if every is not None and int(every) >= n1:
+        raise ArmcapError(f"--every {every}: camera 1's take has {n1} frames, so a step of {every} leaves a single "
+                          f"sample; give a step below {n1}")
+    for c in range(1, len(counts)):
+        if offsets is None or c >= len(offsets):
+            break
+        off, r, n = int(offsets[c]), float(ratios[c - 1]) if ratios and c - 1 < len(ratios) else 1.0, int(counts[c])
+        lo, hi = -(n1 - 1) * r, n - 1                # the offsets that pair at least one frame
+        if not lo <= off <= hi:
+            raise ArmcapError(f"--offset {off}: camera {c + 1}'s frame = camera 1's{f' × {r:g}' if r != 1 else ''} "
+                              f"{'+' if off >= 0 else '-'} {abs(off)} pairs none of camera 1's {n1} frames with "
+                              f"camera {c + 1}'s {n} (frames 0..{n - 1}); give an offset from {lo:g} to {hi}")
+
+
 def check_positive(name: str, value) -> None:
     """A length or ratio option that must be > 0 (None: not given)."""
     if value is not None and not (np.isfinite(value) and value > 0):
@@ -221,23 +196,62 @@ def _median_residual(cals, pairs) -> float:
     return float(np.median(r)) if len(r) else float("nan")
 
 
+def swap_evidence(cals, pairs) -> tuple[float, float] | None:
+    """``(median residual as given, with the two calibrations swapped)`` px of the point pairs
+    ``pairs`` [(uv1 (M, 2), uv2 (M, 2)), ...], or None when the order is not in doubt: the residual
+    as given at most :data:`SWAP_RESIDUAL_PX`, or swapped not under a third of it."""
+    if len(cals) != 2 or not pairs:
+        return None
+    given = _median_residual(cals, pairs)
+    if not np.isfinite(given) or given <= SWAP_RESIDUAL_PX:
+        return None
+    swapped = _median_residual(cals[::-1], pairs)
+    return (given, swapped) if np.isfinite(swapped) and swapped < given / 3.0 else None
+
+
 def check_swapped_calibrations(cals, paths, seeds, offsets=None) -> None:
     """Refuse calibrations given in the wrong camera order: the seeds triangulate
     with a median residual above :data:`SWAP_RESIDUAL_PX` as given and less than
     a third of it swapped.  ``seeds``: per camera (frames (K,), uv (K, M, 2))."""
     if len(cals) != 2 or len(seeds) != 2:
         return
-    pairs = _seed_pairs(seeds, offsets)
-    if not pairs:
-        return
-    given = _median_residual(cals, pairs)
-    if not np.isfinite(given) or given <= SWAP_RESIDUAL_PX:
-        return
-    swapped = _median_residual(cals[::-1], pairs)
-    if np.isfinite(swapped) and swapped < given / 3.0:
+    ev = swap_evidence(cals, _seed_pairs(seeds, offsets))
+    if ev is not None:
+        given, swapped = ev
         raise ArmcapError(f"the calibrations look swapped: the seeds triangulate with a median residual of "
                           f"{given:.1f} px as given and {swapped:.1f} px with {Path(paths[1]).name} for camera 1 "
                           f"and {Path(paths[0]).name} for camera 2; give --calibration in the cameras' order")
+
+
+def check_reconstruct_pairing(cals, cal_paths, uv, points_paths) -> None:
+    """``armcap reconstruct``'s cameras: refuse two cameras given the same 2-D points (the same file, or
+    a copy of it), and calibrations and 2-D files in different camera orders - the same residual
+    evidence as :func:`check_swapped_calibrations`, on every frame both cameras see.
+    ``uv (C, F, M, 2)`` px, NaN where a camera has no point."""
+    C = len(cals)
+    for a in range(C):
+        for b in range(a + 1, C):
+            both = np.isfinite(uv[a]).all(axis=-1) & np.isfinite(uv[b]).all(axis=-1)
+            if both.sum() >= 3 and np.allclose(uv[a][both], uv[b][both], atol=1e-6):
+                same = Path(points_paths[a]).resolve() == Path(points_paths[b]).resolve()
+                raise InputFileError(f"cameras {a + 1} and {b + 1} are given the same 2-D points"
+                                     f"{' (the same file twice)' if same else f' as {Path(points_paths[a]).name}'}"
+                                     "; give each camera's own 2-D file, in the order of --calibration",
+                                     points_paths[b])
+    if C != 2:
+        return
+    both = np.isfinite(uv[0]).all(axis=-1) & np.isfinite(uv[1]).all(axis=-1)      # (F, M)
+    rows = np.flatnonzero(both.any(axis=1))
+    pairs = [(np.where(both[f][:, None], uv[0][f], np.nan), np.where(both[f][:, None], uv[1][f], np.nan))
+             for f in rows]
+    ev = swap_evidence(cals, pairs)
+    if ev is not None:
+        given, swapped = ev
+        raise ArmcapError(f"the calibrations and the 2-D files are in different camera orders: the points "
+                          f"triangulate with a median residual of {given:.1f} px as given and {swapped:.1f} px with "
+                          f"{Path(cal_paths[1]).name} for {Path(points_paths[0]).name} and {Path(cal_paths[0]).name} "
+                          f"for {Path(points_paths[1]).name}; give --calibration and --points2d in the same camera "
+                          "order")
 
 
 # ----------------------------------------------------------------------------- files read whole
@@ -305,13 +319,13 @@ def _seeds_for_check(path, n_cameras: int):
 
 
 def check_process_inputs(calibrations, videos, seeds, out, offset=None, task_start=None, task_end=None,
-                         ruler_mm=None, m_ratio=None, every: int = 1) -> None:
+                         ruler_mm=None, m_ratio=None, every: int = 1, start_frame=None, ratio=None) -> None:
     """Everything ``armcap process`` can check before it decodes a frame (docs/CHECKS.md):
     the output, the calibrations (finite, solvable, units, image sizes, order),
     the videos' timing, the task marks and the numeric options."""
     from app.core.calib.calibration import Calibration
     from app.core.video.source import open_video
-    check_output(out)
+    check_output_place(out, own_folder=False)       # the command checks its --out itself, as its own folder
     check_positive("--ruler-mm", ruler_mm)
     check_positive("--m-ratio", m_ratio)
     cals = [Calibration.load(p) for p in calibrations]
@@ -334,11 +348,17 @@ def check_process_inputs(calibrations, videos, seeds, out, offset=None, task_sta
             offs = [0] + [int(x) for x in str(offset).split(",")]
         except ValueError:
             offs = None
+    try:
+        ratios = [float(x) for x in str(ratio).split(",")] if ratio is not None else None
+    except ValueError:
+        ratios = None                       # the engine's reader says what is wrong with it
+    if counts:
+        check_take_numbers(counts, offs, ratios, every if every and every > 1 else None, start_frame)
     sd = _seeds_for_check(seeds, len(cals)) if seeds and Path(seeds).is_file() else None
     if sd is not None and all(len(f) for f, _ in sd):
         check_swapped_calibrations(cals, calibrations, sd, offs)
     n_samples = (counts[0] if counts else 0) // max(1, int(every or 1)) + 1
-    check_output(out, estimate_bytes=trial_estimate_bytes(n_samples, len(cals), 12))
+    check_output_place(out, own_folder=False, estimate_bytes=trial_estimate_bytes(n_samples, len(cals), 12))
 
 
 def check_trial_for_export(trial) -> None:
@@ -347,6 +367,7 @@ def check_trial_for_export(trial) -> None:
     check_exportable(trial, ("csv",))
 
 
-__all__ = ["check_process_inputs", "check_output", "trial_estimate_bytes", "check_calibrations", "check_image_sizes",
-           "check_timing", "check_frame_number", "principal_point", "check_task_marks", "check_positive", "check_swapped_calibrations",
+__all__ = ["check_process_inputs", "trial_estimate_bytes", "check_calibrations", "check_image_sizes",
+           "check_timing", "check_frame_number", "check_take_numbers", "principal_point", "check_task_marks", "check_positive", "check_swapped_calibrations",
+           "swap_evidence", "check_reconstruct_pairing",
            "check_c3d_complete", "check_trial_for_export"]
