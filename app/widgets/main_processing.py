@@ -3,14 +3,44 @@
 A mixin of :class:`app.widgets.main_window.MainWindow` (kept apart for
 size); it uses the window's ``state``, ``labelling``, ``progress``,
 ``cancel_button``, ``actions_by_id``, ``_live_timer`` and ``_worker``.
+
+One count of samples: the bar, the status bar and the reports count the
+processed samples, the rows trial.json lists (``TrialResult.frames``); the
+bar shows how many have arrived and the share of the engine's sweep done.
+The bar is redrawn at most every PROGRESS_MS: a QProgressBar repaints at
+once on every new value, and in a window holding an OpenGL view each such
+repaint composes the whole window (measured under Xvfb: 58 ms a repaint,
+5 s of a 13 s processing).
+
+A stopped run writes nothing, so the view goes back to the trial as it is
+on disk: the results it showed before (or none), the cursor where it is.
+A processing that leaves nothing else unsaved saves the study's manifest
+itself (as ``armcap study process`` does), so the study is not shown
+unsaved for a change the engine made.
 """
 from __future__ import annotations
 
+import logging
 import time
 
+from PySide6.QtCore import QTimer
+
+from app.core.errors import ArmcapError
 from app.core.kinematics.angles import COLUMNS
 from app.workbench.trial_data import Results, results_from_run
 from app.workbench.workers import ProcessWorker
+
+log = logging.getLogger(__name__)
+PROGRESS_MS = 250               # the progress bar is redrawn at most this often
+
+
+def progress_text(tid: str, samples: int, done: int, total: int) -> str:
+    """The bar's text: the processed samples arrived so far (trial.json's count once done) and the share
+    of the engine's work."""
+    if total <= 0:
+        return f"{tid}: starting the engine…"
+    pct = int(100 * min(done, total) / total)
+    return f"{tid}: {samples} sample{'' if samples == 1 else 's'} · {pct} %"
 
 
 class ProcessingMixin:
@@ -52,7 +82,17 @@ class ProcessingMixin:
         w.finishedAll.connect(self._proc_finished)
         w.finished.connect(w.deleteLater)
         self._worker = w
+        self._proc_clean = not self.state.modified           # nothing else unsaved: save the manifest after
+        self._proc_before = {}                                # trial id -> results shown before it was processed
+        self._proc_count = {"tid": "", "samples": set(), "done": 0, "total": 0}
+        if getattr(self, "_progress_timer", None) is None:
+            self._progress_timer = QTimer(self)
+            self._progress_timer.setInterval(PROGRESS_MS)
+            self._progress_timer.timeout.connect(self._show_progress)
+        self.progress.setRange(0, 1)
         self.progress.setValue(0)
+        self.progress.setFormat("starting the engine…")
+        self._progress_timer.start()
         self.progress.show()
         self.cancel_button.show()
         self.cancel_button.setEnabled(True)
@@ -71,9 +111,11 @@ class ProcessingMixin:
 
     def _proc_started(self, tid: str, n: int, count: int) -> None:
         self.statusBar().showMessage(f"processing {tid} ({n + 1} of {count})…")
-        self.progress.setValue(0)
+        self._proc_count = {"tid": tid, "samples": set(), "done": 0, "total": 0}
+        self._show_progress()
         trial = self.state.trial
         if trial is not None and trial.id == tid:
+            self._proc_before[tid] = trial.results
             conv = "thesis"
             res = Results(COLUMNS[conv], conv, trial.entry.m_ratio, trial.timeline.fps)
             res.live = True
@@ -84,10 +126,25 @@ class ProcessingMixin:
             self.state.set_results(res)
 
     def _proc_progress(self, tid: str, done: int, total: int) -> None:
-        self.progress.setMaximum(max(total, 1))
-        self.progress.setValue(done)
+        self._proc_count.update(tid=tid, done=int(done), total=int(total))   # drawn by the timer
+
+    def _show_progress(self) -> None:
+        c = self._proc_count
+        text = progress_text(c["tid"], len(c["samples"]), c["done"], c["total"])
+        if c["total"] > 0 and (self.progress.maximum() != c["total"] or self.progress.value() != c["done"]):
+            self.progress.setRange(0, c["total"])
+            self.progress.setValue(min(c["done"], c["total"]))
+        if self.progress.format() != text:
+            self.progress.setFormat(text)
+
+    @property
+    def progress_samples(self) -> int:
+        """The processed samples of the running trial arrived so far (the bar's count)."""
+        return len(self._proc_count["samples"]) if getattr(self, "_proc_count", None) else 0
 
     def _proc_samples(self, tid: str, batch) -> None:
+        if tid == self._proc_count["tid"]:
+            self._proc_count["samples"].update(j for j, *_ in batch)
         trial = self.state.trial
         if trial is None or trial.id != tid or trial.results is None or not trial.results.live:
             return
@@ -107,16 +164,21 @@ class ProcessingMixin:
             reopen = found != list(entry.offsets)
             entry.offsets = found
             p.refresh_state(entry)
-            self.state.mark_dirty()
+            self._record_processing(p)
             self.browser.update_trial(tid)
         trial = self.state.trial
-        if trial is not None and trial.id == tid and len(result.frames):
-            res = results_from_run(result, fps=trial.timeline.fps, m_ratio=trial.entry.m_ratio)
+        before = self._proc_before.pop(tid, None)
+        if trial is not None and trial.id == tid:
             self._live_timer.stop()
-            self.state.set_results(res)
+            if out is None:
+                self.state.set_results(before)          # nothing written: the trial as it is on disk
+                self.state.frameSettled.emit(self.state.frame)
+            elif len(result.frames):
+                self.state.set_results(results_from_run(result, fps=trial.timeline.fps,
+                                                        m_ratio=trial.entry.m_ratio))
         if out is not None:
             self.labelling.trial_processed(tid)         # the new tracks replace any label session
-        state = "stopped" if out is None else f"written to {out}"
+        state = "stopped, nothing written: the trial as it is on disk" if out is None else f"written to {out}"
         seeded = [f"camera {c + 1} detection {how.split(' (')[0]}"
                   for c, how in enumerate(getattr(result.spec, "detect_source", None) or []) if how != "given"]
         self.statusBar().showMessage(f"{tid}: {len(result.frames)} samples, {state}"
@@ -124,13 +186,33 @@ class ProcessingMixin:
         if reopen and trial is not None and trial.id == tid:
             self.open_trial(tid, self.state.frame)     # the timeline follows the offset the engine found
 
+    def _record_processing(self, project) -> None:
+        """The entry learnt its results folder and offsets: saved at once when nothing else was unsaved
+        (the engine's change needs no question), else the study is left unsaved with the rest."""
+        if not self._proc_clean or project.root is None or getattr(self.autosave, "read_only", False):
+            self.state.mark_dirty()
+            return
+        from app.workbench.study_ops import write_study_file
+        try:
+            project.save()
+            write_study_file(project)
+        except (ArmcapError, OSError) as err:
+            log.warning("the study manifest was not saved after processing: %s", err)
+            self.state.mark_dirty()
+            return
+        self.state.mark_saved()
+        self.autosave.saved()
+
     def _proc_finished(self, cancelled: bool) -> None:
         self._worker = None
+        if getattr(self, "_progress_timer", None) is not None:
+            self._progress_timer.stop()
         self.progress.hide()
         self.cancel_button.hide()
         self.actions_by_id["cancel"].setEnabled(False)
         self.actions_by_id["process"].setEnabled(True)
         self.actions_by_id["process_all"].setEnabled(True)
         if cancelled:
-            self.statusBar().showMessage("processing cancelled", 8000)
+            self.statusBar().showMessage("processing cancelled: nothing written, the view shows the trial as it "
+                                         "is on disk", 8000)
         self.processingFinished.emit(cancelled)

@@ -311,6 +311,15 @@ class AngleGraphs(FollowsTimeAxis, QWidget):
     def refresh(self) -> None:
         res = self.state.results
         if res is None:
+            if self.curves or self._columns:
+                self.rebuild()                    # curves of results no longer shown (a stopped run) go
+                return
+            self._span = None
+            tl = self.state.timeline
+            if tl is not None:                    # the empty graphs span the trial, not a stopped run's samples
+                ax = self._axis()
+                self.plots["shoulder"].setXRange(ax.x(tl.first), ax.x(max(tl.last, tl.first + 1)), padding=0.02)
+            self.set_frame(self.state.frame)      # no samples: the cursors hide
             return
         if list(res.columns) != self._columns:
             self.rebuild()

@@ -322,3 +322,20 @@ def test_the_windows_study_tables_leave_a_check_out(qtbot, window, results_study
     ids = [r.id for r in study.task_trials()]
     assert "S02/fork/1" not in ids and "S01/fork/1" in ids and "S02/drinking/1" in ids
     assert "S02/fork/1" in [r.id for r in study.trials]               # listed, apart
+
+
+def test_one_sample_count_in_trial_json_and_the_study_table(computed, results_study):
+    """Table 4.3's processed samples are the rows each trial.json lists (the trial report's and the window's
+    count), not the samples with a value in the task window."""
+    import json
+
+    import numpy as np
+    _res, core, trials = computed
+    t43 = core["table_4_3_performance"]
+    h = t43.data_header
+    st = read_study(results_study)
+    for row in t43.data_rows:
+        refs = [r for r in st.task_trials() if r.task == row[0]]
+        counts = [len(json.loads((r.path / "trial.json").read_text())["frames"]) for r in refs]
+        assert row[h.index("processed_samples_mean")] == pytest.approx(np.mean(counts))
+        assert all(len(trials[r.id].frames) == n for r, n in zip(refs, counts))

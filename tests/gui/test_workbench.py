@@ -148,6 +148,8 @@ def pg_point(x, y):
 def test_processing_runs_live_and_cancels_within_a_frame(qtbot, window, study):
     from tests.gui.make_trial import slow_process
     win = open_and_wait(qtbot, window, study, frame=20)
+    on_disk = win.state.results
+    n_disk = on_disk.n_samples
     gaps, t = [], QElapsedTimer()
     t.start()
     tick = QTimer()
@@ -161,7 +163,7 @@ def test_processing_runs_live_and_cancels_within_a_frame(qtbot, window, study):
     qtbot.waitUntil(lambda: len(lengths) >= 3 and lengths[-1] >= 10, timeout=30000)
     assert lengths == sorted(lengths) and lengths[-1] > lengths[1]    # curves grow as samples arrive
     assert win.angles.curve_lengths()["elbow_phi"] == win.state.results.n_samples
-    done_at_cancel = win.progress.value()
+    done_at_cancel = win.progress_samples
     results = []
     w.trialDone.connect(lambda tid, result, out: results.append((result, out)))
     with qtbot.waitSignal(win.processingFinished, timeout=10000) as sig:
@@ -172,8 +174,16 @@ def test_processing_runs_live_and_cancels_within_a_frame(qtbot, window, study):
     (result, out), = results
     assert result.stopped and out is None
     assert result.samples_after_stop == 0                              # the stop took effect at the next sample
+    assert len(result.frames) <= done_at_cancel + 10                  # (messages in flight at the cancel)
+    # nothing was written, so the view shows the trial as it is on disk: its results, every curve whole,
+    # the cursors at the frame the scrubber shows
     res = win.state.results
-    assert res.n_samples == len(result.frames) <= done_at_cancel + 10  # (messages in flight at the cancel)
+    assert res is on_disk and not res.live and res.n_samples == n_disk > len(result.frames)
+    qtbot.waitUntil(lambda: win.angles.curve_lengths()["elbow_phi"] == n_disk, timeout=3000)
+    x0, x1 = win.angles.plots["shoulder"].plotItem.vb.viewRange()[0]
+    assert x0 <= res.frames[0] and x1 >= res.frames[-1]                 # the axis spans the take, not the stop
+    qtbot.waitUntil(lambda: win.angles.cursors["elbow"].value() == pytest.approx(win.state.frame), timeout=3000)
+    assert "nothing written" in win.statusBar().currentMessage()
     assert not win.progress.isVisible() and not win.cancel_button.isVisible()
     tick.stop()
     assert max(gaps) < 400, f"event loop stalled {max(gaps)} ms"       # the window stayed responsive
@@ -192,6 +202,11 @@ def test_processing_to_the_end_writes_results(qtbot, window, study):
     assert win.state.results.n_samples == len(meta["frames"]) == 117 - 18 and not win.errors
     assert meta["videos"] == ["raw/S01/drinking/1/camera1.avi", "raw/S01/drinking/1/camera2.avi"]
     assert win.state.trial.entry.state.reconstructed
+    # one count: the bar's samples, the status bar's and trial.json's rows are the same number
+    assert win.progress_samples == len(meta["frames"])
+    assert f"{len(meta['frames'])} samples" in win.statusBar().currentMessage()
+    # the engine's change (results folder, offsets) is saved with the study: nothing shown unsaved
+    assert not win.state.modified and not win.isWindowModified()
 
 
 def test_worker_errors_are_shown_and_logged(qtbot, window, study, _log_dir):

@@ -179,17 +179,22 @@ def subject_tables(summaries, corrected: bool = False, convention: str | None = 
 
 def performance_table(summaries, trials=None) -> ReportTable:
     """Table 4.3: performance time per task, mean (SD) over subjects, and
-    the mean number of processed samples in the task window."""
+    the mean number of processed samples per trial: the samples its trial.json
+    lists (``trials``, one per summary, in the same order), the count the
+    trial report and the window give; without ``trials``, the samples with a
+    value in the task window."""
     pt = study.performance_table(summaries)
     samples = {}
-    for ts in summaries:
-        samples.setdefault(ts.task, []).append(ts.ranges[0].n_samples if ts.ranges else 0)
+    for k, ts in enumerate(summaries):
+        n = len(trials[k].frames) if trials else (ts.ranges[0].n_samples if ts.ranges else 0)
+        samples.setdefault(ts.task, []).append(n)
     ntr = {t: sum(1 for s in summaries if s.task == t) for t in samples}
     rows, data = [], []
     for r in pt:
         ns = float(np.mean(samples.get(r["task"], [np.nan])))
         rows.append([task_label(r["task"]), r["n_subjects"], ntr.get(r["task"], 0),
-                     fmt_msd(r["performance_s_mean"], r["performance_s_sd"], 2), fmt(ns, 1)])
+                     fmt_msd(r["performance_s_mean"], r["performance_s_sd"], 2),
+                     fmt(ns, 0 if float(ns).is_integer() else 1)])
         data.append([r["task"], r["n_subjects"], ntr.get(r["task"], 0), r["performance_s_mean"],
                      r["performance_s_sd"], ns])
     note = []
