@@ -17,7 +17,11 @@ def register(sub) -> None:
     p.add_argument("--calibration", nargs="+", required=True, help="calibration JSON per camera")
     p.add_argument("--video", nargs="+", required=True, help="video per camera, same order")
     p.add_argument("--seeds", required=True,
-                   help="seeds CSV camera,frame,marker,u_px,v_px; frame = that camera's own frame number")
+                   help="seeds CSV camera,frame,marker,u_px,v_px; frame = that camera's own frame number; or "
+                        "'auto': the markers identified on the first frames both cameras recorded from the marker "
+                        "set (and --template), refused naming the markers where it is not sure")
+    p.add_argument("--template", default=None, metavar="TRIAL_DIR",
+                   help="with --seeds auto: a processed trial of the same subject whose marker distances are used")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--offset", default="auto",
                    help="camera 2 frame = camera 1 frame × RATIO + OFFSET; 'auto' finds it from the start event")
@@ -97,7 +101,8 @@ def run(args) -> int:
                    task_start=args.task_start, task_end=args.task_end, ratio=args.ratio,
                    detect_settings=[ds] * len(args.video), detect_from_seeds=from_seeds,
                    marker_set=args.marker_set, markers=args.markers,
-                   gate_px=args.gate_px, gate_mm=args.gate_mm, start_frame=args.start_frame)
+                   gate_px=args.gate_px, gate_mm=args.gate_mm, start_frame=args.start_frame,
+                   template=args.template)
     out = write_trial(res, args.out)
     n = len(res.frames)
     ok = np.isfinite(res.rec.xyz[..., 0])
@@ -122,6 +127,12 @@ def run(args) -> int:
     med = np.nanmedian(res.rec.residual_px) if ok.any() else float("nan")
     print(f"3-D points: {int(ok.sum())} of {ok.size} ({res.spec.markers.n} markers, set '{res.spec.markers.name}'); "
           f"median residual {med:.3f} px")
+    labels = idn.get("seeds", {})
+    if labels.get("source") == "auto":
+        f0 = labels["frames"][0]
+        print(f"seeds: identified automatically (camera-1 frames {[f['frame'] for f in labels['frames']]}; cost "
+              f"{f0['cost']}, runner-up {f0['runner_up_cost']}; {len(f0['left_out'])} blob(s) no marker explains"
+              f"{', template ' + labels['template'] if labels.get('template') else ', no template'})")
     print(f"identification: label exchanges corrected {idn['exchanges_corrected']}; ambiguous points "
           f"{idn['ambiguous_points']} (in {idn['ambiguous_samples']} samples, gaps with their reasons in trial.json); "
           f"points over the residual gate ({idn['gates']['residual_px']:g} px / {idn['gates']['residual_mm']:g} mm, "

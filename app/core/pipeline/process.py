@@ -77,6 +77,7 @@ class TrialSpec:
     dense: bool = False                # track on every frame even when the output is every k-th
     sync_result: object = None         # the automatic offset's SyncResult (verified by the tracks after the run)
     detect_source: list[str] | None = None   # per camera: how its detection settings were chosen
+    seed_labels: dict = field(default_factory=lambda: {"source": "operator"})   # or the automatic identification
 
     def track_step(self) -> int:
         """Camera-1 frames between tracked samples (1 with dense tracking)."""

@@ -65,7 +65,7 @@ def _ratios(ratio, C: int) -> list[float] | None:
 def build_spec(calibrations, videos, seeds, offset="auto", every=None, threshold=None, detector="modern",
                tracker="assign", m_ratio=1.0 / 3.0, ruler_mm=None, standard_offset=None,
                detect_settings=None, ratio=None, marker_set=None, markers=None, gate_px=None, gate_mm=None,
-               detect_from_seeds=None, **meta) -> TrialSpec:
+               detect_from_seeds=None, template=None, **meta) -> TrialSpec:
     """A :class:`TrialSpec` from files.  ``ratio``: how cameras at other frame
     rates pair with camera 1 (their frames per camera-1 frame); without it,
     cameras at different rates are refused.  ``marker_set`` (a file or a
@@ -78,7 +78,9 @@ def build_spec(calibrations, videos, seeds, offset="auto", every=None, threshold
     C = len(cals)
     if len(videos) != C:
         raise ArmcapError(f"{len(videos)} videos for {C} calibrations")
-    seed_data = read_seeds(seeds, C, mset.n) if not isinstance(seeds, list) else seeds
+    from app.core.pipeline.auto_seeds import identify_seeds, is_auto
+    auto = is_auto(seeds)                        # --seeds auto: identified below, once the offsets are known
+    seed_data = None if auto else read_seeds(seeds, C, mset.n) if not isinstance(seeds, list) else seeds
     ratios = _ratios(ratio, C)
     if offset == "auto" or offset is None:
         if C != 2:
@@ -98,6 +100,11 @@ def build_spec(calibrations, videos, seeds, offset="auto", every=None, threshold
         motion = None
     if len(offsets) != C:
         raise ArmcapError(f"{len(offsets)} offsets for {C} cameras")
+    labels = {"source": "operator"}
+    if auto:
+        seed_data, labels = identify_seeds(cals, videos, mset, offsets, ratios, every,
+                                           detect_settings if detect_settings else None, template, m_ratio,
+                                           meta.get("start_frame"))
     first = seed_data[0][0]
     if every is not None:
         if int(every) < 1:
@@ -130,7 +137,8 @@ def build_spec(calibrations, videos, seeds, offset="auto", every=None, threshold
     return TrialSpec(cameras=cams, offsets=offsets, every=step, track=track_settings(tracker, 1 if dense else step),
                      dense=dense,
                      m_ratio=m_ratio, ruler_mm=ruler_mm, standard_offset_deg=standard_offset, sync=evidence,
-                     ratios=ratios, markers=mset, sync_result=motion, detect_source=source, **gates, **meta)
+                     ratios=ratios, markers=mset, sync_result=motion, detect_source=source, seed_labels=labels,
+                     **gates, **meta)
 
 
 #: A seed's blob more than this times the seeds' median area has joined something else (skin, clothing).
@@ -200,7 +208,9 @@ def process_spec(spec, progress=None, should_stop=None, on_sample=None):
     """One engine for the command line, the workbench and the studies: process the take, then
     settle an automatic offset by its tracks (:func:`settle_sync`)."""
     res = process_trial(spec, progress=progress, should_stop=should_stop, on_sample=on_sample)
-    return settle_sync(res, progress=progress, should_stop=should_stop, on_sample=on_sample)
+    res = settle_sync(res, progress=progress, should_stop=should_stop, on_sample=on_sample)
+    res.ident["seeds"] = spec.seed_labels        # the operator's labels, or the automatic identification's
+    return res
 
 
 def settle_sync(res, progress=None, should_stop=None, on_sample=None):
