@@ -23,7 +23,7 @@ from app.core.errors import ArmcapError, Interrupted
 #: Sub-command modules, in the order ``armcap --help`` lists them.
 COMMANDS = [
     "gui", "demo", "calibrate", "reconstruct", "angles", "probe", "frame",
-    "process", "report", "export", "study", "capture",
+    "process", "report", "export", "study", "capture", "export_calibration",
 ]
 
 
@@ -58,7 +58,7 @@ class OptionParser(argparse.ArgumentParser):
                 return a
         return None
 
-    def error(self, message: str):  # noqa: D102 - argparse's hook
+    def error(self, message: str):          # argparse calls it with its message
         more = f"see {self.prog} --help"
         m = re.fullmatch(r"argument (\S+?): invalid (int|float) value: '(.*)'", message, flags=re.S)
         if m:

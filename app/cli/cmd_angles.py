@@ -29,10 +29,11 @@ def register(sub) -> None:
 
 def run(args) -> int:
     from app.core.files.transaction import write_outputs
-    from app.core.pipeline.preflight import check_c3d_complete, check_output, check_positive
+    from app.core.files.place import check_output_place
+    from app.core.pipeline.preflight import check_c3d_complete, check_positive
     mapping = parse_marker_map(args.map)
     out = Path(args.out)
-    check_output(out)                                   # every input read and checked before a file is written
+    check_output_place(out)                             # every input read and checked before a file is written
     check_positive("--m-ratio", args.m_ratio)
     check_c3d_complete(args.c3d)
     c3d = read_c3d(args.c3d)

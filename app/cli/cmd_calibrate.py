@@ -12,7 +12,17 @@ def register(sub) -> None:
     p = sub.add_parser("calibrate", help="solve a camera's 11-parameter DLT (optionally with lens distortion)",
                        description="Solve one camera from control points: prints every point's residual, "
                        "the RMS, the leave-one-out figures and the recovered camera pose.")
-    p.add_argument("--points", required=True, help="control points CSV: name,X,Y,Z (or X_mm,Y_mm,Z_mm)")
+    p.add_argument("--points", help="control points CSV: name,X,Y,Z (or X_mm,Y_mm,Z_mm)")
+    p.add_argument("--import", dest="import_file", metavar="FILE", default=None,
+                   help="take the camera from another system's calibration instead of solving it: DLT "
+                        "coefficients of DLTdv / Argus / easyWand (11 rows x cameras), anipose calibration.toml, "
+                        "Qualisys .qca, OpenCV camera matrix + distortion + rotation + translation (.yml/.json)")
+    p.add_argument("--camera", type=int, default=None, help="with --import: which camera of the file (1-based)")
+    p.add_argument("--format", dest="import_format", choices=["auto", "dlt", "anipose", "qca", "opencv"],
+                   default="auto", help="with --import: the file's format (default: from its name and content)")
+    p.add_argument("--y-origin", choices=["bottom-left", "top-left"], default="bottom-left",
+                   help="with --import of DLT coefficients: where the file's pixel Y counts from (DLTdv and "
+                        "Argus: bottom-left, which needs --image-size); default bottom-left")
     p.add_argument("--pixels", help="pixel coordinates CSV: name,u_px,v_px")
     p.add_argument("--units", choices=["mm", "cm", "m"], default=None,
                    help="units of X,Y,Z when the header does not say (default mm)")
@@ -33,7 +43,8 @@ def register(sub) -> None:
 
 def run(args) -> int:
     from app.core.errors import ArmcapError
-    names, xyz, src_units = read_control_points(args.points, args.units)
+    from app.core.files.place import check_output_place
+    check_output_place(args.out, kind="file")          # before the control points are read and solved
     image_size = None
     if args.image_size:
         try:
@@ -41,6 +52,11 @@ def run(args) -> int:
             image_size = (w, h)
         except ValueError:
             raise ArmcapError(f"--image-size '{args.image_size}' is not WIDTHxHEIGHT (e.g. 640x480)") from None
+    if args.import_file:
+        return run_import(args, image_size)
+    if not args.points:
+        raise ArmcapError("give --points CP.csv (with --pixels or --image), or --import FILE")
+    names, xyz, src_units = read_control_points(args.points, args.units)
     if args.image:
         if not args.guess:
             raise ArmcapError("--image needs --guess GUESS.csv (approximate pixel position of each control point)")
@@ -64,6 +80,21 @@ def run(args) -> int:
                     camera_name=args.name or Path(args.out).stem)
     cal.save(args.out)
     print(f"control points: {args.points} (read as {src_units}, stored in mm)")
+    print(cal.report())
+    print(f"written: {args.out}")
+    return 0
+
+
+def run_import(args, image_size) -> int:
+    """``--import FILE``: one camera of another system's calibration written as armcap's JSON."""
+    from app.core.calib.imports import import_calibrations, pick_camera
+    cals = import_calibrations(args.import_file, args.import_format, args.y_origin, image_size, args.units or "mm")
+    cal = pick_camera(cals, args.camera, args.import_file)
+    if args.name:
+        cal.camera_name = args.name
+    cal.save(args.out)
+    imp = cal.imported
+    print(f"imported: {args.import_file} ({imp['format']}, camera {imp['camera']} of {len(cals)})")
     print(cal.report())
     print(f"written: {args.out}")
     return 0

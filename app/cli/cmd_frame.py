@@ -1,4 +1,4 @@
-"""``armcap frame VIDEO N --out F.png``: write frame N (0-based) as a grey image.
+"""``armcap frame VIDEO N --out F.png``: write frame N (0-based; -1 the last) as a grey image.
 
 The frame is found by presentation timestamp, exactly as the workbench shows
 it; the image is written atomically (PNG, TIFF or JPEG by the extension).
@@ -34,11 +34,15 @@ def run(args) -> int:
     if out.suffix.lower() not in IMAGE_SUFFIXES:
         raise InputFileError(f"unsupported image type {out.suffix or '(none)'!r}; use one of "
                              f"{', '.join(sorted(IMAGE_SUFFIXES))}", path=out)
-    from app.core.pipeline.preflight import check_frame_number, check_output
-    check_output(out, kind="file")
-    check_frame_number(args.number, what="frame", path=args.video)      # -1 is refused, not the last frame
+    from app.core.files.place import check_output_place
+    from app.core.pipeline.preflight import check_frame_number
+    check_output_place(out, kind="file")
     with open_video(args.video) as src:
-        n = check_frame_number(args.number, len(src), path=args.video)
+        total = len(src)
+        if args.number < -total:
+            raise InputFileError(f"frame {args.number} is outside -{total}..{total - 1} (the video has {total} "
+                                 "frames; a negative number counts from the end, -1 being the last)", args.video)
+        n = check_frame_number(args.number + total if args.number < 0 else args.number, total, path=args.video)
         img = src.frame(n)
         with atomic_target(out) as tmp:
             if not cv2.imwrite(str(tmp), img):

@@ -10,8 +10,8 @@ itself to the PNG and exits; it works without a display (Qt's offscreen
 platform is used when there is none).  ``--labels`` starts in the labelling mode
 (Edit ▸ Edit labels).
 
-Before Qt starts (:func:`check_before_qt`): a PROJECT that does not exist, no
-display, or system libraries Qt's xcb plugin lacks (:mod:`app.cli.system_libs`)
+Before Qt starts (:func:`check_before_qt`): a PROJECT that does not exist, a
+``--screenshot`` place that cannot be written, no display, or system libraries Qt's xcb plugin lacks (:mod:`app.cli.system_libs`)
 are one line and exit 2.  On the demo's first use, its first trial is made in
 a child process while Qt loads (:mod:`app.cli.demo_first`) and shown; the
 whole demo follows in the background and then replaces it at the same trial
@@ -60,9 +60,17 @@ def check_before_qt(args) -> None:
     libraries the xcb platform plugin lacks (with the command that installs them)."""
     from app.cli.system_libs import check_xcb, wants_xcb
     from app.core.errors import ArmcapError
+    from app.core.files.place import check_output_place
     if args.project and not Path(args.project).exists():
         raise ArmcapError(f"{args.project}: no such folder or file; give a project, study or processed-trial "
                           "folder, or --demo")
+    if args.screenshot:
+        if Path(args.screenshot).suffix.lower() != ".png":
+            raise ArmcapError(f"--screenshot {args.screenshot}: the window is written as a PNG; give a name "
+                              "ending in .png")
+        check_output_place(args.screenshot, kind="file")
+    if not args.timeout > 0:
+        raise ArmcapError(f"--timeout {args.timeout:g}: give a positive number of seconds")
     plat = os.environ.get("QT_QPA_PLATFORM", "")
     if (sys.platform.startswith("linux") and not plat and not os.environ.get("DISPLAY")
             and not os.environ.get("WAYLAND_DISPLAY")):

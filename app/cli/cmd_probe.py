@@ -20,9 +20,9 @@ def _positive_int(text: str) -> int:
     try:
         n = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"'{text}' is not a whole number of frames") from None
+        raise argparse.ArgumentTypeError(f"'{text}': not a whole number of frames") from None
     if n < 1:
-        raise argparse.ArgumentTypeError("give at least 1 frame")
+        raise argparse.ArgumentTypeError(f"{text}: give at least 1 frame")
     return n
 
 

@@ -66,10 +66,17 @@ def run(args) -> int:
 
     if len(args.video) != len(args.calibration):
         raise ArmcapError(f"{len(args.video)} videos but {len(args.calibration)} calibrations")
+    from app.core.files.place import check_output_place
     from app.core.pipeline.preflight import check_process_inputs  # inputs checked before the work (docs/CHECKS.md)
+    check_output_place(args.out)                # a folder of its own that can be written
+    for name in ("task_start", "task_end", "start_frame"):
+        v = getattr(args, name)
+        if v is not None and v < 0:
+            raise ArmcapError(f"--{name.replace('_', '-')} {v}: frame numbers start at 0")
     check_process_inputs(args.calibration, args.video, args.seeds, args.out, offset=args.offset,
                          task_start=args.task_start, task_end=args.task_end, ruler_mm=args.ruler_mm,
-                         m_ratio=args.m_ratio, every=args.every or 1)
+                         m_ratio=args.m_ratio, every=args.every or 1, start_frame=args.start_frame,
+                         ratio=args.ratio)
     offset_std = None
     if args.standard:
         if not args.standard_seeds:
@@ -91,10 +98,6 @@ def run(args) -> int:
     from_seeds = not detection_options_given(args)          # none given: each camera's from its seeds
     if args.task_start is not None and args.task_end is not None and args.task_end <= args.task_start:
         raise ArmcapError(f"--task-end {args.task_end} is not after --task-start {args.task_start}")
-    for name in ("task_start", "task_end", "start_frame"):
-        v = getattr(args, name)
-        if v is not None and v < 0:
-            raise ArmcapError(f"--{name.replace('_', '-')} {v}: frame numbers start at 0")
     res = run_take(args.calibration, args.video, args.seeds, offset=args.offset, every=args.every,
                    detector=args.detector, tracker=args.tracker, m_ratio=args.m_ratio,
                    ruler_mm=args.ruler_mm, standard_offset=offset_std, progress=progress,
@@ -124,15 +127,15 @@ def run(args) -> int:
         if how != "given":
             print(f"camera {c + 1} detection: {how.split(' (')[0]}")
     idn = res.ident
-    med = np.nanmedian(res.rec.residual_px) if ok.any() else float("nan")
-    print(f"3-D points: {int(ok.sum())} of {ok.size} ({res.spec.markers.n} markers, set '{res.spec.markers.name}'); "
-          f"median residual {med:.3f} px")
     labels = idn.get("seeds", {})
     if labels.get("source") == "auto":
         f0 = labels["frames"][0]
         print(f"seeds: identified automatically (camera-1 frames {[f['frame'] for f in labels['frames']]}; cost "
               f"{f0['cost']}, runner-up {f0['runner_up_cost']}; {len(f0['left_out'])} blob(s) no marker explains"
               f"{', template ' + labels['template'] if labels.get('template') else ', no template'})")
+    med = np.nanmedian(res.rec.residual_px) if ok.any() else float("nan")
+    print(f"3-D points: {int(ok.sum())} of {ok.size} ({res.spec.markers.n} markers, set '{res.spec.markers.name}'); "
+          f"median residual {med:.3f} px")
     print(f"identification: label exchanges corrected {idn['exchanges_corrected']}; ambiguous points "
           f"{idn['ambiguous_points']} (in {idn['ambiguous_samples']} samples, gaps with their reasons in trial.json); "
           f"points over the residual gate ({idn['gates']['residual_px']:g} px / {idn['gates']['residual_mm']:g} mm, "

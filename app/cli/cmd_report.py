@@ -59,8 +59,8 @@ def run(args) -> int:
     from app.core.study.batch import run_batch, summary_line
     fmts = parse_formats(args.format, REPORT_FORMATS)
     out = Path(args.out)
-    from app.core.pipeline.preflight import check_output
-    check_output(out)                       # a writable folder, before any trial is read or drawn
+    from app.core.files.place import check_output_place
+    check_output_place(out)                 # a writable folder, before any trial is read or drawn
     kind, data = open_input(args.path)
     if kind == "trial":
         if args.trial and args.trial != data.id:

@@ -21,7 +21,7 @@ a study, step by step:
 
 def register(sub) -> None:
     p = sub.add_parser("study", help="a study of your own recordings: new, add, calibrate, process, status",
-                       description="Build and process a study (a project folder, armcap_project.json) from the "
+                       description="Build and process a study (a folder with its record, study.json) from the "
                        "command line, as the workbench does: the same model and the same engine, so processing "
                        "a trial here or in the window gives the same files.  Videos are referenced where they "
                        "lie, never copied.",
@@ -76,7 +76,7 @@ def register(sub) -> None:
                    help="control points name,X,Y,Z mm (default: the study's, from an earlier calibrate)")
     c.add_argument("--guess", required=True, metavar="G.csv",
                    help="approximate pixels of each control point in this camera: name,u_px,v_px")
-    c.add_argument("--date", default=None, help="the session's date YYYY-MM-DD (default: the image's file date)")
+    c.add_argument("--date", type=iso_date, default=None, help="the session's date YYYY-MM-DD (default: the image's file date)")
     c.add_argument("--threshold", type=int, default=None, help="marker detection threshold 0-255 (default: Otsu)")
     c.set_defaults(func=run_calibrate)
 
@@ -109,11 +109,33 @@ class _Fmt(__import__("argparse").RawDescriptionHelpFormatter):
     pass
 
 
+def iso_date(text: str) -> str:
+    """``--date``: a calendar date YYYY-MM-DD (checked while the options are read, before anything is written)."""
+    import argparse
+    import datetime
+    try:
+        return datetime.date.fromisoformat(text.strip()).isoformat()
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text}: not a date; give YYYY-MM-DD, e.g. 2026-03-14") from None
+
+
 def _load(folder):
-    """The study: a project folder, or a study folder (the demo's study.json) read as one; a study
-    folder gets its project manifest beside study.json when a step saves it."""
+    """The study in ``folder`` (its record, study.json; an older folder is migrated on open)."""
     from app.workbench.project_import import open_project
     return open_project(folder)
+
+
+def _changing(folder):
+    """The study's lock for a step that reads, changes and writes its record (add, calibrate):
+    another command's change is never overwritten with a stale copy."""
+    from pathlib import Path
+
+    from app.core.formats.study_file import study_lock
+    folder = Path(folder)
+    if not folder.is_dir():
+        from app.core.errors import ArmcapError
+        raise ArmcapError(f"{folder}: no such study folder (armcap study new {folder} makes one)")
+    return study_lock(folder)
 
 
 def run_new(args) -> int:
@@ -128,11 +150,13 @@ def run_add(args) -> int:
     from app.workbench.study_ops import add_trial, trial_status, video_facts, video_problems
     if not args.task and not args.standard:
         raise ArmcapError("give --task TASK (or --standard for the standard-position take)")
-    p = _load(args.dir)
-    e = add_trial(p, args.subject, args.task or "standard", args.video, standard=args.standard,
-                  session=args.session, trial=args.trial, seeds=args.seeds, check=args.check,
-                  offsets=[0, *args.offset] if args.offset and len(args.offset) == len(args.video) - 1 else args.offset)
-    p.save()
+    with _changing(args.dir):
+        p = _load(args.dir)
+        e = add_trial(p, args.subject, args.task or "standard", args.video, standard=args.standard,
+                      session=args.session, trial=args.trial, seeds=args.seeds, check=args.check,
+                      offsets=[0, *args.offset] if args.offset and len(args.offset) == len(args.video) - 1
+                      else args.offset)
+        p.save()
     print(f"added {e.id} ({len(e.videos)} cameras{', session ' + e.session if e.session else ''}"
           f"{', a check' if e.check else ''})")
     for line in video_problems([video_facts(v.resolve(p.root)) for v in e.videos], e.ratios):
@@ -145,11 +169,12 @@ def run_add(args) -> int:
 
 def run_calibrate(args) -> int:
     from app.workbench.study_ops import calibrate_session
-    p = _load(args.dir)
     notes: list[str] = []
-    out = calibrate_session(p, args.session, args.camera, args.image or args.video, args.points, args.guess,
-                            frame=args.frame, date=args.date, notes=notes, threshold=args.threshold)
-    p.save()
+    with _changing(args.dir):
+        p = _load(args.dir)
+        out = calibrate_session(p, args.session, args.camera, args.image or args.video, args.points, args.guess,
+                                frame=args.frame, date=args.date, notes=notes, threshold=args.threshold)
+        p.save()
     for line in notes:
         print(line)
     used = [t.id for t in p.trials if t.session == args.session]
@@ -166,7 +191,7 @@ def run_process(args) -> int:
     if args.trial:
         entries = [p.trial(t) for t in args.trial]
     if args.missing:
-        entries = [e for e in entries if not e.state.reconstructed]
+        entries = [e for e in entries if not p.processed(e)]          # from the files, as status says
     if args.jobs < 0:
         raise ArmcapError(f"--jobs {args.jobs}: give a number of trials at once (0: one per core)")
     jobs = args.jobs or default_workers()

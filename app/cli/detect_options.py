@@ -34,27 +34,31 @@ _OPTS = ("threshold", "background", "background_px", "min_area", "max_area", "ma
 
 def _number(kind, lo=None, hi=None, what=""):
     def parse(text):
+        rng = f"{lo}-{hi}" if hi is not None else f">= {lo}"
         try:
             x = kind(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"'{text}' is not a {'whole ' if kind is int else ''}number") from None
+            raise argparse.ArgumentTypeError(f"'{text}': not a {'whole ' if kind is int else ''}number; "
+                                             f"{what} takes {rng}") from None
         if not math.isfinite(x) or (lo is not None and x < lo) or (hi is not None and x > hi):
-            rng = f"{lo}-{hi}" if hi is not None else f">= {lo}"
             raise argparse.ArgumentTypeError(f"{text}: {what} must be {rng}")
         return x
     return parse
 
 
 def parse_diameter(text: str) -> tuple[float, float]:
-    """``"5"`` -> (5, 5); ``"2-8"`` -> (2, 8) pixels."""
+    """``"5"`` -> (5, 5); ``"2-8"`` -> (2, 8) pixels; a reversed range (``"8-2"``) is refused."""
     parts = str(text).replace("..", "-").split("-")
     try:
         vals = [float(p) for p in parts if p.strip() != ""]
     except ValueError:
         vals = []
     if len(vals) not in (1, 2) or len(parts) != len(vals) or not all(math.isfinite(v) and v > 0 for v in vals):
-        raise argparse.ArgumentTypeError(f"'{text}' is not a diameter in pixels (e.g. 5) or a range (e.g. 2-8)")
-    lo, hi = (vals[0], vals[0]) if len(vals) == 1 else (min(vals), max(vals))
+        raise argparse.ArgumentTypeError(f"'{text}': not a diameter in pixels (e.g. 5) or a range (e.g. 2-8)")
+    lo, hi = (vals[0], vals[0]) if len(vals) == 1 else (vals[0], vals[1])
+    if hi < lo:
+        raise argparse.ArgumentTypeError(f"{text}: the range is reversed (the smallest diameter comes first); "
+                                         f"give {vals[1]:g}-{vals[0]:g}")
     return lo, hi
 
 

@@ -12,9 +12,14 @@ def read_json(path, what: str, kind: str | None = None) -> dict:
     or of the wrong kind."""
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        text = path.read_text(encoding="utf-8-sig")     # a byte-order mark is no fault
     except FileNotFoundError:
         raise InputFileError(f"{what} file not found", path) from None
+    except IsADirectoryError:
+        raise InputFileError(f"is a folder, not a {what} file", path) from None
+    except UnicodeDecodeError as err:
+        raise InputFileError(f"not a text file (byte {err.start} is not UTF-8): not an armcap {what} file "
+                             "(JSON)", path) from None
     except OSError as err:
         raise InputFileError(f"cannot read {what} file ({err.strerror})", path) from None
     try:

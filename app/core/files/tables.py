@@ -68,6 +68,10 @@ def read_table(path, expected: list[str] | None = None, allow_extra: bool = Fals
     if ";" in first and "," not in first:
         raise InputFileError("fields are separated by ';' — armcap reads comma-separated files with a "
                              "decimal point (re-export the file as CSV with '.' decimals)", path, row=first_no)
+    if "\t" in first and "," not in first:
+        raise InputFileError("fields are separated by tabs — armcap reads comma-separated files with a "
+                             "decimal point (re-export the file as CSV, or replace the tabs by commas)",
+                             path, row=first_no)
     header = [h.strip() for h in next(csv.reader([first]))]
     if expected is not None:
         got = header[: len(expected)] if allow_extra else header
@@ -137,6 +141,9 @@ def read_control_points(path, units: str | None = None):
     if len(t.header) != 4 or t.header[0].lower() != "name":
         raise InputFileError(f"header is '{','.join(t.header)}'; expected 'name,X,Y,Z' "
                              "(units by --units or as X_mm,Y_mm,Z_mm)", path, row=1)
+    if not t.rows:
+        raise InputFileError("holds a header but no control points; add a row name,X,Y,Z per control point",
+                             path)
     hu = _units_from_header(t.header, path)
     if units is not None and units not in UNIT_TO_MM:
         raise InputFileError(f"unknown units '{units}' (use mm, cm or m)", path)
@@ -166,10 +173,19 @@ def read_control_points(path, units: str | None = None):
 
 
 def read_pixels(path):
-    """Image coordinates ``name,u_px,v_px`` -> (names, uv (n, 2))."""
+    """Image coordinates ``name,u_px,v_px`` -> (names, uv (n, 2)); each name once."""
     t = read_table(path, ["name", "u_px", "v_px"], what="pixel")
+    if not t.rows:
+        raise InputFileError("holds a header but no points; add a row name,u_px,v_px per control point", path)
     names, uv = [], []
+    rows_of: dict[str, int] = {}
     for cells, no in zip(t.rows, t.row_numbers):
+        if not cells[0]:
+            raise InputFileError("empty point name", path, row=no, column="name")
+        if cells[0] in rows_of:
+            raise InputFileError(f"point {cells[0]} is given twice (rows {rows_of[cells[0]]} and {no}); keep one row",
+                                 path, row=no)
+        rows_of[cells[0]] = no
         names.append(cells[0])
         uv.append([parse_float(cells[1], path, no, "u_px"), parse_float(cells[2], path, no, "v_px")])
     return names, np.array(uv, float).reshape(-1, 2)

@@ -40,6 +40,7 @@ from pathlib import Path
 from typing import Callable, Iterable
 
 from app.core.errors import ArmcapError, InputFileError
+from app.core.files.place import check_output_place
 
 RUN_FILE = ".armcap-run.json"
 NEW_TAG = ".armcap-new-"
@@ -377,25 +378,6 @@ def _link_or_copy(src, dst):
     return dst
 
 
-def check_output_folder(final) -> Path:
-    """Refuse (ArmcapError, one line) an output folder that is a file, lies under
-    a file, or whose parent cannot be written."""
-    final = Path(final)
-    if final.exists() and not final.is_dir():
-        raise ArmcapError(f"{final}: is a file, not a folder; choose a folder for --out")
-    for p in [final, *final.parents]:
-        if p.exists():
-            if not p.is_dir():
-                raise ArmcapError(f"{final}: {p} is a file, not a folder; choose another --out")
-            break
-    top = next((p for p in [final.parent, *final.parent.parents] if p.exists()), None)
-    if top is not None and str(top.resolve()).startswith(("/proc", "/sys")):
-        raise ArmcapError(f"{final}: {top} is a system folder (not for files); choose another --out")
-    if top is not None and not os.access(top, os.W_OK | os.X_OK):
-        raise ArmcapError(f"{final}: cannot write into {top} (read-only or no permission); choose another --out")
-    return final
-
-
 class FolderTransaction:
     """``with FolderTransaction(out) as tx: write into tx.path; tx.commit()``.
 
@@ -419,7 +401,7 @@ class FolderTransaction:
         self.committed = False
 
     def __enter__(self) -> "FolderTransaction":
-        check_output_folder(self.final)
+        check_output_place(self.final, own_folder=False)      # the takeover check below says more
         self.final.parent.mkdir(parents=True, exist_ok=True)
         self._lock = contextlib.ExitStack()
         self._lock.enter_context(output_lock(self.final))     # one writer at a time
@@ -573,6 +555,6 @@ def check_folder(folder, manifest: dict | None = None, what: str = "folder") -> 
         raise MixedFolderError(f"this {what} mixes runs: {why}; write it again (re-run the command)", folder)
 
 
-__all__ = ["FolderTransaction", "LockedError", "MixedFolderError", "RUN_FILE", "check_folder", "check_output_folder",
+__all__ = ["FolderTransaction", "LockedError", "MixedFolderError", "RUN_FILE", "check_folder",
            "file_lock", "hash_files", "lock_path_of", "new_run_id", "output_lock", "read_run_file", "recover",
            "verify", "write_outputs"]
