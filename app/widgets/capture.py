@@ -11,8 +11,8 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from PySide6.QtCore import QPointF, Qt, QTimer
-from PySide6.QtGui import QAction, QColor, QImage, QKeySequence, QPainter, QPen, QPixmap, QShortcut
+from PySide6.QtCore import QEvent, QPointF, Qt, QTimer
+from PySide6.QtGui import QAction, QColor, QImage, QKeySequence, QPainter, QPen, QPixmap
 from PySide6.QtWidgets import (QComboBox, QDockWidget, QGridLayout, QHBoxLayout, QLabel, QLineEdit,
                                QProgressBar, QPushButton, QSizePolicy, QSpinBox, QVBoxLayout, QWidget)
 
@@ -112,14 +112,28 @@ class CapturePanel(QWidget):
         lay.addLayout(grid, 1)
         lay.addLayout(row2)
         lay.addWidget(self.status)
-        for key, fn in (("R", self.record), ("Space", self.stop)):
-            sc = QShortcut(QKeySequence(key), self)
-            sc.setContext(Qt.ShortcutContext.WidgetWithChildrenShortcut)
-            sc.activated.connect(fn)
+        self.setFocusPolicy(Qt.FocusPolicy.StrongFocus)
         self.timer = QTimer(self)
         self.timer.setInterval(PREVIEW_MS)
         self.timer.timeout.connect(self.refresh)
         self.fill_study()
+
+    def event(self, ev):
+        """R and Space belong to the dock while it has the focus (Space is Play in the window)."""
+        if ev.type() == QEvent.Type.ShortcutOverride and ev.key() in (Qt.Key.Key_R, Qt.Key.Key_Space) \
+                and not ev.modifiers():
+            ev.accept()
+            return True
+        return super().event(ev)
+
+    def keyPressEvent(self, ev):  # noqa: N802 - Qt name
+        """R records, Space stops (also when the window's shortcuts do not reach the dock)."""
+        if ev.key() == Qt.Key.Key_R and not ev.modifiers():
+            self.record()
+        elif ev.key() == Qt.Key.Key_Space and not ev.modifiers():
+            self.stop()
+        else:
+            super().keyPressEvent(ev)
 
     # ------------------------------------------------------------------ study
     def project(self):
