@@ -49,6 +49,7 @@ class Calibration:
     software: str = f"armcap {__version__}"
     camera_name: str = ""
     warnings: list[str] = field(default_factory=list)
+    imported: dict = field(default_factory=dict)   # where an imported calibration came from (calib.imports)
 
     # -- projection ----------------------------------------------------
     def correct(self, uv_observed: np.ndarray) -> np.ndarray:
@@ -141,6 +142,7 @@ class Calibration:
             "leave_one_out": self.loo.to_dict() if self.loo else None,
             "camera": pose.to_dict(),
             "warnings": list(self.warnings),
+            "imported": self.imported or None,
             "created": self.created,
             "software": self.software,
         }
@@ -176,6 +178,7 @@ class Calibration:
                 software=d.get("software", ""),
                 camera_name=d.get("camera_name", ""),
                 warnings=list(d.get("warnings", [])),
+                imported=dict(d.get("imported") or {}),
             )
             if loo:
                 cal.loo = dlt.LeaveOneOut(
