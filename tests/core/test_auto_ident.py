@@ -241,18 +241,23 @@ def test_candidates_are_the_pairs_whose_rays_meet():
     assert (cands.residual < 2.5).all()
 
 
-def test_a_rendered_take_is_identified_on_each_cameras_frames(tmp_path):
+@pytest.fixture(scope="module")
+def take(tmp_path_factory):
+    d = tmp_path_factory.mktemp("auto") / "take"
+    return d, make_take("cam2_late", 21, d)
+
+
+def test_a_rendered_take_is_identified_on_each_cameras_frames(take):
     """The videos themselves: detection, the camera offset, two frames; the seeds fall on the true
     projections (within the centroid error) in each camera's own frame numbers."""
     from app.core.calib.calibration import Calibration
 
-    d = tmp_path / "take"
-    take = make_take("cam2_late", 21, d)
+    d, info = take
     kw = take_inputs(d)
-    k = take["offset"]
+    k = info["offset"]
     g0 = first_paired_frame([0, k])
     cals = [Calibration.load(c) for c in kw["calibrations"]]
-    res = identify_take(cals, kw["videos"], default_set(), [0, k], [g0, g0 + 1], m_ratio=take["m_ratio"])
+    res = identify_take(cals, kw["videos"], default_set(), [0, k], [g0, g0 + 1], m_ratio=info["m_ratio"])
     assert res.sure, res.message()
     truth = np.load(d / "truth.npz")
     for c, (frames, uv) in enumerate(res.seed_data()):
@@ -261,3 +266,41 @@ def test_a_rendered_take_is_identified_on_each_cameras_frames(tmp_path):
             assert np.abs(uv[i] - truth[f"uv{c + 1}_px"][f]).max() < 0.5
     assert len(res.seed_rows()) == 2 * 2 * 7
     assert res.to_dict()["source"] == "auto"
+
+
+def _process(d, out, *extra):
+    from app.cli import main
+    return main(["process", "--calibration", str(d / "calibration1.json"), str(d / "calibration2.json"),
+                 "--video", str(d / "camera1.avi"), str(d / "camera2.avi"), "--seeds", "auto",
+                 "--out", str(out), *extra])
+
+
+def test_process_seeds_auto_labels_the_take_and_says_so(take, tmp_path, capsys):
+    d, info = take
+    assert _process(d, tmp_path / "out") == 0
+    printed = capsys.readouterr().out
+    assert "seeds: identified automatically" in printed and "no template" in printed
+    trial = json.loads((tmp_path / "out" / "trial.json").read_text())
+    seeds = trial["identification"]["seeds"]
+    assert seeds["source"] == "auto" and seeds["sure"]
+    f0 = seeds["frames"][0]
+    assert f0["runner_up_cost"] - f0["cost"] >= MARGIN and len(f0["left_out"]) == 2
+    assert trial["offsets"] == [0, info["offset"]]
+    # the subject's template from that trial: identified again, by the tighter distances
+    assert _process(d, tmp_path / "again", "--template", str(tmp_path / "out")) == 0
+    again = json.loads((tmp_path / "again" / "trial.json").read_text())["identification"]["seeds"]
+    assert again["template"] == str(tmp_path / "out")
+    assert again["frames"][0]["runner_up_cost"] - again["frames"][0]["cost"] > f0["runner_up_cost"] - f0["cost"]
+
+
+def test_process_seeds_auto_refuses_naming_the_markers(take, tmp_path, capsys):
+    """A marker set that cannot tell the wrist pair apart (no handedness, no angles, loose distances):
+    one line naming the markers, exit 2, nothing written."""
+    d, _ = take
+    loose = default_set().to_dict()
+    loose.update(handedness=[], angles=None, joint_ranges_deg={}, nominal_sd=3.0)
+    (tmp_path / "loose.json").write_text(json.dumps(loose))
+    assert _process(d, tmp_path / "out", "--marker-set", str(tmp_path / "loose.json")) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--seeds auto: not sure of markers" in err[0] and "label them" in err[0]
+    assert not (tmp_path / "out").exists()

@@ -62,7 +62,7 @@ def load(trial_dir, mset: MarkerSet) -> SubjectTemplate:
         if not 1 <= m <= mset.n:
             raise ArmcapError(f"{path} row {no}: marker {m} is not in the marker set '{mset.name}' (1..{mset.n}); "
                               "give a template of a trial with the same marker set")
-        xyz = [parse_float(cells[cols[k]], path, no, k) for k in ("X", "Y", "Z")]
+        xyz = [parse_float(cells[cols[k]], path, no, k, allow_missing=True) for k in ("X", "Y", "Z")]
         bad = any(k in cols and cells[cols[k]].strip() not in ("", "0", "NaN") for k in ("filled", "over_gate"))
         rows.setdefault(f, {})[m] = [np.nan] * 3 if bad else xyz
     frames = sorted(rows)
