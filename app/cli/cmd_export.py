@@ -59,9 +59,12 @@ def run(args) -> int:
     results = run_batch(export_trial_job, jobs, workers=args.jobs, progress=_progress)
     print(summary_line(results))
     failed = [r for r in results if r.error]
-    if "csv" in fmts and not args.trial:
-        from app.core.report.report import build_study_report, load_study_trials
-        rep = build_study_report(study, load_study_trials(study), angles=args.angles, examples=False)
+    done = {r.item["id"] for r in results if not r.error and not r.cancelled}   # a failed trial is left out
+    if "csv" in fmts and not args.trial and done:
+        from app.core.formats.trial_folder import read_trial
+        from app.core.report.report import build_study_report
+        rep = build_study_report(study, {t.id: read_trial(t.path) for t in refs if t.id in done},
+                                 angles=args.angles, examples=False)
         from app.core.files.transaction import write_outputs  # the tables folder: one transaction
         paths, _ = write_outputs(out / "tables", args.force, lambda d: (
             [t.write_csv(d / f"{t.key}.csv", overwrite=True) for t in rep.tables], False))
