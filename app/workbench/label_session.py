@@ -188,6 +188,7 @@ class TrialLabels(QObject):
         self.offsets = list(tl.offsets)
         self.ratios = [tl.ratio(c) for c in range(self.n_cameras)]
         self._saved_record: E.Recomputed | None = None
+        self._stale: np.ndarray | None = None
         if self.meta.get("offsets") is not None:
             spec = E.trial_spec_of(self.meta, self.n_cameras)
             if spec.offsets != self.offsets or [spec.ratio(c) for c in range(self.n_cameras)] != self.ratios:
@@ -355,7 +356,11 @@ class TrialLabels(QObject):
         if saved is not None:                  # the points the edit did not touch stay as saved, exactly
             before = [self.saved[c].track if c in self.saved else None for c in range(self.n_cameras)]
             changed = E.changed_points(res.frames, before, tracks, self.offsets, self.ratios)
-            out = E.merge_edit(saved, out, changed, spec)
+            if self._stale is None:            # saved points that are not those of the saved tracks
+                base = E.recompute(res.frames, before, self.offsets, cals[:self.n_cameras], spec.m_ratio,
+                                   spec.convention, spec.standard_offset_deg, ratios=self.ratios, spec=spec)
+                self._stale = E.stale_points(saved, base)
+            out = E.merge_edit(saved, out, changed | self._stale, spec)
         res.set_arrays(res.frames, out.rec.xyz, out.rec.residual_px, out.angles.values, out.filled)
         self.last = out
         self.recomputed.emit()
@@ -387,6 +392,7 @@ class TrialLabels(QObject):
         self._base = self._arrays()
         if self.last is not None:
             self._saved_record = self.last         # what was just written: the base of the next edit
+            self._stale = np.zeros(self.last.rec.xyz.shape[:2], bool)
         self.project.refresh_state(self.entry)
         return written
 

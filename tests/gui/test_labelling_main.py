@@ -275,7 +275,7 @@ def test_gap_fill_is_marked_filled_in_the_written_files(qtbot, window, demo_copy
     assert np.isfinite(data.points[i, 6]).all()
     assert data.angles.filled[i].all() and not data.angles.filled[: i[0]].any()
     header = [ln for ln in (folder / "points3d.csv").read_text().splitlines() if not ln.startswith("#")][0]
-    assert header.endswith(",filled")
+    assert header.endswith(",filled,residual_mm,over_gate")
     assert data.angles_corrected is not None and data.summary
 
 

@@ -128,6 +128,57 @@ def find_control_markers(image_path, guess_path, threshold: int | None = None, s
             raise ArmcapError(f"{err2} (with the settings suggested from the guesses: "
                               f"{settings_as_options(sug)})") from None
         s = sug
+    check_markers_stand_out(img, names, uv, s, src, image_path)
     if notes is not None:
         notes.append(f"detection: {settings_as_options(s)}")
     return names, uv, (img.shape[1], img.shape[0])
+
+
+#: A control marker's peak stands this many grey levels above its local background at least ...
+CONTROL_MIN_CONTRAST = 15.0
+#: ... and this many times the background's noise: a threshold below that is inside the noise.
+CONTROL_MIN_SNR = 8.0
+
+
+def _blob_levels(img, uv, settings: DetectSettings):
+    """Per centroid ``uv (n, 2)``: the peak grey within half the blob's radius, and the median and
+    MAD-sigma of the grey in a ring just outside the blob (its radius from its detected area)."""
+    found = detect(img, settings)
+    H, W = img.shape
+    out = np.full((len(uv), 3), np.nan)
+    for k, (u, v) in enumerate(np.asarray(uv, float)):
+        R = 2.0
+        if len(found):
+            i = int(np.argmin(np.hypot(found.u - u, found.v - v)))
+            R = max(R, float(np.sqrt(found.area[i] / np.pi)))
+        r0, r1 = R + 4.0, R + 14.0
+        x0, y0, x1, y1 = max(int(u - r1), 0), max(int(v - r1), 0), min(int(u + r1) + 2, W), min(int(v + r1) + 2, H)
+        if x0 >= x1 or y0 >= y1:
+            continue
+        patch = img[y0:y1, x0:x1].astype(float)
+        yy, xx = np.mgrid[y0:y1, x0:x1]
+        r = np.hypot(xx - u, yy - v)
+        inner, ring = patch[r <= max(1.5, R / 2)], patch[(r >= r0) & (r <= r1)]
+        if inner.size and ring.size:
+            b = float(np.median(ring))
+            out[k] = inner.max(), b, 1.4826 * float(np.median(np.abs(ring - b)))
+    return out[:, 0], out[:, 1], out[:, 2]
+
+
+def check_markers_stand_out(img, names, uv, settings: DetectSettings, guess_source, image_path) -> None:
+    """Refuse control markers that are noise: each matched blob's peak must stand
+    :data:`CONTROL_MIN_CONTRAST` grey levels and :data:`CONTROL_MIN_SNR` times the noise above its
+    local background.  Blobs that do not were found only by a threshold inside the noise - the
+    guesses do not match the image (the other camera's guesses, or its image)."""
+    peak, bg, noise = _blob_levels(img, uv, settings)
+    need = np.maximum(CONTROL_MIN_CONTRAST, CONTROL_MIN_SNR * np.nan_to_num(noise, nan=0.0))
+    weak = ~(np.nan_to_num(peak - bg, nan=-1.0) >= need)
+    if not weak.any():
+        return
+    bad = [names[i] for i in np.flatnonzero(weak)]
+    raise InputFileError(
+        f"the guesses in {Path(guess_source).name} do not match this image: at {len(bad)} of the {len(names)} "
+        f"control points ({', '.join(bad)}) the blobs taken stand only {np.nanmin(peak[weak] - bg[weak]):.0f}–"
+        f"{np.nanmax(peak[weak] - bg[weak]):.0f} grey levels above their background (noise ±"
+        f"{np.nanmedian(noise[weak]):.0f}; threshold {settings.threshold} is inside the noise), no control marker; "
+        "check that --image and --guess are of the same camera", image_path)

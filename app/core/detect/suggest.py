@@ -64,7 +64,7 @@ def white_fraction(image, settings: DetectSettings) -> float:
     return float((contrast_image(check_image(image), settings) >= settings.threshold).mean())
 
 
-def _local_levels(img: np.ndarray, uv, r_in: float = 5.0, r_out: float = 12.0):
+def local_levels(img: np.ndarray, uv, r_in: float = 5.0, r_out: float = 12.0):
     """(peak grey within 3 px, background median, background MAD-sigma) around each point."""
     H, W = img.shape
     out = []
@@ -156,7 +156,7 @@ def suggest_detection(image, points_uv, base: DetectSettings | None = None, posi
     base = base or DetectSettings()
     if not len(uv):
         return base, "no labelled points inside the image to suggest detection settings from"
-    levels = _local_levels(img, uv)
+    levels = local_levels(img, uv)
     # a point where nothing stands out from the ground as much as the others do is no marker (a bad guess):
     # left out of the suggestion, and named
     contrast = levels[:, 0] - levels[:, 1]
@@ -180,7 +180,7 @@ def suggest_detection(image, points_uv, base: DetectSettings | None = None, posi
         k = base.background_px or max(9, int(math.ceil(1.5 * _diameter_guess(img, uv, peak, bg))) + 4)
         loc = replace(base, background="local", background_px=int(k) | 1)
         c = contrast_image(img, loc)
-        clo = int(np.clip(np.nanmin(_local_levels(c, uv)[:, 1] + 2 * _local_levels(c, uv)[:, 2]), 1, 254))
+        clo = int(np.clip(np.nanmin(local_levels(c, uv)[:, 1] + 2 * local_levels(c, uv)[:, 2]), 1, 254))
         chi = int(np.clip(contrast_peak, clo + 1, 255))
         t_l, tk_l, n_l, band_l = _best_threshold(img, uv, loc, range(clo, chi + 1, max(1, (chi - clo) // 40)),
                                                  area_cap, position)
@@ -357,7 +357,7 @@ def background_blob(image, guesses_uv, s: DetectSettings, fraction: float, what:
     img = check_image(image)
     g = np.asarray(guesses_uv, float).reshape(-1, 2)
     big = _largest_blob(img, s)
-    lv = _local_levels(contrast_image(img, s), g)
+    lv = local_levels(contrast_image(img, s), g)
     peak, bg, noise = lv[:, 0], lv[:, 1], lv[:, 2]
     t_new = int(np.clip(round(np.nanmedian(bg + 0.5 * (peak - bg))), s.threshold + 1, 255)) \
         if np.isfinite(peak).any() else min(s.threshold + 40, 255)

@@ -138,6 +138,23 @@ def changed_points(frames1, before, after, offsets, ratios=None) -> np.ndarray:
     return out
 
 
+#: mm: a saved 3-D point further than this from the one its saved tracks give is not of those tracks
+#: (the tracks files keep 0.001 px, points3d.csv 0.0001 mm: a consistent point is within ~0.01 mm)
+STALE_MM = 0.05
+
+
+def stale_points(saved: Recomputed, fresh: Recomputed) -> np.ndarray:
+    """(S, M) bool: the saved points that differ from those ``fresh`` recomputes from the saved tracks
+    (more than :data:`STALE_MM`, or one a gap and the other not) - recomputed with an edit, not kept."""
+    if saved.rec.xyz.shape != fresh.rec.xyz.shape:
+        return np.ones(fresh.rec.xyz.shape[:2], bool)
+    a, b = saved.rec.xyz, fresh.rec.xyz
+    gap_a, gap_b = ~np.isfinite(a).all(axis=-1), ~np.isfinite(b).all(axis=-1)
+    with np.errstate(invalid="ignore"):
+        far = np.linalg.norm(a - b, axis=-1) > STALE_MM
+    return (gap_a != gap_b) | (~gap_a & ~gap_b & far)
+
+
 def _angle_rows(old: JointAngles, new: JointAngles, take: np.ndarray) -> JointAngles:
     """``old`` with the rows ``take (S,)`` of ``new``."""
     def pick(a, b):
@@ -295,5 +312,5 @@ def write_seeds(path, seeds) -> Path:
     return Path(path)
 
 
-__all__ = ["Recomputed", "trial_spec_of", "tracks_on_grid", "recompute", "changed_points", "merge_edit",
+__all__ = ["Recomputed", "trial_spec_of", "tracks_on_grid", "recompute", "changed_points", "stale_points", "merge_edit",
            "read_saved", "standard_offset", "write_edited_trial", "write_seeds"]
