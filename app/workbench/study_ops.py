@@ -43,10 +43,13 @@ _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.\- ]*$")
 
 # --------------------------------------------------------------------------- building the study
 def check_name(what: str, name: str) -> str:
-    name = str(name).strip()
-    if not _NAME.match(name):
-        raise ProjectError(f"{what} '{name}': use letters, digits, '_', '-', '.' or spaces "
-                           "(no '/', not empty), e.g. S01")
+    """A subject, task or trial name (it names folders): letters of any alphabet (ü, é, ø, ...), digits,
+    '_', '-', '.' and spaces, beginning with a letter or a digit; stored in Unicode's composed form (NFC)."""
+    import unicodedata
+    name = unicodedata.normalize("NFC", str(name).strip())
+    if not name or not name[0].isalnum() or not all(ch.isalnum() or ch in "_.- " for ch in name):
+        raise ProjectError(f"{what} '{name}': use letters, digits, '_', '-', '.' or spaces, beginning with a "
+                           "letter or digit (no '/', not empty), e.g. S01")
     return name
 
 
