@@ -29,7 +29,10 @@ import traceback
 from app.core.errors import ArmcapError
 
 log = logging.getLogger(__name__)
-CHILD_NICE = 10
+#: The child's niceness: a little below the window, which keeps the cursor and painting smooth, but not
+#: so far that any other busy process on a two-core machine starves the engine (at 10 a nice-0 neighbour
+#: takes ~9 times its share: a first processing measured 27 s in the window against 3.9 s on the command line).
+CHILD_NICE = 2
 
 
 def describe(err: BaseException) -> str:
