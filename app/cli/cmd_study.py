@@ -156,9 +156,18 @@ def run_add(args) -> int:
                       session=args.session, trial=args.trial, seeds=args.seeds, check=args.check,
                       offsets=[0, *args.offset] if args.offset and len(args.offset) == len(args.video) - 1
                       else args.offset)
+        auto = None
+        if args.seeds is None and all(c is not None for c in p.calibration_paths(e)):
+            from app.workbench.auto_labels import label_trial
+            try:                         # no labels given: the markers identified automatically
+                auto = f"labels: identified automatically -> {label_trial(p, e)}"
+            except ArmcapError as err:   # not sure: the trial stays unlabelled, the markers named
+                auto = f"labels: not identified automatically ({err})"
         p.save()
     print(f"added {e.id} ({len(e.videos)} cameras{', session ' + e.session if e.session else ''}"
           f"{', a check' if e.check else ''})")
+    if auto:
+        print(f"  {auto}")
     for line in video_problems([video_facts(v.resolve(p.root)) for v in e.videos], e.ratios):
         print(f"warning: {e.id}: {line}", file=sys.stderr)
     lacks = [s for s in trial_status(p, e) if not s.startswith("camera ")]

@@ -13,7 +13,8 @@ The window and ``armcap study ...`` call these same functions:
 * :func:`process_entry` (one trial: :func:`app.workbench.trial_data.trial_spec` →
   :func:`app.core.pipeline.runner.process_spec` → :func:`write_entry`) and :func:`process_trials`
   (many: in this process, a local pool or a Dask cluster through :func:`app.core.study.batch.run_batch`),
-  then :func:`write_study_file` (study.json for ``armcap report``).
+  their results written into the study's record under its lock (:func:`save_results`: a trial
+  added meanwhile by another command is kept).
 
 Cameras are numbered from 1 in these functions' arguments (as the operator says "camera 1").
 """
@@ -21,7 +22,6 @@ from __future__ import annotations
 
 import contextlib
 import datetime as _dt
-import json
 import re
 from dataclasses import dataclass, field
 from functools import partial
@@ -31,7 +31,9 @@ from typing import Callable
 import numpy as np
 
 from app.core.errors import ArmcapError
-from app.workbench.project import DEFAULT_TASKS, MANIFEST, Project, ProjectError, Session, TrialEntry, VideoRef
+from app.core.files.transaction import output_lock
+from app.core.formats import study_file as sf
+from app.workbench.project import DEFAULT_TASKS, Project, ProjectError, Session, TrialEntry, video_ref
 
 #: trial_status's item for a trial that has everything it needs but no results yet
 NOT_PROCESSED = "not processed"
@@ -57,8 +59,9 @@ def new_study(folder, tasks=None, name: str | None = None) -> Project:
     """An empty study in ``folder`` (created), saved: tasks default to the thesis's
     standard position, drinking, fork and spoon.  A folder that already holds a project is refused."""
     root = Path(folder).absolute()
-    if (root / MANIFEST).exists():
-        raise ProjectError(f"{root / MANIFEST}: a project is already here; open it or choose another folder")
+    found = sf.find_study(root)
+    if found is not None:
+        raise ProjectError(f"{found[1]}: a study is already here; open it or choose another folder")
     names = [check_name("task", t) for t in (tasks if tasks else DEFAULT_TASKS)]
     if len(set(names)) != len(names):
         raise ProjectError(f"tasks {names}: a task is named twice")
@@ -161,8 +164,7 @@ def add_trial(project: Project, subject: str, task: str, videos: list, *, standa
     if offsets is not None and len(offsets) != len(paths):
         raise ProjectError(f"{len(offsets)} offsets for {len(paths)} cameras")
     entry = TrialEntry(id=tid, subject=subject, task=task, trial=trial,
-                       videos=[VideoRef(project.store_path(p), p.stat().st_size, f.get("frames"))
-                               for p, f in zip(paths, facts)],
+                       videos=[video_ref(project, p, f.get("frames")) for p, f in zip(paths, facts)],
                        seeds=project.store_path(seeds) if seeds is not None else None,
                        offsets=[int(o) for o in offsets] if offsets is not None else [0] * len(paths),
                        offset_mode="manual" if offsets is not None else "auto",
@@ -332,6 +334,11 @@ def status_items(project: Project, entry: TrialEntry) -> list[tuple[str, bool]]:
     the missing results (False)."""
     facts = [video_facts(v.resolve(project.root)) for v in entry.videos]
     out = [(s, True) for s in video_problems(facts, entry.ratios)]
+    for c, v in enumerate(entry.videos):              # another recording in the recorded one's place
+        if "error" not in facts[c]:
+            why = v.change(project.root)
+            if why is not None:
+                out.append((f"camera {c + 1}: {why}", True))
     cals = trial_calibrations(project, entry, sizes=[f.get("size") for f in facts])
     for c in range(len(entry.videos)):
         if c >= len(cals.paths) or cals.paths[c] is None:
@@ -345,16 +352,11 @@ def status_items(project: Project, entry: TrialEntry) -> list[tuple[str, bool]]:
     elif not project.path(entry.seeds).is_file():
         out.append((f"labels (seeds) {project.path(entry.seeds)} are missing", True))
     std = project.standard_of(entry)
-    if std is not None and not _processed(project, std):
+    if std is not None and not project.processed(std):
         out.append((f"its standard-position take {std.id} is not processed (no initial deviation yet)", False))
-    if not _processed(project, entry):
+    if not project.processed(entry):
         out.append((NOT_PROCESSED, False))
     return out
-
-
-def _processed(project: Project, entry: TrialEntry) -> bool:
-    res = project.path(entry.results)
-    return res is not None and (res / "points3d.csv").is_file() and (res / "angles.csv").is_file()
 
 
 # --------------------------------------------------------------------------- processing: one engine
@@ -421,10 +423,12 @@ def process_entry(project: Project, entry: TrialEntry, progress=None, should_sto
 
     spec = trial_spec(project, entry)
     check_entry(project, entry)
-    res = process_spec(spec, progress=progress, should_stop=should_stop, on_sample=on_sample)
-    if res.stopped:
-        return res, None
-    return res, write_entry(project, entry, res)
+    out = results_folder(project, entry)
+    with output_lock(out) if out is not None else contextlib.nullcontext():    # one run per trial at a time
+        res = process_spec(spec, progress=progress, should_stop=should_stop, on_sample=on_sample)
+        if res.stopped:
+            return res, None
+        return res, write_entry(project, entry, res)
 
 
 def _process_item(item, should_stop=None) -> dict:
@@ -501,9 +505,43 @@ def process_trials(project: Project, entries, *, jobs: int = 1, cluster: str | N
                     _apply(project, entries[i], r.value)
             manifest = project.to_dict()     # the standards' results, for the trials they correct
     if save:
-        project.save()
-        write_study_file(project)
+        save_results(project, [entries[i] for i, r in enumerate(results) if r is not None and r.ok])
     return results
+
+
+def save_results(project: Project, done: list[TrialEntry]) -> Path:
+    """Write the processed trials' results (folder, offsets, state) into the study's record as it
+    is now, under its lock: the record is read again and only these trials' entries change, so a
+    trial, session or calibration another command added or changed while they processed is kept.
+    Trials and sessions of ``project`` the record lacks (never saved) join it."""
+    if project.root is None:
+        raise ProjectError("the study has no folder yet: save it first")
+    with sf.study_lock(project.root):
+        try:
+            current = Project.load(project.root)
+        except ProjectError:
+            current = None                            # no record (yet, or deleted): this one is written
+        if current is None:
+            return project.save()
+        for e in done:
+            try:
+                cur = current.trial(e.id)
+            except ProjectError:
+                continue                              # added below with its results
+            cur.results, cur.offsets = e.results, list(e.offsets)
+            current.refresh_state(cur)
+        known = {t.id for t in current.trials}
+        for e in project.trials:
+            if e.id not in known:
+                current.add_trial(e)
+        for name, ses in project.sessions.items():
+            current.sessions.setdefault(name, ses)
+        current.subjects += [s for s in project.subjects if s not in current.subjects]
+        current.tasks += [t for t in project.tasks if t not in current.tasks]
+        if current.control_points is None:
+            current.control_points = project.control_points
+        path = current.save()
+    return path
 
 
 def study_data(project: Project):
@@ -518,34 +556,6 @@ def study_data(project: Project):
             "tasks": [t for t in project.tasks if t != "standard"]
             or list(dict.fromkeys(e.task for e in seen if e.task != "standard"))}
     return StudyData(Path(project.root) if project.root is not None else Path.cwd(), meta, refs)
-
-
-def write_study_file(project: Project) -> Path | None:
-    """``<project>/study.json`` (docs/FORMATS.md) listing the processed trials, so ``armcap report``
-    and the study tables read the project as they read the demo; checks marked, not tasks.
-    None (nothing written) when no trial is processed yet."""
-    from app import __version__
-    from app.core.files.atomic import atomic_write_text
-
-    done = [t for t in project.trials if _processed(project, t)]
-    if project.root is None or not done:
-        return None
-    path = project.root / "study.json"
-    try:                 # a study.json of another origin (the demo's own) is left as it is
-        if path.exists() and json.loads(path.read_text(encoding="utf-8")).get("project") != MANIFEST:
-            return None
-    except (OSError, ValueError, AttributeError):
-        pass
-    trials = [{"id": t.id, "subject": t.subject, "task": t.task, "trial": t.trial, "path": t.results,
-               "video_paths": [v.path for v in t.videos], "seeds": t.seeds, "standard": t.standard,
-               **({"check": True} if t.check else {})} for t in done]
-    d = {"schema_version": 1, "kind": "armcap.study", "name": project.name, "subjects": list(project.subjects),
-         "tasks": list(project.tasks),
-         "checks": [t.id for t in done if t.check], "trials": trials, "project": MANIFEST,
-         "software": f"armcap {__version__}",
-         "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")}
-    atomic_write_text(path, json.dumps(d, indent=1) + "\n")
-    return path
 
 
 @contextlib.contextmanager

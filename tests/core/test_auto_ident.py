@@ -304,3 +304,31 @@ def test_process_seeds_auto_refuses_naming_the_markers(take, tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--seeds auto: not sure of markers" in err[0] and "label them" in err[0]
     assert not (tmp_path / "out").exists()
+
+
+def test_study_trials_without_labels_are_identified_and_process_as_with_them(tmp_path):
+    """``study add`` without --seeds identifies the markers (the same labels as the operator's, on
+    the same frames), and ``study process`` of it gives the same 3-D points as with the seeds."""
+    from app.cli import main
+    from app.workbench.project import Project
+    from app.workbench.study_ops import add_trial, calibrate_session, new_study, process_entry
+    from tests.core.study_takes import make_calibration
+    from tests.core.study_takes import make_take as make_study_take
+
+    cal = make_calibration(tmp_path / "cal")
+    drink = make_study_take(tmp_path / "drink", "drinking", offset=4, seed=2)
+    p = new_study(tmp_path / "s")
+    calibrate_session(p, "day1", 1, cal["images"][0], cal["points"], cal["guesses"][0])
+    calibrate_session(p, "day1", 2, cal["videos"][1], None, cal["guesses"][1], frame=1)
+    labelled = add_trial(p, "S01", "drinking", drink["videos"], session="day1", seeds=drink["seeds"])
+    p.save()
+    assert main(["study", "add", str(tmp_path / "s"), "--subject", "S01", "--task", "drinking", "--video",
+                 *map(str, drink["videos"]), "--session", "day1"]) == 0
+    p = Project.load(tmp_path / "s")
+    auto = [e for e in p.trials if e.id != labelled.id][0]
+    assert auto.seeds and "labels" in auto.seeds
+    res_a, _ = process_entry(p, p.trial(labelled.id))
+    res_b, _ = process_entry(p, auto)
+    assert res_b.ident["seeds"]["source"] == "auto" and res_a.ident["seeds"]["source"] == "operator"
+    assert np.array_equal(res_a.frames, res_b.frames)
+    np.testing.assert_allclose(res_a.rec.xyz, res_b.rec.xyz, atol=1e-9, equal_nan=True)
