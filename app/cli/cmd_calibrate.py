@@ -75,6 +75,9 @@ def run(args) -> int:
         raise ArmcapError("give --pixels PX.csv, or --image CALIB.png with --guess GUESS.csv")
     order = match_names(names, px_names, args.points, args.pixels or args.guess)
     uv = uv[order]
+    if image_size is not None:
+        from app.core.calib.checks import check_pixels_inside
+        check_pixels_inside(list(names), uv, image_size, args.pixels or args.guess)
     terms = parse_terms(args.terms) if args.model == "distortion" else ()
     cal = calibrate(names, xyz, uv, model=args.model, terms=terms, image_size=image_size, units="mm",
                     camera_name=args.name or Path(args.out).stem)

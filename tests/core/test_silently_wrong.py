@@ -67,3 +67,70 @@ def test_reconstruct_refuses_one_tracks_file_for_both_cameras(take, tmp_path, ca
     argv[argv.index("--points2d") + 2] = str(copy)
     _refused(capsys, argv, "the same 2-D points as camera1_tracks.csv")
     assert not out.exists()
+
+
+# --------------------------------------------------------------------------- calibration
+@pytest.fixture(scope="module")
+def calib(tmp_path_factory):
+    """Each demo camera's calibration image with the operator's rough guesses (a few px off)."""
+    import cv2
+
+    from app.core.files.tables import write_csv
+    from app.core.synthetic.demo import GUESS_CLICK_PX, control_points, demo_cameras
+    from app.core.synthetic.render import render_calibration_image
+
+    d = tmp_path_factory.mktemp("calib")
+    names, xyz = control_points()
+    write_csv(d / "cp.csv", ["name", "X_mm", "Y_mm", "Z_mm"], [[n, *map(float, p)] for n, p in zip(names, xyz)],
+              digits=1)
+    rng = np.random.default_rng(7)
+    for c, cam in enumerate(demo_cameras()):
+        cv2.imwrite(str(d / f"image{c + 1}.png"), render_calibration_image(cam, xyz, rng=rng))
+        uv = cam.project(xyz) + rng.uniform(-GUESS_CLICK_PX, GUESS_CLICK_PX, size=(len(xyz), 2))
+        write_csv(d / f"guess{c + 1}.csv", ["name", "u_px", "v_px"],
+                  [[n, float(a), float(b)] for n, (a, b) in zip(names, uv)], digits=1)
+        write_csv(d / f"pixels{c + 1}.csv", ["name", "u_px", "v_px"],
+                  [[n, float(a), float(b)] for n, (a, b) in zip(names, cam.project(xyz))], digits=3)
+    return d
+
+
+def _calibrate(d, image, guess, out):
+    return ["calibrate", "--points", str(d / "cp.csv"), "--image", str(d / f"image{image}.png"),
+            "--guess", str(d / f"guess{guess}.csv"), "--out", str(out)]
+
+
+def test_calibration_image_with_its_own_guesses_is_calibrated(calib, tmp_path, capsys):
+    for c in (1, 2):
+        assert main(_calibrate(calib, c, c, tmp_path / f"cam{c}.json")) == 0
+        assert "RMS reprojection error: 0.0" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("image,guess", [(1, 2), (2, 1)])
+def test_calibration_image_with_the_other_cameras_guesses_is_refused(calib, tmp_path, capsys, image, guess):
+    out = tmp_path / "cam.json"
+    err = _refused(capsys, _calibrate(calib, image, guess, out), f"guess{guess}.csv")
+    assert ("do not match this image" in err and "inside the noise" in err) or "no detected marker" in err
+    assert not out.exists()
+
+
+def test_the_other_cameras_guesses_no_longer_slide_into_the_noise(calib, tmp_path, capsys):
+    """Camera 1's image with camera 2's guesses: the suggestion finds blobs only at a threshold in
+    the noise (that calibrated at 3 px RMS before); refused, saying the guesses do not match."""
+    err = _refused(capsys, _calibrate(calib, 1, 2, tmp_path / "c.json"), "do not match this image",
+                   "inside the noise", "of the same camera")
+    assert "8 of the 8 control points" in err
+
+
+def test_control_pixels_outside_the_image_are_refused(calib, tmp_path, capsys):
+    bad = tmp_path / "far.csv"
+    rows = (calib / "pixels1.csv").read_text().splitlines()
+    head = [r for r in rows if r.startswith("#") or r.startswith("name")]
+    data = [r.split(",") for r in rows if r not in head]
+    bad.write_text("\n".join(head + [",".join([n, str(float(u) + 5000), v]) for n, u, v in data]) + "\n")
+    out = tmp_path / "cam.json"
+    argv = ["calibrate", "--points", str(calib / "cp.csv"), "--pixels", str(bad), "--image-size", "640x480",
+            "--out", str(out)]
+    _refused(capsys, argv, "8 of the 8 control pixels lie outside the 640x480 image", "rows C1 (u 5", "far.csv")
+    assert not out.exists()
+    argv[argv.index(str(bad))] = str(calib / "pixels1.csv")
+    assert main(argv) == 0

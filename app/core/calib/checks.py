@@ -42,6 +42,24 @@ def _as_date(x, tz=None) -> _dt.date | None:
     return None
 
 
+def check_pixels_inside(names, uv, image_size, path) -> None:
+    """Refuse control pixels outside a ``(width, height)`` image (pixel centres from 0; a point may lie
+    up to half a pixel beyond the outer centres), naming every such row: a calibration solved from them
+    is of another image (or the columns are not pixels)."""
+    from app.core.errors import InputFileError
+
+    w, h = (int(v) for v in image_size)
+    uv = np.asarray(uv, float).reshape(-1, 2)
+    out = ~((uv[:, 0] >= -0.5) & (uv[:, 0] <= w - 0.5) & (uv[:, 1] >= -0.5) & (uv[:, 1] <= h - 0.5))
+    if not out.any():
+        return
+    bad = [f"{names[i]} (u {uv[i, 0]:g}, v {uv[i, 1]:g})" for i in np.flatnonzero(out)]
+    shown = ", ".join(bad[:6]) + (f" and {len(bad) - 6} more" if len(bad) > 6 else "")
+    raise InputFileError(f"{len(bad)} of the {len(uv)} control pixels lie outside the {w}x{h} image: rows {shown}; "
+                         "give the pixels of this image (u = column 0..width-1, v = row 0..height-1) or its real "
+                         "--image-size", path)
+
+
 def calibration_warnings_for_trial(cal: Calibration, video_size=None, trial_date=None) -> list[str]:
     """Warnings (possibly none) for using ``cal`` on a trial.
 
