@@ -1,17 +1,18 @@
-"""The project: a folder holding a versioned manifest of a study: subjects → tasks → trials,
-with its recording sessions and their calibrations.
+"""The project: the workbench's model of a study (subjects → tasks → trials, with its
+recording sessions and their calibrations), read from and written to the study's one record,
+``<folder>/study.json`` (:mod:`app.core.formats.study_file`, docs/FORMATS.md), which
+``armcap study``, ``report``, ``export`` and the demo read and write too::
 
-``<folder>/armcap_project.json`` (schema 2; schema-1 manifests load, docs/FORMATS.md)::
-
-    {"schema_version": 2, "kind": "armcap.project", "name": ..., "software": ..., "saved": ...,
+    {"schema_version": 3, "kind": "armcap.study", "name": ..., "software": ..., "saved": ...,
      "tasks": ["standard", "drinking", "fork", "spoon"], "subjects": ["S01", ...],
-     "control_points": "control_points.csv" | null,
+     "control_points": "control_points.csv" | null, "checks": [ids of the checks],
      "sessions": {"day1": {"name": "day1", "date": "2024-05-02" | null,
                            "calibrations": ["calibration/day1/camera1.json", null],
                            "image_sizes": [[640, 480], null], "calibration_frames": [null, 12],
                            "sources": ["raw/day1/calib1.png", "raw/day1/calib2.avi"]}},
      "trials": [{"id": "S01/drinking/1", "subject", "task", "trial",
-                 "videos": [{"path": "raw/S01/drinking/1/camera1.avi", "size": 123456, "frames": 120}, ...],
+                 "videos": [{"path": "raw/S01/drinking/1/camera1.avi", "size": 123456, "frames": 120,
+                             "hash": "3fa2..."}, ...],
                  "calibrations": ["results/S01/drinking/1/calibration1.json", ...],
                  "session": "day1" | null, "check": false,
                  "seeds": "raw/S01/drinking/1/seeds.csv" | null,
@@ -30,46 +31,42 @@ trial's own ``calibrations`` (:meth:`Project.calibration_paths`).  ``offset_mode
 ``auto``: the camera offset is found from the videos each time the trial is processed
 (``offsets`` then holds the last one found); ``manual``: the operator's ``offsets`` are used.
 ``check``: a take that checks the tracker (the demo's occlusion take), left out of the
-task tables and shown apart.
+task tables and shown apart.  Top-level keys this model does not know are kept as they are.
 
 Paths are relative to the folder (POSIX separators) when the file lies
 inside it, absolute otherwise; "Save As" to another folder re-bases them.
-Videos are referenced, never copied.  Each video's size (bytes) and frame count are
-recorded; :meth:`Project.check_videos` compares them on open and asks a relink hook
-for a video that moved.
+Videos are referenced, never copied.  Each video's size (bytes), a fast content hash
+(:func:`app.core.formats.study_file.video_fingerprint`) and frame count are recorded;
+:meth:`Project.check_videos` compares them on open and asks a relink hook for a video that moved.
 
-Saving never loses work: a temporary file in the same folder is
-``os.replace``-d over the manifest, the previous manifest is kept as
-``armcap_project.json.bak1`` (… ``.bak3``), a manifest written by a newer
-armcap is refused and never overwritten, and a failed or partial load gives
-no project object to save over.  No Qt here: the model is usable headless.
-Reading a study folder or a processed trial folder as a project:
-:mod:`app.workbench.project_import`.
+Saving never loses work: the record is written atomically under the study's lock, the previous
+one kept as ``study.json.bak1`` (… ``.bak3``), a record written by a newer armcap is refused and
+never overwritten, and a failed or partial load gives no project object to save over.  The old
+``armcap_project.json`` (schemas 1-2) loads as it is; :func:`app.workbench.project_import.open_project`
+migrates a folder holding one.  No Qt here: the model is usable headless.
 """
 from __future__ import annotations
 
 import datetime as _dt
 import json
 import os
-import shutil
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable
 
 from app import __version__
 from app.core.errors import ArmcapError
-from app.core.files.atomic import atomic_write_text
+from app.core.formats import study_file as sf
+from app.core.formats.trial_folder import trial_processed
 
-STUDY_FILE = "study.json"
 TRIAL_FILE = "trial.json"
 
-SCHEMA_VERSION = 2          # 2: tasks, subjects, sessions; trial session/check/offset_mode/start/end
 DEFAULT_TASKS = ("standard", "drinking", "fork", "spoon")
 OFFSET_MODES = ("auto", "manual")
-KIND = "armcap.project"
-MANIFEST = "armcap_project.json"
-N_BACKUPS = 3
 STATE_KEYS = ("calibrated", "synced", "tracked", "reconstructed")
+#: Top-level keys of the record this model reads and writes itself (others are kept as they are).
+_OWN_KEYS = {"schema_version", "kind", "name", "source", "settings", "tasks", "subjects", "control_points",
+             "sessions", "trials", "checks", "software", "saved"}
 
 
 class ProjectError(ArmcapError):
@@ -84,14 +81,27 @@ class NewerSchemaError(ProjectError):
 @dataclass
 class VideoRef:
     """One camera's video: ``path`` as stored (relative to the project folder
-    or absolute), ``size`` in bytes and ``frames`` (count) when known."""
+    or absolute), ``size`` in bytes, a fast content ``hash`` and ``frames`` (count) when known."""
     path: str
     size: int | None = None
     frames: int | None = None
+    hash: str | None = None
 
     def resolve(self, root: Path | None) -> Path:
         p = Path(self.path)
         return p if p.is_absolute() or root is None else Path(root) / p
+
+    def change(self, root: Path | None) -> str | None:
+        """None when the file is the recording this reference was made of (size and content hash,
+        where known), else what changed (one line)."""
+        return sf.video_change(self.resolve(root), self.size, self.hash)
+
+
+def video_ref(project: "Project", path, frames: int | None = None) -> VideoRef:
+    """A reference to the video at ``path`` (as the project stores it) with its size and content hash."""
+    p = Path(path)
+    fp = sf.video_fingerprint(p) if p.is_file() else {"size": None, "hash": None}
+    return VideoRef(project.store_path(p), fp["size"], frames, fp["hash"])
 
 
 @dataclass
@@ -156,7 +166,7 @@ class TrialEntry:
             raise ProjectError(f"{where}: a trial entry needs an 'id'")
         try:
             parts = str(d["id"]).split("/")
-            vids = [VideoRef(str(v["path"]), v.get("size"), v.get("frames")) if isinstance(v, dict)
+            vids = [VideoRef(str(v["path"]), v.get("size"), v.get("frames"), v.get("hash")) if isinstance(v, dict)
                     else VideoRef(str(v)) for v in d.get("videos", [])]
             marks = dict(d.get("marks") or {})
             return cls(
@@ -259,11 +269,12 @@ class Project:
     subjects: list[str] = field(default_factory=list)
     sessions: dict[str, Session] = field(default_factory=dict)
     control_points: str | None = None               # the study's control points CSV (stored path)
+    extra: dict = field(default_factory=dict)       # the record's top-level keys this model does not know
 
     # -- structure ------------------------------------------------------------
     @property
     def manifest_path(self) -> Path | None:
-        return None if self.root is None else self.root / MANIFEST
+        return None if self.root is None else self.root / sf.STUDY_FILE
 
     def trial(self, trial_id: str) -> TrialEntry:
         for t in self.trials:
@@ -339,9 +350,14 @@ class Project:
             calibrated=bool(cals) and all(c is not None and c.is_file() for c in cals),
             synced=len(entry.offsets) == max(2, len(entry.videos)),
             tracked=res is not None and any(res.glob("camera*_tracks.csv")),
-            reconstructed=res is not None and (res / "points3d.csv").is_file() and (res / "angles.csv").is_file(),
+            reconstructed=self.processed(entry),
         )
         return entry.state
+
+    def processed(self, entry: TrialEntry) -> bool:
+        """Whether the trial's results are there (:func:`app.core.formats.trial_folder.trial_processed`,
+        from the files, never the saved state): the one answer for status, ``--missing`` and the window."""
+        return entry.results is not None and trial_processed(self.path(entry.results))
 
     def recorded_date(self, entry: TrialEntry) -> str | None:
         """The date a trial was recorded (ISO ``YYYY-MM-DD``): the entry's ``recorded``, else the
@@ -380,20 +396,19 @@ class Project:
                     if new is None:
                         problems.append(VideoProblem(t.id, c, p, "missing", "video not found"))
                         continue
-                    size = new.stat().st_size
-                    if ref.size is not None and size != ref.size:
-                        problems.append(VideoProblem(t.id, c, new, "size",
-                                                     f"relinked video has {size} bytes, the project recorded "
-                                                     f"{ref.size}: is it the same recording?"))
-                    t.videos[c] = VideoRef(self.store_path(new), size, ref.frames)
+                    why = sf.video_change(new, ref.size, ref.hash)
+                    if why is not None:
+                        problems.append(VideoProblem(t.id, c, new, "size", f"relinked video: {why}"))
+                    fp = sf.video_fingerprint(new)
+                    t.videos[c] = VideoRef(self.store_path(new), fp["size"], ref.frames, fp["hash"])
                     changed = True
                     continue
-                size = p.stat().st_size
-                if ref.size is None:
-                    ref.size, changed = size, True
-                elif size != ref.size:
-                    problems.append(VideoProblem(t.id, c, p, "size", f"video changed since the project was saved "
-                                                 f"({ref.size} → {size} bytes)"))
+                why = ref.change(self.root)
+                if why is not None:
+                    problems.append(VideoProblem(t.id, c, p, "size", why))
+                elif ref.size is None or ref.hash is None:
+                    fp = sf.video_fingerprint(p)          # recorded now (a record of before hashes)
+                    ref.size, ref.hash, changed = fp["size"], fp["hash"], True
         return problems, changed
 
     def check_frames(self, entry: TrialEntry, camera: int, n_frames: int) -> tuple[VideoProblem | None, bool]:
@@ -410,15 +425,19 @@ class Project:
 
     # -- files ------------------------------------------------------------------
     def to_dict(self) -> dict:
-        return {"schema_version": SCHEMA_VERSION, "kind": KIND, "name": self.name,
+        return {**self.extra, "schema_version": sf.SCHEMA_VERSION, "kind": sf.KIND, "name": self.name,
                 "source": self.source, "settings": self.settings,
                 "tasks": list(self.tasks), "subjects": list(self.subjects),
                 "control_points": self.control_points,
                 "sessions": {k: s.to_dict() for k, s in self.sessions.items()},
+                "checks": [t.id for t in self.check_trials()],
                 "trials": [t.to_dict() for t in self.trials]}
 
     @classmethod
-    def from_dict(cls, d: dict, root: Path | None = None, where: str = MANIFEST) -> "Project":
+    def from_dict(cls, d: dict, root: Path | None = None, where: str = sf.STUDY_FILE) -> "Project":
+        """A project from the study record (schema 3) or an old project manifest (schemas 1-2,
+        the same fields); a schema-1 study list (the demo's) is read by
+        :func:`app.workbench.project_import.project_from_study`."""
         check_schema(d, where)
         trials = d.get("trials")
         if not isinstance(trials, list):
@@ -428,7 +447,8 @@ class Project:
                 settings=dict(d.get("settings") or {}), source=d.get("source"),
                 tasks=[str(t) for t in tasks] if isinstance(tasks, list) else list(DEFAULT_TASKS),
                 subjects=[str(s) for s in d.get("subjects") or []],
-                control_points=d.get("control_points"))
+                control_points=d.get("control_points"),
+                extra={k: v for k, v in d.items() if k not in _OWN_KEYS})
         sessions = d.get("sessions") or {}
         if not isinstance(sessions, dict):
             raise ProjectError(f"{where}: 'sessions' is not an object of named sessions")
@@ -455,23 +475,19 @@ class Project:
         return "manual" if any(int(o) for o in entry.offsets[1:]) else "auto"
 
     def save(self, folder=None) -> Path:
-        """Write the manifest (atomically, with a backup); ``folder`` = Save As."""
+        """Write the study record (atomically, under the study's lock, with a backup); ``folder`` = Save As."""
         new_root = Path(folder).absolute() if folder is not None else self.root
         if new_root is None:
             raise ProjectError("the project has no folder yet: choose one (Save As)")
         if self.root is not None and Path(new_root) != Path(self.root).absolute():
             self._rebase(Path(new_root))
         self.root = Path(new_root)
-        self.root.mkdir(parents=True, exist_ok=True)
-        path = self.root / MANIFEST
-        if path.exists():
-            _refuse_newer(path)
-            _rotate_backups(path)
-        d = self.to_dict()
-        d["software"] = f"armcap {__version__}"
-        d["saved"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
-        atomic_write_text(path, json.dumps(d, indent=1) + "\n")
-        return path
+        try:
+            return sf.write_record(self.root, self.to_dict(), f"armcap {__version__}")
+        except sf.NewerStudyError as err:
+            raise NewerSchemaError(str(err)) from None
+        except sf.StudyFileError as err:
+            raise ProjectError(str(err)) from None
 
     def _rebase(self, new_root: Path) -> None:
         """Stored relative paths made relative to ``new_root`` (Save As)."""
@@ -497,68 +513,41 @@ class Project:
 
     @classmethod
     def load(cls, folder) -> "Project":
-        """Read ``folder/armcap_project.json`` (or that file itself)."""
+        """Read ``folder/study.json`` (or that file itself, or an old ``armcap_project.json``)."""
         p = Path(folder)
-        path = p if p.suffix == ".json" else p / MANIFEST
+        if p.suffix == ".json":
+            path = p
+        else:
+            found = sf.find_study(p)
+            if found is None:
+                raise ProjectError(f"{p}: {sf.missing_study_line(p)}")
+            if found[0] == "old-study":
+                raise ProjectError(f"{found[1]}: a study list of an older armcap (schema 1): open the folder "
+                                   "(it is migrated to this armcap's study record)")
+            path = found[1]
         try:
-            text = path.read_text(encoding="utf-8")
-        except UnicodeDecodeError as err:       # a binary or damaged file: one line, not a traceback in a slot
-            raise ProjectError(f"{path}: not a project manifest (not UTF-8 text at byte {err.start})") from None
-        except FileNotFoundError:
-            raise ProjectError(f"{path}: no project manifest here") from None
-        except OSError as err:
-            raise ProjectError(f"{path}: cannot read the project manifest ({err.strerror})") from None
-        d = parse_manifest(text, path)
+            d = sf.read_record(path)
+        except sf.NewerStudyError as err:
+            raise NewerSchemaError(str(err)) from None
+        except sf.StudyFileError as err:
+            raise ProjectError(str(err)) from None
         return cls.from_dict(d, root=path.parent.absolute(), where=str(path))
 
 
-def parse_manifest(text: str, path) -> dict:
-    try:
-        d = json.loads(text)
-    except json.JSONDecodeError as err:
-        hint = " (the file ends early: truncated?)" if err.pos >= len(text.rstrip()) else ""
-        backup = Path(path).with_name(Path(path).name + ".bak1")
-        extra = f"; the previous version is kept in {backup.name}" if backup.exists() else ""
-        raise ProjectError(f"{path}: the project manifest is damaged{hint}: {err.msg} at line {err.lineno} "
-                           f"column {err.colno}. It was left unchanged{extra}.") from None
-    if not isinstance(d, dict):
-        raise ProjectError(f"{path}: not an armcap project manifest (expected a JSON object)")
-    return d
-
-
 def check_schema(d: dict, where) -> None:
-    if d.get("kind") not in (None, KIND):
-        raise ProjectError(f"{where}: not an armcap project (kind '{d.get('kind')}')")
+    """Refuse (one line) a record that is not a study this model reads."""
+    if d.get("kind") not in (None, sf.KIND, sf.OLD_PROJECT_KIND):
+        raise ProjectError(f"{where}: not an armcap study (kind '{d.get('kind')}')")
     try:
         version = int(d.get("schema_version", 0))
     except (TypeError, ValueError):
         raise ProjectError(f"{where}: schema_version '{d.get('schema_version')}' is not a whole number") from None
-    if version > SCHEMA_VERSION:
-        raise NewerSchemaError(f"{where}: written by a newer armcap (project schema {version}; this one reads up "
-                               f"to {SCHEMA_VERSION}). Open it with that version; it was not changed.")
-
-
-def _refuse_newer(path: Path) -> None:
-    try:
-        d = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return  # a damaged manifest: it is backed up before being replaced
-    if isinstance(d, dict):
-        try:
-            v = int(d.get("schema_version", 0))
-        except (TypeError, ValueError):
-            v = 0
-        if v > SCHEMA_VERSION:
-            raise NewerSchemaError(f"{path}: holds a project of a newer armcap (schema {v}); not overwritten. "
-                                   "Save to another folder.")
-
-
-def _rotate_backups(path: Path) -> None:
-    for k in range(N_BACKUPS - 1, 0, -1):
-        src = path.with_name(f"{path.name}.bak{k}")
-        if src.exists():
-            os.replace(src, path.with_name(f"{path.name}.bak{k + 1}"))
-    shutil.copy2(path, path.with_name(f"{path.name}.bak1"))
+    if version > sf.SCHEMA_VERSION:
+        raise NewerSchemaError(f"{where}: written by a newer armcap (study schema {version}; this one reads up "
+                               f"to {sf.SCHEMA_VERSION}). Open it with that version; it was not changed.")
+    if d.get("kind") == sf.KIND and version < sf.SCHEMA_VERSION:
+        raise ProjectError(f"{where}: a study list of an older armcap (schema {version}): open its folder "
+                           "(it is migrated to this armcap's study record)")
 
 
 def _move_of(old: Path, new: Path) -> tuple[Path, Path]:

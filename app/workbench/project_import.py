@@ -1,21 +1,24 @@
-"""A study folder (study.json) or a processed trial folder (trial.json) read as a
-:class:`~app.workbench.project.Project` (not saved until the operator saves it)."""
+"""A folder opened as a :class:`~app.workbench.project.Project`: a study (its record,
+``study.json``), an older study folder (an ``armcap_project.json``, or the demo's schema-1
+``study.json``: migrated to the record on open, the old file kept beside it) or a processed trial
+folder (trial.json; not saved until the operator saves it)."""
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
+from app.core.formats import study_file as sf
+from app.core.formats.trial_folder import recover_trial
 from app.workbench.project import (
     DEFAULT_TASKS,
-    MANIFEST,
-    STUDY_FILE,
     TRIAL_FILE,
     NewerSchemaError,
     Project,
     ProjectError,
     TrialEntry,
-    VideoRef,
     normal_ratios,
+    video_ref,
 )
 
 
@@ -67,6 +70,7 @@ def entry_from_trial_folder(project: Project, folder: Path, tid: str | None = No
     """A trial entry from a processed trial folder (trial.json) and, when known,
     its raw take (seeds, offsets); paths made relative to the project."""
     folder = Path(folder)
+    recover_trial(folder)                      # a write a crash interrupted between its two renames
     meta = _read_json(folder / TRIAL_FILE, "trial file") if (folder / TRIAL_FILE).is_file() else {}
     try:
         ratios = normal_ratios(meta.get("ratios"))
@@ -110,7 +114,7 @@ def entry_from_trial_folder(project: Project, folder: Path, tid: str | None = No
         offsets = tk["offsets"]
     entry = TrialEntry(
         id=tid, subject=subj or tid.split("/")[0], task=task, trial=trial,
-        videos=[VideoRef(project.store_path(p), p.stat().st_size if p.exists() else None) for p in vpaths],
+        videos=[video_ref(project, p) for p in vpaths],
         calibrations=[project.store_path(c) for c in cals],
         seeds=project.store_path(seeds) if seeds is not None else None,
         results=project.store_path(folder) if (folder / TRIAL_FILE).is_file() else None,
@@ -161,7 +165,7 @@ def _sync_frame(take: dict, meta: dict) -> int | None:
 def project_from_study(folder) -> Project:
     """A project over a study folder (study.json, results/, raw/); not saved yet."""
     root = Path(folder).absolute()
-    sj = root / STUDY_FILE
+    sj = root / sf.STUDY_FILE
     d = _read_json(sj, "study file")
     if d.get("kind") not in (None, "armcap.study"):
         raise ProjectError(f"{sj}: not an armcap study (kind '{d.get('kind')}')")
@@ -169,7 +173,7 @@ def project_from_study(folder) -> Project:
     if not isinstance(entries, list):
         raise ProjectError(f"{sj}: no 'trials' list")
     tasks = [str(t) for t in d.get("tasks") or DEFAULT_TASKS]
-    project = Project(name=str(d.get("name") or root.name), root=root, source=STUDY_FILE, tasks=tasks)
+    project = Project(name=str(d.get("name") or root.name), root=root, source=sf.STUDY_FILE, tasks=tasks)
     takes = _raw_takes(root, project.path(d["raw"]) if d.get("raw") else None)
     for k, e in enumerate(entries, start=1):
         if not isinstance(e, dict) or "path" not in e:
@@ -185,19 +189,57 @@ def project_from_study(folder) -> Project:
 
 
 def open_project(folder) -> Project:
-    """A project folder (or its manifest), a study folder or a processed trial folder."""
+    """A study folder (or its record), an older study folder (migrated: see :func:`migrate`) or a
+    processed trial folder."""
     p = Path(folder)
     if p.is_file():
-        p = p.parent if p.name in (MANIFEST, STUDY_FILE, TRIAL_FILE) else p
+        p = p.parent if p.name in (sf.STUDY_FILE, sf.OLD_PROJECT_FILE, TRIAL_FILE) else p
     if not p.exists():
         raise ProjectError(f"{p}: no such folder")
-    if (p / MANIFEST).exists():
+    found = sf.find_study(p)
+    if found is not None and found[0] == "record":
         return Project.load(p)
-    if (p / STUDY_FILE).exists():
-        return project_from_study(p)
+    if found is not None and found[0] == "old-study" and _lists_for(found[1]) == sf.OLD_PROJECT_FILE:
+        raise ProjectError(f"{p}: the study's record {sf.OLD_PROJECT_FILE} is missing (deleted or moved); "
+                           f"{sf.STUDY_FILE} beside it lists only the trials processed so far: put "
+                           f"{sf.OLD_PROJECT_FILE} back (or its backup {sf.OLD_PROJECT_FILE}.bak1); nothing was changed")
+    if found is not None:
+        project = Project.load(found[1]) if found[0] == "old-project" else project_from_study(p)
+        migrate(project, found[1])
+        return project
+    recover_trial(p)
     if (p / TRIAL_FILE).exists():
         project = Project(name=p.name, root=p.absolute(), source=TRIAL_FILE)
         project.add_trial(entry_from_trial_folder(project, p.absolute()))
         return project
-    raise ProjectError(f"{p}: neither a project ({MANIFEST}), a study ({STUDY_FILE}) nor a processed trial "
-                       f"({TRIAL_FILE})")
+    raise ProjectError(f"{p}: {sf.missing_study_line(p)}; nor a processed trial ({TRIAL_FILE})")
+
+
+def _lists_for(path: Path) -> str | None:
+    """The manifest a schema-1 study list was written for (``"project"``), None for the demo's own."""
+    try:
+        d = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    return d.get("project") if isinstance(d, dict) else None
+
+
+def migrate(project: Project, old_file: Path) -> list[Path]:
+    """Write an older folder's study as this armcap's record (``study.json``), the old file kept
+    under :func:`app.core.formats.study_file.backup_name` (``armcap_project.schema2-backup.json``,
+    ``study.schema1-backup.json``); returns the backups.  A folder that cannot be written stays
+    as it was (the project opens; saving says why)."""
+    old_file = Path(old_file)
+    backups: list[Path] = []
+    try:
+        with sf.study_lock(project.root):
+            sj = project.root / sf.STUDY_FILE
+            if sj.is_file() and sf.find_study(project.root) != ("record", sj):
+                dst = sf.backup_name(sj)
+                shutil.copy2(sj, dst)               # the schema-1 study list, before the record replaces it
+                backups.append(dst)
+            project.save()
+            backups += sf.keep_old_files(project.root)
+    except (OSError, ProjectError, sf.StudyFileError):
+        return backups
+    return backups

@@ -172,8 +172,9 @@ def test_calibration_without_size_of_this_camera_passes_the_check(take):
 
 
 def test_binary_project_manifest_is_one_message(tmp_path):
-    from app.workbench.project import MANIFEST, Project, ProjectError
-    (tmp_path / MANIFEST).write_bytes(bytes(range(256)) * 4)
+    from app.core.formats.study_file import STUDY_FILE
+    from app.workbench.project import Project, ProjectError
+    (tmp_path / STUDY_FILE).write_bytes(bytes(range(256)) * 4)
     with pytest.raises(ProjectError, match="not UTF-8"):
         Project.load(tmp_path)
 

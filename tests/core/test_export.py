@@ -130,9 +130,9 @@ def test_truncated_points_and_json_named(trial_copy):
 
 
 def test_missing_files_named(tmp_path, trial_copy):
-    with pytest.raises(InputFileError, match="study file not found") as e:
+    with pytest.raises(InputFileError, match="no study.json here: not a study folder") as e:
         read_study(tmp_path)
-    assert str(tmp_path / "study.json") in str(e.value)
+    assert str(e.value).startswith(str(tmp_path))
     with pytest.raises(InputFileError, match="no study.json"):
         open_input(tmp_path)
     (trial_copy / "angles.csv").unlink()

@@ -12,7 +12,8 @@ import pytest
 
 from app.core.calib.calibration import Calibration, calibrate
 from app.core.video.writer import write_video
-from app.workbench.project import MANIFEST, Project, ProjectError
+from app.core.formats.study_file import STUDY_FILE
+from app.workbench.project import Project, ProjectError
 from app.workbench.study_ops import (
     NOT_PROCESSED,
     add_subject,
@@ -49,7 +50,7 @@ def _calibrated_study(folder, lab, session="day1") -> Project:
 
 def test_build_a_study_and_read_it_back(tmp_path, lab):
     p = new_study(tmp_path / "s", tasks=["standard", "drinking", "reach"])
-    assert p.tasks == ["standard", "drinking", "reach"] and (tmp_path / "s" / MANIFEST).is_file()
+    assert p.tasks == ["standard", "drinking", "reach"] and (tmp_path / "s" / STUDY_FILE).is_file()
     with pytest.raises(ProjectError, match="already"):
         new_study(tmp_path / "s")
     add_subject(p, "S02")
@@ -84,13 +85,17 @@ def test_a_schema_1_manifest_loads(tmp_path):
     old = {"schema_version": 1, "kind": "armcap.project", "name": "old", "trials": [
         {"id": "S01/drinking/1", "videos": ["a.avi", "b.avi"], "offsets": [0, 3]},
         {"id": "S02/fork/1", "videos": ["a.avi", "b.avi"], "offsets": [0, 0]}]}
-    (tmp_path / MANIFEST).write_text(json.dumps(old))
-    p = Project.load(tmp_path)
+    (tmp_path / "armcap_project.json").write_text(json.dumps(old))
+    from app.workbench.project_import import open_project
+    p = open_project(tmp_path)                  # migrated on open: the study record, the old file kept
     assert p.tasks == ["standard", "drinking", "fork", "spoon"] and p.subjects == ["S01", "S02"]
     assert [t.offset_mode for t in p.trials] == ["manual", "auto"]
     assert all(t.session is None and not t.check for t in p.trials)
-    p.save()
-    assert json.loads((tmp_path / MANIFEST).read_text())["schema_version"] == 2
+    rec = json.loads((tmp_path / STUDY_FILE).read_text())
+    assert (rec["kind"], rec["schema_version"]) == ("armcap.study", 3)
+    assert json.loads((tmp_path / "armcap_project.schema1-backup.json").read_text()) == old
+    assert not (tmp_path / "armcap_project.json").exists()
+    assert Project.load(tmp_path).to_dict() == p.to_dict()
 
 
 def test_session_calibration_from_an_image_and_a_video_frame(tmp_path, lab):

@@ -7,7 +7,8 @@ import shutil
 import pytest
 
 from app.core.sync.timeline import Timeline, time_code
-from app.workbench.project import MANIFEST, NewerSchemaError, Project, ProjectError
+from app.core.formats.study_file import STUDY_FILE
+from app.workbench.project import NewerSchemaError, Project, ProjectError
 from app.workbench.project_import import open_project
 
 
@@ -75,7 +76,7 @@ def test_study_becomes_a_project_and_round_trips(study):
     assert all(v.size for v in t.videos)
     t.marks["start"] = 30
     path = p.save()
-    assert path == study / MANIFEST
+    assert path == study / STUDY_FILE
     q = Project.load(study)
     assert q.to_dict() == p.to_dict()
     assert open_project(study).to_dict() == p.to_dict()     # the manifest wins over study.json now
@@ -87,7 +88,7 @@ def test_frame_ratios_are_kept_in_the_manifest_only_when_not_one(study):
     assert t.ratios is None and "ratios" not in t.to_dict()       # one-to-one manifests are unchanged
     t.ratios = [1.0, 2.0]
     p.save()
-    saved = json.loads((study / MANIFEST).read_text())["trials"][0]
+    saved = json.loads((study / STUDY_FILE).read_text())["trials"][0]
     assert saved["ratios"] == [1.0, 2.0]
     assert Project.load(study).trial("S01/drinking/1").ratios == [1.0, 2.0]
 
@@ -97,32 +98,32 @@ def test_save_keeps_rotating_backups_and_is_atomic(study):
     for k in range(5):
         p.name = f"v{k}"
         p.save()
-    names = sorted(x.name for x in study.iterdir() if x.name.startswith(MANIFEST))
-    assert names == [MANIFEST, MANIFEST + ".bak1", MANIFEST + ".bak2", MANIFEST + ".bak3"]
-    assert json.loads((study / (MANIFEST + ".bak1")).read_text())["name"] == "v3"
+    names = sorted(x.name for x in study.iterdir() if x.name.startswith(STUDY_FILE))
+    assert names == [STUDY_FILE, STUDY_FILE + ".bak1", STUDY_FILE + ".bak2", STUDY_FILE + ".bak3"]
+    assert json.loads((study / (STUDY_FILE + ".bak1")).read_text())["name"] == "v3"
     assert not [x for x in study.iterdir() if x.name.endswith(".tmp")]
 
 
 def test_newer_schema_is_refused_and_never_overwritten(study):
     p = open_project(study)
     p.save()
-    d = json.loads((study / MANIFEST).read_text())
+    d = json.loads((study / STUDY_FILE).read_text())
     d["schema_version"] = 99
     text = json.dumps(d)
-    (study / MANIFEST).write_text(text)
+    (study / STUDY_FILE).write_text(text)
     with pytest.raises(NewerSchemaError, match="newer armcap"):
         Project.load(study)
     with pytest.raises(NewerSchemaError, match="not overwritten"):
         p.save()                                             # an older project object saving over it
-    assert (study / MANIFEST).read_text() == text
+    assert (study / STUDY_FILE).read_text() == text
 
 
 def test_truncated_manifest_says_so(study):
     p = open_project(study)
     p.save()
     p.save()
-    full = (study / MANIFEST).read_text()
-    (study / MANIFEST).write_text(full[: len(full) // 2])
+    full = (study / STUDY_FILE).read_text()
+    (study / STUDY_FILE).write_text(full[: len(full) // 2])
     with pytest.raises(ProjectError) as e:
         Project.load(study)
     msg = str(e.value)

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from PySide6.QtCore import QElapsedTimer, QPoint, Qt, QTimer
 
-from app.workbench.project import MANIFEST
+from app.core.formats.study_file import STUDY_FILE
 from tests.gui.conftest import open_and_wait
 
 pytestmark = pytest.mark.gui
@@ -261,7 +261,7 @@ def test_unsaved_changes_are_asked_about_on_close(qtbot, window, study_src):
 def test_newer_or_truncated_manifest_is_refused_with_a_clear_message(qtbot, window, study):
     from app.workbench.project_import import open_project
     open_project(study).save()
-    path = study / MANIFEST
+    path = study / STUDY_FILE
     d = json.loads(path.read_text())
     d["schema_version"] = 7
     path.write_text(json.dumps(d))

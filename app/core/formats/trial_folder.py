@@ -268,7 +268,8 @@ class StudyTrialRef:
 class StudyData:
     path: Path                    # the study folder
     meta: dict
-    trials: list[StudyTrialRef]
+    trials: list[StudyTrialRef]   # the processed trials
+    unprocessed: list[str] = field(default_factory=list)    # ids of the study's trials not processed yet
 
     @property
     def name(self) -> str:
@@ -522,45 +523,73 @@ def read_trial(path, tracks: bool = True, calibrations: bool = True) -> TrialDat
 
 
 def read_study(path) -> StudyData:
-    """A study folder (or its study.json) -> :class:`StudyData` (trials not loaded)."""
+    """A study folder (or its study.json; an older folder's armcap_project.json) -> :class:`StudyData`
+    (trials not loaded).  Its trials are those processed (``results`` set); the others are in
+    ``StudyData.unprocessed``.  The record is read, never changed (opening a study to change it
+    migrates an old one: :mod:`app.core.formats.study_file`)."""
+    from app.core.formats.study_file import OLD_PROJECT_FILE, find_study, missing_study_line, read_record
     path = Path(path)
-    folder = path.parent if path.name == STUDY_FILE else path
-    sj = folder / STUDY_FILE
-    meta = read_json(sj, "study", kind="armcap.study")
-    entries = meta.get("trials")
-    if not isinstance(entries, list):
-        raise InputFileError("no 'trials' list", sj)
-    refs, seen = [], set()
-    for k, e in enumerate(entries, start=1):
-        if not isinstance(e, dict) or "path" not in e:
-            raise InputFileError(f"trial entry {k} has no 'path'", sj)
+    folder = path.parent if path.name in (STUDY_FILE, OLD_PROJECT_FILE) else path
+    found = find_study(folder)
+    if found is None:
+        raise InputFileError(missing_study_line(folder), folder)
+    sj = path if path.is_file() else found[1]
+    meta = read_record(sj)
+    refs, seen, unprocessed = [], set(), []
+    for k, e in enumerate(meta["trials"], start=1):
+        if not isinstance(e, dict):
+            raise InputFileError(f"trial entry {k} is not an object", sj)
         subj, task, trial = str(e.get("subject", "")), str(e.get("task", "")), str(e.get("trial", ""))
         tid = str(e.get("id") or f"{subj}/{task}/{trial}")
+        parts = tid.split("/")
+        subj = subj or parts[0]
+        task = task or (parts[1] if len(parts) > 1 else "")
+        trial = trial or (parts[2] if len(parts) > 2 else "")
         if tid in seen:
             raise InputFileError(f"trial '{tid}' is listed twice", sj)
         seen.add(tid)
-        p = Path(e["path"])
+        where = e.get("results") if "results" in e or "path" not in e else e["path"]
+        if not where:
+            unprocessed.append(tid)
+            continue
+        p = Path(where)
+        videos = [v.get("path") if isinstance(v, dict) else v for v in e.get("videos") or []]
         refs.append(StudyTrialRef(tid, subj, task, trial, p if p.is_absolute() else folder / p,
-                                  e.get("standard"), list(e.get("video_paths") or []), bool(e.get("check"))))
-    return StudyData(folder, meta, refs)
+                                  e.get("standard"), list(e.get("video_paths") or videos), bool(e.get("check"))))
+    return StudyData(folder, meta, refs, unprocessed)
 
 
 def open_input(path):
     """A study or a single trial from a folder or its JSON file.
 
-    Returns ``("study", StudyData)`` or ``("trial", TrialData)``."""
+    Returns ``("study", StudyData)`` or ``("trial", TrialData)``.  A trial folder whose write a
+    crash interrupted between the two renames of its swap is finished or rolled back first."""
+    from app.core.formats.study_file import OLD_PROJECT_FILE, find_study, missing_study_line
     path = Path(path)
+    if not path.exists() and path.name not in (STUDY_FILE, TRIAL_FILE, OLD_PROJECT_FILE):
+        recover(path, trial_complete)
+    if path.is_file() and path.name in (STUDY_FILE, OLD_PROJECT_FILE):
+        return "study", read_study(path)
     if path.is_file():
         d = read_json(path, "armcap")
-        if d.get("kind") == "armcap.study":
-            return "study", read_study(path)
         if d.get("kind") == "armcap.trial":
             return "trial", read_trial(path)
         raise InputFileError(f"neither a study nor a trial file (kind '{d.get('kind')}')", path)
     if not path.exists():
         raise InputFileError("folder not found", path)
-    if (path / STUDY_FILE).exists():
+    if find_study(path) is not None:
         return "study", read_study(path)
     if (path / TRIAL_FILE).exists():
         return "trial", read_trial(path)
-    raise InputFileError(f"no {STUDY_FILE} (a study) or {TRIAL_FILE} (a processed trial) in this folder", path)
+    raise InputFileError(f"{missing_study_line(path)}; nor a processed trial ({TRIAL_FILE})", path)
+
+
+def trial_processed(folder) -> bool:
+    """Whether ``folder`` holds a processed trial: trial.json, points3d.csv and angles.csv there,
+    after a write a crash interrupted is finished or rolled back.  The one test of "processed"
+    for ``armcap study status``, ``study process --missing`` and the window."""
+    if folder is None:
+        return False
+    folder = Path(folder)
+    recover(folder, trial_complete)
+    return all((folder / n).is_file() for n in (TRIAL_FILE, "points3d.csv", "angles.csv"))

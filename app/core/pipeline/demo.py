@@ -5,8 +5,9 @@ each camera from its calibration image (the control points found near the
 operator's rough clicks), then for each subject process the standard-position
 take (initial deviation) and every task take (offset found automatically from
 the start event, tracking seeded by the operator's labels), and writes a
-study folder (docs/FORMATS.md) with ``accuracy.json`` beside it: the 3-D,
-ruler and angle errors of every take against the generator's truth.
+study folder (docs/FORMATS.md) - its record ``study.json`` the one the window,
+``armcap study``, ``report`` and ``export`` read - with ``accuracy.json`` beside
+it: the 3-D, ruler and angle errors of every take against the generator's truth.
 """
 from __future__ import annotations
 
@@ -22,6 +23,7 @@ from app.core.detect.control_points import find_control_markers
 from app.core.errors import ArmcapError, InputFileError
 from app.core.files.atomic import atomic_write_text
 from app.core.files.tables import match_names, read_control_points
+from app.core.formats.study_file import video_fingerprint, write_record
 from app.core.kinematics.angles import initial_deviation
 from app.core.pipeline.process import process_trial, write_trial
 from app.core.pipeline.runner import build_spec, process_spec
@@ -160,26 +162,52 @@ def process_demo(raw_root, out_dir=None, progress=None, should_stop=None, compar
             except ArmcapError as err:
                 acc["thesis_method"] = {"error": str(err)}
         accuracy[take["id"]] = acc
-        trials.append({"id": take["id"], "subject": take["subject"], "task": take["task"],
-                       "trial": str(take["trial"]), "path": str(path),
-                       "video_paths": [str(Path("raw") / v) if out == raw.parent else str(raw / v)
-                                       for v in take["videos"]],
-                       "seeds": str(raw / take["seeds"]), "standard": take.get("standard"),
-                       **({"check": True} if check else {})})
+        trials.append(_trial_entry(take, path, out, raw, spec, check))
         if on_take is not None:
             on_take(take["id"], acc)
         if progress is not None:
             progress(n + 1, total)
-    study = {"schema_version": 1, "kind": "armcap.study", "name": "armcap demo study",
+    study = {"name": "armcap demo study",
              "subjects": sorted({t["subject"] for t in takes}),
              "tasks": [t for t in man.get("tasks", []) if t not in {k["task"] for k in takes if is_check(k)}],
              "checks": [t["id"] for t in trials if t.get("check")],
+             "control_points": _stored(raw / "control_points.csv", out), "sessions": {}, "settings": {},
              "calibrations": [f"calibrations/camera{c + 1}.json" for c in range(len(cals))],
-             "raw": str(raw), "trials": trials, "software": f"armcap {__version__}",
+             "raw": str(raw), "trials": trials,
              "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")}
-    atomic_write_text(out / "study.json", json.dumps(study, indent=1) + "\n")
+    write_record(out, study, f"armcap {__version__}")
     atomic_write_text(out / "accuracy.json", json.dumps(accuracy, indent=1) + "\n")
     return out
+
+
+def _stored(p: Path, root: Path) -> str:
+    """A path as the study record stores it: relative to the study folder when inside it (POSIX)."""
+    try:
+        return Path(p).absolute().relative_to(Path(root).absolute()).as_posix()
+    except ValueError:
+        return str(Path(p).absolute())
+
+
+def _trial_entry(take: dict, path: Path, out: Path, raw: Path, spec, check: bool) -> dict:
+    """A processed demo take as a trial of the study record (docs/FORMATS.md): its videos (with
+    size and content hash), calibrations, seeds, results, offsets and task marks, as the window
+    and ``armcap study`` keep a trial."""
+    meta = json.loads((out / path / "trial.json").read_text(encoding="utf-8"))
+    videos = [raw / v for v in take["videos"]]
+    frames = meta.get("frames") or []
+    sync = (take.get("events") or {}).get("sync")
+    return {"id": take["id"], "subject": take["subject"], "task": take["task"], "trial": str(take["trial"]),
+            "videos": [{"path": _stored(v, out), "frames": None, **video_fingerprint(v)} for v in videos],
+            "calibrations": [_stored(out / path / c, out) for c in meta.get("calibrations") or []],
+            "seeds": _stored(raw / take["seeds"], out), "results": path.as_posix(),
+            "offsets": [int(o) for o in spec.offsets], "offset_mode": "auto", "every": int(meta.get("every") or 1),
+            "m_ratio": float(take["m_ratio"]), "ruler_mm": take.get("ruler_mm"),
+            "detect_settings": meta.get("detect_settings"), "standard": take.get("standard"),
+            "sync_frame": int(sync) if sync is not None else (int(frames[0]) if frames else None),
+            "marks": {"start": meta.get("start_frame"), "end": meta.get("end_frame")},
+            "recorded": take.get("recorded"), "session": None, "check": bool(check),
+            "start_frame": take["start_frame"], "end_frame": take.get("end_frame"),
+            "state": {"calibrated": True, "synced": True, "tracked": True, "reconstructed": True}}
 
 
 def summarise_accuracy(accuracy: dict) -> dict:
