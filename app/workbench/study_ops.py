@@ -21,6 +21,7 @@ Cameras are numbered from 1 in these functions' arguments (as the operator says 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import datetime as _dt
 import re
 from dataclasses import dataclass, field
@@ -421,7 +422,12 @@ def process_entry(project: Project, entry: TrialEntry, progress=None, should_sto
     from app.core.pipeline.runner import process_spec
     from app.workbench.trial_data import trial_spec
 
+    from app.workbench.auto_labels import auto_record, label_trial
+    if not entry.seeds:                 # no labels: the markers identified automatically, or refused naming them
+        label_trial(project, entry)
     spec = trial_spec(project, entry)
+    if auto_record(project, entry) is not None:
+        spec = dataclasses.replace(spec, seed_labels=auto_record(project, entry))
     check_entry(project, entry)
     out = results_folder(project, entry)
     with output_lock(out) if out is not None else contextlib.nullcontext():    # one run per trial at a time
