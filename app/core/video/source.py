@@ -468,4 +468,33 @@ def open_video(path, cache_size: int = 32, fps: float | None = None) -> VideoSou
         raise VideoError(f"{p}: no such file or folder")
     if p.stat().st_size == 0:
         raise VideoError(f"{p}: cannot open as a video: the file is empty (0 bytes)")
+    not_video = not_a_video(p)
+    if not_video:
+        raise VideoError(f"{p}: not a video: {not_video}")
     return PyAVSource(p, cache_size)
+
+
+#: The first bytes of still-image files (a picture is one frame, never a take).
+IMAGE_MAGIC = {b"\x89PNG\r\n\x1a\n": "PNG", b"\xff\xd8\xff": "JPEG", b"II*\x00": "TIFF", b"MM\x00*": "TIFF",
+               b"BM": "BMP"}
+
+
+def not_a_video(path) -> str:
+    """Why the file at ``path`` is no video, by its first bytes: a still image (one picture) or a
+    text file; "" when it may be one (the decoder then decides)."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(4096)
+    except OSError:
+        return ""
+    for magic, kind in IMAGE_MAGIC.items():
+        if head.startswith(magic) and not (kind == "BMP" and len(head) < 26):
+            return (f"it is a {kind} image (one picture, whatever its name says); give the camera's video file, or "
+                    "a folder of its frames as images")
+    try:
+        text = head.decode("utf-8")
+    except UnicodeDecodeError as err:
+        text = head[:err.start].decode("utf-8") if err.start > len(head) - 4 else None
+    if text and all(ch.isprintable() or ch in "\r\n\t" for ch in text):
+        return "it is a text file (whatever its name says); give the camera's video file"
+    return ""
