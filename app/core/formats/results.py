@@ -43,16 +43,19 @@ def write_tracks(path, camera: int, frames, uv, status, confidence=None, video="
 
 def write_points3d(path, frames: np.ndarray, rec: Reconstruction, units: str = "mm",
                    filled: np.ndarray | None = None, extra_comments=(), over_gate=None, residual_mm=None,
-                   gates=None, names=None) -> None:
+                   gates=None, names=None, interpolated=None, interpolated_note=None) -> None:
     """One row per frame × marker; gaps are literal NaN with n_cameras < 2.
 
     A ``filled`` (F, M) array adds a ``filled`` column (1 = gap-filled value);
     ``residual_mm`` and ``over_gate`` (F, M) add those columns (1 = over a
-    residual gate: not used for angles).
+    residual gate: not used for angles); ``interpolated`` (F, M) adds a last
+    column (1 = a camera's point interpolated in time to camera 1's instant),
+    explained by ``interpolated_note``.
     """
     F, M = rec.xyz.shape[:2]
     header = list(POINTS3D_HEADER) + (["filled"] if filled is not None else []) + \
-        (["residual_mm", "over_gate"] if over_gate is not None else [])
+        (["residual_mm", "over_gate"] if over_gate is not None else []) + \
+        (["interpolated"] if interpolated is not None else [])
     rows = []
     for i in range(F):
         for m in range(M):
@@ -61,10 +64,14 @@ def write_points3d(path, frames: np.ndarray, rec: Reconstruction, units: str = "
                 r.append(int(filled[i, m]))
             if over_gate is not None:
                 r += [float(residual_mm[i, m]) if residual_mm is not None else float("nan"), int(over_gate[i, m])]
+            if interpolated is not None:
+                r.append(int(interpolated[i, m]))
             rows.append(r)
     if over_gate is not None and gates is not None:
         extra_comments = [f"residual_mm = the residual carried to the point ({units}); over_gate: 1 = residual "
                           f"above {gates[0]:g} px or {gates[1]:g} {units}: not used for angles", *extra_comments]
+    if interpolated is not None and interpolated_note:
+        extra_comments = [interpolated_note, *extra_comments]
     if names is not None and list(names) != [str(k) for k in range(1, M + 1)]:
         extra_comments = ["markers: " + ", ".join(f"{k + 1} = {n}" for k, n in enumerate(names)), *extra_comments]
     comments = [f"armcap {__version__} 3-D marker positions",

@@ -78,6 +78,10 @@ class TrialSpec:
     sync_result: object = None         # the automatic offset's SyncResult (verified by the tracks after the run)
     detect_source: list[str] | None = None   # per camera: how its detection settings were chosen
     seed_labels: dict = field(default_factory=lambda: {"source": "operator"})   # or the automatic identification
+    gate_source: str = ""              # where gate_mm came from (--gate-mm, or the calibration's own error)
+    geometry: object = None            # the offset's GeometryResult when the tracks' geometry decided it
+    subframe: float | None = None      # camera 2 lags a further fraction of a frame: its 2-D points are
+                                       # interpolated to camera 1's instants for the 3-D (flagged interpolated)
 
     def track_step(self) -> int:
         """Camera-1 frames between tracked samples (1 with dense tracking)."""
@@ -104,6 +108,7 @@ class TrialResult:
     over_gate: np.ndarray | None = None                 # (S, M) points over a residual gate (not used for angles)
     residual_mm: np.ndarray | None = None               # (S, M) the residual at the point, mm
     frames_tracked: int = 0            # video frames (all cameras) decoded, detected and labelled, output or not
+    interpolated: np.ndarray | None = None              # (S, M) 3-D points made with camera 2 interpolated in time
 
     @property
     def time_s(self) -> np.ndarray:
@@ -377,13 +382,65 @@ def _finish(spec, sources, st, keep, stopped) -> TrialResult:
     swaps = [] if stopped else crosscheck.fix_swaps(spec, results, dets)
     cals = [cam.calibration for cam in spec.cameras]
     filled = np.stack([r.status == PointStatus.FILLED for r in results]).any(axis=0)
-    rec, gated, ang, corr = points_and_angles(spec, cals, np.stack([r.uv for r in results]), filled)
+    uv = np.stack([r.uv for r in results])
+    interp = None
+    if spec.subframe and C == 2:
+        # camera 2 at camera 1's instants, from all its tracked samples (every frame) before the slicing
+        full = st.results[1]
+        uv[1], interp = subframe_points(full.uv, full.frames, own[1], float(spec.subframe), int(spec.track_step()))
+    rec, gated, ang, corr = points_and_angles(spec, cals, uv, filled)
     unpaired = {f"camera{c + 1}": _unpaired(c, spec, sources, frames, own) for c in range(C)}
     ident = _ident_summary(st, results, keep, gated, swaps)
     seen = st.visited if st.visited is not None else np.ones(len(st.frames), bool)
     return TrialResult(spec, frames, float(sources[0].fps), results, own, rec, ang, corr, swaps, unpaired,
                        stopped, ident=ident, over_gate=gated["over"], residual_mm=gated["residual_mm"],
-                       frames_tracked=int((st.own[:, seen] >= 0).sum()))
+                       frames_tracked=int((st.own[:, seen] >= 0).sum()), interpolated=interp)
+
+
+def subframe_points(uv, frames, own, subframe: float, step: int = 1):
+    """Camera 2's points at camera 1's instants: its track ``uv (F, M, 2)`` on its own ``frames``
+    interpolated in time (:func:`app.core.sync.geometry.tracks_at`: the cubic through the four
+    frames around, between tracked frames one frame apart) to ``own + subframe`` for each
+    sample's own frame ``own (S,)`` (−1 = none: no point).  Returns ``(uv (S, M, 2),
+    interpolated (S, M))``; where a neighbour frame was not tracked the point of the whole-frame
+    pairing is kept (not flagged).  A track sampled ``step`` > 1 frames apart is not interpolated (its
+    points between are unknown): its points are returned as they are, none flagged."""
+    from app.core.sync.geometry import tracks_at
+
+    own = np.asarray(own)
+    fr = np.asarray(frames)
+    at = {int(f): i for i, f in enumerate(fr)}
+    idx = np.array([at.get(int(f), -1) if f >= 0 else -1 for f in own], np.int64)
+    plain = np.full((len(own),) + np.asarray(uv).shape[1:], np.nan)
+    plain[idx >= 0] = np.asarray(uv)[idx[idx >= 0]]
+    if step != 1 or not subframe:
+        return plain, np.zeros(plain.shape[:2], bool)
+    out = tracks_at(uv, fr, np.where(own >= 0, own + float(subframe), -1e9), max_gap=1.0, cubic=True)
+    out[own < 0] = np.nan
+    interp = np.isfinite(out).all(axis=-1)
+    out[~interp] = plain[~interp]            # a neighbour frame untracked: the whole-frame pairing, unflagged
+    return out, interp
+
+
+def pair_subframe(result: TrialResult, subframe: float) -> TrialResult:
+    """A processed take's 3-D points, gates and angles made again with camera 2 interpolated to
+    camera 1's instants (``subframe``: its further lag in frames), those points flagged
+    ``interpolated``; the tracks stay as tracked.  Only for two cameras tracked and output on
+    every frame (otherwise the result is returned unchanged)."""
+    spec = result.spec
+    if len(spec.cameras) != 2 or spec.track_step() != 1 or spec.every != 1 or not subframe:
+        return result
+    spec2 = replace(spec, subframe=float(subframe))
+    uv = np.stack([r.uv for r in result.tracks])
+    own = np.asarray(result.own_frames[1])
+    uv[1], interp = subframe_points(result.tracks[1].uv, own, own, float(subframe), 1)
+    filled = np.stack([r.status == PointStatus.FILLED for r in result.tracks]).any(axis=0)
+    rec, gated, ang, corr = points_and_angles(spec2, [c.calibration for c in spec.cameras], uv, filled)
+    ident = dict(result.ident or {})
+    ident["over_gate_points"] = int(gated["over"].sum())
+    ident["gates"] = {**ident.get("gates", {}), "residual_mm_source": gated["gate_mm_source"]}
+    return replace(result, spec=spec2, rec=rec, angles=ang, corrected=corr, over_gate=gated["over"],
+                   residual_mm=gated["residual_mm"], interpolated=interp, ident=ident)
 
 
 def _ident_summary(st, results, keep, gated, swaps) -> dict:
@@ -399,7 +456,8 @@ def _ident_summary(st, results, keep, gated, swaps) -> dict:
         "ambiguous_points": int(amb.sum()),
         "ambiguous_samples": int(amb.any(axis=1).sum()),
         "over_gate_points": int(gated["over"].sum()),
-        "gates": {"residual_px": gated["gate_px"], "residual_mm": gated["gate_mm"]},
+        "gates": {"residual_px": gated["gate_px"], "residual_mm": gated["gate_mm"],
+                  "residual_mm_source": gated["gate_mm_source"]},
         "events": events,
     }
 
@@ -452,7 +510,11 @@ def write_trial(result: TrialResult, out_dir, extra: dict | None = None) -> Path
         filled = np.stack([r.status == PointStatus.FILLED for r in result.tracks]).any(axis=0)
         write_points3d(out / "points3d.csv", result.frames, result.rec, filled=filled, extra_comments=[src],
                        over_gate=result.over_gate, residual_mm=result.residual_mm,
-                       gates=(spec.gate_px, spec.gate_mm), names=spec.markers.markers)
+                       gates=(spec.gate_px, spec.gate_mm), names=spec.markers.markers,
+                       interpolated=result.interpolated,
+                       interpolated_note=None if result.interpolated is None else
+                       "interpolated: 1 = camera 2's point interpolated in time to camera 1's instant (camera 2 "
+                       f"lags {spec.offsets[1]} {float(spec.subframe or 0):+.3f} frames: sync.json)")
         write_angles(out / "angles.csv", result.frames, result.time_s, result.angles, [src])
         if result.corrected is not None:
             write_angles(out / "angles_corrected.csv", result.frames, result.time_s, result.corrected, [src])
@@ -464,6 +526,8 @@ def write_trial(result: TrialResult, out_dir, extra: dict | None = None) -> Path
                    f"points {idn.get('ambiguous_points', 0)} in {idn.get('ambiguous_samples', 0)} samples (gaps); "
                    f"points over the residual gate ({spec.gate_px:g} px / {spec.gate_mm:g} mm, not used) "
                    f"{idn.get('over_gate_points', 0)}"]
+        if spec.gate_source:
+            quality.append(f"residual gate in mm: {spec.gate_source}")
         write_summary(out / "summary.csv", trial_ranges(result.angles, s0, s1), result.angles.description,
                       [src, *window, *quality],
                       corrected=trial_ranges(result.corrected, s0, s1) if result.corrected is not None else None)

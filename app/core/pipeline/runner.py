@@ -129,6 +129,11 @@ def build_spec(calibrations, videos, seeds, offset="auto", every=None, threshold
     for k, v in gates.items():
         if not v > 0:
             raise ArmcapError(f"--{k.replace('_', '-')} {v:g}: a residual gate must be positive")
+    if gate_mm is None:                          # the default mm gate follows the calibration's own error
+        from app.core.ident.gates import calibration_gate_mm
+        gates["gate_mm"], gates["gate_source"] = calibration_gate_mm(cals)
+    else:
+        gates["gate_source"] = f"{float(gate_mm):g} mm (given: --gate-mm)"
     if ruler_mm is not None and not ruler_mm > 0:
         raise ArmcapError(f"--ruler-mm {ruler_mm:g}: the 5-6 distance must be positive")
     # sampling every k-th frame: the modern tracker still follows every frame (far smaller motion
@@ -205,20 +210,104 @@ def run_take(calibrations, videos, seeds, progress=None, should_stop=None, on_sa
 
 
 def process_spec(spec, progress=None, should_stop=None, on_sample=None):
-    """One engine for the command line, the workbench and the studies: process the take, then
-    settle an automatic offset by its tracks (:func:`settle_sync`)."""
+    """One engine for the command line, the workbench and the studies: an automatic offset the
+    motion score is not confident about is first found from the geometry of each camera's own
+    tracks (:func:`offset_from_geometry`); the take is processed, then its offset settled by its
+    tracks (:func:`settle_sync`)."""
+    spec = offset_from_geometry(spec, should_stop=should_stop)
     res = process_trial(spec, progress=progress, should_stop=should_stop, on_sample=on_sample)
     res = settle_sync(res, progress=progress, should_stop=should_stop, on_sample=on_sample)
     res.ident["seeds"] = spec.seed_labels        # the operator's labels, or the automatic identification's
     return res
 
 
+def _auto_pair(spec) -> bool:
+    """An automatic offset between two cameras at one frame rate (what the geometry can settle)."""
+    return spec.sync_result is not None and len(spec.cameras) == 2 and spec.ratio(1) == 1.0
+
+
+def _geometry_sync(spec, geo, motion, how: str) -> dict:
+    """sync.json content for an offset decided by the geometry (the motion evidence kept beside it)."""
+    d = motion.to_dict() if motion is not None else {"offsets": [0, int(spec.offsets[1])]}
+    d["offsets"] = [0, int(geo.offset)]
+    d["method"] = "auto"
+    d["decided_by"] = "track-geometry"
+    d["geometry"] = {**geo.to_dict(), "tracks": how}
+    if motion is not None and int(motion.offset) != int(geo.offset):
+        d["motion_offset"] = int(motion.offset)
+    return d
+
+
+def _with_subframe(d: dict, geo) -> dict:
+    """The fraction of a frame: stored always, used (``subframe.used``) when confident."""
+    from app.core.sync.geometry import SUBFRAME_CONFIDENT, SUBFRAME_MIN
+    d["subframe"] = {"value": geo.subframe, "spread": geo.subframe_spread, "used": bool(geo.subframe_confident),
+                     "why": ("confident: camera 2's points interpolated to camera 1's instants for the 3-D"
+                             if geo.subframe_confident else
+                             "not used: " + ("the offset itself is not confident" if not geo.confident else
+                                             f"below {SUBFRAME_MIN:g} frame, within the estimate's precision"
+                                             if geo.subframe is not None and abs(geo.subframe) < SUBFRAME_MIN else
+                                             "the estimates from the two halves of the take differ by "
+                                             f"more than {2 * SUBFRAME_CONFIDENT:g} frame"
+                                             if geo.subframe_spread is not None
+                                             else "it could not be fitted"))}
+    d["offset_exact"] = geo.offset_exact
+    return d
+
+
+def offset_from_geometry(spec, should_stop=None):
+    """Before processing: where the motion score is not confident about an automatic offset, each
+    camera is tracked on its own from its own seeds (:func:`app.core.pipeline.camera_tracks.track_cameras`)
+    and the offset found from the tracks' geometry (:func:`app.core.sync.geometry.geometric_offset`,
+    with the motion score as the prior among periodic minima).  A confident answer replaces the
+    motion's offset (and its fraction, when confident, pairs the 3-D); otherwise the spec is
+    returned as it was with the geometry's evidence added (the verification after processing
+    and the warning still apply)."""
+    motion = spec.sync_result
+    if not _auto_pair(spec) or motion.verdict == "confident":
+        return spec
+    from app.core.pipeline.camera_tracks import track_cameras
+    from app.core.sync.geometry import geometric_offset
+
+    try:
+        (uv1, f1), (uv2, f2) = track_cameras(spec, should_stop=should_stop)
+        geo = geometric_offset(uv1, f1, uv2, f2, [c.calibration for c in spec.cameras],
+                               prior=(int(motion.offset), motion.verdict))
+    except ArmcapError as err:
+        return replace(spec, sync={**(spec.sync or {}), "geometry": {"verdict": "none", "reasons": [str(err)]}})
+    if not geo.confident:
+        return replace(spec, sync={**(spec.sync or {}), "geometry": {**geo.to_dict(), "tracks": "each camera alone"}})
+    d = _geometry_sync(spec, geo, motion, "each camera alone")
+    # the fraction is measured again on the processed take's tracks, which the cameras checked
+    return replace(spec, offsets=[0, int(geo.offset)], sync=d, sync_result=None, geometry=geo, subframe=None)
+
+
 def settle_sync(res, progress=None, should_stop=None, on_sample=None):
-    """The verification of an automatic offset by the processed take's tracks (see :func:`run_take`)."""
+    """The automatic offset settled by the processed take's tracks (see :func:`run_take`).
+
+    An offset the geometry found before processing stands (its fraction, when confident, is
+    already in the pairing).  Otherwise the processed tracks' geometry is searched over every
+    offset they allow: a confident minimum elsewhere reprocesses the take there; a confident one
+    at the offset used confirms it (and pairs the 3-D at its fraction, when confident).  When the
+    geometry is not confident, the neighbouring lags' residuals verify or refine the offset as
+    before."""
     spec = res.spec
+    if getattr(spec, "geometry", None) is not None:        # the offset came from the geometry
+        return _settle_fraction(res) if not res.stopped else res
     motion = spec.sync_result
     if res.stopped or motion is None or len(spec.cameras) != 2 or spec.ratio(1) != 1.0:
         return res
+    geo = _processed_geometry(res, motion)
+    if geo is not None and geo.confident:
+        d = _geometry_sync(spec, geo, motion, "the processed take's tracks")
+        if geo.offset != int(spec.offsets[1]):       # processed again there; its fraction from those tracks
+            spec2 = replace(spec, offsets=[0, int(geo.offset)], sync=_geometry_sync(spec, geo, motion,
+                            "the processed take's tracks"), sync_result=None, geometry=geo, subframe=None)
+            return _settle_fraction(process_trial(spec2, progress=progress, should_stop=should_stop,
+                                                  on_sample=on_sample))
+        res.spec.sync = d
+        res.spec.geometry = geo
+        return _apply_fraction(res, geo)
     try:
         v, best = verify_sync(res)
     except ArmcapError as err:
@@ -226,6 +315,8 @@ def settle_sync(res, progress=None, should_stop=None, on_sample=None):
     settled = motion.with_verification(v) if "lags" in v else motion
     d = settled.to_dict()
     d["method"] = "auto"
+    if geo is not None:
+        d["geometry"] = {**geo.to_dict(), "tracks": "the processed take's tracks"}
     d["verification"] = {k: v.get(k) for k in ("verdict", "reason", "best_offset", "lags", "residual_px",
                                                   "runner_up")}
     if v.get("verdict") == "refined" and best != spec.offsets[1]:
@@ -240,6 +331,52 @@ def settle_sync(res, progress=None, should_stop=None, on_sample=None):
                                     f"{d.get('evidence', {}).get('verdict', d.get('verdict'))} and the tracks "
                                     f"could not confirm it: {v.get('reason', '')}); check it or give --offset")
     return res
+
+
+def _settle_fraction(res):
+    """An offset the geometry found from each camera alone: its fraction of a frame measured on
+    the processed take's tracks (the cameras checked one another there) and, when confident, used."""
+    geo0 = res.spec.geometry
+    geo = _processed_geometry(res, None)
+    d = dict(res.spec.sync or {})
+    if geo is None or geo.offset != geo0.offset:
+        d["subframe"] = {"value": None, "used": False, "why": "not used: the processed tracks' geometry does not "
+                                                              "confirm the offset, so no fraction is measured"}
+        res.spec.sync = d
+        return res
+    d["geometry"] = {**d.get("geometry", {}), "processed": geo.to_dict()}
+    res.spec.sync = d
+    return _apply_fraction(res, geo)
+
+
+def _apply_fraction(res, geo):
+    """Store the fraction in sync.json and pair the 3-D at it when it is confident."""
+    from app.core.pipeline.process import pair_subframe
+
+    d = _with_subframe(res.spec.sync, geo)
+    if geo.subframe_confident:
+        res = pair_subframe(res, float(geo.subframe))
+        if res.spec.subframe is None:
+            d["subframe"].update(used=False, why=f"not used: the take is output every {res.spec.every} frames "
+                                                 "(the fraction needs every frame)")
+            d["offset_exact"] = float(geo.offset)
+    res.spec.sync = d
+    return res
+
+
+def _processed_geometry(res, motion):
+    """The offset search from the geometry of a processed take's own tracks (None when it fails)."""
+    from app.core.sync.geometry import geometric_offset
+
+    tr = [np.asarray(res.tracks[c].uv) for c in range(2)]
+    own = [np.asarray(res.own_frames[c]) for c in range(2)]
+    keep = [own[c] >= 0 for c in range(2)]
+    try:
+        return geometric_offset(tr[0][keep[0]], own[0][keep[0]], tr[1][keep[1]], own[1][keep[1]],
+                                [cam.calibration for cam in res.spec.cameras[:2]],
+                                prior=None if motion is None else (int(motion.offset), motion.verdict))
+    except ArmcapError:
+        return None
 
 
 def standard_deviation_offset(calibrations, videos, seeds, **kw) -> np.ndarray:

@@ -19,9 +19,10 @@ The sub-frame part: around the best whole lag, camera 2's tracks are
 interpolated in time (cubic through four consecutive frames) to
 ``n + L + d`` for ``d`` in −1..1 and the mean squared residual of a fixed set
 of moving points is fitted by a parabola; its vertex is the fraction.  The
-same fit on the even and on the odd camera-1 frames gives two estimates; their
-spread is the fraction's uncertainty (``confident`` when below
-:data:`SUBFRAME_CONFIDENT`).
+same fit on the first and on the second half of the moving frames gives two
+estimates; their spread is the fraction's uncertainty (``confident`` - and used for the 3-D -
+when below :data:`SUBFRAME_CONFIDENT` and the fraction itself at least
+:data:`SUBFRAME_MIN`, beyond the estimate's precision).
 
 In: the two cameras' tracks and frame numbers, the two calibrations, an
 optional motion-score prior (offset and verdict).  Out: :class:`GeometryResult`
@@ -41,12 +42,14 @@ from app.core.errors import ArmcapError
 METHOD = "track-geometry"
 MIN_SPEED_PX = 1.0        # px per frame, in both cameras: slower markers meet at every lag
 MIN_POINTS = 20           # moving (frame, marker) points a lag needs to be scored
-MIN_COVER = 0.2           # ... and at least this share of the best-covered lag's moving points
+MIN_COVER = 0.4           # ... and at least this share of the best-covered lag's moving points
+RIVAL_COVER = 0.5         # a rival minimum holds at least this share of the best lag's moving points
 CONFIDENT_RATIO = 2.0     # the runner-up minimum's residual is at least this many times the best's ...
 CONFIDENT_DIFF_PX = 0.3   # ... and this many pixels above it
 RIVAL_RATIO = 1.6         # a local minimum within this ratio of the best is a rival explanation
 SUBFRAME_CONFIDENT = 0.1  # frames: the largest spread of the two half-set fractions to use the fraction
 SUBFRAME_STEP = 0.05      # frames between the fractions tried
+SUBFRAME_MIN = 0.1        # frames: a smaller fraction is within the estimate's precision and not used
 
 
 def tracks_at(uv, frames, query, max_gap: float = 1.0, cubic: bool = True) -> np.ndarray:
@@ -80,10 +83,10 @@ def tracks_at(uv, frames, query, max_gap: float = 1.0, cubic: bool = True) -> np
         a0, b1 = np.maximum(a - 1, 0), np.minimum(b + 1, n - 1)
         even = (a - 1 >= 0) & (b + 1 < n) & (np.abs(frames[a] - frames[a0] - gap) < 1e-9) & \
             (np.abs(frames[b1] - frames[b] - gap) < 1e-9)
-        # Catmull-Rom through the four points (exact for a cubic in time on an even grid)
+        # the Lagrange cubic through the four points (nodes -1, 0, 1, 2: exact for a cubic in time)
         p0, p1, p2, p3 = uv[a0], uv[a], uv[b], uv[b1]
-        t2, t3 = w * w, w * w * w
-        cub = 0.5 * (2 * p1 + (p2 - p0) * w + (2 * p0 - 5 * p1 + 4 * p2 - p3) * t2 + (3 * p1 - p0 - 3 * p2 + p3) * t3)
+        cub = (-w * (w - 1) * (w - 2) / 6 * p0 + (w + 1) * (w - 1) * (w - 2) / 2 * p1
+               - (w + 1) * w * (w - 2) / 2 * p2 + (w + 1) * w * (w - 1) / 6 * p3)
         use = even[:, None, None] & np.isfinite(cub)
         val = np.where(use, cub, val)
     val[gap > max_gap] = np.nan
@@ -160,7 +163,8 @@ class GeometryResult:
             return f"camera offset from the tracks' geometry: none ({'; '.join(self.reasons)})"
         frac = ""
         if self.subframe is not None:
-            frac = (f", fraction {self.subframe:+.2f} ± {self.subframe_spread:.2f} frame"
+            pm = "" if self.subframe_spread is None else f" ± {self.subframe_spread:.2f}"
+            frac = (f", fraction {self.subframe:+.2f}{pm} frame"
                     + ("" if self.subframe_confident else " (not used)"))
         ru = "" if self.runner_up_lag is None else (f", runner-up {self.runner_up_lag} at "
                                                    f"{self.runner_up_px:.2f} px (×{self.ratio:.1f})")
@@ -250,8 +254,8 @@ def subframe_fit(uv1, f1, uv2, f2, calibrations, offset: int, min_speed_px: floa
                  step: float = SUBFRAME_STEP) -> dict:
     """The fraction of a frame at the whole lag ``offset``: camera 2 interpolated to
     ``f1 + offset + d`` (d in −1..1), the mean squared residual of a fixed set of moving points
-    fitted by a parabola near its minimum; the same on the even and odd camera-1 frames for the
-    spread.  Returns ``{"subframe", "spread", "d", "ms_px2"}`` (subframe None when it cannot be fitted)."""
+    fitted by a parabola near its minimum; the same on the first and the second half of the
+    moving frames for the spread.  Returns ``{"subframe", "spread", "d", "ms_px2"}`` (subframe None when it cannot be fitted)."""
     cals = list(calibrations[:2])
     d = np.round(np.arange(-1.0, 1.0 + 1e-9, step), 6)
     F, M = uv1.shape[:2]
@@ -279,8 +283,12 @@ def subframe_fit(uv1, f1, uv2, f2, calibrations, offset: int, min_speed_px: floa
         return float(np.clip(x, d[near].min(), d[near].max())), ms
 
     x, ms = fit(np.ones(F, bool))
-    xa, _ = fit(rows % 2 == 0)
-    xb, _ = fit(rows % 2 == 1)
+    # the two halves of the take in time (a real lag is the same in both; an artefact of the
+    # tracking or the fields that follows the motion is not)
+    moving_rows = np.flatnonzero(use.any(axis=1))
+    mid = int(np.median(moving_rows)) if len(moving_rows) else F // 2
+    xa, _ = fit(rows <= mid)
+    xb, _ = fit(rows > mid)
     if x is None:
         return {"subframe": None, "spread": None, "d": d.tolist(), "ms_px2": []}
     spread = abs(xa - xb) / 2 if xa is not None and xb is not None else None
@@ -331,7 +339,8 @@ def geometric_offset(tracks_uv1, frames1, tracks_uv2, frames2, calibrations, lag
         return out
     b = int(np.nanargmin(res))
     best = float(res[b])
-    minima = [i for i in _local_minima(res) if abs(i - b) > 1]
+    # a minimum over a sliver of overlap (the first or last frames only) is no rival explanation
+    minima = [i for i in _local_minima(res) if abs(i - b) > 1 and pts[i] >= RIVAL_COVER * pts[b]]
     rivals = sorted([i for i in minima if res[i] <= RIVAL_RATIO * best], key=lambda i: res[i])
     ru = min(minima, key=lambda i: res[i]) if minima else None
     if ru is None:            # no other minimum: the runner-up is the lowest lag outside the best's neighbours
@@ -385,6 +394,7 @@ def geometric_offset(tracks_uv1, frames1, tracks_uv2, frames2, calibrations, lag
             out.subframe = round(float(fit["subframe"]), 3)
             out.subframe_spread = None if fit["spread"] is None else round(float(fit["spread"]), 3)
             out.subframe_confident = bool(out.verdict == "confident" and out.subframe_spread is not None
-                                          and out.subframe_spread <= SUBFRAME_CONFIDENT)
+                                          and out.subframe_spread <= SUBFRAME_CONFIDENT
+                                          and abs(out.subframe) >= SUBFRAME_MIN)
             out.subframe_curve = {"d": fit["d"], "ms_px2": fit["ms_px2"]}
     return out
