@@ -14,12 +14,16 @@ previous output as it was.
   centre, else it was calibrated on images of another size and is refused);
 * :func:`check_timing` - dropped or duplicated frames of a video, refused
   with their frame numbers;
+* :func:`check_distinct_files` - each camera its own video and calibration;
+* :func:`check_seeds_inside` - every seed inside its camera's image;
 * :func:`check_task_marks`, :func:`check_frame_number`, :func:`check_take_numbers`,
   :func:`check_positive` - numbers in range;
 * :func:`check_swapped_calibrations` - the seeds' median triangulation
   residual with the calibrations as given against swapped (:func:`swap_evidence`);
   :func:`check_reconstruct_pairing` - the same for ``reconstruct``'s 2-D files, and
   one file given for two cameras;
+* :func:`check_seed_frames` - a camera's two seed frames agree (no marker jumps while the others
+  stay: two markers exchanged in one frame);
 * :func:`check_c3d_complete` - a C3D file holds all the frames its header
   announces;
 * :func:`check_trial_for_export` - a trial folder holds what an export needs.
@@ -223,6 +227,43 @@ def check_swapped_calibrations(cals, paths, seeds, offsets=None) -> None:
                           f"and {Path(paths[0]).name} for camera 2; give --calibration in the cameras' order")
 
 
+#: A seed marker moving more than this (px) between a camera's two seed frames ...
+SEED_JUMP_PX = 25.0
+#: ... and more than this many times the median marker's motion (plus 5 px) has been exchanged or misplaced.
+SEED_JUMP_FACTOR = 6.0
+
+
+def check_seed_frames(seeds, path=None) -> None:
+    """The two seed frames of each camera agree: no two markers exchange places between them (each
+    moving more than :data:`SEED_JUMP_PX` and :data:`SEED_JUMP_FACTOR` times the median marker's motion,
+    each landing where the other was) - a marker cannot jump 300 px in a frame while the others stay;
+    they were exchanged in one of the two frames.  Refused naming the camera, the frames and the markers.
+    ``seeds``: per camera (frames (K,), uv (K, M, 2))."""
+    for c, (frames, uv) in enumerate(seeds):
+        uv = np.asarray(uv, float)
+        if len(frames) != 2 or uv.shape[1] < 3:
+            continue
+        d = np.hypot(*(uv[1] - uv[0]).T)
+        ok = np.isfinite(d)
+        if ok.sum() < 3:
+            continue
+        med = float(np.median(d[ok]))
+        jump = np.flatnonzero(ok & (d > max(SEED_JUMP_PX, SEED_JUMP_FACTOR * med + 5.0)))
+        for i, a in enumerate(jump):
+            for b in jump[i + 1:]:
+                miss = max(np.hypot(*(uv[1, b] - uv[0, a])), np.hypot(*(uv[1, a] - uv[0, b])))
+                if miss > max(5.0 + 3.0 * med, 0.2 * min(d[a], d[b])):
+                    continue
+                others = np.delete(d, [a, b])
+                rest = float(np.nanmax(others)) if np.isfinite(others).any() else med
+                f0, f1 = int(frames[0]), int(frames[1])
+                raise InputFileError(
+                    f"camera {c + 1}: the seeds of its frames {f0} and {f1} disagree: markers {a + 1} and {b + 1} "
+                    f"exchange places between them ({d[a]:.0f} and {d[b]:.0f} px) while the others move at most "
+                    f"{rest:.0f} px, so they are exchanged in one of the two frames; correct the rows of markers "
+                    f"{a + 1} and {b + 1} of camera {c + 1}, frame {f0} or {f1}", path)
+
+
 def check_reconstruct_pairing(cals, cal_paths, uv, points_paths) -> None:
     """``armcap reconstruct``'s cameras: refuse two cameras given the same 2-D points (the same file, or
     a copy of it), and calibrations and 2-D files in different camera orders - the same residual
@@ -318,6 +359,42 @@ def _seeds_for_check(path, n_cameras: int):
     return out
 
 
+def check_distinct_files(paths, what: str) -> None:
+    """Each camera's file (``what``: "video", "calibration") is its own: the same file given for two
+    cameras is refused naming both cameras."""
+    import os
+    seen: dict = {}
+    for c, p in enumerate(paths):
+        try:
+            st = os.stat(p)
+            key = (st.st_dev, st.st_ino)
+        except OSError:
+            key = os.path.realpath(p)
+        if key in seen:
+            raise ArmcapError(f"{p}: the same {what} is given for camera {seen[key] + 1} and camera {c + 1}; give "
+                              f"each camera its own {what}, in the cameras' order")
+        seen[key] = c
+
+
+def check_seeds_inside(path, sizes) -> None:
+    """Every seed lies inside its camera's image (``sizes``: (width, height) per camera); a seed
+    outside is refused with its row (rows the engine's reader refuses are left to it)."""
+    from app.core.files.tables import read_table
+    t = read_table(path, ["camera", "frame", "marker", "u_px", "v_px"], what="seeds")
+    for cells, no in zip(t.rows, t.row_numbers):
+        try:
+            c, f, m, u, v = int(cells[0]), int(cells[1]), int(cells[2]), float(cells[3]), float(cells[4])
+        except ValueError:
+            continue
+        if not 1 <= c <= len(sizes) or not (np.isfinite(u) and np.isfinite(v)):
+            continue
+        w, h = sizes[c - 1]
+        if not (0 <= u < w and 0 <= v < h):
+            raise InputFileError(f"camera {c} frame {f} marker {m} at ({u:g}, {v:g}) px is outside the image "
+                                 f"({w}x{h}: u 0..{w - 1}, v 0..{h - 1}); label the marker where the camera "
+                                 "shows it", path, row=no)
+
+
 def check_process_inputs(calibrations, videos, seeds, out, offset=None, task_start=None, task_end=None,
                          ruler_mm=None, m_ratio=None, every: int = 1, start_frame=None, ratio=None) -> None:
     """Everything ``armcap process`` can check before it decodes a frame (docs/CHECKS.md):
@@ -328,6 +405,8 @@ def check_process_inputs(calibrations, videos, seeds, out, offset=None, task_sta
     check_output_place(out, own_folder=False)       # the command checks its --out itself, as its own folder
     check_positive("--ruler-mm", ruler_mm)
     check_positive("--m-ratio", m_ratio)
+    check_distinct_files(videos, "video")
+    check_distinct_files(calibrations, "calibration")
     cals = [Calibration.load(p) for p in calibrations]
     check_calibrations(cals, calibrations)
     sizes, counts = [], []
@@ -354,6 +433,8 @@ def check_process_inputs(calibrations, videos, seeds, out, offset=None, task_sta
         ratios = None                       # the engine's reader says what is wrong with it
     if counts:
         check_take_numbers(counts, offs, ratios, every if every and every > 1 else None, start_frame)
+    if seeds and Path(seeds).is_file():
+        check_seeds_inside(seeds, sizes)
     sd = _seeds_for_check(seeds, len(cals)) if seeds and Path(seeds).is_file() else None
     if sd is not None and all(len(f) for f, _ in sd):
         check_swapped_calibrations(cals, calibrations, sd, offs)
@@ -368,6 +449,7 @@ def check_trial_for_export(trial) -> None:
 
 
 __all__ = ["check_process_inputs", "trial_estimate_bytes", "check_calibrations", "check_image_sizes",
-           "check_timing", "check_frame_number", "check_take_numbers", "principal_point", "check_task_marks", "check_positive", "check_swapped_calibrations",
-           "swap_evidence", "check_reconstruct_pairing",
+           "check_timing", "check_frame_number", "check_take_numbers", "check_distinct_files", "check_seeds_inside",
+           "principal_point", "check_task_marks", "check_positive", "check_swapped_calibrations",
+           "swap_evidence", "check_reconstruct_pairing", "check_seed_frames",
            "check_c3d_complete", "check_trial_for_export"]
