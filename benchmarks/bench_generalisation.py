@@ -12,6 +12,11 @@ refusal in its row.
 Run:  python benchmarks/bench_generalisation.py [--variants a,b] [--fresh N] [--out DIR]
                                                 [--paired-seeds] [--detail] [--json FILE]
 
+``--seeds auto``: no operator seeds - the markers are identified on the first frames both cameras
+recorded (app/core/ident/auto.py, no template), each take's row says identified / refused / wrong
+(a seed more than 3 px from its marker's true projection, or nearer another's) and the
+identification's time, then the accuracy figures as with the operator's seeds.
+
 ``--paired-seeds`` (diagnostic) seeds on the frames that pair with camera 1's
 first frames (seeds_paired.csv) instead of each video's own first two frames.
 """
@@ -28,22 +33,57 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from app.core.errors import ArmcapError  # noqa: E402
+from app.core.ident.auto import IdentificationRefused  # noqa: E402
 from app.core.pipeline.runner import run_take  # noqa: E402
 from app.core.synthetic.generalisation import VARIANTS, fixed_set, make_take, take_inputs
 from app.core.synthetic.generalisation_score import BARS, evaluate, failures
 
 
-def score_take(folder: Path, tracker: str, paired: bool) -> dict:
+def auto_verdict(folder: Path, res) -> str:
+    """identified / wrong: the automatic seeds against the true projections."""
+    import numpy as np
+    t = np.load(folder / "truth.npz")
+    for f in res.ident["seeds"]["frames"]:
+        for c, own in enumerate(f["own_frames"]):
+            tr = t[f"uv{c + 1}_px"][own]
+            uv = np.asarray(res.spec.cameras[c].seeds)[list(res.spec.cameras[c].seed_frames).index(own)]
+            d = np.linalg.norm(uv[:, None] - tr[None], axis=-1)
+            if (d.argmin(axis=1) != np.arange(len(uv))).any() or (np.diag(d) > 3.0).any():
+                return "wrong"
+    return "identified"
+
+
+def identify_time(folder: Path) -> float:
+    """Seconds to identify the take's first frames (the offset known)."""
+    from app.core.calib.calibration import Calibration
+    from app.core.ident.auto import first_paired_frame, identify_take
+    from app.core.ident.markerset import default_set
+    kw = take_inputs(folder)
+    k = int(kw["offset"])
+    cals = [Calibration.load(c) for c in kw["calibrations"]]
+    g0 = first_paired_frame([0, k])
+    t0 = time.perf_counter()
+    identify_take(cals, kw["videos"], default_set(), [0, k], [g0, g0 + int(kw["every"])], m_ratio=kw["m_ratio"])
+    return time.perf_counter() - t0
+
+
+def score_take(folder: Path, tracker: str, paired: bool, auto: bool = False) -> dict:
     kw = take_inputs(folder, paired=paired)
+    if auto:
+        kw["seeds"] = "auto"
     t0 = time.perf_counter()
     try:
         res = run_take(kw.pop("calibrations"), kw.pop("videos"), kw.pop("seeds"), tracker=tracker, **kw)
+    except IdentificationRefused as err:
+        return {"error": str(err), "auto": "refused", "process_s": time.perf_counter() - t0}
     except ArmcapError as err:
         return {"error": str(err), "process_s": time.perf_counter() - t0}
     except Exception as err:  # a crash of the pipeline is reported, not fatal to the benchmark
         return {"error": f"{type(err).__name__}: {err}", "process_s": time.perf_counter() - t0}
     s = evaluate(folder, res)
     s["process_s"] = time.perf_counter() - t0
+    if auto:
+        s["auto"] = auto_verdict(folder, res)
     s["fails"] = failures(s)
     return s
 
@@ -51,6 +91,12 @@ def score_take(folder: Path, tracker: str, paired: bool) -> dict:
 def _cells(s: dict) -> str:
     if "error" in s:
         return f"REFUSED: {s['error']}"
+    if "auto" in s:
+        return f"{s['auto']:<10} " + _plain(s)
+    return _plain(s)
+
+
+def _plain(s: dict) -> str:
     f = lambda x, d: "-" if x is None else f"{x:.{d}f}"  # noqa: E731
     mark = "ok" if not s["fails"] else "FAIL"
     return (f"{s['exchanges']:5d} {f(s['rms_3d_mm'], 3):>7} {f(s['worst_angle_rms_deg'], 3):>7} "
@@ -70,6 +116,8 @@ def main(argv=None) -> int:
     ap.add_argument("--out", help="keep the takes in this folder (default: a temporary one)")
     ap.add_argument("--paired-seeds", action="store_true",
                     help="diagnostic: seeds on the frames that pair with camera 1's first frames")
+    ap.add_argument("--seeds", choices=["natural", "auto"], default="natural",
+                    help="auto: no operator seeds, the markers identified on the first frames")
     ap.add_argument("--trackers", default="assign,thesis", help="trackers to compare (default assign,thesis)")
     ap.add_argument("--detail", action="store_true", help="print where the exchanges are")
     ap.add_argument("--json", help="write every score to this file")
@@ -109,11 +157,15 @@ def main(argv=None) -> int:
             t0 = time.perf_counter()
             take = make_take(variant, seed, folder)
             rend = time.perf_counter() - t0
-            scores = {t: score_take(folder, t, a.paired_seeds) for t in trackers}
+            scores = {t: score_take(folder, t, a.paired_seeds, a.seeds == "auto") for t in trackers}
+            ident_s = identify_time(folder) if a.seeds == "auto" else None
             floors = [s.get("rms_3d_floor_mm") for s in scores.values() if s.get("rms_3d_floor_mm") is not None]
             floor = f"{floors[0]:6.3f}" if floors else f"{'-':>6}"
             print(f"{variant:<14} {seed:>10} {take['offset']:>4} {rend:6.1f} {floor} | "
                   + " | ".join(f"{_cells(scores[t]):<38}" for t in trackers), flush=True)
+            if ident_s is not None:
+                print(f"    identification of the first frames: {ident_s:.3f} s "
+                      f"({'under' if ident_s < 0.5 else 'OVER'} 0.5 s)", flush=True)
             if a.detail:
                 for t in trackers:
                     s = scores[t]
