@@ -134,3 +134,26 @@ def test_control_pixels_outside_the_image_are_refused(calib, tmp_path, capsys):
     assert not out.exists()
     argv[argv.index(str(bad))] = str(calib / "pixels1.csv")
     assert main(argv) == 0
+
+
+# --------------------------------------------------------------------------- seeds
+def test_seeds_exchanged_in_one_of_a_cameras_two_frames_are_refused(take, tmp_path, capsys):
+    raw = take["raw"]
+    lines = (raw / "seeds.csv").read_text().splitlines()
+    rows = [x.split(",") for x in lines if x[:1].isdigit()]
+    f0 = min(int(r[1]) for r in rows if r[0] == "1")
+    at = {r[2]: i for i, r in enumerate(rows) if r[0] == "1" and int(r[1]) == f0}
+    r1, r4 = rows[at["1"]], rows[at["4"]]
+    r1[3:5], r4[3:5] = r4[3:5], r1[3:5]                  # markers 1 and 4 exchanged in camera 1's first frame
+    bad = tmp_path / "seeds.csv"
+    bad.write_text("\n".join([x for x in lines if not x[:1].isdigit()] + [",".join(r) for r in rows]) + "\n")
+    out = tmp_path / "out"
+    c = take["cal"]
+    argv = ["process", "--calibration", str(c / "camera1.json"), str(c / "camera2.json"),
+            "--video", str(raw / "camera1.avi"), str(raw / "camera2.avi"), "--offset", "3", "--out", str(out)]
+    _refused(capsys, [*argv, "--seeds", str(bad)], "camera 1: the seeds of its frames", f"{f0} and {f0 + 1}",
+             "markers 1 and 4 exchange places", "seeds.csv")
+    assert not out.exists()
+    from app.core.pipeline.process import read_seeds
+    seeds = read_seeds(raw / "seeds.csv", 2)             # the right seeds pass (the same check)
+    assert [len(f) for f, _ in seeds] == [2, 2]

@@ -152,6 +152,8 @@ def read_seeds(path, n_cameras: int, n_markers: int = N_MARKERS):
                     raise InputFileError(f"camera {c} frame {f}: marker {m} is not labelled", path)
                 uv[i, m - 1] = per[c][f][m]
         out.append((tuple(frames), uv))
+    from app.core.pipeline.preflight import check_seed_frames
+    check_seed_frames(out, path)             # a camera's two seed frames agree (no exchange in one of them)
     return out
 
 
