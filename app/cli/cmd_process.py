@@ -45,7 +45,8 @@ def register(sub) -> None:
     p.add_argument("--gate-px", type=float, default=None,
                    help="residual gate in pixels: a 3-D point reprojecting worse is not used for angles (default 2)")
     p.add_argument("--gate-mm", type=float, default=None,
-                   help="residual gate at the point, mm (default 3, as QTM's)")
+                   help="residual gate at the point, mm (default: 3 times the calibration's own control-point "
+                        "error in 3-D, at least 3 mm; process prints which)")
     p.add_argument("--start-frame", type=int, default=None,
                    help="first camera-1 frame to output (default: as far back as tracking from the seeds goes)")
     from app.cli.detect_options import add_detect_arguments
@@ -56,7 +57,17 @@ def register(sub) -> None:
     p.add_argument("--standard", nargs="*", default=None, help="standard-position videos, one per camera")
     p.add_argument("--standard-seeds", default=None, help="seeds CSV of the standard-position take")
     p.add_argument("--standard-offset", default=None, help="offset for the standard take (default: as --offset)")
-    p.set_defaults(func=run)
+    p.set_defaults(func=run_locked)
+
+
+def run_locked(args) -> int:
+    """:func:`run` holding the lock of ``--out`` from the start: a second ``process`` writing the same
+    folder is refused at once (one line naming the process that writes it), not after its work."""
+    from app.core.files.place import check_output_place
+    from app.core.files.transaction import output_lock
+    check_output_place(args.out)
+    with output_lock(args.out):
+        return run(args)
 
 
 def run(args) -> int:
@@ -117,10 +128,16 @@ def run(args) -> int:
         ver = sy.get("verification", {})
         how += (f": motion {ev.get('verdict', '?')} (score {ev.get('score')}, margin {ev.get('margin')}), "
                 f"tracks {ver.get('verdict', 'not checked')}")
-        if sy.get("motion_offset") is not None:
+        if sy.get("decided_by") == "track-geometry":
+            how = (f"auto: from the track geometry; motion score {ev.get('verdict', '?')}"
+                   + (f", which said {sy['motion_offset']}" if sy.get("motion_offset") is not None else ""))
+        elif sy.get("motion_offset") is not None:
             how += f" - the motion score said {sy['motion_offset']}, the tracks' residuals chose this one"
     print(f"{n} samples (camera-1 frames {res.frames[0]}..{res.frames[-1]}, every {res.spec.every}); offsets "
           f"{res.spec.offsets} ({how}){ratios}")
+    geo = sy.get("geometry") or {}
+    if geo.get("verdict"):
+        print("camera offset from the track geometry: " + _geometry_line(sy, geo))
     if sy.get("warning"):
         print(f"warning: {sy['warning']}", file=sys.stderr)
     for c, how in enumerate(res.spec.detect_source or []):
@@ -140,6 +157,8 @@ def run(args) -> int:
           f"{idn['ambiguous_points']} (in {idn['ambiguous_samples']} samples, gaps with their reasons in trial.json); "
           f"points over the residual gate ({idn['gates']['residual_px']:g} px / {idn['gates']['residual_mm']:g} mm, "
           f"not used for angles) {idn['over_gate_points']}")
+    if idn["gates"].get("residual_mm_source"):
+        print(f"residual gate in mm: {idn['gates']['residual_mm_source']}")
     reasons = {}
     for e in idn["events"]:
         if e["kind"] == "ambiguous":
@@ -153,3 +172,21 @@ def run(args) -> int:
             print(f"{k}: {len(v)} frame(s) with no partner in the other camera: {v[:10]}{' ...' if len(v) > 10 else ''}")
     print(f"written: {Path(out)}/ (trial.json, camera*_tracks.csv, points3d.csv, angles.csv, summary.csv, sync.json)")
     return 0
+
+
+def _geometry_line(sy: dict, geo: dict) -> str:
+    """The geometry's verdict in one line: offset, fraction, runner-up, periodic minima, which tracks."""
+    if geo.get("offset") is None:
+        return f"none ({'; '.join(geo.get('reasons') or [])})"
+    ru = geo.get("runner_up") or {}
+    text = (f"{geo['offset']} ({geo['verdict']}; median residual {geo.get('residual_px')} px, runner-up "
+            f"{ru.get('lag')} at {ru.get('residual_px')} px, from {geo.get('tracks', 'the tracks')})")
+    sub = sy.get("subframe") or {}
+    if sub.get("value") is not None:
+        text += (f"; fraction {sub['value']:+.3f} frame " + ("used: the 3-D pairs camera 2 interpolated to "
+                 f"camera 1's instants (offset {sy.get('offset_exact')})" if sub.get("used") else f"({sub.get('why')})"))
+    if geo.get("periodic"):
+        text += f"; periodic: minima at {[m['lag'] for m in geo.get('minima', [])]}"
+    if geo.get("reasons"):
+        text += " - " + "; ".join(geo["reasons"])
+    return text

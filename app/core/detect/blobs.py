@@ -39,6 +39,31 @@ from app.core.detect.settings import (
 )
 from app.core.errors import ArmcapError
 
+_CONTRAST_KEEP = 4                 # frames whose contrast image is kept (two cameras, a frame and the next)
+_contrast_kept: list = []          # [(frame array, settings key, contrast image)], newest last
+_contrast_lock = __import__("threading").Lock()
+
+
+def frame_contrast(img: np.ndarray, settings: DetectSettings) -> np.ndarray:
+    """:func:`contrast_image` of a frame, computed once per frame: the tracking loop detects in
+    the same frame several times (windows, wider windows, the whole frame for a lost marker),
+    and the local background's top-hat of a large frame costs more than all of the detection.
+    The last few frames' contrast images are kept with the frames themselves (the same array
+    object, which is never changed in place once decoded).  The global threshold: the frame."""
+    if settings.background == "global":
+        return img
+    from app.core.detect.settings import background_kernel
+    key = (background_kernel(settings), img.shape)
+    with _contrast_lock:
+        for frame, k, c in reversed(_contrast_kept):
+            if frame is img and k == key:
+                return c
+    c = contrast_image(img, settings)
+    with _contrast_lock:
+        _contrast_kept.append((img, key, c))
+        del _contrast_kept[:-_CONTRAST_KEEP]
+    return c
+
 
 # --------------------------------------------------------------------------- thesis
 def detect_thesis(image, settings: DetectSettings | None = None) -> Detections:
@@ -435,7 +460,7 @@ def detect(image, settings: DetectSettings | None = None, predictions=None) -> D
     """
     s = settings or DetectSettings()
     s.validate()
-    img = contrast_image(check_image(image), s)
+    img = frame_contrast(check_image(image), s)
     shift = _reference_shift(img, s) if s.use_reference else (0.0, 0.0)
     found_ref = s.use_reference and math.isfinite(shift[0])
     if s.method == "thesis":

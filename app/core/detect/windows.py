@@ -15,7 +15,8 @@ its own, widened until it holds the blob.  With no reference marker in view,
 a mask, or the thesis method, ``None`` is returned and the caller runs the
 full detector.  The size limits (``min_area``/``max_area``) and the local
 background (``background="local"``: the threshold applies to the whole
-frame's white top-hat, :func:`app.core.detect.settings.contrast_image`) are
+frame's white top-hat, :func:`app.core.detect.settings.contrast_image`,
+computed once per frame by :func:`app.core.detect.blobs.frame_contrast`) are
 honoured exactly as the full detector honours them.
 """
 from __future__ import annotations
@@ -25,7 +26,7 @@ import math
 
 import numpy as np
 
-from app.core.detect.settings import DetectSettings, contrast_image
+from app.core.detect.settings import DetectSettings
 
 REHINT_PX = 1.0     # windows placed with a shift guess this far off are placed again
 GROW_STEPS = 8      # times a window over a cut blob is widened before the full detector decides
@@ -412,7 +413,8 @@ def detect_windows_fast(image, settings: DetectSettings, predictions, window, sh
         hx, hy = float(shift_hint[0]), float(shift_hint[1])
     img = image if image.flags.c_contiguous else np.ascontiguousarray(image)
     if s.background != "global":
-        img = contrast_image(img, s)      # whole frame: the same top-hat as the full detector's
+        from app.core.detect.blobs import frame_contrast
+        img = frame_contrast(img, s)      # whole frame, once per frame: the same top-hat as the full detector's
     uv, du, dv, status = _detect(img, p, half, hx, hy, ref_rect, rx, ry, float(s.reference_radius),
                                  int(s.threshold), float(s.min_area), float(s.max_area))
     return (uv, (du, dv)) if status == 0 else None
