@@ -57,9 +57,36 @@ def _sync_text(trial) -> str:
     unp = s.get("unpaired") or {}
     parts = [f"Offsets {', '.join(str(o) for o in s.get('offsets', trial.offsets))} frames "
              f"(camera k's frame = camera-1 frame + offset k), found by: {s.get('method', '—')}"]
+    geo = s.get("geometry") if isinstance(s.get("geometry"), dict) else {}
+    if geo.get("verdict"):
+        parts.append(_geometry_text(s, geo))
     if isinstance(unp, dict) and unp:
         parts.append("frames without a partner: " + ", ".join(f"{k} {len(v)}" for k, v in unp.items()))
+    gates = ((getattr(trial, "meta", None) or {}).get("identification") or {}).get("gates") or {}
+    if gates.get("residual_mm") is not None:
+        parts.append(f"residual gate {gates.get('residual_px')} px / {gates['residual_mm']} mm"
+                     + (f" (mm gate: {gates['residual_mm_source']})" if gates.get("residual_mm_source") else ""))
     return "; ".join(parts) + "."
+
+
+def _geometry_text(s: dict, geo: dict) -> str:
+    """The offset from the tracks' geometry: method, offset and fraction, confidence, evidence."""
+    if geo.get("offset") is None:
+        return "the tracks' geometry could not tell (" + "; ".join(geo.get("reasons") or []) + ")"
+    ru = geo.get("runner_up") or {}
+    text = (f"the tracks' geometry ({geo.get('tracks', 'the tracks')}) gives offset {geo['offset']}, "
+            f"{geo['verdict']}: median triangulation residual of the moving markers {geo.get('residual_px')} px "
+            f"there, runner-up offset {ru.get('lag')} at {ru.get('residual_px')} px (×{geo.get('ratio')})")
+    if s.get("decided_by") == "track-geometry":
+        text += ", and decided the offset"
+    sub = s.get("subframe") or {}
+    if sub.get("value") is not None:
+        text += (f"; fraction of a frame {sub['value']:+.3f} (± {sub.get('spread')}): "
+                 + (f"used, camera 2's points interpolated to camera 1's instants (offset {s.get('offset_exact')}; "
+                    "flagged in points3d.csv)" if sub.get("used") else str(sub.get("why", "not used"))))
+    if geo.get("periodic"):
+        text += f"; periodic motion: minima at offsets {[m['lag'] for m in geo.get('minima', [])]}"
+    return text
 
 
 def _evidences(sync: dict) -> list[dict]:
