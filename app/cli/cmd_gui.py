@@ -68,7 +68,7 @@ def check_before_qt(args) -> None:
         if Path(args.screenshot).suffix.lower() != ".png":
             raise ArmcapError(f"--screenshot {args.screenshot}: the window is written as a PNG; give a name "
                               "ending in .png")
-        check_output_place(args.screenshot, kind="file")
+        check_output_place(args.screenshot, kind="file", option="--screenshot")
     if not args.timeout > 0:
         raise ArmcapError(f"--timeout {args.timeout:g}: give a positive number of seconds")
     plat = os.environ.get("QT_QPA_PLATFORM", "")
@@ -146,12 +146,14 @@ def run(args) -> int:
     failures: list[str] = []
     if args.screenshot:
         def to_stderr(title, message, details=""):
-            failures.append(f"{title}: {message}")
-            print(f"armcap gui: {title}: {message}", file=sys.stderr)
+            line = "; ".join(x.strip().rstrip(":") for x in str(message).splitlines() if x.strip())
+            failures.append(f"{title}: {line}")
+            print(f"armcap gui: {title}: {line}", file=sys.stderr)
         win.report_error = to_stderr
         win.ask_save = lambda: "discard"
         win.relink_hook = lambda *_a: None      # no modal dialog: a missing video is printed as a problem
         win.offer_recovery = lambda *_a: None   # nor the recovery offer
+        no_modal_dialogs(to_stderr)             # nor any other: a headless run never waits on one
     else:
         _install_excepthook(win)
     win.show()
@@ -176,17 +178,26 @@ def run(args) -> int:
         _stop_jobs(jobs, child)
         return int(code)
 
-    # --screenshot: wait for the trial's frame on both views (or a failure), then grab
+    # --screenshot: wait for the trial's frame on every view (or a failure), then grab
+    import time
     loop = QEventLoop()
-    done = {"ok": False}
+    done = {"ok": False, "failed_at": None}
 
     def check():
-        if win.frames_ready() and win._trial_loader is None:
+        if win._trial_loader is not None:      # a trial is still being opened
+            return
+        if win.frames_ready():
             done["ok"] = True
             loop.quit()
-        elif failures and win.state.trial is None and all(j.isFinished() for j in jobs) \
-                and win._trial_loader is None:
-            loop.quit()
+        elif failures:
+            # a problem was reported (a video not found, a trial that would not open): what can be shown is
+            # shown at once or not at all - the run never waits out --timeout behind it
+            done["failed_at"] = done["failed_at"] or time.monotonic()
+            if win.state.trial is None and all(j.isFinished() for j in jobs):
+                loop.quit()
+            elif win.state.trial is not None and time.monotonic() - done["failed_at"] > FAILURE_SETTLE_S:
+                done["ok"] = True               # the trial is shown with its problems (e.g. "no video")
+                loop.quit()
     poll = QTimer()
     poll.setInterval(50)
     poll.timeout.connect(check)
@@ -194,20 +205,55 @@ def run(args) -> int:
     QTimer.singleShot(int(args.timeout * 1000), loop.quit)
     loop.exec()
     poll.stop()
-    if win.state.trial is not None:            # only a shown trial is worth a picture (an empty window is not)
-        settle = QEventLoop()                  # let plots and overlays paint once more
-        QTimer.singleShot(300, settle.quit)
-        settle.exec()
-        out = win.grab_png(args.screenshot)
-        print(f"{out}: {win.width()}x{win.height()} window, {win.state.trial.id}, frame {win.state.frame}")
-    win.shutdown()
-    _stop_jobs(jobs, child)
-    win.close()
+    try:
+        if done["ok"]:                         # only a shown trial is worth a picture (an empty window is not)
+            settle = QEventLoop()              # let plots and overlays paint once more
+            QTimer.singleShot(300, settle.quit)
+            settle.exec()
+            out = win.grab_png(args.screenshot)
+            with_problems = f" ({len(failures)} problem(s) printed above)" if failures else ""
+            print(f"{out}: {win.width()}x{win.height()} window, {win.state.trial.id}, frame {win.state.frame}"
+                  f"{with_problems}")
+    finally:
+        win.shutdown()                         # the workers end before Qt does, whatever happened
+        _stop_jobs(jobs, child)
+        win.close()
     if not done["ok"]:
-        if failures:
+        if failures and win.state.trial is None:
             raise ArmcapError(f"no screenshot: {failures[0]}")
-        raise ArmcapError(f"no screenshot: the trial was not shown within --timeout {args.timeout:g} s")
+        what = "the trial was not shown" if win.state.trial is None else "the frames were not shown"
+        raise ArmcapError(f"no screenshot: {what} within --timeout {args.timeout:g} s (nothing written)")
     return 0
+
+
+#: Seconds the window may still paint after a reported problem before the screenshot is taken.
+FAILURE_SETTLE_S = 1.5
+
+
+def no_modal_dialogs(report) -> None:
+    """For a headless run (``--screenshot``): every modal dialog Qt would show is answered at once
+    instead - a message box is printed through ``report(title, text)`` and answered with its default
+    "no" (Cancel, No, Close); a dialog's ``exec`` is rejected; a file or input dialog returns nothing.
+    Nothing ever waits for an operator who is not there."""
+    from PySide6.QtWidgets import QDialog, QFileDialog, QInputDialog, QMessageBox
+
+    def box(kind):
+        def answer(parent, title, text, *a, **kw):
+            report(title, text)
+            return QMessageBox.StandardButton.No if kind == "question" else QMessageBox.StandardButton.Close
+        return staticmethod(answer)
+    for kind in ("question", "warning", "critical", "information"):
+        setattr(QMessageBox, kind, box(kind))
+    QMessageBox.exec = lambda self: (report(self.windowTitle() or "Message", self.text()),
+                                     int(QMessageBox.StandardButton.Cancel.value))[1]
+    QDialog.exec = lambda self: (report(self.windowTitle() or "Dialog", "not shown (no one to answer it)"),
+                                 int(QDialog.DialogCode.Rejected.value))[1]
+    for name in ("getOpenFileName", "getSaveFileName"):
+        setattr(QFileDialog, name, staticmethod(lambda *a, **kw: ("", "")))
+    QFileDialog.getOpenFileNames = staticmethod(lambda *a, **kw: ([], ""))
+    QFileDialog.getExistingDirectory = staticmethod(lambda *a, **kw: "")
+    for name in ("getText", "getItem", "getInt", "getDouble"):
+        setattr(QInputDialog, name, staticmethod(lambda *a, **kw: (None, False)))
 
 
 def _stop_jobs(jobs, child) -> None:

@@ -35,7 +35,7 @@ SYSTEM_FOLDERS = ("/proc", "/sys", "/dev")
 _REASONS = {
     errno.EROFS: ("the file system is read-only", "choose another place"),
     errno.EACCES: ("no permission to write there", "choose another place or change the folder's permissions"),
-    errno.EPERM: ("writing there is not permitted (an immutable or protected folder)", "choose another place"),
+    errno.EPERM: ("writing there is not permitted, an immutable or protected folder", "choose another place"),
     errno.ENOTDIR: ("a part of the path is a file, not a folder", "choose another place"),
     errno.EISDIR: ("is a folder, not a file", "give a file name"),
     errno.ENAMETOOLONG: ("the name is too long for the file system", "choose a shorter name"),
@@ -103,7 +103,7 @@ def _name_max(folder: Path) -> int:
         return 255
 
 
-def _probe_write(folder: Path, out: Path) -> None:
+def _probe_write(folder: Path, out: Path, option: str) -> None:
     """Make and remove a hidden folder in ``folder`` (root passes os.access on an immutable folder or a
     read-only mount: only a write proves it)."""
     try:
@@ -111,28 +111,30 @@ def _probe_write(folder: Path, out: Path) -> None:
         os.rmdir(probe)
     except OSError as err:
         reason, todo = os_reason(err)
-        raise ArmcapError(f"{out}: cannot write into {folder} ({reason}); {todo} for --out") from None
+        raise ArmcapError(f"{out}: cannot write into {folder}: {reason}; {todo} for {option}") from None
 
 
-def check_output_place(out, kind: str = "folder", estimate_bytes: int = 0, own_folder: bool = True) -> Path:
+def check_output_place(out, kind: str = "folder", estimate_bytes: int = 0, own_folder: bool = True,
+                       option: str = "--out") -> Path:
     """``out`` (a folder, or a file with ``kind="file"``) can be written: raises ArmcapError (one
     line naming ``out``) before any work when it cannot.  ``own_folder``: a folder output must not
     be the home folder, the working folder or one above it (its contents would be replaced, or
-    mixed with the output's).  ``estimate_bytes``: the free disk needed."""
+    mixed with the output's).  ``estimate_bytes``: the free disk needed.  ``option``: the command
+    line option the messages name."""
     out = Path(out)
     absolute = Path(os.path.abspath(out))
     if kind == "folder" and out.exists() and not out.is_dir():
-        raise ArmcapError(f"{out}: is a file, not a folder; give a folder for --out")
+        raise ArmcapError(f"{out}: is a file, not a folder; give a folder for {option}")
     if kind == "file" and out.is_dir():
-        raise ArmcapError(f"{out}: is a folder; give a file name for --out")
+        raise ArmcapError(f"{out}: is a folder; give a file name for {option}")
     top = _existing_ancestor(absolute if kind == "folder" else absolute.parent)
     if top is None:
         raise ArmcapError(f"{out}: no part of this path exists")
     if not top.is_dir():
-        raise ArmcapError(f"{out}: {top} is a file, not a folder; choose another --out")
+        raise ArmcapError(f"{out}: {top} is a file, not a folder; choose another {option}")
     real = str(top.resolve())
     if any(real == s or real.startswith(s + "/") for s in SYSTEM_FOLDERS):
-        raise ArmcapError(f"{out}: {top} is a system folder (not for files); choose another --out")
+        raise ArmcapError(f"{out}: {top} is a system folder (not for files); choose another {option}")
     if kind == "folder" and own_folder:
         here = Path(os.path.abspath(os.getcwd()))
         home = Path(os.path.abspath(Path.home()))
@@ -142,7 +144,7 @@ def check_output_place(out, kind: str = "folder", estimate_bytes: int = 0, own_f
             what = ("the home folder" if target == Path(os.path.realpath(home)) else
                     "the working folder" if target == Path(os.path.realpath(here)) else "a folder above the working one")
             raise ArmcapError(f"{out}: is {what}; the output is written as folders of its own - give a new "
-                              "subfolder for --out (e.g. --out results)")
+                              f"subfolder for {option} (e.g. {option} results)")
     limit = _name_max(top)
     new_parts, q = [], absolute
     while q != top and q != q.parent:           # the names this output makes, from the output up
@@ -154,15 +156,12 @@ def check_output_place(out, kind: str = "folder", estimate_bytes: int = 0, own_f
         if size + extra > limit:
             more = f" with the {extra} characters of armcap's hidden staging name" if extra else ""
             raise ArmcapError(f"{out}: the name {p.name[:24]}… is {size} bytes long{more}, above the file "
-                              f"system's limit of {limit}; choose a shorter name for --out")
+                              f"system's limit of {limit}; choose a shorter name for {option}")
     # where the new entries are made: beside an existing folder (it is replaced as a whole by a
     # sibling) and inside it (a study's trials), else in the nearest existing folder on the way
     places = [top] if top != absolute else [absolute.parent, absolute]
     for folder in places:
-        if not os.access(folder, os.W_OK | os.X_OK):
-            raise ArmcapError(f"{out}: cannot write into {folder} (read-only or no permission); "
-                              "choose another --out")
-        _probe_write(folder, out)
+        _probe_write(folder, out, option)           # the file system's own answer, with its reason
     if estimate_bytes > 0:
         try:
             free = shutil.disk_usage(top).free
@@ -170,7 +169,7 @@ def check_output_place(out, kind: str = "folder", estimate_bytes: int = 0, own_f
             free = None
         if free is not None and free < estimate_bytes:
             raise ArmcapError(f"{out}: {free / 1e6:.1f} MB free on its disk, the output needs about "
-                              f"{estimate_bytes / 1e6:.1f} MB; free some space or choose another --out")
+                              f"{estimate_bytes / 1e6:.1f} MB; free some space or choose another {option}")
     return out
 
 
