@@ -233,6 +233,10 @@ def _geometry_sync(spec, geo, motion, how: str) -> dict:
     d["method"] = "auto"
     d["decided_by"] = "track-geometry"
     d["geometry"] = {**geo.to_dict(), "tracks": how}
+    # the search over every lag is the verification by the tracks, over the whole range
+    d["verification"] = {"verdict": "verified", "reason": f"{geo.explain()} ({how})", "best_offset": int(geo.offset),
+                         "lags": [int(x) for x in geo.lags], "residual_px": d["geometry"]["curve_px"],
+                         "runner_up": {"offset": geo.runner_up_lag, "residual_px": d["geometry"]["runner_up"]["residual_px"]}}
     if motion is not None and int(motion.offset) != int(geo.offset):
         d["motion_offset"] = int(motion.offset)
     return d
@@ -342,6 +346,11 @@ def _settle_fraction(res):
     if geo is None or geo.offset != geo0.offset:
         d["subframe"] = {"value": None, "used": False, "why": "not used: the processed tracks' geometry does not "
                                                               "confirm the offset, so no fraction is measured"}
+        d["verification"] = {**d.get("verification", {}), "verdict": "ambiguous",
+                             "reason": "the processed take's tracks do not confirm the offset each camera's own "
+                                       "tracks gave" + ("" if geo is None else f": {geo.explain()}")}
+        d["warning"] = ("the automatic offset is not certain (each camera's own tracks gave it, the processed "
+                        "take's tracks do not confirm it); check it or give --offset")
         res.spec.sync = d
         return res
     d["geometry"] = {**d.get("geometry", {}), "processed": geo.to_dict()}
