@@ -195,6 +195,8 @@ def open_project(folder) -> Project:
     if p.is_file():
         p = p.parent if p.name in (sf.STUDY_FILE, sf.OLD_PROJECT_FILE, TRIAL_FILE) else p
     if not p.exists():
+        recover_trial(p)                    # a trial folder a kill left between the two renames of its swap
+    if not p.exists():
         raise ProjectError(f"{p}: no such folder")
     found = sf.find_study(p)
     if found is not None and found[0] == "record":
@@ -207,7 +209,6 @@ def open_project(folder) -> Project:
         project = Project.load(found[1]) if found[0] == "old-project" else project_from_study(p)
         migrate(project, found[1])
         return project
-    recover_trial(p)
     if (p / TRIAL_FILE).exists():
         project = Project(name=p.name, root=p.absolute(), source=TRIAL_FILE)
         project.add_trial(entry_from_trial_folder(project, p.absolute()))

@@ -320,9 +320,12 @@ def test_cli_export_study_in_parallel(study_dir, tmp_path, capsys):
         s, task, k = tid.split("/")
         assert (out / s / task / k / f"{s}_{task}_{k}.c3d").exists()
     assert (out / "tables" / "table_4_1_task_ranges_raw.csv").exists()
-    # again: every trial refused (exit 2, as a refused single trial), the file named; --force replaces
+    # again: the whole export refused (exit 2) in one line naming a file, the folder as it was
+    before = {q: q.read_bytes() for q in out.rglob("*") if q.is_file()}
     assert main(["export", str(d), "--format", "c3d", "--out", str(out), "--jobs", "1"]) == 2
-    assert "S01_fork_1.c3d already exists" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert ".c3d already exists; add --force" in err and len(err.strip().splitlines()) == 1
+    assert {q: q.read_bytes() for q in out.rglob("*") if q.is_file()} == before
     one = tmp_path / "one"
     args = ["export", str(d), "--format", "trc", "--out", str(one), "--trial", "S01/fork/1"]
     assert main(args) == 0 and (one / "S01_fork_1.trc").exists() and (one / "S01_fork_1.mot").exists()

@@ -128,6 +128,7 @@ def file_lock(path, wait_s: float = 0.0, busy: str | None = None):
         if held is not None:
             held[1] += 1
     if held is None:
+        made = [d for d in [path.parent, *path.parent.parents] if not d.exists()]
         path.parent.mkdir(parents=True, exist_ok=True)
         deadline = time.monotonic() + max(0.0, wait_s)
         while True:
@@ -150,7 +151,7 @@ def file_lock(path, wait_s: float = 0.0, busy: str | None = None):
             os.ftruncate(fd, 0)
             os.pwrite(fd, str(os.getpid()).encode("ascii"), 0)
         with _HELD_GUARD:
-            _HELD[key] = [fd, 1]
+            _HELD[key] = [fd, 1, made]
     try:
         yield path
     finally:
@@ -162,7 +163,7 @@ def file_lock(path, wait_s: float = 0.0, busy: str | None = None):
             if done:
                 del _HELD[key]
         if done:
-            _release(path, entry[0])
+            _release(path, entry[0], entry[2])
 
 
 def _same_file(fd: int, path: Path) -> bool:
@@ -174,13 +175,19 @@ def _same_file(fd: int, path: Path) -> bool:
     return (a.st_dev, a.st_ino) == (b.st_dev, b.st_ino)
 
 
-def _release(path: Path, fd: int) -> None:
+def _release(path: Path, fd: int, made: list[Path] = ()) -> None:
     """Remove the lock file while still holding it (a waiter then finds it gone and locks a new one:
-    :func:`_same_file`), then let go; nothing is left beside the output."""
+    :func:`_same_file`), then let go; nothing is left beside the output, and the folders made for
+    the lock file go again when nothing else was written into them."""
     with contextlib.suppress(OSError):
         os.unlink(path)
     with contextlib.suppress(OSError):
         os.close(fd)
+    for d in made:                       # deepest first
+        try:
+            os.rmdir(d)
+        except OSError:
+            break
 
 
 def release_all_locks() -> None:
@@ -188,8 +195,8 @@ def release_all_locks() -> None:
     with _HELD_GUARD:
         held = list(_HELD.items())
         _HELD.clear()
-    for key, (fd, _depth) in held:
-        _release(Path(key), fd)
+    for key, (fd, _depth, made) in held:
+        _release(Path(key), fd, made)
 
 
 def output_lock(final, wait_s: float = 0.0):

@@ -481,18 +481,39 @@ def export_dltdv(trial, outdir, prefix: str | None = None, overwrite: bool = Fal
 # --------------------------------------------------------------------------
 # one trial, chosen formats
 # --------------------------------------------------------------------------
-def export_trial(trial, outdir, formats, overwrite: bool = False) -> list[Path]:
+def export_trial(trial, outdir, formats, overwrite: bool = False, kept: list | None = None) -> list[Path]:
     """Write ``formats`` (subset of FORMATS) of ``trial`` into ``outdir`` as one
     transaction (:func:`app.core.files.transaction.write_outputs`): the folder holds
-    the old export or the new one, never a mixture; with ``overwrite`` the
-    previous export's files that this one does not write are removed."""
+    the old export or the new one, never a mixture; with ``overwrite`` the previous
+    export's files of these formats that this one does not write are removed, and its
+    files of other formats are kept (``kept`` gets their relative paths)."""
     from app.core.files.transaction import write_outputs
     bad = [f for f in formats if f not in FORMATS]
     if bad:
         raise ArmcapError(f"unknown export format(s) {', '.join(bad)}; choose from {', '.join(FORMATS)}")
     check_exportable(trial, formats)
-    written, _ = write_outputs(outdir, overwrite, lambda d: (_export_into(trial, d, formats), False))
+    written, _ = write_outputs(outdir, overwrite, lambda d: (_export_into(trial, d, formats), False),
+                               keep=lambda name: format_of(name) not in formats, kept=kept)
     return written
+
+
+#: The DLTdv8 files' name endings (their prefix is the trial's stem).
+DLTDV_ENDINGS = ("_xypts.csv", "_xyzpts.csv", "_xyzres.csv", "_offsets.csv", "_dltcoefs.csv", "_armcap.json")
+
+
+def format_of(name: str) -> str | None:
+    """The export format (``csv``, ``c3d``, ``trc``, ``dltdv``) a file of an export folder belongs to,
+    from its relative path; None for a file no export writes."""
+    base = Path(name).name
+    if base.endswith(DLTDV_ENDINGS):
+        return "dltdv"
+    if base.endswith(".c3d"):
+        return "c3d"
+    if base.endswith((".trc", ".mot")):
+        return "trc"
+    if base.endswith(".csv"):
+        return "csv"
+    return None
 
 
 def check_exportable(trial, formats) -> None:
@@ -534,3 +555,18 @@ def export_trial_job(job: dict) -> list[str]:
     from app.core.formats.trial_folder import read_trial
     trial = read_trial(job["path"])
     return [str(p) for p in export_trial(trial, job["outdir"], job["formats"], job.get("overwrite", False))]
+
+
+def export_into_job(job: dict) -> list[str]:
+    """Process-pool entry point of a whole study's export: one trial ({'path', 'outdir', 'formats',
+    'stage'}) written into its folder ``outdir`` inside the study export's staging folder ``stage``
+    (the transaction of the whole export: :func:`app.core.files.transaction.write_outputs`).
+    Nothing is written once the staging folder is gone (the export was stopped)."""
+    from app.core.formats.trial_folder import read_trial
+    trial = read_trial(job["path"])
+    check_exportable(trial, job["formats"])
+    if not Path(job["stage"]).is_dir():
+        raise ArmcapError("the export was stopped; nothing written")
+    out = Path(job["outdir"])
+    out.mkdir(parents=True, exist_ok=True)
+    return [str(p) for p in _export_into(trial, out, job["formats"])]
