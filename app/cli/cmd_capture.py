@@ -218,6 +218,17 @@ def _window(args, project) -> int:
     app = QApplication.instance() or QApplication(sys.argv[:1])
     win = MainWindow()
     win.resize(1600, 960)
+    if args.screenshot:
+        from app.cli.cmd_gui import no_modal_dialogs
+
+        def to_stderr(title, message, details=""):
+            line = "; ".join(x.strip() for x in str(message).splitlines() if x.strip())
+            print(f"armcap capture: {title}: {line}", file=sys.stderr)
+        win.report_error = to_stderr
+        win.ask_save = lambda: "discard"
+        win.relink_hook = lambda *_a: None      # no modal dialog: a missing video is printed as a problem
+        win.offer_recovery = lambda *_a: None
+        no_modal_dialogs(to_stderr)
     if not win.open_path(project.root):
         win.state.set_project(project)
     dock = show_capture(win, sources, args.subject, args.task, args.markers)
