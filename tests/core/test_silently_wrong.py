@@ -157,3 +157,43 @@ def test_seeds_exchanged_in_one_of_a_cameras_two_frames_are_refused(take, tmp_pa
     from app.core.pipeline.process import read_seeds
     seeds = read_seeds(raw / "seeds.csv", 2)             # the right seeds pass (the same check)
     assert [len(f) for f, _ in seeds] == [2, 2]
+
+
+# --------------------------------------------------------------------------- frames lost or repeated
+def _moving_tracks(lost_after=None, n=140, off=3, seed=0):
+    """Five markers swinging fast in front of the thesis cameras: camera-1 tracks on frames 0..n-1 and
+    camera 2's (started ``off`` frames early), losing 3 frames after its own frame ``lost_after`` with
+    its numbering going on (no gap in the time stamps)."""
+    from app.core.calib.calibration import calibrate
+    from app.core.synthetic.cameras import thesis_cameras
+    from tests.gui.make_trial import CONTROL_XYZ
+
+    cams = thesis_cameras()
+    cals = [calibrate([f"b{i}" for i in range(8)], CONTROL_XYZ, c.project(CONTROL_XYZ), image_size=(640, 480))
+            for c in cams]
+    t = np.arange(n)
+    base = np.array([[300, 300, 300], [350, 320, 420], [400, 280, 350], [320, 360, 380], [380, 340, 300]], float)
+    P = base[None] + np.stack([120 * np.sin(t / 9.0), 80 * np.cos(t / 7.0), 60 * np.sin(t / 5.0)], -1)[:, None]
+    shown = np.arange(-off, n)                                        # the instant each camera-2 frame shows
+    if lost_after is not None:
+        shown = np.concatenate([shown[:lost_after], shown[lost_after + 3:]])
+    rng = np.random.default_rng(seed)
+    uv1 = np.stack([cams[0].project(p) for p in P]) + rng.normal(0, 0.1, (n, 5, 2))
+    uv2 = np.stack([cams[1].project(P[int(np.clip(k, 0, n - 1))]) for k in shown]) + \
+        rng.normal(0, 0.1, (len(shown), 5, 2))
+    return uv1, t, uv2, np.arange(len(shown)), cals
+
+
+def test_frames_lost_without_a_time_stamp_gap_are_named_not_just_uncertain():
+    from app.core.sync.verify import lag_step, verify_offset
+    uv1, f1, uv2, f2, cals = _moving_tracks(lost_after=70)
+    v = verify_offset(uv1, f1, uv2, f2, cals, 3)
+    assert v["verdict"] == "ambiguous"                                # no one offset pairs the whole take
+    step = v["lag_step"]
+    assert (step["before"], step["after"], step["frames"]) == (3, 0, 3)
+    assert abs(step["camera2_frame"] - 70) <= 5
+    assert "camera 2 lost 3 frame(s) near its frame" in v["reason"] and "without a gap in the time stamps" \
+        in v["reason"]
+    whole = _moving_tracks()                                          # nothing lost: verified, no step
+    assert lag_step(*whole[:4], whole[4], 3) is None
+    assert verify_offset(*whole[:4], whole[4], 3)["verdict"] == "verified"

@@ -42,9 +42,55 @@ def _track_at(uv, frames, query, max_gap):
     return out
 
 
+#: camera-1 frames each side of a split when the lag is checked along the take (frames lost without a gap)
+STEP_MIN_FRAMES = 25
+
+
+def lag_step(tracks_uv1, frames1, tracks_uv2, frames2, calibrations, offset: int, lags=range(-3, 4),
+             min_frames: int = STEP_MIN_FRAMES) -> dict | None:
+    """The lag checked on either side of each split of the take (at least ``min_frames`` camera-1
+    frames each side): where both sides clearly settle on a lag (:func:`verify_offset` says verified or
+    refined) and the lags differ, frames were lost (or repeated) there without a gap in the time stamps.
+    Of such splits the one whose two sides triangulate best is taken.  Returns ``{"before", "after",
+    "frames": k, "camera1_frame", "camera2_frame", "cause"}`` (the split in each camera's frames; the
+    cause in words), else None."""
+    uv1 = np.asarray(tracks_uv1, float)
+    f1 = np.asarray(frames1).astype(np.int64)
+    if not len(f1):
+        return None
+    lo, hi = int(f1.min()), int(f1.max())
+    best = None
+    d = sorted({int(x) for x in lags} | {0})
+    lags = range(d[0] - 2, d[-1] + 3)                   # a side's lag at an end of ``lags`` still scores
+    for cut in range(lo + min_frames, hi - min_frames + 2, 5):
+        sides = []
+        for rows in (f1 < cut, f1 >= cut):
+            v = verify_offset(uv1[rows], f1[rows], tracks_uv2, frames2, calibrations, offset, lags, _steps=False)
+            if v["verdict"] not in ("verified", "refined"):
+                break
+            sides.append((int(v["best_offset"]), float(np.nanmin([x for x in v["residual_px"] if x is not None]))))
+        if len(sides) == 2 and sides[0][0] != sides[1][0]:
+            score = sides[0][1] + sides[1][1]
+            if best is None or score < best[0]:
+                best = (score, cut, sides[0][0], sides[1][0])
+    if best is None:
+        return None
+    _, cut, l0, l1 = best
+    k = abs(l1 - l0)
+    if l1 < l0:
+        cause = f"camera 2 lost {k} frame(s) near its frame {cut + l1} (or camera 1 repeated as many)"
+    else:
+        cause = (f"camera 1 lost {k} frame(s) near its frame {cut} (or camera 2 repeated as many near its frame "
+                 f"{cut + l0})")
+    return {"before": l0, "after": l1, "frames": k, "camera1_frame": cut, "camera2_frame": cut + min(l0, l1),
+            "cause": cause + f" without a gap in the time stamps: the tracks pair at offset {l0} before camera-1 "
+                             f"frame {cut} and at {l1} after it"}
+
+
 def verify_offset(tracks_uv1, frames1, tracks_uv2, frames2, calibrations, offset: int, lags=range(-3, 4),
                   interpolate: bool = True, ratio: float = VERIFY_RATIO, min_diff_px: float = VERIFY_DIFF_PX,
-                  min_points: int = VERIFY_MIN_POINTS, min_speed_px: float = VERIFY_MIN_SPEED) -> dict:
+                  min_points: int = VERIFY_MIN_POINTS, min_speed_px: float = VERIFY_MIN_SPEED,
+                  _steps: bool = True) -> dict:
     """Check a camera offset by triangulating the tracked markers at neighbouring lags.
 
     ``tracks_uv1`` (F1, M, 2), ``frames1`` (F1,): camera 1's tracked marker
@@ -72,7 +118,9 @@ def verify_offset(tracks_uv1, frames1, tracks_uv2, frames2, calibrations, offset
     lag's), ``refined`` (another lag is that clearly best: use
     ``best_offset``) or ``ambiguous`` (no lag stands out - e.g. the markers
     hardly move - or the best lies at the end of the tried lags, or too few
-    points).
+    points, or the lag changes along the take: :func:`lag_step`, kept in
+    ``"lag_step"`` and named in ``"reason"``: frames lost or repeated without
+    a gap in the time stamps).
     """
     from app.core.calib.triangulate import reconstruct
 
@@ -153,4 +201,8 @@ def verify_offset(tracks_uv1, frames1, tracks_uv2, frames2, calibrations, offset
         out["verdict"], out["reason"] = "verified", desc
     else:
         out["verdict"], out["reason"] = "refined", desc
+    step = lag_step(uv1, f1, uv2, f2, calibrations, offset, lags) if _steps else None
+    if step is not None:                        # no one offset pairs the whole take: say why, verify nothing
+        out["verdict"], out["lag_step"] = "ambiguous", step
+        out["reason"] = f"{step['cause']}; {desc}"
     return out
