@@ -113,8 +113,8 @@ def run(args) -> int:
         raise ArmcapError("give --study DIR (the study the take goes into)")
     if args.seconds is not None and not args.seconds > 0:
         raise ArmcapError(f"--seconds {args.seconds:g}: give a positive number of seconds")
-    from app.cli.cmd_study import _load
-    project = _load(args.study)
+    from app.workbench.project_import import open_project
+    project = open_project(args.study)
     if args.still:
         return _still(args, project)
     if args.window:

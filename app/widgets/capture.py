@@ -112,6 +112,8 @@ class CapturePanel(QWidget):
         lay.addLayout(grid, 1)
         lay.addLayout(row2)
         lay.addWidget(self.status)
+        self.subject.currentTextChanged.connect(lambda _t: self._propose_trial())
+        self.task.currentTextChanged.connect(lambda _t: self._propose_trial())
         self.setFocusPolicy(Qt.FocusPolicy.StrongFocus)
         self.timer = QTimer(self)
         self.timer.setInterval(PREVIEW_MS)
