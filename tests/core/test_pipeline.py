@@ -43,8 +43,8 @@ def test_accuracy_bars_on_every_take(demo):
 
 def test_result_folder(demo):
     study = json.loads((demo / "study.json").read_text())
-    assert study["kind"] == "armcap.study" and len(study["trials"]) == 5
-    tr = demo / study["trials"][1]["path"]
+    assert (study["kind"], study["schema_version"]) == ("armcap.study", 3) and len(study["trials"]) == 5
+    tr = demo / study["trials"][1]["results"]
     meta = json.loads((tr / "trial.json").read_text())
     for f in ("camera1_tracks.csv", "camera2_tracks.csv", "points3d.csv", "angles.csv", "summary.csv",
               "sync.json", "calibration1.json"):
@@ -239,7 +239,7 @@ def test_a_merge_in_one_camera_leaves_the_clear_view_labelled(demo):
 
     study = json.loads((demo / "study.json").read_text())
     entry = next(t for t in study["trials"] if t["task"] == "occlusion")
-    tr = read_trial(demo / entry["path"])
+    tr = read_trial(demo / entry["results"])
     take = json.loads((demo / "raw" / tr.meta["source_take"] / "take.json").read_text())
     cp = take["close_pass"]
     merged_cam = cp["camera"] - 1
