@@ -197,3 +197,29 @@ def test_frames_lost_without_a_time_stamp_gap_are_named_not_just_uncertain():
     whole = _moving_tracks()                                          # nothing lost: verified, no step
     assert lag_step(*whole[:4], whole[4], 3) is None
     assert verify_offset(*whole[:4], whole[4], 3)["verdict"] == "verified"
+
+
+def test_a_camera_that_froze_is_refused_naming_the_frames(take, tmp_path, capsys):
+    """Camera 2 shows one image four times (frames k..k+3, time stamps going on): refused after
+    tracking, naming the repeated frames, for a given offset and for the automatic one."""
+    from app.core.video.source import open_video
+    from app.core.video.writer import write_video
+
+    raw, c = take["raw"], take["cal"]
+    seeds = [x.split(",") for x in (raw / "seeds.csv").read_text().splitlines() if x.startswith("2,")]
+    k = max(int(r[1]) for r in seeds) + 1                            # after camera 2's seed frames
+    with open_video(raw / "camera2.avi") as src:
+        frames = [np.array(src.frame(i)) for i in range(len(src))]
+    assert k + 3 < len(frames)
+    frozen = tmp_path / "camera2_frozen.avi"
+    write_video(frozen, frames[:k + 1] + [frames[k]] * 3 + frames[k + 4:], 30.0, codec="mjpeg")
+    for offset in ("3", "auto"):
+        out = tmp_path / f"out{offset}"
+        argv = ["process", "--calibration", str(c / "camera1.json"), str(c / "camera2.json"),
+                "--video", str(raw / "camera1.avi"), str(frozen), "--seeds", str(raw / "seeds.csv"),
+                "--offset", offset, "--out", str(out)]
+        _refused(capsys, argv, f"camera 2 froze: its frame(s) {k + 1}-{k + 3} repeat frame {k}'s image")
+        assert not out.exists()
+    from app.core.pipeline.preflight import check_frozen_cameras
+    uv = np.random.default_rng(0).normal(100, 5, (2, 10, 7, 2))
+    check_frozen_cameras(uv, np.tile(np.arange(10), (2, 1)))           # every frame its own image: no refusal

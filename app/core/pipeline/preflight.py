@@ -24,6 +24,8 @@ previous output as it was.
   one file given for two cameras;
 * :func:`check_seed_frames` - a camera's two seed frames agree (no marker jumps while the others
   stay: two markers exchanged in one frame);
+* :func:`check_frozen_cameras` - after tracking: a camera whose markers stand still to the pixel for
+  some frames while the other camera sees them move (it froze: the same image, new time stamps);
 * :func:`check_c3d_complete` - a C3D file holds all the frames its header
   announces;
 * :func:`check_trial_for_export` - a trial folder holds what an export needs.
@@ -264,6 +266,56 @@ def check_seed_frames(seeds, path=None) -> None:
                     f"{a + 1} and {b + 1} of camera {c + 1}, frame {f0} or {f1}", path)
 
 
+#: px: a camera's markers all within this of the previous frame's pixels show that frame's image again
+FROZEN_PX = 1e-6
+#: px: ... while another camera's markers move more than this (median; its noise alone does) between the same samples
+FROZEN_OTHER_PX = 0.005
+
+
+def check_frozen_cameras(tracks, own, step: int = 1) -> None:
+    """Refuse a take in which a camera froze: consecutive frames of its own (``step`` camera-1 frames
+    apart on the tracked grid) whose tracked markers (at least 3) sit at exactly the previous frame's
+    pixels (:data:`FROZEN_PX`) while another camera sees them move (:data:`FROZEN_OTHER_PX`) - the same
+    image repeated with new time stamps, so its frame numbers no longer count time and pair with the
+    wrong instants.  ``tracks``: per camera ``uv (S, M, 2)``; ``own (C, S)``: each camera's own frame per
+    sample (-1: none)."""
+    uv = [np.asarray(t, float) for t in tracks]
+    own = np.asarray(own)
+    C, S = own.shape
+    for c in range(C):
+        runs, cur = [], []
+        for j in range(1, S):
+            a, b = uv[c][j - 1], uv[c][j]
+            ok = np.isfinite(a).all(axis=1) & np.isfinite(b).all(axis=1)
+            same = own[c, j] >= 0 and own[c, j - 1] >= 0 and own[c, j] > own[c, j - 1] and ok.sum() >= 3 and \
+                float(np.max(np.abs(a[ok] - b[ok]))) <= FROZEN_PX
+            if same:
+                moved = False
+                for d in range(C):
+                    if d == c:
+                        continue
+                    oa, ob = uv[d][j - 1], uv[d][j]
+                    k = np.isfinite(oa).all(axis=1) & np.isfinite(ob).all(axis=1)
+                    if k.sum() >= 3 and float(np.median(np.hypot(*(ob[k] - oa[k]).T))) > FROZEN_OTHER_PX:
+                        moved = True
+                same = moved
+            if same:
+                cur.append(int(own[c, j]))
+            elif cur:
+                runs.append(cur)
+                cur = []
+        if cur:
+            runs.append(cur)
+        if runs:
+            r = runs[0]
+            more = f" (and {len(runs) - 1} more freeze(s))" if len(runs) > 1 else ""
+            raise ArmcapError(
+                f"camera {c + 1} froze: its frame(s) {r[0]}-{r[-1]} repeat frame {r[0] - 1}'s image (every marker at "
+                f"the same pixel while the other camera sees them move){more}, with time stamps going on, so from "
+                "there its frame numbers no longer count time and would pair with the wrong instants; cut the "
+                "repeated frames out of the video and process it again")
+
+
 def check_reconstruct_pairing(cals, cal_paths, uv, points_paths) -> None:
     """``armcap reconstruct``'s cameras: refuse two cameras given the same 2-D points (the same file, or
     a copy of it), and calibrations and 2-D files in different camera orders - the same residual
@@ -451,5 +503,5 @@ def check_trial_for_export(trial) -> None:
 __all__ = ["check_process_inputs", "trial_estimate_bytes", "check_calibrations", "check_image_sizes",
            "check_timing", "check_frame_number", "check_take_numbers", "check_distinct_files", "check_seeds_inside",
            "principal_point", "check_task_marks", "check_positive", "check_swapped_calibrations",
-           "swap_evidence", "check_reconstruct_pairing", "check_seed_frames",
+           "swap_evidence", "check_reconstruct_pairing", "check_seed_frames", "check_frozen_cameras",
            "check_c3d_complete", "check_trial_for_export"]

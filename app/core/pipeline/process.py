@@ -378,6 +378,9 @@ def _finish(spec, sources, st, keep, stopped) -> TrialResult:
     from app.core.ident import crosscheck
 
     C = st.C
+    if not stopped:                                  # a camera that froze pairs its frames with wrong instants
+        from app.core.pipeline.preflight import check_frozen_cameras
+        check_frozen_cameras([r.uv for r in st.results], st.own)
     frames, own = st.frames[keep].copy(), st.own[:, keep].copy()
     results = [_slice(r, keep) for r in st.results]
     dets = [[d[j] for j in keep] for d in st.dets]
