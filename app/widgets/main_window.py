@@ -1,8 +1,14 @@
 """The workbench window: study browser, both cameras on one timeline, live plots.
 
-Layout: the study browser docked on the left; in the middle the overlay
-toolbar, camera 1 and camera 2 side by side, the scrubber and the quality
-strip; on the right the stick diagrams over the angle–time graphs.  Every
+Layout: the study browser docked on the left; two pages in the middle
+(tabs): the trial — the overlay toolbar, camera 1 and camera 2 side by side,
+the scrubber and the quality strip over the angle–time graphs, and on the
+right the stick diagrams and the 3-D view — and the study results (added by
+:mod:`app.widgets.report_tools`), so the tables never squeeze the trial
+view.  The splitters keep the angle graphs at a usable height and remember
+their sizes, and the page shown, in the settings.  The 3-D view can take the
+right column and half the window (View ▸ Large 3-D view); while labelling,
+the videos get the room and the 3-D view stays beside them, alone.  Every
 view follows the one :class:`~app.workbench.state.WorkbenchState`; frame
 decoding, trial loading and processing run on worker threads.
 
@@ -30,6 +36,7 @@ from PySide6.QtWidgets import (
     QProgressBar,
     QPushButton,
     QSplitter,
+    QTabWidget,
     QToolBar,
     QVBoxLayout,
     QWidget,
@@ -66,10 +73,14 @@ MAX_RECENT = 8
 #: a busy worker hold Python-level painting up at every switch).
 GIL_SWITCH_S = 0.001
 LIVE_REFRESH_MS = 150           # plots redraw at most this often while samples arrive
+VIDEOS_MIN_HEIGHT = 240         # px, the videos, scrubber and quality strip together at the least
+LARGE_3D_SHARE = 0.5            # the right column's share of the trial page with a large 3-D view
+LABELLING_3D_WIDTH = 180        # px, the 3-D view beside the videos while labelling
+#: settings keys of the layout
+LAYOUT_KEYS = {"page": "layout/page", "main": "layout/main_splitter", "centre": "layout/centre_splitter"}
 
 #: action id -> (menu text, default shortcuts)
 ACTIONS = {
-    "new": ("&New project", "Ctrl+N"),
     "open": ("&Open project or study…", "Ctrl+O"),
     "save": ("&Save", "Ctrl+S"),
     "save_as": ("Save &As…", "Ctrl+Shift+S"),
@@ -161,21 +172,33 @@ class MainWindow(ProcessingMixin, QMainWindow):
         cl.addWidget(videos, 1)
         cl.addWidget(self.scrubber)
         cl.addWidget(self.quality)
+        top.setMinimumHeight(VIDEOS_MIN_HEIGHT)
         self.sticks = StickViews(st)
         self.angles = AngleGraphs(st)
         centre = QSplitter(Qt.Orientation.Vertical)
+        centre.setObjectName("centreSplitter")
         centre.addWidget(top)
         centre.addWidget(self.angles)
+        centre.setChildrenCollapsible(False)       # the graphs never fold to a strip
         centre.setStretchFactor(0, 3)
         centre.setStretchFactor(1, 2)
         centre.setSizes([600, 330])
         main = QSplitter(Qt.Orientation.Horizontal)
+        main.setObjectName("mainSplitter")
         main.addWidget(centre)
         main.addWidget(self.sticks)
         main.setStretchFactor(0, 5)
         main.setStretchFactor(1, 2)
         main.setSizes([960, 420])
-        self.setCentralWidget(main)
+        self.centre_splitter, self.main_splitter = centre, main
+        self.pages = QTabWidget()
+        self.pages.setObjectName("pages")
+        self.pages.setDocumentMode(True)
+        self.trial_page = main
+        self.pages.addTab(main, "Trial")
+        self.setCentralWidget(self.pages)
+        self._layout_before: dict[str, list[int]] = {}     # sizes to go back to (large 3-D view, labelling)
+        self.sticks.largeChanged.connect(self._large_3d_layout)
         # status bar: message, progress, cancel
         sb = self.statusBar()
         self.progress = QProgressBar()
@@ -201,7 +224,7 @@ class MainWindow(ProcessingMixin, QMainWindow):
         A = self.actions_by_id
         sc = self.scrubber
         handlers = {
-            "new": self.new_project, "open": self.open_dialog, "save": self.save, "save_as": self.save_as_dialog,
+            "open": self.open_dialog, "save": self.save, "save_as": self.save_as_dialog,
             "quit": self.close, "step_fwd": lambda: sc.step(1), "step_back": lambda: sc.step(-1),
             "step_fwd_sampling": lambda: sc.step_sampling(1), "step_back_sampling": lambda: sc.step_sampling(-1),
             "play": sc.toggle_play, "first": sc.go_first, "last": sc.go_last,
@@ -227,8 +250,7 @@ class MainWindow(ProcessingMixin, QMainWindow):
             self.overlay_bar.addAction(a)
         mb = self.menuBar()
         m = mb.addMenu("&File")
-        for aid in ("new", "open"):
-            m.addAction(A[aid])
+        m.addAction(A["open"])
         self.recent_menu = m.addMenu("Open &Recent")
         m.addSeparator()
         for aid in ("save", "save_as"):
@@ -243,6 +265,12 @@ class MainWindow(ProcessingMixin, QMainWindow):
             m.addAction(a)
         m.addSeparator()
         m.addAction(A["fit"])
+        self.large_3d_action = QAction("&Large 3-D view", self, checkable=True)
+        self.large_3d_action.setObjectName("action_large_3d")
+        self.large_3d_action.setShortcut(QKeySequence("Ctrl+3"))
+        self.large_3d_action.toggled.connect(self.sticks.set_large_3d)
+        self.sticks.largeChanged.connect(self.large_3d_action.setChecked)
+        m.addAction(self.large_3d_action)
         m.addAction(self.browser_dock.toggleViewAction())
         m = mb.addMenu("&Playback")
         for aid in ("play", "step_fwd", "step_back", "step_fwd_sampling", "step_back_sampling", "first", "last",
@@ -261,6 +289,8 @@ class MainWindow(ProcessingMixin, QMainWindow):
         install_study_tools(self)                    # File ▸ New study, Study menu, browser menus, video drops
         install_capture(self)                        # File ▸ Capture…: record a take from two cameras into the study
         self._rebuild_recent()
+        self.labelling.modeChanged.connect(self._labelling_layout)
+        self._restore_layout()
 
     def _connect(self) -> None:
         st = self.state
@@ -276,6 +306,78 @@ class MainWindow(ProcessingMixin, QMainWindow):
         for v in self.views:
             v.frameShown.connect(self._view_shown)
             v.markerClicked.connect(st.set_marker)
+
+    # ------------------------------------------------------------------ the layout, kept in the settings
+    def _restore_layout(self) -> None:
+        for key, splitter in (("main", self.main_splitter), ("centre", self.centre_splitter)):
+            state = self.settings.value(LAYOUT_KEYS[key])
+            if state is not None:
+                splitter.restoreState(state)
+        try:
+            page = int(self.settings.value(LAYOUT_KEYS["page"], 0))
+        except (TypeError, ValueError):
+            page = 0
+        if 0 <= page < self.pages.count():
+            self.pages.setCurrentIndex(page)
+        self.pages.currentChanged.connect(lambda i: self.settings.setValue(LAYOUT_KEYS["page"], int(i)))
+        for splitter in (self.main_splitter, self.centre_splitter):
+            splitter.splitterMoved.connect(lambda _pos, _i: self._save_layout())
+
+    def _save_layout(self) -> None:
+        """The splitters' sizes as the operator set them (not those of a large 3-D view or of labelling)."""
+        if self._layout_before:
+            return
+        self.settings.setValue(LAYOUT_KEYS["main"], self.main_splitter.saveState())
+        self.settings.setValue(LAYOUT_KEYS["centre"], self.centre_splitter.saveState())
+
+    def show_page(self, widget) -> None:
+        """Bring a page (the trial page, the study results) to the front."""
+        self.pages.setCurrentWidget(widget)
+
+    def _right_width(self, large: bool) -> int:
+        total = sum(self.main_splitter.sizes())
+        return int(total * LARGE_3D_SHARE) if large else LABELLING_3D_WIDTH
+
+    def _large_3d_layout(self, on: bool) -> None:
+        main = self.main_splitter
+        labelling = bool(getattr(self.labelling, "on", False))
+        if on:
+            self._layout_before.setdefault("main", main.sizes())
+        elif not labelling:
+            before = self._layout_before.pop("main", None)
+            if before is not None:
+                main.setSizes(before)
+            return
+        total = sum(main.sizes())
+        right = self._right_width(on)
+        main.setSizes([total - right, right])
+
+    def _labelling_layout(self, on: bool) -> None:
+        """Labelling: the videos get the room, the 3-D view stays beside them alone (the planes hidden), the
+        angle graphs keep their least height; leaving restores the sizes."""
+        main, centre = self.main_splitter, self.centre_splitter
+        self.sticks.show_planes(not on)
+        if on:
+            self._layout_before.setdefault("main", main.sizes())
+            self._layout_before.setdefault("centre", centre.sizes())
+            total = sum(main.sizes())
+            right = self._right_width(self.sticks.large_3d)
+            main.setSizes([total - right, right])
+            h = sum(centre.sizes())
+            graphs = self.angles.minimumSizeHint().height()
+            centre.setSizes([h - graphs, graphs])
+            return
+        centre_before = self._layout_before.pop("centre", None)
+        if centre_before is not None:
+            centre.setSizes(centre_before)
+        if self.sticks.large_3d:
+            total = sum(main.sizes())
+            right = self._right_width(True)
+            main.setSizes([total - right, right])
+        else:
+            before = self._layout_before.pop("main", None)
+            if before is not None:
+                main.setSizes(before)
 
     # ------------------------------------------------------------------ title, errors
     def _update_title(self) -> None:
@@ -559,6 +661,7 @@ class MainWindow(ProcessingMixin, QMainWindow):
         if not self.maybe_save():
             ev.ignore()
             return
+        self._save_layout()
         self.shutdown()
         ev.accept()
 

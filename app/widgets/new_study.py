@@ -39,7 +39,7 @@ from PySide6.QtWidgets import (
 )
 
 from app.core.errors import ArmcapError
-from app.workbench.study_view import is_video, pair_videos
+from app.workbench.study_view import is_video, pair_videos, partner_name
 
 log = logging.getLogger(__name__)
 VIDEO_FILTER = "Videos (*.avi *.mp4 *.mov *.mkv *.m4v *.mpg);;All files (*)"
@@ -137,8 +137,24 @@ class NewStudyDialog(QDialog):
             self.accept()
 
 
+def video_folder(project, videos=()) -> str:
+    """Where a video file dialog opens: beside a video already chosen, else beside the study's last
+    trial's videos, else in the study folder."""
+    for v in videos:
+        if v and Path(v).parent.is_dir():
+            return str(Path(v).parent)
+    for t in reversed(list(getattr(project, "trials", []) or [])):
+        if t.videos:
+            folder = t.videos[0].resolve(project.root).parent
+            if folder.is_dir():
+                return str(folder)
+    return str(project.root) if getattr(project, "root", None) else ""
+
+
 class AddTrialDialog(QDialog):
-    """A trial: its subject, task, number, session and each camera's video."""
+    """A trial: its subject, task, number, session and each camera's video.  A video chosen for one
+    camera proposes the others' by its name's camera tag (``cam1.mp4`` → ``cam2.mp4``) where that
+    file exists and their field is empty; the file dialogs open beside the videos."""
 
     def __init__(self, project, subject: str | None = None, task: str | None = None, videos=(), note: str = "",
                  n_cameras: int = 2, parent=None):
@@ -154,8 +170,15 @@ class AddTrialDialog(QDialog):
         self.standard = QCheckBox("standard-position take (the subject's initial deviation)")
         self.check = QCheckBox("a check of the tracker, not a task (left out of the task tables)")
         self.session = QComboBox(editable=True)
+        self.session.setObjectName("session")
         self.session.addItem("")
-        self.session.addItems(list(getattr(project, "sessions", {}) or {}))
+        sessions = list(getattr(project, "sessions", {}) or {})
+        self.session.addItems(sessions)
+        self.session.lineEdit().setPlaceholderText("the recording day or set-up, e.g. 2024-05-02 (its calibrations "
+                                                   "serve every trial of it)" if not sessions else
+                                                   f"a session of the study ({', '.join(sessions[:3])}…) or a new one")
+        if sessions:
+            self.session.setCurrentText(sessions[-1])
         self.session.setToolTip("the recording session (a day, a set-up) whose calibrations the trial uses; "
                                 "empty: none yet")
         self.videos: list[QLineEdit] = []
@@ -166,13 +189,13 @@ class AddTrialDialog(QDialog):
         form.addRow("", self.check)
         form.addRow("trial", self.trial)
         form.addRow("session", self.session)
-        start = str(project.root) if getattr(project, "root", None) else ""
         for c in range(n_cameras):
             e = QLineEdit()
             e.setObjectName(f"video{c + 1}")
             e.setPlaceholderText(f"camera {c + 1}'s video of this trial")
+            e.editingFinished.connect(lambda c=c: self.propose_partners(c))
             b = QPushButton("Browse…")
-            b.clicked.connect(lambda _=False, e=e: self._browse(e, start))
+            b.clicked.connect(lambda _=False, e=e: self._browse(e))
             row = QHBoxLayout()
             row.addWidget(e, 1)
             row.addWidget(b)
@@ -201,11 +224,35 @@ class AddTrialDialog(QDialog):
         self.standard.setChecked(self.task.currentText() == "standard")
         self.resize(640, 380)
 
-    def _browse(self, edit: QLineEdit, start: str) -> None:
-        path, _ = QFileDialog.getOpenFileName(self, "Video", str(Path(edit.text()).parent) if edit.text() else start,
-                                              VIDEO_FILTER)
+    def browse_folder(self) -> str:
+        """Where the Browse… dialogs open (:func:`video_folder`)."""
+        return video_folder(self.project, [e.text().strip() for e in self.videos])
+
+    def _browse(self, edit: QLineEdit) -> None:
+        path, _ = QFileDialog.getOpenFileName(self, "Video", self.browse_folder(), VIDEO_FILTER)
         if path:
             edit.setText(path)
+            self.propose_partners(self.videos.index(edit))
+
+    def propose_partners(self, camera: int) -> list[int]:
+        """Fill the empty video fields of the other cameras from camera ``camera``'s file name
+        (:func:`~app.workbench.study_view.partner_name`) where that file exists; the cameras filled."""
+        src = self.videos[camera].text().strip()
+        if not src:
+            return []
+        filled = []
+        for c, e in enumerate(self.videos):
+            if c == camera or e.text().strip():
+                continue
+            name = partner_name(Path(src).name, c)
+            if name and name != Path(src).name and (Path(src).parent / name).is_file():
+                e.setText(str(Path(src).parent / name))
+                filled.append(c)
+        if filled:
+            self.note.setText("proposed from camera %d's name: %s" % (camera + 1, ", ".join(
+                f"camera {c + 1} {Path(self.videos[c].text()).name}" for c in filled)) + " (check, or Swap)")
+            self.note.setVisible(True)
+        return filled
 
     def swap(self) -> None:
         a, b = self.videos[0].text(), self.videos[1].text()
@@ -505,8 +552,9 @@ def install_study_tools(window) -> StudyTools:
     A["sync"].triggered.connect(lambda _=False: open_sync(window))
     A["process_ready"].triggered.connect(lambda _=False: process_ready(window))
     if file_menu is not None:
-        acts = file_menu.actions()
-        file_menu.insertAction(acts[1] if len(acts) > 1 else None, A["new_study"])
+        acts = file_menu.actions()                  # the File menu's one "new": first, Ctrl+N
+        A["new_study"].setShortcut("Ctrl+N")
+        file_menu.insertAction(acts[0] if acts else None, A["new_study"])
     menu.insertSeparator(A["add_subject"])
     menu.insertSeparator(A["sessions"])
     menu.insertSeparator(A["process_ready"])

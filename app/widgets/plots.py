@@ -66,6 +66,7 @@ def deferred(owner, fn, ms: int) -> QTimer:
     return t
 
 
+PLOT_MIN_HEIGHT = 120                  # px, an angle graph's least height (its curves readable)
 STICKS_DELAY_MS = 40                   # after new results the stick views redraw this much later
 
 
@@ -124,7 +125,11 @@ class _AspectBox(QWidget):
 
 
 class StickViews(QWidget):
-    """Three orthogonal stick views and a 3-D view of the current trial."""
+    """Three orthogonal stick views and a 3-D view of the current trial.  The 3-D view may take the
+    whole column (:meth:`set_large_3d`, its "large" button; ``largeChanged(on)``), and the planes may be
+    left out (:meth:`show_planes`: labelling keeps only the 3-D view beside the videos)."""
+
+    largeChanged = Signal(bool)
 
     def __init__(self, state, parent=None):
         super().__init__(parent)
@@ -159,12 +164,43 @@ class StickViews(QWidget):
         for k in (0, 1):                                      # four equal cells
             grid.setRowStretch(k, 1)
             grid.setColumnStretch(k, 1)
+        self.large_3d = False
+        self.planes_shown = True
+        self.view3d.enlargeToggled.connect(self.set_large_3d)
         self._trace_shown_at = 0.0
         self._drawn = None                                    # (results, sample) of the current stick drawn
         self._later = deferred(self, self.refresh, STICKS_DELAY_MS)
         state.trialChanged.connect(lambda _t: self.refresh())
         state.resultsChanged.connect(lambda: self._later.isActive() or self._later.start())
         state.frameSettled.connect(self.set_frame)
+
+    def set_large_3d(self, on: bool) -> None:
+        """The 3-D view over the whole column (the three planes hidden), or back in its cell."""
+        on = bool(on)
+        if self.view3d.enlarge.isChecked() != on:
+            self.view3d.enlarge.setChecked(on)                # its toggle comes back here
+            return
+        if on == self.large_3d:
+            return
+        self.large_3d = on
+        self._place()
+        self.largeChanged.emit(on)
+
+    def show_planes(self, on: bool) -> None:
+        """Show the three stick planes beside the 3-D view (True), or the 3-D view alone."""
+        self.planes_shown = bool(on)
+        self._place()
+
+    def _place(self) -> None:
+        grid = self.layout()
+        planes = self.planes_shown and not self.large_3d
+        grid.removeWidget(self.view3d)
+        for box in self.boxes:
+            box.setVisible(planes)
+        if planes:
+            grid.addWidget(self.view3d, 1, 1)
+        else:
+            grid.addWidget(self.view3d, 0, 0, 2, 2)
 
     def _control_points(self) -> np.ndarray | None:
         trial = self.state.trial
@@ -251,6 +287,7 @@ class AngleGraphs(FollowsTimeAxis, QWidget):
             pw.showGrid(x=True, y=True, alpha=0.25)
             pw.setLabel("left", "deg")
             pw.setLabel("bottom", "frame (camera 1)")
+            pw.setMinimumHeight(PLOT_MIN_HEIGHT)  # a usable graph in every layout (labelling, a large 3-D view)
             pw.disableAutoRange()                 # ranges follow the data in steps (see refresh)
             cur = pg.InfiniteLine(angle=90, movable=False, pen=pg.mkPen("#ff7f0e", width=2))
             pw.addItem(cur, ignoreBounds=True)

@@ -1,9 +1,11 @@
 """Hook the results and export tools into a main window with one call: :func:`install_results_tools`.
 
-Adds a "Study results" dock (:class:`~app.widgets.results.QtResultsView`,
-hidden until asked for; toggled from the View menu) and a Results menu:
+Adds a "Study results" page beside the trial page of the window's
+``pages`` (:class:`~app.widgets.results.QtResultsView`: its own tab, so the
+tables never squeeze the videos and graphs) and a Results menu:
 
-* Study results — show the dock; the tables are (re)read on a worker.
+* Study results — show the page; the tables are (re)read on a worker when
+  the page is shown after a change.
 * Export stick diagrams… / angle–time graphs… (raw, or with the initial
   deviation subtracted) — the current trial's matplotlib figure
   (:mod:`app.core.report.figures`) as PNG, SVG or PDF.
@@ -47,7 +49,7 @@ from PySide6.QtWidgets import (
 )
 
 from app.widgets.edit_tools import find_menu  # one menu lookup for the installed tools
-from app.widgets.results import QtResultsDock, study_results
+from app.widgets.results import QtResultsView, study_results
 
 log = logging.getLogger(__name__)
 
@@ -115,7 +117,7 @@ class ExportDialog(QDialog):
 # the window side
 # --------------------------------------------------------------------------
 class ResultsTools(QObject):
-    """The results dock, the export actions and their jobs for one window.
+    """The results page, the export actions and their jobs for one window.
 
     Signals: ``jobStarted(title)``, ``jobProgress(done, total)``,
     ``jobFinished(JobOutcome)``, ``jobFailed(title, message)``,
@@ -132,14 +134,13 @@ class ResultsTools(QObject):
     def __init__(self, window: QMainWindow):
         super().__init__(window)
         self.window = window
-        self.dock = QtResultsDock(window)
-        self.view = self.dock.view
+        self.view = QtResultsView()
+        self.view.setObjectName("resultsPage")
         self.job = None                     # the running export (FunctionWorker)
         self.job_title = ""
         self.progress_dialog: QProgressDialog | None = None
         self._compute = None                # the running results read
         self._stale = True
-        self._placed = False                # first shown floating, then where the operator leaves it
         self.batch_workers: int | None = None     # run_batch workers (None = every core)
         self.ask_figure_path = self._ask_figure_path
         self.ask_export = self._ask_export
@@ -153,7 +154,6 @@ class ResultsTools(QObject):
         self.cancel_action.triggered.connect(lambda _c=False: self.cancel_job())
         self.trial_actions: list[QAction] = []
         self.view.refreshRequested.connect(self.refresh_results)
-        self.dock.visibilityChanged.connect(lambda vis: vis and self._stale and self.refresh_results())
         self.jobNote.connect(self._on_note)
 
     # -- the window's data --------------------------------------------------------
@@ -433,22 +433,26 @@ class ResultsTools(QObject):
         self.jobFinished.emit(self.last_outcome)
 
     # -- the results view -------------------------------------------------------------
+    @property
+    def shown(self) -> bool:
+        """The results page is the window's current page."""
+        pages = getattr(self.window, "pages", None)
+        return pages is not None and pages.currentWidget() is self.view
+
     def show_results(self) -> None:
-        """Show the dock (the first time docked along the window's foot, the whole width and
-        half the height, so wide tables fit; the operator may float or move it) and read the tables."""
-        if not self._placed:
-            self._placed = True
-            self.dock.setFloating(False)
-            self.window.addDockWidget(Qt.DockWidgetArea.BottomDockWidgetArea, self.dock)
-            self.dock.show()
-            self.window.resizeDocks([self.dock], [int(self.window.height() * 0.5)], Qt.Orientation.Vertical)
-        self.dock.show()
-        self.dock.raise_()
+        """Bring the results page to the front and read the tables."""
+        pages = getattr(self.window, "pages", None)
+        if pages is not None:
+            pages.setCurrentWidget(self.view)
         self.refresh_results()
+
+    def _page_changed(self) -> None:
+        if self.shown and self._stale:
+            self.refresh_results()
 
     def mark_stale(self) -> None:
         self._stale = True
-        if self.dock.isVisible():
+        if self.shown:
             self.refresh_results()
 
     def refresh_results(self):
@@ -519,15 +523,21 @@ class ResultsTools(QObject):
 
 
 def install_results_tools(window: QMainWindow) -> ResultsTools:
-    """Add the study-results dock and the Results menu (exports) to ``window``; returns the tools
-    (also ``window.results_tools``)."""
+    """Add the study-results page (to ``window.pages``) and the Results menu (exports) to ``window``;
+    returns the tools (also ``window.results_tools``)."""
     tools = ResultsTools(window)
-    dock = tools.dock
-    window.addDockWidget(Qt.DockWidgetArea.RightDockWidgetArea, dock)
-    dock.hide()
-    view = find_menu(window, "View")
-    if view is not None:
-        view.addAction(dock.toggleViewAction())
+    pages = getattr(window, "pages", None)
+    if pages is not None:
+        pages.addTab(tools.view, "Study results")
+        pages.currentChanged.connect(lambda _i: tools._page_changed())
+        view = find_menu(window, "View")
+        if view is not None:
+            for k, text in ((0, "&Trial page"), (1, "Study &results page")):
+                a = QAction(text, window)
+                a.setObjectName(f"action_page_{k}")
+                a.setShortcut(f"Ctrl+{k + 1}")
+                a.triggered.connect(lambda _c=False, w=pages.widget(k): pages.setCurrentWidget(w))
+                view.addAction(a)
     menu = QMenu("&Results", window)
     before = next((a for a in window.menuBar().actions() if a.text().replace("&", "").lower() == "settings"), None)
     if before is not None:
@@ -577,7 +587,6 @@ def install_results_tools(window: QMainWindow) -> ResultsTools:
             return shutdown(*a, **kw)
         window.shutdown = _shutdown
     window.results_tools = tools
-    window.results_dock = dock
     return tools
 
 

@@ -26,7 +26,6 @@ from PySide6.QtGui import QAction, QBrush, QColor, QFont, QGuiApplication, QKeyS
 from PySide6.QtWidgets import (
     QAbstractItemView,
     QComboBox,
-    QDockWidget,
     QFrame,
     QHBoxLayout,
     QLabel,
@@ -536,15 +535,5 @@ class QtResultsView(QWidget):
         return next((w for w in self.shown_tables() if w.table.key == key), None)
 
 
-class QtResultsDock(QDockWidget):
-    """A dock holding :class:`QtResultsView` (objectName 'resultsDock')."""
-
-    def __init__(self, parent=None, title: str = "Study results"):
-        super().__init__(title, parent)
-        self.setObjectName("resultsDock")
-        self.view = QtResultsView(self)
-        self.setWidget(self.view)
-
-
-__all__ = ["FLAG_ROLE", "QtReportTable", "QtResultsDock", "QtResultsView", "ReportTableModel", "StudyResults",
+__all__ = ["FLAG_ROLE", "QtReportTable", "QtResultsView", "ReportTableModel", "StudyResults",
            "study_results", "table_notes"]

@@ -21,8 +21,9 @@ import os
 
 import numpy as np
 import pyqtgraph as pg
+from PySide6.QtCore import Signal
 from PySide6.QtGui import QFont
-from PySide6.QtWidgets import QLabel, QSizePolicy, QVBoxLayout, QWidget
+from PySide6.QtWidgets import QHBoxLayout, QLabel, QSizePolicy, QToolButton, QVBoxLayout, QWidget
 
 from app.workbench.overlays import MARKER_COLOURS
 
@@ -30,7 +31,8 @@ log = logging.getLogger(__name__)
 
 BACKGROUND = "#1c1c1c"
 GRID_MM = 100.0                 # floor grid square
-TICK_MM = 200.0                 # axis tick spacing
+TICK_STEPS_MM = (50.0, 100.0, 200.0, 250.0, 500.0, 1000.0, 2000.0, 5000.0)   # tick spacings to choose from
+MAX_TICKS = 4                   # at most this many numbered ticks on an axis (their labels never run together)
 STICK_RGBA = (1.0, 1.0, 1.0, 1.0)
 SEGMENT_RGBA = (0.62, 0.72, 0.85, 0.9)
 TRACE_RGBA = (0.75, 0.75, 0.75, 0.28)
@@ -120,6 +122,22 @@ def scene_box(*arrays) -> tuple[np.ndarray, np.ndarray] | None:
     return allp.min(axis=0), allp.max(axis=0)
 
 
+def tick_step(span_mm: float) -> float:
+    """The smallest of TICK_STEPS_MM that puts at most MAX_TICKS numbered ticks on an axis ``span_mm`` long."""
+    for step in TICK_STEPS_MM:
+        if span_mm / step <= MAX_TICKS:
+            return step
+    return TICK_STEPS_MM[-1] * np.ceil(span_mm / (MAX_TICKS * TICK_STEPS_MM[-1]))
+
+
+def axis_ticks(start: float, stop: float, skip_start: bool) -> list[float]:
+    """Tick values on [start, stop] (mm) at :func:`tick_step` of the span, none within half a step of the
+    axis's far end (its name is written there); ``skip_start``: none at the corner (X's first tick says it)."""
+    step = tick_step(stop - start)
+    vals = np.arange(np.ceil(start / step) * step, stop - 0.5 * step, step)
+    return [float(v) for v in vals if not (skip_start and abs(v - start) < 0.5 * step)]
+
+
 def _rgba(hexcol: str, alpha: float = 1.0) -> tuple[float, float, float, float]:
     h = hexcol.lstrip("#")
     return tuple(int(h[i:i + 2], 16) / 255.0 for i in (0, 2, 4)) + (alpha,)
@@ -127,7 +145,10 @@ def _rgba(hexcol: str, alpha: float = 1.0) -> tuple[float, float, float, float]:
 
 class View3D(QWidget):
     """The 3-D panel.  ``set_scene(trace, control, segments)`` once per trial/results,
-    ``set_current(P, stick)`` per cursor frame.  ``gl`` is the GLViewWidget (None in the fallback)."""
+    ``set_current(P, stick)`` per cursor frame.  ``gl`` is the GLViewWidget (None in the fallback).
+    ``enlarge`` (a check button in its title row) asks for a large pane: ``enlargeToggled(on)``."""
+
+    enlargeToggled = Signal(bool)
 
     def __init__(self, parent=None):
         super().__init__(parent)
@@ -138,7 +159,18 @@ class View3D(QWidget):
         self.title.setToolTip("drag: rotate · wheel: zoom · Ctrl-drag or middle-drag: pan")
         self.title.setStyleSheet("font-size: 8pt; color: #444;")
         self.title.setWordWrap(True)
-        lay.addWidget(self.title)
+        self.enlarge = QToolButton()
+        self.enlarge.setObjectName("enlarge3d")
+        self.enlarge.setText("⤢ large")
+        self.enlarge.setCheckable(True)
+        self.enlarge.setToolTip("give the 3-D view a large pane (View ▸ Large 3-D view); again: back")
+        self.enlarge.setStyleSheet("font-size: 8pt;")
+        self.enlarge.toggled.connect(self.enlargeToggled)
+        head = QHBoxLayout()
+        head.setContentsMargins(0, 0, 0, 0)
+        head.addWidget(self.title, 1)
+        head.addWidget(self.enlarge)
+        lay.addLayout(head)
         self.gl = None
         self.note = None
         self._segments: tuple = ()
@@ -217,8 +249,9 @@ class View3D(QWidget):
 
     def _floor_and_axes(self, box) -> None:
         """The floor grid under the scene (100 mm squares, one square beyond it), the X/Y/Z axes from
-        its corner with ticks every 200 mm; the camera framed on a new extent only (an unchanged one
-        keeps the operator's zoom and pan: results refresh often while processing)."""
+        its corner with at most MAX_TICKS numbered ticks each, written just outside the grid so that
+        no two axes' numbers meet at the corner; the camera framed on a new extent only (an unchanged
+        one keeps the operator's zoom and pan: results refresh often while processing)."""
         import pyqtgraph.opengl as gl
         if box is None:
             lo, hi = np.array([-500.0, -500.0, 0.0]), np.array([500.0, 500.0, 500.0])
@@ -247,11 +280,17 @@ class View3D(QWidget):
             self.ticks.append(gl.GLTextItem(pos=np.array(end, float), text=f"{'XYZ'[k]} (mm)", color=_hexish(k),
                                             font=font))
             start, stop = (x0, y0, z0)[k], end[k]
-            for val in np.arange(np.ceil(start / TICK_MM) * TICK_MM, stop - 0.5 * TICK_MM, TICK_MM):
-                if k and abs(val - start) < 1e-6:
-                    continue                                  # the corner's value is X's first tick
+            out = 0.04 * float(max(x1 - x0, y1 - y0))          # numbers this far outside the grid's edge
+            for val in axis_ticks(start, stop, skip_start=k > 0):
                 p = [x0, y0, z0]
-                p[k] = float(val)
+                p[k] = val
+                if k == 0:
+                    p[1] -= out                               # X's numbers in front of the grid
+                elif k == 1:
+                    p[0] -= out                               # Y's to its left
+                else:
+                    p[0] -= out                               # Z's beside the vertical axis
+                    p[1] -= out
                 self.ticks.append(gl.GLTextItem(pos=np.array(p), text=f"{val + 0.0:.0f}",
                                                 color=(200, 200, 200, 255), font=font))
         for t in self.ticks:

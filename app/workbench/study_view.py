@@ -33,6 +33,30 @@ def is_video(path) -> bool:
     return Path(path).suffix.lower() in VIDEO_SUFFIXES
 
 
+def partner_name(name: str, camera: int) -> str | None:
+    """The file name camera ``camera`` (0-based) would have beside ``name``, by its camera tag
+    (``trial3_cam1.mp4`` → ``trial3_cam2.mp4``; ``camera1``, ``view1``, ``c1``); None without a tag."""
+    path = Path(name)
+    for pat in _TAGS:
+        m = pat.search(path.stem)
+        if m:
+            stem = path.stem[:m.start(1)] + str(camera + 1) + path.stem[m.end(1):]
+            return stem + path.suffix
+    return None
+
+
+def guesses_near(folder, camera: int) -> Path | None:
+    """A CSV of approximate control-point positions in ``folder`` for ``camera`` (0-based): "guess" in
+    its name and the camera's tag (``guess_camera2.csv``, ``cam2_guess.csv``, ``guesses-c2.csv``)."""
+    try:
+        files = sorted(q for q in Path(folder).iterdir() if q.is_file() and q.suffix.lower() == ".csv"
+                       and "guess" in q.name.lower())
+    except OSError:
+        return None
+    return next((q for q in files if camera_tag(q.name.lower().replace("guesses", "").replace("guess", "")) == camera),
+                None)
+
+
 def videos_in(paths) -> list[Path]:
     """The video files among ``paths`` (files, or the videos directly inside a folder), sorted by name."""
     out: list[Path] = []
@@ -326,7 +350,7 @@ class WizardPrefill:
 def wizard_prefill(project, session: str, camera: int) -> WizardPrefill:
     """The wizard's start for ``camera`` (0-based) of ``session``: the image or video frame it was
     calibrated from, else frame 0 of the session's first trial's video of that camera; the study's
-    control points; a guesses CSV lying beside the image (``guess*camera<N>*.csv``); the save path
+    control points; a guesses CSV lying beside the image (:func:`guesses_near`); the save path
     ``<study>/calibration/<session>/camera<N>.json``."""
     from app.workbench.study_ops import video_facts
     ses = project.sessions.get(session)
@@ -357,9 +381,9 @@ def wizard_prefill(project, session: str, camera: int) -> WizardPrefill:
         pre.control_points = str(project.path(project.control_points))
     if pre.source is not None:
         folder = Path(pre.source).parent
-        cands = sorted(folder.glob(f"guess*camera{camera + 1}*.csv")) + sorted(folder.glob(f"guess*cam{camera + 1}*.csv"))
-        if cands:
-            pre.guesses = str(cands[0])
+        found = guesses_near(folder, camera)
+        if found is not None:
+            pre.guesses = str(found)
     if project.root is not None:
         pre.save_to = str(Path(project.root) / "calibration" / session / f"camera{camera + 1}.json")
     return pre
@@ -377,9 +401,8 @@ def trial_prefill(project, entry, camera: int) -> WizardPrefill:
         if found is not None:
             pre.source = str(found)
             pre.note = f"Calibration image found beside {entry.id}'s videos: {found.name}"
-            cands = sorted(found.parent.glob(f"guess*camera{camera + 1}*.csv")) + \
-                sorted(found.parent.glob(f"guess*cam{camera + 1}*.csv"))
-            pre.guesses = str(cands[0]) if cands else None
+            guesses = guesses_near(found.parent, camera)
+            pre.guesses = str(guesses) if guesses is not None else None
         cps = sorted(folder.glob("control_points*.csv"))
         pre.control_points = str(project.path(project.control_points)) if project.control_points else \
             (str(cps[0]) if cps else None)

@@ -87,8 +87,50 @@ def test_window_texts_fit_and_labelling_gives_the_videos_room(qtbot, window, stu
     assert not _hidden_toolbar_actions(win.overlay_bar)             # nothing hidden behind "»"
     assert all(lab.fits() for lab in labels), [lab.text() for lab in labels if not lab.fits()]
     scale = 1.0 / win.views[0].vb.viewPixelSize()[0]
-    assert scale >= 0.8 and scale > normal_scale                   # 640 x 480 drawn near full size
-    assert win.sticks.width() == 0                                 # the stick column folded away
+    assert scale >= 0.75 and scale > normal_scale                  # 640 x 480 drawn near full size
+    assert win.sticks.view3d.isVisible() and win.sticks.view3d.width() >= 150   # the 3-D view stays, alone
+    assert not any(b.isVisible() for b in win.sticks.boxes)
     win.labelling.set_mode(False)
     qtbot.wait(50)
-    assert win.sticks.width() > 100                                # and back
+    assert all(b.isVisible() for b in win.sticks.boxes) and win.sticks.width() > 300   # and back
+
+
+def _graph_heights(win) -> list[int]:
+    return [pw.height() for pw in win.angles.plots.values()]
+
+
+def test_graphs_keep_a_usable_height_in_every_mode_and_the_3d_view_enlarges(qtbot, window, study_src, settings):
+    """Normal, labelling, a large 3-D view, labelling with a large 3-D view, the splitter dragged to its
+    end: the angle graphs never shrink below PLOT_MIN_HEIGHT; the large 3-D view takes half the page."""
+    from app.widgets.plots import PLOT_MIN_HEIGHT
+    win = open_and_wait(qtbot, window, study_src, frame=40)
+    window.resize(1600, 960)
+    qtbot.wait(50)
+    small = win.sticks.view3d.size()
+    assert min(_graph_heights(win)) >= PLOT_MIN_HEIGHT
+    win.large_3d_action.trigger()                                   # View ▸ Large 3-D view
+    qtbot.wait(50)
+    assert win.sticks.large_3d and win.sticks.view3d.enlarge.isChecked()
+    big = win.sticks.view3d.size()
+    assert big.width() >= 3 * small.width() and big.width() * big.height() >= 4 * small.width() * small.height()
+    assert big.width() >= 0.45 * win.trial_page.width()
+    assert not any(b.isVisible() for b in win.sticks.boxes) and min(_graph_heights(win)) >= PLOT_MIN_HEIGHT
+    win.labelling.set_mode(True)
+    qtbot.waitUntil(lambda: win.labelling.dock.isVisible(), timeout=3000)
+    qtbot.wait(50)
+    assert win.sticks.view3d.width() >= 0.45 * win.trial_page.width()      # still large while labelling
+    assert min(_graph_heights(win)) >= PLOT_MIN_HEIGHT
+    win.sticks.view3d.enlarge.click()                               # back to the small one, still labelling
+    qtbot.wait(50)
+    assert not win.large_3d_action.isChecked() and 150 <= win.sticks.view3d.width() < 300
+    assert min(_graph_heights(win)) >= PLOT_MIN_HEIGHT
+    win.labelling.set_mode(False)
+    qtbot.wait(50)
+    assert win.sticks.view3d.size() == small and all(b.isVisible() for b in win.sticks.boxes)
+    # dragging the splitter to the bottom leaves the graphs their height, and the sizes are kept
+    c = win.centre_splitter
+    c.moveSplitter(sum(c.sizes()), 1)
+    c.splitterMoved.emit(sum(c.sizes()), 1)
+    qtbot.wait(50)
+    assert min(_graph_heights(win)) >= PLOT_MIN_HEIGHT
+    assert settings.value("layout/centre_splitter") is not None

@@ -296,3 +296,32 @@ def test_videos_dropped_on_the_window_open_the_trial_dialog(qtbot, window, take,
     dlg.accept()
     e = window.state.project.trial("P02/standard/1")
     assert e.is_standard and e.videos[0].path.endswith("fork_cam2.avi")
+
+
+def test_the_new_trial_dialog_proposes_camera_2_and_looks_beside_the_videos(qtbot, window, tmp_path):
+    """cam1.mp4 chosen: cam2.mp4 beside it fills camera 2; Browse opens beside the videos; the session
+    field says what it wants; File has one "new" (New study…); guesses named cam1_guess.csv are found."""
+    from app.widgets.new_study import AddTrialDialog
+    from app.workbench.study_view import guesses_near, partner_name
+    vids = tmp_path / "videos"
+    vids.mkdir()
+    for n in ("cam1.mp4", "cam2.mp4", "cam1_guess.csv", "cam2_guess.csv", "guess_camera1.csv"):
+        (vids / n).write_bytes(b"x")
+    assert window.study_tools.new_study(tmp_path / "study")
+    p = window.state.project
+    dlg = AddTrialDialog(p, "S01", "drinking", parent=window)
+    qtbot.addWidget(dlg)
+    assert dlg.session.lineEdit().placeholderText().startswith("the recording day")
+    assert dlg.browse_folder() == str(p.root)                       # nothing chosen yet: the study folder
+    dlg.videos[0].setText(str(vids / "cam1.mp4"))
+    assert dlg.propose_partners(0) == [1]
+    assert dlg.videos[1].text() == str(vids / "cam2.mp4") and "cam2.mp4" in dlg.note.text()
+    assert dlg.browse_folder() == str(vids)
+    dlg.videos[1].setText(str(vids / "other.mp4"))                  # a field already filled is left alone
+    assert dlg.propose_partners(0) == [] and dlg.videos[1].text().endswith("other.mp4")
+    assert partner_name("S01_drink_camera1.avi", 1) == "S01_drink_camera2.avi" and partner_name("a.mp4", 1) is None
+    assert guesses_near(vids, 0).name == "cam1_guess.csv" and guesses_near(vids, 1).name == "cam2_guess.csv"
+    file_menu = next(a.menu() for a in window.menuBar().actions() if a.text().replace("&", "") == "File")
+    texts = [a.text().replace("&", "") for a in file_menu.actions() if a.text()]
+    assert texts[0] == "New study…" and not any("New project" in t for t in texts)
+    assert sum(t.startswith("New") for t in texts) == 1

@@ -174,21 +174,26 @@ def _run(qtbot, tools, start, timeout=60000):
     return sig.args[0]
 
 
-def test_results_dock_and_menu_in_the_window(qtbot, window, study_src):
+def test_results_page_and_menu_in_the_window(qtbot, window, study_src):
     tools = _tools(window)
     names = [a.text().replace("&", "") for a in window.menuBar().actions()]
     assert "Results" in names
     acts = {a.objectName() for a in tools.menu.actions()}
     assert {"action_study_results", "action_export_sticks", "action_export_angles", "action_export_trial_report",
             "action_export_study_report", "action_export_trial_data", "action_export_study_data"} <= acts
-    assert not tools.dock.isVisible()
+    assert not tools.view.isVisible() and not tools.shown
     open_and_wait(qtbot, window, study_src)
+    heights = {k: pw.height() for k, pw in window.angles.plots.items()}
+    videos = [v.height() for v in window.views]
     with qtbot.waitSignal(tools.resultsReady, timeout=20000) as sig:
         tools.show_results()
     res = sig.args[0]
-    assert tools.dock.isVisible() and list(res.trials) == ["S01/drinking/1"]
-    assert not tools.dock.isFloating()                                  # docked, not over the window
-    assert window.dockWidgetArea(tools.dock) == Qt.DockWidgetArea.BottomDockWidgetArea
+    assert tools.view.isVisible() and list(res.trials) == ["S01/drinking/1"]
+    assert window.pages.currentWidget() is tools.view and not window.trial_page.isVisible()
+    window.show_page(window.trial_page)                                 # back: nothing squeezed by the tables
+    qtbot.wait(50)
+    assert {k: pw.height() for k, pw in window.angles.plots.items()} == heights
+    assert [v.height() for v in window.views] == videos
     trial = read_trial(study_src / "results" / "S01" / "drinking" / "1")
     w = tools.view.find_table("trial_ranges_raw")
     assert _cells(w) == _core_cells(trial_range_table(T.summarise(trial)))

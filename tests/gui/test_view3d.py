@@ -85,3 +85,17 @@ def test_stick_planes_span_the_data_with_equal_aspect(qtbot, window, study_src):
         mm_per_px_x = (x1 - x0) / vb.width()
         mm_per_px_y = (y1 - y0) / vb.height()
         assert mm_per_px_x == pytest.approx(mm_per_px_y, rel=0.02), title
+
+
+def test_axis_ticks_are_few_enough_to_stay_apart():
+    """At most MAX_TICKS numbers an axis whatever its length (the 200 mm ticks of a 1.2 m axis ran
+    together as "200600"), none at the corner for Y and Z, none beside the axis name at the far end."""
+    from app.widgets.view3d import MAX_TICKS, axis_ticks, tick_step
+    for span in (150.0, 480.0, 1200.0, 2600.0, 9000.0, 60000.0):
+        for start in (-700.0, 0.0, 300.0):
+            ticks = axis_ticks(start, start + span, skip_start=True)
+            step = tick_step(span)
+            assert 1 <= len(ticks) <= MAX_TICKS, (span, start, ticks)
+            assert all(b - a == step for a, b in zip(ticks, ticks[1:]))
+            assert all(t >= start + 0.5 * step - 1e-9 and t <= start + span - 0.5 * step + 1e-9 for t in ticks)
+    assert tick_step(1200.0) == 500.0 and axis_ticks(-100.0, 1100.0, False) == [0.0, 500.0]
