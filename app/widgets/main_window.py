@@ -218,7 +218,9 @@ class MainWindow(ProcessingMixin, QMainWindow):
             a = QAction(text, self)
             a.setObjectName(f"action_{aid}")
             a.setShortcuts(shortcuts.load(self.settings, aid, default))
-            a.setShortcutContext(Qt.ShortcutContext.WindowShortcut)
+            # Save works from the window's own tool windows too (Camera offset, Sessions, a floating dock)
+            a.setShortcutContext(Qt.ShortcutContext.ApplicationShortcut if aid in ("save", "save_as")
+                                 else Qt.ShortcutContext.WindowShortcut)
             self.addAction(a)
             self.actions_by_id[aid] = a
         A = self.actions_by_id
@@ -401,9 +403,18 @@ class MainWindow(ProcessingMixin, QMainWindow):
         self.report_error(title, message, details)
 
     # ------------------------------------------------------------------ project
+    def unsaved_text(self) -> str:
+        """What Save would write: the study, and the trials whose labels are edited and not saved."""
+        lab = getattr(self, "labelling", None)
+        trials = [tid for tid, s in (getattr(lab, "sessions", None) or {}).items() if getattr(s, "modified", False)]
+        text = f"the study '{self.state.project.name}'"
+        if trials:
+            text += (f" and the unsaved labels of {', '.join(trials[:4])}" + (" …" if len(trials) > 4 else ""))
+        return text
+
     def _ask_save_dialog(self) -> str:
         r = QMessageBox.question(self, "Unsaved changes",
-                                 f"Save the changes to '{self.state.project.name}'?",
+                                 f"Save the changes to {self.unsaved_text()}?",
                                  QMessageBox.StandardButton.Save | QMessageBox.StandardButton.Discard
                                  | QMessageBox.StandardButton.Cancel)
         return {QMessageBox.StandardButton.Save: "save",

@@ -66,6 +66,8 @@ def deferred(owner, fn, ms: int) -> QTimer:
     return t
 
 
+EMPTY_X_RANGE = (0.0, 100.0)           # the angle graphs' axes when no trial is open (frames)
+EMPTY_Y_RANGE = (-90.0, 90.0)          # (degrees)
 PLOT_MIN_HEIGHT = 120                  # px, an angle graph's least height (its curves readable)
 STICKS_DELAY_MS = 40                   # after new results the stick views redraw this much later
 
@@ -217,6 +219,10 @@ class StickViews(QWidget):
             for tr, cur in zip(self.traces, self.current):
                 tr.setData([], [])
                 cur.setData([], [])
+            if self.state.trial is None:                      # no trial: neutral planes, not the last one's
+                for pw, box in zip(self.plots, self.boxes):
+                    box.set_aspect(1.0)
+                    pw.setRange(xRange=fit_range(np.zeros(0)), yRange=fit_range(np.zeros(0)), padding=0.0)
             self.view3d.set_scene(None, self._control_points())
             self.view3d.set_current(None, None)
             return
@@ -356,6 +362,11 @@ class AngleGraphs(FollowsTimeAxis, QWidget):
             if tl is not None:                    # the empty graphs span the trial, not a stopped run's samples
                 ax = self._axis()
                 self.plots["shoulder"].setXRange(ax.x(tl.first), ax.x(max(tl.last, tl.first + 1)), padding=0.02)
+            else:                                 # no trial: no other trial's axes either
+                self._yrange = {}
+                self.plots["shoulder"].setXRange(*EMPTY_X_RANGE, padding=0)
+                for pw in self.plots.values():
+                    pw.setYRange(*EMPTY_Y_RANGE, padding=0)
             self.set_frame(self.state.frame)      # no samples: the cursors hide
             return
         if list(res.columns) != self._columns:

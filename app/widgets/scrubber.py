@@ -108,6 +108,10 @@ class Scrubber(FollowsTimeAxis, QWidget):
         self.setEnabled(tl is not None)
         if tl is None:
             self.frame_label.setText("no trial")
+            self.marks_label.setText("marks – · no trial")       # no other trial's marks either
+            self.slider.blockSignals(True)
+            self.slider.setRange(0, 0)
+            self.slider.blockSignals(False)
             return
         self.slider.blockSignals(True)
         self.slider.setRange(tl.first, tl.last)

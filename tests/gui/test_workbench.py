@@ -344,3 +344,36 @@ def test_the_status_line_says_which_cameras_took_their_detection_from_the_seeds(
     assert msg.startswith("S01/drinking/1: 5 samples, stopped")
     assert "camera 2 detection from the seeds of frame 0: threshold 149, blobs 84-444 px" in msg
     assert "camera 1 detection" not in msg and "gave 6 of the 7" not in msg
+
+
+def test_a_new_empty_study_clears_the_last_trial_and_save_reaches_every_window(qtbot, window, study_src, tmp_path):
+    """A new study after a trial: no curves, neutral axes, no marks of the old trial; Save answers
+    Ctrl+S from the window's tool windows too; the Camera offset dialog closes by a button; the close
+    prompt names the trials whose labels are unsaved."""
+    from types import SimpleNamespace
+
+    from PySide6.QtWidgets import QPushButton
+
+    from app.widgets.new_study import open_sync
+    from app.widgets.plots import EMPTY_X_RANGE
+    win = open_and_wait(qtbot, window, study_src, frame=40)
+    win.state.set_mark("start", 33)
+    dlg = open_sync(win)
+    qtbot.addWidget(dlg)
+    close = dlg.findChild(QPushButton, "syncClose")
+    assert close is not None and close.text() == "Close"
+    close.click()
+    assert not dlg.isVisible()
+    assert win.actions_by_id["save"].shortcutContext() == Qt.ShortcutContext.ApplicationShortcut
+    win.labelling.sessions["S01/drinking/1"] = SimpleNamespace(modified=True)
+    try:
+        assert "unsaved labels of S01/drinking/1" in win.unsaved_text()
+    finally:
+        del win.labelling.sessions["S01/drinking/1"]
+    assert "33" in win.scrubber.marks_label.text()
+    assert win.study_tools.new_study(tmp_path / "empty")
+    qtbot.wait(50)
+    assert win.state.trial is None and not any(win.angles.curve_lengths().values())
+    assert tuple(win.angles.plots["shoulder"].plotItem.vb.viewRange()[0]) == pytest.approx(EMPTY_X_RANGE)
+    assert "33" not in win.scrubber.marks_label.text() and "no trial" in win.scrubber.marks_label.text()
+    assert not any(c.isVisible() for c in win.angles.cursors.values())
