@@ -144,6 +144,7 @@ def run(args) -> int:
     except ValueError:
         raise ArmcapError(f"--size '{args.size}' is not WxH") from None
     failures: list[str] = []
+    restore_dialogs = None
     if args.screenshot:
         def to_stderr(title, message, details=""):
             line = "; ".join(x.strip().rstrip(":") for x in str(message).splitlines() if x.strip())
@@ -153,7 +154,7 @@ def run(args) -> int:
         win.ask_save = lambda: "discard"
         win.relink_hook = lambda *_a: None      # no modal dialog: a missing video is printed as a problem
         win.offer_recovery = lambda *_a: None   # nor the recovery offer
-        no_modal_dialogs(to_stderr)             # nor any other: a headless run never waits on one
+        restore_dialogs = no_modal_dialogs(to_stderr)   # nor any other: a headless run never waits on one
     else:
         _install_excepthook(win)
     win.show()
@@ -218,6 +219,8 @@ def run(args) -> int:
         win.shutdown()                         # the workers end before Qt does, whatever happened
         _stop_jobs(jobs, child)
         win.close()
+        if restore_dialogs is not None:
+            restore_dialogs()
     if not done["ok"]:
         if failures and win.state.trial is None:
             raise ArmcapError(f"no screenshot: {failures[0]}")
@@ -230,12 +233,18 @@ def run(args) -> int:
 FAILURE_SETTLE_S = 1.5
 
 
-def no_modal_dialogs(report) -> None:
+def no_modal_dialogs(report):
     """For a headless run (``--screenshot``): every modal dialog Qt would show is answered at once
     instead - a message box is printed through ``report(title, text)`` and answered with its default
     "no" (Cancel, No, Close); a dialog's ``exec`` is rejected; a file or input dialog returns nothing.
-    Nothing ever waits for an operator who is not there."""
+    Nothing ever waits for an operator who is not there.  Returns the function that puts Qt's own
+    dialogs back."""
     from PySide6.QtWidgets import QDialog, QFileDialog, QInputDialog, QMessageBox
+
+    saved = [(cls, name, cls.__dict__[name]) for cls, names in (
+        (QMessageBox, ("question", "warning", "critical", "information", "exec")), (QDialog, ("exec",)),
+        (QFileDialog, ("getOpenFileName", "getSaveFileName", "getOpenFileNames", "getExistingDirectory")),
+        (QInputDialog, ("getText", "getItem", "getInt", "getDouble"))) for name in names if name in cls.__dict__]
 
     def box(kind):
         def answer(parent, title, text, *a, **kw):
@@ -254,6 +263,19 @@ def no_modal_dialogs(report) -> None:
     QFileDialog.getExistingDirectory = staticmethod(lambda *a, **kw: "")
     for name in ("getText", "getItem", "getInt", "getDouble"):
         setattr(QInputDialog, name, staticmethod(lambda *a, **kw: (None, False)))
+
+    def restore():
+        for cls, name, value in saved:
+            setattr(cls, name, value)
+        for cls, name in ((QMessageBox, "exec"), (QMessageBox, "question"), (QMessageBox, "warning"),
+                          (QMessageBox, "critical"), (QMessageBox, "information"), (QDialog, "exec"),
+                          (QFileDialog, "getOpenFileName"), (QFileDialog, "getSaveFileName"),
+                          (QFileDialog, "getOpenFileNames"), (QFileDialog, "getExistingDirectory"),
+                          (QInputDialog, "getText"), (QInputDialog, "getItem"), (QInputDialog, "getInt"),
+                          (QInputDialog, "getDouble")):
+            if not any(c is cls and n == name for c, n, _ in saved) and name in cls.__dict__:
+                delattr(cls, name)              # was inherited: the patch goes, the inherited one shows
+    return restore
 
 
 def _stop_jobs(jobs, child) -> None:
