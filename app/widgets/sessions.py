@@ -15,7 +15,8 @@ and every trial of the session uses it.
 the offset found from the motion in both videos (:func:`app.core.pipeline.runner.find_offset`,
 the engine's), its correlation score, verdict and reasons, the runner-up
 lag and the margin, the whole correlation curve; after processing, what
-the tracks said (``sync.json``).  The operator may keep it automatic
+the tracks said (``sync.json``) - with an offset from the tracks' geometry its residual curve
+over the candidate offsets, the chosen one and the runner-up (:mod:`app.widgets.offset_curve`).  The operator may keep it automatic
 (found again whenever the trial is processed) or set an offset by hand.
 """
 from __future__ import annotations
@@ -40,6 +41,7 @@ from PySide6.QtWidgets import (
 )
 
 from app.core.errors import ArmcapError
+from app.widgets.offset_curve import GeometryCurve, geometry_lines
 from app.workbench import study_view as SV
 
 log = logging.getLogger(__name__)
@@ -252,6 +254,7 @@ class SyncDialog(QDialog):
         self.plot.getAxis("bottom").enableAutoSIPrefix(False)
         self.plot.setVisible(False)                     # until there is a curve to show
         self.plot.addLegend(offset=(-10, 10))
+        self.geometry = GeometryCurve()                 # the tracks' geometry, from sync.json
         self.offset = QSpinBox()
         self.offset.setRange(-10000, 10000)
         self.offset.setToolTip("camera 2's frame N + offset shows the same instant as camera 1's frame N")
@@ -277,6 +280,7 @@ class SyncDialog(QDialog):
         lay = QVBoxLayout(self)
         lay.addWidget(self.summary)
         lay.addWidget(self.plot, 1)
+        lay.addWidget(self.geometry, 1)
         lay.addWidget(self.evidence)
         lay.addLayout(row)
         self.resize(640, 200)
@@ -298,8 +302,14 @@ class SyncDialog(QDialog):
         if sync:
             self.summary.setText(head + f"  Last processed with offset {sync.get('offsets', [0, '?'])[1]} "
                                  f"({sync.get('method', '?')}).")
-            self._show_evidence(sync.get("evidence") or {}, (sync.get("offsets") or [0, None])[1],
+            self._show_evidence(sync.get("evidence") or {},
+                                sync.get("motion_offset", (sync.get("offsets") or [0, None])[1]),
                                 sync.get("verification"), sync.get("warning"))
+            geo = geometry_lines(sync)
+            if geo:
+                self.evidence.setText("<br>".join(geo) + "<br>motion score: " + self.evidence.text())
+            if self.geometry.show_sync(sync):
+                self.resize(max(self.width(), 720), max(self.height(), 640))
         else:
             self.summary.setText(head + "  Find from the videos to see the evidence.")
 
