@@ -39,7 +39,7 @@ _REASONS = {
     errno.ENOTDIR: ("a part of the path is a file, not a folder", "choose another place"),
     errno.EISDIR: ("is a folder, not a file", "give a file name"),
     errno.ENAMETOOLONG: ("the name is too long for the file system", "choose a shorter name"),
-    errno.ENOSPC: ("no space left on the disk", "free some space or choose another place"),
+    errno.ENOSPC: ("No space left on device (the disk is full)", "free some space or choose another place"),
     errno.EDQUOT: ("the disk quota is used up", "free some space or choose another place"),
     errno.EEXIST: ("already exists", "choose another name"),
     errno.ENOENT: ("a folder on the way does not exist (or was removed while writing)", "check the path"),
