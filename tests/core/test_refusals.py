@@ -295,3 +295,17 @@ def test_subject_names_with_letters_of_any_alphabet(tmp_path, capsys):
     for bad in ("", "a/b", ".hidden", "x\\y", "-x"):
         with pytest.raises(Exception, match="use letters"):
             check_name("subject", bad)
+
+
+def test_a_picture_named_mp4_added_to_a_study_is_said_not_a_video(take, capsys, tmp_path):
+    """`study add` and the window's New trial (the same add_trial and trial_status): the trial is kept
+    and its status says why camera 1 will not play."""
+    lab = tmp_path / "lab"
+    assert main(["study", "new", str(lab)]) == 0
+    assert main(["study", "add", str(lab), "--subject", "S01", "--task", "drinking", "--video",
+                 str(take["bad"] / "picture.mp4"), str(take["raw"] / "camera2.avi")]) == 0
+    capsys.readouterr()
+    assert main(["study", "status", str(lab)]) == 1
+    out = capsys.readouterr().out
+    assert "S01/drinking/1" in out and "not a video" in out and "PNG image" in out, out
+    assert "frame rate" not in out and "frames/s" not in out, out
