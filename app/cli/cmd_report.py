@@ -50,11 +50,10 @@ def _progress(done, total, r):
 def run(args) -> int:
     from app.core.formats.trial_folder import open_input
     from app.core.report.report import (
-        build_study_report,
         build_trial_report,
-        load_study_trials,
         trial_report_job,
         trial_report_links,
+        write_study_report,
     )
     from app.core.study.batch import run_batch, summary_line
     fmts = parse_formats(args.format, REPORT_FORMATS)
@@ -75,10 +74,8 @@ def run(args) -> int:
                                     "overwrite": args.force})
         print(f"trial {ref.id}: {len(written)} files written to {out}")
         return 0
-    trials = load_study_trials(study)
-    rep = build_study_report(study, trials, angles=args.angles,
-                             trial_links=None if args.no_trials else trial_report_links(study, fmts))
-    written = rep.write(out, fmts, overwrite=args.force, stem="study_report")
+    written = write_study_report(study, out, fmts, angles=args.angles, overwrite=args.force,
+                                 trial_links=None if args.no_trials else trial_report_links(study, fmts))
     print(f"study {study.name}: {len(written)} files written to {out}", flush=True)
     if args.no_trials:
         return 0

@@ -32,6 +32,12 @@ from app.core.study.batch import StopFlag, run_batch
 from tests.core.fixtures_results import CONTROL_NAMES, CONTROL_XYZ, build_study, make_calibrations
 
 
+@pytest.fixture(autouse=True)
+def _own_figure_cache(tmp_path, monkeypatch):
+    """Each test draws into a figure cache of its own (not the user's)."""
+    monkeypatch.setenv("ARMCAP_FIGURE_CACHE", str(tmp_path / "figure-cache"))
+
+
 @pytest.fixture(scope="module")
 def study_dir(tmp_path_factory):
     d = tmp_path_factory.mktemp("study")

@@ -38,6 +38,12 @@ print("PAGES " + json.dumps(out))
 """
 
 
+@pytest.fixture(autouse=True)
+def _own_figure_cache(tmp_path, monkeypatch):
+    """Each test draws into a figure cache of its own (not the user's)."""
+    monkeypatch.setenv("ARMCAP_FIGURE_CACHE", str(tmp_path / "figure-cache"))
+
+
 def read_pdf(path) -> list[dict]:
     """Per page: width, height (pt), words [x0, y0, x1, y1, text], spans {text, size, bbox}, text."""
     r = subprocess.run([sys.executable, "-c", _READ_PDF, str(path)], capture_output=True, text=True, timeout=120)

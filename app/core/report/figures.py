@@ -392,6 +392,14 @@ def save_figure(fig: Figure, stem, formats=("png",), overwrite: bool = False, dp
     return paths
 
 
+def figure_bytes(fig: Figure, fmt: str) -> bytes:
+    """The figure drawn as one ``svg`` document, one-page ``pdf`` or ``png`` (at :data:`PNG_DPI`)."""
+    b = io.BytesIO()
+    with matplotlib.rc_context(RC):
+        fig.savefig(b, format=fmt, dpi=PNG_DPI if fmt == "png" else fig.dpi)
+    return b.getvalue()
+
+
 def figure_svg(fig: Figure) -> str:
     """The figure as an SVG document string (text kept as text)."""
     b = io.StringIO()

@@ -3,9 +3,12 @@ SVG, or base64 PNG) that reads on a 1280 px screen and on a phone.
 
 * a viewport meta and a narrow-screen layout (``@media (max-width: 700px)``);
 * a table of contents linking every section, table and figure;
-* each table in its own horizontally scrolling box (``div.table-wrap``,
-  ``overflow-x: auto``), so a wide table never makes the page scroll
-  sideways; settings tables wrap their values;
+* on a screen narrower than 1000 px the table cells wrap, and a table of
+  many columns (class ``stack``) shows each row as a block of "column:
+  value" lines, so no column is cut off or hidden in a scrolling box;
+  settings tables wrap their values;
+* a figure is never shown smaller than its size (A4 wide, text ≥ 8 pt): on
+  a narrow screen its box (``figure.wide``) scrolls sideways instead;
 * beside each table a link to its CSV (when the tables are written), and the
   report's link lists (trial reports, data files) as links;
 * every ``id`` unique: inline SVGs repeat matplotlib's ids (``glyph…``,
@@ -21,7 +24,6 @@ from pathlib import Path
 
 from app import __version__
 from app.core.files.atomic import atomic_write_text
-from app.core.report import figures as F
 
 CSS = """
 *{box-sizing:border-box}
@@ -44,8 +46,17 @@ figcaption{font-size:12px;color:#444}pre{background:#f6f6f6;padding:6px;font-siz
 white-space:pre-wrap}
 ul.links{columns:2 260px;font-size:13px}
 p.footer{font-size:11px;color:#777;margin-top:30px}
+figure.wide{overflow-x:auto}figure.wide svg{max-width:none}
+@media (max-width:1000px){table.data caption{white-space:normal}
+table.data th,table.data td{white-space:normal;overflow-wrap:anywhere}
+table.stack,table.stack tbody,table.stack tr,table.stack td{display:block;width:100%}
+table.stack thead{display:none}table.stack caption{display:block}
+table.stack tr{border:1px solid #ccc;margin:0 0 6px 0}table.stack tr:nth-child(odd){background:#f6f7fb}
+table.stack td{border:none;border-bottom:1px solid #e4e4e4;text-align:left;padding:2px 6px}
+table.stack td::before{content:attr(data-label);display:inline-block;width:45%;padding-right:8px;
+font-weight:bold;color:#445;vertical-align:top}}
 @media (max-width:700px){body{margin:8px auto;padding:0 8px;font-size:13px}h1{font-size:18px}
-h2{font-size:16px}table.data{font-size:11px}table.data caption{white-space:normal}ul.links{columns:1}}
+h2{font-size:16px}table.data{font-size:11px}ul.links{columns:1}}
 """
 
 _ID = re.compile(r'\bid="([^"]+)"')
@@ -95,11 +106,12 @@ def _href(target, page_dir: Path | None) -> str:
     return Path(os.path.relpath(p, page_dir)).as_posix()
 
 
-def report_html(rep, figs: dict, embed: str = "svg", csv_dir: str | None = None, now: str = "",
+def report_html(rep, drawn: dict, embed: str = "svg", csv_dir: str | None = None, now: str = "",
                 page_dir: Path | None = None) -> str:
     """The page of a :class:`~app.core.report.report.Report` as a string.
 
-    ``csv_dir``: folder (relative to the page) holding ``<table key>.csv``;
+    ``drawn``: key -> {format: bytes} of the drawn figures (``svg`` or ``png``
+    as ``embed`` says).  ``csv_dir``: folder (relative to the page) holding ``<table key>.csv``;
     None = no CSV links (the tables are not written)."""
     ids = _Ids()
     body, toc = [], []                    # toc: (level, id, text)
@@ -124,18 +136,19 @@ def report_html(rep, figs: dict, embed: str = "svg", csv_dir: str | None = None,
             href = f"{csv_dir}/{t.key}.csv" if csv_dir is not None else None
             body.append(t.to_html(table_id=i, csv_href=href))
         elif b.kind in ("figure", "plot"):
-            fig = figs.get(b.key)
-            if fig is None:
+            data = (drawn.get(b.key) or {}).get(embed)
+            if data is None:
                 continue
             i = ids.make(f"fig-{b.key}")
             if b.kind == "figure":
                 toc.append((9, i, b.caption or b.key))
             if embed == "png":
-                data = base64.b64encode(F.figure_png(fig, dpi=F.PNG_DPI)).decode("ascii")
+                data = base64.b64encode(data).decode("ascii")
                 inner = f'<img alt="{html.escape(b.caption or b.key)}" src="data:image/png;base64,{data}">'
             else:
-                inner = prefix_svg_ids(F.figure_svg(fig), f"{i}-")
-            style = f' style="max-width:{int(fig.get_figwidth() * 96)}px"' if b.kind == "plot" else ""
+                svg = data.decode("utf-8")
+                inner = prefix_svg_ids(svg[svg.find("<svg"):], f"{i}-")
+            style = f' style="max-width:{int(b.size[0] * 96)}px"' if b.kind == "plot" else ' class="wide"'
             body.append(f'<figure id="{i}"{style}>{inner}<figcaption>{html.escape(b.caption)}</figcaption></figure>')
     if csv_dir is not None and rep.tables:
         i = ids.make("tables-as-csv")
@@ -177,6 +190,6 @@ def _toc(toc) -> str:
     return "".join(out)
 
 
-def write_html(rep, path: Path, figs: dict, embed: str = "svg", csv_dir: str | None = None, now: str = "") -> Path:
-    atomic_write_text(path, report_html(rep, figs, embed, csv_dir, now, page_dir=Path(path).resolve().parent))
+def write_html(rep, path: Path, drawn: dict, embed: str = "svg", csv_dir: str | None = None, now: str = "") -> Path:
+    atomic_write_text(path, report_html(rep, drawn, embed, csv_dir, now, page_dir=Path(path).resolve().parent))
     return path

@@ -1,7 +1,8 @@
 """The PDF page composition of the reports: text and tables flowed onto A4
 landscape pages of a matplotlib PdfPages (page footers with the software
 version and page number, flagged cells in :data:`FLAG_COLOR`), small plots
-inline, then the figures on pages of their own.
+inline, and the figures on pages of their own (their one-page PDFs,
+drawn once and kept in :mod:`.figure_cache`, merged in with pypdf).
 
 Text is measured with the renderer's font metrics (not guessed from a
 character count), so a cell never runs into its neighbour and nothing passes
@@ -38,6 +39,16 @@ FOOT = 0.3               # inches kept free above the bottom margin for the foot
 # --------------------------------------------------------------------------
 # text metrics
 # --------------------------------------------------------------------------
+@functools.lru_cache(maxsize=8)
+def _font(size: float, bold: bool, mono: bool):
+    """The FreeType font the PDF backend uses for this style (found once)."""
+    from matplotlib.font_manager import findfont, get_font
+    with matplotlib.rc_context(F.RC):
+        prop = FontProperties(size=size, weight="bold" if bold else "normal",
+                              family="monospace" if mono else None)
+        return get_font(findfont(prop))
+
+
 @functools.lru_cache(maxsize=20000)
 def text_width(s: str, size: float, bold: bool = False, mono: bool = False) -> float:
     """Width of ``s`` in inches at ``size`` points, from the font's unhinted
@@ -45,12 +56,8 @@ def text_width(s: str, size: float, bold: bool = False, mono: bool = False) -> f
     short), plus 2 % to spare."""
     if not s:
         return 0.0
-    from matplotlib.font_manager import findfont, get_font
     from matplotlib.ft2font import LoadFlags
-    with matplotlib.rc_context(F.RC):
-        prop = FontProperties(size=size, weight="bold" if bold else "normal",
-                              family="monospace" if mono else None)
-        font = get_font(findfont(prop))
+    font = _font(size, bold, mono)
     font.set_size(size, 72)
     font.set_text(s, 0.0, flags=LoadFlags.NO_HINTING)
     w, _ = font.get_width_height()
@@ -157,6 +164,8 @@ class PdfFlow:
         self.page = None
         self.y = MARGIN       # inches from the top
         self.pages = 0
+        self.text_pages = 0   # pages drawn here; the figure pages are merged in after
+        self.inserts: list[tuple[int, bytes]] = []   # (text pages before it, one-page PDF)
         self.avail = PAGE[0] - 2 * MARGIN
 
     # -- pages -----------------------------------------------------------
@@ -170,6 +179,7 @@ class PdfFlow:
             self._footer(self.page)
             self.pdf.savefig(self.page)
             self.pages += 1
+            self.text_pages += 1
             self.page.clear()
             self.page = None
 
@@ -316,11 +326,11 @@ class PdfFlow:
             self.y += 7.0 * self.LINE / 72
         self.y += 0.08
 
-    def figure(self, fig, caption: str = ""):
-        # the figure's own title says what it is; nothing is drawn onto it here, as the
-        # same Figure object is also written to HTML / PNG / SVG
+    def figure(self, pdf_page: bytes):
+        """A figure on a page of its own: its one-page PDF (drawn once, kept in
+        the figure cache) is merged in at this place when the file is closed."""
         self.flush()
-        self.pdf.savefig(fig)
+        self.inserts.append((self.text_pages, pdf_page))
         self.pages += 1
 
     def close(self):
@@ -346,37 +356,67 @@ def _keep_height(flow: PdfFlow, blocks, i: int) -> float:
     return h
 
 
-def write_pdf_pages(rep, path: Path, figs: dict) -> int:
+def write_pdf_pages(rep, path: Path, figure_pdfs: dict) -> int:
     """Lay a :class:`~app.core.report.report.Report` out as a PDF at ``path``
-    (written atomically): its title, then each block in order, with the
-    already drawn ``figs`` (key -> Figure); returns the number of pages."""
+    (written atomically): its title, then each block in order, the figures
+    from their already drawn one-page PDFs ``figure_pdfs`` (key -> bytes);
+    returns the number of pages."""
     from matplotlib.backends.backend_pdf import PdfPages
 
     with matplotlib.rc_context(F.RC), atomic_target(path) as tmp:
-        with PdfPages(tmp, metadata={"Title": rep.title, "Creator": f"armcap {__version__}"}) as pdf:
-            flow = PdfFlow(pdf, rep.title)
-            flow.heading(rep.title, 1)
-            if rep.subtitle:
-                flow.paragraph(rep.subtitle)
-            for i, b in enumerate(rep.blocks):
-                nxt = rep.blocks[i + 1] if i + 1 < len(rep.blocks) else None
-                if b.kind == "heading":
-                    if nxt is not None and nxt.kind == "figure":
-                        continue      # figure pages carry their own titles; no stranded heading
-                    flow.heading(b.text, b.level, keep=_keep_height(flow, rep.blocks, i))
-                elif b.kind == "text":
-                    flow.paragraph(b.text)
-                elif b.kind == "pre":
-                    flow.paragraph(b.text, mono=True)
-                elif b.kind == "table":
-                    flow.table(b.table)
-                elif b.kind == "plot":
-                    flow.plot(b.draw, b.size, b.caption)
-                elif b.kind == "links":
-                    flow.paragraph("; ".join(t if Path(str(h)).is_absolute() else f"{t}: {h}"
-                                             for t, h in b.items), size=7.0)
-                elif b.kind == "figure" and b.key in figs:
-                    flow.figure(figs[b.key], b.caption)
-            flow.close()
-            n = flow.pages
-    return n
+        text_tmp = Path(str(tmp) + ".text.pdf")
+        try:
+            with PdfPages(text_tmp, metadata={"Title": rep.title, "Creator": f"armcap {__version__}"}) as pdf:
+                flow = PdfFlow(pdf, rep.title)
+                _flow_blocks(flow, rep, figure_pdfs)
+                flow.close()
+            _merge_pages(text_tmp, flow.inserts, tmp, rep.title)
+        finally:
+            text_tmp.unlink(missing_ok=True)
+    return flow.pages
+
+
+def _flow_blocks(flow: PdfFlow, rep, figure_pdfs: dict) -> None:
+    flow.heading(rep.title, 1)
+    if rep.subtitle:
+        flow.paragraph(rep.subtitle)
+    for i, b in enumerate(rep.blocks):
+        nxt = rep.blocks[i + 1] if i + 1 < len(rep.blocks) else None
+        if b.kind == "heading":
+            if nxt is not None and nxt.kind == "figure":
+                continue      # figure pages carry their own titles; no stranded heading
+            flow.heading(b.text, b.level, keep=_keep_height(flow, rep.blocks, i))
+        elif b.kind == "text":
+            flow.paragraph(b.text)
+        elif b.kind == "pre":
+            flow.paragraph(b.text, mono=True)
+        elif b.kind == "table":
+            flow.table(b.table)
+        elif b.kind == "plot":
+            flow.plot(b.draw, b.size, b.caption)
+        elif b.kind == "links":
+            flow.paragraph("; ".join(t if Path(str(h)).is_absolute() else f"{t}: {h}"
+                                     for t, h in b.items), size=7.0)
+        elif b.kind == "figure" and b.key in figure_pdfs:
+            flow.figure(figure_pdfs[b.key])
+
+
+def _merge_pages(text_pdf: Path, inserts: list[tuple[int, bytes]], out: Path, title: str) -> None:
+    """The text pages with each figure page put in its place (pypdf)."""
+    import io
+
+    from pypdf import PdfReader, PdfWriter
+    text = PdfReader(text_pdf)
+    writer = PdfWriter()
+    k = 0
+    for n_before, data in inserts:
+        while k < n_before:
+            writer.add_page(text.pages[k])
+            k += 1
+        writer.add_page(PdfReader(io.BytesIO(data)).pages[0])
+    while k < len(text.pages):
+        writer.add_page(text.pages[k])
+        k += 1
+    writer.add_metadata({"/Title": title, "/Creator": f"armcap {__version__}"})
+    with open(out, "wb") as f:
+        writer.write(f)

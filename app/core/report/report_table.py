@@ -37,6 +37,8 @@ _NUMERIC = re.compile(r"^[−+\-]?\d")
 UNIT_SYMBOL = {"degrees": "°", "mm": "mm"}
 #: Headers of count columns: no unit is added to them.
 _COUNTS = ("samples", "trials", "subjects", "points", "n", "frames", "gaps", "filled", "n_subjects")
+#: A table of this many columns or more is stacked (one block per row) on a narrow screen.
+STACK_COLUMNS = 6
 UNMEASURED_NOTE = "— = not measurable with this marker set (see the note on the marker set)"
 FLAG_NOTE = ("* = beyond the normal range of motion (thesis Table 2.1, mean + 2 SD) — a hint of a "
              "tracking error")
@@ -161,22 +163,26 @@ class ReportTable:
         return path
 
     def to_html(self, table_id: str | None = None, csv_href: str | None = None) -> str:
-        """The table in its own scrolling box (``div.table-wrap``); a two-column
-        setting / value table wraps its values (class ``kv``); ``csv_href``
-        adds a link to the table's CSV in the caption."""
+        """The table in its own box (``div.table-wrap``); a two-column setting /
+        value table wraps its values (class ``kv``); a table of
+        :data:`STACK_COLUMNS` columns or more (class ``stack``) is shown on a
+        narrow screen as one block per row, each cell headed by its column
+        (``data-label``); ``csv_href`` adds a link to the table's CSV in the caption."""
         kv = self.columns == ["setting", "value"]
+        stack = len(self.columns) >= STACK_COLUMNS
         link = f' <a class="csv" href="{html.escape(csv_href)}">CSV</a>' if csv_href else ""
-        h = [f'<div class="table-wrap"><table class="data{" kv" if kv else ""}" '
-             f'id="{html.escape(table_id or self.key)}">',
+        cls = "data" + (" kv" if kv else "") + (" stack" if stack else "")
+        h = [f'<div class="table-wrap"><table class="{cls}" id="{html.escape(table_id or self.key)}">',
              f"<caption>{html.escape(self.title)}{link}</caption><thead><tr>"]
         al = self.align
         h += [f'<th class="{a}">{html.escape(c).replace(chr(10), "<br>")}</th>' for c, a in zip(self.header, al)]
         h.append("</tr></thead><tbody>")
+        labels = [html.escape(c.replace("\n", " "), quote=True) for c in self.header]
         for r in range(len(self.rows)):
             h.append("<tr>")
             for c in range(len(self.columns)):
                 cls = f'{al[c]} flag' if (r, c) in self.flags else al[c]
-                h.append(f'<td class="{cls}">{html.escape(self.cell(r, c))}</td>')
+                h.append(f'<td class="{cls}" data-label="{labels[c]}">{html.escape(self.cell(r, c))}</td>')
             h.append("</tr>")
         h.append("</tbody></table></div>")
         notes = list(self.notes) + ([FLAG_NOTE] if self.flags else [])

@@ -122,7 +122,10 @@ def sync_table(trial) -> ReportTable | None:
                                 "same motion); margin = score − runner-up score"])
 
 
-def add_sync(rep: "Report", trial) -> None:
+def add_sync(rep: "Report", trial, digest: str = "") -> None:
+    """The sync paragraph, table and score plots (``digest``: the trial's
+    :func:`~app.core.report.figure_cache.trial_digest`, the plots' cache key)."""
+    from app.core.report.figure_cache import figure_key
     rep.text(_sync_text(trial))
     rep.table(sync_table(trial))
     offs = list((trial.sync or {}).get("offsets", trial.offsets))
@@ -133,7 +136,8 @@ def add_sync(rep: "Report", trial) -> None:
         off = int(offs[cam - 1]) if cam - 1 < len(offs) else None
         rep.plot(f"sync_scores_{cam}", lambda ax, e=ev, o=off, c=cam: F.draw_sync_scores(ax, e, o, c),
                  F.SYNC_PLOT_SIZE, lambda e=ev, o=off, c=cam: F.sync_figure(e, o, c),
-                 f"Camera {cam}: score of each tried offset; the dashed line is the offset used.")
+                 f"Camera {cam}: score of each tried offset; the dashed line is the offset used.",
+                 cache_key=figure_key(digest, "sync_scores", cam) if digest else "")
 
 
 def unmeasured_note(reasons: dict) -> str:

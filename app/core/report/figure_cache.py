@@ -1,0 +1,133 @@
+"""Drawn report figures kept between runs, keyed by what they are drawn from.
+
+A figure's drawing (SVG text, a one-page PDF, a PNG) is stored under a key
+made of the SHA-256 of the trial's result files (:data:`TRIAL_RESULT_FILES`),
+the figure's name and parameters, and the source of the figure code
+(:mod:`.figures`) and this armcap version: a trial whose files did not change
+is not drawn again, by the trial report, the study report or another format,
+and a changed file, or changed figure code, draws it anew.  Nothing is ever
+looked up by time stamps.
+
+A whole report folder is kept the same way (:meth:`FigureCache.get_files`):
+the report of a trial whose files, output place and formats did not change
+is the same report, written again from the cache without reading the trial.
+
+The cache lives in the user cache folder (``platformdirs``), or in the folder
+named by the environment variable ``ARMCAP_FIGURE_CACHE``; ``off`` there
+turns it off.  Entries are written atomically, so two processes drawing the
+same figure at once leave one whole entry.
+"""
+from __future__ import annotations
+
+import functools
+import hashlib
+import os
+from pathlib import Path
+
+from app import __version__
+from app.core.files.atomic import atomic_write_bytes
+
+#: The files of a trial folder its figures are drawn from.
+TRIAL_RESULT_FILES = ("trial.json", "points3d.csv", "angles.csv", "angles_corrected.csv", "camera1_tracks.csv",
+                      "camera2_tracks.csv", "camera3_tracks.csv", "sync.json", "calibration1.json",
+                      "calibration2.json", "calibration3.json")
+ENV = "ARMCAP_FIGURE_CACHE"
+
+
+@functools.lru_cache(maxsize=1)
+def code_digest() -> str:
+    """SHA-256 of the figure code and the armcap version (a change of either draws every figure anew)."""
+    h = hashlib.sha256(__version__.encode())
+    for name in ("figures.py", "figure_cache.py"):
+        h.update((Path(__file__).with_name(name)).read_bytes())
+    return h.hexdigest()
+
+
+def trial_digest(folder) -> str:
+    """SHA-256 over the names and bytes of the trial folder's result files."""
+    h = hashlib.sha256()
+    folder = Path(folder)
+    for name in TRIAL_RESULT_FILES:
+        p = folder / name
+        if p.is_file():
+            h.update(name.encode() + b"\0")
+            h.update(p.read_bytes())
+            h.update(b"\0")
+    return h.hexdigest()
+
+
+def figure_key(trial_hash: str, name: str, *params) -> str:
+    """The key of one figure of one trial: its files' digest, its name and parameters, the code."""
+    text = "\0".join([trial_hash, name, *map(repr, params), code_digest()])
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def cache_root() -> Path | None:
+    """The cache folder, or None when ``ARMCAP_FIGURE_CACHE=off``."""
+    env = os.environ.get(ENV, "").strip()
+    if env.lower() == "off":
+        return None
+    if env:
+        return Path(env)
+    import platformdirs
+    return Path(platformdirs.user_cache_dir("armcap", appauthor=False)) / "figures"
+
+
+class FigureCache:
+    """Drawn figures by key and format (``svg``, ``pdf``, ``png``)."""
+
+    def __init__(self, root: Path | None = None):
+        self.root = Path(root) if root is not None else cache_root()
+        self.hits = 0
+        self.misses = 0
+
+    def _path(self, key: str, fmt: str) -> Path:
+        return self.root / key[:2] / f"{key}.{fmt}"
+
+    def get(self, key: str | None, fmt: str) -> bytes | None:
+        if self.root is None or not key:
+            return None
+        try:
+            data = self._path(key, fmt).read_bytes()
+        except OSError:
+            self.misses += 1
+            return None
+        self.hits += 1
+        return data
+
+    def put(self, key: str | None, fmt: str, data: bytes) -> None:
+        if self.root is None or not key:
+            return
+        try:
+            p = self._path(key, fmt)
+            p.parent.mkdir(parents=True, exist_ok=True)
+            atomic_write_bytes(p, data)
+        except OSError:                # a read-only or full cache only costs drawing again
+            pass
+
+    # -- whole reports: every file of a report folder under one key ---------
+    def get_files(self, key: str) -> dict[str, bytes] | None:
+        """{relative name: bytes} of a report stored under ``key``, or None."""
+        manifest = self.get(key, "files.json")
+        if manifest is None:
+            return None
+        import json
+        out = {}
+        for name in json.loads(manifest.decode("utf-8")):
+            data = self.get(figure_key(key, name), "bin")
+            if data is None:
+                return None
+            out[name] = data
+        return out
+
+    def put_files(self, key: str, root: Path, paths) -> None:
+        """Keep the files ``paths`` (under ``root``) of a report under ``key``."""
+        if self.root is None:
+            return
+        import json
+        names = []
+        for p in paths:
+            name = Path(p).relative_to(root).as_posix()
+            self.put(figure_key(key, name), "bin", Path(p).read_bytes())
+            names.append(name)
+        self.put(key, "files.json", json.dumps(names).encode("utf-8"))
