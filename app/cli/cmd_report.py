@@ -68,6 +68,8 @@ def run(args) -> int:
         print(f"trial {data.id}: {len(written)} files written to {out}")
         return 0
     study = data
+    for tid in study.unprocessed:
+        print(f"armcap report: {tid}: not processed yet, left out (armcap study process)", file=sys.stderr)
     if args.trial:
         ref = study.ref(args.trial)
         written = trial_report_job({"path": str(ref.path), "outdir": str(out), "formats": fmts,

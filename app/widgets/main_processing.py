@@ -192,10 +192,8 @@ class ProcessingMixin:
         if not self._proc_clean or project.root is None or getattr(self.autosave, "read_only", False):
             self.state.mark_dirty()
             return
-        from app.workbench.study_ops import write_study_file
         try:
-            project.save()
-            write_study_file(project)
+            project.save()                              # the study's record (study.json), read by every command
         except (ArmcapError, OSError) as err:
             log.warning("the study manifest was not saved after processing: %s", err)
             self.state.mark_dirty()

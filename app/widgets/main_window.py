@@ -473,6 +473,19 @@ class MainWindow(ProcessingMixin, QMainWindow):
             self.open_trial(tid, frame)
         return True
 
+    def _record_learnt(self, project) -> None:
+        """A fact the study's record learnt on opening a trial (a video's frame count): written into the
+        record at once when nothing else is unsaved (no question needed for it), else left unsaved
+        with the rest."""
+        if self.state.modified or getattr(self.autosave, "read_only", False):
+            self.state.mark_dirty()
+            return
+        try:
+            project.save()
+        except (ArmcapError, OSError) as err:
+            log.warning("the study's record was not saved after learning a frame count: %s", err)
+            self.state.mark_dirty()
+
     def save(self) -> bool:
         p = self.state.project
         if p is None:
@@ -574,7 +587,7 @@ class MainWindow(ProcessingMixin, QMainWindow):
             v.set_loader(ld)
         mp = trial.project.manifest_path
         if trial.frames_recorded and mp is not None and mp.exists():
-            self.state.mark_dirty()             # the saved project learnt a frame count
+            self._record_learnt(trial.project)  # the study's record learnt a frame count
         self.state.set_trial(trial, self._pending_frame)
         self._pending_frame = None
         self.browser.update_trial(trial.id)

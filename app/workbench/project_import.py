@@ -207,7 +207,7 @@ def open_project(folder) -> Project:
                            f"{sf.OLD_PROJECT_FILE} back (or its backup {sf.OLD_PROJECT_FILE}.bak1); nothing was changed")
     if found is not None:
         project = Project.load(found[1]) if found[0] == "old-project" else project_from_study(p)
-        migrate(project, found[1])
+        migrate(project)
         return project
     if (p / TRIAL_FILE).exists():
         project = Project(name=p.name, root=p.absolute(), source=TRIAL_FILE)
@@ -225,12 +225,11 @@ def _lists_for(path: Path) -> str | None:
     return d.get("project") if isinstance(d, dict) else None
 
 
-def migrate(project: Project, old_file: Path) -> list[Path]:
+def migrate(project: Project) -> list[Path]:
     """Write an older folder's study as this armcap's record (``study.json``), the old file kept
     under :func:`app.core.formats.study_file.backup_name` (``armcap_project.schema2-backup.json``,
     ``study.schema1-backup.json``); returns the backups.  A folder that cannot be written stays
     as it was (the project opens; saving says why)."""
-    old_file = Path(old_file)
     backups: list[Path] = []
     try:
         with sf.study_lock(project.root):

@@ -123,8 +123,11 @@ def short_lack(line: str) -> str:
     who = f"camera {cam.group(1)} " if cam else ""
     if low.startswith("no calibration"):
         return "not calibrated"
-    if "will not open" in low or "cannot open" in low or "no such" in low or "not found" in low:
+    if "will not open" in low or "cannot open" in low or "no such" in low or "not found" in low \
+            or "not a video" in low:
         return f"{who}video will not open".strip()
+    if "video changed since" in low or "content changed since" in low:
+        return f"{who}video replaced".strip()
     if "frames/s" in low:
         return "frame rates differ"
     if "frames but" in low:
