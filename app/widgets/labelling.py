@@ -20,6 +20,11 @@ S, then click a marker   swap its label with the selected one (SwapLabels)
 Ctrl+R / Ctrl+Shift+R    re-track forward / backward from here (Retrack)
 =======================  ==============================================
 
+An automatic proposal (:attr:`QtLabellingOverlay.proposal`, the window's Identify) is drawn as
+dotted rings with ``N auto`` beside them where it differs from the labels; the markers the search
+could not tell apart get a wide orange ring and ``N ?``.  The frame's summary lists the labels
+found automatically (``auto``) beside the operator's.
+
 Gap filling (FillGap) is asked for in :class:`~app.widgets.labelling_panel.QtLabellingPanel`.
 Points are rings (the blob under them stays visible) drawn by status: tracked =
 a ring, seeded/edited = a thicker ring, filled by interpolation = a dashed ring;
@@ -47,6 +52,7 @@ from app.workbench.label_placement import place_labels
 from app.workbench.overlays import LABEL_BOX_RGBA, MARKER_COLOURS  # one palette for every view
 
 SNAP_PX = 15.0
+UNSURE_COLOUR = "#ff8c00"      # the ring around a proposed marker the search is not sure of
 
 
 def marker_colour(m: int) -> str:
@@ -165,13 +171,19 @@ class QtLabellingOverlay(QObject):
         self._dets = _PassiveScatter(pxMode=True, symbol="+", size=9, pen=pg.mkPen("#bbbbbb", width=1),
                                         brush=None)
         self._markers = _MarkerScatter(self)
+        self._proposed = _PassiveScatter(pxMode=True)
         self._texts = [pg.TextItem(str(m + 1), color=marker_colour(m), anchor=(0, 0),
                                    fill=pg.mkBrush(*LABEL_BOX_RGBA))
                        for m in range(store.labels(camera).n_markers)]
-        for z, item in ((5, self._catcher), (6, self._dets), (8, self._markers)):
+        self._ptexts = [pg.TextItem(f"{m + 1} auto", color=marker_colour(m), anchor=(0, 1),
+                                    fill=pg.mkBrush(*LABEL_BOX_RGBA))
+                        for m in range(store.labels(camera).n_markers)]
+        self.proposal = None                 # an automatic proposal (app.workbench.auto_labels.Proposal)
+        self.auto_mask = None                # () -> (F, M) bool: labels found automatically
+        for z, item in ((5, self._catcher), (6, self._dets), (7, self._proposed), (8, self._markers)):
             item.setZValue(z)
             viewbox.addItem(item, ignoreBounds=True)
-        for t in self._texts:
+        for t in self._texts + self._ptexts:
             t.setZValue(9)
             viewbox.addItem(t, ignoreBounds=True)
         store.changed.connect(self._on_store_changed)
@@ -185,7 +197,7 @@ class QtLabellingOverlay(QObject):
     def detach(self) -> None:
         """Take the overlay's items out of the view and stop following the store (the view lives on)."""
         self.cancel_drag()
-        for it in (self._catcher, self._dets, self._markers, *self._texts):
+        for it in (self._catcher, self._dets, self._proposed, self._markers, *self._texts, *self._ptexts):
             if it.scene() is not None:
                 self.viewbox.removeItem(it)
         for sig, slot in ((self.store.changed, self._on_store_changed), (self.stack.cleanChanged, self.cleanChanged),
@@ -211,7 +223,7 @@ class QtLabellingOverlay(QObject):
         self.select(None)
         self.swap_pending = False
         self.refresh()
-        self._advance_guided()
+        self.advance_guided()
 
     def set_frame(self, frame: int) -> None:
         """Show camera frame ``frame`` (its own index); frames that are not samples show no labels."""
@@ -261,7 +273,7 @@ class QtLabellingOverlay(QObject):
         target = self.current_marker
         if self.push(lambda: C.LabelMarker(self.store, self.camera, self.sample, target, uv, j)):
             self.select(target)
-            self._advance_guided()
+            self.advance_guided()
 
     def click_marker(self, m: int) -> None:
         self.activated.emit()
@@ -318,7 +330,7 @@ class QtLabellingOverlay(QObject):
         m = self.selected if self.selected is not None else self.current_marker
         hidden = not bool(self.state.hidden[self.sample, m])
         if self.push(lambda: C.HideMarker(self.store, self.camera, self.sample, m, hidden)):
-            self._advance_guided()
+            self.advance_guided()
 
     def start_swap(self) -> None:
         if self.selected is None:
@@ -353,7 +365,7 @@ class QtLabellingOverlay(QObject):
         return ok
 
     # ------------------------------------------------------------------ guidance
-    def _advance_guided(self) -> None:
+    def advance_guided(self) -> None:
         nxt = L.next_to_label(self.state)
         if self.guided and nxt is not None and nxt[0] == self.sample:
             self.set_current_marker(nxt[1])
@@ -376,13 +388,80 @@ class QtLabellingOverlay(QObject):
             return "this frame is not one of the tracked samples"
         st, i = self.state, self.sample
         status = st.track.status[i]
+        pending, unsure = self.pending()
+        auto = self._auto_here()
+        placed = np.isin(status, [PointStatus.SEEDED, PointStatus.EDITED])
         groups = (("hidden", st.hidden[i]),
-                  ("missing", (status == PointStatus.MISSING) & ~st.hidden[i]),
+                  ("missing", (status == PointStatus.MISSING) & ~st.hidden[i] & ~pending & ~unsure),
                   ("filled", status == PointStatus.FILLED),
-                  ("operator", np.isin(status, [PointStatus.SEEDED, PointStatus.EDITED])))
+                  ("auto", (placed & auto) | pending),
+                  ("operator", placed & ~auto),
+                  ("unsure", unsure))
         parts = [f"{name} {', '.join(str(m + 1) for m in np.flatnonzero(mask))}" for name, mask in groups
                  if mask.any()]
+        if pending.any():
+            parts[[p.split(" ")[0] for p in parts].index("auto")] += " (Enter accepts)"
         return f"frame {int(st.track.frames[i])}: " + (" · ".join(parts) if parts else "all markers tracked")
+
+    # ------------------------------------------------------------------ the automatic proposal
+    def set_proposal(self, proposal) -> None:
+        """Show an automatic proposal (``at(camera, sample) -> (M, 2) | None`` and ``unsure``, 0-based
+        markers), or none."""
+        self.proposal = proposal
+        self.refresh()
+
+    def pending(self) -> tuple[np.ndarray, np.ndarray]:
+        """At the shown sample, (M,) bool each: the proposed markers an Accept would place (the labels
+        differ from the proposal there), and the unsure proposed markers the operator has not labelled."""
+        M = self.state.n_markers
+        pend, unsure = np.zeros(M, bool), np.zeros(M, bool)
+        uv = self.proposal.at(self.camera, self.sample) if self.proposal is not None else None
+        if uv is None:
+            return pend, unsure
+        st, i = self.state, self.sample
+        for m in range(min(M, len(uv))):
+            if not np.isfinite(uv[m]).all() or st.hidden[i, m]:
+                continue
+            cur = st.track.uv[i, m]
+            if m in self.proposal.unsure:
+                unsure[m] = not np.isfinite(cur).all()
+            else:
+                pend[m] = not np.isfinite(cur).all() or np.hypot(*(cur - uv[m])) > L.SAME_BLOB_PX
+        return pend, unsure
+
+    def _auto_here(self) -> np.ndarray:
+        M = self.state.n_markers
+        if self.auto_mask is None or self.sample is None:
+            return np.zeros(M, bool)
+        mask = self.auto_mask()
+        return np.zeros(M, bool) if mask is None else np.asarray(mask[self.sample], bool)
+
+    def _draw_proposal(self) -> list:
+        """The proposal's rings and numbers at the shown sample; the (marker, uv) of the numbers shown."""
+        for t in self._ptexts:
+            t.setVisible(False)
+        pend, unsure = self.pending() if self.sample is not None else (None, None)
+        if pend is None or not (pend.any() or unsure.any()):
+            self._proposed.setData([])
+            return []
+        uv = self.proposal.at(self.camera, self.sample)
+        spots, shown = [], []
+        for m in np.flatnonzero(pend | unsure):
+            p = (float(uv[m, 0]), float(uv[m, 1]))
+            col = marker_colour(int(m))
+            if unsure[m]:
+                spots.append({"pos": p, "size": 30, "pen": pg.mkPen(UNSURE_COLOUR, width=3.5),
+                              "brush": pg.mkBrush(255, 140, 0, 40), "symbol": "o"})
+            spots.append({"pos": p, "size": 15, "pen": pg.mkPen(col, width=2.2, style=Qt.PenStyle.DotLine),
+                          "brush": pg.mkBrush(0, 0, 0, 0), "symbol": "o"})
+            t = self._ptexts[int(m)]
+            t.setText(f"{m + 1} ?" if unsure[m] else f"{m + 1} auto")
+            t.setColor(UNSURE_COLOUR if unsure[m] else col)
+            t.setPos(p[0] + 6 * max(self.viewbox.viewPixelSize()[0], 0.0), p[1])
+            t.setVisible(True)
+            shown.append((int(m), p))
+        self._proposed.setData(spots=spots)
+        return shown
 
     def _update_guidance(self) -> None:
         self.guidanceChanged.emit(self.guidance())
@@ -456,6 +535,7 @@ class QtLabellingOverlay(QObject):
                 self._texts[m].setVisible(True)
         self._place_texts(shown)
         self._markers.setData(spots=spots) if spots else self._markers.setData([])
+        self._draw_proposal()
 
     # ------------------------------------------------------------------ actions
     def _make_actions(self) -> list[QAction]:

@@ -22,7 +22,19 @@ H                     mark the chosen marker hidden here (again: unhide)
 W                     swap: click a marker, W, click the other (S is the sync jump)
 Ctrl+R / Ctrl+Shift+R re-track forward / backward from here (the samples'
                       markers are detected first, on a worker thread)
+I                     identify the markers of the frame shown automatically
+                      (and of the next sample on a seed frame)
+Enter                 accept the automatic labels (one undo step)
 ====================  =======================================================
+
+Identify runs the engine's automatic identification (:func:`app.workbench.auto_labels.propose`:
+the same search as ``--seeds auto``) on the frame shown of both cameras; a trial without seeds
+gets it by itself when the labelling opens.  The proposal is drawn over the videos (``N auto``,
+the unsure markers in an orange ring, ``N ?``) and filled into the guided labelling: the banner
+says what it found and which markers it could not tell apart; Enter places every proposed marker
+but the unsure ones (those the operator labels, guided) as one undo step, and the labels keep
+showing ``auto`` beside the operator's in the frame's summary.  Saved seeds of a trial labelled so
+carry the identification's record beside them (``seeds.auto.json``).
 
 Gap filling is in the Labelling dock (one panel per camera; the panel of the
 camera last clicked is shown).  A banner in the overlay toolbar says what to
@@ -34,7 +46,8 @@ from __future__ import annotations
 import json
 import logging
 
-from PySide6.QtCore import QObject, Qt, Signal
+import numpy as np
+from PySide6.QtCore import QObject, Qt, QTimer, Signal
 from PySide6.QtGui import QAction
 from PySide6.QtWidgets import QDockWidget, QSplitter, QTabWidget, QVBoxLayout, QWidget
 
@@ -44,6 +57,8 @@ from app.widgets import shortcuts
 from app.widgets.fast_label import FastLabel
 from app.widgets.labelling import QtLabellingOverlay
 from app.widgets.labelling_panel import QtLabellingPanel
+from app.workbench import auto_labels as AL
+from app.workbench.commands import LabelPatchCommand
 from app.workbench.label_session import TrialLabels, trial_detect_settings
 from app.workbench.workers import FunctionWorker
 
@@ -51,7 +66,7 @@ log = logging.getLogger(__name__)
 DOCK_WIDTH = 340            # px, the Labelling dock (the panels' widest)
 PANEL_GUIDE = "Click a marker to select it, drag it to move it; label a blob with its number (1–7)."
 HELP = ("1–7 number · click blob: label · drag: move (Alt/Shift free) · Del · H hide · W swap · "
-        "Ctrl+R / Ctrl+Shift+R re-track · Ctrl+E leave")
+        "Ctrl+R / Ctrl+Shift+R re-track · I identify · Enter accept · Ctrl+E leave")
 
 #: action id -> (menu text, default shortcuts)
 LABEL_ACTIONS = {
@@ -62,6 +77,8 @@ LABEL_ACTIONS = {
     "label_swap": ("Swap labels (then click the other marker)", "W"),
     "label_retrack_fwd": ("Re-track forward from here", "Ctrl+R"),
     "label_retrack_back": ("Re-track backward from here", "Ctrl+Shift+R"),
+    "label_identify": ("Identify the markers here (automatic)", "I"),
+    "label_accept": ("Accept the automatic labels", "Return; Enter"),
 }
 
 
@@ -83,6 +100,7 @@ class LabellingTools(QObject):
         self.panels: dict[int, QtLabellingPanel] = {}
         self.active = 0
         self.on = False
+        self.proposals: dict[str, AL.Proposal] = {}      # per trial: the last automatic proposal
         self._job: FunctionWorker | None = None
         self._build()
         st = self.state
@@ -114,6 +132,8 @@ class LabellingTools(QObject):
         A["label_swap"].triggered.connect(lambda: self._on_active("start_swap"))
         A["label_retrack_fwd"].triggered.connect(lambda: self._on_active("retrack", +1))
         A["label_retrack_back"].triggered.connect(lambda: self._on_active("retrack", -1))
+        A["label_identify"].triggered.connect(lambda: self.identify())
+        A["label_accept"].triggered.connect(self.accept)
         self._enable_keys(False)
         edit = _menu(w, "Edit")
         if edit is not None:
@@ -265,6 +285,7 @@ class LabellingTools(QObject):
             v.set_labelling(True)
         if self.overlays:
             self.set_active(self.active if self.active in self.overlays else min(self.overlays))
+        self._show_proposal(s)
         self._frame_changed(self.state.frame)
         for c in self.overlays:
             v = self.window.views[c]
@@ -272,6 +293,8 @@ class LabellingTools(QObject):
                 self._view_shown(c, v.shown)
         self._enable_keys(self.on and bool(self.overlays))
         self._update_banner()
+        if s.from_scratch and s.trial_id not in self.proposals and self._seeds_empty(s):
+            QTimer.singleShot(0, lambda s=s: self._identify_first(s))
 
     def _teardown(self) -> None:
         for ov in self.overlays.values():
@@ -301,12 +324,14 @@ class LabellingTools(QObject):
 
     def _project_changed(self, _p) -> None:
         self._teardown()
+        self.proposals = {}
         for s in self.sessions.values():
             s.deleteLater()
         self.sessions = {}
 
     def trial_processed(self, trial_id: str) -> None:
         """Processing replaced a trial's tracks: its label session (and the undo steps on it) go."""
+        self.proposals.pop(trial_id, None)
         s = self.sessions.pop(trial_id, None)
         if s is None:
             return
@@ -452,6 +477,92 @@ class LabellingTools(QObject):
             self._job.cancel()
             self._job.wait(ms)
 
+    # ------------------------------------------------------------------ automatic identification
+    @staticmethod
+    def _seeds_empty(s: TrialLabels) -> bool:
+        return all(not np.isfinite(s.labels(c).track.uv[:L.SEED_SAMPLES]).any() for c in s.cameras)
+
+    def _identify_first(self, s: TrialLabels) -> None:
+        """A trial without seeds: its first seed frame identified when the labelling opens."""
+        if self.session is not s or not self.on or 0 not in s.cameras or not s.labels(0).n_samples:
+            return
+        f = self.state.trial.timeline.common_frame(0, int(s.labels(0).track.frames[0]))
+        self.identify(f, quiet=True)
+
+    def identify(self, frame: int | None = None, quiet: bool = False) -> AL.Proposal | None:
+        """Identify the markers of camera-1 frame ``frame`` (the frame shown) automatically and show the
+        proposal; None (and the reason in the status bar, unless ``quiet``) when it cannot be done."""
+        s = self.session
+        if s is None or not self.overlays:
+            return None
+        f = self.state.frame if frame is None else int(frame)
+        try:
+            p = AL.propose(s, f)
+        except ArmcapError as err:
+            if not quiet:
+                self._status(f"Identify: {err}")
+            log.info("identify %s frame %s: %s", s.trial_id, f, err)
+            return None
+        self.proposals[s.trial_id] = p
+        self._show_proposal(s)
+        log.info("identify %s frame %s: %s (%s)", s.trial_id, f, p.summary(), "; ".join(p.notes))
+        self._status(p.summary() if p.sure or p.unsure else f"Identify: {p.ident.message()}", 15000)
+        self._update_banner()
+        return p
+
+    def _show_proposal(self, s: TrialLabels) -> None:
+        p = self.proposals.get(s.trial_id)
+        for c, ov in self.overlays.items():
+            ov.auto_mask = lambda c=c, s=s: self._auto_mask(s, c)
+            ov.set_proposal(p)
+
+    def _auto_mask(self, s: TrialLabels, camera: int):
+        st = s.labels(camera)
+        mask = np.zeros(st.track.status.shape, bool)
+        for p in list(s.accepted_proposals) + [self.proposals.get(s.trial_id)]:
+            if p is not None:
+                mask |= AL.auto_points(st, p, camera)
+        return mask
+
+    def accept(self) -> bool:
+        """Enter: the proposal's markers (all but the unsure ones) become the labels, one undo step."""
+        s = self.session
+        p = self.proposals.get(s.trial_id) if s is not None else None
+        if p is None:
+            self._status("nothing to accept: identify the markers first (I)")
+            return False
+        new = {c: AL.accepted_labels(s.labels(c), p, c) for c in s.cameras}
+        changed = [c for c in s.cameras if not new[c].equals(s.labels(c))]
+        if not changed:
+            self._status("the automatic labels are already the labels")
+            return False
+        frames = " and ".join(str(f) for f in p.frames1)
+        self.stack.beginMacro(f"Accept the automatic labels of frame {frames}")
+        for c in changed:
+            self.stack.push(LabelPatchCommand(s.store, c, new[c], f"automatic labels, camera {c + 1}"))
+        self.stack.endMacro()
+        if p not in s.accepted_proposals:
+            s.accepted_proposals.append(p)
+        for ov in self.overlays.values():
+            ov.refresh()
+            ov.advance_guided()                     # the guided labelling asks for the unsure markers
+        self._status(f"accepted the automatic labels of frame {frames}"
+                     + (f"; label markers {', '.join(str(m + 1) for m in sorted(p.unsure))} (unsure)"
+                        if p.unsure and L.next_to_label(s.labels(self.active)) is not None else ""))
+        self._update_banner()
+        return True
+
+    def proposal_note(self) -> str:
+        """What the banner adds while a proposal waits: what was found, what to do."""
+        s = self.session
+        p = self.proposals.get(s.trial_id) if s is not None else None
+        if p is None:
+            return ""
+        waiting = [ov.pending() for ov in self.overlays.values()]
+        if not any(a.any() or b.any() for a, b in waiting):
+            return ""
+        return p.summary()
+
     # ------------------------------------------------------------------ what to do next
     def guidance(self) -> str:
         s, trial = self.session, self.state.trial
@@ -477,7 +588,8 @@ class LabellingTools(QObject):
     def _update_banner(self) -> None:
         if self.on:
             text = self.guidance()
-            self.banner.setText(text)
+            note = self.proposal_note()
+            self.banner.setText(f"{text}  ·  {note}" if note else text)
             guide = text if text.startswith("Seeds") else PANEL_GUIDE
             for p in self.panels.values():           # (the panel's own text speaks of one camera's frames)
                 if p.guide.text() != guide:

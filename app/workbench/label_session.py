@@ -153,6 +153,7 @@ class TrialLabels(QObject):
         self.track_settings = self._track_settings()
         self._dets: dict[int, dict[int, np.ndarray]] = {c: {} for c in range(self.n_cameras)}
         self.last: E.Recomputed | None = None
+        self.accepted_proposals: list = []       # its proposals (app.workbench.auto_labels.Proposal) accepted
         self.from_scratch = trial.results is None or not any(t is not None for t in trial.results.tracks)
         states = {}
         if not self.from_scratch:
@@ -269,6 +270,13 @@ class TrialLabels(QObject):
         if f not in cache:
             cache[f] = detect(image, self.detect_settings[camera]).as_uv()
         return cache[f]
+
+    def frame_detections(self, camera: int, own_frame: int) -> np.ndarray:
+        """The detections of camera ``camera``'s own frame (cached; detected from its video here when not)."""
+        f = int(own_frame)
+        if f not in self._dets.get(camera, {}):
+            self.add_detections(camera, self.detect_frames(camera, [f]))
+        return self._dets[camera][f]
 
     def frames_to_detect(self, camera: int, start: int, stop: int) -> list[int]:
         """Own frames of samples ``start..stop-1`` with no detections cached."""
@@ -476,9 +484,37 @@ class TrialLabels(QObject):
         path = self.seeds_path(root)
         path.parent.mkdir(parents=True, exist_ok=True)
         E.write_seeds(path, self.seeds())
+        self._write_auto_record(path.parent)
         self.entry.seeds = self.project.store_path(path)
         log.info("seeds of %s written to %s", self.trial_id, path)
         return path
+
+    def auto_record(self) -> dict | None:
+        """The record of the automatic identification last accepted into the seeds, with the markers the
+        operator labelled instead per camera; None when no seed label is the identification's."""
+        from app.workbench.auto_labels import auto_points
+        if not self.accepted_proposals:
+            return None
+        p = self.accepted_proposals[-1]
+        operator, any_auto = {}, False
+        for c in self.cameras:
+            st = self.store.labels(c)
+            auto = auto_points(st, p, c)[:L.SEED_SAMPLES]
+            labelled = np.isfinite(st.track.uv[:L.SEED_SAMPLES]).all(axis=2)
+            any_auto |= bool(auto.any())
+            operator[c] = [m for m in range(st.n_markers) if (labelled[:, m] & ~auto[:, m]).any()]
+        return p.record(operator) if any_auto else None
+
+    def _write_auto_record(self, folder: Path) -> None:
+        """Beside the seeds, the record of the automatic identification accepted into them (their labels
+        are ``auto``; :mod:`app.workbench.auto_labels`), or no record when the operator labelled them."""
+        from app.core.files.atomic import atomic_write_text
+        from app.workbench.auto_labels import RECORD
+        rec, record = folder / RECORD, self.auto_record()
+        if record is not None:
+            atomic_write_text(rec, json.dumps(record, indent=1) + "\n")
+        elif rec.is_file():
+            rec.unlink()
 
     def seeds_complete(self) -> bool:
         return all(L.next_to_label(self.store.labels(c)) is None for c in self.cameras) and bool(self.cameras)
