@@ -1,0 +1,204 @@
+"""The camera offset from the geometry, and the local background on large frames: three figures.
+
+(a) A 1088 × 1920 take (two cameras, 100 frames, four arm markers, rendered by
+    app/core/synthetic) processed with ``--background local --background-px 23``
+    against the same take with the global threshold, in alternating rounds
+    (global, local, global, ...): the ratio of each local run to the mean of the
+    global runs either side of it.  Goal: within 1.5×.
+(b) The geometric offset search's share of ``process`` on a typical take (the
+    field stand-in, whose motion score is weak, so the offset is searched from
+    each camera's own tracks): the time of tracking each camera alone plus the
+    search over every lag, against the whole ``process`` of the same take
+    (which includes them).  Goal: under 10 %.
+(c) The 3-D error around the kick (the take's jerk) of a rendered take with camera
+    2 started 7.4 frames late, processed by ``process --offset auto`` (the
+    fraction found by the geometry pairs the 3-D, camera 2 interpolated) and with
+    ``--offset -7`` given (whole frames only), against the generator's truth.
+
+Every figure is printed per round with the rounds' spread; the machine is shared,
+so only the ratios measured in the same run mean anything.
+
+Run:  python benchmarks/bench_sync.py [--rounds 3] [--only a,b,c]
+"""
+from __future__ import annotations
+
+import argparse
+import contextlib
+import csv
+import io
+import json
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from app.core.calib.calibration import calibrate
+from app.core.detect.settings import DetectSettings
+from app.core.files.tables import write_csv
+from app.core.pipeline.camera_tracks import track_cameras
+from app.core.pipeline.runner import build_spec, process_spec
+from app.core.sync.geometry import geometric_offset
+from app.core.synthetic.arm import markers_from_angles
+from app.core.synthetic.demo import REFERENCE_XYZ, control_points, demo_cameras
+from app.core.synthetic.motions import make_subjects, task_motion
+from app.core.synthetic.render import Renderer
+from app.core.video.writer import write_video
+
+WIDTH, HEIGHT, FRAMES, MARKERS = 1920, 1088, 100, 4
+
+
+def large_take(folder: Path):
+    """Four arm markers of a drinking take, 100 frames at 1920 × 1088 in two cameras (MJPG)."""
+    cams = demo_cameras(WIDTH, HEIGHT)
+    names, xyz = control_points()
+    cals = [calibrate(names, xyz, c.project(xyz), image_size=(WIDTH, HEIGHT)) for c in cams]
+    subj = make_subjects(1)[0]
+    P = markers_from_angles(subj, task_motion("drinking", subj))[:FRAMES, 3:3 + MARKERS]
+    rows, vids = [], []
+    for c, cam in enumerate(cams):
+        r = Renderer(cam, reference_xyz=REFERENCE_XYZ[c])
+        rng = np.random.default_rng(c)
+        vids.append(folder / f"large{c + 1}.avi")
+        write_video(vids[-1], [r.render(p, rng=rng) for p in P], 30.0, codec="mjpeg",
+                    options={"qmin": "2", "qmax": "4"})
+        uv = cam.project(P[:2])
+        rows += [[c + 1, f, m + 1, uv[f, m, 0], uv[f, m, 1]] for f in range(2) for m in range(MARKERS)]
+    seeds = folder / "large_seeds.csv"
+    write_csv(seeds, ["camera", "frame", "marker", "u_px", "v_px"], rows, digits=4)
+    return cals, vids, seeds
+
+
+def bench_local_background(root: Path, rounds: int) -> None:
+    cals, vids, seeds = large_take(root)
+
+    def run(background):
+        ds = DetectSettings(background=background, background_px=23 if background == "local" else 0)
+        spec = build_spec(cals, vids, str(seeds), offset="0", markers=MARKERS, detect_settings=[ds, ds])
+        t0 = time.perf_counter()
+        res = process_spec(spec)
+        return time.perf_counter() - t0, int(np.isfinite(res.rec.xyz).all(axis=-1).sum())
+
+    run("global"), run("local")                       # warm-up: compiled kernels, file cache
+    g_prev, n_g = run("global")
+    ratios, locs, globs = [], [], []
+    for _ in range(rounds):
+        t_l, n_l = run("local")
+        g_next, n_g = run("global")
+        ratios.append(t_l / ((g_prev + g_next) / 2))
+        locs.append(t_l)
+        globs.append((g_prev + g_next) / 2)
+        g_prev = g_next
+    r = statistics.median(ratios)
+    print(f"(a) {WIDTH}×{HEIGHT}, 2 cameras × {FRAMES} frames, {MARKERS} markers: global threshold "
+          f"{statistics.median(globs):.2f} s ({n_g} 3-D points), --background local --background-px 23 "
+          f"{statistics.median(locs):.2f} s ({n_l} 3-D points); local / global {r:.2f} "
+          f"(rounds {', '.join(f'{x:.2f}' for x in ratios)}; goal ≤ 1.5{'' if r <= 1.5 else ': NOT MET'})")
+
+
+def field_take(folder: Path, **kw):
+    """The field stand-in rendered into ``folder`` with calibrations from its control points."""
+    from app.core.synthetic.field import render_field_take
+
+    folder.mkdir(parents=True, exist_ok=True)
+    take = render_field_take(folder, seed=5, **kw)
+    truth = np.load(folder / "truth.npz")
+    names = [f"c{i}" for i in range(len(truth["control_xyz_mm"]))]
+    cals = [calibrate(names, truth["control_xyz_mm"], truth[f"control_img_uv{c}_px"]) for c in (1, 2)]
+    vids = sorted(p for p in folder.iterdir() if p.stem in ("camera1", "camera2"))
+    return take, truth, cals, vids, folder / "seeds.csv"
+
+
+FIELD_DETECT = DetectSettings(threshold=120, min_area=3.1, max_area=64.0, min_roundness=0.2)
+
+
+def bench_geometry_share(root: Path, rounds: int) -> None:
+    take, _, cals, vids, seeds = field_take(root / "share")
+    kw = dict(offset="auto", markers=2, detect_settings=[FIELD_DETECT, FIELD_DETECT])
+    shares = []
+    for i in range(rounds + 1):
+        spec = build_spec(cals, vids, str(seeds), **kw)
+        t0 = time.perf_counter()
+        (uv1, f1), (uv2, f2) = track_cameras(spec)
+        t1 = time.perf_counter()
+        g = geometric_offset(uv1, f1, uv2, f2, cals)
+        t2 = time.perf_counter()
+        res = process_spec(spec)
+        t3 = time.perf_counter()
+        if i == 0:                                    # warm-up round
+            continue
+        assert res.spec.sync.get("decided_by") == "track-geometry", res.spec.sync
+        shares.append(((t2 - t0), (t1 - t0), (t2 - t1), (t3 - t2)))
+    s = [a / d for a, _, _, d in shares]
+    m = statistics.median(s)
+    tr, se, pr = (statistics.median(x[k] for x in shares) for k in (1, 2, 3))
+    print(f"(b) field take (motion score weak: the geometry decides, offset {g.offset}, truth {take['offset']}): "
+          f"tracking each camera alone {tr:.2f} s + the search over {len(g.lags)} lags {se * 1000:.0f} ms, of "
+          f"process {pr:.2f} s: {100 * m:.1f} % (rounds {', '.join(f'{100 * x:.1f}' for x in s)} %; goal < 10 %"
+          f"{'' if m < 0.10 else ': NOT MET'})")
+
+
+def _points(out: Path, n: int) -> tuple[np.ndarray, np.ndarray]:
+    xyz = np.full((n, 2, 3), np.nan)
+    interp = np.zeros((n, 2), bool)
+    with open(out / "points3d.csv", newline="", encoding="utf-8") as fh:
+        rows = [r for r in csv.reader(fh) if r and not r[0].startswith("#")]
+    head = rows[0]
+    col = {k: i for i, k in enumerate(head)}
+    for r in rows[1:]:
+        f, m = int(r[col["frame"]]), int(r[col["marker"]]) - 1
+        if 0 <= f < n:
+            xyz[f, m] = [float(r[col[k]]) for k in ("X", "Y", "Z")]
+            interp[f, m] = r[col["interpolated"]] == "1" if "interpolated" in col else False
+    return xyz, interp
+
+
+def bench_subframe(root: Path) -> None:
+    from app.cli import main as cli
+
+    take, truth, _, vids, seeds = field_take(root / "late74", offset=-7, subframe=0.4, n_frames=(56, 46))
+    for c in (1, 2):
+        names = [f"c{i}" for i in range(len(truth["control_xyz_mm"]))]
+        calibrate(names, truth["control_xyz_mm"], truth[f"control_img_uv{c}_px"]).save(root / f"cal{c}.json")
+    base = ["process", "--calibration", str(root / "cal1.json"), str(root / "cal2.json"), "--video",
+            *map(str, vids), "--seeds", str(seeds), "--markers", "2", "--marker-diameter", "2-9",
+            "--threshold", "120"]
+    kick = int(truth["kick_frame1"])
+    P = truth["P1_mm"]
+    err = {}
+    for name, extra in (("whole frames (--offset -7)", ["--offset", "-7"]), ("fraction (--offset auto)", [])):
+        out = root / name.split()[0]
+        with contextlib.redirect_stdout(io.StringIO()):
+            rc = cli(base + extra + ["--out", str(out)])
+        assert rc == 0, name
+        sync = json.loads((out / "sync.json").read_text())
+        xyz, interp = _points(out, len(P))
+        near = np.abs(np.arange(len(P)) - kick) <= 6
+        e = np.linalg.norm(xyz - P, axis=-1)[near]
+        err[name] = (float(np.sqrt(np.nanmean(e ** 2))), float(np.nanmax(e)), int(interp[near].sum()),
+                     sync.get("offset_exact"), (sync.get("subframe") or {}).get("used"))
+    print("(c) camera 2 started 7.4 frames late, 3-D error within 6 frames of the kick (RMS / max, mm):")
+    for name, (rms, mx, ni, exact, used) in err.items():
+        print(f"    {name:28s} RMS {rms:5.2f}  max {mx:5.2f}  interpolated points {ni:3d}  offset_exact {exact}"
+              f"  fraction used {used}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--only", default="a,b,c")
+    a = ap.parse_args()
+    only = set(a.only.split(","))
+    with tempfile.TemporaryDirectory() as d:
+        root = Path(d)
+        if "a" in only:
+            bench_local_background(root, a.rounds)
+        if "b" in only:
+            bench_geometry_share(root, a.rounds)
+        if "c" in only:
+            bench_subframe(root)
+
+
+if __name__ == "__main__":
+    main()
