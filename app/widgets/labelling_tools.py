@@ -589,7 +589,7 @@ class LabellingTools(QObject):
         if self.on:
             text = self.guidance()
             note = self.proposal_note()
-            self.banner.setText(f"{text}  ·  {note}" if note else text)
+            self.banner.setText(f"{note}  ·  {text}" if note else text)
             guide = text if text.startswith("Seeds") else PANEL_GUIDE
             for p in self.panels.values():           # (the panel's own text speaks of one camera's frames)
                 if p.guide.text() != guide:

@@ -114,14 +114,14 @@ class Proposal:
 
     def summary(self) -> str:
         """One line for the window's banner."""
-        frames = " and ".join(str(f) for f in self.frames1)
+        frames = ", ".join(str(f) for f in self.frames1)
         if self.ident.reason and not any(f.uv is not None for f in self.ident.frames):
             return f"Identify, frame {frames}: {self.ident.reason}"
         if not self.unsure:
-            return f"Identified automatically (auto), frame {frames}: Enter accepts them as the labels"
+            return f"Identified automatically (auto), frames {frames}: Enter accepts"
         names = ", ".join(str(m + 1) for m in sorted(self.unsure))
-        return (f"Identified automatically (auto), frame {frames}: not sure of markers {names} (orange) - "
-                f"label those, Enter accepts the rest")
+        return (f"Identified automatically (auto), frames {frames}: not sure of markers {names} (orange): "
+                f"label them; Enter accepts the rest")
 
     def record(self, operator: dict[int, list[int]] | None = None) -> dict:
         """The identification's record (``seeds.auto.json``) as accepted in the window: the markers the
