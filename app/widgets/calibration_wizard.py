@@ -21,6 +21,12 @@ Pages:
    camera position and orientation (text and a top view), warnings.
 6. **Save** - the Calibration JSON (image size and date recorded).
 
+The units given for a control-point file whose header names none are
+remembered by the file's content (SHA-256): every wizard of the run, and
+with a study open the study's record (``control_point_units``), so the
+next camera calibrated from the same file is not asked again; a changed
+file is asked again.
+
 Pages 1-2 live in :mod:`app.widgets.calibration_image`, pages 3-4 in
 :mod:`app.widgets.control_points` (with the table model), pages 5-6 in
 :mod:`app.widgets.calibration_result`.
@@ -49,13 +55,21 @@ from app.core.detect.blobs import detect
 from app.core.detect.control_points import auto_threshold, load_grey, match_guesses
 from app.core.detect.settings import Detections, DetectSettings
 from app.core.errors import ArmcapError
-from app.core.files.tables import read_pixels
+from app.core.files.tables import UNIT_TO_MM, read_pixels
 from app.widgets.calibration_image import SourcePage, ThresholdPage
 from app.widgets.calibration_result import SavePage, SolvePage
 from app.widgets.control_points import BAD_STYLE, OK_STYLE, AssignPage, ControlPointModel, PointsPage
 
 #: Detection defaults of ``armcap calibrate --image`` (calib_image.find_control_markers).
 CLI_MAX_AREA = 20000.0
+#: The study record's key for the units given for control-point files: {stored path: {"units", "sha256"}}.
+UNITS_RECORD_KEY = "control_point_units"
+
+
+def file_sha256(path) -> str:
+    """The SHA-256 of a (small) file's bytes, hex."""
+    import hashlib
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 # --------------------------------------------------------------------------- the wizard
@@ -77,6 +91,9 @@ class QtCalibrationWizard(QWizard):
     calibrationSolved = Signal(object)
     calibrationSaved = Signal(object, str)
     calibrationAccepted = Signal(object)
+
+    #: Units given in this run for control-point files without units in their header, by SHA-256.
+    units_given: dict[str, str] = {}
 
     PAGES = ("source", "markers", "points", "assign", "solve", "save")
 
@@ -100,8 +117,11 @@ class QtCalibrationWizard(QWizard):
         self.calibration: Calibration | None = None
         self.saved_path: str | None = None
         self.control_points_path: str | None = None
+        self.control_points_sha256: str | None = None   # of a control-point file whose header names no units
+        self.units_remembered: tuple[str, str] | None = None   # (units, file name) applied from an earlier answer
         self._solved_inputs = None
         self.points = ControlPointModel(self.stack, self)
+        self.points.checked.connect(lambda _c: self.remember_units())
         self.source_page, self.threshold_page = SourcePage(self), ThresholdPage(self)
         self.points_page, self.assign_page = PointsPage(self), AssignPage(self)
         self.solve_page, self.save_page = SolvePage(self), SavePage(self)
@@ -258,14 +278,53 @@ class QtCalibrationWizard(QWizard):
 
     # ------------------------------------------------------------ 3. control points
     def import_control_points(self, path) -> bool:
+        """Rows from a control-point CSV; a header without units takes the units given for the same
+        file before (:meth:`remembered_units`) unless units are chosen already."""
         try:
-            self.points.import_csv(path)
-        except ArmcapError as err:
+            header_units = self.points.import_csv(path)
+            digest = None if header_units else file_sha256(path)
+        except (ArmcapError, OSError) as err:
             self.points_page.status.setText(str(err))
             self.points_page.status.setStyleSheet(BAD_STYLE)
             return False
         self.control_points_path = str(path)           # a study keeps it as its control points
+        self.control_points_sha256 = digest
+        self.units_remembered = None
+        if digest is not None and self.points.units is None:
+            units = self.remembered_units(digest)
+            if units is not None:
+                self.units_remembered = (units, Path(path).name)
+                self.points.set_units(units)
+        self.remember_units()
         return True
+
+    def _study(self):
+        """The host window's study (None without one)."""
+        return getattr(getattr(self.parent(), "state", None), "project", None)
+
+    def remembered_units(self, digest: str) -> str | None:
+        """The units given before for the control-point file of SHA-256 ``digest``: the study's
+        record, else this run's answers; None when never given."""
+        study = self._study()
+        record = study.extra.get(UNITS_RECORD_KEY) if study is not None else None
+        for v in (record or {}).values() if isinstance(record, dict) else ():
+            if isinstance(v, dict) and v.get("sha256") == digest and v.get("units") in UNIT_TO_MM:
+                return str(v["units"])
+        return self.units_given.get(digest)
+
+    def remember_units(self) -> None:
+        """Keep the units of the current control-point file (one whose header names none) for the next
+        wizard: in this run's answers and, with a study open, in its record."""
+        units, digest, path = self.points.units, self.control_points_sha256, self.control_points_path
+        if units is None or digest is None or path is None:
+            return
+        self.units_given[digest] = units
+        study = self._study()
+        if study is not None:
+            record = study.extra.get(UNITS_RECORD_KEY)
+            if not isinstance(record, dict):
+                record = study.extra[UNITS_RECORD_KEY] = {}
+            record[study.store_path(path)] = {"units": units, "sha256": digest}
 
     # ------------------------------------------------------------ 4. assignment
     def assign(self, row: int, det_index: int | None) -> None:

@@ -128,12 +128,13 @@ class ControlPointModel(QAbstractTableModel):
         self.edit(row, "uv", value, f"Assign {who} to the marker at ({value[0]:.1f}, {value[1]:.1f})"
                   if value else f"Unassign {who}")
 
-    def import_csv(self, path) -> None:
+    def import_csv(self, path) -> str | None:
         """Rows from a ``name,X,Y,Z`` (or ``X_mm``...) file; header units set the units combo.
 
         The file is read with the engine's reader first, so a bad file (comma
         decimal, missing value, implausible size) is refused with its message
-        and nothing changes.
+        and nothing changes.  Returns the units the header names (None: the
+        header names none, the operator gives them).
         """
         t = read_table(path, what="control-point")
         head = [h.strip().lower() for h in t.header]
@@ -148,6 +149,7 @@ class ControlPointModel(QAbstractTableModel):
                 self.set_units(header_units)
         finally:
             self.stack.endMacro()
+        return header_units
 
     # ------------------------------------------------------------ checking
     def set_detections(self, uv) -> None:
@@ -375,6 +377,9 @@ class PointsPage(QWizardPage):
             text, style = f"{len(m.rows)} points; check {m.rows[w.row].name}: {w.message}", WARN_STYLE
         else:
             text, style = f"{len(m.rows)} points, every coordinate valid.", OK_STYLE
+        given = self.wiz.units_remembered
+        if given is not None and m.units == given[0] and style != BAD_STYLE:
+            text += f"  Units {given[0]}, as given before for {given[1]}."
         self.status.setText(text)
         self.status.setStyleSheet(style)
 

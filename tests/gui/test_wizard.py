@@ -392,3 +392,69 @@ def test_prefill_and_file_dialogs_start_in_the_study(qtbot, calib_files, tmp_pat
     assert w.save_page.path.text() == str(tmp_path / "cam2.json")
     assert w.start_dir(str(calib_files["image"])) == str(calib_files["dir"])
     assert w.prefill(source=tmp_path / "missing.png") and "missing.png" in w.source_page.info.text()
+
+
+# --------------------------------------------------------------------------- units asked once per file
+def plain_cm(path, box=BOX):
+    """The frame's control points in cm under a header without units."""
+    path.write_text("name,X,Y,Z\n" + "".join(f"{n},{p[0] / 10},{p[1] / 10},{p[2] / 10}\n" for n, p in zip(NAMES, box)))
+    return path
+
+
+@pytest.fixture
+def no_units_given():
+    from app.widgets.calibration_wizard import QtCalibrationWizard
+    QtCalibrationWizard.units_given.clear()
+    yield
+    QtCalibrationWizard.units_given.clear()
+
+
+def test_units_given_for_a_file_are_not_asked_again(qtbot, calib_files, tmp_path, no_units_given):
+    from app.widgets.calibration_wizard import QtCalibrationWizard
+    f, plain = calib_files, plain_cm(tmp_path / "frame.csv")
+    first = QtCalibrationWizard()
+    qtbot.addWidget(first)
+    loaded(first, {**f, "points": plain})
+    assert first.points.units is None and "choose the units" in first.solve_page.reason.text()
+    first.points_page.units.setCurrentText("cm")                 # the operator answers once
+    cal1 = first.solve()
+    first.close()
+    second = QtCalibrationWizard()                                # the next camera, the same file
+    qtbot.addWidget(second)
+    second.set_camera("camera 2")
+    loaded(second, {**f, "points": plain})
+    assert second.points.units == "cm" and second.points_page.units.currentText() == "cm"
+    assert "Units cm, as given before for frame.csv" in second.points_page.status.text()
+    cal2 = second.solve()
+    assert cal2 is not None
+    np.testing.assert_allclose(cal2.xyz, BOX, atol=1e-9)          # read as cm, so the true frame in mm
+    np.testing.assert_allclose(cal2.L, cal1.L, rtol=0, atol=1e-12)
+    moved = plain_cm(tmp_path / "moved.csv", BOX + 10.0)          # another file's content is asked for
+    third = QtCalibrationWizard()
+    qtbot.addWidget(third)
+    assert third.import_control_points(moved) and third.points.units is None
+    assert third.points_page.status.text() == "Choose the units of X, Y, Z."
+    header = QtCalibrationWizard()                                # units in the header are the file's own
+    qtbot.addWidget(header)
+    assert header.import_control_points(f["points"]) and header.points.units == "mm"
+    assert header.control_points_sha256 is None and "as given before" not in header.points_page.status.text()
+
+
+def test_units_given_are_kept_in_the_study_record(qtbot, window, calib_files, tmp_path, no_units_given):
+    from app.widgets.calibration_wizard import UNITS_RECORD_KEY, QtCalibrationWizard, file_sha256
+    assert window.study_tools.new_study(tmp_path / "lab", ["standard", "drinking"])
+    study = window.state.project
+    plain = plain_cm(tmp_path / "lab" / "frame.csv")
+    first = QtCalibrationWizard(parent=window)
+    qtbot.addWidget(first)
+    assert first.import_control_points(plain) and first.points.units is None
+    first.points_page.units.setCurrentText("cm")
+    first.close()
+    assert study.extra[UNITS_RECORD_KEY] == {"frame.csv": {"units": "cm", "sha256": file_sha256(plain)}}
+    assert window.save()
+    QtCalibrationWizard.units_given.clear()                       # a later run: only the record knows
+    assert window.open_path(tmp_path / "lab") and window.state.project is not study
+    assert window.state.project.extra[UNITS_RECORD_KEY]["frame.csv"]["units"] == "cm"
+    second = QtCalibrationWizard(parent=window)
+    qtbot.addWidget(second)
+    assert second.import_control_points(plain) and second.points.units == "cm"
