@@ -43,6 +43,13 @@ def clip(w: int, h: int, n: int = 30, seed: int = 0) -> list[np.ndarray]:
     return out
 
 
+def cpu_s() -> float:
+    """CPU seconds of this program and of its writer processes that have ended (each case's end
+    waits for them), user + system."""
+    return sum(r.ru_utime + r.ru_stime for r in (resource.getrusage(resource.RUSAGE_SELF),
+                                                  resource.getrusage(resource.RUSAGE_CHILDREN)))
+
+
 def disk_mb_s(folder: Path, seconds: float = 1.5) -> float:
     """The disk's sequential write rate (fsync'd), the floor the recording is compared with."""
     block = os.urandom(8 << 20)
@@ -75,7 +82,7 @@ def case(w, h, fps, codec, seconds, folder) -> dict:
                     ch.check(s.latest.image)
             previews[0] += 1
             stop.wait(1 / 7.0)
-    ru0, t0 = resource.getrusage(resource.RUSAGE_SELF), time.perf_counter()
+    ru0, t0 = cpu_s(), time.perf_counter()
     rec = Recorder(srcs, folder, codec=codec)
     th = threading.Thread(target=preview, daemon=True)
     th.start()
@@ -87,12 +94,13 @@ def case(w, h, fps, codec, seconds, folder) -> dict:
     for s in srcs:
         s.stop()
     dt = time.perf_counter() - t0
-    ru1 = resource.getrusage(resource.RUSAGE_SELF)
-    cpu = (ru1.ru_utime - ru0.ru_utime + ru1.ru_stime - ru0.ru_stime) / dt
+    cpu = (cpu_s() - ru0) / dt
     expect = int(seconds * fps)
     got = [c.stats.frames for c in rec.cameras]
     return {"frames": got, "expected": expect,
             "armcap_dropped": sum(c.stats.armcap_dropped + c.stats.n_camera_dropped for c in rec.cameras),
+            "ring_full": sum(c.stats.armcap_dropped for c in rec.cameras),
+            "reader_late": sum(s.late_dropped for s in srcs),
             "preview_hz": previews[0] / dt, "cpu_per_camera": cpu / 2,
             "mb_s": sum(c.stats.bytes for c in rec.cameras) / dt / 1e6, "error": rec.error}
 
@@ -108,14 +116,15 @@ def main() -> int:
         tmp = Path(tmp)
         disk = disk_mb_s(tmp)
         print(f"disk: {disk:.0f} MB/s sequential (fsync'd); {os.cpu_count()} cores; {args.seconds:g} s per case")
-        print(f"{'case':<28}{'frames/cam':>12}{'dropped':>9}{'preview/s':>11}{'CPU/cam':>9}{'MB/s':>8}{'of disk':>9}")
+        print(f"{'case':<28}{'frames/cam':>12}{'dropped':>9}{'(full':>6}{'late)':>6}{'preview/s':>11}{'CPU/cam':>9}"
+              f"{'MB/s':>8}{'of disk':>9}")
         for size in args.sizes:
             w, h = (int(x) for x in size.split("x"))
             for fps in args.fps:
                 for codec in args.codecs:
                     r = case(w, h, fps, codec, args.seconds, tmp / f"{size}_{fps:g}_{codec}")
                     name = f"2 x {size} @ {fps:g} {codec}"
-                    print(f"{name:<28}{min(r['frames']):>7}/{r['expected']:<4}{r['armcap_dropped']:>9}"
+                    print(f"{name:<28}{min(r['frames']):>7}/{r['expected']:<4}{r['armcap_dropped']:>9}{r['ring_full']:>6}{r['reader_late']:>6}"
                           f"{r['preview_hz']:>11.1f}{r['cpu_per_camera']:>8.0%}{r['mb_s']:>8.1f}"
                           f"{r['mb_s'] / disk:>9.1%}" + (f"  {r['error']}" if r["error"] else ""), flush=True)
                     for p in (tmp / f"{size}_{fps:g}_{codec}").glob("*"):

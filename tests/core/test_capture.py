@@ -118,22 +118,44 @@ srcs = [SimulatedCamera(frames=scene_frames(30, c), fps=30.0, loop=True) for c i
 for s in srcs:
     s.open()
 rec = Recorder(srcs, {folder!r}, codec={codec!r})
+print(" ".join(str(c.pid) for c in rec.cameras), flush=True)
 time.sleep(60)
 """
 
 
-@pytest.mark.parametrize("codec", ["ffv1", "mjpg"])
-def test_a_take_killed_mid_recording_leaves_playable_files(tmp_path, codec):
-    child = subprocess.Popen([sys.executable, "-c", KILL_CHILD.format(root=str(ROOT), folder=str(tmp_path),
-                                                                   codec=codec)], cwd=ROOT)
-    ts_file = tmp_path / "camera2_timestamps.csv"
+def start_take_and_kill(folder: Path, codec: str, whole_group: bool) -> list[int]:
+    """A take recorded by a child program, SIGKILLed once camera 2 has 20 frames: the program and its
+    writer processes (``whole_group``) or the program alone.  Returns the writers' process ids."""
+    child = subprocess.Popen([sys.executable, "-c", KILL_CHILD.format(root=str(ROOT), folder=str(folder),
+                                                                   codec=codec)],
+                             cwd=ROOT, stdout=subprocess.PIPE, text=True, start_new_session=True)
+    writers = [int(p) for p in child.stdout.readline().split()]
+    ts_file = folder / "camera2_timestamps.csv"
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
         if ts_file.exists() and ts_file.read_text().count("\n") > 5 + 20:
             break
         time.sleep(0.05)
-    os.kill(child.pid, signal.SIGKILL)
+    if whole_group:
+        os.killpg(child.pid, signal.SIGKILL)
+    else:
+        os.kill(child.pid, signal.SIGKILL)
     child.wait()
+    child.stdout.close()
+    return writers
+
+
+def gone(pid: int) -> bool:
+    """The process has exited (a zombie nobody reaps counts as exited)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] in ("Z", "X")
+    except (FileNotFoundError, ProcessLookupError):
+        return True
+
+
+@pytest.mark.parametrize("codec", ["ffv1", "mjpg"])
+def test_a_take_killed_mid_recording_leaves_playable_files(tmp_path, codec):
+    start_take_and_kill(tmp_path, codec, whole_group=True)
     for c in (1, 2):
         rows = read_timestamps(tmp_path / f"camera{c}_timestamps.csv")["frame"]
         v = open_video(tmp_path / f"camera{c}.{'mkv' if codec == 'ffv1' else 'avi'}")
@@ -142,6 +164,29 @@ def test_a_take_killed_mid_recording_leaves_playable_files(tmp_path, codec):
         want = scene_frames(30, c - 1)
         last = v.frame(len(v) - 1)
         err = np.abs(last.astype(int) - want[(len(v) - 1) % 30]).mean()
+        assert err == 0 if codec == "ffv1" else err < 3.0
+
+
+#: the end of a finished file: Matroska's cues (its index), AVI's idx1 chunk
+FINISHED_MARK = {"ffv1": b"\x1c\x53\xbb\x6b", "mjpg": b"idx1"}
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+@pytest.mark.parametrize("codec", ["ffv1", "mjpg"])
+def test_a_program_killed_mid_take_leaves_its_writers_to_finish_the_files_whole(tmp_path, codec):
+    writers = start_take_and_kill(tmp_path, codec, whole_group=False)
+    deadline = time.monotonic() + 60
+    while not all(gone(p) for p in writers) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert all(gone(p) for p in writers)
+    for c in (1, 2):
+        rows = read_timestamps(tmp_path / f"camera{c}_timestamps.csv")["frame"]
+        path = tmp_path / f"camera{c}.{'mkv' if codec == 'ffv1' else 'avi'}"
+        assert FINISHED_MARK[codec] in path.read_bytes()[-max(4096, 64 * len(rows)):]
+        v = open_video(path)
+        assert len(rows) >= 20 and len(v) == len(rows)   # every frame handed to the writer is in the file
+        want = scene_frames(30, c - 1)
+        err = np.abs(v.frame(len(v) - 1).astype(int) - want[(len(v) - 1) % 30]).mean()
         assert err == 0 if codec == "ffv1" else err < 3.0
 
 

@@ -1,15 +1,18 @@
-"""Recording a take: each camera written by a thread of its own, both started together.
+"""Recording a take: each camera written by a process of its own, both started together.
 
-A camera's frames are queued as they arrive (the camera's reading thread never waits) and written by
-its writer thread: the video frame (:class:`app.core.capture.video_file.VideoFile`) and its row of the
-time-stamp side file (:class:`app.core.capture.timestamps.TimestampFile`).  Counted live: frames
-written, frames the camera dropped (gaps in its time stamps, at their frame numbers) and frames armcap
-itself dropped (the queue full: the writer did not keep up), bytes written.  A write the file system
-refuses (a full disk) stops the whole recording: what was written is kept and playable, and
-:attr:`Recorder.error` says why.  ``stop()`` writes the files whole.
+A camera's frames are copied, as they arrive, into a slot of its ring in shared memory
+(:class:`app.core.capture.frame_ring.FrameRing`; the camera's reading thread never waits) and
+written by its writer process (:func:`app.core.capture.writer_process.run_writer`): the video frame
+and its row of the time-stamp side file.  Encoding and muxing thus never hold this program's
+interpreter lock, and the two cameras are written on two cores.  Counted live: frames written,
+frames the camera dropped (gaps in its time stamps, at their frame numbers), frames armcap itself
+dropped (no free slot: the writer fell :data:`app.core.capture.frame_ring.RING_SECONDS` behind),
+bytes written.  A write the file system refuses (a full disk) stops the whole recording: what was
+written is kept and playable, and :attr:`Recorder.error` says why.  ``stop()`` writes the files whole.
 """
 from __future__ import annotations
 
+import multiprocessing
 import os
 import queue
 import threading
@@ -17,14 +20,17 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from app.core.capture.camera_source import CameraSource
 from app.core.capture.errors import CaptureError
+from app.core.capture.frame_ring import FrameRing, ring_slots
 from app.core.capture.frames import CapturedFrame
-from app.core.capture.timestamps import FrameClock, TimestampFile
-from app.core.capture.video_file import CODECS, VideoFile
+from app.core.capture.video_file import CODECS
+from app.core.capture.writer_process import WriterSpec, run_writer
 
-#: seconds of frames a camera's queue holds before armcap drops one
-QUEUE_SECONDS = 2.0
+#: seconds a writer process may take to start (import its codecs, open its files)
+START_TIMEOUT_S = 120.0
 
 
 @dataclass
@@ -34,88 +40,170 @@ class CameraStats:
     bytes: int = 0
     camera_dropped: list = field(default_factory=list)     # {"after_frame", "missing"} (recorded frame numbers)
     armcap_dropped: int = 0
-    write_s: float = 0.0                                   # seconds spent writing (encode + file)
+    write_s: float = 0.0                                   # seconds the writer spent writing (encode + file)
 
     @property
     def n_camera_dropped(self) -> int:
         return sum(d["missing"] for d in self.camera_dropped)
 
 
-class CameraRecorder:
-    """One camera's writer thread: ``put(frame)`` from the camera's thread, ``finish()`` at the end."""
+def writer_context():
+    """Writer processes are spawned: safe from a program with threads (the cameras', a window's)."""
+    return multiprocessing.get_context("spawn")
 
-    def __init__(self, camera: int, source: CameraSource, folder: Path, codec: str, t0: float,
-                 on_error, open_file=open):
+
+class CameraRecorder:
+    """One camera's writer process and the program's side of it: ``put(frame)`` from the camera's
+    thread once :meth:`begin` has set the recording's zero, ``finish()`` at the end."""
+
+    def __init__(self, camera: int, source: CameraSource, folder: Path, codec: str, on_error, open_file=open):
         info = source.info
         self.camera, self.source, self.codec = camera, source, codec
         self.video_path = Path(folder) / f"camera{camera}{CODECS[codec]}"
         self.timestamps_path = Path(folder) / f"camera{camera}_timestamps.csv"
-        self.t0 = t0
+        self.t0 = float("inf")
         self.stats = CameraStats()
-        self.clock = FrameClock(info.fps)
         self.error: str | None = None
         self._on_error = on_error
-        self._q: queue.Queue = queue.Queue(maxsize=max(8, int(QUEUE_SECONDS * info.fps)))
-        self._accepting = True
-        self._video = VideoFile(self.video_path, codec, info.fps, info.width, info.height, open_file=open_file)
+        self._accepting = False
+        self._send_lock = threading.Lock()
+        slots = ring_slots(info.fps, info.height, info.width, camera)
+        self._ring = FrameRing.create(slots, info.height, info.width)
+        self._free: queue.SimpleQueue = queue.SimpleQueue()
+        for s in range(slots):
+            self._free.put(s)
         clock_name = "the simulated camera's clock" if info.kind == "simulated" else f"{info.backend} buffer time"
-        self._ts = TimestampFile(self.timestamps_path, camera, info.describe(), clock_name, open_file=open_file)
-        self._thread = threading.Thread(target=self._run, name=f"writer camera {camera}", daemon=True)
-        self._thread.start()
+        spec = WriterSpec(camera, str(self.video_path), str(self.timestamps_path), codec, float(info.fps),
+                          int(info.width), int(info.height), info.describe(), clock_name, self._ring.name, slots)
+        ctx = writer_context()
+        jobs_r, self._jobs = ctx.Pipe(duplex=False)
+        self._done, done_w = ctx.Pipe(duplex=False)
+        self.process = ctx.Process(target=run_writer, args=(spec, open_file, jobs_r, done_w),
+                                   name=f"armcap writer camera {camera}", daemon=True)
+        try:
+            self.process.start()
+        except BaseException:
+            self._ring.close()
+            self._ring.unlink()
+            raise
+        finally:
+            jobs_r.close()          # the writer holds these ends: their closing is its end (EOF)
+            done_w.close()
+        self._collector: threading.Thread | None = None
+        self._finished = False
+
+    @property
+    def pid(self) -> int | None:
+        return self.process.pid
+
+    def wait_ready(self, timeout_s: float = START_TIMEOUT_S) -> None:
+        """Wait until the writer has its files open; refused in one line when it cannot open them."""
+        why = f"did not start within {timeout_s:g} s"
+        try:
+            if self._done.poll(timeout_s):
+                msg = self._done.recv()
+                if msg[0] == "ready":
+                    self._ring.unlink()     # both sides hold it now: no name left behind by a kill
+                    self._collector = threading.Thread(target=self._collect, name=f"writer camera {self.camera} results",
+                                                       daemon=True)
+                    self._collector.start()
+                    return
+                raise CaptureError(f"{msg[1]}; nothing recorded")
+        except (EOFError, OSError):
+            self.process.join(5.0)
+            why = f"ended as it started (exit code {self.process.exitcode})"
+        raise CaptureError(f"camera {self.camera}: the writer process {why}; nothing recorded")
+
+    def begin(self, t0: float) -> None:
+        """Record this camera's frames that arrive from ``t0`` (the host's monotonic clock) on."""
+        self.t0 = float(t0)
+        self._accepting = True
 
     def put(self, frame: CapturedFrame) -> None:
         if not self._accepting or frame.host_s < self.t0:
             return
         try:
-            self._q.put_nowait(frame)
-        except queue.Full:
+            slot = self._free.get_nowait()
+        except queue.Empty:
             self.stats.armcap_dropped += 1
-
-    def _run(self) -> None:
-        failed = False
-        while True:
-            f = self._q.get()
-            if f is None:
-                break
-            if failed:
-                continue
-            t = f.device_s if f.device_s is not None else f.host_s
+            return
+        with self._send_lock:
+            if not self._accepting:
+                self._free.put(slot)
+                return
+            np.copyto(self._ring.frames[slot], frame.image)
             try:
-                w0 = time.perf_counter()
-                pts, missing = self.clock.next(t)
-                self._video.write(f.image, pts)
-                self._ts.row(self.stats.frames, pts, f.host_s - self.t0, f.device_s, missing)
-                self.stats.write_s += time.perf_counter() - w0
-                self.stats.frames += 1
-                self.stats.bytes = self._video.bytes_written
-                self.stats.camera_dropped = list(self.clock.dropped)
-            except OSError as err:
-                failed = True
+                self._jobs.send((slot, frame.host_s - self.t0, frame.device_s))
+            except OSError:
                 self._accepting = False
-                where = err.filename or self.video_path
-                self.error = (f"camera {self.camera}: {where}: {err.strerror or err} after {self.stats.frames} "
-                              "frames; recording stopped, the frames written are kept")
-                self._on_error(self.error)
-        try:
-            self._video.close(failed=failed)
-        except OSError as err:
-            if self.error is None:
-                self.error = f"camera {self.camera}: {self.video_path}: {err.strerror or err} while finishing the file"
-                self._on_error(self.error)
-        self._ts.close()
+                self._fail(f"camera {self.camera}: the writer process ended (exit code {self.process.exitcode}) "
+                           f"after {self.stats.frames} frames; recording stopped, the frames written are kept")
+
+    def _fail(self, message: str) -> None:
+        self._accepting = False
+        if self.error is None:
+            self.error = message
+            self._on_error(message)
+
+    def _collect(self) -> None:
+        """The writer's answers: counts, slots given back, its error."""
+        while True:
+            try:
+                msg = self._done.recv()
+            except (EOFError, OSError):
+                self.process.join(5.0)
+                self._fail(f"camera {self.camera}: the writer process ended unexpectedly (exit code "
+                           f"{self.process.exitcode}) after {self.stats.frames} frames; recording stopped, "
+                           "the frames written are kept")
+                return
+            kind = msg[0]
+            if kind == "frame":
+                _k, slot, nbytes, write_s, dropped = msg
+                st = self.stats
+                st.frames += 1
+                st.bytes = nbytes
+                st.write_s += write_s
+                if dropped is not None:
+                    st.camera_dropped = st.camera_dropped + [dropped]
+                self._free.put(slot)
+            elif kind == "skip":
+                self._free.put(msg[1])
+            elif kind == "error":
+                self._fail(msg[1])
+            elif kind == "closed":
+                if msg[1] is not None:
+                    self._fail(msg[1])
+                return
 
     def finish(self) -> None:
-        """Stop taking frames, write what is queued, close the files."""
-        self._accepting = False
-        self._q.put(None)
-        self._thread.join()
+        """Stop taking frames; the writer writes what it was given and closes the files (once)."""
+        if self._finished:
+            return
+        self._finished = True
+        with self._send_lock:
+            self._accepting = False
+            try:
+                self._jobs.send(None)
+            except OSError:
+                pass
+        if self._collector is not None:
+            self._collector.join()
+        self.process.join(30.0)
+        if self.process.is_alive():  # pragma: no cover - a writer that hangs after its files are closed
+            self.process.terminate()
+            self.process.join(5.0)
+        for conn in (self._jobs, self._done):
+            conn.close()
+        self._ring.close()
+        self._ring.unlink()
 
 
 class Recorder:
     """Both (all) cameras recorded into ``folder`` (created): ``camera<N>.mkv|avi`` and
     ``camera<N>_timestamps.csv``.  The sources must be open; they are started here when not yet
-    running (a preview may already run them), and every camera's frames from one common instant
-    on are recorded, so the host time stamps of the two files share one zero."""
+    running (a preview may already run them).  The writers are started first; once every one has
+    its files open, every camera's frames from one common instant on are recorded, so the host time
+    stamps of the two files share one zero."""
 
     def __init__(self, sources: list[CameraSource], folder, codec: str = "ffv1", open_file=open):
         if codec not in CODECS:
@@ -125,10 +213,20 @@ class Recorder:
         self.sources, self.codec = list(sources), codec
         self.error: str | None = None
         self.stopped = threading.Event()
+        self.cameras: list[CameraRecorder] = []
+        try:
+            for c, s in enumerate(self.sources):
+                self.cameras.append(CameraRecorder(c + 1, s, self.folder, codec, self._failed, open_file=open_file))
+            for cam in self.cameras:
+                cam.wait_ready()
+        except BaseException:
+            for cam in self.cameras:
+                cam.finish()
+            raise
         self.t0 = time.monotonic()
         self.started_wall = time.time()
-        self.cameras = [CameraRecorder(c + 1, s, self.folder, codec, self.t0, self._failed, open_file=open_file)
-                        for c, s in enumerate(self.sources)]
+        for cam in self.cameras:
+            cam.begin(self.t0)
         for s, cam in zip(self.sources, self.cameras):
             if getattr(s, "_thread", None) is None:
                 s.start(cam.put)

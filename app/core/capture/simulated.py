@@ -41,6 +41,7 @@ class SimulatedCamera(CameraSource):
         self._i = 0
         self._delivered = 0
         self._t0: float | None = None
+        self.late_dropped = 0        # frames dropped because the reader was more than the buffer behind
 
     def open(self) -> CameraInfo:
         if self.path is not None:
@@ -82,8 +83,9 @@ class SimulatedCamera(CameraSource):
             due_s = i / fps + (self._rng.uniform(-self.jitter_s, self.jitter_s) if self.jitter_s else 0.0)
             dropped = i in self.drop or (self.drop_rate and self._rng.random() < self.drop_rate)
             late = time.monotonic() - (self._t0 + due_s)
-            if late > self.buffer_frames / fps:  # the reader fell behind the driver's buffers: gone, as on a camera
-                dropped = True
+            if not dropped and late > self.buffer_frames / fps:  # the reader fell behind the driver's buffers
+                dropped = True                                    # gone, as on a camera
+                self.late_dropped += 1
             if dropped:
                 continue
             img = self._image(i % self.n_frames)

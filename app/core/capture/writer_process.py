@@ -1,0 +1,110 @@
+"""One camera's writer: a process of its own that encodes the camera's frames into its video file and
+time-stamp side file, so that encoding (FFV1, JPEG) and muxing never hold the recording program's
+interpreter lock, and two cameras are written on two cores.
+
+The program (:class:`app.core.capture.recorder.CameraRecorder`) puts each frame into a slot of the
+camera's :class:`app.core.capture.frame_ring.FrameRing` and sends ``(slot, host_s, device_s)``
+down the ``jobs`` pipe; ``None`` ends the recording.  The writer answers on the ``done`` pipe:
+
+* ``("ready",)`` once both files are open, or ``("failed", line)`` when they cannot be;
+* ``("frame", slot, bytes_written, write_s, dropped)`` for each frame written (``dropped``: the
+  camera's drop just before it, ``{"after_frame", "missing"}``, or None), the slot free again;
+* ``("skip", slot)`` for a frame not written after a failed write;
+* ``("error", line)`` once, when the file system refuses a write (a full disk): nothing more is
+  written and what was written is kept, playable;
+* ``("closed", line or None)`` when the files are finished.
+
+A program that dies mid-take (killed, crashed) closes the ``jobs`` pipe: the writer writes the frames
+already handed to it and finishes the files whole.  A writer itself killed leaves each file playable
+up to its last frame written (:mod:`app.core.capture.video_file` flushes every frame).  The writer
+ignores Ctrl+C (the terminal sends it to every process of the program): the program stops it.
+"""
+from __future__ import annotations
+
+import signal
+import time
+from dataclasses import dataclass
+
+from app.core.capture.errors import CaptureError
+from app.core.capture.frame_ring import FrameRing
+from app.core.capture.timestamps import FrameClock, TimestampFile
+from app.core.capture.video_file import VideoFile
+
+
+@dataclass(frozen=True)
+class WriterSpec:
+    """What one writer process writes: camera ``camera`` (1-based) into ``video_path`` with ``codec``
+    and ``timestamps_path``, its frames from the ring ``ring_name`` of ``slots`` frames."""
+    camera: int
+    video_path: str
+    timestamps_path: str
+    codec: str
+    fps: float
+    width: int
+    height: int
+    info_line: str
+    clock_name: str
+    ring_name: str
+    slots: int
+
+
+def _tell(done, message) -> None:
+    try:
+        done.send(message)
+    except OSError:          # the program is gone: the files are finished all the same
+        pass
+
+
+def run_writer(spec: WriterSpec, open_file, jobs, done) -> None:
+    """The writer process's body (see the module's note)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    ring = FrameRing.attach(spec.ring_name, spec.slots, spec.height, spec.width)
+    try:
+        video = VideoFile(spec.video_path, spec.codec, spec.fps, spec.width, spec.height, open_file=open_file)
+    except (OSError, CaptureError) as err:
+        _tell(done, ("failed", f"camera {spec.camera}: {spec.video_path}: {getattr(err, 'strerror', None) or err}"))
+        ring.close()
+        return
+    try:
+        stamps = TimestampFile(spec.timestamps_path, spec.camera, spec.info_line, spec.clock_name,
+                               open_file=open_file)
+    except OSError as err:
+        video.close(failed=True)
+        _tell(done, ("failed", f"camera {spec.camera}: {spec.timestamps_path}: {err.strerror or err}"))
+        ring.close()
+        return
+    _tell(done, ("ready",))
+    clock = FrameClock(spec.fps)
+    failed: str | None = None
+    while True:
+        try:
+            job = jobs.recv()
+        except (EOFError, OSError):      # the program died: finish the files with the frames it gave
+            break
+        if job is None:
+            break
+        slot, host_s, device_s = job
+        if failed is not None:
+            _tell(done, ("skip", slot))
+            continue
+        try:
+            w0 = time.perf_counter()
+            pts, missing = clock.next(device_s if device_s is not None else host_s)
+            video.write(ring.frames[slot], pts)
+            stamps.row(clock.frames - 1, pts, host_s, device_s, missing)
+            _tell(done, ("frame", slot, video.bytes_written, time.perf_counter() - w0,
+                         dict(clock.dropped[-1]) if missing else None))
+        except OSError as err:
+            where = err.filename or spec.video_path
+            failed = (f"camera {spec.camera}: {where}: {err.strerror or err} after {video.frames} frames; "
+                      "recording stopped, the frames written are kept")
+            _tell(done, ("error", failed))
+            _tell(done, ("skip", slot))
+    closing = None
+    try:
+        video.close(failed=failed is not None)
+    except OSError as err:
+        closing = f"camera {spec.camera}: {spec.video_path}: {err.strerror or err} while finishing the file"
+    stamps.close()
+    ring.close()
+    _tell(done, ("closed", closing))
