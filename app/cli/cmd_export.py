@@ -67,6 +67,8 @@ def _export_study(study, out: Path, fmts, args) -> int:
     from app.core.study.pool import quiet_pool
     for tid in study.unprocessed:
         print(f"armcap export: {tid}: not processed yet, left out (armcap study process)", file=sys.stderr)
+    if not args.force:
+        _refuse_earlier_export(out, fmts)       # once for the folder, before any trial is exported
     refs = study.trials
     state: dict = {}
 
@@ -108,6 +110,19 @@ def _export_study(study, out: Path, fmts, args) -> int:
     if failed and len(failed) == len(results):
         return 2                            # nothing exported: as a refused single trial
     return 1 if failed else 0               # some trials exported, some not
+
+
+def _refuse_earlier_export(out: Path, fmts) -> None:
+    """Without --force, a folder already holding an export in a format asked for is refused in one
+    line (its other formats are kept by an export, so they do not count)."""
+    from app.core.formats.export import format_of
+    if not out.is_dir():
+        return
+    hits = sorted(p.relative_to(out).as_posix() for p in out.rglob("*")
+                  if p.is_file() and format_of(p.relative_to(out).as_posix()) in fmts)
+    if hits:
+        raise ArmcapError(f"{out / hits[0]} already exists; add --force to replace the earlier export in {out} "
+                          f"({len(hits)} {', '.join(fmts)} file(s); nothing was written)")
 
 
 def _of_failed(name: str, state: dict) -> bool:

@@ -152,3 +152,19 @@ def test_unchanged_reports_come_back_from_the_cache(one_subject, tmp_path):
     from app.core.errors import ArmcapError
     with pytest.raises(ArmcapError, match="already exists"):
         trial_report_job(dict(job, overwrite=False))
+
+
+def test_stick_figure_text_stays_on_the_page(one_subject):
+    """Every note, title and axis label of the stick diagrams (the image-plane note too) ends inside the figure."""
+    from app.core.report import figures as F
+    tr = read_trial(read_study(one_subject).task_trials()[0].path)
+    fig = F.stick_figure(tr)
+    fig.canvas.draw()
+    r = fig.canvas.get_renderer()
+    W = fig.get_figwidth() * fig.dpi
+    texts = list(fig.texts) + [t for ax in fig.axes for t in (*ax.texts, ax.title, ax.xaxis.label, ax.yaxis.label)]
+    texts = [t for t in texts if t.get_text().strip() and t.get_visible()]
+    assert any("Image planes" in t.get_text() for t in texts)
+    for t in texts:
+        bb = t.get_window_extent(r)
+        assert bb.x0 >= 0 and bb.x1 <= W, (t.get_text()[:40], bb.x1, W)

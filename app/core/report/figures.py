@@ -147,10 +147,12 @@ def stick_figure(trial, step: int = 1, images: bool = True, size=A4_LANDSCAPE, d
             if sz:
                 ax.set_title(f"camera {t.camera} image plane ({sz[0]}×{sz[1]}), {n} frames")
         if len(trial.tracks) < 3:
-            axes[1, 2].text(0.0, 0.9, "Image planes: the 2-D tracks at the same camera-1 frames\n"
-                            "(camera k's frame = camera-1 frame + offset k);\n"
-                            f"offsets {', '.join(str(o) for o in offs)}; M from markers 5, 6 with r = "
-                            f"{trial.m_ratio:.3f}", transform=axes[1, 2].transAxes, va="top", fontsize=MIN_PT)
+            note = ("Image planes: the 2-D tracks at the same camera-1 frames (camera k's frame = camera-1 "
+                    f"frame + offset k); offsets {', '.join(str(o) for o in offs)}; M from markers 5, 6 with "
+                    f"r = {trial.m_ratio:.3f}")
+            # wrapped to the width of the empty panel (about 44 characters of 8 pt), never past the page edge
+            axes[1, 2].text(0.0, 0.9, "\n".join(textwrap.wrap(note, 44)), transform=axes[1, 2].transAxes,
+                            va="top", fontsize=MIN_PT)
     # fixed margins: tight_layout would draw the whole figure once more
     if have_img and len(trial.tracks) < 3:
         axes[1, 2].legend(handles, labels, loc="lower left")

@@ -203,8 +203,8 @@ def trial_title(trial) -> str:
 
 def build_trial_report(trial, stick_step: int = 1) -> Report:
     """The report of one processed trial (:class:`~app.core.formats.trial_folder.TrialData`):
-    the results first (ranges, data quality, figures), then how they were
-    obtained (identification, calibration, synchronisation), the settings
+    the results first (ranges, the 5–6 distance, figures), then how they were
+    obtained (identification and data quality, calibration, synchronisation), the settings
     and data files last, as an appendix."""
     ts = T.summarise(trial)
     conv = trial.angles.description
@@ -222,7 +222,6 @@ def build_trial_report(trial, stick_step: int = 1) -> Report:
     if ts.ranges_corrected is not None:
         rep.table(trial_range_table(ts, True, trial.angles_corrected.description))
     rep.table(T.ruler_trial_table(ts, trial.ruler_mm))
-    rep.table(T.quality_table(trial))
     blank_row(rep, reasons)
     if arm:
         rep.heading("Figures")
@@ -240,9 +239,10 @@ def build_trial_report(trial, stick_step: int = 1) -> Report:
                 else None) or f"{trial.points.shape[1]} markers"
         rep.text(f"The marker set ({name}) is not the arm's seven: it defines no joint angles and no stick "
                  "figure; its 3-D trajectories are in points3d.csv.")
-    rep.heading("Identification")
+    rep.heading("Identification and data quality")
     rep.text(identification_text(trial.meta.get("identification")))
     rep.table(T.identification_table(trial.meta.get("identification")))
+    rep.table(T.quality_table(trial))
     rep.heading("Calibration")
     if trial.calibrations:
         rep.table(T.calibration_table(trial.calibrations))
