@@ -86,6 +86,8 @@ class SourcePage(QWizardPage):
         row.addWidget(browse)
         form.addRow("file", row)
         form.addRow("video frame", self.frame)
+        from app.widgets.calibration_import import import_button
+        form.addRow("or", import_button(self))          # a camera calibrated by another system
         lay = QVBoxLayout(self)
         lay.addLayout(form)
         lay.addWidget(self.hint, 1)

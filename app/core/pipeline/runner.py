@@ -217,6 +217,8 @@ def process_spec(spec, progress=None, should_stop=None, on_sample=None):
     spec = offset_from_geometry(spec, should_stop=should_stop)
     res = process_trial(spec, progress=progress, should_stop=should_stop, on_sample=on_sample)
     res = settle_sync(res, progress=progress, should_stop=should_stop, on_sample=on_sample)
+    from app.core.pipeline.lag_check import check_lag_step
+    res = check_lag_step(res, should_stop=should_stop)   # frames lost without a time-stamp gap: one offset cannot pair it all
     res.ident["seeds"] = spec.seed_labels        # the operator's labels, or the automatic identification's
     return res
 

@@ -190,14 +190,21 @@ def required_range(trials: list[TrialSummary], corrected: bool = False) -> list[
     rows = []
     for col in dict.fromkeys(r["rotation"] for r in tt):
         g = [r for r in tt if r["rotation"] == col]
-        lo = np.nanmin([r["min_deg_mean"] for r in g])
-        hi = np.nanmax([r["max_deg_mean"] for r in g])
-        arc = np.nanmax([r["arc_deg_mean"] for r in g])
+        lo = _extreme([r["min_deg_mean"] for r in g], min)
+        hi = _extreme([r["max_deg_mean"] for r in g], max)
+        arc = _extreme([r["arc_deg_mean"] for r in g], max)
         pos, neg, off = CLINICAL[col]
         rows.append({"rotation": col, "positive_means": pos, "negative_means": neg,
                      "required_min_deg": float(lo), "required_max_deg": float(hi),
                      "required_arc_deg": float(arc), "clinical_offset_deg": off})
     return rows
+
+
+def _extreme(values, pick) -> float:
+    """``pick`` (min or max) of the finite values; NaN when no task measured it (e.g. wrist ψ,
+    which the arm's marker set cannot measure) - never a warning."""
+    v = [float(x) for x in values if x is not None and np.isfinite(x)]
+    return float(pick(v)) if v else float("nan")
 
 
 def _ranges(t: TrialSummary, corrected: bool) -> list[RotationRange]:
