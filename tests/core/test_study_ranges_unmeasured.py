@@ -1,6 +1,6 @@
-"""The study-wide required range (Table 4.9) of a rotation no trial measures - wrist ψ, which the
-arm's seven markers cannot measure - is NaN ("—" in the tables), with no RuntimeWarning; the
-rotations that are measured keep their true extremes over the tasks (two synthetic tasks)."""
+"""The study-wide required range (Table 4.9) of a rotation no trial measures is NaN ("—" in the
+tables), with no RuntimeWarning: two synthetic tasks whose hand marker (7) is never seen, so no
+trial has a wrist angle; the rotations that are measured keep their true extremes over the tasks."""
 from __future__ import annotations
 
 import warnings
@@ -20,23 +20,25 @@ def _summaries():
     out = []
     for k, task in enumerate(("drinking", "fork")):
         motion = task_motion(task, subject, rng=np.random.default_rng(k))
-        ang = joint_angles(markers_from_angles(subject, motion))
+        P = markers_from_angles(subject, motion)
+        P[:, 6] = np.nan                                        # the hand marker never seen
+        ang = joint_angles(P)
         out.append(summarise_trial("S01", task, "1", ang, 30.0))
     return out
 
 
 def test_a_rotation_no_trial_measures_is_nan_without_a_warning():
     summaries = _summaries()
-    psi = [r for r in summaries[0].ranges if r.column == "wrist_psi"]
-    assert psi and psi[0].n_samples == 0                       # the generated arm's wrist ψ: not measurable
+    wrist = [r for t in summaries for r in t.ranges if r.column.startswith("wrist_")]
+    assert wrist and all(r.n_samples == 0 for r in wrist)      # no trial measures a wrist rotation
     with warnings.catch_warnings():
         warnings.simplefilter("error")                          # an All-NaN warning fails the test
         req = {r["rotation"]: r for r in required_range(summaries)}
         table = required_range_table(summaries)
-    assert np.isnan(req["wrist_psi"]["required_min_deg"]) and np.isnan(req["wrist_psi"]["required_max_deg"])
-    assert np.isnan(req["wrist_psi"]["required_arc_deg"])
-    row = next(r for r in table.rows if r[1] == "ψ" and r[0].lower().startswith("wrist"))
-    assert [fmt(x) for x in row[3:6]] == ["—", "—", "—"]
+    for col in ("wrist_phi", "wrist_theta", "wrist_psi"):
+        assert all(np.isnan(req[col][k]) for k in ("required_min_deg", "required_max_deg", "required_arc_deg"))
+    rows = [r for r in table.rows if str(r[0]).lower().startswith("wrist")]
+    assert len(rows) == 3 and all([fmt(x) for x in r[3:6]] == ["—", "—", "—"] for r in rows)
     per_task = [r for r in task_table(summaries) if r["rotation"] == "elbow_phi"]
     assert req["elbow_phi"]["required_min_deg"] == min(r["min_deg_mean"] for r in per_task)
     assert req["elbow_phi"]["required_max_deg"] == max(r["max_deg_mean"] for r in per_task)
