@@ -11,7 +11,9 @@ examples:
   armcap capture --list
   armcap capture --camera 0 1 --study lab --subject S01 --task drinking --seconds 5 --size 640x480 --fps 30
   armcap capture --simulate cam1.avi cam2.avi --study lab --subject S01 --task drinking --session day1
-  armcap capture --camera 0 1 --study lab --session day1 --still --guess guess1.csv guess2.csv
+  armcap capture --camera 0 1 --study lab --session day1 --still --guess guess1.csv guess2.csv --points cp.csv \
+      --reference-marker 612,488 598,470
+  armcap capture --study lab --session day1 --reference-marker 612,488 598,470   # in the session's images
 """
 
 
@@ -24,7 +26,7 @@ def register(sub) -> None:
                        "videos, the camera offset (from the time stamps, confirmed by the hand jerk) and the "
                        "session's calibrations, and processes it when it can be (labels given with --seeds).",
                        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
-    src = p.add_mutually_exclusive_group(required=True)
+    src = p.add_mutually_exclusive_group()
     src.add_argument("--camera", nargs="+", metavar="DEV", help="camera indices or device paths (0 1, /dev/video2)")
     src.add_argument("--simulate", nargs="+", metavar="VIDEO",
                      help="video files played as the cameras, each at its own frame rate, in real time")
@@ -53,6 +55,11 @@ def register(sub) -> None:
     p.add_argument("--guess", nargs="+", default=None, metavar="CSV",
                    help="with --still: each camera's rough clicks on the control points, to calibrate at once")
     p.add_argument("--points", default=None, metavar="CP.csv", help="with --still: the control points (name,X,Y,Z)")
+    p.add_argument("--reference-marker", nargs="+", default=None, metavar="U,V",
+                   help="a marker fixed in the room: near which pixel of each camera's calibration image it is "
+                   "(one U,V per camera); found there and stored in the session's calibrations, so that every "
+                   "take's live check says when a camera was bumped.  With --still: in the stills; alone "
+                   "(no --camera): in the session's calibration images")
     p.add_argument("--window", action="store_true", help="open the window's Capture mode with these cameras")
     p.add_argument("--screenshot", default=None, metavar="PNG", help="with --window: render it to a PNG and exit")
     p.set_defaults(func=run)
@@ -69,6 +76,23 @@ def parse_size(text: str | None):
     if w <= 0 or h <= 0:
         raise ArmcapError(f"--size '{text}': width and height must be positive")
     return w, h
+
+
+def parse_pixels(texts, option: str = "--reference-marker"):
+    """``["612,488", "598,470"]`` → ``[(612.0, 488.0), (598.0, 470.0)]``."""
+    import math
+
+    from app.core.errors import ArmcapError
+    out = []
+    for t in texts:
+        try:
+            u, v = (float(x) for x in str(t).split(","))
+        except ValueError:
+            raise ArmcapError(f"{option} '{t}': give U,V pixels for each camera, e.g. 612,488 598,470") from None
+        if not (math.isfinite(u) and math.isfinite(v)) or u < 0 or v < 0:
+            raise ArmcapError(f"{option} '{t}': pixels are finite and not negative (u = column, v = row)")
+        out.append((u, v))
+    return out
 
 
 def open_sources(args):
@@ -109,12 +133,25 @@ def run(args) -> int:
         for c in found:
             print(f"{c['device']}: {c['width']}x{c['height']} at {c['fps']:g} frames/s ({c['backend']})")
         return 0
+    if not (args.camera or args.simulate or args.reference_marker):
+        raise ArmcapError("give --camera DEV DEV, --simulate V1 V2 or --list (or --reference-marker with --session)")
     if not args.study:
         raise ArmcapError("give --study DIR (the study the take goes into)")
+    near = parse_pixels(args.reference_marker) if args.reference_marker else None
+    if near is not None and (args.camera or args.simulate) and not args.still:
+        raise ArmcapError("--reference-marker is stored with the session's calibrations: give it with --still, "
+                          "or alone with --session (found in the session's calibration images)")
     if args.seconds is not None and not args.seconds > 0:
         raise ArmcapError(f"--seconds {args.seconds:g}: give a positive number of seconds")
     from app.workbench.project_import import open_project
     project = open_project(args.study)
+    if near is not None and not args.still:
+        if not args.session:
+            raise ArmcapError("--reference-marker: give --session NAME (it is stored with that session's calibrations)")
+        from app.workbench.capture_session import set_reference_markers
+        for line in set_reference_markers(project, args.session, near):
+            print(line)
+        return 0
     if args.still:
         return _still(args, project)
     if args.window:
@@ -134,18 +171,24 @@ def run(args) -> int:
 
 def record(take, sources, seconds, process=True, markers=7, threshold=None, open_file=open) -> int:
     """Record ``take`` from the open ``sources``, print a status line a second, finish into the study."""
-    from app.core.capture.checks import LiveChecker, disk_line
+    from app.core.capture.checks import disk_line
     from app.core.capture.recorder import free_bytes
-    from app.core.detect.settings import DetectSettings
-    checkers = [LiveChecker(c + 1, markers, DetectSettings(threshold=threshold) if threshold else None)
-                for c in range(len(sources))]
+    from app.workbench.capture_session import session_checkers
+    checkers = session_checkers(take.project, take.session, len(sources), markers, threshold)
+    for chk in checkers:
+        if chk.reference_uv is not None:
+            print(f"camera {chk.camera}: reference marker checked against ({chk.reference_uv[0]:.1f}, "
+                  f"{chk.reference_uv[1]:.1f}) px, its place at calibration", flush=True)
 
     def tick(rec):
         parts = [f"{rec.elapsed_s:6.1f} s"]
         for cam, chk in zip(rec.cameras, checkers):
             line = ""
             if cam.source.latest is not None:
-                line = " " + chk.check(cam.source.latest.image).count_line.split(": ", 1)[1]
+                res = chk.check(cam.source.latest.image)
+                line = " " + res.count_line.split(": ", 1)[1]
+                if not res.reference_ok:
+                    line += " ⚠ " + res.reference_line.split(": ", 1)[1]
             parts.append(f"camera {cam.camera}: {cam.stats.frames} frames, {cam.stats.n_camera_dropped} dropped"
                          f"{'' if not cam.stats.armcap_dropped else f' (+{cam.stats.armcap_dropped} by armcap)'},{line}")
         parts.append(disk_line(free_bytes(rec.folder), rec.write_rate())[0])
@@ -180,6 +223,10 @@ def _still(args, project) -> int:
     from app.workbench.capture_session import capture_stills
     if not args.session:
         raise ArmcapError("--still: give --session NAME (the calibration images belong to a session)")
+    n = len(args.camera or args.simulate or [])
+    for option, given in (("--guess", args.guess), ("--reference-marker", args.reference_marker)):
+        if given and len(given) != n:
+            raise ArmcapError(f"{option}: {len(given)} given for {n} cameras; give one per camera")
     sources = open_sources(args)
     try:
         for s in sources:
@@ -195,6 +242,10 @@ def _still(args, project) -> int:
         print(line)
     for c, p in enumerate(paths):
         print(f"camera {c + 1}: calibration image {p}" + (" (calibrated)" if args.guess else ""))
+    if args.reference_marker:
+        from app.workbench.capture_session import set_reference_markers
+        for line in set_reference_markers(project, args.session, parse_pixels(args.reference_marker), images=paths):
+            print(line)
     return 0
 
 

@@ -17,6 +17,12 @@ from the videos when processed and checked there by the tracks.  No clear jerk: 
 
 :func:`capture_stills` captures the calibration images the same way: one frame of each camera into
 the session's calibration folder, calibrated at once when the operator's rough clicks are given.
+
+The reference marker (a marker fixed in the room, in view of each camera) is found near the
+operator's pixel in each camera's calibration image and stored in that camera's calibration of the
+session (:func:`set_reference_markers`); the live checks of every take of the session then compare
+its place with it (:func:`session_checkers`: the camera was bumped), or, without one, the whole
+view with the calibration image.
 """
 from __future__ import annotations
 
@@ -27,11 +33,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
+import numpy as np
 
+from app.core.calib.calibration import Calibration
 from app.core.capture.camera_source import CameraSource
+from app.core.capture.checks import LiveChecker, locate_reference
 from app.core.capture.errors import CaptureError
 from app.core.capture.recorder import Recorder
 from app.core.capture.timestamps import offset_from_timestamps, read_timestamps
+from app.core.detect.settings import DetectSettings
 from app.core.errors import ArmcapError
 from app.core.files.atomic import atomic_write_text
 from app.workbench.project import Project, ProjectError, TrialEntry
@@ -248,3 +258,98 @@ def capture_stills(project: Project, session: str, sources: list[CameraSource], 
         for c, (img, g) in enumerate(zip(paths, guesses)):
             calibrate_session(project, session, c + 1, img, control_points, g, notes=notes)
     return paths
+
+
+# ---------------------------------------------------------------------------- the session's calibrations
+def session_calibration_path(project: Project, session: str | None, camera: int) -> Path | None:
+    """The calibration file of camera ``camera`` (1-based) in ``session``, or None."""
+    ses = project.sessions.get(session) if session else None
+    if ses is None or camera - 1 >= len(ses.calibrations) or ses.calibrations[camera - 1] is None:
+        return None
+    return project.path(ses.calibrations[camera - 1])
+
+
+def session_image(project: Project, session: str | None, camera: int) -> tuple[np.ndarray | None, str]:
+    """The session's calibration image of camera ``camera`` (grey; a calibration video's frame) and
+    its name, or ``(None, "")`` when the session has none that can be read."""
+    ses = project.sessions.get(session) if session else None
+    if ses is None or camera - 1 >= len(ses.sources) or ses.sources[camera - 1] is None:
+        return None, ""
+    src = project.path(ses.sources[camera - 1])
+    frame = ses.calibration_frames[camera - 1] if camera - 1 < len(ses.calibration_frames) else None
+    if not src.is_file():
+        return None, src.name
+    if frame is None and src.suffix.lower() in (".png", ".tif", ".tiff", ".jpg", ".jpeg", ".bmp"):
+        return cv2.imread(str(src), cv2.IMREAD_GRAYSCALE), src.name
+    from app.core.video.source import open_video
+    try:
+        v = open_video(src)
+        try:
+            return np.asarray(v.frame(int(frame or 0))), f"{src.name} frame {int(frame or 0)}"
+        finally:
+            v.close()
+    except ArmcapError:
+        return None, src.name
+
+
+def session_reference(project: Project, session: str | None, camera: int) -> tuple[float, float] | None:
+    """The reference marker's place (px) stored in the session's calibration of ``camera``, or None."""
+    path = session_calibration_path(project, session, camera)
+    if path is None or not path.is_file():
+        return None
+    try:
+        ref = Calibration.load(path).reference_marker
+    except ArmcapError:
+        return None                      # a damaged calibration is refused where it is used to measure
+    return None if not ref else (float(ref["uv_px"][0]), float(ref["uv_px"][1]))
+
+
+def set_reference_markers(project: Project, session: str, near, images=None) -> list[str]:
+    """Camera ``c``'s reference marker found near the operator's pixel ``near[c - 1]`` ``(u, v)`` in
+    ``images[c - 1]`` (default: the session's calibration image of that camera) and stored in the
+    session's calibration of the camera; all cameras are checked before any file is changed.
+    Returns a line per camera."""
+    session = check_name("session", session)
+    found = []
+    for c, uv in enumerate(near, 1):
+        path = session_calibration_path(project, session, c)
+        if path is None or not path.is_file():
+            raise CaptureError(f"camera {c}: session '{session}' has no calibration of this camera yet; calibrate "
+                               "it first (--still --guess, or armcap study calibrate) and give --reference-marker then")
+        if images:
+            img, name = cv2.imread(str(images[c - 1]), cv2.IMREAD_GRAYSCALE), Path(images[c - 1]).name
+        else:
+            img, name = session_image(project, session, c)
+        if img is None:
+            raise CaptureError(f"camera {c}: no calibration image of session '{session}' to find the reference "
+                               f"marker in{f' ({name} cannot be read)' if name else ''}; capture one with --still")
+        settings = DetectSettings()
+        at = locate_reference(img, uv, settings)
+        if at is None:
+            raise CaptureError(f"camera {c}: no marker within {settings.reference_radius:g} px of ({uv[0]:g}, "
+                               f"{uv[1]:g}) in {name} ({img.shape[1]}x{img.shape[0]}); give the reference marker's "
+                               "pixel position u,v in that image")
+        found.append((c, path, name, uv, at))
+    lines = []
+    stamp = _dt.datetime.now().astimezone().isoformat(timespec="seconds")
+    for c, path, name, uv, at in found:
+        cal = Calibration.load(path)
+        cal.reference_marker = {"uv_px": [round(at[0], 3), round(at[1], 3)], "image": name,
+                                "near_px": [float(uv[0]), float(uv[1])], "set": stamp}
+        cal.save(path)
+        lines.append(f"camera {c}: reference marker at ({at[0]:.1f}, {at[1]:.1f}) px in {name}, stored in {path.name}")
+    return lines
+
+
+def session_checkers(project: Project | None, session: str | None, cameras: int, expected: int,
+                     threshold: int | None = None) -> list[LiveChecker]:
+    """The live checks of ``cameras`` cameras recording in ``session``: each compares its reference
+    marker with the place stored in the session's calibration (the camera was bumped) or, without
+    one, its view with the session's calibration image."""
+    out = []
+    for c in range(1, cameras + 1):
+        ref = session_reference(project, session, c) if project is not None else None
+        img = session_image(project, session, c)[0] if project is not None and ref is None else None
+        out.append(LiveChecker(c, expected, DetectSettings(threshold=threshold) if threshold else None,
+                               reference_uv=ref, calibration_image=img))
+    return out

@@ -148,3 +148,67 @@ def test_list_says_plainly_when_there_are_no_cameras(capsys, monkeypatch):
     monkeypatch.setattr(oc, "list_cameras", lambda max_index=8: [])
     assert main(["capture", "--list"]) == 0
     assert capsys.readouterr().out.startswith("no cameras found")
+
+
+def test_the_reference_marker_is_stored_with_the_sessions_calibration_and_checked_by_default(lab, capsys):
+    from app.core.calib.calibration import Calibration
+    from app.workbench.capture_session import session_checkers
+    from app.workbench.project import Project
+    study = lab["study"]
+    cal_paths = [study / "calibration" / "day1" / f"camera{c}.json" for c in (1, 2)]
+    cals = [Calibration.load(p) for p in cal_paths]
+    k = len(cals[0].point_names) - 1                   # a control marker stands in for the room's fixed marker
+    at = [c.uv[k] for c in cals]
+    near = [f"{u + 4:.1f},{v - 3:.1f}" for u, v in at]  # the operator's click, a few pixels off
+    base = ["capture", "--study", str(study), "--session", "day1"]
+    assert main(base + ["--reference-marker", *near]) == 0
+    out = capsys.readouterr().out
+    assert "camera 1: reference marker at" in out and "stored in camera1.json" in out
+    for p, uv in zip(cal_paths, at):
+        ref = Calibration.load(p).reference_marker
+        assert np.hypot(*(np.array(ref["uv_px"]) - uv)) < 0.3 and ref["image"].startswith("calib")
+    chk = session_checkers(Project.load(study), "day1", 2, 7)
+    assert [c.reference_uv for c in chk] == [tuple(Calibration.load(p).reference_marker["uv_px"]) for p in cal_paths]
+    import cv2
+    img = cv2.imread(str(lab["root"] / "in" / "calib1.png"), cv2.IMREAD_GRAYSCALE)
+    assert chk[0].check(img).reference_ok
+    moved = chk[0].check(np.roll(img, 5, axis=1))        # the camera bumped 5 px
+    assert not moved.reference_ok and "5.0 px from its place at calibration" in moved.reference_line
+    assert "bumped" in moved.reference_line
+    # bad input: one line each, the calibrations unchanged
+    before = [p.read_bytes() for p in cal_paths]
+    err = one_line(capsys, base + ["--reference-marker", "3,3", "5,5"])
+    assert "camera 1: no marker within 24 px of (3, 3) in calib1.png" in err
+    err = one_line(capsys, base + ["--reference-marker", "12;4"])
+    assert "--reference-marker '12;4': give U,V pixels" in err
+    err = one_line(capsys, base[:3] + ["--reference-marker", *near])
+    assert "give --session" in err
+    err = one_line(capsys, ["capture", "--study", str(study), "--session", "day9", "--reference-marker", *near])
+    assert "camera 1: session 'day9' has no calibration of this camera yet" in err
+    v1, v2 = (str(v) for v in lab["take"]["videos"])
+    err = one_line(capsys, base + ["--simulate", v1, v2, "--subject", "S01", "--task", "fork", "--reference-marker", *near])
+    assert "give it with --still" in err
+    assert [p.read_bytes() for p in cal_paths] == before
+
+
+def test_still_frames_calibrate_the_session_and_keep_the_reference_marker(lab, capsys):
+    from app.core.calib.calibration import Calibration
+    study, cal = lab["study"], make_calibration(lab["root"] / "in2", seed=1)
+    first = Calibration.load(study / "calibration" / "day1" / "camera1.json")
+    near = []
+    for c in (1, 2):
+        u, v = Calibration.load(study / "calibration" / "day1" / f"camera{c}.json").uv[0]
+        near.append(f"{u - 2:.1f},{v + 2:.1f}")
+    argv = ["capture", "--simulate", *(str(v) for v in cal["videos"]), "--study", str(study), "--session", "day2",
+            "--still", "--guess", *(str(g) for g in cal["guesses"]), "--points", str(cal["points"])]
+    err = one_line(capsys, argv + ["--reference-marker", near[0]])
+    assert "--reference-marker: 1 given for 2 cameras" in err
+    assert main(argv + ["--reference-marker", *near]) == 0
+    out = capsys.readouterr().out
+    assert "calibration image" in out and "(calibrated)" in out and "stored in camera2.json" in out
+    for c in (1, 2):
+        now = Calibration.load(study / "calibration" / "day2" / f"camera{c}.json")
+        assert now.reference_marker["image"] == f"still_camera{c}.png"
+        assert np.hypot(*(np.array(now.reference_marker["uv_px"]) - now.uv[0])) < 0.3
+    again = Calibration.load(study / "calibration" / "day2" / "camera1.json")   # the same camera, from its still
+    assert np.abs(again.project(first.xyz) - first.project(first.xyz)).max() < 0.2

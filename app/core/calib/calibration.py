@@ -50,6 +50,9 @@ class Calibration:
     camera_name: str = ""
     warnings: list[str] = field(default_factory=list)
     imported: dict = field(default_factory=dict)   # where an imported calibration came from (calib.imports)
+    #: a marker fixed in the room seen by this camera: ``{"uv_px": [u, v], "image", "set"}`` (its place in
+    #: the view at calibration, for the capture station's "camera was bumped" check), or None
+    reference_marker: dict | None = None
 
     # -- projection ----------------------------------------------------
     def correct(self, uv_observed: np.ndarray) -> np.ndarray:
@@ -143,6 +146,7 @@ class Calibration:
             "camera": pose.to_dict(),
             "warnings": list(self.warnings),
             "imported": self.imported or None,
+            "reference_marker": self.reference_marker,
             "created": self.created,
             "software": self.software,
         }
@@ -179,6 +183,7 @@ class Calibration:
                 camera_name=d.get("camera_name", ""),
                 warnings=list(d.get("warnings", [])),
                 imported=dict(d.get("imported") or {}),
+                reference_marker=_reference_marker(d.get("reference_marker"), source),
             )
             if loo:
                 cal.loo = dlt.LeaveOneOut(
@@ -202,6 +207,16 @@ class Calibration:
         from app.core.files.jsonio import read_json
         path = Path(path)
         return cls.from_dict(read_json(path, "calibration"), source=path)
+
+
+def _reference_marker(d, source) -> dict | None:
+    """The file's ``reference_marker`` checked: None, or ``uv_px`` two finite pixels."""
+    if d is None:
+        return None
+    uv = d.get("uv_px") if isinstance(d, dict) else None
+    if not (isinstance(uv, list) and len(uv) == 2 and all(isinstance(x, (int, float)) and math.isfinite(x) for x in uv)):
+        raise InputFileError("'reference_marker' must be null or {\"uv_px\": [u, v]} (two finite pixels)", source)
+    return dict(d)
 
 
 # --------------------------------------------------------------------------

@@ -51,6 +51,17 @@ def view_shift(reference: np.ndarray, image: np.ndarray) -> tuple[float, float, 
     return float(du), float(dv), float(resp)
 
 
+def locate_reference(image: np.ndarray, near_uv, settings: DetectSettings | None = None) -> tuple[float, float] | None:
+    """The reference marker's centre ``(u, v)`` px in ``image``: the blob nearest ``near_uv`` within
+    ``settings.reference_radius`` (the operator's rough click, or its place at calibration), or None."""
+    s = settings or DetectSettings()
+    near = (float(near_uv[0]), float(near_uv[1]))
+    du, dv = reference_shift(image, DetectSettings(**{**s.__dict__, "reference_uv": near}))
+    if not math.isfinite(du):
+        return None
+    return near[0] + du, near[1] + dv
+
+
 class MotionMeter:
     """The motion between successive preview frames: the mean absolute grey change of 8× smaller
     frames × ``scale`` / 255 (at most 1: bright markers of a hand moving fast through a dark view read
