@@ -236,8 +236,7 @@ def _still(args, project) -> int:
     finally:
         for s in sources:
             s.stop()
-    if args.guess:
-        project.save()
+    project.save()
     for line in notes:
         print(line)
     for c, p in enumerate(paths):
@@ -282,7 +281,7 @@ def _window(args, project) -> int:
         no_modal_dialogs(to_stderr)
     if not win.open_path(project.root):
         win.state.set_project(project)
-    dock = show_capture(win, sources, args.subject, args.task, args.markers)
+    dock = show_capture(win, sources, args.subject, args.task, args.markers, session=args.session)
     if args.threshold:
         dock.panel.threshold.setValue(args.threshold)
     win.show()

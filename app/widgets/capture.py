@@ -89,6 +89,12 @@ class CapturePanel(QWidget):
         self.stop_button.setEnabled(False)
         self.record_button.clicked.connect(self.record)
         self.stop_button.clicked.connect(self.stop)
+        self.still_button = QPushButton("◉ Still → calibration images")
+        self.still_button.setToolTip("One frame of each camera as the session's calibration images "
+                                     "(as armcap capture --still); the task 'standard' records the "
+                                     "standard-position take")
+        self.still_button.clicked.connect(self.still)
+        self.session.editingFinished.connect(self._session_changed)
         self.elapsed = QLabel("00:00.0")
         self.elapsed.setStyleSheet("font-size:16pt; font-family:monospace")
         self.motion = QProgressBar()
@@ -104,7 +110,7 @@ class CapturePanel(QWidget):
             row.addWidget(wdg)
         row.addStretch(1)
         row2 = QHBoxLayout()
-        for wdg in (self.record_button, self.stop_button, self.elapsed, self.motion, self.disk):
+        for wdg in (self.record_button, self.stop_button, self.still_button, self.elapsed, self.motion, self.disk):
             row2.addWidget(wdg)
         row2.addStretch(1)
         lay = QVBoxLayout(self)
@@ -143,7 +149,8 @@ class CapturePanel(QWidget):
 
     def fill_study(self) -> None:
         p = self.project()
-        for box, items in ((self.subject, p.subjects if p else []), (self.task, p.tasks if p else [])):
+        tasks = (list(p.tasks) + ([] if "standard" in p.tasks else ["standard"])) if p else []
+        for box, items in ((self.subject, p.subjects if p else []), (self.task, tasks)):
             keep = box.currentText()
             box.clear()
             box.addItems(list(items))
@@ -163,8 +170,8 @@ class CapturePanel(QWidget):
         """Show these open sources (started here for the preview)."""
         self.close_sources()
         self.sources = list(sources)
-        self.checkers = [LiveChecker(c + 1, expected) for c in range(len(self.sources))]
-        self._threshold_changed(self.threshold.value())
+        self.expected = int(expected)
+        self._session_changed()
         for s in self.sources:
             s.start()
         self.timer.start()
@@ -177,6 +184,13 @@ class CapturePanel(QWidget):
             s.stop()
         self.sources = []
         self.timer.stop()
+
+    def _session_changed(self) -> None:
+        """The checks follow the session: its calibrations' reference markers (the camera was bumped)."""
+        from app.workbench.capture_session import session_checkers
+        self.checkers = session_checkers(self.project(), self.session.text().strip() or None, len(self.sources),
+                                         getattr(self, "expected", 7))
+        self._threshold_changed(self.threshold.value())
 
     def _threshold_changed(self, value: int) -> None:
         for ch in self.checkers:
@@ -225,7 +239,7 @@ class CapturePanel(QWidget):
             if p is None or p.root is None:
                 raise ArmcapError("open or make a study first (File ▸ New study)")
             if len(self.sources) < 2:
-                raise ArmcapError("two cameras are needed: Capture ▸ Simulate cameras from videos…, or cameras")
+                raise ArmcapError("two cameras are needed: File ▸ Capture: simulate cameras from videos…, or cameras")
             self.take = CaptureTake(p, self.subject.currentText(), self.task.currentText(),
                                     session=self.session.text().strip() or None,
                                     trial=self.trial.text().strip() or None, codec=self.codec.currentText(),
@@ -259,6 +273,31 @@ class CapturePanel(QWidget):
         self.record_button.setEnabled(True)
         self.stop_button.setEnabled(False)
         self.fill_study()
+
+    def still(self) -> list:
+        """One frame of each camera into the session's calibration images (``armcap capture --still``)."""
+        from app.workbench.capture_session import capture_stills
+        p = self.project()
+        notes: list[str] = []
+        try:
+            if p is None or p.root is None:
+                raise ArmcapError("open or make a study first (File ▸ New study)")
+            if len(self.sources) < 2:
+                raise ArmcapError("two cameras are needed: File ▸ Capture: simulate cameras from videos…, or cameras")
+            session = self.session.text().strip()
+            if not session:
+                raise ArmcapError("give the session (the calibration images belong to a session, e.g. day1)")
+            paths = capture_stills(p, session, self.sources, notes=notes)
+            p.save()
+        except ArmcapError as err:
+            self.say(str(err))
+            return []
+        self.say("\n".join([f"camera {c + 1}: calibration image {path}" for c, path in enumerate(paths)] + notes
+                           + ["calibrate them in Study ▸ Sessions and calibrations ▸ Calibrate…"]))
+        if self.window is not None:
+            self.window.state.set_project(p)
+        self._session_changed()
+        return paths
 
     def say(self, text: str) -> None:
         self.messages.append(text)
@@ -315,7 +354,8 @@ def _simulate_dialog(window, dock) -> None:
     dock.panel.set_sources(sources)
 
 
-def show_capture(window, sources, subject: str | None = None, task: str | None = None, expected: int = 7):
+def show_capture(window, sources, subject: str | None = None, task: str | None = None, expected: int = 7,
+                 session: str | None = None):
     """Open the Capture dock on ``sources`` (the window's ``armcap capture --window``)."""
     dock = getattr(window, "capture_dock", None) or install_capture(window)
     dock.show()
@@ -325,6 +365,8 @@ def show_capture(window, sources, subject: str | None = None, task: str | None =
         p.subject.setCurrentText(subject)
     if task:
         p.task.setCurrentText(task)
+    if session:
+        p.session.setText(session)
     p.set_sources(sources, expected)
     return dock
 

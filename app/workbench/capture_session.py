@@ -44,7 +44,7 @@ from app.core.capture.timestamps import offset_from_timestamps, read_timestamps
 from app.core.detect.settings import DetectSettings
 from app.core.errors import ArmcapError
 from app.core.files.atomic import atomic_write_text
-from app.workbench.project import Project, ProjectError, TrialEntry
+from app.workbench.project import Project, ProjectError, Session, TrialEntry
 from app.workbench.study_ops import (add_subject, add_trial, calibrate_session, can_process, check_name,
                                      next_trial_number, process_entry)
 
@@ -237,8 +237,12 @@ def capture_stills(project: Project, session: str, sources: list[CameraSource], 
                    control_points=None, notes: list | None = None) -> list[Path]:
     """One frame of each (open, running) camera written to ``calibration/<session>/still_camera<N>.png``;
     with ``guesses`` (one rough-click CSV per camera) each is calibrated at once into the session
-    (:func:`app.workbench.study_ops.calibrate_session`).  Returns the images written."""
+    (:func:`app.workbench.study_ops.calibrate_session`).  Without them, a still of a camera the session
+    has no calibration of yet becomes the session's calibration image of that camera (the calibration
+    wizard opens on it).  Returns the images written; the caller saves the study."""
     session = check_name("session", session)
+    if guesses and len(guesses) != len(sources):
+        raise CaptureError(f"{len(guesses)} --guess file(s) for {len(sources)} cameras; give one per camera")
     out_dir = project.root / "calibration" / session
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = []
@@ -253,10 +257,24 @@ def capture_stills(project: Project, session: str, sources: list[CameraSource], 
             raise CaptureError(f"{p}: cannot write the calibration image")
         paths.append(p)
     if guesses:
-        if len(guesses) != len(paths):
-            raise CaptureError(f"{len(guesses)} --guess file(s) for {len(paths)} cameras; give one per camera")
         for c, (img, g) in enumerate(zip(paths, guesses)):
             calibrate_session(project, session, c + 1, img, control_points, g, notes=notes)
+        return paths
+    ses = project.sessions.setdefault(session, Session(session))
+    for c, p in enumerate(paths):
+        ses.camera_slot(c)
+        if ses.calibrations[c] is None:
+            ses.sources[c] = project.store_path(p)
+            ses.calibration_frames[c] = None
+            img = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
+            ses.image_sizes[c] = [int(img.shape[1]), int(img.shape[0])]
+            if notes is not None:
+                notes.append(f"camera {c + 1}: {p.name} is session {session}'s calibration image (not calibrated yet)")
+        elif notes is not None:
+            notes.append(f"camera {c + 1}: session {session} keeps its calibration; {p.name} is beside it "
+                         "(calibrate from it to replace it)")
+    if ses.date is None:
+        ses.date = _dt.date.today().isoformat()
     return paths
 
 

@@ -45,3 +45,46 @@ def test_capture_dock_records_a_take_into_the_study(qtbot, tmp_path):
     assert win.state.project.trial("S01/drinking/1").videos[0].path.endswith("camera1.mkv")
     p.close_sources()
     win.shutdown()
+
+
+def test_the_still_button_writes_the_sessions_calibration_images(qtbot, tmp_path):
+    import numpy as np
+
+    from app.core.capture.simulated import SimulatedCamera
+    from app.core.video.source import open_video
+    from app.widgets.capture import show_capture
+    from app.widgets.main_window import MainWindow
+    from app.workbench.project import Project
+    from app.workbench.study_ops import new_study
+
+    cal = make_calibration(tmp_path / "in")
+    project = new_study(tmp_path / "lab")
+    win = MainWindow()
+    qtbot.addWidget(win)
+    assert win.open_path(project.root)
+    srcs = [SimulatedCamera(v, loop=True) for v in cal["videos"]]      # the calibration frame in view
+    for s in srcs:
+        s.open()
+    dock = show_capture(win, srcs, session="day1")
+    p = dock.panel
+    win.show()
+    assert "standard" in [p.task.itemText(i) for i in range(p.task.count())]   # the standard-position take
+    qtbot.waitUntil(lambda: all(s.latest is not None for s in srcs), timeout=5000)
+    paths = p.still()
+    assert [x.name for x in paths] == ["still_camera1.png", "still_camera2.png"], p.messages
+    assert "calibration image" in p.status.text()
+    import cv2
+    for c, path in enumerate(paths):                 # the still is one of the camera's frames, bit for bit
+        v = open_video(cal["videos"][c])
+        still = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+        assert any(np.array_equal(still, v.frame(i)) for i in range(len(v)))
+    ses = Project.load(project.root).sessions["day1"]
+    assert ses.sources == ["calibration/day1/still_camera1.png", "calibration/day1/still_camera2.png"]
+    assert ses.calibrations == [None, None]
+    p.refresh()                        # the view is now checked against the session's calibration image
+    assert "the view is 0.0 px from the calibration image's" in p.checks[0].text(), p.checks[0].text()
+    p.session.setText("")
+    p._session_changed()
+    assert p.still() == [] and "give the session" in p.status.text()
+    p.close_sources()
+    win.shutdown()
