@@ -23,6 +23,8 @@ def register(sub) -> None:
     p.add_argument("--template", default=None, metavar="TRIAL_DIR",
                    help="with --seeds auto: a processed trial of the same subject whose marker distances are used")
     p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--force", action="store_true",
+                   help="--out holds label edits saved in the window: replace them (without it: refused, kept)")
     p.add_argument("--offset", default="auto",
                    help="camera 2 frame = camera 1 frame × RATIO + OFFSET; 'auto' finds it from the start event")
     p.add_argument("--ratio", default=None,
@@ -80,6 +82,10 @@ def run(args) -> int:
     from app.core.files.place import check_output_place
     from app.core.pipeline.preflight import check_process_inputs  # inputs checked before the work (docs/CHECKS.md)
     check_output_place(args.out)                # a folder of its own that can be written
+    from app.core.formats.saved_edits import overwrite_refusal
+    edits = None if args.force else overwrite_refusal(args.out, f"--out {args.out}")
+    if edits is not None:                       # the window asks before replacing them; here: --force
+        raise ArmcapError(edits)
     for name in ("task_start", "task_end", "start_frame"):
         v = getattr(args, name)
         if v is not None and v < 0:

@@ -94,6 +94,9 @@ def register(sub) -> None:
                         "LocalCluster of 2 worker processes here.  Needs pip install 'armcap[cluster]'")
     r.add_argument("--trial", nargs="+", default=None, metavar="ID", help="only these trials (e.g. S01/drinking/1)")
     r.add_argument("--missing", action="store_true", help="only the trials without results")
+    r.add_argument("--force", action="store_true",
+                   help="process trials whose results hold label edits saved in the window too, replacing the "
+                        "edits (without it such a trial is refused, named, and its edits kept)")
     r.set_defaults(func=run_process)
 
     s = ss.add_parser("status", help="what each trial lacks", formatter_class=_Fmt,
@@ -231,7 +234,8 @@ def run_process(args) -> int:
             print(f"[{done}/{total}] {r.item}: {v['samples']} samples, offsets {v['offsets']} ({v['sync']}) -> "
                   f"{v['results']} in {r.seconds:.1f} s{warn}", flush=True)
     try:
-        results = process_trials(p, entries, jobs=jobs, cluster=args.cluster, progress=progress, should_stop=stop)
+        results = process_trials(p, entries, jobs=jobs, cluster=args.cluster, progress=progress, should_stop=stop,
+                                 force=args.force)
     finally:
         signal.signal(signal.SIGINT, old)
     ok = sum(r.ok for r in results)

@@ -43,7 +43,6 @@ marker of which camera and frame.
 """
 from __future__ import annotations
 
-import json
 import logging
 
 import numpy as np
@@ -597,21 +596,18 @@ class LabellingTools(QObject):
 
 
 def saved_edits(project, entries) -> list[tuple[str, int]]:
-    """``(trial id, edited points)`` of the entries whose results folder holds saved label edits
-    (trial.json ``edited``)."""
+    """``(trial id, edited points)`` of the entries whose results folder holds saved label edits: the
+    rule ``armcap study process`` and ``armcap process --out`` refuse by
+    (:func:`app.core.formats.saved_edits.saved_edits`)."""
+    from app.core.formats.saved_edits import edited_count
+    from app.core.formats.saved_edits import saved_edits as folder_edits
+    from app.workbench.study_ops import results_folder
+
     out = []
     for e in entries:
-        folder = project.path(e.results) if project is not None and e.results else None
-        tj = folder / "trial.json" if folder is not None else None
-        if tj is None or not tj.is_file():
-            continue
-        try:
-            ed = json.loads(tj.read_text(encoding="utf-8")).get("edited")
-        except (OSError, ValueError) as err:
-            log.warning("cannot read %s: %s", tj, err)
-            continue
-        if isinstance(ed, dict):
-            out.append((e.id, int(ed.get("edited_points", 0)) + int(ed.get("filled_points", 0))))
+        ed = folder_edits(results_folder(project, e)) if project is not None else None
+        if ed is not None:
+            out.append((e.id, edited_count(ed)))
     return out
 
 

@@ -452,7 +452,7 @@ def _process_item(item, should_stop=None) -> dict:
 
 def process_trials(project: Project, entries, *, jobs: int = 1, cluster: str | None = None,
                    progress: Callable | None = None, should_stop: Callable[[], bool] | None = None,
-                   save: bool = True) -> list:
+                   save: bool = True, force: bool = False) -> list:
     """Process trials; a :class:`app.core.study.batch.JobResult` per entry (in the order given), its
     ``value`` a summary dict (id, results, offsets, samples, sync, warning), its ``error`` the one
     line of a trial that failed (the others still process).
@@ -462,7 +462,10 @@ def process_trials(project: Project, entries, *, jobs: int = 1, cluster: str | N
     stops within a sample); ``cluster``: a Dask scheduler address, or ``"local"`` for a
     :class:`distributed.LocalCluster` on this machine.  ``progress(done, total, JobResult)``
     after each trial; ``should_stop()`` cancels the trials not started.  The entries are
-    updated from the results and the project saved (``save``)."""
+    updated from the results and the project saved (``save``).  A trial whose results hold label
+    edits saved in the window is refused (:func:`app.core.formats.saved_edits.overwrite_refusal`:
+    processing would replace them) unless ``force``."""
+    from app.core.formats.saved_edits import overwrite_refusal
     from app.core.study.batch import JobResult, run_batch
 
     entries = list(entries)
@@ -483,8 +486,12 @@ def process_trials(project: Project, entries, *, jobs: int = 1, cluster: str | N
     runnable = []
     for i, e in enumerate(entries):        # a trial with a problem is reported, not run
         blocking = [text for text, b in status_items(project, e) if b]
+        edits = None if force else overwrite_refusal(results_folder(project, e), f"trial {e.id}")
         if blocking:
             results[i] = JobResult(i, e.id, error=f"trial {e.id}: " + "; ".join(blocking))
+            tick(0, 0, results[i])
+        elif edits is not None:            # the window asks; the command line refuses unless --force
+            results[i] = JobResult(i, e.id, error=edits)
             tick(0, 0, results[i])
         else:
             runnable.append(i)

@@ -11,6 +11,7 @@ angles in degrees as written (raw, the trial's convention).
 from __future__ import annotations
 
 import json
+import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -25,6 +26,8 @@ from app.core.kinematics.angles import CLINICAL, COLUMNS, FLAG_COLUMNS
 from app.core.kinematics.markers import N_MARKERS, wrist_point
 from app.core.sync.timeline import Timeline, own_frames
 from app.workbench.project import TRIAL_FILE, Project, TrialEntry
+
+log = logging.getLogger(__name__)
 
 
 # --------------------------------------------------------------------------- tracks and results
@@ -326,6 +329,18 @@ def load_trial(project: Project, entry: TrialEntry, should_stop=None) -> LoadedT
     ratios = None
     if entry.ratios:
         ratios = (list(entry.ratios) + [1.0] * len(counts))[:len(counts)]
+    rdir = project.path(entry.results)
+    own = trial_pairing(rdir, len(counts)) if rdir is not None and (rdir / "angles.csv").is_file() else None
+    if own is not None:                 # the processed trial's own record pairs its frames (the entry may be stale)
+        same = own[0] == offsets[:len(counts)] and (own[1] or [1.0] * len(counts)) == (ratios or [1.0] * len(counts))
+        if not same:
+            log.warning("%s: the study's record says offsets %s, ratios %s; the trial folder was processed with "
+                        "offsets %s, ratios %s: the views pair its frames as processed", entry.id,
+                        offsets[:len(counts)], ratios, own[0], own[1])
+            problems.append(f"camera offsets: the study's record says {offsets[:len(counts)]}, this trial was "
+                            f"processed with {own[0]} (its trial.json): its frames are shown paired as processed; "
+                            "process it again to use the study's")
+        offsets, ratios = list(own[0]), own[1]
     tl = Timeline(counts, offsets[:len(counts)], fps=fps, every=entry.every,
                   sync_frame=entry.sync_frame or 0, times_s=times, ratios=ratios)
     cals: list[Calibration | None] = []
@@ -339,7 +354,6 @@ def load_trial(project: Project, entry: TrialEntry, should_stop=None) -> LoadedT
             cals.append(None)
     problems += calibration_warnings(project, entry, cals, sources)
     results = None
-    rdir = project.path(entry.results)
     if rdir is not None and (rdir / "angles.csv").is_file():
         try:
             results = read_results(rdir, fps=fps, m_ratio=entry.m_ratio, n_cameras=len(videos))
@@ -349,6 +363,32 @@ def load_trial(project: Project, entry: TrialEntry, should_stop=None) -> LoadedT
         except ArmcapError as err:
             problems.append(f"results: {err}")
     return LoadedTrial(project, entry, videos, sources, tl, cals, results, problems, recorded)
+
+
+def trial_pairing(folder, n_cameras: int) -> tuple[list[int], list[float] | None] | None:
+    """How a processed trial folder paired its cameras' frames: ``(offsets, ratios or None)`` from its
+    trial.json (read as a label edit reads it, :func:`app.core.pipeline.edited_trial.trial_spec_of`),
+    else its sync.json; None when neither records them.  Camera c's own frame = camera-1 frame ×
+    ratios[c] + offsets[c].  The views, the label edits and the files all pair by this record."""
+    from app.core.pipeline.edited_trial import trial_spec_of
+
+    folder = Path(folder)
+    for name in (TRIAL_FILE, "sync.json"):
+        try:
+            meta = json.loads((folder / name).read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            continue
+        if not isinstance(meta, dict) or not meta.get("offsets"):
+            continue
+        try:
+            spec = trial_spec_of({"offsets": meta.get("offsets"), "ratios": meta.get("ratios")}, n_cameras)
+        except (TypeError, ValueError):
+            log.warning("%s: offsets %r / ratios %r are not numbers", folder / name, meta.get("offsets"),
+                        meta.get("ratios"))
+            continue
+        ratios = [spec.ratio(c) for c in range(n_cameras)]
+        return list(spec.offsets), (None if all(r == 1.0 for r in ratios) else ratios)
+    return None
 
 
 def calibration_warnings(project: Project, entry: TrialEntry, calibrations, sources) -> list[str]:
