@@ -348,7 +348,11 @@ def status_items(project: Project, entry: TrialEntry) -> list[tuple[str, bool]]:
         elif not cals.paths[c].is_file():
             out.append((f"camera {c + 1}: calibration {cals.paths[c]} is missing", True))
     out += [(w, False) for w in cals.warnings]
-    if not entry.seeds:
+    calibrated = len(cals.paths) >= len(entry.videos) and all(x is not None and x.is_file() for x in cals.paths)
+    if not entry.seeds and calibrated:      # process identifies the markers (app.workbench.auto_labels)
+        out.append(("no labels (seeds) of the markers yet: study process identifies them automatically, or "
+                    "label the first frames, or study add --seeds", False))
+    elif not entry.seeds:
         out.append(("no labels (seeds) of the markers: label the first frames, or study add --seeds", True))
     elif not project.path(entry.seeds).is_file():
         out.append((f"labels (seeds) {project.path(entry.seeds)} are missing", True))

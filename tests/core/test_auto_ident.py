@@ -332,3 +332,134 @@ def test_study_trials_without_labels_are_identified_and_process_as_with_them(tmp
     assert res_b.ident["seeds"]["source"] == "auto" and res_a.ident["seeds"]["source"] == "operator"
     assert np.array_equal(res_a.frames, res_b.frames)
     np.testing.assert_allclose(res_a.rec.xyz, res_b.rec.xyz, atol=1e-9, equal_nan=True)
+
+
+# --------------------------------------------------------------------------- proof over the set
+def _fresh_seeds() -> list[int]:
+    """Two takes the identification was never tuned on: ARMCAP_FRESH_SEEDS (comma-separated) or two
+    seeds outside the fixed set's."""
+    import os
+    env = os.environ.get("ARMCAP_FRESH_SEEDS")
+    return [int(s) for s in env.split(",")] if env else [48271, 69621]
+
+
+def _seeds_verdict(res, truth) -> str:
+    """identified / wrong: every camera's automatic seeds against the true projections."""
+    for f in res.ident["seeds"]["frames"]:
+        for c, own in enumerate(f["own_frames"]):
+            tr = truth[f"uv{c + 1}_px"][own]
+            cam = res.spec.cameras[c]
+            uv = np.asarray(cam.seeds)[list(cam.seed_frames).index(own)]
+            d = np.linalg.norm(uv[:, None] - tr[None], axis=-1)
+            if (d.argmin(axis=1) != np.arange(len(uv))).any() or (np.diag(d) > 1.0).any():
+                return "wrong"
+    return "identified"
+
+
+def _standard_template(variant: str, seed: int):
+    """The subject of take (variant, seed) in another take of theirs, another task (its 3-D points
+    with 0.3 mm of noise): the subject's template."""
+    from app.core.synthetic.generalisation import plan_take
+    from app.core.synthetic.motions import task_motion
+
+    plan = plan_take(variant, seed)
+    subj = plan["subj"]
+    rng = np.random.default_rng(seed + 7)
+    task = "spoon" if plan["p"]["task"] == "fork" else "fork"
+    P = markers_from_angles(subj, task_motion(task, subj, fps=float(plan["p"]["fps"]), rng=rng))
+    P = P + rng.normal(0.0, 0.3, P.shape)
+    return tpl.from_points(P, default_set(), source=f"{task} take of {variant}:{seed}'s subject")
+
+
+@pytest.mark.slow
+def test_the_generalisation_set_is_identified_or_refused_never_wrong(tmp_path):
+    """The fixed set and two fresh takes, processed with --seeds auto and no template: each take
+    identified on the true blobs, or refused naming the markers - never a wrong label; with a
+    template of the same subject from another take, every take identified."""
+    from app.core.ident.auto import IdentificationRefused
+    from app.core.pipeline.auto_seeds import identify_seeds
+    from app.core.pipeline.runner import run_take
+    from app.core.synthetic.generalisation import VARIANTS as ALL
+    from app.core.synthetic.generalisation import fixed_set
+
+    names = list(ALL)
+    takes = fixed_set() + [(names[s % len(names)], s) for s in _fresh_seeds()]
+    verdicts = {}
+    for variant, seed in takes:
+        d = tmp_path / f"{variant}-{seed}"
+        make_take(variant, seed, d)
+        truth = np.load(d / "truth.npz")
+        kw = take_inputs(d)
+        kw["seeds"] = "auto"
+        try:
+            res = run_take(kw.pop("calibrations"), kw.pop("videos"), kw.pop("seeds"), **kw)
+        except IdentificationRefused as err:
+            assert "not sure of markers" in str(err) or "camera" in str(err), (variant, seed, str(err))
+            verdicts[(variant, seed)] = "refused"
+        else:
+            verdicts[(variant, seed)] = _seeds_verdict(res, truth)
+            assert res.ident["seeds"]["source"] == "auto" and res.ident["seeds"]["template"] is None
+        # with the subject's template: identified, on the true blobs
+        from app.core.calib.calibration import Calibration
+        info = json.loads((d / "take.json").read_text())
+        kw = take_inputs(d)
+        cals = [Calibration.load(c) for c in kw["calibrations"]]
+        data, rec = identify_seeds(cals, kw["videos"], default_set(), [0, int(info["offset"])],
+                                   every=int(info["every"]), template=_standard_template(variant, seed),
+                                   m_ratio=float(info["m_ratio"]))
+        assert rec["sure"] and rec["template"], (variant, seed)
+        for c, (frames, uv) in enumerate(data):
+            for i, f in enumerate(frames):
+                assert np.abs(uv[i] - truth[f"uv{c + 1}_px"][f]).max() < 1.0, (variant, seed, c, f)
+    assert "wrong" not in verdicts.values(), verdicts
+    assert sum(v == "identified" for v in verdicts.values()) >= len(takes) - 2, verdicts
+
+
+@pytest.mark.slow
+def test_the_demo_without_its_seeds_processes_to_the_same_files(tmp_path):
+    """A one-subject demo study, its seeds removed, through ``armcap study process``: every trial
+    identified automatically (on the same blobs as the operator's labels) and every file the same
+    bytes as with the seeds, but for trial.json's record of where the labels came from and its run."""
+    import filecmp
+    import shutil
+
+    from app.cli import main
+    from app.core.pipeline.demo import process_demo
+    from app.core.synthetic.demo import generate_demo
+
+    made = tmp_path / "made"
+    generate_demo(made, n_subjects=1)
+    process_demo(made, made)
+    study = tmp_path / "study"
+
+    def run(without_seeds: bool) -> Path:
+        if study.exists():
+            shutil.rmtree(study)
+        shutil.copytree(made, study)
+        if without_seeds:
+            rec = json.loads((study / "study.json").read_text())
+            for t in rec["trials"]:
+                t["seeds"] = None
+            (study / "study.json").write_text(json.dumps(rec, indent=1))
+        assert main(["study", "process", str(study)]) == 0
+        keep = tmp_path / ("auto" if without_seeds else "operator")
+        shutil.copytree(study / "results", keep)
+        return keep
+
+    with_seeds, without = run(False), run(True)
+    trials = sorted(p.parent.relative_to(with_seeds) for p in with_seeds.rglob("trial.json"))
+    assert len(trials) == 5
+    for t in trials:
+        a, b = with_seeds / t, without / t
+        names = sorted(x.name for x in a.iterdir())
+        assert names == sorted(x.name for x in b.iterdir())
+        same, diff, err = filecmp.cmpfiles(a, b, [n for n in names if n != "trial.json"], shallow=False)
+        assert not diff and not err, (t, diff, err)
+        ja, jb = (json.loads((x / "trial.json").read_text()) for x in (a, b))
+        assert ja["identification"].pop("seeds")["source"] == "operator"
+        seeds = jb["identification"].pop("seeds")
+        assert seeds["source"] == "auto" and seeds["sure"], (t, seeds.get("reason"))
+        for j in (ja, jb):
+            j.pop("created", None)
+            j.pop("run", None)
+        assert ja == jb, t

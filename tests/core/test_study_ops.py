@@ -142,9 +142,10 @@ def _bad_take(kind, root, lab) -> dict:
     return {"videos": vids, "seeds": seeds, "session": session}
 
 
+# (a calibrated trial without labels is not bad input: study process identifies its markers, test_auto_ident.py)
 BAD = [("unreadable", "camera 2:"), ("length", "camera 2 has 80 frames but camera 1 30"),
        ("rate", "camera 2 records 25 frames/s but camera 1 30"),
-       ("uncalibrated", "no calibration for camera 1 (session day2)"), ("unlabelled", "no labels (seeds)")]
+       ("uncalibrated", "no calibration for camera 1 (session day2)")]
 
 
 def test_bad_input_is_one_line_each_and_the_others_still_process(tmp_path, lab):
