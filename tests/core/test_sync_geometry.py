@@ -187,3 +187,70 @@ def test_process_finds_the_field_offset_from_the_geometry(tmp_path, capsys):
     meta = json.loads((out / "trial.json").read_text())
     gates = meta["identification"]["gates"]
     assert gates["residual_mm"] > 3.0 and "calibration" in gates["residual_mm_source"]
+
+
+# ----------------------------------------------------------------------------- interlaced fields
+WOVEN_OFFSET = -3.5           # camera 2 starts 3.5 frames late: 7 fields, an odd number
+WOVEN_DETECT = dict(threshold=220, min_area=2, max_area=60, min_roundness=0.2)
+
+
+@pytest.fixture(scope="module")
+def woven(tmp_path_factory):
+    """An interlaced take (two fields woven per frame, 25 frames/s) of the kicking leg with camera 2
+    started 7 fields late (cameras 60° apart: the ball hides no marker); calibrations from projected control points, seeds on each camera's first
+    two frames (the top fields' instants)."""
+    from app.core.files.tables import write_csv
+    from app.core.synthetic.interlace import field_cameras, render_field_take
+
+    d = tmp_path_factory.mktemp("woven")
+    take = render_field_take(d, offset=WOVEN_OFFSET, n_frames=(60, 52), mode="woven", motion="kick", seed=2,
+                             cameras=field_cameras(separation_deg=60.0))
+    g = np.array([[x, y, z] for x in (-600.0, 600.0) for y in (-400.0, 900.0) for z in (0.0, 1000.0)]
+                 + [[0.0, 250.0, 500.0], [300.0, -100.0, 200.0], [-300.0, 600.0, 800.0], [100.0, 100.0, 950.0]])
+    names = [f"c{i}" for i in range(len(g))]
+    rng = np.random.default_rng(4)
+    cals = _calibrations(take.cameras, names, g, rng)
+    rows = [[c + 1, f, m + 1, *take.uv[c][f, m]] for c in range(2) for f in range(2) for m in range(3)]
+    write_csv(d / "seeds.csv", ["camera", "frame", "marker", "u_px", "v_px"], rows, digits=3)
+    return take, cals, d / "seeds.csv"
+
+
+def test_an_odd_field_offset_is_found_at_field_rate_and_pairs_the_3d_at_field_instants(woven):
+    from app.core.detect.settings import DetectSettings
+    from app.core.pipeline.camera_tracks import track_cameras
+    from app.core.pipeline.runner import build_spec, run_take
+    from app.core.video.fields import is_woven
+    from app.core.video.source import open_video
+
+    take, cals, seeds = woven
+    with open_video(take.paths[0]) as src:
+        assert is_woven(src)
+    ds = DetectSettings(**WOVEN_DETECT)
+    kw = dict(markers=3, detect_settings=[ds, ds])
+    # each camera alone at field rate: the rows are the full frame's, every field its own instant
+    spec = build_spec(cals, take.paths, str(seeds), offset="-4", **kw)
+    (uv1, k1), (uv2, k2) = track_cameras(spec, fields=True)
+    assert len(k1) == 2 * 60 and len(k2) == 2 * 52
+    truth1 = take.cameras[0].project(take.scene.points(k1 / (2 * take.fps))[:, :3].reshape(-1, 3)).reshape(-1, 3, 2)
+    err = np.linalg.norm(uv1 - truth1, axis=-1)
+    assert np.nanmedian(err) < 0.5 and np.isfinite(err[:, :2]).mean() > 0.9, np.nanmedian(err)
+    g = geometric_offset(uv1, k1, uv2, k2, cals, unit="fields")
+    assert g.offset == -7 and g.verdict == "confident" and g.unit == "fields", g.explain()
+    assert g.subframe is None and "-7 fields" in g.explain()
+    # process with the automatic offset: sync.json says the offset in fields; the 3-D pairs fields
+    auto = run_take(cals, take.paths, str(seeds), offset="auto", **kw)
+    sync = auto.spec.sync
+    assert sync["offsets"] == [0, -4] and sync["decided_by"] == "track-geometry"
+    f = sync["fields"]
+    assert f["offset_fields"] == -7 and f["odd"] is True and f["offset_frames"] == -3.5 and f["whole_frames"] == -4
+    assert sync["offset_exact"] == -3.5 and sync["geometry"]["unit"] == "fields"
+    assert f["paired_points"] > 0.6 * np.isfinite(auto.rec.xyz).all(axis=-1).sum()
+    whole = run_take(cals, take.paths, str(seeds), offset="-4", **kw)           # woven frames paired whole
+    assert "fields" not in whole.spec.sync
+    t = auto.frames / take.fps                                               # camera-1 frame n: its top field
+    P = take.scene.points(t)[:, :3]
+    e = {name: np.linalg.norm(r.rec.xyz - P, axis=-1) for name, r in (("fields", auto), ("whole", whole))}
+    assert np.nanmedian(e["fields"]) < 2.0, np.nanmedian(e["fields"])
+    # frames whose fast markers comb in the woven frame (the tracker lost them): measured from the fields
+    added = np.isfinite(e["fields"]) & ~np.isfinite(e["whole"])
+    assert added.sum() >= 3 and np.nanmedian(e["fields"][added]) < 10.0, e["fields"][added]

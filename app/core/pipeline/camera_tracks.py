@@ -10,7 +10,9 @@ first seed frame to its start, every frame.
 
 In: a camera's video, its seeds and detection settings.  Out: ``uv (N, M, 2)``
 px on every frame of that video (NaN where the marker was not found) and the
-frame numbers ``0..N-1``.
+frame numbers ``0..N-1``; for interlaced (woven) footage, at field rate: every
+field its own instant, ``uv (2N, M, 2)`` in full-frame px on field numbers
+``0..2N-1``.
 """
 from __future__ import annotations
 
@@ -62,16 +64,39 @@ def track_camera(source, cam_no: int, seed_frames, seeds, detect_settings, metho
     return res.uv, frames
 
 
-def track_cameras(spec, should_stop=None, progress=None) -> list[tuple[np.ndarray, np.ndarray]]:
+def track_camera_fields(source, cam_no: int, seed_frames, seeds, detect_settings, method: str = "assign",
+                        should_stop=None) -> tuple[np.ndarray, np.ndarray]:
+    """``(uv (2N, M, 2), fields (2N,))`` of one interlaced camera tracked alone at field rate:
+    each field of each frame its own image and its own instant
+    (:class:`app.core.video.fields.FieldSource`; field ``2 n + p`` = field ``p`` of frame ``n``),
+    seeded on both fields of the first seed frame, every row mapped back to the full frame's
+    (:func:`app.core.video.fields.field_v_to_frame`)."""
+    from app.core.video.fields import FieldSource, field_v_to_frame
+
+    fields = FieldSource(source)
+    f0 = int(sorted(int(f) for f in seed_frames)[0])
+    first = np.asarray(seeds, float)[[int(np.argmin(seed_frames))]]
+    # both fields of the first seed frame, from its labels (the fields are half a frame apart: each
+    # seed is snapped to its field's blob), tracked forward and backward from there
+    uv, k = track_camera(fields, cam_no, [2 * f0, 2 * f0 + 1], np.concatenate([first, first]), detect_settings,
+                         method, should_stop=should_stop)
+    uv = uv.copy()
+    uv[..., 1] = field_v_to_frame(uv[..., 1], (k % 2)[:, None])
+    return uv, k
+
+
+def track_cameras(spec, should_stop=None, progress=None, fields: bool = False) -> list[tuple[np.ndarray, np.ndarray]]:
     """Every camera of a :class:`~app.core.pipeline.process.TrialSpec` tracked on its own:
-    per camera ``(uv (N, M, 2), frames (N,))`` on its own frame numbers."""
+    per camera ``(uv (N, M, 2), frames (N,))`` on its own frame numbers (``fields``: at field
+    rate, :func:`track_camera_fields`, on its own field numbers)."""
     from app.core.video.source import open_video
 
     out = []
     for c, cam in enumerate(spec.cameras):
         with open_video(cam.video) as src:
-            out.append(track_camera(src, c + 1, cam.seed_frames, cam.seeds, cam.detect, spec.track.method,
-                                    should_stop=should_stop))
+            track = track_camera_fields if fields else track_camera
+            out.append(track(src, c + 1, cam.seed_frames, cam.seeds, cam.detect, spec.track.method,
+                             should_stop=should_stop))
         if progress is not None:
             progress(c + 1, len(spec.cameras))
     return out

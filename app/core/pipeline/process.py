@@ -82,6 +82,7 @@ class TrialSpec:
     geometry: object = None            # the offset's GeometryResult when the tracks' geometry decided it
     subframe: float | None = None      # camera 2 lags a further fraction of a frame: its 2-D points are
                                        # interpolated to camera 1's instants for the 3-D (flagged interpolated)
+    field_offset: int | None = None    # interlaced footage: camera 2's offset in fields, found at field rate
 
     def track_step(self) -> int:
         """Camera-1 frames between tracked samples (1 with dense tracking)."""
@@ -446,6 +447,49 @@ def pair_subframe(result: TrialResult, subframe: float) -> TrialResult:
     ident["gates"] = {**ident.get("gates", {}), "residual_mm_source": gated["gate_mm_source"]}
     return replace(result, spec=spec2, rec=rec, angles=ang, corrected=corr, over_gate=gated["over"],
                    residual_mm=gated["residual_mm"], interpolated=interp, ident=ident)
+
+
+#: px: a field's point is the processed track's marker when it lies this near the woven frame's centre
+FIELD_AGREE_PX = 8.0
+
+
+def pair_fields(result: TrialResult, field_tracks, offset_fields: int) -> tuple[TrialResult, int]:
+    """Interlaced footage whose cameras are an odd number of fields apart: the 3-D of camera-1
+    frame ``n`` made again from camera 1's top field (field ``2 n``) and camera 2's field of the
+    same instant (``2 n + offset_fields``: a bottom field), from each camera's field-rate tracks
+    ``field_tracks [(uv (K, M, 2), fields (K,)), ...]`` (:mod:`app.core.pipeline.camera_tracks`).
+    A field's point is used where it lies within :data:`FIELD_AGREE_PX` of the processed track's
+    point of that marker (the woven frame's centre, between its two fields) and nearer it than any
+    other marker's, or where the processed track lost the marker in that frame and no other
+    marker's point is near; elsewhere the frame's own pairing stays.  Returns the result and the number
+    of 3-D points paired at field instants (unchanged for an even offset)."""
+    from app.core.sync.geometry import field_pairs
+
+    spec = result.spec
+    if len(spec.cameras) != 2 or offset_fields is None or not int(offset_fields) % 2:
+        return result, 0
+    (uv1, k1), (uv2, k2) = field_tracks
+    own = np.asarray(result.own_frames)
+    a, b = field_pairs(uv1, k1, uv2, k2, int(offset_fields), own[0])
+    uv = np.stack([r.uv for r in result.tracks]).copy()
+    ok = np.ones(uv.shape[1:3], bool)
+    for c, f in enumerate((a, b)):
+        d = np.linalg.norm(f[:, :, None, :] - uv[c][:, None, :, :], axis=-1)       # (S, M field, M processed)
+        own_d = np.einsum("smm->sm", d)
+        other = np.where(np.eye(d.shape[1], dtype=bool)[None], np.inf, d).min(axis=2)
+        near = np.isfinite(own_d) & (own_d <= FIELD_AGREE_PX) & (own_d < other)
+        # a woven frame the tracker lost (a fast marker combs into two half-blobs): its field's point
+        # stands where no other marker's processed point is near it (the residual gates still apply)
+        lost = ~np.isfinite(uv[c]).all(axis=-1) & np.isfinite(f).all(axis=-1) & ~(other <= FIELD_AGREE_PX)
+        ok &= near | lost
+    ok &= np.isfinite(a).all(axis=-1) & np.isfinite(b).all(axis=-1) & (own[1][:, None] >= 0)
+    uv[0][ok], uv[1][ok] = a[ok], b[ok]
+    filled = np.stack([r.status == PointStatus.FILLED for r in result.tracks]).any(axis=0)
+    rec, gated, ang, corr = points_and_angles(spec, [c.calibration for c in spec.cameras], uv, filled)
+    ident = dict(result.ident or {})
+    ident["over_gate_points"] = int(gated["over"].sum())
+    return replace(result, rec=rec, angles=ang, corrected=corr, over_gate=gated["over"],
+                   residual_mm=gated["residual_mm"], ident=ident), int(ok.sum())
 
 
 def _ident_summary(st, results, keep, gated, swaps) -> dict:

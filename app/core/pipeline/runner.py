@@ -214,11 +214,18 @@ def process_spec(spec, progress=None, should_stop=None, on_sample=None):
     motion score is not confident about is first found from the geometry of each camera's own
     tracks (:func:`offset_from_geometry`); the take is processed, then its offset settled by its
     tracks (:func:`settle_sync`)."""
+    spec, fields = offset_from_fields(spec, should_stop=should_stop)
     spec = offset_from_geometry(spec, should_stop=should_stop)
     res = process_trial(spec, progress=progress, should_stop=should_stop, on_sample=on_sample)
-    res = settle_sync(res, progress=progress, should_stop=should_stop, on_sample=on_sample)
-    from app.core.pipeline.lag_check import check_lag_step
-    res = check_lag_step(res, should_stop=should_stop)   # frames lost without a time-stamp gap: one offset cannot pair it all
+    if fields is not None:                       # interlaced: the offset in fields, the 3-D at field instants
+        if not res.stopped:
+            from app.core.pipeline.process import pair_fields
+            res, n = pair_fields(res, fields, spec.field_offset)
+            res.spec.sync["fields"]["paired_points"] = n
+    else:
+        res = settle_sync(res, progress=progress, should_stop=should_stop, on_sample=on_sample)
+        from app.core.pipeline.lag_check import check_lag_step
+        res = check_lag_step(res, should_stop=should_stop)   # frames lost without a time-stamp gap: one offset cannot pair it all
     res.ident["seeds"] = spec.seed_labels        # the operator's labels, or the automatic identification's
     return res
 
@@ -286,6 +293,51 @@ def offset_from_geometry(spec, should_stop=None):
     d = _geometry_sync(spec, geo, motion, "each camera alone")
     # the fraction is measured again on the processed take's tracks, which the cameras checked
     return replace(spec, offsets=[0, int(geo.offset)], sync=d, sync_result=None, geometry=geo, subframe=None)
+
+
+#: frames of camera 1 looked at (spread over its video) for two woven fields per frame
+FIELD_CHECK_FRAMES = 24
+
+
+def offset_from_fields(spec, should_stop=None):
+    """Before processing: an automatic offset of interlaced footage (camera 1's frames weave two
+    fields, :func:`app.core.video.fields.is_woven`) is found at field rate - each camera tracked
+    alone with every field its own instant (:func:`app.core.pipeline.camera_tracks.track_cameras`
+    with ``fields``), the geometry searched over every lag in fields.  A confident answer gives
+    ``(spec at the whole frames of the offset, with sync.json's fields block and
+    spec.field_offset, the field-rate tracks)``; otherwise ``(spec with the evidence, None)`` and
+    the frame-rate search follows.  Not interlaced: ``(spec, None)``."""
+    motion = spec.sync_result
+    if not _auto_pair(spec):
+        return spec, None
+    from app.core.pipeline.camera_tracks import track_cameras
+    from app.core.sync.geometry import field_offset_block, geometric_offset
+    from app.core.video.fields import is_woven
+    from app.core.video.source import open_video
+
+    try:
+        with open_video(spec.cameras[0].video) as src:
+            if not is_woven(src, FIELD_CHECK_FRAMES):
+                return spec, None
+        tracks = track_cameras(spec, should_stop=should_stop, fields=True)
+        (uv1, k1), (uv2, k2) = tracks
+        geo = geometric_offset(uv1, k1, uv2, k2, [c.calibration for c in spec.cameras],
+                               prior=(2 * int(motion.offset), motion.verdict), unit="fields")
+    except ArmcapError as err:
+        return replace(spec, sync={**(spec.sync or {}), "fields": {"verdict": "none", "reasons": [str(err)]}}), None
+    if not geo.confident:
+        return replace(spec, sync={**(spec.sync or {}), "fields": {"verdict": geo.verdict, "reasons": geo.reasons,
+                                                                   "geometry": geo.to_dict()}}), None
+    block = field_offset_block(geo)
+    whole = int(block["whole_frames"])
+    d = _geometry_sync(spec, geo, motion, "each camera alone, at field rate")
+    d.pop("motion_offset", None)                 # compared there in fields; here in frames
+    d.update(offsets=[0, whole], fields=block, offset_exact=block["offset_frames"])
+    if motion is not None and int(motion.offset) != whole:
+        d["motion_offset"] = int(motion.offset)
+    d["verification"]["best_offset"] = whole
+    return replace(spec, offsets=[0, whole], sync=d, sync_result=None, geometry=geo, field_offset=int(geo.offset),
+                   subframe=None), tracks
 
 
 def settle_sync(res, progress=None, should_stop=None, on_sample=None):

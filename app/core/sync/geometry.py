@@ -138,6 +138,7 @@ class GeometryResult:
     reasons: list = field(default_factory=list)
     chosen_by: str = "geometry"
     min_overlap: int = 0
+    unit: str = "frames"          # what the lags count: frames, or fields (interlaced footage at field rate)
 
     @property
     def ratio(self) -> float:
@@ -169,7 +170,8 @@ class GeometryResult:
         ru = "" if self.runner_up_lag is None else (f", runner-up {self.runner_up_lag} at "
                                                    f"{self.runner_up_px:.2f} px (×{self.ratio:.1f})")
         why = "; ".join(self.reasons)
-        return (f"camera offset {self.offset} from the tracks' geometry ({self.verdict}): median residual "
+        u = "" if self.unit == "frames" else f" {self.unit}"
+        return (f"camera offset {self.offset}{u} from the tracks' geometry ({self.verdict}): median residual "
                 f"{self.best_residual_px:.2f} px{ru}{frac}" + (f" - {why}" if why else ""))
 
     def to_dict(self) -> dict:
@@ -189,6 +191,7 @@ class GeometryResult:
                 "curve_px": [num(x, 3) for x in self.residual_px], "points": [int(x) for x in self.points],
                 "min_overlap": int(self.min_overlap),
                 "subframe_curve": {k: [num(x, 4) for x in v] for k, v in self.subframe_curve.items()},
+                "unit": self.unit,
                 "gate_note": "residual = RMS reprojection distance over both cameras, px"}
 
 
@@ -297,7 +300,7 @@ def subframe_fit(uv1, f1, uv2, f2, calibrations, offset: int, min_speed_px: floa
 
 def geometric_offset(tracks_uv1, frames1, tracks_uv2, frames2, calibrations, lags=None, prior=None,
                      min_overlap: int | None = None, min_speed_px: float = MIN_SPEED_PX,
-                     subframe: bool = True) -> GeometryResult:
+                     subframe: bool = True, unit: str = "frames") -> GeometryResult:
     """The camera offset from two cameras' own 2-D tracks and their calibrations.
 
     ``tracks_uv1`` (F1, M, 2) px on camera 1's own frame numbers ``frames1``
@@ -305,7 +308,9 @@ def geometric_offset(tracks_uv1, frames1, tracks_uv2, frames2, calibrations, lag
     ``lags``: the candidate offsets (default: every lag at which the two tracks
     overlap by at least ``min_overlap`` frames - a fifth of the shorter track,
     at least 10).  ``prior``: the motion score's ``(offset, verdict)`` or None,
-    used only to choose among periodic minima.  See the module docstring.
+    used only to choose among periodic minima.  ``unit``: what the frame numbers count
+    (``"fields"``: field-rate tracks of interlaced footage, field numbers ``2 n + parity``; the
+    offset is then in fields and no fraction is fitted).  See the module docstring.
     """
     uv1, f1 = _check(tracks_uv1, frames1, "camera 1")
     uv2, f2 = _check(tracks_uv2, frames2, "camera 2")
@@ -325,7 +330,7 @@ def geometric_offset(tracks_uv1, frames1, tracks_uv2, frames2, calibrations, lag
             lags = np.arange(lo, hi + 1) if hi >= lo else np.zeros(0, int)
     lags = np.asarray(list(lags), np.int64)
     out = GeometryResult(lags=lags, residual_px=np.full(len(lags), np.nan), points=np.zeros(len(lags), int),
-                         min_overlap=int(min_overlap))
+                         min_overlap=int(min_overlap), unit=unit)
     if not len(lags):
         out.reasons = [f"the tracks do not overlap by {min_overlap} frames at any offset"]
         return out
@@ -388,7 +393,7 @@ def geometric_offset(tracks_uv1, frames1, tracks_uv2, frames2, calibrations, lag
             reasons.append(f"the runner-up {out.runner_up_lag} is only ×{r:.2f} ({out.runner_up_px:.2f} px) "
                            f"above the best (needs ×{CONFIDENT_RATIO:g} and {CONFIDENT_DIFF_PX:g} px)")
     out.reasons = reasons
-    if subframe and out.offset is not None:
+    if subframe and unit == "frames" and out.offset is not None:
         fit = subframe_fit(uv1, f1, uv2, f2, calibrations, out.offset, min_speed_px)
         if fit["subframe"] is not None:
             out.subframe = round(float(fit["subframe"]), 3)
@@ -398,3 +403,31 @@ def geometric_offset(tracks_uv1, frames1, tracks_uv2, frames2, calibrations, lag
                                           and abs(out.subframe) >= SUBFRAME_MIN)
             out.subframe_curve = {"d": fit["d"], "ms_px2": fit["ms_px2"]}
     return out
+
+
+def field_offset_block(geo: GeometryResult) -> dict:
+    """The ``sync.json`` ``fields`` block of an offset found at field rate: the offset in fields,
+    whether it is odd (camera 1's top field meets camera 2's bottom field), and in frames."""
+    L = int(geo.offset)
+    return {"offset_fields": L, "odd": bool(L % 2), "offset_frames": L / 2, "whole_frames": L // 2,
+            "pairing": ("field by field: camera 1's field 2n + p meets camera 2's field 2n + p + "
+                        f"{L}" + (" (the other parity: the 3-D pairs camera 1's top field with camera 2's bottom "
+                                  "field of the same instant)" if L % 2 else ""))}
+
+
+def field_pairs(uv1, fields1, uv2, fields2, offset_fields: int, frames1) -> tuple[np.ndarray, np.ndarray]:
+    """The two cameras' points at camera 1's top-field instants: for camera-1 frame ``n`` of
+    ``frames1`` (−1 = none), camera 1's field ``2 n`` and camera 2's field ``2 n + offset_fields``
+    from field-rate tracks ``uv (K, M, 2)`` on field numbers ``fields`` (NaN where a field was not
+    tracked or is outside the video).  Returns ``(a (S, M, 2), b (S, M, 2))``."""
+    def at(uv, k, want):
+        uv = np.asarray(uv, float)
+        pos = {int(x): i for i, x in enumerate(np.asarray(k))}
+        idx = np.array([pos.get(int(w), -1) if w >= 0 else -1 for w in want], np.int64)
+        out = np.full((len(want),) + uv.shape[1:], np.nan)
+        out[idx >= 0] = uv[idx[idx >= 0]]
+        return out
+
+    n = np.asarray(frames1, np.int64)
+    top = np.where(n >= 0, 2 * n, -1)
+    return at(uv1, fields1, top), at(uv2, fields2, np.where(n >= 0, top + int(offset_fields), -1))

@@ -169,8 +169,9 @@ def _field(img: np.ndarray, parity: int) -> np.ndarray:
 class FieldTake:
     """What was rendered: per camera the frame times (s) and the true marker pixels
     (F, M, 2) at those times (the projection of each 3-D centre, in full-height
-    image pixels), the 3-D points (F, M, 3) and the truth offset."""
-    offset: int
+    image pixels), the 3-D points (F, M, 3) and the truth offset (in frames; a half frame is
+    an odd number of fields); ``scene`` gives the points at any instant (``scene.points(t)``)."""
+    offset: float
     fps: float
     mode: str
     cameras: list
@@ -178,6 +179,7 @@ class FieldTake:
     uv: list
     xyz: list
     paths: list = field(default_factory=list)
+    scene: object = None
 
 
 def frame_times(n: int, fps: float, mode: str, start_s: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
@@ -218,7 +220,7 @@ def render_field_frames(cam: SyntheticCamera, scene: FieldScene, n: int, fps: fl
     return frames, times, np.array(uvs), np.array(xyzs)
 
 
-def render_field_take(out_dir=None, offset: int = -4, n_frames=(64, 53), fps: float = FPS, mode: str = "alternate",
+def render_field_take(out_dir=None, offset: float = -4, n_frames=(64, 53), fps: float = FPS, mode: str = "alternate",
                       motion: str = "kick", codec: str = "mjpeg", seed: int = 0, n_markers: int = 3,
                       kick_s: float | None = None, cameras=None) -> FieldTake:
     """Render a two-camera take; with ``out_dir`` write ``cam1``/``cam2`` videos there
@@ -226,7 +228,8 @@ def render_field_take(out_dir=None, offset: int = -4, n_frames=(64, 53), fps: fl
 
     Camera 2's frame ``n + offset`` shows camera 1's frame ``n``'s instant
     (each camera keeps its own field parity, so with an odd offset the paired
-    fields are half a frame apart).
+    fields are half a frame apart).  ``offset`` may be a half frame (``-3.5``: camera 2 starts
+    7 fields late; with ``mode="woven"`` camera 1's top field then meets camera 2's bottom field).
     """
     from pathlib import Path
 
@@ -236,7 +239,7 @@ def render_field_take(out_dir=None, offset: int = -4, n_frames=(64, 53), fps: fl
     if kick_s is None:
         kick_s = 0.45 * n1 / fps
     scene = FieldScene(motion=motion, kick_s=kick_s, n_markers=n_markers, seed=seed)
-    take = FieldTake(offset=offset, fps=fps, mode=mode, cameras=cams, times=[], uv=[], xyz=[])
+    take = FieldTake(offset=offset, fps=fps, mode=mode, cameras=cams, times=[], uv=[], xyz=[], scene=scene)
     for c, (cam, n, start) in enumerate(zip(cams, (n1, n2), (0.0, -offset / fps))):
         frames, times, uv, xyz = render_field_frames(cam, scene, n, fps, mode, start_s=start, seed=seed + 17 * c)
         take.times.append(times)

@@ -1,6 +1,8 @@
 """Fields and interlacing of a video (for :func:`app.core.video.probe.probe`): line-doubled frames
 (one field per frame, each line twice), woven frames whose rows comb where the subject moves,
-and the field-parity pattern in the motion; what they mean for synchronising the cameras."""
+and the field-parity pattern in the motion; what they mean for synchronising the cameras.
+And the field rate: a woven frame's two fields as two images and two instants
+(:class:`FieldSource`), their rows mapped back to the frame's (:func:`field_v_to_frame`)."""
 from __future__ import annotations
 
 import cv2
@@ -149,3 +151,78 @@ def field_report(src, n_frames: int = FIELD_FRAMES) -> dict:
             "parity": {k: par[k] for k in ("why", "basis", "step", "clean", "content_ratio", "cycle_strength")
                        if k in par},
             "kind": kind, "note": note}
+
+
+# ----------------------------------------------------------------------------- field rate
+# An interlaced frame holds two instants: its top field (the even rows) and, half a frame
+# later, its bottom field (the odd rows).  At field rate each field is its own image and its
+# own instant: field ``2 n + p`` is field ``p`` (0 = top) of frame ``n``, counted in field
+# periods from frame 0's top field.
+
+def field_image(img, parity: int) -> np.ndarray:
+    """Field ``parity`` (0 = top = even rows) of a frame with its lines doubled back to the
+    frame's height: row ``2 r`` and ``2 r + 1`` of the result are row ``2 r + parity`` of ``img``."""
+    g = np.asarray(img)
+    rows = g[int(parity)::2]
+    return np.ascontiguousarray(np.repeat(rows, 2, axis=0)[: g.shape[0]])
+
+
+def field_v_to_frame(v, parity) -> np.ndarray:
+    """A row ``v`` (px) measured on :func:`field_image` of field ``parity`` as a row of the full
+    frame: field row ``r`` is frame row ``2 r + parity`` and is drawn on rows ``2 r`` and
+    ``2 r + 1``, so ``v_frame = v - 0.5 + parity``."""
+    return np.asarray(v, float) - 0.5 + np.asarray(parity, float)
+
+
+def field_index(frame, parity) -> np.ndarray:
+    """The field number (field periods from frame 0's top field) of field ``parity`` of ``frame``."""
+    return 2 * np.asarray(frame, np.int64) + np.asarray(parity, np.int64)
+
+
+class FieldSource:
+    """A video source at field rate: item ``k`` is field ``k % 2`` of frame ``k // 2`` of
+    ``source`` (:func:`field_image`: full height, lines doubled), ``2 × len(source)`` fields at
+    twice its frame rate.  Each frame is decoded once for its two fields."""
+
+    def __init__(self, source):
+        self.source = source
+        self.fps = 2.0 * float(getattr(source, "fps", 0.0) or 0.0)
+        self.width, self.height = getattr(source, "width", None), getattr(source, "height", None)
+        self._last = (None, None)
+
+    def __len__(self) -> int:
+        return 2 * len(self.source)
+
+    def frame(self, k: int) -> np.ndarray:
+        n, p = divmod(int(k), 2)
+        if not 0 <= n < len(self.source):
+            raise IndexError(k)
+        if self._last[0] != n:
+            self._last = (n, np.asarray(self.source.frame(n)))
+        return field_image(self._last[1], p)
+
+
+def woven_share(src, n_frames: int = FIELD_FRAMES) -> tuple[int, int]:
+    """``(combed, judged)``: of up to ``n_frames`` frames spread over the whole video, how many
+    weave two fields taken at different moments (comb teeth, :func:`is_combed`) and how many
+    could be judged (not one field with doubled lines).  A still take combs nowhere."""
+    n = len(src)
+    idx = np.unique(np.linspace(0, n - 1, min(n, int(n_frames))).astype(int)) if n else []
+    combed = judged = 0
+    for i in idx:
+        try:
+            s = field_structure(src.frame(int(i)))
+        except VideoError:
+            continue
+        if is_line_doubled(s):
+            continue
+        judged += 1
+        combed += int(is_combed(s))
+    return combed, judged
+
+
+def is_woven(src, n_frames: int = FIELD_FRAMES) -> bool:
+    """The video weaves two fields per frame: comb teeth in at least a tenth of the frames
+    judged (and in 3 at least) - the footage to pair at field rate."""
+    combed, judged = woven_share(src, n_frames)
+    return judged > 0 and combed >= max(3, 0.1 * judged)
