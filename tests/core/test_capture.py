@@ -264,3 +264,35 @@ def test_the_reference_marker_moved_says_the_camera_was_bumped():
 def test_disk_time_left_at_the_rate_written():
     line, left = disk_line(36_000_000_000, 10_000_000)
     assert left == 3600 and line == "disk: 36.0 GB free, 1 h 00 min at this rate (10.0 MB/s)"
+
+
+def test_a_writer_process_killed_mid_take_stops_the_recording_and_keeps_what_it_wrote(tmp_path):
+    srcs = [SimulatedCamera(frames=scene_frames(30, c), fps=30.0, loop=True) for c in range(2)]
+    for s in srcs:
+        s.open()
+    rec = Recorder(srcs, tmp_path, codec="ffv1")
+    cam = rec.cameras[0]
+    deadline = time.monotonic() + 30
+    while cam.stats.frames < 10 and time.monotonic() < deadline:
+        time.sleep(0.02)
+    os.kill(cam.pid, signal.SIGKILL)
+    assert rec.stopped.wait(10)
+    rec.stop()
+    for s in srcs:
+        s.stop()
+    assert rec.error.startswith("camera 1: the writer process ended unexpectedly (exit code -9) after ")
+    assert rec.error.endswith("recording stopped, the frames written are kept")
+    rows = read_timestamps(cam.timestamps_path)["frame"]
+    v = open_video(cam.video_path)
+    assert len(rows) >= 10 and len(rows) - 1 <= len(v) <= len(rows)
+    assert np.array_equal(v.frame(len(v) - 1), scene_frames(30, 0)[(len(v) - 1) % 30])
+    assert rec.cameras[1].error is None and rec.cameras[1].stats.frames > 0    # camera 2's file is whole
+    assert len(open_video(rec.cameras[1].video_path)) == rec.cameras[1].stats.frames
+
+
+def test_too_little_shared_memory_for_the_frames_is_one_line():
+    from app.core.capture.frame_ring import ring_slots
+    assert ring_slots(60.0, 1024, 1280, 1, shm_free=1 << 34) == 120          # 2 s of frames
+    assert ring_slots(60.0, 1024, 1280, 1, shm_free=100 << 20) == 40         # half the room there is (50 MiB)
+    with pytest.raises(CaptureError, match=r"camera 2: /dev/shm has 16 MB free, too little .* --shm-size"):
+        ring_slots(60.0, 1024, 1280, 2, shm_free=15 << 20)
