@@ -41,7 +41,11 @@ Videos are referenced, never copied.  Each video's size (bytes), a fast content 
 
 Saving never loses work: the record is written atomically under the study's lock, the previous
 one kept as ``study.json.bak1`` (… ``.bak3``), a record written by a newer armcap is refused and
-never overwritten, and a failed or partial load gives no project object to save over.  The old
+never overwritten, and a failed or partial load gives no project object to save over.  A model
+read from the record saves only its own changes (:meth:`Project.changes`, measured against the
+record as it was read or last written) into the record as it is then, so that a trial added, a
+session calibrated or a trial processed by another command meanwhile is kept
+(:mod:`app.core.formats.study_merge`; a value changed both ways: this model's).  The old
 ``armcap_project.json`` (schemas 1-2) loads as it is; :func:`app.workbench.project_import.open_project`
 migrates a folder holding one.  No Qt here: the model is usable headless.
 """
@@ -50,13 +54,14 @@ from __future__ import annotations
 import datetime as _dt
 import json
 import os
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Callable
 
 from app import __version__
 from app.core.errors import ArmcapError
 from app.core.formats import study_file as sf
+from app.core.formats import study_merge as sm
 from app.core.formats.trial_folder import trial_processed
 
 TRIAL_FILE = "trial.json"
@@ -270,6 +275,10 @@ class Project:
     sessions: dict[str, Session] = field(default_factory=dict)
     control_points: str | None = None               # the study's control points CSV (stored path)
     extra: dict = field(default_factory=dict)       # the record's top-level keys this model does not know
+    #: the record as this model last read or wrote it: the base its own changes are measured against
+    loaded: dict | None = field(default=None, repr=False, compare=False)
+    #: what the last save kept from changes made elsewhere, and the values it wrote over (None: a whole write)
+    last_merge: sm.Merge | None = field(default=None, repr=False, compare=False)
 
     # -- structure ------------------------------------------------------------
     @property
@@ -474,20 +483,95 @@ class Project:
                 pass
         return "manual" if any(int(o) for o in entry.offsets[1:]) else "auto"
 
+    def changes(self) -> list[sm.Change]:
+        """This model's own changes since it read or last wrote the record (everything, for a model
+        never read or written)."""
+        return sm.changes(self.loaded or {}, self.to_dict())
+
     def save(self, folder=None) -> Path:
-        """Write the study record (atomically, under the study's lock, with a backup); ``folder`` = Save As."""
+        """Write the study record (atomically, under the study's lock, with a backup); ``folder`` = Save As.
+
+        Into its own folder, a model that was read from (or written to) the record writes only its own
+        changes (:meth:`changes`) into the record as it is now: under the lock the record is read
+        again, the changes applied (:func:`app.core.formats.study_merge.merge`; a value changed here
+        and elsewhere: this model's), the result written, and this model becomes the merged record
+        (its entries updated in place, the trials added elsewhere joining it; ``last_merge`` says what
+        came from elsewhere).  A Save As, a model never read, or a folder without a readable record of
+        this schema is written whole."""
         new_root = Path(folder).absolute() if folder is not None else self.root
         if new_root is None:
             raise ProjectError("the project has no folder yet: choose one (Save As)")
-        if self.root is not None and Path(new_root) != Path(self.root).absolute():
+        same = self.root is not None and Path(new_root) == Path(self.root).absolute()
+        if self.root is not None and not same:
             self._rebase(Path(new_root))
         self.root = Path(new_root)
+        software = f"armcap {__version__}"
         try:
-            return sf.write_record(self.root, self.to_dict(), f"armcap {__version__}")
+            with sf.study_lock(self.root):
+                now = self._record_now() if same and self.loaded is not None else None
+                self.last_merge = None
+                if now is None:
+                    path = sf.write_record(self.root, self.to_dict(), software)
+                else:
+                    record, merge = sm.merge(self.loaded, self.to_dict(), now)
+                    merged = Project.from_dict(record, root=self.root)
+                    for t in merged.trials:
+                        merged.refresh_state(t)
+                    path = sf.write_record(self.root, merged.to_dict(), software)
+                    self._adopt(merged)
+                    self.last_merge = merge
         except sf.NewerStudyError as err:
             raise NewerSchemaError(str(err)) from None
         except sf.StudyFileError as err:
             raise ProjectError(str(err)) from None
+        self.loaded = self.to_dict()
+        return path
+
+    def _record_now(self) -> dict | None:
+        """The folder's record as it is now, as this model writes it (None: no record of this schema
+        there, or one that cannot be read: it is written whole, the old file kept as ``.bak1``)."""
+        found = sf.find_study(self.root)
+        if found is None or found[0] != "record":
+            return None
+        try:
+            return Project.from_dict(sf.read_record(found[1]), root=self.root, where=str(found[1])).to_dict()
+        except sf.NewerStudyError as err:
+            raise NewerSchemaError(str(err)) from None
+        except NewerSchemaError:
+            raise
+        except (sf.StudyFileError, ProjectError):
+            return None
+
+    def _adopt(self, other: "Project") -> None:
+        """Become ``other`` (the merged record) in place: the entries both hold are updated (objects kept,
+        so views holding them follow), the others taken or dropped as ``other`` has them."""
+        mine = {t.id: t for t in self.trials}
+        trials = []
+        for t in other.trials:
+            e = mine.get(t.id)
+            if e is not None:
+                for f in fields(TrialEntry):
+                    setattr(e, f.name, getattr(t, f.name))
+                t = e
+            trials.append(t)
+        self.trials[:] = trials
+        sessions = {}
+        for name, s in other.sessions.items():
+            e = self.sessions.get(name)
+            if e is not None:
+                for f in fields(Session):
+                    setattr(e, f.name, getattr(s, f.name))
+                s = e
+            sessions[name] = s
+        self.sessions.clear()
+        self.sessions.update(sessions)
+        self.tasks[:] = other.tasks
+        self.subjects[:] = other.subjects
+        self.settings.clear()
+        self.settings.update(other.settings)
+        self.extra.clear()
+        self.extra.update(other.extra)
+        self.name, self.source, self.control_points = other.name, other.source, other.control_points
 
     def _rebase(self, new_root: Path) -> None:
         """Stored relative paths made relative to ``new_root`` (Save As)."""
@@ -531,7 +615,9 @@ class Project:
             raise NewerSchemaError(str(err)) from None
         except sf.StudyFileError as err:
             raise ProjectError(str(err)) from None
-        return cls.from_dict(d, root=path.parent.absolute(), where=str(path))
+        project = cls.from_dict(d, root=path.parent.absolute(), where=str(path))
+        project.loaded = project.to_dict()
+        return project
 
 
 def check_schema(d: dict, where) -> None:
