@@ -11,9 +11,10 @@
     search over every lag, against the whole ``process`` of the same take
     (which includes them).  Goal: under 10 %.
 (c) The 3-D error around the kick (the take's jerk) of a rendered take with camera
-    2 started 7.4 frames late, processed by ``process --offset auto`` (the
-    fraction found by the geometry pairs the 3-D, camera 2 interpolated) and with
-    ``--offset -7`` given (whole frames only), against the generator's truth.
+    2 started 7.4 frames late, against the generator's truth: processed at the
+    whole lag (``--offset -7``), the same tracks paired at the fraction the
+    processed tracks' geometry measures (camera 2 interpolated, as ``process``
+    does when the fraction is confident), and ``process --offset auto`` as it decides.
 
 Every figure is printed per round with the rounds' spread; the machine is shared,
 so only the ratios measured in the same run mean anything.
@@ -23,10 +24,6 @@ Run:  python benchmarks/bench_sync.py [--rounds 3] [--only a,b,c]
 from __future__ import annotations
 
 import argparse
-import contextlib
-import csv
-import io
-import json
 import statistics
 import tempfile
 import time
@@ -115,7 +112,7 @@ FIELD_DETECT = DetectSettings(threshold=120, min_area=3.1, max_area=64.0, min_ro
 
 def bench_geometry_share(root: Path, rounds: int) -> None:
     take, _, cals, vids, seeds = field_take(root / "share")
-    kw = dict(offset="auto", markers=2, detect_settings=[FIELD_DETECT, FIELD_DETECT])
+    kw = {"offset": "auto", "markers": 2, "detect_settings": [FIELD_DETECT, FIELD_DETECT]}
     shares = []
     for i in range(rounds + 1):
         spec = build_spec(cals, vids, str(seeds), **kw)
@@ -139,49 +136,35 @@ def bench_geometry_share(root: Path, rounds: int) -> None:
           f"{'' if m < 0.10 else ': NOT MET'})")
 
 
-def _points(out: Path, n: int) -> tuple[np.ndarray, np.ndarray]:
-    xyz = np.full((n, 2, 3), np.nan)
-    interp = np.zeros((n, 2), bool)
-    with open(out / "points3d.csv", newline="", encoding="utf-8") as fh:
-        rows = [r for r in csv.reader(fh) if r and not r[0].startswith("#")]
-    head = rows[0]
-    col = {k: i for i, k in enumerate(head)}
-    for r in rows[1:]:
-        f, m = int(r[col["frame"]]), int(r[col["marker"]]) - 1
-        if 0 <= f < n:
-            xyz[f, m] = [float(r[col[k]]) for k in ("X", "Y", "Z")]
-            interp[f, m] = r[col["interpolated"]] == "1" if "interpolated" in col else False
-    return xyz, interp
-
-
 def bench_subframe(root: Path) -> None:
-    from app.cli import main as cli
+    from app.core.pipeline.process import pair_subframe
+    from app.core.pipeline.runner import run_take
 
-    take, truth, _, vids, seeds = field_take(root / "late74", offset=-7, subframe=0.4, n_frames=(56, 46))
-    for c in (1, 2):
-        names = [f"c{i}" for i in range(len(truth["control_xyz_mm"]))]
-        calibrate(names, truth["control_xyz_mm"], truth[f"control_img_uv{c}_px"]).save(root / f"cal{c}.json")
-    base = ["process", "--calibration", str(root / "cal1.json"), str(root / "cal2.json"), "--video",
-            *map(str, vids), "--seeds", str(seeds), "--markers", "2", "--marker-diameter", "2-9",
-            "--threshold", "120"]
+    _, truth, cals, vids, seeds = field_take(root / "late74", offset=-7, subframe=0.4, n_frames=(56, 46))
+    kw = {"markers": 2, "detect_settings": [FIELD_DETECT, FIELD_DETECT]}
+    auto = run_take(cals, vids, str(seeds), offset="auto", **kw)
+    whole = run_take(cals, vids, str(seeds), offset="-7", **kw)
+    tr = [np.asarray(whole.tracks[c].uv) for c in range(2)]
+    own = [np.asarray(whole.own_frames[c]) for c in range(2)]
+    keep = [own[c] >= 0 for c in range(2)]
+    g = geometric_offset(tr[0][keep[0]], own[0][keep[0]], tr[1][keep[1]], own[1][keep[1]], cals)
+    frac = pair_subframe(whole, float(g.offset_exact) + 7.0) if g.offset_exact is not None else whole
     kick = int(truth["kick_frame1"])
-    P = truth["P1_mm"]
-    err = {}
-    for name, extra in (("whole frames (--offset -7)", ["--offset", "-7"]), ("fraction (--offset auto)", [])):
-        out = root / name.split()[0]
-        with contextlib.redirect_stdout(io.StringIO()):
-            rc = cli(base + extra + ["--out", str(out)])
-        assert rc == 0, name
-        sync = json.loads((out / "sync.json").read_text())
-        xyz, interp = _points(out, len(P))
-        near = np.abs(np.arange(len(P)) - kick) <= 6
-        e = np.linalg.norm(xyz - P, axis=-1)[near]
-        err[name] = (float(np.sqrt(np.nanmean(e ** 2))), float(np.nanmax(e)), int(interp[near].sum()),
-                     sync.get("offset_exact"), (sync.get("subframe") or {}).get("used"))
-    print("(c) camera 2 started 7.4 frames late, 3-D error within 6 frames of the kick (RMS / max, mm):")
-    for name, (rms, mx, ni, exact, used) in err.items():
-        print(f"    {name:28s} RMS {rms:5.2f}  max {mx:5.2f}  interpolated points {ni:3d}  offset_exact {exact}"
-              f"  fraction used {used}")
+    print(f"(c) camera 2 started 7.4 frames late (truth offset_exact -7.4): process --offset auto chose "
+          f"{auto.spec.offsets[1]}, offset_exact {auto.spec.sync.get('offset_exact')}, fraction used "
+          f"{(auto.spec.sync.get('subframe') or {}).get('used')}; the processed tracks' geometry at --offset -7: "
+          f"offset_exact {g.offset_exact} ({g.verdict}, fraction spread {g.subframe_spread})")
+    print("    3-D error within 6 frames of the kick, points inside the residual gates (mm):")
+    for name, r in (("whole frames (--offset -7)", whole), (f"fraction ({g.offset_exact})", frac),
+                    ("process --offset auto", auto)):
+        xyz = r.rec.xyz
+        Pr = truth["P1_mm"][r.frames]
+        nr = (np.abs(r.frames - kick) <= 6)[:, None] & np.ones(Pr.shape[1], bool)[None]
+        e = np.linalg.norm(xyz - Pr, axis=-1)
+        use = nr & np.isfinite(e) & ~np.asarray(r.over_gate, bool)
+        ni = int(np.asarray(r.interpolated)[use].sum()) if r.interpolated is not None else 0
+        print(f"    {name:34s} RMS {np.sqrt(np.mean(e[use] ** 2)):6.2f}  median {np.median(e[use]):5.2f}  "
+              f"points {int(use.sum()):3d} (interpolated {ni})")
 
 
 def main() -> None:

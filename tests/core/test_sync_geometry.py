@@ -191,7 +191,7 @@ def test_process_finds_the_field_offset_from_the_geometry(tmp_path, capsys):
 
 # ----------------------------------------------------------------------------- interlaced fields
 WOVEN_OFFSET = -3.5           # camera 2 starts 3.5 frames late: 7 fields, an odd number
-WOVEN_DETECT = dict(threshold=220, min_area=2, max_area=60, min_roundness=0.2)
+WOVEN_DETECT = {"threshold": 220, "min_area": 2, "max_area": 60, "min_roundness": 0.2}
 
 
 @pytest.fixture(scope="module")
@@ -226,7 +226,7 @@ def test_an_odd_field_offset_is_found_at_field_rate_and_pairs_the_3d_at_field_in
     with open_video(take.paths[0]) as src:
         assert is_woven(src)
     ds = DetectSettings(**WOVEN_DETECT)
-    kw = dict(markers=3, detect_settings=[ds, ds])
+    kw = {"markers": 3, "detect_settings": [ds, ds]}
     # each camera alone at field rate: the rows are the full frame's, every field its own instant
     spec = build_spec(cals, take.paths, str(seeds), offset="-4", **kw)
     (uv1, k1), (uv2, k2) = track_cameras(spec, fields=True)

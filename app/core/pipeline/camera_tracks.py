@@ -74,7 +74,7 @@ def track_camera_fields(source, cam_no: int, seed_frames, seeds, detect_settings
     from app.core.video.fields import FieldSource, field_v_to_frame
 
     fields = FieldSource(source)
-    f0 = int(sorted(int(f) for f in seed_frames)[0])
+    f0 = min(int(f) for f in seed_frames)
     first = np.asarray(seeds, float)[[int(np.argmin(seed_frames))]]
     # both fields of the first seed frame, from its labels (the fields are half a frame apart: each
     # seed is snapped to its field's blob), tracked forward and backward from there

@@ -24,6 +24,12 @@ estimates; their spread is the fraction's uncertainty (``confident`` - and used 
 when below :data:`SUBFRAME_CONFIDENT` and the fraction itself at least
 :data:`SUBFRAME_MIN`, beyond the estimate's precision).
 
+Interlaced footage is searched at field rate: the tracks are then on field
+numbers (``2 n + parity``: each field its own instant, ``unit="fields"``), the
+offset is in fields and may be odd (:func:`field_offset_block`), and
+:func:`field_pairs` gives the two cameras' points at camera 1's top-field
+instants for the 3-D.
+
 In: the two cameras' tracks and frame numbers, the two calibrations, an
 optional motion-score prior (offset and verdict).  Out: :class:`GeometryResult`
 (the curve, the chosen offset, its fraction, the runner-up, the verdict and its
@@ -410,8 +416,8 @@ def field_offset_block(geo: GeometryResult) -> dict:
     whether it is odd (camera 1's top field meets camera 2's bottom field), and in frames."""
     L = int(geo.offset)
     return {"offset_fields": L, "odd": bool(L % 2), "offset_frames": L / 2, "whole_frames": L // 2,
-            "pairing": ("field by field: camera 1's field 2n + p meets camera 2's field 2n + p + "
-                        f"{L}" + (" (the other parity: the 3-D pairs camera 1's top field with camera 2's bottom "
+            "pairing": (f"field by field: camera 1's field 2n + p meets camera 2's field 2n + p + {L}"
+                        + (" (the other parity: the 3-D pairs camera 1's top field with camera 2's bottom "
                                   "field of the same instant)" if L % 2 else ""))}
 
 
