@@ -307,7 +307,7 @@ def test_cli_probe_and_frame(clips, tmp_path, capsys):
     assert "sync" in fields["note"]
     assert info == {"path": str(clips["h264"]), "source": "video", "frames": N, "fps": 25.0,
                     "width": 320, "height": 240, "codec": "h264", "duration_s": 12.0, "vfr": False,
-                    "duplicated": [], "dropped": [], "metadata_frames": N}
+                    "duplicated": [], "dropped": [], "metadata_frames": N, "repeated_images": []}
     assert cli.main(["probe", str(clips["h264"]), "--no-fields", "--compact"]) == 0
     assert "fields" not in json.loads(capsys.readouterr().out)
     out = tmp_path / "out" / "f123.png"

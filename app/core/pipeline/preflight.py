@@ -279,11 +279,13 @@ def check_frozen_cameras(tracks, own, step: int = 1) -> None:
     image repeated with new time stamps, so its frame numbers no longer count time and pair with the
     wrong instants.  ``tracks``: per camera ``uv (S, M, 2)``; ``own (C, S)``: each camera's own frame per
     sample (-1: none)."""
+    from app.core.video.frozen import repeat_runs, repeat_text
+
     uv = [np.asarray(t, float) for t in tracks]
     own = np.asarray(own)
     C, S = own.shape
     for c in range(C):
-        runs, cur = [], []
+        rep = []
         for j in range(1, S):
             a, b = uv[c][j - 1], uv[c][j]
             ok = np.isfinite(a).all(axis=1) & np.isfinite(b).all(axis=1)
@@ -299,18 +301,13 @@ def check_frozen_cameras(tracks, own, step: int = 1) -> None:
                     if k.sum() >= 3 and float(np.median(np.hypot(*(ob[k] - oa[k]).T))) > FROZEN_OTHER_PX:
                         moved = True
                 same = moved
-            if same:
-                cur.append(int(own[c, j]))
-            elif cur:
-                runs.append(cur)
-                cur = []
-        if cur:
-            runs.append(cur)
+            rep.append(same)
+        runs = repeat_runs(rep, own[c, 1:])          # the probe's runs and words (app.core.video.frozen)
         if runs:
             r = runs[0]
             more = f" (and {len(runs) - 1} more freeze(s))" if len(runs) > 1 else ""
             raise ArmcapError(
-                f"camera {c + 1} froze: its frame(s) {r[0]}-{r[-1]} repeat frame {r[0] - 1}'s image (every marker at "
+                f"camera {c + 1} froze: its {repeat_text(*r)} (every marker at "
                 f"the same pixel while the other camera sees them move){more}, with time stamps going on, so from "
                 "there its frame numbers no longer count time and would pair with the wrong instants; cut the "
                 "repeated frames out of the video and process it again")
