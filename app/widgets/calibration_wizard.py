@@ -44,6 +44,7 @@ action has a method that runs headless (``load_still``, ``set_threshold``,
 from __future__ import annotations
 
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 from PySide6.QtCore import Signal
@@ -93,7 +94,7 @@ class QtCalibrationWizard(QWizard):
     calibrationAccepted = Signal(object)
 
     #: Units given in this run for control-point files without units in their header, by SHA-256.
-    units_given: dict[str, str] = {}
+    units_given: ClassVar[dict[str, str]] = {}
 
     PAGES = ("source", "markers", "points", "assign", "solve", "save")
 

@@ -12,6 +12,13 @@ once on every new value, and in a window holding an OpenGL view each such
 repaint composes the whole window (measured under Xvfb: 58 ms a repaint,
 5 s of a 13 s processing).
 
+The engine's child process is started ahead (SPARE_DELAY_MS after a trial
+is shown, and again after each processing): it does its imports while the
+operator looks at the trial, so Process starts the work at once instead of
+after 2-4 s of imports (:class:`app.workbench.processing.EngineChild`).
+``ARMCAP_SPARE_ENGINE=0`` starts none (the GUI tests, where windows come and
+go by the dozen).
+
 A stopped run writes nothing, so the view goes back to the trial as it is
 on disk: the results it showed before (or none), the cursor where it is.
 A processing that leaves nothing else unsaved saves the study's manifest
@@ -21,6 +28,7 @@ unsaved for a change the engine made.
 from __future__ import annotations
 
 import logging
+import os
 import time
 
 from PySide6.QtCore import QTimer
@@ -32,6 +40,7 @@ from app.workbench.workers import ProcessWorker
 
 log = logging.getLogger(__name__)
 PROGRESS_MS = 250               # the progress bar is redrawn at most this often
+SPARE_DELAY_MS = 1000           # a trial shown this long: the engine's next child is started
 
 
 def progress_text(tid: str, samples: int, done: int, total: int) -> str:
@@ -45,6 +54,9 @@ def progress_text(tid: str, samples: int, done: int, total: int) -> str:
 
 class ProcessingMixin:
     """The Process menu's work (see the module docstring)."""
+
+    _spare_engine = None                # the EngineChild started ahead for the next Process
+    _closing = False                    # the window is closing: no child is started any more
 
     @property
     def processing(self) -> bool:
@@ -73,7 +85,8 @@ class ProcessingMixin:
                 self.show_error("Not processed", why)
             return None
         p = self.state.project
-        w = ProcessWorker([(p, e) for e in entries], process=process, parent=self)
+        engine, self._spare_engine = self._spare_engine, None
+        w = ProcessWorker([(p, e) for e in entries], process=process, engine=engine, parent=self)
         w.trialStarted.connect(self._proc_started)
         w.progress.connect(self._proc_progress)
         w.samples.connect(self._proc_samples)
@@ -82,6 +95,9 @@ class ProcessingMixin:
         w.finishedAll.connect(self._proc_finished)
         w.finished.connect(w.deleteLater)
         self._worker = w
+        self._ending_workers = getattr(self, "_ending_workers", set())
+        self._ending_workers.add(w)
+        w.finished.connect(lambda w=w: self._ending_workers.discard(w))
         self._proc_clean = not self.state.modified           # nothing else unsaved: save the manifest after
         self._proc_before = {}                                # trial id -> results shown before it was processed
         self._proc_count = {"tid": "", "samples": set(), "done": 0, "total": 0}
@@ -102,6 +118,39 @@ class ProcessingMixin:
         self._proc_t0 = time.perf_counter()
         w.start()
         return w
+
+    def prepare_engine(self, delay_ms: int | None = None) -> None:
+        """Start the engine's next child process in ``delay_ms`` (default SPARE_DELAY_MS; see the module
+        docstring)."""
+        if os.environ.get("ARMCAP_SPARE_ENGINE", "1") == "0":
+            return
+        QTimer.singleShot(SPARE_DELAY_MS if delay_ms is None else int(delay_ms), self, self._start_spare_engine)
+
+    def _start_spare_engine(self) -> None:
+        spare = self._spare_engine
+        if self._worker is not None or (spare is not None and spare.ready) or self._closing:
+            return
+        from app.workbench.logs import log_dir
+        from app.workbench.processing import EngineChild
+        try:
+            self._spare_engine = EngineChild(str(log_dir()))
+        except Exception:  # noqa: BLE001 - Process starts its own child then
+            log.exception("the engine's child process could not be started ahead")
+            self._spare_engine = None
+
+    def stop_engine(self) -> None:
+        """End every processing child: the running work is cancelled and waited for, the spare ended."""
+        self._closing = True
+        if self._worker is not None:
+            self._worker.cancel()
+        for w in list(getattr(self, "_ending_workers", ())):
+            try:
+                w.wait(10000)
+            except RuntimeError:                         # deleted once its thread ended
+                pass
+        spare, self._spare_engine = self._spare_engine, None
+        if spare is not None:
+            spare.close()
 
     def cancel_processing(self) -> None:
         if self._worker is not None:
@@ -213,4 +262,5 @@ class ProcessingMixin:
         if cancelled:
             self.statusBar().showMessage("processing cancelled: nothing written, the view shows the trial as it "
                                          "is on disk", 8000)
+        self.prepare_engine()                                # the next Process starts at once too
         self.processingFinished.emit(cancelled)

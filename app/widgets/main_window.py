@@ -485,6 +485,9 @@ class MainWindow(ProcessingMixin, QMainWindow):
         except (ArmcapError, OSError) as err:
             log.warning("the study's record was not saved after learning a frame count: %s", err)
             self.state.mark_dirty()
+            return
+        if project.last_merge is not None and project.last_merge.line():
+            self.browser.refresh()              # what another command changed meanwhile, now in this window
 
     def save(self) -> bool:
         p = self.state.project
@@ -495,16 +498,18 @@ class MainWindow(ProcessingMixin, QMainWindow):
         return self._save_to(None)
 
     def save_as_dialog(self) -> bool:
-        folder = QFileDialog.getExistingDirectory(self, "Save the project in folder", str(self._last_folder()))
+        folder = QFileDialog.getExistingDirectory(self, "Save the study in folder", str(self._last_folder()))
         return bool(folder) and self._save_to(folder)
 
     def save_as(self, folder) -> bool:
         return self._save_to(folder)
 
     def _save_to(self, folder) -> bool:
+        """Save: the edited labels, then this window's own changes to the study written into its record
+        as it is now (:meth:`Project.save`: what ``armcap study`` changed meanwhile is kept and shown)."""
         p = self.state.project
         if self.autosave.read_only and folder is None:
-            self.show_error("Not saved", "the project is open read-only (another window edits it); Save As elsewhere")
+            self.show_error("Not saved", "the study is open read-only (another window edits it); Save As elsewhere")
             return False
         try:
             self.labelling.save_labels(folder if folder is not None else p.root)   # edited tracks / seeds
@@ -515,8 +520,11 @@ class MainWindow(ProcessingMixin, QMainWindow):
         self.state.mark_saved()
         self.autosave.saved()                   # nothing left to recover
         self._add_recent(p.root)
-        self.statusBar().showMessage(f"saved {path}", 5000)
-        log.info("project saved to %s", path)
+        merged = p.last_merge.line() if p.last_merge is not None else ""
+        if merged:
+            self.browser.refresh()              # the trials another command added, their states
+        self.statusBar().showMessage(f"saved {path}" + (f"; {merged}" if merged else ""), 15000 if merged else 5000)
+        log.info("study saved to %s%s", path, f" ({merged})" if merged else "")
         self._update_title()
         return True
 
@@ -603,6 +611,7 @@ class MainWindow(ProcessingMixin, QMainWindow):
             msg += " — " + "; ".join(trial.problems)
             log.warning("trial %s: %s", trial.id, "; ".join(trial.problems))
         self.statusBar().showMessage(msg, 10000)
+        self.prepare_engine()                   # the engine's child warms up while the trial is looked at
         self.trialOpened.emit(trial.id)
 
     def _close_trial(self) -> None:
@@ -691,9 +700,7 @@ class MainWindow(ProcessingMixin, QMainWindow):
 
     def shutdown(self) -> None:
         """Stop every thread (processing, trial loading, frame loaders)."""
-        if self._worker is not None:
-            self._worker.cancel()
-            self._worker.wait(10000)
+        self.stop_engine()
         if self._trial_loader is not None:
             self._trial_loader.cancel()
             self._trial_loader.wait(5000)

@@ -14,11 +14,15 @@ both give the same files, and reports through ``emit(message)``:
 * ``("finished", cancelled)``
 
 ``should_stop()`` is polled once per sample, so a Cancel takes effect within
-a frame.  :func:`child_main` runs the same loop in a separate process (the
+a frame.  :class:`EngineChild` runs the same loop in a separate process (the
 workbench's default): the engine is CPU-bound Python, and in a thread it
 would take the GIL from the GUI thread's painting (measured: event-loop
 stalls of ~200 ms on two cores); in its own process the window stays
-responsive.
+responsive.  The child can be started before it is needed: it does its
+imports (:func:`warm_up`: every module of the stages that make a result,
+1.7-4 s on a busy two-core machine) and then waits for its one batch of
+jobs, so a Process pressed a few seconds after a trial is shown starts at
+once.
 """
 from __future__ import annotations
 
@@ -93,8 +97,29 @@ def run_jobs(jobs, emit, should_stop, batch_s: float = 0.05, write: bool = True,
     return stopped
 
 
-def child_main(jobs, queue, stop_event, batch_s: float, write: bool, process=None, log_dir=None) -> None:
-    """Entry point of the processing process (multiprocessing, spawn)."""
+def warm_up() -> int:
+    """Import every module of the engine's stages that make a result (the imports the engine makes
+    lazily included) and the workbench's trial spec and writer; returns how many were imported."""
+    import importlib
+    import pkgutil
+
+    from app.core.synthetic.demo_paths import ENGINE_STAGES
+    names = ["app.workbench.trial_data", "app.workbench.study_ops"]
+    for stage in ENGINE_STAGES:
+        pkg = importlib.import_module(f"app.core.{stage}")
+        names += [m.name for m in pkgutil.walk_packages(pkg.__path__, f"{pkg.__name__}.")]
+    n = 0
+    for name in names:
+        try:
+            importlib.import_module(name)
+            n += 1
+        except Exception:  # noqa: BLE001 - a module that cannot be imported is the engine's to report when used
+            log.debug("warm-up: %s not imported", name, exc_info=True)
+    return n
+
+
+def _child_setup(log_dir) -> None:
+    """A processing child's start: the parent's log folder, CHILD_NICE, logging."""
     import os
     if log_dir:
         os.environ["ARMCAP_LOG_DIR"] = str(log_dir)
@@ -107,8 +132,66 @@ def child_main(jobs, queue, stop_event, batch_s: float, write: bool, process=Non
         setup_logging()
     except Exception:  # noqa: BLE001 - logging must not stop the work
         pass
+
+
+def child_main(inbox, queue, stop_event, log_dir=None) -> None:
+    """Entry point of the processing process (multiprocessing, spawn): warm up unless the jobs are
+    waiting already, then run the one batch ``(jobs, batch_s, write, process)`` taken from ``inbox``
+    (None: end without work), its messages put on ``queue``."""
+    import queue as _queue
+    _child_setup(log_dir)
+    try:
+        job = inbox.get_nowait()
+    except _queue.Empty:
+        try:
+            log.info("processing process ready: %d engine modules imported", warm_up())
+        except Exception:  # noqa: BLE001 - the work imports what it needs itself
+            log.exception("processing process warm-up failed")
+        job = inbox.get()
+    if job is None:
+        return
+    jobs, batch_s, write, process = job
     try:
         run_jobs(jobs, queue.put, stop_event.is_set, batch_s, write, process)
     except BaseException as err:  # noqa: BLE001 - the parent must hear of it
         queue.put(("failed", "", describe(err), traceback.format_exc()))
         queue.put(("finished", stop_event.is_set()))
+
+
+class EngineChild:
+    """One processing process (spawned at once, at CHILD_NICE, warming up): ``run(...)`` gives it its
+    one batch of jobs, whose messages come on ``messages``; ``stop`` is its Cancel.  ``close()`` ends
+    a child that was never used (or stops one that is) without waiting long."""
+
+    def __init__(self, log_dir=None):
+        import multiprocessing as mp
+        ctx = mp.get_context("spawn")
+        self.messages = ctx.Queue()
+        self.stop = ctx.Event()
+        self._inbox = ctx.Queue()
+        self.used = False
+        self.process = ctx.Process(target=child_main, name="armcap-processing", daemon=True,
+                                   args=(self._inbox, self.messages, self.stop, log_dir))
+        self.process.start()
+
+    @property
+    def ready(self) -> bool:
+        """Alive and not given its jobs yet."""
+        return not self.used and self.process.is_alive()
+
+    def run(self, jobs, batch_s: float, write: bool, process=None) -> None:
+        self.used = True
+        self._inbox.put((list(jobs), batch_s, write, process))
+
+    def close(self, timeout: float = 2.0) -> None:
+        if not self.used:
+            self.used = True
+            self._inbox.put(None)
+        else:
+            self.stop.set()
+        self.process.join(timeout)
+        if self.process.is_alive():
+            self.process.terminate()
+            self.process.join(1.0)
+        for q in (self.messages, self._inbox):
+            q.close()

@@ -9,9 +9,11 @@ signal; none is lost.
 
 * :class:`TrialLoader` — open a trial's videos and read its results.
 * :class:`ProcessWorker` — process one or several trials, in a child process
-  by default (:mod:`app.workbench.processing`); live samples are batched (at
-  most one signal every ``batch_s``) so a fast engine cannot flood the event
-  loop; Cancel is honoured at the next sample.
+  by default (:mod:`app.workbench.processing`; one started ahead and warm
+  when given, else a new one); live samples are batched (at most one signal
+  every ``batch_s``) so a fast engine cannot flood the event loop; Cancel is
+  honoured at the next sample; ``finishedAll`` comes as soon as the engine
+  says it is done (the child's exit is waited for after it).
 """
 from __future__ import annotations
 
@@ -63,7 +65,9 @@ class ProcessWorker(QThread):
 
     By default the engine runs in a child process (see
     :mod:`app.workbench.processing` for why) and this thread relays its
-    messages; ``isolate=False`` runs it on this thread instead.  ``process``
+    messages; ``engine``: an :class:`~app.workbench.processing.EngineChild` started ahead
+    (used when still ready, else a new child is started); ``isolate=False`` runs it on this
+    thread instead.  ``process``
     replaces ``process_trial`` (tests; with ``isolate`` it must be picklable,
     i.e. a module-level function).
 
@@ -82,8 +86,9 @@ class ProcessWorker(QThread):
     finishedAll = Signal(bool)
 
     def __init__(self, jobs, write: bool = True, batch_s: float = 0.05, process=None, isolate: bool = True,
-                 parent=None):
+                 engine=None, parent=None):
         super().__init__(parent)
+        self.engine = engine
         self.jobs = list(jobs)
         self.write = write
         self.batch_s = batch_s
@@ -129,28 +134,28 @@ class ProcessWorker(QThread):
         self._run_child()
 
     def _run_child(self) -> None:
-        import multiprocessing as mp
         import queue as _queue
 
         from app.workbench.logs import log_dir
-        from app.workbench.processing import child_main
+        from app.workbench.processing import EngineChild
 
-        ctx = mp.get_context("spawn")
-        q = ctx.Queue()
-        self._child_stop = ctx.Event()
-        if self._stop.is_set():
-            self._child_stop.set()
-        proc = ctx.Process(target=child_main, name="armcap-processing", daemon=True,
-                           args=(self.jobs, q, self._child_stop, self.batch_s, self.write, self._process,
-                                 str(log_dir())))
+        child = self.engine
         try:
-            proc.start()
+            if child is None or not child.ready:
+                if child is not None:
+                    child.close(0.5)
+                child = self.engine = EngineChild(str(log_dir()))
+            self._child_stop = child.stop
+            if self._stop.is_set():
+                child.stop.set()
+            child.run(self.jobs, self.batch_s, self.write, self._process)
         except Exception as err:  # noqa: BLE001 - reported, never lost
             log.exception("cannot start the processing process")
             self.failed.emit("", f"cannot start the processing process: {_describe(err)}", traceback.format_exc())
             self.finishedAll.emit(self._stop.is_set())
             return
-        log.info("processing process %d started for %d trial(s)", proc.pid, len(self.jobs))
+        proc, q = child.process, child.messages
+        log.info("processing process %d given %d trial(s)", proc.pid, len(self.jobs))
         finished = None
         while finished is None:
             try:
@@ -168,17 +173,18 @@ class ProcessWorker(QThread):
                 finished = bool(msg[1])
             else:
                 self._relay(msg)
-        proc.join(5.0)
         if finished is None:
+            proc.join(5.0)
             code = proc.exitcode
             log.error("the processing process ended unexpectedly (exit code %s)", code)
             self.failed.emit("", f"the processing process ended unexpectedly (exit code {code}); see the log",
                              "")
             finished = self._stop.is_set()
+        self.finishedAll.emit(finished or self._stop.is_set())    # the results are in: the window goes on
+        proc.join(5.0)                                          # the child's own exit (its interpreter's end)
         if proc.is_alive():
             proc.terminate()
         q.close()
-        self.finishedAll.emit(finished or self._stop.is_set())
 
 
 class FunctionWorker(QThread):

@@ -11,6 +11,7 @@ import os
 
 os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
 os.environ.setdefault("ARMCAP_NO_GL", "1")
+os.environ.setdefault("ARMCAP_SPARE_ENGINE", "0")   # no engine child started ahead per window (tests that want one set it)
 
 from pathlib import Path  # noqa: E402
 
