@@ -19,8 +19,8 @@ examples:
 
 def register(sub) -> None:
     p = sub.add_parser("capture", help="record a take from two cameras into a study (or --list the cameras)",
-                       description="Record a take from two cameras into a study: each camera written by its own "
-                       "thread (FFV1 in MKV, lossless, or MJPG in AVI) with a side file of every frame's time "
+                       description="Record a take from two cameras into a study: each camera written by its own process "
+                       "(FFV1 in MKV, lossless, or MJPG in AVI) with a side file of every frame's time "
                        "stamps; the frames a camera dropped are counted live and listed in the take.  Stop "
                        "(--seconds, the videos' end with --simulate, or Ctrl+C) adds the trial with its "
                        "videos, the camera offset (from the time stamps, confirmed by the hand jerk) and the "

@@ -21,8 +21,7 @@ the session's calibration folder, calibrated at once when the operator's rough c
 The reference marker (a marker fixed in the room, in view of each camera) is found near the
 operator's pixel in each camera's calibration image and stored in that camera's calibration of the
 session (:func:`set_reference_markers`); the live checks of every take of the session then compare
-its place with it (:func:`session_checkers`: the camera was bumped), or, without one, the whole
-view with the calibration image.
+its place with it (:func:`session_checkers`: the camera was bumped).
 """
 from __future__ import annotations
 
@@ -362,12 +361,16 @@ def set_reference_markers(project: Project, session: str, near, images=None) -> 
 def session_checkers(project: Project | None, session: str | None, cameras: int, expected: int,
                      threshold: int | None = None) -> list[LiveChecker]:
     """The live checks of ``cameras`` cameras recording in ``session``: each compares its reference
-    marker with the place stored in the session's calibration (the camera was bumped) or, without
-    one, its view with the session's calibration image."""
+    marker with the place stored in the session's calibration (the camera was bumped); without one
+    the check says that a bump is not checked and how to have it checked."""
     out = []
     for c in range(1, cameras + 1):
         ref = session_reference(project, session, c) if project is not None else None
-        img = session_image(project, session, c)[0] if project is not None and ref is None else None
+        why = None
+        if ref is None:
+            why = ("bump not checked (no session)" if not session else
+                   f"bump not checked (no reference marker in session {session}'s calibration: "
+                   "armcap capture --reference-marker)")
         out.append(LiveChecker(c, expected, DetectSettings(threshold=threshold) if threshold else None,
-                               reference_uv=ref, calibration_image=img))
+                               reference_uv=ref, no_reference=why))
     return out

@@ -81,8 +81,8 @@ def test_the_still_button_writes_the_sessions_calibration_images(qtbot, tmp_path
     ses = Project.load(project.root).sessions["day1"]
     assert ses.sources == ["calibration/day1/still_camera1.png", "calibration/day1/still_camera2.png"]
     assert ses.calibrations == [None, None]
-    p.refresh()                        # the view is now checked against the session's calibration image
-    assert "the view is 0.0 px from the calibration image's" in p.checks[0].text(), p.checks[0].text()
+    p.refresh()                        # no reference marker stored yet: the check says a bump is not checked
+    assert "bump not checked (no reference marker in session day1's calibration" in p.checks[0].text()
     p.session.setText("")
     p._session_changed()
     assert p.still() == [] and "give the session" in p.status.text()

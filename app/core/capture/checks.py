@@ -4,8 +4,9 @@
   detection threshold adjustable live (:func:`app.core.detect.blobs.detect`);
 * the reference marker against its place at calibration: the blob nearest the reference position
   (:func:`app.core.detect.blobs.reference_shift`) — the camera was bumped when it moved more than
-  :data:`BUMP_PX`; without a reference position, the whole view's shift against the session's
-  calibration image (phase correlation), where the view has the structure to tell;
+  :data:`BUMP_PX`; without a reference position the check says that a bump is not checked (the
+  whole view against the calibration image cannot tell: the calibration frame is gone and the
+  subject is in view, and a phase correlation then reports shifts the camera never made);
 * a motion level (the mean grey change between preview frames, 0..1) for the sync hand jerk;
 * disk time left at the rate being written.
 """
@@ -20,10 +21,8 @@ import numpy as np
 from app.core.detect.blobs import detect, reference_shift
 from app.core.detect.settings import DetectSettings
 
-#: a reference marker (or the view) moved more than this many pixels: the camera was bumped
+#: a reference marker moved more than this many pixels: the camera was bumped
 BUMP_PX = 2.0
-#: the phase correlation's peak must be at least this high for the view's shift to count
-VIEW_SHIFT_MIN_RESPONSE = 0.2
 #: the motion level that counts as the hand jerk's motion
 MOTION_HIGH = 0.35
 
@@ -36,19 +35,6 @@ def blob_count_line(camera: int, found: int, expected: int) -> tuple[str, bool]:
         what = "a marker hidden?" if expected - found == 1 else f"{expected - found} markers hidden?"
         return f"camera {camera}: {found} of {expected} — {what}", False
     return f"camera {camera}: {found} of {expected} — a reflection or another light in view?", False
-
-
-def view_shift(reference: np.ndarray, image: np.ndarray) -> tuple[float, float, float]:
-    """``(du, dv, response)``: how far ``image`` is shifted from ``reference`` (px), by phase
-    correlation of the two grey views (a Hanning window against the edges); ``response`` is the
-    correlation peak's height (0..1): low when the views have too little structure to tell."""
-    a = np.asarray(reference, np.float32)
-    b = np.asarray(image, np.float32)
-    if a.shape != b.shape:
-        return math.nan, math.nan, 0.0
-    win = cv2.createHanningWindow(a.shape[::-1], cv2.CV_32F)
-    (du, dv), resp = cv2.phaseCorrelate(a, b, win)
-    return float(du), float(dv), float(resp)
 
 
 def locate_reference(image: np.ndarray, near_uv, settings: DetectSettings | None = None) -> tuple[float, float] | None:
@@ -102,15 +88,15 @@ class CameraCheck:
 class LiveChecker:
     """The checks of one camera.  ``expected``: the marker set's number of markers; ``settings``:
     detection settings (the threshold can be changed any time with :meth:`set_threshold`);
-    ``reference_uv``: the reference marker's position at calibration (px) or None;
-    ``calibration_image``: the session's calibration image of this camera, or None."""
+    ``reference_uv``: the reference marker's position at calibration (px) or None (then
+    :attr:`no_reference` says why a bump is not checked, or nothing when None)."""
 
     def __init__(self, camera: int, expected: int, settings: DetectSettings | None = None,
-                 reference_uv=None, calibration_image: np.ndarray | None = None):
+                 reference_uv=None, no_reference: str | None = None):
         self.camera, self.expected = int(camera), int(expected)
         self.settings = settings or DetectSettings()
         self.reference_uv = None if reference_uv is None else (float(reference_uv[0]), float(reference_uv[1]))
-        self.calibration_image = calibration_image
+        self.no_reference = no_reference
         self.motion = MotionMeter()
 
     def set_threshold(self, threshold: int) -> None:
@@ -141,14 +127,8 @@ class LiveChecker:
                 out.reference_ok = d <= BUMP_PX
                 out.reference_line = (f"camera {self.camera}: reference marker {d:.1f} px from its place at "
                                       f"calibration" + ("" if out.reference_ok else " — the camera was bumped? recalibrate"))
-        elif self.calibration_image is not None:
-            du, dv, resp = view_shift(self.calibration_image, image)
-            if resp >= VIEW_SHIFT_MIN_RESPONSE and math.isfinite(du):
-                d = math.hypot(du, dv)
-                out.shift_px = (du, dv)
-                out.reference_ok = d <= BUMP_PX
-                out.reference_line = (f"camera {self.camera}: the view is {d:.1f} px from the calibration image's"
-                                      + ("" if out.reference_ok else " — the camera was bumped? recalibrate"))
+        elif self.no_reference:
+            out.reference_line = f"camera {self.camera}: {self.no_reference}"
         out.lines = [out.count_line] + ([out.reference_line] if out.reference_line else [])
         return out
 
