@@ -505,7 +505,8 @@ class LabellingTools(QObject):
         self.proposals[s.trial_id] = p
         self._show_proposal(s)
         log.info("identify %s frame %s: %s (%s)", s.trial_id, f, p.summary(), "; ".join(p.notes))
-        self._status(p.summary() if p.sure or p.unsure else f"Identify: {p.ident.message()}", 15000)
+        if not quiet:
+            self._status(p.summary(), 15000)
         self._update_banner()
         return p
 

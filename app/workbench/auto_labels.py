@@ -115,8 +115,8 @@ class Proposal:
     def summary(self) -> str:
         """One line for the window's banner."""
         frames = ", ".join(str(f) for f in self.frames1)
-        if self.ident.reason and not any(f.uv is not None for f in self.ident.frames):
-            return f"Identify, frame {frames}: {self.ident.reason}"
+        if self.ident.reason:
+            return f"Identify, frames {frames}: {self.ident.reason}"
         if not self.unsure:
             return f"Identified automatically (auto), frames {frames}: Enter accepts"
         names = ", ".join(str(m + 1) for m in sorted(self.unsure))
