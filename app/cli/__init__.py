@@ -130,14 +130,15 @@ def _unsafe_to_raise(frame) -> bool:
 
 
 def _interrupted_line() -> str:
-    if not _running:
-        return "armcap: interrupted"
-    from app.core.files.transaction import committed_folders
-    done = committed_folders()
+    """The one line a Ctrl-C prints, saying what state the output is in."""
+    t = sys.modules.get("app.core.files.transaction")        # not imported yet: no output was begun
+    done = t.committed_folders() if t is not None else []
+    who = f"armcap {_running[0]}" if _running else "armcap"
     if done:
-        return (f"armcap {_running[0]}: interrupted after its output was written ("
-                + ", ".join(str(p) for p in done) + " is complete)")
-    return f"armcap {_running[0]}: interrupted (the previous output is left as it was)"
+        return f"{who}: interrupted after its output was written (" + ", ".join(str(p) for p in done) + " is complete)"
+    if not _running:
+        return "armcap: interrupted before the command started; nothing was written"
+    return f"{who}: interrupted (the previous output is left as it was)"
 
 
 def _on_sigint(_sig, frame):

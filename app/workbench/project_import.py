@@ -213,7 +213,7 @@ def open_project(folder) -> Project:
         project = Project(name=p.name, root=p.absolute(), source=TRIAL_FILE)
         project.add_trial(entry_from_trial_folder(project, p.absolute()))
         return project
-    raise ProjectError(f"{p}: {sf.missing_study_line(p)}; nor a processed trial ({TRIAL_FILE})")
+    raise ProjectError(f"{p}: {sf.missing_study_line(p, trial_too=True)}")
 
 
 def _lists_for(path: Path) -> str | None:

@@ -55,7 +55,7 @@ def test_ctrl_c_inside_an_import_ends_the_program_with_one_line(tmp_path):
         sys.exit(0)
     """)
     assert r.returncode == 130, (r.returncode, r.stderr)
-    assert r.stderr.strip() == "armcap: interrupted"
+    assert r.stderr.strip() == "armcap: interrupted before the command started; nothing was written"
 
 
 def test_ctrl_c_inside_an_import_removes_the_output_under_way_and_keeps_the_old(tmp_path):

@@ -83,9 +83,10 @@ def _version(d: dict) -> int:
         return 0
 
 
-def missing_study_line(folder) -> str:
+def missing_study_line(folder, trial_too: bool = False) -> str:
     """Why ``folder`` holds no study, and what to do: its record deleted (a backup to restore named),
-    or never a study."""
+    or never a study (``trial_too``: for a reader that also takes a processed trial's folder, said
+    in the same line)."""
     folder = Path(folder)
     backups = sorted(folder.glob(f"{STUDY_FILE}.bak*")) + sorted(folder.glob("*-backup.json"))
     if backups:
@@ -94,6 +95,9 @@ def missing_study_line(folder) -> str:
     if (folder / "results").is_dir() or (folder / "raw").is_dir() or (folder / "calibration").is_dir():
         return (f"no {STUDY_FILE} (the study's record) here, though the folder holds a study's results or "
                 "recordings: the record was deleted or moved; put it back (nothing was changed)")
+    if trial_too:
+        return (f"no {STUDY_FILE} (a study's record) nor trial.json (a processed trial) here: give a study folder "
+                "or a processed trial's folder (armcap study new DIR makes a study)")
     return f"no {STUDY_FILE} here: not a study folder (armcap study new DIR makes one)"
 
 

@@ -581,7 +581,7 @@ def open_input(path):
         return "study", read_study(path)
     if (path / TRIAL_FILE).exists():
         return "trial", read_trial(path)
-    raise InputFileError(f"{missing_study_line(path)}; nor a processed trial ({TRIAL_FILE})", path)
+    raise InputFileError(missing_study_line(path, trial_too=True), path)
 
 
 def trial_processed(folder) -> bool:
