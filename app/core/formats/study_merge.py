@@ -236,8 +236,9 @@ def describe(cs: list[Change]) -> list[str]:
                     got.append(str(c.path[2]))
         else:
             lines.setdefault(where(c.path[:1]) + " changed", [])
+    rank = {"trial": 0, "session": 1, "subject": 2, "task": 3}
     out = []
-    for key, what in lines.items():
+    for key, what in sorted(lines.items(), key=lambda kv: rank.get(kv[0].split(" ")[0], 4)):
         if what in (["added"], ["removed"], ["replaced"]):
             out.append(f"{key} {what[0]}")
         elif what:
