@@ -15,7 +15,7 @@ def register(sub) -> None:
         "trc: OpenSim markers (.trc) and angles (.mot); dltdv: DLTdv8 xypts/xyzpts/xyzres/offsets CSVs and "
         "DLT coefficients. For a study every trial goes to OUT/<subject>/<task>/<trial>/ (in parallel) and, "
         "with csv, the study tables to OUT/tables/.")
-    p.add_argument("path", metavar="PROJECT|DIR", help="study folder / study.json, or a processed trial folder")
+    p.add_argument("path", metavar="STUDY|TRIAL", help="study folder / study.json, or a processed trial folder")
     p.add_argument("--format", required=True, help="c3d, trc, csv or dltdv (several: comma-separated)")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--trial", default=None, help="only this trial of a study (id SUBJECT/TASK/TRIAL)")

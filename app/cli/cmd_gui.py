@@ -1,16 +1,17 @@
 """armcap gui — the workbench window.
 
-``armcap gui [PROJECT] [--demo] [--trial ID] [--frame N] [--labels] [--screenshot OUT.png]``
+``armcap gui [STUDY] [--demo] [--trial ID] [--frame N] [--labels] [--screenshot OUT.png]``
 
-PROJECT is a project folder (armcap_project.json), a study folder
-(study.json) or a processed trial folder.  ``--demo`` opens the bundled demo
+STUDY is a study folder (its one record, study.json, which ``armcap study``, ``report``,
+``export`` and the demo read and write too; an older folder's ``armcap_project.json`` is migrated
+on open, the old file kept) or a processed trial's folder.  ``--demo`` opens the bundled demo
 study (generated and processed once, in the user data folder).  With
 ``--screenshot`` the window opens, shows that trial and frame, renders
 itself to the PNG and exits; it works without a display (Qt's offscreen
 platform is used when there is none).  ``--labels`` starts in the labelling mode
 (Edit ▸ Edit labels).
 
-Before Qt starts (:func:`check_before_qt`): a PROJECT that does not exist, a
+Before Qt starts (:func:`check_before_qt`): a STUDY that does not exist, a
 ``--screenshot`` place that cannot be written, no display, or system libraries Qt's xcb plugin lacks (:mod:`app.cli.system_libs`)
 are one line and exit 2.  On the demo's first use, its first trial is made in
 a child process while Qt loads (:mod:`app.cli.demo_first`) and shown; the
@@ -35,7 +36,7 @@ def register(sub) -> None:
     p = sub.add_parser("gui", help="open the workbench window (default: the demo study)",
                        description="Open the workbench: study browser, both videos on one timeline with "
                        "overlays, stick diagrams and angle-time graphs, processing on a worker thread.")
-    p.add_argument("project", nargs="?", metavar="PROJECT", help="project, study or processed-trial folder")
+    p.add_argument("project", nargs="?", metavar="STUDY", help="study folder (study.json) or processed trial folder")
     p.add_argument("--demo", action="store_true", help="open the demo study (made on first use)")
     p.add_argument("--trial", metavar="ID",
                    help="trial to show, e.g. S01/occlusion/1 (default: the first task take, not a standard-"
@@ -56,14 +57,14 @@ QT_NOISE = ("propagateSizeHints", "This plugin does not support")
 
 def check_before_qt(args) -> None:
     """What would make Qt abort, said as one line (ArmcapError, exit 2) before it starts:
-    a PROJECT that does not exist, no display to open a window on, or system
+    a STUDY that does not exist, no display to open a window on, or system
     libraries the xcb platform plugin lacks (with the command that installs them)."""
     from app.cli.system_libs import check_xcb, wants_xcb
     from app.core.errors import ArmcapError
     from app.core.files.place import check_output_place
     if args.project and not Path(args.project).exists():
-        raise ArmcapError(f"{args.project}: no such folder or file; give a project, study or processed-trial "
-                          "folder, or --demo")
+        raise ArmcapError(f"{args.project}: no such folder or file; give a study folder (study.json), a processed "
+                          "trial's folder, or --demo")
     if args.screenshot:
         if Path(args.screenshot).suffix.lower() != ".png":
             raise ArmcapError(f"--screenshot {args.screenshot}: the window is written as a PNG; give a name "

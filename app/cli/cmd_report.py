@@ -17,7 +17,7 @@ def register(sub) -> None:
         "CSV. PATH is a processed trial folder (trial.json) or a study folder (study.json); for a study "
         "the study report is written to OUT and each trial's report to OUT/trials/<subject>/<task>/<trial>/, "
         "the trials in parallel.")
-    p.add_argument("path", metavar="PROJECT|DIR", help="study folder / study.json, or a processed trial folder")
+    p.add_argument("path", metavar="STUDY|TRIAL", help="study folder / study.json, or a processed trial folder")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--trial", default=None, help="only this trial of a study (id SUBJECT/TASK/TRIAL)")
     p.add_argument("--format", default="pdf,html",

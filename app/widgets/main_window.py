@@ -718,9 +718,10 @@ class MainWindow(ProcessingMixin, QMainWindow):
         gui_gc.collect_now()
 
     def grab_png(self, path) -> Path:
-        """Render the window to a PNG (``QWidget.grab``)."""
+        """Render the window to a PNG (``QWidget.grab``, the 3-D view from its own framebuffer)."""
+        from app.widgets.view3d import grab_with_gl
         QApplication.processEvents()
-        pm = self.grab()
+        pm = grab_with_gl(self)
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         if not pm.save(str(path), "PNG"):

@@ -7,6 +7,13 @@ calibration frame's control points, a floor grid (100 mm squares) under
 everything and three axes from the grid's corner with their ticks in mm.
 Drag to rotate, wheel to zoom, middle-drag (or Ctrl-drag) to pan.
 
+The tick numbers and axis names are ``GLTextItem``\ s, which paint with a
+QPainter on the GL widget inside its paintGL: on the screen (Mesa's software
+GL under Xvfb too) they show, but ``QWidget.grab`` of the window composes the
+GL widget's framebuffer without them; :func:`grab_with_gl` (used by
+``--screenshot``) draws every visible GL view from its own
+``grabFramebuffer()``, which has them.
+
 Where no OpenGL context can be made (Qt's offscreen platform without a
 display, a remote session without GLX, ``ARMCAP_NO_GL=1``) the panel draws a
 fixed oblique 2-D projection instead and says so in a visible note; it never
@@ -74,6 +81,22 @@ def gl_context_available() -> tuple[bool, str]:
     finally:
         ctx.doneCurrent()
     return True, renderer
+
+
+def grab_with_gl(widget: QWidget):
+    """``widget.grab()`` with every visible OpenGL view in it drawn from its own framebuffer, text
+    items included (see the module docstring)."""
+    from PySide6.QtCore import QPoint
+    from PySide6.QtGui import QPainter
+    from PySide6.QtOpenGLWidgets import QOpenGLWidget
+    pm = widget.grab()
+    views = [v for v in widget.findChildren(QOpenGLWidget) if v.isVisible() and v.width() > 0]
+    if views:
+        painter = QPainter(pm)
+        for v in views:
+            painter.drawImage(v.mapTo(widget, QPoint(0, 0)), v.grabFramebuffer())
+        painter.end()
+    return pm
 
 
 def oblique(p: np.ndarray) -> np.ndarray:
@@ -297,6 +320,20 @@ class View3D(QWidget):
             self.gl.addItem(t)
         lo3, hi3 = extent[:3], extent[3:]
         self.gl.setCameraPosition(pos=pg.Vector(*((lo3 + hi3) / 2)), distance=1.45 * float(max(hi3 - lo3)))
+        self._fit(np.array([[x, y, z] for x in (x0, x1) for y in (y0, y1) for z in (z0, z1)]))
+
+    def _fit(self, corners, margin_px: float = 40.0) -> None:
+        """Back the camera off until every corner of the scene's box (the axes' ends and their names
+        with it) is drawn at least ``margin_px`` inside the view."""
+        w, h = self.gl.width(), self.gl.height()
+        if w < 3 * margin_px or h < 3 * margin_px:
+            return
+        for _ in range(12):
+            xy = [self.screen_position(c) for c in corners]
+            if all(q is not None and margin_px <= q[0] <= w - margin_px and margin_px <= q[1] <= h - margin_px
+                   for q in xy):
+                return
+            self.gl.setCameraPosition(distance=self.gl.opts["distance"] * 1.15)
 
     def _fallback_axes(self, box) -> None:
         if box is None:

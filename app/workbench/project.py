@@ -75,11 +75,11 @@ _OWN_KEYS = {"schema_version", "kind", "name", "source", "settings", "tasks", "s
 
 
 class ProjectError(ArmcapError):
-    """A project folder or manifest that cannot be used, with the reason."""
+    """A study folder or record that cannot be used, with the reason."""
 
 
 class NewerSchemaError(ProjectError):
-    """The manifest was written by a newer armcap; it is left untouched."""
+    """The record was written by a newer armcap; it is left untouched."""
 
 
 # --------------------------------------------------------------------------- entries
@@ -162,7 +162,7 @@ class TrialEntry:
     def to_dict(self) -> dict:
         d = asdict(self)
         if d.get("ratios") is None:
-            del d["ratios"]                 # one-to-one: manifests stay as they were
+            del d["ratios"]                 # one-to-one: records stay as they were
         return d
 
     @classmethod

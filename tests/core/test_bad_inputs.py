@@ -171,7 +171,7 @@ def test_calibration_without_size_of_this_camera_passes_the_check(take):
         check_image_sizes([Calibration.load(p)], [p], [(1280, 960)], ["camera2.avi"])
 
 
-def test_binary_project_manifest_is_one_message(tmp_path):
+def test_binary_study_record_is_one_message(tmp_path):
     from app.core.formats.study_file import STUDY_FILE
     from app.workbench.project import Project, ProjectError
     (tmp_path / STUDY_FILE).write_bytes(bytes(range(256)) * 4)

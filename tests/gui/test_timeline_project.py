@@ -1,4 +1,4 @@
-"""The common timeline and the project manifest — no Qt needed."""
+"""The common timeline and the study record (study.json) — no Qt needed."""
 from __future__ import annotations
 
 import json
@@ -79,13 +79,13 @@ def test_study_becomes_a_project_and_round_trips(study):
     assert path == study / STUDY_FILE
     q = Project.load(study)
     assert q.to_dict() == p.to_dict()
-    assert open_project(study).to_dict() == p.to_dict()     # the manifest wins over study.json now
+    assert open_project(study).to_dict() == p.to_dict()     # the record as saved is what opens now
 
 
-def test_frame_ratios_are_kept_in_the_manifest_only_when_not_one(study):
+def test_frame_ratios_are_kept_in_the_record_only_when_not_one(study):
     p = open_project(study)
     t = p.trial("S01/drinking/1")
-    assert t.ratios is None and "ratios" not in t.to_dict()       # one-to-one manifests are unchanged
+    assert t.ratios is None and "ratios" not in t.to_dict()       # one-to-one records are unchanged
     t.ratios = [1.0, 2.0]
     p.save()
     saved = json.loads((study / STUDY_FILE).read_text())["trials"][0]
@@ -118,7 +118,7 @@ def test_newer_schema_is_refused_and_never_overwritten(study):
     assert (study / STUDY_FILE).read_text() == text
 
 
-def test_truncated_manifest_says_so(study):
+def test_truncated_record_says_so(study):
     p = open_project(study)
     p.save()
     p.save()

@@ -49,6 +49,10 @@ def test_gl_view_draws_markers_where_projected_and_follows_the_frame():
     assert all(abs(a["xy"][1] - b["xy"][1]) > 10 for a, b in zip(first["markers"], moved["markers"]))
     assert first["old4_seen"] and not moved["old4_seen"]
     assert got["zoom_kept"] and got["reframed"]          # refreshed results keep the operator's zoom
+    # every tick number and axis name is in the view and in the screenshot (--screenshot draws the GL view from
+    # its framebuffer; QWidget.grab alone loses the text)
+    assert len(got["ticks"]) >= 6 and {"X (mm)", "Y (mm)", "Z (mm)"} <= {t["text"] for t in got["ticks"]}
+    assert all(t["gl"] for t in got["ticks"]), [t["text"] for t in got["ticks"] if not t["gl"]]
 
 
 def test_without_gl_the_oblique_drawing_says_why(qtbot):

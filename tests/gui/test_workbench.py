@@ -258,7 +258,7 @@ def test_unsaved_changes_are_asked_about_on_close(qtbot, window, study_src):
     assert not win.isVisible()
 
 
-def test_newer_or_truncated_manifest_is_refused_with_a_clear_message(qtbot, window, study):
+def test_newer_or_truncated_record_is_refused_with_a_clear_message(qtbot, window, study):
     from app.workbench.project_import import open_project
     open_project(study).save()
     path = study / STUDY_FILE

@@ -1,6 +1,7 @@
 """Run by tests/gui/test_view3d.py in a child process under Xvfb (Qt's xcb platform, Mesa's
 software renderer): draws a known scene in the 3-D view, grabs the GL frame buffer and prints
-one JSON line — where each marker was expected on screen and whether its colour is there."""
+one JSON line — where each marker was expected on screen and whether its colour is there, and
+whether each tick number and axis name is in the window's screenshot."""
 from __future__ import annotations
 
 import json
@@ -20,6 +21,23 @@ def marker_seen(img, xy, colour, radius: int = 5, tol: float = 70.0) -> bool:
                 if np.linalg.norm(np.array([c.red(), c.green(), c.blue()], float) - want) < tol:
                     return True
     return False
+
+
+def text_seen(img, view, item, at, tol: float = 60.0) -> bool:
+    """True when at least 3 pixels of the text item's colour lie in the box its text is drawn in
+    (left-bottom aligned at its projected position; ``at``: the GL widget's corner in ``img``)."""
+    from PySide6.QtGui import QFontMetrics
+    want = np.array([item.color.red(), item.color.green(), item.color.blue()], float)
+    x0, y0 = view.screen_position(item.pos)
+    r = QFontMetrics(item.font).tightBoundingRect(item.text)
+    dpr = img.devicePixelRatio()
+    n = 0
+    for y in range(int((at.y() + y0 - r.height() - 2) * dpr), int((at.y() + y0 + 3) * dpr)):
+        for x in range(int((at.x() + x0 - 2) * dpr), int((at.x() + x0 + r.width() + 3) * dpr)):
+            if 0 <= x < img.width() and 0 <= y < img.height():
+                c = img.pixelColor(x, y)
+                n += np.linalg.norm(np.array([c.red(), c.green(), c.blue()], float) - want) < tol
+    return bool(n >= 3)
 
 
 def main() -> int:
@@ -55,6 +73,15 @@ def main() -> int:
         old = np.array(v.screen_position(P[3])) * dpr
         out["frames"].append({"shift": shift, "markers": rows, "size": [img.width(), img.height()],
                               "old4_seen": marker_seen(img, old, MARKER_COLOURS[3])})
+    # the tick numbers and axis names: in the window's screenshot (grab_with_gl), where QWidget.grab loses them
+    from app.widgets.view3d import grab_with_gl
+    for _ in range(10):
+        app.processEvents()
+    shots = {"gl": grab_with_gl(v).toImage(), "plain": v.grab().toImage()}
+    if len(sys.argv) > 1:                          # a place to look at the screenshot
+        shots["gl"].save(sys.argv[1])
+    at = v.gl.mapTo(v, v.gl.rect().topLeft())
+    out["ticks"] = [{"text": t.text, **{k: text_seen(img, v, t, at) for k, img in shots.items()}} for t in v.ticks]
     # the operator zooms; new results over the same extent keep that zoom (only a new extent re-frames)
     v.gl.setCameraPosition(distance=777.0)
     v.set_scene(P + 1.0, frame, [(1, 2, 3)], P[None] + 1.0)
