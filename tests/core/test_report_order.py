@@ -50,6 +50,8 @@ def test_trial_report_opens_with_results_and_ends_with_settings(one_subject, tmp
     assert "Range and arc" in pages[0] and "Trial report" in pages[0]
     assert "Settings used" not in pages[0] and "detection" not in pages[0]
     assert "Appendix: settings used" in pages[-1] or "Appendix: settings used" in pages[-2]
+    # a heading is kept with the start of its table (not left at the foot of the page before it)
+    assert all("Settings used" in p for p in pages if "Appendix: settings used" in p)
     # the figure pages (merged one-page PDFs) come after the results, before the appendix
     figs = [k for k, p in enumerate(pages) if "Stick diagrams —" in p or "Angle–time graphs —" in p]
     settings = next(k for k, p in enumerate(pages) if "Appendix: settings used" in p)

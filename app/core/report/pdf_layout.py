@@ -212,14 +212,15 @@ class PdfFlow:
             lines += wrap_text(para, self.avail, size, mono=mono) if para else [""]
         return lines
 
-    def table_start_height(self, t: ReportTable) -> float:
+    def table_start_height(self, t: ReportTable, above: float = 0.0) -> float:
         """The height the table needs before it may start on this page: all of
         it when it fits here, or when it fits on one page and this page is
         already more than half full; else its title, header and two rows (a
-        table is split rather than leave most of a page empty)."""
+        table is split rather than leave most of a page empty).  ``above``:
+        inches still to be drawn before it (the heading it is kept with)."""
         lay = layout_table(t, self.avail)
         whole = self._table_height(t, lay)
-        room = self.bottom - self.y if self.page is not None else self.bottom - MARGIN
+        room = (self.bottom - self.y if self.page is not None else self.bottom - MARGIN) - above
         full_page = self.bottom - MARGIN
         if whole <= room or (whole <= full_page and room < 0.5 * full_page):
             return whole
@@ -342,8 +343,8 @@ def _keep_height(flow: PdfFlow, blocks, i: int) -> float:
     short text and the start of the table or plot after it."""
     h = 0.0
     for b in blocks[i + 1:i + 3]:
-        if b.kind == "table":
-            return h + flow.table_start_height(b.table)
+        if b.kind == "table":            # judged as from under the heading, as table() will judge it
+            return h + flow.table_start_height(b.table, above=h + flow.heading_height(blocks[i].level))
         if b.kind == "plot":
             return h + b.size[1]
         if b.kind in ("text", "pre"):
