@@ -529,16 +529,13 @@ class Project:
 
     def _record_now(self) -> dict | None:
         """The folder's record as it is now, as this model writes it (None: no record of this schema
-        there, or one that cannot be read: it is written whole, the old file kept as ``.bak1``)."""
+        there, or one that cannot be read: it is written whole, the old file kept as ``.bak1``; one of
+        a newer armcap: :func:`~app.core.formats.study_file.write_record` refuses it, never overwritten)."""
         found = sf.find_study(self.root)
         if found is None or found[0] != "record":
             return None
         try:
             return Project.from_dict(sf.read_record(found[1]), root=self.root, where=str(found[1])).to_dict()
-        except sf.NewerStudyError as err:
-            raise NewerSchemaError(str(err)) from None
-        except NewerSchemaError:
-            raise
         except (sf.StudyFileError, ProjectError):
             return None
 
