@@ -44,10 +44,11 @@ from app.core.synthetic.render import Renderer
 from app.core.video.writer import write_video
 
 WIDTH, HEIGHT, FRAMES, MARKERS = 1920, 1088, 100, 4
+MARKER_MM = 4.0          # markers about 20 px across at 1920 × 1088: within the 23 px top-hat
 
 
 def large_take(folder: Path):
-    """Four arm markers of a drinking take, 100 frames at 1920 × 1088 in two cameras (MJPG)."""
+    """Four arm markers (4 mm) of a drinking take, 100 frames at 1920 × 1088 in two cameras (MJPG)."""
     cams = demo_cameras(WIDTH, HEIGHT)
     names, xyz = control_points()
     cals = [calibrate(names, xyz, c.project(xyz), image_size=(WIDTH, HEIGHT)) for c in cams]
@@ -58,7 +59,7 @@ def large_take(folder: Path):
         r = Renderer(cam, reference_xyz=REFERENCE_XYZ[c])
         rng = np.random.default_rng(c)
         vids.append(folder / f"large{c + 1}.avi")
-        write_video(vids[-1], [r.render(p, rng=rng) for p in P], 30.0, codec="mjpeg",
+        write_video(vids[-1], [r.render(p, radii_mm=MARKER_MM, rng=rng) for p in P], 30.0, codec="mjpeg",
                     options={"qmin": "2", "qmax": "4"})
         uv = cam.project(P[:2])
         rows += [[c + 1, f, m + 1, uv[f, m, 0], uv[f, m, 1]] for f in range(2) for m in range(MARKERS)]
@@ -71,7 +72,8 @@ def bench_local_background(root: Path, rounds: int) -> None:
     cals, vids, seeds = large_take(root)
 
     def run(background):
-        ds = DetectSettings(background=background, background_px=23 if background == "local" else 0)
+        ds = DetectSettings(threshold=128 if background == "global" else 100, min_area=30, max_area=1500,
+                            min_roundness=0.3, background=background, background_px=23 if background == "local" else 0)
         spec = build_spec(cals, vids, str(seeds), offset="0", markers=MARKERS, detect_settings=[ds, ds])
         t0 = time.perf_counter()
         res = process_spec(spec)
