@@ -323,12 +323,13 @@ class View3D(QWidget):
         self._fit(np.array([[x, y, z] for x in (x0, x1) for y in (y0, y1) for z in (z0, z1)]))
 
     def _fit(self, corners, margin_px: float = 40.0) -> None:
-        """Back the camera off until every corner of the scene's box (the axes' ends and their names
-        with it) is drawn at least ``margin_px`` inside the view."""
+        """Back the camera off (to at most twice as far) until every corner of the scene's box (the axes'
+        ends and their names with it) is drawn inside the view by ``margin_px`` (by 8 % of a small view)."""
         w, h = self.gl.width(), self.gl.height()
-        if w < 3 * margin_px or h < 3 * margin_px:
+        margin_px = min(margin_px, 0.08 * min(w, h))
+        if margin_px < 4:
             return
-        for _ in range(12):
+        for _ in range(5):
             xy = [self.screen_position(c) for c in corners]
             if all(q is not None and margin_px <= q[0] <= w - margin_px and margin_px <= q[1] <= h - margin_px
                    for q in xy):
