@@ -195,7 +195,8 @@ class CaptureTake:
                 "cameras": [{**s.info.to_dict(), "video": c.video_path.name, "timestamps": c.timestamps_path.name,
                              "frames": c.stats.frames, "camera_dropped": c.stats.camera_dropped,
                              "camera_dropped_frames": c.stats.n_camera_dropped,
-                             "armcap_dropped": c.stats.armcap_dropped, "bytes": c.stats.bytes}
+                             "armcap_dropped": c.stats.armcap_dropped,
+                             "armcap_dropped_at": c.stats.armcap_dropped_at, "bytes": c.stats.bytes}
                             for s, c in zip(self.sources, cams)],
                 "offset": {"used": choice.offsets, "from_timestamps": choice.from_timestamps,
                            "from_hand_jerk": choice.from_motion, "hand_jerk_verdict": choice.motion_verdict,

@@ -225,6 +225,54 @@ def test_a_disk_that_fills_mid_take_stops_the_recording_and_keeps_what_was_writt
     assert np.array_equal(v.frame(len(v) - 1), srcs[cam.camera - 1].delivered[len(v) - 1].image)
 
 
+class SlowDisk:
+    """open_file whose video file takes ``delay_s`` per write: a writer that cannot keep up."""
+
+    def __init__(self, delay_s: float):
+        self.delay_s = delay_s
+
+    def __call__(self, path, mode="wb"):
+        f = open(path, mode)
+        return _Slow(f, self.delay_s) if str(path).endswith((".mkv", ".avi")) else f
+
+
+class _Slow:
+    def __init__(self, f, delay_s):
+        self.f, self.delay_s = f, delay_s
+
+    def write(self, b):
+        time.sleep(self.delay_s)
+        return self.f.write(b)
+
+    def __getattr__(self, name):
+        return getattr(self.f, name)
+
+
+def test_frames_armcap_loses_are_told_apart_from_the_cameras_drops(tmp_path, monkeypatch):
+    import app.core.capture.frame_ring as ring
+    monkeypatch.setattr(ring, "RING_SECONDS", 0.1)           # the smallest ring: 8 frames
+    frames = scene_frames(60, 5)
+    srcs = [Recording(frames=frames, fps=30.0, drop={40}), SimulatedCamera(frames=scene_frames(60, 6), fps=30.0)]
+    rec = record(srcs, tmp_path, open_file=SlowDisk(0.05))   # each writer ~5 frames/s for a 30 frames/s camera
+    assert rec.error is None
+    for cam, src in zip(rec.cameras, srcs):
+        st = cam.stats
+        assert st.armcap_dropped > 10
+        assert st.frames + st.armcap_dropped == (59 if cam.camera == 1 else 60)
+        assert st.n_camera_dropped == (1 if cam.camera == 1 else 0)          # frame 40: the camera's own drop
+        ts = read_timestamps(cam.timestamps_path)
+        # each gap in the video's time stamps is the camera's drops plus armcap's losses just before the frame
+        assert np.array_equal(np.diff(ts["pts"]) - 1, ts["dropped_before"][1:] + ts["lost_before"][1:])
+        assert ts["dropped_before"].sum() == st.n_camera_dropped
+        lost = sum(d["lost"] for d in st.armcap_dropped_at)
+        assert lost == ts["lost_before"].sum() and 0 < lost <= st.armcap_dropped   # after the last frame: no row
+        if cam.camera == 1:
+            v = open_video(cam.video_path)
+            assert len(v) == st.frames
+            for k in range(len(v)):                          # each frame is the camera's frame at its pts
+                assert np.array_equal(v.frame(k), frames[int(ts["pts"][k])])
+
+
 def test_simulating_a_missing_file_is_one_line(tmp_path):
     with pytest.raises(CaptureError, match="no such video file"):
         SimulatedCamera(tmp_path / "nothing.avi").open()

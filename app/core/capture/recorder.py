@@ -40,6 +40,7 @@ class CameraStats:
     bytes: int = 0
     camera_dropped: list = field(default_factory=list)     # {"after_frame", "missing"} (recorded frame numbers)
     armcap_dropped: int = 0
+    armcap_dropped_at: list = field(default_factory=list)  # {"after_frame", "lost"} (recorded frame numbers)
     write_s: float = 0.0                                   # seconds the writer spent writing (encode + file)
 
     @property
@@ -126,12 +127,14 @@ class CameraRecorder:
             slot = self._free.get_nowait()
         except queue.Empty:
             self.stats.armcap_dropped += 1
-            return
+            slot = -1                      # the writer is told, so the gap is not counted as the camera's
         with self._send_lock:
             if not self._accepting:
-                self._free.put(slot)
+                if slot >= 0:
+                    self._free.put(slot)
                 return
-            np.copyto(self._ring.frames[slot], frame.image)
+            if slot >= 0:
+                np.copyto(self._ring.frames[slot], frame.image)
             try:
                 self._jobs.send((slot, frame.host_s - self.t0, frame.device_s))
             except OSError:
@@ -158,13 +161,15 @@ class CameraRecorder:
                 return
             kind = msg[0]
             if kind == "frame":
-                _k, slot, nbytes, write_s, dropped = msg
+                _k, slot, nbytes, write_s, dropped, lost = msg
                 st = self.stats
                 st.frames += 1
                 st.bytes = nbytes
                 st.write_s += write_s
                 if dropped is not None:
                     st.camera_dropped = st.camera_dropped + [dropped]
+                if lost is not None:
+                    st.armcap_dropped_at = st.armcap_dropped_at + [lost]
                 self._free.put(slot)
             elif kind == "skip":
                 self._free.put(msg[1])

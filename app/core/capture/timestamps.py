@@ -17,11 +17,13 @@ import numpy as np
 from app.core.files.tables import parse_float, parse_int, read_table
 from app.core.video.source import GAP_FACTOR
 
-TIMESTAMP_COLUMNS = ["frame", "pts", "host_s", "device_s", "dropped_before"]
+TIMESTAMP_COLUMNS = ["frame", "pts", "host_s", "device_s", "dropped_before", "lost_before"]
 
 
 class FrameClock:
-    """The presentation time and the camera's drops, frame by frame, as the frames arrive."""
+    """The presentation time, the camera's drops and armcap's own losses, frame by frame, as the
+    frames arrive.  A frame armcap lost (its writer behind: :meth:`lost_frame`) moves the clock on
+    like a recorded one, so the gap it leaves is not counted as the camera's."""
 
     def __init__(self, fps: float):
         self.fps = float(fps)
@@ -30,25 +32,42 @@ class FrameClock:
         self.last_pts = -1
         self.frames = 0
         self.dropped: list[dict] = []         # {"after_frame": n, "missing": k}: recorded frame numbers
+        self.lost: list[dict] = []            # {"after_frame": n, "lost": k}: frames armcap itself lost
+        self._missing = 0
+        self._lost = 0
 
     @property
     def n_dropped(self) -> int:
         return sum(d["missing"] for d in self.dropped)
 
-    def next(self, t: float) -> tuple[int, int]:
-        """``(pts, missing)`` of the next frame, time-stamped ``t`` seconds (its camera's clock)."""
-        missing = 0
+    def _step(self, t: float) -> int:
+        """Frames the camera dropped between the last frame that arrived and one at ``t``."""
         if self._t0 is None:
-            self._t0 = t
-        else:
-            step = (t - self._last_t) * self.fps
-            if step > GAP_FACTOR:
-                missing = max(1, int(round(step)) - 1)
-                self.dropped.append({"after_frame": self.frames - 1, "missing": missing})
+            self._t0 = self._last_t = t
+            return 0
+        step = (t - self._last_t) * self.fps
+        self._last_t = t
+        return max(1, int(round(step)) - 1) if step > GAP_FACTOR else 0
+
+    def lost_frame(self, t: float) -> None:
+        """A frame that arrived at ``t`` and was not recorded (armcap's loss, not the camera's)."""
+        self._missing += self._step(t)
+        self._lost += 1
+
+    def next(self, t: float) -> tuple[int, int, int]:
+        """``(pts, missing, lost)`` of the next recorded frame, time-stamped ``t`` seconds (its camera's
+        clock): its presentation time in frames, the frames the camera dropped and the frames armcap
+        lost since the last recorded frame."""
+        missing, lost = self._missing + self._step(t), self._lost
+        self._missing = self._lost = 0
+        if missing:
+            self.dropped.append({"after_frame": self.frames - 1, "missing": missing})
+        if lost:
+            self.lost.append({"after_frame": self.frames - 1, "lost": lost})
         pts = max(int(round((t - self._t0) * self.fps)), self.last_pts + 1)
-        self._last_t, self.last_pts = t, pts
+        self.last_pts = pts
         self.frames += 1
-        return pts, missing
+        return pts, missing, lost
 
 
 class TimestampFile:
@@ -63,7 +82,8 @@ class TimestampFile:
                 "(1/fps s ticks; a gap = frames the camera dropped)",
                 f"# host_s = seconds on the host's monotonic clock from the recording's start (both cameras "
                 f"alike); device_s = seconds on the camera's own clock ({clock_name}), NaN when it has none",
-                "# dropped_before = frames the camera dropped just before this one",
+                "# dropped_before = frames the camera dropped just before this one; lost_before = frames armcap "
+                "itself lost just before this one (its writer fell behind); both are gaps in pts",
                 ",".join(TIMESTAMP_COLUMNS)]
         self._write("\n".join(head) + "\n")
 
@@ -71,9 +91,10 @@ class TimestampFile:
         self._f.write(text.encode())
         self._f.flush()
 
-    def row(self, frame: int, pts: int, host_s: float, device_s: float | None, dropped_before: int) -> None:
+    def row(self, frame: int, pts: int, host_s: float, device_s: float | None, dropped_before: int,
+            lost_before: int = 0) -> None:
         dev = "NaN" if device_s is None else f"{device_s:.6f}"
-        self._write(f"{frame},{pts},{host_s:.6f},{dev},{dropped_before}\n")
+        self._write(f"{frame},{pts},{host_s:.6f},{dev},{dropped_before},{lost_before}\n")
 
     def close(self) -> None:
         try:
@@ -83,14 +104,15 @@ class TimestampFile:
 
 
 def read_timestamps(path) -> dict:
-    """The side file as arrays: ``frame``, ``pts``, ``host_s``, ``device_s`` (NaN: none), ``dropped_before``."""
+    """The side file as arrays: ``frame``, ``pts``, ``host_s``, ``device_s`` (NaN: none), ``dropped_before``,
+    ``lost_before``."""
     t = read_table(path, TIMESTAMP_COLUMNS, what="time-stamp")
     cols = {c: [] for c in TIMESTAMP_COLUMNS}
     for row, no in zip(t.rows, t.row_numbers):
         for c, v in zip(TIMESTAMP_COLUMNS, row):
-            cols[c].append(parse_int(v, path, no, c) if c in ("frame", "pts", "dropped_before")
+            cols[c].append(parse_int(v, path, no, c) if c in ("frame", "pts", "dropped_before", "lost_before")
                            else parse_float(v, path, no, c, allow_missing=True))
-    return {c: np.asarray(v, dtype=np.int64 if c in ("frame", "pts", "dropped_before") else float)
+    return {c: np.asarray(v, dtype=np.int64 if c in ("frame", "pts", "dropped_before", "lost_before") else float)
             for c, v in cols.items()}
 
 

@@ -4,11 +4,13 @@ interpreter lock, and two cameras are written on two cores.
 
 The program (:class:`app.core.capture.recorder.CameraRecorder`) puts each frame into a slot of the
 camera's :class:`app.core.capture.frame_ring.FrameRing` and sends ``(slot, host_s, device_s)``
-down the ``jobs`` pipe; ``None`` ends the recording.  The writer answers on the ``done`` pipe:
+down the ``jobs`` pipe (``slot`` −1: a frame that found no free slot, lost, so that its gap is not
+counted as the camera's); ``None`` ends the recording.  The writer answers on the ``done`` pipe:
 
 * ``("ready",)`` once both files are open, or ``("failed", line)`` when they cannot be;
-* ``("frame", slot, bytes_written, write_s, dropped)`` for each frame written (``dropped``: the
-  camera's drop just before it, ``{"after_frame", "missing"}``, or None), the slot free again;
+* ``("frame", slot, bytes_written, write_s, dropped, lost)`` for each frame written (``dropped``: the
+  camera's drop just before it, ``{"after_frame", "missing"}``, or None; ``lost``: the frames armcap
+  lost just before it, ``{"after_frame", "lost"}``, or None), the slot free again;
 * ``("skip", slot)`` for a frame not written after a failed write;
 * ``("error", line)`` once, when the file system refuses a write (a full disk): nothing more is
   written and what was written is kept, playable;
@@ -84,16 +86,20 @@ def run_writer(spec: WriterSpec, open_file, jobs, done) -> None:
         if job is None:
             break
         slot, host_s, device_s = job
+        t = device_s if device_s is not None else host_s
+        if slot < 0:                         # a frame the program had no slot for: lost, not the camera's drop
+            clock.lost_frame(t)
+            continue
         if failed is not None:
             _tell(done, ("skip", slot))
             continue
         try:
             w0 = time.perf_counter()
-            pts, missing = clock.next(device_s if device_s is not None else host_s)
+            pts, missing, lost = clock.next(t)
             video.write(ring.frames[slot], pts)
-            stamps.row(clock.frames - 1, pts, host_s, device_s, missing)
+            stamps.row(clock.frames - 1, pts, host_s, device_s, missing, lost)
             _tell(done, ("frame", slot, video.bytes_written, time.perf_counter() - w0,
-                         dict(clock.dropped[-1]) if missing else None))
+                         dict(clock.dropped[-1]) if missing else None, dict(clock.lost[-1]) if lost else None))
         except OSError as err:
             where = err.filename or spec.video_path
             failed = (f"camera {spec.camera}: {where}: {err.strerror or err} after {video.frames} frames; "
