@@ -54,19 +54,23 @@ def subject_template(project, entry):
     return project.path(others[0].results) if others else None
 
 
-def label_trial(project, entry) -> Path:
-    """Identify the trial's markers, write its seeds and set them as the entry's; the seeds file."""
-    from app.core.calib.calibration import Calibration
-    from app.core.files.atomic import atomic_write_text
-    from app.core.files.tables import write_csv
-    from app.core.ident.markerset import default_set
-    from app.core.pipeline.auto_seeds import identify_seeds
-    from app.core.pipeline.runner import find_offset
-
+def require_calibrations(project, entry) -> list:
+    """The trial's calibration paths, every camera's; refused in one line when a camera has none."""
     cals = project.calibration_paths(entry)
     if len(cals) < len(entry.videos) or any(c is None for c in cals):
         raise ArmcapError(f"trial {entry.id}: no labels, and the markers cannot be identified without every "
                           "camera's calibration; calibrate first")
+    return cals
+
+
+def label_trial(project, entry) -> Path:
+    """Identify the trial's markers, write its seeds and set them as the entry's; the seeds file."""
+    from app.core.calib.calibration import Calibration
+    from app.core.ident.markerset import default_set
+    from app.core.pipeline.auto_seeds import identify_seeds
+    from app.core.pipeline.runner import find_offset
+
+    cals = require_calibrations(project, entry)
     videos = [v.resolve(project.root) for v in entry.videos]
     if entry.offset_mode == "auto":
         offsets = [0, find_offset(videos)[0]]
@@ -77,10 +81,20 @@ def label_trial(project, entry) -> Path:
     data, record = identify_seeds([Calibration.load(project.path(c)) for c in cals], videos, default_set(),
                                   offsets, list(entry.ratios) if entry.ratios else None, entry.every,
                                   template=tpl, m_ratio=entry.m_ratio, start_frame=start)
+    return write_auto_seeds(project, entry, data, record)
+
+
+def write_auto_seeds(project, entry, data, record: dict) -> Path:
+    """Write seeds the identification found (per camera (own frames (K,), uv (K, M, 2))) and its record
+    (``seeds.auto.json``) into the trial's labels folder and set them as the entry's; the seeds file."""
+    from app.core.files.atomic import atomic_write_text
+    from app.core.files.tables import write_csv
+
     folder = labels_folder(project, entry)
     folder.mkdir(parents=True, exist_ok=True)
     rows = []
     for c, (frames, uv) in enumerate(data):
+        uv = np.asarray(uv, float)
         for i, f in enumerate(frames):
             for m in range(uv.shape[1]):
                 rows.append([c + 1, int(f), m + 1, round(float(uv[i, m, 0]), 4), round(float(uv[i, m, 1]), 4)])

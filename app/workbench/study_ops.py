@@ -422,17 +422,29 @@ def check_entry(project: Project, entry: TrialEntry) -> None:
 
 def process_entry(project: Project, entry: TrialEntry, progress=None, should_stop=None, on_sample=None):
     """Process one trial from its project entry and write it: (TrialResult, results folder or None;
-    None also when stopped, nothing written).  The same functions as the window's processing."""
+    None also when stopped, nothing written).  The same functions as the window's processing.
+
+    A trial without labels is identified inside the spec's building (``seeds="auto"``, the subject's
+    template from its operator-labelled trials), once its camera offset is found - the offset is
+    searched once for the labels and the processing alike; the seeds found are written as the
+    trial's (:func:`app.workbench.auto_labels.write_auto_seeds`), or the trial is refused naming the
+    markers it could not tell apart."""
+    from app.core.pipeline.auto_seeds import AUTO
     from app.core.pipeline.runner import process_spec
+    from app.workbench.auto_labels import auto_record, require_calibrations, subject_template, write_auto_seeds
     from app.workbench.trial_data import trial_spec
 
-    from app.workbench.auto_labels import auto_record, label_trial
-    if not entry.seeds:                 # no labels: the markers identified automatically, or refused naming them
-        label_trial(project, entry)
-    spec = trial_spec(project, entry)
-    if auto_record(project, entry) is not None:
-        spec = dataclasses.replace(spec, seed_labels=auto_record(project, entry))
-    check_entry(project, entry)
+    if not entry.seeds:
+        require_calibrations(project, entry)
+    check_entry(project, entry)                  # before a frame is decoded
+    if not entry.seeds:
+        spec = trial_spec(project, entry, seeds=AUTO, template=subject_template(project, entry))
+        write_auto_seeds(project, entry, [(cam.seed_frames, cam.seeds) for cam in spec.cameras], spec.seed_labels)
+    else:
+        spec = trial_spec(project, entry)
+        record = auto_record(project, entry)
+        if record is not None:                   # seeds identified earlier (study add): the record says so
+            spec = dataclasses.replace(spec, seed_labels=record)
     out = results_folder(project, entry)
     with output_lock(out) if out is not None else contextlib.nullcontext():    # one run per trial at a time
         res = process_spec(spec, progress=progress, should_stop=should_stop, on_sample=on_sample)
@@ -450,7 +462,8 @@ def _process_item(item, should_stop=None) -> dict:
     if out is None:
         return {"id": tid, "stopped": True}
     sy = res.spec.sync or {}
-    return {"id": tid, "results": entry.results, "offsets": entry.offsets, "samples": int(len(res.frames)),
+    return {"id": tid, "results": entry.results, "offsets": entry.offsets, "seeds": entry.seeds,
+            "samples": int(len(res.frames)),
             "sync": sy.get("method", "manual"), "warning": sy.get("warning"), "stopped": False}
 
 
@@ -546,6 +559,8 @@ def save_results(project: Project, done: list[TrialEntry]) -> Path:
             except ProjectError:
                 continue                              # added below with its results
             cur.results, cur.offsets = e.results, list(e.offsets)
+            if not cur.seeds and e.seeds:                 # the labels identified while it processed
+                cur.seeds = e.seeds
             current.refresh_state(cur)
         known = {t.id for t in current.trials}
         for e in project.trials:
@@ -596,5 +611,7 @@ def _executor(cluster: str | None, jobs: int, n: int):
 
 def _apply(project: Project, entry: TrialEntry, value: dict) -> None:
     entry.results = value["results"]
+    if not entry.seeds and value.get("seeds"):          # identified automatically while processed
+        entry.seeds = value["seeds"]
     entry.offsets = [int(o) for o in value["offsets"]]
     project.refresh_state(entry)

@@ -434,18 +434,20 @@ def standard_deviation(project: Project, entry: TrialEntry) -> np.ndarray | None
         return None         # no frame with every marker: the trial is processed uncorrected
 
 
-def trial_spec(project: Project, entry: TrialEntry):
+def trial_spec(project: Project, entry: TrialEntry, seeds=None, template=None):
     """The :class:`~app.core.pipeline.process.TrialSpec` to process a trial, all from its project entry:
     videos, calibrations (:meth:`Project.calibration_paths`: the session's, else the trial's),
     seeds, the offset (found from the videos when ``offset_mode`` is ``auto``, the entry's
     ``offsets`` when ``manual``), sampling step, first and last frame, task marks, detection
     settings and the initial deviation of the subject's processed standard-position take.
     The window (:func:`app.workbench.processing.run_jobs`) and ``armcap study process``
-    (:func:`app.workbench.study_ops.process_entry`) both build it here: one engine, one result."""
+    (:func:`app.workbench.study_ops.process_entry`) both build it here: one engine, one result.
+    ``seeds``: instead of the entry's, ``"auto"`` (the markers identified inside
+    :func:`~app.core.pipeline.runner.build_spec` once the offset is found, from ``template``)."""
     from app.core.detect.settings import DetectSettings
     from app.core.pipeline.runner import build_spec
 
-    if not entry.seeds:
+    if seeds is None and not entry.seeds:
         raise ArmcapError(f"trial {entry.id}: no seeds (operator labels of the first two sampled frames) are "
                           "known, so it cannot be tracked")
     cals = project.calibration_paths(entry)
@@ -461,7 +463,8 @@ def trial_spec(project: Project, entry: TrialEntry):
     ratio = list(entry.ratios) if entry.ratios else None
     start = entry.start_frame if entry.start_frame is not None else entry.sync_frame
     return build_spec([project.path(c) for c in cals],
-                      [v.resolve(project.root) for v in entry.videos], str(project.path(entry.seeds)),
+                      [v.resolve(project.root) for v in entry.videos],
+                      seeds if seeds is not None else str(project.path(entry.seeds)), template=template,
                       offset=offset, every=entry.every, ratio=ratio, m_ratio=entry.m_ratio, ruler_mm=entry.ruler_mm,
                       detect_settings=ds, standard_offset=standard_deviation(project, entry),
                       subject=entry.subject, task=entry.task, trial=entry.trial,
