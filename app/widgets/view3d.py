@@ -7,7 +7,7 @@ calibration frame's control points, a floor grid (100 mm squares) under
 everything and three axes from the grid's corner with their ticks in mm.
 Drag to rotate, wheel to zoom, middle-drag (or Ctrl-drag) to pan.
 
-The tick numbers and axis names are ``GLTextItem``\ s, which paint with a
+The tick numbers and axis names are ``GLTextItem`` items, which paint with a
 QPainter on the GL widget inside its paintGL: on the screen (Mesa's software
 GL under Xvfb too) they show, but ``QWidget.grab`` of the window composes the
 GL widget's framebuffer without them; :func:`grab_with_gl` (used by
