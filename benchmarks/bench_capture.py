@@ -7,9 +7,12 @@ throughput against the disk's (measured in the same run).
 For 640 × 480 and 1280 × 1024, at 30 and 60 frames/s, each codec (FFV1 in MKV, MJPG in AVI): two
 simulated cameras (frames in memory: grey noise with bright markers, looped) are recorded through
 :class:`app.core.capture.recorder.Recorder` while a preview thread runs the live checks on each
-camera's newest frame.  "dropped" = frames armcap lost: its queue full (the writer fell behind) plus
-frames the simulated camera dropped because its reading thread was starved for longer than the
-driver's 4-frame buffer (a real camera would drop those too).
+camera's newest frame.  Each camera is written by its own process (frames handed through shared
+memory); "CPU/cam" counts this program and the writer processes.  "dropped" = frames armcap lost:
+"full" its ring full (the writer fell 2 s behind) plus "late" frames the simulated camera dropped
+because its reading thread was starved for longer than the driver's 4-frame buffer (a real camera
+would drop those too).  Other programs running on the machine take CPU from the writers: the load
+average is printed before and after.
 """
 from __future__ import annotations
 
@@ -115,7 +118,8 @@ def main() -> int:
     with tempfile.TemporaryDirectory(prefix="bench_capture_") as tmp:
         tmp = Path(tmp)
         disk = disk_mb_s(tmp)
-        print(f"disk: {disk:.0f} MB/s sequential (fsync'd); {os.cpu_count()} cores; {args.seconds:g} s per case")
+        print(f"disk: {disk:.0f} MB/s sequential (fsync'd); {os.cpu_count()} cores; {args.seconds:g} s per case; "
+              f"load average {os.getloadavg()[0]:.1f}")
         print(f"{'case':<28}{'frames/cam':>12}{'dropped':>9}{'(full':>6}{'late)':>6}{'preview/s':>11}{'CPU/cam':>9}"
               f"{'MB/s':>8}{'of disk':>9}")
         for size in args.sizes:
@@ -129,6 +133,7 @@ def main() -> int:
                           f"{r['mb_s'] / disk:>9.1%}" + (f"  {r['error']}" if r["error"] else ""), flush=True)
                     for p in (tmp / f"{size}_{fps:g}_{codec}").glob("*"):
                         p.unlink()
+    print(f"load average at the end {os.getloadavg()[0]:.1f}")
     return 0
 
 
