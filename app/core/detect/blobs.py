@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import bisect
 import math
+import threading
 from dataclasses import fields
 
 import cv2
@@ -30,6 +31,7 @@ from app.core.detect.settings import (
     Detections,
     DetectSettings,
     axis_ratio,
+    background_kernel,
     binary_mask,
     check_image,
     check_mask,
@@ -39,30 +41,102 @@ from app.core.detect.settings import (
 )
 from app.core.errors import ArmcapError
 
-_CONTRAST_KEEP = 4                 # frames whose contrast image is kept (two cameras, a frame and the next)
-_contrast_kept: list = []          # [(frame array, settings key, contrast image)], newest last
-_contrast_lock = __import__("threading").Lock()
+_CONTRAST_KEEP = 4                 # frames whose contrast is kept (two cameras, a frame and the next)
+_contrast_kept: list = []          # [(frame array, settings key, LocalContrast)], newest last
+_contrast_lock = threading.Lock()
+CONTRAST_BLOCK = 16                # px: the local contrast is computed and remembered in blocks this size
 
 
-def frame_contrast(img: np.ndarray, settings: DetectSettings) -> np.ndarray:
-    """:func:`contrast_image` of a frame, computed once per frame: the tracking loop detects in
-    the same frame several times (windows, wider windows, the whole frame for a lost marker),
-    and the local background's top-hat of a large frame costs more than all of the detection.
-    The last few frames' contrast images are kept with the frames themselves (the same array
-    object, which is never changed in place once decoded).  The global threshold: the frame."""
+class LocalContrast:
+    """The local background's white top-hat of one frame (:func:`contrast_image`), computed
+    only where detection looks: windows around the tracker's predictions cost a few per cent
+    of a large frame's top-hat, which costs more than all of the detection.
+
+    The top-hat is ``img − dilate(erode(img))`` with a ``k × k`` square, so its value at a pixel
+    depends on the pixels within ``2·(k//2) = k − 1`` of it (the erosion's half kernel, then
+    the dilation's).  A region is computed from a crop of the frame that reaches ``k − 1`` px
+    beyond it on every side inside the frame (at a frame edge the crop's edge is the frame's,
+    replicated the same way), so its values are the whole frame's top-hat's, bit for bit.
+    ``image`` is a whole-frame array whose computed blocks (``CONTRAST_BLOCK`` px square)
+    hold the top-hat; the rest is not yet computed."""
+
+    def __init__(self, img: np.ndarray, settings: DetectSettings):
+        self.frame = img
+        self.settings = settings
+        self.margin = background_kernel(settings) - 1
+        self.image = np.zeros_like(img)
+        H, W = img.shape
+        B = CONTRAST_BLOCK
+        self.done = np.zeros((-(-H // B), -(-W // B)), np.uint8)    # 1 = block computed
+        self._lock = threading.Lock()
+
+    def whole(self) -> np.ndarray:
+        """The whole frame's top-hat (computed once)."""
+        with self._lock:
+            if not self.done.all():
+                self.image = contrast_image(self.frame, self.settings)
+                self.done[:] = 1
+        return self.image
+
+    def cover(self, rects) -> np.ndarray:
+        """Make the top-hat valid inside every ``[x0, y0, x1, y1)`` of ``rects`` (the union
+        of a sample's windows: one crop per group of windows whose margins meet); returns
+        :attr:`image`."""
+        B, m = CONTRAST_BLOCK, self.margin
+        H, W = self.frame.shape
+        need = []
+        for x0, y0, x1, y1 in rects:
+            x0, y0, x1, y1 = max(int(x0), 0), max(int(y0), 0), min(int(x1), W), min(int(y1), H)
+            if x0 >= x1 or y0 >= y1:
+                continue
+            bx0, by0, bx1, by1 = x0 // B, y0 // B, -(-x1 // B), -(-y1 // B)
+            if not self.done[by0:by1, bx0:bx1].all():
+                need.append([bx0 * B - m, by0 * B - m, min(bx1 * B, W) + m, min(by1 * B, H) + m])
+        if not need:
+            return self.image
+        with self._lock:
+            for x0, y0, x1, y1 in merge_rects(need):          # crops whose margins meet: one crop
+                ix0, iy0, ix1, iy1 = x0 + m, y0 + m, x1 - m, y1 - m      # the block-aligned part
+                cx0, cy0, cx1, cy1 = max(x0, 0), max(y0, 0), min(x1, W), min(y1, H)
+                c = contrast_image(self.frame[cy0:cy1, cx0:cx1], self.settings)
+                ix0, iy0 = max(ix0, 0), max(iy0, 0)
+                self.image[iy0:iy1, ix0:ix1] = c[iy0 - cy0:iy1 - cy0, ix0 - cx0:ix1 - cx0]
+                self.done[iy0 // B:-(-iy1 // B), ix0 // B:-(-ix1 // B)] = 1
+        return self.image
+
+
+def local_contrast(img: np.ndarray, settings: DetectSettings) -> LocalContrast | None:
+    """The :class:`LocalContrast` of a frame with the local background (None with the global
+    threshold), one per frame: the tracking loop detects in the same frame several times
+    (windows, wider windows, the whole frame for a lost marker).  The last few frames' are
+    kept with the frames themselves (the same array object, which is never changed in place
+    once decoded)."""
     if settings.background == "global":
-        return img
-    from app.core.detect.settings import background_kernel
+        return None
     key = (background_kernel(settings), img.shape)
     with _contrast_lock:
         for frame, k, c in reversed(_contrast_kept):
             if frame is img and k == key:
                 return c
-    c = contrast_image(img, settings)
-    with _contrast_lock:
+        c = LocalContrast(img, settings)
         _contrast_kept.append((img, key, c))
         del _contrast_kept[:-_CONTRAST_KEEP]
     return c
+
+
+def frame_contrast(img: np.ndarray, settings: DetectSettings) -> np.ndarray:
+    """:func:`contrast_image` of a whole frame, computed once per frame (see :func:`local_contrast`);
+    the global threshold: the frame itself."""
+    lc = local_contrast(img, settings)
+    return img if lc is None else lc.whole()
+
+
+def cover_rects(img: np.ndarray, settings: DetectSettings, rects) -> np.ndarray:
+    """The image the threshold applies to, valid inside the rectangles ``rects``
+    (``[x0, y0, x1, y1)``): the frame itself with the global threshold, else the frame's
+    :class:`LocalContrast` computed there."""
+    lc = local_contrast(img, settings)
+    return img if lc is None else lc.cover(rects)
 
 
 # --------------------------------------------------------------------------- thesis
@@ -244,7 +318,7 @@ def _label_table(lab, stats, grey, dx, dy, s, shape, rej) -> np.ndarray:
     return T[round_ok]
 
 
-def _windowed_table(img, s, mask, rects, grow, rej) -> np.ndarray:
+def _windowed_table(img, s, mask, rects, grow, rej, cover=None) -> np.ndarray:
     """Detection table from the crops ``rects`` ([x0, y0, x1, y1), disjoint).
 
     All crops are stacked into one mosaic (one black row between crops) so a
@@ -253,12 +327,16 @@ def _windowed_table(img, s, mask, rects, grow, rej) -> np.ndarray:
     ``grow`` px on that side and the crops are merged again, until every blob
     lies whole inside one crop - then each blob is seen exactly once.
     (Few crops and components: plain Python on lists is the fast way here.)
+    ``cover(rects)``, when given, returns the image valid inside ``rects``
+    (the local contrast computed only where the crops are).
     """
     H, W = img.shape
     t = s.threshold
     for it in range(33):
         if not rects:
             return np.zeros((0, 8))
+        if cover is not None:
+            img = cover(rects)
         row0, y = [], 0
         for r in rects:
             row0.append(y)
@@ -351,8 +429,9 @@ def detect_modern(image, settings: DetectSettings | None = None, predictions=Non
     return _modern(contrast_image(check_image(image), s), s, predictions, window)
 
 
-def _modern(img: np.ndarray, s: DetectSettings, predictions=None, window=None) -> Detections:
-    """:func:`detect_modern` on the image the threshold applies to."""
+def _modern(img: np.ndarray, s: DetectSettings, predictions=None, window=None, cover=None) -> Detections:
+    """:func:`detect_modern` on the image the threshold applies to (valid inside the windows
+    only when ``cover`` is given: see :func:`_windowed_table`)."""
     mask = check_mask(s, img.shape)
     H, W = img.shape
     rej: dict = {}
@@ -371,7 +450,7 @@ def _modern(img: np.ndarray, s: DetectSettings, predictions=None, window=None) -
             r = [max(cu, 0), max(cv, 0), min(cu + win, W), min(cv + win, H)]
             if r[0] < r[2] and r[1] < r[3]:
                 rects.append(r)
-        table = _windowed_table(img, s, mask, merge_rects(rects), h, rej)
+        table = _windowed_table(img, s, mask, merge_rects(rects), h, rej, cover)
     n0 = len(table)
     table = _combine(table, s.merge_px)
     reject_blobs(rej, "merged", n0 - len(table))
@@ -429,9 +508,7 @@ def _reference_shift(img: np.ndarray, s: DetectSettings) -> tuple[float, float]:
     if s.reference_uv is None:
         raise ArmcapError("detection setting 'reference_uv': no original reference-marker position set")
     ref = np.asarray(s.reference_uv)
-    pad = s.reference_radius + s.window
-    x0, y0 = np.maximum(np.floor(ref - pad).astype(int), 0)
-    x1, y1 = np.minimum(np.ceil(ref + pad).astype(int) + 1, img.shape[::-1])
+    x0, y0, x1, y1 = _reference_crop(s, img.shape)
     crop = np.ascontiguousarray(img[y0:max(y1, y0), x0:max(x1, x0)])
     if crop.size == 0:                           # reference position outside the frame
         return (math.nan, math.nan)
@@ -448,6 +525,15 @@ def _reference_shift(img: np.ndarray, s: DetectSettings) -> tuple[float, float]:
     return (float(du), float(dv))
 
 
+def _reference_crop(s: DetectSettings, shape) -> list[int]:
+    """``[x0, y0, x1, y1)`` of the crop searched for the reference marker (clipped to the frame)."""
+    ref = np.asarray(s.reference_uv)
+    pad = s.reference_radius + s.window
+    x0, y0 = np.maximum(np.floor(ref - pad).astype(int), 0)
+    x1, y1 = np.minimum(np.ceil(ref + pad).astype(int) + 1, shape[::-1])
+    return [int(x0), int(y0), int(x1), int(y1)]
+
+
 def detect(image, settings: DetectSettings | None = None, predictions=None) -> Detections:
     """Detect markers with ``settings.method`` (predictions: modern method only, ``(M, 2)`` px).
 
@@ -460,14 +546,21 @@ def detect(image, settings: DetectSettings | None = None, predictions=None) -> D
     """
     s = settings or DetectSettings()
     s.validate()
-    img = frame_contrast(check_image(image), s)
+    frame = check_image(image)
+    windowed = s.method == "modern" and predictions is not None
+    if windowed:                          # the local contrast only where the search looks
+        def cover(rects):
+            return cover_rects(frame, s, rects)
+        img = cover([_reference_crop(s, frame.shape)]) if s.use_reference else cover([])
+    else:
+        cover, img = None, frame_contrast(frame, s)
     shift = _reference_shift(img, s) if s.use_reference else (0.0, 0.0)
     found_ref = s.use_reference and math.isfinite(shift[0])
     if s.method == "thesis":
         res = _thesis(img, s)
     else:
         p = None if predictions is None else np.asarray(predictions, float).reshape(-1, 2)
-        res = _modern(img, s, p + shift if found_ref and p is not None else p)
+        res = _modern(img, s, p + shift if found_ref and p is not None else p, cover=cover)
     if found_ref:
         ref_u, ref_v = np.add(s.reference_uv, shift)
         res = res.subset(np.hypot(res.u - ref_u, res.v - ref_v) > 0.5)   # not a body marker

@@ -14,10 +14,11 @@ limits, each blob found whole: a blob cut by a window edge gets a window of
 its own, widened until it holds the blob.  With no reference marker in view,
 a mask, or the thesis method, ``None`` is returned and the caller runs the
 full detector.  The size limits (``min_area``/``max_area``) and the local
-background (``background="local"``: the threshold applies to the whole
-frame's white top-hat, :func:`app.core.detect.settings.contrast_image`,
-computed once per frame by :func:`app.core.detect.blobs.frame_contrast`) are
-honoured exactly as the full detector honours them.
+background (``background="local"``: the threshold applies to the frame's
+white top-hat, :func:`app.core.detect.settings.contrast_image`, computed only
+inside the windows the search reads, with the values of the whole frame's,
+by :class:`app.core.detect.blobs.LocalContrast`) are honoured exactly as the
+full detector honours them.
 """
 from __future__ import annotations
 
@@ -26,6 +27,7 @@ import math
 
 import numpy as np
 
+from app.core.detect.blobs import CONTRAST_BLOCK, local_contrast
 from app.core.detect.settings import DetectSettings
 
 REHINT_PX = 1.0     # windows placed with a shift guess this far off are placed again
@@ -309,17 +311,33 @@ def _grown_py(rows, W, H):
     return out
 
 
-def _detect_py(img, p, half, hx, hy, ref_rect, rx, ry, ref_radius, threshold, min_area, max_area):
+def _covered_py(R, done, block):
+    """Whether every rectangle of ``R (n, 4)`` lies in blocks marked in ``done`` (blocks of
+    ``block`` px; ``block`` = 0: the whole image is valid)."""
+    if block == 0:
+        return True
+    for k in range(R.shape[0]):
+        for by in range(R[k, 1] // block, (R[k, 3] + block - 1) // block):
+            for bx in range(R[k, 0] // block, (R[k, 2] + block - 1) // block):
+                if done[by, bx] == 0:
+                    return False
+    return True
+
+
+def _detect_py(img, p, half, hx, hy, ref_rect, rx, ry, ref_radius, threshold, min_area, max_area, done, block):
     """The whole windowed detection (see :func:`detect_windows_fast`) in one
     compiled call.  ``ref_rect (4,)`` is the reference marker's search area
-    (x1 = 0: no reference).  Returns ``(uv (N, 2) raw px, du, dv, status)``
-    with status 0 = found, 1 = no usable reference blob, 2 = a cut blob that
-    growing did not make whole."""
+    (x1 = 0: no reference).  ``img`` is valid only in the blocks ``done`` marks
+    (blocks of ``block`` px; 0: valid throughout).  Returns ``(uv (N, 2) raw
+    px, du, dv, status, rects)`` with status 0 = found, 1 = no usable
+    reference blob, 2 = a cut blob that growing did not make whole, 3 = the
+    rectangles ``rects`` must be made valid first (then call again)."""
     H, W = img.shape
     use_ref = ref_rect[2] > 0
     du = 0.0
     dv = 0.0
     empty = np.zeros((0, 2))
+    none = np.zeros((0, 4), np.int64)
     for attempt in range(2):
         body = _rects(p, hx, hy, half, W, H)
         n_body = body.shape[0]
@@ -329,6 +347,8 @@ def _detect_py(img, p, half, hx, hy, ref_rect, rx, ry, ref_radius, threshold, mi
             R[n_body] = ref_rect
         else:
             R = body
+        if not _covered(R, done, block):
+            return empty, du, dv, 3, R
         t = _blob_table(img, R, threshold)
         if use_ref and attempt == 0:
             best = -1
@@ -340,7 +360,7 @@ def _detect_py(img, p, half, hx, hy, ref_rect, rx, ry, ref_radius, threshold, mi
                         best = i
                         bd = d
             if best < 0 or t[best, 8] > 0:
-                return empty, du, dv, 1
+                return empty, du, dv, 1, none
             du = t[best, 0] - rx
             dv = t[best, 1] - ry
             if max(abs(du - hx), abs(dv - hy)) > REHINT_PX:
@@ -357,10 +377,12 @@ def _detect_py(img, p, half, hx, hy, ref_rect, rx, ry, ref_radius, threshold, mi
             R2[n_body:] = grown
             R = R2
             n_body = R.shape[0]
+            if not _covered(R, done, block):
+                return empty, du, dv, 3, R
             t = _blob_table(img, R, threshold)
             keep, unheld = _select(t, n_body, min_area, max_area)
         if unheld.shape[0] > 0:
-            return empty, du, dv, 2
+            return empty, du, dv, 2, none
         uv = np.empty((keep.shape[0], 2))
         n = 0
         for i in keep:
@@ -371,11 +393,12 @@ def _detect_py(img, p, half, hx, hy, ref_rect, rx, ry, ref_radius, threshold, mi
             uv[n, 0] = u - du
             uv[n, 1] = v - dv
             n += 1
-        return uv[:n], du, dv, 0
-    return empty, du, dv, 2
+        return uv[:n], du, dv, 0, none
+    return empty, du, dv, 2, none
 
 
 _blob_table = _njit(cache=True, nogil=True)(_blob_table)
+_covered = _njit(cache=True, nogil=True)(_covered_py)
 _grown = _njit(cache=True, nogil=True)(_grown_py)
 _detect = _njit(cache=True, nogil=True)(_detect_py)
 
@@ -414,12 +437,24 @@ def detect_windows_fast(image, settings: DetectSettings, predictions, window, sh
             return None
         hx, hy = float(shift_hint[0]), float(shift_hint[1])
     img = image if image.flags.c_contiguous else np.ascontiguousarray(image)
-    if s.background != "global":
-        from app.core.detect.blobs import frame_contrast
-        img = frame_contrast(img, s)      # whole frame, once per frame: the same top-hat as the full detector's
-    uv, du, dv, status = _detect(img, p, half, hx, hy, ref_rect, rx, ry, float(s.reference_radius),
-                                 int(s.threshold), float(s.min_area), float(s.max_area))
+    lc = local_contrast(img, s)
+    if lc is None:
+        done, block = _ALL_DONE, 0
+    else:                                 # the top-hat where the windows are, then wherever the search goes
+        first = _rects(p, hx, hy, half, W, H)
+        img = lc.cover(first.tolist() + ([ref_rect.tolist()] if s.use_reference else []))
+    for _ in range(4 * GROW_STEPS):
+        if lc is not None:
+            done, block = lc.done, CONTRAST_BLOCK
+        uv, du, dv, status, need = _detect(img, p, half, hx, hy, ref_rect, rx, ry, float(s.reference_radius),
+                                           int(s.threshold), float(s.min_area), float(s.max_area), done, block)
+        if status != 3:
+            break
+        img = lc.cover(need.tolist())
     return (uv, (du, dv)) if status == 0 else None
+
+
+_ALL_DONE = np.ones((1, 1), np.uint8)
 
 
 _NO_REF = np.zeros(4, np.int64)
