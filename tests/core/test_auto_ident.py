@@ -463,3 +463,92 @@ def test_the_demo_without_its_seeds_processes_to_the_same_files(tmp_path):
             j.pop("created", None)
             j.pop("run", None)
         assert ja == jb, t
+
+
+# --------------------------------------------------------------------------- found again mid-take
+LOST_VARIANTS = ("fps15", "combing_back", "combing", "baseline", "large_subject")
+
+
+def _lost_scene(variant, seed, lost, drop_blob=None, glint_mm=None):
+    """A frame anywhere in a drawn take with the markers ``lost`` (0-based) untracked: their blobs
+    among the free ones (with each camera's reference marker and, with ``glint_mm``, a glint that far
+    from the hand in a random direction), the other markers' true 3-D points held, the subject's rigid
+    distances measured at the take's first frame.  ``drop_blob``: a lost marker hidden from camera 2."""
+    from app.core.ident.markerset import default_set as arm
+    cams, P, p, rng = scene(variant, seed)
+    f = int(rng.integers(0, len(P)))
+    u = rng.normal(0.0, 1.0, 3)
+    glint = P[f, 6] + (glint_mm or 0.0) * u / np.linalg.norm(u)
+    free, truth = [], []
+    for c, cam in enumerate(cams):
+        uv = cam.project(P[f][lost]) + rng.normal(0, 0.1, (len(lost), 2))
+        keep = [i for i, m in enumerate(lost) if not (c == 1 and m == drop_blob)]
+        pts = np.concatenate([uv[keep], cam.project(REFERENCE_XYZ[c][None])]
+                             + ([cam.project(glint[None])] if glint_mm else []))
+        order = rng.permutation(len(pts))
+        free.append(pts[order])
+        inv = np.argsort(order)
+        truth.append({m: int(inv[keep.index(i)]) for i, m in enumerate(lost) if i in keep})
+    known = P[f].copy()
+    known[lost] = np.nan
+    dist = {(a, b): float(np.linalg.norm(P[0, a - 1] - P[0, b - 1])) for a, b in arm().rigid_pairs()}
+    return [c.L for c in cams], free, known, dist, truth
+
+
+@pytest.mark.parametrize("lost", [[4, 5], [4, 5, 6], [3, 4, 5, 6], [6]], ids=["56", "567", "4567", "7"])
+def test_lost_markers_are_found_again_anchored_by_the_tracked_ones(lost):
+    """Markers lost mid-take (the wrist pair, the hand, the forearm) are found again among the free
+    blobs, from the tracked markers' 3-D points and the subject's distances: sure and right on every
+    draw, the reference marker left out.  With a glint 30-60 mm from the hand as well: right or
+    refused, never wrong (a glint at the hand's very distances cannot be told from it)."""
+    from app.core.ident.auto import identify_subset
+    mset = default_set()
+    seen = {"right": 0, "refused": 0}
+    for i, variant in enumerate(LOST_VARIANTS):
+        for seed in range(4):
+            cals, free, known, dist, truth = _lost_scene(variant, 500 + 10 * i + seed, lost)
+            res = identify_subset(cals, free, mset, known, lost, dist)
+            assert res.sure, (variant, seed, res.reason)
+            for k, m in enumerate(lost):
+                assert [int(res.blobs[k, c]) for c in range(2)] == [truth[c][m] for c in range(2)], (variant, seed)
+            assert res.runner_up_cost - res.cost >= MARGIN
+            g = 30.0 + 30.0 * (seed / 3)
+            cals, free, known, dist, truth = _lost_scene(variant, 600 + 10 * i + seed, lost, glint_mm=g)
+            res = identify_subset(cals, free, mset, known, lost, dist)
+            if not res.sure:
+                seen["refused"] += 1
+                continue
+            for k, m in enumerate(lost):
+                assert [int(res.blobs[k, c]) for c in range(2)] == [truth[c][m] for c in range(2)], (variant, seed, g)
+            seen["right"] += 1
+    assert seen["right"] >= 0.6 * sum(seen.values()), seen
+
+
+def test_a_lost_marker_whose_blob_is_hidden_is_refused_never_given_another_blob():
+    """One of the lost wrist markers hidden from camera 2: the group is never labelled with another
+    blob in its place (refused), and the group without it is found, right."""
+    from app.core.ident.auto import identify_subset
+    mset = default_set()
+    seen = {"right": 0, "refused": 0}
+    for i, variant in enumerate(LOST_VARIANTS):
+        for seed in range(3):
+            cals, free, known, dist, truth = _lost_scene(variant, 700 + 10 * i + seed, [4, 5, 6], drop_blob=5,
+                                                         glint_mm=40.0)
+            res = identify_subset(cals, free, mset, known, [4, 5, 6], dist)
+            assert not res.sure, (variant, seed)
+            sub = identify_subset(cals, free, mset, known, [4, 6], dist)
+            if sub.sure:
+                assert [[int(sub.blobs[k, c]) for c in range(2)] for k in range(2)] == \
+                       [[truth[c][m] for c in range(2)] for m in (4, 6)], (variant, seed)
+                seen["right"] += 1
+            else:
+                seen["refused"] += 1
+    assert seen["right"] >= 0.5 * sum(seen.values()), seen
+
+
+def test_lost_markers_without_a_distance_to_a_tracked_one_are_not_anchored():
+    from app.core.ident.auto import identify_subset
+    cals, free, known, dist, _ = _lost_scene("baseline", 3, [4, 5, 6])
+    known[3] = np.nan                                   # the elbow lost too, but not looked for
+    res = identify_subset(cals, free, default_set(), known, [4, 5, 6], dist)
+    assert not res.sure and "share no rigid distance with a marker still tracked" in res.reason

@@ -74,7 +74,7 @@ def perfect_result(take_dir, every=None):
 def test_variants_are_ranges_and_draws_differ():
     assert len(VARIANTS) >= 12
     for name in ("cam1_late", "cam2_late", "hires", "fps60", "cluttered", "combing", "small_subject",
-                 "large_subject", "wide_up", "merge", "every5", "fast_jerk"):
+                 "large_subject", "wide_up", "merge", "every5", "fast_jerk", "fps15", "combing_back"):
         assert name in VARIANTS
     a = draw_params("baseline", np.random.default_rng(1))
     b = draw_params("baseline", np.random.default_rng(2))
@@ -97,7 +97,7 @@ def test_every_variant_has_its_trait(variant):
         dur = pl["T"] / p["fps"]
         assert 3.0 <= dur <= 4.6, (msg, dur)
         assert (cams[0].width, cams[0].height) == ((1280, 1024) if variant == "hires" else (640, 480)), msg
-        assert p["fps"] == (60.0 if variant == "fps60" else 30.0), msg
+        assert p["fps"] == {"fps60": 60.0, "fps15": 15.0}.get(variant, 30.0), msg
         assert pl["every"] == (5 if variant == "every5" else 1), msg
         if variant == "cam1_late":
             assert 3 <= k <= 9, msg                     # camera 2 started first: camera-2 frame = camera-1 + k
@@ -129,10 +129,14 @@ def test_every_variant_has_its_trait(variant):
             assert (d / r).min() < 2.0, msg
             merged = np.flatnonzero(d < 2 * r)
             assert 2 <= len(merged) <= 20 and merged.min() > 2 * pl["every"], msg
-        if variant == "combing":
+        if variant in ("combing", "combing_back"):
             P = pl["P_all"]
             head_top = P[0, 2, 2] + 250.0                              # about 25 cm above the shoulder marker
             assert (P[:, 6, 2] > head_top).any() and (P[:, 6, 1] < P[0, 2, 1] - 40).any(), msg
+        if variant == "combing_back":                                  # higher and further back than combing
+            P, Q = pl["P_all"], plan_take("combing", seed)["P_all"]
+            assert P[:, 6, 2].max() - P[0, 2, 2] > Q[:, 6, 2].max() - Q[0, 2, 2] + 5.0, msg
+            assert (P[:, 6, 1] - P[0, 2, 1]).min() < (Q[:, 6, 1] - Q[0, 2, 1]).min() - 20.0, msg
         if variant in ("small_subject", "large_subject"):
             assert (p["size"] < 0.9) if variant == "small_subject" else (p["size"] > 1.1), msg
         if variant == "cluttered":

@@ -454,3 +454,128 @@ def first_paired_frame(offsets, ratios=None, lengths=None) -> int:
         if g > 100000:
             raise ArmcapError("the cameras share no frame at these offsets")
     return g
+
+
+# --------------------------------------------------------------------------- markers lost mid-take
+@dataclass
+class SubsetIdentification:
+    """Markers of a set found among free blobs with the others' 3-D points held: ``markers``
+    (0-based, the ones looked for), per camera the blob index of each (``blobs`` (k, C)) and its
+    pixel (``uv`` (C, k, 2)), the 3-D points (``xyz`` (k, 3)), the best labelling's cost and the
+    runner-up's (inf: no other fits)."""
+
+    markers: list[int]
+    blobs: np.ndarray | None = None
+    uv: np.ndarray | None = None
+    xyz: np.ndarray | None = None
+    cost: float = np.inf
+    runner_up_cost: float = np.inf
+    reason: str = ""
+
+    @property
+    def sure(self) -> bool:
+        return self.blobs is not None and not self.reason
+
+
+def identify_subset(cals, blobs, mset: MarkerSet, known_xyz, markers, distances_mm: dict,
+                    m_ratio: float = 1.0 / 3.0, tolerance: float | None = None,
+                    margin: float = MARGIN) -> SubsetIdentification:
+    """Find ``markers`` (0-based) among each camera's free blobs ``blobs`` (N_c, 2), anchored by the
+    markers whose 3-D points are held (``known_xyz`` (M, 3), NaN: not known).
+
+    The same search as the first frames', restricted: the free blobs are paired across the cameras
+    by their rays (:func:`candidates`), each looked-for marker takes a candidate (each blob once),
+    and every labelling is scored by the rigid distances of the subject (``distances_mm``: 1-based
+    rigid pair -> mm, the take's own) from the looked-for markers to the held ones and to each
+    other (each within ``tolerance``, the set's rigid tolerance by default, else impossible), the
+    handedness of the set's triangles, the joint ranges when every marker is placed, and the
+    candidates' residuals.  Taken only when the runner-up costs ``margin`` more; a looked-for
+    marker with no rigid distance to a held or looked-for marker is not anchored, and refused."""
+    known = np.asarray(known_xyz, float)
+    markers = [int(m) for m in markers]
+    out = SubsetIdentification(markers)
+    tol = mset.rigid_tolerance if tolerance is None else float(tolerance)
+    held = np.isfinite(known).all(axis=1)
+    pairs = {(a - 1, b - 1): float(d) for (a, b), d in distances_mm.items() if np.isfinite(d) and d > 0}
+    # grow the labelling along the rigid pairs: each looked-for marker after one it shares a pair with
+    order, left = [], list(markers)
+    while left:
+        nxt = [m for m in left if any((min(m, o), max(m, o)) in pairs for o in range(mset.n)
+                                      if (held[o] and o not in markers) or o in order)]
+        if not nxt:
+            out.reason = (f"markers {', '.join(str(m + 1) for m in left)} share no rigid distance with a marker "
+                          "still tracked")
+            return out
+        best = max(nxt, key=lambda m: sum((min(m, o), max(m, o)) in pairs for o in range(mset.n)
+                                          if (held[o] and o not in markers) or o in order))
+        order.append(best)
+        left.remove(best)
+    cands = candidates(cals, blobs)
+    K = len(cands.xyz)
+    if K < len(markers):
+        out.reason = f"{K} free blob pair(s) meet in 3-D for {len(markers)} marker(s)"
+        return out
+    base = known.copy()
+    base[markers] = np.nan
+    idx = np.zeros((1, 0), int)
+    cost = np.zeros(1)
+    for m in order:
+        valid = np.ones((len(idx), K), bool)
+        add = np.zeros((len(idx), K))
+        for lv in range(idx.shape[1]):
+            valid &= cands.blob[idx[:, lv], 0][:, None] != cands.blob[None, :, 0]
+            valid &= cands.blob[idx[:, lv], 1][:, None] != cands.blob[None, :, 1]
+        placed = {o: idx[:, i] for i, o in enumerate(order[:idx.shape[1]])}
+        for o in range(mset.n):
+            p = (min(m, o), max(m, o))
+            if o == m or p not in pairs:
+                continue
+            t = pairs[p]
+            if o in placed:
+                d = np.linalg.norm(cands.xyz[placed[o]][:, None] - cands.xyz[None], axis=-1)
+            elif np.isfinite(base[o]).all():
+                d = np.broadcast_to(np.linalg.norm(cands.xyz - base[o], axis=-1), valid.shape)
+            else:
+                continue
+            rel = np.abs(d - t) / t
+            valid &= rel <= tol
+            add += ((d - t) / max(TEMPLATE_SD[0], TEMPLATE_SD[1] * t)) ** 2
+        pi, ki = np.nonzero(valid)
+        if not len(pi):
+            out.reason = f"no free blob pair keeps marker {m + 1}'s rigid distances"
+            return out
+        cost = cost[pi] + add[pi, ki] + (cands.residual[ki] / RESIDUAL_SD_PX) ** 2
+        idx = np.concatenate([idx[pi], ki[:, None]], axis=1)
+        if len(cost) > MAX_PARTIAL:
+            keep = np.argpartition(cost, MAX_PARTIAL)[:MAX_PARTIAL]
+            idx, cost = idx[keep], cost[keep]
+    P = np.repeat(base[None], len(idx), axis=0)
+    P[:, order] = cands.xyz[idx]
+    for tri, ref, sign in mset.handedness:
+        if np.isfinite(P[0][[m - 1 for m in (*tri, *ref)]]).all():
+            c = np.sum(_normal(P, tri) * _normal(P, ref), axis=1)
+            cost = cost + ((1.0 - sign * np.nan_to_num(c)) / HANDED_SD) ** 2
+    if mset.has_angles and mset.joint_ranges_deg and np.isfinite(P[0]).all():
+        values, columns = _angles(P, m_ratio)
+        for col, (lo, hi) in mset.joint_ranges_deg.items():
+            if col in columns:
+                v = values[:, columns.index(col)]
+                cost = cost + (np.nan_to_num(np.maximum(lo - v, 0) + np.maximum(v - hi, 0)) / ANGLE_SD_DEG) ** 2
+    top = np.argsort(cost, kind="stable")
+    best = idx[top[0]]
+    out.cost = float(cost[top[0]])
+    out.runner_up_cost = float(cost[top[1]]) if len(top) > 1 else np.inf
+    if out.runner_up_cost < out.cost + margin:
+        out.reason = (f"markers {', '.join(str(m + 1) for m in markers)}: the runner-up costs "
+                      f"{out.runner_up_cost - out.cost:.1f} more, {margin:g} needed")
+        return out
+    if out.cost > MAX_COST:
+        out.reason = f"the best labelling fits badly (cost {out.cost:.0f}, above {MAX_COST:g})"
+        return out
+    pos = [order.index(m) for m in markers]
+    ki = best[pos]
+    out.blobs = cands.blob[ki]
+    out.xyz = cands.xyz[ki]
+    b = [np.asarray(x, float).reshape(-1, 2) for x in blobs]
+    out.uv = np.stack([b[c][cands.blob[ki, c]] for c in range(2)])
+    return out

@@ -115,6 +115,8 @@ def check_sample(st, j, active):
     joint_search(*args, st.frames, j, body=lambda m, p: body_error(st, j, m, p),
                  body_many=lambda m, Q: body_fit(st, j, m, Q), recover_px=rec_px,
                  predict=_state_predictor(st, j))
+    if len(active) == st.C:
+        refind_lost(st, j)
     new = [np.flatnonzero((r.status[j] == PointStatus.AMBIGUOUS) & (b != PointStatus.AMBIGUOUS))
            for r, b in zip(st.results, before)]
     if any(len(x) for x in new):
@@ -124,6 +126,54 @@ def check_sample(st, j, active):
                           "reason": "the cameras disagree (reprojection residual above "
                                     f"{limit_px(st):.2g} px) and no blob makes them agree: merged "
                                     "markers or a doubtful label"})
+
+
+def refind_lost(st, j) -> list[int]:
+    """Markers no camera holds at sample j, found again by the model-based search
+    (:func:`app.core.ident.auto.identify_subset`): restricted to the lost markers, anchored by the
+    markers both cameras still hold (their 3-D points), scored by the take's own rigid distances
+    (measured at its first jointly labelled sample) to the lost markers and between them, the
+    triangles' handedness and the joint ranges, among the pairs of blobs no marker holds whose rays
+    meet.  Taken only when sure (the runner-up clearly costlier); when the whole lost group is not,
+    each group of one fewer is tried (a lost marker hidden from a camera) and taken only if exactly
+    one is sure.  Returns the 0-based markers found (status tracked, a reduced confidence)."""
+    from itertools import combinations
+
+    from app.core.ident.auto import identify_subset
+
+    if st.C != 2 or st.rigid_ref is None or (st.own[:, j] < 0).any():
+        return []
+    held = np.stack([np.isfinite(r.uv[j]).all(axis=1) for r in st.results])
+    lost = np.flatnonzero(~held.any(axis=0)).tolist()
+    if not lost or len(lost) > 4:
+        return []
+    free_idx = []
+    for c in range(2):
+        used = {int(x) for x in st.results[c].det_index[j] if x >= 0}
+        free_idx.append([k for k in range(len(st.dets[c][j])) if k not in used])
+    if min(len(f) for f in free_idx) == 0:
+        return []
+    blobs = [np.asarray(st.dets[c][j], float).reshape(-1, 2)[free_idx[c]] for c in range(2)]
+    P, _, _ = st.points(j)
+    known = np.where(held.all(axis=0)[:, None], P, np.nan)
+    dist = {(int(a) + 1, int(b) + 1): float(r) for (a, b), r in zip(st.rigid_pairs, st.rigid_ref) if np.isfinite(r)}
+    m_ratio = float(getattr(st.spec, "m_ratio", 1.0 / 3.0))
+    found = identify_subset(st.cals, blobs, st.mset, known, lost, dist, m_ratio=m_ratio)
+    if not found.sure and len(lost) > 1:
+        sure = [f for f in (identify_subset(st.cals, blobs, st.mset, known, list(g), dist, m_ratio=m_ratio)
+                            for g in combinations(lost, len(lost) - 1)) if f.sure]
+        found = sure[0] if len(sure) == 1 else found
+    if not found.sure:
+        return []
+    for i, m in enumerate(found.markers):
+        for c in range(2):
+            k = free_idx[c][int(found.blobs[i, c])]
+            st.set_point(c, j, m, st.dets[c][j][k], PointStatus.TRACKED, det=k, conf=0.4)
+    st.events.append({"kind": "refound", "sample": int(j), "frame": int(st.frames[j]),
+                      "markers": [m + 1 for m in found.markers], "cost": round(found.cost, 3),
+                      "runner_up_cost": None if not np.isfinite(found.runner_up_cost) else
+                      round(found.runner_up_cost, 3)})
+    return found.markers
 
 
 JOINT_RADIUS_MM = 120.0     # how far a lost marker may be from its 3-D prediction, per sample step

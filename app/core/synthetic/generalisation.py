@@ -121,6 +121,12 @@ VARIANTS: dict[str, dict] = {
     "merge": {"merge_radii": (0.6, 1.5)},
     "every5": {"every": 5},
     "fast_jerk": {"jerk_speed_mps": (1.6, 2.4)},
+    # a camera pair at 15 frames/s: the hand moves twice as far between frames as at 30
+    "fps15": {"fps": 15.0},
+    # combing the back of the head: the hand higher and further back than `combing`, the cameras
+    # framing higher still
+    "combing_back": {"task": "combing_back", "amplitude": (0.98, 1.04), "field_mm": (1300.0, 1380.0),
+                     "centre_z_mm": (540.0, 580.0)},
 }
 
 #: The fixed set: one take per variant with a fixed seed.

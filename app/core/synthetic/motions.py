@@ -14,8 +14,9 @@ from app.core.synthetic.arm import Motion, Subject
 
 TASKS = ("drinking", "fork", "spoon")
 #: Tasks beyond the study's three (not in the demo study): combing the hair
-#: (hand above and behind the head; the cameras must frame higher than the demo's).
-EXTRA_TASKS = ("combing",)
+#: (hand above and behind the head; the cameras must frame higher than the demo's), and combing the
+#: back of the head (the hand higher and further back, the strokes reaching down behind the head).
+EXTRA_TASKS = ("combing", "combing_back")
 
 # Posture: shoulder φ θ ψ, elbow φ ψ, wrist φ θ (degrees, thesis convention)
 REST = np.array([10.0, -8.0, 8.0, 80.0, 95.0, -10.0, 5.0])
@@ -50,6 +51,13 @@ POSTURES = {
         (0.40, np.array([128.0, -25.0, 18.0, 113.0, 80.0, 0.0, 5.0])),
         (0.45, np.array([155.0, -28.0, 48.0, 102.0, 80.0, -10.0, 5.0])),
         (0.70, REST),
+    ],
+    "combing_back": [  # the hand high over the crown, two strokes from the crown down the back of the head
+        (0.75, np.array([155.0, -35.0, 30.0, 95.0, 80.0, 0.0, 5.0])),
+        (0.45, np.array([160.0, -40.0, 75.0, 100.0, 78.0, -15.0, 8.0])),
+        (0.40, np.array([155.0, -35.0, 30.0, 95.0, 80.0, 0.0, 5.0])),
+        (0.45, np.array([160.0, -40.0, 75.0, 100.0, 78.0, -15.0, 8.0])),
+        (0.75, REST),
     ],
 }
 
