@@ -102,8 +102,12 @@ def test_html_tables_stack_and_figures_keep_their_size(one_subject, tmp_path):
     rep.write(tmp_path / "h", ("html",), stem="study_report")
     page = (tmp_path / "h" / "study_report.html").read_text()
     assert "@media (max-width:1000px)" in page and "table.stack td::before{content:attr(data-label)" in page
-    wide = [t for t in rep.tables if t.in_document and len(t.columns) >= 6]
-    assert wide and all(re.search(rf'<table class="[^"]*stack[^"]*" id="[^"]*{t.key.replace("_", "-").lower()}', page) for t in wide)
+    assert "@media (max-width:600px){table.stack-phone" in page
+    from app.core.report.report_table import STACK_WIDTH_PX
+    for t in (t for t in rep.tables if t.in_document):
+        m = re.search(rf'<table class="([^"]*)" id="[^"]*{t.key.replace("_", "-").lower()}"', page)
+        assert ("stack" in m.group(1).split()) == (t.html_width_px() > STACK_WIDTH_PX), t.key
+    assert 'class="data stack stack-phone"' in page             # Table 4.7 (a column per rotation)
     assert 'data-label="drinking min (°)"' in page      # the header's lines joined, units added
     assert page.count('<figure id="fig-') == page.count('class="wide"') + page.count('style="max-width:')
 

@@ -2,10 +2,10 @@
 
 A figure's drawing (SVG text, a one-page PDF, a PNG) is stored under a key
 made of the SHA-256 of the trial's result files (:data:`TRIAL_RESULT_FILES`),
-the figure's name and parameters, and the source of the figure code
-(:mod:`.figures`) and this armcap version: a trial whose files did not change
+the figure's name and parameters, and the engine's source (app/core) and
+this armcap version: a trial whose files did not change
 is not drawn again, by the trial report, the study report or another format,
-and a changed file, or changed figure code, draws it anew.  Nothing is ever
+and a changed file, or changed code, draws it anew.  Nothing is ever
 looked up by time stamps.
 
 A whole report folder is kept the same way (:meth:`FigureCache.get_files`):
@@ -36,10 +36,12 @@ ENV = "ARMCAP_FIGURE_CACHE"
 
 @functools.lru_cache(maxsize=1)
 def code_digest() -> str:
-    """SHA-256 of the figure code and the armcap version (a change of either draws every figure anew)."""
+    """SHA-256 of the engine's source (app/core: the figures, the reports and the tables they are
+    built from) and the armcap version: a change of either makes every figure and report anew."""
     h = hashlib.sha256(__version__.encode())
-    for name in ("figures.py", "figure_cache.py"):
-        h.update((Path(__file__).with_name(name)).read_bytes())
+    core = Path(__file__).resolve().parents[1]
+    for p in sorted(core.rglob("*.py")):
+        h.update(p.relative_to(core).as_posix().encode() + b"\0" + p.read_bytes())
     return h.hexdigest()
 
 

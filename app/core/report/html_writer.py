@@ -4,8 +4,9 @@ SVG, or base64 PNG) that reads on a 1280 px screen and on a phone.
 * a viewport meta and a narrow-screen layout (``@media (max-width: 700px)``);
 * a table of contents linking every section, table and figure;
 * on a screen narrower than 1000 px the table cells wrap, and a table of
-  many columns (class ``stack``) shows each row as a block of "column:
-  value" lines, so no column is cut off or hidden in a scrolling box;
+  many columns (class ``stack``; under 600 px also one of five or more,
+  ``stack-phone``) shows each row as a block of "column: value" lines, so
+  no column is cut off or hidden in a scrolling box;
   settings tables wrap their values;
 * a figure is never shown smaller than its size (A4 wide, text ≥ 8 pt): on
   a narrow screen its box (``figure.wide``) scrolls sideways instead;
@@ -54,6 +55,12 @@ table.stack thead{display:none}table.stack caption{display:block}
 table.stack tr{border:1px solid #ccc;margin:0 0 6px 0}table.stack tr:nth-child(odd){background:#f6f7fb}
 table.stack td{border:none;border-bottom:1px solid #e4e4e4;text-align:left;padding:2px 6px}
 table.stack td::before{content:attr(data-label);display:inline-block;width:45%;padding-right:8px;
+font-weight:bold;color:#445;vertical-align:top}}
+@media (max-width:600px){table.stack-phone,table.stack-phone tbody,table.stack-phone tr,table.stack-phone td{display:block;width:100%}
+table.stack-phone thead{display:none}table.stack-phone caption{display:block}
+table.stack-phone tr{border:1px solid #ccc;margin:0 0 6px 0}table.stack-phone tr:nth-child(odd){background:#f6f7fb}
+table.stack-phone td{border:none;border-bottom:1px solid #e4e4e4;text-align:left;padding:2px 6px}
+table.stack-phone td::before{content:attr(data-label);display:inline-block;width:45%;padding-right:8px;
 font-weight:bold;color:#445;vertical-align:top}}
 @media (max-width:700px){body{margin:8px auto;padding:0 8px;font-size:13px}h1{font-size:18px}
 h2{font-size:16px}table.data{font-size:11px}ul.links{columns:1}}

@@ -37,8 +37,10 @@ _NUMERIC = re.compile(r"^[−+\-]?\d")
 UNIT_SYMBOL = {"degrees": "°", "mm": "mm"}
 #: Headers of count columns: no unit is added to them.
 _COUNTS = ("samples", "trials", "subjects", "points", "n", "frames", "gaps", "filled", "n_subjects")
-#: A table of this many columns or more is stacked (one block per row) on a narrow screen.
-STACK_COLUMNS = 6
+#: A table wider than this (:meth:`ReportTable.html_width_px`, 7 px a character at the page's 12 px) is stacked (one block per row) on a screen under 1000 px (class
+#: ``stack``); one of :data:`STACK_COLUMNS_PHONE` columns or more under 600 px (class ``stack-phone``).
+STACK_WIDTH_PX = 740
+STACK_COLUMNS_PHONE = 5
 UNMEASURED_NOTE = "— = not measurable with this marker set (see the note on the marker set)"
 FLAG_NOTE = ("* = beyond the normal range of motion (thesis Table 2.1, mean + 2 SD) — a hint of a "
              "tracking error")
@@ -162,16 +164,26 @@ class ReportTable:
         write_csv(path, header, rows, self.comments(), digits=self.digits)
         return path
 
+    def html_width_px(self) -> int:
+        """The table's narrowest width in the HTML with its headers wrapped at their spaces and
+        text wrapped to 24 characters: per column its longest header word or cell (at most 24
+        characters), 7 px a character, plus the padding."""
+        words = [max((len(w) for w in h.split()), default=0) for h in self.header]
+        return sum(max([words[c]] + [min(len(self.cell(r, c)), 24) for r in range(len(self.rows))]) * 7 + 14
+                   for c in range(len(self.columns)))
+
     def to_html(self, table_id: str | None = None, csv_href: str | None = None) -> str:
         """The table in its own box (``div.table-wrap``); a two-column setting /
         value table wraps its values (class ``kv``); a table of
-        :data:`STACK_COLUMNS` columns or more (class ``stack``) is shown on a
+        more than :data:`STACK_WIDTH_PX` wide (class ``stack``; on a phone
+        :data:`STACK_COLUMNS_PHONE`, class ``stack-phone``) is shown on a
         narrow screen as one block per row, each cell headed by its column
         (``data-label``); ``csv_href`` adds a link to the table's CSV in the caption."""
         kv = self.columns == ["setting", "value"]
-        stack = len(self.columns) >= STACK_COLUMNS
+        stack = self.html_width_px() > STACK_WIDTH_PX
         link = f' <a class="csv" href="{html.escape(csv_href)}">CSV</a>' if csv_href else ""
-        cls = "data" + (" kv" if kv else "") + (" stack" if stack else "")
+        cls = ("data" + (" kv" if kv else "") + (" stack" if stack else "")
+               + (" stack-phone" if len(self.columns) >= STACK_COLUMNS_PHONE else ""))
         h = [f'<div class="table-wrap"><table class="{cls}" id="{html.escape(table_id or self.key)}">',
              f"<caption>{html.escape(self.title)}{link}</caption><thead><tr>"]
         al = self.align
