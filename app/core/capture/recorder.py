@@ -137,10 +137,8 @@ class CameraRecorder:
                 np.copyto(self._ring.frames[slot], frame.image)
             try:
                 self._jobs.send((slot, frame.host_s - self.t0, frame.device_s))
-            except OSError:
+            except OSError:              # the writer died: its answers' end says so (see _collect)
                 self._accepting = False
-                self._fail(f"camera {self.camera}: the writer process ended (exit code {self.process.exitcode}) "
-                           f"after {self.stats.frames} frames; recording stopped, the frames written are kept")
 
     def _fail(self, message: str) -> None:
         self._accepting = False
