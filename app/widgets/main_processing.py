@@ -92,6 +92,7 @@ class ProcessingMixin:
         w.samples.connect(self._proc_samples)
         w.trialDone.connect(self._proc_done)
         w.failed.connect(lambda tid, msg, tb: self.show_error(f"Processing {tid} failed", msg, tb))
+        w.unsure.connect(self._proc_unsure)
         w.finishedAll.connect(self._proc_finished)
         w.finished.connect(w.deleteLater)
         self._worker = w
@@ -209,6 +210,9 @@ class ProcessingMixin:
         if entry is not None and out is not None:
             if entry.results is None:
                 entry.results = p.store_path(out)
+            if not entry.seeds and (result.ident.get("seeds") or {}).get("source") == "auto":
+                from app.workbench.auto_labels import labels_folder    # where the engine wrote them
+                entry.seeds = p.store_path(labels_folder(p, entry) / "seeds.csv")
             found = [int(o) for o in result.spec.offsets]     # an automatic offset, as write_entry keeps it
             reopen = found != list(entry.offsets)
             entry.offsets = found
@@ -234,6 +238,33 @@ class ProcessingMixin:
                                      + "".join(f"; {x}" for x in seeded), 15000 if seeded else 10000)
         if reopen and trial is not None and trial.id == tid:
             self.open_trial(tid, self.state.frame)     # the timeline follows the offset the engine found
+
+    def _proc_unsure(self, tid: str, why: str, offsets) -> None:
+        """A trial without labels whose markers the identification could not tell apart: nothing is
+        processed; the guided labelling opens on it (its first frames identified again there, the
+        unsure markers highlighted) at the camera offset the engine found."""
+        from app.widgets.study_browser import label_trial
+
+        p = self.state.project
+        entry = p.trial(tid) if p is not None else None
+        if entry is None:
+            return
+        self.statusBar().showMessage(f"{tid}: not processed - {why}", 15000)
+        moved = (offsets is not None and entry.offset_mode == "auto" and not entry.ratios
+                 and len(offsets) == len(entry.offsets) and list(offsets) != list(entry.offsets))
+        if moved:                                  # the timeline pairs the cameras as the identification did
+            entry.offsets = [int(o) for o in offsets]
+            self.state.mark_dirty()
+        trial = self.state.trial
+        if moved and trial is not None and trial.id == tid:
+            def opened(t):
+                if t == tid:
+                    self.trialOpened.disconnect(opened)
+                    self.labelling.set_mode(True)
+            self.trialOpened.connect(opened)
+            self.open_trial(tid, self.state.frame)
+            return
+        label_trial(self, tid)
 
     def _record_processing(self, project) -> None:
         """The entry learnt its results folder and offsets: saved at once when nothing else was unsaved

@@ -1,7 +1,7 @@
 """Processing trials for the workbench, Qt-free: the loop and its child process.
 
 :func:`run_jobs` processes (project, entry) pairs one after the other with the
-functions ``armcap study process`` uses (:func:`app.workbench.trial_data.trial_spec`,
+functions ``armcap study process`` uses (:func:`app.workbench.study_ops.entry_spec`,
 :func:`app.core.pipeline.runner.process_spec`, :func:`app.workbench.study_ops.write_entry`), so
 both give the same files, and reports through ``emit(message)``:
 
@@ -11,6 +11,9 @@ both give the same files, and reports through ``emit(message)``:
   at most one message every ``batch_s`` seconds
 * ``("done", trial_id, TrialResult, out_dir or None)`` — None: stopped, nothing written
 * ``("failed", trial_id, message, traceback)``
+* ``("unsure", trial_id, message, offsets)`` — a trial without labels whose markers the automatic
+  identification could not tell apart (the message names them; ``offsets``: the camera offsets it
+  identified at, or None): nothing processed, the window opens the guided labelling
 * ``("finished", cancelled)``
 
 ``should_stop()`` is polled once per sample, so a Cancel takes effect within
@@ -46,9 +49,9 @@ def describe(err: BaseException) -> str:
 
 def run_jobs(jobs, emit, should_stop, batch_s: float = 0.05, write: bool = True, process=None) -> bool:
     """Process every job; returns True when stopped by ``should_stop``."""
+    from app.core.ident.auto import IdentificationRefused
     from app.core.pipeline.runner import process_spec
-    from app.workbench.study_ops import check_entry, write_entry
-    from app.workbench.trial_data import trial_spec
+    from app.workbench.study_ops import check_entry, entry_spec, write_entry
 
     proc = process or process_spec
     # standard-position takes first: their initial deviation corrects the subject's other trials
@@ -73,9 +76,14 @@ def run_jobs(jobs, emit, should_stop, batch_s: float = 0.05, write: bool = True,
             emit(("progress", _tid, int(done), int(total)))
 
         try:
-            spec = trial_spec(project, entry)
             if write:
                 check_entry(project, entry)          # what `armcap process` checks before the work
+            try:                                     # without labels: identified as by `armcap study process`
+                spec = entry_spec(project, entry, write_seeds=write)
+            except IdentificationRefused as err:
+                log.info("processing %s: %s", tid, err)
+                emit(("unsure", tid, str(err), identified_offsets(err.result)))
+                continue
             log.info("processing %s (%d cameras, every %d)", tid, len(spec.cameras), spec.every)
             res = proc(spec, progress=progress, should_stop=should_stop, on_sample=on_sample)
             if batch:
@@ -95,6 +103,15 @@ def run_jobs(jobs, emit, should_stop, batch_s: float = 0.05, write: bool = True,
     stopped = bool(should_stop())
     emit(("finished", stopped))
     return stopped
+
+
+def identified_offsets(ident) -> list[int] | None:
+    """The camera offsets (own frame - camera-1 frame) an identification's first instant was made at
+    (cameras at camera 1's frame rate)."""
+    if ident is None or not ident.frames:
+        return None
+    f = ident.frames[0]
+    return [int(o) - int(f.frame1) for o in f.own_frames]
 
 
 def warm_up() -> int:

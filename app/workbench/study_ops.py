@@ -10,7 +10,7 @@ The window and ``armcap study ...`` call these same functions:
   used by every trial of the session;
 * :func:`trial_calibrations`, :func:`trial_status` (:func:`status_items`, :func:`can_process`) —
   which calibration a trial uses (with warnings) and what it lacks;
-* :func:`process_entry` (one trial: :func:`app.workbench.trial_data.trial_spec` →
+* :func:`process_entry` (one trial: :func:`entry_spec` (a trial without labels identified) →
   :func:`app.core.pipeline.runner.process_spec` → :func:`write_entry`) and :func:`process_trials`
   (many: in this process, a local pool or a Dask cluster through :func:`app.core.study.batch.run_batch`),
   their results written into the study's record under its lock (:func:`save_results`: a trial
@@ -420,31 +420,41 @@ def check_entry(project: Project, entry: TrialEntry) -> None:
                                    ruler_mm=entry.ruler_mm, m_ratio=entry.m_ratio, every=entry.every)
 
 
-def process_entry(project: Project, entry: TrialEntry, progress=None, should_stop=None, on_sample=None):
-    """Process one trial from its project entry and write it: (TrialResult, results folder or None;
-    None also when stopped, nothing written).  The same functions as the window's processing.
+def entry_spec(project: Project, entry: TrialEntry, write_seeds: bool = True):
+    """The spec to process a trial, for ``armcap study process`` and the window alike.
 
     A trial without labels is identified inside the spec's building (``seeds="auto"``, the subject's
     template from its operator-labelled trials), once its camera offset is found - the offset is
     searched once for the labels and the processing alike; the seeds found are written as the
-    trial's (:func:`app.workbench.auto_labels.write_auto_seeds`), or the trial is refused naming the
-    markers it could not tell apart."""
+    trial's (:func:`app.workbench.auto_labels.write_auto_seeds`, unless ``write_seeds`` is False), or
+    :class:`~app.core.ident.auto.IdentificationRefused` names the markers it could not tell apart.
+    Seeds identified earlier (``study add``) keep their record in the spec."""
     from app.core.pipeline.auto_seeds import AUTO
-    from app.core.pipeline.runner import process_spec
-    from app.workbench.auto_labels import auto_record, require_calibrations, subject_template, write_auto_seeds
+    from app.workbench.auto_labels import auto_record, subject_template, write_auto_seeds
     from app.workbench.trial_data import trial_spec
+
+    if not entry.seeds:
+        spec = trial_spec(project, entry, seeds=AUTO, template=subject_template(project, entry))
+        if write_seeds:
+            write_auto_seeds(project, entry, [(cam.seed_frames, cam.seeds) for cam in spec.cameras],
+                             spec.seed_labels)
+        return spec
+    spec = trial_spec(project, entry)
+    record = auto_record(project, entry)
+    return spec if record is None else dataclasses.replace(spec, seed_labels=record)
+
+
+def process_entry(project: Project, entry: TrialEntry, progress=None, should_stop=None, on_sample=None):
+    """Process one trial from its project entry and write it: (TrialResult, results folder or None;
+    None also when stopped, nothing written).  The same functions as the window's processing
+    (:func:`entry_spec`: a trial without labels identified once its offset is found)."""
+    from app.core.pipeline.runner import process_spec
+    from app.workbench.auto_labels import require_calibrations
 
     if not entry.seeds:
         require_calibrations(project, entry)
     check_entry(project, entry)                  # before a frame is decoded
-    if not entry.seeds:
-        spec = trial_spec(project, entry, seeds=AUTO, template=subject_template(project, entry))
-        write_auto_seeds(project, entry, [(cam.seed_frames, cam.seeds) for cam in spec.cameras], spec.seed_labels)
-    else:
-        spec = trial_spec(project, entry)
-        record = auto_record(project, entry)
-        if record is not None:                   # seeds identified earlier (study add): the record says so
-            spec = dataclasses.replace(spec, seed_labels=record)
+    spec = entry_spec(project, entry)
     out = results_folder(project, entry)
     with output_lock(out) if out is not None else contextlib.nullcontext():    # one run per trial at a time
         res = process_spec(spec, progress=progress, should_stop=should_stop, on_sample=on_sample)

@@ -75,7 +75,8 @@ class ProcessWorker(QThread):
     done, total)``; ``samples(trial_id, batch)`` with batch = list of
     ``(j, frame, xyz (M, 3), angles (K,))``; ``trialDone(trial_id, result,
     out_dir)`` (result a TrialResult; out_dir None when stopped);
-    ``failed(trial_id, message, traceback)``; ``finishedAll(cancelled)``.
+    ``failed(trial_id, message, traceback)``; ``unsure(trial_id, message, offsets)`` (a trial
+    without labels the identification was not sure of); ``finishedAll(cancelled)``.
     """
 
     trialStarted = Signal(str, int, int)
@@ -83,6 +84,7 @@ class ProcessWorker(QThread):
     samples = Signal(str, object)
     trialDone = Signal(str, object, object)
     failed = Signal(str, str, str)
+    unsure = Signal(str, str, object)          # trial id, why, the offsets identified at (or None)
     finishedAll = Signal(bool)
 
     def __init__(self, jobs, write: bool = True, batch_s: float = 0.05, process=None, isolate: bool = True,
@@ -119,6 +121,8 @@ class ProcessWorker(QThread):
             if msg[3] is None:
                 self.stopped_at = time.perf_counter()
             self.trialDone.emit(msg[1], msg[2], None if msg[3] is None else str(msg[3]))
+        elif kind == "unsure":
+            self.unsure.emit(msg[1], msg[2], msg[3])
         elif kind == "failed":
             if self.isolate:     # the child logged it in its own process; say it here too
                 log.error("processing %s failed: %s\n%s", msg[1], msg[2], msg[3])
