@@ -28,8 +28,8 @@ import os
 
 import numpy as np
 import pyqtgraph as pg
-from PySide6.QtCore import Signal
-from PySide6.QtGui import QFont
+from PySide6.QtCore import QEvent, QTimer, Signal
+from PySide6.QtGui import QFont, QFontMetricsF
 from PySide6.QtWidgets import QHBoxLayout, QLabel, QSizePolicy, QToolButton, QVBoxLayout, QWidget
 
 from app.workbench.overlays import MARKER_COLOURS
@@ -39,13 +39,17 @@ log = logging.getLogger(__name__)
 BACKGROUND = "#1c1c1c"
 GRID_MM = 100.0                 # floor grid square
 TICK_STEPS_MM = (50.0, 100.0, 200.0, 250.0, 500.0, 1000.0, 2000.0, 5000.0)   # tick spacings to choose from
-MAX_TICKS = 4                   # at most this many numbered ticks on an axis (their labels never run together)
+MAX_TICKS = 4                   # at most this many numbered ticks on an axis (a large view)
+TICK_FONT_PT = 8                # the tick numbers' and axis names' size
+TICK_PAD_PX = 2.0               # at least this far apart, the numbers and names (px)
+RELABEL_MS = 120                # after a resize, zoom or turn, the numbers are placed again this much later
 STICK_RGBA = (1.0, 1.0, 1.0, 1.0)
 SEGMENT_RGBA = (0.62, 0.72, 0.85, 0.9)
 TRACE_RGBA = (0.75, 0.75, 0.75, 0.28)
 CONTROL_RGBA = (0.85, 0.85, 0.85, 0.9)
 AXIS_RGBA = ((0.95, 0.35, 0.35, 1.0), (0.35, 0.85, 0.35, 1.0), (0.40, 0.60, 1.0, 1.0))
 MARKER_PX = 11.0
+ELEVATION_DEG, AZIMUTH_DEG = 22.0, -60.0     # the camera's first view of a trial
 #: Qt platforms without OpenGL widgets (no RasterGLSurface), even where a GL context can be made
 NO_GL_WIDGET_PLATFORMS = ("offscreen", "minimal", "minimalegl", "vnc", "linuxfb", "vkkhrdisplay")
 
@@ -153,12 +157,161 @@ def tick_step(span_mm: float) -> float:
     return TICK_STEPS_MM[-1] * np.ceil(span_mm / (MAX_TICKS * TICK_STEPS_MM[-1]))
 
 
-def axis_ticks(start: float, stop: float, skip_start: bool) -> list[float]:
-    """Tick values on [start, stop] (mm) at :func:`tick_step` of the span, none within half a step of the
-    axis's far end (its name is written there); ``skip_start``: none at the corner (X's first tick says it)."""
-    step = tick_step(stop - start)
+def axis_ticks(start: float, stop: float, skip_start: bool, step: float | None = None) -> list[float]:
+    """Tick values on [start, stop] (mm) every ``step`` (default :func:`tick_step` of the span), none within
+    half a step of the axis's far end (its name is written there); ``skip_start``: none at the corner (X's
+    first tick says it)."""
+    step = tick_step(stop - start) if step is None else step
     vals = np.arange(np.ceil(start / step) * step, stop - 0.5 * step, step)
     return [float(v) for v in vals if not (skip_start and abs(v - start) < 0.5 * step)]
+
+
+def grid_extent(box) -> np.ndarray:
+    """(x0, y0, z0, x1, y1, z1) mm of the floor grid and axes around a scene box (lo, hi) or None: whole
+    GRID_MM squares, one square beyond the scene in X and Y, Z from the floor up at least one square."""
+    if box is None:
+        lo, hi = np.array([-500.0, -500.0, 0.0]), np.array([500.0, 500.0, 500.0])
+    else:
+        lo, hi = box
+    g = GRID_MM
+    x0, y0 = np.floor(np.asarray(lo[:2], float) / g) * g - g
+    x1, y1 = np.ceil(np.asarray(hi[:2], float) / g) * g + g
+    z0 = float(np.floor(lo[2] / g) * g)
+    z1 = max(float(np.ceil(hi[2] / g) * g), z0 + g)
+    return np.array([x0, y0, z0, x1, y1, z1], float)
+
+
+def axis_ends(extent) -> list[tuple[float, float, float]]:
+    """The far ends of the X, Y and Z axes drawn from the grid's corner (x0, y0, z0)."""
+    x0, y0, z0, x1, y1, z1 = (float(v) for v in extent)
+    return [(x1, y0, z0), (x0, y1, z0), (x0, y0, z1)]
+
+
+def tick_anchor(extent, k: int, val: float) -> tuple[float, float, float]:
+    """Where axis ``k``'s number for ``val`` (mm) is written: just outside the grid's edge (X's in front
+    of the grid, Y's to its left, Z's beside the vertical axis), so no two axes' numbers share a line."""
+    x0, y0, z0, x1, y1, _z1 = (float(v) for v in extent)
+    out = 0.04 * max(x1 - x0, y1 - y0)
+    p = [x0, y0, z0]
+    p[k] = val
+    if k == 0:
+        p[1] -= out
+    elif k == 1:
+        p[0] -= out
+    else:
+        p[0] -= out
+        p[1] -= out
+    return tuple(p)
+
+
+def project(view, xyz) -> tuple[float, float] | None:
+    """Where object point ``xyz`` (mm) is drawn in the pyqtgraph GLViewWidget ``view`` (device-independent
+    px, y down), from its camera alone (no GL context is needed); None behind the camera."""
+    from PySide6.QtGui import QVector4D
+    w, h = view.width(), view.height()
+    m = view.projectionMatrix(region=(0, 0, w, h), viewport=(0, 0, w, h)) * view.viewMatrix()
+    v = m.map(QVector4D(float(xyz[0]), float(xyz[1]), float(xyz[2]), 1.0))
+    if v.w() <= 0:
+        return None
+    nx, ny = v.x() / v.w(), v.y() / v.w()
+    return (nx + 1) / 2 * w, (1 - ny) / 2 * h
+
+
+def frame_view(view, extent, margin_px: float = 40.0) -> None:
+    """Aim the GLViewWidget ``view`` at the middle of ``extent`` (see :func:`grid_extent`) and back it off
+    (to at most twice as far) until every corner of the box (the axes' ends and their names with it) is
+    drawn inside the view by ``margin_px`` (by 8 % of a small view)."""
+    lo, hi = np.asarray(extent[:3], float), np.asarray(extent[3:], float)
+    view.setCameraPosition(pos=pg.Vector(*((lo + hi) / 2)), distance=1.45 * float(max(hi - lo)))
+    corners = [(x, y, z) for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]
+    w, h = view.width(), view.height()
+    margin_px = min(margin_px, 0.08 * min(w, h))
+    if margin_px < 4:
+        return
+    for _ in range(5):
+        xy = [project(view, c) for c in corners]
+        if all(q is not None and margin_px <= q[0] <= w - margin_px and margin_px <= q[1] <= h - margin_px
+               for q in xy):
+            return
+        view.setCameraPosition(distance=view.opts["distance"] * 1.15)
+
+
+def text_box(font: QFont):
+    """text -> (x0, y0, x1, y1) px of the text as GLTextItem draws it (left end of its base line at the
+    origin, y down), from the font's metrics."""
+    fm = QFontMetricsF(font)
+
+    def box(text: str) -> tuple[float, float, float, float]:
+        r = fm.boundingRect(text)
+        return r.left(), r.top(), r.right(), r.bottom()
+    return box
+
+
+def _overlap(a, b, pad: float) -> bool:
+    return a[0] < b[2] + pad and b[0] < a[2] + pad and a[1] < b[3] + pad and b[1] < a[3] + pad
+
+
+def axis_labels(view, extent, box_of, pad: float = TICK_PAD_PX) -> list[tuple[int, str, tuple]]:
+    """The axis names and tick numbers of the view as it is framed now: (axis, text, xyz mm) each.
+
+    Each axis's numbers are every step of TICK_STEPS_MM from the one :func:`tick_step` gives (at most
+    MAX_TICKS) upward, the first step whose numbers, as ``box_of(text)`` (see :func:`text_box`) measures
+    them at their projected places, lie inside the view and ``pad`` px apart from one another, from the
+    axis names and from the earlier axes' numbers; failing every step, the single number that fits
+    (nearest the far end), or none.  So a narrow view gets fewer numbers, never crowded ones."""
+    w, h = view.width(), view.height()
+    corner = [float(v) for v in extent[:3]]
+    ends = axis_ends(extent)
+    out: list[tuple[int, str, tuple]] = []
+    taken: list[tuple] = []
+
+    def rect(text, xyz):
+        q = project(view, xyz)
+        if q is None:
+            return None
+        b = box_of(text)
+        return q[0] + b[0], q[1] + b[1], q[0] + b[2], q[1] + b[3]
+
+    for k, end in enumerate(ends):
+        name = f"{'XYZ'[k]} (mm)"
+        out.append((k, name, end))
+        r = rect(name, end)
+        if r is not None:
+            taken.append(r)
+
+    def fits(rects) -> bool:
+        if any(r is None or r[0] < 0 or r[1] < 0 or r[2] > w or r[3] > h for r in rects):
+            return False
+        if any(_overlap(a, b, pad) for i, a in enumerate(rects) for b in rects[i + 1:]):
+            return False
+        return not any(_overlap(a, b, pad) for a in rects for b in taken)
+
+    for k, end in enumerate(ends):
+        start, stop = corner[k], end[k]
+        first = tick_step(stop - start)
+        steps = [s for s in TICK_STEPS_MM if s >= first] or [first]
+        chosen: list[tuple[str, tuple, tuple]] = []
+        candidates = []
+        for step in steps:
+            vals = axis_ticks(start, stop, skip_start=k > 0, step=step)
+            if not vals:
+                continue
+            labels = [(f"{v + 0.0:.0f}", tick_anchor(extent, k, v)) for v in vals]
+            rects = [rect(t, p) for t, p in labels]
+            candidates.append((labels, rects))
+            if fits(rects):
+                chosen = [(t, p, r) for (t, p), r in zip(labels, rects)]
+                break
+        if not chosen and candidates:
+            labels, rects = candidates[0]
+            for (t, p), r in sorted(zip(labels, rects), key=lambda lr: -abs(lr[0][1][k] - start)):
+                if fits([r]):
+                    chosen = [(t, p, r)]
+                    break
+        for t, p, r in chosen:
+            out.append((k, t, p))
+            taken.append(r)
+    return out
 
 
 def _rgba(hexcol: str, alpha: float = 1.0) -> tuple[float, float, float, float]:
@@ -217,7 +370,7 @@ class View3D(QWidget):
         import pyqtgraph.opengl as gl
         v = gl.GLViewWidget()
         v.setBackgroundColor(BACKGROUND)
-        v.setCameraPosition(distance=2000, elevation=22, azimuth=-60)
+        v.setCameraPosition(distance=2000, elevation=ELEVATION_DEG, azimuth=AZIMUTH_DEG)
         self.grid = gl.GLGridItem(color=(255, 255, 255, 40))
         self.grid.setSpacing(GRID_MM, GRID_MM)
         v.addItem(self.grid)
@@ -232,6 +385,11 @@ class View3D(QWidget):
             v.addItem(it)
         self.markers.setGLOptions("translucent")
         self.gl = v
+        self._relabel = QTimer(self)
+        self._relabel.setSingleShot(True)
+        self._relabel.setInterval(RELABEL_MS)
+        self._relabel.timeout.connect(self.place_labels)
+        v.installEventFilter(self)
 
     def _make_fallback(self, why: str) -> None:
         pw = pg.PlotWidget()
@@ -272,69 +430,45 @@ class View3D(QWidget):
 
     def _floor_and_axes(self, box) -> None:
         """The floor grid under the scene (100 mm squares, one square beyond it), the X/Y/Z axes from
-        its corner with at most MAX_TICKS numbered ticks each, written just outside the grid so that
-        no two axes' numbers meet at the corner; the camera framed on a new extent only (an unchanged
-        one keeps the operator's zoom and pan: results refresh often while processing)."""
-        import pyqtgraph.opengl as gl
-        if box is None:
-            lo, hi = np.array([-500.0, -500.0, 0.0]), np.array([500.0, 500.0, 500.0])
-        else:
-            lo, hi = box
-        g = GRID_MM
-        x0, y0 = np.floor(lo[:2] / g) * g - g
-        x1, y1 = np.ceil(hi[:2] / g) * g + g
-        z0 = float(np.floor(lo[2] / g) * g)
-        z1 = max(float(np.ceil(hi[2] / g) * g), z0 + g)
-        extent = np.array([x0, y0, z0, x1, y1, z1])
+        its corner and their names and numbers (:meth:`place_labels`); the camera framed on a new extent
+        only (an unchanged one keeps the operator's zoom and pan: results refresh often while processing)."""
+        extent = grid_extent(box)
         if self._framed is not None and np.allclose(self._framed, extent):
             return
         self._framed = extent
-        for t in self.ticks:
-            self.gl.removeItem(t)
-        self.ticks = []
+        x0, y0, z0, x1, y1, _z1 = extent
         self.grid.resetTransform()
         self.grid.setSize(x1 - x0, y1 - y0)
         self.grid.translate((x0 + x1) / 2, (y0 + y1) / 2, z0)
-        ends = [(x1, y0, z0), (x0, y1, z0), (x0, y0, z1)]
-        font = QFont()
-        font.setPointSize(8)
-        for k, (item, end) in enumerate(zip(self.axes, ends)):
+        for item, end in zip(self.axes, axis_ends(extent)):
             item.setData(pos=np.array([(x0, y0, z0), end]))
-            self.ticks.append(gl.GLTextItem(pos=np.array(end, float), text=f"{'XYZ'[k]} (mm)", color=_hexish(k),
-                                            font=font))
-            start, stop = (x0, y0, z0)[k], end[k]
-            out = 0.04 * float(max(x1 - x0, y1 - y0))          # numbers this far outside the grid's edge
-            for val in axis_ticks(start, stop, skip_start=k > 0):
-                p = [x0, y0, z0]
-                p[k] = val
-                if k == 0:
-                    p[1] -= out                               # X's numbers in front of the grid
-                elif k == 1:
-                    p[0] -= out                               # Y's to its left
-                else:
-                    p[0] -= out                               # Z's beside the vertical axis
-                    p[1] -= out
-                self.ticks.append(gl.GLTextItem(pos=np.array(p), text=f"{val + 0.0:.0f}",
-                                                color=(200, 200, 200, 255), font=font))
+        frame_view(self.gl, extent)
+        self.place_labels()
+
+    def place_labels(self) -> None:
+        """The axis names and tick numbers for the view's size and camera now (:func:`axis_labels`: as many
+        numbers an axis as fit apart); again after every resize, zoom and turn (RELABEL_MS later)."""
+        import pyqtgraph.opengl as gl
+        if self.gl is None or self._framed is None:
+            return
+        for t in self.ticks:
+            self.gl.removeItem(t)
+        self.ticks = []
+        font = QFont()
+        font.setPointSize(TICK_FONT_PT)
+        for k, text, xyz in axis_labels(self.gl, self._framed, text_box(font)):
+            name = text.endswith("(mm)")
+            colour = _hexish(k) if name else (200, 200, 200, 255)
+            self.ticks.append(gl.GLTextItem(pos=np.array(xyz, float), text=text, color=colour, font=font))
         for t in self.ticks:
             self.gl.addItem(t)
-        lo3, hi3 = extent[:3], extent[3:]
-        self.gl.setCameraPosition(pos=pg.Vector(*((lo3 + hi3) / 2)), distance=1.45 * float(max(hi3 - lo3)))
-        self._fit(np.array([[x, y, z] for x in (x0, x1) for y in (y0, y1) for z in (z0, z1)]))
 
-    def _fit(self, corners, margin_px: float = 40.0) -> None:
-        """Back the camera off (to at most twice as far) until every corner of the scene's box (the axes'
-        ends and their names with it) is drawn inside the view by ``margin_px`` (by 8 % of a small view)."""
-        w, h = self.gl.width(), self.gl.height()
-        margin_px = min(margin_px, 0.08 * min(w, h))
-        if margin_px < 4:
-            return
-        for _ in range(5):
-            xy = [self.screen_position(c) for c in corners]
-            if all(q is not None and margin_px <= q[0] <= w - margin_px and margin_px <= q[1] <= h - margin_px
-                   for q in xy):
-                return
-            self.gl.setCameraPosition(distance=self.gl.opts["distance"] * 1.15)
+    def eventFilter(self, obj, event) -> bool:
+        """The GL view resized, zoomed or turned: its numbers are placed again a moment later."""
+        if obj is self.gl and event.type() in (QEvent.Type.Resize, QEvent.Type.Wheel,
+                                               QEvent.Type.MouseButtonRelease):
+            self._relabel.start()
+        return False
 
     def _fallback_axes(self, box) -> None:
         if box is None:
@@ -363,16 +497,7 @@ class View3D(QWidget):
     # -- tests and screenshots ------------------------------------------------------
     def screen_position(self, xyz) -> tuple[float, float] | None:
         """Where object point ``xyz`` (mm) is drawn in the GL widget (device-independent px, y down)."""
-        if self.gl is None:
-            return None
-        w, h = self.gl.width(), self.gl.height()
-        m = self.gl.projectionMatrix(region=(0, 0, w, h), viewport=(0, 0, w, h)) * self.gl.viewMatrix()
-        from PySide6.QtGui import QVector4D
-        v = m.map(QVector4D(float(xyz[0]), float(xyz[1]), float(xyz[2]), 1.0))
-        if v.w() == 0:
-            return None
-        nx, ny = v.x() / v.w(), v.y() / v.w()
-        return (nx + 1) / 2 * w, (1 - ny) / 2 * h
+        return None if self.gl is None else project(self.gl, xyz)
 
 
 def _hexish(k: int):

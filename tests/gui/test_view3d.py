@@ -103,3 +103,70 @@ def test_axis_ticks_are_few_enough_to_stay_apart():
             assert all(b - a == step for a, b in zip(ticks, ticks[1:]))
             assert all(t >= start + 0.5 * step - 1e-9 and t <= start + span - 0.5 * step + 1e-9 for t in ticks)
     assert tick_step(1200.0) == 500.0 and axis_ticks(-100.0, 1100.0, False) == [0.0, 500.0]
+
+
+def _scene_boxes():
+    """The demo's calibration frame with the arm of generalisation takes drawn with their seeds, and the arm alone."""
+    from app.core.synthetic.arm import markers_from_angles
+    from app.core.synthetic.demo import control_points
+    from app.core.synthetic.generalisation import draw_params, make_motion, make_subject
+    from app.widgets.view3d import scene_box
+    _names, frame = control_points()
+    boxes = []
+    from app.core.synthetic.generalisation import FIXED_SEEDS
+    for variant in ("baseline", "small_subject", "large_subject", "combing", "wide_up"):
+        rng = np.random.default_rng(FIXED_SEEDS[variant])
+        p = draw_params(variant, rng)
+        subject = make_subject(p)
+        P = markers_from_angles(subject, make_motion(p, subject, 0, rng))
+        boxes += [scene_box(P, frame), scene_box(P)]
+    return boxes
+
+
+@pytest.mark.qt_log_ignore("QOpenGLWidget is not supported on this platform", extend=True)
+@pytest.mark.parametrize("size", [(150, 300), (185, 370), (230, 370), (320, 420), (700, 640), (1000, 800)])
+def test_tick_numbers_never_overlap_at_any_width(qtbot, size):
+    """The numbers an axis gets follow the view's pixel size: in the narrow column beside the videos (about
+    185 px; "200" used to sit over "0" at the corner) as in the large pane, and after the operator turns the
+    view, every number is drawn inside the view and clear of every other number and axis name, as
+    GLTextItem paints it (left end of the base line at the projected point).  The camera is the real
+    pyqtgraph GLViewWidget's (its matrices need no GL context)."""
+    import pyqtgraph.opengl as gl
+    from PySide6.QtGui import QFont, QFontMetricsF
+    from app.widgets.view3d import (AZIMUTH_DEG, ELEVATION_DEG, TICK_FONT_PT, axis_labels, axis_ticks,
+                                    frame_view, grid_extent, project, text_box)
+    w, h = size
+    font = QFont()
+    font.setPointSize(TICK_FONT_PT)
+    fm = QFontMetricsF(font)
+    for box in _scene_boxes():
+        extent = grid_extent(box)
+        for elevation, azimuth in ((ELEVATION_DEG, AZIMUTH_DEG), (ELEVATION_DEG, -20.0), (45.0, -110.0), (12.0, 30.0)):
+            view = gl.GLViewWidget()
+            view.resize(w, h)
+            view.setCameraPosition(distance=2000, elevation=elevation, azimuth=azimuth)
+            frame_view(view, extent)
+            labels = axis_labels(view, extent, text_box(font))
+            rects = []
+            for k, text, xyz in labels:
+                x, y = project(view, xyz)
+                r = fm.tightBoundingRect(text).translated(x, y)
+                rects.append((k, text, r))
+            numbers = [(k, t, r) for k, t, r in rects if not t.endswith("(mm)")]
+            where = (size, elevation, azimuth, [round(float(v)) for v in extent])
+            for k, t, r in numbers:
+                assert r.left() >= 0 and r.top() >= 0 and r.right() <= w and r.bottom() <= h, (where, t)
+                for k2, t2, r2 in rects:
+                    if r2 is not r:
+                        assert not r.intersects(r2), (where, f"{'XYZ'[k]} {t}", f"{'XYZ'[k2]} {t2}")
+            per_axis = [[float(t) for k, t, _r in numbers if k == a] for a in range(3)]
+            if (elevation, azimuth) == (ELEVATION_DEG, AZIMUTH_DEG):   # as a trial opens, from 150 px up:
+                assert per_axis[0] and per_axis[2], where     # X and Z numbered at least
+            for a, vals in enumerate(per_axis):                # numbers of an axis are one step apart, on its span
+                start, stop = extent[a], extent[a + 3]
+                assert all(start - 1e-6 <= v <= stop for v in vals), (where, a, vals)
+                if len(vals) > 1:
+                    assert len(set(np.round(np.diff(vals), 6))) == 1, (where, a, vals)
+            if (w, elevation, azimuth) == (1000, ELEVATION_DEG, AZIMUTH_DEG):   # the large pane: X and Y in full
+                for a in (0, 1):
+                    assert per_axis[a] == axis_ticks(extent[a], extent[a + 3], skip_start=a > 0), (where, a)

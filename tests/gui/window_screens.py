@@ -6,7 +6,8 @@ Opens a copy of the study (default: the demo's first trial, made if needed) at
 1600 × 960 and writes, each as the screen shows it (``screen_*.png``, the X
 server's pixels) and as ``armcap gui --screenshot`` renders it (``grab_*.png``, :func:`app.widgets.view3d.grab_with_gl`):
 
-* ``results``: the trial, then the Study results page;
+* ``results``: the trial, then the Study results page once its tables are filled (its ``resultsReady``;
+  a failure to read them, or none within a minute, ends the script with that line);
 * ``large3d``: View ▸ Large 3-D view;
 * ``labelling``: Edit ▸ Edit labels;
 * ``cancel``: Process, Cancel after some samples, the view after it;
@@ -54,13 +55,13 @@ def main(argv=None) -> int:
     win.move(0, 0)
     win.show()
 
-    def settle(seconds=0.8, cond=None, timeout=60.0):
+    def settle(seconds=0.8, cond=None, timeout=60.0, what="the window"):
         t = time.perf_counter()
         while (cond is not None and not cond()) or time.perf_counter() - t < seconds:
             app.processEvents()
             time.sleep(0.01)
             if time.perf_counter() - t > timeout:
-                raise SystemExit("timed out")
+                raise SystemExit(f"timed out after {timeout:.0f} s waiting for {what}")
 
     def shoot(name, widget=None):
         widget = widget or win
@@ -73,7 +74,15 @@ def main(argv=None) -> int:
 
     win.open_path(study, args.trial)
     settle(1.0, lambda: win.state.trial is not None and win.frames_ready())
+    filled = {"v": None}
+    win.results_tools.resultsReady.connect(lambda res: filled.__setitem__("v", res))
     win.pages.setCurrentIndex(1)
+    status = win.results_tools.view.status
+    settle(0.0, lambda: filled["v"] is not None or status.text().startswith("cannot"), timeout=60,
+           what="the Study results tables")
+    if filled["v"] is None:
+        raise SystemExit(f"the Study results page says: {status.text()}")
+    print(f"results: {status.text()}")
     shoot("results")
     win.pages.setCurrentIndex(0)
     win.large_3d_action.setChecked(True)
