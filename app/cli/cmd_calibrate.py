@@ -97,7 +97,15 @@ def run_import(args, image_size) -> int:
         cal.camera_name = args.name
     cal.save(args.out)
     imp = cal.imported
-    print(f"imported: {args.import_file} ({imp['format']}, camera {imp['camera']} of {len(cals)})")
-    print(cal.report())
+    print(f"imported: {args.import_file} ({imp['format']}, camera {imp['camera']} of {len(cals)}): "
+          f"{cal.model_label}, units {cal.units}"
+          + (f", image {cal.image_size[0]}x{cal.image_size[1]}" if cal.image_size else ""))
+    p = cal.pose
+    print("camera position ({}): {:.2f} {:.2f} {:.2f}; optical axis {:.4f} {:.4f} {:.4f}".format(
+        cal.units, *p.position, *p.rotation[2]))
+    print("principal distance: {:.2f} px (u), {:.2f} px (v); principal point: {:.2f}, {:.2f} px".format(
+        *p.principal_distance_px, *p.principal_point_px))
+    for w in cal.warnings:
+        print(f"note: {w}")
     print(f"written: {args.out}")
     return 0
