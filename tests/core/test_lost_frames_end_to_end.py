@@ -19,6 +19,9 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 LOST_AT, LOST = 42, 3
+#: camera-2 frames: how near the named frame must be (the lag is checked at splits 5 frames apart, each
+#: side's lag from its median residual, so the split found can sit a split or two past the true one)
+NEAR = 10
 
 
 @pytest.fixture(scope="module")
@@ -49,9 +52,9 @@ def test_frames_lost_without_a_gap_are_named_on_the_output_and_in_sync_json(take
     text, sync = _process(take, "camera2_lost.avi", tmp_path / "out", capsys)
     m = re.search(r"camera 2 lost (\d+) frame\(s\) near its frame (\d+)", text)
     assert m, text
-    assert int(m.group(1)) == LOST and abs(int(m.group(2)) - LOST_AT) <= 5, text
+    assert int(m.group(1)) == LOST and abs(int(m.group(2)) - LOST_AT) <= NEAR, text
     step = sync["lag_step"]
-    assert step["frames"] == LOST and abs(step["camera2_frame"] - LOST_AT) <= 5
+    assert step["frames"] == LOST and abs(step["camera2_frame"] - LOST_AT) <= NEAR
     assert (step["before"], step["after"]) == (3, 0)                 # camera 2 3 frames early, then none
     assert sync["verification"]["verdict"] == "ambiguous"
     assert "camera 2 lost 3 frame(s)" in sync["warning"] and "without a gap in the time stamps" in sync["warning"]
