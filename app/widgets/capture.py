@@ -5,19 +5,26 @@ The cameras are opened by the engine (:mod:`app.core.capture`); the take is reco
 study by :class:`app.workbench.capture_session.CaptureTake`, as ``armcap capture`` does.  The preview
 reads each camera's newest frame a few times a second (:data:`PREVIEW_MS`), so it never slows the
 writers; the checks run on those frames.
+
+The writer processes of the next take are started as soon as the previews start and again right after
+each take (:func:`app.core.capture.recorder.start_writers`), so Record starts recording at once.
+"⌖ Reference marker" lets the operator click the room's fixed marker in each preview: it is found near
+the click in the session's calibration image of that camera and stored in that calibration
+(:func:`app.workbench.capture_session.set_reference_markers`, as ``armcap capture --reference-marker``);
+the checks then compare its place in every frame (the camera was bumped).
 """
 from __future__ import annotations
 
 import time
 
 import numpy as np
-from PySide6.QtCore import QEvent, QPointF, Qt, QTimer
+from PySide6.QtCore import QEvent, QPointF, Qt, QTimer, Signal
 from PySide6.QtGui import QAction, QColor, QImage, QKeySequence, QPainter, QPen, QPixmap
 from PySide6.QtWidgets import (QComboBox, QDockWidget, QGridLayout, QHBoxLayout, QLabel, QLineEdit,
                                QProgressBar, QPushButton, QSizePolicy, QSpinBox, QVBoxLayout, QWidget)
 
 from app.core.capture.checks import MOTION_HIGH, LiveChecker, disk_line
-from app.core.capture.recorder import free_bytes
+from app.core.capture.recorder import free_bytes, start_writers
 from app.core.errors import ArmcapError
 
 #: preview refresh (ms): the checks and the images, not the recording's rate
@@ -25,17 +32,22 @@ PREVIEW_MS = 150
 
 
 class Preview(QLabel):
-    """One camera's newest frame, scaled to fit, with its blobs circled."""
+    """One camera's newest frame, scaled to fit, with its blobs circled and crosses at ``marks``;
+    a left click on the image is ``clicked(camera, u, v)`` in the camera's pixels."""
+
+    clicked = Signal(int, float, float)
 
     def __init__(self, camera: int):
         super().__init__(f"camera {camera}: no camera")
         self.camera = camera
+        self.image_size: tuple[int, int] | None = None
         self.setAlignment(Qt.AlignmentFlag.AlignCenter)
         self.setMinimumSize(320, 240)
         self.setSizePolicy(QSizePolicy.Policy.Expanding, QSizePolicy.Policy.Expanding)
         self.setStyleSheet("background:#111; color:#bbb")
 
-    def show_frame(self, image: np.ndarray, uv: np.ndarray, ok: bool) -> None:
+    def show_frame(self, image: np.ndarray, uv: np.ndarray, ok: bool, marks=()) -> None:
+        """``marks``: ``(u, v, colour)`` crosses (the reference marker's place, the operator's click)."""
         h, w = image.shape[:2]
         img = np.ascontiguousarray(image)
         q = QImage(img.data, w, h, w, QImage.Format.Format_Grayscale8).convertToFormat(QImage.Format.Format_RGB32)
@@ -44,9 +56,43 @@ class Preview(QLabel):
         r = max(4.0, w / 80)
         for u, v in uv:
             p.drawEllipse(QPointF(float(u), float(v)), r, r)
+        for u, v, colour in marks:
+            p.setPen(QPen(QColor(colour), max(1.0, w / 320)))
+            p.drawLine(QPointF(u - 2 * r, v), QPointF(u + 2 * r, v))
+            p.drawLine(QPointF(u, v - 2 * r), QPointF(u, v + 2 * r))
         p.end()
-        self.setPixmap(QPixmap.fromImage(q).scaled(self.size(), Qt.AspectRatioMode.KeepAspectRatio,
+        self.image_size = (w, h)
+        self.setPixmap(QPixmap.fromImage(q).scaled(self.contentsRect().size(), Qt.AspectRatioMode.KeepAspectRatio,
                                                    Qt.TransformationMode.SmoothTransformation))
+
+    def image_point(self, pos) -> tuple[float, float] | None:
+        """The camera pixel (u, v) under widget point ``pos`` (the image is centred, scaled to fit), or
+        None off the image."""
+        pm = self.pixmap()
+        if self.image_size is None or pm is None or pm.isNull():
+            return None
+        r = self.contentsRect()
+        x0 = r.x() + (r.width() - pm.width()) / 2
+        y0 = r.y() + (r.height() - pm.height()) / 2
+        w, h = self.image_size
+        u = (pos.x() - x0) * w / pm.width()
+        v = (pos.y() - y0) * h / pm.height()
+        return (u, v) if 0 <= u < w and 0 <= v < h else None
+
+    def widget_point(self, u: float, v: float) -> QPointF:
+        """Where camera pixel (u, v) is shown in the widget (the inverse of :meth:`image_point`)."""
+        pm, r = self.pixmap(), self.contentsRect()
+        w, h = self.image_size
+        return QPointF(r.x() + (r.width() - pm.width()) / 2 + u * pm.width() / w,
+                       r.y() + (r.height() - pm.height()) / 2 + v * pm.height() / h)
+
+    def mousePressEvent(self, ev):  # noqa: N802 - Qt name
+        at = self.image_point(ev.position()) if ev.button() == Qt.MouseButton.LeftButton else None
+        if at is not None:
+            self.clicked.emit(self.camera, float(at[0]), float(at[1]))
+            ev.accept()
+            return
+        super().mousePressEvent(ev)
 
 
 class CapturePanel(QWidget):
@@ -59,8 +105,12 @@ class CapturePanel(QWidget):
         self.checkers: list[LiveChecker] = []
         self.take = None
         self.result = None
+        self.writers = []                   # the next take's writer processes, started ahead
+        self.reference_clicks: list = [None, None]
         self.messages: list[str] = []
         self.previews = [Preview(1), Preview(2)]
+        for pv in self.previews:
+            pv.clicked.connect(self._preview_clicked)
         self.counts = [QLabel(""), QLabel("")]
         self.checks = [QLabel(""), QLabel("")]
         grid = QGridLayout()
@@ -94,6 +144,13 @@ class CapturePanel(QWidget):
                                      "(as armcap capture --still); the task 'standard' records the "
                                      "standard-position take")
         self.still_button.clicked.connect(self.still)
+        self.reference_button = QPushButton("⌖ Reference marker")
+        self.reference_button.setCheckable(True)
+        self.reference_button.setToolTip("Click the room's fixed marker in each camera's preview: it is found near "
+                                         "the click in the session's calibration image and stored in the session's "
+                                         "calibration (as armcap capture --reference-marker); the checks then say "
+                                         "when a camera was bumped")
+        self.reference_button.toggled.connect(self._reference_mode)
         self.session.editingFinished.connect(self._session_changed)
         self.elapsed = QLabel("00:00.0")
         self.elapsed.setStyleSheet("font-size:16pt; font-family:monospace")
@@ -110,7 +167,8 @@ class CapturePanel(QWidget):
             row.addWidget(wdg)
         row.addStretch(1)
         row2 = QHBoxLayout()
-        for wdg in (self.record_button, self.stop_button, self.still_button, self.elapsed, self.motion, self.disk):
+        for wdg in (self.record_button, self.stop_button, self.still_button, self.reference_button, self.elapsed,
+                    self.motion, self.disk):
             row2.addWidget(wdg)
         row2.addStretch(1)
         lay = QVBoxLayout(self)
@@ -174,12 +232,29 @@ class CapturePanel(QWidget):
         self._session_changed()
         for s in self.sources:
             s.start()
+        self.start_writers()
         self.timer.start()
         self.refresh()
+
+    def start_writers(self) -> None:
+        """The next take's writer processes, started now (they take a second or two to start)."""
+        self.end_writers()
+        if len(self.sources) < 2:
+            return
+        try:
+            self.writers = start_writers(self.sources)
+        except ArmcapError as err:            # Record starts them itself (and says the same)
+            self.say(str(err))
+
+    def end_writers(self) -> None:
+        for w in self.writers:
+            w.finish()
+        self.writers = []
 
     def close_sources(self) -> None:
         if self.take is not None and self.take.recorder is not None and self.result is None:
             self.stop()
+        self.end_writers()
         for s in self.sources:
             s.stop()
         self.sources = []
@@ -192,12 +267,56 @@ class CapturePanel(QWidget):
                                          getattr(self, "expected", 7))
         self._threshold_changed(self.threshold.value())
 
+    # ------------------------------------------------------------------ the reference marker
+    def _reference_mode(self, on: bool) -> None:
+        self.reference_clicks = [None] * len(self.previews)
+        if not on:
+            return
+        if not self.session.text().strip():
+            self.say("give the session first: the reference marker is stored with the session's calibrations")
+            self.reference_button.setChecked(False)
+            return
+        self.say("click the reference marker (fixed in the room) in camera 1's preview, then in camera 2's")
+
+    def _preview_clicked(self, camera: int, u: float, v: float) -> None:
+        if not self.reference_button.isChecked():
+            return
+        self.reference_clicks[camera - 1] = (u, v)
+        missing = [c + 1 for c, uv in enumerate(self.reference_clicks) if uv is None]
+        if missing:
+            self.say(f"camera {camera}: clicked at ({u:.0f}, {v:.0f}); now the reference marker in camera "
+                     f"{missing[0]}'s preview")
+            self.refresh()
+            return
+        self.set_reference(list(self.reference_clicks))
+
+    def set_reference(self, near) -> list[str]:
+        """Store the reference marker found near ``near[c]`` (camera pixels) in each camera's calibration
+        of the session (the engine's :func:`~app.workbench.capture_session.set_reference_markers`)."""
+        from app.workbench.capture_session import set_reference_markers
+        p = self.project()
+        try:
+            if p is None or p.root is None:
+                raise ArmcapError("open or make a study first (File ▸ New study)")
+            lines = set_reference_markers(p, self.session.text().strip(), near)
+        except ArmcapError as err:
+            self.reference_clicks = [None] * len(self.previews)
+            self.say(f"{err} — click again in camera 1's preview")
+            return []
+        self.reference_button.setChecked(False)
+        self._session_changed()
+        self.say("\n".join(lines))
+        self.refresh()
+        return lines
+
     def _threshold_changed(self, value: int) -> None:
         for ch in self.checkers:
             ch.set_threshold(value)
 
     def refresh(self) -> None:
         rec = self.take.recorder if self.take is not None and self.result is None else None
+        for w in self.writers:
+            w.idle()                        # (its ring's name removed once it holds the ring)
         level = 0.0
         for c, s in enumerate(self.sources[:2]):
             f = s.latest
@@ -206,7 +325,12 @@ class CapturePanel(QWidget):
                 continue
             chk = self.checkers[c].check(f.image)
             level = max(level, chk.motion)
-            self.previews[c].show_frame(f.image, chk.uv, chk.count_ok and chk.reference_ok)
+            marks = []
+            if self.checkers[c].reference_uv is not None:
+                marks.append((*self.checkers[c].reference_uv, "#3cf"))
+            if c < len(self.reference_clicks) and self.reference_clicks[c] is not None:
+                marks.append((*self.reference_clicks[c], "#ff3"))
+            self.previews[c].show_frame(f.image, chk.uv, chk.count_ok and chk.reference_ok, marks)
             line = f"camera {c + 1}: {info.width}×{info.height} at {info.fps:g} frames/s"
             if rec is not None:
                 st = rec.cameras[c].stats
@@ -245,10 +369,13 @@ class CapturePanel(QWidget):
                                     trial=self.trial.text().strip() or None, codec=self.codec.currentText(),
                                     add_missing_subject=True, add_missing_task=False)
             self.result = None
-            self.take.start(self.sources)
+            writers, self.writers = self.writers, []       # the recorder owns them now
+            self.take.start(self.sources, writers=writers)
         except ArmcapError as err:
             self.take = None
             self.say(str(err))
+            if not self.writers:                            # given to a recorder that failed: the next ones
+                self.start_writers()
             return
         self.record_button.setEnabled(False)
         self.stop_button.setEnabled(True)
@@ -273,6 +400,7 @@ class CapturePanel(QWidget):
         self.record_button.setEnabled(True)
         self.stop_button.setEnabled(False)
         self.fill_study()
+        self.start_writers()                   # the next take's
 
     def still(self) -> list:
         """One frame of each camera into the session's calibration images (``armcap capture --still``)."""

@@ -149,12 +149,15 @@ class CaptureTake:
     def trial_id(self) -> str:
         return f"{self.subject}/{self.task}/{self.trial}"
 
-    def start(self, sources: list[CameraSource], open_file=open) -> Recorder:
-        """Start recording the (open) sources."""
+    def start(self, sources: list[CameraSource], open_file=open, writers=None) -> Recorder:
+        """Start recording the (open) sources, with the writer processes ``writers`` started ahead for
+        them when given (:func:`app.core.capture.recorder.start_writers`; the recorder owns them then)."""
         if len(sources) < 2:
+            for w in writers or []:
+                w.finish()
             raise CaptureError(f"{len(sources)} camera(s): a take needs two or more")
         self.sources = list(sources)
-        self.recorder = Recorder(self.sources, self.folder, codec=self.codec, open_file=open_file)
+        self.recorder = Recorder(self.sources, self.folder, codec=self.codec, open_file=open_file, writers=writers)
         self.started = _dt.datetime.now().astimezone().isoformat(timespec="seconds")
         return self.recorder
 

@@ -51,10 +51,11 @@ class Recording(SimulatedCamera):
         return f
 
 
-def record(sources, folder, codec="ffv1", open_file=open) -> Recorder:
-    for s in sources:
-        s.open()
-    rec = Recorder(sources, folder, codec=codec, open_file=open_file)
+def record(sources, folder, codec="ffv1", open_file=open, writers=None, opened=False) -> Recorder:
+    if not opened:
+        for s in sources:
+            s.open()
+    rec = Recorder(sources, folder, codec=codec, open_file=open_file, writers=writers)
     deadline = time.monotonic() + 30
     while not rec.sources_ended() and not rec.error and time.monotonic() < deadline:
         time.sleep(0.02)
@@ -80,6 +81,58 @@ def test_ffv1_frames_equal_the_delivered_frames_and_time_stamps_are_monotonic(tm
         for col in ("pts", "host_s", "device_s"):
             assert np.all(np.diff(ts[col]) > 0), col
         assert v.findings()["dropped"] == []
+
+
+def wait_idle(writers, seconds: float = 60.0) -> None:
+    deadline = time.monotonic() + seconds
+    while not all(w.idle() for w in writers) and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert all(w.idle() for w in writers), [w.process.exitcode for w in writers]
+
+
+def test_writers_started_ahead_record_the_take_bit_for_bit(tmp_path):
+    """Writers started before the take (as the Capture dock does while its previews run) wait with their
+    ring attached (its name already removed: a kill leaves none behind) and are the ones that record."""
+    from app.core.capture.recorder import start_writers
+    frames = [scene_frames(20, 5), scene_frames(26, 6)]
+    srcs = [Recording(frames=frames[0], fps=30.0), Recording(frames=frames[1], fps=30.0)]
+    for s in srcs:
+        s.open()
+    writers = start_writers(srcs)
+    wait_idle(writers)
+    assert [w.video_path for w in writers] == [None, None] and not list(tmp_path.iterdir())   # no take yet
+    assert not any((Path("/dev/shm") / w.ring_name.lstrip("/")).exists() for w in writers)
+    pids = [w.pid for w in writers]
+    rec = record(srcs, tmp_path / "take", writers=writers, opened=True)
+    assert rec.error is None
+    assert [c.pid for c in rec.cameras] == pids and all(c is w for c, w in zip(rec.cameras, writers))
+    for s, cam, want in zip(srcs, rec.cameras, frames):
+        v = open_video(cam.video_path)
+        assert len(v) == len(want) == cam.stats.frames
+        assert all(np.array_equal(v.frame(i), f) for i, f in enumerate(want))
+        assert cam.process.exitcode == 0
+    assert not rec.cameras[0].fits(1, srcs[0])          # a writer records one take
+
+
+def test_writers_started_for_other_cameras_are_ended_and_an_unused_writer_writes_nothing(tmp_path):
+    from app.core.capture.recorder import start_writers
+    srcs = [SimulatedCamera(frames=scene_frames(12, c), fps=30.0) for c in range(2)]
+    others = [SimulatedCamera(frames=scene_frames(12, c, w=160, h=120), fps=30.0) for c in range(2)]
+    for s in srcs + others:
+        s.open()
+    stale = start_writers(others)
+    assert not stale[0].fits(1, srcs[0]) and stale[0].fits(1, others[0]) and not stale[1].fits(1, others[1])
+    rec = record(srcs, tmp_path / "take", writers=stale, opened=True)
+    assert rec.error is None and [c.stats.frames for c in rec.cameras] == [12, 12]
+    assert not set(c.pid for c in rec.cameras) & set(w.pid for w in stale)
+    assert all(w.process.exitcode == 0 for w in stale)       # ended, having written nothing
+    assert sorted(p.name for p in (tmp_path / "take").iterdir()) == [
+        "camera1.mkv", "camera1_timestamps.csv", "camera2.mkv", "camera2_timestamps.csv"]
+    unused = start_writers(srcs)
+    unused[0].finish()                                       # even before it has started
+    wait_idle(unused[1:])
+    unused[1].finish()
+    assert [w.process.exitcode for w in unused] == [0, 0]
 
 
 def test_a_camera_that_drops_frames_is_reported_at_the_right_frame_numbers(tmp_path):

@@ -9,6 +9,8 @@ frames the camera dropped (gaps in its time stamps, at their frame numbers), fra
 dropped (no free slot: the writer fell :data:`app.core.capture.frame_ring.RING_SECONDS` behind),
 bytes written.  A write the file system refuses (a full disk) stops the whole recording: what was
 written is kept and playable, and :attr:`Recorder.error` says why.  ``stop()`` writes the files whole.
+The writer processes may be started ahead (:func:`start_writers`, as the Capture dock does when its
+previews start and after each take), so that recording starts without waiting for them.
 """
 from __future__ import annotations
 
@@ -27,7 +29,7 @@ from app.core.capture.errors import CaptureError
 from app.core.capture.frame_ring import FrameRing, ring_slots
 from app.core.capture.frames import CapturedFrame
 from app.core.capture.video_file import CODECS
-from app.core.capture.writer_process import WriterSpec, run_writer
+from app.core.capture.writer_process import WriterRing, WriterSpec, run_writer
 
 #: seconds a writer process may take to start (import its codecs, open its files)
 START_TIMEOUT_S = 120.0
@@ -54,32 +56,36 @@ def writer_context():
 
 
 class CameraRecorder:
-    """One camera's writer process and the program's side of it: ``put(frame)`` from the camera's
-    thread once :meth:`begin` has set the recording's zero, ``finish()`` at the end."""
+    """One camera's writer process and the program's side of it.  Made ahead of the take (the process
+    starts and imports its codecs while the operator looks at the previews: :func:`start_writers`),
+    then :meth:`open` gives it the take's files, :meth:`wait_ready` waits for them to be open,
+    ``put(frame)`` from the camera's thread once :meth:`begin` has set the recording's zero, and
+    ``finish()`` at the end (also of a writer never opened)."""
 
-    def __init__(self, camera: int, source: CameraSource, folder: Path, codec: str, on_error, open_file=open):
+    def __init__(self, camera: int, source: CameraSource):
         info = source.info
-        self.camera, self.source, self.codec = camera, source, codec
-        self.video_path = Path(folder) / f"camera{camera}{CODECS[codec]}"
-        self.timestamps_path = Path(folder) / f"camera{camera}_timestamps.csv"
+        self.camera, self.source, self.codec = camera, source, None
+        self.video_path: Path | None = None
+        self.timestamps_path: Path | None = None
+        self.size = (int(info.width), int(info.height))
         self.t0 = float("inf")
         self.stats = CameraStats()
         self.error: str | None = None
-        self._on_error = on_error
+        self._on_error = None
         self._accepting = False
+        self._opened = False
+        self._idle = False
         self._send_lock = threading.Lock()
         slots = ring_slots(info.fps, info.height, info.width, camera)
         self._ring = FrameRing.create(slots, info.height, info.width)
         self._free: queue.SimpleQueue = queue.SimpleQueue()
         for s in range(slots):
             self._free.put(s)
-        clock_name = "the simulated camera's clock" if info.kind == "simulated" else f"{info.backend} buffer time"
-        spec = WriterSpec(camera, str(self.video_path), str(self.timestamps_path), codec, float(info.fps),
-                          int(info.width), int(info.height), info.describe(), clock_name, self._ring.name, slots)
+        ring = WriterRing(camera, self._ring.name, slots, int(info.height), int(info.width))
         ctx = writer_context()
         jobs_r, self._jobs = ctx.Pipe(duplex=False)
         self._done, done_w = ctx.Pipe(duplex=False)
-        self.process = ctx.Process(target=run_writer, args=(spec, open_file, jobs_r, done_w),
+        self.process = ctx.Process(target=run_writer, args=(ring, jobs_r, done_w),
                                    name=f"armcap writer camera {camera}", daemon=True)
         try:
             self.process.start()
@@ -97,14 +103,63 @@ class CameraRecorder:
     def pid(self) -> int | None:
         return self.process.pid
 
+    @property
+    def ring_name(self) -> str:
+        """The name of the camera's ring of frames in shared memory (removed once the writer holds it)."""
+        return self._ring.name
+
+    def idle(self) -> bool:
+        """True once the writer has started and waits for a take (asked without waiting); its ring's
+        name is removed then (both sides hold the ring: no name left behind by a kill)."""
+        if not self._idle and not self._opened and not self._finished:
+            try:
+                if self._done.poll(0):
+                    self._answer(0)
+            except (EOFError, OSError):
+                pass
+        return self._idle
+
+    def fits(self, camera: int, source: CameraSource) -> bool:
+        """This writer, not yet given a take and still running, was started for ``source`` as camera ``camera``."""
+        info = source.info
+        return (self.camera == camera and self.source is source and not self._opened and not self._finished
+                and self.size == (int(info.width), int(info.height)) and self.process.is_alive())
+
+    def _answer(self, timeout_s: float):
+        """The writer's next answer other than ``("idle",)`` (None when none came in ``timeout_s``)."""
+        deadline = time.monotonic() + timeout_s
+        while self._done.poll(max(0.0, deadline - time.monotonic())):
+            msg = self._done.recv()
+            if msg[0] != "idle":
+                return msg
+            self._idle = True
+            self._ring.unlink()
+        return None
+
+    def open(self, folder, codec: str, on_error, open_file=open) -> None:
+        """Give the writer its take: ``camera<N>.mkv|avi`` and ``camera<N>_timestamps.csv`` in ``folder``."""
+        info = self.source.info
+        self.codec = codec
+        self.video_path = Path(folder) / f"camera{self.camera}{CODECS[codec]}"
+        self.timestamps_path = Path(folder) / f"camera{self.camera}_timestamps.csv"
+        self._on_error = on_error
+        clock_name = "the simulated camera's clock" if info.kind == "simulated" else f"{info.backend} buffer time"
+        spec = WriterSpec(self.camera, str(self.video_path), str(self.timestamps_path), codec, float(info.fps),
+                          int(info.width), int(info.height), info.describe(), clock_name)
+        self._opened = True
+        try:
+            self._jobs.send(("open", spec, open_file))
+        except OSError:                 # the writer is gone: wait_ready says how it ended
+            pass
+
     def wait_ready(self, timeout_s: float = START_TIMEOUT_S) -> None:
         """Wait until the writer has its files open; refused in one line when it cannot open them."""
         why = f"did not start within {timeout_s:g} s"
         try:
-            if self._done.poll(timeout_s):
-                msg = self._done.recv()
+            msg = self._answer(timeout_s)
+            if msg is not None:
                 if msg[0] == "ready":
-                    self._ring.unlink()     # both sides hold it now: no name left behind by a kill
+                    self._ring.unlink()
                     self._collector = threading.Thread(target=self._collect, name=f"writer camera {self.camera} results",
                                                        daemon=True)
                     self._collector.start()
@@ -144,7 +199,8 @@ class CameraRecorder:
         self._accepting = False
         if self.error is None:
             self.error = message
-            self._on_error(message)
+            if self._on_error is not None:
+                self._on_error(message)
 
     def _collect(self) -> None:
         """The writer's answers: counts, slots given back, its error."""
@@ -201,29 +257,57 @@ class CameraRecorder:
         self._ring.unlink()
 
 
+def start_writers(sources: list[CameraSource]) -> list[CameraRecorder]:
+    """A writer process for each (open) source, started now for a :class:`Recorder` made later
+    (``writers=``): a process takes a second or two to start and import its codecs, which Record then
+    does not wait for.  Writers never given to a Recorder are ended with ``finish()``."""
+    out: list[CameraRecorder] = []
+    try:
+        for c, s in enumerate(sources):
+            out.append(CameraRecorder(c + 1, s))
+    except BaseException:
+        for w in out:
+            w.finish()
+        raise
+    return out
+
+
 class Recorder:
     """Both (all) cameras recorded into ``folder`` (created): ``camera<N>.mkv|avi`` and
     ``camera<N>_timestamps.csv``.  The sources must be open; they are started here when not yet
-    running (a preview may already run them).  The writers are started first; once every one has
-    its files open, every camera's frames from one common instant on are recorded, so the host time
-    stamps of the two files share one zero."""
+    running (a preview may already run them).  The writers are those of ``writers`` started ahead
+    for these sources (:func:`start_writers`; the Recorder owns them: one that does not fit its
+    camera is ended) or else started here; once every one has its files open, every camera's frames
+    from one common instant on are recorded, so the host time stamps of the two files share one zero."""
 
-    def __init__(self, sources: list[CameraSource], folder, codec: str = "ffv1", open_file=open):
+    def __init__(self, sources: list[CameraSource], folder, codec: str = "ffv1", open_file=open,
+                 writers: list[CameraRecorder] | None = None):
+        spare = list(writers or [])
         if codec not in CODECS:
+            for w in spare:
+                w.finish()
             raise CaptureError(f"--codec {codec}: choose one of {', '.join(CODECS)}")
         self.folder = Path(folder)
-        self.folder.mkdir(parents=True, exist_ok=True)
         self.sources, self.codec = list(sources), codec
         self.error: str | None = None
         self.stopped = threading.Event()
         self.cameras: list[CameraRecorder] = []
         try:
+            self.folder.mkdir(parents=True, exist_ok=True)
             for c, s in enumerate(self.sources):
-                self.cameras.append(CameraRecorder(c + 1, s, self.folder, codec, self._failed, open_file=open_file))
+                w = next((w for w in spare if w.fits(c + 1, s)), None)
+                if w is not None:
+                    spare.remove(w)
+                self.cameras.append(w if w is not None else CameraRecorder(c + 1, s))
+            for w in spare:
+                w.finish()
+            spare = []
+            for cam in self.cameras:
+                cam.open(self.folder, codec, self._failed, open_file=open_file)
             for cam in self.cameras:
                 cam.wait_ready()
         except BaseException:
-            for cam in self.cameras:
+            for cam in self.cameras + spare:
                 cam.finish()
             raise
         self.t0 = time.monotonic()

@@ -2,11 +2,16 @@
 time-stamp side file, so that encoding (FFV1, JPEG) and muxing never hold the recording program's
 interpreter lock, and two cameras are written on two cores.
 
-The program (:class:`app.core.capture.recorder.CameraRecorder`) puts each frame into a slot of the
-camera's :class:`app.core.capture.frame_ring.FrameRing` and sends ``(slot, host_s, device_s)``
-down the ``jobs`` pipe (``slot`` −1: a frame that found no free slot, lost, so that its gap is not
-counted as the camera's); ``None`` ends the recording.  The writer answers on the ``done`` pipe:
+The writer is started ahead of the take (:class:`WriterRing`: only the camera's ring of frames is
+known then), imports its codecs, attaches the ring and waits.  The program
+(:class:`app.core.capture.recorder.CameraRecorder`) then sends ``("open", WriterSpec, open_file)``:
+the files of the take; ``None`` (or the program gone) before it ends an unused writer, nothing
+written.  Recording, the program puts each frame into a slot of the camera's
+:class:`app.core.capture.frame_ring.FrameRing` and sends ``(slot, host_s, device_s)`` down the
+``jobs`` pipe (``slot`` −1: a frame that found no free slot, lost, so that its gap is not counted as
+the camera's); ``None`` ends the recording.  The writer answers on the ``done`` pipe:
 
+* ``("idle",)`` once started, its ring attached (the program may remove the ring's name then);
 * ``("ready",)`` once both files are open, or ``("failed", line)`` when they cannot be;
 * ``("frame", slot, bytes_written, write_s, dropped, lost)`` for each frame written (``dropped``: the
   camera's drop just before it, ``{"after_frame", "missing"}``, or None; ``lost``: the frames armcap
@@ -34,9 +39,20 @@ from app.core.capture.video_file import VideoFile
 
 
 @dataclass(frozen=True)
+class WriterRing:
+    """What a writer process is started with: camera ``camera``'s (1-based) ring ``ring_name`` of
+    ``slots`` grey frames ``height`` × ``width``."""
+    camera: int
+    ring_name: str
+    slots: int
+    height: int
+    width: int
+
+
+@dataclass(frozen=True)
 class WriterSpec:
-    """What one writer process writes: camera ``camera`` (1-based) into ``video_path`` with ``codec``
-    and ``timestamps_path``, its frames from the ring ``ring_name`` of ``slots`` frames."""
+    """The take a started writer writes: its camera into ``video_path`` with ``codec`` and
+    ``timestamps_path``."""
     camera: int
     video_path: str
     timestamps_path: str
@@ -46,8 +62,6 @@ class WriterSpec:
     height: int
     info_line: str
     clock_name: str
-    ring_name: str
-    slots: int
 
 
 def _tell(done, message) -> None:
@@ -57,10 +71,24 @@ def _tell(done, message) -> None:
         pass
 
 
-def run_writer(spec: WriterSpec, open_file, jobs, done) -> None:
+def run_writer(ring_spec: WriterRing, jobs, done) -> None:
     """The writer process's body (see the module's note)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    ring = FrameRing.attach(spec.ring_name, spec.slots, spec.height, spec.width)
+    ring = FrameRing.attach(ring_spec.ring_name, ring_spec.slots, ring_spec.height, ring_spec.width)
+    _tell(done, ("idle",))
+    try:
+        job = jobs.recv()
+    except (EOFError, OSError):          # the program ended before a take: nothing to write
+        job = None
+    if job is None:
+        ring.close()
+        return
+    _kind, spec, open_file = job
+    if (spec.height, spec.width) != (ring_spec.height, ring_spec.width):
+        _tell(done, ("failed", (f"camera {spec.camera}: the writer was started for {ring_spec.width}x"
+                                f"{ring_spec.height} frames, the camera gives {spec.width}x{spec.height}")))
+        ring.close()
+        return
     try:
         video = VideoFile(spec.video_path, spec.codec, spec.fps, spec.width, spec.height, open_file=open_file)
     except (OSError, CaptureError) as err:
