@@ -8,7 +8,7 @@ writers; the checks run on those frames.
 
 The writer processes of the next take are started as soon as the previews start and again right after
 each take (:func:`app.core.capture.recorder.start_writers`), so Record starts recording at once.
-"⌖ Reference marker" lets the operator click the room's fixed marker in each preview: it is found near
+"⊕ Reference marker" lets the operator click the room's fixed marker in each preview: it is found near
 the click in the session's calibration image of that camera and stored in that calibration
 (:func:`app.workbench.capture_session.set_reference_markers`, as ``armcap capture --reference-marker``);
 the checks then compare its place in every frame (the camera was bumped).
@@ -144,7 +144,7 @@ class CapturePanel(QWidget):
                                      "(as armcap capture --still); the task 'standard' records the "
                                      "standard-position take")
         self.still_button.clicked.connect(self.still)
-        self.reference_button = QPushButton("⌖ Reference marker")
+        self.reference_button = QPushButton("⊕ Reference marker")
         self.reference_button.setCheckable(True)
         self.reference_button.setToolTip("Click the room's fixed marker in each camera's preview: it is found near "
                                          "the click in the session's calibration image and stored in the session's "
