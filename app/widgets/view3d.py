@@ -93,6 +93,8 @@ def grab_with_gl(widget: QWidget):
     from PySide6.QtCore import QPoint
     from PySide6.QtGui import QPainter
     from PySide6.QtOpenGLWidgets import QOpenGLWidget
+    for v3 in widget.findChildren(View3D) + ([widget] if isinstance(widget, View3D) else []):
+        v3.flush_labels()                             # a resize just now: its numbers for the size it has
     pm = widget.grab()
     views = [v for v in widget.findChildren(QOpenGLWidget) if v.isVisible() and v.width() > 0]
     if views:
@@ -462,6 +464,12 @@ class View3D(QWidget):
             self.ticks.append(gl.GLTextItem(pos=np.array(xyz, float), text=text, color=colour, font=font))
         for t in self.ticks:
             self.gl.addItem(t)
+
+    def flush_labels(self) -> None:
+        """Place the numbers now when a resize, zoom or turn waits for them (see :meth:`place_labels`)."""
+        if self.gl is not None and self._relabel.isActive():
+            self._relabel.stop()
+            self.place_labels()
 
     def eventFilter(self, obj, event) -> bool:
         """The GL view resized, zoomed or turned: its numbers are placed again a moment later."""
