@@ -2,8 +2,8 @@
 
 A figure's drawing (SVG text, a one-page PDF, a PNG) is stored under a key
 made of the SHA-256 of the trial's result files (:data:`TRIAL_RESULT_FILES`),
-the figure's name and parameters, and the engine's source (app/core) and
-this armcap version: a trial whose files did not change
+the figure's name and parameters, and the source that makes a report
+(:data:`REPORT_CODE`) and this armcap version: a trial whose files did not change
 is not drawn again, by the trial report, the study report or another format,
 and a changed file, or changed code, draws it anew.  Nothing is ever
 looked up by time stamps.
@@ -32,15 +32,18 @@ TRIAL_RESULT_FILES = ("trial.json", "points3d.csv", "angles.csv", "angles_correc
                       "camera2_tracks.csv", "camera3_tracks.csv", "sync.json", "calibration1.json",
                       "calibration2.json", "calibration3.json")
 ENV = "ARMCAP_FIGURE_CACHE"
+#: The packages of app/core whose source makes a report (hashed into every key).
+REPORT_CODE = ("report", "study", "formats", "kinematics")
 
 
 @functools.lru_cache(maxsize=1)
 def code_digest() -> str:
-    """SHA-256 of the engine's source (app/core: the figures, the reports and the tables they are
-    built from) and the armcap version: a change of either makes every figure and report anew."""
+    """SHA-256 of the source a report is made by (:data:`REPORT_CODE`: the figures and reports, the
+    study tables, the trial-folder reader, the angle conventions) and the armcap version: a change
+    of either makes every figure and report anew."""
     h = hashlib.sha256(__version__.encode())
     core = Path(__file__).resolve().parents[1]
-    for p in sorted(core.rglob("*.py")):
+    for p in sorted(q for pkg in REPORT_CODE for q in (core / pkg).rglob("*.py")):
         h.update(p.relative_to(core).as_posix().encode() + b"\0" + p.read_bytes())
     return h.hexdigest()
 
