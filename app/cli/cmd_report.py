@@ -76,13 +76,19 @@ def run(args) -> int:
                                     "overwrite": args.force})
         print(f"trial {ref.id}: {len(written)} files written to {out}")
         return 0
+    if not args.force:                      # an earlier report: refused once, before any trial is drawn
+        from app.core.formats.export import check_targets
+        check_targets([out / f"study_report.{f}" for f in ("pdf", "html") if f in fmts], False)
+    results = []
+    if not args.no_trials:                  # the trials first, on every core: the study report then takes
+        jobs = [{"id": r.id, "path": str(r.path),  # its example figures from the figure cache
+                 "outdir": str(out / "trials" / r.subject / r.task / r.trial),
+                 "formats": fmts, "overwrite": args.force} for r in study.trials]
+        results = run_batch(trial_report_job, jobs, workers=args.jobs, progress=_progress)
     written = write_study_report(study, out, fmts, angles=args.angles, overwrite=args.force,
                                  trial_links=None if args.no_trials else trial_report_links(study, fmts))
     print(f"study {study.name}: {len(written)} files written to {out}", flush=True)
     if args.no_trials:
         return 0
-    jobs = [{"id": r.id, "path": str(r.path), "outdir": str(out / "trials" / r.subject / r.task / r.trial),
-             "formats": fmts, "overwrite": args.force} for r in study.trials]
-    results = run_batch(trial_report_job, jobs, workers=args.jobs, progress=_progress)
     print(summary_line(results))
     return 1 if any(r.error for r in results) else 0
