@@ -1,8 +1,12 @@
 """The PDF page composition of the reports: text and tables flowed onto A4
 landscape pages of a matplotlib PdfPages (page footers with the software
 version and page number, flagged cells in :data:`FLAG_COLOR`), small plots
-inline, and the figures on pages of their own (their one-page PDFs,
-drawn once and kept in :mod:`.figure_cache`, merged in with pypdf).
+inline, and the figures on pages of their own: a figure not drawn before is
+drawn onto its page in the same PdfPages document (its fonts embedded once
+for the whole file, with the text's), and a figure whose one-page PDF the
+:mod:`.figure_cache` holds is merged in from it with pypdf.  A figure page
+drawn in place is cut out as a one-page PDF (:func:`page_pdfs`) for the
+cache, so another report reuses it without drawing.
 
 Text is measured with the renderer's font metrics (not guessed from a
 character count), so a cell never runs into its neighbour and nothing passes
@@ -166,6 +170,7 @@ class PdfFlow:
         self.pages = 0
         self.text_pages = 0   # pages drawn here; the figure pages are merged in after
         self.inserts: list[tuple[int, bytes]] = []   # (text pages before it, one-page PDF)
+        self.placed: dict[str, int] = {}             # figure key -> its page (0-based) when drawn in place
         self.avail = PAGE[0] - 2 * MARGIN
 
     # -- pages -----------------------------------------------------------
@@ -327,11 +332,17 @@ class PdfFlow:
             self.y += 7.0 * self.LINE / 72
         self.y += 0.08
 
-    def figure(self, pdf_page: bytes):
-        """A figure on a page of its own: its one-page PDF (drawn once, kept in
-        the figure cache) is merged in at this place when the file is closed."""
+    def figure(self, page, key: str = ""):
+        """A figure on a page of its own: ``page`` is its one-page PDF (bytes,
+        kept in the figure cache), merged in at this place when the file is
+        closed, or a matplotlib Figure, drawn here onto the document's next page."""
         self.flush()
-        self.inserts.append((self.text_pages, pdf_page))
+        if isinstance(page, (bytes, bytearray)):
+            self.inserts.append((self.text_pages, bytes(page)))
+        else:
+            self.pdf.savefig(page)
+            self.placed[key] = self.pages
+            self.text_pages += 1
         self.pages += 1
 
     def close(self):
@@ -357,11 +368,13 @@ def _keep_height(flow: PdfFlow, blocks, i: int) -> float:
     return h
 
 
-def write_pdf_pages(rep, path: Path, figure_pdfs: dict) -> int:
+def write_pdf_pages(rep, path: Path, figure_pdfs: dict, placed: dict | None = None) -> int:
     """Lay a :class:`~app.core.report.report.Report` out as a PDF at ``path``
-    (written atomically): its title, then each block in order, the figures
-    from their already drawn one-page PDFs ``figure_pdfs`` (key -> bytes);
-    returns the number of pages."""
+    (written atomically): its title, then each block in order, each figure
+    from ``figure_pdfs`` (key -> its one-page PDF bytes, merged in, or a
+    matplotlib Figure, drawn in place); returns the number of pages.
+    ``placed``, when given, receives key -> page index (0-based) of each
+    figure drawn in place."""
     from matplotlib.backends.backend_pdf import PdfPages
 
     with matplotlib.rc_context(F.RC), atomic_target(path) as tmp:
@@ -371,9 +384,14 @@ def write_pdf_pages(rep, path: Path, figure_pdfs: dict) -> int:
                 flow = PdfFlow(pdf, rep.title)
                 _flow_blocks(flow, rep, figure_pdfs)
                 flow.close()
-            _merge_pages(text_tmp, flow.inserts, tmp, rep.title)
+            if flow.inserts:
+                _merge_pages(text_tmp, flow.inserts, tmp, rep.title)
+            else:
+                text_tmp.replace(tmp)
         finally:
             text_tmp.unlink(missing_ok=True)
+    if placed is not None:
+        placed.update(flow.placed)
     return flow.pages
 
 
@@ -399,7 +417,7 @@ def _flow_blocks(flow: PdfFlow, rep, figure_pdfs: dict) -> None:
             flow.paragraph("; ".join(t if Path(str(h)).is_absolute() else f"{t}: {h}"
                                      for t, h in b.items), size=7.0)
         elif b.kind == "figure" and b.key in figure_pdfs:
-            flow.figure(figure_pdfs[b.key])
+            flow.figure(figure_pdfs[b.key], b.key)
 
 
 def _merge_pages(text_pdf: Path, inserts: list[tuple[int, bytes]], out: Path, title: str) -> None:
@@ -421,3 +439,22 @@ def _merge_pages(text_pdf: Path, inserts: list[tuple[int, bytes]], out: Path, ti
     writer.add_metadata({"/Title": title, "/Creator": f"armcap {__version__}"})
     with open(out, "wb") as f:
         writer.write(f)
+
+
+def page_pdfs(path: Path, pages: dict) -> dict:
+    """key -> a one-page PDF (bytes) of page ``pages[key]`` (0-based) of the
+    PDF at ``path``: a figure drawn in place, cut out for the figure cache."""
+    import io
+
+    from pypdf import PdfReader, PdfWriter
+    if not pages:
+        return {}
+    reader = PdfReader(path)
+    out = {}
+    for key, i in pages.items():
+        writer = PdfWriter()
+        writer.add_page(reader.pages[i])
+        b = io.BytesIO()
+        writer.write(b)
+        out[key] = b.getvalue()
+    return out

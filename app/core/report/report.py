@@ -24,7 +24,7 @@ from app.core.report import figures as F
 from app.core.report import html_writer
 from app.core.report import tables as T
 from app.core.report.figure_cache import FigureCache, figure_key, trial_digest
-from app.core.report.pdf_layout import write_pdf_pages
+from app.core.report.pdf_layout import page_pdfs, write_pdf_pages
 from app.core.report.report_table import ReportTable, task_label
 from app.core.report.settings_rows import settings_rows
 from app.core.report.tables_ranges import (
@@ -118,7 +118,9 @@ class Report:
     def draw_figures(self, formats=("pdf", "html"), cache: FigureCache | None = None) -> dict:
         """key -> {format: bytes} of every figure and plot, for the given
         report formats (:func:`drawings_needed`); each figure is drawn once,
-        and not at all when the cache holds its drawings."""
+        and not at all when the cache holds its drawings (a PDF page the
+        cache lacks is left to :meth:`write_pdf`: see :func:`draw_block`).
+        Pass the result to :func:`release_figures` when done."""
         cache = cache if cache is not None else FigureCache()
         fig_fmts = [f for f in ("svg", "png") if f in formats]
         return {b.key: draw_block(b, drawings_needed(b, formats, fig_fmts), cache)
@@ -142,13 +144,32 @@ class Report:
             drawn = self.draw_figures(("html", "png") if embed == "png" else ("html",))
         return html_writer.write_html(self, path, drawn, embed=embed, csv_dir=csv_dir, now=_now())
 
-    def write_pdf(self, path, overwrite: bool = False, drawn: dict | None = None) -> int:
-        """PDF via PdfPages (page layout: :mod:`.pdf_layout`); returns the number of pages."""
+    def write_pdf(self, path, overwrite: bool = False, drawn: dict | None = None,
+                  cache: FigureCache | None = None) -> int:
+        """PDF via PdfPages (page layout: :mod:`.pdf_layout`); returns the number of pages.
+        A figure whose one-page PDF ``drawn`` does not hold is drawn onto its
+        page of this file, and that page then kept in ``cache`` (when given)
+        for the next report that shows the figure."""
         from app.core.formats.export import check_targets
         path = Path(path)
         check_targets([path], overwrite)
-        drawn = drawn if drawn is not None else self.draw_figures(("pdf",))
-        return write_pdf_pages(self, path, {k: d["pdf"] for k, d in drawn.items() if "pdf" in d})
+        own = drawn is None
+        if own:
+            cache = cache if cache is not None else FigureCache()
+            drawn = self.draw_figures(("pdf",), cache)
+        try:
+            pages = {k: d["pdf"] if "pdf" in d else d["figure"] for k, d in drawn.items()
+                     if "pdf" in d or "figure" in d}
+            placed: dict = {}
+            n = write_pdf_pages(self, path, pages, placed)
+            if cache is not None and placed:
+                keys = {b.key: b.cache_key for b in self.blocks if b.kind == "figure"}
+                for k, data in page_pdfs(path, {k: i for k, i in placed.items() if keys.get(k)}).items():
+                    cache.put(keys[k], "pdf", data)
+        finally:
+            if own:
+                release_figures(drawn)
+        return n
 
 
 def drawings_needed(b: Block, formats, fig_fmts) -> set[str]:
@@ -164,18 +185,37 @@ def drawings_needed(b: Block, formats, fig_fmts) -> set[str]:
 
 def draw_block(b: Block, need: set[str], cache: FigureCache) -> dict:
     """{format: bytes} of one figure block: from the cache where it has them,
-    else the figure made once and drawn in each missing format (and kept)."""
+    else the figure made once and drawn in each missing format (and kept).
+    A PDF page the cache lacks is not drawn as a PDF of its own (which would
+    embed its fonts once more): the figure itself is returned under
+    ``'figure'`` for the report's PDF to draw in place (:meth:`Report.write_pdf`),
+    which keeps that page in the cache; :func:`release_figures` frees it."""
     out = {f: cache.get(b.cache_key, f) for f in sorted(need)}
     missing = [f for f, v in out.items() if v is None]
     if missing:
         fig = b.figure()
+        in_place = "pdf" in missing
         try:
             for f in missing:
+                if f == "pdf":
+                    continue
                 out[f] = F.figure_bytes(fig, f)
                 cache.put(b.cache_key, f, out[f])
         finally:
-            fig.clear()
+            if not in_place:
+                fig.clear()
+        if in_place:
+            del out["pdf"]
+            out["figure"] = fig
     return out
+
+
+def release_figures(drawn: dict) -> None:
+    """Free the figures :func:`draw_block` left for drawing in place."""
+    for d in drawn.values():
+        fig = d.pop("figure", None)
+        if fig is not None:
+            fig.clear()
 
 
 def _now() -> str:
@@ -551,7 +591,6 @@ def write_report_steps(rep: "Report", outdir, formats=("pdf", "html"), overwrite
 
 def _write_report_steps(rep, out, final, formats, overwrite, stem, tables, should_stop, note, add_steps, tick,
                         cache):
-    from app.core.files.atomic import atomic_write_bytes
     from app.core.formats.export import check_targets
     stop = should_stop or (lambda: False)
     note = note or (lambda _t: None)
@@ -570,7 +609,16 @@ def _write_report_steps(rep, out, final, formats, overwrite, stem, tables, shoul
     file_keys = set(rep.figure_keys)
     if add_steps:
         add_steps(len(blocks) + len(file_keys) * bool(fig_fmts) + ("pdf" in formats) + ("html" in formats) + bool(tables))
-    drawn, written = {}, []
+    drawn: dict = {}
+    try:
+        return _draw_and_write(rep, out, formats, stem, tables, stop, note, tick, cache, blocks, fig_fmts, drawn)
+    finally:
+        release_figures(drawn)
+
+
+def _draw_and_write(rep, out, formats, stem, tables, stop, note, tick, cache, blocks, fig_fmts, drawn):
+    from app.core.files.atomic import atomic_write_bytes
+    written = []
     for b in blocks:
         if stop():
             return written, True
@@ -585,7 +633,7 @@ def _write_report_steps(rep, out, final, formats, overwrite, stem, tables, shoul
             if f == "html":
                 rep.write_html(out / f"{stem}.{f}", overwrite=True, drawn=drawn, csv_dir="tables" if tables else None)
             else:
-                rep.write_pdf(out / f"{stem}.{f}", overwrite=True, drawn=drawn)
+                rep.write_pdf(out / f"{stem}.{f}", overwrite=True, drawn=drawn, cache=cache)
             written.append(out / f"{stem}.{f}")
             tick()
     if fig_fmts:
