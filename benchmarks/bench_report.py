@@ -1,6 +1,7 @@
 """Report speed: ``armcap report`` of a whole study (the study report and every
 trial's report, PDF + HTML), beside the time of reading the study alone
-(every trial folder read, nothing drawn) measured in the same run.
+(every trial folder read, nothing drawn) measured in the same run, and the
+load average before and after (other programs take the cores from the report).
 
 Three report runs, each a fresh ``armcap report`` process with its own figure
 cache (``ARMCAP_FIGURE_CACHE``) in a temporary folder:
@@ -58,6 +59,7 @@ def main() -> int:
         subprocess.run(ARMCAP + ["demo", "--subjects", "10", "--out", str(study)], check=True,
                        stdout=subprocess.DEVNULL)
     st = read_study(study)
+    load_before = os.getloadavg()
     t0 = time.perf_counter()
     load_study_trials(st)
     read_s = time.perf_counter() - t0
@@ -73,8 +75,10 @@ def main() -> int:
             changed = report_run(study, out, cache)
         finally:
             tj.write_bytes(original)
+    load_after = os.getloadavg()
     n = len(st.trials)
-    print(f"study {st.name}: {n} trials, {os.cpu_count()} cores")
+    print(f"study {st.name}: {n} trials, {os.cpu_count()} cores; load average (1 min) {load_before[0]:.2f} before, "
+          f"{load_after[0]:.2f} after (other programs' share of the cores slows every line alike)")
     print(f"  reading the study alone         {read_s:7.2f} s   (1.00)")
     for name, t in (("report, cold (empty cache)", cold), ("report again, nothing changed", again),
                     ("report, one trial changed", changed)):
