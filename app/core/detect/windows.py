@@ -52,8 +52,8 @@ def _select_py(t, n_body, min_area, max_area):
     """Rows of the blob table ``t`` (see :func:`_tile_blobs_py`) that are body
     detections: whole, size-passing blobs of the first ``n_body`` tiles, each
     blob once (overlapping windows hold it twice).  Returns (those rows, the
-    rows of blobs cut by their window that no window holds whole and that may still pass the
-    size limits: the caller grows a window over each and looks again)."""
+    rows of blobs cut by their window that no window holds whole: the caller
+    grows a window over each and looks again)."""
     n = t.shape[0]
     keep = np.zeros(n, np.bool_)
     unheld = np.zeros(n, np.bool_)
@@ -61,8 +61,6 @@ def _select_py(t, n_body, min_area, max_area):
         if t[i, 3] >= n_body:
             continue
         if t[i, 8] > 0:
-            if t[i, 2] > max_area:      # its part in the window is already too large to be a marker:
-                continue                # the whole is larger still, so no window grows over it
             held = False
             for j in range(n):
                 if t[j, 3] < n_body and t[j, 8] == 0 and t[j, 4] <= t[i, 4] and t[j, 5] <= t[i, 5] \
