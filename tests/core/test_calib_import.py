@@ -7,7 +7,6 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -26,7 +25,6 @@ from app.core.errors import InputFileError
 from app.core.files.tables import read_control_points, read_pixels
 from app.core.synthetic.cameras import thesis_cameras
 
-CUBE = Path(__file__).resolve().parents[3] / "shared" / "data" / "dlt-cube"
 RNG = np.random.default_rng(11)
 #: Points spread through the thesis working volume (mm).
 XYZ = RNG.uniform([0, 0, 0], [700, 700, 600], size=(50, 3))
@@ -57,15 +55,16 @@ def _assert_same_projection(cal: Calibration, cam, tol_px=1e-6):
 
 
 # --------------------------------------------------------------------------
-def test_published_cube_through_a_dltdv_file(tmp_path):
+def test_published_cube_through_a_dltdv_file(tmp_path, cube_dir):
     """The cube's four views solved by armcap, written as DLTdv coefficients
     and read back: the same projections, and the published coefficients
     (L12 = 1, the cube's cm, pixels as digitised) reproduced to 1e-4."""
-    names, xyz, _ = read_control_points(CUBE / "control_points_cm.csv")
-    pub = json.loads((CUBE / "published_results.json").read_text())["dlt11_normalized_solution"]
+    cube = cube_dir
+    names, xyz, _ = read_control_points(cube / "control_points_cm.csv")
+    pub = json.loads((cube / "published_results.json").read_text())["dlt11_normalized_solution"]
     cals = []
     for v in range(1, 5):
-        pn, uv = read_pixels(CUBE / f"view{v}_pixels.csv")
+        pn, uv = read_pixels(cube / f"view{v}_pixels.csv")
         order = [pn.index(n) for n in names]
         cals.append(calibrate(names, xyz, uv[order], units="mm", image_size=(2000, 2000)))
     f = tmp_path / "cube_dltCoefs.csv"
@@ -167,7 +166,7 @@ def _qca(cams, offsets) -> str:
         rot = " ".join(f'r{i + 1}{j + 1}="{float(Rq[i, j])!r}"' for i in range(3) for j in range(3))
         x, y, z = (float(v) for v in c.position)
         out += [f'<camera active="1" avg-residual="0.3" serial="{5000 + k}" model="Miqus Video" viewrotation="0">',
-                f'<fov_marker left="0" top="0" right="1919" bottom="1087"/>',
+                '<fov_marker left="0" top="0" right="1919" bottom="1087"/>',
                 f'<fov_video left="{left}" top="{top}" right="{left + c.width - 1}" bottom="{top + c.height - 1}"/>',
                 f'<transform x="{x!r}" y="{y!r}" z="{z!r}" {rot}/>',
                 f'<intrinsic focallength="8.5" sensorMinU="0" sensorMaxU="122816" sensorMinV="0" sensorMaxV="69568" '
