@@ -19,6 +19,7 @@ from pathlib import Path
 import pytest
 
 from app.cli import main
+from tests.conftest import DATA
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
@@ -117,7 +118,10 @@ def test_a_picture_or_text_named_mp4_is_not_a_video(take, name, words, capsys, t
         assert w in err, (w, err)
     err = _one_line(capsys, ["probe", str(path)])
     assert "not a video" in err
-    from app.workbench.study_ops import video_facts, video_problems   # what the window's New trial shows
+    from app.workbench.study_ops import (  # what the window's New trial shows
+        video_facts,
+        video_problems,
+    )
     problems = video_problems([video_facts(path), video_facts(take["raw"] / "camera2.avi")])
     assert len(problems) == 1 and "camera 1" in problems[0] and "not a video" in problems[0], problems
 
@@ -140,7 +144,7 @@ def test_tab_separated_files_are_said_to_be(take, capsys, tmp_path):
     assert "seeds_tabs.csv, row 2" in err and "separated by tabs" in err
 
 
-CUBE = ROOT.parent / "shared" / "data" / "dlt-cube"
+CUBE = DATA / "dlt-cube"
 
 
 def _cube_files(tmp_path):
