@@ -156,17 +156,22 @@ def bench_subframe(root: Path) -> None:
           f"{auto.spec.offsets[1]}, offset_exact {auto.spec.sync.get('offset_exact')}, fraction used "
           f"{(auto.spec.sync.get('subframe') or {}).get('used')}; the processed tracks' geometry at --offset -7: "
           f"offset_exact {g.offset_exact} ({g.verdict}, fraction spread {g.subframe_spread})")
-    print("    3-D error within 6 frames of the kick, points inside the residual gates (mm):")
-    for name, r in (("whole frames (--offset -7)", whole), (f"fraction ({g.offset_exact})", frac),
-                    ("process --offset auto", auto)):
+    print("    3-D error within 6 frames of the kick, points inside the residual gates (mm); 'over 100': points "
+          "more than 100 mm off the truth that no gap, ambiguous or over_gate caught:")
+    rows = [("whole frames (--offset -7)", whole), (f"fraction measured ({g.offset_exact})", frac),
+            ("process --offset auto", auto)]
+    if not (g.offset_exact is not None and abs(float(g.offset_exact) + 7.4) <= 0.1):
+        rows.insert(2, ("fraction known (-7.4)", pair_subframe(whole, -0.4)))
+    for name, r in rows:
         xyz = r.rec.xyz
         Pr = truth["P1_mm"][r.frames]
         nr = (np.abs(r.frames - kick) <= 6)[:, None] & np.ones(Pr.shape[1], bool)[None]
         e = np.linalg.norm(xyz - Pr, axis=-1)
         use = nr & np.isfinite(e) & ~np.asarray(r.over_gate, bool)
         ni = int(np.asarray(r.interpolated)[use].sum()) if r.interpolated is not None else 0
+        far = int((np.isfinite(e) & ~np.asarray(r.over_gate, bool) & (e > 100.0)).sum())
         print(f"    {name:34s} RMS {np.sqrt(np.mean(e[use] ** 2)):6.2f}  median {np.median(e[use]):5.2f}  "
-              f"points {int(use.sum()):3d} (interpolated {ni})")
+              f"points {int(use.sum()):3d} (interpolated {ni}); over 100 in the whole take: {far}")
 
 
 def main() -> None:

@@ -267,6 +267,8 @@ def joint_search(spec, results, trackers, dets, own, frames, j, body=None, body_
         ia, ib = np.unravel_index(int(np.argmin(d)), d.shape)
         if d[ia, ib] > JOINT_RADIUS_MM * max(1, steps):
             continue
+        if not _alone_near(d, ia, ib) or _nearer_blob(results, j, m, (a, b), (ia, ib)):
+            continue
         p = rec.xyz[ia, ib]
 
         def cost(mm):
@@ -284,6 +286,40 @@ def joint_search(spec, results, trackers, dets, own, frames, j, body=None, body_
             continue
         taken.add(m)
         _take_pair(results, trackers, dets, free, j, m, ia, ib)
+
+
+#: the nearest consistent blob pair is taken only if every other lies this many times farther from the
+#: prediction: among clutter (texture, lines, specks: a hundred blobs a camera) some pair of blobs
+#: meets by chance near any prediction, and then usually another one nearly as near
+JOINT_ALONE_RATIO = 2.0
+
+
+def _alone_near(d, ia, ib) -> bool:
+    """Whether the pair ``(ia, ib)`` (the nearest, at ``d[ia, ib]`` mm) is the only consistent pair
+    within :data:`JOINT_ALONE_RATIO` times its distance (plus 10 mm) of the prediction ``d (A, B)``
+    measures from (inconsistent pairs: inf).  Pairs sharing one of its blobs are the same blob seen
+    along another ray, not a rival place."""
+    rival = d.copy()
+    rival[ia, :] = np.inf
+    rival[:, ib] = np.inf
+    return not (rival <= JOINT_ALONE_RATIO * d[ia, ib] + 10.0).any()
+
+
+def _nearer_blob(results, j, m, pts, chosen) -> bool:
+    """Whether, in a camera, another free blob lies :data:`JOINT_ALONE_RATIO` times nearer marker m's
+    own 2-D prediction than the chosen pair's blob: the marker is most likely that blob (its pair
+    did not meet, a merged or moving blob, cameras a fraction of a frame apart), and a pair
+    elsewhere that meets is clutter meeting by chance."""
+    for c, (P, k) in enumerate(zip(pts, chosen)):
+        pred = results[c].predicted[j, m]
+        if not np.isfinite(pred).all() or len(P) < 2:
+            continue
+        dist = np.hypot(P[:, 0] - pred[0], P[:, 1] - pred[1])
+        mine = dist[k]
+        dist[k] = np.inf
+        if JOINT_ALONE_RATIO * dist.min() < mine:
+            return True
+    return False
 
 
 def _near_prediction(xyz, consistent, pred, steps) -> bool:
