@@ -254,3 +254,51 @@ def test_an_odd_field_offset_is_found_at_field_rate_and_pairs_the_3d_at_field_in
     # frames whose fast markers comb in the woven frame (the tracker lost them): measured from the fields
     added = np.isfinite(e["fields"]) & ~np.isfinite(e["whole"])
     assert added.sum() >= 3 and np.nanmedian(e["fields"][added]) < 10.0, e["fields"][added]
+
+
+def _late_take(folder, seed, subframe):
+    """The field stand-in with camera 2 started 7 + ``subframe`` frames late, its calibrations."""
+    FF.render_field_take(folder, seed=seed, offset=-7, subframe=subframe, n_frames=(56, 46))
+    truth = np.load(folder / "truth.npz")
+    names = [f"c{i}" for i in range(len(truth["control_xyz_mm"]))]
+    cals = [calibrate(names, truth["control_xyz_mm"], truth[f"control_img_uv{c}_px"]) for c in (1, 2)]
+    vids = sorted(p for p in folder.iterdir() if p.stem in ("camera1", "camera2"))
+    return truth, cals, vids
+
+
+def _check_late_take(tmp_path, seed, sub):
+    """Every 3-D point inside the gates of the take processed at the whole lag -7 is the right
+    marker: off by no more than the pairing's fraction of a frame of its motion (plus 30 mm)."""
+    from app.core.detect.settings import DetectSettings
+    from app.core.pipeline.runner import run_take
+
+    ds = DetectSettings(threshold=120, min_area=3.1, max_area=64.0, min_roundness=0.2)
+    truth, cals, vids = _late_take(tmp_path / f"t{seed}", seed, sub)
+    r = run_take(cals, vids, str(tmp_path / f"t{seed}" / "seeds.csv"), offset="-7", markers=2,
+                 detect_settings=[ds, ds])
+    P = truth["P1_mm"]
+    speed = np.linalg.norm(np.gradient(P, axis=0), axis=-1)[r.frames]     # mm per frame
+    e = np.linalg.norm(r.rec.xyz - P[r.frames], axis=-1)
+    kept = np.isfinite(e) & ~np.asarray(r.over_gate, bool)
+    assert kept.sum() >= 30, (seed, sub, kept.sum())
+    wrong = kept & (e > 30.0 + (sub + 0.1) * speed)
+    assert not wrong.any(), (seed, sub, [(int(r.frames[j]), int(m) + 1, round(float(e[j, m])))
+                                         for j, m in zip(*np.nonzero(wrong))])
+
+
+@pytest.mark.slow
+def test_a_late_camera_at_the_kick_gives_gaps_or_right_points_never_clutter(tmp_path):
+    """Camera 2 started 7.4 frames late (bench_sync's take), processed at the whole lag: around
+    the kick the fast markers' pairs do not meet, and the texture, lines and specks of the field
+    make blob pairs that meet by chance near any prediction; none is taken for the knee."""
+    _check_late_take(tmp_path, 5, 0.4)
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="the 2-D trackers re-acquire a lost ankle on clutter that the "
+                   "other camera then confirms by chance: hundreds of mm off, not yet caught")
+def test_late_cameras_drawn_from_a_range_of_fractions(tmp_path):
+    """The same on takes whose fraction of a frame is drawn with a seed each (0.2-0.7 frames)."""
+    rng = np.random.default_rng(74)
+    for _ in range(2):
+        _check_late_take(tmp_path, int(rng.integers(6, 1000)), float(rng.uniform(0.2, 0.7)))
