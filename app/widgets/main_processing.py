@@ -220,7 +220,7 @@ class ProcessingMixin:
             self._record_processing(p)
             self.browser.update_trial(tid)
         trial = self.state.trial
-        before = self._proc_before.pop(tid, None)
+        before = getattr(self, "_proc_before", {}).pop(tid, None)
         if trial is not None and trial.id == tid:
             self._live_timer.stop()
             if out is None:

@@ -215,7 +215,7 @@ def test_bad_input_gives_video_error_naming_the_file(clips, tmp_path, case):
     elif case == "text":
         path = tmp_path / "notes.mp4"
         path.write_text("these are my notes, not a video\n" * 20)
-        reason = "Invalid data"
+        reason = "not a video: it is a text file"
     else:
         path = tmp_path / "nothing.avi"
         reason = "no such file"

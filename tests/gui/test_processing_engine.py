@@ -2,8 +2,10 @@
 import json
 
 import pytest
-from PySide6.QtCore import QTimer
 
+from PySide6.QtCore import QTimer  # noqa: F401
+
+from app.widgets import main_processing
 from tests.gui.conftest import open_and_wait
 
 pytestmark = pytest.mark.gui
@@ -15,19 +17,21 @@ def test_process_uses_the_child_started_ahead_and_the_bar_moves(qtbot, window, s
     qtbot.waitUntil(lambda: win._spare_engine is not None and win._spare_engine.ready, timeout=10000)
     spare = win._spare_engine
     seen: list[int] = []
+    # every value the bar is given (its redraws are throttled to PROGRESS_MS; at 0 each message shows,
+    # so what is tested is that the bar follows the engine's progress, not how fast this host is)
+    monkeypatch.setattr(main_processing, "PROGRESS_MS", 0)
+    if getattr(win, "_progress_timer", None) is not None:
+        win._progress_timer.setInterval(0)
 
-    def sample():
-        if win.progress.isVisible() and win.progress.maximum() > 1:
-            seen.append(win.progress.value())
+    def sample(v):
+        if win.progress.maximum() > 1:
+            seen.append(v)
 
-    tick = QTimer()
-    tick.setInterval(10)
-    tick.timeout.connect(sample)
-    tick.start()
+    win.progress.valueChanged.connect(sample)
     with qtbot.waitSignal(win.processingFinished, timeout=90000) as sig:
         win.process_current()
         w = win._worker
-    tick.stop()
+    win.progress.valueChanged.disconnect(sample)
     assert sig.args == [False] and not win.errors
     assert w.engine is spare and spare.used                  # the warm child did the work
     meta = json.loads((study / "results" / "S01" / "drinking" / "1" / "trial.json").read_text())
