@@ -48,6 +48,10 @@ def test_the_probe_names_the_frames_a_frozen_camera_repeated(frames, tmp_path, c
     assert main(["probe", str(whole), "--no-fields", "--compact", "--decode"]) == 0
     info = json.loads(capsys.readouterr().out)
     assert info["repeated_images"] == [] and "repeated_images_note" not in info and info["undecodable"] == []
+    # a demux-only look skips the decoding: the counts stay, the repeat check is not claimed
+    assert main(["probe", str(frozen), "--no-fields", "--compact", "--no-repeats"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["frames"] == 30 and "repeated_images" not in info
 
 
 def test_the_pipeline_refusal_says_a_freeze_in_the_probes_words():
