@@ -397,3 +397,39 @@ def test_too_little_shared_memory_for_the_frames_is_one_line():
     assert ring_slots(60.0, 1024, 1280, 1, shm_free=100 << 20) == 40         # half the room there is (50 MiB)
     with pytest.raises(CaptureError, match=r"camera 2: /dev/shm has 16 MB free, too little .* --shm-size"):
         ring_slots(60.0, 1024, 1280, 2, shm_free=15 << 20)
+
+
+_SCRIPT = """
+import time
+import numpy as np
+from app.core.capture.recorder import Recorder
+from app.core.capture.simulated import SimulatedCamera
+
+def main():
+    frames = [np.full((48, 64), i, np.uint8) for i in range(10)]
+    srcs = [SimulatedCamera(frames=frames, fps=30.0) for _ in range(2)]
+    for s in srcs:
+        s.open()
+    rec = Recorder(srcs, {out!r})
+    time.sleep(0.3)
+    rec.stop()
+    for s in srcs:
+        s.stop()
+    print("recorded", rec.cameras[0].stats.frames)
+{call}
+"""
+
+
+@pytest.mark.parametrize("guarded", [False, True])
+def test_a_script_that_records_without_a_main_guard_is_told_why_its_writers_ended(tmp_path, guarded):
+    call = 'if __name__ == "__main__":\n    main()' if guarded else "main()"
+    script = tmp_path / "record.py"
+    script.write_text(_SCRIPT.format(out=str(tmp_path / "take"), call=call))
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, env=env, timeout=120)
+    if guarded:
+        assert r.returncode == 0 and r.stdout.startswith("recorded"), r.stderr[-800:]
+    else:
+        assert r.returncode != 0
+        assert "a script that records must make its Recorder under 'if __name__ == \"__main__\":'" \
+            in r.stderr.strip().splitlines()[-1]

@@ -55,6 +55,13 @@ def writer_context():
     return multiprocessing.get_context("spawn")
 
 
+def _main_is_a_script() -> bool:
+    """The program was started as a script file (which a spawned process runs again on import)."""
+    import sys
+    main = sys.modules.get("__main__")
+    return bool(getattr(main, "__file__", None)) and getattr(main, "__spec__", None) is None
+
+
 class CameraRecorder:
     """One camera's writer process and the program's side of it.  Made ahead of the take (the process
     starts and imports its codecs while the operator looks at the previews: :func:`start_writers`),
@@ -168,6 +175,9 @@ class CameraRecorder:
         except (EOFError, OSError):
             self.process.join(5.0)
             why = f"ended as it started (exit code {self.process.exitcode})"
+            if self.process.exitcode == 1 and _main_is_a_script():
+                why += (" - writer processes are spawned and import the main script again, so a script "
+                        "that records must make its Recorder under 'if __name__ == \"__main__\":'")
         raise CaptureError(f"camera {self.camera}: the writer process {why}; nothing recorded")
 
     def begin(self, t0: float) -> None:
