@@ -29,7 +29,6 @@ from PySide6.QtGui import QAction, QKeySequence
 from PySide6.QtWidgets import (
     QApplication,
     QDockWidget,
-    QFileDialog,
     QLabel,
     QMainWindow,
     QMessageBox,
@@ -42,12 +41,13 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-from app.core.errors import ArmcapError
 from app.widgets import shortcuts
 from app.widgets.capture import install_capture
 from app.widgets.detection_panel import install_detection_panel
 from app.widgets.edit_tools import install_edit_tools
 from app.widgets.labelling_tools import install_labelling_tools
+from app.widgets.main_files import FilesMixin
+from app.widgets.main_layout import LayoutMixin
 from app.widgets.main_processing import ProcessingMixin
 from app.widgets.new_study import install_study_tools
 from app.widgets.plots import AngleGraphs, StickViews
@@ -61,23 +61,17 @@ from app.workbench import gui_gc
 from app.workbench.frame_loader import FrameLoader
 from app.workbench.logs import setup_logging
 from app.workbench.overlays import overlay_for
-from app.workbench.project import Project, ProjectError
-from app.workbench.project_import import open_project
+from app.workbench.project import ProjectError
 from app.workbench.state import WorkbenchState
 from app.workbench.workers import ProcessWorker, TrialLoader
 
 log = logging.getLogger(__name__)
 
-MAX_RECENT = 8
 #: The GUI thread takes the GIL back from a worker after at most this long (CPython's default 5 ms would let
 #: a busy worker hold Python-level painting up at every switch).
 GIL_SWITCH_S = 0.001
 LIVE_REFRESH_MS = 150           # plots redraw at most this often while samples arrive
 VIDEOS_MIN_HEIGHT = 240         # px, the videos, scrubber and quality strip together at the least
-LARGE_3D_SHARE = 0.5            # the right column's share of the trial page with a large 3-D view
-LABELLING_3D_WIDTH = 180        # px, the 3-D view beside the videos while labelling
-#: settings keys of the layout
-LAYOUT_KEYS = {"page": "layout/page", "main": "layout/main_splitter", "centre": "layout/centre_splitter"}
 
 #: action id -> (menu text, default shortcuts)
 ACTIONS = {
@@ -109,7 +103,7 @@ def default_settings() -> QSettings:
     return QSettings(QSettings.Format.IniFormat, QSettings.Scope.UserScope, "armcap", "workbench")
 
 
-class MainWindow(ProcessingMixin, QMainWindow):
+class MainWindow(FilesMixin, LayoutMixin, ProcessingMixin, QMainWindow):
     """``framesShown(common_frame)`` when every camera shows the cursor's frame."""
 
     framesShown = Signal(int)
@@ -309,78 +303,6 @@ class MainWindow(ProcessingMixin, QMainWindow):
             v.frameShown.connect(self._view_shown)
             v.markerClicked.connect(st.set_marker)
 
-    # ------------------------------------------------------------------ the layout, kept in the settings
-    def _restore_layout(self) -> None:
-        for key, splitter in (("main", self.main_splitter), ("centre", self.centre_splitter)):
-            state = self.settings.value(LAYOUT_KEYS[key])
-            if state is not None:
-                splitter.restoreState(state)
-        try:
-            page = int(self.settings.value(LAYOUT_KEYS["page"], 0))
-        except (TypeError, ValueError):
-            page = 0
-        if 0 <= page < self.pages.count():
-            self.pages.setCurrentIndex(page)
-        self.pages.currentChanged.connect(lambda i: self.settings.setValue(LAYOUT_KEYS["page"], int(i)))
-        for splitter in (self.main_splitter, self.centre_splitter):
-            splitter.splitterMoved.connect(lambda _pos, _i: self._save_layout())
-
-    def _save_layout(self) -> None:
-        """The splitters' sizes as the operator set them (not those of a large 3-D view or of labelling)."""
-        if self._layout_before:
-            return
-        self.settings.setValue(LAYOUT_KEYS["main"], self.main_splitter.saveState())
-        self.settings.setValue(LAYOUT_KEYS["centre"], self.centre_splitter.saveState())
-
-    def show_page(self, widget) -> None:
-        """Bring a page (the trial page, the study results) to the front."""
-        self.pages.setCurrentWidget(widget)
-
-    def _right_width(self, large: bool) -> int:
-        total = sum(self.main_splitter.sizes())
-        return int(total * LARGE_3D_SHARE) if large else LABELLING_3D_WIDTH
-
-    def _large_3d_layout(self, on: bool) -> None:
-        main = self.main_splitter
-        labelling = bool(getattr(self.labelling, "on", False))
-        if on:
-            self._layout_before.setdefault("main", main.sizes())
-        elif not labelling:
-            before = self._layout_before.pop("main", None)
-            if before is not None:
-                main.setSizes(before)
-            return
-        total = sum(main.sizes())
-        right = self._right_width(on)
-        main.setSizes([total - right, right])
-
-    def _labelling_layout(self, on: bool) -> None:
-        """Labelling: the videos get the room, the 3-D view stays beside them alone (the planes hidden), the
-        angle graphs keep their least height; leaving restores the sizes."""
-        main, centre = self.main_splitter, self.centre_splitter
-        self.sticks.show_planes(not on)
-        if on:
-            self._layout_before.setdefault("main", main.sizes())
-            self._layout_before.setdefault("centre", centre.sizes())
-            total = sum(main.sizes())
-            right = self._right_width(self.sticks.large_3d)
-            main.setSizes([total - right, right])
-            h = sum(centre.sizes())
-            graphs = self.angles.minimumSizeHint().height()
-            centre.setSizes([h - graphs, graphs])
-            return
-        centre_before = self._layout_before.pop("centre", None)
-        if centre_before is not None:
-            centre.setSizes(centre_before)
-        if self.sticks.large_3d:
-            total = sum(main.sizes())
-            right = self._right_width(True)
-            main.setSizes([total - right, right])
-        else:
-            before = self._layout_before.pop("main", None)
-            if before is not None:
-                main.setSizes(before)
-
     # ------------------------------------------------------------------ title, errors
     def _update_title(self) -> None:
         p = self.state.project
@@ -403,158 +325,6 @@ class MainWindow(ProcessingMixin, QMainWindow):
         self.report_error(title, message, details)
 
     # ------------------------------------------------------------------ project
-    def unsaved_text(self) -> str:
-        """What Save would write: the study, and the trials whose labels are edited and not saved."""
-        lab = getattr(self, "labelling", None)
-        trials = [tid for tid, s in (getattr(lab, "sessions", None) or {}).items() if getattr(s, "modified", False)]
-        text = f"the study '{self.state.project.name}'"
-        if trials:
-            text += (f" and the unsaved labels of {', '.join(trials[:4])}" + (" …" if len(trials) > 4 else ""))
-        return text
-
-    def _ask_save_dialog(self) -> str:
-        r = QMessageBox.question(self, "Unsaved changes",
-                                 f"Save the changes to {self.unsaved_text()}?",
-                                 QMessageBox.StandardButton.Save | QMessageBox.StandardButton.Discard
-                                 | QMessageBox.StandardButton.Cancel)
-        return {QMessageBox.StandardButton.Save: "save",
-                QMessageBox.StandardButton.Discard: "discard"}.get(r, "cancel")
-
-    def _relink_dialog(self, trial_id: str, camera: int, expected: Path):
-        path, _ = QFileDialog.getOpenFileName(
-            self, f"Find camera {camera + 1}'s video of {trial_id} (was {expected.name})",
-            str(expected.parent if expected.parent.exists() else Path.home()), "Videos (*.avi *.mp4 *.mov *.mkv);;All (*)")
-        return Path(path) if path else None
-
-    def maybe_save(self) -> bool:
-        """True when it is fine to drop the current project (saved, discarded, or unchanged)."""
-        if self.state.project is None or not self.state.modified:
-            return True
-        answer = self.ask_save()
-        if answer == "save":
-            return self.save()
-        return answer == "discard"
-
-    def new_project(self) -> None:
-        if not self.maybe_save():
-            return
-        self._close_trial()
-        self.state.set_project(Project(name="untitled"))
-
-    def open_dialog(self) -> None:
-        folder = QFileDialog.getExistingDirectory(self, "Open a project, study or processed trial folder",
-                                                  str(self._last_folder()))
-        if folder:
-            self.open_path(folder)
-
-    def open_path(self, path, trial_id: str | None = None, frame: int | None = None) -> bool:
-        """Open a project/study/trial folder; False (and a message) if it cannot be used."""
-        if not self.maybe_save():
-            return False
-        try:
-            project = open_project(path)
-        except ProjectError as err:
-            self.show_error("Cannot open", str(err))
-            return False
-        problems, changed = project.check_videos(self.relink_hook)
-        self._close_trial()
-        self.state.set_project(project, dirty=changed)
-        self._add_recent(project.root if project.root is not None else Path(path))
-        if problems:
-            self.show_error("Videos", f"{len(problems)} video problem(s):\n" + "\n".join(map(str, problems[:8])))
-        if project.trials:
-            tasks = [t for t in project.trials if t.task != "standard"]      # a task take shows more than a pose
-            tid = trial_id or (tasks or project.trials)[0].id
-            try:
-                project.trial(tid)
-            except ProjectError as err:
-                self.show_error("No such trial", str(err))
-                tid = project.trials[0].id
-            self.open_trial(tid, frame)
-        return True
-
-    def _record_learnt(self, project) -> None:
-        """A fact the study's record learnt on opening a trial (a video's frame count): written into the
-        record at once when nothing else is unsaved (no question needed for it), else left unsaved
-        with the rest."""
-        if self.state.modified or getattr(self.autosave, "read_only", False):
-            self.state.mark_dirty()
-            return
-        try:
-            project.save()
-        except (ArmcapError, OSError) as err:
-            log.warning("the study's record was not saved after learning a frame count: %s", err)
-            self.state.mark_dirty()
-            return
-        if project.last_merge is not None and project.last_merge.line():
-            self.browser.refresh()              # what another command changed meanwhile, now in this window
-
-    def save(self) -> bool:
-        p = self.state.project
-        if p is None:
-            return False
-        if p.root is None:
-            return self.save_as_dialog()
-        return self._save_to(None)
-
-    def save_as_dialog(self) -> bool:
-        folder = QFileDialog.getExistingDirectory(self, "Save the study in folder", str(self._last_folder()))
-        return bool(folder) and self._save_to(folder)
-
-    def save_as(self, folder) -> bool:
-        return self._save_to(folder)
-
-    def _save_to(self, folder) -> bool:
-        """Save: the edited labels, then this window's own changes to the study written into its record
-        as it is now (:meth:`Project.save`: what ``armcap study`` changed meanwhile is kept and shown)."""
-        p = self.state.project
-        if self.autosave.read_only and folder is None:
-            self.show_error("Not saved", "the study is open read-only (another window edits it); Save As elsewhere")
-            return False
-        try:
-            self.labelling.save_labels(folder if folder is not None else p.root)   # edited tracks / seeds
-            path = p.save(folder)
-        except (ArmcapError, OSError) as err:
-            self.show_error("Not saved", str(err))
-            return False
-        self.state.mark_saved()
-        self.autosave.saved()                   # nothing left to recover
-        self._add_recent(p.root)
-        merged = p.last_merge.line() if p.last_merge is not None else ""
-        if merged:
-            self.browser.refresh()              # the trials another command added, their states
-        self.statusBar().showMessage(f"saved {path}" + (f"; {merged}" if merged else ""), 15000 if merged else 5000)
-        log.info("study saved to %s%s", path, f" ({merged})" if merged else "")
-        self._update_title()
-        return True
-
-    # -- recent projects -------------------------------------------------------------------
-    def recent(self) -> list[str]:
-        v = self.settings.value("recent", [])
-        if isinstance(v, str):
-            v = [v]
-        return [str(x) for x in (v or [])]
-
-    def _add_recent(self, folder) -> None:
-        if folder is None:
-            return
-        f = str(Path(folder).absolute())
-        items = [f] + [x for x in self.recent() if x != f]
-        self.settings.setValue("recent", items[:MAX_RECENT])
-        self.settings.setValue("last_folder", f)
-        self._rebuild_recent()
-
-    def _rebuild_recent(self) -> None:
-        self.recent_menu.clear()
-        items = self.recent()
-        for f in items:
-            a = self.recent_menu.addAction(f)
-            a.triggered.connect(lambda _c=False, p=f: self.open_path(p))
-        self.recent_menu.setEnabled(bool(items))
-
-    def _last_folder(self) -> Path:
-        return Path(str(self.settings.value("last_folder", str(Path.home()))))
-
     # ------------------------------------------------------------------ trials
     def open_trial(self, trial_id: str, frame: int | None = None) -> None:
         p = self.state.project
