@@ -79,7 +79,8 @@ def make_take(d):
 
 @pytest.mark.slow
 def test_a_new_study_from_two_videos_to_results_like_the_cli(qtbot, window, take, tmp_path):
-    from app.widgets.new_study import AddTrialDialog, open_sync
+    from app.widgets.new_study import open_sync
+    from app.widgets.study_dialogs import AddTrialDialog
     from app.widgets.sessions import SessionsDialog
     from app.workbench import study_ops
     from tests.gui.conftest import open_and_wait
@@ -271,7 +272,7 @@ def test_videos_dropped_on_the_window_open_the_trial_dialog(qtbot, window, take,
     from PySide6.QtGui import QDragEnterEvent, QDropEvent
     from PySide6.QtWidgets import QApplication
 
-    from app.widgets.new_study import AddTrialDialog
+    from app.widgets.study_dialogs import AddTrialDialog
     assert window.study_tools.new_study(tmp_path / "lab3") and window.study_tools.add_subject("P02")
     src = take["dir"]
     md = QMimeData()
@@ -301,7 +302,7 @@ def test_videos_dropped_on_the_window_open_the_trial_dialog(qtbot, window, take,
 def test_the_new_trial_dialog_proposes_camera_2_and_looks_beside_the_videos(qtbot, window, tmp_path):
     """cam1.mp4 chosen: cam2.mp4 beside it fills camera 2; Browse opens beside the videos; the session
     field says what it wants; File has one "new" (New study…); guesses named cam1_guess.csv are found."""
-    from app.widgets.new_study import AddTrialDialog
+    from app.widgets.study_dialogs import AddTrialDialog
     from app.workbench.study_view import guesses_near, partner_name
     vids = tmp_path / "videos"
     vids.mkdir()
