@@ -83,7 +83,8 @@ class QtAutosave(QObject):
 
     def restore(self, rec: A.Recovery) -> None:
         """The recovered project manifest (as edited) and, per trial, its labels."""
-        from app.workbench.project import Project, ProjectError
+        from app.workbench.project import Project
+        from app.workbench.project_errors import ProjectError
         p = self.w.state.project
         if rec.project is not None and p is not None:
             try:

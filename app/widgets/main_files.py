@@ -15,7 +15,8 @@ from pathlib import Path
 from PySide6.QtWidgets import QFileDialog, QMessageBox
 
 from app.core.errors import ArmcapError
-from app.workbench.project import Project, ProjectError
+from app.workbench.project import Project
+from app.workbench.project_errors import ProjectError
 from app.workbench.project_import import open_project
 
 log = logging.getLogger(__name__)

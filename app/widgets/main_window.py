@@ -61,7 +61,7 @@ from app.workbench import gui_gc
 from app.workbench.frame_loader import FrameLoader
 from app.workbench.logs import setup_logging
 from app.workbench.overlays import overlay_for
-from app.workbench.project import ProjectError
+from app.workbench.project_errors import ProjectError
 from app.workbench.state import WorkbenchState
 from app.workbench.workers import ProcessWorker, TrialLoader
 

@@ -13,13 +13,12 @@ from app.core.formats.trial_folder import recover_trial
 from app.workbench.project import (
     DEFAULT_TASKS,
     TRIAL_FILE,
-    NewerSchemaError,
     Project,
-    ProjectError,
     TrialEntry,
     normal_ratios,
     video_ref,
 )
+from app.workbench.project_errors import NewerSchemaError, ProjectError
 
 
 def _read_json(path: Path, what: str) -> dict:

@@ -312,7 +312,8 @@ def session_rows(project) -> list[SessionRow]:
 
 def add_session(project, name: str, n_cameras: int = 2):
     """A new, empty session (refused when the name is taken or not a plain name)."""
-    from app.workbench.project import ProjectError, Session
+    from app.workbench.project import Session
+    from app.workbench.project_errors import ProjectError
     from app.workbench.study_ops import check_name
     name = check_name("session", name)
     if name in project.sessions:
@@ -327,7 +328,7 @@ def set_session_date(project, session: str, date: str | None) -> None:
     """The session's recording date (ISO YYYY-MM-DD, None: unknown)."""
     import datetime as dt
 
-    from app.workbench.project import ProjectError
+    from app.workbench.project_errors import ProjectError
     if date is not None:
         try:
             date = dt.date.fromisoformat(date).isoformat()

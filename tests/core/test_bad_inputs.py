@@ -173,7 +173,8 @@ def test_calibration_without_size_of_this_camera_passes_the_check(take):
 
 def test_binary_study_record_is_one_message(tmp_path):
     from app.core.formats.study_file import STUDY_FILE
-    from app.workbench.project import Project, ProjectError
+    from app.workbench.project import Project
+    from app.workbench.project_errors import ProjectError
     (tmp_path / STUDY_FILE).write_bytes(bytes(range(256)) * 4)
     with pytest.raises(ProjectError, match="not UTF-8"):
         Project.load(tmp_path)

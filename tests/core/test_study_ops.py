@@ -13,7 +13,8 @@ import pytest
 from app.core.calib.calibration import Calibration, calibrate
 from app.core.video.writer import write_video
 from app.core.formats.study_file import STUDY_FILE
-from app.workbench.project import Project, ProjectError
+from app.workbench.project import Project
+from app.workbench.project_errors import ProjectError
 from app.workbench.study_ops import (
     NOT_PROCESSED,
     add_subject,

@@ -6,9 +6,10 @@ import shutil
 
 import pytest
 
-from app.core.sync.timeline import Timeline, time_code
 from app.core.formats.study_file import STUDY_FILE
-from app.workbench.project import NewerSchemaError, Project, ProjectError
+from app.core.sync.timeline import Timeline, time_code
+from app.workbench.project import Project
+from app.workbench.project_errors import NewerSchemaError, ProjectError
 from app.workbench.project_import import open_project
 
 
