@@ -5,7 +5,9 @@
   current frame bold over a faint trace of the whole take, each plane's axes
   spanning just the data at equal mm per pixel; and the 3-D view
   (:mod:`app.widgets.view3d`: rotatable pyqtgraph.opengl where an OpenGL
-  context can be made, else a fixed oblique drawing that says so).
+  context can be made, else a fixed oblique drawing that says so).  The planes' tick numbers
+  never run together (:class:`SpacedAxis`: as many as fit apart at the plane's pixel size, so a
+  narrow column or an empty window gets fewer).
 * :class:`AngleGraphs` — shoulder, elbow and wrist: the rotations as
   reported clinically (elbow ψ − 90° = forearm rotation) — those the marker
   set can measure (wrist ψ cannot: said once above the graphs, not plotted,
@@ -21,6 +23,7 @@ import time
 import numpy as np
 import pyqtgraph as pg
 from PySide6.QtCore import QTimer, Signal
+from PySide6.QtGui import QFont, QFontMetricsF
 from PySide6.QtWidgets import QGridLayout, QLabel, QSizePolicy, QVBoxLayout, QWidget
 
 from app.core.ident.markerset import default_set
@@ -38,6 +41,7 @@ LIVE_TRACE_S = 1.0                     # while processing, the trace is redrawn 
 CURVE_COLOURS = ["#1f77b4", "#d62728", "#2ca02c"]
 CURRENT_PEN = pg.mkPen("#d62728", width=3)
 TRACE_PEN = pg.mkPen((90, 90, 90, 70), width=1)
+TICK_GAP_PX = 8                        # the stick planes' tick numbers at least this far apart
 
 
 def _trace(sticks: np.ndarray) -> np.ndarray:
@@ -86,6 +90,37 @@ def fit_range(values: np.ndarray, step: float = 50.0, pad: float = 0.06) -> tupl
     lo, hi = float(v.min()), float(v.max())
     d = max(hi - lo, step) * pad
     return _nice_range(lo - d, hi + d, step)
+
+
+def nice_steps(least: float):
+    """The tick steps 1, 2, 5 × 10^k from the first at least ``least`` upward (ten of them)."""
+    k = int(np.floor(np.log10(max(least, 1e-12))))
+    steps = [m * 10.0 ** e for e in range(k, k + 5) for m in (1.0, 2.0, 5.0)]
+    return [s for s in steps if s >= least][:10]
+
+
+class SpacedAxis(pg.AxisItem):
+    """An axis whose tick numbers never run together: one level of ticks, at the smallest step of
+    1, 2 or 5 × 10^k at which the numbers, measured in the axis's font, stand :data:`TICK_GAP_PX`
+    apart at the axis's length in pixels (side by side on a horizontal axis, one above the other on
+    a vertical one); a narrow or small plot gets fewer numbers, never piled-up ones."""
+
+    def tickSpacing(self, minVal, maxVal, size):  # noqa: N802 - pyqtgraph's name
+        span = abs(float(maxVal) - float(minVal))
+        if not np.isfinite(span) or span <= 0 or size <= 0:
+            return super().tickSpacing(minVal, maxVal, size)
+        fm = QFontMetricsF(self.style["tickFont"] or QFont())
+        lo, hi = min(minVal, maxVal), max(minVal, maxVal)
+        px_per_unit = size / span
+        horizontal = self.orientation in ("top", "bottom")
+        least_px = (fm.horizontalAdvance("0") if horizontal else fm.height()) + TICK_GAP_PX   # one digit's room
+        for step in nice_steps(least_px / px_per_unit):
+            values = step * np.arange(np.ceil(lo / step), np.floor(hi / step) + 1)
+            texts = self.tickStrings(list(values), self.autoSIPrefixScale * self.scale, step) if len(values) else []
+            need = (max((fm.horizontalAdvance(t) for t in texts), default=0.0) if horizontal else fm.height())
+            if step * px_per_unit >= need + TICK_GAP_PX:
+                return [(step, 0.0)]
+        return [(span, 0.0)]                              # not even two fit: at most one number
 
 
 class _AspectBox(QWidget):
@@ -141,7 +176,7 @@ class StickViews(QWidget):
         grid.setSpacing(2)
         self.plots, self.traces, self.current, self.boxes = [], [], [], []
         for k, (title, a, b, la, lb) in enumerate(PLANES):
-            pw = pg.PlotWidget()
+            pw = pg.PlotWidget(axisItems={"bottom": SpacedAxis("bottom"), "left": SpacedAxis("left")})
             pw.setTitle(f"stick {title}", size="9pt")
             pw.setBackground("w")
             pw.setAspectLocked(True)
