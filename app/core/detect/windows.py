@@ -309,6 +309,25 @@ def _grown_py(rows, W, H):
     return out
 
 
+def _new_rects_py(grown, R):
+    """The rows of ``grown (n, 4)`` that are neither in ``R`` nor earlier in ``grown`` (exact boxes)."""
+    keep = np.zeros(grown.shape[0], np.bool_)
+    for i in range(grown.shape[0]):
+        seen = False
+        for k in range(R.shape[0]):
+            if R[k, 0] == grown[i, 0] and R[k, 1] == grown[i, 1] and R[k, 2] == grown[i, 2] \
+                    and R[k, 3] == grown[i, 3]:
+                seen = True
+                break
+        for k in range(i):
+            if not seen and keep[k] and grown[k, 0] == grown[i, 0] and grown[k, 1] == grown[i, 1] \
+                    and grown[k, 2] == grown[i, 2] and grown[k, 3] == grown[i, 3]:
+                seen = True
+                break
+        keep[i] = not seen
+    return grown[keep]
+
+
 def _covered_py(R, done, block):
     """Whether every rectangle of ``R (n, 4)`` lies in blocks marked in ``done`` (blocks of
     ``block`` px; ``block`` = 0: the whole image is valid)."""
@@ -366,18 +385,34 @@ def _detect_py(img, p, half, hx, hy, ref_rect, rx, ry, ref_radius, threshold, mi
                 hy = dv
                 continue
         keep, unheld = _select(t, n_body, min_area, max_area)
+        if use_ref and attempt == 0:                    # the growing windows are body windows only
+            t = t[t[:, 3] < n_body]
+            R = R[:n_body]
         for _grow in range(GROW_STEPS):                 # a blob cut by a window: a window over it
             if unheld.shape[0] == 0:
                 break
-            grown = _grown(t[unheld], W, H)
+            # only the new windows are labelled (each window is labelled on its own, so the table of
+            # the old ones stands), and a window already there (the same box grown again, or two cut
+            # parts of one blob giving one box) is not added twice: the same blobs, once
+            grown = _new_rects(_grown(t[unheld], W, H), R)
+            if grown.shape[0] == 0:                     # nothing new to label: it stays cut
+                break
+            if not _covered(grown, done, block):
+                R2 = np.empty((n_body + grown.shape[0], 4), np.int64)
+                R2[:n_body] = R
+                R2[n_body:] = grown
+                return empty, du, dv, 3, R2
+            tn = _blob_table(img, grown, threshold)
+            tn[:, 3] += n_body
             R2 = np.empty((n_body + grown.shape[0], 4), np.int64)
-            R2[:n_body] = R[:n_body]
+            R2[:n_body] = R
             R2[n_body:] = grown
             R = R2
             n_body = R.shape[0]
-            if not _covered(R, done, block):
-                return empty, du, dv, 3, R
-            t = _blob_table(img, R, threshold)
+            t2 = np.empty((t.shape[0] + tn.shape[0], t.shape[1]))
+            t2[:t.shape[0]] = t
+            t2[t.shape[0]:] = tn
+            t = t2
             keep, unheld = _select(t, n_body, min_area, max_area)
         if unheld.shape[0] > 0:
             return empty, du, dv, 2, none
@@ -398,6 +433,7 @@ def _detect_py(img, p, half, hx, hy, ref_rect, rx, ry, ref_radius, threshold, mi
 _blob_table = _njit(cache=True, nogil=True)(_blob_table)
 _covered = _njit(cache=True, nogil=True)(_covered_py)
 _grown = _njit(cache=True, nogil=True)(_grown_py)
+_new_rects = _njit(cache=True, nogil=True)(_new_rects_py)
 _detect = _njit(cache=True, nogil=True)(_detect_py)
 
 
