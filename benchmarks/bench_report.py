@@ -32,7 +32,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from app.core.formats.trial_folder import read_study  # noqa: E402
-from app.core.report.report import load_study_trials  # noqa: E402
+from app.core.report.study_report import load_study_trials  # noqa: E402
 
 GOAL_S = 15.0
 ARMCAP = [sys.executable, "-m", "app"]

@@ -84,7 +84,7 @@ def _export_study(study, out: Path, fmts, args) -> int:
         if not done:
             return [], True                          # nothing exported: the folder stays as it was
         if "csv" in fmts:
-            from app.core.report.report import build_study_report
+            from app.core.report.study_report import build_study_report
             rep = build_study_report(study, {t.id: read_trial(t.path) for t in refs if t.id in done},
                                      angles=args.angles, examples=False)
             tables = [t.write_csv(stage / "tables" / f"{t.key}.csv", overwrite=True) for t in rep.tables]

@@ -49,12 +49,8 @@ def _progress(done, total, r):
 
 def run(args) -> int:
     from app.core.formats.trial_folder import open_input
-    from app.core.report.report import (
-        build_trial_report,
-        trial_report_job,
-        trial_report_links,
-        write_study_report,
-    )
+    from app.core.report.study_report import trial_report_links, write_study_report
+    from app.core.report.trial_report import build_trial_report, trial_report_job
     from app.core.study.batch import run_batch, summary_line
     fmts = parse_formats(args.format, REPORT_FORMATS)
     out = Path(args.out)

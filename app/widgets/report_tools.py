@@ -10,7 +10,7 @@ tables never squeeze the videos and graphs) and a Results menu:
   deviation subtracted) — the current trial's matplotlib figure
   (:mod:`app.core.report.figures`) as PNG, SVG or PDF.
 * Export trial report… / study report… — PDF, HTML, figures and table CSVs
-  (:mod:`app.core.report.report`); the study report optionally with every
+  (:mod:`app.core.report.trial_report`, :mod:`app.core.report.study_report`); the study report optionally with every
   trial's report (:func:`app.core.study.batch.run_batch`).
 * Export trial data… / study data… — CSV, C3D, OpenSim TRC/MOT, DLTdv8
   (:mod:`app.core.formats.export`).

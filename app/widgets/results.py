@@ -103,7 +103,7 @@ def study_results(study, progress=None, should_stop=None, note=None) -> StudyRes
     read is left out and listed in ``problems``; the others still count."""
     from app.core.errors import ArmcapError
     from app.core.formats.trial_folder import TRIAL_FILE, StudyData, read_trial
-    from app.core.report.report import build_study_report
+    from app.core.report.study_report import build_study_report
     stop = should_stop or (lambda: False)
     tick = progress or (lambda d, t: None)
     say = note or (lambda s: None)

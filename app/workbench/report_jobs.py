@@ -108,7 +108,7 @@ def figure_job(folder, kind: str, path, overwrite: bool = False, *, progress, sh
 def write_report(rep, outdir, formats, overwrite: bool, stem: str, steps: _Steps, should_stop, note) -> tuple:
     """The core's stepwise report writer with this dialog's progress; returns
     (written paths, cancelled)."""
-    from app.core.report.report import write_report_steps
+    from app.core.report.document import write_report_steps
     return write_report_steps(rep, outdir, formats, overwrite, stem, tables=True, should_stop=should_stop,
                               note=note, add_steps=steps.add, tick=steps.tick)
 
@@ -116,7 +116,7 @@ def write_report(rep, outdir, formats, overwrite: bool, stem: str, steps: _Steps
 def trial_report_job(folder, outdir, formats=("pdf", "html"), overwrite: bool = False, *, progress, should_stop,
                      note=None) -> JobOutcome:
     from app.core.formats.trial_folder import read_trial
-    from app.core.report.report import build_trial_report
+    from app.core.report.trial_report import build_trial_report
     note = note or _quiet
     out = JobOutcome("trial report", outdir=Path(outdir))
     steps = _Steps(progress, 1)
@@ -179,8 +179,8 @@ def study_report_job(study, outdir, formats=("pdf", "html"), overwrite: bool = F
                      workers: int | None = None, *, progress, should_stop, note=None) -> JobOutcome:
     """study_report.* in ``outdir`` (and, with ``trial_reports``, every trial's
     report in ``outdir/trials/<subject>/<task>/<trial>/``, as ``armcap report``)."""
-    from app.core.report.report import build_study_report
-    from app.core.report.report import trial_report_job as one_report
+    from app.core.report.study_report import build_study_report
+    from app.core.report.trial_report import trial_report_job as one_report
     note = note or _quiet
     out = JobOutcome(f"study report of {study.name}", outdir=Path(outdir))
     steps = _Steps(progress, len(study.trials) + 1)
@@ -223,7 +223,7 @@ def study_data_job(study, outdir, formats, overwrite: bool = False, workers: int
     the study tables into ``outdir/tables/`` (as ``armcap export``)."""
     from app.core.formats.export import check_targets, export_trial_job
     from app.core.formats.trial_folder import TRIAL_FILE
-    from app.core.report.report import build_study_report
+    from app.core.report.study_report import build_study_report
     note = note or _quiet
     out = JobOutcome(f"data of {study.name}", outdir=Path(outdir))
     root = Path(outdir)

@@ -17,7 +17,8 @@ from app.core.errors import ArmcapError
 from app.core.formats.trial_folder import read_study
 from app.core.report import figures as F
 from app.core.report import tables as T
-from app.core.report.report import Report, build_study_report, build_trial_report, load_study_trials
+from app.core.report.document import Report
+from app.core.report.study_report import build_study_report, load_study_trials
 from app.core.report.tables_ranges import (
     normal_rom_table,
     performance_table,
@@ -26,10 +27,16 @@ from app.core.report.tables_ranges import (
     task_range_table,
     trial_range_table,
 )
+from app.core.report.trial_report import build_trial_report
 from app.core.study import erroranalysis as ea
 from app.core.study import ranges as study
 from app.core.study.batch import StopFlag, run_batch
-from tests.core.fixtures_results import CONTROL_NAMES, CONTROL_XYZ, build_study, make_calibrations
+from tests.core.fixtures_results import (
+    CONTROL_NAMES,
+    CONTROL_XYZ,
+    build_study,
+    make_calibrations,
+)
 
 
 @pytest.fixture(autouse=True)

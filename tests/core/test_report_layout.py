@@ -19,7 +19,12 @@ import pytest
 from app.core.formats.trial_folder import read_study
 from app.core.report.html_writer import prefix_svg_ids
 from app.core.report.pdf_layout import MARGIN, MIN_TABLE_PT, PAGE, text_width, wrap_text
-from app.core.report.report import build_study_report, build_trial_report, load_study_trials, trial_report_links
+from app.core.report.study_report import (
+    build_study_report,
+    load_study_trials,
+    trial_report_links,
+)
+from app.core.report.trial_report import build_trial_report
 from tests.core.fixtures_results import build_study
 
 # PyMuPDF is read in a child process: loaded into the test process, its SWIG runtime breaks

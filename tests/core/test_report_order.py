@@ -12,13 +12,12 @@ from pypdf import PdfReader
 
 from app.core.formats.trial_folder import read_study, read_trial
 from app.core.report.figure_cache import FigureCache, trial_digest
-from app.core.report.report import (
+from app.core.report.study_report import (
     build_study_report,
-    build_trial_report,
     load_study_trials,
-    trial_report_job,
     write_study_report,
 )
+from app.core.report.trial_report import build_trial_report, trial_report_job
 from tests.core.fixtures_results import build_study
 
 

@@ -11,7 +11,8 @@ from pypdf import PdfReader
 
 from app.core.formats.trial_folder import read_study, read_trial
 from app.core.report.figure_cache import FigureCache, figure_key, trial_digest
-from app.core.report.report import build_study_report, build_trial_report, load_study_trials
+from app.core.report.study_report import build_study_report, load_study_trials
+from app.core.report.trial_report import build_trial_report
 from tests.core.fixtures_results import build_study
 
 

@@ -211,7 +211,7 @@ def test_demo_occlusion_take_is_a_check_and_reprocessing_keeps_the_demo_files(tm
     from app.core.formats.trial_folder import read_study
     from app.core.pipeline.demo import process_demo
     from app.core.report import tables as T
-    from app.core.report.report import load_study_trials
+    from app.core.report.study_report import load_study_trials
     from app.core.study import ranges as S
     from app.core.synthetic.demo import generate_demo
     from app.workbench.processing import run_jobs

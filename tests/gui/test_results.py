@@ -16,7 +16,7 @@ from PySide6.QtGui import QColor
 
 from app.core.formats.trial_folder import read_study, read_trial
 from app.core.report import tables as T
-from app.core.report.report import build_study_report, load_study_trials
+from app.core.report.study_report import build_study_report, load_study_trials
 from app.core.report.report_table import fmt
 from app.core.report.tables_ranges import trial_range_table
 from app.widgets.report_tools import ExportDialog, install_results_tools

@@ -115,7 +115,7 @@ def _href(target, page_dir: Path | None) -> str:
 
 def report_html(rep, drawn: dict, embed: str = "svg", csv_dir: str | None = None, now: str = "",
                 page_dir: Path | None = None) -> str:
-    """The page of a :class:`~app.core.report.report.Report` as a string.
+    """The page of a :class:`~app.core.report.document.Report` as a string.
 
     ``drawn``: key -> {format: bytes} of the drawn figures (``svg`` or ``png``
     as ``embed`` says).  ``csv_dir``: folder (relative to the page) holding ``<table key>.csv``;

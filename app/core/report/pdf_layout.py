@@ -14,7 +14,7 @@ the margin: a table wider than the page first drops its font to
 :data:`MIN_TABLE_PT`, then wraps its widest columns (long words are broken).
 A heading is kept with the start of what follows it.
 
-:meth:`app.core.report.report.Report.write_pdf` calls :func:`write_pdf_pages`.
+:meth:`app.core.report.document.Report.write_pdf` calls :func:`write_pdf_pages`.
 """
 from __future__ import annotations
 
@@ -369,7 +369,7 @@ def _keep_height(flow: PdfFlow, blocks, i: int) -> float:
 
 
 def write_pdf_pages(rep, path: Path, figure_pdfs: dict, placed: dict | None = None) -> int:
-    """Lay a :class:`~app.core.report.report.Report` out as a PDF at ``path``
+    """Lay a :class:`~app.core.report.document.Report` out as a PDF at ``path``
     (written atomically): its title, then each block in order, each figure
     from ``figure_pdfs`` (key -> its one-page PDF bytes, merged in, or a
     matplotlib Figure, drawn in place); returns the number of pages.

@@ -50,6 +50,11 @@ def task_label(task: str) -> str:
     return task_labels().get(task, task)
 
 
+def plural(n: int, word: str, many: str | None = None) -> str:
+    """'1 subject', '3 subjects' ('1 task take', '2 task takes')."""
+    return f"{n} {word if n == 1 else (many or word + 's')}"
+
+
 def rotation_label(col: str) -> str:
     """'shoulder φ: flexion (+) / extension (−)'."""
     joint, sym = JOINT_SYMBOL.get(col, ("", col))
