@@ -6,21 +6,39 @@ window's ``state``, ``settings``, ``labelling``, ``autosave``, ``browser``, ``re
 
 Asking the operator is kept apart from doing the change: ``ask_save`` (unsaved changes on
 close/new/open) and ``relink_hook`` (a moved video) are plain callables a test may replace.
+
+The window never waits for the study's lock: Save tries it for :data:`SAVE_TRY_S` only; held by
+another process (``armcap study process`` writing the record), the status bar says "the study is
+being written by process N — saving when it is free" and the save is tried again every
+:data:`SAVE_RETRY_MS` until it is done (``saveDone`` is emitted then).  The record written after
+opening a trial or after processing tries the lock as briefly and, when it is busy, leaves the
+study unsaved with the rest.
 """
 from __future__ import annotations
 
 import logging
 from pathlib import Path
 
+from PySide6.QtCore import QTimer
 from PySide6.QtWidgets import QFileDialog, QMessageBox
 
 from app.core.errors import ArmcapError
+from app.core.files.transaction import LockedError, file_lock
+from app.core.formats import study_file as sf
 from app.workbench.project import Project
 from app.workbench.project_errors import ProjectError
 from app.workbench.project_import import open_project
 
 log = logging.getLogger(__name__)
 MAX_RECENT = 8
+SAVE_TRY_S = 0.25               # the study's lock is tried this long on the GUI thread,
+SAVE_RETRY_MS = 500             # and again this often until it is free
+
+
+def study_lock_briefly(root):
+    """The study's lock (a ``with`` block) tried for :data:`SAVE_TRY_S` only: held by another
+    process, :class:`~app.core.files.transaction.LockedError` whose text names it ("process 1234")."""
+    return file_lock(Path(root).absolute() / sf.LOCK_FILE, SAVE_TRY_S, busy="{who}")
 
 
 class FilesMixin:
@@ -61,6 +79,7 @@ class FilesMixin:
     def new_project(self) -> None:
         if not self.maybe_save():
             return
+        self._stop_save_retry()
         self._close_trial()
         self.state.set_project(Project(name="untitled"))
 
@@ -74,6 +93,7 @@ class FilesMixin:
         """Open a project/study/trial folder; False (and a message) if it cannot be used."""
         if not self.maybe_save():
             return False
+        self._stop_save_retry()
         try:
             project = open_project(path)
         except ProjectError as err:
@@ -104,8 +124,9 @@ class FilesMixin:
             self.state.mark_dirty()
             return
         try:
-            project.save()
-        except (ArmcapError, OSError) as err:
+            with study_lock_briefly(project.root):
+                project.save()
+        except (ArmcapError, OSError) as err:      # the lock busy too: saved with the rest, later
             log.warning("the study's record was not saved after learning a frame count: %s", err)
             self.state.mark_dirty()
             return
@@ -129,14 +150,22 @@ class FilesMixin:
 
     def _save_to(self, folder) -> bool:
         """Save: the edited labels, then this window's own changes to the study written into its record
-        as it is now (:meth:`Project.save`: what ``armcap study`` changed meanwhile is kept and shown)."""
+        as it is now (:meth:`Project.save`: what ``armcap study`` changed meanwhile is kept and shown),
+        all under the study's lock, tried briefly (see the module docstring).  False also while the
+        save waits for the lock."""
         p = self.state.project
         if self.autosave.read_only and folder is None:
             self.show_error("Not saved", "the study is open read-only (another window edits it); Save As elsewhere")
             return False
+        self._stop_save_retry()
+        root = Path(folder).absolute() if folder is not None else p.root
         try:
-            self.labelling.save_labels(folder if folder is not None else p.root)   # edited tracks / seeds
-            path = p.save(folder)
+            with study_lock_briefly(root):
+                self.labelling.save_labels(folder if folder is not None else p.root)   # edited tracks / seeds
+                path = p.save(folder)
+        except LockedError as err:
+            self._save_when_free(folder, str(err))
+            return False
         except (ArmcapError, OSError) as err:
             self.show_error("Not saved", str(err))
             return False
@@ -149,7 +178,35 @@ class FilesMixin:
         self.statusBar().showMessage(f"saved {path}" + (f"; {merged}" if merged else ""), 15000 if merged else 5000)
         log.info("study saved to %s%s", path, f" ({merged})" if merged else "")
         self._update_title()
+        self.saveDone.emit(str(path))
         return True
+
+    @property
+    def save_waiting(self) -> bool:
+        """A save waits for the study's lock (tried again every SAVE_RETRY_MS)."""
+        t = getattr(self, "_save_retry", None)
+        return t is not None and t.isActive()
+
+    def _save_when_free(self, folder, holder: str) -> None:
+        self.statusBar().showMessage(f"the study is being written by {holder} — saving when it is free")
+        log.info("save of %s waits: the study's lock is held by %s", folder or self.state.project.root, holder)
+        t = getattr(self, "_save_retry", None)
+        if t is None:
+            t = self._save_retry = QTimer(self)
+            t.setSingleShot(True)
+            t.setInterval(SAVE_RETRY_MS)
+            t.timeout.connect(self._retry_save)
+        self._save_folder = folder
+        t.start()
+
+    def _retry_save(self) -> None:
+        if self.state.project is not None:
+            self._save_to(self._save_folder)
+
+    def _stop_save_retry(self) -> None:
+        t = getattr(self, "_save_retry", None)
+        if t is not None:
+            t.stop()
 
     # -- recent projects -------------------------------------------------------------------
     def recent(self) -> list[str]:

@@ -35,6 +35,7 @@ from PySide6.QtCore import QTimer
 
 from app.core.errors import ArmcapError
 from app.core.kinematics.angles import COLUMNS
+from app.widgets.main_files import study_lock_briefly
 from app.workbench.trial_data import Results, results_from_run
 from app.workbench.workers import ProcessWorker
 
@@ -273,7 +274,8 @@ class ProcessingMixin:
             self.state.mark_dirty()
             return
         try:
-            project.save()                              # the study's record (study.json), read by every command
+            with study_lock_briefly(project.root):     # busy: left unsaved with the rest, never waited for
+                project.save()                          # the study's record (study.json), read by every command
         except (ArmcapError, OSError) as err:
             log.warning("the study manifest was not saved after processing: %s", err)
             self.state.mark_dirty()

@@ -109,6 +109,7 @@ class MainWindow(FilesMixin, LayoutMixin, ProcessingMixin, QMainWindow):
     framesShown = Signal(int)
     trialOpened = Signal(str)
     processingFinished = Signal(bool)
+    saveDone = Signal(str)                  # the study's record written (its path)
 
     def __init__(self, settings: QSettings | None = None, parent=None):
         super().__init__(parent)
