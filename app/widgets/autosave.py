@@ -6,7 +6,11 @@ in the status bar, and Save refuses), offers a crashed session's autosave back
 (``window.offer_recovery(recovery) -> bool | None``; a question box by default;
 None - nobody to ask, e.g. ``--screenshot`` - keeps it for the next start) and
 restores it: the project manifest as edited, and each trial's labels exactly -
-pushed as one undo step per camera when that trial opens.
+pushed as one undo step per camera when that trial opens.  The restored manifest keeps the
+record it had been read from as its base (``Project.loaded``), so Save merges its changes into
+the record as it is then, as any Save does (what another command wrote after the autosave is
+kept); an autosave without one (an older armcap's) is measured against the record as this
+window read it.
 """
 from __future__ import annotations
 
@@ -92,6 +96,7 @@ class QtAutosave(QObject):
             except ProjectError as err:
                 self.w.show_error("Recovery", f"the autosaved project could not be read: {err}")
             else:
+                new.loaded = rec.base if rec.base is not None else p.loaded   # Save merges, never writes whole
                 self._restoring = True
                 try:
                     self.w.state.set_project(new, dirty=True)
@@ -116,9 +121,11 @@ class QtAutosave(QObject):
 
     # ------------------------------------------------------------------ saving
     def snapshot(self):
-        """(the project manifest when it has unsaved changes, else None; the edited labels)."""
+        """(the project manifest when it has unsaved changes, else None; the edited labels; the record
+        the manifest was read from)."""
         st = self.w.state
         project = st.project.to_dict() if st.project is not None and st.modified else None
+        base = st.project.loaded if project is not None else None
         labels = {}
         for tid, s in getattr(self.w.labelling, "sessions", {}).items():
             cams = {c: A.label_arrays(s.store.labels(c)) for c in s.cameras
@@ -127,7 +134,7 @@ class QtAutosave(QObject):
                 labels[tid] = cams
         for tid, cams in self.pending.items():          # recovered, not yet shown: kept until restored
             labels.setdefault(tid, cams)
-        return project, labels
+        return project, labels, base
 
     def tick(self) -> bool:
         if self.saver is None or self.read_only:

@@ -3,7 +3,9 @@
 * :class:`RecoveryStore` - one folder per project (``<user data>/armcap/
   recovery/<key>/``, platformdirs; ``ARMCAP_RECOVERY_DIR`` overrides the
   base) holding the last autosave: ``recovery.json`` (the project manifest as
-  edited, the trials whose labels were edited, when, by which process) and
+  edited, the record it was read from - the base its own changes are measured
+  against when it is saved, so that a restored autosave is merged into the record
+  as Save merges - the trials whose labels were edited, when, by which process) and
   ``labels.npz`` (every edited camera's label arrays, exactly).  Written
   atomically, the JSON last; removed when the project is saved or the window
   closes cleanly, so a recovery folder that outlives its process means a crash.
@@ -75,14 +77,16 @@ def pid_alive(pid: int) -> bool:
 @dataclass
 class Recovery:
     """An autosave found at start: the project manifest as it was edited (or None
-    when only labels changed), the edited labels ``{trial id: {camera: arrays}}``,
-    when it was saved and by which process."""
+    when only labels changed), the record it had been read from (``base``; None in an
+    autosave of an older armcap or of a study never saved), the edited labels
+    ``{trial id: {camera: arrays}}``, when it was saved and by which process."""
     folder: Path
     project_root: str | None
     project: dict | None
     labels: dict = field(default_factory=dict)
     saved: str = ""
     pid: int | None = None
+    base: dict | None = None
 
     def describe(self) -> str:
         parts = []
@@ -117,9 +121,10 @@ class RecoveryStore:
         self.project_root = None if project_root is None else str(Path(project_root).absolute())
         self.folder = Path(base or recovery_base()) / project_key(project_root)
 
-    def save(self, project: dict | None, labels: dict) -> Path:
-        """Write a snapshot: ``project`` the manifest dict (None: unchanged) and
-        ``labels`` ``{trial id: {camera: arrays}}``; returns the folder."""
+    def save(self, project: dict | None, labels: dict, base: dict | None = None) -> Path:
+        """Write a snapshot: ``project`` the manifest dict (None: unchanged), ``labels``
+        ``{trial id: {camera: arrays}}`` and ``base`` the record the manifest was read from;
+        returns the folder."""
         self.folder.mkdir(parents=True, exist_ok=True)
         flat, index = {}, {}
         for k, (tid, cams) in enumerate(sorted(labels.items())):
@@ -132,7 +137,7 @@ class RecoveryStore:
             with open(tmp, "wb") as f:
                 np.savez(f, **flat)
         meta = {"kind": "armcap.recovery", "schema_version": 1, "project_root": self.project_root,
-                "project": project, "labels": index, "pid": os.getpid(), "host": socket.gethostname(),
+                "project": project, "base": base, "labels": index, "pid": os.getpid(), "host": socket.gethostname(),
                 "saved": _dt.datetime.now().isoformat(timespec="seconds")}
         atomic_write_text(self.folder / RECOVERY_JSON, json.dumps(meta, indent=1, default=_np_default) + "\n")
         return self.folder
@@ -153,7 +158,7 @@ class RecoveryStore:
             except (OSError, KeyError, ValueError):
                 return None
         return Recovery(self.folder, meta.get("project_root"), meta.get("project"), labels,
-                        str(meta.get("saved", "")), meta.get("pid"))
+                        str(meta.get("saved", "")), meta.get("pid"), meta.get("base"))
 
     def pending(self) -> Recovery | None:
         """A snapshot left by a process that is gone (a crash) - None otherwise."""
@@ -226,8 +231,8 @@ class ProjectLock:
 
 # ----------------------------------------------------------------------------- the periodic save
 class Autosaver:
-    """``snapshot() -> (project dict | None, labels)`` taken every tick; written
-    to ``store`` only when it changed since the last write (and something is
+    """``snapshot() -> (project dict | None, labels[, base record])`` taken every tick;
+    written to ``store`` only when it changed since the last write (and something is
     unsaved: an all-None snapshot clears the store)."""
 
     def __init__(self, store: RecoveryStore, snapshot):
@@ -238,7 +243,8 @@ class Autosaver:
 
     def tick(self) -> bool:
         """True when a snapshot was written."""
-        project, labels = self.snapshot()
+        project, labels, *rest = self.snapshot()
+        base = rest[0] if rest else None
         if project is None and not labels:
             if self._last is not None:
                 self.store.clear()
@@ -247,7 +253,7 @@ class Autosaver:
         digest = _digest(project, labels)
         if digest == self._last:
             return False
-        self.store.save(project, labels)
+        self.store.save(project, labels, base)
         self._last = digest
         self.writes += 1
         return True
