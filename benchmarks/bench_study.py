@@ -23,7 +23,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from app.core.study.batch import default_workers  # noqa: E402
 from app.workbench.project import Project  # noqa: E402
-from app.workbench.study_ops import add_trial, calibrate_session, new_study, process_trials  # noqa: E402
+from app.workbench.study_ops import add_trial, calibrate_session, new_study  # noqa: E402
+from app.workbench.study_process import process_trials  # noqa: E402
 from tests.core.study_takes import make_calibration, make_take  # noqa: E402
 
 SAME = ("points3d.csv", "angles.csv", "sync.json")

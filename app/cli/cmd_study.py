@@ -197,7 +197,7 @@ def run_calibrate(args) -> int:
 def run_process(args) -> int:
     from app.core.errors import ArmcapError, Interrupted
     from app.core.study.batch import StopFlag, default_workers
-    from app.workbench.study_ops import process_trials
+    from app.workbench.study_process import process_trials
     p = _load(args.dir)
     entries = p.trials
     if args.trial:

@@ -514,7 +514,7 @@ def saved_edits(project, entries) -> list[tuple[str, int]]:
     (:func:`app.core.formats.saved_edits.saved_edits`)."""
     from app.core.formats.saved_edits import edited_count
     from app.core.formats.saved_edits import saved_edits as folder_edits
-    from app.workbench.study_ops import results_folder
+    from app.workbench.study_process import results_folder
 
     out = []
     for e in entries:

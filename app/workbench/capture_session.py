@@ -7,7 +7,7 @@ on :meth:`CaptureTake.finish`, writes ``take.json`` (the cameras as opened, fram
 camera dropped at their frame numbers, frames armcap dropped, why the recording stopped, the
 offset), adds the trial with its videos and the session's calibrations
 (:func:`app.workbench.study_ops.add_trial`) and processes it at once when it can be processed
-(:func:`app.workbench.study_ops.process_entry`).
+(:func:`app.workbench.study_process.process_entry`).
 
 The camera offset: first from the host time stamps (:func:`app.core.capture.timestamps.offset_from_timestamps`),
 then from the hand jerk in the two videos (:func:`app.core.sync.offset.choose_offset`).  Both agree
@@ -43,9 +43,10 @@ from app.core.capture.timestamps import offset_from_timestamps, read_timestamps
 from app.core.detect.settings import DetectSettings
 from app.core.errors import ArmcapError
 from app.core.files.atomic import atomic_write_text
-from app.workbench.project import Project, ProjectError, Session, TrialEntry
-from app.workbench.study_ops import (add_subject, add_trial, calibrate_session, can_process, check_name,
-                                     next_trial_number, process_entry)
+from app.workbench.project import Project, Session, TrialEntry
+from app.workbench.project_errors import ProjectError
+from app.workbench.study_ops import add_subject, add_trial, calibrate_session, can_process, check_name, next_trial_number
+from app.workbench.study_process import process_entry
 
 #: the time stamps' and the hand jerk's offsets agree when this many frames apart or fewer
 OFFSET_AGREEMENT = 1

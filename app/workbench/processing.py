@@ -1,8 +1,8 @@
 """Processing trials for the workbench, Qt-free: the loop and its child process.
 
 :func:`run_jobs` processes (project, entry) pairs one after the other with the
-functions ``armcap study process`` uses (:func:`app.workbench.study_ops.entry_spec`,
-:func:`app.core.pipeline.runner.process_spec`, :func:`app.workbench.study_ops.write_entry`), so
+functions ``armcap study process`` uses (:func:`app.workbench.study_process.entry_spec`,
+:func:`app.core.pipeline.runner.process_spec`, :func:`app.workbench.study_process.write_entry`), so
 both give the same files, and reports through ``emit(message)``:
 
 * ``("started", trial_id, index, count)``
@@ -51,7 +51,7 @@ def run_jobs(jobs, emit, should_stop, batch_s: float = 0.05, write: bool = True,
     """Process every job; returns True when stopped by ``should_stop``."""
     from app.core.ident.auto import IdentificationRefused
     from app.core.pipeline.runner import process_spec
-    from app.workbench.study_ops import check_entry, entry_spec, write_entry
+    from app.workbench.study_process import check_entry, entry_spec, write_entry
 
     proc = process or process_spec
     # standard-position takes first: their initial deviation corrects the subject's other trials
@@ -93,7 +93,7 @@ def run_jobs(jobs, emit, should_stop, batch_s: float = 0.05, write: bool = True,
                 log.info("processing %s stopped by the operator after %d samples", tid, len(res.frames))
                 emit(("done", tid, res, None))
                 break
-            # the same writer as `armcap study process` (study_ops.process_entry): one engine, one result
+            # the same writer as `armcap study process` (study_process.process_entry): one engine, one result
             out = write_entry(project, entry, res) if write else None
             log.info("processed %s: %d samples -> %s", tid, len(res.frames), out)
             emit(("done", tid, res, out))
@@ -121,7 +121,7 @@ def warm_up() -> int:
     import pkgutil
 
     from app.core.synthetic.demo_paths import ENGINE_STAGES
-    names = ["app.workbench.trial_data", "app.workbench.study_ops"]
+    names = ["app.workbench.trial_data", "app.workbench.study_ops", "app.workbench.study_process"]
     for stage in ENGINE_STAGES:
         pkg = importlib.import_module(f"app.core.{stage}")
         names += [m.name for m in pkgutil.walk_packages(pkg.__path__, f"{pkg.__name__}.")]

@@ -441,7 +441,7 @@ def trial_spec(project: Project, entry: TrialEntry, seeds=None, template=None):
     ``offsets`` when ``manual``), sampling step, first and last frame, task marks, detection
     settings and the initial deviation of the subject's processed standard-position take.
     The window (:func:`app.workbench.processing.run_jobs`) and ``armcap study process``
-    (:func:`app.workbench.study_ops.process_entry`) both build it here: one engine, one result.
+    (:func:`app.workbench.study_process.process_entry`) both build it here: one engine, one result.
     ``seeds``: instead of the entry's, ``"auto"`` (the markers identified inside
     :func:`~app.core.pipeline.runner.build_spec` once the offset is found, from ``template``)."""
     from app.core.detect.settings import DetectSettings

@@ -311,7 +311,8 @@ def test_study_trials_without_labels_are_identified_and_process_as_with_them(tmp
     the same frames), and ``study process`` of it gives the same 3-D points as with the seeds."""
     from app.cli import main
     from app.workbench.project import Project
-    from app.workbench.study_ops import add_trial, calibrate_session, new_study, process_entry
+    from app.workbench.study_ops import add_trial, calibrate_session, new_study
+    from app.workbench.study_process import process_entry
     from tests.core.study_takes import make_calibration
     from tests.core.study_takes import make_take as make_study_take
 

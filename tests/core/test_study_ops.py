@@ -22,10 +22,10 @@ from app.workbench.study_ops import (
     calibrate_session,
     can_process,
     new_study,
-    process_trials,
     trial_calibrations,
     trial_status,
 )
+from app.workbench.study_process import process_trials
 from tests.core.study_takes import CONTROL_XYZ, cameras, make_calibration, make_take
 
 SAME = ("points3d.csv", "angles.csv", "sync.json")

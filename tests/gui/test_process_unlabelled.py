@@ -1,6 +1,6 @@
 """Process ▸ Process this trial on a trial without seeds (pytest-qt, offscreen), on a one-subject demo
 study: the engine identifies the markers by the same function as ``armcap study process``
-(:func:`app.workbench.study_ops.entry_spec`) and processes the trial to the same files as with the
+(:func:`app.workbench.study_process.entry_spec`) and processes the trial to the same files as with the
 operator's seeds; where it is not sure nothing is processed and the guided labelling opens on the
 trial with the proposal, the unsure markers named."""
 from __future__ import annotations
