@@ -3,6 +3,7 @@ the 3-D pairing at that fraction, and the residual gate that follows the calibra
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -295,10 +296,43 @@ def test_a_late_camera_at_the_kick_gives_gaps_or_right_points_never_clutter(tmp_
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="the 2-D trackers re-acquire a lost ankle on clutter that the "
-                   "other camera then confirms by chance: hundreds of mm off, not yet caught")
 def test_late_cameras_drawn_from_a_range_of_fractions(tmp_path):
     """The same on takes whose fraction of a frame is drawn with a seed each (0.2-0.7 frames)."""
     rng = np.random.default_rng(74)
     for _ in range(2):
         _check_late_take(tmp_path, int(rng.integers(6, 1000)), float(rng.uniform(0.2, 0.7)))
+
+
+def test_offsets_with_fractions_drawn_from_a_range_are_found_within_a_tenth_of_a_frame():
+    """Camera 2 started s frames late, s drawn with a seed each from -10..10 frames plus a fraction
+    of 0.3-0.7 (around the half frame, where the two whole lags' residuals nearly tie), the tracks
+    with a detector's noise, lost points and, from a frame after the middle, one marker of one
+    camera followed onto a still blob of clutter 20-80 px away: the whole offset is the lag nearest
+    the truth, the offset with its fraction within 0.1 frame of it, and the fraction used."""
+    cams = FF.field_cameras()
+    names, xyz = FF.control_points()
+    found = []
+    for seed in range(12):
+        rng = np.random.default_rng([22, seed])
+        s = float(rng.integers(-10, 11) + rng.uniform(0.3, 0.7))
+        cals = _calibrations(cams, names, xyz, rng)
+        # camera-1 frame n shows the instant of camera-2 position n - s; both see the kick
+        t1, t2 = (10 + np.arange(64)) / FF.FPS, (10 + s + np.arange(53)) / FF.FPS
+        uv = []
+        for c, t in ((0, t1), (1, t2)):
+            p = cams[c].project(FF.leg_motion(t, "kick")["markers"]) + rng.normal(0, 0.3, (len(t), 2, 2))
+            p[rng.random(p.shape[:2]) < 0.03] = np.nan
+            k0, m = int(rng.integers(len(t) // 2, len(t) - 10)), int(rng.integers(0, 2))
+            a = rng.uniform(0, 2 * np.pi)
+            p[k0:, m] = p[k0, m] + rng.uniform(20, 80) * np.array([np.cos(a), np.sin(a)]) \
+                + rng.normal(0, 0.3, (len(t) - k0, 2))
+            uv.append(p)
+        g = geometric_offset(uv[0], np.arange(64), uv[1], np.arange(53), cals)
+        truth = -s
+        found.append(truth)
+        assert g.verdict == "confident", (seed, truth, g.explain())
+        if abs(abs(truth - math.floor(truth)) - 0.5) > 0.03:
+            assert g.offset == round(truth), (seed, truth, g.explain())
+        assert g.subframe_confident and abs(g.offset_exact - truth) <= 0.1, (seed, truth, g.explain())
+    assert len({round(t) for t in found}) >= 6, found                       # offsets spread over the range
+    assert any(abs(abs(t - math.floor(t)) - 0.5) < 0.05 for t in found), found   # near a half frame

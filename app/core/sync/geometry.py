@@ -56,6 +56,9 @@ RIVAL_RATIO = 1.6         # a local minimum within this ratio of the best is a r
 SUBFRAME_CONFIDENT = 0.1  # frames: the largest spread of the two half-set fractions to use the fraction
 SUBFRAME_STEP = 0.05      # frames between the fractions tried
 SUBFRAME_MIN = 0.1        # frames: a smaller fraction is within the estimate's precision and not used
+SUBFRAME_REACH = 1.5      # frames either side of the best whole lag the continuous minimum is looked for
+SUBFRAME_TRUST_PX = 2.0   # px: a point whose residual is above this at every instant tried is off its marker
+SUBFRAME_TRIM_FLOOR_PX = 1.0   # px: points within this at the vertex are never trimmed
 
 
 def tracks_at(uv, frames, query, max_gap: float = 1.0, cubic: bool = True) -> np.ndarray:
@@ -260,48 +263,76 @@ def _local_minima(res) -> list[int]:
 
 
 def subframe_fit(uv1, f1, uv2, f2, calibrations, offset: int, min_speed_px: float = MIN_SPEED_PX,
-                 step: float = SUBFRAME_STEP) -> dict:
-    """The fraction of a frame at the whole lag ``offset``: camera 2 interpolated to
-    ``f1 + offset + d`` (d in −1..1), the mean squared residual of a fixed set of moving points
-    fitted by a parabola near its minimum; the same on the first and the second half of the
-    moving frames for the spread.  Returns ``{"subframe", "spread", "d", "ms_px2"}`` (subframe None when it cannot be fitted)."""
+                 step: float = SUBFRAME_STEP, reach: float = SUBFRAME_REACH) -> dict:
+    """The continuous minimum of the residual curve around the whole lag ``offset``: camera 2
+    interpolated to ``f1 + offset + d`` (d in ±``reach`` frames, so that the minimum may lie past
+    the next whole lag), the mean squared residual of a fixed set of moving points fitted by a
+    parabola over the half frame either side of its lowest value; its vertex is ``d``.
+
+    Per point the residual is nearly ``|a + b d|`` (the marker slides across its epipolar line
+    as camera 2's instant moves), so the mean square is a parabola whose vertex weighs each point
+    by its speed across the line squared.  The points: markers moving in camera 1 and seen at
+    every ``d`` within a frame, whose lowest residual is under :data:`SUBFRAME_TRUST_PX` (a
+    tracker on clutter misses by tens of pixels at every instant), and within three times the
+    median residual at the instant where the median point meets best; then, until none goes,
+    those within three times the median residual at the vertex (a point off by a few pixels, or
+    one on clutter whose ray crosses the other's near some instant, would pull the vertex).  The same fit on the first and on the second half of the moving frames gives the
+    spread.  Returns ``{"subframe": d, "spread", "d", "ms_px2", "points"}`` (``subframe`` None
+    when it cannot be fitted, ``spread`` None when a half cannot)."""
     cals = list(calibrations[:2])
-    d = np.round(np.arange(-1.0, 1.0 + 1e-9, step), 6)
+    d = np.round(np.arange(-reach, reach + 1e-9, step), 6)
     F, M = uv1.shape[:2]
     q = (f1[None, :] + offset + d[:, None]).ravel()
     b = tracks_at(uv2, f2, q, max_gap=1.0, cubic=True).reshape(len(d), F, M, 2)
     a = np.broadcast_to(uv1, (len(d), F, M, 2))
     rec = reconstruct(cals, np.stack([a.reshape(-1, M, 2), b.reshape(-1, M, 2)]))
-    r2 = (rec.residual_px.reshape(len(d), F, M)) ** 2
-    # moving markers of camera 1 (a still marker meets at every fraction) seen at every fraction tried
-    use = np.isfinite(r2).all(axis=0) & (_speeds(uv1, f1) >= min_speed_px)
+    r = rec.residual_px.reshape(len(d), F, M)
+    core = np.abs(d) <= 1.0 + 1e-9
+    low = np.where(np.isfinite(r), r, np.inf).min(axis=0)
+    base = np.isfinite(r[core]).all(axis=0) & (_speeds(uv1, f1) >= min_speed_px) & (low <= SUBFRAME_TRUST_PX)
     rows = np.arange(F)
 
     def fit(sel):
-        vals = r2[:, use & sel[:, None]]
-        if vals.shape[1]:        # points far off at every fraction (a mislabel, a merge) would dominate
-            low = vals.min(axis=0)
-            vals = vals[:, low <= 9.0 * np.median(low) + 1e-6]
-        if vals.shape[1] < MIN_POINTS // 2:
-            return None, None
-        ms = vals.mean(axis=1)
-        i = int(np.argmin(ms))
-        near = np.abs(d - d[i]) <= 0.5 + 1e-9
-        c2, c1, _ = np.polyfit(d[near], ms[near], 2)
-        x = -c1 / (2 * c2) if c2 > 0 else d[i]
-        return float(np.clip(x, d[near].min(), d[near].max())), ms
+        use = base & sel[:, None]
+        x, ms = None, None
+        if use.sum() < MIN_POINTS // 2:
+            return None, None, int(use.sum())
+        # started from the instant where the median point meets best (a point on clutter may cross
+        # its epipolar line anywhere, so the mean square alone can be pulled off by a few of them)
+        med = np.array([np.nanmedian(r[k][use]) if np.isfinite(r[k][use]).any() else np.nan
+                        for k in range(len(d))])
+        at = r[int(np.nanargmin(med))] if np.isfinite(med).any() else r[int(np.argmin(np.abs(d)))]
+        use = use & (at <= max(SUBFRAME_TRIM_FLOOR_PX, 3.0 * float(np.nanmedian(at[use]))))
+        for _ in range(3):
+            if use.sum() < MIN_POINTS // 2:
+                return None, None, int(use.sum())
+            vals = r[:, use] ** 2
+            ok = np.isfinite(vals).all(axis=1)
+            if ok.sum() < 5:
+                return None, None, int(use.sum())
+            ms = np.where(ok, vals.mean(axis=1) if vals.size else np.nan, np.nan)
+            i = int(np.nanargmin(ms))
+            near = ok & (np.abs(d - d[i]) <= 0.5 + 1e-9)
+            c2, c1, _ = np.polyfit(d[near], ms[near], 2)
+            x = float(np.clip(-c1 / (2 * c2) if c2 > 0 else d[i], d[near].min(), d[near].max()))
+            at = r[int(np.argmin(np.abs(d - x)))]
+            keep = use & (at <= max(SUBFRAME_TRIM_FLOOR_PX, 3.0 * float(np.median(at[use]))))
+            if (keep == use).all():
+                break
+            use = keep
+        return x, ms, int(use.sum())
 
-    x, ms = fit(np.ones(F, bool))
+    x, ms, n = fit(np.ones(F, bool))
     # the two halves of the take in time (a real lag is the same in both; an artefact of the
     # tracking or the fields that follows the motion is not)
-    moving_rows = np.flatnonzero(use.any(axis=1))
+    moving_rows = np.flatnonzero(base.any(axis=1))
     mid = int(np.median(moving_rows)) if len(moving_rows) else F // 2
-    xa, _ = fit(rows <= mid)
-    xb, _ = fit(rows > mid)
+    xa, _, _ = fit(rows <= mid)
+    xb, _, _ = fit(rows > mid)
     if x is None:
-        return {"subframe": None, "spread": None, "d": d.tolist(), "ms_px2": []}
+        return {"subframe": None, "spread": None, "d": d.tolist(), "ms_px2": [], "points": n}
     spread = abs(xa - xb) / 2 if xa is not None and xb is not None else None
-    return {"subframe": x, "spread": spread, "d": d.tolist(), "ms_px2": ms.tolist()}
+    return {"subframe": x, "spread": spread, "d": d.tolist(), "ms_px2": ms.tolist(), "points": n}
 
 
 def geometric_offset(tracks_uv1, frames1, tracks_uv2, frames2, calibrations, lags=None, prior=None,
@@ -401,6 +432,21 @@ def geometric_offset(tracks_uv1, frames1, tracks_uv2, frames2, calibrations, lag
     out.reasons = reasons
     if subframe and unit == "frames" and out.offset is not None:
         fit = subframe_fit(uv1, f1, uv2, f2, calibrations, out.offset, min_speed_px)
+        x = fit["subframe"]
+        if x is not None and abs(x) > 0.5:
+            # the continuous minimum lies nearer the next whole lag than this one (the two whole
+            # lags' medians nearly tie when the cameras are about half a frame apart): the whole
+            # offset is the one nearest the minimum, and the fraction is measured from there
+            whole = out.offset + int(round(x))
+            j = np.flatnonzero(lags == whole)
+            if len(j) and np.isfinite(res[j[0]]):
+                reasons.append(f"the residual's continuous minimum is at {out.offset + x:+.2f}: the whole "
+                               f"offset is {whole}, the lag nearest it (the whole lags' residuals: {out.offset} "
+                               f"{out.best_residual_px:.2f} px, {whole} {float(res[j[0]]):.2f} px)")
+                out.offset, out.best_residual_px = whole, float(res[j[0]])
+                if out.runner_up_lag == whole:
+                    out.runner_up_lag, out.runner_up_px = None, math.nan
+                fit = subframe_fit(uv1, f1, uv2, f2, calibrations, out.offset, min_speed_px)
         if fit["subframe"] is not None:
             out.subframe = round(float(fit["subframe"]), 3)
             out.subframe_spread = None if fit["spread"] is None else round(float(fit["spread"]), 3)
