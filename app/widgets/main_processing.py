@@ -19,6 +19,12 @@ after 2-4 s of imports (:class:`app.workbench.processing.EngineChild`).
 ``ARMCAP_SPARE_ENGINE=0`` starts none (the GUI tests, where windows come and
 go by the dozen).
 
+Process all (and Study ▸ Process all ready trials) processes every trial that can be, the ones
+without labels identified automatically as ``armcap study process`` identifies them
+(:func:`app.workbench.study_process.entry_spec`); a trial of such a run the identification is not
+sure of is not processed and is listed at the end as needing labels (:attr:`needs_labels`), while
+Process this trial on one opens the guided labelling on it at once.
+
 A stopped run writes nothing, so the view goes back to the trial as it is
 on disk: the results it showed before (or none), the cursor where it is.
 A processing that leaves nothing else unsaved saves the study's manifest
@@ -57,6 +63,8 @@ class ProcessingMixin:
     """The Process menu's work (see the module docstring)."""
 
     _spare_engine = None                # the EngineChild started ahead for the next Process
+    #: the engine runs in a child process (False: on the worker thread, for a test that patches the engine)
+    engine_isolated = True
     _closing = False                    # the window is closing: no child is started any more
 
     @property
@@ -69,12 +77,11 @@ class ProcessingMixin:
             return
         self._start_processing([self.state.trial.entry])
 
-    def process_all(self) -> None:
-        p = self.state.project
-        if p is None or not p.trials:
-            self.show_error("Nothing to process", "the project has no trials")
-            return
-        self._start_processing([t for t in p.trials if t.seeds])
+    def process_all(self) -> list[str]:
+        """Every trial that can be processed, those without labels identified automatically (see the
+        module docstring); the ids started."""
+        from app.widgets.new_study import process_ready
+        return process_ready(self)
 
     def _start_processing(self, entries, process=None) -> ProcessWorker | None:
         if self._worker is not None:
@@ -87,7 +94,8 @@ class ProcessingMixin:
             return None
         p = self.state.project
         engine, self._spare_engine = self._spare_engine, None
-        w = ProcessWorker([(p, e) for e in entries], process=process, engine=engine, parent=self)
+        w = ProcessWorker([(p, e) for e in entries], process=process, engine=engine, isolate=self.engine_isolated,
+                          parent=self)
         w.trialStarted.connect(self._proc_started)
         w.progress.connect(self._proc_progress)
         w.samples.connect(self._proc_samples)
@@ -102,6 +110,8 @@ class ProcessingMixin:
         w.finished.connect(lambda w=w: self._ending_workers.discard(w))
         self._proc_clean = not self.state.modified           # nothing else unsaved: save the manifest after
         self._proc_before = {}                                # trial id -> results shown before it was processed
+        self._proc_batch = len(entries) > 1                   # unsure trials are listed at the end, not opened
+        self.needs_labels: list[tuple[str, str]] = []         # (trial id, why) of the run's unsure trials
         self._proc_count = {"tid": "", "samples": set(), "done": 0, "total": 0}
         if getattr(self, "_progress_timer", None) is None:
             self._progress_timer = QTimer(self)
@@ -256,6 +266,9 @@ class ProcessingMixin:
         if moved:                                  # the timeline pairs the cameras as the identification did
             entry.offsets = [int(o) for o in offsets]
             self.state.mark_dirty()
+        if getattr(self, "_proc_batch", False):    # one of many: listed when the run ends
+            self.needs_labels.append((tid, why))
+            return
         trial = self.state.trial
         if moved and trial is not None and trial.id == tid:
             def opened(t):
@@ -295,5 +308,12 @@ class ProcessingMixin:
         if cancelled:
             self.statusBar().showMessage("processing cancelled: nothing written, the view shows the trial as it "
                                          "is on disk", 8000)
+        unsure = getattr(self, "needs_labels", [])
+        if unsure and getattr(self, "_proc_batch", False):
+            ids = ", ".join(t for t, _ in unsure)
+            self.show_error(f"{len(unsure)} trial{' needs' if len(unsure) == 1 else 's need'} labels",
+                            f"not processed, the identification was not sure of their markers: {ids}. Label "
+                            "their first frames (the study browser's menu: Label the markers, or Edit ▸ Edit "
+                            "labels), then process them.", "\n".join(f"{t}: {why}" for t, why in unsure))
         self.prepare_engine()                                # the next Process starts at once too
         self.processingFinished.emit(cancelled)

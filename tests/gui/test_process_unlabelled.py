@@ -94,3 +94,61 @@ def test_an_unsure_identification_processes_nothing_and_opens_the_guided_labelli
     assert window.state.trial.timeline.offsets[1] == 7
     assert lab.proposals[TRIAL].unsure                    # the proposal with its unsure markers, highlighted
     assert "not processed" in window.statusBar().currentMessage()
+
+
+def _only(root, keep):
+    """The study at ``root`` reduced to the trials ``keep`` (each without seeds or results, no standard
+    take to wait for), so that Process all has just those to do."""
+    from app.workbench.project_import import open_project
+    p = open_project(root)
+    p.trials[:] = [t for t in p.trials if t.id in keep]
+    for e in p.trials:
+        res = p.path(e.results) if e.results else None
+        if res is not None and (res / "trial.json").exists():
+            (res / "trial.json").unlink()
+        e.seeds = e.results = e.standard = None
+        p.refresh_state(e)
+    p.save()
+    return root
+
+
+def test_process_all_identifies_the_trials_without_seeds_and_processes_them(qtbot, window, unlabelled):
+    _only(unlabelled, {TRIAL})
+    open_and_wait(qtbot, window, unlabelled, TRIAL)
+    with qtbot.waitSignal(window.processingFinished, timeout=120000) as sig:
+        started = window.process_all()
+    assert started == [TRIAL]                                # not skipped for having no seeds
+    assert sig.args == [False] and not window.errors and not window.needs_labels
+    p = window.state.project
+    e = p.trial(TRIAL)
+    assert e.seeds and p.path(e.seeds).is_file()
+    meta = json.loads((p.path(e.results) / "trial.json").read_text())
+    assert meta["identification"]["seeds"]["source"] == "auto" and len(meta["frames"]) > 0
+    assert window.state.results is not None and window.state.results.n_samples == len(meta["frames"])
+
+
+def test_process_all_lists_the_trials_it_is_not_sure_of_as_needing_labels(qtbot, window, unlabelled, monkeypatch):
+    from app.core.ident import auto
+    from app.widgets import study_browser
+
+    other = "S01/fork/1"
+    _only(unlabelled, {TRIAL, other})
+    monkeypatch.setattr(auto, "MARGIN", 1e9)            # no runner-up is ever clearly costlier: unsure
+    window.engine_isolated = False                      # the engine on the worker thread: the patch holds there
+    shown = []
+    window.report_error = lambda title, msg, details="": shown.append((title, msg, details))
+    open_and_wait(qtbot, window, unlabelled, TRIAL)
+    labelled = []
+    monkeypatch.setattr(study_browser, "label_trial", lambda _w, tid: labelled.append(tid))
+    with qtbot.waitSignal(window.processingFinished, timeout=120000):
+        started = window.process_all()
+    assert sorted(started) == sorted([TRIAL, other])
+    assert sorted(t for t, _ in window.needs_labels) == sorted([TRIAL, other])
+    assert all("not sure of markers" in why for _, why in window.needs_labels)
+    assert not labelled                                  # a list at the end, not a labelling opened per trial
+    assert len(shown) == 1 and shown[0][0] == "2 trials need labels"
+    assert TRIAL in shown[0][1] and other in shown[0][1]
+    msg = window.statusBar().currentMessage()
+    assert "2 trials need labels" in msg and TRIAL in msg and other in msg, msg
+    p = window.state.project
+    assert all(p.trial(t).results is None and p.trial(t).seeds is None for t in (TRIAL, other))
