@@ -356,16 +356,23 @@ def settle_sync(res, progress=None, should_stop=None, on_sample=None):
     if res.stopped or motion is None or len(spec.cameras) != 2 or spec.ratio(1) != 1.0:
         return res
     geo = _processed_geometry(res, motion)
+    how = "the processed take's tracks"
+    if geo is None or not geo.confident:
+        # the processed tracks cannot tell (the cross-checks at a pairing a fraction of a frame off
+        # leave gaps where the markers move fast): each camera alone, from its own seeds
+        alone = _alone_geometry(spec, motion, should_stop)
+        if alone is not None and alone.confident:
+            geo, how = alone, "each camera alone"
     if geo is not None and geo.confident:
-        d = _geometry_sync(spec, geo, motion, "the processed take's tracks")
+        d = _geometry_sync(spec, geo, motion, how)
         if geo.offset != int(spec.offsets[1]):       # processed again there; its fraction from those tracks
-            spec2 = replace(spec, offsets=[0, int(geo.offset)], sync=_geometry_sync(spec, geo, motion,
-                            "the processed take's tracks"), sync_result=None, geometry=geo, subframe=None)
+            spec2 = replace(spec, offsets=[0, int(geo.offset)], sync=_geometry_sync(spec, geo, motion, how),
+                            sync_result=None, geometry=geo, subframe=None)
             return _settle_fraction(process_trial(spec2, progress=progress, should_stop=should_stop,
                                                   on_sample=on_sample))
         res.spec.sync = d
         res.spec.geometry = geo
-        return _apply_fraction(res, geo)
+        return _apply_fraction(res, geo, how)
     try:
         v, best = verify_sync(res)
     except ArmcapError as err:
@@ -392,8 +399,11 @@ def settle_sync(res, progress=None, should_stop=None, on_sample=None):
 
 
 def _settle_fraction(res):
-    """An offset the geometry found from each camera alone: its fraction of a frame measured on
-    the processed take's tracks (the cameras checked one another there) and, when confident, used."""
+    """An offset the geometry found from each camera alone (or from the processed tracks before a
+    reprocessing): confirmed by the processed take's tracks, and its fraction of a frame taken from
+    whichever of the two measures it confidently with the smaller spread (each camera's own tracks
+    do not depend on the pairing; the processed ones were checked by the other camera) and, when
+    confident, used."""
     geo0 = res.spec.geometry
     geo = _processed_geometry(res, None)
     d = dict(res.spec.sync or {})
@@ -409,14 +419,40 @@ def _settle_fraction(res):
         return res
     d["geometry"] = {**d.get("geometry", {}), "processed": geo.to_dict()}
     res.spec.sync = d
-    return _apply_fraction(res, geo)
+    best, how = _finer_fraction([(geo, "the processed take's tracks"),
+                                 (geo0, (d.get("geometry") or {}).get("tracks", "each camera alone"))])
+    return _apply_fraction(res, best, how)
 
 
-def _apply_fraction(res, geo):
-    """Store the fraction in sync.json and pair the 3-D at it when it is confident."""
+def _finer_fraction(estimates):
+    """The ``(geometry, tracks)`` whose fraction of a frame is confident with the smallest spread
+    (the first one when none is)."""
+    sure = [(g, h) for g, h in estimates if g is not None and g.subframe_confident and g.subframe_spread is not None]
+    return min(sure, key=lambda x: x[0].subframe_spread) if sure else estimates[0]
+
+
+def _alone_geometry(spec, motion, should_stop=None):
+    """The offset search from the geometry of each camera tracked alone (None when it fails)."""
+    from app.core.pipeline.camera_tracks import track_cameras
+    from app.core.sync.geometry import geometric_offset
+
+    try:
+        (uv1, f1), (uv2, f2) = track_cameras(spec, should_stop=should_stop)
+        if should_stop is not None and should_stop():
+            return None
+        return geometric_offset(uv1, f1, uv2, f2, [c.calibration for c in spec.cameras],
+                                prior=None if motion is None else (int(motion.offset), motion.verdict))
+    except ArmcapError:
+        return None
+
+
+def _apply_fraction(res, geo, how: str = "the processed take's tracks"):
+    """Store the fraction in sync.json (with the tracks it was measured on) and pair the 3-D at it
+    when it is confident."""
     from app.core.pipeline.process import pair_subframe
 
     d = _with_subframe(res.spec.sync, geo)
+    d["subframe"]["tracks"] = how
     if geo.subframe_confident:
         res = pair_subframe(res, float(geo.subframe))
         if res.spec.subframe is None:
