@@ -49,10 +49,12 @@ def _progress(done, total, r):
 
 def run(args) -> int:
     from app.core.formats.trial_folder import open_input
+    from app.core.report.figure_cache import limit_bytes
     from app.core.report.study_report import trial_report_links, write_study_report
     from app.core.report.trial_report import build_trial_report, trial_report_job
     from app.core.study.batch import run_batch, summary_line
     fmts = parse_formats(args.format, REPORT_FORMATS)
+    limit_bytes()                           # a bad ARMCAP_FIGURE_CACHE_MB is said once, before any work
     out = Path(args.out)
     from app.core.files.place import check_output_place
     check_output_place(out)                 # a writable folder, before any trial is read or drawn

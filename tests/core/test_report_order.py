@@ -149,7 +149,9 @@ def test_unchanged_reports_come_back_from_the_cache(one_subject, tmp_path):
     html1 = (tmp_path / "tr" / "report.html").read_bytes()
     (tmp_path / "tr" / "report.html").unlink()
     second = trial_report_job(job)
-    assert sorted(first) == sorted(second) and (tmp_path / "tr" / "report.html").read_bytes() == html1
+    html2 = (tmp_path / "tr" / "report.html").read_bytes()
+    made = re.compile(rb'<time class="made"[^<]*</time>')
+    assert sorted(first) == sorted(second) and made.sub(b"", html2) == made.sub(b"", html1)   # but its own time
     a = write_study_report(st, tmp_path / "st", ["pdf"], overwrite=True)
     b = write_study_report(st, tmp_path / "st", ["pdf"], overwrite=True)
     assert [p.name for p in a] == [p.name for p in b]

@@ -10,15 +10,16 @@ and stop.
 """
 from __future__ import annotations
 
-import datetime as _dt
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
 from app.core.errors import ArmcapError
+from app.core.files.atomic import atomic_write_bytes
 from app.core.report import figures as F
 from app.core.report import html_writer
 from app.core.report.figure_cache import FigureCache
+from app.core.report.made_stamp import made_now, stamp_html, stamp_pdf
 from app.core.report.pdf_layout import page_pdfs, write_pdf_pages
 from app.core.report.report_table import ReportTable
 
@@ -107,7 +108,7 @@ class Report:
         return written
 
     def write_html(self, path, overwrite: bool = False, embed: str = "svg", drawn: dict | None = None,
-                   csv_dir: str | None = None) -> Path:
+                   csv_dir: str | None = None, made=None) -> Path:
         """Self-contained HTML (:mod:`.html_writer`): tables as HTML tables (each
         linked to ``csv_dir/<key>.csv`` when given), figures inline (SVG or base64 PNG)."""
         from app.core.formats.export import check_targets
@@ -115,14 +116,15 @@ class Report:
         check_targets([path], overwrite)
         if drawn is None:
             drawn = self.draw_figures(("html", "png") if embed == "png" else ("html",))
-        return html_writer.write_html(self, path, drawn, embed=embed, csv_dir=csv_dir, now=report_time())
+        return html_writer.write_html(self, path, drawn, embed=embed, csv_dir=csv_dir, made=made or made_now())
 
     def write_pdf(self, path, overwrite: bool = False, drawn: dict | None = None,
-                  cache: FigureCache | None = None) -> int:
+                  cache: FigureCache | None = None, made=None) -> int:
         """PDF via PdfPages (page layout: :mod:`.pdf_layout`); returns the number of pages.
         A figure whose one-page PDF ``drawn`` does not hold is drawn onto its
         page of this file, and that page then kept in ``cache`` (when given)
-        for the next report that shows the figure."""
+        for the next report that shows the figure.  Every page of text is stamped with
+        the time ``made`` (default now: :mod:`.made_stamp`), the figure pages excepted."""
         from app.core.formats.export import check_targets
         path = Path(path)
         check_targets([path], overwrite)
@@ -134,11 +136,13 @@ class Report:
             pages = {k: d["pdf"] if "pdf" in d else d["figure"] for k, d in drawn.items()
                      if "pdf" in d or "figure" in d}
             placed: dict = {}
-            n = write_pdf_pages(self, path, pages, placed)
+            text_pages: list = []
+            n = write_pdf_pages(self, path, pages, placed, text_pages)
             if cache is not None and placed:
                 keys = {b.key: b.cache_key for b in self.blocks if b.kind == "figure"}
                 for k, data in page_pdfs(path, {k: i for k, i in placed.items() if keys.get(k)}).items():
                     cache.put(keys[k], "pdf", data)
+            atomic_write_bytes(path, stamp_pdf(path.read_bytes(), made or made_now(), text_pages))
         finally:
             if own:
                 release_figures(drawn)
@@ -191,8 +195,6 @@ def release_figures(drawn: dict) -> None:
             fig.clear()
 
 
-def report_time() -> str:
-    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
 
 
 def write_stored_report(cache: FigureCache, key: str, out: Path, overwrite: bool) -> list[Path] | None:
@@ -206,7 +208,12 @@ def write_stored_report(cache: FigureCache, key: str, out: Path, overwrite: bool
 
     def write(d: Path):
         paths = []
+        made = made_now()
         for name, data in files.items():
+            if name.endswith(".pdf"):
+                data = stamp_pdf(data, made)
+            elif name.endswith(".html"):
+                data = stamp_html(data.decode("utf-8"), made).encode("utf-8")
             (d / name).parent.mkdir(parents=True, exist_ok=True)
             atomic_write_bytes(d / name, data)
             paths.append(d / name)
@@ -229,8 +236,11 @@ def write_report_steps(rep: "Report", outdir, formats=("pdf", "html"), overwrite
     holds the old report or the new one; a cancelled run leaves the old one."""
     from app.core.files.transaction import write_outputs
     cache = cache if cache is not None else FigureCache()
-    return write_outputs(outdir, overwrite, lambda d: _write_report_steps(
+    done = write_outputs(outdir, overwrite, lambda d: _write_report_steps(
         rep, d, outdir, formats, overwrite, stem, tables, should_stop, note, add_steps, tick, cache))
+    if cache.root is not None:
+        cache.trim()                        # within its size limit, the entries used longest ago out
+    return done
 
 
 def _write_report_steps(rep, out, final, formats, overwrite, stem, tables, should_stop, note, add_steps, tick,
@@ -261,8 +271,8 @@ def _write_report_steps(rep, out, final, formats, overwrite, stem, tables, shoul
 
 
 def _draw_and_write(rep, out, formats, stem, tables, stop, note, tick, cache, blocks, fig_fmts, drawn):
-    from app.core.files.atomic import atomic_write_bytes
     written = []
+    made = made_now()                       # one time for the PDF and the HTML of this report
     for b in blocks:
         if stop():
             return written, True
@@ -275,9 +285,10 @@ def _draw_and_write(rep, out, formats, stem, tables, stop, note, tick, cache, bl
                 return written, True
             note(f"writing {stem}.{f}")
             if f == "html":
-                rep.write_html(out / f"{stem}.{f}", overwrite=True, drawn=drawn, csv_dir="tables" if tables else None)
+                rep.write_html(out / f"{stem}.{f}", overwrite=True, drawn=drawn, csv_dir="tables" if tables else None,
+                               made=made)
             else:
-                rep.write_pdf(out / f"{stem}.{f}", overwrite=True, drawn=drawn, cache=cache)
+                rep.write_pdf(out / f"{stem}.{f}", overwrite=True, drawn=drawn, cache=cache, made=made)
             written.append(out / f"{stem}.{f}")
             tick()
     if fig_fmts:

@@ -16,6 +16,11 @@ The cache lives in the user cache folder (``platformdirs``), or in the folder
 named by the environment variable ``ARMCAP_FIGURE_CACHE``; ``off`` there
 turns it off.  Entries are written atomically, so two processes drawing the
 same figure at once leave one whole entry.
+
+Its size is limited (:data:`DEFAULT_LIMIT_MB`, or ``ARMCAP_FIGURE_CACHE_MB``):
+after each report is written the entries used longest ago go first (an entry
+read counts as used: its file time is renewed) until the cache is within
+the limit.  A report whose pieces went out is drawn again.
 """
 from __future__ import annotations
 
@@ -32,6 +37,10 @@ TRIAL_RESULT_FILES = ("trial.json", "points3d.csv", "angles.csv", "angles_correc
                       "camera2_tracks.csv", "camera3_tracks.csv", "sync.json", "calibration1.json",
                       "calibration2.json", "calibration3.json")
 ENV = "ARMCAP_FIGURE_CACHE"
+LIMIT_ENV = "ARMCAP_FIGURE_CACHE_MB"
+#: The cache's size limit (MB) when ``ARMCAP_FIGURE_CACHE_MB`` does not set one; the 10-subject demo's
+#: reports, every format, take about 60 MB.
+DEFAULT_LIMIT_MB = 1000.0
 #: The packages of app/core whose source makes a report (hashed into every key).
 REPORT_CODE = ("report", "study", "formats", "kinematics")
 
@@ -78,11 +87,27 @@ def cache_root() -> Path | None:
     return Path(platformdirs.user_cache_dir("armcap", appauthor=False)) / "figures"
 
 
-class FigureCache:
-    """Drawn figures by key and format (``svg``, ``pdf``, ``png``)."""
+def limit_bytes() -> int:
+    """The cache's size limit in bytes (``ARMCAP_FIGURE_CACHE_MB``, else :data:`DEFAULT_LIMIT_MB`)."""
+    from app.core.errors import ArmcapError
+    text = os.environ.get(LIMIT_ENV, "").strip()
+    try:
+        mb = float(text) if text else DEFAULT_LIMIT_MB
+    except ValueError:
+        mb = -1.0
+    if not mb >= 0:
+        raise ArmcapError(f"{LIMIT_ENV}={text!r}: give the figure cache's size limit in MB (a number ≥ 0, "
+                          f"e.g. {DEFAULT_LIMIT_MB:g})")
+    return int(mb * 1e6)
 
-    def __init__(self, root: Path | None = None):
+
+class FigureCache:
+    """Drawn figures by key and format (``svg``, ``pdf``, ``png``), at most
+    ``limit`` bytes (default :func:`limit_bytes`) after each :meth:`trim`."""
+
+    def __init__(self, root: Path | None = None, limit: int | None = None):
         self.root = Path(root) if root is not None else cache_root()
+        self.limit = limit if limit is not None else (limit_bytes() if self.root is not None else 0)
         self.hits = 0
         self.misses = 0
 
@@ -92,12 +117,17 @@ class FigureCache:
     def get(self, key: str | None, fmt: str) -> bytes | None:
         if self.root is None or not key:
             return None
+        p = self._path(key, fmt)
         try:
-            data = self._path(key, fmt).read_bytes()
+            data = p.read_bytes()
         except OSError:
             self.misses += 1
             return None
         self.hits += 1
+        try:
+            os.utime(p)                    # used now: the last to go when the cache is trimmed
+        except OSError:
+            pass
         return data
 
     def put(self, key: str | None, fmt: str, data: bytes) -> None:
@@ -109,6 +139,43 @@ class FigureCache:
             atomic_write_bytes(p, data)
         except OSError:                # a read-only or full cache only costs drawing again
             pass
+
+    def size(self) -> int:
+        """Bytes the cache's entries take."""
+        return sum(sz for _, sz, _ in self._entries())
+
+    def _entries(self) -> list[tuple[float, int, Path]]:
+        out = []
+        if self.root is None or not self.root.is_dir():
+            return out
+        for sub in os.scandir(self.root):
+            if not sub.is_dir():
+                continue
+            for e in os.scandir(sub.path):
+                try:
+                    st = e.stat()
+                except OSError:            # removed by another process meanwhile
+                    continue
+                if e.is_file():
+                    out.append((st.st_mtime, st.st_size, Path(e.path)))
+        return out
+
+    def trim(self) -> int:
+        """Remove the entries used longest ago until the cache holds at most
+        :attr:`limit` bytes; returns the number removed."""
+        entries = self._entries()
+        total = sum(sz for _, sz, _ in entries)
+        removed = 0
+        for _, sz, p in sorted(entries, key=lambda e: e[0]):
+            if total <= self.limit:
+                break
+            try:
+                p.unlink()
+                removed += 1
+            except OSError:                # gone already (another process trimming)
+                pass
+            total -= sz
+        return removed
 
     # -- whole reports: every file of a report folder under one key ---------
     def get_files(self, key: str) -> dict[str, bytes] | None:
@@ -136,3 +203,4 @@ class FigureCache:
             self.put(figure_key(key, name), "bin", Path(p).read_bytes())
             names.append(name)
         self.put(key, "files.json", json.dumps(names).encode("utf-8"))
+        self.trim()

@@ -25,6 +25,7 @@ from pathlib import Path
 
 from app import __version__
 from app.core.files.atomic import atomic_write_text
+from app.core.report.made_stamp import made_now, time_tag
 
 CSS = """
 *{box-sizing:border-box}
@@ -113,7 +114,7 @@ def _href(target, page_dir: Path | None) -> str:
     return Path(os.path.relpath(p, page_dir)).as_posix()
 
 
-def report_html(rep, drawn: dict, embed: str = "svg", csv_dir: str | None = None, now: str = "",
+def report_html(rep, drawn: dict, embed: str = "svg", csv_dir: str | None = None, made=None,
                 page_dir: Path | None = None) -> str:
     """The page of a :class:`~app.core.report.document.Report` as a string.
 
@@ -172,7 +173,7 @@ def report_html(rep, drawn: dict, embed: str = "svg", csv_dir: str | None = None
         h.append(f'<p class="subtitle">{html.escape(rep.subtitle)}</p>')
     h.append(_toc(toc))
     h += body
-    h.append(f'<p class="footer">armcap {html.escape(__version__)} — generated {html.escape(now)}</p></body></html>')
+    h.append(f'<p class="footer">armcap {html.escape(__version__)} — made {time_tag(made or made_now())}</p></body></html>')
     return "\n".join(h) + "\n"
 
 
@@ -197,6 +198,6 @@ def _toc(toc) -> str:
     return "".join(out)
 
 
-def write_html(rep, path: Path, drawn: dict, embed: str = "svg", csv_dir: str | None = None, now: str = "") -> Path:
-    atomic_write_text(path, report_html(rep, drawn, embed, csv_dir, now, page_dir=Path(path).resolve().parent))
+def write_html(rep, path: Path, drawn: dict, embed: str = "svg", csv_dir: str | None = None, made=None) -> Path:
+    atomic_write_text(path, report_html(rep, drawn, embed, csv_dir, made, page_dir=Path(path).resolve().parent))
     return path

@@ -171,6 +171,7 @@ class PdfFlow:
         self.text_pages = 0   # pages drawn here; the figure pages are merged in after
         self.inserts: list[tuple[int, bytes]] = []   # (text pages before it, one-page PDF)
         self.placed: dict[str, int] = {}             # figure key -> its page (0-based) when drawn in place
+        self.figure_pages: list[int] = []            # the pages (0-based) that hold a figure
         self.avail = PAGE[0] - 2 * MARGIN
 
     # -- pages -----------------------------------------------------------
@@ -190,7 +191,7 @@ class PdfFlow:
 
     def _footer(self, fig):
         left = f"armcap {__version__} — {self.title}"
-        left = wrap_text(left, self.avail - 1.0, 6.5)[0]
+        left = wrap_text(left, self.avail / 2 - 1.1, 6.5)[0]   # the middle holds the made stamp
         fig.text(MARGIN / PAGE[0], 0.3 / PAGE[1], left, fontsize=6.5, color="0.4")
         fig.text(1 - MARGIN / PAGE[0], 0.3 / PAGE[1], f"page {self.pages + 1}", fontsize=6.5, color="0.4",
                  ha="right")
@@ -337,6 +338,7 @@ class PdfFlow:
         kept in the figure cache), merged in at this place when the file is
         closed, or a matplotlib Figure, drawn here onto the document's next page."""
         self.flush()
+        self.figure_pages.append(self.pages)
         if isinstance(page, (bytes, bytearray)):
             self.inserts.append((self.text_pages, bytes(page)))
         else:
@@ -368,13 +370,14 @@ def _keep_height(flow: PdfFlow, blocks, i: int) -> float:
     return h
 
 
-def write_pdf_pages(rep, path: Path, figure_pdfs: dict, placed: dict | None = None) -> int:
+def write_pdf_pages(rep, path: Path, figure_pdfs: dict, placed: dict | None = None,
+                    text_pages: list | None = None) -> int:
     """Lay a :class:`~app.core.report.document.Report` out as a PDF at ``path``
     (written atomically): its title, then each block in order, each figure
     from ``figure_pdfs`` (key -> its one-page PDF bytes, merged in, or a
     matplotlib Figure, drawn in place); returns the number of pages.
     ``placed``, when given, receives key -> page index (0-based) of each
-    figure drawn in place."""
+    figure drawn in place; ``text_pages`` the indices of the pages of text and tables."""
     from matplotlib.backends.backend_pdf import PdfPages
 
     with matplotlib.rc_context(F.RC), atomic_target(path) as tmp:
@@ -392,6 +395,8 @@ def write_pdf_pages(rep, path: Path, figure_pdfs: dict, placed: dict | None = No
             text_tmp.unlink(missing_ok=True)
     if placed is not None:
         placed.update(flow.placed)
+    if text_pages is not None:
+        text_pages.extend(i for i in range(flow.pages) if i not in set(flow.figure_pages))
     return flow.pages
 
 

@@ -15,7 +15,7 @@ from app import __version__
 from app.core.errors import ArmcapError
 from app.core.report import figures as F
 from app.core.report import tables as T
-from app.core.report.document import Report, report_time, write_stored_report
+from app.core.report.document import Report, write_stored_report
 from app.core.report.figure_cache import FigureCache, figure_key, trial_digest
 from app.core.report.report_table import ReportTable, plural, task_label
 from app.core.report.settings_rows import settings_rows
@@ -72,7 +72,7 @@ def _settings_summary(study, trials: dict) -> ReportTable:
         *settings_rows("detection", [t.meta.get("detect_settings") for t in trials.values()]),
         *settings_rows("tracking", [t.meta.get("track_settings") for t in trials.values()]),
         ["processed by", uniq(lambda t: t.meta.get("software"))],
-        ["report by", f"armcap {__version__} on {report_time()}"],
+        ["report by", f"armcap {__version__} (the time it was made: in the footer)"],
     ]
     return ReportTable(key="study_settings", title="Study and settings used", columns=["setting", "value"],
                          rows=rows, units="as stated")

@@ -7,17 +7,12 @@ folder's result files the report links.
 """
 from __future__ import annotations
 
-import datetime as _dt
 from pathlib import Path
 
 from app import __version__
 from app.core.report import figures as F
 from app.core.report.report_table import ReportTable, blank_unmeasurable, fmt, task_label
 from app.core.report.settings_rows import settings_rows
-
-
-def _now() -> str:
-    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
 
 
 def trial_settings_table(trial) -> ReportTable:
@@ -44,7 +39,7 @@ def trial_settings_table(trial) -> ReportTable:
         *settings_rows("detection", [m.get("detect_settings")]),
         *settings_rows("tracking", [m.get("track_settings")]),
         ["processed by", f"{m.get('software', '—')} on {m.get('created', '—')}"],
-        ["report by", f"armcap {__version__} on {_now()}"],
+        ["report by", f"armcap {__version__} (the time it was made: in the footer)"],
     ]
     return ReportTable(key="settings", title="Settings used", columns=["setting", "value"], rows=rows,
                          units="as stated")
