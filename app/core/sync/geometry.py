@@ -204,6 +204,18 @@ class GeometryResult:
                 "gate_note": "residual = RMS reprojection distance over both cameras, px"}
 
 
+def _row_medians(vals, mask) -> np.ndarray:
+    """The median of each row of ``vals (K, N)`` over its entries where ``mask``, NaN for an empty
+    row (one sort for all rows, rather than a median per row)."""
+    vals = np.where(mask, vals, np.inf).reshape(len(vals), -1)
+    n = np.asarray(mask).reshape(len(vals), -1).sum(axis=1)
+    srt = np.sort(vals, axis=1)
+    rows = np.arange(len(vals))
+    lo, hi = np.maximum((n - 1) // 2, 0), np.maximum(n // 2, 0)
+    out = (srt[rows, lo] + srt[rows, hi]) / 2 if srt.shape[1] else np.full(len(vals), np.nan)
+    return np.where(n > 0, out, np.nan)
+
+
 def _check(uv, f, name):
     uv = np.asarray(uv, float)
     f = np.asarray(f).astype(np.int64)
@@ -228,22 +240,20 @@ def residual_curve(uv1, f1, uv2, f2, calibrations, lags, min_speed_px: float = M
     j = np.clip(np.searchsorted(fs, want), 0, max(len(fs) - 1, 0))
     ok = (len(fs) > 0) & (fs[j] == want) if len(fs) else np.zeros(len(want), bool)
     idx = order[j]
-    # all lags in one triangulation: (K*F, M) points
     b = np.full((K * F, M, 2), np.nan)
     b[ok] = uv2[idx[ok]]
     mv2 = np.zeros((K * F, M), bool)
     mv2[ok] = sp2[idx[ok]] >= min_speed_px
     b, mv2 = b.reshape(K, F, M, 2), mv2.reshape(K, F, M)
-    a = np.broadcast_to(uv1, (K, F, M, 2)).reshape(K * F, M, 2)
-    rec = reconstruct(cals, np.stack([a, b.reshape(K * F, M, 2)]))
-    r = rec.residual_px.reshape(K, F, M)
-    use = np.isfinite(r) & moving1[None] & mv2
-    res = np.full(K, np.nan)
-    pts = use.sum(axis=(1, 2))
-    for k in range(K):
-        if pts[k] >= 1:
-            res[k] = float(np.median(r[k][use[k]]))
-    return res, pts
+    # all lags in one triangulation, of the points that can count: moving in both cameras, seen in both
+    cand = moving1[None] & mv2 & np.isfinite(uv1).all(axis=-1)[None] & np.isfinite(b).all(axis=-1)
+    k, f, m = np.nonzero(cand)
+    r = np.full((K, F, M), np.nan)
+    if len(k):
+        rec = reconstruct(cals, np.stack([uv1[f, m], b[k, f, m]])[:, :, None, :])
+        r[k, f, m] = rec.residual_px[:, 0]
+    use = np.isfinite(r)
+    return _row_medians(r, use), use.sum(axis=(1, 2))
 
 
 def _local_minima(res) -> list[int]:
@@ -299,8 +309,7 @@ def subframe_fit(uv1, f1, uv2, f2, calibrations, offset: int, min_speed_px: floa
             return None, None, int(use.sum())
         # started from the instant where the median point meets best (a point on clutter may cross
         # its epipolar line anywhere, so the mean square alone can be pulled off by a few of them)
-        med = np.array([np.nanmedian(r[k][use]) if np.isfinite(r[k][use]).any() else np.nan
-                        for k in range(len(d))])
+        med = _row_medians(r, use[None] & np.isfinite(r))
         at = r[int(np.nanargmin(med))] if np.isfinite(med).any() else r[int(np.argmin(np.abs(d)))]
         use = use & (at <= max(SUBFRAME_TRIM_FLOOR_PX, 3.0 * float(np.nanmedian(at[use]))))
         for _ in range(3):
