@@ -356,6 +356,23 @@ def _reference_pairs(D, gate, method):
     return {r: (c, _confidence(D, r, c, gate[r])) for r, c in pairs}
 
 
+def _reference_refound(want, pts, cand, pred, gate, missed, s):
+    """The pairs kept when a marker that missed the last sample must be found clearly: no other
+    candidate blob left unpaired lies within twice its blob's distance from its prediction, nor
+    within the gate's growth since it was last seen."""
+    paired = {c for c, _ in want.values()}
+    rest = [int(k) for k in cand if int(k) not in paired]
+    out = {}
+    for m, (c, cf) in want.items():
+        if missed[m] > 0 and rest:
+            d = float(np.hypot(*(pts[c] - pred[m])))
+            rival = min(float(np.hypot(*(pts[k] - pred[m]))) for k in rest)
+            if rival <= max(2.0 * d, gate[m] - min(s.gate_px, s.max_gate_px)):
+                continue
+        out[m] = (c, cf)
+    return out
+
+
 @pytest.mark.parametrize("method,predictor", [("assign", "thesis"), ("assign", "velocity"),
                                               ("thesis", "thesis")])
 def test_tracker_matches_the_per_marker_reference(method, predictor):
@@ -406,6 +423,8 @@ def test_tracker_matches_the_per_marker_reference(method, predictor):
                              want_pred[act, None, 1] - pts[None, cand, 1])
                 want = {int(act[r]): (int(cand[c]), cf)
                         for r, (c, cf) in _reference_pairs(D, want_gate[act], method).items()}
+                if method != "thesis":
+                    want = _reference_refound(want, pts, cand, want_pred, want_gate, ref.missed, s)
             tracked = np.flatnonzero(status == PointStatus.TRACKED)
             assert set(tracked.tolist()) == set(want)
             for m in tracked:

@@ -27,14 +27,17 @@ RECOVER_RESIDUAL_PX = 1.5
 
 
 def recover_across(spec, results, trackers, dets, own, j, recover_px: float = RECOVER_RESIDUAL_PX,
-                   projected=None) -> None:
+                   projected=None, trusted=None) -> None:
     """A marker lost by one camera but seen by another is looked for among the
     lost camera's unclaimed blobs: the blob whose ray meets the other camera's
     best (reprojection residual < RECOVER_RESIDUAL_PX, and clearly better than
     the runner-up) is taken, status tracked with a reduced confidence.  Blobs
     are looked for near the camera's 2-D prediction, or - lost too long for
     one - near ``projected(b) (M, 2)``: the marker's 3-D prediction on the
-    other camera's ray, projected into this view."""
+    other camera's ray, projected into this view.  Only a label ``trusted(a, m)``
+    says is the marker's (:func:`trusted_label`) is looked along: among clutter
+    some blob lies on the ray of any point, so a point the tracker picked up
+    again alone would be confirmed by chance."""
     cals = [cam.calibration for cam in spec.cameras]
     C = len(results)
     for b in range(C):
@@ -51,7 +54,7 @@ def recover_across(spec, results, trackers, dets, own, j, recover_px: float = RE
         est = None
         for m in lost:
             seen = [a for a in range(C) if a != b and np.isfinite(results[a].uv[j, m]).all()]
-            if not seen:
+            if not seen or (trusted is not None and not all(trusted(a, m) for a in seen)):
                 continue
             pred = results[b].predicted[j, m]
             if not np.isfinite(pred).all() and projected is not None:
@@ -105,13 +108,31 @@ def check_sample(st, j, active):
     rec_px = min(RECOVER_RESIDUAL_PX, lim)
     from app.core.ident.merges import project_lost
     proj = (lambda b: project_lost(st, j, b)) if st.rigid_ref is not None else None
-    recover_across(*args, j, recover_px=rec_px, projected=proj)
+    def trust(c, m):
+        return trusted_label(st, j, c, m, lim)
+
+    def follow(c, m):
+        # the camera goes on following its blob through a disagreement: a label it has held
+        # (or followed) since the cameras last agreed, on the blob clearly nearest to its
+        # prediction; its next blob must then be clearly found (Tracker.doubt)
+        r = st.results[c]
+        k = int(r.det_index[j, m])
+        others = [int(x) for o, x in enumerate(r.det_index[j]) if o != m and x >= 0]
+        if k < 0 or not _clearly_nearest(np.asarray(st.dets[c][j], float), r.predicted[j, m], k, others) \
+                or not trusted_label(st, j, c, m, lim, through_followed=True):
+            return False
+        st.followed.add((c, int(j), int(m)))
+        st.trackers[c].doubt(m)
+        return True
+    if st.spec.track.method == "thesis":         # the thesis's nearest blob, however doubtful
+        trust = follow = None
+    recover_across(*args, j, recover_px=rec_px, projected=proj, trusted=trust)
     crowd = None
     if st.rigid_ref is not None:
         def crowd(c, m):
             return _crowded(st.results[c], st.trackers[c], j, m, est=project_lost(st, j, c))
-    if check_consistency(*args, j, limit=lim, crowded_fn=crowd):
-        recover_across(*args, j, recover_px=rec_px, projected=proj)
+    if check_consistency(*args, j, limit=lim, crowded_fn=crowd, trusted=trust, follow=follow):
+        recover_across(*args, j, recover_px=rec_px, projected=proj, trusted=trust)
     joint_search(*args, st.frames, j, body=lambda m, p: body_error(st, j, m, p),
                  body_many=lambda m, Q: body_fit(st, j, m, Q), recover_px=rec_px,
                  predict=_state_predictor(st, j))
@@ -126,6 +147,47 @@ def check_sample(st, j, active):
                           "reason": "the cameras disagree (reprojection residual above "
                                     f"{limit_px(st):.2g} px) and no blob makes them agree: merged "
                                     "markers or a doubtful label"})
+
+
+#: how many samples back a label's chain to a consistent 3-D point is followed (trusted_label)
+TRUST_LOOKBACK = 10
+
+
+def trusted_label(st, j, c, m, limit: float, through_followed: bool = False) -> bool:
+    """Whether camera c's label of marker m at sample j is the marker's as far as the cameras
+    know: the camera held m at every sample back (against the running sweep) to one where the
+    cameras agreed on it (every camera with a frame there held m, reprojection residual at most
+    ``limit`` px) or the operator placed it (seeded, edited), within :data:`TRUST_LOOKBACK`
+    samples.  A label after a gap in its own track (lost, or found inconsistent and dropped) is
+    the 2-D tracker's pick alone until the other camera agrees with it unprompted.  With
+    ``through_followed``, samples where the camera followed its blob through a disagreement
+    (``st.followed``: gaps in the result) continue the chain (whether to go on following);
+    without, they break it (whether to look along the label for another camera's blob)."""
+    r = st.results[c]
+    if not np.isfinite(r.uv[j, m]).all():
+        return False
+    if r.status[j, m] in (PointStatus.SEEDED, PointStatus.EDITED):
+        return True
+    d = st.direction
+    k = j - d
+    for _ in range(TRUST_LOOKBACK):
+        if not 0 <= k < len(st.frames):
+            return False
+        if through_followed and (c, k, m) in st.followed:
+            k -= d
+            continue
+        if not np.isfinite(r.uv[k, m]).all():
+            return False
+        if r.status[k, m] in (PointStatus.SEEDED, PointStatus.EDITED):
+            return True
+        cams = [a for a in range(st.C) if st.own[a, k] >= 0]
+        if len(cams) >= 2 and all(np.isfinite(st.results[a].uv[k, m]).all() for a in cams):
+            uv = np.stack([st.results[a].uv[k, m] for a in cams])[:, None, None]
+            rr = reconstruct([st.cals[a] for a in cams], uv).residual_px[0, 0]
+            if rr <= limit:
+                return True
+        k -= d
+    return False
 
 
 def refind_lost(st, j) -> list[int]:
@@ -306,18 +368,15 @@ def _alone_near(d, ia, ib) -> bool:
 
 
 def _nearer_blob(results, j, m, pts, chosen) -> bool:
-    """Whether, in a camera, another free blob lies :data:`JOINT_ALONE_RATIO` times nearer marker m's
-    own 2-D prediction than the chosen pair's blob: the marker is most likely that blob (its pair
-    did not meet, a merged or moving blob, cameras a fraction of a frame apart), and a pair
-    elsewhere that meets is clutter meeting by chance."""
+    """Whether, in a camera, another free blob lies within :data:`JOINT_ALONE_RATIO` times the
+    chosen pair's blob's distance from marker m's own 2-D prediction: the marker may well be that
+    blob (its pair did not meet, a merged or moving blob, cameras a fraction of a frame apart),
+    and a pair that meets beside it is clutter meeting by chance."""
     for c, (P, k) in enumerate(zip(pts, chosen)):
         pred = results[c].predicted[j, m]
         if not np.isfinite(pred).all() or len(P) < 2:
             continue
-        dist = np.hypot(P[:, 0] - pred[0], P[:, 1] - pred[1])
-        mine = dist[k]
-        dist[k] = np.inf
-        if JOINT_ALONE_RATIO * dist.min() < mine:
+        if not _clearly_nearest(P, pred, k, []):
             return True
     return False
 
@@ -361,14 +420,22 @@ def _take_pair(results, trackers, dets, free, j, m, ia, ib) -> None:
 
 
 def check_consistency(spec, results, trackers, dets, own, j, limit: float = SWAP_RESIDUAL_PX,
-                      crowded_fn=None) -> bool:
+                      crowded_fn=None, trusted=None, follow=None) -> bool:
     """The other camera's view of each marker checks this sample's labels.
 
     A marker whose 3-D point reprojects worse than SWAP_RESIDUAL_PX is looked
     for among each camera's free blobs within its gate: if one makes it
     consistent (residual < RECOVER_RESIDUAL_PX) it is taken; otherwise the
     less confident camera's point becomes a gap (two markers merged into one
-    blob, say): an inconsistent point is never kept.  Returns True if
+    blob, say): an inconsistent point is never kept.  A camera is searched
+    only against the other cameras' labels ``trusted(a, m)`` says are the
+    marker's, and a blob is taken only when it is clearly the nearest to the
+    camera's own prediction (no other free blob, nor the blob the camera holds,
+    within :data:`JOINT_ALONE_RATIO` times its distance): on a moving marker
+    seen a fraction of a frame apart the camera's own blob does not meet, and a
+    blob of the background near it may, by chance.  When neither camera can be
+    told wrong, a camera ``follow(c, m)`` accepts keeps its blob in its
+    tracker's history (the point is a gap all the same).  Returns True if
     anything changed."""
     cals = [cam.calibration for cam in spec.cameras]
     C = len(results)
@@ -380,6 +447,9 @@ def check_consistency(spec, results, trackers, dets, own, j, limit: float = SWAP
         for c in range(C):
             pts = dets[c][j]
             if own[c, j] < 0 or not len(pts):
+                continue
+            if trusted is not None and not all(trusted(a, m) for a in range(C)
+                                               if a != c and np.isfinite(results[a].uv[j, m]).all()):
                 continue
             trial = np.repeat(uv[:, :, m:m + 1], len(pts), axis=1)     # (C, K, 1, 2)
             trial[c, :, 0] = pts
@@ -393,6 +463,8 @@ def check_consistency(spec, results, trackers, dets, own, j, limit: float = SWAP
             others = [int(x) for o, x in enumerate(results[c].det_index[j]) if o != m and x >= 0]
             rr[others] = np.nan
             k = int(np.nanargmin(rr)) if np.isfinite(rr).any() else -1
+            if k >= 0 and trusted is not None and not _clearly_nearest(pts, pred, k, others):
+                k = -1
             if k >= 0 and rr[k] < best[0]:
                 best = (float(rr[k]), c, k)
         r_best, c, k = best
@@ -418,16 +490,37 @@ def check_consistency(spec, results, trackers, dets, own, j, limit: float = SWAP
             cams = [c for c in range(C) if own[c, j] >= 0 and np.isfinite(results[c].uv[j, m]).all()]
             crowded = [c for c in cams if (crowded_fn(c, m) if crowded_fn is not None
                                            else _crowded(results[c], trackers[c], j, m))]
-            for c in (crowded if 0 < len(crowded) < len(cams) else cams):
+            gaps = crowded if 0 < len(crowded) < len(cams) else cams
+            # a camera that has followed the marker without a break since the cameras last agreed
+            # on it keeps following the blob it took (its tracker is not told to forget it): a
+            # moving marker seen a fraction of a frame apart does not meet, and the point is a gap
+            # all the same; a camera that had lost it, or whose blob touches another marker's,
+            # takes it again only when it is clearly found
+            kept = [c for c in gaps if len(gaps) == len(cams) and follow is not None and follow(c, m)]
+            for c in gaps:
                 rc = results[c]
                 rc.uv[j, m] = np.nan
                 rc.status[j, m] = PointStatus.AMBIGUOUS
                 rc.det_index[j, m] = -1
                 rc.confidence[j, m] = 0.0
-                trackers[c].forget(m, rc.frames[j])
+                if c not in kept:
+                    trackers[c].forget(m, rc.frames[j])
         uv = np.stack([r.uv[j] for r in results])[:, None]
         changed = True
     return changed
+
+
+def _clearly_nearest(pts, pred, k, others) -> bool:
+    """Whether blob k of ``pts (N, 2)`` is clearly the nearest to the prediction ``pred``: every
+    blob but k and the other markers' ``others`` lies more than :data:`JOINT_ALONE_RATIO` times
+    farther from it."""
+    if not np.isfinite(pred).all():
+        return False
+    dist = np.hypot(pts[:, 0] - pred[0], pts[:, 1] - pred[1])
+    mine = dist[k]
+    dist[k] = np.inf
+    dist[others] = np.inf
+    return not (dist <= JOINT_ALONE_RATIO * mine).any()
 
 
 def _crowded(r, tracker, j, m, est=None) -> bool:

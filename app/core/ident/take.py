@@ -59,6 +59,7 @@ class TakeState:
     visited: np.ndarray | None = None              # (S,) samples labelled so far (a stopped run keeps those)
     pending: dict | None = None                    # an unclear exchange followed over a few samples (exchange.py)
     direction: int = 1                             # of the running sweep
+    followed: set = field(default_factory=set)     # (camera, sample, marker) gaps whose blob the tracker kept following
 
     @property
     def C(self) -> int:

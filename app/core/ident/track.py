@@ -186,6 +186,10 @@ _W = np.array([[0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 1.0, 1.0], [0.0, 1.0, 1.0, 1.0]]
 _K = np.array([1.0, 1.0, 2.0, 3.0])
 _BIG = 1e12           # cost of a pair outside the gate (_gated_match)
 
+#: a marker that missed the last sample is found again only on a blob with no other free blob within
+#: this many times its distance from the prediction (Tracker._clearly_refound)
+REFIND_ALONE_RATIO = 2.0
+
 
 class Tracker:
     """Sample-by-sample tracking, for a loop that detects in windows around predictions.
@@ -233,6 +237,7 @@ class Tracker:
         self._pred_key = None      # (frame, version) of _pred_cache
         self._tracked = np.full(M, PointStatus.TRACKED, np.int8)
         self._gate_steady = np.zeros(0)
+        self._doubt = np.zeros(M, bool)   # markers whose last point the cameras did not confirm (doubt)
         self._prior = None         # (frame, (M, 2)) predictions handed in for one frame (set_prior)
         self._revive = None        # (M,) bool: markers lost too long whose prior is used all the same
 
@@ -355,6 +360,10 @@ class Tracker:
         t = float(frame)
         pred = self.predict(t)
         gate = self._gate
+        again = None                                        # markers to be found again clearly
+        if s.method != "thesis" and (self._doubt.any() or self._missed.any()):
+            again = (self._missed > 0) | self._doubt
+            self._doubt = np.zeros(M, bool)
         fixed = None if fixed_uv is None else np.isfinite(fixed_uv).all(axis=1)
         if fixed is not None and not fixed.any():
             fixed = None
@@ -368,6 +377,10 @@ class Tracker:
             D = np.hypot(d[:, :, 0], d[:, :, 1])
             rows, cols = _thesis_match(D) if s.method == "thesis" else _gated_match(D, gate)
             conf = _confidences(D, rows, cols, gate if len(rows) == M else gate[rows])
+            if again is not None:
+                keep = self._clearly_refound(again, pred, pts, rows, cols, D[rows, cols])
+                if keep is not None:
+                    rows, cols, conf = rows[keep], cols[keep], conf[keep]
             if len(rows) == M:          # every marker matched (rows are 0..M-1 in order)
                 uv = pts[cols]
                 H = self._hist
@@ -410,6 +423,11 @@ class Tracker:
                 D = np.hypot(pa[:, None, 0] - pc[:, 0], pa[:, None, 1] - pc[:, 1])
                 rows, cols = _thesis_match(D) if s.method == "thesis" else _gated_match(D, ga)
                 pairs = act[rows], cand[cols], _confidences(D, rows, cols, ga[rows])
+                if again is not None:
+                    keep = self._clearly_refound(again, pred, pts, pairs[0], pairs[1], D[rows, cols],
+                                                 claimed=didx[didx >= 0])
+                    if keep is not None:
+                        pairs = tuple(a[keep] for a in pairs)
         if pairs is not None and len(pairs[0]):
             m, c, cf = pairs
             uv[m], status[m], didx[m], conf[m], found[m] = pts[c], PointStatus.TRACKED, c, cf, True
@@ -428,6 +446,39 @@ class Tracker:
         self._streak = 0
         self._version += 1
         return uv, status, conf, didx, pred
+
+    def _clearly_refound(self, again, pred, pts, markers, blobs, dist, claimed=()):
+        """Which of the pairs ``(markers[i], blobs[i])`` (the blob ``dist[i]`` px from the marker's
+        prediction) to keep; ``again (M,)``: the markers to be found again - those that missed the
+        last sample (lost, or their point found inconsistent and forgotten) or whose last point is
+        in doubt (:meth:`doubt`).  Such a marker is taken only on a blob clearly the only one near
+        its prediction: no blob that no marker takes lies within :data:`REFIND_ALONE_RATIO` times
+        the taken one's distance, nor within the gate's growth since the marker was last seen
+        (how far the tracker lets it stray from its line while unseen).  Among clutter (texture,
+        lines, specks) a lost marker's gate holds blobs of the background, and the nearest of
+        several is a guess.  None: keep all."""
+        again = again[markers]
+        if not again.any():
+            return None
+        free = np.isfinite(pts).all(axis=1)
+        free[blobs] = False
+        free[np.asarray(claimed, np.int64)] = False
+        if not free.any():
+            return None
+        rest = pts[free]
+        keep = np.ones(len(markers), bool)
+        for i in np.flatnonzero(again):
+            p = pred[markers[i]]
+            nearest = float(np.hypot(rest[:, 0] - p[0], rest[:, 1] - p[1]).min())
+            m = markers[i]
+            strayed = float(self._gate[m]) - min(self.settings.gate_px, self.settings.max_gate_px)
+            keep[i] = nearest > max(REFIND_ALONE_RATIO * float(dist[i]), strayed)
+        return None if keep.all() else keep
+
+    def doubt(self, marker: int) -> None:
+        """The marker's last point stays in the history, but the cameras did not confirm it: its
+        next blob is taken only when clearly the only one near (:meth:`_clearly_refound`)."""
+        self._doubt[marker] = True
 
     def forget(self, marker: int, frame) -> None:
         """Undo the observation of ``marker`` at ``frame`` (the sample just
