@@ -48,12 +48,13 @@ def _rects_py(p, hx, hy, half, W, H):
     return out[:n]
 
 
-def _select_py(t, n_body, min_area, max_area):
+def _select_py(t, n_body, min_area, max_area, grow_large):
     """Rows of the blob table ``t`` (see :func:`_tile_blobs_py`) that are body
     detections: whole, size-passing blobs of the first ``n_body`` tiles, each
     blob once (overlapping windows hold it twice).  Returns (those rows, the
     rows of blobs cut by their window that no window holds whole: the caller
-    grows a window over each and looks again)."""
+    grows a window over each and looks again; without ``grow_large``, not over
+    a blob whose part in some window is already over ``max_area``)."""
     n = t.shape[0]
     keep = np.zeros(n, np.bool_)
     unheld = np.zeros(n, np.bool_)
@@ -61,9 +62,14 @@ def _select_py(t, n_body, min_area, max_area):
         if t[i, 3] >= n_body:
             continue
         if t[i, 8] > 0:
+            if not grow_large and t[i, 2] > max_area:
+                continue
             held = False
             for j in range(n):
-                if t[j, 3] < n_body and t[j, 8] == 0 and t[j, 4] <= t[i, 4] and t[j, 5] <= t[i, 5] \
+                # held whole by another window - or, without grow_large, known too large: a part
+                # over max_area in another window covers this part's box
+                if t[j, 3] < n_body and (t[j, 8] == 0 or (not grow_large and t[j, 2] > max_area)) \
+                        and t[j, 4] <= t[i, 4] and t[j, 5] <= t[i, 5] \
                         and t[j, 6] >= t[i, 6] and t[j, 7] >= t[i, 7]:
                     held = True
                     break
@@ -341,14 +347,16 @@ def _covered_py(R, done, block):
     return True
 
 
-def _detect_py(img, p, half, hx, hy, ref_rect, rx, ry, ref_radius, threshold, min_area, max_area, done, block):
+def _detect_py(img, p, half, hx, hy, ref_rect, rx, ry, ref_radius, threshold, min_area, max_area, done, block,
+               grow_large=True):
     """The whole windowed detection (see :func:`detect_windows_fast`) in one
     compiled call.  ``ref_rect (4,)`` is the reference marker's search area
     (x1 = 0: no reference).  ``img`` is valid only in the blocks ``done`` marks
     (blocks of ``block`` px; 0: valid throughout).  Returns ``(uv (N, 2) raw
     px, du, dv, status, rects)`` with status 0 = found, 1 = no usable
     reference blob, 2 = a cut blob that growing did not make whole, 3 = the
-    rectangles ``rects`` must be made valid first (then call again)."""
+    rectangles ``rects`` must be made valid first (then call again).  ``grow_large``: see
+    :func:`_select_py`."""
     H, W = img.shape
     use_ref = ref_rect[2] > 0
     du = 0.0
@@ -384,7 +392,7 @@ def _detect_py(img, p, half, hx, hy, ref_rect, rx, ry, ref_radius, threshold, mi
                 hx = du                                 # the windows were placed for another shift
                 hy = dv
                 continue
-        keep, unheld = _select(t, n_body, min_area, max_area)
+        keep, unheld = _select(t, n_body, min_area, max_area, grow_large)
         if use_ref and attempt == 0:                    # the growing windows are body windows only
             t = t[t[:, 3] < n_body]
             R = R[:n_body]
@@ -413,7 +421,7 @@ def _detect_py(img, p, half, hx, hy, ref_rect, rx, ry, ref_radius, threshold, mi
             t2[:t.shape[0]] = t
             t2[t.shape[0]:] = tn
             t = t2
-            keep, unheld = _select(t, n_body, min_area, max_area)
+            keep, unheld = _select(t, n_body, min_area, max_area, grow_large)
         if unheld.shape[0] > 0:
             return empty, du, dv, 2, none
         uv = np.empty((keep.shape[0], 2))
@@ -437,7 +445,8 @@ _new_rects = _njit(cache=True, nogil=True)(_new_rects_py)
 _detect = _njit(cache=True, nogil=True)(_detect_py)
 
 
-def detect_windows_fast(image, settings: DetectSettings, predictions, window, shift_hint=(0.0, 0.0)):
+def detect_windows_fast(image, settings: DetectSettings, predictions, window, shift_hint=(0.0, 0.0),
+                        grow_large: bool = True):
     """Detections near the predictions, for the tracking loop.
 
     ``predictions (M, 2)`` px in corrected coordinates (all finite);
@@ -447,7 +456,12 @@ def detect_windows_fast(image, settings: DetectSettings, predictions, window, sh
     (the previous frame's shift; placed again if the measured shift differs
     by more than REHINT_PX).  Returns ``(uv (N, 2) corrected px, shift (du,
     dv))``, or None when the full detector must decide (see the module
-    docstring).
+    docstring).  ``grow_large`` False: a blob cut by its window whose part
+    is already over ``max_area`` is not grown over (its whole is no marker):
+    on cluttered ground the windows no longer grow over texture and lines,
+    but a marker that joined bright ground is then missed rather than left
+    to the full detector - for a tracker that may lose a marker (each camera
+    tracked alone for the offset search), not for the take's own tracking.
     """
     s = settings
     if s.method != "modern" or s.mask is not None or s.threshold < 1:
@@ -481,7 +495,8 @@ def detect_windows_fast(image, settings: DetectSettings, predictions, window, sh
         if lc is not None:
             done, block = lc.done, CONTRAST_BLOCK
         uv, du, dv, status, need = _detect(img, p, half, hx, hy, ref_rect, rx, ry, float(s.reference_radius),
-                                           int(s.threshold), float(s.min_area), float(s.max_area), done, block)
+                                           int(s.threshold), float(s.min_area), float(s.max_area), done, block,
+                                           bool(grow_large))
         if status != 3:
             break
         img = lc.cover(need.tolist())

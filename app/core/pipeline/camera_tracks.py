@@ -3,10 +3,16 @@
 What the offset search from the geometry (:mod:`app.core.sync.geometry`) needs
 when the motion score cannot be trusted: the cameras cannot check one another
 before it is known which frames belong together, so each video is tracked
-alone with the identification's 2-D step (:func:`app.core.ident.take.track_step`:
-windows around the predictions, a wide window for a marker with no blob in
-its gate) forward from its last seed frame to its end and backward from its
-first seed frame to its start, every frame.
+alone with the identification's tracker forward from its last seed frame to
+its end and backward from its first seed frame to its start, every frame,
+by :func:`solo_step`: windows around the predictions, a wide window for a
+marker with no blob in its gate, as the take's own 2-D step
+(:func:`app.core.ident.take.track_step`) - but a marker lost for longer than
+a prediction reaches stays lost (no whole-frame search: alone, a camera would
+take clutter for it, and the offset needs only the points it is sure of), and
+the windows do not grow over blobs already too large to be a marker (on
+cluttered ground they grew over texture and lines, which cost more than the
+take's own tracking).
 
 In: a camera's video, its seeds and detection settings.  Out: ``uv (N, M, 2)``
 px on every frame of that video (NaN where the marker was not found) and the
@@ -15,6 +21,8 @@ field its own instant, ``uv (2N, M, 2)`` in full-frame px on field numbers
 ``0..2N-1``.
 """
 from __future__ import annotations
+
+from dataclasses import replace
 
 import numpy as np
 
@@ -54,14 +62,46 @@ def track_camera(source, cam_no: int, seed_frames, seeds, detect_settings, metho
     for f in range(sf[-1] + 1, n):
         if should_stop is not None and should_stop():
             return res.uv, frames
-        tk.track_step(source.frame(f), detect_settings, res, tracker, f)
+        solo_step(source.frame(f), detect_settings, res, tracker, f)
     if sf[0] > 0:
         tracker = tk.tracker_from(obs, -1, settings, radius)
         for f in range(sf[0] - 1, -1, -1):
             if should_stop is not None and should_stop():
                 break
-            tk.track_step(before[f], detect_settings, res, tracker, f)
+            solo_step(before[f], detect_settings, res, tracker, f)
     return res.uv, frames
+
+
+def solo_step(img, dsettings, res, tracker, j) -> None:
+    """Label sample ``j`` of ``res`` from detections in windows around the tracker's predictions
+    (a predicted marker with no blob in its gate looked for again in a window three times the
+    largest gate wide); a marker without a prediction is not looked for (see the module docstring)."""
+    from app.core.detect.blobs import detect
+    from app.core.detect.windows import detect_windows_fast, misses
+
+    frame = res.frames[j]
+    pred = tracker.predict(frame)
+    fin = np.isfinite(pred).all(axis=1)
+    uv = np.zeros((0, 2))
+    if fin.any():
+        r = getattr(tracker, "marker_radius_px", 8.0)
+        gate = tracker.gate()[fin]
+        P = pred[fin]
+        base = np.maximum(dsettings.window, (2 * (gate + r + 2)).astype(int))
+        wide = max(int(base.max()), int(2 * (3 * tracker.settings.max_gate_px + r + 2)))
+        sizes = base
+        for _attempt in range(2):
+            fast = detect_windows_fast(img, dsettings, P, sizes, getattr(tracker, "shift_hint", (0.0, 0.0)),
+                                       grow_large=False)
+            if fast is None:                     # no reference marker in view, a mask, the thesis method
+                uv = detect(img, replace(dsettings, window=int(sizes.max())), predictions=P).as_uv()
+            else:
+                uv, tracker.shift_hint = fast
+            miss = misses(P, uv, gate)
+            if not miss.any() or (sizes[miss] >= wide).all():
+                break
+            sizes = np.where(miss, wide, base)
+    res.uv[j], res.status[j], res.confidence[j], res.det_index[j], res.predicted[j] = tracker.step(uv, frame)
 
 
 def track_camera_fields(source, cam_no: int, seed_frames, seeds, detect_settings, method: str = "assign",
