@@ -9,20 +9,27 @@ cache (``ARMCAP_FIGURE_CACHE``) in a temporary folder:
 * cold — an empty cache: every figure drawn once (shared by the trial and
   the study reports and by the formats);
 * again — nothing changed: every report comes from the cache;
-* one trial changed — one trial's trial.json rewritten (the same content
-  plus a trailing newline, restored afterwards): that trial's figures and
-  report and the study report are made again, the rest comes from the cache.
+* one trial changed — an operator's edit of one trial, saved as the
+  window's Save writes it (:func:`app.core.pipeline.edited_trial.write_edited_trial`):
+  the hand marker (7) taken out of the last quarter of its samples and the
+  angles recomputed, so its ranges and every study table they enter change
+  (the trial folder is restored afterwards).  That trial's figures and
+  report are made again, and the study report's pages that show its numbers;
+  the rest comes from the cache.
 
 The goal is a lab's re-make, "again" and "one trial changed", under 15 s on
 the thesis-sized demo study (``armcap demo --subjects 10``: 41 takes).
 
 Run:  python benchmarks/bench_report.py [--study DIR]   (default: the 10-subject demo in /tmp/armcap-demo10,
       made there first when missing: minutes)
+
+Each run's figure-cache size is printed too (the cache's limit: ``ARMCAP_FIGURE_CACHE_MB``).
 """
 from __future__ import annotations
 
 import argparse
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -49,6 +56,32 @@ def report_run(study: Path, out: Path, cache: Path) -> float:
     return dt
 
 
+def edit_trial(folder: Path) -> None:
+    """The hand marker (7) out of the last quarter of the trial's samples, the
+    angles recomputed from the points left, written back as the window's Save does."""
+    import dataclasses
+
+    import numpy as np
+
+    from app.core.formats.trial_folder import read_trial
+    from app.core.kinematics.angles import apply_deviation, joint_angles
+    from app.core.pipeline.edited_trial import read_saved, write_edited_trial
+    t = read_trial(folder, tracks=False, calibrations=False)
+    saved = read_saved(folder)
+    xyz = saved.rec.xyz.copy()
+    xyz[len(xyz) - len(xyz) // 4:, 6] = np.nan
+    rec = dataclasses.replace(saved.rec, xyz=xyz)
+    ang = joint_angles(xyz, t.m_ratio, t.angles.convention)
+    corr = apply_deviation(ang, saved.corrected.offset) if saved.corrected is not None else None
+    write_edited_trial(folder, t.frames, t.fps, [None] * len(t.offsets),
+                       dataclasses.replace(saved, rec=rec, angles=ang, corrected=corr),
+                       note={"bench_report": "hand marker out of the last quarter"})
+
+
+def cache_mb(cache: Path) -> float:
+    return sum(p.stat().st_size for p in cache.rglob("*") if p.is_file()) / 1e6
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--study", default="/tmp/armcap-demo10", help="a processed study folder")
@@ -67,14 +100,18 @@ def main() -> int:
         tmp = Path(tmp)
         cache, out = tmp / "cache", tmp / "report"
         cold = report_run(study, out, cache)
+        size_cold = cache_mb(cache)
         again = report_run(study, out, cache)
-        tj = Path(st.task_trials()[0].path) / "trial.json"
-        original = tj.read_bytes()
+        folder = Path(st.task_trials()[0].path)
+        backup = tmp / "trial-backup"
+        shutil.copytree(folder, backup)
         try:
-            tj.write_bytes(original + b"\n")
+            edit_trial(folder)
             changed = report_run(study, out, cache)
         finally:
-            tj.write_bytes(original)
+            shutil.rmtree(folder)
+            shutil.copytree(backup, folder)
+        size_changed = cache_mb(cache)
     load_after = os.getloadavg()
     n = len(st.trials)
     print(f"study {st.name}: {n} trials, {os.cpu_count()} cores; load average (1 min) {load_before[0]:.2f} before, "
@@ -83,6 +120,8 @@ def main() -> int:
     for name, t in (("report, cold (empty cache)", cold), ("report again, nothing changed", again),
                     ("report, one trial changed", changed)):
         print(f"  {name:<32}{t:7.2f} s   ({t / read_s:5.2f} × reading)")
+    print(f"  figure cache: {size_cold:.0f} MB after the cold run, {size_changed:.0f} MB after the last "
+          f"(edited trial: {st.task_trials()[0].id})")
     ok = again < GOAL_S and changed < GOAL_S
     print(f"re-make goal < {GOAL_S:.0f} s: {'met' if ok else 'NOT met'} (again {again:.1f} s, one changed "
           f"{changed:.1f} s)")

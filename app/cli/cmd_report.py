@@ -47,12 +47,53 @@ def _progress(done, total, r):
     print(f"[{done}/{total}] {ident}: {'cancelled' if r.cancelled else f'{len(r.value)} files'}", flush=True)
 
 
+def _study_and_trials(study, out: Path, fmts, args):
+    """The trial reports on a process pool (``--jobs``, default every core) and,
+    meanwhile, the study report made in this process; it is written into OUT
+    when the trial reports are done (its folder transaction then carries them
+    in).  The trials whose figures the study report shows are queued first, so
+    that it mostly finds their drawings in the figure cache."""
+    import concurrent.futures as cf
+    import threading
+
+    from app.core.report.document import write_report_files
+    from app.core.report.study_report import (
+        example_trial_ids,
+        make_study_report,
+        trial_report_links,
+    )
+    from app.core.report.trial_report import trial_report_job
+    from app.core.study.batch import default_workers, mp_context, run_batch
+    first = set(example_trial_ids(study))
+    refs = sorted(study.trials, key=lambda r: r.id not in first)
+    jobs = [{"id": r.id, "path": str(r.path), "outdir": str(out / "trials" / r.subject / r.task / r.trial),
+             "formats": fmts, "overwrite": args.force} for r in refs]
+    results: list = []
+    stop = threading.Event()
+    with cf.ProcessPoolExecutor(max_workers=max(1, min(args.jobs or default_workers(), len(jobs))),
+                                mp_context=mp_context()) as pool:
+        batch = threading.Thread(target=lambda: results.extend(run_batch(
+            trial_report_job, jobs, executor=pool, progress=_progress, should_stop=stop.is_set)), daemon=True)
+        batch.start()
+        try:
+            files = make_study_report(study, out, fmts, angles=args.angles,
+                                      trial_links=trial_report_links(study, fmts))
+        except KeyboardInterrupt:
+            stop.set()                      # the trials not started yet are not started
+            raise
+        finally:
+            batch.join()
+    order = {r.id: k for k, r in enumerate(study.trials)}
+    results.sort(key=lambda r: order.get(r.item["id"], len(order)))
+    return write_report_files(out, files, args.force), results
+
+
 def run(args) -> int:
     from app.core.formats.trial_folder import open_input
     from app.core.report.figure_cache import limit_bytes
-    from app.core.report.study_report import trial_report_links, write_study_report
+    from app.core.report.study_report import write_study_report
     from app.core.report.trial_report import build_trial_report, trial_report_job
-    from app.core.study.batch import run_batch, summary_line
+    from app.core.study.batch import summary_line
     fmts = parse_formats(args.format, REPORT_FORMATS)
     limit_bytes()                           # a bad ARMCAP_FIGURE_CACHE_MB is said once, before any work
     out = Path(args.out)
@@ -77,16 +118,11 @@ def run(args) -> int:
     if not args.force:                      # an earlier report: refused once, before any trial is drawn
         from app.core.formats.export import check_targets
         check_targets([out / f"study_report.{f}" for f in ("pdf", "html") if f in fmts], False)
-    results = []
-    if not args.no_trials:                  # the trials first, on every core: the study report then takes
-        jobs = [{"id": r.id, "path": str(r.path),  # its example figures from the figure cache
-                 "outdir": str(out / "trials" / r.subject / r.task / r.trial),
-                 "formats": fmts, "overwrite": args.force} for r in study.trials]
-        results = run_batch(trial_report_job, jobs, workers=args.jobs, progress=_progress)
-    written = write_study_report(study, out, fmts, angles=args.angles, overwrite=args.force,
-                                 trial_links=None if args.no_trials else trial_report_links(study, fmts))
-    print(f"study {study.name}: {len(written)} files written to {out}", flush=True)
     if args.no_trials:
+        written = write_study_report(study, out, fmts, angles=args.angles, overwrite=args.force)
+        print(f"study {study.name}: {len(written)} files written to {out}", flush=True)
         return 0
+    written, results = _study_and_trials(study, out, fmts, args)
+    print(f"study {study.name}: {len(written)} files written to {out}", flush=True)
     print(summary_line(results))
     return 1 if any(r.error for r in results) else 0

@@ -94,3 +94,35 @@ def test_a_report_from_the_cache_carries_the_time_it_was_remade(study_dir, tmp_p
     page = (tmp_path / "r" / "report.html").read_text(encoding="utf-8")
     assert '<time class="made" datetime="2031-05-06T17:30:05+00:00">2031-05-06 17:30:05 UTC</time>' in page
     assert "2031-05-04" not in page
+
+
+def _page_texts(pdf) -> list[str]:
+    return [re.sub(r"made \d{4}-\d\d-\d\d \d\d:\d\d:\d\d UTC", "", p.extract_text()) for p in PdfReader(pdf).pages]
+
+
+def test_study_report_pages_a_changed_trial_is_not_on_come_from_the_cache(tmp_path):
+    from app.core.report.study_report import build_study_report, load_study_trials
+    build_study(tmp_path / "st", n_subjects=4, tasks=("drinking",))
+    st = read_study(tmp_path / "st")
+    trials = load_study_trials(st)
+    cache = FigureCache(tmp_path / "c")
+    build_study_report(st, trials).write(tmp_path / "a", ("pdf",), stem="study_report", cache=cache)
+    n_text = cache.page_misses
+    assert n_text >= 4 and cache.page_hits == 0
+    cache.page_misses = 0
+    build_study_report(st, trials).write(tmp_path / "b", ("pdf",), stem="study_report", cache=cache)
+    assert (cache.page_hits, cache.page_misses) == (n_text, 0)
+    assert _page_texts(tmp_path / "b" / "study_report.pdf") == _page_texts(tmp_path / "a" / "study_report.pdf")
+    # one trial's wrist angles change: the pages with its numbers are drawn again, the others merged in
+    changed = next(t for t in trials.values() if t.task == "drinking" and t.subject == "S03")
+    k = changed.angles.columns.index("wrist_phi")
+    changed.angles.values[len(changed.frames) // 2:, k] += 7.5
+    cache.page_hits = cache.page_misses = 0
+    build_study_report(st, trials).write(tmp_path / "c2", ("pdf",), stem="study_report", cache=cache)
+    assert 0 < cache.page_misses < n_text and cache.page_hits == n_text - cache.page_misses
+    # the merged report reads exactly as one drawn anew without any cache
+    build_study_report(st, trials).write(tmp_path / "d", ("pdf",), stem="study_report",
+                                         cache=FigureCache(tmp_path / "e"))
+    merged, fresh = _page_texts(tmp_path / "c2" / "study_report.pdf"), _page_texts(tmp_path / "d" / "study_report.pdf")
+    assert merged == fresh
+    assert merged != _page_texts(tmp_path / "a" / "study_report.pdf")

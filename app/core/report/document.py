@@ -45,6 +45,8 @@ class Report:
     subtitle: str = ""
     blocks: list[Block] = field(default_factory=list)
     csv_tables: list[ReportTable] = field(default_factory=list)     # CSV-only tables
+    cache_pages: bool = False      # keep each PDF page of text in the figure cache (a study report: most
+                                   # of its pages stay the same when one trial changes)
 
     def heading(self, text: str, level: int = 2) -> None:
         self.blocks.append(Block("heading", text, level))
@@ -137,11 +139,14 @@ class Report:
                      if "pdf" in d or "figure" in d}
             placed: dict = {}
             text_pages: list = []
-            n = write_pdf_pages(self, path, pages, placed, text_pages)
-            if cache is not None and placed:
+            page_keys: dict = {}
+            n = write_pdf_pages(self, path, pages, placed, text_pages, page_keys=page_keys,
+                                page_cache=cache if self.cache_pages else None)
+            if cache is not None:
                 keys = {b.key: b.cache_key for b in self.blocks if b.kind == "figure"}
-                for k, data in page_pdfs(path, {k: i for k, i in placed.items() if keys.get(k)}).items():
-                    cache.put(keys[k], "pdf", data)
+                cuts = {keys[k]: i for k, i in placed.items() if keys.get(k)} | page_keys
+                for k, data in page_pdfs(path, cuts).items():
+                    cache.put(k, "pdf", data)
             atomic_write_bytes(path, stamp_pdf(path.read_bytes(), made or made_now(), text_pages))
         finally:
             if own:
@@ -200,11 +205,17 @@ def release_figures(drawn: dict) -> None:
 def write_stored_report(cache: FigureCache, key: str, out: Path, overwrite: bool) -> list[Path] | None:
     """Write a report kept in the cache into ``out`` (one transaction, nothing
     replaced without ``overwrite``); None when the cache does not hold it."""
-    from app.core.files.atomic import atomic_write_bytes
-    from app.core.files.transaction import write_outputs
     files = cache.get_files(key)
     if files is None:
         return None
+    return write_report_files(out, files, overwrite)
+
+
+def write_report_files(out: Path, files: dict[str, bytes], overwrite: bool) -> list[Path]:
+    """A report's files (relative name -> bytes) into ``out`` as one transaction
+    (nothing replaced without ``overwrite``), its PDF and HTML stamped with the
+    time now (:mod:`.made_stamp`)."""
+    from app.core.files.transaction import write_outputs
 
     def write(d: Path):
         paths = []

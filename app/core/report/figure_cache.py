@@ -110,6 +110,8 @@ class FigureCache:
         self.limit = limit if limit is not None else (limit_bytes() if self.root is not None else 0)
         self.hits = 0
         self.misses = 0
+        self.page_hits = 0           # whole PDF pages of text (get_page), counted apart from the figures
+        self.page_misses = 0
 
     def _path(self, key: str, fmt: str) -> Path:
         return self.root / key[:2] / f"{key}.{fmt}"
@@ -139,6 +141,18 @@ class FigureCache:
             atomic_write_bytes(p, data)
         except OSError:                # a read-only or full cache only costs drawing again
             pass
+
+    def get_page(self, key: str) -> bytes | None:
+        """A one-page PDF of a report's text page (:mod:`.pdf_layout`), counted in
+        :attr:`page_hits` / :attr:`page_misses` rather than with the figures."""
+        hits, misses = self.hits, self.misses
+        data = self.get(key, "pdf")
+        self.hits, self.misses = hits, misses
+        if data is None:
+            self.page_misses += 1
+        else:
+            self.page_hits += 1
+        return data
 
     def size(self) -> int:
         """Bytes the cache's entries take."""

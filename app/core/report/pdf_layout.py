@@ -14,11 +14,19 @@ the margin: a table wider than the page first drops its font to
 :data:`MIN_TABLE_PT`, then wraps its widest columns (long words are broken).
 A heading is kept with the start of what follows it.
 
+A page of text is first recorded (:class:`PageOps`: its texts, bands and
+small plots) and drawn only when needed: with a page cache (the study
+report's), a page whose content the cache holds under its key (the SHA-256
+of what it shows) is merged in from there like a figure page, and a page
+drawn is cut out for it — so re-making a report after one trial changed
+draws again only the pages that trial's numbers are on.
+
 :meth:`app.core.report.document.Report.write_pdf` calls :func:`write_pdf_pages`.
 """
 from __future__ import annotations
 
 import functools
+import hashlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,6 +37,7 @@ from matplotlib.font_manager import FontProperties
 from app import __version__
 from app.core.files.atomic import atomic_target
 from app.core.report import figures as F
+from app.core.report.figure_cache import figure_key
 from app.core.report.report_table import FLAG_NOTE, ReportTable
 
 PAGE = F.A4_LANDSCAPE
@@ -154,6 +163,48 @@ def layout_table(t: ReportTable, avail: float) -> TableLayout:
 # --------------------------------------------------------------------------
 # PDF layout: text and tables flowed onto A4 landscape pages
 # --------------------------------------------------------------------------
+class PageOps:
+    """What one page of text shows, in figure coordinates (0 … 1): texts,
+    shaded bands and small plots, recorded to be keyed and drawn later."""
+
+    def __init__(self):
+        self.ops: list[tuple] = []
+        self.cacheable = True
+
+    def text(self, x: float, y: float, s: str, **kw) -> None:
+        self.ops.append(("text", x, y, s, tuple(sorted(kw.items()))))
+
+    def rect(self, x: float, y: float, w: float, h: float, color: str) -> None:
+        self.ops.append(("rect", x, y, w, h, color))
+
+    def plot(self, rect, draw, key: str = "") -> None:
+        """``draw(ax)`` on an axes at ``rect``; ``key`` names what it draws (a page with an unnamed plot is never cached)."""
+        self.ops.append(("plot", tuple(rect), key, draw))
+        self.cacheable = self.cacheable and bool(key)
+
+    def key(self) -> str:
+        """The page's cache key (what it shows, and the code drawing it), or '' when it has an unnamed plot."""
+        if not self.cacheable:
+            return ""
+        shown = repr([op[:3] if op[0] == "plot" else op for op in self.ops])
+        return figure_key(hashlib.sha256(shown.encode("utf-8")).hexdigest(), "pdf_text_page")
+
+    def draw(self):
+        """The page as a matplotlib Figure."""
+        fig = F.new_figure(PAGE, 100)
+        for op in self.ops:
+            if op[0] == "text":
+                fig.text(op[1], op[2], op[3], **dict(op[4]))
+            elif op[0] == "rect":
+                fig.patches.append(matplotlib.patches.Rectangle((op[1], op[2]), op[3], op[4],
+                                                                transform=fig.transFigure, color=op[5], zorder=0))
+            else:
+                ax = fig.add_axes(list(op[1]))
+                with matplotlib.rc_context(F.RC):
+                    op[3](ax)
+        return fig
+
+
 class PdfFlow:
     """Headings, paragraphs, tables and small plots flowed onto A4 landscape
     pages (a table that fits on one page is never split; a longer one repeats
@@ -162,8 +213,9 @@ class PdfFlow:
     TITLE_PT = 9.0
     NOTE_PT = 6.5
 
-    def __init__(self, pdf, title: str):
+    def __init__(self, pdf, title: str, page_cache=None):
         self.pdf = pdf
+        self.page_cache = page_cache                 # a FigureCache of whole text pages, or None
         self.title = title
         self.page = None
         self.y = MARGIN       # inches from the top
@@ -172,21 +224,30 @@ class PdfFlow:
         self.inserts: list[tuple[int, bytes]] = []   # (text pages before it, one-page PDF)
         self.placed: dict[str, int] = {}             # figure key -> its page (0-based) when drawn in place
         self.figure_pages: list[int] = []            # the pages (0-based) that hold a figure
+        self.drawn_pages: dict[str, int] = {}        # cache key -> its page (0-based) of each text page drawn
         self.avail = PAGE[0] - 2 * MARGIN
 
     # -- pages -----------------------------------------------------------
     def _new(self):
         self.flush()
-        self.page = F.new_figure(PAGE, 100)
+        self.page = PageOps()
         self.y = MARGIN
 
     def flush(self):
         if self.page is not None:
             self._footer(self.page)
-            self.pdf.savefig(self.page)
+            key = self.page.key() if self.page_cache is not None else ""
+            data = self.page_cache.get_page(key) if key else None
+            if data is not None:
+                self.inserts.append((self.text_pages, data))
+            else:
+                fig = self.page.draw()
+                self.pdf.savefig(fig)
+                fig.clear()
+                if key:
+                    self.drawn_pages[key] = self.pages
+                self.text_pages += 1
             self.pages += 1
-            self.text_pages += 1
-            self.page.clear()
             self.page = None
 
     def _footer(self, fig):
@@ -293,9 +354,8 @@ class PdfFlow:
         self.y += 0.1
 
     def _band(self, width, height, color):
-        self.page.patches.append(matplotlib.patches.Rectangle(
-            (MARGIN / PAGE[0], 1 - (self.y + height - 0.02) / PAGE[1]), width / PAGE[0], height / PAGE[1],
-            transform=self.page.transFigure, color=color, zorder=0))
+        self.page.rect(MARGIN / PAGE[0], 1 - (self.y + height - 0.02) / PAGE[1], width / PAGE[0], height / PAGE[1],
+                       color)
 
     def _cells(self, row, lay: TableLayout, flags=(), bold=False, bottom_align: int = 0):
         x = MARGIN
@@ -316,17 +376,16 @@ class PdfFlow:
         self._cells(lay.head, lay, bold=True, bottom_align=hl)   # a one-line header sits on the last line
         self.y += hl * lay.lh
 
-    def plot(self, draw, size: tuple[float, float], caption: str = ""):
+    def plot(self, draw, size: tuple[float, float], caption: str = "", key: str = ""):
         """A small plot drawn in place: ``draw(ax)`` on an axes of ``size``
-        (w, h) inches (axis labels inside that box), its caption below."""
+        (w, h) inches (axis labels inside that box), its caption below;
+        ``key`` names what it draws (its figure-cache key)."""
         w, h = size
         cap = self.paragraph_lines(caption, 7.0) if caption else []
         self._room(h + len(cap) * 7.0 * self.LINE / 72 + 0.1)
         left, bottom = 0.55, 0.45          # room for tick labels and axis titles
-        ax = self.page.add_axes([(MARGIN + left) / PAGE[0], 1 - (self.y + h - bottom) / PAGE[1],
-                                 (w - left - 0.1) / PAGE[0], (h - bottom - 0.1) / PAGE[1]])
-        with matplotlib.rc_context(F.RC):
-            draw(ax)
+        self.page.plot([(MARGIN + left) / PAGE[0], 1 - (self.y + h - bottom) / PAGE[1],
+                        (w - left - 0.1) / PAGE[0], (h - bottom - 0.1) / PAGE[1]], draw, key)
         self.y += h + 0.05
         for ln in cap:
             self._text(MARGIN, ln, 7.0, color="0.25")
@@ -371,20 +430,23 @@ def _keep_height(flow: PdfFlow, blocks, i: int) -> float:
 
 
 def write_pdf_pages(rep, path: Path, figure_pdfs: dict, placed: dict | None = None,
-                    text_pages: list | None = None) -> int:
+                    text_pages: list | None = None, page_cache=None, page_keys: dict | None = None) -> int:
     """Lay a :class:`~app.core.report.document.Report` out as a PDF at ``path``
     (written atomically): its title, then each block in order, each figure
     from ``figure_pdfs`` (key -> its one-page PDF bytes, merged in, or a
     matplotlib Figure, drawn in place); returns the number of pages.
     ``placed``, when given, receives key -> page index (0-based) of each
-    figure drawn in place; ``text_pages`` the indices of the pages of text and tables."""
+    figure drawn in place; ``text_pages`` the indices of the pages of text and tables.
+    ``page_cache`` (a :class:`~app.core.report.figure_cache.FigureCache`): text
+    pages it holds are merged in from it, and ``page_keys`` receives cache key
+    -> page index of each text page drawn, to be cut out for it."""
     from matplotlib.backends.backend_pdf import PdfPages
 
     with matplotlib.rc_context(F.RC), atomic_target(path) as tmp:
         text_tmp = Path(str(tmp) + ".text.pdf")
         try:
             with PdfPages(text_tmp, metadata={"Title": rep.title, "Creator": f"armcap {__version__}"}) as pdf:
-                flow = PdfFlow(pdf, rep.title)
+                flow = PdfFlow(pdf, rep.title, page_cache)
                 _flow_blocks(flow, rep, figure_pdfs)
                 flow.close()
             if flow.inserts:
@@ -395,6 +457,8 @@ def write_pdf_pages(rep, path: Path, figure_pdfs: dict, placed: dict | None = No
             text_tmp.unlink(missing_ok=True)
     if placed is not None:
         placed.update(flow.placed)
+    if page_keys is not None:
+        page_keys.update(flow.drawn_pages)
     if text_pages is not None:
         text_pages.extend(i for i in range(flow.pages) if i not in set(flow.figure_pages))
     return flow.pages
@@ -417,7 +481,7 @@ def _flow_blocks(flow: PdfFlow, rep, figure_pdfs: dict) -> None:
         elif b.kind == "table":
             flow.table(b.table)
         elif b.kind == "plot":
-            flow.plot(b.draw, b.size, b.caption)
+            flow.plot(b.draw, b.size, b.caption, b.cache_key)
         elif b.kind == "links":
             flow.paragraph("; ".join(t if Path(str(h)).is_absolute() else f"{t}: {h}"
                                      for t, h in b.items), size=7.0)
@@ -430,7 +494,7 @@ def _merge_pages(text_pdf: Path, inserts: list[tuple[int, bytes]], out: Path, ti
     import io
 
     from pypdf import PdfReader, PdfWriter
-    text = PdfReader(text_pdf)
+    text = PdfReader(text_pdf) if text_pdf.exists() else None     # None: every page came from the cache
     writer = PdfWriter()
     k = 0
     for n_before, data in inserts:
@@ -438,10 +502,11 @@ def _merge_pages(text_pdf: Path, inserts: list[tuple[int, bytes]], out: Path, ti
             writer.add_page(text.pages[k])
             k += 1
         writer.add_page(PdfReader(io.BytesIO(data)).pages[0])
-    while k < len(text.pages):
+    while text is not None and k < len(text.pages):
         writer.add_page(text.pages[k])
         k += 1
     writer.add_metadata({"/Title": title, "/Creator": f"armcap {__version__}"})
+    writer.compress_identical_objects()      # pages cut from one file bring the same fonts: kept once
     with open(out, "wb") as f:
         writer.write(f)
 

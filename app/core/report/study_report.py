@@ -15,7 +15,7 @@ from app import __version__
 from app.core.errors import ArmcapError
 from app.core.report import figures as F
 from app.core.report import tables as T
-from app.core.report.document import Report, write_stored_report
+from app.core.report.document import Report, write_report_files
 from app.core.report.figure_cache import FigureCache, figure_key, trial_digest
 from app.core.report.report_table import ReportTable, plural, task_label
 from app.core.report.settings_rows import settings_rows
@@ -127,7 +127,7 @@ def build_study_report(study, trials: dict | None = None, angles: str = "both", 
     rep = Report(title=f"Study report — {study.name}",
                  subtitle=f"{plural(len(study.subjects), 'subject')}, {plural(n_tasks, 'task')}, "
                           f"{plural(len(task_trials), 'task take')}; {conv.split(':')[0]} convention; "
-                          f"armcap {__version__}")
+                          f"armcap {__version__}", cache_pages=True)
     rep.heading("Range and arc per task")
     if study.check_trials():            # e.g. the demo's occlusion take: a test of the tracker, not a task
         rep.text("Checks of the tracker, left out of the task tables: "
@@ -220,6 +220,13 @@ def build_study_report(study, trials: dict | None = None, angles: str = "both", 
     return rep
 
 
+def example_trial_ids(study) -> list[str]:
+    """The trials whose figures the study report shows (:func:`build_study_report`'s
+    examples): the first take of each task."""
+    refs = study.task_trials()
+    return [r.id for r in (next((r for r in refs if r.task == task), None) for task in study.tasks) if r is not None]
+
+
 def trial_report_links(study, formats) -> list[tuple[str, str]]:
     """(text, href) of each trial's report as ``armcap report`` writes them
     (``trials/<subject>/<task>/<trial>/report.<html|pdf>``)."""
@@ -240,18 +247,31 @@ def study_report_key(study, formats, angles: str, trial_links, out) -> str:
                       str(Path(out).resolve()))
 
 
+def make_study_report(study, out, formats, angles: str = "both", trial_links=None,
+                      trials: dict | None = None) -> dict[str, bytes]:
+    """The files of the study report for ``out`` (relative name -> bytes), not
+    yet written there: from the cache when nothing it is made of changed, else
+    read, built and written in a scratch folder (its figures and pages drawn or
+    taken from the figure cache) and kept in the cache.  The trial reports may
+    be written into ``out`` meanwhile (:func:`write_report_files` then carries
+    them into the new folder)."""
+    import tempfile
+    cache = FigureCache()
+    key = study_report_key(study, formats, angles, trial_links, out)
+    files = cache.get_files(key)
+    if files is not None:
+        return files
+    trials = trials if trials is not None else load_study_trials(study)
+    rep = build_study_report(study, trials, angles=angles, trial_links=trial_links)
+    with tempfile.TemporaryDirectory(prefix="armcap-study-report-") as tmp:
+        made = Path(tmp) / "report"
+        written = rep.write(made, formats, overwrite=True, stem="study_report", cache=cache)
+        cache.put_files(key, made, written)
+        return {Path(p).relative_to(made).as_posix(): Path(p).read_bytes() for p in written}
+
+
 def write_study_report(study, out, formats, angles: str = "both", trial_links=None, overwrite: bool = False,
                        trials: dict | None = None) -> list[Path]:
-    """study_report.* into ``out``: from the cache when nothing it is made of
-    changed, else read, built and written (its figures drawn or taken from
-    the figure cache)."""
-    cache = FigureCache()
-    out = Path(out)
-    key = study_report_key(study, formats, angles, trial_links, out)
-    written = write_stored_report(cache, key, out, overwrite)
-    if written is None:
-        trials = trials if trials is not None else load_study_trials(study)
-        rep = build_study_report(study, trials, angles=angles, trial_links=trial_links)
-        written = rep.write(out, formats, overwrite=overwrite, stem="study_report", cache=cache)
-        cache.put_files(key, out.absolute(), written)
-    return written
+    """study_report.* into ``out`` (:func:`make_study_report`, then written as one transaction)."""
+    return write_report_files(Path(out), make_study_report(study, out, formats, angles, trial_links, trials),
+                              overwrite)
