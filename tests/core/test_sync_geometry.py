@@ -269,7 +269,9 @@ def _late_take(folder, seed, subframe):
 
 def _check_late_take(tmp_path, seed, sub):
     """Every 3-D point inside the gates of the take processed at the whole lag -7 is the right
-    marker: off by no more than the pairing's fraction of a frame of its motion (plus 30 mm)."""
+    marker: off by no more than the pairing's fraction of a frame of its motion, or than the
+    markers' true image positions paired the same way (a perfect detector's error), plus 30 mm."""
+    from app.core.calib.triangulate import reconstruct
     from app.core.detect.settings import DetectSettings
     from app.core.pipeline.runner import run_take
 
@@ -282,7 +284,12 @@ def _check_late_take(tmp_path, seed, sub):
     e = np.linalg.norm(r.rec.xyz - P[r.frames], axis=-1)
     kept = np.isfinite(e) & ~np.asarray(r.over_gate, bool)
     assert kept.sum() >= 30, (seed, sub, kept.sum())
-    wrong = kept & (e > 30.0 + (sub + 0.1) * speed)
+    own2 = r.frames - 7
+    ok = (own2 >= 0) & (own2 < len(truth["img_uv2_px"]))
+    ideal = np.zeros(e.shape)                      # (no camera-2 frame: no 3-D point at all)
+    uv = np.stack([truth["img_uv1_px"][r.frames[ok]], truth["img_uv2_px"][own2[ok]]])
+    ideal[ok] = np.linalg.norm(reconstruct(cals, uv).xyz - P[r.frames[ok]], axis=-1)
+    wrong = kept & (e > 30.0 + np.maximum((sub + 0.1) * speed, ideal))
     assert not wrong.any(), (seed, sub, [(int(r.frames[j]), int(m) + 1, round(float(e[j, m])))
                                          for j, m in zip(*np.nonzero(wrong))])
 
@@ -299,7 +306,7 @@ def test_a_late_camera_at_the_kick_gives_gaps_or_right_points_never_clutter(tmp_
 def test_late_cameras_drawn_from_a_range_of_fractions(tmp_path):
     """The same on takes whose fraction of a frame is drawn with a seed each (0.2-0.7 frames)."""
     rng = np.random.default_rng(74)
-    for _ in range(2):
+    for _ in range(4):
         _check_late_take(tmp_path, int(rng.integers(6, 1000)), float(rng.uniform(0.2, 0.7)))
 
 
