@@ -5,11 +5,13 @@
     against the same take with the global threshold, in alternating rounds
     (global, local, global, ...): the ratio of each local run to the mean of the
     global runs either side of it.  Goal: within 1.5×.
-(b) The geometric offset search's share of ``process`` on a typical take (the
-    field stand-in, whose motion score is weak, so the offset is searched from
-    each camera's own tracks): the time of tracking each camera alone plus the
-    search over every lag, against the whole ``process`` of the same take
-    (which includes them).  Goal: under 10 %.
+(b) The geometric offset search's share of ``process --offset auto``, measured
+    inside the same runs (the time spent tracking each camera alone and
+    searching every lag, against the whole ``process``), on a typical take (a
+    generalisation take, whose motion score is confident: the processed
+    tracks are searched) and on the two-marker field stand-in (whose motion
+    score is weak, so each camera is first tracked alone), interleaved round
+    by round.  Goal: under 10 %.
 (c) The 3-D error around the kick (the take's jerk) of a rendered take with camera
     2 started 7.4 frames late, against the generator's truth: processed at the
     whole lag (``--offset -7``), the same tracks paired at the fraction the
@@ -24,6 +26,7 @@ Run:  python benchmarks/bench_sync.py [--rounds 3] [--only a,b,c]
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import tempfile
 import time
@@ -34,7 +37,7 @@ import numpy as np
 from app.core.calib.calibration import calibrate
 from app.core.detect.settings import DetectSettings
 from app.core.files.tables import write_csv
-from app.core.pipeline.camera_tracks import track_cameras
+from app.core.pipeline.camera_tracks import forget_tracks
 from app.core.pipeline.runner import build_spec, process_spec
 from app.core.sync.geometry import geometric_offset
 from app.core.synthetic.arm import markers_from_angles
@@ -112,30 +115,83 @@ def field_take(folder: Path, **kw):
 FIELD_DETECT = DetectSettings(threshold=120, min_area=3.1, max_area=64.0, min_roundness=0.2)
 
 
+class OffsetSearchClock:
+    """Time spent inside the offset search from the geometry while ``process`` runs: each camera
+    tracked alone (:func:`app.core.pipeline.camera_tracks.track_cameras`) and the searches over
+    every lag (:func:`app.core.sync.geometry.geometric_offset`), wrapped where the pipeline looks
+    them up."""
+
+    def __init__(self):
+        import app.core.pipeline.camera_tracks as ct
+        import app.core.sync.geometry as geo
+        self.mods = [(ct, "track_cameras"), (geo, "geometric_offset")]
+        self.spent = {"track_cameras": 0.0, "geometric_offset": 0.0}
+        self.calls = {"track_cameras": 0, "geometric_offset": 0}
+
+    def __enter__(self):
+        self.orig = [getattr(m, n) for m, n in self.mods]
+        for (m, n), f in zip(self.mods, self.orig):
+            def wrapped(*a, _f=f, _n=n, **k):
+                t0 = time.perf_counter()
+                try:
+                    return _f(*a, **k)
+                finally:
+                    self.spent[_n] += time.perf_counter() - t0
+                    self.calls[_n] += 1
+            setattr(m, n, wrapped)
+        return self
+
+    def __exit__(self, *exc):
+        for (m, n), f in zip(self.mods, self.orig):
+            setattr(m, n, f)
+
+
+def typical_take(folder: Path):
+    """A generalisation take (the baseline variant's fixed seed), given as ``process --offset auto`` gets it."""
+    from app.core.synthetic import generalisation as G
+
+    G.make_take("baseline", G.FIXED_SEEDS["baseline"], folder)
+    kw = G.take_inputs(folder)
+    truth = int(kw.pop("offset"))
+    return kw.pop("calibrations"), kw.pop("videos"), kw.pop("seeds"), {**kw, "offset": "auto"}, truth
+
+
 def bench_geometry_share(root: Path, rounds: int) -> None:
     take, _, cals, vids, seeds = field_take(root / "share")
-    kw = {"offset": "auto", "markers": 2, "detect_settings": [FIELD_DETECT, FIELD_DETECT]}
-    shares = []
+    gcals, gvids, gseeds, gkw, gtruth = typical_take(root / "typical")
+    runs = {"typical": (gcals, gvids, str(gseeds), gkw, gtruth),
+            "field": (cals, vids, str(seeds), {"offset": "auto", "markers": 2,
+                                               "detect_settings": [FIELD_DETECT, FIELD_DETECT]}, take["offset"])}
+    rows = {k: [] for k in runs}
+    info = {}
     for i in range(rounds + 1):
-        spec = build_spec(cals, vids, str(seeds), **kw)
-        t0 = time.perf_counter()
-        (uv1, f1), (uv2, f2) = track_cameras(spec)
-        t1 = time.perf_counter()
-        g = geometric_offset(uv1, f1, uv2, f2, cals)
-        t2 = time.perf_counter()
-        res = process_spec(spec)
-        t3 = time.perf_counter()
-        if i == 0:                                    # warm-up round
-            continue
-        assert res.spec.sync.get("decided_by") == "track-geometry", res.spec.sync
-        shares.append(((t2 - t0), (t1 - t0), (t2 - t1), (t3 - t2)))
-    s = [a / d for a, _, _, d in shares]
-    m = statistics.median(s)
-    tr, se, pr = (statistics.median(x[k] for x in shares) for k in (1, 2, 3))
-    print(f"(b) field take (motion score weak: the geometry decides, offset {g.offset}, truth {take['offset']}): "
-          f"tracking each camera alone {tr:.2f} s + the search over {len(g.lags)} lags {se * 1000:.0f} ms, of "
-          f"process {pr:.2f} s: {100 * m:.1f} % (rounds {', '.join(f'{100 * x:.1f}' for x in s)} %; goal < 10 %"
-          f"{'' if m < 0.10 else ': NOT MET'})")
+        for name, (c, v, s, kw, truth) in runs.items():           # interleaved: typical, field, typical, ...
+            spec = build_spec(c, v, s, **kw)
+            forget_tracks()                                       # each run tracks its cameras afresh
+            with OffsetSearchClock() as clock:
+                t0 = time.perf_counter()
+                res = process_spec(spec)
+                total = time.perf_counter() - t0
+            if i == 0:                                            # warm-up round
+                continue
+            rows[name].append((clock.spent["track_cameras"], clock.spent["geometric_offset"], total))
+            info[name] = (res.spec.offsets[1], truth, res.spec.sync.get("decided_by") or "motion score",
+                          clock.calls["track_cameras"], clock.calls["geometric_offset"],
+                          (res.spec.sync.get("geometry") or {}).get("verdict"))
+    for name, r in rows.items():
+        shares = [(a + b) / t for a, b, t in r]
+        m = statistics.median(shares)
+        tr, se, pr = (statistics.median(x[k] for x in r) for k in range(3))
+        off, truth, by, n_tr, n_geo, verdict = info[name]
+        from app.core.video.source import open_video
+        with open_video(runs[name][1][0]) as src:
+            size, n = f"{src.width} × {src.height}", len(src)
+        what = (f"generalisation take 'baseline' ({size}, {n} frames, 7 markers)" if name == "typical"
+                else f"field take ({size}, {n} frames, two markers)")
+        print(f"(b) {what}: offset {off} (truth {truth}, decided by {by}, geometry {verdict}); inside process: each camera tracked "
+              f"alone {tr:.2f} s ({n_tr} call{'s' if n_tr != 1 else ''}) + {n_geo} search(es) over every lag "
+              f"{se * 1000:.0f} ms, of process {pr:.2f} s: {100 * m:.1f} % (rounds "
+              f"{', '.join(f'{100 * x:.1f}' for x in shares)} %; goal < 10 %{'' if m < 0.10 else ': NOT MET'})")
 
 
 def bench_subframe(root: Path) -> None:
@@ -180,6 +236,7 @@ def main() -> None:
     ap.add_argument("--only", default="a,b,c")
     a = ap.parse_args()
     only = set(a.only.split(","))
+    print(f"load average before: {', '.join(f'{x:.2f}' for x in os.getloadavg())} (2 cores, shared)")
     with tempfile.TemporaryDirectory() as d:
         root = Path(d)
         if "a" in only:
@@ -188,6 +245,7 @@ def main() -> None:
             bench_geometry_share(root, a.rounds)
         if "c" in only:
             bench_subframe(root)
+    print(f"load average after: {', '.join(f'{x:.2f}' for x in os.getloadavg())}")
 
 
 if __name__ == "__main__":

@@ -125,12 +125,45 @@ def track_camera_fields(source, cam_no: int, seed_frames, seeds, detect_settings
     return uv, k
 
 
+#: the last few takes' per-camera tracks, by what they were tracked from (one run of ``process``
+#: asks for them before processing, to settle the offset, and to check for a lag step)
+_RECENT: dict = {}
+RECENT_MAX = 2
+
+
+def forget_tracks() -> None:
+    """Forget the tracks kept (a benchmark timing the tracking itself, run after run)."""
+    _RECENT.clear()
+
+
+def _key(spec, fields: bool):
+    """What a camera's own tracks depend on: its video file (path, size, time), its seeds and
+    detection settings, the tracker and the rate."""
+    import os
+
+    out = [bool(fields), str(spec.track.method)]
+    for cam in spec.cameras:
+        st = os.stat(cam.video)
+        out.append((str(cam.video), st.st_size, st.st_mtime_ns, tuple(int(f) for f in cam.seed_frames),
+                    np.asarray(cam.seeds, float).tobytes(), repr(sorted(cam.detect.to_dict().items()))))
+    return tuple(out)
+
+
 def track_cameras(spec, should_stop=None, progress=None, fields: bool = False) -> list[tuple[np.ndarray, np.ndarray]]:
     """Every camera of a :class:`~app.core.pipeline.process.TrialSpec` tracked on its own:
     per camera ``(uv (N, M, 2), frames (N,))`` on its own frame numbers (``fields``: at field
-    rate, :func:`track_camera_fields`, on its own field numbers)."""
+    rate, :func:`track_camera_fields`, on its own field numbers).  The same cameras asked for
+    again (the same files, seeds and settings) get copies of the tracks already made."""
     from app.core.video.source import open_video
 
+    try:
+        key = _key(spec, fields)
+    except OSError:
+        key = None
+    if key is not None and key in _RECENT:
+        if progress is not None:
+            progress(len(spec.cameras), len(spec.cameras))
+        return [(uv.copy(), f.copy()) for uv, f in _RECENT[key]]
     out = []
     for c, cam in enumerate(spec.cameras):
         with open_video(cam.video) as src:
@@ -139,4 +172,8 @@ def track_cameras(spec, should_stop=None, progress=None, fields: bool = False) -
                              should_stop=should_stop))
         if progress is not None:
             progress(c + 1, len(spec.cameras))
+    if key is not None and not (should_stop is not None and should_stop()):     # a stopped search is not kept
+        while len(_RECENT) >= RECENT_MAX:
+            _RECENT.pop(next(iter(_RECENT)))
+        _RECENT[key] = [(uv.copy(), f.copy()) for uv, f in out]
     return out
