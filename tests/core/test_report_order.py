@@ -175,3 +175,21 @@ def test_stick_figure_text_stays_on_the_page(one_subject):
     for t in texts:
         bb = t.get_window_extent(r)
         assert bb.x0 >= 0 and bb.x1 <= W, (t.get_text()[:40], bb.x1, W)
+
+
+
+def test_a_settings_list_is_split_where_a_data_table_moves_to_the_next_page():
+    """On a page more than half full, a table that fits on a page of its own starts on the next
+    page; a list of settings (read down, not across) starts here and is continued."""
+    from app.core.report.pdf_layout import PdfFlow
+    from app.core.report.report_table import ReportTable
+    rows = [[f"detection: setting {k}", str(k)] for k in range(30)]
+    listing = ReportTable(key="settings", title="Settings used", columns=["setting", "value"], rows=rows)
+    grid = ReportTable(key="grid", title="A grid", columns=["setting", "value (mm)"], rows=rows)
+    flow = PdfFlow(None, "t")
+    flow._new()
+    flow.y = 0.6 * flow.bottom                      # the page is more than half full
+    room = flow.bottom - flow.y
+    whole = flow.table_start_height(grid)
+    assert whole > room and whole < flow.bottom      # too tall for here, not for a page: moved whole
+    assert flow.table_start_height(listing) < room   # the list starts here

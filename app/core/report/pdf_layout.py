@@ -283,13 +283,15 @@ class PdfFlow:
         """The height the table needs before it may start on this page: all of
         it when it fits here, or when it fits on one page and this page is
         already more than half full; else its title, header and two rows (a
-        table is split rather than leave most of a page empty).  ``above``:
+        table is split rather than leave most of a page empty; a list of
+        settings is split wherever the page ends).  ``above``:
         inches still to be drawn before it (the heading it is kept with)."""
         lay = layout_table(t, self.avail)
         whole = self._table_height(t, lay)
         room = (self.bottom - self.y if self.page is not None else self.bottom - MARGIN) - above
         full_page = self.bottom - MARGIN
-        if whole <= room or (whole <= full_page and room < 0.5 * full_page):
+        listing = t.columns == ["setting", "value"]      # read down, not across: split wherever the page ends
+        if whole <= room or (not listing and whole <= full_page and room < 0.5 * full_page):
             return whole
         n = sum(lay.row_lines(r) for r in range(min(2, len(lay.rows))))
         return self.TITLE_PT * self.LINE / 72 + (lay.head_lines + n) * lay.lh
