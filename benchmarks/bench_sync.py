@@ -11,12 +11,17 @@
     generalisation take, whose motion score is confident: the processed
     tracks are searched) and on the two-marker field stand-in (whose motion
     score is weak, so each camera is first tracked alone), interleaved round
-    by round.  Goal: under 10 %.
-(c) The 3-D error around the kick (the take's jerk) of a rendered take with camera
-    2 started 7.4 frames late, against the generator's truth: processed at the
-    whole lag (``--offset -7``), the same tracks paired at the fraction the
-    processed tracks' geometry measures (camera 2 interpolated, as ``process``
-    does when the fraction is confident), and ``process --offset auto`` as it decides.
+    by round; and what ``--offset auto`` adds against the same take processed
+    with its offset given, in the same rounds (each camera's frames decoded
+    for the search are read by the processing, not decoded again).  Goal:
+    under 10 %.
+(c) A rendered field take with camera 2 started 7.4 frames late: the offset and
+    fraction ``process --offset auto`` measures (sync.json's subframe block)
+    against the truth (goal: within 0.1 frame), and the 3-D error around the
+    kick against the generator's truth: processed at the whole lag
+    (``--offset -7``), the same tracks paired at the measured fraction and at
+    the true one (camera 2 interpolated, as ``process`` does when the fraction
+    is confident), and ``process --offset auto`` as it decides.
 
 Every figure is printed per round with the rounds' spread; the machine is shared,
 so only the ratios measured in the same run mean anything.
@@ -39,7 +44,6 @@ from app.core.detect.settings import DetectSettings
 from app.core.files.tables import write_csv
 from app.core.pipeline.camera_tracks import forget_tracks
 from app.core.pipeline.runner import build_spec, process_spec
-from app.core.sync.geometry import geometric_offset
 from app.core.synthetic.arm import markers_from_angles
 from app.core.synthetic.demo import REFERENCE_XYZ, control_points, demo_cameras
 from app.core.synthetic.motions import make_subjects, task_motion
@@ -167,67 +171,92 @@ def bench_geometry_share(root: Path, rounds: int) -> None:
     for i in range(rounds + 1):
         for name, (c, v, s, kw, truth) in runs.items():           # interleaved: typical, field, typical, ...
             spec = build_spec(c, v, s, **kw)
+            given = build_spec(c, v, s, **{**kw, "offset": str(truth)})
             forget_tracks()                                       # each run tracks its cameras afresh
             with OffsetSearchClock() as clock:
                 t0 = time.perf_counter()
                 res = process_spec(spec)
                 total = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            process_spec(given)
+            plain = time.perf_counter() - t0
             if i == 0:                                            # warm-up round
                 continue
-            rows[name].append((clock.spent["track_cameras"], clock.spent["geometric_offset"], total))
+            rows[name].append((clock.spent["track_cameras"], clock.spent["geometric_offset"], total, plain))
             info[name] = (res.spec.offsets[1], truth, res.spec.sync.get("decided_by") or "motion score",
                           clock.calls["track_cameras"], clock.calls["geometric_offset"],
                           (res.spec.sync.get("geometry") or {}).get("verdict"))
     for name, r in rows.items():
-        shares = [(a + b) / t for a, b, t in r]
-        m = statistics.median(shares)
-        tr, se, pr = (statistics.median(x[k] for x in r) for k in range(3))
+        shares = [(a + b) / t for a, b, t, _ in r]
+        added = [t / p - 1 for _, _, t, p in r]
+        m, ma = statistics.median(shares), statistics.median(added)
+        tr, se, pr, pl = (statistics.median(x[k] for x in r) for k in range(4))
         off, truth, by, n_tr, n_geo, verdict = info[name]
         from app.core.video.source import open_video
         with open_video(runs[name][1][0]) as src:
             size, n = f"{src.width} × {src.height}", len(src)
         what = (f"generalisation take 'baseline' ({size}, {n} frames, 7 markers)" if name == "typical"
                 else f"field take ({size}, {n} frames, two markers)")
-        print(f"(b) {what}: offset {off} (truth {truth}, decided by {by}, geometry {verdict}); inside process: each camera tracked "
-              f"alone {tr:.2f} s ({n_tr} call{'s' if n_tr != 1 else ''}) + {n_geo} search(es) over every lag "
-              f"{se * 1000:.0f} ms, of process {pr:.2f} s: {100 * m:.1f} % (rounds "
-              f"{', '.join(f'{100 * x:.1f}' for x in shares)} %; goal < 10 %{'' if m < 0.10 else ': NOT MET'})")
+        print(f"(b) {what}: offset {off} (truth {truth}, decided by {by}, geometry {verdict})\n"
+              f"    inside process --offset auto: each camera tracked alone {tr:.2f} s ({n_tr} call"
+              f"{'s' if n_tr != 1 else ''}) + {n_geo} search(es) over every lag {se * 1000:.0f} ms, of process "
+              f"{pr:.2f} s: {100 * m:.1f} % (rounds {', '.join(f'{100 * x:.1f}' for x in shares)} %)\n"
+              f"    process --offset auto {pr:.2f} s against --offset {truth} {pl:.2f} s: adds {100 * ma:+.1f} % "
+              f"(rounds {', '.join(f'{100 * x:+.1f}' for x in added)} %; goal < 10 %"
+              f"{'' if ma < 0.10 else ': NOT MET'})")
+
+
+def kick_error(r, truth, kick: int, near: int = 6):
+    """RMS and median 3-D error (mm) within ``near`` frames of the kick of the points inside the
+    residual gates, their number and how many were interpolated; and the points over 100 mm off
+    in the whole take that no gap, ``ambiguous`` or ``over_gate`` caught."""
+    e = np.linalg.norm(r.rec.xyz - truth["P1_mm"][r.frames], axis=-1)
+    ok = np.isfinite(e) & ~np.asarray(r.over_gate, bool)
+    use = ok & (np.abs(r.frames - kick) <= near)[:, None]
+    ni = int(np.asarray(r.interpolated)[use].sum()) if r.interpolated is not None else 0
+    rms = float(np.sqrt(np.mean(e[use] ** 2))) if use.any() else float("nan")
+    med = float(np.median(e[use])) if use.any() else float("nan")
+    return rms, med, int(use.sum()), ni, int((ok & (e > 100.0)).sum())
 
 
 def bench_subframe(root: Path) -> None:
     from app.core.pipeline.process import pair_subframe
     from app.core.pipeline.runner import run_take
 
+    true_exact = -7.4
     _, truth, cals, vids, seeds = field_take(root / "late74", offset=-7, subframe=0.4, n_frames=(56, 46))
     kw = {"markers": 2, "detect_settings": [FIELD_DETECT, FIELD_DETECT]}
+    forget_tracks()
     auto = run_take(cals, vids, str(seeds), offset="auto", **kw)
     whole = run_take(cals, vids, str(seeds), offset="-7", **kw)
-    tr = [np.asarray(whole.tracks[c].uv) for c in range(2)]
-    own = [np.asarray(whole.own_frames[c]) for c in range(2)]
-    keep = [own[c] >= 0 for c in range(2)]
-    g = geometric_offset(tr[0][keep[0]], own[0][keep[0]], tr[1][keep[1]], own[1][keep[1]], cals)
-    frac = pair_subframe(whole, float(g.offset_exact) + 7.0) if g.offset_exact is not None else whole
+    sy = auto.spec.sync
+    sub = sy.get("subframe") or {}
+    used_off = int(auto.spec.offsets[1])
+    measured = None if sub.get("value") is None else used_off + float(sub["value"])
     kick = int(truth["kick_frame1"])
-    print(f"(c) camera 2 started 7.4 frames late (truth offset_exact -7.4): process --offset auto chose "
-          f"{auto.spec.offsets[1]}, offset_exact {auto.spec.sync.get('offset_exact')}, fraction used "
-          f"{(auto.spec.sync.get('subframe') or {}).get('used')}; the processed tracks' geometry at --offset -7: "
-          f"offset_exact {g.offset_exact} ({g.verdict}, fraction spread {g.subframe_spread})")
+    print(f"(c) camera 2 started 7.4 frames late (truth offset {true_exact}, whole part -7): process --offset auto "
+          f"chose {used_off} ({sy.get('decided_by') or 'motion score'}); the fraction it measured on "
+          f"{sub.get('tracks', 'no tracks')}: {sub.get('value')} ± {sub.get('spread')} -> offset "
+          f"{'none' if measured is None else f'{measured:+.2f}'}"
+          + ("" if measured is None else f" ({abs(measured - true_exact):.2f} frame from the truth; goal 0.1"
+                                         f"{'' if abs(measured - true_exact) <= 0.1 else ': NOT MET'})")
+          + f"; used for the 3-D: {sub.get('used')} ({sub.get('why', '')})")
     print("    3-D error within 6 frames of the kick, points inside the residual gates (mm); 'over 100': points "
           "more than 100 mm off the truth that no gap, ambiguous or over_gate caught:")
-    rows = [("whole frames (--offset -7)", whole), (f"fraction measured ({g.offset_exact})", frac),
-            ("process --offset auto", auto)]
-    if not (g.offset_exact is not None and abs(float(g.offset_exact) + 7.4) <= 0.1):
-        rows.insert(2, ("fraction known (-7.4)", pair_subframe(whole, -0.4)))
+    rows = [("whole frames (--offset -7)", whole)]
+    if measured is not None:
+        rows.append((f"sub-frame pairing, measured ({measured:+.2f})", pair_subframe(whole, measured + 7.0)))
+    rows += [(f"sub-frame pairing, truth ({true_exact})", pair_subframe(whole, true_exact + 7.0)),
+             (f"process --offset auto as it decides ({used_off})", auto)]
     for name, r in rows:
-        xyz = r.rec.xyz
-        Pr = truth["P1_mm"][r.frames]
-        nr = (np.abs(r.frames - kick) <= 6)[:, None] & np.ones(Pr.shape[1], bool)[None]
-        e = np.linalg.norm(xyz - Pr, axis=-1)
-        use = nr & np.isfinite(e) & ~np.asarray(r.over_gate, bool)
-        ni = int(np.asarray(r.interpolated)[use].sum()) if r.interpolated is not None else 0
-        far = int((np.isfinite(e) & ~np.asarray(r.over_gate, bool) & (e > 100.0)).sum())
-        print(f"    {name:34s} RMS {np.sqrt(np.mean(e[use] ** 2)):6.2f}  median {np.median(e[use]):5.2f}  "
-              f"points {int(use.sum()):3d} (interpolated {ni}); over 100 in the whole take: {far}")
+        rms, med, n, ni, far = kick_error(r, truth, kick)
+        print(f"    {name:42s} RMS {rms:6.2f}  median {med:6.2f}  points {n:3d} (interpolated {ni:2d}); "
+              f"over 100 in the whole take: {far}")
+    own = [np.asarray(whole.own_frames[c]) for c in range(2)]
+    near = np.abs(whole.frames - kick) <= 6
+    seen = [int(np.isfinite(np.asarray(whole.tracks[c].uv)[near & (own[c] >= 0)]).all(axis=-1).sum()) for c in range(2)]
+    print(f"    2-D points the processed take tracked within 6 frames of the kick (of {2 * int(near.sum())} per "
+          f"camera): camera 1 {seen[0]}, camera 2 {seen[1]}")
 
 
 def main() -> None:

@@ -132,8 +132,83 @@ RECENT_MAX = 2
 
 
 def forget_tracks() -> None:
-    """Forget the tracks kept (a benchmark timing the tracking itself, run after run)."""
+    """Forget the tracks and frames kept (a benchmark timing the tracking itself, run after run)."""
     _RECENT.clear()
+    _FRAMES.clear()
+
+
+#: the frames each video's tracking alone decoded, kept for the take's processing to read instead
+#: of decoding them again (while they fit in FRAMES_BUDGET_BYTES in all), by video file
+_FRAMES: dict = {}
+FRAMES_BUDGET_BYTES = 256 * 2 ** 20
+
+
+def _video_key(video):
+    import os
+
+    st = os.stat(video)
+    return (str(video), st.st_size, st.st_mtime_ns)
+
+
+class _Keeping:
+    """A video source whose decoded frames are also put in ``store`` (while they fit)."""
+
+    def __init__(self, src, store: dict, budget: int):
+        self._src, self._store, self._left = src, store, budget
+
+    def __len__(self):
+        return len(self._src)
+
+    def __getattr__(self, name):
+        return getattr(self._src, name)
+
+    def frame(self, f):
+        img = self._src.frame(f)
+        if self._left >= img.nbytes and int(f) not in self._store:
+            self._store[int(f)] = img
+            self._left -= img.nbytes
+        elif int(f) not in self._store:
+            self._left = -1                     # over the budget: none of this video is kept
+        return img
+
+
+class KeptFrames:
+    """A video source that reads the frames its video's tracking alone decoded (the same
+    arrays) and decodes only the others; closing it forgets them."""
+
+    def __init__(self, src, frames: dict, key):
+        self._src, self._frames, self._key = src, frames, key
+
+    def __len__(self):
+        return len(self._src)
+
+    def __getattr__(self, name):
+        return getattr(self._src, name)
+
+    def frame(self, f):
+        img = self._frames.get(int(f))
+        return img if img is not None else self._src.frame(f)
+
+    def close(self):
+        _FRAMES.pop(self._key, None)
+        self._src.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def with_kept_frames(src, video):
+    """``src`` (an open video), or a :class:`KeptFrames` over it when its video's tracking alone
+    kept its frames."""
+    try:
+        key = _video_key(video)
+    except OSError:
+        return src
+    frames = _FRAMES.get(key)
+    return src if not frames else KeptFrames(src, frames, key)
 
 
 def _key(spec, fields: bool):
@@ -165,11 +240,17 @@ def track_cameras(spec, should_stop=None, progress=None, fields: bool = False) -
             progress(len(spec.cameras), len(spec.cameras))
         return [(uv.copy(), f.copy()) for uv, f in _RECENT[key]]
     out = []
+    budget = FRAMES_BUDGET_BYTES - sum(im.nbytes for fr in _FRAMES.values() for im in fr.values())
     for c, cam in enumerate(spec.cameras):
         with open_video(cam.video) as src:
             track = track_camera_fields if fields else track_camera
-            out.append(track(src, c + 1, cam.seed_frames, cam.seeds, cam.detect, spec.track.method,
+            store: dict = {}
+            keep = _Keeping(src, store, budget if not fields else -1)
+            out.append(track(keep, c + 1, cam.seed_frames, cam.seeds, cam.detect, spec.track.method,
                              should_stop=should_stop))
+            if keep._left >= 0 and store and len(store) == len(src):     # every frame, within the budget
+                _FRAMES[_video_key(cam.video)] = store
+                budget = keep._left
         if progress is not None:
             progress(c + 1, len(spec.cameras))
     if key is not None and not (should_stop is not None and should_stop()):     # a stopped search is not kept

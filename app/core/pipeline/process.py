@@ -160,8 +160,10 @@ def read_seeds(path, n_cameras: int, n_markers: int = N_MARKERS):
 
 # --------------------------------------------------------------------------- the run
 def _open(video):
+    """The video, reading the frames each camera's tracking alone already decoded from them."""
+    from app.core.pipeline.camera_tracks import with_kept_frames
     from app.core.video.source import open_video
-    return open_video(video)
+    return with_kept_frames(open_video(video), video)
 
 
 def process_trial(spec: TrialSpec, progress=None, should_stop=None, on_sample=None) -> TrialResult:

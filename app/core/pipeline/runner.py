@@ -363,6 +363,11 @@ def settle_sync(res, progress=None, should_stop=None, on_sample=None):
         alone = _alone_geometry(spec, motion, should_stop)
         if alone is not None and alone.confident:
             geo, how = alone, "each camera alone"
+    between = None
+    # (the processed tracks lean towards the pairing they were processed at: their minimum on the
+    # neighbour is evidence; each camera's own tracks do not, and between the two they cannot choose)
+    if geo is not None and geo.confident and how == "each camera alone" and _between(geo, int(spec.offsets[1])):
+        between, geo = geo, None
     if geo is not None and geo.confident:
         d = _geometry_sync(spec, geo, motion, how)
         if geo.offset != int(spec.offsets[1]):       # processed again there; its fraction from those tracks
@@ -382,6 +387,11 @@ def settle_sync(res, progress=None, should_stop=None, on_sample=None):
     d["method"] = "auto"
     if geo is not None:
         d["geometry"] = {**geo.to_dict(), "tracks": "the processed take's tracks"}
+    if between is not None:
+        d["geometry"] = {**between.to_dict(), "tracks": how,
+                         "kept": f"the residual's minimum ({between.offset + between.subframe:+.2f}) lies between "
+                                 f"the offset used, {int(spec.offsets[1])}, and {between.offset}, and its fraction "
+                                 "is not sure: the offset used is kept"}
     d["verification"] = {k: v.get(k) for k in ("verdict", "reason", "best_offset", "lags", "residual_px",
                                                   "runner_up")}
     if v.get("verdict") == "refined" and best != spec.offsets[1]:
@@ -425,10 +435,21 @@ def _settle_fraction(res):
 
 
 def _finer_fraction(estimates):
-    """The ``(geometry, tracks)`` whose fraction of a frame is confident with the smallest spread
-    (the first one when none is)."""
-    sure = [(g, h) for g, h in estimates if g is not None and g.subframe_confident and g.subframe_spread is not None]
-    return min(sure, key=lambda x: x[0].subframe_spread) if sure else estimates[0]
+    """The ``(geometry, tracks)`` whose fraction of a frame is confident with the smallest spread;
+    when none is, the one with the smallest spread (the first one when none has a spread)."""
+    for pick in (lambda g: g.subframe_confident, lambda g: True):
+        sure = [(g, h) for g, h in estimates if g is not None and g.subframe is not None
+                and g.subframe_spread is not None and pick(g)]
+        if sure:
+            return min(sure, key=lambda x: x[0].subframe_spread)
+    return estimates[0]
+
+
+def _between(geo, used: int) -> bool:
+    """The geometry's residual minimum lies between the offset used and its neighbour ``geo.offset``
+    with a fraction that is not sure: no reason to move to the neighbour."""
+    return (abs(int(geo.offset) - used) == 1 and not geo.subframe_confident and geo.subframe is not None
+            and abs(geo.offset + geo.subframe - used) < 1.0)
 
 
 def _alone_geometry(spec, motion, should_stop=None):
