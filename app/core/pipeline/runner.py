@@ -343,12 +343,14 @@ def offset_from_fields(spec, should_stop=None):
 def settle_sync(res, progress=None, should_stop=None, on_sample=None):
     """The automatic offset settled by the processed take's tracks (see :func:`run_take`).
 
-    An offset the geometry found before processing stands (its fraction, when confident, is
-    already in the pairing).  Otherwise the processed tracks' geometry is searched over every
-    offset they allow: a confident minimum elsewhere reprocesses the take there; a confident one
-    at the offset used confirms it (and pairs the 3-D at its fraction, when confident).  When the
-    geometry is not confident, the neighbouring lags' residuals verify or refine the offset as
-    before."""
+    An offset the geometry found before processing stands (its fraction measured and, when
+    confident, used: :func:`_settle_fraction`).  Otherwise the processed tracks' geometry is
+    searched over every offset they allow, and where it is not confident each camera's own tracks
+    are: a confident minimum elsewhere reprocesses the take there (unless each camera's own
+    tracks put it between the offset used and its neighbour with a fraction not sure:
+    :func:`_between`); a confident one at the offset used confirms it (and pairs the 3-D at its
+    fraction, when confident).  When neither is confident, the neighbouring lags' residuals
+    verify or refine the offset as before."""
     spec = res.spec
     if getattr(spec, "geometry", None) is not None:        # the offset came from the geometry
         return _settle_fraction(res) if not res.stopped else res
