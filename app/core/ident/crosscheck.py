@@ -8,6 +8,9 @@ Run by the pipeline after each sample is tracked in 2-D:
   re-found or becomes a gap (never kept inconsistent);
 * :func:`joint_search` — a marker no camera holds is looked for in 3-D among
   consistent blob pairs near its 3-D prediction;
+* what is looked for is taken only when it is clearly the only match: along a
+  label the cameras last agreed on (:func:`trusted_label`), a blob clearly the
+  nearest to the camera's own prediction;
 * label exchanges that all cameras share are :mod:`app.core.ident.exchange`'s;
 * :func:`fix_swaps` — after the run, pairwise swaps in one camera.
 

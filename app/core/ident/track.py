@@ -18,7 +18,8 @@ Methods (:class:`TrackSettings`):
   then a one-to-one assignment minimising the summed squared distances
   (:func:`scipy.optimize.linear_sum_assignment`) with a gate: a marker with
   no detection within the gate is a gap (NaN, MISSING), and is picked up again
-  when a detection reappears near its prediction.  The gate widens with the
+  when a detection reappears near its prediction - only one clearly the only
+  blob near it (:meth:`Tracker._clearly_refound`).  The gate widens with the
   length of the gap.
 
 :class:`Tracker` does the same one sample at a time, so its predictions can
