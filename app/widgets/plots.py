@@ -22,9 +22,9 @@ import time
 
 import numpy as np
 import pyqtgraph as pg
-from PySide6.QtCore import QTimer, Signal
+from PySide6.QtCore import Qt, QTimer, Signal
 from PySide6.QtGui import QFont, QFontMetricsF
-from PySide6.QtWidgets import QGridLayout, QLabel, QSizePolicy, QVBoxLayout, QWidget
+from PySide6.QtWidgets import QFrame, QGridLayout, QLabel, QScrollArea, QSizePolicy, QVBoxLayout, QWidget
 
 from app.core.ident.markerset import default_set
 from app.core.kinematics.angles import CONVENTION_TEXT, unmeasurable_columns
@@ -42,6 +42,10 @@ CURVE_COLOURS = ["#1f77b4", "#d62728", "#2ca02c"]
 CURRENT_PEN = pg.mkPen("#d62728", width=3)
 TRACE_PEN = pg.mkPen((90, 90, 90, 70), width=1)
 TICK_GAP_PX = 8                        # the stick planes' tick numbers at least this far apart
+STICK_CELL_MIN = 120                   # px, a stick plane's (and the 3-D view's) least width and height
+PLANE_MARGIN_PX = (50.0, 50.0)         # px a plane's title and axes take of its width and height (about)
+STACKED_MIN_HEIGHT = 130               # px, a pane's least height stacked (below four of them, the column scrolls)
+STICKS_MIN_WIDTH = 170                 # px, the column's least width (a plane's title and both axes whole)
 
 
 def _trace(sticks: np.ndarray) -> np.ndarray:
@@ -128,18 +132,21 @@ class _AspectBox(QWidget):
     sized so its axes span just the data, centred in the cell; the cell's spare room stays empty
     rather than stretching one axis far past the data."""
 
+    aspectChanged = Signal()
+
     def __init__(self, plot: pg.PlotWidget, parent=None):
         super().__init__(parent)
         self.plot = plot
         plot.setParent(self)
         plot.show()                                       # setParent hides a widget
         self.aspect = 1.0                                 # data height / width (mm / mm)
-        self.setMinimumSize(120, 120)
-        self.setSizePolicy(QSizePolicy.Policy.Expanding, QSizePolicy.Policy.Expanding)
+        self.setMinimumSize(STICK_CELL_MIN, STICK_CELL_MIN)
+        self.setSizePolicy(QSizePolicy.Policy.Ignored, QSizePolicy.Policy.Ignored)   # equal cells
 
     def set_aspect(self, aspect: float) -> None:
         self.aspect = float(min(max(aspect, 0.2), 5.0))
         self._fit()
+        self.aspectChanged.emit()
 
     def resizeEvent(self, ev):  # noqa: N802 - Qt name
         super().resizeEvent(ev)
@@ -158,7 +165,24 @@ class _AspectBox(QWidget):
         else:
             iw = ih / self.aspect
         w, h = int(round(iw + mw)), int(round(ih + mh))
+        least = self.plot.plotItem.effectiveSizeHint(Qt.SizeHint.MinimumSize)   # its title (whole) and axes
+        w, h = max(w, int(np.ceil(least.width()))), max(h, int(np.ceil(least.height())))
+        w, h = min(w, W), min(h, H)                       # and the plot inside its cell
         self.plot.setGeometry((W - w) // 2, (H - h) // 2, w, h)
+
+    def least_width(self) -> int:
+        """px the plot needs across: its title whole and its axes."""
+        return int(np.ceil(self.plot.plotItem.effectiveSizeHint(Qt.SizeHint.MinimumSize).width()))
+
+    def drawn_area(self, width: float, height: float) -> float:
+        """px² the data would be drawn on in a cell ``width`` × ``height`` px at this plane's aspect (the
+        plot's title and axes taking PLANE_MARGIN_PX of each side)."""
+        iw, ih = max(width - PLANE_MARGIN_PX[0], 1.0), max(height - PLANE_MARGIN_PX[1], 1.0)
+        if ih / iw > self.aspect:
+            ih = iw * self.aspect
+        else:
+            iw = ih / self.aspect
+        return iw * ih
 
 
 class StickViews(QWidget):
@@ -171,9 +195,20 @@ class StickViews(QWidget):
     def __init__(self, state, parent=None):
         super().__init__(parent)
         self.state = state
-        grid = QGridLayout(self)
+        outer = QVBoxLayout(self)
+        outer.setContentsMargins(0, 0, 0, 0)
+        self.scroll = QScrollArea()                           # the panes scroll when stacked in a short column
+        self.scroll.setWidgetResizable(True)
+        self.scroll.setFrameShape(QFrame.Shape.NoFrame)
+        self.scroll.setHorizontalScrollBarPolicy(Qt.ScrollBarPolicy.ScrollBarAlwaysOff)
+        self.panes = QWidget()
+        grid = QGridLayout(self.panes)
         grid.setContentsMargins(0, 0, 6, 0)
         grid.setSpacing(2)
+        self.grid = grid
+        self.scroll.setWidget(self.panes)
+        outer.addWidget(self.scroll)
+        self.setMinimumWidth(STICKS_MIN_WIDTH)
         self.plots, self.traces, self.current, self.boxes = [], [], [], []
         for k, (title, a, b, la, lb) in enumerate(PLANES):
             pw = pg.PlotWidget(axisItems={"bottom": SpacedAxis("bottom"), "left": SpacedAxis("left")})
@@ -190,19 +225,18 @@ class StickViews(QWidget):
                                   antialias=True)
             pw.plotItem.vb.addItem(cur, ignoreBounds=True)
             box = _AspectBox(pw)
+            box.aspectChanged.connect(self._place)
             self.plots.append(pw)
             self.traces.append(tr)
             self.current.append(cur)
             self.boxes.append(box)
-            grid.addWidget(box, k // 2, k % 2)
-        self.view3d = View3D(self)
+        self.view3d = View3D(self.panes)
+        self.view3d.setSizePolicy(QSizePolicy.Policy.Ignored, QSizePolicy.Policy.Ignored)
         self.gl = self.view3d.gl
-        grid.addWidget(self.view3d, 1, 1)
-        for k in (0, 1):                                      # four equal cells
-            grid.setRowStretch(k, 1)
-            grid.setColumnStretch(k, 1)
         self.large_3d = False
         self.planes_shown = True
+        self.arrangement = ""                                 # "grid" (2 x 2), "column" (stacked) or "alone"
+        self._place()
         self.view3d.enlargeToggled.connect(self.set_large_3d)
         self._trace_shown_at = 0.0
         self._drawn = None                                    # (results, sample) of the current stick drawn
@@ -228,16 +262,58 @@ class StickViews(QWidget):
         self.planes_shown = bool(on)
         self._place()
 
+    def resizeEvent(self, ev):  # noqa: N802 - Qt name
+        super().resizeEvent(ev)
+        self._place()
+
+    def best_arrangement(self, width: int, height: int) -> str:
+        """"grid" (2 x 2) or "column" (one above another): whichever draws the smallest of the three planes,
+        at its data's aspect, the larger in a column ``width`` × ``height`` px (2 x 2 on a tie; stacked
+        whenever 2 x 2 cells would be narrower than a plane's title and axes, or STICK_CELL_MIN)."""
+        half = (width - 8) / 2
+        if half < max(STICK_CELL_MIN, *(b.least_width() for b in self.boxes)):
+            return "column"
+        stacked = max((height - 6) / 4, STACKED_MIN_HEIGHT)
+        grid = min(b.drawn_area(half, (height - 2) / 2) for b in self.boxes)
+        column = min(b.drawn_area(width - 6, stacked) for b in self.boxes)
+        return "column" if column > grid else "grid"
+
     def _place(self) -> None:
-        grid = self.layout()
+        """The panes for the column's size and the planes' aspects: the 3-D view alone (labelling, a large
+        3-D view); else the three planes and the 3-D view 2 x 2 or one above another, as
+        :meth:`best_arrangement` finds them larger (stacked, each at least STACKED_MIN_HEIGHT high, the
+        column scrolling when they do not fit)."""
         planes = self.planes_shown and not self.large_3d
-        grid.removeWidget(self.view3d)
+        arrangement = "alone" if not planes else self.best_arrangement(self.width(), self.height())
+        if arrangement == self.arrangement:
+            return
+        self.arrangement = arrangement
+        grid = self.grid
+        cells = [*self.boxes, self.view3d]
+        for w in cells:
+            grid.removeWidget(w)
+        for k in range(4):
+            grid.setRowStretch(k, 0)
+            grid.setColumnStretch(k % 2, 0)
         for box in self.boxes:
             box.setVisible(planes)
-        if planes:
-            grid.addWidget(self.view3d, 1, 1)
-        else:
-            grid.addWidget(self.view3d, 0, 0, 2, 2)
+        if arrangement == "alone":
+            grid.addWidget(self.view3d, 0, 0)
+            grid.setRowStretch(0, 1)
+            grid.setColumnStretch(0, 1)
+            self.view3d.setMinimumSize(STICK_CELL_MIN, STICK_CELL_MIN)
+            return
+        least = STICK_CELL_MIN if arrangement == "grid" else STACKED_MIN_HEIGHT
+        for k, w in enumerate(cells):
+            w.setMinimumSize(STICK_CELL_MIN, least)
+            if arrangement == "grid":
+                grid.addWidget(w, k // 2, k % 2)
+            else:
+                grid.addWidget(w, k, 0)
+        for k in range(2 if arrangement == "grid" else 4):   # equal cells
+            grid.setRowStretch(k, 1)
+        grid.setColumnStretch(0, 1)
+        grid.setColumnStretch(1, 1 if arrangement == "grid" else 0)
 
     def _control_points(self) -> np.ndarray | None:
         trial = self.state.trial
@@ -343,6 +419,7 @@ class AngleGraphs(FollowsTimeAxis, QWidget):
             row.addWidget(head, 0, k)
             row.addWidget(pw, 1, k)
         row.setRowStretch(1, 1)
+        self.row = row
         self._columns: list[str] = []
         state.trialChanged.connect(lambda _t: self.rebuild())
         state.resultsChanged.connect(self.refresh)
@@ -350,6 +427,27 @@ class AngleGraphs(FollowsTimeAxis, QWidget):
 
     _span = None
     _yrange: dict = {}
+
+    def least_height(self, width: int) -> int:
+        """px the graphs need at ``width``: the convention note and the tallest header, wrapped at that
+        width, over plots of PLOT_MIN_HEIGHT."""
+        lay = self.layout()
+        col = max(1, (width - 2 * self.row.spacing()) // 3)
+        note = self.convention.heightForWidth(width) if self.convention.text() else 0
+        heads = max(h.heightForWidth(col) for h in self.headers.values())
+        return note + lay.spacing() + heads + self.row.spacing() + PLOT_MIN_HEIGHT
+
+    def minimumSizeHint(self):  # noqa: N802 - Qt name
+        """At least :meth:`least_height` at the width the graphs have: the splitter above never squeezes the
+        plots under the wrapped texts (a label's minimum alone does not know its wrapped height)."""
+        hint = super().minimumSizeHint()
+        hint.setHeight(max(hint.height(), self.least_height(self.width())))
+        return hint
+
+    def resizeEvent(self, ev):  # noqa: N802 - Qt name
+        super().resizeEvent(ev)
+        if ev.size().width() != ev.oldSize().width():
+            self.updateGeometry()                 # the texts wrap anew: the least height changes with the width
 
     def rebuild(self) -> None:
         self._span = None
@@ -384,6 +482,7 @@ class AngleGraphs(FollowsTimeAxis, QWidget):
             self.convention.setText("")
             for joint, head in self.headers.items():
                 head.setText(f"<b>{joint}</b>")
+        self.updateGeometry()                     # new texts: a new least height
         self.refresh()
 
     def refresh(self) -> None:

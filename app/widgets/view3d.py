@@ -42,6 +42,7 @@ TICK_STEPS_MM = (50.0, 100.0, 200.0, 250.0, 500.0, 1000.0, 2000.0, 5000.0)   # t
 MAX_TICKS = 4                   # at most this many numbered ticks on an axis (a large view)
 TICK_FONT_PT = 8                # the tick numbers' and axis names' size
 TICK_PAD_PX = 2.0               # at least this far apart, the numbers and names (px)
+DATA_POINTS_MAX = 20000         # at most this many of the scene's points are kept for the numbers to keep clear of
 RELABEL_MS = 120                # after a resize, zoom or turn, the numbers are placed again this much later
 STICK_RGBA = (1.0, 1.0, 1.0, 1.0)
 SEGMENT_RGBA = (0.62, 0.72, 0.85, 0.9)
@@ -49,6 +50,10 @@ TRACE_RGBA = (0.75, 0.75, 0.75, 0.28)
 CONTROL_RGBA = (0.85, 0.85, 0.85, 0.9)
 AXIS_RGBA = ((0.95, 0.35, 0.35, 1.0), (0.35, 0.85, 0.35, 1.0), (0.40, 0.60, 1.0, 1.0))
 MARKER_PX = 11.0
+NAME_BEYOND = (0.0, 0.1, 0.2, 0.3)   # an axis name at its end, or this share of the axis beyond it (clear of the data)
+#: the title's wordings, longest first: the longest that fits the view's width on one line is shown
+GL_TITLES = ("<b>3-D</b> (mm) · drag: rotate · wheel: zoom", "<b>3-D</b> (mm) · drag: rotate", "<b>3-D</b> (mm)")
+FLAT_TITLES = ("<b>3-D</b> (a fixed oblique view)", "<b>3-D</b> (oblique)", "<b>3-D</b>")
 ELEVATION_DEG, AZIMUTH_DEG = 22.0, -60.0     # the camera's first view of a trial
 #: Qt platforms without OpenGL widgets (no RasterGLSurface), even where a GL context can be made
 NO_GL_WIDGET_PLATFORMS = ("offscreen", "minimal", "minimalegl", "vnc", "linuxfb", "vkkhrdisplay")
@@ -90,7 +95,7 @@ def gl_context_available() -> tuple[bool, str]:
 def grab_with_gl(widget: QWidget):
     """``widget.grab()`` with every visible OpenGL view in it drawn from its own framebuffer, text
     items included (see the module docstring)."""
-    from PySide6.QtCore import QPoint
+    from PySide6.QtCore import QPointF, QRectF, QSizeF
     from PySide6.QtGui import QPainter
     from PySide6.QtOpenGLWidgets import QOpenGLWidget
     for v3 in widget.findChildren(View3D) + ([widget] if isinstance(widget, View3D) else []):
@@ -100,7 +105,13 @@ def grab_with_gl(widget: QWidget):
     if views:
         painter = QPainter(pm)
         for v in views:
-            painter.drawImage(v.mapTo(widget, QPoint(0, 0)), v.grabFramebuffer())
+            shown = v.visibleRegion().boundingRect()      # a view scrolled partly out of its column
+            if shown.isEmpty():
+                continue
+            img = v.grabFramebuffer()
+            dpr = img.devicePixelRatio()
+            source = QRectF(shown.x() * dpr, shown.y() * dpr, shown.width() * dpr, shown.height() * dpr)
+            painter.drawImage(QRectF(QPointF(v.mapTo(widget, shown.topLeft())), QSizeF(shown.size())), img, source)
         painter.end()
     return pm
 
@@ -149,6 +160,15 @@ def scene_box(*arrays) -> tuple[np.ndarray, np.ndarray] | None:
         return None
     allp = np.concatenate(pts)
     return allp.min(axis=0), allp.max(axis=0)
+
+
+def scene_points(*arrays, most: int = DATA_POINTS_MAX) -> np.ndarray:
+    """The finite points (mm) of the arrays as one (N, 3) array, every k-th kept so N ≤ ``most``."""
+    pts = [np.asarray(a, float).reshape(-1, 3) for a in arrays if a is not None and np.size(a)]
+    allp = np.concatenate(pts) if pts else np.zeros((0, 3))
+    allp = allp[np.isfinite(allp).all(axis=1)]
+    step = max(1, int(np.ceil(len(allp) / most)))
+    return allp[::step]
 
 
 def tick_step(span_mm: float) -> float:
@@ -206,6 +226,29 @@ def tick_anchor(extent, k: int, val: float) -> tuple[float, float, float]:
     return tuple(p)
 
 
+def view_matrix(view) -> np.ndarray:
+    """The (4, 4) matrix taking object points (mm, homogeneous) to the clip space of the pyqtgraph
+    GLViewWidget ``view`` (its projection times its camera; no GL context is needed)."""
+    w, h = view.width(), view.height()
+    m = view.projectionMatrix(region=(0, 0, w, h), viewport=(0, 0, w, h)) * view.viewMatrix()
+    return np.array(m.copyDataTo(), float).reshape(4, 4)
+
+
+def project_points(view, xyz) -> np.ndarray:
+    """(N, 3) mm -> (N, 2) px where ``view`` draws them (as :func:`project`), NaN behind the camera or
+    for a non-finite point."""
+    p = np.asarray(xyz, float).reshape(-1, 3)
+    out = np.full((len(p), 2), np.nan)
+    if not len(p):
+        return out
+    q = np.c_[p, np.ones(len(p))] @ view_matrix(view).T
+    ok = np.isfinite(q).all(axis=1) & (q[:, 3] > 0)
+    w, h = view.width(), view.height()
+    out[ok, 0] = (q[ok, 0] / q[ok, 3] + 1) / 2 * w
+    out[ok, 1] = (1 - q[ok, 1] / q[ok, 3]) / 2 * h
+    return out
+
+
 def project(view, xyz) -> tuple[float, float] | None:
     """Where object point ``xyz`` (mm) is drawn in the pyqtgraph GLViewWidget ``view`` (device-independent
     px, y down), from its camera alone (no GL context is needed); None behind the camera."""
@@ -249,19 +292,34 @@ def text_box(font: QFont):
     return box
 
 
+def covers_dot(rect, dots: np.ndarray, clear: float) -> bool:
+    """True when any of the (N, 2) px ``dots`` lies within ``clear`` px of the box ``rect`` (x0, y0, x1, y1)."""
+    if not len(dots):
+        return False
+    x, y = dots[:, 0], dots[:, 1]
+    return bool(np.any((x > rect[0] - clear) & (x < rect[2] + clear) & (y > rect[1] - clear) & (y < rect[3] + clear)))
+
+
 def _overlap(a, b, pad: float) -> bool:
     return a[0] < b[2] + pad and b[0] < a[2] + pad and a[1] < b[3] + pad and b[1] < a[3] + pad
 
 
-def axis_labels(view, extent, box_of, pad: float = TICK_PAD_PX) -> list[tuple[int, str, tuple]]:
+def axis_labels(view, extent, box_of, pad: float = TICK_PAD_PX, data=None) -> list[tuple[int, str, tuple]]:
     """The axis names and tick numbers of the view as it is framed now: (axis, text, xyz mm) each.
 
     Each axis's numbers are every step of TICK_STEPS_MM from the one :func:`tick_step` gives (at most
     MAX_TICKS) upward, the first step whose numbers, as ``box_of(text)`` (see :func:`text_box`) measures
     them at their projected places, lie inside the view and ``pad`` px apart from one another, from the
-    axis names and from the earlier axes' numbers; failing every step, the single number that fits
-    (nearest the far end), or none.  So a narrow view gets fewer numbers, never crowded ones."""
+    axis names and from the earlier axes' numbers, and clear of the ``data`` (N, 3) mm (the markers,
+    the trace, the control points: no number within ``pad`` + half a marker of any of them as
+    drawn); failing every step, the single number that fits (nearest the far end), or none.  So a
+    narrow view gets fewer numbers, never crowded ones, and never one over the data.  Each axis name
+    is written at its axis's end, or the least of NAME_BEYOND further along the axis that clears the
+    data and the names before it (at the end when none does)."""
     w, h = view.width(), view.height()
+    dots = project_points(view, data) if data is not None else np.zeros((0, 2))
+    dots = dots[np.isfinite(dots).all(axis=1)]
+    clear = pad + MARKER_PX / 2
     corner = [float(v) for v in extent[:3]]
     ends = axis_ends(extent)
     out: list[tuple[int, str, tuple]] = []
@@ -274,10 +332,21 @@ def axis_labels(view, extent, box_of, pad: float = TICK_PAD_PX) -> list[tuple[in
         b = box_of(text)
         return q[0] + b[0], q[1] + b[1], q[0] + b[2], q[1] + b[3]
 
+    def inside(r) -> bool:
+        return r is not None and r[0] >= 0 and r[1] >= 0 and r[2] <= w and r[3] <= h
+
     for k, end in enumerate(ends):
+        # the name at the axis's end, or as little beyond it along the axis as clears the data
         name = f"{'XYZ'[k]} (mm)"
-        out.append((k, name, end))
-        r = rect(name, end)
+        at, r = end, rect(name, end)
+        for f in NAME_BEYOND:
+            p = list(end)
+            p[k] += f * (end[k] - corner[k])
+            q = rect(name, p)
+            if inside(q) and not covers_dot(q, dots, clear) and not any(_overlap(q, b, pad) for b in taken):
+                at, r = tuple(p), q
+                break
+        out.append((k, name, at))
         if r is not None:
             taken.append(r)
 
@@ -286,7 +355,9 @@ def axis_labels(view, extent, box_of, pad: float = TICK_PAD_PX) -> list[tuple[in
             return False
         if any(_overlap(a, b, pad) for i, a in enumerate(rects) for b in rects[i + 1:]):
             return False
-        return not any(_overlap(a, b, pad) for a in rects for b in taken)
+        if any(_overlap(a, b, pad) for a in rects for b in taken):
+            return False
+        return not any(covers_dot(r, dots, clear) for r in rects)
 
     for k, end in enumerate(ends):
         start, stop = corner[k], end[k]
@@ -316,6 +387,12 @@ def axis_labels(view, extent, box_of, pad: float = TICK_PAD_PX) -> list[tuple[in
     return out
 
 
+def plain_text(html: str) -> str:
+    """The text of a label's simple rich text (its tags left out)."""
+    import re
+    return re.sub(r"<[^>]+>", "", html)
+
+
 def _rgba(hexcol: str, alpha: float = 1.0) -> tuple[float, float, float, float]:
     h = hexcol.lstrip("#")
     return tuple(int(h[i:i + 2], 16) / 255.0 for i in (0, 2, 4)) + (alpha,)
@@ -333,10 +410,12 @@ class View3D(QWidget):
         lay = QVBoxLayout(self)
         lay.setContentsMargins(0, 0, 0, 0)
         lay.setSpacing(0)
-        self.title = QLabel("<b>3-D</b> (mm) · drag: rotate · wheel: zoom")
+        self.titles = GL_TITLES
+        self.title = QLabel(self.titles[0])
         self.title.setToolTip("drag: rotate · wheel: zoom · Ctrl-drag or middle-drag: pan")
         self.title.setStyleSheet("font-size: 8pt; color: #444;")
-        self.title.setWordWrap(True)
+        self.title.setMinimumWidth(1)                 # one line, as long as fits (fit_title): never cut
+        self.title.setSizePolicy(QSizePolicy.Policy.Ignored, QSizePolicy.Policy.Preferred)
         self.enlarge = QToolButton()
         self.enlarge.setObjectName("enlarge3d")
         self.enlarge.setText("⤢ large")
@@ -353,6 +432,7 @@ class View3D(QWidget):
         self.note = None
         self._segments: tuple = ()
         self._box = None
+        self.data_points = np.zeros((0, 3))  # what the tick numbers keep clear of (see scene_points)
         self._framed = None                 # the grid extent the camera was last framed on
         ok, why = gl_context_available()
         if ok:
@@ -363,7 +443,11 @@ class View3D(QWidget):
                 self.gl, why = None, "the OpenGL view could not be made (see the log)"
         if self.gl is None:
             self._make_fallback(why)
-        lay.addWidget(self.gl if self.gl is not None else self.flat, 1)
+        body = self.gl if self.gl is not None else self.flat
+        # it fills the panel, and the panel's own policy alone decides its share of a column (a layout
+        # counts a panel holding an Expanding child as expanding, and gives it all the spare room)
+        body.setSizePolicy(QSizePolicy.Policy.Ignored, QSizePolicy.Policy.Ignored)
+        lay.addWidget(body, 1)
         self.setMinimumSize(120, 120)
         self.setSizePolicy(QSizePolicy.Policy.Expanding, QSizePolicy.Policy.Expanding)
 
@@ -409,7 +493,25 @@ class View3D(QWidget):
         self.note.setWordWrap(True)
         self.note.setStyleSheet("color: #9a5a00; font-size: 8pt;")
         self.layout().addWidget(self.note)
-        self.title.setText("<b>3-D</b> (a fixed oblique view)")
+        self.titles = FLAT_TITLES
+        self.title.setText(self.titles[0])
+
+    def resizeEvent(self, ev):  # noqa: N802 - Qt name
+        super().resizeEvent(ev)
+        self.fit_title()
+
+    def fit_title(self) -> None:
+        """The longest of the title's wordings that fits its row on one line (the last, shortest, else)."""
+        width = self.title.width()
+        self.title.ensurePolished()
+        font = QFont(self.title.font())
+        font.setBold(True)                            # measured bold throughout: never narrower than drawn
+        fm = QFontMetricsF(font)
+        for text in self.titles:
+            if fm.horizontalAdvance(plain_text(text)) + 2 <= width:
+                break
+        if self.title.text() != text:
+            self.title.setText(text)
 
     # -- data ----------------------------------------------------------------------
     def set_scene(self, trace: np.ndarray | None, control: np.ndarray | None = None, segments=(),
@@ -420,6 +522,7 @@ class View3D(QWidget):
         self._segments = tuple(tuple(s) for s in segments)
         box = scene_box(trace, control, markers)
         self._box = box
+        self.data_points = scene_points(trace, control, markers)
         if self.gl is None:
             q = oblique(np.asarray(trace, float).reshape(-1, 3)) if trace is not None else np.zeros((0, 2))
             self.trace2d.setData(q[:, 0], q[:, 1], connect="finite")
@@ -458,7 +561,7 @@ class View3D(QWidget):
         self.ticks = []
         font = QFont()
         font.setPointSize(TICK_FONT_PT)
-        for k, text, xyz in axis_labels(self.gl, self._framed, text_box(font)):
+        for k, text, xyz in axis_labels(self.gl, self._framed, text_box(font), data=self.data_points):
             name = text.endswith("(mm)")
             colour = _hexish(k) if name else (200, 200, 200, 255)
             self.ticks.append(gl.GLTextItem(pos=np.array(xyz, float), text=text, color=colour, font=font))

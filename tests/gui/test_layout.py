@@ -112,7 +112,9 @@ def test_graphs_keep_a_usable_height_in_every_mode_and_the_3d_view_enlarges(qtbo
     qtbot.wait(50)
     assert win.sticks.large_3d and win.sticks.view3d.enlarge.isChecked()
     big = win.sticks.view3d.size()
-    assert big.width() >= 3 * small.width() and big.width() * big.height() >= 4 * small.width() * small.height()
+    # (the small one's cell is 2 x 2 or stacked, as the planes are drawn larger: compare areas)
+    assert big.width() > small.width() and big.height() > small.height()
+    assert big.width() * big.height() >= 4 * small.width() * small.height()
     assert big.width() >= 0.45 * win.trial_page.width()
     assert not any(b.isVisible() for b in win.sticks.boxes) and min(_graph_heights(win)) >= PLOT_MIN_HEIGHT
     win.labelling.set_mode(True)

@@ -12,6 +12,10 @@ server's pixels) and as ``armcap gui --screenshot`` renders it (``grab_*.png``, 
 * ``labelling``: Edit ▸ Edit labels;
 * ``cancel``: Process, Cancel after some samples, the view after it;
 * ``new_trial``: the New trial dialog after ``cam1.mp4`` was given as camera 1's video.
+
+With ``--sizes 1133x640,1280x720,…`` it writes, before those, at each size: the trial view
+(``trial_WxH``), labelling (``labelling_WxH``) and the Study results page (``results_WxH``); with
+``--sizes-only`` nothing else.
 """
 from __future__ import annotations
 
@@ -30,7 +34,14 @@ def main(argv=None) -> int:
     ap.add_argument("out")
     ap.add_argument("--study", default=None)
     ap.add_argument("--trial", default="S01/drinking/1")
+    ap.add_argument("--sizes", default="", help="window sizes WxH,WxH,… to shoot the trial view, labelling and "
+                                                "the results at first")
+    ap.add_argument("--sizes-only", action="store_true", help="only the shots at --sizes")
     args = ap.parse_args(argv)
+    try:
+        sizes = [tuple(int(v) for v in t.lower().split("x")) for t in args.sizes.split(",") if t.strip()]
+    except ValueError:
+        raise SystemExit(f"--sizes {args.sizes}: give window sizes as WxH,WxH (e.g. 1280x720,1366x768)") from None
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix="window_screens_"))
@@ -83,6 +94,21 @@ def main(argv=None) -> int:
     if filled["v"] is None:
         raise SystemExit(f"the Study results page says: {status.text()}")
     print(f"results: {status.text()}")
+    for w, h in sizes:
+        win.resize(w, h)
+        tag = f"{win.width()}x{win.height()}"               # as the window came out (it keeps its least size)
+        win.pages.setCurrentIndex(0)
+        shoot(f"trial_{tag}")
+        win.labelling.set_mode(True)
+        shoot(f"labelling_{tag}")
+        win.labelling.set_mode(False)
+        win.pages.setCurrentIndex(1)
+        shoot(f"results_{tag}")
+    if args.sizes_only:
+        win.shutdown()
+        shutil.rmtree(tmp, ignore_errors=True)
+        return 0
+    win.resize(1600, 960)
     shoot("results")
     win.pages.setCurrentIndex(0)
     win.large_3d_action.setChecked(True)
