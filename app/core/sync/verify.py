@@ -58,17 +58,23 @@ def lag_step(tracks_uv1, frames1, tracks_uv2, frames2, calibrations, offset: int
     f1 = np.asarray(frames1).astype(np.int64)
     if not len(f1):
         return None
+    _check_tracks(uv1, f1, np.asarray(tracks_uv2, float), np.asarray(frames2))
     lo, hi = int(f1.min()), int(f1.max())
     best = None
     d = sorted({int(x) for x in lags} | {0})
     lags = range(d[0] - 2, d[-1] + 3)                   # a side's lag at an end of ``lags`` still scores
+    # every lag's residuals over the whole take at once; a side's verdict is the one verify_offset
+    # gives on that side's rows (the residual of a camera-1 frame does not depend on the others;
+    # its speed does only at the side's first and last rows, which verify_offset cannot difference)
+    per = _lag_residuals(uv1, f1, tracks_uv2, frames2, calibrations, [int(offset) + x for x in lags])
+    sp1 = _speeds(uv1, f1)
     for cut in range(lo + min_frames, hi - min_frames + 2, 5):
         sides = []
         for rows in (f1 < cut, f1 >= cut):
-            v = verify_offset(uv1[rows], f1[rows], tracks_uv2, frames2, calibrations, offset, lags, _steps=False)
-            if v["verdict"] not in ("verified", "refined"):
+            v = _judge_side(per, uv1, f1, rows, sp1, int(offset), [int(offset) + x for x in lags])
+            if v is None:
                 break
-            sides.append((int(v["best_offset"]), float(np.nanmin([x for x in v["residual_px"] if x is not None]))))
+            sides.append(v)
         if len(sides) == 2 and sides[0][0] != sides[1][0]:
             score = sides[0][1] + sides[1][1]
             if best is None or score < best[0]:
@@ -85,6 +91,107 @@ def lag_step(tracks_uv1, frames1, tracks_uv2, frames2, calibrations, offset: int
     return {"before": l0, "after": l1, "frames": k, "camera1_frame": cut, "camera2_frame": cut + min(l0, l1),
             "cause": cause + f" without a gap in the time stamps: the tracks pair at offset {l0} before camera-1 "
                              f"frame {cut} and at {l1} after it"}
+
+
+def _check_tracks(uv1, f1, uv2, f2) -> None:
+    if uv1.ndim != 3 or uv2.ndim != 3 or uv1.shape[-1] != 2 or uv2.shape[-1] != 2:
+        raise ArmcapError(f"tracks must be (frames, markers, 2) arrays, got {uv1.shape} and {uv2.shape}")
+    if uv1.shape[1] != uv2.shape[1]:
+        raise ArmcapError(f"the cameras track different numbers of markers ({uv1.shape[1]} and {uv2.shape[1]})")
+    if len(f1) != len(uv1) or len(f2) != len(uv2):
+        raise ArmcapError("each track needs one frame number per row")
+
+
+def _speeds(uv, f) -> np.ndarray:
+    """Speed (px per frame) of each (row, marker) of a track, by central differences (NaN at its ends)."""
+    f = np.asarray(f)
+    order = np.argsort(f)
+    out = np.full(uv.shape[:2], np.nan)
+    if len(f) >= 3:
+        fo, uo = f[order].astype(float), uv[order]
+        sp = np.full(uo.shape[:2], np.nan)
+        sp[1:-1] = np.linalg.norm(uo[2:] - uo[:-2], axis=-1) / (fo[2:] - fo[:-2])[:, None]
+        out[order] = sp
+    return out
+
+
+def _lag_residuals(uv1, f1, tracks_uv2, frames2, calibrations, cand, interpolate: bool = True,
+                   min_speed_px: float = VERIFY_MIN_SPEED):
+    """Per candidate offset of ``cand``: ``(residual (F, M), camera 2 moving (F, M))`` of camera 1's
+    rows paired with camera 2 at ``f1 + L`` (interpolated as in :func:`verify_offset`)."""
+    from app.core.calib.triangulate import reconstruct
+
+    uv2 = np.asarray(tracks_uv2, float)
+    f2 = np.asarray(frames2).astype(np.int64)
+    steps = np.diff(np.unique(f2))
+    max_gap = (2 * int(np.median(steps)) if len(steps) else 0) if interpolate else 0
+    speed2 = _speeds(uv2, f2)
+    out = []
+    for L in cand:
+        uvb = _track_at(uv2, f2, f1 + L, max_gap)
+        moving2 = _track_at(speed2[..., None], f2, f1 + L, max_gap)[..., 0] >= min_speed_px
+        rec = reconstruct(list(calibrations[:2]), np.stack([uv1, uvb]))
+        out.append((rec.residual_px, moving2))
+    return out
+
+
+def _judge_side(per, uv1, f1, rows, sp1, offset, cand, ratio: float = VERIFY_RATIO,
+                min_diff_px: float = VERIFY_DIFF_PX, min_points: int = VERIFY_MIN_POINTS,
+                min_speed_px: float = VERIFY_MIN_SPEED):
+    """:func:`verify_offset`'s verdict on camera 1's ``rows`` from the whole take's residuals
+    ``per`` (:func:`_lag_residuals`): ``(best offset, lowest scored residual rounded as it reports
+    it)`` when it says verified or refined, else None."""
+    idx = np.flatnonzero(rows)
+    if not len(idx):
+        return None
+    sp = sp1[idx].copy()
+    fo = np.asarray(f1)[idx]
+    # the side's own ends have no central difference
+    sp[np.argmin(fo)] = np.nan
+    sp[np.argmax(fo)] = np.nan
+    if len(idx) < 3:
+        sp[:] = np.nan
+    moving1 = sp >= min_speed_px
+    res, npts = [], []
+    for r_all, mv2 in per:
+        r, m2 = r_all[idx], mv2[idx]
+        sel = r[np.isfinite(r) & moving1 & m2]
+        npts.append(int(sel.size))
+        res.append(float(np.median(sel)) if sel.size >= min_points else math.nan)
+    most = max(npts) if npts else 0
+    res = np.array([x if n >= 0.5 * most else math.nan for x, n in zip(res, npts)])
+    if not np.isfinite(res).any():
+        return None
+    verdict, best = _verdict(res, cand, offset, ratio, min_diff_px)[:2]
+    if verdict not in ("verified", "refined"):
+        return None
+    return int(best), float(np.nanmin([round(float(x), 4) for x in res if math.isfinite(x)]))
+
+
+def _verdict(res, cand, offset, ratio, min_diff_px):
+    """``(verdict, best offset, runner-up offset, runner-up residual, the residuals in words, the
+    reason)`` of the per-lag median residuals ``res`` (some finite) at the offsets ``cand``."""
+    b = int(np.nanargmin(res))
+    best = cand[b]
+    others = np.delete(res, b)
+    fin = np.isfinite(others)
+    if fin.any():
+        j = int(np.flatnonzero(fin)[np.argmin(others[fin])])
+        ru_lag = [c for k, c in enumerate(cand) if k != b][j]
+        ru = float(others[j])
+    else:
+        ru_lag, ru = None, math.nan
+    clear = math.isfinite(ru) and ru >= ratio * res[b] and ru - res[b] >= min_diff_px
+    at_end = len(cand) > 1 and b in (0, len(cand) - 1)
+    desc = (f"median residual {res[b]:.2f} px at offset {best}, next best {ru:.2f} px at {ru_lag}"
+            if math.isfinite(ru) else f"median residual {res[b]:.2f} px at offset {best}, no other lag scored")
+    if not clear:
+        return ("ambiguous", best, ru_lag, ru, desc,
+                desc + f": not a clear minimum (needs ×{ratio:g} and {min_diff_px:g} px)")
+    if at_end and best != offset:
+        return ("ambiguous", best, ru_lag, ru, desc,
+                desc + f": the minimum is at the end of the tried lags ({cand[0]}..{cand[-1]}); try wider")
+    return ("verified" if best == offset else "refined"), best, ru_lag, ru, desc, desc
 
 
 def verify_offset(tracks_uv1, frames1, tracks_uv2, frames2, calibrations, offset: int, lags=range(-3, 4),
@@ -128,30 +235,14 @@ def verify_offset(tracks_uv1, frames1, tracks_uv2, frames2, calibrations, offset
     uv2 = np.asarray(tracks_uv2, float)
     f1 = np.asarray(frames1).astype(np.int64)
     f2 = np.asarray(frames2).astype(np.int64)
-    if uv1.ndim != 3 or uv2.ndim != 3 or uv1.shape[-1] != 2 or uv2.shape[-1] != 2:
-        raise ArmcapError(f"tracks must be (frames, markers, 2) arrays, got {uv1.shape} and {uv2.shape}")
-    if uv1.shape[1] != uv2.shape[1]:
-        raise ArmcapError(f"the cameras track different numbers of markers ({uv1.shape[1]} and {uv2.shape[1]})")
-    if len(f1) != len(uv1) or len(f2) != len(uv2):
-        raise ArmcapError("each track needs one frame number per row")
+    _check_tracks(uv1, f1, uv2, f2)
     offset = int(offset)
     deltas = sorted({int(d) for d in lags} | {0})
     cand = [offset + d for d in deltas]
     steps = np.diff(np.unique(f2))
     max_gap = (2 * int(np.median(steps)) if len(steps) else 0) if interpolate else 0
-    def speeds(uv, f):
-        """Speed (px per frame) of each (row, marker) of a track, by central differences."""
-        order = np.argsort(f)
-        out = np.full(uv.shape[:2], np.nan)
-        if len(f) >= 3:
-            fo, uo = f[order].astype(float), uv[order]
-            sp = np.full(uo.shape[:2], np.nan)
-            sp[1:-1] = np.linalg.norm(uo[2:] - uo[:-2], axis=-1) / (fo[2:] - fo[:-2])[:, None]
-            out[order] = sp
-        return out
-
-    moving1 = speeds(uv1, f1) >= min_speed_px
-    speed2 = speeds(uv2, f2)
+    moving1 = _speeds(uv1, f1) >= min_speed_px
+    speed2 = _speeds(uv2, f2)
     res, res_all, npts = [], [], []
     for L in cand:
         uvb = _track_at(uv2, f2, f1 + L, max_gap)
@@ -177,30 +268,10 @@ def verify_offset(tracks_uv1, frames1, tracks_uv2, frames2, calibrations, offset
                          f"moving at least {min_speed_px:g} px per frame): the markers hardly move, or the "
                          "two tracks do not overlap in time")
         return out
-    b = int(np.nanargmin(res))
-    best = cand[b]
+    verdict, best, ru_lag, ru, desc, reason = _verdict(res, cand, offset, ratio, min_diff_px)
     out["best_offset"] = best
-    others = np.delete(res, b)
-    fin = np.isfinite(others)
-    if fin.any():
-        j = int(np.flatnonzero(fin)[np.argmin(others[fin])])
-        ru_lag = [c for k, c in enumerate(cand) if k != b][j]
-        ru = float(others[j])
-    else:
-        ru_lag, ru = None, math.nan
     out["runner_up"] = {"offset": ru_lag, "residual_px": round(ru, 4) if math.isfinite(ru) else None}
-    clear = math.isfinite(ru) and ru >= ratio * res[b] and ru - res[b] >= min_diff_px
-    at_end = len(cand) > 1 and b in (0, len(cand) - 1)
-    desc = (f"median residual {res[b]:.2f} px at offset {best}, next best {ru:.2f} px at {ru_lag}"
-            if math.isfinite(ru) else f"median residual {res[b]:.2f} px at offset {best}, no other lag scored")
-    if not clear:
-        out["reason"] = desc + f": not a clear minimum (needs ×{ratio:g} and {min_diff_px:g} px)"
-    elif at_end and best != offset:
-        out["reason"] = desc + f": the minimum is at the end of the tried lags ({cand[0]}..{cand[-1]}); try wider"
-    elif best == offset:
-        out["verdict"], out["reason"] = "verified", desc
-    else:
-        out["verdict"], out["reason"] = "refined", desc
+    out["verdict"], out["reason"] = verdict, reason
     step = lag_step(uv1, f1, uv2, f2, calibrations, offset, lags) if _steps else None
     if step is not None:                        # no one offset pairs the whole take: say why, verify nothing
         out["verdict"], out["lag_step"] = "ambiguous", step
