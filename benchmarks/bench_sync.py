@@ -128,9 +128,11 @@ class OffsetSearchClock:
     def __init__(self):
         import app.core.pipeline.camera_tracks as ct
         import app.core.sync.geometry as geo
-        self.mods = [(ct, "track_cameras"), (geo, "geometric_offset")]
-        self.spent = {"track_cameras": 0.0, "geometric_offset": 0.0}
-        self.calls = {"track_cameras": 0, "geometric_offset": 0}
+        import app.core.sync.verify as ver
+        import app.core.video.fields as fields
+        self.mods = [(ct, "track_cameras"), (geo, "geometric_offset"), (fields, "is_woven"), (ver, "lag_step")]
+        self.spent = {n: 0.0 for _, n in self.mods}
+        self.calls = {n: 0 for _, n in self.mods}
 
     def __enter__(self):
         self.orig = [getattr(m, n) for m, n in self.mods]
@@ -182,15 +184,16 @@ def bench_geometry_share(root: Path, rounds: int) -> None:
             plain = time.perf_counter() - t0
             if i == 0:                                            # warm-up round
                 continue
-            rows[name].append((clock.spent["track_cameras"], clock.spent["geometric_offset"], total, plain))
+            rows[name].append((clock.spent["track_cameras"], clock.spent["geometric_offset"], total, plain,
+                               clock.spent["is_woven"], clock.spent["lag_step"]))
             info[name] = (res.spec.offsets[1], truth, res.spec.sync.get("decided_by") or "motion score",
                           clock.calls["track_cameras"], clock.calls["geometric_offset"],
                           (res.spec.sync.get("geometry") or {}).get("verdict"))
     for name, r in rows.items():
-        shares = [(a + b) / t for a, b, t, _ in r]
-        added = [t / p - 1 for _, _, t, p in r]
+        shares = [(x[0] + x[1]) / x[2] for x in r]
+        added = [x[2] / x[3] - 1 for x in r]
         m, ma = statistics.median(shares), statistics.median(added)
-        tr, se, pr, pl = (statistics.median(x[k] for x in r) for k in range(4))
+        tr, se, pr, pl, wv, ls = (statistics.median(x[k] for x in r) for k in range(6))
         off, truth, by, n_tr, n_geo, verdict = info[name]
         from app.core.video.source import open_video
         with open_video(runs[name][1][0]) as src:
@@ -203,7 +206,8 @@ def bench_geometry_share(root: Path, rounds: int) -> None:
               f"{pr:.2f} s: {100 * m:.1f} % (rounds {', '.join(f'{100 * x:.1f}' for x in shares)} %)\n"
               f"    process --offset auto {pr:.2f} s against --offset {truth} {pl:.2f} s: adds {100 * ma:+.1f} % "
               f"(rounds {', '.join(f'{100 * x:+.1f}' for x in added)} %; goal < 10 %"
-              f"{'' if ma < 0.10 else ': NOT MET'})")
+              f"{'' if ma < 0.10 else ': NOT MET'}); besides the search, --offset auto checks for woven fields "
+              f"{wv * 1000:.0f} ms and for a lag step {ls * 1000:.0f} ms")
 
 
 def kick_error(r, truth, kick: int, near: int = 6):
