@@ -62,19 +62,24 @@ def _font(size: float, bold: bool, mono: bool):
         return get_font(findfont(prop))
 
 
-@functools.lru_cache(maxsize=20000)
-def text_width(s: str, size: float, bold: bool = False, mono: bool = False) -> float:
-    """Width of ``s`` in inches at ``size`` points, from the font's unhinted
-    outlines as the PDF backend lays text out (Agg's hinted metrics run ~5 %
-    short), plus 2 % to spare."""
-    if not s:
-        return 0.0
+@functools.lru_cache(maxsize=8192)
+def _advance(c: str, size: float, bold: bool, mono: bool) -> float:
+    """The advance width (inches) of one character at ``size`` points, from the
+    font's unhinted outlines as the PDF backend lays text out."""
     from matplotlib.ft2font import LoadFlags
     font = _font(size, bold, mono)
     font.set_size(size, 72)
-    font.set_text(s, 0.0, flags=LoadFlags.NO_HINTING)
-    w, _ = font.get_width_height()
-    return 1.02 * w / 64.0 / 72.0
+    return font.load_char(ord(c), flags=LoadFlags.NO_HINTING).linearHoriAdvance / 65536.0 / 72.0
+
+
+@functools.lru_cache(maxsize=20000)
+def text_width(s: str, size: float, bold: bool = False, mono: bool = False) -> float:
+    """Width of ``s`` in inches at ``size`` points: the sum of its characters'
+    unhinted advances (Agg's hinted metrics run ~5 % short; kerning only
+    tightens a line, so this is never narrower than what is drawn), plus 2 %
+    to spare.  Per character, so a page's thousands of cells are measured
+    without laying out each string."""
+    return 1.02 * sum(_advance(c, size, bold, mono) for c in s)
 
 
 def wrap_text(s: str, width_in: float, size: float, bold: bool = False, mono: bool = False) -> list[str]:
