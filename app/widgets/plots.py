@@ -76,8 +76,17 @@ def deferred(owner, fn, ms: int) -> QTimer:
 
 EMPTY_X_RANGE = (0.0, 100.0)           # the angle graphs' axes when no trial is open (frames)
 EMPTY_Y_RANGE = (-90.0, 90.0)          # (degrees)
-PLOT_MIN_HEIGHT = 120                  # px, an angle graph's least height (its curves readable)
+#: px, an angle graph's least height, its axes included: the frame axis and its name take about 40 px,
+#: leaving about 80 px of curves, room for three or more degree numbers 20 px apart (a curve read to one step)
+PLOT_MIN_HEIGHT = 120
+ANGLE_SYMBOLS = {"phi": "φ", "theta": "θ", "psi": "ψ"}
 STICKS_DELAY_MS = 40                   # after new results the stick views redraw this much later
+
+
+def column_name(column: str) -> str:
+    """An angle column as the graphs name it: ``"wrist_psi"`` -> ``"wrist ψ"``."""
+    joint, _, angle = column.partition("_")
+    return f"{joint} {ANGLE_SYMBOLS.get(angle, angle)}"
 
 
 def gl_available() -> bool:
@@ -384,8 +393,11 @@ class AngleGraphs(FollowsTimeAxis, QWidget):
         lay.setContentsMargins(0, 0, 0, 0)
         lay.setSpacing(1)
         self.convention = QLabel("")
-        self.convention.setWordWrap(True)
-        self.convention.setStyleSheet("color: #555; font-size: 8pt;")
+        self._measure = QLabel("")                # the same label, never shown: measures the note's wordings
+        self._note = ("", "")                     # (full, short) wordings of the note (see _set_note)
+        for lab in (self.convention, self._measure):
+            lab.setWordWrap(True)
+            lab.setStyleSheet("color: #555; font-size: 8pt;")
         lay.addWidget(self.convention)
         row = QGridLayout()
         row.setSpacing(2)
@@ -428,26 +440,53 @@ class AngleGraphs(FollowsTimeAxis, QWidget):
     _span = None
     _yrange: dict = {}
 
-    def least_height(self, width: int) -> int:
-        """px the graphs need at ``width``: the convention note and the tallest header, wrapped at that
-        width, over plots of PLOT_MIN_HEIGHT."""
-        lay = self.layout()
+    def _note_height(self, text: str, width: int) -> int:
+        """px the convention note ``text`` takes wrapped at ``width`` (measured on a label like it)."""
+        if not text:
+            return 0
+        self._measure.setText(text)
+        return self._measure.heightForWidth(max(width, 1))
+
+    def _below_note(self, width: int) -> int:
+        """px under the note: the tallest header wrapped at a graph's width, and plots of PLOT_MIN_HEIGHT."""
         col = max(1, (width - 2 * self.row.spacing()) // 3)
-        note = self.convention.heightForWidth(width) if self.convention.text() else 0
         heads = max(h.heightForWidth(col) for h in self.headers.values())
-        return note + lay.spacing() + heads + self.row.spacing() + PLOT_MIN_HEIGHT
+        return self.layout().spacing() + heads + self.row.spacing() + PLOT_MIN_HEIGHT
+
+    def least_height(self, width: int) -> int:
+        """px the graphs need at ``width``: the short convention note and the tallest header, wrapped at
+        that width, over plots of PLOT_MIN_HEIGHT."""
+        return self._note_height(self._note[1], width) + self._below_note(width)
 
     def minimumSizeHint(self):  # noqa: N802 - Qt name
-        """At least :meth:`least_height` at the width the graphs have: the splitter above never squeezes the
-        plots under the wrapped texts (a label's minimum alone does not know its wrapped height)."""
+        """:meth:`least_height` at the width the graphs have: the splitter above never squeezes the plots
+        under the wrapped texts (a label's minimum alone does not know its wrapped height)."""
         hint = super().minimumSizeHint()
-        hint.setHeight(max(hint.height(), self.least_height(self.width())))
+        hint.setHeight(self.least_height(self.width()))
         return hint
 
     def resizeEvent(self, ev):  # noqa: N802 - Qt name
         super().resizeEvent(ev)
         if ev.size().width() != ev.oldSize().width():
             self.updateGeometry()                 # the texts wrap anew: the least height changes with the width
+        self._fit_note()
+
+    def _set_note(self, full: str, short: str | None = None) -> None:
+        """The note above the graphs: ``full`` where the graphs have the room for it, else ``short`` (one
+        line where it fits); the full text always in its tooltip."""
+        self._note = (full, full if short is None else short)
+        self.convention.setToolTip(full if short is not None else "")
+        self.convention.setText("")
+        self._fit_note()
+        self.updateGeometry()                     # new texts: a new least height
+
+    def _fit_note(self) -> None:
+        full, short = self._note
+        w = self.width()
+        room = self.height() - self._below_note(w)
+        text = full if self._note_height(full, w) <= room else short
+        if self.convention.text() != text:
+            self.convention.setText(text)
 
     def rebuild(self) -> None:
         self._span = None
@@ -460,17 +499,21 @@ class AngleGraphs(FollowsTimeAxis, QWidget):
         self._columns = [] if res is None else list(res.columns)
         if res is not None and not len(res.columns):
             # a marker set that defines no joint angles (e.g. two markers on a leg): said once, nothing plotted
-            self.convention.setText("This trial's marker set defines no joint angles (they need the arm's seven "
-                                    "markers); its 3-D trajectories are in points3d.csv.")
+            self._set_note("This trial's marker set defines no joint angles (they need the arm's seven "
+                           "markers); its 3-D trajectories are in points3d.csv.")
             for joint, head in self.headers.items():
                 head.setText(f"<b>{joint}</b> —")
         elif res is not None:
             skip = unmeasurable_columns() if res.xyz.shape[-2] == N_MARKERS else {}
             skip = {c: why for c, why in skip.items() if c in res.columns}
-            text = "convention: " + CONVENTION_TEXT.get(res.convention, res.convention)
+            definition = CONVENTION_TEXT.get(res.convention, res.convention)
+            text = "convention: " + definition
+            short = "convention: " + definition.split(" (", 1)[0].split(";", 1)[0]
             if skip:
                 text += "<br><i>not plotted: " + "; ".join(skip.values()) + ".</i>"
-            self.convention.setText(text)
+                short += (" · <i>not plotted: " + ", ".join(column_name(c) for c in skip)
+                          + " (cannot be measured with this marker set)</i>")
+            self._set_note(text, short + " · hover: in full")
             for joint, cols in joint_columns(res.columns).items():
                 parts = [f"<b>{joint}</b>"]
                 for k, col in enumerate(c for c in cols if c not in skip):
@@ -479,7 +522,7 @@ class AngleGraphs(FollowsTimeAxis, QWidget):
                     parts.append(f"<span style='color:{colour}'>━ {angle_label(col)}</span>")
                 self.headers[joint].setText("<br>".join(parts))
         else:
-            self.convention.setText("")
+            self._set_note("")
             for joint, head in self.headers.items():
                 head.setText(f"<b>{joint}</b>")
         self.updateGeometry()                     # new texts: a new least height

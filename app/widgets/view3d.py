@@ -50,7 +50,10 @@ TRACE_RGBA = (0.75, 0.75, 0.75, 0.28)
 CONTROL_RGBA = (0.85, 0.85, 0.85, 0.9)
 AXIS_RGBA = ((0.95, 0.35, 0.35, 1.0), (0.35, 0.85, 0.35, 1.0), (0.40, 0.60, 1.0, 1.0))
 MARKER_PX = 11.0
-NAME_BEYOND = (0.0, 0.1, 0.2, 0.3)   # an axis name at its end, or this share of the axis beyond it (clear of the data)
+#: where an axis's name may go, the first clear of the data: beside its end (these steps of the name's width and
+#: height left/right and up/down on the screen; (0, 0): right of the end) ...
+NAME_SIDES = ((0, 0), (-1, 0), (0, 1), (0, -1), (-1, 1), (-1, -1), (1, 1), (1, -1), (-2, 0), (0, 2), (0, -2))
+NAME_ALONG = (1.15, 1.3, 0.85, 0.7, 0.55)   # ... else at these fractions of the axis from its corner
 #: the title's wordings, longest first: the longest that fits the view's width on one line is shown
 GL_TITLES = ("<b>3-D</b> (mm) · drag: rotate · wheel: zoom", "<b>3-D</b> (mm) · drag: rotate", "<b>3-D</b> (mm)")
 FLAT_TITLES = ("<b>3-D</b> (a fixed oblique view)", "<b>3-D</b> (oblique)", "<b>3-D</b>")
@@ -249,6 +252,25 @@ def project_points(view, xyz) -> np.ndarray:
     return out
 
 
+def beside(view, xyz, dx: float, dy: float) -> np.ndarray | None:
+    """The object point (mm) drawn ``dx`` px right of and ``dy`` px below where ``xyz`` is drawn (moved in the
+    camera's image plane, at ``xyz``'s depth); None when ``xyz`` is behind the camera."""
+    xyz = np.asarray(xyz, float)
+    rot = view_matrix_camera(view)
+    right, up = rot[0], rot[1]
+    q0, qr, qu = project(view, xyz), project(view, xyz + right), project(view, xyz + up)
+    if q0 is None or qr is None or qu is None or abs(qr[0] - q0[0]) < 1e-9 or abs(qu[1] - q0[1]) < 1e-9:
+        return None
+    return xyz + right * (dx / (qr[0] - q0[0])) + up * (dy / (qu[1] - q0[1]))
+
+
+def view_matrix_camera(view) -> np.ndarray:
+    """(3, 3): the camera's right, up and backward directions in object coordinates (rows), of the pyqtgraph
+    GLViewWidget ``view``."""
+    m = np.array(view.viewMatrix().copyDataTo(), float).reshape(4, 4)
+    return m[:3, :3]
+
+
 def project(view, xyz) -> tuple[float, float] | None:
     """Where object point ``xyz`` (mm) is drawn in the pyqtgraph GLViewWidget ``view`` (device-independent
     px, y down), from its camera alone (no GL context is needed); None behind the camera."""
@@ -292,12 +314,18 @@ def text_box(font: QFont):
     return box
 
 
+def dots_under(rect, dots: np.ndarray, clear: float) -> int:
+    """How many of the (N, 2) px ``dots`` lie within ``clear`` px of the box ``rect`` (x0, y0, x1, y1)."""
+    if not len(dots):
+        return 0
+    x, y = dots[:, 0], dots[:, 1]
+    return int(np.count_nonzero((x > rect[0] - clear) & (x < rect[2] + clear)
+                                & (y > rect[1] - clear) & (y < rect[3] + clear)))
+
+
 def covers_dot(rect, dots: np.ndarray, clear: float) -> bool:
     """True when any of the (N, 2) px ``dots`` lies within ``clear`` px of the box ``rect`` (x0, y0, x1, y1)."""
-    if not len(dots):
-        return False
-    x, y = dots[:, 0], dots[:, 1]
-    return bool(np.any((x > rect[0] - clear) & (x < rect[2] + clear) & (y > rect[1] - clear) & (y < rect[3] + clear)))
+    return dots_under(rect, dots, clear) > 0
 
 
 def _overlap(a, b, pad: float) -> bool:
@@ -314,8 +342,9 @@ def axis_labels(view, extent, box_of, pad: float = TICK_PAD_PX, data=None) -> li
     the trace, the control points: no number within ``pad`` + half a marker of any of them as
     drawn); failing every step, the single number that fits (nearest the far end), or none.  So a
     narrow view gets fewer numbers, never crowded ones, and never one over the data.  Each axis name
-    is written at its axis's end, or the least of NAME_BEYOND further along the axis that clears the
-    data and the names before it (at the end when none does)."""
+    is written at its axis's end, or at the first place beside the end (NAME_SIDES), else along the axis
+    (NAME_ALONG), that lies in the view clear of the data and the names before it (where none is clear
+    of the data, the one over the fewest of its points)."""
     w, h = view.width(), view.height()
     dots = project_points(view, data) if data is not None else np.zeros((0, 2))
     dots = dots[np.isfinite(dots).all(axis=1)]
@@ -338,14 +367,26 @@ def axis_labels(view, extent, box_of, pad: float = TICK_PAD_PX, data=None) -> li
     for k, end in enumerate(ends):
         # the name at the axis's end, or as little beyond it along the axis as clears the data
         name = f"{'XYZ'[k]} (mm)"
-        at, r = end, rect(name, end)
-        for f in NAME_BEYOND:
-            p = list(end)
-            p[k] += f * (end[k] - corner[k])
+        at, r, least = end, rect(name, end), None
+        b = box_of(name)
+        tw, th, gap = b[2] - b[0], b[3] - b[1], 2 * pad
+        along = np.eye(3)[k] * (end[k] - corner[k])
+        places = [beside(view, end, dx * (tw + gap), dy * (th + gap)) for dx, dy in NAME_SIDES]
+        places += [np.add(corner, t * along) for t in NAME_ALONG]
+        for p in places:
+            if p is None:
+                continue
+            p = [float(v) for v in p]
             q = rect(name, p)
-            if inside(q) and not covers_dot(q, dots, clear) and not any(_overlap(q, b, pad) for b in taken):
-                at, r = tuple(p), q
+            if not inside(q) or any(_overlap(q, b, pad) for b in taken):
+                continue
+            n = dots_under(q, dots, clear)
+            if least is None or n < least[0]:
+                least = (n, tuple(p), q)
+            if n == 0:
                 break
+        if least is not None:                      # clear of the data, or over the fewest of its points
+            _n, at, r = least
         out.append((k, name, at))
         if r is not None:
             taken.append(r)
