@@ -14,8 +14,8 @@ server's pixels) and as ``armcap gui --screenshot`` renders it (``grab_*.png``, 
 * ``new_trial``: the New trial dialog after ``cam1.mp4`` was given as camera 1's video.
 
 With ``--sizes 1133x640,1280x720,…`` it writes, before those, at each size: the trial view
-(``trial_WxH``), labelling (``labelling_WxH``) and the Study results page (``results_WxH``); with
-``--sizes-only`` nothing else.
+(``trial_WxH``), labelling (``labelling_WxH``) and the Study results page (``results_WxH``), named
+by the size asked for (each line printed says the size it came out); with ``--sizes-only`` nothing else.
 """
 from __future__ import annotations
 
@@ -81,7 +81,7 @@ def main(argv=None) -> int:
         g = widget.frameGeometry()
         QGuiApplication.primaryScreen().grabWindow(0, g.x(), g.y(), g.width(), g.height()).save(
             str(out / f"screen_{name}.png"))
-        print(f"{name}: {out / f'screen_{name}.png'} and grab_{name}.png")
+        print(f"{name}: {out / f'screen_{name}.png'} and grab_{name}.png ({widget.width()} x {widget.height()})")
 
     win.open_path(study, args.trial)
     settle(1.0, lambda: win.state.trial is not None and win.frames_ready())
@@ -94,9 +94,9 @@ def main(argv=None) -> int:
     if filled["v"] is None:
         raise SystemExit(f"the Study results page says: {status.text()}")
     print(f"results: {status.text()}")
-    for w, h in sizes:
+    for w, h in sizes:                                       # (a size under the window's least comes out larger)
         win.resize(w, h)
-        tag = f"{win.width()}x{win.height()}"               # as the window came out (it keeps its least size)
+        tag = f"{w}x{h}"
         win.pages.setCurrentIndex(0)
         shoot(f"trial_{tag}")
         win.labelling.set_mode(True)
