@@ -141,3 +141,42 @@ def test_the_consistency_check_looks_along_no_label_the_cameras_have_not_confirm
     changed, res = _sample(cams, cals, held, np.array([held, true2]), true2 + [1.0, 0.0],
                            lambda a, m: a != 0)
     assert changed and all(np.isnan(r.uv[0, 0]).all() for r in res)
+
+
+def _recover(cams, cals, refound, blobs2, pred2):
+    """Camera 1 holds the marker at P (its tracker found it again at this sample when ``refound``:
+    seen at frames 0-1, missed at 2, one blob at 3; else followed without a break), camera 2 has lost
+    it (predicted at ``pred2``, blobs ``blobs2``); no label the cameras agreed on (trusted: never)."""
+    from app.core.ident.crosscheck import recover_across
+
+    P = np.array([340.0, 330.0, 300.0])
+    uv1 = cams[0].project(P[None])[0]
+    t1 = Tracker(np.array([[uv1 - [4.0, 0.0]], [uv1 - [2.0, 0.0]]]), np.ones((2, 1), np.int8), [1, 2], S)
+    if refound:
+        t1 = Tracker(np.array([[uv1 - [6.0, 0.0]], [uv1 - [4.0, 0.0]]]), np.ones((2, 1), np.int8), [0, 1], S)
+        t1.step(np.zeros((0, 2)), 2)
+    got = t1.step(np.array([uv1, uv1 + [0.0, 40.0]]), 3)
+    assert got[1][0] == PointStatus.TRACKED and bool(t1.refound[0]) == refound
+    t2 = Tracker(np.array([[pred2]]), np.ones((1, 1), np.int8), [2], S)
+    spec = SimpleNamespace(cameras=[SimpleNamespace(calibration=c) for c in cals])
+    r1 = TrackResult(np.array([[uv1]]), np.full((1, 1), PointStatus.TRACKED, np.int8), np.ones((1, 1)),
+                     np.array([[got[4][0]]]), np.array([[0]]), np.array([3]), S)
+    r2 = TrackResult(np.full((1, 1, 2), np.nan), np.zeros((1, 1), np.int8), np.zeros((1, 1)),
+                     np.array([[pred2]], float), np.array([[-1]]), np.array([3]), S)
+    recover_across(spec, [r1, r2], [t1, t2], [[np.array([uv1, uv1 + [0.0, 40.0]])], [blobs2]],
+                   np.zeros((2, 1), int), 0, recover_px=1.0, trusted=lambda a, m: False)
+    return r2.uv[0, 0]
+
+
+def test_a_blob_meeting_a_label_just_found_again_is_taken_only_when_clear_in_both():
+    """Camera 1 has just found the marker again on its one blob near; camera 2's blob that meets its
+    ray is clearly the nearest to camera 2's prediction: taken.  The same blob with another 3 px
+    beside it (camera 2's pick a guess), or camera 1's label a track the cameras never confirmed
+    rather than a clear re-finding: camera 2 stays a gap."""
+    cams, cals, P, Q = _two_views()
+    true2 = cams[1].project(P[None])[0]
+    far = true2 + [0.0, 30.0]
+    assert np.allclose(_recover(cams, cals, True, np.array([true2, far]), true2 + [2.0, 0.0]), true2)
+    beside = true2 + [0.0, 3.0]
+    assert np.isnan(_recover(cams, cals, True, np.array([true2, beside, far]), true2 + [2.0, 0.0])).all()
+    assert np.isnan(_recover(cams, cals, False, np.array([true2, far]), true2 + [2.0, 0.0])).all()

@@ -40,7 +40,9 @@ def recover_across(spec, results, trackers, dets, own, j, recover_px: float = RE
     other camera's ray, projected into this view.  Only a label ``trusted(a, m)``
     says is the marker's (:func:`trusted_label`) is looked along: among clutter
     some blob lies on the ray of any point, so a point the tracker picked up
-    again alone would be confirmed by chance."""
+    again alone would be confirmed by chance - unless that camera's tracker has
+    just found it again clearly (``Tracker.refound``) and the blob is as clearly
+    the nearest to this camera's own prediction."""
     cals = [cam.calibration for cam in spec.cameras]
     C = len(results)
     for b in range(C):
@@ -57,8 +59,13 @@ def recover_across(spec, results, trackers, dets, own, j, recover_px: float = RE
         est = None
         for m in lost:
             seen = [a for a in range(C) if a != b and np.isfinite(results[a].uv[j, m]).all()]
-            if not seen or (trusted is not None and not all(trusted(a, m) for a in seen)):
+            if not seen:
                 continue
+            both_clear = False           # the label only just found again: this blob must be clear too
+            if trusted is not None and not all(trusted(a, m) for a in seen):
+                if not all(trackers[a] is not None and trackers[a].refound[m] for a in seen):
+                    continue
+                both_clear = True
             pred = results[b].predicted[j, m]
             if not np.isfinite(pred).all() and projected is not None:
                 if est is None:
@@ -77,8 +84,10 @@ def recover_across(spec, results, trackers, dets, own, j, recover_px: float = RE
             order = np.argsort(rr)
             best = rr[order[0]]
             second = rr[order[1]] if len(order) > 1 else np.inf
+            k = near[int(order[0])]
+            if both_clear and not _clearly_nearest(pts, results[b].predicted[j, m], k, sorted(claimed)):
+                continue
             if best < recover_px and second > 3 * best + 1.0:
-                k = near[int(order[0])]
                 results[b].uv[j, m] = pts[k]
                 results[b].status[j, m] = PointStatus.TRACKED
                 results[b].det_index[j, m] = k

@@ -239,6 +239,8 @@ class Tracker:
         self._tracked = np.full(M, PointStatus.TRACKED, np.int8)
         self._gate_steady = np.zeros(0)
         self._doubt = np.zeros(M, bool)   # markers whose last point the cameras did not confirm (doubt)
+        self._none = np.zeros(M, bool)    # (never written: the refound of a step with nothing to find again)
+        self.refound = self._none         # (M,) markers the last step found again, clearly (_clearly_refound)
         self._prior = None         # (frame, (M, 2)) predictions handed in for one frame (set_prior)
         self._revive = None        # (M,) bool: markers lost too long whose prior is used all the same
 
@@ -362,9 +364,11 @@ class Tracker:
         pred = self.predict(t)
         gate = self._gate
         again = None                                        # markers to be found again clearly
+        self.refound = self._none
         if s.method != "thesis" and (self._doubt.any() or self._missed.any()):
             again = (self._missed > 0) | self._doubt
             self._doubt = np.zeros(M, bool)
+            self.refound = again                            # (all matched; else narrowed below)
         fixed = None if fixed_uv is None else np.isfinite(fixed_uv).all(axis=1)
         if fixed is not None and not fixed.any():
             fixed = None
@@ -432,6 +436,8 @@ class Tracker:
         if pairs is not None and len(pairs[0]):
             m, c, cf = pairs
             uv[m], status[m], didx[m], conf[m], found[m] = pts[c], PointStatus.TRACKED, c, cf, True
+        if again is not None:
+            self.refound = again & (status == PointStatus.TRACKED)
         # the history: markers with a position shift it in, the others missed one more
         f = found.nonzero()[0]
         if len(f):
@@ -476,6 +482,11 @@ class Tracker:
             keep[i] = nearest > max(REFIND_ALONE_RATIO * float(dist[i]), strayed)
         return None if keep.all() else keep
 
+    def _not_refound(self, marker: int) -> None:
+        if self.refound[marker]:
+            self.refound = self.refound.copy()
+            self.refound[marker] = False
+
     def doubt(self, marker: int) -> None:
         """The marker's last point stays in the history, but the cameras did not confirm it: its
         next blob is taken only when clearly the only one near (:meth:`_clearly_refound`)."""
@@ -484,6 +495,7 @@ class Tracker:
     def forget(self, marker: int, frame) -> None:
         """Undo the observation of ``marker`` at ``frame`` (the sample just
         stepped) — it was found inconsistent later; the marker counts as missed."""
+        self._not_refound(marker)
         H = self._hist
         if self._n_obs[marker] and H[2, marker, 0] == float(frame):
             H[1:, marker] = H[:2, marker].copy()
@@ -496,6 +508,7 @@ class Tracker:
     def recover(self, marker: int, frame, uv) -> None:
         """Record a position found by other means for the sample just stepped
         (e.g. re-acquired through another camera), so predictions go on from it."""
+        self._not_refound(marker)
         f = float(frame)
         H = self._hist
         keep = [H[j, marker].copy() for j in range(3 - int(self._n_obs[marker]), 3) if H[j, marker, 0] != f]
