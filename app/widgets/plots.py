@@ -7,12 +7,15 @@
   (:mod:`app.widgets.view3d`: rotatable pyqtgraph.opengl where an OpenGL
   context can be made, else a fixed oblique drawing that says so).  The planes' tick numbers
   never run together (:class:`SpacedAxis`: as many as fit apart at the plane's pixel size, so a
-  narrow column or an empty window gets fewer).
+  narrow column or an empty window gets fewer).  The four panes stand 2 × 2 or one above another,
+  whichever draws the planes larger in the column they have (a small window's narrow, tall column
+  stacks them); each plot stays inside its cell with its title whole.
 * :class:`AngleGraphs` — shoulder, elbow and wrist: the rotations as
   reported clinically (elbow ψ − 90° = forearm rotation) — those the marker
   set can measure (wrist ψ cannot: said once above the graphs, not plotted,
   :func:`app.core.kinematics.angles.unmeasurable_columns`) — each curve's legend
-  naming its meaning and sign, the convention in the title, a cursor line at
+  naming its meaning and sign, the convention above them (in full where there is room, else one
+  short line with the whole in its tooltip: the plots keep :data:`PLOT_MIN_HEIGHT`), a cursor line at
   the current frame; clicking a graph seeks there (``seek(frame)``).
 """
 from __future__ import annotations

@@ -7,6 +7,10 @@ calibration frame's control points, a floor grid (100 mm squares) under
 everything and three axes from the grid's corner with their ticks in mm.
 Drag to rotate, wheel to zoom, middle-drag (or Ctrl-drag) to pan.
 
+The tick numbers never sit over the scene (markers, trace, control points): an axis gets as
+many as fit clear of it and of one another (:func:`axis_labels`), and each axis name goes at or
+beside its axis's end where the scene leaves room.
+
 The tick numbers and axis names are ``GLTextItem`` items, which paint with a
 QPainter on the GL widget inside its paintGL: on the screen (Mesa's software
 GL under Xvfb too) they show, but ``QWidget.grab`` of the window composes the
@@ -365,7 +369,7 @@ def axis_labels(view, extent, box_of, pad: float = TICK_PAD_PX, data=None) -> li
         return r is not None and r[0] >= 0 and r[1] >= 0 and r[2] <= w and r[3] <= h
 
     for k, end in enumerate(ends):
-        # the name at the axis's end, or as little beyond it along the axis as clears the data
+        # the name at the axis's end, or beside it, or along the axis: the first place clear of the data
         name = f"{'XYZ'[k]} (mm)"
         at, r, least = end, rect(name, end), None
         b = box_of(name)
@@ -378,7 +382,7 @@ def axis_labels(view, extent, box_of, pad: float = TICK_PAD_PX, data=None) -> li
                 continue
             p = [float(v) for v in p]
             q = rect(name, p)
-            if not inside(q) or any(_overlap(q, b, pad) for b in taken):
+            if not inside(q) or any(_overlap(q, t, pad) for t in taken):
                 continue
             n = dots_under(q, dots, clear)
             if least is None or n < least[0]:
