@@ -126,3 +126,26 @@ def test_study_report_pages_a_changed_trial_is_not_on_come_from_the_cache(tmp_pa
     merged, fresh = _page_texts(tmp_path / "c2" / "study_report.pdf"), _page_texts(tmp_path / "d" / "study_report.pdf")
     assert merged == fresh
     assert merged != _page_texts(tmp_path / "a" / "study_report.pdf")
+
+
+def test_restamping_rewrites_the_times_in_place():
+    import io
+
+    from matplotlib.backends.backend_pdf import PdfPages
+    from matplotlib.figure import Figure
+    fig = Figure(figsize=(11.69, 8.27))
+    fig.text(0.1, 0.5, "a page of text")
+    b = io.BytesIO()
+    with PdfPages(b) as pdf:
+        pdf.savefig(fig)
+    plain = b.getvalue()
+    assert made_stamp.restamp_pdf(plain, dt.datetime.now(dt.timezone.utc)) is None    # never stamped
+    first = made_stamp.stamp_pdf(plain, dt.datetime(2031, 5, 4, 10, 0, 0, tzinfo=dt.timezone.utc), pages=[0])
+    later = dt.datetime(2032, 12, 31, 23, 59, 58, tzinfo=dt.timezone.utc)
+    again = made_stamp.restamp_pdf(first, later)
+    assert len(again) == len(first)
+    r = PdfReader(io.BytesIO(again), strict=True)
+    assert "made 2032-12-31 23:59:58 UTC" in r.pages[0].extract_text() and "2031" not in r.pages[0].extract_text()
+    assert r.metadata["/CreationDate"] == r.metadata["/ModDate"] == "D:20321231235958Z"
+    full = PdfReader(io.BytesIO(made_stamp.stamp_pdf(first, later)))
+    assert full.pages[0].extract_text() == r.pages[0].extract_text()

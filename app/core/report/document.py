@@ -19,7 +19,7 @@ from app.core.files.atomic import atomic_write_bytes
 from app.core.report import figures as F
 from app.core.report import html_writer
 from app.core.report.figure_cache import FigureCache
-from app.core.report.made_stamp import made_now, stamp_html, stamp_pdf
+from app.core.report.made_stamp import made_now, restamp_pdf, stamp_html, stamp_pdf
 from app.core.report.pdf_layout import page_pdfs, write_pdf_pages
 from app.core.report.report_table import ReportTable
 
@@ -222,7 +222,7 @@ def write_report_files(out: Path, files: dict[str, bytes], overwrite: bool) -> l
         made = made_now()
         for name, data in files.items():
             if name.endswith(".pdf"):
-                data = stamp_pdf(data, made)
+                data = restamp_pdf(data, made) or stamp_pdf(data, made)
             elif name.endswith(".html"):
                 data = stamp_html(data.decode("utf-8"), made).encode("utf-8")
             (d / name).parent.mkdir(parents=True, exist_ok=True)

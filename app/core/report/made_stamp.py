@@ -8,7 +8,10 @@ pieces were first drawn.
   the standard Helvetica font: the stamp is ASCII, nothing is embedded, no
   page is drawn again; the figure pages, which fill their page, are left as
   drawn), and the document information gets the same ``/CreationDate`` and
-  ``/ModDate``.  Stamping again replaces the earlier stamp on the same pages.
+  ``/ModDate``.  Stamping again replaces the earlier stamp on the same pages:
+  a file stamped before has its times rewritten in place (the stamp's text
+  and the dates have a fixed length and sit in uncompressed objects, so the
+  file's byte offsets stay valid), without reading the PDF.
 * HTML: the footer's ``<time class="made" datetime="…">…</time>``.
 """
 from __future__ import annotations
@@ -53,6 +56,20 @@ def _helvetica_width(s: str, size: float) -> float:
     a short stamp)."""
     narrow = set(" -:.il")
     return sum((278 if c in narrow else 556 if not c.isupper() else 667) for c in s) * size / 1000.0
+
+
+#: The stamp's text, and the dates (``D:``, its colon written as is or as ``\\072``, as pypdf writes it).
+_PDF_TIMES = re.compile(rb"\(made \d{4}-\d\d-\d\d \d\d:\d\d:\d\d UTC\)|\(D(:|\\072)\d{14}Z\)")
+
+
+def restamp_pdf(data: bytes, when: _dt.datetime) -> bytes | None:
+    """A PDF stamped before (by :func:`stamp_pdf`) with its times set to
+    ``when`` in place; None when it carries no stamp."""
+    if b"/ArmcapMadeStamp" not in data:
+        return None
+    text = f"(made {made_text(when)})".encode("ascii")
+    digits = when.astimezone(_dt.timezone.utc).strftime("%Y%m%d%H%M%S").encode("ascii")
+    return _PDF_TIMES.sub(lambda m: b"(D" + m.group(1) + digits + b"Z)" if m.group(1) else text, data)
 
 
 def stamp_pdf(data: bytes, when: _dt.datetime, pages=None) -> bytes:
