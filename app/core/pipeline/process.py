@@ -83,6 +83,8 @@ class TrialSpec:
     subframe: float | None = None      # camera 2 lags a further fraction of a frame: its 2-D points are
                                        # interpolated to camera 1's instants for the 3-D (flagged interpolated)
     field_offset: int | None = None    # interlaced footage: camera 2's offset in fields, found at field rate
+    woven: bool | None = None          # camera 1 weaves two fields per frame (judged beside the motion
+                                       # score; None: not looked at)
 
     def track_step(self) -> int:
         """Camera-1 frames between tracked samples (1 with dense tracking)."""

@@ -20,12 +20,31 @@ def find_offset(videos, max_lag: int = 30):
     """Camera-2 offset from the motion in both videos (field parity compensated), with its
     evidence and verdict (``confident`` / ``weak`` / ``contradicted``): see :func:`app.core.sync.offset.choose_offset`.
     A weak offset is used provisionally and settled by the tracks after processing (:func:`run_take`)."""
-    from app.core.sync import offset as sync
+    return motion_offset(videos, max_lag)[:3]
 
-    res = sync.choose_offset(videos[0], videos[1], max_lag=max_lag, require="any")
+
+#: memory camera 1's frames decoded for the motion score may keep for the woven-field check after it
+SHARED_DECODE_BYTES = 128 * 2 ** 20
+
+
+def motion_offset(videos, max_lag: int = 30, fields: bool = False):
+    """:func:`find_offset`'s ``(offset, sync.json content, SyncResult)`` and, with ``fields``, whether
+    camera 1 weaves two fields per frame (:func:`app.core.video.fields.is_woven` on
+    ``FIELD_CHECK_FRAMES`` frames), judged on the frames the motion score decoded (kept while they
+    fit in ``SHARED_DECODE_BYTES``; only the others are decoded): ``(offset, dict, result, woven)``,
+    woven None without ``fields``."""
+    from app.core.sync import offset as sync
+    from app.core.video.fields import is_woven
+    from app.core.video.source import open_video
+
+    with open_video(videos[0]) as s1, open_video(videos[1]) as s2:
+        if fields:
+            s1.cache_size = max(s1.cache_size, min(len(s1), SHARED_DECODE_BYTES // max(1, s1.width * s1.height)))
+        res = sync.choose_offset(s1, s2, max_lag=max_lag, require="any")
+        woven = is_woven(s1, FIELD_CHECK_FRAMES) if fields else None
     d = res.to_dict()
     d["method"] = "auto"
-    return int(res.offset), d, res
+    return int(res.offset), d, res, woven
 
 
 def verify_sync(result, max_shift: int = 3):
@@ -88,7 +107,7 @@ def build_spec(calibrations, videos, seeds, offset="auto", every=None, threshold
         if ratios is not None and ratios[1] != 1.0:
             raise ArmcapError("the automatic offset compares the cameras frame by frame, so it needs the same "
                               "frame rate; with --ratio give the offset by hand (--offset N, in camera-2 frames)")
-        off, evidence, motion = find_offset(videos)
+        off, evidence, motion, woven = motion_offset(videos, fields=True)
         offsets = [0, off]
     else:
         try:
@@ -97,7 +116,7 @@ def build_spec(calibrations, videos, seeds, offset="auto", every=None, threshold
             raise ArmcapError(f"--offset '{offset}' is not 'auto' or whole numbers") from None
         offsets = [0] + offs if len(offs) == C - 1 else offs
         evidence = {"method": "manual"}
-        motion = None
+        motion = woven = None
     if len(offsets) != C:
         raise ArmcapError(f"{len(offsets)} offsets for {C} cameras")
     labels = {"source": "operator"}
@@ -142,7 +161,7 @@ def build_spec(calibrations, videos, seeds, offset="auto", every=None, threshold
     return TrialSpec(cameras=cams, offsets=offsets, every=step, track=track_settings(tracker, 1 if dense else step),
                      dense=dense,
                      m_ratio=m_ratio, ruler_mm=ruler_mm, standard_offset_deg=standard_offset, sync=evidence,
-                     ratios=ratios, markers=mset, sync_result=motion, detect_source=source, seed_labels=labels,
+                     ratios=ratios, markers=mset, sync_result=motion, woven=woven, detect_source=source, seed_labels=labels,
                      **gates, **meta)
 
 
@@ -316,9 +335,12 @@ def offset_from_fields(spec, should_stop=None):
     from app.core.video.source import open_video
 
     try:
-        with open_video(spec.cameras[0].video) as src:
-            if not is_woven(src, FIELD_CHECK_FRAMES):
-                return spec, None
+        woven = spec.woven                       # judged beside the motion score (build_spec)
+        if woven is None:
+            with open_video(spec.cameras[0].video) as src:
+                woven = is_woven(src, FIELD_CHECK_FRAMES)
+        if not woven:
+            return spec, None
         tracks = track_cameras(spec, should_stop=should_stop, fields=True)
         (uv1, k1), (uv2, k2) = tracks
         geo = geometric_offset(uv1, k1, uv2, k2, [c.calibration for c in spec.cameras],

@@ -29,13 +29,26 @@ def field_structure(img) -> dict:
     of two fields taken at different moments woven into one frame (a thin
     line or an edge stands out from rows two away as much; noise does not
     alternate).  Computed on every second column, after a 9-pixel running
-    mean along the rows (the rows are what matter).
+    mean along the rows (the rows are what matter): :func:`comb_pixels`.
     """
+    full = _grey_float(img)
+    out = line_structure(full)
+    if full.shape[0] >= 6:
+        out["comb_px"], out["pixels"] = comb_pixels(full)
+    return out
+
+
+def _grey_float(img) -> np.ndarray:
     g = np.asarray(img)
     if g.ndim == 3:
         g = cv2.cvtColor(g, cv2.COLOR_BGR2GRAY)
-    H, W = g.shape
-    full = g.astype(np.float32)
+    return g.astype(np.float32)
+
+
+def line_structure(full) -> dict:
+    """``pair_diff`` and ``cross_diff`` of :func:`field_structure` (``comb_px`` left 0) of a grey
+    frame as float32 ``(H, W)``: enough to tell a frame of one field with doubled lines."""
+    H = full.shape[0]
     f = full[:, ::2]
     out = {"pair_diff": float("nan"), "cross_diff": float("nan"), "comb_px": 0, "pixels": int(f.size)}
     if H < 6:
@@ -44,15 +57,31 @@ def field_structure(img) -> dict:
     out["pair_diff"] = float(np.abs(f[0:k:2] - f[1:k:2]).mean())
     k2 = ((H - 1) // 2) * 2
     out["cross_diff"] = float(np.abs(f[1:k2 + 1:2] - f[2:k2 + 2:2]).mean())
-    f = cv2.blur(full, (9, 1))[:, ::2]      # along the rows: noise averages out, comb teeth do not
+    return out
+
+
+def comb_pixels(full) -> tuple[int, int]:
+    """``(comb_px, pixels)`` of :func:`field_structure` for a grey float32 frame ``(H, W)``, H ≥ 6.
+
+    How a row stands out from the rows next to it (``a``) is computed everywhere; how it stands
+    out from the rows two away only where ``a`` exceeds ``COMB_LEVEL`` on two successive rows,
+    the only places a comb tooth pair can be (few, unless the frame combs) - the same
+    float32 arithmetic at those pixels, so the same count."""
+    f = np.ascontiguousarray(cv2.blur(full, (9, 1))[:, ::2])   # along the rows: noise averages out, teeth do not
     c = f[2:-2]
     a = c - 0.5 * (f[1:-3] + f[3:-1])      # signed: how a row stands out from the rows next to it
-    b = np.abs(c - 0.5 * (f[:-4] + f[4:]))  # ... and from the rows two away (same field)
-    tooth = (np.abs(a) > COMB_LEVEL) & (np.abs(a) > COMB_CONTRAST * b)
+    high = np.abs(a) > COMB_LEVEL
+    two = high[:-1] & high[1:]
+    if not two.any():
+        return 0, int(c.size)
+    r, x = np.divmod(np.flatnonzero(two), two.shape[1])
+    a0, a1 = a[r, x], a[r + 1, x]
+    # ... and from the rows two away (same field): row r of ``a`` is row r + 2 of ``f``
+    b0 = np.abs(f[r + 2, x] - 0.5 * (f[r, x] + f[r + 4, x]))
+    b1 = np.abs(f[r + 3, x] - 0.5 * (f[r + 1, x] + f[r + 5, x]))
     # a comb alternates: a tooth has a tooth of the other sign on the next row
-    out["comb_px"] = int(np.count_nonzero(tooth[:-1] & tooth[1:] & (a[:-1] * a[1:] < 0)))
-    out["pixels"] = int(c.size)
-    return out
+    pair = (np.abs(a0) > COMB_CONTRAST * b0) & (np.abs(a1) > COMB_CONTRAST * b1) & (a0 * a1 < 0)
+    return int(np.count_nonzero(pair)), int(c.size)
 
 
 def is_line_doubled(s: dict) -> bool | None:
@@ -202,27 +231,75 @@ class FieldSource:
         return field_image(self._last[1], p)
 
 
-def woven_share(src, n_frames: int = FIELD_FRAMES) -> tuple[int, int]:
-    """``(combed, judged)``: of up to ``n_frames`` frames spread over the whole video, how many
-    weave two fields taken at different moments (comb teeth, :func:`is_combed`) and how many
-    could be judged (not one field with doubled lines).  A still take combs nowhere."""
-    n = len(src)
-    idx = np.unique(np.linspace(0, n - 1, min(n, int(n_frames))).astype(int)) if n else []
-    combed = judged = 0
-    for i in idx:
+def woven_frames(n: int, n_frames: int = FIELD_FRAMES) -> list[int]:
+    """The frames :func:`is_woven` looks at in a video of ``n``: up to ``n_frames`` spread evenly
+    over all of it (in increasing order)."""
+    return [int(i) for i in np.unique(np.linspace(0, n - 1, min(n, int(n_frames))).astype(int))] if n > 0 else []
+
+
+class WovenCheck:
+    """:func:`is_woven`'s verdict built up frame by frame (:meth:`add`, in any order), ``sure`` as
+    soon as the frames still to come cannot change it: comb teeth in at least a tenth of the
+    frames judged and in 3 at least - with every frame still to come judged and not combed
+    (woven), or judged and combed (not woven).  Of 24 frames, 3 combed make it woven however
+    the rest turn out; no comb in 22 makes it not woven (the last two cannot make 3).  A frame
+    with its lines doubled is not judged and its comb is not measured."""
+
+    def __init__(self, frames):
+        self.frames = [int(i) for i in frames]
+        self.combed = self.judged = self.looked = 0
+
+    @property
+    def remaining(self) -> int:
+        return len(self.frames) - self.looked
+
+    def add(self, img) -> None:
+        """One of :attr:`frames` (grey or BGR); None: it could not be decoded (not judged)."""
+        self.looked += 1
+        if img is None:
+            return
+        full = _grey_float(img)
+        if is_line_doubled(line_structure(full)):
+            return
+        self.judged += 1
+        if full.shape[0] >= 6:
+            comb, pixels = comb_pixels(full)
+            self.combed += int(is_combed({"comb_px": comb, "pixels": pixels}))
+
+    @staticmethod
+    def _rule(combed: int, judged: int) -> bool:
+        return judged > 0 and combed >= max(3, 0.1 * judged)
+
+    @property
+    def sure(self) -> bool:
+        r = self.remaining
+        return (self._rule(self.combed, self.judged + r)              # woven, whatever comes
+                or not self._rule(self.combed + r, self.judged + r))  # not woven, whatever comes
+
+    @property
+    def woven(self) -> bool:
+        """The verdict (final once :attr:`sure`; with every frame looked at, the rule itself)."""
+        return self._rule(self.combed, self.judged + self.remaining)
+
+
+def woven_check(src, n_frames: int = FIELD_FRAMES) -> WovenCheck:
+    """:class:`WovenCheck` of a :class:`VideoSource` (or anything with ``frame(i)`` and a length),
+    reading its :func:`woven_frames` in order until the verdict is sure."""
+    chk = WovenCheck(woven_frames(len(src), n_frames))
+    for i in chk.frames:
+        if chk.sure:
+            break
         try:
-            s = field_structure(src.frame(int(i)))
+            img = src.frame(i)
         except VideoError:
-            continue
-        if is_line_doubled(s):
-            continue
-        judged += 1
-        combed += int(is_combed(s))
-    return combed, judged
+            img = None
+        chk.add(img)
+    return chk
 
 
 def is_woven(src, n_frames: int = FIELD_FRAMES) -> bool:
     """The video weaves two fields per frame: comb teeth in at least a tenth of the frames
-    judged (and in 3 at least) - the footage to pair at field rate."""
-    combed, judged = woven_share(src, n_frames)
-    return judged > 0 and combed >= max(3, 0.1 * judged)
+    judged (and in 3 at least) of up to ``n_frames`` spread over the whole video, a frame with
+    its lines doubled not judged - the footage to pair at field rate.  A still take combs
+    nowhere.  Looks only at as many of them as the verdict needs (:class:`WovenCheck`)."""
+    return woven_check(src, n_frames).woven
