@@ -5,16 +5,18 @@
     against the same take with the global threshold, in alternating rounds
     (global, local, global, ...): the ratio of each local run to the mean of the
     global runs either side of it.  Goal: within 1.5×.
-(b) The geometric offset search's share of ``process --offset auto``, measured
-    inside the same runs (the time spent tracking each camera alone and
-    searching every lag, against the whole ``process``), on a typical take (a
+(b) What ``process --offset auto`` adds against the same take with its offset
+    given (the spec built and processed, as the command line runs it), and
+    where that time goes: the motion score, the woven-field check (made on the
+    frames the motion score decoded), each camera tracked alone, the searches
+    over every lag, the lag-step check, the processing (again, when the offset
+    moves) and the rest; and the geometric offset search's share of the whole
+    ``process --offset auto``, measured inside the same runs, on a typical take (a
     generalisation take, whose motion score is confident: the processed
     tracks are searched) and on the two-marker field stand-in (whose motion
     score is weak, so each camera is first tracked alone), interleaved round
-    by round; and what ``--offset auto`` adds against the same take processed
-    with its offset given, in the same rounds (each camera's frames decoded
-    for the search are read by the processing, not decoded again).  Goal:
-    under 10 %.
+    by round (each camera's frames decoded for the search are read by the
+    processing, not decoded again).  Goal: auto adds under 10 %.
 (c) A rendered field take with camera 2 started 7.4 frames late: the offset and
     fraction ``process --offset auto`` measures (sync.json's subframe block)
     against the truth (goal: within 0.1 frame), and the 3-D error around the
@@ -119,18 +121,22 @@ def field_take(folder: Path, **kw):
 FIELD_DETECT = DetectSettings(threshold=120, min_area=3.1, max_area=64.0, min_roundness=0.2)
 
 
+#: the parts of ``process --offset auto`` timed where the pipeline looks them up: (module, name, what)
+PARTS = [("app.core.sync.offset", "choose_offset", "motion score"),
+         ("app.core.video.fields", "is_woven", "woven-field check"),
+         ("app.core.pipeline.camera_tracks", "track_cameras", "each camera tracked alone"),
+         ("app.core.sync.geometry", "geometric_offset", "searches over every lag"),
+         ("app.core.sync.verify", "lag_step", "lag-step check"),
+         ("app.core.pipeline.runner", "process_trial", "processing the take")]
+
+
 class OffsetSearchClock:
-    """Time spent inside the offset search from the geometry while ``process`` runs: each camera
-    tracked alone (:func:`app.core.pipeline.camera_tracks.track_cameras`) and the searches over
-    every lag (:func:`app.core.sync.geometry.geometric_offset`), wrapped where the pipeline looks
-    them up."""
+    """Time spent in each of :data:`PARTS` while ``process`` runs (none calls another), wrapped
+    where the pipeline looks them up."""
 
     def __init__(self):
-        import app.core.pipeline.camera_tracks as ct
-        import app.core.sync.geometry as geo
-        import app.core.sync.verify as ver
-        import app.core.video.fields as fields
-        self.mods = [(ct, "track_cameras"), (geo, "geometric_offset"), (fields, "is_woven"), (ver, "lag_step")]
+        import importlib
+        self.mods = [(importlib.import_module(m), n) for m, n, _ in PARTS]
         self.spent = {n: 0.0 for _, n in self.mods}
         self.calls = {n: 0 for _, n in self.mods}
 
@@ -152,6 +158,16 @@ class OffsetSearchClock:
             setattr(m, n, f)
 
 
+def timed_process(c, v, s, kw):
+    """``process`` as the command line runs it (the spec built - the motion score and the woven-field
+    check of an automatic offset - and processed), each camera tracked afresh: (seconds, result, clock)."""
+    forget_tracks()
+    with OffsetSearchClock() as clock:
+        t0 = time.perf_counter()
+        res = process_spec(build_spec(c, v, s, **kw))
+        return time.perf_counter() - t0, res, clock
+
+
 def typical_take(folder: Path):
     """A generalisation take (the baseline variant's fixed seed), given as ``process --offset auto`` gets it."""
     from app.core.synthetic import generalisation as G
@@ -170,44 +186,43 @@ def bench_geometry_share(root: Path, rounds: int) -> None:
                                                "detect_settings": [FIELD_DETECT, FIELD_DETECT]}, take["offset"])}
     rows = {k: [] for k in runs}
     info = {}
+    names = [n for _, n, _ in PARTS]
     for i in range(rounds + 1):
         for name, (c, v, s, kw, truth) in runs.items():           # interleaved: typical, field, typical, ...
-            spec = build_spec(c, v, s, **kw)
-            given = build_spec(c, v, s, **{**kw, "offset": str(truth)})
-            forget_tracks()                                       # each run tracks its cameras afresh
-            with OffsetSearchClock() as clock:
-                t0 = time.perf_counter()
-                res = process_spec(spec)
-                total = time.perf_counter() - t0
-            t0 = time.perf_counter()
-            process_spec(given)
-            plain = time.perf_counter() - t0
+            total, res, auto = timed_process(c, v, s, kw)
+            plain, _, given = timed_process(c, v, s, {**kw, "offset": str(truth)})
             if i == 0:                                            # warm-up round
                 continue
-            rows[name].append((clock.spent["track_cameras"], clock.spent["geometric_offset"], total, plain,
-                               clock.spent["is_woven"], clock.spent["lag_step"]))
+            rows[name].append({"total": total, "plain": plain, **{f"a_{n}": auto.spent[n] for n in names},
+                               **{f"g_{n}": given.spent[n] for n in names}})
             info[name] = (res.spec.offsets[1], truth, res.spec.sync.get("decided_by") or "motion score",
-                          clock.calls["track_cameras"], clock.calls["geometric_offset"],
-                          (res.spec.sync.get("geometry") or {}).get("verdict"))
+                          auto.calls, (res.spec.sync.get("geometry") or {}).get("verdict"))
     for name, r in rows.items():
-        shares = [(x[0] + x[1]) / x[2] for x in r]
-        added = [x[2] / x[3] - 1 for x in r]
-        m, ma = statistics.median(shares), statistics.median(added)
-        tr, se, pr, pl, wv, ls = (statistics.median(x[k] for x in r) for k in range(6))
-        off, truth, by, n_tr, n_geo, verdict = info[name]
+        med = {k: statistics.median(x[k] for x in r) for k in r[0]}
+        shares = [(x["a_track_cameras"] + x["a_geometric_offset"]) / x["total"] for x in r]
+        added = [x["total"] / x["plain"] - 1 for x in r]
+        ma = statistics.median(added)
+        off, truth, by, calls, verdict = info[name]
         from app.core.video.source import open_video
         with open_video(runs[name][1][0]) as src:
             size, n = f"{src.width} × {src.height}", len(src)
         what = (f"generalisation take 'baseline' ({size}, {n} frames, 7 markers)" if name == "typical"
                 else f"field take ({size}, {n} frames, two markers)")
+        extra = med["total"] - med["plain"]
+        parts = [(label, med[f"a_{n}"] - med[f"g_{n}"], calls[n]) for _, n, label in PARTS]
+        rest = extra - sum(p for _, p, _ in parts)
         print(f"(b) {what}: offset {off} (truth {truth}, decided by {by}, geometry {verdict})\n"
-              f"    inside process --offset auto: each camera tracked alone {tr:.2f} s ({n_tr} call"
-              f"{'s' if n_tr != 1 else ''}) + {n_geo} search(es) over every lag {se * 1000:.0f} ms, of process "
-              f"{pr:.2f} s: {100 * m:.1f} % (rounds {', '.join(f'{100 * x:.1f}' for x in shares)} %)\n"
-              f"    process --offset auto {pr:.2f} s against --offset {truth} {pl:.2f} s: adds {100 * ma:+.1f} % "
+              f"    process (spec built and processed, as the command line runs it) --offset auto {med['total']:.2f} s "
+              f"against --offset {truth} {med['plain']:.2f} s: adds {100 * ma:+.1f} % "
               f"(rounds {', '.join(f'{100 * x:+.1f}' for x in added)} %; goal < 10 %"
-              f"{'' if ma < 0.10 else ': NOT MET'}); besides the search, --offset auto checks for woven fields "
-              f"{wv * 1000:.0f} ms and for a lag step {ls * 1000:.0f} ms")
+              f"{'' if ma < 0.10 else ': NOT MET'})\n"
+              f"    where the {1000 * extra:.0f} ms it adds go (auto minus given, medians; share of what auto adds):\n"
+              + "".join(f"      {label:28s} {1000 * t:+6.0f} ms {100 * t / extra if extra > 0 else float('nan'):6.1f} %"
+                        f"  ({k} call{'s' if k != 1 else ''} with auto)\n" for label, t, k in parts)
+              + f"      {'the rest (settling, I/O)':28s} {1000 * rest:+6.0f} ms "
+                f"{100 * rest / extra if extra > 0 else float('nan'):6.1f} %\n"
+              f"    the offset search itself (each camera alone + every lag) {100 * statistics.median(shares):.1f} % "
+              f"of process --offset auto (rounds {', '.join(f'{100 * x:.1f}' for x in shares)} %)")
 
 
 def kick_error(r, truth, kick: int, near: int = 6):
