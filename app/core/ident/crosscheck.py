@@ -63,7 +63,7 @@ def recover_across(spec, results, trackers, dets, own, j, recover_px: float = RE
                 continue
             both_clear = False           # the label only just found again: this blob must be clear too
             if trusted is not None and not all(trusted(a, m) for a in seen):
-                if not all(trackers[a] is not None and trackers[a].refound[m] for a in seen):
+                if not all(own[a, j] >= 0 and trackers[a] is not None and trackers[a].refound[m] for a in seen):
                     continue
                 both_clear = True
             pred = results[b].predicted[j, m]

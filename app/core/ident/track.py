@@ -187,8 +187,8 @@ _W = np.array([[0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 1.0, 1.0], [0.0, 1.0, 1.0, 1.0]]
 _K = np.array([1.0, 1.0, 2.0, 3.0])
 _BIG = 1e12           # cost of a pair outside the gate (_gated_match)
 
-#: a marker that missed the last sample is found again only on a blob with no other free blob within
-#: this many times its distance from the prediction (Tracker._clearly_refound)
+#: a marker that missed the last sample (or whose last point is in doubt) is found again only on a blob
+#: with no other free blob within this many times its distance from the prediction (Tracker._clearly_refound)
 REFIND_ALONE_RATIO = 2.0
 
 
