@@ -34,6 +34,13 @@ class FastLabel(QWidget):
             self._text, self._colour = text, colour
             self.update()
 
+    def set_template(self, template: str) -> None:
+        """The text whose width the label asks for (e.g. the widest text a trial can give it)."""
+        template = template or "M" * 12
+        if template != self._template:
+            self._template = template
+            self.updateGeometry()
+
     def fits(self) -> bool:
         """True when the whole text is shown (not elided at the label's present width)."""
         return self.fontMetrics().horizontalAdvance(self._text) <= self.rect().adjusted(4, 0, -2, 0).width()

@@ -2,15 +2,17 @@
 
 A mixin of :class:`app.widgets.main_window.MainWindow` (kept apart: one idea); it uses the
 window's ``settings``, ``pages``, ``main_splitter``, ``centre_splitter``, ``sticks``, ``angles``,
-``labelling`` and ``_layout_before``.
+``labelling``, ``browser_dock`` and ``_layout_before``.
 
 The splitters' sizes and the page shown are remembered in the settings (:data:`LAYOUT_KEYS`),
 as the operator set them.  A large 3-D view (View ▸ Large 3-D view) gives the right column
 :data:`LARGE_3D_SHARE` of the trial page; labelling gives the videos the room, the 3-D view
 beside them alone (:data:`LABELLING_3D_WIDTH` px) and the angle graphs their least height.
-Leaving either goes back to the sizes before it.
+Leaving either goes back to the sizes before it (labelling: the left dock column's width too).
 """
 from __future__ import annotations
+
+from PySide6.QtCore import Qt
 
 LARGE_3D_SHARE = 0.5            # the right column's share of the trial page with a large 3-D view
 LABELLING_3D_WIDTH = 180        # px, the 3-D view beside the videos while labelling
@@ -73,6 +75,7 @@ class LayoutMixin:
         if on:
             self._layout_before.setdefault("main", main.sizes())
             self._layout_before.setdefault("centre", centre.sizes())
+            self._layout_before.setdefault("left", self.browser_dock.width())     # the Labelling dock's tab over it
             total = sum(main.sizes())
             right = self._right_width(self.sticks.large_3d)
             main.setSizes([total - right, right])
@@ -80,6 +83,9 @@ class LayoutMixin:
             graphs = self.angles.minimumSizeHint().height()
             centre.setSizes([h - graphs, graphs])
             return
+        left_before = self._layout_before.pop("left", None)
+        if left_before is not None and self.browser_dock.isVisible() and not self.browser_dock.isFloating():
+            self.resizeDocks([self.browser_dock], [left_before], Qt.Orientation.Horizontal)
         centre_before = self._layout_before.pop("centre", None)
         if centre_before is not None:
             centre.setSizes(centre_before)

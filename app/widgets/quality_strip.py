@@ -8,14 +8,15 @@ point (a gap), purple ticks samples with an ``ambiguous`` point (a gap
 because its label could not be settled: trial.json says why), blue ticks
 samples with an operator edit or a gap fill; the
 orange line is the cursor and the green lines the start/end marks.
-Clicking seeks.
+Clicking seeks.  The legend is one line: the longest of its wordings (:data:`LEGENDS`) that fits
+the strip's width, the whole legend in its tooltip.
 """
 from __future__ import annotations
 
 import numpy as np
 import pyqtgraph as pg
 from PySide6.QtCore import QTimer, Signal
-from PySide6.QtWidgets import QLabel, QVBoxLayout, QWidget
+from PySide6.QtWidgets import QLabel, QSizePolicy, QVBoxLayout, QWidget
 
 from app.widgets.time_axis import FollowsTimeAxis
 
@@ -29,6 +30,26 @@ LEGEND = ("<b>Quality per sample</b> · <span style='color:#777'>▆</span> wors
           "<span style='color:#9467bd'>▲</span> ambiguous label, left as a gap · "
           "<span style='color:#1f77b4'>■</span> edited or filled · "
           "<span style='color:#ff7f0e'>│</span> cursor · <span style='color:#2ca02c'>│</span> marks")
+LEGENDS = (                   # the legend's wordings, longest first: each names every mark
+    LEGEND,
+    ("<b>Quality per sample</b> · <span style='color:#777'>▆</span> worst reprojection residual "
+     "(px = image pixels) · "
+     "<span style='color:#d62728'>■</span> gap · <span style='color:#9467bd'>▲</span> ambiguous label (a gap) · "
+     "<span style='color:#1f77b4'>■</span> edited or filled · "
+     "<span style='color:#ff7f0e'>│</span> cursor · <span style='color:#2ca02c'>│</span> marks"),
+    ("<b>Quality per sample</b> · <span style='color:#777'>▆</span> worst reprojection residual (px) · "
+     "<span style='color:#d62728'>■</span> gap · <span style='color:#9467bd'>▲</span> ambiguous label (a gap) · "
+     "<span style='color:#1f77b4'>■</span> edited or filled · "
+     "<span style='color:#ff7f0e'>│</span> cursor · <span style='color:#2ca02c'>│</span> marks"),
+    ("<b>Quality</b> · <span style='color:#777'>▆</span> residual (px) · "
+     "<span style='color:#d62728'>■</span> gap · "
+     "<span style='color:#9467bd'>▲</span> ambiguous · <span style='color:#1f77b4'>■</span> edited · "
+     "<span style='color:#ff7f0e'>│</span> cursor · <span style='color:#2ca02c'>│</span> marks"),
+    ("<span style='color:#777'>▆</span> px · <span style='color:#d62728'>■</span> gap · "
+     "<span style='color:#9467bd'>▲</span> ambig. · <span style='color:#1f77b4'>■</span> edit · "
+     "<span style='color:#ff7f0e'>│</span> now · <span style='color:#2ca02c'>│</span> marks"),
+)
+LEGEND_STYLE = "font-size: 8pt; color: #333;"
 
 
 class QualityStrip(FollowsTimeAxis, QWidget):
@@ -67,8 +88,11 @@ class QualityStrip(FollowsTimeAxis, QWidget):
                         "(purple triangles); edited or filled (blue); "
                         "marks (green); click to go there")
         self.title = QLabel(LEGEND)
-        self.title.setWordWrap(True)
-        self.title.setStyleSheet("font-size: 8pt; color: #333;")
+        self.title.setStyleSheet(LEGEND_STYLE)
+        self.title.setToolTip(LEGEND + "<br>Click the strip to go to that frame.")
+        self.title.setSizePolicy(QSizePolicy.Policy.Ignored, QSizePolicy.Policy.Fixed)   # one line, any width
+        self._measure = QLabel("")                  # never shown: measures the legend's wordings
+        self._measure.setStyleSheet(LEGEND_STYLE)
         lay = QVBoxLayout(self)
         lay.setContentsMargins(0, 0, 0, 0)
         lay.setSpacing(0)
@@ -82,6 +106,23 @@ class QualityStrip(FollowsTimeAxis, QWidget):
         state.resultsChanged.connect(lambda: self._later.isActive() or self._later.start())
         state.frameSettled.connect(lambda f: self.cursor.setValue(self._axis().x(f)))
         state.marksChanged.connect(self._marks)
+
+    def legend_width(self, text: str) -> int:
+        """px the legend ``text`` takes on one line."""
+        self._measure.setText(text)
+        return self._measure.sizeHint().width()
+
+    def _fit_legend(self) -> None:
+        """The longest wording of the legend that fits the strip's width (else the shortest)."""
+        room = self.width()                         # the legend spans the strip
+        text = next((t for t in LEGENDS if self.legend_width(t) <= room), LEGENDS[-1])
+        if self.title.text() != text:
+            self.title.setText(text)
+
+    def resizeEvent(self, ev):  # noqa: N802 - Qt name
+        super().resizeEvent(ev)
+        if ev.size().width() != ev.oldSize().width():
+            self._fit_legend()
 
     def refresh(self) -> None:
         tl = self.state.timeline

@@ -13,7 +13,11 @@ Layout: a switch raw (Table 4.1) / initial deviation taken into account
 (Table 4.2) that every range table follows; tabs Tasks (4.1/4.2, 4.3,
 4.9), Subjects (Appendix C), Trials (one trial's range and arc, data
 quality), Error analysis (4.5–4.8), Calibration and sync; the normal range
-of motion (Table 2.1) always beside them; the angle convention named above.
+of motion (Table 2.1) beside them where the view is wide enough for both the
+widest study table and it, else in a tab of its own; the angle convention named
+above.  Nothing in the view sets a least width beyond its controls': a table
+wider than the page scrolls sideways, so the window can be as narrow as a
+netbook's.
 """
 from __future__ import annotations
 
@@ -50,6 +54,7 @@ WRAP_CHARS = 18                                     # a cell longer than this sh
 FLAG_COLOR = "#b03a2e"                              # as the PDF / HTML report
 FLAG_BACKGROUND = "#fdecea"
 ANGLE_CHOICES = ("raw angles — Table 4.1", "initial deviation taken into account — Table 4.2")
+ANGLES_LEAST_CHARS = 18                             # the angles switch narrows to this many characters
 TAB_TITLES = ("Tasks (4.1–4.3, 4.9)", "Subjects (Appendix C)", "Trials", "Error analysis (4.5–4.8)",
               "Calibration, sync, settings")
 
@@ -364,6 +369,8 @@ class QtResultsView(QWidget):
         self.angles = QComboBox()
         self.angles.setObjectName("resultsAngles")
         self.angles.addItems(list(ANGLE_CHOICES))
+        self.angles.setSizeAdjustPolicy(QComboBox.SizeAdjustPolicy.AdjustToMinimumContentsLengthWithIcon)
+        self.angles.setMinimumContentsLength(ANGLES_LEAST_CHARS)   # narrower than its longest choice: elided
         self.angles.setToolTip("range tables without (Table 4.1) or with (Table 4.2) each subject's initial "
                                "deviation (standard-position take) subtracted")
         self.angles.currentIndexChanged.connect(lambda i: self.set_corrected(i == 1))
@@ -410,7 +417,6 @@ class QtResultsView(QWidget):
         split.setStretchFactor(1, 1)
         ref = self.normal_page.tables[0] if self.normal_page.tables else None
         self.ref_width = (ref.view.width() + 40) if ref is not None else 520
-        side.setMinimumWidth(min(self.ref_width, 640))   # Table 2.1 whole (it was cut at "mean ± S")
         split.setSizes([960, self.ref_width])            # the study tables first, beside the reference
         self.splitter = split
         # too narrow for the widest study table and the reference side by side: the reference
@@ -508,19 +514,24 @@ class QtResultsView(QWidget):
         return max([w.view.width() for p in self.pages for w in p.tables] or [0])
 
     def _place_reference(self) -> None:
+        """Table 2.1 beside the study tabs when both the widest study table and it fit whole, else
+        in a tab of its own; beside, its column is never narrower than Table 2.1 (it was cut at
+        "mean ± S")."""
         need = self.widest_table() + 40 + self.ref_width + self.splitter.handleWidth()
-        beside = self.width() >= need or not self.widest_table()
-        if beside == self.reference_beside:
-            return
-        self.reference_beside = beside
-        if beside:
-            i = self.tabs.indexOf(self.ref_tab_page)
-            if i >= 0:
-                self.tabs.removeTab(i)
-            self.side.show()
-        else:
-            self.side.hide()
-            self.tabs.addTab(self.ref_tab_page, "Reference (Table 2.1)")
+        beside = self.width() >= need
+        if beside != self.reference_beside:
+            self.reference_beside = beside
+            if beside:
+                i = self.tabs.indexOf(self.ref_tab_page)
+                if i >= 0:
+                    self.tabs.removeTab(i)
+                self.side.show()
+            else:
+                self.side.hide()
+                self.tabs.addTab(self.ref_tab_page, "Reference (Table 2.1)")
+        sizes = self.splitter.sizes()
+        if beside and sizes[1] < self.ref_width and sum(sizes) > self.ref_width:
+            self.splitter.setSizes([sum(sizes) - self.ref_width, self.ref_width])
 
     def resizeEvent(self, ev):  # noqa: N802 - Qt name
         super().resizeEvent(ev)

@@ -6,6 +6,11 @@ frame comes from the trial's :class:`~app.core.sync.timeline.Timeline` and is sh
 with its time code, or "no frame here".  Dragging the slider is throttled
 (superqt ``qthrottled``): the cursor follows at most every ``THROTTLE_MS``,
 always ending on the last position.
+
+The info row under the slider (the common frame, each camera's own frame, the marks) is one
+line where the scrubber is wide enough for all of it; narrower, the cameras' frames take a
+second line.  Each label's tooltip carries its whole text, so nothing is lost where the
+window is narrower still and a label is elided.
 """
 from __future__ import annotations
 
@@ -18,6 +23,7 @@ from app.widgets.time_axis import FollowsTimeAxis
 
 THROTTLE_MS = 16
 SPEEDS = [("1/10×", 0.1), ("1/5×", 0.2), ("1×", 1.0), ("2×", 2.0)]
+INFO_SPACING = 18             # px between the info row's labels
 
 
 class Scrubber(FollowsTimeAxis, QWidget):
@@ -76,7 +82,7 @@ class Scrubber(FollowsTimeAxis, QWidget):
         self.speed.setToolTip("playback speed")
         self.speed.currentIndexChanged.connect(self._speed_changed)
         self.frame_label = FastLabel("—", "frame 00000 (t = +000.000 s from sync)", bold=True)
-        self.cam_labels: list[QLabel] = []
+        self.cam_labels: list[FastLabel] = []
         self.marks_label = FastLabel("", "marks 00000 – 00000 · step 00")
         row = QHBoxLayout()
         row.setSpacing(2)
@@ -86,22 +92,69 @@ class Scrubber(FollowsTimeAxis, QWidget):
         row.addWidget(self.slider, 1)
         for w in (self.speed, self.b_sync, self.b_mstart, self.b_mend, self.b_set_start, self.b_set_end):
             row.addWidget(w)
-        self.info = QHBoxLayout()
-        self.info.setSpacing(18)
+        self.info = QHBoxLayout()                   # the frame, the cameras (when one line holds all), the marks
+        self.info.setSpacing(INFO_SPACING)
         self.info.addWidget(self.frame_label)
         self.info.addStretch(1)
         self.info.addWidget(self.marks_label)
+        self.info2 = QHBoxLayout()                  # the cameras' own frames, when one line is too narrow
+        self.info2.setSpacing(INFO_SPACING)
+        self.info2.addStretch(1)
         lay = QVBoxLayout(self)
         lay.setContentsMargins(4, 2, 4, 2)
         lay.setSpacing(1)
         lay.addLayout(row)
         lay.addLayout(self.info)
+        lay.addLayout(self.info2)
+        self.two_rows = False
+
+    def one_row_width(self) -> int:
+        """px the info row needs to show every label whole on one line."""
+        labels = [self.frame_label, *self.cam_labels, self.marks_label]
+        m = self.layout().contentsMargins()
+        return sum(lab.sizeHint().width() for lab in labels) + INFO_SPACING * len(labels) + m.left() + m.right()
+
+    def _set_templates(self) -> None:
+        """Each label asks for the width of the widest text this trial can give it (its frame numbers'
+        digits as zeros), so whether the info row is one line or two does not change while playing."""
+        tl = self.state.timeline
+        if tl is None:
+            return
+        axis = self._axis()
+        self.frame_label.set_template(max((_zeros(axis.text(f)) for f in (tl.first, tl.last)), key=len))
+        digits = "0" * len(str(max(abs(tl.first), abs(tl.last), *tl.n_frames)))   # common and own frames
+        for c, lab in enumerate(self.cam_labels):
+            lab.set_template(max(f"{tl.labels[c]}: own frame {digits}", f"{tl.labels[c]}: no frame here", key=len))
+        self.marks_label.set_template(f"marks {digits} – {digits} · step {tl.every}")
+        self._arrange_info()
+
+    def _arrange_info(self) -> None:
+        """The cameras' labels on the info row when it holds them all, else on a second row under it."""
+        two = bool(self.cam_labels) and self.width() < self.one_row_width()
+        if two == self.two_rows and all(self.info.indexOf(lab) >= 0 or self.info2.indexOf(lab) >= 0
+                                        for lab in self.cam_labels):
+            return
+        self.two_rows = two
+        for lab in self.cam_labels:
+            self.info.removeWidget(lab)
+            self.info2.removeWidget(lab)
+        for c, lab in enumerate(self.cam_labels):
+            if two:
+                self.info2.insertWidget(c, lab)
+            else:
+                self.info.insertWidget(1 + c, lab)
+
+    def resizeEvent(self, ev):  # noqa: N802 - Qt name
+        super().resizeEvent(ev)
+        if ev.size().width() != ev.oldSize().width():
+            self._arrange_info()
 
     # -- model -> view ---------------------------------------------------------------------
     def _trial_changed(self, trial) -> None:
         self.pause()
         for lab in self.cam_labels:
             self.info.removeWidget(lab)
+            self.info2.removeWidget(lab)
             lab.deleteLater()
         self.cam_labels = []
         tl = None if trial is None else trial.timeline
@@ -109,6 +162,8 @@ class Scrubber(FollowsTimeAxis, QWidget):
         if tl is None:
             self.frame_label.setText("no trial")
             self.marks_label.setText("marks – · no trial")       # no other trial's marks either
+            self.frame_label.setToolTip("no trial open")
+            self.marks_label.setToolTip("no trial open")
             self.slider.blockSignals(True)
             self.slider.setRange(0, 0)
             self.slider.blockSignals(False)
@@ -118,10 +173,9 @@ class Scrubber(FollowsTimeAxis, QWidget):
         self.slider.setPageStep(max(tl.every, 10))
         self.slider.setValue(self.state.frame)
         self.slider.blockSignals(False)
-        for c in range(tl.n_cameras):
-            lab = FastLabel("", "camera 0: own frame 00000")
-            self.info.insertWidget(1 + c, lab)
-            self.cam_labels.append(lab)
+        for _c in range(tl.n_cameras):
+            self.cam_labels.append(FastLabel("", "camera 0: own frame 00000", parent=self))
+        self._set_templates()
         self._speed_changed()
         self._update_labels()
 
@@ -138,18 +192,26 @@ class Scrubber(FollowsTimeAxis, QWidget):
             return
         f = self.state.frame
         axis = self._axis()
-        self.frame_label.setText(axis.text(f))
-        self.frame_label.setToolTip(f"common frames {tl.first}..{tl.last} (camera 1's numbering); "
+        text = axis.text(f)
+        self.frame_label.setText(text)
+        self.frame_label.setToolTip(f"{text}\ncommon frames {tl.first}..{tl.last} (camera 1's numbering); "
                                     f"sync event at frame {tl.sync_frame}")
         for cf, lab in zip(tl.at(f), self.cam_labels):
             if cf.inside:
-                lab.setText(f"{tl.labels[cf.camera]}: own frame {cf.frame}")
+                text = f"{tl.labels[cf.camera]}: own frame {cf.frame}"
+                lab.setText(text)
             else:
-                lab.setText(f"{tl.labels[cf.camera]}: no frame here", "#c04040")
+                text = f"{tl.labels[cf.camera]}: no frame here"
+                lab.setText(text, "#c04040")
+            lab.setToolTip(text)
         m = self.state.marks()
-        self.marks_label.setText(f"marks {_s(m.get('start'))} – {_s(m.get('end'))} · step {tl.every}")
+        text = f"marks {_s(m.get('start'))} – {_s(m.get('end'))} · step {tl.every}"
+        self.marks_label.setText(text)
+        self.marks_label.setToolTip(f"{text}\nthe task's start and end marks ([ and ]) and the sampling step "
+                                    "(frames between processed samples)")
 
     def _time_axis_changed(self) -> None:
+        self._set_templates()
         self._update_labels()
 
     # -- gestures -------------------------------------------------------------------------------
@@ -230,3 +292,8 @@ class Scrubber(FollowsTimeAxis, QWidget):
 
 def _s(v) -> str:
     return "—" if v is None else str(v)
+
+
+def _zeros(text: str) -> str:
+    """``text`` with every digit a 0 (digits are about equally wide: the widest of its kind)."""
+    return "".join("0" if ch.isdigit() else ch for ch in text)

@@ -13,14 +13,16 @@ Activating a trial (double-click, Enter) asks to open it:
 (:func:`app.widgets.new_study.install_study_tools` calls :meth:`set_tools`)
 the buttons under the tree and the context menus add subjects, tasks and
 trials, open the sessions, label, find the camera offset, process, mark a
-trial as a check and remove.
+trial as a check and remove.  The buttons stand in one row where the browser
+is wide enough for them, else in two (or one column), so the dock can be
+narrow (the tree scrolls sideways); it starts ``WIDTH`` px wide.
 """
 from __future__ import annotations
 
-from PySide6.QtCore import Qt, Signal
+from PySide6.QtCore import QSize, Qt, Signal
 from PySide6.QtGui import QBrush, QColor, QFont
 from PySide6.QtWidgets import (
-    QHBoxLayout,
+    QGridLayout,
     QHeaderView,
     QMenu,
     QPushButton,
@@ -41,6 +43,8 @@ COL_STATE = 3
 BAD = QColor("#b42318")
 WARN = QColor("#9a6700")
 GOOD = QColor("#1a7f37")
+WIDTH = 360                                        # px the browser asks for (its dock's width at first)
+LEAST_WIDTH = 220                                  # px it can be narrowed to
 
 
 class StudyBrowser(QWidget):
@@ -68,13 +72,15 @@ class StudyBrowser(QWidget):
         h.resizeSection(COL_SESSION, 80)
         for k in range(COL_STATE, COL_STATE + len(STATE_KEYS)):
             h.setSectionResizeMode(k, QHeaderView.ResizeMode.ResizeToContents)
-        self.setMinimumWidth(360)
+        self.setMinimumWidth(LEAST_WIDTH)
         self.tree.itemActivated.connect(self._activated)      # double-click or Enter, as the platform has it
         self.tree.setContextMenuPolicy(Qt.ContextMenuPolicy.CustomContextMenu)
         self.tree.customContextMenuRequested.connect(lambda pos: self._context_menu(self.tree.itemAt(pos), pos))
         self.buttons = QWidget()
-        bl = QHBoxLayout(self.buttons)
+        bl = QGridLayout(self.buttons)
         bl.setContentsMargins(2, 0, 2, 2)
+        bl.setSpacing(4)
+        self.button_columns = 0                     # buttons per row (set by _arrange_buttons)
         self.button = {}
         for key, text, tip in (("subject", "+ Subject", "add a subject"), ("task", "+ Task", "add a task"),
                                ("trial", "+ Trial", "add a trial from each camera's video (or drop two videos)"),
@@ -82,9 +88,8 @@ class StudyBrowser(QWidget):
             b = QPushButton(text)
             b.setToolTip(tip)
             b.setObjectName(f"browser_{key}")
-            bl.addWidget(b)
             self.button[key] = b
-        bl.addStretch(1)
+        self._arrange_buttons()
         self.buttons.hide()
         lay = QVBoxLayout(self)
         lay.setContentsMargins(0, 0, 0, 0)
@@ -93,6 +98,33 @@ class StudyBrowser(QWidget):
         self._items: dict[str, QTreeWidgetItem] = {}
         state.projectChanged.connect(lambda _p: self.refresh())
         state.trialChanged.connect(lambda _t: self._mark_current())
+
+    def sizeHint(self) -> QSize:  # noqa: N802 - Qt name
+        hint = super().sizeHint()
+        return QSize(WIDTH, hint.height())
+
+    def _arrange_buttons(self) -> None:
+        """As many buttons per row as the browser's width holds whole (4, 2 or 1), in equal columns."""
+        lay = self.buttons.layout()
+        m = lay.contentsMargins()
+        room = self.width() - m.left() - m.right()
+        widest = max(b.sizeHint().width() for b in self.button.values())
+        n = len(self.button)
+        cols = next((c for c in (n, 2, 1) if c * widest + (c - 1) * lay.horizontalSpacing() <= room), 1)
+        if cols == self.button_columns:
+            return
+        self.button_columns = cols
+        for b in self.button.values():
+            lay.removeWidget(b)
+        for k, b in enumerate(self.button.values()):
+            lay.addWidget(b, k // cols, k % cols)
+        for c in range(n):
+            lay.setColumnStretch(c, 1 if c < cols else 0)
+
+    def resizeEvent(self, ev):  # noqa: N802 - Qt name
+        super().resizeEvent(ev)
+        if ev.size().width() != ev.oldSize().width():
+            self._arrange_buttons()
 
     def set_tools(self, tools) -> None:
         """The study tools (:class:`~app.widgets.new_study.StudyTools`): buttons and context menus."""
