@@ -39,7 +39,7 @@ TRIAL_RESULT_FILES = ("trial.json", "points3d.csv", "angles.csv", "angles_correc
 ENV = "ARMCAP_FIGURE_CACHE"
 LIMIT_ENV = "ARMCAP_FIGURE_CACHE_MB"
 #: The cache's size limit (MB) when ``ARMCAP_FIGURE_CACHE_MB`` does not set one; the 10-subject demo's
-#: reports, every format, take about 60 MB.
+#: reports (PDF and HTML, the study report's pages and every trial's) take about 55 MB.
 DEFAULT_LIMIT_MB = 1000.0
 #: The packages of app/core whose source makes a report (hashed into every key).
 REPORT_CODE = ("report", "study", "formats", "kinematics")
