@@ -180,3 +180,19 @@ def test_a_blob_meeting_a_label_just_found_again_is_taken_only_when_clear_in_bot
     beside = true2 + [0.0, 3.0]
     assert np.isnan(_recover(cams, cals, True, np.array([true2, beside, far]), true2 + [2.0, 0.0])).all()
     assert np.isnan(_recover(cams, cals, False, np.array([true2, far]), true2 + [2.0, 0.0])).all()
+
+
+def test_relabelled_markers_carry_their_doubt_with_them():
+    """Two markers, the first one doubted; the labels exchanged (a seed-exchange fix): the doubt
+    goes with the marker, so the marker now labelled 2 needs a clear blob and label 1 does not."""
+    uv = np.array([[[100.0, 100.0], [200.0, 100.0]], [[102.0, 100.0], [202.0, 100.0]],
+                   [[104.0, 100.0], [204.0, 100.0]]])
+    t = Tracker(uv, np.ones((3, 2), np.int8), [0, 1, 2], S)
+    t.doubt(0)
+    t.relabel([1, 0])
+    assert np.allclose(t.predict(3), [[206.0, 100.0], [106.0, 100.0]])
+    # beside each prediction a blob 1 px off and another 1.5 px off: taken only by the undoubted label 1
+    blobs = np.array([[207.0, 100.0], [206.0, 101.5], [107.0, 100.0], [106.0, 101.5]])
+    got, status, *_ = t.step(blobs, 3)
+    assert status[0] == PointStatus.TRACKED and got[0].tolist() == [207.0, 100.0]
+    assert status[1] == PointStatus.MISSING

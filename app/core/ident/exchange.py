@@ -376,15 +376,13 @@ def window_flush(st) -> None:
                     for k in ("uv", "det_index", "confidence", "status"):
                         a = getattr(r, k)
                         a[x, group] = a[x, src_idx].copy()
-                t = st.trackers[c]
-                if t is not None:                       # the tracker follows the relabelled points
-                    new = np.arange(st.M)
-                    new[group] = src_idx
-                    t._hist[:] = t._hist[:, new]
-                    t._n_obs[:] = t._n_obs[new]
-                    t._missed[:] = t._missed[new]
-                    t._streak = 0
-                    t._version += 1
+                new = np.arange(st.M)
+                new[group] = src_idx
+                if st.trackers[c] is not None:          # the tracker follows the relabelled points
+                    st.trackers[c].relabel(new)
+                old_to_new = {int(o): m for m, o in enumerate(new)}
+                at = set(samples)
+                st.followed = {(cc, x, old_to_new[m] if cc == c and x in at else m) for cc, x, m in st.followed}
             pts, fr, last = history(st)
             new = np.arange(st.M)
             new[group] = src_idx

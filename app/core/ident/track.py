@@ -324,6 +324,23 @@ class Tracker:
             self._fit()
         return self._gate.copy()
 
+    def relabel(self, new) -> None:
+        """The markers renumbered (label ``m`` takes what was label ``new[m]``): every per-marker
+        state moves with its marker - the history, the misses, the doubt, what the last step found
+        again and a prior handed in - so the re-find rules apply to the marker they were for."""
+        new = np.asarray(new, np.int64)
+        self._hist[:] = self._hist[:, new]
+        self._n_obs[:] = self._n_obs[new]
+        self._missed[:] = self._missed[new]
+        self._doubt = self._doubt[new]
+        self.refound = self.refound[new] if self.refound is not self._none else self._none
+        if self._prior is not None:
+            self._prior = (self._prior[0], self._prior[1][new])
+        if self._revive is not None:
+            self._revive = self._revive[new]
+        self._streak = 0
+        self._version += 1
+
     def set_prior(self, frame, uv, revive=None) -> None:
         """Predictions made elsewhere for ``frame`` (``(M, 2)`` pixels, NaN = none): e.g. the
         markers' 3-D prediction projected into this view.  Where finite they replace the 2-D

@@ -338,13 +338,10 @@ def _permute_camera(st, c, mapping: dict, j: int) -> None:
     for k in ("uv", "status", "confidence", "predicted", "det_index"):
         a = getattr(r, k)
         a[:j + 1] = a[:j + 1][:, new]
-    t = st.trackers[c]
-    if t is not None:
-        t._hist[:] = t._hist[:, new]
-        t._n_obs[:] = t._n_obs[new]
-        t._missed[:] = t._missed[new]
-        t._streak = 0
-        t._version += 1
+    if st.trackers[c] is not None:
+        st.trackers[c].relabel(new)
+    old_to_new = {int(o): m for m, o in enumerate(new)}
+    st.followed = {(cc, k, old_to_new[m] if cc == c and k <= j else m) for cc, k, m in st.followed}
 
 
 def _angles(spec, xyz, filled=None):
