@@ -1,4 +1,5 @@
-"""The trial view in a lab laptop's window (1280 × 720, 1366 × 768): every pane whole and usable.
+"""The trial view in a lab laptop's window (1280 × 720, 1366 × 768) and a netbook's (1024 × 600): every
+pane whole and usable.
 
 Measured on the window's geometry (offscreen): the angle graphs at least PLOT_MIN_HEIGHT high as
 shown (not only as laid out: the part the window clips off does not count), every pane's title
@@ -85,7 +86,7 @@ def _problems(win) -> list[str]:
     return out
 
 
-@pytest.mark.parametrize("size", [(1280, 720), (1366, 768)])
+@pytest.mark.parametrize("size", [(1280, 720), (1366, 768), (1024, 600)])
 def test_a_laptop_window_shows_every_pane_whole(qtbot, window, study_src, size):
     """The trial view, labelling, and the trial view again: graphs at their least height or more,
     titles whole, the stick planes and the 3-D view inside their column."""
