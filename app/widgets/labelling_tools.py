@@ -47,7 +47,7 @@ import logging
 
 from PySide6.QtCore import QObject, Qt, QTimer, Signal
 from PySide6.QtGui import QAction
-from PySide6.QtWidgets import QDockWidget, QSplitter, QTabWidget, QVBoxLayout, QWidget
+from PySide6.QtWidgets import QDockWidget, QTabWidget, QVBoxLayout, QWidget
 
 from app.core.errors import ArmcapError
 from app.core.ident import labels as L
@@ -220,39 +220,21 @@ class LabellingTools(AutoIdentifyMixin, QObject):
         self.banner.setVisible(on)
         self.modeChanged.emit(on)
 
-    _saved_layout = None
-
     def _labelling_layout(self, on: bool) -> None:
-        """Room for the videos while labelling (they were drawn at about half their pixels): the
-        Labelling dock shares the left column with the Study browser (a tab over it), the stick and
-        3-D column folds away and the angle graphs shrink; leaving restores the sizes."""
+        """The Labelling dock shares the left column with the Study browser (a tab over it) while
+        labelling, and the browser comes back on top after; the splitters' sizes are the window's
+        (``main_layout.LayoutMixin._labelling_layout``)."""
         w = self.window
-        main = w.centralWidget() if isinstance(w.centralWidget(), QSplitter) else None
-        centre = main.widget(0) if main is not None and isinstance(main.widget(0), QSplitter) else None
+        browser = getattr(w, "browser_dock", None)
         if on:
-            browser = getattr(w, "browser_dock", None)
             if browser is not None and browser.isVisible() and not browser.isFloating() \
                     and w.dockWidgetArea(browser) == Qt.DockWidgetArea.LeftDockWidgetArea:
                 w.tabifyDockWidget(browser, self.dock)
             self.dock.show()
             self.dock.raise_()
             w.resizeDocks([self.dock], [DOCK_WIDTH], Qt.Orientation.Horizontal)
-            if main is not None and self._saved_layout is None:
-                self._saved_layout = (main.sizes(), centre.sizes() if centre is not None else None)
-                total = sum(main.sizes())
-                main.setSizes([total, 0])
-                if centre is not None:
-                    h = sum(centre.sizes())
-                    centre.setSizes([int(h * 0.8), h - int(h * 0.8)])
-        elif self._saved_layout is not None and main is not None:
-            sizes, csizes = self._saved_layout
-            self._saved_layout = None
-            main.setSizes(sizes)
-            if centre is not None and csizes is not None:
-                centre.setSizes(csizes)
-            browser = getattr(w, "browser_dock", None)
-            if browser is not None:
-                browser.raise_()
+        elif browser is not None:
+            browser.raise_()
 
     def _setup(self, trial) -> None:
         if trial is None:
