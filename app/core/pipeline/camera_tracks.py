@@ -200,6 +200,41 @@ class KeptFrames:
         self.close()
 
 
+def kept_bytes() -> int:
+    """Bytes of decoded frames kept for the take's processing, all videos together."""
+    return sum(im.nbytes for fr in _FRAMES.values() for im in fr.values())
+
+
+class SharedFrames:
+    """A video source that reads the frames already kept for its video (decoded by the motion
+    score or a camera's tracking alone) and keeps those it decodes, while all the kept frames fit
+    in FRAMES_BUDGET_BYTES, for the take's processing to read (:func:`with_kept_frames`) instead of
+    decoding them again.  Closing it leaves them kept."""
+
+    def __init__(self, src, video):
+        self._src = src
+        try:
+            self._frames = _FRAMES.setdefault(_video_key(video), {})
+        except OSError:
+            self._frames = {}
+        self._left = FRAMES_BUDGET_BYTES - kept_bytes()
+
+    def __len__(self):
+        return len(self._src)
+
+    def __getattr__(self, name):
+        return getattr(self._src, name)
+
+    def frame(self, f):
+        img = self._frames.get(int(f))
+        if img is None:
+            img = self._src.frame(f)
+            if self._left >= img.nbytes:
+                self._frames[int(f)] = img
+                self._left -= img.nbytes
+        return img
+
+
 def with_kept_frames(src, video):
     """``src`` (an open video), or a :class:`KeptFrames` over it when its video's tracking alone
     kept its frames."""
@@ -240,7 +275,7 @@ def track_cameras(spec, should_stop=None, progress=None, fields: bool = False) -
             progress(len(spec.cameras), len(spec.cameras))
         return [(uv.copy(), f.copy()) for uv, f in _RECENT[key]]
     out = []
-    budget = FRAMES_BUDGET_BYTES - sum(im.nbytes for fr in _FRAMES.values() for im in fr.values())
+    budget = FRAMES_BUDGET_BYTES - kept_bytes()
     for c, cam in enumerate(spec.cameras):
         with open_video(cam.video) as src:
             track = track_camera_fields if fields else track_camera

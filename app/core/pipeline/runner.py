@@ -23,25 +23,21 @@ def find_offset(videos, max_lag: int = 30):
     return motion_offset(videos, max_lag)[:3]
 
 
-#: memory camera 1's frames decoded for the motion score may keep for the woven-field check after it
-SHARED_DECODE_BYTES = 128 * 2 ** 20
-
-
 def motion_offset(videos, max_lag: int = 30, fields: bool = False):
     """:func:`find_offset`'s ``(offset, sync.json content, SyncResult)`` and, with ``fields``, whether
     camera 1 weaves two fields per frame (:func:`app.core.video.fields.is_woven` on
-    ``FIELD_CHECK_FRAMES`` frames), judged on the frames the motion score decoded (kept while they
-    fit in ``SHARED_DECODE_BYTES``; only the others are decoded): ``(offset, dict, result, woven)``,
-    woven None without ``fields``."""
+    ``FIELD_CHECK_FRAMES`` frames): ``(offset, dict, result, woven)``, woven None without ``fields``.
+    The frames the motion score and the woven-field check decode are kept for the take's
+    processing (:class:`app.core.pipeline.camera_tracks.SharedFrames`): each is decoded once."""
+    from app.core.pipeline.camera_tracks import SharedFrames
     from app.core.sync import offset as sync
     from app.core.video.fields import is_woven
     from app.core.video.source import open_video
 
     with open_video(videos[0]) as s1, open_video(videos[1]) as s2:
-        if fields:
-            s1.cache_size = max(s1.cache_size, min(len(s1), SHARED_DECODE_BYTES // max(1, s1.width * s1.height)))
-        res = sync.choose_offset(s1, s2, max_lag=max_lag, require="any")
-        woven = is_woven(s1, FIELD_CHECK_FRAMES) if fields else None
+        k1, k2 = SharedFrames(s1, videos[0]), SharedFrames(s2, videos[1])
+        res = sync.choose_offset(k1, k2, max_lag=max_lag, require="any")
+        woven = is_woven(k1, FIELD_CHECK_FRAMES) if fields else None
     d = res.to_dict()
     d["method"] = "auto"
     return int(res.offset), d, res, woven

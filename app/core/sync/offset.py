@@ -396,7 +396,7 @@ def choose_offset(video1, video2, max_lag: int = 30, require: str = "confident",
     try:
         s1, s2 = src(video1), src(video2)
         fps = [getattr(s, "fps", None) for s in (s1, s2)]
-        if isinstance(s1, VideoSource) and isinstance(s2, VideoSource):
+        if all(isinstance(s, VideoSource) or hasattr(s, "frame") and hasattr(s, "fps") for s in (s1, s2)):
             check_rates(s1.fps, s2.fps, ratio)
         if ratio not in (None, 1, 1.0):
             raise ArmcapError("automatic synchronisation needs cameras with the same frame rate; "

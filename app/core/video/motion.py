@@ -27,7 +27,7 @@ def _frames_of(video_source, frames):
         src = close = open_video(video_source)
     else:
         src = video_source
-    if isinstance(src, VideoSource):
+    if isinstance(src, VideoSource) or hasattr(src, "frame") and hasattr(src, "n_frames"):   # a video, or one read through a frame store
         n = src.n_frames
         get = src.frame
     elif hasattr(src, "__len__") and hasattr(src, "__getitem__"):     # a list, an array, a lazy sequence
@@ -59,6 +59,14 @@ def _bright(img: np.ndarray) -> np.ndarray:
     f = img.astype(np.float32)
     m, sd = cv2.meanStdDev(f)
     return np.maximum(f - np.float32(m[0, 0] + 3 * sd[0, 0]), np.float32(0))
+
+
+def _mean_change(a: np.ndarray, b: np.ndarray) -> float:
+    """Mean |a − b| over the pixels of two grey images: the exact integer sum of the absolute
+    differences divided by the pixel count."""
+    if a.dtype == np.uint8 and b.dtype == np.uint8:
+        return cv2.sumElems(cv2.absdiff(a, b))[0] / a.size
+    return float(np.abs(a.astype(np.int32) - b.astype(np.int32)).mean())
 
 
 def motion_energies(video_source, frames=None, steps=(1,), downsample: int = DOWNSAMPLE,
@@ -96,7 +104,7 @@ def motion_energies(video_source, frames=None, steps=(1,), downsample: int = DOW
             if downsample > 1:
                 h, w = full.shape[0] // downsample, full.shape[1] // downsample
                 img = cv2.resize(full, (w, h), interpolation=cv2.INTER_AREA)
-            cur = img.astype(np.int16)
+            cur = img if img.dtype == np.uint8 else img.astype(np.int16)
             shift = (0.0, 0.0)
             if compensate_shifts:
                 cur_f = _bright(img)
@@ -110,7 +118,7 @@ def motion_energies(video_source, frames=None, steps=(1,), downsample: int = DOW
                 if s >= len(hist):
                     continue
                 prev, prev_full, _ = hist[-1 - s]
-                e = float(cv2.absdiff(cur, prev).mean())
+                e = _mean_change(cur, prev)
                 if compensate_shifts:
                     # the shift over s frames: the sum of the frame-to-frame shifts (one phase
                     # correlation per frame; the half-line jumps of alternating fields cancel)
@@ -121,7 +129,7 @@ def motion_energies(video_source, frames=None, steps=(1,), downsample: int = DOW
                         moved = _shifted(prev_full, sx, sy)
                         if downsample > 1:
                             moved = cv2.resize(moved, (img.shape[1], img.shape[0]), interpolation=cv2.INTER_AREA)
-                        e = min(e, float(cv2.absdiff(cur, moved.astype(np.int16)).mean()))
+                        e = min(e, _mean_change(cur, moved))
                 out[s][j] = e
             if progress is not None and j % 16 == 0:
                 progress(j + 1, len(idx))
