@@ -8,16 +8,36 @@ The splitters' sizes and the page shown are remembered in the settings (:data:`L
 as the operator set them.  A large 3-D view (View ▸ Large 3-D view) gives the right column
 :data:`LARGE_3D_SHARE` of the trial page; labelling gives the videos the room, the 3-D view
 beside them alone (:data:`LABELLING_3D_WIDTH` px) and the angle graphs their least height.
+On a short screen the videos come first while labelling: the graphs fold as far as the videos need to keep
+:data:`LABELLING_VIDEO_MIN_HEIGHT` px (their note and headers hide, then the plots give way to a
+one-line strip), and unfold as the window grows or labelling ends.
 Leaving either goes back to the sizes before it (labelling: the left dock column's width too).
 """
 from __future__ import annotations
 
-from PySide6.QtCore import Qt
+from PySide6.QtCore import QEvent, QObject, Qt, QTimer
 
 LARGE_3D_SHARE = 0.5            # the right column's share of the trial page with a large 3-D view
 LABELLING_3D_WIDTH = 180        # px, the 3-D view beside the videos while labelling
+#: px, the video pictures' least height while labelling: a 640 x 480 picture shown at least 150/480 of its
+#: size, so the demo's markers (about 24 px across in the picture) stay 7 px or more across on screen and
+#: the seven marker labels (about 16 px high each) can stand beside them without piling up
+LABELLING_VIDEO_MIN_HEIGHT = 150
 #: settings keys of the layout
 LAYOUT_KEYS = {"page": "layout/page", "main": "layout/main_splitter", "centre": "layout/centre_splitter"}
+
+
+class ResizeWatch(QObject):
+    """Calls ``fn`` after each resize of the widgets it filters (once the layout has settled)."""
+
+    def __init__(self, fn, parent=None):
+        super().__init__(parent)
+        self.fn = fn
+
+    def eventFilter(self, obj, ev):  # noqa: N802 - Qt name
+        if ev.type() == QEvent.Type.Resize:
+            QTimer.singleShot(0, self.fn)
+        return False
 
 
 class LayoutMixin:
@@ -79,10 +99,13 @@ class LayoutMixin:
             total = sum(main.sizes())
             right = self._right_width(self.sticks.large_3d)
             main.setSizes([total - right, right])
-            h = sum(centre.sizes())
-            graphs = self.angles.minimumSizeHint().height()
-            centre.setSizes([h - graphs, graphs])
+            self._fit_labelling_graphs()
+            if getattr(self, "_labelling_watch", None) is None:
+                self._labelling_watch = ResizeWatch(self._fit_labelling_graphs, self)
+                centre.installEventFilter(self._labelling_watch)
+            QTimer.singleShot(0, self._fit_labelling_graphs)      # again once the banner and the dock are laid out
             return
+        self.angles.fold("full")
         left_before = self._layout_before.pop("left", None)
         if left_before is not None and self.browser_dock.isVisible() and not self.browser_dock.isFloating():
             self.resizeDocks([self.browser_dock], [left_before], Qt.Orientation.Horizontal)
@@ -97,3 +120,21 @@ class LayoutMixin:
             before = self._layout_before.pop("main", None)
             if before is not None:
                 main.setSizes(before)
+
+    def _fit_labelling_graphs(self) -> None:
+        """While labelling: the videos keep LABELLING_VIDEO_MIN_HEIGHT px where the centre column can hold it;
+        the graphs get what is left, at the fullest fold level that fits there, and their least height of it."""
+        if not getattr(self.labelling, "on", False):
+            return
+        centre, angles = self.centre_splitter, self.angles
+        top = centre.widget(0)
+        total = sum(centre.sizes())
+        picture = max(v.graphics.height() for v in self.views if v.isVisible())
+        need = top.height() - picture + LABELLING_VIDEO_MIN_HEIGHT      # the rest of the column's top part is fixed
+        room = total - need
+        width = angles.width()
+        level = next((lv for lv in ("full", "bare") if angles.least_height(width, lv) <= room), "strip")
+        angles.fold(level)
+        graphs = angles.least_height(width, level)
+        if centre.sizes() != [total - graphs, graphs]:
+            centre.setSizes([total - graphs, graphs])

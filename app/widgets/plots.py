@@ -82,6 +82,9 @@ EMPTY_Y_RANGE = (-90.0, 90.0)          # (degrees)
 #: px, an angle graph's least height, its axes included: the frame axis and its name take about 40 px,
 #: leaving about 80 px of curves, room for three or more degree numbers 20 px apart (a curve read to one step)
 PLOT_MIN_HEIGHT = 120
+#: how much of the angle graphs shows (:meth:`AngleGraphs.fold`): all; the plots alone (the note and the
+#: curves' names in the plots' tooltips); a one-line strip saying they are folded
+FOLD_LEVELS = ("full", "bare", "strip")
 ANGLE_SYMBOLS = {"phi": "φ", "theta": "θ", "psi": "ψ"}
 STICKS_DELAY_MS = 40                   # after new results the stick views redraw this much later
 
@@ -402,6 +405,11 @@ class AngleGraphs(FollowsTimeAxis, QWidget):
             lab.setWordWrap(True)
             lab.setStyleSheet("color: #555; font-size: 8pt;")
         lay.addWidget(self.convention)
+        self.strip = QLabel("angle graphs folded while labelling: the window is too short for them")
+        self.strip.setStyleSheet("color: #555; font-size: 8pt;")
+        self.strip.hide()
+        lay.addWidget(self.strip)
+        self.fold_level = "full"
         row = QGridLayout()
         row.setSpacing(2)
         lay.addLayout(row, 1)
@@ -456,10 +464,38 @@ class AngleGraphs(FollowsTimeAxis, QWidget):
         heads = max(h.heightForWidth(col) for h in self.headers.values())
         return self.layout().spacing() + heads + self.row.spacing() + PLOT_MIN_HEIGHT
 
-    def least_height(self, width: int) -> int:
-        """px the graphs need at ``width``: the short convention note and the tallest header, wrapped at
-        that width, over plots of PLOT_MIN_HEIGHT."""
+    def least_height(self, width: int, level: str | None = None) -> int:
+        """px the graphs need at ``width`` shown at fold ``level`` (default: the one shown): all, the short
+        convention note and the tallest header, wrapped at that width, over plots of PLOT_MIN_HEIGHT; bare,
+        the plots alone; folded, the strip's one line."""
+        level = level or self.fold_level
+        if level == "strip":
+            return self.strip.sizeHint().height()
+        if level == "bare":
+            return PLOT_MIN_HEIGHT
         return self._note_height(self._note[1], width) + self._below_note(width)
+
+    def fold(self, level: str) -> None:
+        """Show the graphs at ``level`` of :data:`FOLD_LEVELS`: ``"full"``; ``"bare"``, the plots alone (the note
+        and each plot's curve names in its tooltip); ``"strip"``, one line in their place."""
+        if level not in FOLD_LEVELS:
+            raise ValueError(f"fold level {level!r}: one of {', '.join(FOLD_LEVELS)}")
+        if level == self.fold_level:
+            return
+        self.fold_level = level
+        self.strip.setVisible(level == "strip")
+        self.convention.setVisible(level == "full")
+        for joint, pw in self.plots.items():
+            self.headers[joint].setVisible(level == "full")
+            pw.setVisible(level != "strip")
+        self._fold_tips()
+        self.updateGeometry()
+
+    def _fold_tips(self) -> None:
+        """Bare graphs: each plot's tooltip names its curves and the convention (the hidden header and note)."""
+        for joint, pw in self.plots.items():
+            tip = f"{self.headers[joint].text()}<br>{self._note[0]}" if self.fold_level == "bare" else ""
+            pw.setToolTip(tip)
 
     def minimumSizeHint(self):  # noqa: N802 - Qt name
         """:meth:`least_height` at the width the graphs have: the splitter above never squeezes the plots
@@ -484,6 +520,8 @@ class AngleGraphs(FollowsTimeAxis, QWidget):
         self.updateGeometry()                     # new texts: a new least height
 
     def _fit_note(self) -> None:
+        if self.fold_level != "full":
+            return
         full, short = self._note
         w = self.width()
         room = self.height() - self._below_note(w)
@@ -528,6 +566,7 @@ class AngleGraphs(FollowsTimeAxis, QWidget):
             self._set_note("")
             for joint, head in self.headers.items():
                 head.setText(f"<b>{joint}</b>")
+        self._fold_tips()
         self.updateGeometry()                     # new texts: a new least height
         self.refresh()
 

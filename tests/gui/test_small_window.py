@@ -42,6 +42,8 @@ def _problems(win) -> list[str]:
     from app.widgets.plots import PLOT_MIN_HEIGHT
     out = []
     for joint, pw in win.angles.plots.items():
+        if win.angles.fold_level == "strip":           # folded to one line while labelling on a short screen
+            break
         shown = _shown_rect(pw).height()
         if shown < PLOT_MIN_HEIGHT:
             out.append(f"{joint} graph shown {shown} px high (laid out {pw.height()})")
@@ -101,10 +103,85 @@ def test_a_laptop_window_shows_every_pane_whole(qtbot, window, study_src, size):
     qtbot.waitUntil(lambda: win.labelling.dock.isVisible(), timeout=3000)
     qtbot.wait(100)
     assert _problems(win) == [], f"labelling at {size}"
+    if size[1] >= 720:                                  # a laptop's window holds the videos and the whole graphs
+        assert win.angles.fold_level == "full", size
     assert win.sticks.view3d.isVisible() and win.sticks.arrangement == "alone"
     win.labelling.set_mode(False)
     qtbot.wait(100)
     assert _problems(win) == [], f"the trial view again at {size}"
+
+
+def test_labelling_on_a_netbook_gives_the_videos_the_room(qtbot, window, study_src):
+    """At 1024 x 600 while labelling the video pictures are at least LABELLING_VIDEO_MIN_HEIGHT high as shown and
+    every labelled marker of the frame is drawn inside its picture; the graphs give way (not all of them
+    shown); leaving labelling brings the whole graphs back."""
+    from PySide6.QtCore import QPoint, QPointF
+    from app.widgets.main_layout import LABELLING_VIDEO_MIN_HEIGHT
+    from app.widgets.plots import PLOT_MIN_HEIGHT
+    from app.workbench.overlays import overlay_for
+    win = open_and_wait(qtbot, window, study_src, frame=40)
+    win.resize(1024, 600)
+    qtbot.waitUntil(lambda: win.size().width() == 1024 and win.size().height() == 600, timeout=3000)
+    qtbot.wait(100)
+    assert win.angles.fold_level == "full"
+    win.labelling.set_mode(True)
+    qtbot.waitUntil(lambda: win.labelling.dock.isVisible(), timeout=3000)
+    qtbot.wait(150)
+    assert win.angles.fold_level != "full"
+    assert not win.angles.convention.isVisible() and not any(h.isVisible() for h in win.angles.headers.values())
+    top = win.window()
+    n_markers = 0
+    for c, v in enumerate(win.views[:win.state.trial.timeline.n_cameras]):
+        shown = _shown_rect(v.graphics)
+        assert shown.height() >= LABELLING_VIDEO_MIN_HEIGHT, f"camera {c + 1}: picture {shown.height()} px high"
+        uv = overlay_for(win.state.trial, c, win.state.frame).uv
+        assert uv is not None
+        for m, (x, y) in enumerate(uv):
+            if not np.isfinite([x, y]).all():
+                continue
+            at = v.graphics.mapFromScene(v.vb.mapViewToScene(QPointF(float(x), float(y))))
+            assert shown.contains(v.graphics.mapTo(top, at)), f"camera {c + 1} marker {m + 1} at {at} outside {shown}"
+            assert v.vb.sceneBoundingRect().contains(v.vb.mapViewToScene(QPointF(float(x), float(y))))
+            n_markers += 1
+    assert n_markers >= 10, "the fixture frame has its markers labelled in both cameras"
+    if win.angles.fold_level == "bare":
+        assert min(_shown_rect(pw).height() for pw in win.angles.plots.values()) >= PLOT_MIN_HEIGHT
+        assert "flexion" in win.angles.plots["elbow"].toolTip()        # the hidden header's curve names
+    else:
+        assert win.angles.strip.isVisible()
+    win.labelling.set_mode(False)
+    qtbot.wait(150)
+    assert win.angles.fold_level == "full" and not win.angles.strip.isVisible()
+    assert win.angles.convention.isVisible() and all(h.isVisible() for h in win.angles.headers.values())
+    assert _problems(win) == []
+
+
+def test_the_graphs_unfold_when_the_window_grows_while_labelling(qtbot, window, study_src):
+    """Labelling at 1024 x 600 folds the graphs; the window made 1280 x 800 while still labelling shows them whole;
+    folded to one line they take that line alone."""
+    from app.widgets.main_layout import LABELLING_VIDEO_MIN_HEIGHT
+    from app.widgets.plots import PLOT_MIN_HEIGHT
+    win = open_and_wait(qtbot, window, study_src, frame=40)
+    win.resize(1024, 600)
+    qtbot.wait(100)
+    win.labelling.set_mode(True)
+    qtbot.waitUntil(lambda: win.labelling.dock.isVisible(), timeout=3000)
+    qtbot.waitUntil(lambda: win.angles.fold_level != "full", timeout=3000)
+    win.resize(1280, 800)
+    qtbot.waitUntil(lambda: win.angles.fold_level == "full", timeout=3000)
+    qtbot.wait(100)
+    assert _problems(win) == []
+    assert min(_shown_rect(v.graphics).height() for v in win.views) >= LABELLING_VIDEO_MIN_HEIGHT
+    angles = win.angles
+    angles.fold("strip")                                # the least: one line in the graphs' place
+    qtbot.wait(50)
+    assert angles.strip.isVisible() and not any(pw.isVisible() for pw in angles.plots.values())
+    assert angles.minimumSizeHint().height() == angles.strip.sizeHint().height() < PLOT_MIN_HEIGHT / 4
+    angles.fold("full")
+    qtbot.wait(50)
+    assert not angles.strip.isVisible() and all(pw.isVisible() for pw in angles.plots.values())
+    assert angles.minimumSizeHint().height() > PLOT_MIN_HEIGHT
+    win.labelling.set_mode(False)
 
 
 def test_the_note_over_the_graphs_is_shortened_not_the_graphs(qtbot, window, study_src):
