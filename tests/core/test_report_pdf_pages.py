@@ -23,20 +23,15 @@ def study_dir(tmp_path_factory):
     return d
 
 
-def _font_files(pdf) -> dict[str, set]:
-    """BaseFont name -> the distinct embedded font-file objects of that font."""
+def _font_objects(pdf) -> dict[str, set]:
+    """BaseFont name -> the distinct font objects of that font on the pages, and the
+    font types seen."""
     out: dict[str, set] = {}
     for page in PdfReader(pdf).pages:
         fonts = page["/Resources"].get("/Font") or {}
         for ref in fonts.values():
             font = ref.get_object()
-            desc = font.get("/FontDescriptor")
-            if font.get("/Subtype") == "/Type0":
-                desc = font["/DescendantFonts"][0].get_object().get("/FontDescriptor")
-            if desc is None or "/FontFile2" not in desc.get_object():
-                continue
-            ff = desc.get_object().raw_get("/FontFile2")
-            out.setdefault(str(font["/BaseFont"]), set()).add(ff.idnum)
+            out.setdefault(str(font["/BaseFont"]), set()).add((str(font["/Subtype"]), ref.idnum))
     return out
 
 
@@ -45,9 +40,13 @@ def test_figures_drawn_in_place_embed_each_font_once(study_dir, tmp_path):
     tr = read_trial(st.task_trials()[0].path)
     cache = FigureCache(tmp_path / "c")
     build_trial_report(tr).write(tmp_path / "r", ("pdf",), cache=cache)
-    fonts = _font_files(tmp_path / "r" / "report.pdf")
-    assert fonts, "no TrueType font embedded"
-    assert all(len(files) == 1 for files in fonts.values()), fonts
+    fonts = {name: objs for name, objs in _font_objects(tmp_path / "r" / "report.pdf").items() if "DejaVu" in name}
+    assert fonts, "no DejaVu font embedded"
+    assert all(len(objs) == 1 for objs in fonts.values()), fonts          # once for the text and the figures
+    # Type 3 (glyph outlines written by matplotlib, with a ToUnicode map): no fontTools subsetting per report
+    assert {t for objs in fonts.values() for t, _ in objs} == {"/Type3"}, fonts
+    text = PdfReader(tmp_path / "r" / "report.pdf").pages[0].extract_text()
+    assert "Range and arc" in text and "flexion / extension" in text         # the text is still text
 
 
 def test_a_figure_page_drawn_in_place_is_kept_and_merged_into_the_next_report(study_dir, tmp_path):

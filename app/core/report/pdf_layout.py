@@ -47,6 +47,12 @@ TABLE_PT = 7.5           # table text size (points) when the table fits
 MIN_TABLE_PT = 6.5       # never smaller: wrap columns instead
 CELL_PAD = 0.10          # inches of padding per cell (left + right)
 FOOT = 0.3               # inches kept free above the bottom margin for the footer
+#: The report PDF's settings: its fonts embedded as Type 3 (each glyph's outline as a PDF path,
+#: with a ToUnicode map, so the text is still found, selected and copied), which matplotlib writes
+#: itself; a Type 42 (TrueType) subset goes through fontTools, which parses each font's whole
+#: layout tables per subset, about half a second of every trial report.  The figure files
+#: (:func:`app.core.report.figures.save_figure`) keep Type 42, for editing in a drawing program.
+PDF_RC = {**F.RC, "pdf.fonttype": 3, "ps.fonttype": 3}
 
 
 # --------------------------------------------------------------------------
@@ -205,7 +211,7 @@ class PageOps:
                                                                 transform=fig.transFigure, color=op[5], zorder=0))
             else:
                 ax = fig.add_axes(list(op[1]))
-                with matplotlib.rc_context(F.RC):
+                with matplotlib.rc_context(PDF_RC):
                     op[3](ax)
         return fig
 
@@ -449,7 +455,7 @@ def write_pdf_pages(rep, path: Path, figure_pdfs: dict, placed: dict | None = No
     -> page index of each text page drawn, to be cut out for it."""
     from matplotlib.backends.backend_pdf import PdfPages
 
-    with matplotlib.rc_context(F.RC), atomic_target(path) as tmp:
+    with matplotlib.rc_context(PDF_RC), atomic_target(path) as tmp:
         text_tmp = Path(str(tmp) + ".text.pdf")
         try:
             with PdfPages(text_tmp, metadata={"Title": rep.title, "Creator": f"armcap {__version__}"}) as pdf:
