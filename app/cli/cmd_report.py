@@ -51,8 +51,9 @@ def _study_and_trials(study, out: Path, fmts, args):
     """The trial reports on a process pool (``--jobs``, default every core) and,
     meanwhile, the study report made in this process; it is written into OUT
     when the trial reports are done (its folder transaction then carries them
-    in).  The trials whose figures the study report shows are queued first, so
-    that it mostly finds their drawings in the figure cache."""
+    in).  The trials whose figures the study report shows are queued first, and
+    the study report, once built, waits for their reports before it draws: it
+    takes their figures from the figure cache instead of drawing them again."""
     import concurrent.futures as cf
     import threading
 
@@ -70,14 +71,31 @@ def _study_and_trials(study, out: Path, fmts, args):
              "formats": fmts, "overwrite": args.force} for r in refs]
     results: list = []
     stop = threading.Event()
+    examples_done = threading.Event()       # every example trial's report written (or failed, or cancelled)
+    waiting = set(first)
+
+    def progress(done, total, r):
+        _progress(done, total, r)
+        waiting.discard(r.item["id"])
+        if not waiting:
+            examples_done.set()
+
+    def batch_run():
+        try:
+            results.extend(run_batch(trial_report_job, jobs, executor=pool, progress=progress,
+                                     should_stop=stop.is_set))
+        finally:
+            examples_done.set()
+    if not waiting:
+        examples_done.set()
     with cf.ProcessPoolExecutor(max_workers=max(1, min(args.jobs or default_workers(), len(jobs))),
                                 mp_context=mp_context()) as pool:
-        batch = threading.Thread(target=lambda: results.extend(run_batch(
-            trial_report_job, jobs, executor=pool, progress=_progress, should_stop=stop.is_set)), daemon=True)
+        batch = threading.Thread(target=batch_run, daemon=True)
         batch.start()
         try:
             files = make_study_report(study, out, fmts, angles=args.angles,
-                                      trial_links=trial_report_links(study, fmts))
+                                      trial_links=trial_report_links(study, fmts),
+                                      before_drawing=examples_done.wait)
         except KeyboardInterrupt:
             stop.set()                      # the trials not started yet are not started
             raise

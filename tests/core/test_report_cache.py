@@ -4,6 +4,7 @@ again from the cache."""
 from __future__ import annotations
 
 import datetime as dt
+import io
 import os
 import re
 
@@ -149,3 +150,32 @@ def test_restamping_rewrites_the_times_in_place():
     assert r.metadata["/CreationDate"] == r.metadata["/ModDate"] == "D:20321231235958Z"
     full = PdfReader(io.BytesIO(made_stamp.stamp_pdf(first, later)))
     assert full.pages[0].extract_text() == r.pages[0].extract_text()
+
+
+def test_study_report_takes_the_example_trials_figures_their_reports_drew(study_dir, tmp_path, monkeypatch):
+    """The study report waits (``before_drawing``) for the example trials' reports and then
+    draws none of their figures: their SVG and PDF page come from the figure cache."""
+    from app.core.report import figures as F
+    from app.core.report.study_report import example_trial_ids, make_study_report
+    monkeypatch.setenv("ARMCAP_FIGURE_CACHE", str(tmp_path / "c"))
+    st = read_study(study_dir)
+    drawn_after: list[str] = []
+    waited = []
+    for name in ("stick_figure", "angle_figure"):
+        real = getattr(F, name)
+        monkeypatch.setattr(F, name, lambda *a, _real=real, _name=name, **kw:
+                            (drawn_after.append(_name) if waited else None, _real(*a, **kw))[1])
+
+    def trial_reports_first():
+        for ref in st.trials:
+            if ref.id in example_trial_ids(st):
+                TR.trial_report_job({"path": str(ref.path), "outdir": str(tmp_path / "t" / ref.id),
+                                     "formats": ("pdf", "html"), "overwrite": True})
+        waited.append(True)
+    files = make_study_report(st, tmp_path / "s", ("pdf", "html"), before_drawing=trial_reports_first)
+    assert waited and example_trial_ids(st)
+    assert drawn_after == []                          # every example figure came from the trial reports' drawings
+    html = files["study_report.html"].decode("utf-8")
+    assert f"Stick diagrams of {example_trial_ids(st)[0]}" in html and "<svg" in html
+    pages = PdfReader(io.BytesIO(files["study_report.pdf"])).pages
+    assert any("Stick diagrams" in (p.extract_text() or "") for p in pages)

@@ -32,6 +32,9 @@ from tests.core.fixtures_results import build_study
 _READ_PDF = r"""
 import json, sys
 import pymupdf
+# word boxes as high as the font size: the report's Type 3 fonts would otherwise give every glyph
+# the height of the font's whole bounding box (1.6 em), and lines 1.45 em apart would seem to overlap
+pymupdf.TOOLS.set_small_glyph_heights(True)
 out = []
 for page in pymupdf.open(sys.argv[1]):
     spans = [{"text": s["text"], "size": s["size"], "bbox": list(s["bbox"])}

@@ -248,13 +248,17 @@ def study_report_key(study, formats, angles: str, trial_links, out) -> str:
 
 
 def make_study_report(study, out, formats, angles: str = "both", trial_links=None,
-                      trials: dict | None = None) -> dict[str, bytes]:
+                      trials: dict | None = None, before_drawing=None) -> dict[str, bytes]:
     """The files of the study report for ``out`` (relative name -> bytes), not
     yet written there: from the cache when nothing it is made of changed, else
     read, built and written in a scratch folder (its figures and pages drawn or
     taken from the figure cache) and kept in the cache.  The trial reports may
     be written into ``out`` meanwhile (:func:`write_report_files` then carries
-    them into the new folder)."""
+    them into the new folder).  ``before_drawing()``, when given, is called
+    once the report is built and before any figure is drawn: it returns when
+    the reports of the example trials (:func:`example_trial_ids`) are written,
+    so that their figures come from the figure cache rather than being drawn
+    a second time."""
     import tempfile
     cache = FigureCache()
     key = study_report_key(study, formats, angles, trial_links, out)
@@ -263,6 +267,8 @@ def make_study_report(study, out, formats, angles: str = "both", trial_links=Non
         return files
     trials = trials if trials is not None else load_study_trials(study)
     rep = build_study_report(study, trials, angles=angles, trial_links=trial_links)
+    if before_drawing is not None:
+        before_drawing()
     with tempfile.TemporaryDirectory(prefix="armcap-study-report-") as tmp:
         made = Path(tmp) / "report"
         written = rep.write(made, formats, overwrite=True, stem="study_report", cache=cache)
