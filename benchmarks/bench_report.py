@@ -23,7 +23,8 @@ the thesis-sized demo study (``armcap demo --subjects 10``: 41 takes).
 Run:  python benchmarks/bench_report.py [--study DIR]   (default: the 10-subject demo in /tmp/armcap-demo10,
       made there first when missing: minutes)
 
-Each run's figure-cache size is printed too (the cache's limit: ``ARMCAP_FIGURE_CACHE_MB``).
+Each run's figure-cache size is printed too (the cache's limit: ``ARMCAP_FIGURE_CACHE_MB``), and each
+run's line the 1-minute load average before and after it.
 """
 from __future__ import annotations
 
@@ -45,12 +46,17 @@ GOAL_S = 15.0
 ARMCAP = [sys.executable, "-m", "app"]
 
 
-def report_run(study: Path, out: Path, cache: Path) -> float:
+LOADS: dict[str, tuple[float, float]] = {}      # run -> the 1-minute load average before and after it
+
+
+def report_run(study: Path, out: Path, cache: Path, name: str) -> float:
     env = dict(os.environ, ARMCAP_FIGURE_CACHE=str(cache))
+    load0 = os.getloadavg()[0]
     t0 = time.perf_counter()
     r = subprocess.run(ARMCAP + ["report", str(study), "--out", str(out), "--force"], env=env,
                        capture_output=True, text=True)
     dt = time.perf_counter() - t0
+    LOADS[name] = (load0, os.getloadavg()[0])
     if r.returncode != 0:
         sys.exit(f"armcap report failed: {r.stderr.strip()}")
     return dt
@@ -99,15 +105,15 @@ def main() -> int:
     with tempfile.TemporaryDirectory(prefix="bench-report-") as tmp:
         tmp = Path(tmp)
         cache, out = tmp / "cache", tmp / "report"
-        cold = report_run(study, out, cache)
+        cold = report_run(study, out, cache, "cold")
         size_cold = cache_mb(cache)
-        again = report_run(study, out, cache)
+        again = report_run(study, out, cache, "again")
         folder = Path(st.task_trials()[0].path)
         backup = tmp / "trial-backup"
         shutil.copytree(folder, backup)
         try:
             edit_trial(folder)
-            changed = report_run(study, out, cache)
+            changed = report_run(study, out, cache, "changed")
         finally:
             shutil.rmtree(folder)
             shutil.copytree(backup, folder)
@@ -117,9 +123,11 @@ def main() -> int:
     print(f"study {st.name}: {n} trials, {os.cpu_count()} cores; load average (1 min) {load_before[0]:.2f} before, "
           f"{load_after[0]:.2f} after (other programs' share of the cores slows every line alike)")
     print(f"  reading the study alone         {read_s:7.2f} s   (1.00)")
-    for name, t in (("report, cold (empty cache)", cold), ("report again, nothing changed", again),
-                    ("report, one trial changed", changed)):
-        print(f"  {name:<32}{t:7.2f} s   ({t / read_s:5.2f} × reading)")
+    for name, run, t in (("report, cold (empty cache)", "cold", cold),
+                         ("report again, nothing changed", "again", again),
+                         ("report, one trial changed", "changed", changed)):
+        before, after = LOADS[run]
+        print(f"  {name:<32}{t:7.2f} s   ({t / read_s:5.2f} × reading)   load {before:.2f} → {after:.2f}")
     print(f"  figure cache: {size_cold:.0f} MB after the cold run, {size_changed:.0f} MB after the last "
           f"(edited trial: {st.task_trials()[0].id})")
     ok = again < GOAL_S and changed < GOAL_S
