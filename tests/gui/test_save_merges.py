@@ -63,7 +63,9 @@ def test_save_keeps_a_trial_study_add_made_while_the_window_held_the_study(qtbot
 
 def test_save_while_study_add_holds_the_study_lock_waits_for_it(qtbot, window, study):
     """The window's save and a command's change are made one at a time: the save waits for the lock
-    the command holds, then writes its change into the record the command left."""
+    the command holds (without holding up the window: Save returns at once, the status bar says who
+    holds the study, and the save is made when the lock is free), then writes its change into the
+    record the command left."""
     open_and_wait(qtbot, window, study, "S01/drinking/1")
     videos = sorted((study / "raw" / "S01" / "drinking" / "1").glob("camera*.avi"))
     hold = (f"import sys, time; sys.path.insert(0, {str(ROOT)!r})\n"
@@ -80,7 +82,10 @@ def test_save_while_study_add_holds_the_study_lock_waits_for_it(qtbot, window, s
     try:
         assert child.stdout.readline().strip() == "held"
         window.state.set_mark("end", 40)
-        assert window.save()                                   # waits for the command's lock
+        with qtbot.waitSignal(window.saveDone, timeout=60000):
+            assert not window.save()                           # the command holds the lock: saved later
+            assert window.save_waiting
+            assert "being written by" in window.statusBar().currentMessage()
     finally:
         out, err = child.communicate(timeout=120)
     assert child.returncode == 0, err
