@@ -166,11 +166,9 @@ def run(args) -> int:
             win.trialOpened.connect(lambda _tid: win.labelling.set_mode(True))
         win.open_path(path, args.trial, args.frame)
 
-    job = None
     jobs: list = []
     if args.demo and not args.project:
         jobs = _start_demo(win, args, open_it, FunctionWorker)
-        job = jobs[-1] if jobs else None
     else:
         path = Path(args.project)
         QTimer.singleShot(0, lambda: open_it(path))
@@ -313,7 +311,6 @@ def _start_demo(win, args, open_it, FunctionWorker) -> list:
         win.show_error("Demo study", msg, tb)
 
     ready = processed_demo()
-    jobs = []
     full = FunctionWorker(lambda progress, should_stop: ensure_processed_demo(
         progress=progress, should_stop=should_stop, phase=set_phase), "demo study", win)
     full.progress.connect(show_progress)

@@ -25,6 +25,7 @@ from PySide6.QtWidgets import (
     QRadioButton,
     QSpinBox,
     QVBoxLayout,
+    QWizard,
     QWizardPage,
 )
 from superqt import QLabeledSlider
@@ -45,7 +46,7 @@ from app.widgets.control_points import (
 
 # --------------------------------------------------------------------------- page 1
 class SourcePage(QWizardPage):
-    def __init__(self, wiz: "QtCalibrationWizard"):
+    def __init__(self, wiz: QWizard):
         super().__init__()
         self.wiz = wiz
         self.setTitle("Camera and calibration image")
@@ -131,7 +132,7 @@ class SourcePage(QWizardPage):
 
 # --------------------------------------------------------------------------- page 2
 class ThresholdPage(QWizardPage):
-    def __init__(self, wiz: "QtCalibrationWizard"):
+    def __init__(self, wiz: QWizard):
         super().__init__()
         self.wiz = wiz
         self.setTitle("Find the control markers")

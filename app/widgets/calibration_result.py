@@ -24,6 +24,7 @@ from PySide6.QtWidgets import (
     QTableWidget,
     QTableWidgetItem,
     QVBoxLayout,
+    QWizard,
     QWizardPage,
 )
 
@@ -42,7 +43,7 @@ class SolvePage(QWizardPage):
                  "the point's error when the camera is solved without it (leave-one-out), pixels",
                  "RMS error of the other points when this one is left out, pixels")
 
-    def __init__(self, wiz: "QtCalibrationWizard"):
+    def __init__(self, wiz: QWizard):
         super().__init__()
         self.wiz = wiz
         self.setTitle("Solve the camera")
@@ -267,7 +268,7 @@ class SolvePage(QWizardPage):
 
 # --------------------------------------------------------------------------- page 6
 class SavePage(QWizardPage):
-    def __init__(self, wiz: "QtCalibrationWizard"):
+    def __init__(self, wiz: QWizard):
         super().__init__()
         self.wiz = wiz
         self.setTitle("Save the calibration")

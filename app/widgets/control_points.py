@@ -35,6 +35,7 @@ from PySide6.QtWidgets import (
     QTableView,
     QVBoxLayout,
     QWidget,
+    QWizard,
     QWizardPage,
 )
 
@@ -288,7 +289,7 @@ FRAME_SIZE_HELP = ("The calibration frame's largest extent (about its longest ed
 class PointsPage(QWizardPage):
     UNIT_CHOICES = ("choose units…", "mm", "cm", "m")
 
-    def __init__(self, wiz: "QtCalibrationWizard"):
+    def __init__(self, wiz: QWizard):
         super().__init__()
         self.wiz = wiz
         m = wiz.points
@@ -386,7 +387,7 @@ class PointsPage(QWizardPage):
 
 # --------------------------------------------------------------------------- page 4
 class AssignPage(QWizardPage):
-    def __init__(self, wiz: "QtCalibrationWizard"):
+    def __init__(self, wiz: QWizard):
         super().__init__()
         self.wiz = wiz
         m = wiz.points

@@ -358,7 +358,7 @@ def background_blob(image, guesses_uv, s: DetectSettings, fraction: float, what:
     g = np.asarray(guesses_uv, float).reshape(-1, 2)
     big = _largest_blob(img, s)
     lv = local_levels(contrast_image(img, s), g)
-    peak, bg, noise = lv[:, 0], lv[:, 1], lv[:, 2]
+    peak, bg = lv[:, 0], lv[:, 1]
     t_new = int(np.clip(round(np.nanmedian(bg + 0.5 * (peak - bg))), s.threshold + 1, 255)) \
         if np.isfinite(peak).any() else min(s.threshold + 40, 255)
     level = "above the local background" if s.background == "local" else "grey"

@@ -11,6 +11,7 @@ from pathlib import Path
 
 from app import __version__
 from app.core.report import figures as F
+from app.core.report.document import Report
 from app.core.report.report_table import ReportTable, blank_unmeasurable, fmt, task_label
 from app.core.report.settings_rows import settings_rows
 
@@ -117,7 +118,7 @@ def sync_table(trial) -> ReportTable | None:
                                 "same motion); margin = score − runner-up score"])
 
 
-def add_sync(rep: "Report", trial, digest: str = "") -> None:
+def add_sync(rep: Report, trial, digest: str = "") -> None:
     """The sync paragraph, table and score plots (``digest``: the trial's
     :func:`~app.core.report.figure_cache.trial_digest`, the plots' cache key)."""
     from app.core.report.figure_cache import figure_key
@@ -141,7 +142,7 @@ def unmeasured_note(reasons: dict) -> str:
         r[0].upper() + r[1:] + "." for r in dict.fromkeys(reasons.values())))
 
 
-def blank_row(rep: "Report", reasons: dict) -> None:
+def blank_row(rep: Report, reasons: dict) -> None:
     """Blank the unmeasurable rotations in every range table of ``rep``."""
     for t in rep.tables:
         if t.key.startswith(("table_4_1", "table_4_2", "table_4_7", "table_4_9", "appendix_c", "trial_ranges")):
