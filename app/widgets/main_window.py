@@ -8,7 +8,10 @@ right the stick diagrams and the 3-D view — and the study results (added by
 view.  The splitters keep the angle graphs at a usable height and remember
 their sizes, and the page shown, in the settings.  The 3-D view can take the
 right column and half the window (View ▸ Large 3-D view); while labelling,
-the videos get the room and the 3-D view stays beside them, alone.  Every
+the videos get the room and the 3-D view stays beside them, alone.  In a
+small window the Study dock takes at most a share of the width (until the
+operator drags it) and the video pictures keep their least height, the
+angle graphs folding as far as that needs (:mod:`app.widgets.main_layout`).  Every
 view follows the one :class:`~app.workbench.state.WorkbenchState`; frame
 decoding, trial loading and processing run on worker threads.
 

@@ -405,7 +405,7 @@ class AngleGraphs(FollowsTimeAxis, QWidget):
             lab.setWordWrap(True)
             lab.setStyleSheet("color: #555; font-size: 8pt;")
         lay.addWidget(self.convention)
-        self.strip = QLabel("angle graphs folded while labelling: the window is too short for them")
+        self.strip = QLabel("angle graphs folded: the window is too short for them beside the videos")
         self.strip.setStyleSheet("color: #555; font-size: 8pt;")
         self.strip.hide()
         lay.addWidget(self.strip)

@@ -15,7 +15,8 @@ the buttons under the tree and the context menus add subjects, tasks and
 trials, open the sessions, label, find the camera offset, process, mark a
 trial as a check and remove.  The buttons stand in one row where the browser
 is wide enough for them, else in two (or one column), so the dock can be
-narrow (the tree scrolls sideways); it starts ``WIDTH`` px wide.
+narrow (the tree scrolls sideways); it asks for ``WIDTH`` px (a small window gives its dock less,
+:func:`app.widgets.main_layout.study_dock_width`) and can be narrowed to ``LEAST_WIDTH``.
 """
 from __future__ import annotations
 

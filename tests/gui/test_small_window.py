@@ -114,7 +114,7 @@ def test_a_laptop_window_shows_every_pane_whole(qtbot, window, study_src, size):
 def test_labelling_on_a_netbook_gives_the_videos_the_room(qtbot, window, study_src):
     """At 1024 x 600 while labelling the video pictures are at least LABELLING_VIDEO_MIN_HEIGHT high as shown and
     every labelled marker of the frame is drawn inside its picture; the graphs give way (not all of them
-    shown); leaving labelling brings the whole graphs back."""
+    shown); leaving labelling brings back the graphs as the trial view shows them at that size."""
     from PySide6.QtCore import QPoint, QPointF
     from app.widgets.main_layout import LABELLING_VIDEO_MIN_HEIGHT
     from app.widgets.plots import PLOT_MIN_HEIGHT
@@ -123,7 +123,7 @@ def test_labelling_on_a_netbook_gives_the_videos_the_room(qtbot, window, study_s
     win.resize(1024, 600)
     qtbot.waitUntil(lambda: win.size().width() == 1024 and win.size().height() == 600, timeout=3000)
     qtbot.wait(100)
-    assert win.angles.fold_level == "full"
+    trial_view_level = win.angles.fold_level
     win.labelling.set_mode(True)
     qtbot.waitUntil(lambda: win.labelling.dock.isVisible(), timeout=3000)
     qtbot.wait(150)
@@ -151,9 +151,82 @@ def test_labelling_on_a_netbook_gives_the_videos_the_room(qtbot, window, study_s
         assert win.angles.strip.isVisible()
     win.labelling.set_mode(False)
     qtbot.wait(150)
-    assert win.angles.fold_level == "full" and not win.angles.strip.isVisible()
-    assert win.angles.convention.isVisible() and all(h.isVisible() for h in win.angles.headers.values())
+    assert win.angles.fold_level == trial_view_level != "strip" and not win.angles.strip.isVisible()
+    assert all(pw.isVisible() for pw in win.angles.plots.values())
     assert _problems(win) == []
+
+
+def test_the_trial_view_on_a_netbook_keeps_the_pictures_and_a_share_for_the_dock(qtbot, window, study_src):
+    """At 1024 x 600 in the trial view (not labelling) the video pictures are at least LABELLING_VIDEO_MIN_HEIGHT
+    high as shown, the graphs fold as far as that needs (each plot still PLOT_MIN_HEIGHT high), and the Study
+    dock takes at most STUDY_DOCK_SHARE of the width (and no less than its least); at 1600 x 960 the dock has
+    its whole width again and the graphs are whole, with their note and headers, at their share of the column."""
+    from app.widgets.main_layout import GRAPHS_SHARE, LABELLING_VIDEO_MIN_HEIGHT, STUDY_DOCK_SHARE
+    from app.widgets.plots import PLOT_MIN_HEIGHT
+    from app.widgets.study_browser import LEAST_WIDTH, WIDTH
+    win = open_and_wait(qtbot, window, study_src, frame=40)
+    assert win.browser_dock.width() == WIDTH
+    win.resize(1024, 600)
+    qtbot.waitUntil(lambda: win.size().width() == 1024 and win.size().height() == 600, timeout=3000)
+    qtbot.waitUntil(lambda: win.browser_dock.width() <= int(1024 * STUDY_DOCK_SHARE), timeout=3000)
+    qtbot.wait(100)
+    assert LEAST_WIDTH <= win.browser_dock.width() <= int(1024 * STUDY_DOCK_SHARE) < WIDTH
+    assert not win.labelling.on
+    for c, v in enumerate(win.views[:win.state.trial.timeline.n_cameras]):
+        shown = _shown_rect(v.graphics).height()
+        assert shown >= LABELLING_VIDEO_MIN_HEIGHT, f"camera {c + 1}: picture {shown} px high"
+    angles = win.angles
+    assert angles.fold_level == "bare"                  # the full graphs do not fit under 150 px pictures here
+    assert not angles.convention.isVisible() and not any(h.isVisible() for h in angles.headers.values())
+    assert min(_shown_rect(pw).height() for pw in angles.plots.values()) >= PLOT_MIN_HEIGHT
+    assert "flexion" in angles.plots["elbow"].toolTip()
+    assert _problems(win) == []
+    win.resize(1600, 960)
+    qtbot.waitUntil(lambda: angles.fold_level == "full", timeout=3000)
+    qtbot.waitUntil(lambda: win.browser_dock.width() == WIDTH, timeout=3000)
+    qtbot.wait(100)
+    assert angles.convention.isVisible() and all(h.isVisible() for h in angles.headers.values())
+    sizes = win.centre_splitter.sizes()
+    assert abs(sizes[1] / sum(sizes) - GRAPHS_SHARE) < 0.02, sizes
+    assert min(_shown_rect(v.graphics).height() for v in win.views) >= 2 * LABELLING_VIDEO_MIN_HEIGHT
+    assert _problems(win) == []
+
+
+def test_the_study_dock_keeps_the_width_the_operator_drags_it_to(qtbot, window, study_src, settings):
+    """Dragging the Study dock's edge to 330 px keeps 330 px in the settings, and a 1024 x 600 window then
+    leaves the dock at that width (not its share of the window); a new window with those settings starts
+    with it."""
+    from PySide6.QtCore import QPoint, Qt
+    from app.widgets.main_layout import LAYOUT_KEYS
+    from app.widgets.main_window import MainWindow
+    win = open_and_wait(qtbot, window, study_src, frame=40)
+    dock = win.browser_dock
+    qtbot.wait(100)
+    start = dock.width()
+    y = dock.geometry().center().y()
+    edge = next(x for x in range(dock.geometry().right(), dock.geometry().right() + 12)
+                if win.childAt(QPoint(x, y)) is None or win.childAt(QPoint(x, y)) is win)
+    qtbot.mousePress(win, Qt.MouseButton.LeftButton, pos=QPoint(edge, y))
+    for x in range(edge, edge - (start - 330) - 1, -5):
+        qtbot.mouseMove(win, QPoint(x, y))
+        qtbot.wait(5)
+    qtbot.mouseMove(win, QPoint(edge - (start - 330), y))
+    qtbot.wait(50)
+    qtbot.mouseRelease(win, Qt.MouseButton.LeftButton, pos=QPoint(edge - (start - 330), y))
+    qtbot.wait(50)
+    assert abs(dock.width() - 330) <= 2, dock.width()
+    assert int(settings.value(LAYOUT_KEYS["study_dock"])) == dock.width()
+    dragged = dock.width()
+    win.resize(1024, 600)
+    qtbot.waitUntil(lambda: win.size().width() == 1024, timeout=3000)
+    qtbot.wait(150)
+    assert dock.width() == dragged
+    again = MainWindow(settings)
+    again.ask_save = lambda: "discard"
+    qtbot.addWidget(again)
+    again.show()
+    qtbot.waitUntil(lambda: again.browser_dock.width() == dragged, timeout=3000)
+    again.shutdown()
 
 
 def test_the_graphs_unfold_when_the_window_grows_while_labelling(qtbot, window, study_src):
