@@ -249,6 +249,35 @@ def _suggestion(image, points, settings) -> str:
     return f"; suggested from the seeds: {line}"
 
 
+def window_blobs(img, dsettings, tracker, P, fin, grow_large: bool = True) -> np.ndarray:
+    """``(K, 2)`` blob centres found in windows around the predictions ``P`` of the markers ``fin``
+    (a marker within its gate lies wholly in its window; a bigger blob is cut, and grown unless
+    ``grow_large`` is False); a predicted marker with no blob in its gate is looked for again in a
+    window three times the largest gate wide.  Where the windowed detector cannot answer (no
+    reference marker in view, a blob not grown whole) the full detector runs in windows as large."""
+    from app.core.detect.blobs import detect
+    from app.core.detect.windows import detect_windows_fast, misses
+
+    r = getattr(tracker, "marker_radius_px", 8.0)
+    gate = tracker.gate()[fin]
+    base = np.maximum(dsettings.window, (2 * (gate + r + 2)).astype(int))
+    wide = max(int(base.max()), int(2 * (3 * tracker.settings.max_gate_px + r + 2)))
+    sizes = base
+    uv = np.zeros((0, 2))
+    for _attempt in range(2):
+        fast = detect_windows_fast(img, dsettings, P, sizes, getattr(tracker, "shift_hint", (0.0, 0.0)),
+                                   grow_large=grow_large)
+        if fast is None:
+            uv = detect(img, replace(dsettings, window=int(sizes.max())), predictions=P).as_uv()
+        else:
+            uv, tracker.shift_hint = fast
+        miss = misses(P, uv, gate)
+        if not miss.any() or (sizes[miss] >= wide).all():
+            break
+        sizes = np.where(miss, wide, base)
+    return uv
+
+
 def track_step(img, dsettings, res, tracker, j) -> np.ndarray:
     """Detect in windows around the predictions and label sample j of ``res``.
 
@@ -257,7 +286,6 @@ def track_step(img, dsettings, res, tracker, j) -> np.ndarray:
     a fast move, a reappearing marker); the whole frame is searched only when
     no marker has a prediction, or with the thesis method."""
     from app.core.detect.blobs import detect
-    from app.core.detect.windows import detect_windows_fast, misses
 
     frame = res.frames[j]
     pred = tracker.predict(frame)
@@ -270,24 +298,7 @@ def track_step(img, dsettings, res, tracker, j) -> np.ndarray:
     # can find it again through the other camera and the body
     long_lost = j % LOST_SEARCH_EVERY == 0 and bool(((~fin | (tracker._missed >= 2)) & (tracker._n_obs > 0)).any())
     if dsettings.method == "modern" and fin.any() and not long_lost:
-        r = getattr(tracker, "marker_radius_px", 8.0)
-        gate = tracker.gate()[fin]
-        P = pred[fin]
-        # a marker within its gate lies wholly in its window (a bigger blob is cut, and grown)
-        base = np.maximum(dsettings.window, (2 * (gate + r + 2)).astype(int))
-        wide = max(int(base.max()), int(2 * (3 * tracker.settings.max_gate_px + r + 2)))
-        sizes = base
-        for _attempt in range(2):
-            fast = detect_windows_fast(img, dsettings, P, sizes, getattr(tracker, "shift_hint", (0.0, 0.0)))
-            if fast is None:                     # no reference marker in view, or a blob not grown whole
-                ds = replace(dsettings, window=int(sizes.max()))
-                uv = detect(img, ds, predictions=P).as_uv()
-            else:
-                uv, tracker.shift_hint = fast
-            miss = misses(P, uv, gate)
-            if not miss.any() or (sizes[miss] >= wide).all():
-                break
-            sizes = np.where(miss, wide, base)
+        uv = window_blobs(img, dsettings, tracker, pred[fin], fin)
     if uv is None:
         uv = detect(img, dsettings).as_uv()
     res.uv[j], res.status[j], res.confidence[j], res.det_index[j], res.predicted[j] = tracker.step(uv, frame)

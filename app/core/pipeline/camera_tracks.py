@@ -22,8 +22,6 @@ field its own instant, ``uv (2N, M, 2)`` in full-frame px on field numbers
 """
 from __future__ import annotations
 
-from dataclasses import replace
-
 import numpy as np
 
 from app.core.errors import ArmcapError
@@ -76,31 +74,10 @@ def solo_step(img, dsettings, res, tracker, j) -> None:
     """Label sample ``j`` of ``res`` from detections in windows around the tracker's predictions
     (a predicted marker with no blob in its gate looked for again in a window three times the
     largest gate wide); a marker without a prediction is not looked for (see the module docstring)."""
-    from app.core.detect.blobs import detect
-    from app.core.detect.windows import detect_windows_fast, misses
-
     frame = res.frames[j]
     pred = tracker.predict(frame)
     fin = np.isfinite(pred).all(axis=1)
-    uv = np.zeros((0, 2))
-    if fin.any():
-        r = getattr(tracker, "marker_radius_px", 8.0)
-        gate = tracker.gate()[fin]
-        P = pred[fin]
-        base = np.maximum(dsettings.window, (2 * (gate + r + 2)).astype(int))
-        wide = max(int(base.max()), int(2 * (3 * tracker.settings.max_gate_px + r + 2)))
-        sizes = base
-        for _attempt in range(2):
-            fast = detect_windows_fast(img, dsettings, P, sizes, getattr(tracker, "shift_hint", (0.0, 0.0)),
-                                       grow_large=False)
-            if fast is None:                     # no reference marker in view, a mask, the thesis method
-                uv = detect(img, replace(dsettings, window=int(sizes.max())), predictions=P).as_uv()
-            else:
-                uv, tracker.shift_hint = fast
-            miss = misses(P, uv, gate)
-            if not miss.any() or (sizes[miss] >= wide).all():
-                break
-            sizes = np.where(miss, wide, base)
+    uv = tk.window_blobs(img, dsettings, tracker, pred[fin], fin, grow_large=False) if fin.any() else np.zeros((0, 2))
     res.uv[j], res.status[j], res.confidence[j], res.det_index[j], res.predicted[j] = tracker.step(uv, frame)
 
 
