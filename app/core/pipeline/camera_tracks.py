@@ -127,28 +127,6 @@ def _video_key(video):
     return (str(video), st.st_size, st.st_mtime_ns)
 
 
-class _Keeping:
-    """A video source whose decoded frames are also put in ``store`` (while they fit)."""
-
-    def __init__(self, src, store: dict, budget: int):
-        self._src, self._store, self._left = src, store, budget
-
-    def __len__(self):
-        return len(self._src)
-
-    def __getattr__(self, name):
-        return getattr(self._src, name)
-
-    def frame(self, f):
-        img = self._src.frame(f)
-        if self._left >= img.nbytes and int(f) not in self._store:
-            self._store[int(f)] = img
-            self._left -= img.nbytes
-        elif int(f) not in self._store:
-            self._left = -1                     # over the budget: none of this video is kept
-        return img
-
-
 class KeptFrames:
     """A video source that reads the frames its video's tracking alone decoded (the same
     arrays) and decodes only the others; closing it forgets them."""
@@ -252,17 +230,14 @@ def track_cameras(spec, should_stop=None, progress=None, fields: bool = False) -
             progress(len(spec.cameras), len(spec.cameras))
         return [(uv.copy(), f.copy()) for uv, f in _RECENT[key]]
     out = []
-    budget = FRAMES_BUDGET_BYTES - kept_bytes()
     for c, cam in enumerate(spec.cameras):
         with open_video(cam.video) as src:
             track = track_camera_fields if fields else track_camera
-            store: dict = {}
-            keep = _Keeping(src, store, budget if not fields else -1)
-            out.append(track(keep, c + 1, cam.seed_frames, cam.seeds, cam.detect, spec.track.method,
+            # whole frames read through the shared store (those the motion score kept, and those
+            # decoded here kept for the processing within the budget); field footage reads its own
+            source = src if fields else SharedFrames(src, cam.video)
+            out.append(track(source, c + 1, cam.seed_frames, cam.seeds, cam.detect, spec.track.method,
                              should_stop=should_stop))
-            if keep._left >= 0 and store and len(store) == len(src):     # every frame, within the budget
-                _FRAMES[_video_key(cam.video)] = store
-                budget = keep._left
         if progress is not None:
             progress(c + 1, len(spec.cameras))
     if key is not None and not (should_stop is not None and should_stop()):     # a stopped search is not kept
