@@ -341,8 +341,8 @@ def test_the_3d_numbers_and_names_keep_clear_of_the_data(qtbot, size):
     beside an axis's end)."""
     import pyqtgraph.opengl as gl
     from PySide6.QtGui import QFont
-    from app.widgets.view3d import (AZIMUTH_DEG, ELEVATION_DEG, MARKER_PX, TICK_FONT_PT, axis_labels, frame_view,
-                                    grid_extent, project, project_points, scene_box, scene_points, text_box)
+    from app.widgets.view3d import AZIMUTH_DEG, ELEVATION_DEG, TICK_FONT_PT, grid_extent, scene_box, scene_points
+    from app.widgets.view3d_labels import MARKER_PX, axis_labels, frame_view, project, project_points, text_box
     w, h = size
     font = QFont()
     font.setPointSize(TICK_FONT_PT)

@@ -94,7 +94,7 @@ def test_stick_planes_span_the_data_with_equal_aspect(qtbot, window, study_src):
 def test_axis_ticks_are_few_enough_to_stay_apart():
     """At most MAX_TICKS numbers an axis whatever its length (the 200 mm ticks of a 1.2 m axis ran
     together as "200600"), none at the corner for Y and Z, none beside the axis name at the far end."""
-    from app.widgets.view3d import MAX_TICKS, axis_ticks, tick_step
+    from app.widgets.view3d_labels import MAX_TICKS, axis_ticks, tick_step
     for span in (150.0, 480.0, 1200.0, 2600.0, 9000.0, 60000.0):
         for start in (-700.0, 0.0, 300.0):
             ticks = axis_ticks(start, start + span, skip_start=True)
@@ -133,8 +133,8 @@ def test_tick_numbers_never_overlap_at_any_width(qtbot, size):
     pyqtgraph GLViewWidget's (its matrices need no GL context)."""
     import pyqtgraph.opengl as gl
     from PySide6.QtGui import QFont, QFontMetricsF
-    from app.widgets.view3d import (AZIMUTH_DEG, ELEVATION_DEG, TICK_FONT_PT, axis_labels, axis_ticks,
-                                    frame_view, grid_extent, project, text_box)
+    from app.widgets.view3d import AZIMUTH_DEG, ELEVATION_DEG, TICK_FONT_PT, grid_extent
+    from app.widgets.view3d_labels import axis_labels, axis_ticks, frame_view, project, text_box
     w, h = size
     font = QFont()
     font.setPointSize(TICK_FONT_PT)
