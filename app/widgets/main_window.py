@@ -53,7 +53,8 @@ from app.widgets.main_files import FilesMixin
 from app.widgets.main_layout import LayoutMixin
 from app.widgets.main_processing import ProcessingMixin
 from app.widgets.new_study import install_study_tools
-from app.widgets.plots import AngleGraphs, StickViews
+from app.widgets.angle_graphs import AngleGraphs
+from app.widgets.plots import StickViews
 from app.widgets.quality_strip import QualityStrip
 from app.widgets.report_tools import install_results_tools
 from app.widgets.scrubber import Scrubber

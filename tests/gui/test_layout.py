@@ -102,7 +102,7 @@ def _graph_heights(win) -> list[int]:
 def test_graphs_keep_a_usable_height_in_every_mode_and_the_3d_view_enlarges(qtbot, window, study_src, settings):
     """Normal, labelling, a large 3-D view, labelling with a large 3-D view, the splitter dragged to its
     end: the angle graphs never shrink below PLOT_MIN_HEIGHT; the large 3-D view takes half the page."""
-    from app.widgets.plots import PLOT_MIN_HEIGHT
+    from app.widgets.angle_graphs import PLOT_MIN_HEIGHT
     win = open_and_wait(qtbot, window, study_src, frame=40)
     window.resize(1600, 960)
     qtbot.wait(50)

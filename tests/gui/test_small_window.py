@@ -39,7 +39,7 @@ def _label_whole(label) -> bool:
 
 
 def _problems(win) -> list[str]:
-    from app.widgets.plots import PLOT_MIN_HEIGHT
+    from app.widgets.angle_graphs import PLOT_MIN_HEIGHT
     out = []
     for joint, pw in win.angles.plots.items():
         if win.angles.fold_level == "strip":           # folded to one line while labelling on a short screen
@@ -117,7 +117,7 @@ def test_labelling_on_a_netbook_gives_the_videos_the_room(qtbot, window, study_s
     shown); leaving labelling brings back the graphs as the trial view shows them at that size."""
     from PySide6.QtCore import QPoint, QPointF
     from app.widgets.main_layout import LABELLING_VIDEO_MIN_HEIGHT
-    from app.widgets.plots import PLOT_MIN_HEIGHT
+    from app.widgets.angle_graphs import PLOT_MIN_HEIGHT
     from app.workbench.overlays import overlay_for
     win = open_and_wait(qtbot, window, study_src, frame=40)
     win.resize(1024, 600)
@@ -162,7 +162,7 @@ def test_the_trial_view_on_a_netbook_keeps_the_pictures_and_a_share_for_the_dock
     dock takes at most STUDY_DOCK_SHARE of the width (and no less than its least); at 1600 x 960 the dock has
     its whole width again and the graphs are whole, with their note and headers, at their share of the column."""
     from app.widgets.main_layout import GRAPHS_SHARE, LABELLING_VIDEO_MIN_HEIGHT, STUDY_DOCK_SHARE
-    from app.widgets.plots import PLOT_MIN_HEIGHT
+    from app.widgets.angle_graphs import PLOT_MIN_HEIGHT
     from app.widgets.study_browser import LEAST_WIDTH, WIDTH
     win = open_and_wait(qtbot, window, study_src, frame=40)
     assert win.browser_dock.width() == WIDTH
@@ -233,7 +233,7 @@ def test_the_graphs_unfold_when_the_window_grows_while_labelling(qtbot, window, 
     """Labelling at 1024 x 600 folds the graphs; the window made 1280 x 800 while still labelling shows them whole;
     folded to one line they take that line alone."""
     from app.widgets.main_layout import LABELLING_VIDEO_MIN_HEIGHT
-    from app.widgets.plots import PLOT_MIN_HEIGHT
+    from app.widgets.angle_graphs import PLOT_MIN_HEIGHT
     win = open_and_wait(qtbot, window, study_src, frame=40)
     win.resize(1024, 600)
     qtbot.wait(100)
@@ -260,7 +260,7 @@ def test_the_graphs_unfold_when_the_window_grows_while_labelling(qtbot, window, 
 def test_the_note_over_the_graphs_is_shortened_not_the_graphs(qtbot, window, study_src):
     """In a short window the convention note takes one short wording (the whole in its tooltip) and the
     graphs keep their height; with room, the whole note shows."""
-    from app.widgets.plots import PLOT_MIN_HEIGHT
+    from app.widgets.angle_graphs import PLOT_MIN_HEIGHT
     win = open_and_wait(qtbot, window, study_src, frame=40)
     note = win.angles.convention
     win.resize(1280, 720)

@@ -355,7 +355,7 @@ def test_a_new_empty_study_clears_the_last_trial_and_save_reaches_every_window(q
     from PySide6.QtWidgets import QPushButton
 
     from app.widgets.new_study import open_sync
-    from app.widgets.plots import EMPTY_X_RANGE
+    from app.widgets.angle_graphs import EMPTY_X_RANGE
     win = open_and_wait(qtbot, window, study_src, frame=40)
     win.state.set_mark("start", 33)
     dlg = open_sync(win)
